@@ -1,0 +1,201 @@
+"""Rig files (TOML): the rig's parameters (Table 1), actuators (Eq. 22-23) and axis models, as frozen dataclasses."""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from plant.errors import InputError
+from plant.models import TransferFunction, first_principles_pitch
+
+__all__ = ["AXES", "MAX_DELAY", "Actuator", "Params", "Rig", "load_rig", "rig_from_text"]
+
+AXES = ("pitch", "roll", "yaw")
+"""Axis names; pitch and roll are angle loops [rad], yaw is a rate loop [rad/s] (paper §3.2)."""
+
+MAX_DELAY = 4
+"""Largest computational delay [samples] the evaluator supports."""
+
+
+@dataclass(frozen=True)
+class Params:
+    """Physical parameters of the rig, SI (paper Table 1)."""
+
+    inertia: float  #: I_y = I_x [kg m^2]
+    damping: float  #: b_theta [N m s]
+    mass: float  #: m [kg]
+    cg_offset: float  #: r [m], CG below the pivot > 0, above (inverted rig) < 0
+    arm: float  #: R, moment arm [m]
+    arm_angle: float  #: alpha [rad]
+    gravity: float  #: g [m/s^2]
+
+
+@dataclass(frozen=True)
+class Actuator:
+    """First-order motor/propeller model ``gain / (tau s + 1)`` (Eq. 21): PWM -> N (thrust) or N m (torque)."""
+
+    gain: float
+    tau: float  #: time constant [s]
+
+
+@dataclass(frozen=True)
+class Rig:
+    """One rig: what :func:`load_rig` makes of a rig file.
+
+    ``models[axis]`` maps a model name (``"identified"``, ``"first-principles"``) to the transfer
+    function from actuator output to the axis output; the first entry is the nominal model.
+    """
+
+    name: str
+    sample_time: float  #: control loop period [s]
+    u_max: float  #: per-axis command limit [PWM]
+    delay: int  #: nominal computational delay [samples]
+    params: Params
+    thrust: Actuator
+    torque: Actuator
+    models: dict[str, dict[str, TransferFunction]] = field(hash=False)
+    source: str = "paper"
+    sha256: str = ""
+
+    def actuator(self, axis: str) -> Actuator:
+        """Thrust actuator for pitch and roll, torque actuator for yaw."""
+        return self.torque if axis == "yaw" else self.thrust
+
+    def axis_models(self, axis: str) -> dict[str, TransferFunction]:
+        """The axis's models, nominal first; an :class:`InputError` if the rig has none."""
+        if axis not in AXES:
+            raise InputError("option", "axis", axis, "one of " + ", ".join(AXES))
+        if not self.models.get(axis):
+            raise InputError(self.source, f"models.{axis}", None, f"a model for the {axis} axis")
+        return self.models[axis]
+
+    def nominal_model(self, axis: str) -> tuple[str, TransferFunction]:
+        """Name and transfer function of the nominal model of ``axis``."""
+        name, tf = next(iter(self.axis_models(axis).items()))
+        return name, tf
+
+
+def load_rig(name_or_path: str | Path = "paper") -> Rig:
+    """Load an embedded rig by name (``"paper"``) or a rig file by path."""
+    text_path = Path(name_or_path)
+    if text_path.suffix != ".toml" and not text_path.exists():
+        embedded = resources.files("plant") / "rigs" / f"{name_or_path}.toml"
+        if not embedded.is_file():
+            raise InputError("option", "rig", str(name_or_path), "an embedded rig name (paper) or a path to a rig file")
+        return rig_from_text(embedded.read_text(), str(name_or_path))
+    try:
+        text = text_path.read_text()
+    except OSError as exc:
+        raise InputError(str(text_path), "(file)", str(name_or_path), f"a readable rig file ({exc.strerror})") from None
+    return rig_from_text(text, str(text_path))
+
+
+def rig_from_text(text: str, source: str) -> Rig:
+    """Parse and validate rig-file text; ``source`` names it in error messages."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(source, "(syntax)", str(exc), "valid TOML") from None
+    r = _Reader(data, source)
+    params_table = r.table("params")
+    params = Params(
+        inertia=r.number(params_table, "params.inertia", positive=True),
+        damping=r.number(params_table, "params.damping", nonnegative=True),
+        mass=r.number(params_table, "params.mass", positive=True),
+        cg_offset=r.number(params_table, "params.cg_offset"),
+        arm=r.number(params_table, "params.arm", positive=True),
+        arm_angle=r.number(params_table, "params.arm_angle"),
+        gravity=r.number(params_table, "params.gravity", positive=True),
+    )
+    act = r.table("actuator")
+    thrust = r.actuator(act, "thrust")
+    torque = r.actuator(act, "torque")
+    delay = data.get("delay", 1)
+    if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
+        raise InputError(source, "delay", delay, f"an integer number of samples in 0..{MAX_DELAY}")
+    name = data.get("name")
+    if not isinstance(name, str) or not name:
+        raise InputError(source, "name", name, "a non-empty string")
+    models = _models(data, params, source)
+    return Rig(
+        name=name,
+        sample_time=r.number(data, "sample_time", positive=True),
+        u_max=r.number(data, "u_max", positive=True),
+        delay=delay,
+        params=params,
+        thrust=thrust,
+        torque=torque,
+        models=models,
+        source=source,
+        sha256=hashlib.sha256(text.encode()).hexdigest(),
+    )
+
+
+def _models(data: dict[str, Any], params: Params, source: str) -> dict[str, dict[str, TransferFunction]]:
+    tables = data.get("models", {})
+    if not isinstance(tables, dict):
+        raise InputError(source, "models", tables, "a table of [models.<axis>] tables")
+    for axis in tables:
+        if axis not in AXES:
+            raise InputError(source, f"models.{axis}", axis, "an axis: " + ", ".join(AXES))
+    first_principles = first_principles_pitch(**vars(params))
+    models: dict[str, dict[str, TransferFunction]] = {}
+    for axis in AXES:
+        table = tables.get(axis, tables.get("pitch") if axis == "roll" else None) or {}
+        if not isinstance(table, dict):
+            raise InputError(source, f"models.{axis}", table, "a table")
+        found: dict[str, TransferFunction] = {}
+        for kind, tf in table.items():
+            field_name = f"models.{axis}.{kind}"
+            if kind != "identified":
+                raise InputError(source, field_name, kind, "'identified' (the first-principles model comes from [params])")
+            if not isinstance(tf, dict) or set(tf) != {"num", "den"}:
+                raise InputError(source, field_name, tf, "{ num = [...], den = [...] }")
+            model = TransferFunction.checked(tf["num"], tf["den"], source, field_name)
+            want = 1 if axis == "yaw" else 2
+            if model.order != want:
+                raise InputError(source, f"{field_name}.den", list(tf["den"]), f"a model of order {want} for {axis}")
+            found[kind] = model
+        if axis != "yaw":
+            found["first-principles"] = first_principles
+        models[axis] = found
+    return models
+
+
+class _Reader:
+    """Typed field access that names the file and field on failure."""
+
+    def __init__(self, data: dict[str, Any], source: str) -> None:
+        self.data = data
+        self.source = source
+
+    def table(self, key: str) -> dict[str, Any]:
+        value = self.data.get(key)
+        if not isinstance(value, dict):
+            raise InputError(self.source, key, value, f"a [{key}] table")
+        return value
+
+    def number(self, table: dict[str, Any], dotted: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+        key = dotted.rsplit(".", 1)[-1]
+        value = table.get(key)
+        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+            raise InputError(self.source, dotted, value, "a finite number")
+        if positive and value <= 0:
+            raise InputError(self.source, dotted, value, "a positive number")
+        if nonnegative and value < 0:
+            raise InputError(self.source, dotted, value, "a number >= 0")
+        return float(value)
+
+    def actuator(self, table: dict[str, Any], key: str) -> Actuator:
+        value = table.get(key)
+        if not isinstance(value, dict):
+            raise InputError(self.source, f"actuator.{key}", value, "{ gain = ..., tau = ... }")
+        return Actuator(
+            gain=self.number(value, f"actuator.{key}.gain", positive=True),
+            tau=self.number(value, f"actuator.{key}.tau", positive=True),
+        )

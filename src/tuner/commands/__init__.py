@@ -1,0 +1,1 @@
+"""The `tune` subcommands, one module each; each is a thin layer over one library function."""

@@ -1,0 +1,138 @@
+"""Gain files (JSON, schema ``quadtune.gains/1``): one per axis and controller, written by the tuner, read by the runtime and the sweep."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+from plant.errors import InputError
+from plant.rig import AXES
+from runtime.laws import CONTROLLERS, LQRGains, PIDGains, ServoGains
+
+__all__ = ["SCHEMA", "GainFile", "load_gain_file", "write_gain_file"]
+
+SCHEMA = "quadtune.gains/1"
+VERSION = "0.1.0"
+_GAIN_KEYS = {"pid": ("kp", "ki", "kd", "tf"), "pi": ("kp", "ki", "kd", "tf"), "lqr": ("K", "ki"), "lqr-ff": ("K", "ki", "kff")}
+
+
+@dataclass(frozen=True)
+class GainFile:
+    """A gain file's content; ``extra`` keeps every other top-level key (design, rig, spec, predicted, ...)."""
+
+    axis: str
+    controller: str
+    sample_time: float  #: [s]
+    u_max: float  #: [PWM]
+    gains: dict[str, Any]
+    extra: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+    def law(self) -> PIDGains | LQRGains:
+        """The law's gains in the form the paper writes them."""
+        g = self.gains
+        if self.controller in ("pid", "pi"):
+            return PIDGains(g["kp"], g["ki"], g["kd"], g["tf"])
+        return LQRGains(tuple(g["K"]), g["ki"], g.get("kff", 0.0))
+
+    def servo(self) -> ServoGains:
+        """Canonical law parameters (converted once, at load)."""
+        return self.law().servo(self.u_max)
+
+    @property
+    def passed(self) -> bool | None:
+        """``predicted.pass`` as the file claims it, or None if the file makes no claim."""
+        p = self.extra.get("predicted", {}).get("pass") if isinstance(self.extra.get("predicted"), dict) else None
+        return p if isinstance(p, bool) else None
+
+    def to_json(self) -> dict[str, Any]:
+        """The JSON object, in DESIGN.md's key order."""
+        out: dict[str, Any] = {
+            "schema": SCHEMA,
+            "axis": self.axis,
+            "controller": self.controller,
+            "sample_time": self.sample_time,
+            "u_max": self.u_max,
+            "gains": self.gains,
+        }
+        out.update(self.extra)
+        out.setdefault("created", datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"))
+        out.setdefault("version", VERSION)
+        return out
+
+
+def _number(value: object, source: str, field_name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise InputError(source, field_name, value, "a finite number")
+    if positive and value <= 0:
+        raise InputError(source, field_name, value, "a positive number")
+    if nonnegative and value < 0:
+        raise InputError(source, field_name, value, "a number >= 0")
+    return float(value)
+
+
+def load_gain_file(path: str | Path) -> GainFile:
+    """Read and validate a gain file; every problem is an :class:`InputError` naming the field."""
+    source = str(path)
+    try:
+        data = json.loads(Path(path).read_text())
+    except OSError as exc:
+        raise InputError(source, "(file)", source, f"a readable gain file ({exc.strerror})") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(source, "(syntax)", f"line {exc.lineno} col {exc.colno}: {exc.msg}", "valid JSON") from None
+    if not isinstance(data, dict):
+        raise InputError(source, "(top level)", type(data).__name__, "a JSON object")
+    if data.get("schema") != SCHEMA:
+        raise InputError(source, "schema", data.get("schema"), f'"{SCHEMA}"')
+    axis = data.get("axis")
+    if axis not in AXES:
+        raise InputError(source, "axis", axis, "one of " + ", ".join(AXES))
+    controller = data.get("controller")
+    if controller not in CONTROLLERS:
+        raise InputError(source, "controller", controller, "one of " + ", ".join(CONTROLLERS))
+    sample_time = _number(data.get("sample_time"), source, "sample_time", positive=True)
+    u_max = _number(data.get("u_max"), source, "u_max", positive=True)
+    raw = data.get("gains")
+    if not isinstance(raw, dict):
+        raise InputError(source, "gains", raw, "an object of gains")
+    gains = _gains(raw, controller, axis, source)
+    extra = {k: v for k, v in data.items() if k not in ("schema", "axis", "controller", "sample_time", "u_max", "gains")}
+    return GainFile(axis, controller, sample_time, u_max, gains, extra, source)
+
+
+def _gains(raw: dict[str, Any], controller: str, axis: str, source: str) -> dict[str, Any]:
+    keys = _GAIN_KEYS[controller]
+    for key in raw:
+        if key not in keys:
+            raise InputError(source, f"gains.{key}", raw[key], f"only {', '.join(keys)} for {controller}")
+    out: dict[str, Any] = {}
+    for key in keys:
+        if key not in raw and not (key == "tf" and controller in ("pid", "pi")) and not (key == "kd" and controller == "pi"):
+            raise InputError(source, f"gains.{key}", None, f"a value for {key} ({controller} needs {', '.join(keys)})")
+        if key == "K":
+            k = raw["K"]
+            n_states = 1 if axis == "yaw" else 2
+            if not isinstance(k, list) or len(k) != n_states:
+                raise InputError(source, "gains.K", k, f"a list of {n_states} state gains for {axis}")
+            out["K"] = [_number(v, source, "gains.K", nonnegative=False) for v in k]
+        else:
+            out[key] = _number(raw.get(key, 0.0), source, f"gains.{key}", nonnegative=True)
+    if controller == "pi" and out["kd"] != 0.0:
+        raise InputError(source, "gains.kd", out["kd"], "0 for a PI controller")
+    if axis == "yaw" and out.get("kd", 0.0) != 0.0:
+        raise InputError(source, "gains.kd", out["kd"], "0 on yaw: the gyro measures the yaw rate, not its derivative")
+    return out
+
+
+def write_gain_file(path: str | Path, gain_file: GainFile, *, overwrite: bool = False) -> Path:
+    """Write a gain file; refuses to replace a file that exists unless ``overwrite``."""
+    p = Path(path)
+    if p.exists() and not overwrite:
+        raise InputError(str(p), "(file)", str(p), "a path that does not exist yet (pass --force to overwrite)")
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(gain_file.to_json(), indent=2, allow_nan=False) + "\n")
+    return p

@@ -1,0 +1,124 @@
+"""Step metrics of a response against its reference: rise, settling, overshoot, steady-state error, peak |u|.
+
+Metrics take data, not models, so a simulated response and a recorded rig log are scored alike.
+All times are interpolated linearly between samples. Measured against the reference ``r`` (not the
+final value): a response that is outside the band at its last sample never settles
+(``settling_time = inf``); one that never reaches 90 % has ``rise_time = inf``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["METRICS", "StepMetrics", "metrics_into", "step_metrics", "step_metrics_batch"]
+
+METRICS = ("rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u")
+"""Metric names, in the order of the arrays: s, s, %, %, PWM."""
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """Metrics of one step response."""
+
+    rise_time: float  #: 10-90 % of the reference [s]
+    settling_time: float  #: from the step until it stays within the band [s]
+    overshoot: float  #: peak beyond the reference [% of r], >= 0
+    steady_state_error: float  #: |r - y| at the last sample [% of r]
+    peak_u: float  #: max |u| [PWM]
+
+    def as_dict(self) -> dict[str, float]:
+        """Plain dict keyed by :data:`METRICS`."""
+        return {m: float(getattr(self, m)) for m in METRICS}
+
+
+@numba.njit(cache=True)
+def _crossing(t: NDArray[np.float64], z: NDArray[np.float64], level: float) -> float:
+    """First time z reaches ``level`` (z normalised by the reference), interpolated; inf if never."""
+    for k in range(z.shape[0]):
+        if z[k] >= level:
+            if k == 0:
+                return t[0]
+            return t[k - 1] + (t[k] - t[k - 1]) * (level - z[k - 1]) / (z[k] - z[k - 1])
+    return math.inf
+
+
+@numba.njit(cache=True)
+def metrics_into(
+    t: NDArray[np.float64], y: NDArray[np.float64], u: NDArray[np.float64], r: float, band: float, out: NDArray[np.float64]
+) -> None:
+    """Write the five :data:`METRICS` of one response into ``out`` (the single implementation)."""
+    n = y.shape[0]
+    z = y / r
+    out[0] = _crossing(t, z, 0.9) - _crossing(t, z, 0.1)
+    last_out = -1
+    for k in range(n - 1, -1, -1):
+        if abs(z[k] - 1.0) > band:
+            last_out = k
+            break
+    if last_out == n - 1:
+        out[1] = math.inf
+    elif last_out < 0:
+        out[1] = 0.0
+    else:
+        zk = z[last_out]
+        level = 1.0 + band if zk > 1.0 else 1.0 - band
+        frac = (zk - level) / (zk - z[last_out + 1])
+        out[1] = t[last_out] + frac * (t[last_out + 1] - t[last_out]) - t[0]
+    peak = z[0]
+    for k in range(n):
+        peak = max(peak, z[k])
+    out[2] = max(0.0, (peak - 1.0) * 100.0)
+    out[3] = abs(1.0 - z[n - 1]) * 100.0
+    peak_u = 0.0
+    for k in range(u.shape[0]):
+        peak_u = max(peak_u, abs(u[k]))
+    out[4] = peak_u
+
+
+@numba.njit(cache=True, parallel=True)
+def _batch(t: NDArray[np.float64], y: NDArray[np.float64], u: NDArray[np.float64], r: NDArray[np.float64], band: float, out: NDArray[np.float64]) -> None:
+    for i in numba.prange(y.shape[0]):
+        metrics_into(t, y[i], u[i], r[i], band, out[i])
+
+
+def step_metrics(t: ArrayLike, y: ArrayLike, u: ArrayLike, reference: float, band: float = 0.05) -> StepMetrics:
+    """Metrics of one response.
+
+    Parameters
+    ----------
+    t : sample times [s], increasing, t[0] the instant of the step
+    y : output [rad] (yaw: [rad/s])
+    u : control effort [PWM]
+    reference : the step size r (non-zero), same unit as y
+    band : settling band as a fraction of r
+
+    Example
+    -------
+    >>> import numpy as np
+    >>> t = np.linspace(0, 5, 501)
+    >>> m = step_metrics(t, 1 - np.exp(-t), np.zeros_like(t), 1.0)
+    >>> round(m.rise_time, 3), round(m.settling_time, 3)  # ln 9, ln 20
+    (2.197, 2.996)
+    """
+    out = step_metrics_batch(t, np.asarray(y, float)[None, :], np.asarray(u, float)[None, :], reference, band)
+    return StepMetrics(*(float(v) for v in out[0]))
+
+
+def step_metrics_batch(t: ArrayLike, y: ArrayLike, u: ArrayLike, reference: ArrayLike, band: float = 0.05) -> NDArray[np.float64]:
+    """Metrics of many responses: ``y`` and ``u`` of shape (M, N) -> array (M, 5) in :data:`METRICS` order."""
+    ta = np.ascontiguousarray(t, dtype=np.float64)
+    ya = np.ascontiguousarray(y, dtype=np.float64)
+    ua = np.ascontiguousarray(u, dtype=np.float64)
+    if ya.ndim != 2 or ya.shape[1] != ta.shape[0] or ua.shape[0] != ya.shape[0]:
+        raise ValueError(f"y must be (M, {ta.shape[0]}) and u (M, K); got {ya.shape} and {ua.shape}")
+    r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (ya.shape[0],)).copy()
+    if np.any(r == 0.0):
+        raise ValueError("reference must be non-zero")
+    out = np.empty((ya.shape[0], len(METRICS)))
+    _batch(ta, ya, ua, r, float(band), out)
+    return out
