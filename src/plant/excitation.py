@@ -58,9 +58,7 @@ def prbs(
     return t, amplitude * np.repeat(signs, hold)[: t.size]
 
 
-def chirp(
-    duration: float, sample_time: float, amplitude: float, f0: float, f1: float
-) -> tuple[FloatArray, FloatArray]:
+def chirp(duration: float, sample_time: float, amplitude: float, f0: float, f1: float) -> tuple[FloatArray, FloatArray]:
     """Linear frequency sweep ``amplitude sin(2 pi (f0 t + (f1 - f0) t^2 / (2 duration)))``.
 
     Parameters
@@ -162,8 +160,10 @@ def _time(duration: float, sample_time: float) -> FloatArray:
     if not (math.isfinite(sample_time) and sample_time > 0.0):
         raise InputError(_SOURCE, "sample_time", sample_time, "a finite sample period > 0 s")
     if not (math.isfinite(duration) and duration >= 2.0 * sample_time):
-        raise InputError(_SOURCE, "duration", duration, f"a finite length of at least two samples ({2 * sample_time:g} s)")
-    return np.arange(round(duration / sample_time) + 1) * sample_time
+        raise InputError(
+            _SOURCE, "duration", duration, f"a finite length of at least two samples ({2 * sample_time:g} s)"
+        )
+    return np.arange(round(duration / sample_time) + 1, dtype=np.float64) * sample_time
 
 
 def _positive(field: str, value: float) -> None:

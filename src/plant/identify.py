@@ -21,7 +21,6 @@ on ``y`` that is independent of ``u``; the reported standard deviations assume t
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -126,24 +125,28 @@ def identify(
     >>> [round(c, 6) for c in (*m.num, *m.den)]
     [2.0, 1.0, 1.0]
     """
-    if isinstance(order, bool) or order not in (1, 2):
+    if not _whole(order) or order not in (1, 2):
         raise InputError("option", "order", order, "1 (rate axis, Eq. 20) or 2 (angle axis, Eq. 15)")
     n_params = order + 2
     tt, uu, yy, ts = _record(t, u, y, source)
     n = tt.size
     if n < SAMPLES_PER_PARAMETER * n_params:
         raise InputError(
-            source, "t", f"{n} samples", f"at least {SAMPLES_PER_PARAMETER * n_params} ({SAMPLES_PER_PARAMETER} per parameter)"
+            source,
+            "t",
+            f"{n} samples",
+            f"at least {SAMPLES_PER_PARAMETER * n_params} ({SAMPLES_PER_PARAMETER} per parameter)",
         )
     if tt[-1] - tt[0] < MIN_DURATION:
         raise InputError(source, "t", f"{tt[-1] - tt[0]:g} s long", f"at least {MIN_DURATION:g} s of data")
-    if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay < n // 2:
+    if not _whole(delay) or not 0 <= delay < n // 2:
         raise InputError("option", "delay", delay, f"a whole number of samples in [0, {n // 2})")
     if np.ptp(uu) == 0.0:
         raise InputError(source, "u", f"constant {uu[0]:g}", "a varying excitation signal (prbs, chirp, multistep)")
     if np.ptp(yy) == 0.0:
         raise InputError(source, "y", f"constant {yy[0]:g}", "an output that responds to the input")
 
+    delay = int(delay)
     ud = _delayed(uu, delay)
     den0 = _initial_denominator(ud, yy, order, ts)
     b0, offset = _gain_and_offset(den0, ud, yy, ts)
@@ -187,7 +190,7 @@ def simulate(model: Identified, t: ArrayLike, u: ArrayLike, *, source: str = "da
     u : input held between samples, in the unit of the estimation record [servo PWM around hover]
     source : where the data came from (a file name), for error messages
     """
-    tt, uu, _, ts = _record(t, u, None, source)
+    _, uu, _, ts = _record(t, u, None, source)
     delay_time = model.delay * model.sample_time
     delay = round(delay_time / ts)
     if abs(delay * ts - delay_time) > SAMPLE_TIME_TOLERANCE * ts:
@@ -236,11 +239,17 @@ def relative_uncertainty(identified: Identified, k_sigma: float = 3.0) -> dict[s
     return {"gain": relative("b0"), "pole": relative("a0")}
 
 
+def _whole(value: object) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
 def _names(order: int) -> tuple[str, ...]:
     return ("b0", "a1", "a0", "offset") if order == 2 else ("b0", "a0", "offset")
 
 
-def _record(t: ArrayLike, u: ArrayLike, y: ArrayLike | None, source: str) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+def _record(
+    t: ArrayLike, u: ArrayLike, y: ArrayLike | None, source: str
+) -> tuple[FloatArray, FloatArray, FloatArray, float]:
     """Validated ``(t, u, y, sample_time)``; ``y`` is empty when not given."""
     tt = _signal(t, source, "t")
     uu = _signal(u, source, "u")
@@ -253,7 +262,9 @@ def _record(t: ArrayLike, u: ArrayLike, y: ArrayLike | None, source: str) -> tup
     step = np.diff(tt)
     if np.any(step <= 0.0):
         i = int(np.argmax(step <= 0.0)) + 1
-        raise InputError(source, "t", float(tt[i]), f"strictly increasing times (sample {i} is not after sample {i - 1})")
+        raise InputError(
+            source, "t", float(tt[i]), f"strictly increasing times (sample {i} is not after sample {i - 1})"
+        )
     ts = float((tt[-1] - tt[0]) / (tt.size - 1))
     jitter = np.abs(step - ts) / ts
     if np.any(jitter > SAMPLE_TIME_TOLERANCE):
@@ -285,15 +296,17 @@ def _delayed(u: FloatArray, delay: int) -> FloatArray:
     return np.concatenate((np.zeros(delay), u[:-delay]))
 
 
-def _zoh_response(num: Sequence[float], den: Sequence[float], u: FloatArray, ts: float) -> FloatArray:
+def _zoh_response(num: ArrayLike, den: ArrayLike, u: FloatArray, ts: float) -> FloatArray:
     """Exact ZOH-sampled response from rest of ``num(s)/den(s)`` (proper) to ``u`` held over each sample."""
-    numd, dend, _ = scipy.signal.cont2discrete((np.asarray(num, dtype=float), np.asarray(den, dtype=float)), ts, method="zoh")
+    numd, dend, _ = scipy.signal.cont2discrete(
+        (np.asarray(num, dtype=float), np.asarray(den, dtype=float)), ts, method="zoh"
+    )
     return np.asarray(scipy.signal.lfilter(np.ravel(numd), np.ravel(dend), u), dtype=float)
 
 
 def _output(x: FloatArray, ud: FloatArray, ts: float) -> FloatArray:
     """Model output for parameters ``x = (b0, a..., offset)`` and delayed input ``ud``."""
-    return x[0] * _zoh_response([1.0], [1.0, *x[1:-1]], ud, ts) + x[-1]
+    return np.asarray(x[0] * _zoh_response([1.0], [1.0, *x[1:-1]], ud, ts) + x[-1], dtype=np.float64)
 
 
 def _sensitivities(x: FloatArray, ud: FloatArray, ts: float) -> FloatArray:
@@ -328,10 +341,10 @@ def _initial_denominator(ud: FloatArray, y: FloatArray, order: int, ts: float) -
     ``_SVF_BANDWIDTHS`` below a tenth of Nyquist, and ``(s + lam)^order`` itself as a fallback.
     """
     nyquist = math.pi / ts
-    best, best_cost = np.poly(np.full(order, -1.0)), math.inf
+    best, best_cost = np.poly(np.full(order, -1.0)).astype(np.float64), math.inf
     with np.errstate(over="ignore", invalid="ignore"):
         for lam in _SVF_BANDWIDTHS:
-            candidates = [np.poly(np.full(order, -lam))]
+            candidates = [np.poly(np.full(order, -lam)).astype(np.float64)]
             if lam < 0.1 * nyquist:
                 candidates.append(_svf_denominator(ud, y, order, ts, lam))
             for den in candidates:
@@ -375,4 +388,4 @@ def _standard_deviations(jac: FloatArray, residual: FloatArray, n_params: int) -
     excited = sv > sv[0] * 1e-12
     variance = sigma2 * ((vt[excited].T ** 2) @ (1.0 / sv[excited] ** 2))
     variance[np.sum(vt[~excited] ** 2, axis=0) > 1e-12] = math.inf
-    return np.sqrt(variance)
+    return np.asarray(np.sqrt(variance), dtype=np.float64)

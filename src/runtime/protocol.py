@@ -360,9 +360,7 @@ class Status:
 
 Message: TypeAlias = Sensor | Motors | Arm | Disarm | Heartbeat | Status
 
-_MESSAGE_CLASSES: dict[int, type[Message]] = {
-    cls.TYPE: cls for cls in (Sensor, Motors, Arm, Disarm, Heartbeat, Status)
-}
+_MESSAGE_CLASSES: dict[int, type[Message]] = {cls.TYPE: cls for cls in (Sensor, Motors, Arm, Disarm, Heartbeat, Status)}
 
 
 def encode(msg: Message) -> bytes:
@@ -417,6 +415,23 @@ class Encoder:
         return frame
 
 
+def _crc_matches(buf: bytearray, start: int, end: int) -> bool:
+    """Whether the candidate frame ``buf[start:end]`` carries the right CRC."""
+    crc: int = _CRC.unpack_from(buf, end - CRC_SIZE)[0]
+    return crc16(buf[start + len(SYNC) : end - CRC_SIZE]) == crc
+
+
+def _find_valid_frame(buf: bytearray, pos: int) -> int | None:
+    """Offset of the first complete frame with a valid CRC at or after `pos`, or None."""
+    while (start := buf.find(SYNC, pos)) >= 0:
+        if start + HEADER_SIZE <= len(buf) and (length := buf[start + HEADER_SIZE - 1]) <= MAX_PAYLOAD:
+            end = start + HEADER_SIZE + length + CRC_SIZE
+            if end <= len(buf) and _crc_matches(buf, start, end):
+                return start
+        pos = start + 1
+    return None
+
+
 class Decoder:
     """Streaming frame decoder for one direction of the link.
 
@@ -424,7 +439,8 @@ class Decoder:
     at most one partial frame (fewer than MAX_FRAME_SIZE bytes) between calls, and never raises
     on bad wire data: bytes that are not part of a valid frame are skipped and counted. After a
     CRC failure it resumes the search one byte after the failed sync, so a good frame hidden in
-    the bytes of a corrupted one is still found.
+    the bytes of a corrupted one is still found; and a complete valid frame is returned at once
+    even when an earlier false sync claims a payload that has not arrived (yet).
 
     Parameters
     ----------
@@ -437,7 +453,7 @@ class Decoder:
     frames : int
         Frames with a valid CRC, including malformed ones.
     crc_errors : int
-        Candidate frames (sync, plausible length) whose CRC did not match.
+        Candidate frames (sync, plausible length, complete) whose CRC did not match.
     malformed_frames : int
         Frames with a valid CRC but an unknown type or a payload length wrong for the type.
     dropped_frames : int
@@ -485,7 +501,8 @@ class Decoder:
             start = buf.find(SYNC, pos)
             if start < 0:
                 # Keep a trailing first sync byte: its partner may be in the next chunk.
-                pos = self._skip(pos, len(buf) - 1 if buf.endswith(SYNC[:1]) else len(buf))
+                partial = len(buf) - 1 if buf.endswith(SYNC[:1]) else len(buf)
+                pos = self._skip(pos, max(pos, partial))
                 break
             pos = self._skip(pos, start)
             if len(buf) - pos < HEADER_SIZE:
@@ -496,9 +513,14 @@ class Decoder:
                 continue
             end = pos + HEADER_SIZE + length + CRC_SIZE
             if end > len(buf):
-                break
-            (crc,) = _CRC.unpack_from(buf, end - CRC_SIZE)
-            if crc16(buf[pos + len(SYNC) : end - CRC_SIZE]) != crc:
+                # A false sync (garbage, a corrupted length) must not hold back a complete
+                # frame behind it until more bytes arrive: one period late is one sample lost.
+                later = _find_valid_frame(buf, pos + 1)
+                if later is None:
+                    break
+                pos = self._skip(pos, later)
+                continue
+            if not _crc_matches(buf, pos, end):
                 self.crc_errors += 1
                 pos = self._skip(pos, pos + 1)
                 continue

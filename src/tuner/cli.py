@@ -7,7 +7,7 @@ import sys
 import typer
 
 from plant.errors import InputError
-from tuner.commands import evaluate
+from tuner.commands import evaluate, sweep
 
 __all__ = ["app", "main"]
 
@@ -20,6 +20,7 @@ def _root() -> None:
 
 
 app.command("evaluate")(evaluate.command)
+app.command("sweep")(sweep.command)
 
 
 def main() -> None:

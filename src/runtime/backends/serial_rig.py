@@ -1,0 +1,87 @@
+"""SerialRig: the rig over a serial line, through pyserial (any port name or URL: /dev/ttyACM0, loop://, socket://).
+
+Reads never block: each :meth:`SerialRig.read` takes whatever bytes have arrived and decodes them
+with :class:`runtime.protocol.Decoder`. The port is opened exclusively, so a second program on the
+same port is refused rather than sharing the rig's commands.
+"""
+
+from __future__ import annotations
+
+import contextlib
+
+import serial
+
+from runtime.backends import Command, LinkError, PortError, Reading
+from runtime.protocol import Decoder, Encoder, Sensor, Status
+
+__all__ = ["SerialRig"]
+
+
+class SerialRig:
+    """A rig on a serial port, behind the :class:`runtime.backends.Backend` interface.
+
+    Parameters
+    ----------
+    port : a device path or a pyserial URL
+    baudrate : line speed [baud]; ignored by USB CDC devices and by URL handlers
+    write_timeout : longest a write may block [s] before the link counts as failed
+    """
+
+    def __init__(self, port: str, baudrate: int = 115200, write_timeout: float = 0.005) -> None:
+        self.port = port
+        self.baudrate = baudrate
+        self.write_timeout = write_timeout
+        self._serial: serial.SerialBase | None = None
+        self._decoder = Decoder()
+        self._encoder = Encoder()
+
+    def open(self) -> None:
+        """Open the port exclusively; :class:`PortError` names the port and why it failed."""
+        try:
+            self._serial = serial.serial_for_url(
+                self.port, baudrate=self.baudrate, timeout=0, write_timeout=self.write_timeout, exclusive=True
+            )
+        except (serial.SerialException, OSError, ValueError) as exc:
+            raise PortError(self.port, _reason(exc)) from None
+
+    def read(self) -> Reading:
+        """Decode every byte received since the last call; :class:`LinkError` if the port failed."""
+        port = self._port()
+        try:
+            # read(1) on an empty port returns b"" at once (timeout 0), but on a port that hung up
+            # it raises, which in_waiting alone would never show.
+            data = port.read(max(1, port.in_waiting))
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"{self.port}: read failed ({_reason(exc)})") from None
+        sample: Sensor | None = None
+        status: Status | None = None
+        for message in self._decoder.feed(data):
+            if isinstance(message, Sensor):
+                sample = message
+            elif isinstance(message, Status):
+                status = message
+        return Reading(sample, status, self._decoder.crc_errors, self._decoder.dropped_frames)
+
+    def send(self, command: Command) -> None:
+        """Frame and write one message; :class:`LinkError` if the port failed or the write blocked."""
+        try:
+            self._port().write(self._encoder.encode(command))
+        except (serial.SerialException, OSError) as exc:
+            raise LinkError(f"{self.port}: write failed ({_reason(exc)})") from None
+
+    def close(self) -> None:
+        """Close the port (errors of a port already gone are ignored)."""
+        if self._serial is not None:
+            with contextlib.suppress(serial.SerialException, OSError):
+                self._serial.close()
+            self._serial = None
+
+    def _port(self) -> serial.SerialBase:
+        if self._serial is None:
+            raise LinkError(f"{self.port}: not open")
+        return self._serial
+
+
+def _reason(exc: BaseException) -> str:
+    text = str(exc) or type(exc).__name__
+    return text.splitlines()[0]

@@ -1,0 +1,70 @@
+"""Attitude estimation: the complementary filter of Eq. 1-2 on the accelerometer and gyro (paper §2.1, Fig. 3).
+
+Per angle, with the gyro rate ``w`` [rad/s] and the accelerometer angle ``theta_a`` [rad]::
+
+    theta_n = a (theta_{n-1} + w dt) + (1 - a) theta_a,      a = t_c / (t_c + dt)      (Eq. 1-2)
+
+Eq. 1 as printed puts ``a`` on the accelerometer term; with ``a`` from Eq. 2, close to 1 when the
+time constant ``t_c`` is long against the sample period, that would make the filter almost pure
+accelerometer, the opposite of what §2.1 asks of it (filter the accelerometer's noise, remove the
+gyro's drift). The weights are therefore the standard complementary filter's, for which Eq. 2
+defines ``a``: the gyro is trusted above ``1/(2 pi t_c)`` Hz, the accelerometer below.
+
+The accelerometer angles, for specific force in FRD axes (level at rest it reads (0, 0, -g), see
+docs/protocol.md §4): ``pitch = atan2(ax, sqrt(ay^2 + az^2))``, ``roll = atan2(-ay, -az)``. Body
+rates stand in for Euler rates, the small-perturbation relation of Eq. 5.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+__all__ = ["TIME_CONSTANT", "Attitude", "accel_attitude", "blend", "filter_step"]
+
+TIME_CONSTANT = 0.5
+"""Default t_c [s] (the paper gives none): a crossover at 0.3 Hz, below the 3-5 Hz loop bandwidth
+(§2.2), so the accelerometer's noise is filtered, while a 0.01 rad/s gyro bias errs by only
+0.005 rad."""
+
+Vector3 = tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Attitude:
+    """Estimated roll and pitch [rad]."""
+
+    roll: float
+    pitch: float
+
+
+def accel_attitude(accel: Vector3) -> Attitude:
+    """Roll and pitch [rad] of the gravity vector the accelerometer reads (specific force [m/s^2], FRD)."""
+    ax, ay, az = accel
+    return Attitude(roll=math.atan2(-ay, -az), pitch=math.atan2(ax, math.hypot(ay, az)))
+
+
+def blend(previous: float, rate: float, measured: float, time_constant: float, dt: float) -> float:
+    """One step of Eq. 1 for one angle: ``a (previous + rate dt) + (1 - a) measured``, ``a`` from Eq. 2.
+
+    previous: last estimate [rad]; rate: gyro rate [rad/s]; measured: accelerometer angle [rad];
+    time_constant: t_c [s]; dt: time since the last sample [s].
+    """
+    a = time_constant / (time_constant + dt)
+    return a * (previous + rate * dt) + (1.0 - a) * measured
+
+
+def filter_step(
+    state: Attitude | None, accel: Vector3, gyro: Vector3, dt: float, time_constant: float = TIME_CONSTANT
+) -> Attitude:
+    """The next estimate from one IMU sample; ``state=None`` starts from the accelerometer alone.
+
+    accel: specific force [m/s^2]; gyro: body rates (p, q, r) [rad/s]; dt: sample interval [s].
+    """
+    measured = accel_attitude(accel)
+    if state is None:
+        return measured
+    return Attitude(
+        roll=blend(state.roll, gyro[0], measured.roll, time_constant, dt),
+        pitch=blend(state.pitch, gyro[1], measured.pitch, time_constant, dt),
+    )

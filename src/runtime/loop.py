@@ -1,0 +1,452 @@
+"""The 100 Hz loop: sense, check, estimate, control, mix, send, log; one tick per sample period.
+
+It reads like PX4's ``Run()``: the arithmetic lives in the modules it calls (the estimator, the laws,
+the mixer, safety), the loop owns the order, the timing and the phases of a run::
+
+    preflight  sensor samples arrive, the filter settles; heartbeats keep the link alive
+    arming     ARM sent; waiting for the rig's STATUS ARMED
+    ramp       motors spun up from 0 to hover together (no torque: the thrust acts at the pivot)
+    run        the profile plays: every axis with a law tracks its reference
+    stopping   a fault or the end: every motor to min(command, idle)            (one tick)
+    disarming  DISARM sent: motors off                                          (the next tick)
+    disarmed   waiting for the rig's STATUS DISARMED, then done
+
+Deadlines are absolute (:func:`runtime.clock.next_tick`); the clock is injected.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import time
+from dataclasses import dataclass, field
+from enum import Enum
+
+import numpy as np
+
+from runtime.backends import Backend, Command, LinkError, Reading
+from runtime.clock import Clock, next_tick
+from runtime.estimator import TIME_CONSTANT, Attitude, filter_step
+from runtime.laws import LawOutput, LawState, ServoGains, step
+from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
+from runtime.profile import Profile
+from runtime.protocol import Arm, Disarm, Heartbeat, Motors, RigState, Sensor, Status
+from runtime.runlog import RunLog, TickRecord
+from runtime.safety import Fault, LinkMonitor, SafetyLimits, bad_sample, idle_commands, outside_envelope, silent
+
+__all__ = ["AXES", "Loop", "LoopConfig", "Phase", "Stats", "Summary"]
+
+AXES = ("pitch", "roll", "yaw")
+_OFF: Motors4 = (0.0, 0.0, 0.0, 0.0)
+_NAN3 = (math.nan, math.nan, math.nan)
+
+
+class Phase(Enum):
+    """Phases of a run, in order (module docstring)."""
+
+    PREFLIGHT = "preflight"
+    ARMING = "arming"
+    RAMP = "ramp"
+    RUN = "run"
+    STOPPING = "stopping"
+    DISARMING = "disarming"
+    DISARMED = "disarmed"
+    DONE = "done"
+
+
+_SPINNING = (Phase.RAMP, Phase.RUN)
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """How a run is paced; times in s."""
+
+    sample_time: float = 0.01  #: loop period Ts
+    hover: float = HOVER_PWM  #: base throttle the axis commands are mixed around [PWM]
+    preflight: float = 0.5  #: samples received before ARM is sent
+    arm_timeout: float = 0.5  #: longest wait for STATUS ARMED
+    ramp: float = 1.0  #: spin-up from 0 to hover
+    disarm_timeout: float = 0.2  #: longest wait for STATUS DISARMED after DISARM
+    time_constant: float = TIME_CONSTANT  #: complementary filter t_c (Eq. 2)
+    rig_attitude: bool = False  #: control on the rig's own attitude estimate when it sends one
+
+
+@dataclass(frozen=True)
+class Stats:
+    """Median, 99th percentile and maximum of a timing series [s]."""
+
+    p50: float
+    p99: float
+    max: float
+
+    @classmethod
+    def of(cls, values: list[float]) -> Stats:
+        """Statistics of ``values`` (nan if empty)."""
+        if not values:
+            return cls(math.nan, math.nan, math.nan)
+        a = np.asarray(values)
+        return cls(float(np.percentile(a, 50)), float(np.percentile(a, 99)), float(a.max()))
+
+
+@dataclass(frozen=True)
+class Summary:
+    """What a run did: timing, faults and link health."""
+
+    ticks: int  #: ticks served
+    duration: float  #: first to last tick [s]
+    period: Stats  #: between consecutive wake-ups [s]
+    jitter: Stats  #: wake-up minus deadline [s]
+    compute: Stats  #: wake-up to command sent [s]
+    overruns: int  #: deadlines missed (skipped, never run late in a burst)
+    faults: tuple[Fault, ...]  #: the first one stopped the run
+    completed: bool  #: the profile played to its end without a fault
+    run_start: float  #: time the profile started [s from the loop's start], nan if it never did
+    stop_tick: int | None  #: tick on which DISARM was sent
+    crc_errors: int
+    dropped_frames: int
+    log: str | None = None  #: path of the run log
+
+
+@dataclass
+class _Axis:
+    gains: ServoGains
+    state: LawState = field(default_factory=LawState)
+
+
+class Loop:
+    """One run of the profile on one backend.
+
+    Parameters
+    ----------
+    backend : the rig or the simulator
+    clock : real-time for a rig, lock-step for the simulator and tests
+    laws : canonical gains per axis (axes without a law get only the profile's excitation)
+    profile : references and excitations to play
+    log : the run log, written every tick
+    config, limits : pacing and safety limits
+    """
+
+    def __init__(
+        self,
+        backend: Backend,
+        clock: Clock,
+        laws: dict[str, ServoGains],
+        profile: Profile,
+        *,
+        log: RunLog | None = None,
+        config: LoopConfig | None = None,
+        limits: SafetyLimits | None = None,
+    ) -> None:
+        self._backend = backend
+        self._clock = clock
+        self._axes = {a: _Axis(g) for a, g in laws.items()}
+        self._profile = profile
+        self._log = log
+        self._config = config or LoopConfig()
+        self._limits = limits or SafetyLimits()
+        self._link = LinkMonitor(self._limits)
+        self._phase = Phase.PREFLIGHT
+        self._tick = 0
+        self._start = 0.0
+        self._phase_start = 0.0
+        self._run_start = math.nan
+        self._heartbeats = 0
+        self._sample: Sensor | None = None
+        self._sample_at = 0.0
+        self._attitude: Attitude | None = None
+        self._reading = Reading(None, None)
+        self._motors: Motors4 = _OFF
+        self._outputs: dict[str, LawOutput] = {}
+        self._commands: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._references: tuple[float, float, float] = (0.0, 0.0, 0.0)
+        self._faults: list[Fault] = []
+        self._tick_fault = ""
+        self._acted = Phase.PREFLIGHT
+        self._finished = False
+        self._stop_tick: int | None = None
+        self._wakes: list[float] = []
+        self._jitter: list[float] = []
+        self._compute: list[float] = []
+        self._overruns = 0
+
+    # ------------------------------------------------------------------ the run
+
+    def run(self) -> Summary:
+        """Open the backend, play the profile, stop safely, and summarise (never raises for a fault)."""
+        self._backend.open()
+        self._start = self._clock.now()
+        self._sample_at = self._start
+        try:
+            while self._phase is not Phase.DONE:
+                self._serve_tick()
+        finally:
+            self._backend.close()
+            if self._log is not None:
+                self._log.close()
+        return self._summary()
+
+    def _serve_tick(self) -> None:
+        deadline = self._start + self._tick * self._config.sample_time
+        try:
+            self._clock.sleep_until(deadline)
+        except KeyboardInterrupt:
+            self._fault("interrupt", "Ctrl-C")
+        wake = self._clock.now()
+        began = time.perf_counter()
+        self._tick_fault = ""
+        self._outputs, self._commands, self._references = {}, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        try:
+            self._sense(wake)
+            self._check(wake)
+            self._act(wake)
+        except KeyboardInterrupt:
+            self._fault("interrupt", "Ctrl-C")
+            self._act_safely(wake)
+        except LinkError as exc:
+            self._fault("disconnect", str(exc))
+            self._phase = Phase.DONE
+        except Exception as exc:  # any fault of our own must still end in a safe stop
+            self._fault("exception", f"{type(exc).__name__}: {exc}")
+            self._act_safely(wake)
+        compute = time.perf_counter() - began
+        self._record(deadline, wake, compute)
+        self._tick, missed = next_tick(self._tick, self._clock.now() - self._start, self._config.sample_time)
+        self._overruns += missed
+
+    # ------------------------------------------------------------------ sense and check
+
+    def _sense(self, now: float) -> None:
+        self._reading = self._backend.read()
+        sample = self._reading.sample
+        if sample is None:
+            return
+        problem = bad_sample(sample, self._limits)
+        if problem:
+            self._fault("bad_sample", problem)
+            return
+        self._estimate(sample)
+        self._sample, self._sample_at = sample, now
+
+    def _estimate(self, sample: Sensor) -> None:
+        if self._config.rig_attitude and sample.attitude is not None:
+            self._attitude = Attitude(roll=sample.attitude[0], pitch=sample.attitude[1])
+            return
+        dt = self._config.sample_time
+        if self._sample is not None:
+            # the rig's own timestamps give the true interval; a bad one is clamped, never trusted
+            elapsed = ((sample.timestamp_us - self._sample.timestamp_us) % (1 << 32)) * 1e-6
+            dt = min(max(elapsed, 0.5 * dt), 5.0 * dt)
+        self._attitude = filter_step(self._attitude, sample.accel, sample.gyro, dt, self._config.time_constant)
+
+    def _check(self, now: float) -> None:
+        reading = self._reading
+        if self._phase in (Phase.DISARMED, Phase.DONE):
+            return
+        if self._sample is not None:
+            complaint = silent(now, self._sample_at, self._limits)
+        elif now - self._start > max(self._config.preflight, self._limits.silence):
+            complaint = f"no sensor sample within {now - self._start:.2f} s of opening the link"
+        else:
+            complaint = None
+        if complaint:
+            self._fault("sensor_silence", complaint)
+        if self._attitude is not None:
+            complaint = outside_envelope(self._attitude, self._limits)
+            if complaint:
+                self._fault("envelope", complaint)
+        link = self._link.update(now, reading.crc_errors, reading.dropped_frames)
+        if link:
+            self._fault(*link)
+        if reading.status is not None:
+            self._rig_status(reading.status)
+
+    def _rig_status(self, status: Status) -> None:
+        failed = status.state == RigState.FAILSAFE
+        dropped_out = status.state == RigState.DISARMED and self._phase in _SPINNING
+        if (failed or dropped_out) and self._phase in (Phase.ARMING, *_SPINNING):
+            self._fault("rig_failsafe", f"rig reports state {status.state!s}, fault {status.fault!s}")
+
+    # ------------------------------------------------------------------ act
+
+    def _act(self, now: float) -> None:
+        phase = self._acted = self._phase
+        if phase is Phase.PREFLIGHT:
+            self._preflight(now)
+        elif phase is Phase.ARMING:
+            self._arming(now)
+        elif phase is Phase.RAMP:
+            self._ramp(now)
+        elif phase is Phase.RUN:
+            self._control(now)
+        elif phase is Phase.STOPPING:
+            self._motors = idle_commands(self._motors, self._limits)
+            self._send(Motors(self._motors))
+            self._phase = Phase.DISARMING
+        elif phase is Phase.DISARMING:
+            self._disarm(now)
+        elif phase is Phase.DISARMED:
+            self._disarmed(now)
+
+    def _act_safely(self, now: float) -> None:
+        """After a fault inside a tick: the stop sequence's step for this tick, whatever happens."""
+        try:
+            self._act(now)
+        except Exception:
+            self._phase = Phase.DONE
+
+    def _preflight(self, now: float) -> None:
+        self._heartbeat()
+        if self._sample is not None and now - self._start >= self._config.preflight:
+            self._send(Arm())
+            self._enter(Phase.ARMING, now)
+
+    def _arming(self, now: float) -> None:
+        status = self._reading.status
+        if status is not None and status.state == RigState.ARMED:
+            self._enter(Phase.RAMP, now)
+            self._ramp(now)
+            return
+        self._heartbeat()
+        if now - self._phase_start > self._config.arm_timeout:
+            self._fault("arm_refused", f"no STATUS ARMED within {self._config.arm_timeout:g} s")
+
+    def _ramp(self, now: float) -> None:
+        fraction = min(1.0, (now - self._phase_start) / self._config.ramp)
+        level = fraction * self._config.hover
+        self._motors = (level, level, level, level)
+        self._send(Motors(self._motors))
+        if fraction >= 1.0:
+            for axis in self._axes.values():
+                axis.state = LawState()
+            self._run_start = self._start + self._tick * self._config.sample_time
+            self._enter(Phase.RUN, now)
+
+    def _control(self, now: float) -> None:
+        elapsed = self._start + self._tick * self._config.sample_time - self._run_start
+        if elapsed >= self._profile.end - 1e-9:
+            self._finished = True
+            self._stop()
+            self._act(now)
+            return
+        i = self._profile.index(elapsed)
+        ref = self._profile.reference
+        self._references = (ref("pitch", i), ref("roll", i), ref("yaw", i))
+        commands = []
+        for n, axis in enumerate(AXES):
+            u = self._profile.excitation(axis, i)
+            if axis in self._axes:
+                u += self._step_law(axis, self._references[n])
+            commands.append(u)
+        self._commands = (commands[0], commands[1], commands[2])
+        motors = clamp(mix(*self._commands, base=self._config.hover))
+        if not all(math.isfinite(m) for m in motors):
+            self._fault("bad_output", f"non-finite motor command {motors}")
+            self._act(now)
+            return
+        self._motors = motors
+        self._send(Motors(motors))
+
+    def _step_law(self, axis: str, reference: float) -> float:
+        law = self._axes[axis]
+        y, ydot = self._measurement(axis)
+        out, law.state = step(law.gains, law.state, y, ydot, reference, self._config.sample_time)
+        self._outputs[axis] = out
+        return out.u
+
+    def _measurement(self, axis: str) -> tuple[float, float]:
+        """The law's ``(y, ydot)``: angle and gyro rate for pitch and roll, the gyro rate for yaw."""
+        gyro = self._sample.gyro if self._sample is not None else (0.0, 0.0, 0.0)
+        att = self._attitude or Attitude(0.0, 0.0)
+        if axis == "pitch":
+            return att.pitch, gyro[1]
+        if axis == "roll":
+            return att.roll, gyro[0]
+        return gyro[2], 0.0  # yaw-rate loop: y is the rate; its laws have kd = 0
+
+    def _disarm(self, now: float) -> None:
+        self._motors = _OFF
+        self._stop_tick = self._tick
+        for axis in self._axes.values():
+            axis.state = LawState()  # integrators reset on disarm
+        self._enter(Phase.DISARMED, now)
+        self._send(Disarm())
+
+    def _disarmed(self, now: float) -> None:
+        status = self._reading.status
+        if (status is not None and status.state == RigState.DISARMED) or now - self._phase_start > self._config.disarm_timeout:
+            self._phase = Phase.DONE
+            return
+        self._heartbeat()
+
+    # ------------------------------------------------------------------ helpers
+
+    def _stop(self) -> None:
+        """Begin the safe stop: idle first if the motors spin, else straight to DISARM."""
+        if self._phase in _SPINNING:
+            self._phase = Phase.STOPPING
+        elif self._phase in (Phase.PREFLIGHT, Phase.ARMING):
+            self._phase = Phase.DISARMING
+
+    def _fault(self, kind: str, detail: str) -> None:
+        """Record a fault (each kind once per run) and begin the safe stop."""
+        if all(f.kind != kind for f in self._faults):
+            self._faults.append(Fault(kind, self._tick, self._clock.now() - self._start, detail))
+            self._tick_fault = self._tick_fault or kind
+        self._stop()
+
+    def _enter(self, phase: Phase, now: float) -> None:
+        self._phase = phase
+        self._phase_start = now
+
+    def _heartbeat(self) -> None:
+        self._send(Heartbeat(self._heartbeats % (1 << 32)))
+        self._heartbeats += 1
+
+    def _send(self, command: Command) -> None:
+        self._backend.send(command)
+
+    def _record(self, deadline: float, wake: float, compute: float) -> None:
+        self._wakes.append(wake)
+        self._jitter.append(wake - deadline)
+        self._compute.append(compute)
+        if self._log is None:
+            return
+        s = self._sample
+        accel, gyro = (s.accel, s.gyro) if s is not None else (_NAN3, _NAN3)
+        rig = s.attitude if s is not None and s.attitude is not None else _NAN3
+        att = self._attitude or Attitude(math.nan, math.nan)
+        demand = {a: o.demand for a, o in self._outputs.items()}
+        ref, u, m = self._references, self._commands, self._motors
+        self._log.write(
+            TickRecord(
+                tick=self._tick, t=deadline - self._start, wake=wake - self._start, phase=self._acted.value,
+                ref_pitch=ref[0], ref_roll=ref[1], ref_yaw=ref[2],
+                pitch=att.pitch, roll=att.roll, pitch_rate=gyro[1], roll_rate=gyro[0], yaw_rate=gyro[2],
+                accel_x=accel[0], accel_y=accel[1], accel_z=accel[2], gyro_x=gyro[0], gyro_y=gyro[1], gyro_z=gyro[2],
+                rig_roll=rig[0], rig_pitch=rig[1], rig_yaw=rig[2],
+                u_pitch=u[0], u_roll=u[1], u_yaw=u[2],
+                demand_pitch=demand.get("pitch", math.nan), demand_roll=demand.get("roll", math.nan),
+                demand_yaw=demand.get("yaw", math.nan),
+                m1=m[0], m2=m[1], m3=m[2], m4=m[3],
+                sample_age=wake - self._sample_at, compute_us=compute * 1e6, fault=self._tick_fault,
+            )
+        )  # fmt: skip
+
+    def _summary(self) -> Summary:
+        wakes = self._wakes
+        periods = [b - a for a, b in itertools.pairwise(wakes)]
+        return Summary(
+            ticks=len(wakes),
+            duration=wakes[-1] - wakes[0] if wakes else 0.0,
+            period=Stats.of(periods),
+            jitter=Stats.of(self._jitter),
+            compute=Stats.of(self._compute),
+            overruns=self._overruns,
+            faults=tuple(self._faults),
+            completed=self._finished and not self._faults,
+            run_start=self._run_start - self._start,
+            stop_tick=self._stop_tick,
+            crc_errors=self._reading.crc_errors,
+            dropped_frames=self._reading.dropped_frames,
+            log=str(self._log.path) if self._log is not None else None,
+        )

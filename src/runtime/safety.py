@@ -1,0 +1,122 @@
+"""Safety: the checks that trip a safe stop, and what a safe stop sends (motors to idle, then off).
+
+The loop runs every check on every tick; the first that trips is the run's fault, and the loop then
+sends ``min(command, idle)`` to every motor on that same tick and DISARM (motors off) on the next,
+so the motors are off within two ticks of detection. The rig's own watchdog (docs/protocol.md §7)
+does the same on its side if the commands stop coming.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+from runtime.estimator import Attitude
+from runtime.mixer import Motors4
+from runtime.protocol import Sensor
+
+__all__ = [
+    "FAULTS",
+    "Fault",
+    "LinkMonitor",
+    "SafetyLimits",
+    "bad_sample",
+    "idle_commands",
+    "outside_envelope",
+    "silent",
+]
+
+FAULTS = (
+    "sensor_silence",  # no SENSOR frame for longer than SafetyLimits.silence
+    "bad_sample",  # a non-finite or out-of-range IMU sample
+    "envelope",  # estimated pitch or roll outside SafetyLimits.envelope
+    "crc_errors",  # more than SafetyLimits.link_errors CRC failures within link_window
+    "dropped_frames",  # more than SafetyLimits.link_errors frames missing within link_window
+    "disconnect",  # the link failed (port closed, device gone, write refused)
+    "rig_failsafe",  # the rig reported FAILSAFE (its watchdog or its own fault) or disarmed by itself
+    "arm_refused",  # the rig did not confirm ARM in time
+    "bad_output",  # a law produced a non-finite command
+    "interrupt",  # Ctrl-C
+    "exception",  # anything else raised inside a tick
+)
+"""Fault kinds a run can end with."""
+
+
+@dataclass(frozen=True)
+class SafetyLimits:
+    """Where a safe stop trips; the defaults are the issue's (50 ms, ±35°) and an MPU-6050's full scale."""
+
+    silence: float = 0.050  #: longest tolerated gap between SENSOR frames [s]
+    envelope: float = math.radians(35.0)  #: largest |pitch| and |roll| [rad]
+    max_rate: float = math.radians(2000.0)  #: gyro full scale [rad/s]
+    max_accel: float = 16.0 * 9.81  #: accelerometer full scale [m/s^2]
+    link_errors: int = 5  #: CRC failures, or dropped frames, tolerated within ``link_window``
+    link_window: float = 1.0  #: [s]
+    idle: float = 10.0  #: lowest command at which the motors still turn [PWM]; an assumed rig constant
+
+
+@dataclass(frozen=True)
+class Fault:
+    """Why and when a run stopped."""
+
+    kind: str  #: one of :data:`FAULTS`
+    tick: int  #: tick of detection
+    time: float  #: time of detection [s from the loop's start]
+    detail: str  #: in words, with the offending value
+
+
+def bad_sample(sample: Sensor, limits: SafetyLimits) -> str | None:
+    """What is wrong with an IMU sample, or None if it is finite and within full scale."""
+    values = (*sample.accel, *sample.gyro, *(sample.attitude or ()))
+    if not all(math.isfinite(v) for v in values):
+        return f"non-finite sample accel={sample.accel} gyro={sample.gyro} attitude={sample.attitude}"
+    if max(abs(v) for v in sample.gyro) > limits.max_rate:
+        return f"gyro {sample.gyro} rad/s beyond full scale {limits.max_rate:.1f} rad/s"
+    if max(abs(v) for v in sample.accel) > limits.max_accel:
+        return f"accelerometer {sample.accel} m/s^2 beyond full scale {limits.max_accel:.1f} m/s^2"
+    return None
+
+
+def outside_envelope(attitude: Attitude, limits: SafetyLimits) -> str | None:
+    """Which angle left the envelope, or None."""
+    for name, value in (("pitch", attitude.pitch), ("roll", attitude.roll)):
+        if abs(value) > limits.envelope:
+            return f"{name} {math.degrees(value):.1f} deg outside ±{math.degrees(limits.envelope):.0f} deg"
+    return None
+
+
+def silent(now: float, last_sample: float, limits: SafetyLimits) -> str | None:
+    """A complaint if no sample arrived for more than ``limits.silence``; times in s."""
+    gap = now - last_sample
+    if gap > limits.silence + 1e-9:
+        return f"no sensor sample for {gap * 1e3:.0f} ms (limit {limits.silence * 1e3:.0f} ms)"
+    return None
+
+
+class LinkMonitor:
+    """Counts CRC failures and dropped frames over a sliding window (the decoder's totals go in)."""
+
+    def __init__(self, limits: SafetyLimits) -> None:
+        self._limits = limits
+        self._history: deque[tuple[float, int, int]] = deque()
+
+    def update(self, now: float, crc_errors: int, dropped_frames: int) -> tuple[str, str] | None:
+        """``(kind, detail)`` if either count grew by more than ``link_errors`` within the window."""
+        history = self._history
+        history.append((now, crc_errors, dropped_frames))
+        while history[0][0] < now - self._limits.link_window:
+            history.popleft()
+        _, crc0, dropped0 = history[0]
+        window = f"within {self._limits.link_window:g} s (limit {self._limits.link_errors})"
+        if crc_errors - crc0 > self._limits.link_errors:
+            return "crc_errors", f"{crc_errors - crc0} CRC failures {window}"
+        if dropped_frames - dropped0 > self._limits.link_errors:
+            return "dropped_frames", f"{dropped_frames - dropped0} frames dropped {window}"
+        return None
+
+
+def idle_commands(motors: Motors4, limits: SafetyLimits) -> Motors4:
+    """The first tick of a safe stop: every motor at ``min(command, idle)``."""
+    m1, m2, m3, m4 = (min(m, limits.idle) for m in motors)
+    return m1, m2, m3, m4

@@ -1,0 +1,131 @@
+"""Rig files: the embedded paper rig holds Table 1, Eq. 15, 20, 22-23; every bad rig file is an InputError naming the field."""
+
+from __future__ import annotations
+
+import math
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plant.errors import InputError
+from plant.rig import AXES, load_rig, rig_from_text
+
+PAPER_TEXT = (resources.files("plant") / "rigs" / "paper.toml").read_text()
+
+
+def test_paper_rig_is_the_papers() -> None:
+    rig = load_rig("paper")
+    assert rig.name == "paper"
+    assert rig.sample_time == 0.01  # 100 Hz, §2.2
+    assert rig.u_max == 50.0  # ±50 servo PWM, §4.4
+    p = rig.params
+    assert (p.inertia, p.damping, p.mass, p.cg_offset, p.arm, p.arm_angle, p.gravity) == (
+        0.01,
+        0.02658,
+        0.780,
+        0.02,
+        0.225,
+        0.785,
+        9.81,
+    )
+    assert (rig.thrust.gain, rig.thrust.tau) == (0.03, 0.1)  # Eq. 22
+    assert (rig.torque.gain, rig.torque.tau) == (0.0006, 0.1)  # Eq. 23
+    assert rig.actuator("pitch") == rig.thrust and rig.actuator("yaw") == rig.torque
+    ident = rig.models["pitch"]["identified"]
+    assert (ident.num, ident.den) == ((60.0,), (1.0, 3.3, 13.6))  # Eq. 15
+    assert rig.models["yaw"]["identified"].den == (1.0, 1.196)  # Eq. 20
+    assert rig.models["yaw"]["identified"].num == (306.0,)
+    assert len(rig.sha256) == 64
+
+
+def test_axes_models_and_nominal() -> None:
+    rig = load_rig()
+    assert set(rig.models) == set(AXES)
+    # Roll is pitch unless the file says otherwise (geometric symmetry, §3.1).
+    assert rig.models["roll"] == rig.models["pitch"]
+    assert list(rig.axis_models("pitch")) == ["identified", "first-principles"]
+    assert list(rig.axis_models("yaw")) == ["identified"]  # no first-principles yaw model: b_psi is unknown (§3.2)
+    name, tf = rig.nominal_model("roll")
+    assert name == "identified" and tf.den == (1.0, 3.3, 13.6)
+    fp = rig.models["pitch"]["first-principles"]
+    np.testing.assert_allclose(fp.den, (1.0, 2.658, 15.3036), rtol=1e-12)  # Eq. 13 with Table 1
+
+
+def test_rig_file_by_path_with_a_roll_model(tmp_path: Path) -> None:
+    text = PAPER_TEXT + "\n[models.roll]\nidentified = { num = [50.0], den = [1.0, 3.0, 12.0] }\n"
+    path = tmp_path / "rig.toml"
+    path.write_text(text)
+    rig = load_rig(path)
+    assert rig.source == str(path)
+    assert rig.models["roll"]["identified"].num == (50.0,)
+    assert rig.models["pitch"]["identified"].num == (60.0,)
+
+
+def _replace(old: str, new: str) -> str:
+    assert old in PAPER_TEXT, old
+    return PAPER_TEXT.replace(old, new, 1)
+
+
+BAD_RIGS = [
+    ("malformed TOML", _replace("inertia = 0.01", "inertia = = 0.01"), "(syntax)"),
+    ("missing field", _replace("inertia = 0.01", ""), "params.inertia"),
+    ("missing table", _replace("[params]", "[parameters]"), "params"),
+    ("negative inertia", _replace("inertia = 0.01", "inertia = -0.01"), "params.inertia"),
+    ("zero mass", _replace("mass = 0.780", "mass = 0"), "params.mass"),
+    ("text for a number", _replace("damping = 0.02658", 'damping = "low"'), "params.damping"),
+    ("negative actuator tau", _replace("gain = 0.03, tau = 0.1", "gain = 0.03, tau = -0.1"), "actuator.thrust.tau"),
+    ("missing actuator", _replace("torque = { gain = 0.0006, tau = 0.1 }", ""), "actuator.torque"),
+    ("improper transfer function", _replace("num = [60.0]", "num = [1.0, 0.0, 60.0]"), "models.pitch.identified.num"),
+    ("wrong model order", _replace("den = [1.0, 1.196]", "den = [1.0, 1.0, 1.196]"), "models.yaw.identified.den"),
+    ("unknown axis", PAPER_TEXT + "\n[models.heave]\nidentified = { num = [1.0], den = [1.0, 1.0] }\n", "models.heave"),
+    ("unknown model kind", _replace("identified = { num = [60.0]", "fitted = { num = [60.0]"), "models.pitch.fitted"),
+    ("delay out of range", _replace("delay = 1 ", "delay = 9 "), "delay"),
+    ("non-positive sample time", _replace("sample_time = 0.01", "sample_time = 0.0"), "sample_time"),
+]
+
+
+@pytest.mark.parametrize(("text", "field"), [(t, f) for _, t, f in BAD_RIGS], ids=[n for n, _, _ in BAD_RIGS])
+def test_bad_rig_file_names_file_and_field(tmp_path: Path, text: str, field: str) -> None:
+    path = tmp_path / "bad-rig.toml"
+    path.write_text(text)
+    with pytest.raises(InputError) as info:
+        load_rig(path)
+    assert info.value.source == str(path)
+    assert info.value.field == field
+    message = str(info.value)
+    assert str(path) in message and field in message and "expected" in message and "\n" not in message
+
+
+def test_unknown_rig_name_and_missing_file(tmp_path: Path) -> None:
+    with pytest.raises(InputError) as info:
+        load_rig("no-such-rig")
+    assert info.value.field == "rig"
+    with pytest.raises(InputError) as info:
+        load_rig(tmp_path / "absent.toml")
+    assert info.value.source == str(tmp_path / "absent.toml")
+
+
+def test_unknown_axis_is_an_input_error() -> None:
+    rig = load_rig()
+    with pytest.raises(InputError) as info:
+        rig.axis_models("heave")
+    assert info.value.field == "axis" and info.value.value == "heave"
+
+
+def test_rig_without_a_yaw_model_says_so() -> None:
+    rig = rig_from_text(
+        _replace("[models.yaw]                # yaw rate r(s)/tau(s)\nidentified = { num = [306.0], den = [1.0, 1.196] }", ""),
+        "noyaw.toml",
+    )
+    with pytest.raises(InputError) as info:
+        rig.axis_models("yaw")
+    assert (info.value.source, info.value.field) == ("noyaw.toml", "models.yaw")
+
+
+def test_negative_cg_offset_is_the_inverted_rig() -> None:
+    rig = rig_from_text(_replace("cg_offset = 0.02 ", "cg_offset = -0.02 "), "inverted.toml")
+    fp = rig.models["pitch"]["first-principles"]
+    assert fp.den[2] < 0 and max(r.real for r in fp.poles()) > 0
+    assert math.isclose(fp.den[2], -15.3036, rel_tol=1e-12)
