@@ -7,7 +7,7 @@ import sys
 import typer
 
 from plant.errors import InputError
-from tuner.commands import evaluate, sweep
+from tuner.commands import design, evaluate, sweep
 
 __all__ = ["app", "main"]
 
@@ -19,6 +19,7 @@ def _root() -> None:
     """quadtune: tune, sweep, deploy and identify 3-DoF quadcopter attitude controllers."""
 
 
+app.command("design")(design.command)
 app.command("evaluate")(evaluate.command)
 app.command("sweep")(sweep.command)
 

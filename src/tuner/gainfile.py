@@ -128,11 +128,25 @@ def _gains(raw: dict[str, Any], controller: str, axis: str, source: str) -> dict
     return out
 
 
+def _strict_json(value: Any) -> Any:
+    """Standard JSON has no inf/NaN: a metric that is infinite (never settles, never rises) is written as null."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _strict_json(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_strict_json(v) for v in value]
+    return value
+
+
 def write_gain_file(path: str | Path, gain_file: GainFile, *, overwrite: bool = False) -> Path:
-    """Write a gain file; refuses to replace a file that exists unless ``overwrite``."""
+    """Write a gain file; refuses to replace a file that exists unless ``overwrite``.
+
+    Non-finite numbers (a predicted settling time that is infinite) are written as ``null``.
+    """
     p = Path(path)
     if p.exists() and not overwrite:
         raise InputError(str(p), "(file)", str(p), "a path that does not exist yet (pass --force to overwrite)")
     p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(gain_file.to_json(), indent=2, allow_nan=False) + "\n")
+    p.write_text(json.dumps(_strict_json(gain_file.to_json()), indent=2, allow_nan=False) + "\n")
     return p
