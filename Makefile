@@ -5,23 +5,27 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.quadtune-installed
 
-.PHONY: run test bench lint lock clean
+.PHONY: run test spec bench lint lock clean
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	@touch $(STAMP)
 
+# The main job: tune the embedded paper rig into ./gains (the Makefile's own output: --force).
 run: $(STAMP)
-	$(BIN)/tune evaluate src/tuner/examples/*.json
+	$(BIN)/tune design --out gains --force
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/evaluator.py
+	$(BIN)/python benchmarks/design.py
+
+spec: $(STAMP)
+	$(BIN)/python -m pytest -m spec
 
 lint: $(STAMP)
 	$(BIN)/ruff check src tests benchmarks
