@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -12,7 +13,7 @@ from plant.errors import InputError
 
 __all__ = ["RigOption", "SpecOption", "console", "expand_gain_paths"]
 
-console = Console()
+console = Console(width=None if sys.stdout.isatty() else 220)  # piped output: wide tables, not truncated cells
 
 RigOption = Annotated[str, typer.Option("--rig", help="Embedded rig name (paper) or path to a rig file (TOML).")]
 SpecOption = Annotated[Path | None, typer.Option("--spec", help="Spec file (TOML); default: the paper's requirements.")]
