@@ -59,9 +59,9 @@ class TransferFunction:
         """The numerator's constant term b0 (the "plant gain" the uncertainty set scales)."""
         return self.num[-1]
 
-    def poles(self) -> FloatArray:
-        """Poles [1/s] (complex array)."""
-        return np.roots(self.den)
+    def poles(self) -> NDArray[np.complex128]:
+        """Poles [1/s]."""
+        return np.asarray(np.roots(self.den), dtype=np.complex128)
 
     def scaled(self, gain: float = 1.0, damping: float = 1.0, stiffness: float = 1.0) -> TransferFunction:
         """Scale the numerator by ``gain``, ``s^1`` by ``damping`` and ``s^0`` by ``stiffness``.

@@ -2,12 +2,18 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
-import typer
+# quadtune's linear algebra is on 3x3 to 10x10 matrices: OpenBLAS worker threads only add overhead
+# (10-70x on small expm/solve calls on a busy 2-core machine). Set before numpy loads; a user's
+# own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-from plant.errors import InputError
-from tuner.commands import design, evaluate, sweep
+import typer  # noqa: E402
+
+from plant.errors import InputError  # noqa: E402
+from tuner.commands import deploy, design, evaluate, sweep, virtual_rig  # noqa: E402
 
 __all__ = ["app", "main"]
 
@@ -19,9 +25,11 @@ def _root() -> None:
     """quadtune: tune, sweep, deploy and identify 3-DoF quadcopter attitude controllers."""
 
 
+app.command("deploy")(deploy.command)
 app.command("design")(design.command)
 app.command("evaluate")(evaluate.command)
 app.command("sweep")(sweep.command)
+app.command("virtual-rig")(virtual_rig.command)
 
 
 def main() -> None:

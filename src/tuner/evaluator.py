@@ -173,7 +173,7 @@ def evaluate(
     g = np.ascontiguousarray(g, dtype=np.float64)
     ts = scenarios.sample_time
     n = int(round(horizon / ts)) + 1
-    t = np.arange(n) * ts
+    t = np.arange(n, dtype=np.float64) * ts
     s = len(scenarios)
     r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
     metrics = np.empty((g.shape[0], s, 5))

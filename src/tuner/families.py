@@ -49,14 +49,14 @@ class Family:
         lin = lo + x * (hi - lo)
         with np.errstate(divide="ignore"):
             logv = np.exp(np.log(np.where(lg, lo, 1.0)) + x * (np.log(np.where(lg, hi, 1.0)) - np.log(np.where(lg, lo, 1.0))))
-        return np.where(lg, logv, lin)
+        return np.asarray(np.where(lg, logv, lin), dtype=np.float64)
 
     def to_unit(self, theta: FloatArray) -> FloatArray:
         """Inverse of :meth:`from_unit`."""
         lo, hi, lg = np.array(self.lower), np.array(self.upper), np.array(self.log)
         with np.errstate(divide="ignore", invalid="ignore"):
             logx = (np.log(np.maximum(theta, 1e-300)) - np.log(np.where(lg, lo, 1.0))) / (np.log(np.where(lg, hi, 2.0)) - np.log(np.where(lg, lo, 1.0)))
-        return np.where(lg, logx, (theta - lo) / (hi - lo))
+        return np.asarray(np.where(lg, logx, (theta - lo) / (hi - lo)), dtype=np.float64)
 
     def servo_rows(self, theta: FloatArray) -> FloatArray:
         """Law parameters (M, 6) for parameter rows (M, dim); NaN rows where a Riccati solve fails."""

@@ -83,4 +83,4 @@ def lqr_gains_batch(a: NDArray[np.float64], b: NDArray[np.float64], q: NDArray[n
     ok = np.take_along_axis(w.real, order, axis=1).max(axis=1) < 0
     k[~ok] = np.nan
     k[:, -1] *= -1.0
-    return k
+    return np.asarray(k, dtype=np.float64)

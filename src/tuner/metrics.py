@@ -42,8 +42,8 @@ def _crossing(t: NDArray[np.float64], z: NDArray[np.float64], level: float) -> f
     for k in range(z.shape[0]):
         if z[k] >= level:
             if k == 0:
-                return t[0]
-            return t[k - 1] + (t[k] - t[k - 1]) * (level - z[k - 1]) / (z[k] - z[k - 1])
+                return float(t[0])
+            return float(t[k - 1] + (t[k] - t[k - 1]) * (level - z[k - 1]) / (z[k] - z[k - 1]))
     return math.inf
 
 

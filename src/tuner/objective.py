@@ -31,4 +31,4 @@ def score(metrics: NDArray[np.float64], req: Requirements) -> NDArray[np.float64
     m = np.where(np.isnan(m), -1e6, m)
     worst = m.min(axis=(1, 2))
     settle = np.nan_to_num(metrics[..., 1], nan=1e6, posinf=1e6).max(axis=1)
-    return worst - 1e-3 * np.minimum(settle / req.settling_time, 10.0)
+    return np.asarray(worst - 1e-3 * np.minimum(settle / req.settling_time, 10.0), dtype=np.float64)

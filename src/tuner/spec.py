@@ -82,7 +82,7 @@ def spec_from_text(text: str, source: str) -> Spec:
 def _positive(table: dict[str, Any], key: str, source: str, field: str, *, allow_inf: bool = False) -> float:
     value = table.get(key)
     ok = not isinstance(value, bool) and isinstance(value, int | float) and value > 0
-    if ok and not allow_inf and not math.isfinite(value):
+    if ok and not allow_inf and not math.isfinite(value):  # type: ignore[arg-type]
         ok = False
     if not ok:
         raise InputError(source, field, value, "a positive number" + (" (inf allowed)" if allow_inf else ""))

@@ -14,6 +14,7 @@ import pytest
 
 from plant.errors import InputError
 from plant.models import TransferFunction, augmented_state_space, discretise, first_principles_pitch
+from plant.rig import load_rig
 
 TABLE_1 = {  # paper Table 1, SI
     "inertia": 0.01,
@@ -56,8 +57,8 @@ def test_eq_13_structure_scales_as_the_physics_says() -> None:
 
 
 def test_identified_pitch_poles_are_the_papers() -> None:
-    tf = TransferFunction.checked(list(EQ_15[0]), list(EQ_15[1]), "test", "models.pitch.identified")
-    for poles in (np.roots(EQ_15[1]), tf.poles()):
+    rig_model = load_rig("paper").models["pitch"]["identified"]
+    for poles in (np.roots(EQ_15[1]), rig_model.poles()):
         got = sorted(poles, key=lambda p: p.imag)
         want = sorted(EQ_15_POLES, key=lambda p: p.imag)
         np.testing.assert_allclose(got, want, atol=5e-5)  # the paper prints 4 decimals

@@ -30,7 +30,9 @@ def test_evaluate_prints_the_examples_table() -> None:
     run = tune("evaluate", EXAMPLES)
     assert run.returncode == 0, run.stderr
     names = sorted(p.name for p in EXAMPLES.glob("*.json"))
-    assert len(names) == 7
+    # The paper's designs: LQR and LQR-FF (§4.3-4.4) and Table 2's PID for pitch and roll, Table 2's yaw PI.
+    paper = {f"paper-{c}-{a}.json" for c in ("lqr", "lqr-ff", "pid") for a in ("pitch", "roll")} | {"paper-pi-yaw.json"}
+    assert paper <= set(names)
     for name in names:
         assert name in run.stdout
     assert run.stdout.count("nominal") >= len(names)

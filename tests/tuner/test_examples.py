@@ -97,7 +97,9 @@ def test_yaw_pi_is_table_2() -> None:
 
 def test_every_example_is_for_the_paper_rig_at_100_hz() -> None:
     names = sorted(p.name for p in EXAMPLES.glob("*.json"))
-    assert len(names) == 7
+    # The paper's designs: LQR and LQR-FF (§4.3-4.4) and Table 2's PID for pitch and roll, Table 2's yaw PI.
+    paper = {f"paper-{c}-{a}.json" for c in ("lqr", "lqr-ff", "pid") for a in ("pitch", "roll")} | {"paper-pi-yaw.json"}
+    assert paper <= set(names)
     for name in names:
         gf = example(name)
         assert (gf.sample_time, gf.u_max) == (0.01, 50.0)

@@ -1,0 +1,158 @@
+"""`tune deploy`: validation before arming, the tuner's prediction holding on the simulator, and bad input.
+
+The acceptance run deploys gain files written exactly as the tuner writes them (``predicted`` from
+:func:`tuner.assess.assess`) and scores the logged steps with ``control.step_info``, independently
+of :mod:`tuner.metrics`, against the gain files' predicted nominal metrics.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from plant.errors import InputError
+from plant.rig import Rig, load_rig
+from runtime.backends.serial_rig import SerialRig
+from runtime.profile import Profile, write_profile
+from runtime.runlog import read_log
+from runtime.virtual_rig import VirtualRig
+from tuner.assess import assess
+from tuner.deploy import agrees, deploy
+from tuner.gainfile import GainFile, load_gain_file, write_gain_file
+from tuner.spec import load_spec
+
+SRC = Path(__file__).resolve().parents[2] / "src"
+EXAMPLES = SRC / "tuner" / "examples"
+DESIGNS = {"pitch": "paper-lqr-ff-pitch", "roll": "paper-lqr-ff-roll", "yaw": "paper-pi-yaw"}  # the paper's passing designs
+
+
+def tune(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "tuner", *args], capture_output=True, text=True, cwd=cwd, env={"PYTHONPATH": str(SRC)}
+    )
+
+
+@pytest.fixture(scope="module")
+def rig() -> Rig:
+    return load_rig("paper")
+
+
+@pytest.fixture(scope="module")
+def gains(rig: Rig, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The paper's passing designs as the tuner writes gain files: predicted block, rig name and hash, spec."""
+    out = tmp_path_factory.mktemp("gains")
+    spec = load_spec(None)
+    for name in DESIGNS.values():
+        gf = load_gain_file(EXAMPLES / f"{name}.json")
+        predicted = assess(gf.servo(), rig, gf.axis, spec).predicted()
+        extra = {**gf.extra, "rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
+        write_gain_file(out / f"{name}.json", dataclasses.replace(gf, extra=extra))
+    return out
+
+
+def test_tune_deploy_sim_measures_what_the_gain_files_predicted(gains: Path, tmp_path: Path) -> None:
+    proc = tune("deploy", str(gains), "--sim", "--log", "run.csv", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.count("yes") == 12 and "NO" not in proc.stdout  # 4 steps on each of 3 axes agree
+    log = read_log(tmp_path / "run.csv")
+    run = log["phase"] == "run"
+    t = log["t"] - log["t"][np.argmax(run)]
+    spec = load_spec(None)
+    for axis, column, start in (("pitch", "pitch", 1.0), ("roll", "roll", 21.0), ("yaw", "yaw_rate", 41.0)):
+        req = spec.requirements(axis)
+        window = (t >= start - 1e-9) & (t <= start + req.horizon + 1e-9)
+        info = control.step_info(
+            log[column][window], T=t[window] - start, yfinal=req.step, SettlingTimeThreshold=req.settling_band
+        )
+        nominal = json.loads((gains / f"{DESIGNS[axis]}.json").read_text())["predicted"]["nominal"]
+        # step_info interpolates nothing: one sample of slack on times, and the spec's 10 %
+        assert abs(info["RiseTime"] - nominal["rise_time"]) <= 0.1 * nominal["rise_time"] + 0.01, axis
+        assert abs(info["SettlingTime"] - nominal["settling_time"]) <= 0.1 * nominal["settling_time"] + 0.01, axis
+        assert abs(info["Overshoot"] - nominal["overshoot"]) <= max(0.1 * nominal["overshoot"], 0.5), axis
+
+
+def test_a_gain_file_for_another_rig_is_refused_with_exit_2_unless_forced(gains: Path, tmp_path: Path) -> None:
+    other = json.loads((gains / "paper-lqr-ff-pitch.json").read_text())
+    other["rig"]["sha256"] = "0" * 64
+    (tmp_path / "other.json").write_text(json.dumps(other))
+    refused = tune("deploy", "other.json", "--sim", cwd=tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert "rig.sha256" in refused.stderr and "'paper'" in refused.stderr and "Traceback" not in refused.stderr
+    assert not (tmp_path / "runs").exists()  # refused before anything ran
+    forced = tune("deploy", "other.json", "--sim", "--force", "--duration", "3", "--log", "forced.csv", cwd=tmp_path)
+    assert forced.returncode == 0, forced.stderr
+    assert "WARNING" in forced.stdout and "rig.sha256" in forced.stdout
+    assert (tmp_path / "forced.csv").exists()
+
+
+def test_a_missing_port_and_a_busy_port_exit_2_with_one_line(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    gain_file = str(gains / "paper-lqr-ff-pitch.json")
+    missing = tune("deploy", gain_file, "--port", "/dev/quadtune-no-such-port", cwd=tmp_path)
+    assert missing.returncode == 2 and missing.stderr.count("\n") == 1
+    assert "--port" in missing.stderr and "/dev/quadtune-no-such-port" in missing.stderr
+    vr = VirtualRig(rig)  # a pty nobody serves: what matters is that another program holds it
+    holder = SerialRig(vr.path)
+    holder.open()
+    try:
+        busy = tune("deploy", gain_file, "--port", vr.path, "--log", "busy.csv", cwd=tmp_path)
+    finally:
+        holder.close()
+        vr.close()
+    assert busy.returncode == 2 and busy.stderr.count("\n") == 1
+    assert "exclusively lock" in busy.stderr and vr.path in busy.stderr
+    assert not (tmp_path / "busy.csv").exists()
+    both = tune("deploy", gain_file, "--sim", "--port", vr.path, cwd=tmp_path)
+    assert both.returncode == 2 and "exactly one of --sim or --port" in both.stderr
+
+
+def test_validation_names_the_sample_time_and_the_pass_claim(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    gf = load_gain_file(gains / "paper-lqr-ff-pitch.json")
+    slow = write_gain_file(tmp_path / "slow.json", dataclasses.replace(gf, sample_time=0.02))
+    with pytest.raises(InputError) as err:
+        deploy([slow], rig)
+    assert err.value.field == "sample_time" and err.value.value == 0.02
+    failing = {**gf.extra, "predicted": {**gf.extra["predicted"], "pass": False}}
+    no_pass = write_gain_file(tmp_path / "fails.json", dataclasses.replace(gf, extra=failing))
+    with pytest.raises(InputError) as err:
+        deploy([no_pass], rig)
+    assert err.value.field == "predicted.pass"
+    forced = deploy([no_pass], rig, force=True, duration=7.0, log=tmp_path / "f.csv")
+    assert any("predicted.pass" in w for w in forced.warnings)
+    assert [s.agree is not None for s in forced.sessions[0].steps] == [True, False]  # the 2nd window is cut at 7 s
+
+
+def test_several_files_per_axis_run_as_sessions_with_one_log_each(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    pitch = gains / "paper-lqr-ff-pitch.json"
+    result = deploy([pitch, pitch, gains / "paper-pi-yaw.json"], rig, duration=2.0, log=tmp_path / "run.csv")
+    assert [sorted(s.files) for s in result.sessions] == [["pitch", "yaw"], ["pitch"]]
+    assert (tmp_path / "run-1.csv").exists() and (tmp_path / "run-2.csv").exists()
+    with pytest.raises(InputError, match="does not exist yet"):
+        deploy([pitch], rig, duration=2.0, log=tmp_path / "run-1.csv")
+
+
+def test_profile_files_are_checked_against_the_gain_files_and_the_envelope(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    pitch = gains / "paper-lqr-ff-pitch.json"
+    yaw_only = write_profile(tmp_path / "yaw.csv", Profile((0.0, 1.0), 3.0, references={"yaw": (0.0, 0.5)}))
+    with pytest.raises(InputError, match="references only for axes with a gain file"):
+        deploy([pitch], rig, profile=yaw_only)
+    steep = write_profile(tmp_path / "steep.csv", Profile((0.0, 1.0), 3.0, references={"pitch": (0.0, math.radians(40.0))}))
+    with pytest.raises(InputError, match="envelope"):
+        deploy([pitch], rig, profile=steep)
+    open_loop = write_profile(tmp_path / "excite.csv", Profile((0.0, 1.0, 1.5), 3.0, excitations={"roll": (0.0, 2.0, 0.0)}))
+    result = deploy([pitch], rig, profile=open_loop, log=tmp_path / "excite-run.csv")
+    log = read_log(tmp_path / "excite-run.csv")
+    assert result.sessions[0].summary.completed and log["u_roll"].max() == 2.0  # an excitation on an axis without a law
+
+
+def test_agreement_is_ten_percent_or_a_floor_near_zero() -> None:
+    assert agrees("rise_time", 0.66, 0.60, 0.01) and not agrees("rise_time", 0.67, 0.60, 0.01)
+    assert agrees("overshoot", 0.4, 0.0, 0.01) and not agrees("overshoot", 0.6, 0.0, 0.01)
+    assert agrees("settling_time", math.inf, math.inf, 0.01) and not agrees("settling_time", 2.0, math.inf, 0.01)
