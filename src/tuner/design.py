@@ -39,6 +39,7 @@ __all__ = ["Design", "design"]
 SCREEN_CANDIDATES = 8192
 SCREEN_KEEP = 256
 POLISH_EVALUATIONS = 250
+IPOPT_STARTS = 3
 
 
 @dataclass(frozen=True)
@@ -118,17 +119,22 @@ def design(
         cols, idx = free
         lo = [fam.lower[i] for i in idx]
         hi = [fam.upper[i] for i in idx]
-        row, gamma, status = refine(fam.servo_rows(best)[0], cols, lo, hi, full, req, time_margin=max(0.05, min(best_score, 0.5)))
-        proposal = best.copy()
-        for j, i in enumerate(idx):
-            proposal[i] = row[cols[j][0]]
-        proposal = np.clip(proposal, fam.lower, fam.upper)
-        sc = float(judge(proposal[None, :])[0])
-        stages.append({"stage": "ipopt envelope", "score": sc, "gamma": gamma, "status": status, "seconds": time.perf_counter() - started})
-        if sc > best_score:
-            best, best_score = proposal, sc
+        starts = [best] if controller == "lqr-ff" else list(top[:IPOPT_STARTS])
+        proposals = []
+        for start in starts:
+            row, gamma, status = refine(fam.servo_rows(start)[0], cols, lo, hi, full, req, time_margin=max(0.05, min(best_score, 0.5)))
+            proposal = start.copy()
+            for j, i in enumerate(idx):
+                proposal[i] = row[cols[j][0]]
+            proposal = np.clip(proposal, fam.lower, fam.upper)
+            sc = float(judge(proposal[None, :])[0])
+            proposals.append((sc, proposal))
+            stages.append({"stage": "ipopt envelope", "score": sc, "gamma": gamma, "status": status, "seconds": time.perf_counter() - started})
+        proposals.sort(key=lambda p: -p[0])
+        if proposals[0][0] > best_score:
+            best_score, best = proposals[0]
         say(f"{axis} {controller}: Nelder-Mead polish on the exact judge")
-        for start in (best, top[1]):
+        for start in (best, proposals[1][1] if len(proposals) > 1 else top[1]):
             cand, sc = polish(judge, start, POLISH_EVALUATIONS)
             if sc > best_score:
                 best, best_score = cand, sc

@@ -34,7 +34,7 @@ from tuner.spec import Requirements
 
 __all__ = ["refine"]
 
-_KS_RHO = 300.0
+_KS_RHO = 3000.0
 
 
 def _step_function(sample_time: float, reference: float) -> ca.Function:
@@ -121,7 +121,7 @@ def refine(
     pp = ca.MX.sym("p", 5)
     cc = ca.MX.sym("c", step.size1_in(2))
     _, yu = step.mapaccum("horizon", n)(ca.DM.zeros(nz), ca.repmat(pp, 1, n), ca.repmat(cc, 1, n))
-    one = ca.Function("response", [pp, cc], [yu])
+    one = ca.Function("response", [pp, cc], [yu]).expand()  # an SX graph: fast to evaluate and differentiate
     yu_all = one.map(s, "thread", 2)(p, ca.DM(_constants(batch)))
     y = ca.reshape(yu_all[0, :], n, s) / r
     u = ca.reshape(yu_all[1, :], n, s)
@@ -137,9 +137,8 @@ def refine(
             g.append(_smooth_max(0.9 - yq[k_rise:k_settle]) + 0.1 * gam)
         g.append(_smooth_max(ca.fabs(yq[k_settle:] - 1)) - req.settling_band * (1 - gam))
         g.append(_smooth_max(ca.fabs(uq)) / req.u_max - (1 - gam))
-    # objective: the margin, with a small integral-of-time-weighted-error term to break ties
-    t = ca.DM(np.tile(np.sqrt(np.arange(n) * ts), s)).T
-    f = -gam + 1e-3 * ca.sumsqr((ca.reshape(y, 1, n * s) - 1) * t) / (n * s)
+    # objective: the margin (ties are broken afterwards, by the exact judge)
+    f = -gam
     # initial guess and solve
     x0 = [float(start[idx[0]]) for idx in free] + [0.0]
     solver = ca.nlpsol(
