@@ -16,6 +16,7 @@ continuous coefficients (tried at a few filter bandwidths, the best kept) starts
 refinement with :func:`scipy.optimize.least_squares` on the simulated output, whose Jacobian is
 the exact ZOH response of the parameter sensitivities. Output error is consistent for any noise
 on ``y`` that is independent of ``u``; the reported standard deviations assume that noise white.
+:func:`coloured_noise_std` gives them for coloured noise, such as an angle from a complementary filter.
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ from numpy.typing import ArrayLike, NDArray
 from plant.errors import InputError
 from plant.models import TransferFunction
 
-__all__ = ["Identified", "fit_percent", "identify", "relative_uncertainty", "simulate"]
+__all__ = ["Identified", "coloured_noise_std", "fit_percent", "identify", "relative_uncertainty", "simulate"]
 
 FloatArray = NDArray[np.float64]
 
@@ -237,6 +238,53 @@ def relative_uncertainty(identified: Identified, k_sigma: float = 3.0) -> dict[s
     if identified.order == 2:
         return {"gain": relative("b0"), "damping": relative("a1"), "stiffness": relative("a0")}
     return {"gain": relative("b0"), "pole": relative("a0")}
+
+
+def coloured_noise_std(model: Identified, t: ArrayLike, u: ArrayLike, y: ArrayLike, *, source: str = "data") -> tuple[float, ...]:
+    """Standard deviations of the free parameters when the output noise is coloured (Newey-West).
+
+    The white-noise ``sigma^2 (J^T J)^-1`` of :func:`identify` understates the spread when the
+    noise is correlated in time: an angle from the complementary filter (Eq. 1-2) carries
+    accelerometer noise low-pass filtered at ``1/t_c`` and the gyro's integrated noise, and its
+    output-error estimates spread about six times wider than that formula says. This is the
+    sandwich ``(J^T J)^-1 S (J^T J)^-1`` with ``S`` the Bartlett-weighted sum of the lagged products
+    of the score ``J_k r_k`` up to lag ``L``; ``L`` is three times the first lag at which the residual's
+    autocorrelation falls inside its whiteness band ``±2/sqrt(N)`` (at most ``N/4``). On white noise
+    ``L = 3`` and the result is the white-noise one.
+
+    Parameters
+    ----------
+    model : the estimate :func:`identify` returned for this record
+    t, u, y : the estimation record itself [s, input unit, rad or rad/s]
+    source : where the data came from (a file name), for error messages
+
+    Returns
+    -------
+    tuple of float
+        Standard deviations in :attr:`Identified.parameter_names` order; infinite along directions
+        the record does not excite.
+    """
+    _, uu, yy, ts = _record(t, u, y, source)
+    x = np.array(model.parameters)
+    ud = _delayed(uu, model.delay)
+    jac = _sensitivities(x, ud, ts)
+    r = yy - _output(x, ud, ts)
+    n = r.size
+    size = 2 * n  # zero padding: the FFT products are the linear (not circular) correlations
+    autocorr = np.fft.irfft(np.abs(np.fft.rfft(r, size)) ** 2, size)[: n // 4 + 1]
+    white = np.abs(autocorr) < 2.0 * math.sqrt(1.0 / n) * autocorr[0]
+    lags = min(3 * max(1, int(np.argmax(white)) if white.any() else n // 4), n // 4)
+    score = jac * r[:, None]
+    spectrum = np.fft.rfft(score, size, axis=0)
+    products = np.fft.irfft(np.conj(spectrum)[:, :, None] * spectrum[:, None, :], size, axis=0)[: lags + 1]
+    weights = 1.0 - np.arange(1, lags + 1) / (lags + 1.0)
+    meat = products[0] + np.einsum("l,lij->ij", weights, products[1:] + np.transpose(products[1:], (0, 2, 1)))
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    excited = sv > sv[0] * 1e-12
+    bread = vt[excited].T / sv[excited] ** 2 @ vt[excited]  # (J^T J)^-1 on the excited subspace
+    variance = np.diag(bread @ meat @ bread).copy()
+    variance[np.sum(vt[~excited] ** 2, axis=0) > 1e-12] = math.inf
+    return tuple(float(s) for s in np.sqrt(np.maximum(variance, 0.0)))
 
 
 def _whole(value: object) -> bool:

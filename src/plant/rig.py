@@ -13,7 +13,7 @@ from typing import Any
 from plant.errors import InputError
 from plant.models import TransferFunction, first_principles_pitch
 
-__all__ = ["AXES", "MAX_DELAY", "Actuator", "Params", "Rig", "load_rig", "rig_from_text"]
+__all__ = ["AXES", "MAX_DELAY", "Actuator", "Params", "Rig", "load_rig", "rig_file_data", "rig_from_text"]
 
 AXES = ("pitch", "roll", "yaw")
 """Axis names; pitch and roll are angle loops [rad], yaw is a rate loop [rad/s] (paper §3.2)."""
@@ -93,6 +93,30 @@ def load_rig(name_or_path: str | Path = "paper") -> Rig:
     except OSError as exc:
         raise InputError(str(text_path), "(file)", str(name_or_path), f"a readable rig file ({exc.strerror})") from None
     return rig_from_text(text, str(text_path))
+
+
+def rig_file_data(rig: Rig) -> dict[str, Any]:
+    """The parsed TOML of the file ``rig`` was loaded from, with the tables a rig file may add.
+
+    A rig file may add keys to the format (DESIGN.md), for example the ``[uncertainty.<axis>]``
+    ranges that ``tune identify`` writes; :func:`load_rig` keeps only what it knows, and this reads
+    the rest back. The text must still hash to ``rig.sha256``, so the extra tables belong to the same
+    file as the models; a file edited since it was loaded is an :class:`InputError`. A rig made in
+    code (``sha256`` empty) has no file and gives ``{}``.
+    """
+    if not rig.sha256:
+        return {}
+    path = Path(rig.source)
+    if path.suffix != ".toml" and not path.exists():  # an embedded rig, resolved as load_rig does
+        text = (resources.files("plant") / "rigs" / f"{rig.source}.toml").read_text()
+    else:
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise InputError(rig.source, "(file)", rig.source, f"a readable rig file ({exc.strerror})") from None
+    if hashlib.sha256(text.encode()).hexdigest() != rig.sha256:
+        raise InputError(rig.source, "(file)", "changed since it was loaded", f"the rig file with sha256 {rig.sha256[:12]}...")
+    return tomllib.loads(text)
 
 
 def rig_from_text(text: str, source: str) -> Rig:

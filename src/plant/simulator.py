@@ -48,6 +48,7 @@ from plant.rig import Rig
 
 __all__ = [
     "HOVER_PWM",
+    "MPU6050_NOISE",
     "NX",
     "PWM_MAX",
     "ImuNoise",
@@ -110,6 +111,11 @@ class ImuNoise:
     accel: float = 0.0  #: accelerometer noise [m/s^2]
     gyro: float = 0.0  #: gyro noise [rad/s]
     gyro_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)  #: constant gyro offset [rad/s]
+
+
+MPU6050_NOISE = ImuNoise(accel=0.026, gyro=0.0006)
+"""IMU noise of an MPU-6050 class sensor: its datasheet's densities (accelerometer 400 ug/sqrt(Hz), gyro
+0.005 deg/s/sqrt(Hz)) over a 44 Hz low-pass band. Calibrated: no bias."""
 
 
 def _second_order(tf: TransferFunction, arm: float) -> tuple[float, float, float]:

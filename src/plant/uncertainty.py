@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
+import math
 from dataclasses import dataclass
 
+from plant.errors import InputError
 from plant.models import DiscretePlant, TransferFunction, discretise
-from plant.rig import Actuator, Rig
+from plant.rig import Actuator, Rig, rig_file_data
 
-__all__ = ["Robustness", "Scenario", "nominal_scenario", "scenarios"]
+__all__ = ["Robustness", "Scenario", "nominal_scenario", "robustness_for", "scenarios"]
 
 
 @dataclass(frozen=True)
@@ -89,3 +92,50 @@ def scenarios(rig: Rig, axis: str, robustness: Robustness | None = None) -> list
                         Scenario(axis, name, perturbed, Actuator(act.gain, tau), delay, f"{name} {text} tau={tau:g}s delay={delay}")
                     )
     return out
+
+
+def robustness_for(rig: Rig, axis: str, robustness: Robustness | None = None) -> Robustness:
+    """``robustness`` with the coefficient spreads of ``axis`` taken from the rig file, where it has them.
+
+    ``tune identify`` writes the identified model of an axis together with its uncertainty range,
+    relative half-ranges from the estimate's standard deviations, as a table the rig file adds::
+
+        [uncertainty.pitch]          # or roll; yaw has gain and pole
+        gain = 0.013
+        damping = 0.017
+        stiffness = 0.008
+
+    Those spreads replace the ones of ``robustness`` (the spec's guess) for this axis: the data
+    say how well the coefficients are known. They scale every model in ``robustness.models``, as the
+    spec's do; actuator lags, delays and the model list stay the spec's. Roll takes
+    ``[uncertainty.roll]`` or, when the file gives roll no model of its own (roll is then pitch's
+    model, Eq. 15), ``[uncertainty.pitch]``. A rig without the table leaves ``robustness`` as it is.
+    """
+    rob = robustness or Robustness()
+    data = rig_file_data(rig)
+    tables = data.get("uncertainty", {})
+    if not isinstance(tables, dict):
+        raise InputError(rig.source, "uncertainty", tables, "a table of [uncertainty.<axis>] tables")
+    key = axis
+    models = data.get("models", {})
+    if axis == "roll" and "roll" not in tables and not (isinstance(models, dict) and "roll" in models):
+        key = "pitch"
+    table = tables.get(key)
+    if table is None:
+        return rob
+    if not isinstance(table, dict):
+        raise InputError(rig.source, f"uncertainty.{key}", table, "a table of relative spreads")
+    allowed = ("gain", "pole") if rig.nominal_model(axis)[1].order == 1 else ("gain", "damping", "stiffness")
+    spreads: dict[str, float] = {}
+    for name, value in table.items():
+        field = f"uncertainty.{key}.{name}"
+        if name not in allowed:
+            raise InputError(rig.source, field, value, "one of " + ", ".join(allowed))
+        if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and 0 <= value < 1):
+            raise InputError(rig.source, field, value, "a relative spread in [0, 1) (a wider range: identify from more data)")
+        spreads[name] = float(value)
+    get = spreads.get
+    return dataclasses.replace(
+        rob, gain=get("gain", rob.gain), damping=get("damping", rob.damping), stiffness=get("stiffness", rob.stiffness),
+        pole=get("pole", rob.pole),
+    )  # fmt: skip

@@ -10,6 +10,7 @@ the mixer, safety), the loop owns the order, the timing and the phases of a run:
     stopping   a fault or the end: every motor to min(command, idle)            (one tick)
     disarming  DISARM sent: motors off                                          (the next tick)
     disarmed   waiting for the rig's STATUS DISARMED, then done
+    lost       the link failed: nothing can be sent; the rig's own watchdog stops the motors
 
 Deadlines are absolute (:func:`runtime.clock.next_tick`); the clock is injected.
 """
@@ -51,6 +52,7 @@ class Phase(Enum):
     STOPPING = "stopping"
     DISARMING = "disarming"
     DISARMED = "disarmed"
+    LOST = "lost"
     DONE = "done"
 
 
@@ -154,7 +156,7 @@ class Loop:
         self._sample: Sensor | None = None
         self._sample_at = 0.0
         self._attitude: Attitude | None = None
-        self._reading = Reading(None, None)
+        self._reading = Reading((), None)
         self._motors: Motors4 = _OFF
         self._outputs: dict[str, LawOutput] = {}
         self._commands: tuple[float, float, float] = (0.0, 0.0, 0.0)
@@ -177,7 +179,7 @@ class Loop:
         self._start = self._clock.now()
         self._sample_at = self._start
         try:
-            while self._phase is not Phase.DONE:
+            while self._phase not in (Phase.DONE, Phase.LOST):
                 self._serve_tick()
         finally:
             self._backend.close()
@@ -204,7 +206,8 @@ class Loop:
             self._act_safely(wake)
         except LinkError as exc:
             self._fault("disconnect", str(exc))
-            self._phase = Phase.DONE
+            self._phase = self._acted = Phase.LOST
+            self._motors = (math.nan, math.nan, math.nan, math.nan)
         except Exception as exc:  # any fault of our own must still end in a safe stop
             self._fault("exception", f"{type(exc).__name__}: {exc}")
             self._act_safely(wake)
@@ -217,15 +220,15 @@ class Loop:
 
     def _sense(self, now: float) -> None:
         self._reading = self._backend.read()
-        sample = self._reading.sample
-        if sample is None:
-            return
-        problem = bad_sample(sample, self._limits)
-        if problem:
-            self._fault("bad_sample", problem)
-            return
-        self._estimate(sample)
-        self._sample, self._sample_at = sample, now
+        for sample in self._reading.samples:
+            problem = bad_sample(sample, self._limits)
+            if problem:
+                self._fault("bad_sample", problem)
+                return
+        newest = self._reading.sample
+        if newest is not None:
+            self._estimate(newest)
+            self._sample, self._sample_at = newest, now
 
     def _estimate(self, sample: Sensor) -> None:
         if self._config.rig_attitude and sample.attitude is not None:
@@ -292,7 +295,7 @@ class Loop:
         try:
             self._act(now)
         except Exception:
-            self._phase = Phase.DONE
+            self._phase = self._acted = Phase.LOST
 
     def _preflight(self, now: float) -> None:
         self._heartbeat()

@@ -13,7 +13,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import typer  # noqa: E402
 
 from plant.errors import InputError  # noqa: E402
-from tuner.commands import deploy, design, evaluate, sweep, virtual_rig  # noqa: E402
+from tuner.commands import deploy, design, evaluate, excite, identify, sweep, virtual_rig  # noqa: E402
 
 __all__ = ["app", "main"]
 
@@ -28,6 +28,8 @@ def _root() -> None:
 app.command("deploy")(deploy.command)
 app.command("design")(design.command)
 app.command("evaluate")(evaluate.command)
+app.command("excite")(excite.command)
+app.command("identify")(identify.command)
 app.command("sweep")(sweep.command)
 app.command("virtual-rig")(virtual_rig.command)
 

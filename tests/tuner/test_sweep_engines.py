@@ -1,7 +1,8 @@
-"""Sweep engines: in-process, local processes and a real dask LocalCluster give the same samples and results; memory stays flat."""
+"""Sweep engines: in-process, local processes and a dask LocalCluster give the same samples and results; memory stays flat."""
 
 from __future__ import annotations
 
+import re
 import tracemalloc
 from importlib import resources
 from pathlib import Path
@@ -95,5 +96,5 @@ def test_engine_options_are_checked() -> None:
         open_engine(0)
     with pytest.raises(InputError, match="not both"):
         open_engine(2, "tcp://127.0.0.1:8786")
-    with pytest.raises(InputError, match="scheduler = 'tcp://127.0.0.1:9'"):
+    with pytest.raises(InputError, match=re.escape("scheduler = 'tcp://127.0.0.1:9'")):
         DaskCluster("tcp://127.0.0.1:9", timeout=0.5)

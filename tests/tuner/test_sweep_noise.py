@@ -91,7 +91,14 @@ def test_without_noise_and_filter_lag_it_is_the_evaluator(axis: str) -> None:
     draws = draw(d.space, plan.seed, 0, plan.samples)
     noisy = evaluate_noisy(d.gains[None, :], draws, d.space, plan, d.requirements, trajectories=True)
     req = d.requirements
-    clean = evaluate(d.gains[None, :], scenario_batch(draws, d.space, plan.sample_time), draws.step, req.horizon, req.settling_band, trajectories=True)
+    clean = evaluate(
+        d.gains[None, :],
+        scenario_batch(draws, d.space, plan.sample_time),
+        draws.step,
+        req.horizon,
+        req.settling_band,
+        trajectories=True,
+    )
     assert noisy.y is not None and clean.y is not None
     np.testing.assert_allclose(noisy.y, clean.y, rtol=0, atol=1e-12)
     np.testing.assert_allclose(noisy.metrics, clean.metrics, rtol=1e-9, atol=1e-12)

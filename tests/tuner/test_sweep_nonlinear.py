@@ -39,7 +39,14 @@ def both(linear: Plan, nonlinear: Plan) -> tuple[object, object, object]:
     d = linear.designs[0]
     draws = draw(d.space, linear.seed, 0, linear.samples)
     req = d.requirements
-    lin = evaluate(d.gains[None, :], scenario_batch(draws, d.space, linear.sample_time), draws.step, req.horizon, req.settling_band, trajectories=True)
+    lin = evaluate(
+        d.gains[None, :],
+        scenario_batch(draws, d.space, linear.sample_time),
+        draws.step,
+        req.horizon,
+        req.settling_band,
+        trajectories=True,
+    )
     non = simulate_nonlinear(nonlinear, [d], draws, trajectories=True)
     return draws, lin, non
 
@@ -90,6 +97,8 @@ def test_noise_path_without_noise_or_filter_lag_flies_the_same() -> None:
     d = linear.designs[0]
     draws = draw(d.space, linear.seed, 0, linear.samples)
     clean = simulate_nonlinear(nonlinear, [d], draws, trajectories=True)
-    quiet = simulate_nonlinear(dataclasses.replace(nonlinear, noise=Noise(ImuNoise(), time_constant=0.0)), [d], draws, trajectories=True)
+    quiet = simulate_nonlinear(
+        dataclasses.replace(nonlinear, noise=Noise(ImuNoise(), time_constant=0.0)), [d], draws, trajectories=True
+    )
     assert clean.y is not None and quiet.y is not None
     np.testing.assert_allclose(quiet.y, clean.y, rtol=0, atol=1e-12)

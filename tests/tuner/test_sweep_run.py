@@ -1,4 +1,4 @@
-"""`tune sweep` end to end: what it writes agrees with itself and with the spec, it finds a planted weakness, and bad input exits 2."""
+"""`tune sweep` end to end: its outputs agree with each other and the spec, it finds a planted weakness, bad input exits 2."""
 
 from __future__ import annotations
 
@@ -126,7 +126,7 @@ def test_it_refuses_to_overwrite_and_force_overwrites(tmp_path: Path) -> None:
     options = SweepOptions(samples=50, progress=False)
     run_sweep(files, tmp_path, options=options)
     before = (tmp_path / "samples.csv").read_bytes()
-    with pytest.raises(InputError, match="samples.csv.*--force"):
+    with pytest.raises(InputError, match=r"samples\.csv.*--force"):
         run_sweep(files, tmp_path, options=options)
     run_sweep(files, tmp_path, options=SweepOptions(samples=50, progress=False, force=True))
     assert (tmp_path / "samples.csv").read_bytes() == before
@@ -145,9 +145,10 @@ def test_spread_auto_reports_the_margin_at_the_threshold(tmp_path: Path) -> None
 
 
 def tune(*args: str) -> subprocess.CompletedProcess[str]:
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).parents[2] / "src"), os.environ.get("PYTHONPATH", "")])}
-    code = "from tuner.cli import main; main()"
-    return subprocess.run([sys.executable, "-c", code, "sweep", *args], capture_output=True, text=True, env=env, timeout=120)
+    """`tune sweep ...` in a subprocess, as a user runs it."""
+    src = str(Path(__file__).parents[2] / "src")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (src, os.environ.get("PYTHONPATH")) if p)}
+    return subprocess.run([sys.executable, "-m", "tuner", "sweep", *args], capture_output=True, text=True, env=env, timeout=120)
 
 
 @pytest.mark.parametrize(
@@ -157,7 +158,10 @@ def tune(*args: str) -> subprocess.CompletedProcess[str]:
         (["{other}"], "sample_time = 0.02: expected the rig's sample time 0.01 s"),
         (["{good}", "--spread", "-0.1"], "option: spread = -0.1"),
         (["{good}", "--spread", "wide"], "option: spread = 'wide'"),
-        (["{good}", "--scheduler", "tcp://127.0.0.1:9"], "option: scheduler = 'tcp://127.0.0.1:9': expected a reachable dask scheduler"),
+        (
+            ["{good}", "--scheduler", "tcp://127.0.0.1:9"],
+            "option: scheduler = 'tcp://127.0.0.1:9': expected a reachable dask scheduler",
+        ),
     ],
     ids=["no-such-file", "other-sample-time", "negative-spread", "spread-not-a-number", "unreachable-scheduler"],
 )

@@ -9,7 +9,7 @@ import scipy.linalg
 import scipy.stats
 
 from plant.models import TransferFunction, discretise
-from plant.rig import Actuator, load_rig
+from plant.rig import load_rig
 from runtime.laws import LQRGains
 from tuner.evaluator import evaluate, gains_array
 from tuner.sweep.sampling import BLOCK, Space, draw
@@ -18,7 +18,9 @@ from tuner.sweep.zoh import expm_batch, scenario_batch
 RIG = load_rig("paper")
 
 
-def space(axis: str = "pitch", spread: float = 0.3, distribution: str = "uniform", plant: TransferFunction | None = None) -> Space:
+def space(
+    axis: str = "pitch", spread: float = 0.3, distribution: str = "uniform", plant: TransferFunction | None = None
+) -> Space:
     name, tf = RIG.nominal_model(axis)
     return Space(axis, name, plant or tf, RIG.actuator(axis), (0, 1), 0.1745, spread, distribution)  # type: ignore[arg-type]
 

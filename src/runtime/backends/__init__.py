@@ -37,10 +37,15 @@ class PortError(Exception):
 class Reading:
     """What arrived since the last :meth:`Backend.read`."""
 
-    sample: Sensor | None  #: the newest SENSOR, or None if none arrived
+    samples: tuple[Sensor, ...]  #: every SENSOR, oldest first (the loop checks each, uses the newest)
     status: Status | None  #: the newest STATUS, or None
     crc_errors: int = 0  #: frames rejected for a bad CRC since the link opened
     dropped_frames: int = 0  #: frames missing from the rig's sequence numbers since the link opened
+
+    @property
+    def sample(self) -> Sensor | None:
+        """The newest SENSOR, or None if none arrived."""
+        return self.samples[-1] if self.samples else None
 
 
 class Backend(Protocol):

@@ -12,7 +12,7 @@ import contextlib
 import serial
 
 from runtime.backends import Command, LinkError, PortError, Reading
-from runtime.protocol import Decoder, Encoder, Sensor, Status
+from runtime.protocol import WATCHDOG_TIMEOUT, Decoder, Encoder, Sensor, Status
 
 __all__ = ["SerialRig"]
 
@@ -24,10 +24,13 @@ class SerialRig:
     ----------
     port : a device path or a pyserial URL
     baudrate : line speed [baud]; ignored by USB CDC devices and by URL handlers
-    write_timeout : longest a write may block [s] before the link counts as failed
+    write_timeout : longest a write may take [s] before the link counts as failed. pyserial raises
+        when this much time has passed since the write began, even if the bytes went out, so it must
+        be longer than a scheduling hiccup: the rig's 50 ms watchdog, beyond which the rig has
+        stopped its motors anyway.
     """
 
-    def __init__(self, port: str, baudrate: int = 115200, write_timeout: float = 0.005) -> None:
+    def __init__(self, port: str, baudrate: int = 115200, write_timeout: float = WATCHDOG_TIMEOUT) -> None:
         self.port = port
         self.baudrate = baudrate
         self.write_timeout = write_timeout
@@ -51,16 +54,14 @@ class SerialRig:
             # read(1) on an empty port returns b"" at once (timeout 0), but on a port that hung up
             # it raises, which in_waiting alone would never show.
             data = port.read(max(1, port.in_waiting))
+            if data:
+                data += port.read(port.in_waiting)
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"{self.port}: read failed ({_reason(exc)})") from None
-        sample: Sensor | None = None
-        status: Status | None = None
-        for message in self._decoder.feed(data):
-            if isinstance(message, Sensor):
-                sample = message
-            elif isinstance(message, Status):
-                status = message
-        return Reading(sample, status, self._decoder.crc_errors, self._decoder.dropped_frames)
+        messages = self._decoder.feed(data)
+        samples = tuple(m for m in messages if isinstance(m, Sensor))
+        statuses = [m for m in messages if isinstance(m, Status)]
+        return Reading(samples, statuses[-1] if statuses else None, self._decoder.crc_errors, self._decoder.dropped_frames)
 
     def send(self, command: Command) -> None:
         """Frame and write one message; :class:`LinkError` if the port failed or the write blocked."""

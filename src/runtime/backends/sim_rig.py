@@ -75,7 +75,7 @@ class SimRig:
 
     def read(self) -> Reading:
         """The newest sample and status since the last call."""
-        out = Reading(self._sample, self._status)
+        out = Reading((self._sample,) if self._sample is not None else (), self._status)
         self._sample, self._status = None, None
         return out
 

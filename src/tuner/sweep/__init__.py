@@ -1,4 +1,4 @@
-"""Robustness sweeps (`tune sweep`): Monte Carlo over plant, actuator, delay, step and IMU noise, at scale, with yield, worst cases and margins.
+"""Robustness sweeps (`tune sweep`): Monte Carlo over plant, actuator, delay, step and IMU noise, with yield and margins.
 
 The pieces, in the order a sweep uses them: :mod:`~tuner.sweep.sampling` draws scenarios
 reproducibly, :mod:`~tuner.sweep.zoh` discretises them in bulk, :mod:`~tuner.sweep.simulate` scores

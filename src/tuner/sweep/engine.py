@@ -85,7 +85,7 @@ def _share_cores(workers: int) -> None:
     """Worker initialiser: split the machine's cores between the workers' kernel threads."""
     import numba
 
-    numba.set_num_threads(max(1, min(numba.config.NUMBA_NUM_THREADS, (os.cpu_count() or 1) // workers)))
+    numba.set_num_threads(max(1, min(numba.get_num_threads(), (os.cpu_count() or 1) // workers)))
 
 
 class LocalProcesses(_Closing):
@@ -118,7 +118,7 @@ class DaskCluster(_Closing):
 
         self.name = f"dask scheduler {address}"
         try:
-            self._client = Client(address, timeout=timeout, set_as_default=False)
+            self._client = Client(address, timeout=timeout, set_as_default=False)  # type: ignore[no-untyped-call]
         except (OSError, TimeoutError, ValueError, TypeError) as exc:
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise InputError(
@@ -128,8 +128,8 @@ class DaskCluster(_Closing):
     def map(self, plan: Plan, chunks: Sequence[tuple[int, int]]) -> Iterator[ChunkResult]:
         """Results of ``chunks`` in order, two per worker thread in flight."""
         client = self._client
-        threads = sum(client.nthreads().values())
-        [shared] = client.scatter([plan], broadcast=True)
+        threads = sum(client.nthreads().values())  # type: ignore[no-untyped-call]
+        [shared] = client.scatter([plan], broadcast=True)  # type: ignore[no-untyped-call]
 
         def submit(start: int, stop: int) -> Any:
             return client.submit(simulate_chunk, shared, start, stop, pure=False)
@@ -138,7 +138,7 @@ class DaskCluster(_Closing):
 
     def close(self) -> None:
         """Disconnect (the cluster itself keeps running)."""
-        self._client.close()
+        self._client.close()  # type: ignore[no-untyped-call]
 
 
 def open_engine(workers: int = 1, scheduler: str | None = None) -> Engine:

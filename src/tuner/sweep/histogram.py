@@ -50,7 +50,7 @@ class LogHistogram:
         self.counts += np.bincount(idx, minlength=_BINS + 3)
 
     def quantile(self, q: float) -> float:
-        """The ``q`` quantile (smallest value with at least ``q`` of the counts at or below it), to :data:`RELATIVE_RESOLUTION`."""
+        """The ``q`` quantile (the smallest value with a share ``q`` at or below it), to :data:`RELATIVE_RESOLUTION`."""
         total = self.total
         if total == 0:
             return math.nan

@@ -6,7 +6,8 @@ a smooth, nearly monotone curve of the design alone, and its bisection compares 
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +16,8 @@ from numpy.typing import NDArray
 from tuner.sweep.engine import Engine
 from tuner.sweep.plan import Plan
 from tuner.sweep.report import meets
+from tuner.sweep.sampling import Draws, Space, draw
+from tuner.sweep.simulate import score
 
 __all__ = ["MAX_SPREAD", "TOLERANCE", "Margin", "bisection_steps", "curve", "find_margin", "yields"]
 
@@ -86,8 +89,20 @@ def bisection_steps() -> int:
     return 2 + int(np.ceil(np.log2(MAX_SPREAD / TOLERANCE)))
 
 
-def curve(
-    plan: Plan, spreads: Sequence[float], samples: int, engine: Engine, on_chunk: Callable[[int], None] | None = None
-) -> NDArray[np.float64]:
-    """Yield of every design (columns) at each spread (rows), on the first ``samples`` scenarios."""
-    return np.array([yields(plan.at_spread(s, samples), engine, on_chunk) for s in spreads])
+def curve(plan: Plan, spreads: NDArray[np.float64], samples: int) -> NDArray[np.float64]:
+    """Yield of every design (columns) at each spread (rows), on the first ``samples`` scenarios.
+
+    The scenarios of every spread are simulated as one batch per axis in this process: a small,
+    fixed amount of work, which a batch makes cheap on the nonlinear path too.
+    """
+    out = np.empty((len(spreads), len(plan.designs)))
+    groups: dict[Space, list[int]] = {}
+    for i, d in enumerate(plan.designs):
+        groups.setdefault(dataclasses.replace(d.space, spread=0.0), []).append(i)
+    for space, members in groups.items():
+        draws = Draws.joined([draw(dataclasses.replace(space, spread=float(s)), plan.seed, 0, samples) for s in spreads])
+        metrics = score(plan, [plan.designs[i] for i in members], draws).metrics
+        for c, i in enumerate(members):
+            ok = meets(metrics[c], plan.designs[i].requirements).all(axis=1)
+            out[:, i] = ok.reshape(len(spreads), samples).mean(axis=1)
+    return out

@@ -28,7 +28,7 @@ from tuner.evaluator import Evaluation
 from tuner.metrics import metrics_into
 from tuner.spec import Requirements
 from tuner.sweep.plan import Plan
-from tuner.sweep.sampling import BLOCK, Draws, Space, noise_block
+from tuner.sweep.sampling import Draws, Space, by_block, noise_block
 from tuner.sweep.zoh import scenario_batch
 
 __all__ = ["AXIS_CODE", "CHANNELS", "Noise", "accel_angle", "default_noise", "evaluate_noisy", "noise_for"]
@@ -67,7 +67,7 @@ _blend = numba.njit(inline="always")(blend)
 
 @numba.njit(inline="always")
 def accel_angle(axis: int, angle: float, gravity: float, nx: float, ny: float, nz: float) -> float:
-    """The accelerometer's angle [rad] (as :func:`runtime.estimator.accel_attitude`) at a true ``angle`` with noise ``n*`` [m/s^2]."""
+    """The accelerometer angle [rad] (:func:`runtime.estimator.accel_attitude`) at a true ``angle``, noise ``n*`` [m/s^2]."""
     if axis == 1:  # pitch: specific force (g sin(theta), 0, -g cos(theta)) in FRD
         ax, ay, az = gravity * math.sin(angle) + nx, ny, -gravity * math.cos(angle) + nz
         return math.atan2(ax, math.hypot(ay, az))
@@ -147,11 +147,8 @@ def _kernel(
 
 
 def noise_for(draws: Draws, seed: int, samples: int) -> NDArray[np.float64]:
-    """The standard normal noise (n, samples, CHANNELS) of the drawn scenarios (keep ``draws`` to a few blocks)."""
-    first, last = int(draws.index[0]) // BLOCK, int(draws.index[-1]) // BLOCK
-    rows = [noise_block(seed, b, samples, CHANNELS) for b in range(first, last + 1)]
-    offset = first * BLOCK
-    return np.concatenate(rows)[int(draws.index[0]) - offset : int(draws.index[-1]) + 1 - offset]
+    """The standard normal noise (n, samples, CHANNELS) of the drawn scenarios, whatever their numbers."""
+    return by_block(draws.index, lambda b: noise_block(seed, b, samples, CHANNELS))
 
 
 def evaluate_noisy(
@@ -162,15 +159,15 @@ def evaluate_noisy(
     nz = plan.noise
     imu = nz.imu
     code = AXIS_CODE[space.axis]
-    n = int(round(req.horizon / plan.sample_time)) + 1
-    t = np.arange(n) * plan.sample_time
+    n = round(req.horizon / plan.sample_time) + 1
+    t = np.arange(n, dtype=np.float64) * plan.sample_time
     s = len(draws)
     c = gains.shape[0]
     metrics = np.empty((c, s, 5))
     ys = np.empty((c, s, n) if trajectories else (1, 1, 1))
     us = np.empty_like(ys)
     g = np.ascontiguousarray(gains, dtype=np.float64)
-    # One random block at a time: a block's noise is BLOCK x n x CHANNELS numbers, the largest array of the path.
+    # A block of scenarios at a time: its noise, BLOCK x n x CHANNELS numbers, is the largest array of the path.
     lo = 0
     for part in draws.parts(1):
         hi = lo + len(part)

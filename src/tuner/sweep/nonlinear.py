@@ -13,9 +13,9 @@ path scales the transfer function (Eq. 13, 19):
 - actuator gain and time constant replace those of the thrust (pitch, roll) or torque (yaw) actuator.
 
 Each tick: measure (the true state, or with ``--noise`` the simulator's IMU plus the sweep's noise
-through the complementary filter, as in :mod:`tuner.sweep.noise`), step the law (the one :func:`runtime.laws.servo_step`, compiled), delay by the
-drawn number of samples, mix to the four motors (DESIGN.md), and advance the simulator one sample
-period with the commands held.
+through the complementary filter, as in :mod:`tuner.sweep.noise`), step the law (the one
+:func:`runtime.laws.servo_step`, compiled), delay by the drawn number of samples, mix to the four
+motors (:func:`runtime.mixer.mix`), and advance the simulator one sample period with the commands held.
 """
 
 from __future__ import annotations
@@ -128,7 +128,7 @@ def _fly(
             else:
                 measured = accel_angles(axis, accel + nz.imu.accel * noise[:, k, 0:3])
                 # The filter starts from the accelerometer alone, as runtime.estimator.filter_step does.
-                estimate = measured if k == 0 else blend(estimate, rate, measured, nz.time_constant, ts)  # type: ignore[arg-type]
+                estimate = measured if k == 0 else np.asarray(blend(estimate, rate, measured, nz.time_constant, ts))  # type: ignore[arg-type]
                 y, ydot = np.ascontiguousarray(estimate), rate
         _law(gains, ts, integral, derivative, y, ydot, draws.step, u, demand)
         y_out[:, k] = y_true
@@ -146,8 +146,8 @@ def simulate_nonlinear(plan: Plan, members: list[Design], draws: Draws, *, traje
     assert plan.nonlinear is not None
     req = members[0].requirements
     axis = members[0].axis
-    n = int(round(req.horizon / plan.sample_time)) + 1
-    t = np.arange(n) * plan.sample_time
+    n = round(req.horizon / plan.sample_time) + 1
+    t = np.arange(n, dtype=np.float64) * plan.sample_time
     s = len(draws)
     metrics = np.empty((len(members), s, 5))
     ys = np.empty((len(members), s, n)) if trajectories else None

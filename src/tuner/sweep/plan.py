@@ -59,14 +59,9 @@ class Plan:
         """The ``(start, stop)`` scenario ranges of the units of work, in order."""
         return [(s, min(s + CHUNK, self.samples)) for s in range(0, self.samples, CHUNK)]
 
-    def only(self, index: int, *, spread: float | None = None, samples: int | None = None) -> Plan:
-        """The plan of one design, optionally at another spread or with fewer samples."""
+    def only(self, index: int, *, spread: float | None = None) -> Plan:
+        """The plan of one design, optionally at another spread."""
         d = self.designs[index]
         if spread is not None:
             d = dataclasses.replace(d, space=dataclasses.replace(d.space, spread=spread))
-        return dataclasses.replace(self, designs=(d,), samples=self.samples if samples is None else samples)
-
-    def at_spread(self, spread: float, samples: int) -> Plan:
-        """Every design at one spread, on the first ``samples`` scenarios."""
-        designs = tuple(dataclasses.replace(d, space=dataclasses.replace(d.space, spread=spread)) for d in self.designs)
-        return dataclasses.replace(self, designs=designs, samples=samples)
+        return dataclasses.replace(self, designs=(d,))

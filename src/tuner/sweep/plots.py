@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -59,7 +60,7 @@ def _envelope(ax: Axes, req: Requirements, horizon: float) -> None:
     band = req.settling_band
     ts = min(req.settling_time, horizon)
     tr = min(req.rise_time, ts)
-    kw = {"color": "tab:red", "linewidth": 1.0}
+    kw: dict[str, Any] = {"color": "tab:red", "linewidth": 1.0}
     if over is not None:
         ax.plot([0.0, ts], [over, over], linestyle="--", label=f"overshoot {req.overshoot:g} %", **kw)
     ax.plot([tr, ts], [0.9, 0.9], linestyle=":", label=f"rise < {req.rise_time:g} s (10-90 %)", **kw)
@@ -72,7 +73,7 @@ def plot_worst(
     t: NDArray[np.float64],
     y: NDArray[np.float64],
     u: NDArray[np.float64],
-    steps: Sequence[float],
+    steps: NDArray[np.float64],
     labels: Sequence[str],
     path: Path,
 ) -> Path:

@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from rich.console import Group
 from rich.table import Table
 
 from tuner.metrics import METRICS
@@ -137,40 +138,37 @@ class Tally:
 
 
 def _percent(v: float | None) -> str:
-    return "-" if v is None else f"{v:.2%}"
+    return "-" if v is None else f"{v * 100:.2f}"
 
 
-def summary_table(summary: dict[str, Any]) -> Table:
-    """The sweep in one terminal table: per file, the yield, the yield per requirement, the margin and the worst case."""
+def _share(v: float) -> str:
+    """A yield in percent, five characters at most: ``100`` only when every scenario passed."""
+    return "100" if v == 1.0 else f"{min(v * 100, 99.99):.2f}"
+
+
+def summary_table(summary: dict[str, Any]) -> Group:
+    """The sweep for the terminal: per file the yield and the yield per requirement [%], then each file's worst case."""
     spread = summary["spread"]
     title = (
         f"{summary['mode']} sweep of {summary['samples']} scenarios ({summary['distribution']}, "
         f"spread {'auto' if spread == 'auto' else f'±{spread:g}'}, seed {summary['seed']}"
-        f"{', IMU noise' if summary['noise'] else ''}) on rig {summary['rig']['name']}"
+        f"{', IMU noise' if summary['noise'] else ''}) on rig {summary['rig']['name']}: yield [%], overall and per requirement"
     )
-    table = Table(title=title, title_justify="left")
-    for head in ("file", "axis", "spread", "yield", *(_SHORT[m] for m in METRICS), "worst case"):
-        table.add_column(head, justify="left" if head in ("file", "axis", "worst case") else "right")
+    table = Table(title=title, title_justify="left", box=None, padding=(0, 1), pad_edge=False, header_style="bold underline")
+    for head in ("file", "axis", "spread", "yield", *(_SHORT[m] for m in METRICS)):
+        table.add_column(head, justify="left" if head in ("file", "axis") else "right", no_wrap=head == "file")
+    notes = []
     for d in summary["designs"]:
         w = d["worst"]
-        margin = d.get("margin")
-        spread_text = f"±{d['spread']:.3g}" + (" (margin)" if margin else "")
-        worst = f"{w['binding']} {'fails' if d['failures'] else 'binds'} (margin {_percent(w['margin'])}) on {w['label']}"
+        spread_text = f"{d['spread']:.3g}" + ("*" if "margin" in d else "")
         table.add_row(
-            d["file"],
-            d["axis"],
-            spread_text,
-            _percent(d["yield"]),
-            *(_percent(d["yield_per_requirement"][m]) for m in METRICS),
-            worst,
+            d["file"], d["axis"], spread_text, _share(d["yield"]), *(_share(d["yield_per_requirement"][m]) for m in METRICS)
         )
-    return table
+        verb = "fails" if d["failures"] else "binds"
+        notes.append(f"{d['file']}: worst case {w['binding']} {verb} (margin {_percent(w['margin'])} %) on {w['label']}")
+    if any("margin" in d for d in summary["designs"]):
+        notes.insert(0, f"* the robustness margin: the largest spread with a yield of at least {summary['threshold']:.1%}")
+    return Group(table, *notes)
 
 
-_SHORT = {
-    "rise_time": "rise",
-    "settling_time": "settling",
-    "overshoot": "overshoot",
-    "steady_state_error": "ss error",
-    "peak_u": "peak |u|",
-}
+_SHORT = {"rise_time": "rise", "settling_time": "settle", "overshoot": "OS", "steady_state_error": "sse", "peak_u": "|u|"}

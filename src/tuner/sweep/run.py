@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import functools
 import json
 import math
 from collections.abc import Callable, Iterator, Sequence
@@ -60,6 +61,8 @@ __all__ = [
 SCHEMA = "quadtune.sweep/1"
 CURVE_SAMPLES = 2048
 """Scenarios per point of the yield-against-spread curve (the first ones of the sweep)."""
+CURVE_SAMPLES_NONLINEAR = 256
+"""The same on the nonlinear path, where each scenario costs some fifty times more."""
 _CURVE_POINTS = 9
 DEFAULT_SPREAD = 0.2
 """The default spread: the ±20 % of the paper's default uncertainty set (spec ``[robustness]``)."""
@@ -243,7 +246,7 @@ def run_sweep(
     spec: Path | None = None,
     options: SweepOptions | None = None,
 ) -> SweepResult:
-    """Sweep ``gain_files`` over scenarios drawn around ``rig``'s nominal models, judged by ``spec``, and write the results to ``out``."""
+    """Sweep ``gain_files`` over scenarios drawn around ``rig``'s nominal models, judged by ``spec``; write to ``out``."""
     o = options or SweepOptions()
     the_rig, the_spec = load_rig(rig), load_spec(spec)
     plan = plan_sweep(gain_files, the_rig, the_spec, o)
@@ -253,18 +256,19 @@ def run_sweep(
         if o.spread is None:
             for i, d in enumerate(plan.designs):
                 task = bar.add_task(f"margin {d.label}", total=bisection_steps() * plan.samples)
-                margins[i] = m = find_margin(plan, i, o.threshold, engine, lambda n, task=task: bar.advance(task, n))
+                margins[i] = m = find_margin(plan, i, o.threshold, engine, functools.partial(bar.advance, task))
                 bar.update(task, completed=bisection_steps() * plan.samples)
                 plan = _with_spread(plan, i, m.spread)
         out.mkdir(parents=True, exist_ok=True)
         task = bar.add_task("sweep", total=plan.samples * len(plan.designs))
         with SamplesWriter(out / "samples.csv", plan.designs) as writer:
-            tallies = sweep(plan, engine, writer, lambda n: bar.advance(task, n))
+            tallies = sweep(plan, engine, writer, functools.partial(bar.advance, task))
         spreads = _curve_spreads(plan, margins)
-        n_curve = min(plan.samples, CURVE_SAMPLES)
-        task = bar.add_task("yield vs spread", total=len(spreads) * n_curve)
-        yields = curve(plan, spreads, n_curve, engine, lambda n: bar.advance(task, n))
         engine_name = engine.name
+        n_curve = min(plan.samples, CURVE_SAMPLES if plan.nonlinear is None else CURVE_SAMPLES_NONLINEAR)
+        task = bar.add_task("yield vs spread", total=None)
+        yields = curve(plan, spreads, n_curve)
+        bar.update(task, total=1, completed=1)
     written = [out / "samples.csv"]
     summary = _summary(the_rig, the_spec, plan, o, tallies, margins, spreads, yields, n_curve)
     written += _plots(plan, tallies, margins, spreads, yields, o.threshold, out)
@@ -295,8 +299,7 @@ def _plots(
         written.append(plot_histograms(tally, out / f"histograms-{stem}.png"))
         indices, labels = _worst_cases(tally)
         t, y, u, draws = responses(plan, i, indices)
-        steps = [float(d.step[0]) for d in draws]
-        written.append(plot_worst(tally, t, y, u, steps, labels, out / f"worst-{stem}.png"))
+        written.append(plot_worst(tally, t, y, u, draws.step, labels, out / f"worst-{stem}.png"))
     labels = [d.label for d in plan.designs]
     written.append(
         plot_yield_curve(
@@ -311,7 +314,7 @@ def _summary(
     spreads: np.ndarray, yields: np.ndarray, n_curve: int,
 ) -> dict[str, Any]:  # fmt: skip
     designs = []
-    for i, (tally, d) in enumerate(zip(tallies, plan.designs, strict=True)):
+    for i, tally in enumerate(tallies):
         s = tally.summary()
         s["worst"]["label"] = _label(plan, i, tally.worst.scenario)
         m = margins[i]

@@ -12,7 +12,7 @@ yield against spread is a smooth curve and its bisection is well posed).
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -24,7 +24,19 @@ from plant.models import TransferFunction
 from plant.rig import Actuator
 from plant.uncertainty import Scenario
 
-__all__ = ["BLOCK", "DISTRIBUTIONS", "PARAMETERS", "Distribution", "Draws", "Space", "draw", "noise_block", "uniforms"]
+__all__ = [
+    "BLOCK",
+    "DISTRIBUTIONS",
+    "PARAMETERS",
+    "Distribution",
+    "Draws",
+    "Space",
+    "by_block",
+    "draw",
+    "draw_at",
+    "noise_block",
+    "uniforms",
+]
 
 BLOCK = 1024
 """Scenarios per random block; chunks of work are whole numbers of blocks."""
@@ -88,13 +100,15 @@ class Draws:
         return Draws(*(getattr(self, f.name)[lo:hi] for f in dataclasses.fields(Draws)))
 
     def parts(self, blocks: int = 1) -> Iterator[Draws]:
-        """The draws cut at every multiple of ``blocks`` random blocks (pieces of at most ``blocks * BLOCK`` scenarios)."""
+        """The draws in pieces of at most ``blocks * BLOCK`` rows."""
         size = blocks * BLOCK
-        lo = 0
-        while lo < len(self):
-            hi = min(len(self), (int(self.index[lo]) // size + 1) * size - int(self.index[0]))
-            yield self.rows(lo, hi)
-            lo = hi
+        for lo in range(0, len(self), size):
+            yield self.rows(lo, lo + size)
+
+    @staticmethod
+    def joined(parts: Sequence[Draws]) -> Draws:
+        """Several draws as one (for one batched simulation); scenario numbers may repeat."""
+        return Draws(*(np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(Draws)))
 
     def table(self) -> NDArray[np.float64]:
         """The draws as an (n, 7) array in :data:`PARAMETERS` order."""
@@ -146,15 +160,36 @@ def _factors(u: NDArray[np.float64], spread: float, distribution: Distribution) 
     return 1.0 + (spread / _NORMAL_TAIL) * np.asarray(z, dtype=np.float64)
 
 
+def by_block(indices: NDArray[np.int64], block: Callable[[int], NDArray[np.float64]]) -> NDArray[np.float64]:
+    """Rows ``indices`` of the per-block arrays ``block(b)`` (row ``i`` is row ``i % BLOCK`` of block ``i // BLOCK``).
+
+    One block is generated at a time and dropped once its rows are taken.
+    """
+    blocks = indices // BLOCK
+    out: NDArray[np.float64] | None = None
+    for b in np.unique(blocks):
+        rows = np.flatnonzero(blocks == b)
+        values = block(int(b))[indices[rows] - b * BLOCK]
+        if out is None:
+            out = np.empty((indices.shape[0], *values.shape[1:]))
+        out[rows] = values
+    assert out is not None, "no scenarios asked for"
+    return out
+
+
 def draw(space: Space, seed: int, start: int, stop: int) -> Draws:
     """Scenarios ``start .. stop - 1`` of the sweep with ``seed`` over ``space``."""
-    first, last = start // BLOCK, (stop - 1) // BLOCK
-    u = np.concatenate([uniforms(seed, b) for b in range(first, last + 1)])[start - first * BLOCK : stop - first * BLOCK]
+    return draw_at(space, seed, np.arange(start, stop, dtype=np.int64))
+
+
+def draw_at(space: Space, seed: int, indices: NDArray[np.int64]) -> Draws:
+    """Scenarios number ``indices`` (any order) of the sweep with ``seed`` over ``space``."""
+    u = by_block(indices, lambda b: uniforms(seed, b))
     f = _factors(u, space.spread, space.distribution)
     delays = np.asarray(space.delays, dtype=np.int64)
     pick = np.minimum((u[:, 5] * len(delays)).astype(np.int64), len(delays) - 1)
     return Draws(
-        index=np.arange(start, stop, dtype=np.int64),
+        index=indices.copy(),
         gain=f[:, 0],
         damping=f[:, 1],
         stiffness=f[:, 2],

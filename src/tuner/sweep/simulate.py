@@ -13,10 +13,10 @@ from numpy.typing import NDArray
 
 from tuner.evaluator import Evaluation, evaluate
 from tuner.sweep.plan import Design, Plan
-from tuner.sweep.sampling import Draws, Space, draw
+from tuner.sweep.sampling import Draws, Space, draw, draw_at
 from tuner.sweep.zoh import scenario_batch
 
-__all__ = ["ChunkResult", "responses", "simulate_chunk"]
+__all__ = ["ChunkResult", "responses", "score", "simulate_chunk"]
 
 
 @dataclass(frozen=True)
@@ -37,8 +37,11 @@ def _groups(designs: tuple[Design, ...]) -> dict[Space, list[int]]:
     return groups
 
 
-def _score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool = False) -> Evaluation:
-    """The designs (all of one space) on the draws: metrics (C, n, 5), and y, u (C, n, N) when ``trajectories``."""
+def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool = False) -> Evaluation:
+    """The designs (all of one axis) on the draws: metrics (C, n, 5), and y, u (C, n, N) when ``trajectories``.
+
+    The draws carry their spread already; the members' space gives the nominal model they scale.
+    """
     space = members[0].space
     req = members[0].requirements
     gains = np.stack([d.gains for d in members])
@@ -60,7 +63,7 @@ def simulate_chunk(plan: Plan, start: int, stop: int) -> ChunkResult:
     metrics: list[NDArray[np.float64]] = [np.empty(0)] * len(plan.designs)
     for space, idx in _groups(plan.designs).items():
         draws = draw(space, plan.seed, start, stop)
-        m = _score(plan, [plan.designs[i] for i in idx], draws).metrics
+        m = score(plan, [plan.designs[i] for i in idx], draws).metrics
         table = draws.table()
         for c, i in enumerate(idx):
             params[i] = table
@@ -70,20 +73,13 @@ def simulate_chunk(plan: Plan, start: int, stop: int) -> ChunkResult:
 
 def responses(
     plan: Plan, design: int, indices: list[int]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], list[Draws]]:
-    """Re-simulate scenarios ``indices`` of one design with trajectories: t (N,), y (k, N), u (k, N) demand, draws.
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], Draws]:
+    """Re-simulate scenarios ``indices`` of one design with trajectories: t (N,), y (k, N), u (k, N) demand, and their draws.
 
-    Scenario ``i`` is drawn again from the seed, so nothing is kept from the sweep itself.
+    The scenarios are drawn again from the seed, so nothing is kept from the sweep itself.
     """
     d = plan.designs[design]
-    ys, us, rows = [], [], []
-    t = np.empty(0)
-    for i in indices:
-        draws = draw(d.space, plan.seed, i, i + 1)
-        ev = _score(plan, [d], draws, trajectories=True)
-        assert ev.y is not None and ev.u is not None
-        t = ev.t
-        ys.append(ev.y[0, 0])
-        us.append(ev.u[0, 0])
-        rows.append(draws)
-    return t, np.array(ys), np.array(us), rows
+    draws = draw_at(d.space, plan.seed, np.asarray(indices, dtype=np.int64))
+    ev = score(plan, [d], draws, trajectories=True)
+    assert ev.y is not None and ev.u is not None
+    return ev.t, ev.y[0], ev.u[0], draws

@@ -32,7 +32,7 @@ def _expm(m: NDArray[np.float64], out: NDArray[np.float64], work: NDArray[np.flo
         for i in range(n):
             col += abs(m[i, j])
         norm = max(norm, col)
-    squarings = int(math.ceil(math.log2(norm / 0.5))) if norm > 0.5 else 0
+    squarings = math.ceil(math.log2(norm / 0.5)) if norm > 0.5 else 0
     scale = 0.5**squarings
     # Horner form of sum_k x^k / k! with x = m * scale: e <- I + x e / k
     for i in range(n):

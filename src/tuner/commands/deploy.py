@@ -1,0 +1,46 @@
+"""`tune deploy`: validate gain files, run the 100 Hz loop on the simulator or a serial rig, and judge each step."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tuner.commands.common import RigOption, console, expand_gain_paths
+
+
+def command(
+    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them; one per axis per run.")],
+    sim: Annotated[bool, typer.Option("--sim", help="Run on the nonlinear simulator (lock-step, no hardware).")] = False,
+    port: Annotated[str | None, typer.Option(help="Serial port or pyserial URL of the rig (or of `tune virtual-rig`).")] = None,
+    rig: RigOption = "paper",
+    profile: Annotated[str, typer.Option(help="'steps' (multistep in pitch, roll, yaw) or a profile file (CSV).")] = "steps",
+    duration: Annotated[float | None, typer.Option(help="Cut or extend the profile to this many seconds.")] = None,
+    log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches; overwrite the log.")] = False,
+    noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
+    baud: Annotated[int, typer.Option(help="Serial line speed [baud].")] = 115200,
+) -> None:
+    """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault."""
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from tuner.deploy import deploy, session_table, summary_lines
+
+    if sim == (port is not None):
+        raise InputError("option", "--sim/--port", port, "exactly one of --sim or --port PORT")
+    the_rig = load_rig(rig)
+    result = deploy(expand_gain_paths(gain_files), the_rig, port=port, profile=profile, duration=duration, log=log,
+                    force=force, noise=noise, baudrate=baud)  # fmt: skip
+    for warning in result.warnings:
+        console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
+    target = "simulator" if sim else port
+    faulted = False
+    for k, session in enumerate(result.sessions, start=1):
+        files = ", ".join(f"{a}: {Path(f).name}" for a, f in session.files.items())
+        console.print(session_table(session, f"run {k} on {target} ({files}): measured (predicted nominal)"))
+        for line in summary_lines(session.summary):
+            console.print(line, style="bold red" if line.startswith("FAULT") else None)
+        faulted = faulted or bool(session.summary.faults)
+    if faulted:
+        raise typer.Exit(1)

@@ -1,0 +1,51 @@
+"""`tune excite`: write an open-loop excitation profile (PRBS, chirp, multistep) that `tune deploy --profile` plays."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tuner.commands.common import RigOption, console
+
+
+def command(
+    axis: Annotated[str, typer.Option(help="pitch, roll or yaw.")],
+    signal: Annotated[str, typer.Option(help="prbs, chirp or multistep.")] = "prbs",
+    amplitude: Annotated[
+        float | None, typer.Option(help="Level [PWM around hover]; default 2 (pitch, roll), 10 (yaw), less if the rig needs it.")
+    ] = None,
+    duration: Annotated[float, typer.Option(help="Length of the excitation [s], after 1 s at rest.")] = 60.0,
+    hold: Annotated[float | None, typer.Option(help="PRBS clock period or shortest multistep hold [s].")] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the PRBS or multistep.")] = 0,
+    rig: RigOption = "paper",
+    out: Annotated[Path | None, typer.Option(help="Profile file (CSV); default excite-<axis>-<signal>.csv.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing profile file.")] = False,
+) -> None:
+    """Write the profile and say what the rig's nominal model predicts it will do."""
+    import functools
+    import math
+
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from runtime.profile import write_profile
+    from tuner.identification import rig_excitation
+
+    the_rig = load_rig(rig)
+    path = out or Path(f"excite-{axis}-{signal}.csv")
+    if path.exists() and not force:
+        raise InputError(str(path), "(file)", str(path), "a path that does not exist yet (pass --force to overwrite)")
+    if not path.parent.is_dir():
+        raise InputError(str(path), "(file)", str(path), "a path in an existing directory")
+    profile, peak = rig_excitation(the_rig, axis, signal, amplitude=amplitude, duration=duration, hold=hold, seed=seed)
+    level = max(abs(v) for v in profile.excitations[axis])
+    path.unlink(missing_ok=True)
+    write_profile(path, profile)
+    say = functools.partial(console.print, markup=False)
+    say(f"wrote {path}: {signal} on {axis}, up to {level:g} PWM, {duration:g} s after 1 s at rest ({len(profile.times)} rows)")
+    if peak is None:
+        say(f"the nominal {axis} model is open-loop unstable: play it under a stabilising design (tune deploy GAINFILE)")
+    else:
+        unit = "deg/s" if axis == "yaw" else "deg"
+        say(f"the nominal model predicts a peak |{axis}| of {math.degrees(peak):.1f} {unit}; play it with tune deploy --profile")

@@ -1,0 +1,166 @@
+"""The virtual rig over a real pseudo-terminal and pyserial: end to end, the rig's watchdog, and injected faults.
+
+Real time on both sides (a few seconds in all); nothing is asserted about timing. The fault runs
+relax the silence limit and the rig's watchdog to 0.25 s, except where they are what is tested, so
+that a busy machine's scheduling hiccup is not mistaken for the fault under test.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+import serial
+
+from plant.rig import Rig, load_rig
+from runtime.backends.serial_rig import SerialRig
+from runtime.clock import RealtimeClock
+from runtime.laws import LQRGains
+from runtime.loop import Loop, LoopConfig, Summary
+from runtime.profile import multistep, write_profile
+from runtime.protocol import Arm, Decoder, Disarm, Encoder, Fault, Heartbeat, Message, Motors, RigState, Status
+from runtime.runlog import RunLog, read_log
+from runtime.safety import SafetyLimits
+from runtime.virtual_rig import Injection, VirtualRig, parse_injection
+
+SRC = Path(__file__).resolve().parents[2] / "src"
+LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
+CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
+RELAXED = SafetyLimits(silence=0.25)
+
+SafeStop = Callable[[Path, str], int]
+
+
+@pytest.fixture(scope="module")
+def rig() -> Rig:
+    return load_rig("paper")
+
+
+def _until(port: serial.SerialBase, decoder: Decoder, wanted: Callable[[Message], bool], timeout: float = 3.0) -> Message:
+    """Read frames until one is ``wanted``; fail after ``timeout`` s without it."""
+    give_up = time.monotonic() + timeout
+    while time.monotonic() < give_up:
+        for message in decoder.feed(port.read(64)):
+            if wanted(message):
+                return message
+    raise AssertionError("the rig never sent the frame waited for")
+
+
+def test_end_to_end_tune_virtual_rig_and_a_deploy_over_its_pseudo_terminal(rig: Rig, tmp_path: Path) -> None:
+    from tuner.assess import assess
+    from tuner.deploy import deploy
+    from tuner.gainfile import GainFile, write_gain_file
+    from tuner.spec import load_spec
+
+    gains = tmp_path / "pitch.json"
+    predicted = assess(LQR_FF, rig, "pitch", load_spec(None)).predicted()
+    extra = {"rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
+    write_gain_file(gains, GainFile("pitch", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, extra))
+    profile = write_profile(tmp_path / "steps.csv", multistep({"pitch": (math.radians(10.0), 1.5)}, quiet=0.3).until(1.8))
+    env = {"PYTHONPATH": str(SRC)}
+    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.25"]
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as proc:
+        try:
+            assert proc.stdout is not None
+            port = proc.stdout.readline().strip()
+            assert port.startswith("/dev/")
+            result = deploy([gains], rig, port=port, profile=profile, log=tmp_path / "run.csv", limits=RELAXED, config=CONFIG)
+        finally:
+            proc.send_signal(2)  # Ctrl-C: the virtual rig closes its pty and exits cleanly
+            assert proc.wait(timeout=10) == 0, proc.stderr.read() if proc.stderr else ""
+    (session,) = result.sessions
+    summary = session.summary
+    assert summary.completed and summary.faults == () and summary.crc_errors == 0
+    log = read_log(tmp_path / "run.csv")
+    assert log["phase"][0] == "preflight" and log["phase"][-1] == "disarmed"
+    assert set(log["fault"]) == {""}
+    running = log["phase"] == "run"
+    assert abs(log["pitch"][running][-1] - math.radians(10.0)) < math.radians(0.5)  # it tracked the step
+    (step,) = session.steps
+    assert step.axis == "pitch" and math.isfinite(step.measured["rise_time"]) and step.measured["overshoot"] < 10.0
+
+
+def test_the_rig_arms_on_request_echoes_heartbeats_and_its_watchdog_stops_the_motors(rig: Rig) -> None:
+    vr = VirtualRig(rig).start()  # the protocol's 50 ms watchdog
+    try:
+        port = serial.serial_for_url(vr.path, timeout=0.05)
+        rx, tx = Decoder(), Encoder()
+        port.write(tx.encode(Motors((120.0, 120.0, 120.0, 120.0))))  # disarmed: ignored, never stored
+        port.write(tx.encode(Heartbeat(0xC0FFEE)))
+        echo = _until(port, rx, lambda m: isinstance(m, Heartbeat))
+        assert isinstance(echo, Heartbeat) and echo.counter == 0xC0FFEE
+        assert vr.outputs == (0.0, 0.0, 0.0, 0.0)
+        port.write(tx.encode(Arm()))
+        _until(port, rx, lambda m: isinstance(m, Status) and m.state == RigState.ARMED)
+        port.write(tx.encode(Motors((100.0, 100.0, 100.0, 100.0))))
+        tripped = _until(port, rx, lambda m: isinstance(m, Status) and m.state == RigState.FAILSAFE)
+        assert isinstance(tripped, Status) and tripped.fault == Fault.WATCHDOG
+        assert vr.outputs in ((10.0, 10.0, 10.0, 10.0), (0.0, 0.0, 0.0, 0.0))  # idle, then off
+        port.write(tx.encode(Arm()))  # refused in FAILSAFE
+        refused = _until(port, rx, lambda m: isinstance(m, Status))
+        assert isinstance(refused, Status) and refused.state == RigState.FAILSAFE
+        give_up = time.monotonic() + 3.0
+        while vr.outputs != (0.0, 0.0, 0.0, 0.0) and time.monotonic() < give_up:
+            port.read(64)
+        assert vr.outputs == (0.0, 0.0, 0.0, 0.0)
+        port.write(tx.encode(Disarm()))  # the only way out of FAILSAFE
+        _until(port, rx, lambda m: isinstance(m, Status) and m.state == RigState.DISARMED)
+        port.close()
+    finally:
+        vr.stop()
+
+
+@pytest.mark.parametrize(
+    ("kind", "fault"),
+    [
+        ("corrupt", "crc_errors"),
+        ("drop", "dropped_frames"),
+        ("stall", "sensor_silence"),
+        ("nan", "bad_sample"),
+        ("push", "envelope"),
+    ],
+)
+def test_an_injected_fault_stops_the_run_safely(
+    rig: Rig, tmp_path: Path, check_safe_stop: SafeStop, kind: str, fault: str
+) -> None:
+    summary, path, _ = _faulty_run(rig, tmp_path, kind)
+    assert summary.faults and summary.faults[0].kind == fault, summary.faults
+    check_safe_stop(path, fault)
+
+
+def test_a_disconnect_is_reported_and_the_rigs_watchdog_stops_the_motors(rig: Rig, tmp_path: Path) -> None:
+    summary, path, vr = _faulty_run(rig, tmp_path, "disconnect")
+    assert [f.kind for f in summary.faults] == ["disconnect"]
+    log = read_log(path)  # complete up to the tick that found the port gone
+    assert list(log["fault"]).count("disconnect") == 1 and log["phase"][-1] == "lost"
+    assert log["fault"][-1] == "disconnect"
+    assert vr.rig_state == RigState.FAILSAFE and vr.fault == Fault.WATCHDOG
+    assert vr.outputs == (0.0, 0.0, 0.0, 0.0)
+
+
+def _faulty_run(rig: Rig, tmp_path: Path, kind: str) -> tuple[Summary, Path, VirtualRig]:
+    limits = SafetyLimits() if kind == "stall" else RELAXED
+    vr = VirtualRig(rig, injections=(parse_injection(f"{kind}@0.4"),), watchdog=0.25 if kind != "disconnect" else 0.05).start()
+    path = tmp_path / "log.csv"
+    profile = multistep({"pitch": (math.radians(5.0), 2.0)}, quiet=0.2)
+    try:
+        summary = Loop(
+            SerialRig(vr.path), RealtimeClock(), {"pitch": LQR_FF}, profile, log=RunLog(path), config=CONFIG, limits=limits
+        ).run()
+        if kind == "disconnect":
+            vr.wait(timeout=5.0)  # cable pulled: the rig runs on until its watchdog has switched the motors off
+    finally:
+        vr.stop()
+    return summary, path, vr
+
+
+def test_injections_parse_from_kind_at_seconds() -> None:
+    assert parse_injection("nan@2.5") == Injection("nan", 2.5)
+    for bad in ("nan", "fire@1", "nan@-1", "nan@soon"):
+        with pytest.raises(ValueError, match="expected"):
+            parse_injection(bad)
