@@ -1,7 +1,9 @@
 """Step metrics of a response against its reference: rise, settling, overshoot, steady-state error, peak |u|.
 
 Metrics take data, not models, so a simulated response and a recorded rig log are scored alike.
-All times are interpolated linearly between samples. Measured against the reference ``r`` (not the
+All times are interpolated linearly between samples. The steady-state error is that of the mean
+output over the last :data:`FINAL_WINDOW` seconds, so that sensor noise on a recorded or noisy
+response averages out instead of deciding the requirement by one sample. Measured against the reference ``r`` (not the
 final value): a response that is outside the band at its last sample never settles
 (``settling_time = inf``); one that never reaches 90 % has ``rise_time = inf``.
 """
@@ -15,10 +17,13 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["METRICS", "StepMetrics", "metrics_into", "step_metrics", "step_metrics_batch"]
+__all__ = ["FINAL_WINDOW", "METRICS", "StepMetrics", "metrics_into", "step_metrics", "step_metrics_batch"]
 
 METRICS = ("rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u")
 """Metric names, in the order of the arrays: s, s, %, %, PWM."""
+
+FINAL_WINDOW = 0.5
+"""Length [s] of the end of the response whose mean output the steady-state error is taken from."""
 
 
 @dataclass(frozen=True)
@@ -28,7 +33,7 @@ class StepMetrics:
     rise_time: float  #: 10-90 % of the reference [s]
     settling_time: float  #: from the step until it stays within the band [s]
     overshoot: float  #: peak beyond the reference [% of r], >= 0
-    steady_state_error: float  #: |r - y| at the last sample [% of r]
+    steady_state_error: float  #: |r - mean y| over the last FINAL_WINDOW seconds [% of r]
     peak_u: float  #: max |u| [PWM]
 
     def as_dict(self) -> dict[str, float]:
@@ -73,7 +78,14 @@ def metrics_into(
     for k in range(n):
         peak = max(peak, z[k])
     out[2] = max(0.0, (peak - 1.0) * 100.0)
-    out[3] = abs(1.0 - z[n - 1]) * 100.0
+    total = 0.0
+    count = 0
+    for k in range(n - 1, -1, -1):
+        if t[n - 1] - t[k] > FINAL_WINDOW:
+            break
+        total += z[k]
+        count += 1
+    out[3] = abs(1.0 - total / count) * 100.0
     peak_u = 0.0
     for k in range(u.shape[0]):
         peak_u = max(peak_u, abs(u[k]))

@@ -76,6 +76,7 @@ def test_every_passing_gain_file_meets_the_spec_on_every_scenario(default_design
             assert info["RiseTime"] < req.rise_time + ts, where
             assert info["SettlingTime"] < req.settling_time + ts, where
             assert info["Overshoot"] <= req.overshoot + 1e-6, where
-            assert abs(req.step - y[-1]) / abs(req.step) * 100 <= req.steady_state_error + 1e-6, where
+            final = t[-1] - t <= 0.5  # steady state: the mean over the last half second
+            assert abs(req.step - y[final].mean()) / abs(req.step) * 100 <= req.steady_state_error + 1e-6, where
             assert np.max(np.abs(u)) <= min(req.u_max, doc["u_max"]) + 1e-9, where
     assert claimed > 0, "no gain file claims to pass: nothing was re-checked"

@@ -61,7 +61,8 @@ def test_step_metrics_agree_with_control_step_info(case: tuple[FloatArray, Float
     assert abs(m.rise_time - info["RiseTime"]) <= dt * (1 + 1e-9)
     assert abs(m.settling_time - info["SettlingTime"]) <= dt * (1 + 1e-9)
     assert abs(m.overshoot - info["Overshoot"]) <= 1e-9
-    assert m.steady_state_error == pytest.approx(abs(r - y[-1]) / abs(r) * 100.0, rel=1e-12, abs=1e-12)
+    final = t[-1] - t <= 0.5  # the last half second
+    assert m.steady_state_error == pytest.approx(abs(r - y[final].mean()) / abs(r) * 100.0, rel=1e-9, abs=1e-12)
     assert m.peak_u == np.abs(u).max()
 
 
@@ -75,7 +76,7 @@ def test_first_order_response_by_hand() -> None:
     assert abs(m.rise_time - math.log(9.0)) <= 2 * tol
     assert abs(m.settling_time - math.log(20.0)) <= tol
     assert m.overshoot == 0.0
-    assert m.steady_state_error == pytest.approx(100.0 * math.exp(-8.0), rel=1e-9)
+    assert m.steady_state_error == pytest.approx(100.0 * np.exp(-t[t[-1] - t <= 0.5]).mean(), rel=1e-9)
 
 
 def test_step_metrics_of_a_negative_step_mirror_the_positive() -> None:
