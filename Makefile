@@ -13,9 +13,12 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	@touch $(STAMP)
 
-# The main job: tune the embedded paper rig into ./gains (the Makefile's own output: --force).
+# The main job: tune the embedded paper rig into ./gains, then sweep what was just tuned (10,000
+# Monte Carlo scenarios per gain file) into ./sweep. Both directories are the Makefile's own
+# output, hence --force. The design's exit code 1 (an axis without a passing design) still sweeps.
 run: $(STAMP)
-	$(BIN)/tune design --out gains --force
+	$(BIN)/tune design --out gains --force; status=$$?; \
+	$(BIN)/tune sweep gains --out sweep --force && exit $$status
 
 test: $(STAMP)
 	$(BIN)/python -m pytest
