@@ -61,6 +61,9 @@ class Rig:
     models: dict[str, dict[str, TransferFunction]] = field(hash=False)
     source: str = "paper"
     sha256: str = ""
+    uncertainty: dict[str, dict[str, float]] = field(default_factory=dict, hash=False)
+    """Per axis, relative coefficient spreads identified from data (``[uncertainty.<axis>]``, written
+    by ``tune identify``); see :func:`plant.uncertainty.robustness_for`."""
 
     def actuator(self, axis: str) -> Actuator:
         """Thrust actuator for pitch and roll, torque actuator for yaw."""
@@ -146,6 +149,7 @@ def rig_from_text(text: str, source: str) -> Rig:
     if not isinstance(name, str) or not name:
         raise InputError(source, "name", name, "a non-empty string")
     models = _models(data, params, source)
+    uncertainty = _uncertainty(data, source)
     return Rig(
         name=name,
         sample_time=r.number(data, "sample_time", positive=True),
@@ -157,7 +161,38 @@ def rig_from_text(text: str, source: str) -> Rig:
         models=models,
         source=source,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
+        uncertainty=uncertainty,
     )
+
+
+def _uncertainty(data: dict[str, Any], source: str) -> dict[str, dict[str, float]]:
+    """The ``[uncertainty.<axis>]`` tables, validated; roll takes pitch's when the file gives roll no model of its own."""
+    tables = data.get("uncertainty", {})
+    if not isinstance(tables, dict):
+        raise InputError(source, "uncertainty", tables, "a table of [uncertainty.<axis>] tables")
+    own_models = data.get("models", {})
+    out: dict[str, dict[str, float]] = {}
+    for axis in AXES:
+        key = "pitch" if axis == "roll" and "roll" not in tables and "roll" not in own_models else axis
+        table = tables.get(key)
+        if table is None:
+            continue
+        if not isinstance(table, dict):
+            raise InputError(source, f"uncertainty.{key}", table, "a table of relative spreads")
+        allowed = ("gain", "pole") if axis == "yaw" else ("gain", "damping", "stiffness")
+        spreads: dict[str, float] = {}
+        for name, value in table.items():
+            field_name = f"uncertainty.{key}.{name}"
+            if name not in allowed:
+                raise InputError(source, field_name, value, "one of " + ", ".join(allowed))
+            if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and 0 <= value < 1):
+                raise InputError(source, field_name, value, "a relative spread in [0, 1) (wider: identify from more data)")
+            spreads[name] = float(value)
+        out[axis] = spreads
+    for key in tables:
+        if key not in AXES:
+            raise InputError(source, f"uncertainty.{key}", key, "an axis: " + ", ".join(AXES))
+    return out
 
 
 def _models(data: dict[str, Any], params: Params, source: str) -> dict[str, dict[str, TransferFunction]]:

@@ -4,12 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import math
 from dataclasses import dataclass
 
-from plant.errors import InputError
 from plant.models import DiscretePlant, TransferFunction, discretise
-from plant.rig import Actuator, Rig, rig_file_data
+from plant.rig import Actuator, Rig
 
 __all__ = ["Robustness", "Scenario", "nominal_scenario", "robustness_for", "scenarios"]
 
@@ -61,10 +59,11 @@ def scenarios(rig: Rig, axis: str, robustness: Robustness | None = None) -> list
 
     For each of ``robustness.models`` the rig has: the nominal (if asked) and every vertex of
     ``gain × damping × stiffness`` (second order) or ``gain × pole`` (first order) at ``1 ± spread``,
-    times each actuator time constant and each delay. With the defaults this gives 66 pitch
+    times each actuator time constant and each delay. Spreads the rig file identified from data
+    (``[uncertainty.<axis>]``) replace the given ones (:func:`robustness_for`). With the defaults this gives 66 pitch
     scenarios (2 models × 32 vertices + 2 nominals) and 17 yaw scenarios.
     """
-    rob = robustness or Robustness()
+    rob = robustness_for(rig, axis, robustness)
     act = rig.actuator(axis)
     available = rig.axis_models(axis)
     out = [nominal_scenario(rig, axis)]
@@ -112,28 +111,9 @@ def robustness_for(rig: Rig, axis: str, robustness: Robustness | None = None) ->
     model, Eq. 15), ``[uncertainty.pitch]``. A rig without the table leaves ``robustness`` as it is.
     """
     rob = robustness or Robustness()
-    data = rig_file_data(rig)
-    tables = data.get("uncertainty", {})
-    if not isinstance(tables, dict):
-        raise InputError(rig.source, "uncertainty", tables, "a table of [uncertainty.<axis>] tables")
-    key = axis
-    models = data.get("models", {})
-    if axis == "roll" and "roll" not in tables and not (isinstance(models, dict) and "roll" in models):
-        key = "pitch"
-    table = tables.get(key)
-    if table is None:
+    spreads = rig.uncertainty.get(axis)
+    if not spreads:
         return rob
-    if not isinstance(table, dict):
-        raise InputError(rig.source, f"uncertainty.{key}", table, "a table of relative spreads")
-    allowed = ("gain", "pole") if rig.nominal_model(axis)[1].order == 1 else ("gain", "damping", "stiffness")
-    spreads: dict[str, float] = {}
-    for name, value in table.items():
-        field = f"uncertainty.{key}.{name}"
-        if name not in allowed:
-            raise InputError(rig.source, field, value, "one of " + ", ".join(allowed))
-        if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and 0 <= value < 1):
-            raise InputError(rig.source, field, value, "a relative spread in [0, 1) (a wider range: identify from more data)")
-        spreads[name] = float(value)
     get = spreads.get
     return dataclasses.replace(
         rob, gain=get("gain", rob.gain), damping=get("damping", rob.damping), stiffness=get("stiffness", rob.stiffness),

@@ -199,7 +199,7 @@ def rig_excitation(
         )  # fmt: skip
     scaled = _AMPLITUDE[axis] * DEFAULT_PEAK * envelope / peak
     profile = excitation_profile(axis, signal, rig.sample_time, amplitude=scaled, duration=duration, hold=hold, seed=seed)
-    return profile, DEFAULT_PEAK * envelope
+    return profile, predicted_peak(rig, axis, profile)
 
 
 # ---------------------------------------------------------------------- records

@@ -252,17 +252,12 @@ def test_robustness_for_reads_and_checks_the_rig_files_range(tmp_path: Path) -> 
 
     path.write_text(paper + "\n[uncertainty.pitch]\ngain = 1.5\n")
     with pytest.raises(InputError) as err:
-        robustness_for(load_rig(path), "pitch", spec)
+        load_rig(path)  # checked when the rig file is loaded
     assert (err.value.source, err.value.field) == (str(path), "uncertainty.pitch.gain")
     path.write_text(paper + "\n[uncertainty.yaw]\ndamping = 0.1\n")
     with pytest.raises(InputError) as err:
-        robustness_for(load_rig(path), "yaw", spec)
+        load_rig(path)
     assert err.value.field == "uncertainty.yaw.damping"  # a first-order model has gain and pole
-    loaded = load_rig(path)
-    path.write_text(paper)
-    with pytest.raises(InputError) as err:
-        robustness_for(loaded, "yaw", spec)  # the file changed under the loaded rig
-    assert err.value.field == "(file)"
     assert rig_from_text(paper, "text").models == PAPER.models
 
 
@@ -342,6 +337,21 @@ def test_excite_refuses_an_amplitude_beyond_the_safety_envelope(tmp_path: Path) 
     assert run.returncode == 2
     assert "--amplitude" in run.stderr and "35 deg" in run.stderr
     assert not (tmp_path / "big.csv").exists()
+
+
+def test_excite_scales_the_default_amplitude_to_the_rig(tmp_path: Path) -> None:
+    """On a rig whose pitch responds more, the default level shrinks until the predicted peak is 2/3 of ±35 deg."""
+    light = SRC.parent / "examples" / "rigs" / "light.toml"
+    out = tmp_path / "light.csv"
+    assert tune("excite", "--axis", "pitch", "--rig", light, "--out", out).returncode == 0
+    profile = read_profile(out)
+    u = np.array([profile.excitation("pitch", profile.index(k * TS)) for k in range(round(profile.end / TS))])
+    assert 0.0 < np.max(np.abs(u)) < 2.0
+    rig = load_rig(light)
+    model = rig.nominal_model("pitch")[1]
+    plant = control.tf([rig.thrust.gain], [rig.thrust.tau, 1.0]) * control.tf(list(model.num), list(model.den))
+    peak = np.max(np.abs(response(plant, np.arange(u.size) * TS, u)))
+    assert peak == pytest.approx(math.radians(35.0) * 2 / 3, rel=1e-3)
 
 
 @pytest.mark.parametrize("signal", ["prbs", "chirp", "multistep"])
