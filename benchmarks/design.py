@@ -17,23 +17,25 @@ Run: ``python benchmarks/design.py`` (``make bench``). The last line is
 from __future__ import annotations
 
 import os
+import sys
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the CLI sets it; python-control's best case too
+# A script's own directory comes first on sys.path, and benchmarks/runtime.py would shadow the runtime package.
+sys.path.remove(os.path.dirname(os.path.abspath(__file__)))
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import statistics  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-import tempfile  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
+import argparse
+import json
+import statistics
+import subprocess
+import tempfile
+import time
+from pathlib import Path
 
-from plant.rig import load_rig  # noqa: E402
-from plant.uncertainty import scenarios  # noqa: E402
-from tuner.gainfile import load_gain_file  # noqa: E402
-from tuner.reference import step_response  # noqa: E402
-from tuner.spec import load_spec  # noqa: E402
+from plant.rig import load_rig
+from plant.uncertainty import scenarios
+from tuner.gainfile import load_gain_file
+from tuner.reference import step_response
+from tuner.spec import load_spec
 
 
 def run_design(out: Path) -> float:

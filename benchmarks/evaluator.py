@@ -25,6 +25,10 @@ import os
 # OpenBLAS's worker threads make every small matrix call of python-control and scipy (expm, lsim)
 # tens of times slower on a busy 2-core machine; one thread is python-control's best case here.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+# A script's own directory comes first on sys.path, and benchmarks/runtime.py would shadow the runtime package.
+import sys
+
+sys.path.remove(os.path.dirname(os.path.abspath(__file__)))
 
 import argparse
 import statistics

@@ -8,9 +8,8 @@ Work, side by side in one run:
   (Eq. 1-2), three law steps, mix, clamp, send. The simulator runs while the loop "sleeps" and the
   log row is written after the send, so neither is counted. Median over ``--runs`` runs of each
   run's p50 and p99.
-- **jitter**: ``--seconds`` real-time runs at 100 Hz over a pseudo-terminal to ``tune virtual-rig``
-  (a separate process, as a rig would be), pyserial on the PC side: one with normal scheduling, one
-  asking for SCHED_FIFO as ``tune deploy --port`` does (the last line reports this one). Jitter is
+- **jitter**: one ``--seconds`` real-time run at 100 Hz over a pseudo-terminal to ``tune virtual-rig``
+  (a separate process, as a rig would be), pyserial on the PC side, normal scheduling. Jitter is
   wake-up minus the absolute deadline; overruns are deadlines missed and skipped. Both sides' 50 ms
   timeouts (sensor silence, the rig's watchdog) are relaxed to 250 ms: on a shared 2-core machine a
   stall of the whole virtual machine now and then would otherwise end the run instead of showing
@@ -37,7 +36,7 @@ sys.path[:] = [p for p in sys.path if Path(p or ".").resolve() != Path(__file__)
 from plant.rig import load_rig  # noqa: E402
 from runtime.backends.serial_rig import SerialRig  # noqa: E402
 from runtime.backends.sim_rig import SimRig  # noqa: E402
-from runtime.clock import REALTIME_PRIORITY, LockstepClock, RealtimeClock  # noqa: E402
+from runtime.clock import LockstepClock, RealtimeClock  # noqa: E402
 from runtime.laws import LQRGains, PIDGains  # noqa: E402
 from runtime.loop import Loop, Summary  # noqa: E402
 from runtime.profile import multistep  # noqa: E402
@@ -63,7 +62,7 @@ def lockstep_run(log: Path) -> Summary:
     return Loop(SimRig(rig, clock), clock, LAWS, profile, log=RunLog(log, overwrite=True)).run()
 
 
-def realtime_run(seconds: float, log: Path, priority: int | None) -> Summary:
+def realtime_run(seconds: float, log: Path) -> Summary:
     """``seconds`` of pitch steps at 100 Hz against `tune virtual-rig` over a pseudo-terminal."""
     cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", str(RELAXED.silence)]
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env={"PYTHONPATH": str(SRC)}) as rig_process:
@@ -72,14 +71,15 @@ def realtime_run(seconds: float, log: Path, priority: int | None) -> Summary:
             port = rig_process.stdout.readline().strip()
             hold = (seconds - 1.0) / 4
             profile = multistep({"pitch": (math.radians(10.0), hold)}, quiet=1.0)
-            clock = RealtimeClock(priority)
             loop = Loop(
-                SerialRig(port), clock, {"pitch": LAWS["pitch"]}, profile, log=RunLog(log, overwrite=True), limits=RELAXED
+                SerialRig(port),
+                RealtimeClock(),
+                {"pitch": LAWS["pitch"]},
+                profile,
+                log=RunLog(log, overwrite=True),
+                limits=RELAXED,
             )
-            summary = loop.run()
-            if priority is not None and not clock.realtime:
-                print("(real-time scheduling was refused: not privileged)")
-            return summary
+            return loop.run()
         finally:
             rig_process.send_signal(2)
             rig_process.wait(timeout=10)
@@ -98,20 +98,14 @@ def main() -> None:
         print(f"lock-step: {runs[0].ticks} ticks per run, {args.runs} runs; compute per tick p50 {p50:.1f} us, p99 {p99:.1f} us")
         for r in runs:
             print(f"  run: p50 {r.compute.p50 * us:.1f} us, p99 {r.compute.p99 * us:.1f} us, max {r.compute.max * us:.0f} us")
-        realtime = {
-            "normal scheduling": realtime_run(args.seconds, Path(tmp) / "rt.csv", None),
-            f"SCHED_FIFO {REALTIME_PRIORITY}, as tune deploy --port": realtime_run(
-                args.seconds, Path(tmp) / "rt.csv", REALTIME_PRIORITY
-            ),
-        }
-    for name, rt in realtime.items():
-        stopped = f"; stopped by {rt.faults[0].kind}: {rt.faults[0].detail}" if rt.faults else ""
-        print(
-            f"real time, {name}: {rt.ticks} ticks in {rt.duration:.2f} s; "
-            f"period p50 {rt.period.p50 * 1e3:.3f} ms, p99 {rt.period.p99 * 1e3:.3f} ms, max {rt.period.max * 1e3:.3f} ms; "
-            f"jitter p50 {rt.jitter.p50 * us:.0f} us, p99 {rt.jitter.p99 * us:.0f} us, max {rt.jitter.max * us:.0f} us; "
-            f"compute p50 {rt.compute.p50 * us:.0f} us, p99 {rt.compute.p99 * us:.0f} us; {rt.overruns} overruns{stopped}"
-        )
+        rt = realtime_run(args.seconds, Path(tmp) / "realtime.csv")
+    stopped = f"; stopped by {rt.faults[0].kind}: {rt.faults[0].detail}" if rt.faults else ""
+    print(
+        f"real time: {rt.ticks} ticks in {rt.duration:.2f} s; "
+        f"period p50 {rt.period.p50 * 1e3:.3f} ms, p99 {rt.period.p99 * 1e3:.3f} ms, max {rt.period.max * 1e3:.3f} ms; "
+        f"jitter p50 {rt.jitter.p50 * us:.0f} us, p99 {rt.jitter.p99 * us:.0f} us, max {rt.jitter.max * us:.0f} us; "
+        f"compute p50 {rt.compute.p50 * us:.0f} us, p99 {rt.compute.p99 * us:.0f} us; {rt.overruns} overruns{stopped}"
+    )
     print(f"runtime: {p99:.0f} us compute p99, {rt.jitter.p99 * us:.0f} us jitter p99, {rt.overruns} overruns")
 
 

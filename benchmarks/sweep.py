@@ -10,11 +10,16 @@ curve (9 x 2,048 scenarios), the re-simulated worst cases and the PNGs.
 from __future__ import annotations
 
 import dataclasses
+import os
 import statistics
+import sys
 import tempfile
 import time
 from importlib import resources
 from pathlib import Path
+
+# A script's own directory comes first on sys.path, and benchmarks/runtime.py would shadow the runtime package.
+sys.path.remove(os.path.dirname(os.path.abspath(__file__)))
 
 from plant.rig import load_rig
 from tuner.spec import load_spec
