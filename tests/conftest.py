@@ -6,19 +6,12 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the `tune` CLI does: small matrices, no BLAS threads
 
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
+import subprocess
+from pathlib import Path
 
-import pytest  # noqa: E402
+import pytest
 
-REPO = Path(__file__).resolve().parents[1]
-EXAMPLE_RIGS = REPO / "examples" / "rigs"
-
-
-def run_tune(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
-    """Run the `tune` CLI as a user would, in a subprocess."""
-    return subprocess.run([sys.executable, "-m", "tuner", *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+from support import run_tune
 
 
 @pytest.fixture(scope="session")

@@ -23,7 +23,7 @@ from plant.uncertainty import Scenario
 from runtime.laws import ServoGains, servo_step
 from tuner.metrics import metrics_into
 
-__all__ = ["Evaluation", "ScenarioBatch", "evaluate", "gains_array", "scenario_batch"]
+__all__ = ["Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
 
 _servo = numba.njit(inline="always")(servo_step)
 _NX = 3  # states: up to a second-order plant plus the actuator
@@ -79,6 +79,28 @@ def scenario_batch(scenarios: Sequence[Scenario], sample_time: float) -> Scenari
     return ScenarioBatch(phi, gamma, cy, cd, delay, sample_time)
 
 
+@numba.njit(inline="always")
+def plant_step(
+    f: NDArray[np.float64],
+    g: NDArray[np.float64],
+    ring: NDArray[np.float64],
+    k: int,
+    delay: int,
+    u: float,
+    x0: float,
+    x1: float,
+    x2: float,
+) -> tuple[float, float, float]:
+    """Put the law's output ``u`` of sample ``k`` on the delay line and advance the ZOH plant ``(f, g)`` one sample."""
+    ring[k % (MAX_DELAY + 1)] = u
+    ua = ring[(k - delay) % (MAX_DELAY + 1)] if k >= delay else 0.0
+    return (
+        f[0, 0] * x0 + f[0, 1] * x1 + f[0, 2] * x2 + g[0] * ua,
+        f[1, 0] * x0 + f[1, 1] * x1 + f[1, 2] * x2 + g[1] * ua,
+        f[2, 0] * x0 + f[2, 1] * x1 + f[2, 2] * x2 + g[2] * ua,
+    )
+
+
 def gains_array(gains: Sequence[ServoGains]) -> NDArray[np.float64]:
     """Candidates as a (C, 6) array ``[kr, ky, ki, kd, tf, u_max]``."""
     return np.array([[g.kr, g.ky, g.ki, g.kd, g.tf, g.u_max] for g in gains], dtype=np.float64).reshape(-1, 6)
@@ -109,10 +131,7 @@ def _kernel(
         s = p % n_s
         kr, ky, ki, kd, tf, u_max = gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5]
         f = phi[s]
-        g0, g1, g2 = gamma[s, 0], gamma[s, 1], gamma[s, 2]
-        a00, a01, a02 = f[0, 0], f[0, 1], f[0, 2]
-        a10, a11, a12 = f[1, 0], f[1, 1], f[1, 2]
-        a20, a21, a22 = f[2, 0], f[2, 1], f[2, 2]
+        g = gamma[s]
         c0, c1, c2 = cy[s, 0], cy[s, 1], cy[s, 2]
         d0, d1, d2 = cd[s, 0], cd[s, 1], cd[s, 2]
         dl = delay[s]
@@ -131,12 +150,7 @@ def _kernel(
             u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y, ydot, ref)
             ys[k] = y
             us[k] = demand
-            ring[k % (MAX_DELAY + 1)] = u
-            ua = ring[(k - dl) % (MAX_DELAY + 1)] if k >= dl else 0.0
-            n0 = a00 * x0 + a01 * x1 + a02 * x2 + g0 * ua
-            n1 = a10 * x0 + a11 * x1 + a12 * x2 + g1 * ua
-            n2 = a20 * x0 + a21 * x1 + a22 * x2 + g2 * ua
-            x0, x1, x2 = n0, n1, n2
+            x0, x1, x2 = plant_step(f, g, ring, k, dl, u, x0, x1, x2)
         metrics_into(t, ys, us, ref, band, metrics[c, s])
         if store:
             y_out[c, s, :] = ys
@@ -180,5 +194,20 @@ def evaluate(
     shape = (g.shape[0], s, n) if trajectories else (1, 1, 1)
     y = np.empty(shape)
     u = np.empty(shape)
-    _kernel(g, scenarios.phi, scenarios.gamma, scenarios.cy, scenarios.cd, scenarios.delay, r, ts, t, band, metrics, y, u, trajectories)
+    _kernel(
+        g,
+        scenarios.phi,
+        scenarios.gamma,
+        scenarios.cy,
+        scenarios.cd,
+        scenarios.delay,
+        r,
+        ts,
+        t,
+        band,
+        metrics,
+        y,
+        u,
+        trajectories,
+    )
     return Evaluation(metrics, t, y if trajectories else None, u if trajectories else None)

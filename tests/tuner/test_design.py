@@ -9,9 +9,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import EXAMPLE_RIGS, run_tune
 
 from plant.rig import load_rig
+from support import EXAMPLE_RIGS, run_tune
 from tuner.assess import assess
 from tuner.design import design
 from tuner.gainfile import load_gain_file
@@ -48,7 +48,10 @@ def test_gain_file_predictions_are_reproduced_by_tune_evaluate(default_design: J
         for case in ("nominal", "worst"):
             for metric, value in recorded[case].items():
                 expect = again[case][metric]
-                assert (value is None and math.isinf(expect)) or value == pytest.approx(expect, rel=1e-9, abs=1e-12), (path.name, metric)
+                assert (value is None and math.isinf(expect)) or value == pytest.approx(expect, rel=1e-9, abs=1e-12), (
+                    path.name,
+                    metric,
+                )
         assert recorded["pass"] == again["pass"]
     proc = run_tune("evaluate", str(out))
     assert proc.returncode == 0, proc.stderr
@@ -89,7 +92,9 @@ def test_same_seed_same_gains() -> None:
 def test_inverted_rig_gets_a_stabilising_design_or_an_honest_failure(tmp_path: Path) -> None:
     rig = load_rig(EXAMPLE_RIGS / "inverted.toml")
     assert max(np.roots(rig.nominal_model("pitch")[1].den).real) > 0  # open-loop unstable
-    proc = run_tune("design", "--rig", str(EXAMPLE_RIGS / "inverted.toml"), "--axis", "pitch", "--controller", "lqr", "--out", str(tmp_path))
+    proc = run_tune(
+        "design", "--rig", str(EXAMPLE_RIGS / "inverted.toml"), "--axis", "pitch", "--controller", "lqr", "--out", str(tmp_path)
+    )
     doc = _doc(tmp_path, "pitch-lqr.json")
     if doc["predicted"]["pass"]:
         assert proc.returncode == 0
@@ -104,7 +109,9 @@ def test_inverted_rig_gets_a_stabilising_design_or_an_honest_failure(tmp_path: P
 
 
 def test_heavier_rig_is_tuned_too(tmp_path: Path) -> None:
-    proc = run_tune("design", "--rig", str(EXAMPLE_RIGS / "heavy.toml"), "--axis", "pitch", "--controller", "lqr-ff", "--out", str(tmp_path))
+    proc = run_tune(
+        "design", "--rig", str(EXAMPLE_RIGS / "heavy.toml"), "--axis", "pitch", "--controller", "lqr-ff", "--out", str(tmp_path)
+    )
     doc = _doc(tmp_path, "pitch-lqr-ff.json")
     assert doc["rig"]["name"] == "heavy"
     assert proc.returncode == (0 if doc["predicted"]["pass"] else 1)

@@ -24,7 +24,7 @@ from plant.rig import MAX_DELAY
 from plant.simulator import ImuNoise
 from runtime.estimator import TIME_CONSTANT, blend
 from runtime.laws import servo_step
-from tuner.evaluator import Evaluation
+from tuner.evaluator import Evaluation, plant_step
 from tuner.metrics import metrics_into
 from tuner.spec import Requirements
 from tuner.sweep.plan import Plan
@@ -134,12 +134,7 @@ def _kernel(
             u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y_meas, rate, ref)
             ys[k] = y
             us[k] = demand
-            ring[k % (MAX_DELAY + 1)] = u
-            ua = ring[(k - dl) % (MAX_DELAY + 1)] if k >= dl else 0.0
-            n0 = f[0, 0] * x0 + f[0, 1] * x1 + f[0, 2] * x2 + gamma[s, 0] * ua
-            n1 = f[1, 0] * x0 + f[1, 1] * x1 + f[1, 2] * x2 + gamma[s, 1] * ua
-            n2 = f[2, 0] * x0 + f[2, 1] * x1 + f[2, 2] * x2 + gamma[s, 2] * ua
-            x0, x1, x2 = n0, n1, n2
+            x0, x1, x2 = plant_step(f, gamma[s], ring, k, dl, u, x0, x1, x2)
         metrics_into(t, ys, us, ref, band, metrics[c, s])
         if store:
             y_out[c, s, :] = ys
