@@ -160,9 +160,7 @@ def _time(duration: float, sample_time: float) -> FloatArray:
     if not (math.isfinite(sample_time) and sample_time > 0.0):
         raise InputError(_SOURCE, "sample_time", sample_time, "a finite sample period > 0 s")
     if not (math.isfinite(duration) and duration >= 2.0 * sample_time):
-        raise InputError(
-            _SOURCE, "duration", duration, f"a finite length of at least two samples ({2 * sample_time:g} s)"
-        )
+        raise InputError(_SOURCE, "duration", duration, f"a finite length of at least two samples ({2 * sample_time:g} s)")
     return np.arange(round(duration / sample_time) + 1, dtype=np.float64) * sample_time
 
 

@@ -91,9 +91,7 @@ class Identified:
         return TransferFunction(self.num, self.den)
 
 
-def identify(
-    t: ArrayLike, u: ArrayLike, y: ArrayLike, order: int, *, delay: int = 0, source: str = "data"
-) -> Identified:
+def identify(t: ArrayLike, u: ArrayLike, y: ArrayLike, order: int, *, delay: int = 0, source: str = "data") -> Identified:
     """Estimate ``b0 / (s^2 + a1 s + a0)`` (order 2, Eq. 15) or ``b0 / (s + a0)`` (order 1, Eq. 20).
 
     Parameters
@@ -295,9 +293,7 @@ def _names(order: int) -> tuple[str, ...]:
     return ("b0", "a1", "a0", "offset") if order == 2 else ("b0", "a0", "offset")
 
 
-def _record(
-    t: ArrayLike, u: ArrayLike, y: ArrayLike | None, source: str
-) -> tuple[FloatArray, FloatArray, FloatArray, float]:
+def _record(t: ArrayLike, u: ArrayLike, y: ArrayLike | None, source: str) -> tuple[FloatArray, FloatArray, FloatArray, float]:
     """Validated ``(t, u, y, sample_time)``; ``y`` is empty when not given."""
     tt = _signal(t, source, "t")
     uu = _signal(u, source, "u")
@@ -310,16 +306,12 @@ def _record(
     step = np.diff(tt)
     if np.any(step <= 0.0):
         i = int(np.argmax(step <= 0.0)) + 1
-        raise InputError(
-            source, "t", float(tt[i]), f"strictly increasing times (sample {i} is not after sample {i - 1})"
-        )
+        raise InputError(source, "t", float(tt[i]), f"strictly increasing times (sample {i} is not after sample {i - 1})")
     ts = float((tt[-1] - tt[0]) / (tt.size - 1))
     jitter = np.abs(step - ts) / ts
     if np.any(jitter > SAMPLE_TIME_TOLERANCE):
         i = int(np.argmax(jitter))
-        raise InputError(
-            source, "t", f"interval {step[i]:g} s at sample {i}", f"uniform sampling within 1 % of {ts:g} s"
-        )
+        raise InputError(source, "t", f"interval {step[i]:g} s at sample {i}", f"uniform sampling within 1 % of {ts:g} s")
     return tt, uu, yy, ts
 
 
@@ -346,9 +338,7 @@ def _delayed(u: FloatArray, delay: int) -> FloatArray:
 
 def _zoh_response(num: ArrayLike, den: ArrayLike, u: FloatArray, ts: float) -> FloatArray:
     """Exact ZOH-sampled response from rest of ``num(s)/den(s)`` (proper) to ``u`` held over each sample."""
-    numd, dend, _ = scipy.signal.cont2discrete(
-        (np.asarray(num, dtype=float), np.asarray(den, dtype=float)), ts, method="zoh"
-    )
+    numd, dend, _ = scipy.signal.cont2discrete((np.asarray(num, dtype=float), np.asarray(den, dtype=float)), ts, method="zoh")
     return np.asarray(scipy.signal.lfilter(np.ravel(numd), np.ravel(dend), u), dtype=float)
 
 
@@ -420,9 +410,7 @@ def _svf_denominator(ud: FloatArray, y: FloatArray, order: int, ts: float, lam: 
         return _zoh_response(num, filt, x, ts)
 
     skip = min(math.ceil(5.0 / (lam * ts)), y.size // 2)
-    regressors = np.column_stack(
-        [derivative(y, k) for k in range(order)] + [derivative(ud, 0), derivative(np.ones_like(y), 0)]
-    )
+    regressors = np.column_stack([derivative(y, k) for k in range(order)] + [derivative(ud, 0), derivative(np.ones_like(y), 0)])
     target = derivative(y, order)
     theta, *_ = np.linalg.lstsq(regressors[skip:], target[skip:], rcond=None)
     a_low_first = -theta[:order]  # a_0 ... a_{n-1}

@@ -146,7 +146,9 @@ class DiscretePlant:
     sample_time: float
 
 
-def discretise(plant: TransferFunction, actuator_gain: float, actuator_tau: float, sample_time: float, delay: int) -> DiscretePlant:
+def discretise(
+    plant: TransferFunction, actuator_gain: float, actuator_tau: float, sample_time: float, delay: int
+) -> DiscretePlant:
     """Zero-order-hold discretisation of :func:`augmented_state_space` (exact, via the matrix exponential)."""
     a, b, cy, cd = augmented_state_space(plant, actuator_gain, actuator_tau)
     n = a.shape[0]

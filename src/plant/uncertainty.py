@@ -88,7 +88,9 @@ def scenarios(rig: Rig, axis: str, robustness: Robustness | None = None) -> list
             for tau in rob.actuator_tau:
                 for delay in rob.delay:
                     out.append(
-                        Scenario(axis, name, perturbed, Actuator(act.gain, tau), delay, f"{name} {text} tau={tau:g}s delay={delay}")
+                        Scenario(
+                            axis, name, perturbed, Actuator(act.gain, tau), delay, f"{name} {text} tau={tau:g}s delay={delay}"
+                        )
                     )
     return out
 

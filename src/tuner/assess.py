@@ -51,9 +51,13 @@ class Assessment:
         }
 
 
-def assess_on(gains: ServoGains, cases: list[Scenario], req: Requirements, sample_time: float, *, trajectories: bool = False) -> Assessment:
+def assess_on(
+    gains: ServoGains, cases: list[Scenario], req: Requirements, sample_time: float, *, trajectories: bool = False
+) -> Assessment:
     """Assess ``gains`` on ``cases`` (the first is taken as nominal) against ``req``."""
-    ev = evaluate([gains], scenario_batch(cases, sample_time), req.step, req.horizon, req.settling_band, trajectories=trajectories)
+    ev = evaluate(
+        [gains], scenario_batch(cases, sample_time), req.step, req.horizon, req.settling_band, trajectories=trajectories
+    )
     m = ev.metrics[0]
     mar = margins(m, req)
     s, j = np.unravel_index(int(np.argmin(mar)), mar.shape)
@@ -71,7 +75,11 @@ def assess_on(gains: ServoGains, cases: list[Scenario], req: Requirements, sampl
     )
 
 
-def assess(gains: ServoGains, rig: Rig, axis: str, spec: Spec, *, nominal_only: bool = False, trajectories: bool = False) -> Assessment:
+def assess(
+    gains: ServoGains, rig: Rig, axis: str, spec: Spec, *, nominal_only: bool = False, trajectories: bool = False
+) -> Assessment:
     """Assess ``gains`` on ``rig``'s ``axis`` over the spec's uncertainty set (or the nominal alone)."""
     cases = scenarios(rig, axis, spec.robustness)
-    return assess_on(gains, cases[:1] if nominal_only else cases, spec.requirements(axis), rig.sample_time, trajectories=trajectories)
+    return assess_on(
+        gains, cases[:1] if nominal_only else cases, spec.requirements(axis), rig.sample_time, trajectories=trajectories
+    )

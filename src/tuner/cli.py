@@ -10,10 +10,10 @@ import sys
 # own setting wins.
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
-import typer  # noqa: E402
+import typer
 
-from plant.errors import InputError  # noqa: E402
-from tuner.commands import deploy, design, evaluate, excite, identify, sweep, virtual_rig  # noqa: E402
+from plant.errors import InputError
+from tuner.commands import deploy, design, evaluate, excite, identify, sweep, virtual_rig
 
 __all__ = ["app", "main"]
 

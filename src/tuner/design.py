@@ -122,14 +122,24 @@ def design(
         starts = [best] if controller == "lqr-ff" else list(top[:IPOPT_STARTS])
         proposals = []
         for start in starts:
-            row, gamma, status = refine(fam.servo_rows(start)[0], cols, lo, hi, full, req, time_margin=max(0.05, min(best_score, 0.5)))
+            row, gamma, status = refine(
+                fam.servo_rows(start)[0], cols, lo, hi, full, req, time_margin=max(0.05, min(best_score, 0.5))
+            )
             proposal = start.copy()
             for j, i in enumerate(idx):
                 proposal[i] = row[cols[j][0]]
             proposal = np.clip(proposal, fam.lower, fam.upper)
             sc = float(judge(proposal[None, :])[0])
             proposals.append((sc, proposal))
-            stages.append({"stage": "ipopt envelope", "score": sc, "gamma": gamma, "status": status, "seconds": time.perf_counter() - started})
+            stages.append(
+                {
+                    "stage": "ipopt envelope",
+                    "score": sc,
+                    "gamma": gamma,
+                    "status": status,
+                    "seconds": time.perf_counter() - started,
+                }
+            )
         proposals.sort(key=lambda p: -p[0])
         if proposals[0][0] > best_score:
             best_score, best = proposals[0]

@@ -1,4 +1,4 @@
-"""`tune design` as a library function: tune every asked axis and controller, write gain files, summary.md and one PNG per axis."""
+"""`tune design` as a library function: tune each axis and controller; write gain files, summary.md, a PNG per axis."""
 
 from __future__ import annotations
 
@@ -80,9 +80,14 @@ def run_design_job(
             designs.append(design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress))
         if advance:
             advance()
-    gain_files = [write_gain_file(out / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only), overwrite=force) for d in designs]
+    gain_files = [
+        write_gain_file(out / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only), overwrite=force)
+        for d in designs
+    ]
     recommended = _recommend(designs)
-    plots = [plot_axis([d for d in designs if d.axis == a], spec.requirements(a), out / f"{a}.png", rig.name) for a in recommended]
+    plots = [
+        plot_axis([d for d in designs if d.axis == a], spec.requirements(a), out / f"{a}.png", rig.name) for a in recommended
+    ]
     summary = out / "summary.md"
     summary.write_text(_summary(designs, recommended, rig, spec, nominal_only, time.perf_counter() - started))
     return DesignJob(designs, gain_files, summary, plots, recommended, time.perf_counter() - started)
@@ -98,7 +103,9 @@ def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
 
     cases = scenarios(rig, "roll", spec.robustness)[: len(pitch.cases)]
     assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True)
-    method = f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"
+    method = (
+        f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"
+    )
     return dataclasses.replace(pitch, axis="roll", assessment=assessment, cases=cases, method=method, wall_time=0.0)
 
 
@@ -135,7 +142,9 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
     return GainFile(d.axis, d.controller, rig.sample_time, rig.u_max, d.gains, extra)
 
 
-def _summary(designs: Sequence[Design], recommended: dict[str, Design], rig: Rig, spec: Spec, nominal_only: bool, wall: float) -> str:
+def _summary(
+    designs: Sequence[Design], recommended: dict[str, Design], rig: Rig, spec: Spec, nominal_only: bool, wall: float
+) -> str:
     rows = [Row(f"{d.axis}-{d.controller}.json", d.axis, d.controller, d.assessment) for d in designs]
     where = "the nominal model only (--nominal)" if nominal_only else "every scenario of the uncertainty set"
     lines = [

@@ -1,4 +1,4 @@
-"""The picture a control engineer looks at: each design's nominal step response, the band over the uncertainty set, and the spec bounds."""
+"""The picture a control engineer looks at: each design's nominal step, the band over the uncertainty set, the spec."""
 
 from __future__ import annotations
 
@@ -38,13 +38,18 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
         if math.isfinite(req.overshoot):
             top.axhline(r * (1 + req.overshoot / 100), color="tab:red", ls="--", lw=1, label=f"overshoot ≤ {req.overshoot:g} %")
         ts = req.settling_time
-        top.fill_between([ts, t[-1]], r * (1 - req.settling_band), r * (1 + req.settling_band), color="tab:green", alpha=0.2, lw=0,
-                         label=f"±{req.settling_band * 100:g} % after {ts:g} s")  # fmt: skip
+        band = (r * (1 - req.settling_band), r * (1 + req.settling_band))
+        label = f"±{req.settling_band * 100:g} % after {ts:g} s"
+        top.fill_between([ts, t[-1]], *band, color="tab:green", alpha=0.2, lw=0, label=label)
         top.plot([req.rise_time, req.rise_time], [0, 0.9 * r], color="tab:orange", lw=1.2)
-        top.plot([0, req.rise_time], [0.9 * r, 0.9 * r], color="tab:orange", lw=1.2, ls=":", label=f"90 % before {req.rise_time:g} s")
+        top.plot(
+            [0, req.rise_time], [0.9 * r, 0.9 * r], color="tab:orange", lw=1.2, ls=":", label=f"90 % before {req.rise_time:g} s"
+        )
         a = d.assessment
         verdict = "PASS" if a.passed else "FAIL"
-        top.set_title(f"{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\nbinds: {a.binding}", fontsize=9)
+        top.set_title(
+            f"{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\nbinds: {a.binding}", fontsize=9
+        )
         top.set_ylabel(f"{axis} [{unit}]")
         top.set_ylim(min(-0.05 * r, float(np.nanmin(y))), max(1.3 * r, min(float(np.nanmax(y)), 3 * r)))
         top.legend(fontsize=7, loc="lower right")

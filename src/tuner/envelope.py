@@ -1,4 +1,4 @@
-"""Gradient-based refinement of PID gains and the feedforward gain: step-response envelope constraints on every scenario, solved with IPOPT.
+"""Gradient-based refinement of PID gains and the feedforward gain: step-response envelopes on every scenario, by IPOPT.
 
 The formulation of step-response envelope optimisers: the unsaturated sampled loop of every
 scenario is unrolled over the horizon as a CasADi graph (one discrete step, the same recursion as
@@ -104,7 +104,7 @@ def refine(
     (row, gamma, status): the proposed canonical row, the envelope margin reached, IPOPT's status.
     """
     ts = batch.sample_time
-    n = int(round(req.horizon / ts)) + 1
+    n = round(req.horizon / ts) + 1
     s = len(batch)
     r = req.step
     # decision variables: the free law parameters and the shared margin gamma

@@ -186,7 +186,7 @@ def evaluate(
     g = gains if isinstance(gains, np.ndarray) else gains_array(gains)
     g = np.ascontiguousarray(g, dtype=np.float64)
     ts = scenarios.sample_time
-    n = int(round(horizon / ts)) + 1
+    n = round(horizon / ts) + 1
     t = np.arange(n, dtype=np.float64) * ts
     s = len(scenarios)
     r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()

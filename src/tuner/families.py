@@ -55,7 +55,9 @@ class Family:
         """Inverse of :meth:`from_unit`."""
         lo, hi, lg = np.array(self.lower), np.array(self.upper), np.array(self.log)
         with np.errstate(divide="ignore", invalid="ignore"):
-            logx = (np.log(np.maximum(theta, 1e-300)) - np.log(np.where(lg, lo, 1.0))) / (np.log(np.where(lg, hi, 2.0)) - np.log(np.where(lg, lo, 1.0)))
+            logx = (np.log(np.maximum(theta, 1e-300)) - np.log(np.where(lg, lo, 1.0))) / (
+                np.log(np.where(lg, hi, 2.0)) - np.log(np.where(lg, lo, 1.0))
+            )
         return np.asarray(np.where(lg, logx, (theta - lo) / (hi - lo)), dtype=np.float64)
 
     def servo_rows(self, theta: FloatArray) -> FloatArray:
@@ -101,8 +103,18 @@ def family(controller: str, axis: str, rig: Rig) -> Family:
     u_max = rig.u_max
     if controller == "pid":
         if axis == "yaw":
-            raise InputError("option", "controller", controller, "pi, lqr or lqr-ff on yaw (a rate loop has no measured derivative)")
-        return Family("pid", axis, ("kp", "ki", "kd", "tf"), (0.5, 0.5, 0.05, 0.0), (300.0, 1000.0, 60.0, 0.1), (True, True, True, False), u_max)
+            raise InputError(
+                "option", "controller", controller, "pi, lqr or lqr-ff on yaw (a rate loop has no measured derivative)"
+            )
+        return Family(
+            "pid",
+            axis,
+            ("kp", "ki", "kd", "tf"),
+            (0.5, 0.5, 0.05, 0.0),
+            (300.0, 1000.0, 60.0, 0.1),
+            (True, True, True, False),
+            u_max,
+        )
     if controller == "pi":
         return Family("pi", axis, ("kp", "ki"), (0.1, 0.1), (300.0, 1000.0), (True, True), u_max)
     if controller in ("lqr", "lqr-ff"):

@@ -1,4 +1,4 @@
-"""Gain files (JSON, schema ``quadtune.gains/1``): one per axis and controller, written by the tuner, read by the runtime and the sweep."""
+"""Gain files (JSON, schema ``quadtune.gains/1``), one per axis and controller, written by the tuner, read by deploy and sweep."""
 
 from __future__ import annotations
 

@@ -22,7 +22,9 @@ from plant.models import TransferFunction
 __all__ = ["design_model", "lqr_gains", "lqr_gains_batch"]
 
 
-def design_model(plant: TransferFunction, actuator_gain: float, source: str = "rig") -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def design_model(
+    plant: TransferFunction, actuator_gain: float, source: str = "rig"
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Physical ``(A, B)`` of ``b0 / (s^2 + a1 s + a0)`` on x = [theta, theta_dot] (or ``b0/(s + a0)`` on x = [r]).
 
     With the paper's Table 1 model and the 0.03 actuator gain this is A = [[0, 1], [-15.3, -2.66]],
@@ -55,7 +57,9 @@ def lqr_gains(a: NDArray[np.float64], b: NDArray[np.float64], q: ArrayLike, r: f
     return tuple(float(v) for v in k[:-1]), float(-k[-1])
 
 
-def lqr_gains_batch(a: NDArray[np.float64], b: NDArray[np.float64], q: NDArray[np.float64], r: NDArray[np.float64]) -> NDArray[np.float64]:
+def lqr_gains_batch(
+    a: NDArray[np.float64], b: NDArray[np.float64], q: NDArray[np.float64], r: NDArray[np.float64]
+) -> NDArray[np.float64]:
     """Rows ``[K..., kI]`` for each row of ``q`` (M, n+1, the diagonals of Q) and entry of ``r`` (M,).
 
     Solved for all rows at once through the stable invariant subspace of the Hamiltonian

@@ -93,7 +93,14 @@ def metrics_into(
 
 
 @numba.njit(cache=True, parallel=True)
-def _batch(t: NDArray[np.float64], y: NDArray[np.float64], u: NDArray[np.float64], r: NDArray[np.float64], band: float, out: NDArray[np.float64]) -> None:
+def _batch(
+    t: NDArray[np.float64],
+    y: NDArray[np.float64],
+    u: NDArray[np.float64],
+    r: NDArray[np.float64],
+    band: float,
+    out: NDArray[np.float64],
+) -> None:
     for i in numba.prange(y.shape[0]):
         metrics_into(t, y[i], u[i], r[i], band, out[i])
 

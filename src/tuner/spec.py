@@ -122,11 +122,19 @@ def _robustness(table: object, source: str) -> Robustness:
                 raise InputError(source, field, value, "true or false")
             out[key] = value
         elif key == "actuator_tau":
-            if not isinstance(value, list) or not value or any(isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < math.inf for v in value):
+            if (
+                not isinstance(value, list)
+                or not value
+                or any(isinstance(v, bool) or not isinstance(v, int | float) or not 0 < v < math.inf for v in value)
+            ):
                 raise InputError(source, field, value, "a non-empty list of positive time constants [s]")
             out[key] = tuple(float(v) for v in value)
         elif key == "delay":
-            if not isinstance(value, list) or not value or any(isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_DELAY for v in value):
+            if (
+                not isinstance(value, list)
+                or not value
+                or any(isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_DELAY for v in value)
+            ):
                 raise InputError(source, field, value, f"a non-empty list of integer delays in 0..{MAX_DELAY} samples")
             out[key] = tuple(value)
         else:

@@ -194,9 +194,7 @@ def test_simulate_matches_python_control() -> None:
     assert np.max(np.abs(simulate(m, t, u) - rig(PITCH, t, u, delay=3))) < 1e-9
     # At another sample time the same continuous model is discretised afresh.
     t2 = t[::3]
-    expected = control.forced_response(
-        control.c2d(control.tf(*PITCH), 3 * TS, "zoh"), t2, np.r_[0.0, u[::3][:-1]]
-    ).outputs
+    expected = control.forced_response(control.c2d(control.tf(*PITCH), 3 * TS, "zoh"), t2, np.r_[0.0, u[::3][:-1]]).outputs
     assert np.max(np.abs(simulate(m, t2, u[::3]) - expected)) < 1e-9
 
 

@@ -50,7 +50,9 @@ def command(
             progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
         )  # fmt: skip
     rows = [Row(p.name, d.axis, d.controller, d.assessment) for p, d in zip(job.gain_files, job.designs, strict=True)]
-    console.print(rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s"))
+    console.print(
+        rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s")
+    )
     for a, d in job.recommended.items():
         status = "[green]passes[/green]" if d.assessment.passed else "[red]NO DESIGN PASSES[/red]; best"
         console.print(f"{a}: recommended {d.axis}-{d.controller}.json {status}")
