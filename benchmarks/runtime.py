@@ -11,7 +11,7 @@ Work, side by side in one run:
 - **jitter**: one ``--seconds`` real-time run at 100 Hz over a pseudo-terminal to ``tune virtual-rig``
   (a separate process, as a rig would be), pyserial on the PC side, normal scheduling. Jitter is
   wake-up minus the absolute deadline; overruns are deadlines missed and skipped. Both sides' 50 ms
-  timeouts (sensor silence, the rig's watchdog) are relaxed to 250 ms: on a shared 2-core machine a
+  timeouts (sensor silence, the rig's watchdog) are relaxed to 0.5 s: on a shared 2-core machine a
   stall of the whole virtual machine now and then would otherwise end the run instead of showing
   in the figures.
 
@@ -49,7 +49,7 @@ LAWS = {
     "yaw": PIDGains(10.0, 50.0, 0.0).servo(50.0),
 }
 SRC = Path(__file__).resolve().parents[1] / "src"
-RELAXED = SafetyLimits(silence=0.25)  # a hiccup of this shared machine is measured, not a stop (see the docstring)
+RELAXED = SafetyLimits(silence=0.5)  # a hiccup of this shared machine is measured, not a stop (see the docstring)
 
 
 def lockstep_run(log: Path) -> Summary:

@@ -8,16 +8,11 @@ rather than bursting to catch up (:func:`next_tick`).
 from __future__ import annotations
 
 import math
-import os
 import time
 from collections.abc import Callable
 from typing import Protocol
 
-__all__ = ["REALTIME_PRIORITY", "Clock", "LockstepClock", "RealtimeClock", "next_tick"]
-
-REALTIME_PRIORITY = 20
-"""SCHED_FIFO priority asked for when driving a rig: above every normal program, below the kernel's
-interrupt threads (50)."""
+__all__ = ["Clock", "LockstepClock", "RealtimeClock", "next_tick"]
 
 
 class Clock(Protocol):
@@ -33,20 +28,10 @@ class Clock(Protocol):
 
 
 class RealtimeClock:
-    """Wall time (``time.monotonic``), sleeping until absolute deadlines.
+    """Wall time (``time.monotonic``), sleeping until absolute deadlines."""
 
-    Parameters
-    ----------
-    priority : if given, the thread that sleeps on this clock asks Linux for real-time scheduling
-        (SCHED_FIFO at this priority, 1..99) the first time it sleeps, so that other programs on the
-        machine do not delay its wake-ups. Without the privilege (root or CAP_SYS_NICE) it runs on
-        as before; :attr:`realtime` says which happened.
-    """
-
-    def __init__(self, priority: int | None = None) -> None:
+    def __init__(self) -> None:
         self._start = time.monotonic()
-        self._priority = priority
-        self.realtime = False  #: real-time scheduling was granted
 
     def now(self) -> float:
         """Seconds since this clock was made."""
@@ -54,21 +39,9 @@ class RealtimeClock:
 
     def sleep_until(self, deadline: float) -> None:
         """Sleep until ``deadline`` [s]; a late wake-up is what the loop measures as jitter."""
-        if self._priority is not None:
-            self.realtime = _request_fifo(self._priority)
-            self._priority = None
         remaining = deadline - self.now()
         if remaining > 0.0:
             time.sleep(remaining)
-
-
-def _request_fifo(priority: int) -> bool:
-    """SCHED_FIFO for the calling thread, if the OS allows it."""
-    try:
-        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
-    except (AttributeError, OSError):  # not Linux, or not privileged
-        return False
-    return True
 
 
 class LockstepClock:

@@ -65,7 +65,8 @@ class LoopConfig:
 
     sample_time: float = 0.01  #: loop period Ts
     hover: float = HOVER_PWM  #: base throttle the axis commands are mixed around [PWM]
-    preflight: float = 0.5  #: samples received before ARM is sent
+    connect_timeout: float = 2.0  #: longest wait for the first sample (a board that resets on open boots meanwhile)
+    preflight: float = 0.5  #: samples received before ARM is sent, from the first one
     arm_timeout: float = 0.5  #: longest wait for STATUS ARMED
     ramp: float = 1.0  #: spin-up from 0 to hover
     disarm_timeout: float = 0.2  #: longest wait for STATUS DISARMED after DISARM
@@ -155,6 +156,7 @@ class Loop:
         self._heartbeats = 0
         self._sample: Sensor | None = None
         self._sample_at = 0.0
+        self._first_sample_at = math.nan
         self._attitude: Attitude | None = None
         self._reading = Reading((), None)
         self._motors: Motors4 = _OFF
@@ -229,6 +231,8 @@ class Loop:
         if newest is not None:
             self._estimate(newest)
             self._sample, self._sample_at = newest, now
+            if math.isnan(self._first_sample_at):
+                self._first_sample_at = now
 
     def _estimate(self, sample: Sensor) -> None:
         if self._config.rig_attitude and sample.attitude is not None:
@@ -247,8 +251,8 @@ class Loop:
             return
         if self._sample is not None:
             complaint = silent(now, self._sample_at, self._limits)
-        elif now - self._start > max(self._config.preflight, self._limits.silence):
-            complaint = f"no sensor sample within {now - self._start:.2f} s of opening the link"
+        elif now - self._start > self._config.connect_timeout:
+            complaint = f"no sensor sample within {self._config.connect_timeout:g} s of opening the link"
         else:
             complaint = None
         if complaint:
@@ -267,7 +271,8 @@ class Loop:
         failed = status.state == RigState.FAILSAFE
         dropped_out = status.state == RigState.DISARMED and self._phase in _SPINNING
         if (failed or dropped_out) and self._phase in (Phase.ARMING, *_SPINNING):
-            self._fault("rig_failsafe", f"rig reports state {status.state!s}, fault {status.fault!s}")
+            state, fault = (getattr(v, "name", v) for v in (status.state, status.fault))  # a bare int if unknown
+            self._fault("rig_failsafe", f"rig reports state {state}, fault {fault}")
 
     # ------------------------------------------------------------------ act
 
@@ -299,7 +304,7 @@ class Loop:
 
     def _preflight(self, now: float) -> None:
         self._heartbeat()
-        if self._sample is not None and now - self._start >= self._config.preflight:
+        if now - self._first_sample_at >= self._config.preflight:  # False while there is none (nan)
             self._send(Arm())
             self._enter(Phase.ARMING, now)
 

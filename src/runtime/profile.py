@@ -29,7 +29,7 @@ from pathlib import Path
 __all__ = ["AXES", "Profile", "ProfileError", "Step", "multistep", "read_profile", "write_profile"]
 
 AXES = ("pitch", "roll", "yaw")
-_UNITS = {"pitch": math.radians(1.0), "roll": math.radians(1.0), "yaw": math.radians(1.0)}  # file unit -> SI
+_DEG = math.radians(1.0)  # file unit (deg, deg/s) -> SI (rad, rad/s)
 
 
 class ProfileError(ValueError):
@@ -159,7 +159,7 @@ def read_profile(path: str | Path) -> Profile:
         times.insert(0, 0.0)
         for values in columns.values():
             values.insert(0, 0.0)
-    refs = {a: tuple(v * _UNITS[a] for v in columns[a][:-1]) for a in AXES if a in columns}
+    refs = {a: tuple(v * _DEG for v in columns[a][:-1]) for a in AXES if a in columns}
     excitations = {a: tuple(columns[f"u_{a}"][:-1]) for a in AXES if f"u_{a}" in columns}
     return Profile(tuple(times[:-1]), times[-1], refs, excitations)
 
@@ -173,6 +173,6 @@ def write_profile(path: str | Path, profile: Profile) -> Path:
         w.writerow(["t", *names])
         for i, t in enumerate((*profile.times, profile.end)):
             j = min(i, len(profile.times) - 1)
-            row = [profile.reference(n, j) / _UNITS[n] if n in AXES else profile.excitation(n[2:], j) for n in names]
+            row = [profile.reference(n, j) / _DEG if n in AXES else profile.excitation(n[2:], j) for n in names]
             w.writerow([format(t, ".9g"), *(format(v, ".9g") for v in row)])
     return p

@@ -27,7 +27,7 @@ import csv
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -109,7 +109,7 @@ class RunLog:
         self._file.close()
 
 
-def read_log(path: str | Path) -> dict[str, NDArray[np.float64] | NDArray[np.str_]]:
+def read_log(path: str | Path) -> dict[str, NDArray[Any]]:
     """The log's columns as arrays: numbers as float64, ``phase`` and ``fault`` as strings.
 
     A last line without its newline (the row a crash interrupted) is dropped.
@@ -119,7 +119,7 @@ def read_log(path: str | Path) -> dict[str, NDArray[np.float64] | NDArray[np.str
         text = text[: text.rfind("\n") + 1]
     rows = list(csv.reader(text.splitlines()))
     header, body = rows[0], [r for r in rows[1:] if len(r) == len(rows[0])]
-    out: dict[str, NDArray[np.float64] | NDArray[np.str_]] = {}
+    out: dict[str, NDArray[Any]] = {}
     for i, name in enumerate(header):
         column = [r[i] for r in body]
         out[name] = np.array(column, dtype=np.str_) if name in TEXT_COLUMNS else np.array(column, dtype=np.float64)

@@ -101,7 +101,6 @@ class VirtualRig:
     injections : faults to inject
     send_attitude : send the true attitude as the rig's own estimate
     params : simulator parameters (default :func:`plant.simulator.sim_params` of ``rig``)
-    priority : ask for real-time scheduling at this priority (:class:`runtime.clock.RealtimeClock`)
     """
 
     def __init__(
@@ -115,7 +114,6 @@ class VirtualRig:
         injections: tuple[Injection, ...] = (),
         send_attitude: bool = False,
         params: SimParams | None = None,
-        priority: int | None = None,
     ) -> None:
         self.params = params if params is not None else sim_params(rig, hover=HOVER_PWM)
         self.sample_time = rig.sample_time
@@ -128,12 +126,14 @@ class VirtualRig:
         self.outputs: Motors4 = _OFF
         self._command: Motors4 = _OFF
         self._queue: deque[Motors4] = deque([_OFF] * max(0, rig.delay - 1))
+        self._applied: Motors4 = _OFF
+        self._served: int | None = None
         self._noise = noise
         self._rng = np.random.default_rng(seed)
         self._send_attitude = send_attitude
         self._decoder = Decoder()
         self._encoder = Encoder()
-        self._clock = RealtimeClock(priority)
+        self._clock = RealtimeClock()
         self._last_feed = 0.0
         self._armed_at = math.nan
         self._tripped_at = math.nan
@@ -191,6 +191,12 @@ class VirtualRig:
     # ------------------------------------------------------------------ one period
 
     def _serve(self, now: float, tick: int) -> None:
+        # the motors ran with the commands latched last time for every period since (more than one
+        # if this process was held up: the physics keeps to real time)
+        periods = tick - self._served if self._served is not None else 0
+        if periods:
+            self.state = advance(self.state, np.asarray(self._applied), self.params, periods * self.sample_time)
+        self._served = tick
         self._since_arm = now - self._armed_at
         if self._active("disconnect"):
             self.close()
@@ -205,8 +211,7 @@ class VirtualRig:
             if tick % 10 == 0:
                 self._report()
         self._queue.append(self.outputs)
-        applied = self._queue.popleft()
-        self.state = advance(self.state, np.asarray(applied), self.params, self.sample_time)
+        self._applied = self._queue.popleft()
 
     def _receive(self) -> list[Message]:
         if self.closed:

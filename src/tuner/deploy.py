@@ -28,7 +28,7 @@ from rich.table import Table
 from plant.errors import InputError
 from plant.rig import AXES, Rig
 from runtime.backends import Backend, PortError
-from runtime.clock import REALTIME_PRIORITY, Clock, LockstepClock, RealtimeClock
+from runtime.clock import Clock, LockstepClock, RealtimeClock
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
 from runtime.runlog import RunLog, read_log
@@ -270,7 +270,7 @@ def deploy(
     paths = _log_paths(log, len(sessions), force)
     results = []
     for (session, prof), path in zip(plans, paths, strict=True):
-        clock: Clock = LockstepClock() if port is None else RealtimeClock(REALTIME_PRIORITY)
+        clock: Clock = LockstepClock() if port is None else RealtimeClock()
         run_log = RunLog(path, overwrite=force)
         loop = Loop(_backend(rig, port, clock, noise, baudrate), clock, {a: gf.servo() for a, gf in session.items()}, prof,
                     log=run_log, config=config, limits=limits)  # fmt: skip

@@ -31,7 +31,7 @@ LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.1, ramp=0.2)
 LEVEL = Sensor(0, (0.0, 0.0, -9.81), (0.0, 0.0, 0.0))
 
-SafeStop = Callable[[Path, str], int]
+SafeStop = Callable[..., int]
 
 
 # ---------------------------------------------------------------------- the checks
@@ -132,17 +132,22 @@ def test_a_fault_while_running_stops_the_motors_within_two_ticks(
 ) -> None:
     summary, path = _run(tmp_path, kind)
     assert [f.kind for f in summary.faults][:1] == [fault] and not summary.completed
-    row = check_safe_stop(path, fault)
+    row = check_safe_stop(path, fault, lockstep=True)
     log = read_log(path)
     assert log["phase"][row] == "stopping" and log["m1"][row] == LIMITS.idle  # the motors were spinning at hover
     if kind == "silence":  # read 59 (tick 58) had the last sample; 60 ms later is the first gap beyond 50 ms
         assert log["tick"][row] == 58 + 6
 
 
-def test_a_rig_that_never_confirms_arm_is_never_driven(tmp_path: Path, check_safe_stop: SafeStop) -> None:
-    summary, path = _run(tmp_path, "never-arms", at=1)
-    assert summary.faults[0].kind == "arm_refused" and math.isnan(summary.run_start)
-    check_safe_stop(path, "arm_refused")
+@pytest.mark.parametrize(("kind", "fault"), [("never-arms", "arm_refused"), ("silence", "sensor_silence")])
+def test_a_rig_that_never_arms_or_never_speaks_is_never_driven(
+    tmp_path: Path, check_safe_stop: SafeStop, kind: str, fault: str
+) -> None:
+    summary, path = _run(tmp_path, kind, at=1)
+    assert summary.faults[0].kind == fault and math.isnan(summary.run_start)
+    check_safe_stop(path, fault, lockstep=True)
     log = read_log(path)
-    assert set(log["phase"]) == {"preflight", "arming", "disarming", "disarmed"}
+    assert set(log["phase"]) <= {"preflight", "arming", "disarming", "disarmed"}
     assert max(log["m1"].max(), log["m2"].max(), log["m3"].max(), log["m4"].max()) == 0.0
+    if kind == "silence":  # the first sample may take a board's boot time to come
+        assert summary.faults[0].time > CONFIG.connect_timeout

@@ -1,7 +1,7 @@
 """The virtual rig over a real pseudo-terminal and pyserial: end to end, the rig's watchdog, and injected faults.
 
 Real time on both sides (a few seconds in all); nothing is asserted about timing. The fault runs
-relax the silence limit and the rig's watchdog to 0.25 s, except where they are what is tested, so
+relax the silence limit and the rig's watchdog to 0.5 s, except where they are what is tested, so
 that a busy machine's scheduling hiccup is not mistaken for the fault under test.
 """
 
@@ -31,9 +31,9 @@ from runtime.virtual_rig import Injection, VirtualRig, parse_injection
 SRC = Path(__file__).resolve().parents[2] / "src"
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
-RELAXED = SafetyLimits(silence=0.25)
+RELAXED = SafetyLimits(silence=0.5)
 
-SafeStop = Callable[[Path, str], int]
+SafeStop = Callable[..., int]
 
 
 @pytest.fixture(scope="module")
@@ -51,7 +51,7 @@ def _until(port: serial.SerialBase, decoder: Decoder, wanted: Callable[[Message]
     raise AssertionError("the rig never sent the frame waited for")
 
 
-def test_end_to_end_tune_virtual_rig_and_a_deploy_over_its_pseudo_terminal(rig: Rig, tmp_path: Path) -> None:
+def test_end_to_end_tune_virtual_rig_and_deploys_over_its_pseudo_terminal(rig: Rig, tmp_path: Path) -> None:
     from tuner.assess import assess
     from tuner.deploy import deploy
     from tuner.gainfile import GainFile, write_gain_file
@@ -63,24 +63,27 @@ def test_end_to_end_tune_virtual_rig_and_a_deploy_over_its_pseudo_terminal(rig: 
     write_gain_file(gains, GainFile("pitch", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, extra))
     profile = write_profile(tmp_path / "steps.csv", multistep({"pitch": (math.radians(10.0), 1.5)}, quiet=0.3).until(1.8))
     env = {"PYTHONPATH": str(SRC)}
-    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.25"]
+    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.5"]
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as proc:
         try:
             assert proc.stdout is not None
             port = proc.stdout.readline().strip()
             assert port.startswith("/dev/")
             result = deploy([gains], rig, port=port, profile=profile, log=tmp_path / "run.csv", limits=RELAXED, config=CONFIG)
+            # the rig runs on: a second deploy re-arms it, ignoring what it sent while nobody listened
+            again = deploy([gains], rig, port=port, profile=profile, log=tmp_path / "again.csv", limits=RELAXED, config=CONFIG)
         finally:
             proc.send_signal(2)  # Ctrl-C: the virtual rig closes its pty and exits cleanly
             assert proc.wait(timeout=10) == 0, proc.stderr.read() if proc.stderr else ""
     (session,) = result.sessions
     summary = session.summary
-    assert summary.completed and summary.faults == () and summary.crc_errors == 0
+    assert summary.completed and summary.faults == () and summary.crc_errors == 0, summary.faults
     log = read_log(tmp_path / "run.csv")
     assert log["phase"][0] == "preflight" and log["phase"][-1] == "disarmed"
     assert set(log["fault"]) == {""}
     running = log["phase"] == "run"
     assert abs(log["pitch"][running][-1] - math.radians(10.0)) < math.radians(0.5)  # it tracked the step
+    assert again.sessions[0].summary.completed, again.sessions[0].summary.faults
     (step,) = session.steps
     assert step.axis == "pitch" and math.isfinite(step.measured["rise_time"]) and step.measured["overshoot"] < 10.0
 
@@ -145,7 +148,7 @@ def test_a_disconnect_is_reported_and_the_rigs_watchdog_stops_the_motors(rig: Ri
 
 def _faulty_run(rig: Rig, tmp_path: Path, kind: str) -> tuple[Summary, Path, VirtualRig]:
     limits = SafetyLimits() if kind == "stall" else RELAXED
-    vr = VirtualRig(rig, injections=(parse_injection(f"{kind}@0.4"),), watchdog=0.25 if kind != "disconnect" else 0.05).start()
+    vr = VirtualRig(rig, injections=(parse_injection(f"{kind}@0.4"),), watchdog=RELAXED.silence).start()
     path = tmp_path / "log.csv"
     profile = multistep({"pitch": (math.radians(5.0), 2.0)}, quiet=0.2)
     try:

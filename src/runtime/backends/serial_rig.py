@@ -12,7 +12,7 @@ import contextlib
 import serial
 
 from runtime.backends import Command, LinkError, PortError, Reading
-from runtime.protocol import WATCHDOG_TIMEOUT, Decoder, Encoder, Sensor, Status
+from runtime.protocol import Decoder, Encoder, Sensor, Status
 
 __all__ = ["SerialRig"]
 
@@ -24,26 +24,25 @@ class SerialRig:
     ----------
     port : a device path or a pyserial URL
     baudrate : line speed [baud]; ignored by USB CDC devices and by URL handlers
-    write_timeout : longest a write may take [s] before the link counts as failed. pyserial raises
-        when this much time has passed since the write began, even if the bytes went out, so it must
-        be longer than a scheduling hiccup: the rig's 50 ms watchdog, beyond which the rig has
-        stopped its motors anyway.
+    backlog : most bytes the port may hold unsent [B] before the link counts as failed (the rig
+        has stopped reading): 1 KiB is 40 MOTORS frames, 0.4 s of commands
     """
 
-    def __init__(self, port: str, baudrate: int = 115200, write_timeout: float = WATCHDOG_TIMEOUT) -> None:
+    def __init__(self, port: str, baudrate: int = 115200, backlog: int = 1024) -> None:
         self.port = port
         self.baudrate = baudrate
-        self.write_timeout = write_timeout
+        self.backlog = backlog
         self._serial: serial.SerialBase | None = None
         self._decoder = Decoder()
         self._encoder = Encoder()
 
     def open(self) -> None:
-        """Open the port exclusively; :class:`PortError` names the port and why it failed."""
+        """Open the port exclusively and drop what it buffered; :class:`PortError` names the port and why it failed."""
         try:
-            self._serial = serial.serial_for_url(
-                self.port, baudrate=self.baudrate, timeout=0, write_timeout=self.write_timeout, exclusive=True
-            )
+            self._serial = serial.serial_for_url(self.port, baudrate=self.baudrate, timeout=0, write_timeout=None, exclusive=True)
+            # frames the rig sent before anyone listened are stale, and their sequence numbers would
+            # count everything since as dropped
+            self._serial.reset_input_buffer()
         except (serial.SerialException, OSError, ValueError) as exc:
             raise PortError(self.port, _reason(exc)) from None
 
@@ -64,9 +63,18 @@ class SerialRig:
         return Reading(samples, statuses[-1] if statuses else None, self._decoder.crc_errors, self._decoder.dropped_frames)
 
     def send(self, command: Command) -> None:
-        """Frame and write one message; :class:`LinkError` if the port failed or the write blocked."""
+        """Frame and write one message; :class:`LinkError` if the port failed or the rig stopped reading.
+
+        The write itself blocks (pyserial's write timeout fires on any scheduling delay of the
+        writer, even when the bytes went out), so the backlog is checked first: a port with room
+        takes a frame at once.
+        """
+        port = self._port()
         try:
-            self._port().write(self._encoder.encode(command))
+            unsent = _unsent(port)
+            if unsent > self.backlog:
+                raise LinkError(f"{self.port}: the rig is not reading ({unsent} bytes unsent)")
+            port.write(self._encoder.encode(command))
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"{self.port}: write failed ({_reason(exc)})") from None
 
@@ -81,6 +89,14 @@ class SerialRig:
         if self._serial is None:
             raise LinkError(f"{self.port}: not open")
         return self._serial
+
+
+def _unsent(port: serial.SerialBase) -> int:
+    """Bytes written but not yet sent, where the port can tell (a pty or socket:// cannot: 0)."""
+    try:
+        return int(port.out_waiting)
+    except (AttributeError, NotImplementedError):
+        return 0
 
 
 def _reason(exc: BaseException) -> str:

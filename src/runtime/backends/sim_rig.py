@@ -4,9 +4,11 @@ Time advances only when the loop sleeps (:class:`runtime.clock.LockstepClock`): 
 steps whole sample periods, holding the motor commands over each (zero-order hold), and takes an
 IMU sample at the end of each. The rig's computational delay (``rig.delay`` samples) is a queue of
 commands, exactly as the tuner's evaluator models it: the command sent after the sample of tick
-``k`` drives the motors from tick ``k + delay`` to ``k + delay + 1``. So, noise off, the loop on a
-SimRig is the evaluator's nominal scenario plus the nonlinear terms (``sin``, coupling, per-motor
-saturation) and the complementary filter.
+``k`` drives the motors from tick ``k + delay`` to ``k + delay + 1``. The simulator's parameters
+(:func:`plant.simulator.sim_params`) make its small-angle linearisation the rig's nominal model of
+each axis (for the paper's rig the identified Eq. 15 on pitch and roll, Eq. 20 on yaw, with the
+actuators of Eq. 22-23). So, noise off, the loop on a SimRig is the evaluator's nominal scenario
+plus the nonlinear terms (``sin``, coupling, per-motor saturation) and the complementary filter.
 
 This is the one runtime module that imports :mod:`plant`.
 """

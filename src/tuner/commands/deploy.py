@@ -20,18 +20,24 @@ def command(
     log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches; overwrite the log.")] = False,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
-    baud: Annotated[int, typer.Option(help="Serial line speed [baud].")] = 115200,
+    baud: Annotated[int, typer.Option(help="Serial line speed in baud.")] = 115200,
+    silence: Annotated[float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s.")] = 0.05,
 ) -> None:
     """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault."""
+    import math
+
     from plant.errors import InputError
     from plant.rig import load_rig
+    from runtime.safety import SafetyLimits
     from tuner.deploy import deploy, session_table, summary_lines
 
     if sim == (port is not None):
         raise InputError("option", "--sim/--port", port, "exactly one of --sim or --port PORT")
+    if not (math.isfinite(silence) and silence > 0):
+        raise InputError("option", "--silence", silence, "a positive number of seconds")
     the_rig = load_rig(rig)
     result = deploy(expand_gain_paths(gain_files), the_rig, port=port, profile=profile, duration=duration, log=log,
-                    force=force, noise=noise, baudrate=baud)  # fmt: skip
+                    force=force, noise=noise, baudrate=baud, limits=SafetyLimits(silence=silence))  # fmt: skip
     for warning in result.warnings:
         console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
     target = "simulator" if sim else port

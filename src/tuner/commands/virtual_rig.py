@@ -17,7 +17,7 @@ def command(
         typer.Option(help="Inject KIND@SECONDS after arming: corrupt, drop, stall, disconnect, nan or push. Repeatable."),
     ] = None,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise (an MPU-6050's).")] = False,
-    watchdog: Annotated[float, typer.Option(help="The rig's command timeout [s].")] = 0.05,
+    watchdog: Annotated[float, typer.Option(help="The rig's command timeout in s (the protocol's 50 ms).")] = 0.05,
     attitude: Annotated[bool, typer.Option("--attitude", help="Also send the true attitude as the rig's estimate.")] = False,
 ) -> None:
     """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped."""
@@ -26,7 +26,6 @@ def command(
     from plant.errors import InputError
     from plant.rig import load_rig
     from plant.simulator import MPU6050_NOISE
-    from runtime.clock import REALTIME_PRIORITY
     from runtime.virtual_rig import VirtualRig, parse_injection
 
     injections = []
@@ -34,11 +33,11 @@ def command(
         try:
             injections.append(parse_injection(text))
         except ValueError as exc:
-            raise InputError("option", "--fault", text, str(exc).split(": ", 1)[1]) from None
+            raise InputError("option", "--fault", text, str(exc).split(": expected ", 1)[1]) from None
     if not (math.isfinite(watchdog) and watchdog > 0):
         raise InputError("option", "--watchdog", watchdog, "a positive number of seconds")
     vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog,
-                    injections=tuple(injections), send_attitude=attitude, priority=REALTIME_PRIORITY)  # fmt: skip
+                    injections=tuple(injections), send_attitude=attitude)  # fmt: skip
     print(vr.path, flush=True)
     try:
         vr.run(duration)
