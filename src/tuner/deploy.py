@@ -248,7 +248,8 @@ def deploy(
 
     Parameters
     ----------
-    gain_paths : gain files; session k runs the k-th file of each axis together
+    gain_paths : gain files; session k runs the k-th file of each axis together; none plays an
+        open-loop profile (``u_<axis>`` excitations only, as ``tune excite`` writes) with no law
     rig : the target rig (its hash must match the gain files')
     port : a serial port or pyserial URL; None runs the simulator in lock-step
     profile : ``"steps"`` (the multistep of Figs. 14, 16, 18 at each gain file's spec step) or a profile file
@@ -260,12 +261,12 @@ def deploy(
     limits, config : safety limits and loop pacing (defaults: the issue's 50 ms, ±35°; 100 Hz from the rig)
     """
     files = [load_gain_file(p) for p in gain_paths]
-    if not files:
-        raise InputError("option", "GAINFILE", [], "at least one gain file")
+    if not files and str(profile) == "steps":
+        raise InputError("option", "GAINFILE", [], "at least one gain file, or an open-loop --profile FILE (tune excite)")
     warnings = validate(files, rig, force=force)
     limits = limits or SafetyLimits()
     config = config or LoopConfig(sample_time=rig.sample_time)
-    sessions = _sessions(files)
+    sessions = _sessions(files) if files else [{}]  # no gain file: one open-loop session of the profile's excitations
     plans = [(s, _profile(profile, s, duration, limits)) for s in sessions]
     paths = _log_paths(log, len(sessions), force)
     results = []

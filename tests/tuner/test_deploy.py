@@ -156,3 +156,19 @@ def test_agreement_is_ten_percent_or_a_floor_near_zero() -> None:
     assert agrees("rise_time", 0.65, 0.60, 0.01) and not agrees("rise_time", 0.67, 0.60, 0.01)
     assert agrees("overshoot", 0.4, 0.0, 0.01) and not agrees("overshoot", 0.6, 0.0, 0.01)
     assert agrees("settling_time", math.inf, math.inf, 0.01) and not agrees("settling_time", 2.0, math.inf, 0.01)
+
+
+def test_an_open_loop_excitation_plays_without_gain_files(tmp_path: Path) -> None:
+    # Issue 6: `tune excite` writes a profile that `tune deploy --profile FILE` plays open loop.
+    proc = tune("excite", "--axis", "pitch", "--signal", "multistep", "--duration", "8", "--out", "ex.csv", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    proc = tune("deploy", "--sim", "--profile", "ex.csv", "--log", "run.csv", cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    log = read_log(tmp_path / "run.csv")
+    running = log["phase"] == "run"
+    u = np.asarray(log["u_pitch"], dtype=float)[running]
+    assert np.abs(u).max() > 0  # the excitation reached the motors
+    assert np.all(np.isnan(np.asarray(log["demand_pitch"], dtype=float)[running]))  # no law ran
+    assert np.abs(np.asarray(log["pitch"], dtype=float)[running]).max() > np.radians(1)  # and the rig moved
+    proc = tune("deploy", "--sim", cwd=tmp_path)  # the default steps need gain files
+    assert proc.returncode == 2 and "open-loop" in proc.stderr

@@ -11,7 +11,10 @@ from tuner.commands.common import RigOption, console, expand_gain_paths
 
 
 def command(
-    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them; one per axis per run.")],
+    gain_files: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Gain files (JSON) or directories of them; one per axis per run. None: an open-loop --profile."),
+    ] = None,
     sim: Annotated[bool, typer.Option("--sim", help="Run on the nonlinear simulator (lock-step, no hardware).")] = False,
     port: Annotated[str | None, typer.Option(help="Serial port or pyserial URL of the rig (or of `tune virtual-rig`).")] = None,
     rig: RigOption = "paper",
@@ -36,7 +39,7 @@ def command(
     if not (math.isfinite(silence) and silence > 0):
         raise InputError("option", "--silence", silence, "a positive number of seconds")
     the_rig = load_rig(rig)
-    result = deploy(expand_gain_paths(gain_files), the_rig, port=port, profile=profile, duration=duration, log=log,
+    result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration, log=log,
                     force=force, noise=noise, baudrate=baud, limits=SafetyLimits(silence=silence))  # fmt: skip
     for warning in result.warnings:
         console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
