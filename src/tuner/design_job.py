@@ -7,9 +7,11 @@ import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from plant.errors import InputError
 from plant.rig import Rig
+from plant.uncertainty import robustness_for
 from tuner.design import Design, design
 from tuner.design_plot import plot_axis
 from tuner.gainfile import VERSION, GainFile, write_gain_file
@@ -129,7 +131,7 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
         "evaluations": d.simulations,
         "wall_time": round(d.wall_time, 3),
         "stages": d.stages,
-        "uncertainty_set": "nominal model only (--nominal)" if nominal_only else "the spec's [robustness] set",
+        "uncertainty_set": "nominal model only (--nominal)" if nominal_only else _uncertainty_set(rig, spec, d.axis),
     }
     extra = {
         "design": design_block,
@@ -140,6 +142,14 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
         "version": VERSION,
     }
     return GainFile(d.axis, d.controller, rig.sample_time, rig.u_max, d.gains, extra)
+
+
+def _uncertainty_set(rig: Rig, spec: Spec, axis: str) -> dict[str, Any]:
+    """The robustness the scenarios were built from: the spec's, with spreads the rig file identified."""
+    rob = robustness_for(rig, axis, spec.robustness)
+    out: dict[str, Any] = {f.name: getattr(rob, f.name) for f in dataclasses.fields(rob)}
+    out["spreads_from"] = f"rig file [uncertainty.{axis}]" if rig.uncertainty.get(axis) else "spec [robustness]"
+    return out
 
 
 def _summary(
