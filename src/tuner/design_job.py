@@ -18,7 +18,7 @@ from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.report import Row, binding_note, markdown_table
 from tuner.spec import Spec
 
-__all__ = ["DEFAULT_CONTROLLERS", "DesignJob", "controllers_for", "run_design_job"]
+__all__ = ["DEFAULT_CONTROLLERS", "PAPER_TABLE_3", "DesignJob", "controllers_for", "run_design_job"]
 
 DEFAULT_CONTROLLERS = {"pitch": ("pid", "lqr", "lqr-ff"), "roll": ("pid", "lqr", "lqr-ff"), "yaw": ("pi",)}
 """What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4)."""
@@ -39,6 +39,25 @@ class DesignJob:
     def all_pass(self) -> bool:
         """True when every axis has a passing design."""
         return all(d.assessment.passed for d in self.recommended.values())
+
+
+PAPER_TABLE_3 = """## For comparison: the paper's Table 3
+
+The paper's hand-tuned designs (Table 2 PID, §4.3.1 LQR, LQR-FF with a hand-tuned kff), measured on
+the physical rig, not on the models above; `tune evaluate src/tuner/examples/` scores those designs
+on this uncertainty set.
+
+| axis | controller | rise s | settling s | overshoot % | acceptable |
+|---|---|---|---|---|---|
+| pitch | PID | 2 | 3 | 17 | no |
+| pitch | LQR | 2.5 | 3 | 2 | no |
+| pitch | LQR-FF | 0.3 | 1 | 2 | yes |
+| roll | PID | 2 | 3 | 5 | no |
+| roll | LQR | 3.5 | 4 | 2 | no |
+| roll | LQR-FF | 0.2 | 1 | 5 | yes |
+| yaw | PI | 4 | 8 | 5 | yes |
+"""
+"""The paper's measured results (Ahmad & Fareed 2024, Table 3), quoted in summary.md for the paper rig."""
 
 
 def controllers_for(axis: str, controller: str) -> tuple[str, ...]:
@@ -175,5 +194,7 @@ def _summary(
         c = d.certificate
         text = f"holds, rho = {c['rho']:.5f} per sample, decay {c['decay_rate']:.3g} 1/s" if c.get("holds") else "does not hold"
         lines.append(f"- `{d.axis}-{d.controller}`: {text}. {c.get('covers', '')}")
+    if rig.name == "paper":
+        lines += ["", PAPER_TABLE_3]
     lines += ["", f"Wall time {wall:.1f} s; {sum(d.simulations for d in designs):,} step responses simulated.", ""]
     return "\n".join(lines)
