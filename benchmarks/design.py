@@ -57,7 +57,7 @@ def main() -> None:
         counts: dict[str, int] = {}
         for path in files:
             doc = json.loads(path.read_text())
-            if doc["design"]["method"].startswith("the pitch design, reused"):
+            if doc["design"].get("reused_from"):
                 continue
             counts[doc["axis"]] = counts.get(doc["axis"], 0) + int(doc["design"]["evaluations"])
         rig, spec = load_rig(), load_spec()

@@ -59,6 +59,7 @@ class Design:
     wall_time: float  #: [s]
     seed: int
     cases: list[Scenario]
+    reused_from: str | None = None  #: the axis whose search produced these gains, if not this one
 
 
 def _free_parameters(fam: Family) -> tuple[list[tuple[int, ...]], list[int]] | None:

@@ -127,7 +127,9 @@ def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
     method = (
         f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"
     )
-    return dataclasses.replace(pitch, axis="roll", assessment=assessment, cases=cases, method=method, wall_time=0.0)
+    return dataclasses.replace(
+        pitch, axis="roll", assessment=assessment, cases=cases, method=method, wall_time=0.0, reused_from="pitch"
+    )
 
 
 def _recommend(designs: Sequence[Design]) -> dict[str, Design]:
@@ -152,6 +154,8 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
         "stages": d.stages,
         "uncertainty_set": "nominal model only (--nominal)" if nominal_only else _uncertainty_set(rig, spec, d.axis),
     }
+    if d.reused_from:
+        design_block["reused_from"] = d.reused_from  # evaluations and stages are those of that axis's search
     extra = {
         "design": design_block,
         "rig": {"name": rig.name, "sha256": rig.sha256, "source": rig.source},
@@ -196,5 +200,6 @@ def _summary(
         lines.append(f"- `{d.axis}-{d.controller}`: {text}. {c.get('covers', '')}")
     if rig.name == "paper":
         lines += ["", PAPER_TABLE_3]
-    lines += ["", f"Wall time {wall:.1f} s; {sum(d.simulations for d in designs):,} step responses simulated.", ""]
+    simulated = sum(d.simulations for d in designs if d.reused_from is None)
+    lines += ["", f"Wall time {wall:.1f} s; {simulated:,} step responses simulated.", ""]
     return "\n".join(lines)

@@ -72,6 +72,9 @@ def test_gain_file_records_what_was_checked(default_design: Job) -> None:
     assert set(doc["predicted"]["nominal"]) == {"rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u"}
     assert isinstance(doc["certificate"]["holds"], bool) and "covers" in doc["certificate"]
     assert doc["predicted"]["margin"] > 0
+    roll = _doc(out, "roll-lqr-ff.json")
+    assert roll["design"]["reused_from"] == "pitch" and roll["gains"] == doc["gains"]  # the paper's symmetry, §3.1
+    assert "reused_from" not in doc["design"]
 
 
 def test_beats_the_crude_random_search_of_the_issue(default_design: Job) -> None:
