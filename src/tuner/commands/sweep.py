@@ -29,6 +29,14 @@ def command(
     noise: Annotated[
         bool, typer.Option("--noise", help="Add IMU noise, seen through the complementary filter (Eq. 1-2).")
     ] = False,
+    coupled: Annotated[
+        bool,
+        typer.Option(
+            "--coupled",
+            help="With --nonlinear: fly every axis that has a gain file closed-loop and stepped at once "
+            "(each file with the first file given for each other axis).",
+        ),
+    ] = False,
     out: Annotated[Path, typer.Option("--out", help="Output directory: samples.csv, summary.json, PNGs.")] = Path("sweep"),
     workers: Annotated[int, typer.Option("--workers", help="Local worker processes (1: this process, using every core).")] = 1,
     scheduler: Annotated[
@@ -46,7 +54,7 @@ def command(
     from tuner.sweep.run import SweepOptions, parse_spread, run_sweep
 
     options = SweepOptions(
-        samples, parse_spread(spread), distribution, seed, nonlinear, noise, threshold, workers, scheduler, force
+        samples, parse_spread(spread), distribution, seed, nonlinear, noise, threshold, workers, scheduler, force, coupled=coupled
     )
     result = run_sweep(expand_gain_paths(gain_files), out, rig, spec, options)
     console.print(summary_table(result.summary))

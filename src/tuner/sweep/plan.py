@@ -27,7 +27,9 @@ class Design:
     """One gain file in a sweep.
 
     label: the file's name; gains: ``[kr, ky, ki, kd, tf, u_max]`` (see :mod:`runtime.laws`);
-    requirements: the spec for its axis; space: what its scenarios are drawn over.
+    requirements: the spec for its axis; space: what its scenarios are drawn over; partners: in a
+    coupled sweep, the designs flown on the other axes at the same time (the first file given for
+    each other axis; none for an axis without a file), each without partners of its own.
     """
 
     label: str
@@ -37,6 +39,7 @@ class Design:
     gains: NDArray[np.float64]
     requirements: Requirements
     space: Space
+    partners: tuple[Design, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -45,7 +48,8 @@ class Plan:
 
     sample_time: Ts [s]; noise: IMU noise through the complementary filter, or None;
     nonlinear: the rig simulator's nominal parameters to fly every scenario on the nonlinear
-    3-DoF rig, or None for the linear axis model.
+    3-DoF rig, or None for the linear axis model; coupled: fly each design with its partners
+    closed-loop and stepped at the same time (nonlinear only), rather than its axis alone.
     """
 
     designs: tuple[Design, ...]
@@ -54,13 +58,14 @@ class Plan:
     sample_time: float
     noise: Noise | None = None
     nonlinear: SimParams | None = None
+    coupled: bool = False
 
     def chunks(self) -> list[tuple[int, int]]:
         """The ``(start, stop)`` scenario ranges of the units of work, in order."""
         return [(s, min(s + CHUNK, self.samples)) for s in range(0, self.samples, CHUNK)]
 
     def only(self, index: int, *, spread: float | None = None) -> Plan:
-        """The plan of one design, optionally at another spread."""
+        """The plan of one design (its partners come with it), optionally at another spread."""
         d = self.designs[index]
         if spread is not None:
             d = dataclasses.replace(d, space=dataclasses.replace(d.space, spread=spread))

@@ -32,7 +32,7 @@ from rich.progress import (
 from rich.text import Text
 
 from plant.errors import InputError
-from plant.rig import Rig, load_rig
+from plant.rig import AXES, Rig, load_rig
 from tuner.evaluator import gains_array
 from tuner.gainfile import load_gain_file
 from tuner.metrics import METRICS
@@ -70,7 +70,11 @@ DEFAULT_SPREAD = 0.2
 
 @dataclass(frozen=True)
 class SweepOptions:
-    """How to sweep: see ``tune sweep --help``. ``spread=None`` searches each file's robustness margin."""
+    """How to sweep: see ``tune sweep --help``. ``spread=None`` searches each file's robustness margin.
+
+    coupled: with ``nonlinear``, fly every file with the first file of each other axis closed-loop
+    and stepped at the same time (:mod:`tuner.sweep.nonlinear`).
+    """
 
     samples: int = 10_000
     spread: float | None = DEFAULT_SPREAD
@@ -83,6 +87,7 @@ class SweepOptions:
     scheduler: str | None = None
     force: bool = False
     progress: bool = True
+    coupled: bool = False
 
 
 @dataclass(frozen=True)
@@ -115,6 +120,8 @@ def _check_options(o: SweepOptions) -> None:
         raise InputError("option", "threshold", o.threshold, "a yield in (0, 1], e.g. 0.99")
     if o.seed < 0:
         raise InputError("option", "seed", o.seed, "an integer >= 0")
+    if o.coupled and not o.nonlinear:
+        raise InputError("option", "coupled", True, "--nonlinear as well (coupled axes are flown on the 3-DoF rig simulator)")
 
 
 def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepOptions) -> Plan:
@@ -136,6 +143,8 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
         )  # fmt: skip
         label = path.name if names.count(path.name) == 1 else str(path)
         designs.append(Design(label, str(path), gf.axis, gf.controller, gains_array([gf.servo()])[0], req, space))
+    if options.coupled:
+        designs = _with_partners(designs)
     noise = None
     if options.noise:
         from tuner.sweep.noise import default_noise
@@ -146,7 +155,15 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
         from plant.simulator import sim_params
 
         nonlinear = sim_params(rig)
-    return Plan(tuple(designs), options.samples, options.seed, rig.sample_time, noise, nonlinear)
+    return Plan(tuple(designs), options.samples, options.seed, rig.sample_time, noise, nonlinear, options.coupled)
+
+
+def _with_partners(designs: list[Design]) -> list[Design]:
+    """Each design with, as partners, the first design given for each other axis (in AXES order)."""
+    first: dict[str, Design] = {}
+    for d in designs:
+        first.setdefault(d.axis, d)
+    return [dataclasses.replace(d, partners=tuple(first[a] for a in AXES if a != d.axis and a in first)) for d in designs]
 
 
 def _distribution(name: str) -> Distribution:
@@ -327,12 +344,14 @@ def _summary(
                 "trace": [list(p) for p in m.trace],
             }
         s["yield_curve"] = [float(v) for v in yields[:, i]]
+        if plan.coupled:
+            s["partners"] = {p.axis: {"file": p.label, "path": p.path} for p in plan.designs[i].partners}
         designs.append(s)
     return {
         "schema": SCHEMA,
         "rig": {"name": rig.name, "source": rig.source, "sha256": rig.sha256},
         "spec": spec.source,
-        "mode": "nonlinear" if plan.nonlinear is not None else "linear",
+        "mode": _mode(plan),
         "noise": None if plan.noise is None else dataclasses.asdict(plan.noise),
         "samples": plan.samples,
         "seed": plan.seed,
@@ -344,6 +363,13 @@ def _summary(
         "designs": designs,
         "null": "a metric that never happened: the response never rose or never settled (inf)",
     }
+
+
+def _mode(plan: Plan) -> str:
+    """``linear``, ``nonlinear``, or ``coupled nonlinear`` (which the printed table's title repeats)."""
+    if plan.nonlinear is None:
+        return "linear"
+    return "coupled nonlinear" if plan.coupled else "nonlinear"
 
 
 def _label(plan: Plan, design: int, scenario: int) -> str:
