@@ -13,12 +13,14 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	@touch $(STAMP)
 
-# The main job: tune the embedded paper rig into ./gains, then sweep what was just tuned (10,000
-# Monte Carlo scenarios per gain file) into ./sweep. Both directories are the Makefile's own
-# output, hence --force. The design's exit code 1 (an axis without a passing design) still sweeps.
+# The main job: tune the embedded paper rig, then sweep the recommended design of each axis
+# (10,000 Monte Carlo scenarios each). Everything goes to out/paper/, the Makefile's own directory,
+# which each run replaces (hence --force); nothing outside it is written. An axis without a passing
+# design (exit 1) is still swept, and make reports the failure.
+OUT := out/paper
 run: $(STAMP)
-	$(BIN)/tune design --out gains --force; status=$$?; \
-	$(BIN)/tune sweep gains --out sweep --force && exit $$status
+	$(BIN)/tune design --out $(OUT)/gains --force; status=$$?; \
+	$(BIN)/tune sweep $$(cat $(OUT)/gains/recommended.txt) --out $(OUT)/sweep --force && exit $$status
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

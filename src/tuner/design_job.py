@@ -18,7 +18,10 @@ from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.report import Row, binding_note, markdown_table
 from tuner.spec import Spec
 
-__all__ = ["DEFAULT_CONTROLLERS", "PAPER_TABLE_3", "DesignJob", "controllers_for", "run_design_job"]
+__all__ = ["DEFAULT_CONTROLLERS", "PAPER_TABLE_3", "RECOMMENDED", "DesignJob", "controllers_for", "run_design_job"]
+
+RECOMMENDED = "recommended.txt"
+"""The recommended gain file of each axis, one path a line (what `make run` sweeps)."""
 
 DEFAULT_CONTROLLERS = {"pitch": ("pid", "lqr", "lqr-ff"), "roll": ("pid", "lqr", "lqr-ff"), "yaw": ("pi",)}
 """What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4)."""
@@ -67,7 +70,7 @@ def controllers_for(axis: str, controller: str) -> tuple[str, ...]:
 
 def _outputs(out: Path, plan: Sequence[tuple[str, str]]) -> list[Path]:
     axes = sorted({a for a, _ in plan})
-    return [out / f"{a}-{c}.json" for a, c in plan] + [out / f"{a}.png" for a in axes] + [out / "summary.md"]
+    return [out / f"{a}-{c}.json" for a, c in plan] + [out / f"{a}.png" for a in axes] + [out / "summary.md", out / RECOMMENDED]
 
 
 def run_design_job(
@@ -111,6 +114,7 @@ def run_design_job(
     ]
     summary = out / "summary.md"
     summary.write_text(_summary(designs, recommended, rig, spec, nominal_only, time.perf_counter() - started))
+    (out / RECOMMENDED).write_text("".join(f"{out / f'{d.axis}-{d.controller}.json'}\n" for d in recommended.values()))
     return DesignJob(designs, gain_files, summary, plots, recommended, time.perf_counter() - started)
 
 

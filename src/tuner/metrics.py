@@ -59,7 +59,8 @@ def metrics_into(
     """Write the five :data:`METRICS` of one response into ``out`` (the single implementation)."""
     n = y.shape[0]
     z = y / r
-    out[0] = _crossing(t, z, 0.9) - _crossing(t, z, 0.1)
+    t90 = _crossing(t, z, 0.9)
+    out[0] = math.inf if math.isinf(t90) else t90 - _crossing(t, z, 0.1)  # never at 90 %: never rises (not inf - inf)
     last_out = -1
     for k in range(n - 1, -1, -1):
         if abs(z[k] - 1.0) > band:

@@ -21,7 +21,17 @@ from tuner.families import Family
 from tuner.objective import score
 from tuner.spec import Requirements
 
-__all__ = ["Judge", "polish", "screen"]
+__all__ = ["SEARCH_BAND", "Judge", "polish", "screen"]
+
+SEARCH_BAND = 0.9
+"""The search judges settling into this fraction of the spec's band (±4.5 % for ±5 %).
+
+Settling time is discontinuous where the response's peak touches the band edge: a peak at 4.99 %
+settles at the first entry into ±5 %, one at 5.01 % a whole oscillation later. Left to itself the
+optimiser parks the peak on that edge, where the vertex scenarios pass but a plant a fraction of a
+per cent away from a vertex does not. Judging the search on the narrower band keeps the peaks of
+the chosen design clear of the edge; gain files and tables report the spec's band.
+"""
 
 
 @dataclass
@@ -39,7 +49,7 @@ class Judge:
         ok = np.all(np.isfinite(rows), axis=1)
         out = np.full(rows.shape[0], -1e9)
         if ok.any():
-            ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band)
+            ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band * SEARCH_BAND)
             out[ok] = score(ev.metrics, self.req)
             self.simulations += int(ok.sum()) * len(b)
         return out

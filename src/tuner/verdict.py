@@ -22,15 +22,16 @@ def limits(req: Requirements) -> NDArray[np.float64]:
 def margins(metrics: NDArray[np.float64], req: Requirements) -> NDArray[np.float64]:
     """Relative margin of each metric, ``(limit - value) / limit``, shape as ``metrics``.
 
-    Positive is inside the requirement, ``-inf`` for a response that never rises or settles and
-    ``1`` for a requirement without limit (``inf``). Overshoot and steady-state error limits of
+    Positive is inside the requirement, ``-inf`` for a response that never rises or settles or
+    diverges (NaN metrics), and ``1`` for a requirement without limit (``inf``). Overshoot and steady-state error limits of
     zero are not allowed by the spec, so the division is safe.
     """
     lim = limits(req)
     with np.errstate(invalid="ignore", divide="ignore"):
         m = (lim - metrics) / lim
     m = np.where(np.isinf(lim), 1.0, m)
-    return np.where(np.isinf(metrics) & ~np.isinf(lim), -np.inf, m)
+    # never rises or settles, or diverged (NaN metrics of an unstable loop): no margin at all
+    return np.where((np.isinf(metrics) | np.isnan(metrics)) & ~np.isinf(lim), -np.inf, m)
 
 
 def passes(metrics: NDArray[np.float64], req: Requirements) -> NDArray[np.bool_]:

@@ -13,7 +13,7 @@ from numpy.typing import NDArray
 
 from tuner.metrics import METRICS, step_metrics, step_metrics_batch
 from tuner.spec import load_spec
-from tuner.verdict import passes
+from tuner.verdict import margins, passes
 
 FloatArray = NDArray[np.float64]
 
@@ -107,10 +107,12 @@ def test_a_response_that_never_settles_has_inf_settling_and_fails(shape: object)
     assert not passes(np.array([getattr(m, k) for k in METRICS]), REQ)
 
 
-def test_never_rising_has_inf_rise_time() -> None:
+@pytest.mark.parametrize("level", [0.5, 0.0, -0.3], ids=["stalls-at-half", "never-moves", "goes-the-wrong-way"])
+def test_never_rising_has_inf_rise_time(level: float) -> None:
     t = np.linspace(0.0, 5.0, 501)
-    m = step_metrics(t, 0.5 * (1 - np.exp(-t)), np.zeros_like(t), 1.0)
-    assert m.rise_time == math.inf and m.settling_time == math.inf
+    m = step_metrics(t, level * (1 - np.exp(-t)), np.zeros_like(t), 1.0)
+    assert m.rise_time == math.inf and m.settling_time == math.inf  # inf, not nan: a verdict can be drawn
+    assert not passes(np.array([getattr(m, k) for k in METRICS]), REQ)
 
 
 def test_batch_equals_single() -> None:
@@ -139,3 +141,9 @@ def test_bad_shapes_and_zero_reference() -> None:
         step_metrics(t, t, t, 0.0)
     with pytest.raises(ValueError):
         step_metrics_batch(t, np.ones((2, 5)), np.ones((2, 5)), 1.0)
+
+
+def test_a_diverged_response_has_no_margin_and_fails() -> None:
+    metrics = np.array([0.1, math.nan, math.nan, math.nan, 1e30])  # an unstable loop overflows to NaN
+    assert np.all(np.isneginf(margins(metrics, REQ)[1:4]))
+    assert not passes(metrics, REQ)
