@@ -10,8 +10,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from plant.errors import InputError
-from plant.models import TransferFunction, first_principles_pitch
+from plant.models import TransferFunction, discretise, first_principles_pitch
 
 __all__ = ["AXES", "MAX_DELAY", "Actuator", "Params", "Rig", "load_rig", "rig_file_data", "rig_from_text"]
 
@@ -139,6 +141,12 @@ def rig_from_text(text: str, source: str) -> Rig:
         arm_angle=r.number(params_table, "params.arm_angle"),
         gravity=r.number(params_table, "params.gravity", positive=True),
     )
+    if not 0.0 < params.arm_angle < math.pi / 2:
+        raise InputError(
+            source, "params.arm_angle", params.arm_angle,
+            "an angle in (0, pi/2) rad: thrust makes pitch torque through cos(alpha) and roll torque through sin(alpha), "
+            "so both must be positive",
+        )  # fmt: skip
     act = r.table("actuator")
     thrust = r.actuator(act, "thrust")
     torque = r.actuator(act, "torque")
@@ -148,11 +156,13 @@ def rig_from_text(text: str, source: str) -> Rig:
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise InputError(source, "name", name, "a non-empty string")
+    sample_time = r.number(data, "sample_time", positive=True)
     models = _models(data, params, source)
+    _check_sampled(models, thrust, torque, sample_time, source)
     uncertainty = _uncertainty(data, source)
     return Rig(
         name=name,
-        sample_time=r.number(data, "sample_time", positive=True),
+        sample_time=sample_time,
         u_max=r.number(data, "u_max", positive=True),
         delay=delay,
         params=params,
@@ -224,6 +234,33 @@ def _models(data: dict[str, Any], params: Params, source: str) -> dict[str, dict
             found["first-principles"] = first_principles
         models[axis] = found
     return models
+
+
+def _check_sampled(
+    models: dict[str, dict[str, TransferFunction]], thrust: Actuator, torque: Actuator, sample_time: float, source: str
+) -> None:
+    """Every model, with its actuator, must have finite coefficients and a finite ZOH form at ``sample_time``.
+
+    Parameters that are each valid can still make Eq. 13 overflow (a tiny inertia divides them all),
+    and a mode far faster than the loop overflows the matrix exponential of the sampled model.
+    """
+    for axis, table in models.items():
+        actuator = torque if axis == "yaw" else thrust
+        for kind, tf in table.items():
+            field_name = "params" if kind == "first-principles" else f"models.{axis}.{kind}"
+            finite = all(math.isfinite(c) for c in (*tf.num, *tf.den))
+            if finite:
+                with np.errstate(all="ignore"):  # the overflow is reported below, as the rig file's mistake
+                    plant = discretise(tf, actuator.gain, actuator.tau, sample_time, delay=0)  # the delay is not in Phi, Gamma
+                finite = bool(np.isfinite(plant.phi).all() and np.isfinite(plant.gamma).all())
+            if not finite:
+                den = ["s^2" if tf.order == 2 else "s", *(f"{c:.3g} s" for c in tf.den[1:-1]), f"{tf.den[-1]:.3g}"]
+                what = "parameters (Table 1) whose Eq. 13 model has" if kind == "first-principles" else "a model with"
+                raise InputError(
+                    source, field_name, f"{tf.num[-1]:.3g} / ({' + '.join(den)})",
+                    f"{what} finite coefficients and a finite ZOH form at the {sample_time:g} s sample time "
+                    "(no mode far faster than the loop)",
+                )  # fmt: skip
 
 
 class _Reader:

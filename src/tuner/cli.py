@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import sys
+from typing import NoReturn
 
 # quadtune's linear algebra is on 3x3 to 10x10 matrices: OpenBLAS worker threads only add overhead
 # (10-70x on small expm/solve calls on a busy 2-core machine). Set before numpy loads; a user's
@@ -11,11 +12,12 @@ import sys
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import typer
+from typer._click.exceptions import BadParameter, ClickException, MissingParameter, NoArgsIsHelpError
 
 from plant.errors import InputError
 from tuner.commands import deploy, design, evaluate, excite, identify, sweep, virtual_rig
 
-__all__ = ["app", "main"]
+__all__ = ["app", "main", "usage_error"]
 
 app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, help=__doc__)
 
@@ -35,9 +37,51 @@ app.command("virtual-rig")(virtual_rig.command)
 
 
 def main() -> None:
-    """Entry point of the ``tune`` console script."""
+    """Entry point of the ``tune`` console script: every mistake is one line on stderr and exit code 2.
+
+    typer runs without its standalone mode so that its usage errors (a missing or unparsable
+    option) reach here and are printed in the same one-line form as an :class:`InputError`,
+    instead of its multi-line box. ``--help``, ``typer.Exit`` codes and Ctrl-C (130) pass through.
+    """
     try:
-        app()
+        code = app(standalone_mode=False)
     except InputError as exc:
-        print(f"tune: error: {exc}", file=sys.stderr)
-        sys.exit(2)
+        _fail(str(exc))
+    except NoArgsIsHelpError as exc:  # `tune` alone: typer has printed the help already
+        sys.exit(exc.exit_code)
+    except ClickException as exc:
+        _fail(usage_error(exc), exc.exit_code)
+    except typer.Abort:  # end of input at a prompt
+        _fail("aborted", 1)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _fail(message: str, code: int = 2) -> NoReturn:
+    print(f"tune: error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+def usage_error(exc: ClickException) -> str:
+    """One line for a usage error of typer's, in :class:`InputError`'s words where it concerns one parameter.
+
+    Example: ``option: --seed = 'abc': expected a valid integer, unable to parse string as an integer``.
+    """
+    ctx = getattr(exc, "ctx", None)
+    see = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+    param = exc.param if isinstance(exc, BadParameter) else None
+    if param is None:
+        return _one_line(exc.format_message()) + see
+    name = param.opts[0] if param.param_type_name == "option" else (param.name or "").upper()
+    if isinstance(exc, MissingParameter):
+        help_text = (getattr(param, "help", None) or "a value").rstrip(".")
+        return str(InputError("option", name, "(missing)", _one_line(help_text[:1].lower() + help_text[1:]) + see))
+    errors = getattr(exc.__cause__, "errors", None)  # typer converts values with pydantic, whose error holds the input
+    if callable(errors) and errors():
+        first = errors()[0]
+        expected = str(first.get("msg", exc.message)).removeprefix("Input should be ")
+        return str(InputError("option", name, first.get("input"), _one_line(expected) + see))
+    return f"option: {name}: {_one_line(exc.message)}{see}"
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())

@@ -213,6 +213,11 @@ def _log_paths(log: Path | None, count: int, force: bool) -> list[Path]:
     base = log or Path("runs") / f"deploy-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}.csv"
     paths = [base] if count == 1 else [base.with_name(f"{base.stem}-{k + 1}{base.suffix}") for k in range(count)]
     for p in paths:
+        if p.is_dir():
+            raise InputError(str(p), "(file)", str(p), "a log file path, not a directory")
+        in_the_way = next(a for a in p.absolute().parents if a.exists())
+        if not in_the_way.is_dir():
+            raise InputError(str(p), "(file)", str(in_the_way), "a log path whose parent is a directory (or does not exist yet)")
         if p.exists() and not force:
             raise InputError(str(p), "(file)", str(p), "a log path that does not exist yet (pass --force to overwrite)")
     return paths
@@ -260,6 +265,8 @@ def deploy(
     baudrate : serial line speed [baud]
     limits, config : safety limits and loop pacing (defaults: the issue's 50 ms, ±35°; 100 Hz from the rig)
     """
+    if baudrate <= 0:
+        raise InputError("option", "--baud", baudrate, "a positive baud rate, e.g. 115200")
     files = [load_gain_file(p) for p in gain_paths]
     if not files and str(profile) == "steps":
         raise InputError("option", "GAINFILE", [], "at least one gain file, or an open-loop --profile FILE (tune excite)")

@@ -403,11 +403,21 @@ def identified_rig_text(ident: Identification, destination: str = "rig file") ->
     Everything else of the base file is kept, including tables it adds to the format; its comments
     are not (the file is written anew from its data). The rig is renamed ``<base>-identified``.
     When pitch is identified and the base gives roll no model of its own, roll keeps following
-    pitch (the paper's pitch/roll model, Eq. 15). ``destination`` names the text in errors.
+    pitch (the paper's pitch/roll model, Eq. 15). ``destination`` names the text in errors. A log
+    at another sample time than the rig's is an :class:`InputError`.
     """
     base = copy.deepcopy(rig_file_data(ident.rig))
     if not base:
         raise InputError("option", "--rig", ident.rig.name, "a rig loaded from a rig file or the embedded paper rig")
+    logged = float(np.median(np.diff(ident.estimation.record.t)))  # the median: a few ticks lost to overruns do not count
+    if not math.isclose(logged, ident.rig.sample_time, rel_tol=1e-3):
+        # the rig file's delay and the tuner's discretisation are in the rig's samples; a model from a log at
+        # another rate belongs in a rig file of that rate
+        raise InputError(
+            ident.estimation.record.source, "t", f"{logged:g} s sample time",
+            f"the {ident.rig.sample_time:g} s of rig {ident.rig.name!r} to write a rig file from it "
+            f"(or a --rig whose sample_time is {logged:g} s)",
+        )  # fmt: skip
     axis, m = ident.axis, ident.model
     base["name"] = ident.rig.name if ident.rig.name.endswith("-identified") else f"{ident.rig.name}-identified"
     base.setdefault("models", {})[axis] = {"identified": {"num": list(m.num), "den": list(m.den)}}

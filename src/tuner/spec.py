@@ -12,6 +12,7 @@ from typing import Any
 from plant.errors import InputError
 from plant.rig import AXES, MAX_DELAY
 from plant.uncertainty import Robustness
+from tuner.metrics import FINAL_WINDOW
 
 __all__ = ["Requirements", "Spec", "load_spec", "spec_from_text"]
 
@@ -100,6 +101,13 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
     values = {n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits) for n in names}
     if values["settling_band"] >= 1.0:
         raise InputError(source, f"{axis}.settling_band", values["settling_band"], "a fraction below 1 (0.05 is ±5 %)")
+    settling = values["settling_time"]
+    if math.isfinite(settling) and values["horizon"] < settling + FINAL_WINDOW:
+        raise InputError(
+            source, f"{axis}.horizon", values["horizon"],
+            f"at least settling_time + {FINAL_WINDOW:g} = {settling + FINAL_WINDOW:g} s: a response must be simulated "
+            f"past the settling limit, and the steady-state error is judged over the horizon's last {FINAL_WINDOW:g} s",
+        )  # fmt: skip
     return Requirements(**values)
 
 

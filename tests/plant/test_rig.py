@@ -129,3 +129,29 @@ def test_negative_cg_offset_is_the_inverted_rig() -> None:
     fp = rig.models["pitch"]["first-principles"]
     assert fp.den[2] < 0 and max(r.real for r in fp.poles()) > 0
     assert math.isclose(fp.den[2], -15.3036, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("alpha", ["0.0", "-0.785", "1.5707963267948966", "2.356"])
+def test_an_arm_angle_outside_0_to_90_deg_is_refused(alpha: str) -> None:
+    # pitch torque is 4 R cos(alpha) F (Eq. 13), roll torque goes with sin(alpha): both must be positive
+    with pytest.raises(InputError) as info:
+        rig_from_text(_replace("arm_angle = 0.785", f"arm_angle = {alpha}"), "bad.toml")
+    assert (info.value.field, info.value.value) == ("params.arm_angle", float(alpha))
+    assert "(0, pi/2)" in str(info.value)
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "field"),
+    [
+        # b/I = 2.7e298 1/s: a mode 1e296 times faster than the 100 Hz loop, whose ZOH form overflows
+        ("inertia = 0.01 ", "inertia = 1e-300 ", "params"),
+        ("inertia = 0.01 ", "inertia = 1e-310 ", "params"),  # 4 R cos(alpha) / I is inf itself
+        ("den = [1.0, 1.196]", "den = [1.0, 1e300]", "models.yaw.identified"),
+    ],
+    ids=["tiny-inertia", "subnormal-inertia", "yaw-pole-far-beyond-the-loop"],
+)
+def test_a_model_that_overflows_when_sampled_is_refused(old: str, new: str, field: str) -> None:
+    with pytest.raises(InputError) as info:
+        rig_from_text(_replace(old, new), "bad.toml")
+    assert (info.value.source, info.value.field) == ("bad.toml", field)
+    assert "finite" in info.value.expected and "\n" not in str(info.value)

@@ -167,3 +167,12 @@ def test_injections_parse_from_kind_at_seconds() -> None:
     for bad in ("nan", "fire@1", "nan@-1", "nan@soon"):
         with pytest.raises(ValueError, match="expected"):
             parse_injection(bad)
+
+
+@pytest.mark.parametrize("duration", ["-1", "0", "nan"])
+def test_a_duration_that_is_not_positive_is_one_line_and_exit_2(duration: str) -> None:
+    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--duration", duration]
+    run = subprocess.run(cmd, capture_output=True, text=True, env={"PYTHONPATH": str(SRC)}, timeout=60, check=False)
+    assert run.returncode == 2 and run.stdout == ""  # refused before a pseudo-terminal was opened
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: option: --duration = {float(duration)!r}: expected a positive number of seconds")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import subprocess
@@ -106,3 +107,17 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: object, source: 
     assert len(lines) == 1, run.stderr
     assert source in lines[0] and field in lines[0] and "expected" in lines[0]
     assert run.stdout == ""
+
+
+def test_a_gain_file_for_another_rig_is_scored_with_a_warning(tmp_path: Path) -> None:
+    """Analysis may score a design on any rig (only deploy refuses it), but says so, once per file."""
+    other = tmp_path / "bench-pid-pitch.json"
+    other.write_text(_with(rig={"name": "bench", "sha256": "0" * 64}))
+    paper_sha = hashlib.sha256(PAPER_RIG.encode()).hexdigest()
+    run = tune("evaluate", other, EXAMPLES / "paper-pi-yaw.json")
+    assert run.returncode == 0, run.stderr
+    assert run.stderr.splitlines() == [
+        f"tune: warning: {other}: designed for rig 'bench' (sha256 000000000000...), "
+        f"scored on rig 'paper' (paper, sha256 {paper_sha[:12]}...)"
+    ]
+    assert "bench-pid-pitch.json" in run.stdout and "paper-pi-yaw.json" in run.stdout

@@ -172,3 +172,21 @@ def test_an_open_loop_excitation_plays_without_gain_files(tmp_path: Path) -> Non
     assert np.abs(np.asarray(log["pitch"], dtype=float)[running]).max() > np.radians(1)  # and the rig moved
     proc = tune("deploy", "--sim", cwd=tmp_path)  # the default steps need gain files
     assert proc.returncode == 2 and "open-loop" in proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--sim", "--log", "logs", "--force"], "logs: (file) = 'logs': expected a log file path, not a directory"),
+        (["--port", "loop://", "--baud", "0"], "option: --baud = 0: expected a positive baud rate"),
+        (["--sim", "--duration", "abc"], "option: --duration = 'abc': expected a valid number"),
+    ],
+    ids=["log-is-a-directory", "zero-baud", "duration-not-a-number"],
+)
+def test_bad_log_baud_and_duration_are_one_line_naming_them(gains: Path, tmp_path: Path, args: list[str], says: str) -> None:
+    (tmp_path / "logs").mkdir()
+    run = tune("deploy", str(gains / "paper-lqr-ff-pitch.json"), *args, cwd=tmp_path)
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: {says}") and "--port" not in line, line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"] and not any((tmp_path / "logs").iterdir())

@@ -368,3 +368,67 @@ def test_written_rig_file_is_checked_before_it_is_written(pitch_logs: tuple[Path
         write_identified_rig(tmp_path / "r.toml", ident)
     assert err.value.field == "models.pitch.identified.den"
     assert not (tmp_path / "r.toml").exists()
+
+
+# ---------------------------------------------------------------------- bad options
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--seed", "-3"], "option: --seed = -3: expected an integer >= 0"),
+        (["--duration", "1e9"], "option: --duration = 1000000000.0: expected a length in (0, 3600] s"),
+        (["--out", "{dir}", "--force"], "{dir}: (file) = '{dir}': expected a profile file to write, not a directory"),
+        (["--amplitude", "1,2"], "option: --amplitude = '1,2': expected a valid number"),
+    ],
+    ids=["negative-seed", "endless-duration", "directory-out", "amplitude-not-a-number"],
+)
+def test_excite_bad_options_are_one_line(tmp_path: Path, args: list[str], says: str) -> None:
+    run = tune("excite", "--axis", "pitch", *(a.format(dir=tmp_path) for a in args))
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith("tune: error: " + says.format(dir=tmp_path)), line
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_excite_without_an_axis_is_one_line_naming_it(tmp_path: Path) -> None:
+    run = tune("excite", "--out", tmp_path / "x.csv")
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith("tune: error: option: --axis = '(missing)': expected pitch, roll or yaw")
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--order", "3"], "option: order = 3"),
+        (["--input", "u_foo"], "u_foo = '(missing)'"),
+        (["--output", "foo"], "foo = '(missing)'"),
+        (["--validate", "{dir}/nope.csv"], "{dir}/nope.csv: (file)"),
+    ],
+    ids=["order", "input", "output", "validate"],
+)
+def test_identify_checks_its_arguments_before_the_png_it_would_overwrite(
+    pitch_logs: tuple[Path, Path], tmp_path: Path, args: list[str], says: str
+) -> None:
+    png = tmp_path / "fit.png"
+    png.write_bytes(b"mine")
+    run = tune("identify", pitch_logs[0], "--axis", "pitch", "--plot", png, *(a.format(dir=tmp_path) for a in args))
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert says.format(dir=tmp_path) in line and str(png) not in line
+    assert png.read_bytes() == b"mine"
+
+
+def test_identify_writes_no_rig_file_from_a_log_at_another_sample_time(tmp_path: Path) -> None:
+    slow = 2 * TS  # a 50 Hz log against the paper rig's 100 Hz loop
+    t, u = excitation.prbs(30.0, slow, 2.0, seed=5, min_hold=0.1)
+    y = np.asarray(control.forced_response(control.c2d(THRUST * control.tf(*PITCH), slow, "zoh"), t, u).outputs, dtype=float)
+    log = write_log(tmp_path / "slow.csv", t, u, y, "pitch")
+    rig_file, png = tmp_path / "r.toml", tmp_path / "fit.png"
+    run = tune("identify", log, "--axis", "pitch", "--write", rig_file, "--plot", png)
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: {log}: t = '0.02 s sample time': expected the 0.01 s of rig 'paper'"), line
+    assert not rig_file.exists() and not png.exists()
+    assert tune("identify", log, "--axis", "pitch", "--plot", png).returncode == 0  # a fit alone writes no rig file

@@ -88,3 +88,16 @@ def test_empty_and_missing_specs(tmp_path: Path) -> None:
     with pytest.raises(InputError) as info:
         load_spec(tmp_path / "absent.toml")
     assert info.value.source == str(tmp_path / "absent.toml")
+
+
+def test_a_horizon_must_run_past_the_settling_limit() -> None:
+    # pitch settles within 2 s (paper §4.0) and the steady-state error is the mean over the last 0.5 s of
+    # the horizon (the spec file's own comment): a horizon shorter than 2.5 s cannot judge both
+    for horizon in ("1.5", "2.4"):
+        with pytest.raises(InputError) as info:
+            spec_from_text(_replace("horizon = 5.0 ", f"horizon = {horizon} "), "short.toml")
+        assert (info.value.source, info.value.field, info.value.value) == ("short.toml", "pitch.horizon", float(horizon))
+        assert "settling_time + 0.5 = 2.5 s" in str(info.value)
+    assert spec_from_text(_replace("horizon = 5.0 ", "horizon = 2.5 "), "edge.toml").requirements("pitch").horizon == 2.5
+    unlimited = _replace("horizon = 5.0 ", "horizon = 1.0 ").replace("settling_time = 2.0 ", "settling_time = inf ", 1)
+    assert spec_from_text(unlimited, "no-settling.toml").requirements("pitch").horizon == 1.0  # no limit to run past

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import hashlib
 import json
 import math
 import os
@@ -181,3 +182,34 @@ def test_the_cli_prints_the_yield_table(tmp_path: Path) -> None:
     assert "paper-pi-yaw.json" in done.stdout and "yield" in done.stdout
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["samples"] == 100 and math.isclose(summary["designs"][0]["yield"], 1.0)
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["{good}", "--scheduler", "notanaddress"], "option: scheduler = 'notanaddress': expected a reachable dask scheduler"),
+        (["{good}", "--threshold", "0.5"], "option: --threshold = 0.5: expected --spread auto as well"),
+        ([], "option: GAIN_FILES = '(missing)': expected gain files"),
+    ],
+    ids=["malformed-scheduler", "threshold-without-auto", "no-gain-files"],
+)
+def test_bad_options_are_one_line_with_nothing_after_it(tmp_path: Path, args: list[str], says: str) -> None:
+    good = EXAMPLES / "paper-pi-yaw.json"
+    done = tune(*(a.format(good=good) for a in args), "--out", str(tmp_path / "out"), "--samples", "10")
+    assert done.returncode == 2
+    [line] = done.stderr.strip().splitlines()  # and no "Exception ignored in Client.__del__" traceback after it
+    assert line.startswith(f"tune: error: {says}"), done.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_gain_file_for_another_rig_is_swept_with_a_warning(tmp_path: Path) -> None:
+    other = gain_file(tmp_path / "bench-lqr-ff-pitch.json", rig={"name": "bench", "sha256": "0" * 64})
+    paper_sha = hashlib.sha256((resources.files("plant") / "rigs" / "paper.toml").read_bytes()).hexdigest()
+    done = tune(str(other), str(EXAMPLES / "paper-pi-yaw.json"), "--samples", "10", "--out", str(tmp_path / "out"))
+    assert done.returncode == 0, done.stderr
+    warnings = [line for line in done.stderr.splitlines() if "warning" in line]
+    assert warnings == [
+        f"tune: warning: {other}: designed for rig 'bench' (sha256 000000000000...), "
+        f"scored on rig 'paper' (paper, sha256 {paper_sha[:12]}...)"
+    ]
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["samples"] == 10

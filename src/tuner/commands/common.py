@@ -4,14 +4,18 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich.console import Console
 
 from plant.errors import InputError
 
-__all__ = ["RigOption", "SpecOption", "console", "expand_gain_paths"]
+if TYPE_CHECKING:
+    from plant.rig import Rig
+    from tuner.gainfile import GainFile
+
+__all__ = ["RigOption", "SpecOption", "check_output_directory", "console", "expand_gain_paths", "warn_other_rig"]
 
 console = Console(width=None if sys.stdout.isatty() else 220)  # piped output: wide tables, not truncated cells
 
@@ -33,3 +37,27 @@ def expand_gain_paths(paths: list[Path]) -> list[Path]:
         else:
             raise InputError(str(p), "(file)", str(p), "an existing gain file or directory")
     return out
+
+
+def check_output_directory(path: Path) -> None:
+    """An :class:`InputError` unless ``path`` is a directory or can be made one (no file in its way)."""
+    in_the_way = next(p for p in (path, *path.absolute().parents) if p.exists())
+    if not in_the_way.is_dir():
+        raise InputError(str(path), "(directory)", str(in_the_way), "a directory for the outputs, or a path not yet there")
+
+
+def warn_other_rig(path: Path, gain_file: GainFile, rig: Rig) -> None:
+    """One warning line on stderr if ``gain_file`` was designed for another rig than ``rig`` (its rig.sha256 differs).
+
+    Analysis may score a design on any rig; only `tune deploy` refuses the mismatch.
+    """
+    block = gain_file.extra.get("rig")
+    made_for = block.get("sha256") if isinstance(block, dict) else None
+    if made_for == rig.sha256:
+        return
+    scored_on = f"scored on rig {rig.name!r} ({rig.source}, sha256 {rig.sha256[:12]}...)"
+    if made_for is None:
+        print(f"tune: warning: {path}: records no rig.sha256 of the rig it was designed for, {scored_on}", file=sys.stderr)
+    else:
+        name = block.get("name") if isinstance(block, dict) else None
+        print(f"tune: warning: {path}: designed for rig {name!r} (sha256 {str(made_for)[:12]}...), {scored_on}", file=sys.stderr)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from tuner.commands.common import RigOption, SpecOption, console
+from tuner.commands.common import RigOption, SpecOption, check_output_directory, console
 
 
 def command(
@@ -35,6 +35,9 @@ def command(
         raise InputError("option", "--axis", axis, "pitch, roll, yaw or all")
     if controller not in (*CONTROLLERS, "all"):
         raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff or all")
+    if seed < 0:
+        raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
+    check_output_directory(out)
     the_rig = load_rig(rig)
     the_spec = load_spec(spec)
     axes = AXES if axis == "all" else (axis,)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from tuner.commands.common import RigOption, SpecOption, console, expand_gain_paths
+from tuner.commands.common import RigOption, SpecOption, console, expand_gain_paths, warn_other_rig
 
 
 def command(
@@ -30,5 +30,6 @@ def command(
         gf = load_gain_file(path)
         if abs(gf.sample_time - the_rig.sample_time) > 1e-12:
             raise InputError(str(path), "sample_time", gf.sample_time, f"the rig's sample time {the_rig.sample_time} s")
+        warn_other_rig(path, gf, the_rig)
         rows.append(Row(path.name, gf.axis, gf.controller, assess(gf.servo(), the_rig, gf.axis, the_spec)))
     console.print(rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: sampled loop at {1 / the_rig.sample_time:g} Hz"))

@@ -9,6 +9,9 @@ import typer
 
 from tuner.commands.common import RigOption, console
 
+MAX_DURATION = 3600.0
+"""Longest excitation [s] `tune excite` writes; the signal is generated sample by sample (360,000 at 100 Hz)."""
+
 
 def command(
     axis: Annotated[str, typer.Option(help="pitch, roll or yaw.")],
@@ -16,7 +19,7 @@ def command(
     amplitude: Annotated[
         float | None, typer.Option(help="Level [PWM around hover]; default 2 (pitch, roll), 10 (yaw), less if the rig needs it.")
     ] = None,
-    duration: Annotated[float, typer.Option(help="Length of the excitation [s], after 1 s at rest.")] = 60.0,
+    duration: Annotated[float, typer.Option(help="Length of the excitation [s], after 1 s at rest; at most 3600.")] = 60.0,
     hold: Annotated[float | None, typer.Option(help="PRBS clock period or shortest multistep hold [s].")] = None,
     seed: Annotated[int, typer.Option(help="Seed of the PRBS or multistep.")] = 0,
     rig: RigOption = "paper",
@@ -32,8 +35,17 @@ def command(
     from runtime.profile import write_profile
     from tuner.identification import rig_excitation
 
-    the_rig = load_rig(rig)
+    if seed < 0:
+        raise InputError("option", "--seed", seed, "an integer >= 0")
+    if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise InputError(
+            "option", "--duration", duration,
+            f"a length in (0, {MAX_DURATION:g}] s (generated at the loop rate; an hour is far more than identification needs)",
+        )  # fmt: skip
     path = out or Path(f"excite-{axis}-{signal}.csv")
+    if path.is_dir():
+        raise InputError(str(path), "(file)", str(path), "a profile file to write, not a directory")
+    the_rig = load_rig(rig)
     if path.exists() and not force:
         raise InputError(str(path), "(file)", str(path), "a path that does not exist yet (pass --force to overwrite)")
     if not path.parent.is_dir():

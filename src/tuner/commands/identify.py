@@ -32,7 +32,7 @@ def command(
 
     from plant.errors import InputError
     from plant.rig import load_rig
-    from tuner.identification import identify_logs, model_text, write_identified_rig
+    from tuner.identification import identified_rig_text, identify_logs, model_text, write_identified_rig
     from tuner.identify_plot import plot_identification
 
     say = functools.partial(console.print, markup=False)  # rig-file tables are [bracketed], not markup
@@ -41,14 +41,17 @@ def command(
         raise InputError(
             "option", "--order", order, f"{1 if axis == 'yaw' else 2} for {axis}, the order rig files hold (Eq. 15, 20)"
         )
+    # the arguments and the logs first: an existing output is only worth reporting once they are right
+    ident = identify_logs(log, axis, the_rig, order=order, input_column=input_column, output_column=output_column,
+                          validate=validate, delay=delay, k_sigma=k_sigma)  # fmt: skip
+    if write is not None:
+        identified_rig_text(ident, str(write))  # the log's sample time and the written rig file checked before any output
     png = plot or log.with_name(f"{log.stem}-{axis}-fit.png")
     for path in (png,) if write is None else (write, png):
         if path.exists() and not force:
             raise InputError(str(path), "(file)", str(path), "a path that does not exist yet (pass --force to overwrite)")
         if not path.parent.is_dir():
             raise InputError(str(path), "(file)", str(path), "a path in an existing directory")
-    ident = identify_logs(log, axis, the_rig, order=order, input_column=input_column, output_column=output_column,
-                          validate=validate, delay=delay, k_sigma=k_sigma)  # fmt: skip
     m, est = ident.model, ident.estimation
     act = the_rig.actuator(axis)
     drive = "torque [N m]" if axis == "yaw" else "thrust F [N]"

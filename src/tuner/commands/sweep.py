@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from tuner.commands.common import RigOption, SpecOption, console, expand_gain_paths
+from tuner.commands.common import RigOption, SpecOption, console, expand_gain_paths, warn_other_rig
 
 
 def command(
@@ -43,19 +43,32 @@ def command(
         str | None, typer.Option("--scheduler", help="dask.distributed scheduler address, e.g. tcp://host:8786.")
     ] = None,
     threshold: Annotated[
-        float, typer.Option("--threshold", help="Yield the robustness margin must keep (with --spread auto).")
-    ] = 0.99,
+        float | None,
+        typer.Option("--threshold", help="Yield the robustness margin must keep (with --spread auto); default 0.99."),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:
     """Sweep gain files over scenarios drawn around the rig's nominal models: yield, per-requirement yield, worst cases."""
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from tuner.gainfile import load_gain_file
     from tuner.sweep.report import summary_table
-    from tuner.sweep.run import SweepOptions, parse_spread, run_sweep
+    from tuner.sweep.run import DEFAULT_THRESHOLD, SweepOptions, parse_spread, run_sweep
 
+    the_spread = parse_spread(spread)
+    if threshold is not None and the_spread is not None:
+        raise InputError("option", "--threshold", threshold, "--spread auto as well (--threshold applies to --spread auto)")
     options = SweepOptions(
-        samples, parse_spread(spread), distribution, seed, nonlinear, noise, threshold, workers, scheduler, force, coupled=coupled
-    )
-    result = run_sweep(expand_gain_paths(gain_files), out, rig, spec, options)
+        samples, the_spread, distribution, seed, nonlinear, noise, DEFAULT_THRESHOLD if threshold is None else threshold,
+        workers, scheduler, force, coupled=coupled,
+    )  # fmt: skip
+    paths = expand_gain_paths(gain_files)
+    the_rig = load_rig(rig)
+    loaded = [load_gain_file(p) for p in paths]  # a file that does not load is the one line, with no warning before it
+    for path, gain_file in zip(paths, loaded, strict=True):
+        warn_other_rig(path, gain_file, the_rig)
+    result = run_sweep(paths, out, rig, spec, options)
     console.print(summary_table(result.summary))
     console.print(f"wrote {len(result.written)} files to {out}/ ({result.engine})")

@@ -34,6 +34,8 @@ def command(
             injections.append(parse_injection(text))
         except ValueError as exc:
             raise InputError("option", "--fault", text, str(exc).split(": expected ", 1)[1]) from None
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise InputError("option", "--duration", duration, "a positive number of seconds (or no --duration: until Ctrl-C)")
     if not (math.isfinite(watchdog) and watchdog > 0):
         raise InputError("option", "--watchdog", watchdog, "a positive number of seconds")
     vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog,

@@ -7,6 +7,7 @@ do not depend on the engine and memory stays flat however many scenarios there a
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 from collections import deque
@@ -117,13 +118,19 @@ class DaskCluster(_Closing):
         from distributed import Client
 
         self.name = f"dask scheduler {address}"
+        # Made in two steps to keep hold of a Client whose __init__ fails half-way (a malformed
+        # address): left to its __del__, it would wait two timeouts at exit and print a traceback.
+        client = Client.__new__(Client)
         try:
-            self._client = Client(address, timeout=timeout, set_as_default=False)  # type: ignore[no-untyped-call]
+            client.__init__(address, timeout=timeout, set_as_default=False)  # type: ignore[misc]
         except (OSError, TimeoutError, ValueError, TypeError) as exc:
+            with contextlib.suppress(AttributeError):  # it failed before it had an event loop: nothing to close
+                client.close()  # type: ignore[no-untyped-call]
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise InputError(
                 "option", "scheduler", address, f"a reachable dask scheduler, e.g. tcp://host:8786 ({reason})"
             ) from None
+        self._client = client
 
     def map(self, plan: Plan, chunks: Sequence[tuple[int, int]]) -> Iterator[ChunkResult]:
         """Results of ``chunks`` in order, two per worker thread in flight."""

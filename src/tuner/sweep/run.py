@@ -48,6 +48,7 @@ from tuner.sweep.simulate import responses
 __all__ = [
     "CURVE_SAMPLES",
     "DEFAULT_SPREAD",
+    "DEFAULT_THRESHOLD",
     "SCHEMA",
     "SweepOptions",
     "SweepResult",
@@ -66,6 +67,8 @@ CURVE_SAMPLES_NONLINEAR = 256
 _CURVE_POINTS = 9
 DEFAULT_SPREAD = 0.2
 """The default spread: the ±20 % of the paper's default uncertainty set (spec ``[robustness]``)."""
+DEFAULT_THRESHOLD = 0.99
+"""The yield a robustness margin (``spread=None``) must keep unless told otherwise."""
 
 
 @dataclass(frozen=True)
@@ -82,7 +85,7 @@ class SweepOptions:
     seed: int = 0
     nonlinear: bool = False
     noise: bool = False
-    threshold: float = 0.99
+    threshold: float = DEFAULT_THRESHOLD
     workers: int = 1
     scheduler: str | None = None
     force: bool = False
