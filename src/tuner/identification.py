@@ -52,6 +52,7 @@ from runtime.safety import SafetyLimits
 
 __all__ = [
     "DEFAULT_K_SIGMA",
+    "DEFAULT_MIN_SPREAD",
     "OUTPUT_COLUMNS",
     "SIGNALS",
     "Comparison",
@@ -78,6 +79,18 @@ OUTPUT_COLUMNS = {"pitch": "pitch", "roll": "roll", "yaw": "yaw_rate"}
 
 DEFAULT_K_SIGMA = 3.0
 """Standard deviations each side of the estimate that the written uncertainty range spans."""
+
+DEFAULT_MIN_SPREAD = 0.05
+"""Smallest relative half-range of a coefficient in the written uncertainty range (±5 %).
+
+The standard deviations measure how much the noise moves the estimate, not how wrong the model
+is. In four 60 s PRBS runs of the paper's pitch model with IMU noise and gyro bias through the
+complementary filter (Eq. 1-2), the stiffness a0 came out 0.9-1.6 % high every time while its
+±3 std was ±0.5-0.9 %: the filter's lag and bias are a systematic error the noise statistics do not
+see. The actuator model that turns the command into thrust (Eq. 22-23) is itself identified, and a
+rig drifts with battery voltage and temperature. A robust set narrower than this floor would let
+the tuner buy speed with a margin the rig does not have.
+"""
 
 QUIET = 1.0
 """Time at rest [s] before an excitation starts: the record begins at rest, as identification assumes."""
@@ -327,11 +340,12 @@ class Identification:
     estimation: Comparison
     validation: Comparison | None
     k_sigma: float
+    min_spread: float = DEFAULT_MIN_SPREAD  #: floor of every relative half-range, see :data:`DEFAULT_MIN_SPREAD`
 
     @property
     def spreads(self) -> dict[str, float]:
-        """Relative half-ranges ``k_sigma std / |value|`` of the coefficients, the ``[uncertainty.<axis>]`` table."""
-        return relative_uncertainty(self.model, self.k_sigma)
+        """Relative half-ranges ``max(k_sigma std / |value|, min_spread)``, the ``[uncertainty.<axis>]`` table."""
+        return {k: max(v, self.min_spread) for k, v in relative_uncertainty(self.model, self.k_sigma).items()}
 
 
 def identify_logs(
@@ -345,6 +359,7 @@ def identify_logs(
     validate: str | Path | None = None,
     delay: int | None = None,
     k_sigma: float = DEFAULT_K_SIGMA,
+    min_spread: float = DEFAULT_MIN_SPREAD,
 ) -> Identification:
     """Identify ``axis`` from the run log ``log`` and, if given, cross-validate on the log ``validate``.
 
@@ -358,9 +373,12 @@ def identify_logs(
     delay : input delay [samples]; default the rig's computational delay, the runtime's (the
         command logged on a tick drives the motors ``delay`` ticks later)
     k_sigma : standard deviations each side of the estimate in :attr:`Identification.spreads`
+    min_spread : smallest relative half-range in :attr:`Identification.spreads` (0.05 is ±5 %)
     """
     if not (math.isfinite(k_sigma) and k_sigma > 0.0):
         raise InputError("option", "--k-sigma", k_sigma, "a finite number of standard deviations > 0")
+    if not (math.isfinite(min_spread) and 0.0 <= min_spread < 1.0):
+        raise InputError("option", "--min-spread", min_spread, "a fraction in [0, 1) (0.05 is ±5 %)")
     record = read_record(log, axis, input_column=input_column, output_column=output_column)
     lag = rig.delay if delay is None else delay
     with _about(record):
@@ -379,7 +397,7 @@ def identify_logs(
             f_other = actuator_output(other.command, rig.actuator(axis), _sample_time(other))
             predicted = simulate(model, other.t, f_other, source=other.source)
             validation = Comparison(other, f_other, predicted, fit_percent(other.output, predicted))
-    return Identification(axis, rig, model, estimation, validation, k_sigma)
+    return Identification(axis, rig, model, estimation, validation, k_sigma, min_spread)
 
 
 def model_text(axis: str, model: Identified) -> str:
@@ -428,7 +446,8 @@ def identified_rig_text(ident: Identification, destination: str = "rig file") ->
         f"# Written by `tune identify` from {ident.estimation.record.source}, on rig {ident.rig.name!r} ({ident.rig.source}).",
         f"# [models.{axis}] identified: the {axis} output over the actuator's output, the logged command turned into",
         f"# {'torque' if axis == 'yaw' else 'thrust'} by the rig's actuator {act.gain:g}/({act.tau:g} s + 1) (Eq. 21-23).",
-        f"# [uncertainty.{axis}]: ±{ident.k_sigma:g} std of each coefficient, relative (plant.uncertainty.robustness_for).",
+        f"# [uncertainty.{axis}]: ±{ident.k_sigma:g} std of each coefficient, relative, at least ±{100 * ident.min_spread:g} %",
+        "# (for what the noise does not show: model structure, the actuator model, drift); plant.uncertainty.robustness_for.",
     ]
     text = "\n".join(header) + "\n" + _toml(base)
     rig_from_text(text, destination)  # the file must load as a rig before it is written
@@ -458,6 +477,7 @@ def _provenance(ident: Identification) -> dict[str, Any]:
         "offset": m.offset,
         "std": dict(zip(m.parameter_names, m.std, strict=True)),
         "k_sigma": ident.k_sigma,
+        "min_spread": ident.min_spread,
         "created": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
     if val is not None:

@@ -167,13 +167,32 @@ def test_uncertainty_range_matches_the_spread_of_repeated_experiments(tmp_path: 
         std = dict(zip(ident.model.parameter_names, ident.model.std, strict=True))
         assert ident.spreads == pytest.approx(
             {
-                "gain": 3 * std["b0"] / values["b0"],
-                "damping": 3 * std["a1"] / values["a1"],
-                "stiffness": 3 * std["a0"] / values["a0"],
+                "gain": max(3 * std["b0"] / values["b0"], 0.05),
+                "damping": max(3 * std["a1"] / values["a1"], 0.05),
+                "stiffness": max(3 * std["a0"] / values["a0"], 0.05),
             }
         )
     ratio = np.std(found, axis=0, ddof=1) / np.mean(reported, axis=0)
     assert np.all((ratio > 0.6) & (ratio < 1.6)), ratio
+
+
+def test_uncertainty_range_has_a_floor_for_the_bias_the_noise_does_not_show(tmp_path: Path) -> None:
+    """±3 std misses the true stiffness (the complementary filter biases it); the ±5 % floor covers it."""
+    rng = np.random.default_rng(31)
+    t, u = excitation.prbs(60.0, TS, 2.0, seed=9, min_hold=0.1)
+    log = write_log(tmp_path / "est.csv", t, u, pitch_output(t, u, rng), "pitch")
+    bare = identify_logs(log, "pitch", PAPER, min_spread=0.0)
+    values = dict(zip(bare.model.parameter_names, bare.model.parameters, strict=True))
+    stiffness_error = abs(values["a0"] / PITCH[1][2] - 1.0)
+    assert bare.spreads["stiffness"] < stiffness_error < 0.05  # the noise's range alone does not hold the truth
+    floored = identify_logs(log, "pitch", PAPER)
+    assert floored.spreads == {k: max(v, 0.05) for k, v in bare.spreads.items()}
+    assert min(floored.spreads.values()) == 0.05
+    for bad in ("-0.1", "1", "nan"):
+        run = tune("identify", log, "--axis", "pitch", "--min-spread", bad, "--plot", tmp_path / "fit.png")
+        assert run.returncode == 2
+        [line] = run.stderr.strip().splitlines()
+        assert line.startswith(f"tune: error: option: --min-spread = {float(bad)!r}: expected a fraction in [0, 1)"), line
 
 
 # ---------------------------------------------------------------------- the CLI and the rig file
@@ -209,6 +228,7 @@ def test_identify_prints_fits_and_writes_a_rig_file_that_round_trips(pitch_logs:
     assert rig.models["yaw"] == PAPER.models["yaw"] and rig.thrust == PAPER.thrust and rig.delay == PAPER.delay
     data = tomllib.loads(out.read_text())
     assert data["uncertainty"]["pitch"] == pytest.approx(ident.spreads)
+    assert data["identification"]["pitch"]["min_spread"] == 0.05 and min(ident.spreads.values()) >= 0.05
     assert data["identification"]["pitch"]["fit_validation"] >= 70.0
     assert data["identification"]["pitch"]["log"] == str(est)
     robust = robustness_for(rig, "pitch", Robustness())

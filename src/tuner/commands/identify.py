@@ -22,6 +22,9 @@ def command(
     plot: Annotated[Path | None, typer.Option(help="PNG of measured and predicted output; default <log>-<axis>-fit.png.")] = None,
     delay: Annotated[int | None, typer.Option(help="Input delay [samples]; default the rig's computational delay.")] = None,
     k_sigma: Annotated[float, typer.Option(help="Standard deviations each side of the estimate in the uncertainty range.")] = 3.0,
+    min_spread: Annotated[
+        float, typer.Option(help="Smallest relative half-range of each coefficient in the uncertainty range (0.05: ±5 %).")
+    ] = 0.05,
     force: Annotated[bool, typer.Option("--force", help="Overwrite the rig file and the PNG.")] = False,
 ) -> None:
     """Print fits, poles and parameters ± std; write the PNG and, with --write, the rig file."""
@@ -43,7 +46,7 @@ def command(
         )
     # the arguments and the logs first: an existing output is only worth reporting once they are right
     ident = identify_logs(log, axis, the_rig, order=order, input_column=input_column, output_column=output_column,
-                          validate=validate, delay=delay, k_sigma=k_sigma)  # fmt: skip
+                          validate=validate, delay=delay, k_sigma=k_sigma, min_spread=min_spread)  # fmt: skip
     if write is not None:
         identified_rig_text(ident, str(write))  # the log's sample time and the written rig file checked before any output
     png = plot or log.with_name(f"{log.stem}-{axis}-fit.png")
@@ -83,5 +86,6 @@ def command(
     if write is not None:
         write_identified_rig(write, ident, force=force)
         spreads = ", ".join(f"{k} ±{100 * v:.2f} %" for k, v in ident.spreads.items())
-        say(f"wrote {write}: [models.{axis}] identified, [uncertainty.{axis}] {spreads}")
+        floor = f" (±{k_sigma:g} std, at least ±{100 * min_spread:g} %)"
+        say(f"wrote {write}: [models.{axis}] identified, [uncertainty.{axis}] {spreads}{floor}")
     say(f"wrote {plot_identification(ident, png)}")
