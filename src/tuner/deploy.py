@@ -209,7 +209,7 @@ def measure_steps(
 # ---------------------------------------------------------------------- running
 
 
-def _log_paths(log: Path | None, count: int, force: bool) -> list[Path]:
+def _log_paths(log: Path | None, count: int, overwrite: bool) -> list[Path]:
     base = log or Path("runs") / f"deploy-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}.csv"
     paths = [base] if count == 1 else [base.with_name(f"{base.stem}-{k + 1}{base.suffix}") for k in range(count)]
     for p in paths:
@@ -218,8 +218,8 @@ def _log_paths(log: Path | None, count: int, force: bool) -> list[Path]:
         in_the_way = next(a for a in p.absolute().parents if a.exists())
         if not in_the_way.is_dir():
             raise InputError(str(p), "(file)", str(in_the_way), "a log path whose parent is a directory (or does not exist yet)")
-        if p.exists() and not force:
-            raise InputError(str(p), "(file)", str(p), "a log path that does not exist yet (pass --force to overwrite)")
+        if p.exists() and not overwrite:
+            raise InputError(str(p), "(file)", str(p), "a log path that does not exist yet (pass --overwrite to replace it)")
     return paths
 
 
@@ -244,6 +244,7 @@ def deploy(
     duration: float | None = None,
     log: Path | None = None,
     force: bool = False,
+    overwrite: bool = False,
     noise: bool = False,
     baudrate: int = 115200,
     limits: SafetyLimits | None = None,
@@ -260,7 +261,8 @@ def deploy(
     profile : ``"steps"`` (the multistep of Figs. 14, 16, 18 at each gain file's spec step) or a profile file
     duration : cut (or extend) the profile to this many seconds
     log : the run log (CSV); default ``runs/deploy-<UTC time>.csv``, ``-<k>`` per session when several
-    force : run despite validation mismatches (returned as warnings), and overwrite an existing log
+    force : run despite validation mismatches (returned as warnings)
+    overwrite : replace an existing log (``force`` does not: overriding a refusal is not consent to lose a log)
     noise : IMU noise on the simulator (an MPU-6050's)
     baudrate : serial line speed [baud]
     limits, config : safety limits and loop pacing (defaults: the issue's 50 ms, ±35°; 100 Hz from the rig)
@@ -275,11 +277,11 @@ def deploy(
     config = config or LoopConfig(sample_time=rig.sample_time)
     sessions = _sessions(files) if files else [{}]  # no gain file: one open-loop session of the profile's excitations
     plans = [(s, _profile(profile, s, duration, limits)) for s in sessions]
-    paths = _log_paths(log, len(sessions), force)
+    paths = _log_paths(log, len(sessions), overwrite)
     results = []
     for (session, prof), path in zip(plans, paths, strict=True):
         clock: Clock = LockstepClock() if port is None else RealtimeClock()
-        run_log = RunLog(path, overwrite=force)
+        run_log = RunLog(path, overwrite=overwrite)
         loop = Loop(_backend(rig, port, clock, noise, baudrate), clock, {a: gf.servo() for a, gf in session.items()}, prof,
                     log=run_log, config=config, limits=limits)  # fmt: skip
         try:

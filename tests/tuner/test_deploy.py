@@ -91,6 +91,14 @@ def test_a_gain_file_for_another_rig_is_refused_with_exit_2_unless_forced(gains:
     assert forced.returncode == 0, forced.stderr
     assert "WARNING" in forced.stdout and "rig.sha256" in forced.stdout
     assert (tmp_path / "forced.csv").exists()
+    log = (tmp_path / "forced.csv").read_text()
+    again = tune("deploy", "other.json", "--sim", "--force", "--duration", "3", "--log", "forced.csv", cwd=tmp_path)
+    assert again.returncode == 2 and "--overwrite" in again.stderr  # overriding validation is not consent to lose a log
+    assert (tmp_path / "forced.csv").read_text() == log
+    replaced = tune("deploy", "other.json", "--sim", "--force", "--overwrite", "--duration", "2", "--log", "forced.csv",
+                    cwd=tmp_path)  # fmt: skip
+    assert replaced.returncode == 0, replaced.stderr
+    assert len((tmp_path / "forced.csv").read_text()) < len(log)  # a 2 s run in place of the 3 s one
 
 
 def test_a_missing_port_and_a_busy_port_exit_2_with_one_line(rig: Rig, gains: Path, tmp_path: Path) -> None:
@@ -177,7 +185,7 @@ def test_an_open_loop_excitation_plays_without_gain_files(tmp_path: Path) -> Non
 @pytest.mark.parametrize(
     ("args", "says"),
     [
-        (["--sim", "--log", "logs", "--force"], "logs: (file) = 'logs': expected a log file path, not a directory"),
+        (["--sim", "--log", "logs", "--overwrite"], "logs: (file) = 'logs': expected a log file path, not a directory"),
         (["--port", "loop://", "--baud", "0"], "option: --baud = 0: expected a positive baud rate"),
         (["--sim", "--duration", "abc"], "option: --duration = 'abc': expected a valid number"),
     ],

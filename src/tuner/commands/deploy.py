@@ -21,7 +21,8 @@ def command(
     profile: Annotated[str, typer.Option(help="'steps' (multistep in pitch, roll, yaw) or a profile file (CSV).")] = "steps",
     duration: Annotated[float | None, typer.Option(help="Cut or extend the profile to this many seconds.")] = None,
     log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches; overwrite the log.")] = False,
+    force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches (a loud warning).")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --log file.")] = False,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
     baud: Annotated[int, typer.Option(help="Serial line speed in baud.")] = 115200,
     silence: Annotated[float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s.")] = 0.05,
@@ -39,8 +40,9 @@ def command(
     if not (math.isfinite(silence) and silence > 0):
         raise InputError("option", "--silence", silence, "a positive number of seconds")
     the_rig = load_rig(rig)
-    result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration, log=log,
-                    force=force, noise=noise, baudrate=baud, limits=SafetyLimits(silence=silence))  # fmt: skip
+    result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
+                    log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
+                    limits=SafetyLimits(silence=silence))  # fmt: skip
     for warning in result.warnings:
         console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
     target = "simulator" if sim else port
