@@ -126,11 +126,14 @@ def test_it_refuses_to_overwrite_and_force_overwrites(tmp_path: Path) -> None:
     files = [EXAMPLES / "paper-pi-yaw.json"]
     options = SweepOptions(samples=50, progress=False)
     run_sweep(files, tmp_path, options=options)
-    before = (tmp_path / "samples.csv").read_bytes()
+    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    (tmp_path / "notes.txt").write_text("mine")
     with pytest.raises(InputError, match=r"samples\.csv.*--force"):
-        run_sweep(files, tmp_path, options=options)
-    run_sweep(files, tmp_path, options=SweepOptions(samples=50, progress=False, force=True))
-    assert (tmp_path / "samples.csv").read_bytes() == before
+        run_sweep(files, tmp_path, options=SweepOptions(samples=50, seed=1, progress=False))
+    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name != "notes.txt"} == before  # nothing touched
+    run_sweep(files, tmp_path, options=SweepOptions(samples=50, seed=1, progress=False, force=True))
+    assert (tmp_path / "samples.csv").read_bytes() != before["samples.csv"]  # other draws: the file was replaced
+    assert (tmp_path / "notes.txt").read_text() == "mine"  # and only the sweep's own outputs were
 
 
 def test_spread_auto_reports_the_margin_at_the_threshold(tmp_path: Path) -> None:
