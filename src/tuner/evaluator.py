@@ -21,7 +21,7 @@ from numpy.typing import ArrayLike, NDArray
 from plant.rig import MAX_DELAY
 from plant.uncertainty import Scenario
 from runtime.laws import ServoGains, servo_step
-from tuner.metrics import metrics_into
+from tuner.metrics import guarded_settling, metrics_into
 
 __all__ = ["Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
 
@@ -118,6 +118,7 @@ def _kernel(
     ts: float,
     t: NDArray[np.float64],
     band: float,
+    guard: float,
     metrics: NDArray[np.float64],
     y_out: NDArray[np.float64],
     u_out: NDArray[np.float64],
@@ -152,6 +153,8 @@ def _kernel(
             us[k] = demand
             x0, x1, x2 = plant_step(f, g, ring, k, dl, u, x0, x1, x2)
         metrics_into(t, ys, us, ref, band, metrics[c, s])
+        if guard < 1.0:
+            metrics[c, s, 1] = guarded_settling(t, ys, ref, band, guard)
         if store:
             y_out[c, s, :] = ys
             u_out[c, s, :] = us
@@ -164,6 +167,7 @@ def evaluate(
     horizon: float,
     band: float = 0.05,
     *,
+    guard: float = 1.0,
     sample_time: float | None = None,
     trajectories: bool = False,
 ) -> Evaluation:
@@ -176,6 +180,7 @@ def evaluate(
     reference : step size r [rad] (yaw: [rad/s]); a scalar or one per scenario
     horizon : simulated time [s]; ``round(horizon / Ts) + 1`` samples from t = 0
     band : settling band, fraction of r
+    guard : below 1, settling times are :func:`tuner.metrics.guarded_settling` (the search's), not the plain ones
     sample_time : Ts [s], needed when ``scenarios`` is not packed yet
     trajectories : also return y and u for every pair (memory C × S × N × 16 bytes)
     """
@@ -205,6 +210,7 @@ def evaluate(
         ts,
         t,
         band,
+        guard,
         metrics,
         y,
         u,

@@ -17,7 +17,7 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["FINAL_WINDOW", "METRICS", "StepMetrics", "metrics_into", "step_metrics", "step_metrics_batch"]
+__all__ = ["FINAL_WINDOW", "METRICS", "StepMetrics", "guarded_settling", "metrics_into", "step_metrics", "step_metrics_batch"]
 
 METRICS = ("rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u")
 """Metric names, in the order of the arrays: s, s, %, %, PWM."""
@@ -53,6 +53,46 @@ def _crossing(t: NDArray[np.float64], z: NDArray[np.float64], level: float) -> f
 
 
 @numba.njit(cache=True)
+def _settling(t: NDArray[np.float64], z: NDArray[np.float64], band: float) -> tuple[float, int]:
+    """Settling time into ``1 ± band`` (interpolated; inf if outside at the end) and the last sample outside (-1: none)."""
+    n = z.shape[0]
+    last_out = -1
+    for k in range(n - 1, -1, -1):
+        if abs(z[k] - 1.0) > band:
+            last_out = k
+            break
+    if last_out == n - 1:
+        return math.inf, last_out
+    if last_out < 0:
+        return 0.0, last_out
+    zk = z[last_out]
+    level = 1.0 + band if zk > 1.0 else 1.0 - band
+    frac = (zk - level) / (zk - z[last_out + 1])
+    return t[last_out] + frac * (t[last_out + 1] - t[last_out]) - t[0], last_out
+
+
+@numba.njit(cache=True)
+def guarded_settling(t: NDArray[np.float64], y: NDArray[np.float64], r: float, band: float, guard: float) -> float:
+    """Settling time into ``r (1 ± band)``, judged into ``r (1 ± guard band)`` if it turns back toward the edge after settling.
+
+    A response that has settled into the band and then has a turning point (a peak, a trough, a
+    flat end) farther than ``guard * band`` from the reference is one whose settling time jumps by
+    a whole oscillation when the plant moves a little: its settling time is taken on the narrower
+    band ``guard * band`` instead, which lies after that turning point. The approach from below is
+    judged on the band itself. ``guard = 1`` is the plain settling time of :func:`metrics_into`.
+    """
+    z = y / r
+    settled, last_out = _settling(t, z, band)
+    if math.isinf(settled) or guard >= 1.0:
+        return settled
+    for k in range(max(last_out + 1, 1), z.shape[0] - 1):
+        turning = (z[k] - z[k - 1]) * (z[k + 1] - z[k]) <= 0.0
+        if turning and abs(z[k] - 1.0) > guard * band:
+            return _settling(t, z, guard * band)[0]
+    return settled
+
+
+@numba.njit(cache=True)
 def metrics_into(
     t: NDArray[np.float64], y: NDArray[np.float64], u: NDArray[np.float64], r: float, band: float, out: NDArray[np.float64]
 ) -> None:
@@ -61,20 +101,7 @@ def metrics_into(
     z = y / r
     t90 = _crossing(t, z, 0.9)
     out[0] = math.inf if math.isinf(t90) else t90 - _crossing(t, z, 0.1)  # never at 90 %: never rises (not inf - inf)
-    last_out = -1
-    for k in range(n - 1, -1, -1):
-        if abs(z[k] - 1.0) > band:
-            last_out = k
-            break
-    if last_out == n - 1:
-        out[1] = math.inf
-    elif last_out < 0:
-        out[1] = 0.0
-    else:
-        zk = z[last_out]
-        level = 1.0 + band if zk > 1.0 else 1.0 - band
-        frac = (zk - level) / (zk - z[last_out + 1])
-        out[1] = t[last_out] + frac * (t[last_out + 1] - t[last_out]) - t[0]
+    out[1] = _settling(t, z, band)[0]
     peak = z[0]
     for k in range(n):
         peak = max(peak, z[k])

@@ -24,13 +24,16 @@ from tuner.spec import Requirements
 __all__ = ["SEARCH_BAND", "Judge", "polish", "screen"]
 
 SEARCH_BAND = 0.9
-"""The search judges settling into this fraction of the spec's band (±4.5 % for ±5 %).
+"""The guard of the search's settling time: turning points after settling must stay within this fraction of the band.
 
 Settling time is discontinuous where the response's peak touches the band edge: a peak at 4.99 %
 settles at the first entry into ±5 %, one at 5.01 % a whole oscillation later. Left to itself the
 optimiser parks the peak on that edge, where the vertex scenarios pass but a plant a fraction of a
-per cent away from a vertex does not. Judging the search on the narrower band keeps the peaks of
-the chosen design clear of the edge; gain files and tables report the spec's band.
+per cent away from a vertex does not. The search judges settling by
+:func:`tuner.metrics.guarded_settling`: the approach on the spec's band, but a response whose
+peak or trough after settling lies beyond ±4.5 % (for ±5 %) settles only when it is inside ±4.5 %
+for good. That keeps the peaks of the chosen design clear of the edge without charging the
+approach for the narrower band; gain files and tables report the plain settling time.
 """
 
 
@@ -49,7 +52,7 @@ class Judge:
         ok = np.all(np.isfinite(rows), axis=1)
         out = np.full(rows.shape[0], -1e9)
         if ok.any():
-            ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band * SEARCH_BAND)
+            ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band, guard=SEARCH_BAND)
             out[ok] = score(ev.metrics, self.req)
             self.simulations += int(ok.sum()) * len(b)
         return out

@@ -10,8 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from numpy.typing import NDArray
+from scipy.optimize import brentq
 
-from tuner.metrics import METRICS, step_metrics, step_metrics_batch
+from tuner.metrics import METRICS, guarded_settling, step_metrics, step_metrics_batch
 from tuner.spec import load_spec
 from tuner.verdict import margins, passes
 
@@ -147,3 +148,38 @@ def test_a_diverged_response_has_no_margin_and_fails() -> None:
     metrics = np.array([0.1, math.nan, math.nan, math.nan, 1e30])  # an unstable loop overflows to NaN
     assert np.all(np.isneginf(margins(metrics, REQ)[1:4]))
     assert not passes(metrics, REQ)
+
+
+def _underdamped(overshoot: float) -> tuple[float, float]:
+    """(sigma, omega_d) [1/s] of a unit-DC 2nd-order step response with ``overshoot`` (fraction) peaking at t = 1 s."""
+    omega_d = math.pi  # the peak is at pi / omega_d
+    return -math.log(overshoot) * omega_d / math.pi, omega_d
+
+
+@pytest.mark.parametrize("overshoot", [0.040, 0.047])
+def test_guarded_settling_by_hand(overshoot: float) -> None:
+    # y = 1 - exp(-sigma t) (cos wd t + sigma/wd sin wd t) peaks at 1 + overshoot at t = 1 s. Plainly it
+    # settles into ±5 % when it first rises through 0.95. With a guard of 0.9, a peak beyond 4.5 % means it
+    # settles only on its way back down through 1.045; a peak inside 4.5 % leaves the plain time alone.
+    sigma, wd = _underdamped(overshoot)
+
+    def y(t: float) -> float:
+        return 1.0 - math.exp(-sigma * t) * (math.cos(wd * t) + sigma / wd * math.sin(wd * t))
+
+    dt = 0.001
+    t = np.arange(0.0, 10.0 + dt / 2, dt)
+    response = np.array([y(v) for v in t])
+    rising = brentq(lambda v: y(v) - 0.95, 0.1, 1.0)
+    plain = step_metrics(t, response, np.zeros_like(t), 1.0, 0.05).settling_time
+    assert plain == pytest.approx(rising, abs=1e-5)
+    guarded = guarded_settling(t, response, 1.0, 0.05, 0.9)
+    falling = brentq(lambda v: y(v) - 1.045, 1.0, 2.0) if overshoot > 0.045 else rising
+    assert guarded == pytest.approx(falling, abs=1e-5)
+    assert guarded_settling(t, response, 1.0, 0.05, 1.0) == plain  # guard 1: the plain settling time
+
+
+def test_guarded_settling_of_a_monotone_response_is_the_plain_one() -> None:
+    t = np.arange(0.0, 8.0 + 0.005, 0.01)
+    y = 1.0 - np.exp(-t)  # enters ±5 % at ln 20 and never turns back
+    assert guarded_settling(t, y, 1.0, 0.05, 0.9) == step_metrics(t, y, np.zeros_like(t), 1.0, 0.05).settling_time
+    assert guarded_settling(t, 2.0 * y, 2.0, 0.05, 0.9) == pytest.approx(math.log(20.0), abs=2e-5)
