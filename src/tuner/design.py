@@ -83,16 +83,20 @@ def design(
     nominal_only: bool = False,
     progress: Callable[[str], None] | None = None,
 ) -> Design:
-    """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` (over its uncertainty set unless ``nominal_only``)."""
+    """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` over its uncertainty set.
+
+    With ``nominal_only`` the search sees the nominal model only (as the paper tuned); the design
+    is still assessed and certified on the whole uncertainty set, so that its verdict says how it
+    fares there and never claims more than was checked.
+    """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
     fam = family(controller, axis, rig)
     cases = scenarios(rig, axis, spec.robustness)
-    if nominal_only:
-        cases = cases[:1]
-    full = scenario_batch(cases, rig.sample_time)
-    subset = scenario_batch(cases[::4], rig.sample_time)
+    searched = cases[:1] if nominal_only else cases  # the nominal scenario is the first
+    full = scenario_batch(searched, rig.sample_time)
+    subset = scenario_batch(searched[::4], rig.sample_time)
     judge = Judge(fam, full, req)
     stages: list[dict[str, Any]] = []
 
@@ -157,8 +161,9 @@ def design(
     certificate = _certificate(servo, cases, rig.sample_time)
     stages.append({"stage": "assess and certify", "score": best_score, "seconds": time.perf_counter() - started})
     method = (
-        f"{SCREEN_CANDIDATES} scrambled-Sobol candidates (seed {seed}) screened on {len(cases[::4])} of "
-        f"{len(cases)} scenarios, best {SCREEN_KEEP} re-judged on all; then "
+        f"{SCREEN_CANDIDATES} scrambled-Sobol candidates (seed {seed}) screened on {len(searched[::4])} of "
+        f"{len(searched)} scenarios{' (the nominal model only: --nominal)' if nominal_only else ''}, "
+        f"best {SCREEN_KEEP} re-judged on all; then "
         + ("Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.envelope) and Nelder-Mead polish on the exact judge")
         + f"; objective: {OBJECTIVE}"

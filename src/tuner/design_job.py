@@ -156,7 +156,8 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
         "evaluations": d.simulations,
         "wall_time": round(d.wall_time, 3),
         "stages": d.stages,
-        "uncertainty_set": "nominal model only (--nominal)" if nominal_only else _uncertainty_set(rig, spec, d.axis),
+        "searched_on": "the nominal model only (--nominal)" if nominal_only else "the uncertainty set",
+        "uncertainty_set": _uncertainty_set(rig, spec, d.axis),  # what predicted and pass were judged on, always
     }
     if d.reused_from:
         design_block["reused_from"] = d.reused_from  # evaluations and stages are those of that axis's search
@@ -183,7 +184,9 @@ def _summary(
     designs: Sequence[Design], recommended: dict[str, Design], rig: Rig, spec: Spec, nominal_only: bool, wall: float
 ) -> str:
     rows = [Row(f"{d.axis}-{d.controller}.json", d.axis, d.controller, d.assessment) for d in designs]
-    where = "the nominal model only (--nominal)" if nominal_only else "every scenario of the uncertainty set"
+    where = "every scenario of the uncertainty set"
+    if nominal_only:
+        where += " (the search saw the nominal model only: --nominal, as the paper tuned)"
     lines = [
         f"# Designs for rig `{rig.name}` against spec `{spec.source}`",
         "",

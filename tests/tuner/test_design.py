@@ -211,3 +211,16 @@ def test_an_out_that_is_a_file_is_refused_before_any_tuning(tmp_path: Path) -> N
 def test_help_still_prints_and_exits_0() -> None:
     proc = run_tune("design", "--help")
     assert proc.returncode == 0 and "--seed" in proc.stdout and proc.stderr == ""
+
+
+def test_a_nominal_design_is_judged_on_the_whole_uncertainty_set(tmp_path: Path) -> None:
+    # --nominal tunes as the paper did, on one model; the gain file must still say how the design fares on
+    # the 66 scenarios, so that "pass" means the same in every gain file (and tune deploy's check holds).
+    proc = run_tune("design", "--axis", "pitch", "--controller", "pid", "--nominal", "--out", str(tmp_path / "g"))
+    doc = _doc(tmp_path / "g", "pitch-pid.json")
+    assert doc["predicted"]["scenarios"] == 66 and doc["design"]["searched_on"].startswith("the nominal model only")
+    rig, spec = load_rig(), load_spec()
+    again = assess(load_gain_file(tmp_path / "g" / "pitch-pid.json").servo(), rig, "pitch", spec)
+    assert doc["predicted"]["pass"] is again.passed and doc["predicted"]["nominal_pass"] is True
+    # the design only had to pass the nominal model: tuned to its edge, it misses somewhere on the 66 scenarios
+    assert proc.returncode == (0 if again.passed else 1), proc.stderr

@@ -17,7 +17,9 @@ def command(
     controller: Annotated[str, typer.Option(help="pid, pi, lqr, lqr-ff or all (pitch/roll: pid, lqr, lqr-ff; yaw: pi).")] = "all",
     out: Annotated[Path, typer.Option(help="Directory for gain files, summary.md and plots.")] = Path("gains"),
     seed: Annotated[int, typer.Option(help="Seed of the global search: same seed, same gains.")] = 0,
-    nominal: Annotated[bool, typer.Option("--nominal", help="Tune on the nominal model only, not the uncertainty set.")] = False,
+    nominal: Annotated[
+        bool, typer.Option("--nominal", help="Search on the nominal model only, as the paper did; judged on the uncertainty set.")
+    ] = False,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
 ) -> None:
     """Tune every asked axis and controller; exit 0 only if every axis has a passing design, 1 otherwise."""
@@ -58,6 +60,8 @@ def command(
     )
     for a, d in job.recommended.items():
         status = "[green]passes[/green]" if d.assessment.passed else "[red]NO DESIGN PASSES[/red]; best"
+        if nominal and not d.assessment.passed and d.assessment.nominal_pass:
+            status += " (it passes the nominal model it was tuned on, not the uncertainty set)"
         console.print(f"{a}: recommended {d.axis}-{d.controller}.json {status}")
     console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
     if not job.all_pass:
