@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 import math
+from importlib import resources
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,6 +23,7 @@ RIG = load_rig("paper")
 TS = RIG.sample_time
 ROBUSTNESS = load_spec(None).robustness
 PITCH = [s.discrete(TS) for s in scenarios(RIG, "pitch", ROBUSTNESS)]
+EXAMPLES = Path(str(resources.files("tuner") / "examples"))
 
 
 def _radius(a: np.ndarray) -> float:
@@ -61,13 +64,16 @@ def test_an_unstable_design_is_not_certified() -> None:
     assert not cert.holds and cert.max_vertex_radius > 1.0
 
 
-def test_paper_lqr_ff_on_the_default_pitch_set() -> None:
-    servo = load_gain_file("src/tuner/examples/paper-lqr-ff-pitch.json").servo()
+def test_paper_lqr_ff_on_the_default_pitch_set_is_stable_at_every_vertex_but_not_certified() -> None:
+    # docs/decisions.md: ±20 % plant gain with the 0.05/0.15 s actuator spread leaves no common P for
+    # the paper's LQR-FF, though every vertex loop is stable; the certificate must say so, not claim it.
+    servo = load_gain_file(EXAMPLES / "paper-lqr-ff-pitch.json").servo()
     cert = certify(servo, PITCH)
     assert cert.vertices == len(PITCH) == 66
-    if cert.holds:
-        assert cert.rho is not None
-        assert all(_radius(a) <= cert.rho for a in _vertex_loops(servo, PITCH))
+    radius = max(_radius(a) for a in _vertex_loops(servo, PITCH))
+    assert radius < 1.0 and radius == pytest.approx(cert.max_vertex_radius, abs=1e-9)
+    assert not cert.holds and cert.rho is None and cert.decay_rate is None
+    assert cert.covers.startswith("nothing is certified: no common quadratic Lyapunov function")
 
 
 def _measured(plant: DiscretePlant, size: int) -> np.ndarray:
@@ -102,7 +108,7 @@ def test_a_moderate_pid_is_certified_on_the_pitch_set_and_p_proves_it() -> None:
 
 
 def test_the_paper_pi_is_certified_on_the_yaw_set() -> None:
-    servo = load_gain_file("src/tuner/examples/paper-pi-yaw.json").servo()
+    servo = load_gain_file(EXAMPLES / "paper-pi-yaw.json").servo()
     yaw = [s.discrete(TS) for s in scenarios(RIG, "yaw", ROBUSTNESS)]
     cert = certify(servo, yaw)
     assert cert.holds and cert.rho is not None

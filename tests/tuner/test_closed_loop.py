@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+from importlib import resources
+from pathlib import Path
 
 import control
 import numpy as np
@@ -20,10 +22,11 @@ RIG = load_rig("paper")
 SPEC = load_spec(None)
 TS = RIG.sample_time
 UNCLAMPED = 1e12  # [PWM]: nothing saturates, so the evaluator runs the linear loop
+EXAMPLES = Path(str(resources.files("tuner") / "examples"))
 
 
 def _example(name: str) -> ServoGains:
-    return dataclasses.replace(load_gain_file(f"src/tuner/examples/{name}.json").servo(), u_max=UNCLAMPED)
+    return dataclasses.replace(load_gain_file(EXAMPLES / f"{name}.json").servo(), u_max=UNCLAMPED)
 
 
 DESIGNS = {
