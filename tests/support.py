@@ -2,9 +2,20 @@
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
+
+import control as ct
+import numpy as np
+
+from plant.rig import load_rig
+from plant.uncertainty import Robustness, scenarios
+from tuner.gainfile import load_gain_file
+from tuner.reference import step_response
+from tuner.spec import Requirements, spec_from_text
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE_RIGS = REPO / "examples" / "rigs"
@@ -13,3 +24,48 @@ EXAMPLE_RIGS = REPO / "examples" / "rigs"
 def run_tune(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     """Run the `tune` CLI as a user would, in a subprocess."""
     return subprocess.run([sys.executable, "-m", "tuner", *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+def _spec_of(doc: dict[str, Any]) -> tuple[Requirements, Robustness]:
+    """The requirements and robustness recorded in the gain file, rebuilt through the spec parser."""
+    spec = doc["spec"]
+    lines = []
+    for axis, req in spec["axes"].items():
+        lines.append(f"[{axis}]")
+        lines += [f"{k} = {json.dumps(v) if v is not None and v != float('inf') else 'inf'}" for k, v in req.items()]
+    lines.append("[robustness]")
+    for k, v in spec["robustness"].items():
+        lines.append(f"{k} = {json.dumps(v)}")
+    parsed = spec_from_text("\n".join(lines), "gain file spec")
+    return parsed.requirements(doc["axis"]), parsed.robustness
+
+
+def recheck(path: Path) -> int:
+    """Re-check a gain file that claims to pass on every scenario it names, with python-control alone; the count checked.
+
+    Each scenario's sampled loop is built by :mod:`tuner.reference` (``control.c2d``, the law as
+    discrete transfer functions, ``control.interconnect``), simulated with ``control.forced_response``
+    and scored with ``control.step_info`` against the reference; times with one sample of slack,
+    the resolution of ``step_info``. A file that claims to pass must not saturate, so the
+    unsaturated linear loop is exact for it.
+    """
+    doc = json.loads(path.read_text())
+    assert doc["predicted"]["pass"] is True, f"{path.name} does not claim to pass"
+    rig = load_rig(doc["rig"]["source"])
+    assert rig.sha256 == doc["rig"]["sha256"], f"{path.name}: rig changed since the design"
+    req, robustness = _spec_of(doc)
+    cases = scenarios(rig, doc["axis"], robustness)
+    assert len(cases) == doc["predicted"]["scenarios"]
+    gains = load_gain_file(path).servo()
+    ts = doc["sample_time"]
+    for sc in cases:
+        t, y, u = step_response(gains, sc, ts, req.step, req.horizon)
+        info = ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band, RiseTimeLimits=(0.1, 0.9))
+        where = f"{path.name} on {sc.label}"
+        assert info["RiseTime"] < req.rise_time + ts, where
+        assert info["SettlingTime"] < req.settling_time + ts, where
+        assert info["Overshoot"] <= req.overshoot + 1e-6, where
+        final = t[-1] - t <= 0.5  # steady state: the mean over the last half second
+        assert abs(req.step - y[final].mean()) / abs(req.step) * 100 <= req.steady_state_error + 1e-6, where
+        assert np.max(np.abs(u)) <= min(req.u_max, doc["u_max"]) + 1e-9, where
+    return len(cases)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from plant.rig import load_rig
-from support import EXAMPLE_RIGS, REPO, run_tune
+from support import EXAMPLE_RIGS, REPO, recheck, run_tune
 from tuner.assess import assess
 from tuner.design import design
 from tuner.gainfile import load_gain_file
@@ -107,11 +107,16 @@ def test_worst_case_settling_does_not_hang_on_the_band_edge(default_design: Job,
         assert again.passed and abs(again.worst["settling_time"] - tuned) < 0.05, (name, spread, again.worst)
 
 
-def test_same_seed_same_gains() -> None:
+@pytest.mark.parametrize(("axis", "controller", "nominal_only"), [("yaw", "pi", True), ("pitch", "lqr-ff", False)])
+def test_same_seed_same_gains(axis: str, controller: str, nominal_only: bool) -> None:
+    # the robust LQR-FF path runs every stage: Sobol screening, Nelder-Mead through the Riccati map, IPOPT on kff
     rig, spec = load_rig(), load_spec()
-    a = design(rig, spec, "yaw", "pi", seed=7, nominal_only=True)
-    b = design(rig, spec, "yaw", "pi", seed=7, nominal_only=True)
-    assert a.gains == b.gains
+    a = design(rig, spec, axis, controller, seed=7, nominal_only=nominal_only)
+    b = design(rig, spec, axis, controller, seed=7, nominal_only=nominal_only)
+    assert a.gains == b.gains and a.simulations == b.simulations
+    assert [s["stage"] for s in a.stages] == [s["stage"] for s in b.stages]
+    other = design(rig, spec, axis, controller, seed=8, nominal_only=nominal_only)
+    assert other.gains != a.gains  # the seed does reach the search
 
 
 def test_inverted_rig_gets_a_stabilising_design_or_an_honest_failure(tmp_path: Path) -> None:
@@ -123,11 +128,7 @@ def test_inverted_rig_gets_a_stabilising_design_or_an_honest_failure(tmp_path: P
     doc = _doc(tmp_path, "pitch-lqr.json")
     if doc["predicted"]["pass"]:
         assert proc.returncode == 0
-        gf = load_gain_file(tmp_path / "pitch-lqr.json")
-        a = assess(gf.servo(), rig, "pitch", load_spec(), trajectories=True)
-        assert a.evaluation.y is not None
-        y = a.evaluation.y[0]
-        assert np.all(np.abs(y[:, -1] - load_spec().requirements("pitch").step) < 0.01)  # every scenario converges
+        assert recheck(tmp_path / "pitch-lqr.json") == 33  # the spec, by python-control, on every scenario
     else:
         assert proc.returncode == 1
         assert doc["predicted"]["binding"]["requirement"] and doc["predicted"]["binding"]["scenario"]
@@ -139,8 +140,12 @@ def test_heavier_rig_is_tuned_too(tmp_path: Path) -> None:
     )
     doc = _doc(tmp_path, "pitch-lqr-ff.json")
     assert doc["rig"]["name"] == "heavy"
-    assert proc.returncode == (0 if doc["predicted"]["pass"] else 1)
     assert doc["predicted"]["scenarios"] == 33  # first-principles model only: 32 vertices + nominal
+    assert proc.returncode == (0 if doc["predicted"]["pass"] else 1)
+    if doc["predicted"]["pass"]:
+        assert recheck(tmp_path / "pitch-lqr-ff.json") == 33
+    else:
+        assert doc["predicted"]["binding"]["requirement"] in (*doc["predicted"]["worst"], "peak_u")
 
 
 def test_impossible_spec_is_an_honest_failure(tmp_path: Path) -> None:
