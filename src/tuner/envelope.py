@@ -32,7 +32,7 @@ from plant.rig import MAX_DELAY
 from tuner.evaluator import ScenarioBatch
 from tuner.spec import Requirements
 
-__all__ = ["refine"]
+__all__ = ["refine", "trajectories"]
 
 _KS_RHO = 3000.0
 
@@ -73,6 +73,33 @@ def _constants(batch: ScenarioBatch) -> NDArray[np.float64]:
     return c
 
 
+def _responses(p: ca.MX, batch: ScenarioBatch, reference: float, horizon: float) -> tuple[ca.MX, ca.MX]:
+    """``(y / r, u)``, each (N, S): the unsaturated loop of every scenario unrolled over the horizon, as functions of ``p``."""
+    ts = batch.sample_time
+    n = round(horizon / ts) + 1
+    s = len(batch)
+    step = _step_function(ts, reference)
+    nz = step.size1_in(0)
+    pp = ca.MX.sym("p", 5)
+    cc = ca.MX.sym("c", step.size1_in(2))
+    _, yu = step.mapaccum("horizon", n)(ca.DM.zeros(nz), ca.repmat(pp, 1, n), ca.repmat(cc, 1, n))
+    one = ca.Function("response", [pp, cc], [yu]).expand()  # an SX graph: fast to evaluate and differentiate
+    yu_all = one.map(s, "thread", 2)(p, ca.DM(_constants(batch)))
+    return ca.reshape(yu_all[0, :], n, s) / reference, ca.reshape(yu_all[1, :], n, s)
+
+
+def trajectories(
+    row: NDArray[np.float64], batch: ScenarioBatch, reference: float, horizon: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The unrolled graph evaluated at the law row ``[kr, ky, ki, kd, tf, ...]``: ``(y, u)`` each (S, N), [rad], [PWM].
+
+    What IPOPT differentiates, for checking against the evaluator (no clamp: the envelope has none).
+    """
+    y, u = _responses(ca.MX(ca.DM(np.asarray(row[:5], dtype=float))), batch, reference, horizon)
+    values = ca.Function("trajectories", [], [y, u])()
+    return np.array(values["o0"]).T * reference, np.array(values["o1"]).T
+
+
 def _smooth_max(g: ca.MX) -> ca.MX:
     top = ca.mmax(g)
     return top + ca.log(ca.sum1(ca.exp(_KS_RHO * (g - top)))) / _KS_RHO
@@ -106,7 +133,6 @@ def refine(
     ts = batch.sample_time
     n = round(req.horizon / ts) + 1
     s = len(batch)
-    r = req.step
     # decision variables: the free law parameters and the shared margin gamma
     w = ca.MX.sym("w", len(free))
     gam = ca.MX.sym("gamma")
@@ -116,15 +142,7 @@ def refine(
             params[i] = w[j]
     p = ca.vertcat(*params)
     # dynamics: one step mapped over the horizon, then over the scenarios
-    step = _step_function(ts, r)
-    nz = step.size1_in(0)
-    pp = ca.MX.sym("p", 5)
-    cc = ca.MX.sym("c", step.size1_in(2))
-    _, yu = step.mapaccum("horizon", n)(ca.DM.zeros(nz), ca.repmat(pp, 1, n), ca.repmat(cc, 1, n))
-    one = ca.Function("response", [pp, cc], [yu]).expand()  # an SX graph: fast to evaluate and differentiate
-    yu_all = one.map(s, "thread", 2)(p, ca.DM(_constants(batch)))
-    y = ca.reshape(yu_all[0, :], n, s) / r
-    u = ca.reshape(yu_all[1, :], n, s)
+    y, u = _responses(p, batch, req.step, req.horizon)
     # constraints: the envelope, aggregated over time per scenario
     k_rise = min(int(np.floor(req.rise_time * (1 - time_margin) / ts)), n - 2)
     k_settle = min(int(np.ceil(req.settling_time * (1 - time_margin) / ts)), n - 1)
