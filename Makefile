@@ -28,6 +28,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python benchmarks/evaluator.py
 	$(BIN)/python benchmarks/design.py
+	$(BIN)/python benchmarks/sweep.py
+	$(BIN)/python benchmarks/runtime.py
+	$(BIN)/python benchmarks/identify.py
 
 spec: $(STAMP)
 	$(BIN)/python -m pytest -m spec
