@@ -25,7 +25,9 @@ from runtime.profile import read_profile, write_profile
 from runtime.runlog import RunLog
 from tuner.deploy import deploy
 from tuner.design_job import run_design_job
-from tuner.identification import excitation_profile, identify_logs, write_identified_rig
+from tuner.excitation_profile import excitation_profile
+from tuner.identification import identify_logs
+from tuner.identified_rig import write_identified_rig
 from tuner.metrics import METRICS
 from tuner.spec import Spec, load_spec
 from tuner.verdict import passes

@@ -29,7 +29,9 @@ from plant.uncertainty import Robustness, robustness_for
 from runtime.estimator import TIME_CONSTANT, blend
 from runtime.profile import read_profile
 from runtime.runlog import COLUMNS, RunLog, TickRecord
-from tuner.identification import Identification, excitation_profile, identified_rig_text, identify_logs, write_identified_rig
+from tuner.excitation_profile import excitation_profile
+from tuner.identification import Identification, identify_logs
+from tuner.identified_rig import identified_rig_text, write_identified_rig
 
 FloatArray = NDArray[np.float64]
 

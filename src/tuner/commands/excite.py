@@ -33,7 +33,7 @@ def command(
     from plant.errors import InputError
     from plant.rig import load_rig
     from runtime.profile import write_profile
-    from tuner.identification import rig_excitation
+    from tuner.excitation_profile import rig_excitation
 
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0")

@@ -35,7 +35,8 @@ def command(
 
     from plant.errors import InputError
     from plant.rig import load_rig
-    from tuner.identification import identified_rig_text, identify_logs, model_text, write_identified_rig
+    from tuner.identification import identify_logs, model_text
+    from tuner.identified_rig import identified_rig_text, write_identified_rig
     from tuner.identify_plot import plot_identification
 
     say = functools.partial(console.print, markup=False)  # rig-file tables are [bracketed], not markup
