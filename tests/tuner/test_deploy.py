@@ -73,10 +73,13 @@ def test_tune_deploy_sim_measures_what_the_gain_files_predicted(gains: Path, tmp
             log[column][window], T=t[window] - start, yfinal=req.step, SettlingTimeThreshold=req.settling_band
         )
         nominal = json.loads((gains / f"{DESIGNS[axis]}.json").read_text())["predicted"]["nominal"]
-        # step_info interpolates nothing: one sample of slack on times, and the spec's 10 %
-        assert abs(info["RiseTime"] - nominal["rise_time"]) <= 0.1 * nominal["rise_time"] + 0.01, axis
-        assert abs(info["SettlingTime"] - nominal["settling_time"]) <= 0.1 * nominal["settling_time"] + 0.01, axis
-        assert abs(info["Overshoot"] - nominal["overshoot"]) <= max(0.1 * nominal["overshoot"], 0.5), axis
+        # the 10 %, on python-control's reading of the log (the 10 deg step is not small for the
+        # nonlinear simulator: its overshoot comes out some 8 % above the linear prediction)
+        assert abs(info["RiseTime"] - nominal["rise_time"]) <= 0.1 * nominal["rise_time"], axis
+        assert abs(info["SettlingTime"] - nominal["settling_time"]) <= 0.1 * nominal["settling_time"], axis
+        assert abs(info["Overshoot"] - nominal["overshoot"]) <= 0.1 * nominal["overshoot"], axis
+        peak_u = np.abs(log[f"demand_{axis}"][window]).max()  # the law's demand before the clamp, as predicted
+        assert abs(peak_u - nominal["peak_u"]) <= 0.1 * nominal["peak_u"], axis
 
 
 def test_a_gain_file_for_another_rig_is_refused_with_exit_2_unless_forced(gains: Path, tmp_path: Path) -> None:
