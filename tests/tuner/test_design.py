@@ -81,9 +81,11 @@ def test_gain_file_records_what_was_checked(default_design: Job) -> None:
 
 
 def test_beats_the_crude_random_search_of_the_issue(default_design: Job) -> None:
-    # Issue 3: 200,000 random candidates on 66 scenarios found PID with worst-case settling ~1.98 s and
-    # LQR-FF with worst-case settling ~1.1 s at ~4.5 % overshoot. The LQR-FF figure sits on the band
-    # edge (next test); kept clear of it, the tuner's LQR-FF settles within 0.05 s of it.
+    # Issue 3: 200,000 random candidates on 66 scenarios found PID with worst-case settling ≈ 1.98 s and
+    # LQR-FF with worst-case settling ≈ 1.1 s at ≈ 4.5 % overshoot. PID must beat 1.98 s outright. For
+    # LQR-FF the tuner keeps its peaks 0.5 % inside the ±5 % band (next test), which is the issue's
+    # 4.5 %; at that overshoot it must settle within what "≈ 1.1 s" rounds from (below 1.15 s). That
+    # is a tie on the issue's two significant figures, not a clear win (docs/decisions.md).
     out, _ = default_design
     assert _doc(out, "pitch-pid.json")["predicted"]["worst"]["settling_time"] < 1.98
     lqr_ff = _doc(out, "pitch-lqr-ff.json")["predicted"]["worst"]
