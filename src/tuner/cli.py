@@ -41,7 +41,9 @@ def main() -> None:
 
     typer runs without its standalone mode so that its usage errors (a missing or unparsable
     option) reach here and are printed in the same one-line form as an :class:`InputError`,
-    instead of its multi-line box. ``--help``, ``typer.Exit`` codes and Ctrl-C (130) pass through.
+    instead of its multi-line box. A file the system refuses (permissions, a read-only place, a
+    directory where a file goes) is a one-line error too. ``--help``, ``typer.Exit`` codes and
+    Ctrl-C (130) pass through.
     """
     try:
         code = app(standalone_mode=False)
@@ -53,6 +55,9 @@ def main() -> None:
         _fail(usage_error(exc), exc.exit_code)
     except typer.Abort:  # end of input at a prompt
         _fail("aborted", 1)
+    except OSError as exc:  # the system refused a file: no permission, a read-only place, a directory in the way, a full disk
+        where = str(exc.filename) if exc.filename is not None else "(file)"
+        _fail(str(InputError(where, "(file)", where, f"a path tune can read and write ({exc.strerror or exc})")))
     sys.exit(code if isinstance(code, int) else 0)
 
 

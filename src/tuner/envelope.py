@@ -144,8 +144,9 @@ def refine(
     # dynamics: one step mapped over the horizon, then over the scenarios
     y, u = _responses(p, batch, req.step, req.horizon)
     # constraints: the envelope, aggregated over time per scenario
-    k_rise = min(int(np.floor(req.rise_time * (1 - time_margin) / ts)), n - 2)
-    k_settle = min(int(np.ceil(req.settling_time * (1 - time_margin) / ts)), n - 1)
+    # a requirement without limit (inf) puts its envelope past the horizon: no rise window, no settling band
+    k_rise = int(np.floor(min(req.rise_time * (1 - time_margin) / ts, n - 2)))
+    k_settle = int(np.ceil(min(req.settling_time * (1 - time_margin) / ts, n - 1)))
     g = []
     for q in range(s):
         yq, uq = y[:, q], u[:, q]

@@ -117,6 +117,9 @@ def read_record(path: str | Path, axis: str, *, input_column: str | None = None,
     if not rows:
         raise InputError(source, "(header)", "", "a header row naming the columns (t, u_<axis>, ...)")
     header = [h.strip() for h in rows[0][1]]
+    twice = sorted({h for h in header if header.count(h) > 1})
+    if twice:
+        raise InputError(source, "(header)", ",".join(header), f"each column named once (twice: {', '.join(twice)})")
     for name, option in (("t", None), (ucol, "--input"), (ycol, "--output")):
         if name not in header:
             hint = f" (pick another with {option})" if option else ""

@@ -231,3 +231,27 @@ def test_a_nominal_design_is_judged_on_the_whole_uncertainty_set(tmp_path: Path)
     assert doc["predicted"]["pass"] is again.passed and doc["predicted"]["nominal_pass"] is True
     # the design only had to pass the nominal model: tuned to its edge, it misses somewhere on the 66 scenarios
     assert proc.returncode == (0 if again.passed else 1), proc.stderr
+
+
+def test_a_spec_without_rise_or_settling_limits_is_tuned(tmp_path: Path) -> None:
+    # the spec format allows inf for a requirement without limit; the envelope problem must not choke on it
+    text = (REPO / "src" / "tuner" / "specs" / "paper.toml").read_text()
+    text = text.replace("\nrise_time = 5.0 ", "\nrise_time = inf ").replace("\nsettling_time = 8.0 ", "\nsettling_time = inf ")
+    spec = tmp_path / "open.toml"
+    spec.write_text(text)
+    assert math.isinf(load_spec(spec).requirements("yaw").rise_time)
+    proc = run_tune("design", "--axis", "yaw", "--nominal", "--spec", str(spec), "--out", str(tmp_path / "g"))
+    assert proc.returncode == 0, proc.stderr
+    doc = _doc(tmp_path / "g", "yaw-pi.json")
+    assert doc["predicted"]["pass"] is True and doc["spec"]["axes"]["yaw"]["rise_time"] is None  # JSON null for inf
+
+
+def test_a_file_the_system_refuses_is_one_line(tmp_path: Path) -> None:
+    # a directory where a gain file is to go: the write fails in the operating system, not in tune's checks
+    (tmp_path / "g" / "yaw-pi.json").mkdir(parents=True)
+    proc = run_tune("design", "--axis", "yaw", "--nominal", "--out", str(tmp_path / "g"), "--force")
+    assert proc.returncode == 2
+    [line] = proc.stderr.strip().splitlines()
+    where = tmp_path / "g" / "yaw-pi.json"
+    assert line.startswith(f"tune: error: {where}: (file) = '{where}': expected a path tune can read and write ("), line
+    assert "Traceback" not in proc.stderr

@@ -454,3 +454,31 @@ def test_identify_writes_no_rig_file_from_a_log_at_another_sample_time(tmp_path:
     assert line.startswith(f"tune: error: {log}: t = '0.02 s sample time': expected the 0.01 s of rig 'paper'"), line
     assert not rig_file.exists() and not png.exists()
     assert tune("identify", log, "--axis", "pitch", "--plot", png).returncode == 0  # a fit alone writes no rig file
+
+
+@pytest.mark.parametrize("name", ["fit", "fit.txt"])
+def test_identify_plot_must_be_a_png_and_the_one_written_is_the_one_checked(
+    pitch_logs: tuple[Path, Path], tmp_path: Path, name: str
+) -> None:
+    (tmp_path / "fit.png").write_bytes(b"mine")  # matplotlib would write fit.png for --plot fit
+    run = tune("identify", pitch_logs[0], "--axis", "pitch", "--plot", tmp_path / name)
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: option: --plot = '{tmp_path / name}': expected a .png file name"), line
+    assert (tmp_path / "fit.png").read_bytes() == b"mine" and sorted(p.name for p in tmp_path.iterdir()) == ["fit.png"]
+
+
+def test_identify_writes_no_rig_file_for_another_delay_than_the_rigs(pitch_logs: tuple[Path, Path], tmp_path: Path) -> None:
+    run = tune("identify", pitch_logs[0], "--axis", "pitch", "--delay", "3", "--write", tmp_path / "r.toml")
+    assert run.returncode == 2 and "--delay = 3: expected the rig's computational delay (1 samples)" in run.stderr
+    assert not (tmp_path / "r.toml").exists()
+
+
+def test_a_log_with_a_column_twice_is_refused(tmp_path: Path) -> None:
+    log = tmp_path / "twice.csv"
+    log.write_text("t,u_pitch,pitch,pitch\n" + "".join(f"{k / 100},{k % 7},{k % 3},{k % 5}\n" for k in range(500)))
+    run = tune("identify", log, "--axis", "pitch", "--plot", tmp_path / "fit.png")
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    expected = f"tune: error: {log}: (header) = 't,u_pitch,pitch,pitch': expected each column named once (twice: pitch)"
+    assert line.startswith(expected), line

@@ -160,11 +160,11 @@ def tune(*args: str) -> subprocess.CompletedProcess[str]:
     [
         (["missing.json"], "missing.json: (file)"),
         (["{other}"], "sample_time = 0.02: expected the rig's sample time 0.01 s"),
-        (["{good}", "--spread", "-0.1"], "option: spread = -0.1"),
-        (["{good}", "--spread", "wide"], "option: spread = 'wide'"),
+        (["{good}", "--spread", "-0.1"], "option: --spread = -0.1"),
+        (["{good}", "--spread", "wide"], "option: --spread = 'wide'"),
         (
             ["{good}", "--scheduler", "tcp://127.0.0.1:9"],
-            "option: scheduler = 'tcp://127.0.0.1:9': expected a reachable dask scheduler",
+            "option: --scheduler = 'tcp://127.0.0.1:9': expected a reachable dask scheduler",
         ),
     ],
     ids=["no-such-file", "other-sample-time", "negative-spread", "spread-not-a-number", "unreachable-scheduler"],
@@ -190,7 +190,7 @@ def test_the_cli_prints_the_yield_table(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("args", "says"),
     [
-        (["{good}", "--scheduler", "notanaddress"], "option: scheduler = 'notanaddress': expected a reachable dask scheduler"),
+        (["{good}", "--scheduler", "notanaddress"], "option: --scheduler = 'notanaddress': expected a reachable dask scheduler"),
         (["{good}", "--threshold", "0.5"], "option: --threshold = 0.5: expected --spread auto as well"),
         ([], "option: GAIN_FILES = '(missing)': expected gain files"),
     ],
@@ -216,3 +216,22 @@ def test_a_gain_file_for_another_rig_is_swept_with_a_warning(tmp_path: Path) -> 
         f"scored on rig 'paper' (paper, sha256 {paper_sha[:12]}...)"
     ]
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["samples"] == 10
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--samples", "1000000000000"], "option: --samples = 1000000000000: expected a number of scenarios in [1, 1e+08]"),
+        (["--out", "{mine}/sub"], "{mine}/sub: (directory) = '{mine}': expected a directory for the outputs"),
+    ],
+    ids=["endless-samples", "out-under-a-file"],
+)
+def test_a_sweep_that_cannot_be_written_is_refused_before_it_starts(tmp_path: Path, args: list[str], says: str) -> None:
+    mine = tmp_path / "notes.txt"
+    mine.write_text("mine")
+    good = str(EXAMPLES / "paper-pi-yaw.json")
+    done = tune(good, *(a.format(mine=mine) for a in args), *([] if "--out" in args else ["--out", str(tmp_path / "o")]))
+    assert done.returncode == 2
+    [line] = done.stderr.strip().splitlines()
+    assert line.startswith("tune: error: " + says.format(mine=mine)), line
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"] and mine.read_text() == "mine"

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
@@ -44,6 +45,8 @@ def check_output_directory(path: Path) -> None:
     in_the_way = next(p for p in (path, *path.absolute().parents) if p.exists())
     if not in_the_way.is_dir():
         raise InputError(str(path), "(directory)", str(in_the_way), "a directory for the outputs, or a path not yet there")
+    if not os.access(in_the_way, os.W_OK | os.X_OK):
+        raise InputError(str(path), "(directory)", str(in_the_way), "a directory tune may write in (permission denied)")
 
 
 def warn_other_rig(path: Path, gain_file: GainFile, rig: Rig) -> None:

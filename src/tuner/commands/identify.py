@@ -45,6 +45,14 @@ def command(
         raise InputError(
             "option", "--order", order, f"{1 if axis == 'yaw' else 2} for {axis}, the order rig files hold (Eq. 15, 20)"
         )
+    if write is not None and delay is not None and delay != the_rig.delay:
+        # the written rig keeps one computational delay for every axis, and the tuner simulates with it
+        raise InputError(
+            "option", "--delay", delay, f"the rig's computational delay ({the_rig.delay} samples) to write a rig file, "
+            "or no --write (a fit with another delay is for comparison only)",
+        )  # fmt: skip
+    if plot is not None and plot.suffix.lower() != ".png":
+        raise InputError("option", "--plot", str(plot), "a .png file name (the fit is written as PNG)")
     # the arguments and the logs first: an existing output is only worth reporting once they are right
     ident = identify_logs(log, axis, the_rig, order=order, input_column=input_column, output_column=output_column,
                           validate=validate, delay=delay, k_sigma=k_sigma, min_spread=min_spread)  # fmt: skip

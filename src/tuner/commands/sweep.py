@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from tuner.commands.common import RigOption, SpecOption, console, expand_gain_paths, warn_other_rig
+from tuner.commands.common import RigOption, SpecOption, check_output_directory, console, expand_gain_paths, warn_other_rig
 
 
 def command(
@@ -65,6 +65,7 @@ def command(
         workers, scheduler, force, coupled=coupled,
     )  # fmt: skip
     paths = expand_gain_paths(gain_files)
+    check_output_directory(out)
     the_rig = load_rig(rig)
     loaded = [load_gain_file(p) for p in paths]  # a file that does not load is the one line, with no warning before it
     for path, gain_file in zip(paths, loaded, strict=True):

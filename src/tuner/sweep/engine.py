@@ -128,7 +128,7 @@ class DaskCluster(_Closing):
                 client.close()  # type: ignore[no-untyped-call]
             reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             raise InputError(
-                "option", "scheduler", address, f"a reachable dask scheduler, e.g. tcp://host:8786 ({reason})"
+                "option", "--scheduler", address, f"a reachable dask scheduler, e.g. tcp://host:8786 ({reason})"
             ) from None
         self._client = client
 
@@ -151,9 +151,9 @@ class DaskCluster(_Closing):
 def open_engine(workers: int = 1, scheduler: str | None = None) -> Engine:
     """The engine the options ask for: a dask scheduler, ``workers`` > 1 local processes, or this process."""
     if workers < 1:
-        raise InputError("option", "workers", workers, "a number of worker processes >= 1")
+        raise InputError("option", "--workers", workers, "a number of worker processes >= 1")
     if scheduler is not None:
         if workers != 1:
-            raise InputError("option", "workers", workers, "--workers or --scheduler, not both (the cluster has its own workers)")
+            raise InputError("option", "--workers", workers, "--workers or --scheduler, not both (a cluster has its own workers)")
         return DaskCluster(scheduler)
     return LocalProcesses(workers) if workers > 1 else InProcess()

@@ -49,6 +49,7 @@ __all__ = [
     "CURVE_SAMPLES",
     "DEFAULT_SPREAD",
     "DEFAULT_THRESHOLD",
+    "MAX_SAMPLES",
     "SCHEMA",
     "SweepOptions",
     "SweepResult",
@@ -67,6 +68,8 @@ CURVE_SAMPLES_NONLINEAR = 256
 _CURVE_POINTS = 9
 DEFAULT_SPREAD = 0.2
 """The default spread: the ±20 % of the paper's default uncertainty set (spec ``[robustness]``)."""
+MAX_SAMPLES = 100_000_000
+"""Most scenarios one sweep draws: 10⁸ rows of samples.csv are some 20 GB per gain file (about 25 min per file here)."""
 DEFAULT_THRESHOLD = 0.99
 """The yield a robustness margin (``spread=None``) must keep unless told otherwise."""
 
@@ -109,22 +112,26 @@ def parse_spread(text: str) -> float | None:
     try:
         return float(text)
     except ValueError:
-        raise InputError("option", "spread", text, "a relative spread such as 0.2, or auto") from None
+        raise InputError("option", "--spread", text, "a relative spread such as 0.2, or auto") from None
 
 
 def _check_options(o: SweepOptions) -> None:
-    if o.samples < 1:
-        raise InputError("option", "samples", o.samples, "a number of scenarios >= 1")
+    if not 1 <= o.samples <= MAX_SAMPLES:
+        raise InputError(
+            "option", "--samples", o.samples,
+            f"a number of scenarios in [1, {MAX_SAMPLES:.0e}] (samples.csv holds about 200 bytes per scenario and file; "
+            "split a larger sweep by --seed)",
+        )  # fmt: skip
     if o.spread is not None and not 0.0 <= o.spread <= MAX_SPREAD:
-        raise InputError("option", "spread", o.spread, f"a relative spread in [0, {MAX_SPREAD}] or auto")
+        raise InputError("option", "--spread", o.spread, f"a relative spread in [0, {MAX_SPREAD}] or auto")
     if o.distribution not in DISTRIBUTIONS:
-        raise InputError("option", "distribution", o.distribution, " or ".join(DISTRIBUTIONS))
+        raise InputError("option", "--distribution", o.distribution, " or ".join(DISTRIBUTIONS))
     if not 0.0 < o.threshold <= 1.0:
-        raise InputError("option", "threshold", o.threshold, "a yield in (0, 1], e.g. 0.99")
+        raise InputError("option", "--threshold", o.threshold, "a yield in (0, 1], e.g. 0.99")
     if o.seed < 0:
-        raise InputError("option", "seed", o.seed, "an integer >= 0")
+        raise InputError("option", "--seed", o.seed, "an integer >= 0")
     if o.coupled and not o.nonlinear:
-        raise InputError("option", "coupled", True, "--nonlinear as well (coupled axes are flown on the 3-DoF rig simulator)")
+        raise InputError("option", "--coupled", True, "--nonlinear as well (coupled axes are flown on the 3-DoF rig simulator)")
 
 
 def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepOptions) -> Plan:
