@@ -4,24 +4,47 @@ from __future__ import annotations
 
 import hashlib
 import math
+import sys
 import tomllib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 import numpy as np
 
 from plant.errors import InputError
 from plant.models import TransferFunction, discretise, first_principles_pitch
 
-__all__ = ["AXES", "MAX_DELAY", "Actuator", "Params", "Rig", "load_rig", "rig_file_data", "rig_from_text"]
+__all__ = [
+    "AXES",
+    "MAX_DELAY",
+    "MAX_SAMPLE_TIME",
+    "MIN_SAMPLE_TIME",
+    "Actuator",
+    "Params",
+    "Rig",
+    "load_rig",
+    "rig_file_data",
+    "rig_from_text",
+]
 
 AXES = ("pitch", "roll", "yaw")
 """Axis names; pitch and roll are angle loops [rad], yaw is a rate loop [rad/s] (paper §3.2)."""
 
 MAX_DELAY = 4
 """Largest computational delay [samples] the evaluator supports."""
+
+MIN_SAMPLE_TIME = 1e-4
+"""Shortest control loop period [s] a rig file may give: a 10 kHz loop. Faster is no attitude rig's loop, and a
+tiny period makes every simulated horizon an absurd number of samples (1e-300 s: "Maximum allowed size exceeded")."""
+
+MAX_SAMPLE_TIME = 1.0
+"""Longest control loop period [s] a rig file may give: a 1 Hz loop. Slower cannot hold an attitude, and a huge
+period leaves a horizon less than one sample long (1e6 s: a dimension error in the designer)."""
+
+_TOP_LEVEL_KEYS = ("name", "sample_time", "u_max", "delay")
+"""The top-level scalar keys a rig file has; an unknown one (a misspelling) is warned about, not refused."""
 
 
 @dataclass(frozen=True)
@@ -85,6 +108,11 @@ class Rig:
         return name, tf
 
 
+_ACTUATOR_KEYS = ("thrust", "torque")
+_ACTUATOR_FIELDS = tuple(f.name for f in fields(Actuator))
+_PARAMS_FIELDS = tuple(f.name for f in fields(Params))
+
+
 def load_rig(name_or_path: str | Path = "paper") -> Rig:
     """Load an embedded rig by name (``"paper"``) or a rig file by path."""
     text_path = Path(name_or_path)
@@ -92,12 +120,20 @@ def load_rig(name_or_path: str | Path = "paper") -> Rig:
         embedded = resources.files("plant") / "rigs" / f"{name_or_path}.toml"
         if not embedded.is_file():
             raise InputError("option", "rig", str(name_or_path), "an embedded rig name (paper) or a path to a rig file")
-        return rig_from_text(embedded.read_text(), str(name_or_path))
+        return rig_from_text(embedded.read_text(encoding="utf-8"), str(name_or_path))
+    return rig_from_text(_read_text(text_path, str(text_path)), str(text_path))
+
+
+def _read_text(path: Path, source: str) -> str:
+    """The rig file's text; a file that cannot be read or is not UTF-8 (TOML is UTF-8) is an :class:`InputError`."""
     try:
-        text = text_path.read_text()
+        return path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise InputError(str(text_path), "(file)", str(name_or_path), f"a readable rig file ({exc.strerror})") from None
-    return rig_from_text(text, str(text_path))
+        raise InputError(source, "(file)", source, f"a readable rig file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            source, "(file)", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}", "UTF-8 text (a rig file is TOML)"
+        ) from None
 
 
 def rig_file_data(rig: Rig) -> dict[str, Any]:
@@ -113,12 +149,9 @@ def rig_file_data(rig: Rig) -> dict[str, Any]:
         return {}
     path = Path(rig.source)
     if path.suffix != ".toml" and not path.exists():  # an embedded rig, resolved as load_rig does
-        text = (resources.files("plant") / "rigs" / f"{rig.source}.toml").read_text()
+        text = (resources.files("plant") / "rigs" / f"{rig.source}.toml").read_text(encoding="utf-8")
     else:
-        try:
-            text = path.read_text()
-        except OSError as exc:
-            raise InputError(rig.source, "(file)", rig.source, f"a readable rig file ({exc.strerror})") from None
+        text = _read_text(path, rig.source)
     if hashlib.sha256(text.encode()).hexdigest() != rig.sha256:
         raise InputError(rig.source, "(file)", "changed since it was loaded", f"the rig file with sha256 {rig.sha256[:12]}...")
     return tomllib.loads(text)
@@ -130,6 +163,11 @@ def rig_from_text(text: str, source: str) -> Rig:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(source, "(syntax)", str(exc), "valid TOML") from None
+    except ValueError as exc:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise InputError(source, "(syntax)", str(exc).split(":")[0], "valid TOML with numbers of a sensible size") from None
+    except RecursionError:
+        raise InputError(source, "(syntax)", "arrays or tables nested too deeply", "valid TOML of a sensible depth") from None
+    _warn_unknown_keys(data, source)
     r = _Reader(data, source)
     params_table = r.table("params")
     params = Params(
@@ -152,11 +190,16 @@ def rig_from_text(text: str, source: str) -> Rig:
     torque = r.actuator(act, "torque")
     delay = data.get("delay", 1)
     if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
-        raise InputError(source, "delay", delay, f"an integer number of samples in 0..{MAX_DELAY}")
+        raise InputError(source, "delay", _shown(delay), f"an integer number of samples in 0..{MAX_DELAY}")
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise InputError(source, "name", name, "a non-empty string")
     sample_time = r.number(data, "sample_time", positive=True)
+    if not MIN_SAMPLE_TIME <= sample_time <= MAX_SAMPLE_TIME:
+        raise InputError(
+            source, "sample_time", sample_time,
+            f"a loop period in [{MIN_SAMPLE_TIME:g}, {MAX_SAMPLE_TIME:g}] s (a control loop between 1 Hz and 10 kHz)",
+        )  # fmt: skip
     models = _models(data, params, source)
     _check_sampled(models, thrust, torque, sample_time, source)
     uncertainty = _uncertainty(data, source)
@@ -173,6 +216,51 @@ def rig_from_text(text: str, source: str) -> Rig:
         sha256=hashlib.sha256(text.encode()).hexdigest(),
         uncertainty=uncertainty,
     )
+
+
+def _warn_unknown_keys(data: dict[str, Any], source: str) -> None:
+    """One warning line on stderr per key a rig file misspells, which would otherwise leave the default in force.
+
+    A rig file may add tables and keys to the format (DESIGN.md; ``tune identify`` adds ``[identification]``),
+    so an unknown key is not refused: only unknown top-level scalars and unknown keys inside the tables whose
+    every key is known (``[params]``, ``[actuator]``, ``[actuator.<name>]``) are reported, on every load.
+    """
+    checks: list[tuple[str, dict[str, Any], tuple[str, ...]]] = []
+    unknown_top = [k for k, v in data.items() if k not in _TOP_LEVEL_KEYS and not _is_table(v)]
+    for key in unknown_top:
+        _warn(source, key, _TOP_LEVEL_KEYS)
+    params = data.get("params")
+    if isinstance(params, dict):
+        checks.append(("params.", params, _PARAMS_FIELDS))
+    actuators = data.get("actuator")
+    if isinstance(actuators, dict):
+        checks.append(("actuator.", actuators, _ACTUATOR_KEYS))
+        for name in _ACTUATOR_KEYS:
+            if isinstance(actuators.get(name), dict):
+                checks.append((f"actuator.{name}.", actuators[name], _ACTUATOR_FIELDS))
+    for prefix, table, known in checks:
+        for key in table:
+            if key not in known:
+                _warn(source, prefix + key, known)
+
+
+def _is_table(value: object) -> bool:
+    """A TOML table or array of tables: what a rig file may add."""
+    return isinstance(value, dict) or (isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value))
+
+
+def _warn(source: str, key: str, known: tuple[str, ...]) -> None:
+    print(f"tune: warning: {source}: unknown key {key!r} (ignored; known: {', '.join(known)})", file=sys.stderr)
+
+
+def _finite(value: object) -> TypeGuard[int | float]:
+    """A finite int or float (not a bool); an integer too large for a float is not finite."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # math.isfinite converts an int to float
+        return False
 
 
 def _uncertainty(data: dict[str, Any], source: str) -> dict[str, dict[str, float]]:
@@ -195,14 +283,25 @@ def _uncertainty(data: dict[str, Any], source: str) -> dict[str, dict[str, float
             field_name = f"uncertainty.{key}.{name}"
             if name not in allowed:
                 raise InputError(source, field_name, value, "one of " + ", ".join(allowed))
-            if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and 0 <= value < 1):
-                raise InputError(source, field_name, value, "a relative spread in [0, 1) (wider: identify from more data)")
+            if not (_finite(value) and 0 <= value < 1):
+                raise InputError(
+                    source, field_name, _shown(value), "a relative spread in [0, 1) (wider: identify from more data)"
+                )
             spreads[name] = float(value)
         out[axis] = spreads
     for key in tables:
         if key not in AXES:
             raise InputError(source, f"uncertainty.{key}", key, "an axis: " + ", ".join(AXES))
     return out
+
+
+def _shown(value: object) -> object:
+    """``value`` for a message: an integer too large for a float by its size, not its hundreds of digits."""
+    if isinstance(value, list):
+        return [_shown(v) for v in value]
+    if isinstance(value, int) and not isinstance(value, bool) and not _finite(value):
+        return f"an integer of {len(str(abs(value)))} digits"
+    return value
 
 
 def _models(data: dict[str, Any], params: Params, source: str) -> dict[str, dict[str, TransferFunction]]:
@@ -225,6 +324,9 @@ def _models(data: dict[str, Any], params: Params, source: str) -> dict[str, dict
                 raise InputError(source, field_name, kind, "'identified' (the first-principles model comes from [params])")
             if not isinstance(tf, dict) or set(tf) != {"num", "den"}:
                 raise InputError(source, field_name, tf, "{ num = [...], den = [...] }")
+            for part in ("num", "den"):  # TransferFunction.checked would take an int too large for a float to an OverflowError
+                if isinstance(tf[part], list) and not all(_finite(c) for c in tf[part]):
+                    raise InputError(source, f"{field_name}.{part}", _shown(tf[part]), "a list of finite numbers")
             model = TransferFunction.checked(tf["num"], tf["den"], source, field_name)
             want = 1 if axis == "yaw" else 2
             if model.order != want:
@@ -279,8 +381,8 @@ class _Reader:
     def number(self, table: dict[str, Any], dotted: str, *, positive: bool = False, nonnegative: bool = False) -> float:
         key = dotted.rsplit(".", 1)[-1]
         value = table.get(key)
-        if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-            raise InputError(self.source, dotted, value, "a finite number")
+        if not _finite(value):
+            raise InputError(self.source, dotted, _shown(value), "a finite number")
         if positive and value <= 0:
             raise InputError(self.source, dotted, value, "a positive number")
         if nonnegative and value < 0:

@@ -127,9 +127,15 @@ def read_profile(path: str | Path) -> Profile:
     """Parse a profile file (module docstring); every problem is a :class:`ProfileError`."""
     source = str(path)
     try:
-        rows = list(csv.reader(Path(path).read_text().splitlines()))
+        rows = list(csv.reader(Path(path).read_text(encoding="utf-8").splitlines()))
     except OSError as exc:
         raise ProfileError(source, "(file)", source, f"a readable profile file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise ProfileError(
+            source, "(file)", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}", "UTF-8 text (a profile file is CSV)"
+        ) from None
+    except csv.Error as exc:  # a NUL byte, a field over csv.field_size_limit()
+        raise ProfileError(source, "(syntax)", str(exc), "CSV text: a header row, then rows of numbers") from None
     rows = [r for r in rows if r and not r[0].startswith("#")]
     if len(rows) < 3:
         raise ProfileError(source, "(rows)", len(rows), "a header and at least two rows (the last one ends the profile)")

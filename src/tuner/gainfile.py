@@ -7,7 +7,7 @@ import math
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeGuard
 
 from plant.errors import InputError
 from plant.rig import AXES
@@ -65,9 +65,26 @@ class GainFile:
         return out
 
 
+def _finite(value: object) -> TypeGuard[int | float]:
+    """A finite int or float (not a bool); an integer too large for a float is not finite."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # math.isfinite converts an int to float
+        return False
+
+
+def _shown(value: object) -> object:
+    """``value`` for a message: an integer too large for a float by its size, not its hundreds of digits."""
+    if isinstance(value, int) and not isinstance(value, bool) and not _finite(value):
+        return f"an integer of {len(str(abs(value)))} digits"
+    return value
+
+
 def _number(value: object, source: str, field_name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise InputError(source, field_name, value, "a finite number")
+    if not _finite(value):
+        raise InputError(source, field_name, _shown(value), "a finite number")
     if positive and value <= 0:
         raise InputError(source, field_name, value, "a positive number")
     if nonnegative and value < 0:
@@ -79,11 +96,19 @@ def load_gain_file(path: str | Path) -> GainFile:
     """Read and validate a gain file; every problem is an :class:`InputError` naming the field."""
     source = str(path)
     try:
-        data = json.loads(Path(path).read_text())
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
         raise InputError(source, "(file)", source, f"a readable gain file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            source, "(file)", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}", "UTF-8 text (a gain file is JSON)"
+        ) from None
     except json.JSONDecodeError as exc:
         raise InputError(source, "(syntax)", f"line {exc.lineno} col {exc.colno}: {exc.msg}", "valid JSON") from None
+    except ValueError as exc:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise InputError(source, "(syntax)", str(exc).split(":")[0], "valid JSON with numbers of a sensible size") from None
+    except RecursionError:
+        raise InputError(source, "(syntax)", "arrays or objects nested too deeply", "valid JSON of a sensible depth") from None
     if not isinstance(data, dict):
         raise InputError(source, "(top level)", type(data).__name__, "a JSON object")
     if data.get("schema") != SCHEMA:

@@ -83,6 +83,16 @@ BAD_RIGS = [
     ("unknown model kind", _replace("identified = { num = [60.0]", "fitted = { num = [60.0]"), "models.pitch.fitted"),
     ("delay out of range", _replace("delay = 1 ", "delay = 9 "), "delay"),
     ("non-positive sample time", _replace("sample_time = 0.01", "sample_time = 0.0"), "sample_time"),
+    ("sample time of 1e-300 s", _replace("sample_time = 0.01", "sample_time = 1e-300"), "sample_time"),
+    ("loop faster than 10 kHz", _replace("sample_time = 0.01", "sample_time = 5e-5"), "sample_time"),
+    ("loop slower than 1 Hz", _replace("sample_time = 0.01", "sample_time = 1.5"), "sample_time"),
+    ("sample time of 1e6 s", _replace("sample_time = 0.01", "sample_time = 1e6"), "sample_time"),
+    ("integer too large for a float", _replace("inertia = 0.01", "inertia = " + "9" * 400), "params.inertia"),
+    ("actuator gain too large for a float", _replace("gain = 0.03,", f"gain = {'9' * 400},"), "actuator.thrust.gain"),
+    ("model coefficient too large for a float", _replace("num = [60.0]", f"num = [{'6' * 400}]"), "models.pitch.identified.num"),
+    ("integer beyond Python's digit limit", _replace("mass = 0.780", "mass = " + "7" * 5000), "(syntax)"),
+    ("arrays nested too deeply", PAPER_TEXT + "\nnested = " + "[" * 100000, "(syntax)"),
+    ("inline tables nested too deeply", PAPER_TEXT + "\nnested = " + "{ a = " * 100000, "(syntax)"),
 ]
 
 
@@ -96,6 +106,77 @@ def test_bad_rig_file_names_file_and_field(tmp_path: Path, text: str, field: str
     assert info.value.field == field
     message = str(info.value)
     assert str(path) in message and field in message and "expected" in message and "\n" not in message
+
+
+def test_an_integer_too_large_for_a_float_is_named_by_its_size(tmp_path: Path) -> None:
+    with pytest.raises(InputError) as info:
+        rig_from_text(_replace("inertia = 0.01", "inertia = " + "9" * 400), "big.toml")
+    assert info.value.value == "an integer of 400 digits" and len(str(info.value)) < 200
+
+
+def test_a_rig_file_that_is_not_utf8_is_an_input_error(tmp_path: Path) -> None:
+    path = tmp_path / "garbage.toml"
+    path.write_bytes(bytes(range(256)) * 4)  # 0x80 at offset 128 is no UTF-8 start byte
+    with pytest.raises(InputError) as info:
+        load_rig(path)
+    assert (info.value.source, info.value.field, info.value.value) == (str(path), "(file)", "byte 0x80 at offset 128")
+    assert "UTF-8" in info.value.expected and "\n" not in str(info.value)
+
+
+@pytest.mark.parametrize("sample_time", ["1e-4", "1.0"])
+def test_the_sample_time_bounds_are_loops_of_10_khz_and_1_hz(sample_time: str) -> None:
+    assert rig_from_text(_replace("sample_time = 0.01", f"sample_time = {sample_time}"), "edge.toml").sample_time == float(
+        sample_time
+    )
+    with pytest.raises(InputError) as info:
+        rig_from_text(_replace("sample_time = 0.01", "sample_time = 2.0"), "slow.toml")
+    assert "1 Hz and 10 kHz" in info.value.expected
+
+
+EXAMPLE_RIGS = sorted((Path(__file__).parents[2] / "examples" / "rigs").glob("*.toml"))
+
+
+@pytest.mark.parametrize("rig", ["paper", *EXAMPLE_RIGS], ids=["paper", *(p.stem for p in EXAMPLE_RIGS)])
+def test_the_embedded_and_example_rigs_load_without_a_warning(rig: str | Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert len(EXAMPLE_RIGS) >= 3
+    load_rig(rig)
+    assert capsys.readouterr().err == ""
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "key"),
+    [
+        ("delay = 1 ", "delay = 1\ndealy = 2 ", "dealy"),
+        ("inertia = 0.01 ", "inertia = 0.01\ninertai = 0.5 ", "params.inertai"),
+        ("thrust = { gain = 0.03, tau = 0.1 }", "thrust = { gain = 0.03, tau = 0.1, tua = 0.5 }", "actuator.thrust.tua"),
+        ("[actuator]", "[actuator]\nthurst = { gain = 1.0, tau = 0.5 }", "actuator.thurst"),
+    ],
+    ids=["top-level", "params", "actuator-field", "actuator"],
+)
+def test_a_misspelled_key_is_one_warning_line_and_the_rig_still_loads(
+    old: str, new: str, key: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = _replace(old, new)
+    rig = rig_from_text(text, "typo.toml")
+    paper = load_rig("paper")
+    assert (rig.delay, rig.params, rig.thrust, rig.torque) == (paper.delay, paper.params, paper.thrust, paper.torque)
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1
+    assert lines[0].startswith(f"tune: warning: typo.toml: unknown key {key!r} (ignored; known: ")
+    rig_from_text(text, "typo.toml")  # a second load in the same process warns again, just the same
+    assert capsys.readouterr().err.splitlines() == lines
+
+
+def test_added_tables_and_the_misspelled_key_of_a_missing_field(capsys: pytest.CaptureFixture[str]) -> None:
+    # DESIGN.md: a rig file may add tables (tune identify adds [identification]); only scalars are suspect
+    added = PAPER_TEXT + '\n[identification.pitch]\nlog = "run.csv"\n\n[[notes]]\ntext = "rebuilt arm"\n'
+    rig_from_text(added, "added.toml")
+    assert capsys.readouterr().err == ""
+    # a misspelled field that is then missing: the warning says why, the error stops the load
+    with pytest.raises(InputError) as info:
+        rig_from_text(_replace("inertia = 0.01 ", "inertai = 0.01 "), "typo.toml")
+    assert info.value.field == "params.inertia"
+    assert "unknown key 'params.inertai'" in capsys.readouterr().err
 
 
 def test_unknown_rig_name_and_missing_file(tmp_path: Path) -> None:

@@ -106,6 +106,12 @@ BAD_GAIN_FILES = [
         json.dumps({**GOOD, "axis": "yaw", "controller": "pid", "gains": {"kp": 1, "ki": 1, "kd": 2, "tf": 0}}),
         "gains.kd",
     ),
+    ("gain too large for a float", _edit(gains__ki=_DROP).replace('"K"', '"ki": ' + "9" * 400 + ', "K"'), "gains.ki"),
+    ("state gain too large for a float", _edit(gains__K=[33.1, 7.9]).replace("33.1", "3" * 400), "gains.K"),
+    ("sample time too large for a float", _edit(sample_time=0.01).replace("0.01", "1" * 400), "sample_time"),
+    ("integer beyond Python's digit limit", _edit(u_max=50.0).replace("50.0", "5" * 5000), "(syntax)"),
+    ("arrays nested too deeply", "[" * 100000, "(syntax)"),
+    ("objects nested too deeply", '{"a": ' * 100000, "(syntax)"),
 ]
 
 
@@ -118,6 +124,25 @@ def test_bad_gain_file_names_file_and_field(tmp_path: Path, text: str, field: st
     assert (info.value.source, info.value.field) == (str(path), field)
     message = str(info.value)
     assert str(path) in message and field in message and "expected" in message and "\n" not in message
+
+
+def test_a_pid_gain_too_large_for_a_float_is_named(tmp_path: Path) -> None:
+    path = tmp_path / "kp.json"
+    text = json.dumps({**GOOD, "controller": "pid", "gains": {"kp": 1.0, "ki": 1.0, "kd": 0.1, "tf": 0.01}})
+    path.write_text(text.replace('"kp": 1.0', '"kp": ' + "9" * 400))
+    with pytest.raises(InputError) as info:
+        load_gain_file(path)
+    assert (info.value.field, info.value.value) == ("gains.kp", "an integer of 400 digits")
+    assert len(str(info.value)) < 200
+
+
+def test_a_gain_file_that_is_not_utf8_is_an_input_error(tmp_path: Path) -> None:
+    path = tmp_path / "garbage.json"
+    path.write_bytes(b'{"schema": "\xc3\x28"}')  # 0xc3 must be followed by a continuation byte
+    with pytest.raises(InputError) as info:
+        load_gain_file(path)
+    assert (info.value.source, info.value.field, info.value.value) == (str(path), "(file)", "byte 0xc3 at offset 12")
+    assert "UTF-8" in info.value.expected and "\n" not in str(info.value)
 
 
 def test_missing_gain_file(tmp_path: Path) -> None:

@@ -67,6 +67,30 @@ BAD_SPECS = [
     ("spread of 100 %", _replace("gain = 0.2 ", "gain = 1.0 "), "robustness.gain"),
     ("unknown robustness key", _replace("[robustness]", "[robustness]\nmass = 0.1"), "robustness.mass"),
     ("nominal not a bool", _replace("nominal = true", "nominal = 1"), "robustness.nominal"),
+    ("horizon too large for a float", _replace("horizon = 5.0 ", "horizon = " + "9" * 400 + " "), "pitch.horizon"),
+    ("limit too large for a float", _replace("u_max = 50.0 ", "u_max = " + "9" * 400 + " "), "pitch.u_max"),
+    ("spread too large for a float", _replace("gain = 0.2 ", "gain = " + "9" * 400 + " "), "robustness.gain"),
+    (
+        "tau too large for a float",
+        _replace("actuator_tau = [0.05, 0.15]", f"actuator_tau = [{'9' * 400}]"),
+        "robustness.actuator_tau",
+    ),
+    ("integer beyond Python's digit limit", _replace("horizon = 5.0 ", "horizon = " + "9" * 5000 + " "), "(syntax)"),
+    ("arrays nested too deeply", _replace("delay = [0, 1]", "delay = " + "[" * 100000), "(syntax)"),
+    ("horizon of 1e9 s", _replace("horizon = 5.0 ", "horizon = 1e9 "), "pitch.horizon"),
+    ("horizon of 1e6 s", _replace("horizon = 15.0 ", "horizon = 1e6 "), "yaw.horizon"),
+    ("horizon past 600 s", _replace("horizon = 5.0 ", "horizon = 600.5 "), "pitch.horizon"),
+    ("huge step", _replace("step = 0.17453292519943295  #", "step = 1e300  #"), "pitch.step"),
+    ("step in degrees", _replace("step = 0.5235987755982988 ", "step = 30.0 "), "yaw.step"),
+    ("zero step", _replace("step = 0.17453292519943295  #", "step = 0.0  #"), "pitch.step"),
+    ("tiny actuator tau", _replace("actuator_tau = [0.05, 0.15]", "actuator_tau = [1e-300]"), "robustness.actuator_tau"),
+    (
+        "actuator tau below 1 ms",
+        _replace("actuator_tau = [0.05, 0.15]", "actuator_tau = [0.05, 9e-4]"),
+        "robustness.actuator_tau",
+    ),
+    ("actuator tau above 10 s", _replace("actuator_tau = [0.05, 0.15]", "actuator_tau = [10.5]"), "robustness.actuator_tau"),
+    ("actuator tau not a list", _replace("actuator_tau = [0.05, 0.15]", "actuator_tau = 0.1"), "robustness.actuator_tau"),
 ]
 
 
@@ -79,6 +103,47 @@ def test_bad_spec_names_file_and_field(tmp_path: Path, text: str, field: str) ->
     assert (info.value.source, info.value.field) == (str(path), field)
     message = str(info.value)
     assert str(path) in message and field in message and "expected" in message and "\n" not in message
+
+
+def test_a_spec_file_that_is_not_utf8_is_an_input_error(tmp_path: Path) -> None:
+    path = tmp_path / "garbage.toml"
+    path.write_bytes(b"[pitch]\nrise_time = 1.5 # \xff\xfe\n")
+    with pytest.raises(InputError) as info:
+        load_spec(path)
+    assert (info.value.source, info.value.field, info.value.value) == (str(path), "(file)", "byte 0xff at offset 26")
+    assert "UTF-8" in info.value.expected and "\n" not in str(info.value)
+
+
+def test_the_bounds_are_in_the_message_and_their_edges_load() -> None:
+    with pytest.raises(InputError) as info:
+        spec_from_text(_replace("horizon = 5.0 ", "horizon = 1e9 "), "long.toml")
+    assert "at most 600 s" in info.value.expected
+    with pytest.raises(InputError) as info:
+        spec_from_text(_replace("step = 0.5235987755982988 ", "step = 30.0 "), "deg.toml")
+    assert "at most 10 rad/s" in info.value.expected
+    with pytest.raises(InputError) as info:
+        spec_from_text(_replace("actuator_tau = [0.05, 0.15]", "actuator_tau = [1e-300]"), "fast.toml")
+    assert "[0.001, 10] s" in info.value.expected
+    with pytest.raises(InputError) as info:
+        spec_from_text(_replace("horizon = 5.0 ", "horizon = " + "9" * 400 + " "), "big.toml")
+    assert info.value.value == "an integer of 400 digits"
+    edges = (
+        _replace("horizon = 5.0 ", "horizon = 600 ")
+        .replace("step = 0.17453292519943295  #", "step = 10  #", 1)
+        .replace("actuator_tau = [0.05, 0.15]", "actuator_tau = [0.001, 10]")
+    )
+    spec = spec_from_text(edges, "edges.toml")
+    assert (spec.requirements("pitch").horizon, spec.requirements("pitch").step) == (600.0, 10.0)
+    assert spec.robustness.actuator_tau == (0.001, 10.0)
+
+
+def test_infinite_rise_and_settling_limits_stay_allowed() -> None:
+    # "no requirement" is inf (the spec file's yaw overshoot); the horizon then has no settling limit to run past
+    text = _replace("rise_time = 1.5             #", "rise_time = inf  #").replace(
+        "settling_time = 2.0 ", "settling_time = inf ", 1
+    )
+    pitch = spec_from_text(text, "open.toml").requirements("pitch")
+    assert (pitch.rise_time, pitch.settling_time, pitch.horizon) == (math.inf, math.inf, 5.0)
 
 
 def test_empty_and_missing_specs(tmp_path: Path) -> None:
