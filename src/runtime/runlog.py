@@ -19,12 +19,22 @@ Columns (SI; :data:`COLUMNS` is the order)::
     fault                                           the fault kind on the tick it was detected, else empty
 
 :func:`read_log` parses a log back into arrays, dropping a last row cut short by a crash.
+
+Replacing an existing log (``overwrite``) does not touch it until the run has started (the first row
+whose motors were commanded to turn, or whose phase is ramp or run): until then the rows go to a
+hidden temporary file beside it, which then takes its place (the open file is renamed, so the rows go
+on being written to the log). A run that fails before it starts (no sample from the rig, ARM
+refused, the link lost in preflight) leaves the old log as it was and deletes the temporary file
+(:attr:`RunLog.replaced` says which happened).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import math
+import os
+import tempfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import IO, Any
@@ -91,22 +101,45 @@ class RunLog:
     Parameters
     ----------
     path : where to write; its parent directory is created
-    overwrite : replace an existing file (otherwise FileExistsError)
+    overwrite : replace an existing file once the run has started (module docstring; otherwise FileExistsError)
     """
 
     def __init__(self, path: str | Path, *, overwrite: bool = False) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[str] = self.path.open("w" if overwrite else "x", buffering=1, newline="")
+        self._pending: Path | None = None  # the temporary file while an existing log waits to be replaced
+        self.replaced = False  #: an existing log was replaced (the run started)
+        if overwrite and self.path.exists():
+            fd, name = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
+            self._pending = Path(name)
+            self._file: IO[str] = os.fdopen(fd, "w", buffering=1, newline="")
+        else:
+            self._file = self.path.open("w" if overwrite else "x", buffering=1, newline="")
         self._file.write(",".join(COLUMNS) + "\n")
+
+    @property
+    def written(self) -> bool:
+        """Whether the log at :attr:`path` holds this run (False while, or after, an existing log was kept)."""
+        return self._pending is None
 
     def write(self, record: TickRecord) -> None:
         """Append one row (flushed with its newline)."""
+        if self._pending is not None and _started(record):
+            os.replace(self._pending, self.path)  # the open file goes with its name
+            self._pending, self.replaced = None, True
         self._file.write(",".join(_cell(getattr(record, c)) for c in COLUMNS) + "\n")
 
     def close(self) -> None:
-        """Close the file."""
+        """Close the file; a run that never started leaves an existing log as it was."""
         self._file.close()
+        if self._pending is not None:
+            with contextlib.suppress(FileNotFoundError):
+                self._pending.unlink()
+
+
+def _started(record: TickRecord) -> bool:
+    """Whether the run has started on this row: the motors were commanded to turn (nan, a lost link, is not)."""
+    return record.phase in ("ramp", "run") or any(m > 0 for m in (record.m1, record.m2, record.m3, record.m4))
 
 
 def read_log(path: str | Path) -> dict[str, NDArray[Any]]:

@@ -12,10 +12,28 @@ sampled loop), 0.5 percentage points for overshoot and steady-state error (the d
 "zero"), 0.5 PWM for peak |u|. ``peak_u`` is measured as the largest change of the law's demand
 from its value just before the step (the prediction is a step from rest; before a later step the
 integrator holds the trim against gravity), and a prediction is scaled to the step's size.
+
+What is refused before anything is opened (an :class:`InputError`, exit 2 from the CLI):
+
+- a gain file whose ``u_max`` exceeds the rig's (the law's clamp would not protect the rig); with
+  the other validation checks, ``force`` overrides it with a warning, and the law then clamps at
+  the rig's ``u_max`` all the same (a check can be overridden, the rig's limit cannot);
+- a ``spec`` block (the step profile and the prediction are made from it) with a step that is zero
+  or not finite, a pitch or roll step whose multistep levels ``±step`` reach the safety envelope
+  (a yaw step: the gyro's full scale), or a horizon or settling band that is not positive and finite;
+- a profile file whose references reach the envelope (yaw: the gyro's full scale), or whose
+  excitations ``u_<axis>`` exceed the rig's ``u_max``;
+- a run longer than :data:`MAX_RUN` (``--duration``, a profile file or the step profile), and a
+  sensor-silence timeout not in ``0 < silence <= MAX_SILENCE``.
+
+A serial port is opened before the log is touched, so a missing or busy port leaves every file as
+it was; an existing log replaced with ``overwrite`` is kept until the run has started
+(:class:`runtime.runlog.RunLog`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -29,6 +47,7 @@ from plant.errors import InputError
 from plant.rig import AXES, Rig
 from runtime.backends import Backend, PortError
 from runtime.clock import Clock, LockstepClock, RealtimeClock
+from runtime.laws import ServoGains
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
 from runtime.runlog import RunLog, read_log
@@ -39,6 +58,8 @@ from tuner.spec import load_spec
 
 __all__ = [
     "AGREEMENT",
+    "MAX_RUN",
+    "MAX_SILENCE",
     "DeployResult",
     "SessionResult",
     "StepResult",
@@ -52,6 +73,13 @@ __all__ = [
 
 AGREEMENT = 0.10
 """Relative tolerance of measured against predicted metrics."""
+
+MAX_RUN = 3600.0
+"""Longest run `tune deploy` plays [s]: one hour. A run logs some 0.5 MB/s, so an hour is about 1.8 GB
+of log; a longer --duration, profile file or step profile is refused rather than left to run unattended."""
+
+MAX_SILENCE = 1.0
+"""Longest sensor-silence timeout accepted [s]: a rig left without a watchdog for longer is not safe."""
 
 _OUTPUT_COLUMN = {"pitch": "pitch", "roll": "roll", "yaw": "yaw_rate"}
 
@@ -93,13 +121,23 @@ class DeployResult:
 def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> list[str]:
     """Check each gain file against ``rig`` before arming; the mismatches, as warnings if ``force``.
 
-    A gain file must have the loop's sample time, the target rig's sha256 and ``"pass": true``.
-    Without ``force`` the first mismatch is an :class:`InputError` naming the file and the field.
+    A gain file must have the loop's sample time, a ``u_max`` no larger than the rig's, the target
+    rig's sha256 and ``"pass": true``. Without ``force`` the first mismatch is an
+    :class:`InputError` naming the file and the field.
     """
     problems: list[InputError] = []
     for gf in files:
         if abs(gf.sample_time - rig.sample_time) > 1e-12:
             problems.append(InputError(gf.source, "sample_time", gf.sample_time, f"the loop's sample time {rig.sample_time:g} s"))
+        if not (math.isfinite(gf.u_max) and 0 < gf.u_max <= rig.u_max):
+            problems.append(
+                InputError(
+                    gf.source,
+                    "u_max",
+                    gf.u_max,
+                    f"a positive command limit at most the rig {rig.name!r}'s u_max {rig.u_max:g} PWM",
+                )
+            )
         block = gf.extra.get("rig")
         made_for = block.get("sha256") if isinstance(block, dict) else None
         if made_for != rig.sha256:
@@ -134,8 +172,43 @@ def _step_spec(gf: GainFile) -> tuple[float, float, float]:
     return req.step, req.horizon, req.settling_band
 
 
-def _profile(choice: str | Path, session: dict[str, GainFile], duration: float | None, limits: SafetyLimits) -> Profile:
-    if str(choice) == "steps":
+def _check_spec(gf: GainFile, limits: SafetyLimits, *, steps: bool) -> None:
+    """Refuse a gain file's ``spec`` block that would command nonsense or leave the envelope.
+
+    The step and horizon recorded in it make the prediction's scale and, for the ``steps`` profile,
+    the references played: the multistep goes ``+step, 0, -step, 0``, each level held a horizon.
+    """
+    spec = gf.extra.get("spec")
+    axes = spec.get("axes") if isinstance(spec, dict) else None
+    if not isinstance(axes, dict) or not isinstance(axes.get(gf.axis), dict):
+        return  # no spec recorded: the default spec's (checked when it is loaded)
+    size, horizon, band = _step_spec(gf)
+    field = f"spec.axes.{gf.axis}"
+    if not (math.isfinite(size) and size != 0.0):
+        raise InputError(gf.source, f"{field}.step", size, "a finite, nonzero step (rad; yaw rad/s)")
+    if steps and gf.axis != "yaw" and abs(size) >= limits.envelope:
+        levels, envelope = math.degrees(abs(size)), math.degrees(limits.envelope)
+        expected = f"a step (rad) whose multistep levels ±{levels:g} deg stay inside the ±{envelope:g} deg safety envelope"
+        raise InputError(gf.source, f"{field}.step", size, expected)
+    if steps and gf.axis == "yaw" and abs(size) >= limits.max_rate:
+        levels, scale = math.degrees(abs(size)), math.degrees(limits.max_rate)
+        expected = f"a yaw-rate step (rad/s) whose levels ±{levels:g} deg/s stay inside the gyro's ±{scale:g} deg/s full scale"
+        raise InputError(gf.source, f"{field}.step", size, expected)
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise InputError(gf.source, f"{field}.horizon", horizon, "a positive, finite horizon in s")
+    if not (math.isfinite(band) and 0 < band < 1):
+        raise InputError(gf.source, f"{field}.settling_band", band, "a fraction between 0 and 1 (0.05 is ±5 %)")
+
+
+def _worst(values: Sequence[float]) -> float:
+    return max(values, key=abs)
+
+
+def _profile(choice: str | Path, session: dict[str, GainFile], duration: float | None, rig: Rig, limits: SafetyLimits) -> Profile:
+    steps = str(choice) == "steps"
+    for gf in session.values():
+        _check_spec(gf, limits, steps=steps)
+    if steps:
         profile = multistep({a: _step_spec(gf)[:2] for a, gf in session.items()})
     else:
         try:
@@ -145,13 +218,30 @@ def _profile(choice: str | Path, session: dict[str, GainFile], duration: float |
         for axis, values in profile.references.items():
             if axis not in session and any(v != 0.0 for v in values):
                 raise InputError(str(choice), axis, axis, f"references only for axes with a gain file ({', '.join(session)})")
-            if axis != "yaw" and max(abs(v) for v in values) >= limits.envelope:
-                worst = max(abs(v) for v in values)
-                raise InputError(str(choice), axis, f"{math.degrees(worst):g} deg", f"|{axis}| below the ±35 deg envelope")
+            worst = _worst(values)
+            if axis != "yaw" and abs(worst) >= limits.envelope:
+                raise InputError(str(choice), axis, f"{math.degrees(worst):g} deg",
+                                 f"|{axis}| below the ±{math.degrees(limits.envelope):g} deg safety envelope")  # fmt: skip
+            if axis == "yaw" and abs(worst) >= limits.max_rate:
+                raise InputError(str(choice), axis, f"{math.degrees(worst):g} deg/s",
+                                 f"|yaw| below the gyro's ±{math.degrees(limits.max_rate):g} deg/s full scale")  # fmt: skip
+        for axis, values in profile.excitations.items():
+            worst = _worst(values)
+            if abs(worst) > rig.u_max:
+                raise InputError(
+                    str(choice), f"u_{axis}", worst, f"|u_{axis}| at most the rig {rig.name!r}'s u_max {rig.u_max:g} PWM"
+                )
     if duration is not None:
-        if not (math.isfinite(duration) and duration > 0):
-            raise InputError("option", "--duration", duration, "a positive number of seconds")
         profile = profile.until(duration)
+    if profile.end > MAX_RUN:
+        if steps:
+            longest = max(session.values(), key=lambda gf: _step_spec(gf)[1])
+            raise InputError(longest.source, f"spec.axes.{longest.axis}.horizon", _step_spec(longest)[1],
+                             f"a horizon for which the step profile ({profile.end:g} s: 1 s, then 4 horizons per axis) is at "
+                             f"most {MAX_RUN:g} s (MAX_RUN, one hour), or --duration")  # fmt: skip
+        raise InputError(
+            str(choice), "t", profile.end, f"a profile at most {MAX_RUN:g} s long (MAX_RUN, one hour), or --duration"
+        )
     return profile
 
 
@@ -223,6 +313,13 @@ def _log_paths(log: Path | None, count: int, overwrite: bool) -> list[Path]:
     return paths
 
 
+def _clamped(gf: GainFile, rig: Rig) -> ServoGains:
+    """The law of ``gf`` with its clamp no wider than the rig's ``u_max``: ``--force`` overrides a check, not the rig's limit."""
+    servo = gf.servo()
+    inside = math.isfinite(servo.u_max) and 0.0 < servo.u_max <= rig.u_max
+    return servo if inside else dataclasses.replace(servo, u_max=rig.u_max)
+
+
 def _backend(rig: Rig, port: str | None, clock: Clock, noise: bool, baudrate: int) -> Backend:
     if port is None:
         from plant.simulator import MPU6050_NOISE
@@ -259,41 +356,57 @@ def deploy(
     rig : the target rig (its hash must match the gain files')
     port : a serial port or pyserial URL; None runs the simulator in lock-step
     profile : ``"steps"`` (the multistep of Figs. 14, 16, 18 at each gain file's spec step) or a profile file
-    duration : cut (or extend) the profile to this many seconds
+    duration : cut (or extend) the profile to this many seconds, at most :data:`MAX_RUN`
     log : the run log (CSV); default ``runs/deploy-<UTC time>.csv``, ``-<k>`` per session when several
     force : run despite validation mismatches (returned as warnings)
     overwrite : replace an existing log (``force`` does not: overriding a refusal is not consent to lose a log)
     noise : IMU noise on the simulator (an MPU-6050's)
     baudrate : serial line speed [baud]
-    limits, config : safety limits and loop pacing (defaults: the issue's 50 ms, ±35°; 100 Hz from the rig)
+    limits, config : safety limits and loop pacing (defaults: the issue's 50 ms, ±35°; 100 Hz from the rig);
+        ``limits.silence`` at most :data:`MAX_SILENCE`
     """
     if baudrate <= 0:
         raise InputError("option", "--baud", baudrate, "a positive baud rate, e.g. 115200")
+    limits = limits or SafetyLimits()
+    if not (math.isfinite(limits.silence) and 0 < limits.silence <= MAX_SILENCE):
+        raise InputError("option", "--silence", limits.silence, f"a sensor-silence timeout 0 < s <= {MAX_SILENCE:g} "
+                         "(a rig left without a watchdog for longer is not safe)")  # fmt: skip
+    if duration is not None and not (math.isfinite(duration) and 0 < duration <= MAX_RUN):
+        raise InputError(
+            "option", "--duration", duration, f"a positive number of seconds, at most {MAX_RUN:g} (MAX_RUN, one hour)"
+        )
     files = [load_gain_file(p) for p in gain_paths]
     if not files and str(profile) == "steps":
         raise InputError("option", "GAINFILE", [], "at least one gain file, or an open-loop --profile FILE (tune excite)")
     warnings = validate(files, rig, force=force)
-    limits = limits or SafetyLimits()
     config = config or LoopConfig(sample_time=rig.sample_time)
     sessions = _sessions(files) if files else [{}]  # no gain file: one open-loop session of the profile's excitations
-    plans = [(s, _profile(profile, s, duration, limits)) for s in sessions]
+    plans = [(s, _profile(profile, s, duration, rig, limits)) for s in sessions]
     paths = _log_paths(log, len(sessions), overwrite)
     results = []
     for (session, prof), path in zip(plans, paths, strict=True):
         clock: Clock = LockstepClock() if port is None else RealtimeClock()
-        run_log = RunLog(path, overwrite=overwrite)
-        loop = Loop(_backend(rig, port, clock, noise, baudrate), clock, {a: gf.servo() for a, gf in session.items()}, prof,
-                    log=run_log, config=config, limits=limits)  # fmt: skip
+        backend = _backend(rig, port, clock, noise, baudrate)
+        if port is not None:  # open the port (the loop's open is then a no-op) before touching the log
+            try:
+                backend.open()
+            except PortError as exc:
+                raise InputError(
+                    "option", "--port", exc.port, f"an existing serial port that no other program holds ({exc.reason})"
+                ) from None
         try:
-            summary = loop.run()
-        except PortError as exc:
-            path.unlink(missing_ok=True)
-            raise InputError(
-                "option", "--port", exc.port, f"an existing serial port that no other program holds ({exc.reason})"
-            ) from None
+            run_log = RunLog(path, overwrite=overwrite)
+        except BaseException:
+            backend.close()
+            raise
+        laws = {a: _clamped(gf, rig) for a, gf in session.items()}
+        loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits)
+        summary = loop.run()
+        if not run_log.written:  # the run never started: the existing log was kept, this run's rows dropped
+            summary = dataclasses.replace(summary, log=None)
         bands = {a: _step_spec(gf)[2] for a, gf in session.items()}
         steps = []
-        if not math.isnan(summary.run_start):
+        if summary.log is not None and not math.isnan(summary.run_start):
             for step, measured in measure_steps(path, prof, summary.run_start, bands):
                 predicted, note = _predicted(session[step.axis], step, rig.sample_time)
                 agree = {m: agrees(m, measured[m], predicted[m], rig.sample_time) for m in METRICS} if predicted else None
@@ -346,5 +459,5 @@ def summary_lines(summary: Summary) -> list[str]:
     for f in summary.faults:
         lines.append(f"FAULT {f.kind} at tick {f.tick} ({f.time:.2f} s): {f.detail}")
     lines.append("completed the profile" if summary.completed else "stopped before the end of the profile")
-    lines.append(f"log: {summary.log}")
+    lines.append(f"log: {summary.log}" if summary.log else "log: none written (the run did not start; an existing log was kept)")
     return lines

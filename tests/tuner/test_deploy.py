@@ -21,11 +21,13 @@ import pytest
 from plant.errors import InputError
 from plant.rig import Rig, load_rig
 from runtime.backends.serial_rig import SerialRig
+from runtime.loop import LoopConfig
 from runtime.profile import Profile, write_profile
 from runtime.runlog import read_log
+from runtime.safety import SafetyLimits
 from runtime.virtual_rig import VirtualRig
 from tuner.assess import assess
-from tuner.deploy import agrees, deploy
+from tuner.deploy import MAX_RUN, agrees, deploy
 from tuner.gainfile import load_gain_file, write_gain_file
 from tuner.spec import load_spec
 
@@ -201,3 +203,168 @@ def test_bad_log_baud_and_duration_are_one_line_naming_them(gains: Path, tmp_pat
     [line] = run.stderr.strip().splitlines()
     assert line.startswith(f"tune: error: {says}") and "--port" not in line, line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["logs"] and not any((tmp_path / "logs").iterdir())
+
+
+# ---------------------------------------------------------------------- review: what deploy refuses, and what it keeps
+
+
+def edited(gains: Path, out: Path, name: str, edit: dict[str, object]) -> Path:
+    """A copy of one of the paper's passing gain files with top-level fields replaced (as a user might edit it)."""
+    data = json.loads((gains / f"{DESIGNS[name]}.json").read_text())
+    data.update(edit)
+    path = out / f"{name}-edited.json"
+    path.write_text(json.dumps(data))
+    return path
+
+
+def spec_with(axis: str, **fields: float) -> dict[str, object]:
+    """The default spec as the tuner records it in a gain file, with some of ``axis``'s requirements replaced."""
+    spec = load_spec(None).as_dict()
+    spec["axes"][axis].update(fields)
+    return {"spec": spec}
+
+
+def test_a_port_that_fails_leaves_the_log_it_was_to_replace(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    (tmp_path / "keep.csv").write_text("data\n")
+    yaw = str(gains / "paper-pi-yaw.json")
+    missing = tune("deploy", yaw, "--port", "/nonexistent", "--duration", "2", "--log", "keep.csv", "--overwrite", cwd=tmp_path)
+    assert missing.returncode == 2 and "--port" in missing.stderr and "Traceback" not in missing.stderr
+    assert (tmp_path / "keep.csv").read_text() == "data\n"
+    vr = VirtualRig(rig)  # a pty that opens, but no rig answers on it
+    holder = SerialRig(vr.path)
+    holder.open()
+    try:
+        busy = tune("deploy", yaw, "--port", vr.path, "--duration", "2", "--log", "keep.csv", "--overwrite", cwd=tmp_path)
+        assert busy.returncode == 2 and "exclusively lock" in busy.stderr
+        assert (tmp_path / "keep.csv").read_text() == "data\n"
+        holder.close()
+        # the port opens, but the run never starts (no sample arrives): a fault, and the old log is kept
+        silent = deploy([yaw], rig, port=vr.path, duration=2.0, log=tmp_path / "keep.csv", overwrite=True,
+                        config=LoopConfig(sample_time=rig.sample_time, connect_timeout=0.3))  # fmt: skip
+    finally:
+        holder.close()
+        vr.close()
+    [session] = silent.sessions
+    assert [f.kind for f in session.summary.faults] == ["sensor_silence"] and session.summary.log is None
+    assert (tmp_path / "keep.csv").read_text() == "data\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.csv"]  # no temporary file left beside it
+
+
+def test_a_run_that_starts_over_serial_replaces_the_log(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    (tmp_path / "keep.csv").write_text("data\n")
+    vr = VirtualRig(rig, send_attitude=True).start()
+    try:
+        # this VM stalls for up to 0.25 s at times: the silence limit relaxed as in the runtime's real-time tests
+        result = deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, duration=1.0, log=tmp_path / "keep.csv",
+                        overwrite=True, limits=SafetyLimits(silence=0.5))  # fmt: skip
+    finally:
+        vr.stop()
+    assert result.sessions[0].summary.completed and result.sessions[0].summary.log == str(tmp_path / "keep.csv")
+    log = read_log(tmp_path / "keep.csv")
+    assert log["phase"][0] == "preflight" and "run" in set(log["phase"])  # the whole run, from its first tick
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.csv"]
+
+
+def test_a_gain_file_whose_u_max_exceeds_the_rigs_is_refused(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    for u_max in (1e300, rig.u_max + 1.0):
+        path = edited(gains, tmp_path, "pitch", {"u_max": u_max})
+        with pytest.raises(InputError) as err:
+            deploy([path], rig, duration=2.0, log=tmp_path / "never.csv")
+        assert err.value.source == str(path) and err.value.field == "u_max" and err.value.value == u_max
+        assert str(rig.u_max) in err.value.expected or f"{rig.u_max:g}" in err.value.expected
+    assert not (tmp_path / "never.csv").exists()
+    refused = tune("deploy", "pitch-edited.json", "--sim", "--duration", "2", cwd=tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and "u_max" in refused.stderr
+    forced = deploy([path], rig, duration=2.0, log=tmp_path / "forced.csv", force=True)
+    assert any("u_max" in w for w in forced.warnings)  # --force overrides it, loudly, like the other checks
+    # ... but not the rig's limit: a feedforward that demands ~1,700 PWM at the step is clamped at the rig's u_max
+    gains_of = json.loads(path.read_text())["gains"]
+    greedy = edited(gains, tmp_path, "pitch", {"u_max": 1e300, "gains": {**gains_of, "kff": 1e4}})
+    deploy([greedy], rig, duration=2.0, log=tmp_path / "greedy.csv", force=True)
+    log = read_log(tmp_path / "greedy.csv")
+    assert np.nanmax(np.abs(log["demand_pitch"])) > 1000.0 and np.nanmax(np.abs(log["u_pitch"])) == pytest.approx(rig.u_max)
+
+
+@pytest.mark.parametrize(
+    ("axis", "fields", "field"),
+    [
+        ("pitch", {"step": 1.0}, "spec.axes.pitch.step"),  # 57 deg: the multistep's ±1 rad leaves the ±35 deg envelope
+        ("roll", {"step": -math.radians(35.0)}, "spec.axes.roll.step"),  # its -step level reaches the envelope
+        ("pitch", {"step": 0.0}, "spec.axes.pitch.step"),
+        ("yaw", {"step": 0.0}, "spec.axes.yaw.step"),
+        ("pitch", {"horizon": -5.0}, "spec.axes.pitch.horizon"),
+        ("yaw", {"horizon": 0.0}, "spec.axes.yaw.horizon"),
+        ("pitch", {"horizon": 1e6}, "spec.axes.pitch.horizon"),  # a step profile of 46 days
+    ],
+    ids=["step-1-rad", "step-at-envelope", "step-0", "yaw-step-0", "horizon-negative", "horizon-0", "horizon-beyond-an-hour"],
+)
+def test_the_step_profile_refuses_a_spec_it_could_not_play_safely(
+    rig: Rig, gains: Path, tmp_path: Path, axis: str, fields: dict[str, float], field: str
+) -> None:
+    path = edited(gains, tmp_path, axis, spec_with(axis, **fields))
+    with pytest.raises(InputError) as err:
+        deploy([path], rig, log=tmp_path / "never.csv")
+    assert err.value.source == str(path) and err.value.field == field
+    assert not (tmp_path / "never.csv").exists()
+
+
+def test_a_spec_step_inside_the_envelope_plays_that_step(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    path = edited(gains, tmp_path, "pitch", spec_with("pitch", step=math.radians(5.0)))
+    result = deploy([path], rig, duration=3.0, log=tmp_path / "run.csv")
+    log = read_log(tmp_path / "run.csv")
+    assert np.abs(log["ref_pitch"]).max() == pytest.approx(math.radians(5.0))
+    assert [f.kind for f in result.sessions[0].summary.faults] == []
+    cli = tune("deploy", str(path), "--sim", "--duration", "2", "--log", "cli.csv", cwd=tmp_path)
+    assert cli.returncode == 0, cli.stderr
+    big = edited(gains, tmp_path, "pitch", spec_with("pitch", step=1.0))
+    refused = tune("deploy", str(big), "--sim", cwd=tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert "spec.axes.pitch.step" in refused.stderr and "envelope" in refused.stderr and "Traceback" not in refused.stderr
+
+
+def test_profile_excitations_beyond_the_rigs_u_max_are_refused(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    pitch = gains / "paper-lqr-ff-pitch.json"
+    for axis, u in (("pitch", 1e6), ("yaw", 1e300), ("roll", -(rig.u_max + 1.0))):
+        path = write_profile(tmp_path / f"{axis}.csv", Profile((0.0, 1.0), 3.0, excitations={axis: (0.0, u)}))
+        with pytest.raises(InputError) as err:
+            deploy([pitch], rig, profile=path, log=tmp_path / "never.csv")
+        assert (err.value.source, err.value.field, err.value.value) == (str(path), f"u_{axis}", u)
+        with pytest.raises(InputError):
+            deploy([], rig, profile=path, log=tmp_path / "never.csv")  # open loop too
+    assert not (tmp_path / "never.csv").exists()
+    refused = tune("deploy", "--sim", "--profile", "yaw.csv", cwd=tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and "u_yaw" in refused.stderr
+    limit = write_profile(tmp_path / "limit.csv", Profile((0.0, 0.5), 1.0, excitations={"yaw": (0.0, rig.u_max)}))
+    result = deploy([], rig, profile=limit, log=tmp_path / "limit-run.csv")
+    assert result.sessions[0].summary.completed and read_log(tmp_path / "limit-run.csv")["u_yaw"].max() == rig.u_max
+
+
+def test_a_run_is_capped_at_an_hour(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    pitch = str(gains / "paper-lqr-ff-pitch.json")
+    refused = tune("deploy", pitch, "--sim", "--duration", "1e7", "--log", "long.csv", cwd=tmp_path)
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert "--duration" in refused.stderr and "3600" in refused.stderr and "Traceback" not in refused.stderr
+    with pytest.raises(InputError) as err:
+        deploy([pitch], rig, duration=MAX_RUN + 1.0, log=tmp_path / "long.csv")
+    assert err.value.field == "--duration"
+    (tmp_path / "forever.csv").write_text("t,pitch\n0,0\n1,5\n1e12,0\n")
+    with pytest.raises(InputError) as err:
+        deploy([pitch], rig, profile=tmp_path / "forever.csv", log=tmp_path / "long.csv")
+    assert (err.value.source, err.value.field, err.value.value) == (str(tmp_path / "forever.csv"), "t", 1e12)
+    assert not (tmp_path / "long.csv").exists()
+    cut = deploy([pitch], rig, profile=tmp_path / "forever.csv", duration=2.0, log=tmp_path / "cut.csv")
+    assert cut.sessions[0].summary.completed  # the cap is on the run: such a profile cut to 2 s plays
+
+
+@pytest.mark.parametrize("silence", ["1e300", "inf", "0", "-0.05", "1.5"])
+def test_a_silence_timeout_beyond_a_second_is_refused(gains: Path, tmp_path: Path, silence: str) -> None:
+    run = tune("deploy", str(gains / "paper-pi-yaw.json"), "--sim", "--silence", silence, "--log", "run.csv", cwd=tmp_path)
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert "--silence" in line and "watchdog" in line and "<= 1" in line, line
+    assert not (tmp_path / "run.csv").exists()
+
+
+def test_a_silence_timeout_of_a_second_is_accepted(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    result = deploy([gains / "paper-pi-yaw.json"], rig, duration=2.0, log=tmp_path / "run.csv", limits=SafetyLimits(silence=1.0))
+    assert result.sessions[0].summary.completed

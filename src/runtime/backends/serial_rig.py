@@ -37,7 +37,13 @@ class SerialRig:
         self._encoder = Encoder()
 
     def open(self) -> None:
-        """Open the port exclusively and drop what it buffered; :class:`PortError` names the port and why it failed."""
+        """Open the port exclusively and drop what it buffered; :class:`PortError` names the port and why it failed.
+
+        A port already open is left as it is, so a caller can open it before handing the rig to the
+        loop (which opens it again): `tune deploy` knows the port works before it touches a log.
+        """
+        if self._serial is not None:
+            return
         try:
             self._serial = serial.serial_for_url(self.port, baudrate=self.baudrate, timeout=0, write_timeout=None, exclusive=True)
             # frames the rig sent before anyone listened are stale, and their sequence numbers would

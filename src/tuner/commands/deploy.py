@@ -19,17 +19,19 @@ def command(
     port: Annotated[str | None, typer.Option(help="Serial port or pyserial URL of the rig (or of `tune virtual-rig`).")] = None,
     rig: RigOption = "paper",
     profile: Annotated[str, typer.Option(help="'steps' (multistep in pitch, roll, yaw) or a profile file (CSV).")] = "steps",
-    duration: Annotated[float | None, typer.Option(help="Cut or extend the profile to this many seconds.")] = None,
+    duration: Annotated[
+        float | None, typer.Option(help="Cut or extend the profile to this many seconds (at most 3600: MAX_RUN).")
+    ] = None,
     log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches (a loud warning).")] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --log file.")] = False,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
     baud: Annotated[int, typer.Option(help="Serial line speed in baud.")] = 115200,
-    silence: Annotated[float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s.")] = 0.05,
+    silence: Annotated[
+        float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s (0 < s <= 1).")
+    ] = 0.05,
 ) -> None:
     """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault."""
-    import math
-
     from plant.errors import InputError
     from plant.rig import load_rig
     from runtime.safety import SafetyLimits
@@ -37,8 +39,6 @@ def command(
 
     if sim == (port is not None):
         raise InputError("option", "--sim/--port", port, "exactly one of --sim or --port PORT")
-    if not (math.isfinite(silence) and silence > 0):
-        raise InputError("option", "--silence", silence, "a positive number of seconds")
     the_rig = load_rig(rig)
     result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
                     log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
