@@ -166,8 +166,16 @@ def _step_spec(gf: GainFile) -> tuple[float, float, float]:
     spec = gf.extra.get("spec")
     axes = spec.get("axes") if isinstance(spec, dict) else None
     recorded = axes.get(gf.axis) if isinstance(axes, dict) else None
-    if isinstance(recorded, dict) and all(isinstance(recorded.get(k), int | float) for k in ("step", "horizon", "settling_band")):
-        return float(recorded["step"]), float(recorded["horizon"]), float(recorded["settling_band"])
+    names = ("step", "horizon", "settling_band")
+    if isinstance(recorded, dict) and all(isinstance(recorded.get(k), int | float) for k in names):
+        values = []
+        for k in names:
+            try:
+                values.append(float(recorded[k]))
+            except OverflowError:  # an integer too large for a float
+                shown = f"an integer of {len(str(abs(recorded[k])))} digits"
+                raise InputError(gf.source, f"spec.axes.{gf.axis}.{k}", shown, "a finite number") from None
+        return values[0], values[1], values[2]
     req = load_spec(None).requirements(gf.axis)
     return req.step, req.horizon, req.settling_band
 

@@ -295,8 +295,18 @@ def test_a_gain_file_whose_u_max_exceeds_the_rigs_is_refused(rig: Rig, gains: Pa
         ("pitch", {"horizon": -5.0}, "spec.axes.pitch.horizon"),
         ("yaw", {"horizon": 0.0}, "spec.axes.yaw.horizon"),
         ("pitch", {"horizon": 1e6}, "spec.axes.pitch.horizon"),  # a step profile of 46 days
+        ("pitch", {"step": 10**400}, "spec.axes.pitch.step"),  # an integer too large for a float
     ],
-    ids=["step-1-rad", "step-at-envelope", "step-0", "yaw-step-0", "horizon-negative", "horizon-0", "horizon-beyond-an-hour"],
+    ids=[
+        "step-1-rad",
+        "step-at-envelope",
+        "step-0",
+        "yaw-step-0",
+        "horizon-negative",
+        "horizon-0",
+        "horizon-beyond-an-hour",
+        "step-too-large-for-a-float",
+    ],
 )
 def test_the_step_profile_refuses_a_spec_it_could_not_play_safely(
     rig: Rig, gains: Path, tmp_path: Path, axis: str, fields: dict[str, float], field: str
