@@ -73,6 +73,11 @@ def excitation_profile(
     if axis not in AXES:
         raise InputError("option", "--axis", axis, "one of " + ", ".join(AXES))
     amp = _AMPLITUDE[axis] if amplitude is None else amplitude
+    if hold is not None and signal != "chirp" and not (math.isfinite(hold) and sample_time <= hold <= duration / 4):
+        raise InputError(
+            "option", "--hold", hold, f"a hold time between one sample ({sample_time:g} s) and a quarter of the duration "
+            f"({duration / 4:g} s; a multistep holds up to 4 times it)",
+        )  # fmt: skip
     if signal == "prbs":
         t, u = excitation.prbs(duration, sample_time, amp, seed=seed, min_hold=_PRBS_HOLD[axis] if hold is None else hold)
     elif signal == "multistep":

@@ -402,8 +402,9 @@ def test_written_rig_file_is_checked_before_it_is_written(pitch_logs: tuple[Path
         (["--duration", "1e9"], "option: --duration = 1000000000.0: expected a length in (0, 3600] s"),
         (["--out", "{dir}", "--force"], "{dir}: (file) = '{dir}': expected a profile file to write, not a directory"),
         (["--amplitude", "1,2"], "option: --amplitude = '1,2': expected a valid number"),
+        (["--hold", "-1"], "option: --hold = -1.0: expected a hold time between one sample (0.01 s)"),
     ],
-    ids=["negative-seed", "endless-duration", "directory-out", "amplitude-not-a-number"],
+    ids=["negative-seed", "endless-duration", "directory-out", "amplitude-not-a-number", "negative-hold"],
 )
 def test_excite_bad_options_are_one_line(tmp_path: Path, args: list[str], says: str) -> None:
     run = tune("excite", "--axis", "pitch", *(a.format(dir=tmp_path) for a in args))
