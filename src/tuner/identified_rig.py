@@ -44,6 +44,12 @@ def identified_rig_text(ident: Identification, destination: str = "rig file") ->
     axis, m = ident.axis, ident.model
     base["name"] = ident.rig.name if ident.rig.name.endswith("-identified") else f"{ident.rig.name}-identified"
     base.setdefault("models", {})[axis] = {"identified": {"num": list(m.num), "den": list(m.den)}}
+    for k, v in ident.spreads.items():
+        if not v < 1.0:  # a relative range of ±100 % or more includes a zero or negative coefficient
+            raise InputError(
+                ident.estimation.record.source, f"{k} spread", f"±{100 * v:.3g} % (±{ident.k_sigma:g} std)",
+                "data that pin every coefficient within ±100 %: a longer or stronger excitation, or a smaller --k-sigma",
+            )  # fmt: skip
     base.setdefault("uncertainty", {})[axis] = ident.spreads
     base.setdefault("identification", {})[axis] = _provenance(ident)
     act = ident.rig.actuator(axis)

@@ -483,3 +483,11 @@ def test_a_log_with_a_column_twice_is_refused(tmp_path: Path) -> None:
     [line] = run.stderr.strip().splitlines()
     expected = f"tune: error: {log}: (header) = 't,u_pitch,pitch,pitch': expected each column named once (twice: pitch)"
     assert line.startswith(expected), line
+
+
+def test_a_range_the_data_do_not_pin_down_writes_no_rig_file(pitch_logs: tuple[Path, Path], tmp_path: Path) -> None:
+    run = tune("identify", pitch_logs[0], "--axis", "pitch", "--k-sigma", "1e300", "--write", tmp_path / "r.toml")
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: {pitch_logs[0]}: gain spread = "), line
+    assert "a smaller --k-sigma" in line and not (tmp_path / "r.toml").exists()
