@@ -177,10 +177,10 @@ class Loop:
 
     def run(self) -> Summary:
         """Open the backend, play the profile, stop safely, and summarise (never raises for a fault)."""
-        self._backend.open()
-        self._start = self._clock.now()
-        self._sample_at = self._start
         try:
+            self._backend.open()  # inside: a port that fails to open still closes the log (and drops a pending one)
+            self._start = self._clock.now()
+            self._sample_at = self._start
             while self._phase not in (Phase.DONE, Phase.LOST):
                 self._serve_tick()
         finally:

@@ -111,6 +111,7 @@ class RunLog:
         self.replaced = False  #: an existing log was replaced (the run started)
         if overwrite and self.path.exists():
             fd, name = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
+            os.fchmod(fd, self.path.stat().st_mode & 0o7777)  # the replacement keeps the log's permissions, not mkstemp's 0600
             self._pending = Path(name)
             self._file: IO[str] = os.fdopen(fd, "w", buffering=1, newline="")
         else:

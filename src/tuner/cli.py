@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import os
 import sys
 from typing import NoReturn
@@ -55,10 +56,27 @@ def main() -> None:
         _fail(usage_error(exc), exc.exit_code)
     except typer.Abort:  # end of input at a prompt
         _fail("aborted", 1)
-    except OSError as exc:  # the system refused a file: no permission, a read-only place, a directory in the way, a full disk
-        where = str(exc.filename) if exc.filename is not None else "(file)"
-        _fail(str(InputError(where, "(file)", where, f"a path tune can read and write ({exc.strerror or exc})")))
+    except OSError as exc:
+        expected = _FILE_ERRORS.get(exc.errno or 0)
+        if exc.filename is None or expected is None:
+            raise  # not a path the user named and can fix (a lost connection, a fork that failed): a real fault
+        where = str(exc.filename)
+        _fail(str(InputError(where, "(file)", where, f"{expected} ({exc.strerror})")))
     sys.exit(code if isinstance(code, int) else 0)
+
+
+_FILE_ERRORS = {
+    errno.EACCES: "a path tune may read or write",
+    errno.EPERM: "a path tune may read or write",
+    errno.EROFS: "a path on a writable file system",
+    errno.EISDIR: "a file, not a directory",
+    errno.ENOTDIR: "a path whose parents are directories",
+    errno.ENOENT: "an existing path",
+    errno.EEXIST: "a path that does not exist yet",
+    errno.ENOSPC: "a file system with space for the output",
+    errno.ENAMETOOLONG: "a shorter path",
+}
+"""The file errors a user causes and can fix, by errno, with what was expected instead."""
 
 
 def _fail(message: str, code: int = 2) -> NoReturn:

@@ -402,13 +402,13 @@ def deploy(
                 raise InputError(
                     "option", "--port", exc.port, f"an existing serial port that no other program holds ({exc.reason})"
                 ) from None
+        laws = {a: _clamped(gf, rig) for a, gf in session.items()}
         try:
-            run_log = RunLog(path, overwrite=overwrite)
+            run_log = RunLog(path, overwrite=overwrite)  # the last thing before the run: nothing between them can fail
+            loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits)
         except BaseException:
             backend.close()
             raise
-        laws = {a: _clamped(gf, rig) for a, gf in session.items()}
-        loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits)
         summary = loop.run()
         if not run_log.written:  # the run never started: the existing log was kept, this run's rows dropped
             summary = dataclasses.replace(summary, log=None)

@@ -163,7 +163,7 @@ def design(
     method = (
         f"{SCREEN_CANDIDATES} scrambled-Sobol candidates (seed {seed}) screened on {len(searched[::4])} of "
         f"{len(searched)} scenarios{' (the nominal model only: --nominal)' if nominal_only else ''}, "
-        f"best {SCREEN_KEEP} re-judged on all; then "
+        f"best {SCREEN_KEEP} re-judged on {'it' if nominal_only else 'all'}; then "
         + ("Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.envelope) and Nelder-Mead polish on the exact judge")
         + f"; objective: {OBJECTIVE}"

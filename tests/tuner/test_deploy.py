@@ -252,6 +252,7 @@ def test_a_port_that_fails_leaves_the_log_it_was_to_replace(rig: Rig, gains: Pat
 
 def test_a_run_that_starts_over_serial_replaces_the_log(rig: Rig, gains: Path, tmp_path: Path) -> None:
     (tmp_path / "keep.csv").write_text("data\n")
+    (tmp_path / "keep.csv").chmod(0o640)  # shared with a group: the replacement keeps that
     vr = VirtualRig(rig, send_attitude=True).start()
     try:
         # this VM stalls for up to 0.25 s at times: the silence limit relaxed as in the runtime's real-time tests
@@ -263,6 +264,7 @@ def test_a_run_that_starts_over_serial_replaces_the_log(rig: Rig, gains: Path, t
     log = read_log(tmp_path / "keep.csv")
     assert log["phase"][0] == "preflight" and "run" in set(log["phase"])  # the whole run, from its first tick
     assert sorted(p.name for p in tmp_path.iterdir()) == ["keep.csv"]
+    assert (tmp_path / "keep.csv").stat().st_mode & 0o777 == 0o640
 
 
 def test_a_gain_file_whose_u_max_exceeds_the_rigs_is_refused(rig: Rig, gains: Path, tmp_path: Path) -> None:

@@ -253,5 +253,5 @@ def test_a_file_the_system_refuses_is_one_line(tmp_path: Path) -> None:
     assert proc.returncode == 2
     [line] = proc.stderr.strip().splitlines()
     where = tmp_path / "g" / "yaw-pi.json"
-    assert line.startswith(f"tune: error: {where}: (file) = '{where}': expected a path tune can read and write ("), line
+    assert line.startswith(f"tune: error: {where}: (file) = '{where}': expected a file, not a directory ("), line
     assert "Traceback" not in proc.stderr

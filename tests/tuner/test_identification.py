@@ -491,3 +491,15 @@ def test_a_range_the_data_do_not_pin_down_writes_no_rig_file(pitch_logs: tuple[P
     [line] = run.stderr.strip().splitlines()
     assert line.startswith(f"tune: error: {pitch_logs[0]}: gain spread = "), line
     assert "a smaller --k-sigma" in line and not (tmp_path / "r.toml").exists()
+
+
+def test_excite_force_replaces_only_a_regular_file(tmp_path: Path) -> None:
+    fifo = tmp_path / "pipe.csv"
+    os.mkfifo(fifo)
+    run = tune("excite", "--axis", "pitch", "--out", fifo, "--force")
+    assert run.returncode == 2 and "a regular file to replace" in run.stderr
+    assert fifo.is_fifo()  # still the user's pipe
+    old = tmp_path / "old.csv"
+    old.write_text("mine")
+    assert tune("excite", "--axis", "pitch", "--out", old, "--force").returncode == 0
+    assert read_profile(old).excitations["pitch"] and sorted(p.name for p in tmp_path.iterdir()) == ["old.csv", "pipe.csv"]

@@ -29,6 +29,7 @@ def command(
     """Write the profile and say what the rig's nominal model predicts it will do."""
     import functools
     import math
+    import os
 
     from plant.errors import InputError
     from plant.rig import load_rig
@@ -52,8 +53,15 @@ def command(
         raise InputError(str(path), "(file)", str(path), "a path in an existing directory")
     profile, peak = rig_excitation(the_rig, axis, signal, amplitude=amplitude, duration=duration, hold=hold, seed=seed)
     level = max(abs(v) for v in profile.excitations[axis])
-    path.unlink(missing_ok=True)
-    write_profile(path, profile)
+    if path.exists() and not path.is_file():
+        raise InputError(str(path), "(file)", str(path), "a regular file to replace (not a device, pipe or socket)")
+    fresh = path.with_name(f".{path.name}.{os.getpid()}.partial")
+    fresh.unlink(missing_ok=True)
+    try:
+        write_profile(fresh, profile)
+        os.replace(fresh, path)  # the old profile goes only when the new one is complete
+    finally:
+        fresh.unlink(missing_ok=True)
     say = functools.partial(console.print, markup=False)
     say(f"wrote {path}: {signal} on {axis}, up to {level:g} PWM, {duration:g} s after 1 s at rest ({len(profile.times)} rows)")
     if peak is None:
