@@ -194,7 +194,7 @@ class Loop:
         try:
             self._clock.sleep_until(deadline)
         except KeyboardInterrupt:
-            self._fault("interrupt", "Ctrl-C")
+            self._fault("interrupt", "Ctrl-C or SIGTERM")
         wake = self._clock.now()
         began = time.perf_counter()
         self._tick_fault = ""
@@ -204,7 +204,7 @@ class Loop:
             self._check(wake)
             self._act(wake)
         except KeyboardInterrupt:
-            self._fault("interrupt", "Ctrl-C")
+            self._fault("interrupt", "Ctrl-C or SIGTERM")
             self._act_safely(wake)
         except LinkError as exc:
             self._fault("disconnect", str(exc))

@@ -176,3 +176,39 @@ def test_a_duration_that_is_not_positive_is_one_line_and_exit_2(duration: str) -
     assert run.returncode == 2 and run.stdout == ""  # refused before a pseudo-terminal was opened
     [line] = run.stderr.strip().splitlines()
     assert line.startswith(f"tune: error: option: --duration = {float(duration)!r}: expected a positive number of seconds")
+
+
+def test_sigterm_stops_tune_deploy_safely_as_ctrl_c_does(rig: Rig, tmp_path: Path) -> None:
+    """`kill` on a running deploy: a safe stop with the fault reported and the log complete, not a dead process."""
+    from tuner.assess import assess
+    from tuner.gainfile import GainFile, write_gain_file
+    from tuner.spec import load_spec
+
+    gains = tmp_path / "pitch.json"
+    predicted = assess(LQR_FF, rig, "pitch", load_spec(None)).predicted()
+    extra = {"rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
+    write_gain_file(gains, GainFile("pitch", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, extra))
+    env = {"PYTHONPATH": str(SRC)}
+    rig_cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.5"]
+    with subprocess.Popen(rig_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as rig_proc:
+        try:
+            assert rig_proc.stdout is not None
+            port = rig_proc.stdout.readline().strip()
+            log = tmp_path / "run.csv"
+            deploy_cmd = [sys.executable, "-m", "tuner", "deploy", str(gains), "--port", port, "--duration", "60",
+                          "--log", str(log), "--silence", "0.5"]  # fmt: skip
+            with subprocess.Popen(deploy_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as run:
+                give_up = time.monotonic() + 60
+                while time.monotonic() < give_up and not (log.exists() and ",run," in log.read_text()):
+                    time.sleep(0.1)
+                run.terminate()  # SIGTERM
+                out, err = run.communicate(timeout=30)
+        finally:
+            rig_proc.send_signal(2)
+            rig_proc.wait(timeout=10)
+    assert run.returncode == 1, err  # a fault: exit 1, not killed by the signal (-15)
+    assert "FAULT" in out and "interrupt" in out and "Traceback" not in err
+    rows = read_log(log)
+    phases = list(dict.fromkeys(rows["phase"]))  # in order of first appearance
+    assert phases[phases.index("run") :] == ["run", "stopping", "disarming", "disarmed"]
+    assert rows["m1"][-1] <= 10.0 + 1e-9  # the motors were brought to idle or off, not left where the law had them

@@ -2,12 +2,17 @@
 
 from __future__ import annotations
 
+import signal
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
 from tuner.commands.common import RigOption, console, expand_gain_paths
+
+
+def _as_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
 
 
 def command(
@@ -40,9 +45,15 @@ def command(
     if sim == (port is not None):
         raise InputError("option", "--sim/--port", port, "exactly one of --sim or --port PORT")
     the_rig = load_rig(rig)
-    result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
-                    log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
-                    limits=SafetyLimits(silence=silence))  # fmt: skip
+    # SIGTERM (a `kill`, a service manager, a closed terminal's job control) stops the rig safely as Ctrl-C
+    # does: Python's default for it would end the process with the motors still commanded
+    previous = signal.signal(signal.SIGTERM, _as_interrupt)
+    try:
+        result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
+                        log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
+                        limits=SafetyLimits(silence=silence))  # fmt: skip
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     for warning in result.warnings:
         console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
     target = "simulator" if sim else port
