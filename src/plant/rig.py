@@ -223,7 +223,7 @@ def _warn_unknown_keys(data: dict[str, Any], source: str) -> None:
 
     A rig file may add tables and keys to the format (DESIGN.md; ``tune identify`` adds ``[identification]``),
     so an unknown key is not refused: only unknown top-level scalars and unknown keys inside the tables whose
-    every key is known (``[params]``, ``[actuator]``, ``[actuator.<name>]``) are reported, on every load.
+    every key is known (``[params]``, ``[actuator]``, ``[actuator.<name>]``) are reported, once per file and key in a process.
     """
     checks: list[tuple[str, dict[str, Any], tuple[str, ...]]] = []
     unknown_top = [k for k, v in data.items() if k not in _TOP_LEVEL_KEYS and not _is_table(v)]
@@ -249,7 +249,14 @@ def _is_table(value: object) -> bool:
     return isinstance(value, dict) or (isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value))
 
 
+_WARNED: set[tuple[str, str]] = set()
+"""(file, key) pairs already warned about: a command loads its rig more than once, the user needs telling once."""
+
+
 def _warn(source: str, key: str, known: tuple[str, ...]) -> None:
+    if (source, key) in _WARNED:
+        return
+    _WARNED.add((source, key))
     print(f"tune: warning: {source}: unknown key {key!r} (ignored; known: {', '.join(known)})", file=sys.stderr)
 
 

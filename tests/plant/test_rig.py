@@ -163,8 +163,8 @@ def test_a_misspelled_key_is_one_warning_line_and_the_rig_still_loads(
     lines = capsys.readouterr().err.splitlines()
     assert len(lines) == 1
     assert lines[0].startswith(f"tune: warning: typo.toml: unknown key {key!r} (ignored; known: ")
-    rig_from_text(text, "typo.toml")  # a second load in the same process warns again, just the same
-    assert capsys.readouterr().err.splitlines() == lines
+    again = rig_from_text(text, "typo.toml")  # a command loads its rig more than once: it is told once
+    assert capsys.readouterr().err == "" and again == rig
 
 
 def test_added_tables_and_the_misspelled_key_of_a_missing_field(capsys: pytest.CaptureFixture[str]) -> None:
@@ -174,7 +174,7 @@ def test_added_tables_and_the_misspelled_key_of_a_missing_field(capsys: pytest.C
     assert capsys.readouterr().err == ""
     # a misspelled field that is then missing: the warning says why, the error stops the load
     with pytest.raises(InputError) as info:
-        rig_from_text(_replace("inertia = 0.01 ", "inertai = 0.01 "), "typo.toml")
+        rig_from_text(_replace("inertia = 0.01 ", "inertai = 0.01 "), "missing-field.toml")
     assert info.value.field == "params.inertia"
     assert "unknown key 'params.inertai'" in capsys.readouterr().err
 
