@@ -1,6 +1,9 @@
 """The one error a user's mistake raises: it names the file, the field, the value and what was expected."""
 
-__all__ = ["InputError"]
+import math
+from typing import TypeGuard
+
+__all__ = ["InputError", "finite", "shown"]
 
 
 class InputError(Exception):
@@ -20,3 +23,22 @@ class InputError(Exception):
         self.value = value
         self.expected = expected
         super().__init__(f"{source}: {field} = {value!r}: expected {expected}")
+
+
+def finite(value: object) -> TypeGuard[int | float]:
+    """A finite int or float (not a bool); an integer too large for a float is not finite."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return False
+    try:
+        return math.isfinite(value)
+    except OverflowError:  # math.isfinite converts an int to float
+        return False
+
+
+def shown(value: object) -> object:
+    """``value`` for a message: an integer too large for a float by its size, not its hundreds of digits."""
+    if isinstance(value, list):
+        return [shown(v) for v in value]
+    if isinstance(value, int) and not isinstance(value, bool) and not finite(value):
+        return f"an integer of {len(str(abs(value)))} digits"
+    return value

@@ -9,11 +9,11 @@ import tomllib
 from dataclasses import dataclass, field, fields
 from importlib import resources
 from pathlib import Path
-from typing import Any, TypeGuard
+from typing import Any
 
 import numpy as np
 
-from plant.errors import InputError
+from plant.errors import InputError, finite, shown
 from plant.models import TransferFunction, discretise, first_principles_pitch
 
 __all__ = [
@@ -190,7 +190,7 @@ def rig_from_text(text: str, source: str) -> Rig:
     torque = r.actuator(act, "torque")
     delay = data.get("delay", 1)
     if isinstance(delay, bool) or not isinstance(delay, int) or not 0 <= delay <= MAX_DELAY:
-        raise InputError(source, "delay", _shown(delay), f"an integer number of samples in 0..{MAX_DELAY}")
+        raise InputError(source, "delay", shown(delay), f"an integer number of samples in 0..{MAX_DELAY}")
     name = data.get("name")
     if not isinstance(name, str) or not name:
         raise InputError(source, "name", name, "a non-empty string")
@@ -260,16 +260,6 @@ def _warn(source: str, key: str, known: tuple[str, ...]) -> None:
     print(f"tune: warning: {source}: unknown key {key!r} (ignored; known: {', '.join(known)})", file=sys.stderr)
 
 
-def _finite(value: object) -> TypeGuard[int | float]:
-    """A finite int or float (not a bool); an integer too large for a float is not finite."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return False
-    try:
-        return math.isfinite(value)
-    except OverflowError:  # math.isfinite converts an int to float
-        return False
-
-
 def _uncertainty(data: dict[str, Any], source: str) -> dict[str, dict[str, float]]:
     """The ``[uncertainty.<axis>]`` tables, validated; roll takes pitch's when the file gives roll no model of its own."""
     tables = data.get("uncertainty", {})
@@ -290,25 +280,14 @@ def _uncertainty(data: dict[str, Any], source: str) -> dict[str, dict[str, float
             field_name = f"uncertainty.{key}.{name}"
             if name not in allowed:
                 raise InputError(source, field_name, value, "one of " + ", ".join(allowed))
-            if not (_finite(value) and 0 <= value < 1):
-                raise InputError(
-                    source, field_name, _shown(value), "a relative spread in [0, 1) (wider: identify from more data)"
-                )
+            if not (finite(value) and 0 <= value < 1):
+                raise InputError(source, field_name, shown(value), "a relative spread in [0, 1) (wider: identify from more data)")
             spreads[name] = float(value)
         out[axis] = spreads
     for key in tables:
         if key not in AXES:
             raise InputError(source, f"uncertainty.{key}", key, "an axis: " + ", ".join(AXES))
     return out
-
-
-def _shown(value: object) -> object:
-    """``value`` for a message: an integer too large for a float by its size, not its hundreds of digits."""
-    if isinstance(value, list):
-        return [_shown(v) for v in value]
-    if isinstance(value, int) and not isinstance(value, bool) and not _finite(value):
-        return f"an integer of {len(str(abs(value)))} digits"
-    return value
 
 
 def _models(data: dict[str, Any], params: Params, source: str) -> dict[str, dict[str, TransferFunction]]:
@@ -332,8 +311,8 @@ def _models(data: dict[str, Any], params: Params, source: str) -> dict[str, dict
             if not isinstance(tf, dict) or set(tf) != {"num", "den"}:
                 raise InputError(source, field_name, tf, "{ num = [...], den = [...] }")
             for part in ("num", "den"):  # TransferFunction.checked would take an int too large for a float to an OverflowError
-                if isinstance(tf[part], list) and not all(_finite(c) for c in tf[part]):
-                    raise InputError(source, f"{field_name}.{part}", _shown(tf[part]), "a list of finite numbers")
+                if isinstance(tf[part], list) and not all(finite(c) for c in tf[part]):
+                    raise InputError(source, f"{field_name}.{part}", shown(tf[part]), "a list of finite numbers")
             model = TransferFunction.checked(tf["num"], tf["den"], source, field_name)
             want = 1 if axis == "yaw" else 2
             if model.order != want:
@@ -388,8 +367,8 @@ class _Reader:
     def number(self, table: dict[str, Any], dotted: str, *, positive: bool = False, nonnegative: bool = False) -> float:
         key = dotted.rsplit(".", 1)[-1]
         value = table.get(key)
-        if not _finite(value):
-            raise InputError(self.source, dotted, _shown(value), "a finite number")
+        if not finite(value):
+            raise InputError(self.source, dotted, shown(value), "a finite number")
         if positive and value <= 0:
             raise InputError(self.source, dotted, value, "a positive number")
         if nonnegative and value < 0:

@@ -43,7 +43,7 @@ from pathlib import Path
 import numpy as np
 from rich.table import Table
 
-from plant.errors import InputError
+from plant.errors import InputError, shown
 from plant.rig import AXES, Rig
 from runtime.backends import Backend, PortError
 from runtime.clock import Clock, LockstepClock, RealtimeClock
@@ -173,8 +173,7 @@ def _step_spec(gf: GainFile) -> tuple[float, float, float]:
             try:
                 values.append(float(recorded[k]))
             except OverflowError:  # an integer too large for a float
-                shown = f"an integer of {len(str(abs(recorded[k])))} digits"
-                raise InputError(gf.source, f"spec.axes.{gf.axis}.{k}", shown, "a finite number") from None
+                raise InputError(gf.source, f"spec.axes.{gf.axis}.{k}", shown(recorded[k]), "a finite number") from None
         return values[0], values[1], values[2]
     req = load_spec(None).requirements(gf.axis)
     return req.step, req.horizon, req.settling_band

@@ -7,9 +7,9 @@ import math
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, TypeGuard
+from typing import Any
 
-from plant.errors import InputError
+from plant.errors import InputError, finite, shown
 from plant.rig import AXES
 from runtime.laws import CONTROLLERS, LQRGains, PIDGains, ServoGains
 
@@ -65,26 +65,9 @@ class GainFile:
         return out
 
 
-def _finite(value: object) -> TypeGuard[int | float]:
-    """A finite int or float (not a bool); an integer too large for a float is not finite."""
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return False
-    try:
-        return math.isfinite(value)
-    except OverflowError:  # math.isfinite converts an int to float
-        return False
-
-
-def _shown(value: object) -> object:
-    """``value`` for a message: an integer too large for a float by its size, not its hundreds of digits."""
-    if isinstance(value, int) and not isinstance(value, bool) and not _finite(value):
-        return f"an integer of {len(str(abs(value)))} digits"
-    return value
-
-
 def _number(value: object, source: str, field_name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
-    if not _finite(value):
-        raise InputError(source, field_name, _shown(value), "a finite number")
+    if not finite(value):
+        raise InputError(source, field_name, shown(value), "a finite number")
     if positive and value <= 0:
         raise InputError(source, field_name, value, "a positive number")
     if nonnegative and value < 0:

@@ -9,7 +9,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from plant.errors import InputError
+from plant.errors import InputError, shown
 from plant.rig import AXES, MAX_DELAY
 from plant.uncertainty import Robustness
 from tuner.metrics import FINAL_WINDOW
@@ -124,20 +124,11 @@ def _number(value: object) -> float | None:
         return None
 
 
-def _shown(value: object) -> object:
-    """``value`` for a message: an integer too large for a float by its size, not its hundreds of digits."""
-    if isinstance(value, list):
-        return [_shown(v) for v in value]
-    if isinstance(value, int) and not isinstance(value, bool) and _number(value) is None:
-        return f"an integer of {len(str(abs(value)))} digits"
-    return value
-
-
 def _positive(table: dict[str, Any], key: str, source: str, field: str, *, allow_inf: bool = False) -> float:
     value = table.get(key)
     number = _number(value)
     if number is None or not number > 0 or (not allow_inf and not math.isfinite(number)):
-        raise InputError(source, field, _shown(value), "a positive number" + (" (inf allowed)" if allow_inf else ""))
+        raise InputError(source, field, shown(value), "a positive number" + (" (inf allowed)" if allow_inf else ""))
     return number
 
 
@@ -196,7 +187,7 @@ def _robustness(table: object, source: str) -> Robustness:
             taus = [_number(v) for v in value] if isinstance(value, list) else []
             if not taus or any(t is None or not MIN_ACTUATOR_TAU <= t <= MAX_ACTUATOR_TAU for t in taus):
                 raise InputError(
-                    source, field, _shown(value),
+                    source, field, shown(value),
                     f"a non-empty list of actuator time constants in [{MIN_ACTUATOR_TAU:g}, {MAX_ACTUATOR_TAU:g}] s "
                     "(faster makes the augmented plant singular, slower is no propeller)",
                 )  # fmt: skip
@@ -207,11 +198,11 @@ def _robustness(table: object, source: str) -> Robustness:
                 or not value
                 or any(isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_DELAY for v in value)
             ):
-                raise InputError(source, field, _shown(value), f"a non-empty list of integer delays in 0..{MAX_DELAY} samples")
+                raise InputError(source, field, shown(value), f"a non-empty list of integer delays in 0..{MAX_DELAY} samples")
             out[key] = tuple(value)
         else:
             spread = _number(value)
             if spread is None or not 0 <= spread < 1:
-                raise InputError(source, field, _shown(value), "a relative spread in [0, 1)")
+                raise InputError(source, field, shown(value), "a relative spread in [0, 1)")
             out[key] = spread
     return Robustness(**{n: out.get(n, getattr(default, n)) for n in names})
