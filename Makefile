@@ -36,7 +36,7 @@ spec: $(STAMP)
 	$(BIN)/python -m pytest -m spec
 
 lint: $(STAMP)
-	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff check plant tuner runtime tests benchmarks
 	$(BIN)/mypy
 
 # Refresh the lock from a clean environment with the newest releases.

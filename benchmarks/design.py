@@ -5,7 +5,7 @@
   start to exit (imports and the numba cache load included), median of ``--runs`` runs.
 - baseline: the same number of step responses the search simulated (the ``design.evaluations``
   recorded in each gain file; roll reuses the pitch search and is not counted twice), each done
-  with python-control instead: the sampled loop built by :func:`tuner.reference.control_loop` and
+  with python-control instead: the sampled loop built by :func:`tuner.judge.reference.control_loop` and
   simulated by ``control.forced_response``. Timed on ``--pairs`` (candidate, scenario) pairs per
   axis and **scaled** to that count; the time of the search's own bookkeeping, IPOPT and the
   certificate is not added to the baseline, so the baseline is a lower bound.
@@ -34,8 +34,8 @@ from pathlib import Path
 from plant.rig import load_rig
 from plant.uncertainty import scenarios
 from tuner.gainfile import load_gain_file
-from tuner.reference import step_response
-from tuner.spec import load_spec
+from tuner.judge.reference import step_response
+from tuner.judge.spec import load_spec
 
 
 def run_design(out: Path) -> float:

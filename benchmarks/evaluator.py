@@ -5,7 +5,7 @@ perturbed pitch scenarios (model, ±20 % gain/damping/stiffness, actuator tau 0.
 1 sample) × 500 samples at 100 Hz, each response scored (rise, settling, overshoot, steady-state
 error, peak |u|).
 
-- evaluator: :func:`tuner.evaluator.evaluate` on the packed batch, numba compile time excluded
+- evaluator: :func:`tuner.judge.evaluator.evaluate` on the packed batch, numba compile time excluded
   (a warm-up call first), median of ``--runs`` runs.
 - python-control: per candidate-scenario pair, the sampled closed loop built with ``control``
   (``c2d`` of actuator × plant, the law as discrete transfer functions in z, the delay as z^-d,
@@ -40,8 +40,8 @@ import numpy as np
 from plant.rig import Actuator, load_rig
 from plant.uncertainty import Scenario
 from runtime.laws import LQRGains, ServoGains
-from tuner.evaluator import evaluate, scenario_batch
-from tuner.spec import load_spec
+from tuner.judge.evaluator import evaluate, scenario_batch
+from tuner.judge.spec import load_spec
 
 TS = 0.01  # s
 STEPS = 500  # samples per response

@@ -7,7 +7,7 @@ python-control and measured through the runtime's complementary filter (Eq. 1-2)
 
 - identify: :func:`plant.identify.identify` on the arrays (thrust from the actuator model), the
   number the issue asks for; median of ``--runs`` runs.
-- tune identify: :func:`tuner.identification.identify_logs` on the run log written by the runtime's
+- tune identify: :func:`tuner.identify.identification.identify_logs` on the run log written by the runtime's
   ``RunLog`` (CSV parse, actuator model, identification, coloured-noise std, prediction).
 - baseline: the same output-error problem as a user without this module would pose it:
   ``scipy.optimize.least_squares`` with a finite-difference Jacobian, each residual simulated with
@@ -45,7 +45,7 @@ from plant.identify import identify
 from plant.rig import load_rig
 from runtime.estimator import TIME_CONSTANT, blend
 from runtime.runlog import COLUMNS, RunLog, TickRecord
-from tuner.identification import actuator_output, identify_logs
+from tuner.identify.identification import actuator_output, identify_logs
 
 FloatArray = NDArray[np.float64]
 T = TypeVar("T")

@@ -48,7 +48,7 @@ LAWS = {
     "roll": LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0),
     "yaw": PIDGains(10.0, 50.0, 0.0).servo(50.0),
 }
-SRC = Path(__file__).resolve().parents[1] / "src"
+SRC = Path(__file__).resolve().parents[1]
 RELAXED = SafetyLimits(silence=0.5)  # a hiccup of this shared machine is measured, not a stop (see the docstring)
 
 

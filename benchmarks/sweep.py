@@ -22,7 +22,7 @@ from pathlib import Path
 sys.path.remove(os.path.dirname(os.path.abspath(__file__)))
 
 from plant.rig import load_rig
-from tuner.spec import load_spec
+from tuner.judge.spec import load_spec
 from tuner.sweep.engine import InProcess
 from tuner.sweep.plan import Plan
 from tuner.sweep.run import SweepOptions, plan_sweep, run_sweep, sweep

@@ -14,8 +14,8 @@ import numpy as np
 from plant.rig import load_rig
 from plant.uncertainty import Robustness, scenarios
 from tuner.gainfile import load_gain_file
-from tuner.reference import step_response
-from tuner.spec import Requirements, spec_from_text
+from tuner.judge.reference import step_response
+from tuner.judge.spec import Requirements, spec_from_text
 
 REPO = Path(__file__).resolve().parents[1]
 EXAMPLE_RIGS = REPO / "examples" / "rigs"
@@ -43,7 +43,7 @@ def _spec_of(doc: dict[str, Any]) -> tuple[Requirements, Robustness]:
 def recheck(path: Path) -> int:
     """Re-check a gain file that claims to pass on every scenario it names, with python-control alone; the count checked.
 
-    Each scenario's sampled loop is built by :mod:`tuner.reference` (``control.c2d``, the law as
+    Each scenario's sampled loop is built by :mod:`tuner.judge.reference` (``control.c2d``, the law as
     discrete transfer functions, ``control.interconnect``), simulated with ``control.forced_response``
     and scored with ``control.step_info`` against the reference; times with one sample of slack,
     the resolution of ``step_info``. A file that claims to pass must not saturate, so the

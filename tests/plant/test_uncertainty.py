@@ -12,7 +12,7 @@ import pytest
 from plant.models import discretise
 from plant.rig import load_rig
 from plant.uncertainty import Robustness, nominal_scenario, scenarios
-from tuner.spec import load_spec
+from tuner.judge.spec import load_spec
 
 SPREAD = 0.2  # the issue's ±20 % on gain, damping, stiffness (pitch) and gain, pole (yaw)
 
@@ -108,7 +108,7 @@ def test_scenario_discrete_is_its_zoh_model() -> None:
 
 
 def test_spreads_identified_in_the_rig_file_replace_the_specs(tmp_path: Path) -> None:
-    paper = (Path(__file__).resolve().parents[2] / "src" / "plant" / "rigs" / "paper.toml").read_text()
+    paper = (Path(__file__).resolve().parents[2] / "plant" / "rigs" / "paper.toml").read_text()
     path = tmp_path / "identified.toml"
     path.write_text(paper + "\n[uncertainty.pitch]\ngain = 0.05\ndamping = 0.02\nstiffness = 0.01\n")
     rig = load_rig(path)

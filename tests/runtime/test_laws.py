@@ -15,7 +15,7 @@ from plant.models import DiscretePlant
 from plant.rig import load_rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.laws import LawState, LQRGains, PIDGains, ServoGains, servo_step, step
-from tuner.evaluator import evaluate, scenario_batch
+from tuner.judge.evaluator import evaluate, scenario_batch
 
 FloatArray = NDArray[np.float64]
 

@@ -28,7 +28,7 @@ from runtime.loop import Loop, LoopConfig, Summary
 from runtime.mixer import clamp, mix
 from runtime.profile import Profile, ProfileError, multistep, read_profile, write_profile
 from runtime.runlog import COLUMNS, RunLog, read_log
-from tuner.evaluator import evaluate
+from tuner.judge.evaluator import evaluate
 
 TS = 0.01
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)  # paper §4.3-4.4, pitch and roll
@@ -69,7 +69,7 @@ def test_loop_on_the_simulator_is_the_evaluators_nominal_loop(
 
 @pytest.mark.parametrize("delay", [0, 1, 2])
 def test_a_command_shows_in_the_gyro_delay_plus_one_ticks_later(tmp_path: Path, delay: int) -> None:
-    text = (Path(__file__).resolve().parents[2] / "src" / "plant" / "rigs" / "paper.toml").read_text()
+    text = (Path(__file__).resolve().parents[2] / "plant" / "rigs" / "paper.toml").read_text()
     rig = rig_from_text(text.replace("delay = 1 ", f"delay = {delay} "), "test")
     assert rig.delay == delay
     profile = Profile((0.0, 0.3), 0.6, excitations={"pitch": (0.0, 5.0)})  # open loop, no law
@@ -164,7 +164,7 @@ def test_runtime_imports_neither_tuner_nor_casadi_nor_cvxpy() -> None:
         print(light, sim)
         """
     )
-    src = Path(__file__).resolve().parents[2] / "src"
+    src = Path(__file__).resolve().parents[2]
     out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env={"PYTHONPATH": str(src)}, check=True)
     assert out.stdout.strip() == "[] []"
 

@@ -34,7 +34,7 @@ from runtime.protocol import (
 )
 
 PROTOCOL_DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
-PROTOCOL_SOURCE = Path(__file__).resolve().parents[2] / "src" / "runtime" / "protocol.py"
+PROTOCOL_SOURCE = Path(__file__).resolve().parents[2] / "runtime" / "protocol.py"
 
 ACCEL = (0.25, -0.5, -9.8125)
 GYRO = (0.125, -0.0625, 1.5)

@@ -28,7 +28,7 @@ from runtime.runlog import RunLog, read_log
 from runtime.safety import SafetyLimits
 from runtime.virtual_rig import Injection, VirtualRig, parse_injection
 
-SRC = Path(__file__).resolve().parents[2] / "src"
+ROOT = Path(__file__).resolve().parents[2]
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
 RELAXED = SafetyLimits(silence=0.5)
@@ -52,17 +52,17 @@ def _until(port: serial.SerialBase, decoder: Decoder, wanted: Callable[[Message]
 
 
 def test_end_to_end_tune_virtual_rig_and_deploys_over_its_pseudo_terminal(rig: Rig, tmp_path: Path) -> None:
-    from tuner.assess import assess
-    from tuner.deploy import deploy
+    from tuner.deploy.session import deploy
     from tuner.gainfile import GainFile, write_gain_file
-    from tuner.spec import load_spec
+    from tuner.judge.assess import assess
+    from tuner.judge.spec import load_spec
 
     gains = tmp_path / "pitch.json"
     predicted = assess(LQR_FF, rig, "pitch", load_spec(None)).predicted()
     extra = {"rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
     write_gain_file(gains, GainFile("pitch", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, extra))
     profile = write_profile(tmp_path / "steps.csv", multistep({"pitch": (math.radians(10.0), 1.5)}, quiet=0.3).until(1.8))
-    env = {"PYTHONPATH": str(SRC)}
+    env = {"PYTHONPATH": str(ROOT)}
     cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.5"]
     with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as proc:
         try:
@@ -172,7 +172,7 @@ def test_injections_parse_from_kind_at_seconds() -> None:
 @pytest.mark.parametrize("duration", ["-1", "0", "nan"])
 def test_a_duration_that_is_not_positive_is_one_line_and_exit_2(duration: str) -> None:
     cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--duration", duration]
-    run = subprocess.run(cmd, capture_output=True, text=True, env={"PYTHONPATH": str(SRC)}, timeout=60, check=False)
+    run = subprocess.run(cmd, capture_output=True, text=True, env={"PYTHONPATH": str(ROOT)}, timeout=60, check=False)
     assert run.returncode == 2 and run.stdout == ""  # refused before a pseudo-terminal was opened
     [line] = run.stderr.strip().splitlines()
     assert line.startswith(f"tune: error: option: --duration = {float(duration)!r}: expected a positive number of seconds")
@@ -180,15 +180,15 @@ def test_a_duration_that_is_not_positive_is_one_line_and_exit_2(duration: str) -
 
 def test_sigterm_stops_tune_deploy_safely_as_ctrl_c_does(rig: Rig, tmp_path: Path) -> None:
     """`kill` on a running deploy: a safe stop with the fault reported and the log complete, not a dead process."""
-    from tuner.assess import assess
     from tuner.gainfile import GainFile, write_gain_file
-    from tuner.spec import load_spec
+    from tuner.judge.assess import assess
+    from tuner.judge.spec import load_spec
 
     gains = tmp_path / "pitch.json"
     predicted = assess(LQR_FF, rig, "pitch", load_spec(None)).predicted()
     extra = {"rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
     write_gain_file(gains, GainFile("pitch", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, extra))
-    env = {"PYTHONPATH": str(SRC)}
+    env = {"PYTHONPATH": str(ROOT)}
     rig_cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.5"]
     with subprocess.Popen(rig_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as rig_proc:
         try:

@@ -1,7 +1,7 @@
 """Spec compliance: every gain file that says it passes is re-checked, independently, on every scenario.
 
 The re-check does not use quadtune's evaluator or metrics: each scenario's sampled loop is built
-with python-control alone (:mod:`tuner.reference`: ``control.c2d``, the law's linear recursion as
+with python-control alone (:mod:`tuner.judge.reference`: ``control.c2d``, the law's linear recursion as
 discrete transfer functions, ``control.interconnect``), simulated with ``control.forced_response``,
 and scored with ``control.step_info`` against the reference. A file
 that claims to pass must not saturate, so the unsaturated linear loop is exact for it. Times are

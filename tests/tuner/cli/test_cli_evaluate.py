@@ -1,0 +1,123 @@
+"""`tune evaluate` as a user runs it (a subprocess): the Table-3-style table of the examples; bad input is one line, exit 2."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import sys
+from importlib import resources
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+EXAMPLES = Path(str(resources.files("tuner") / "examples"))
+PAPER_RIG = (resources.files("plant") / "rigs" / "paper.toml").read_text()
+PAPER_SPEC = (resources.files("tuner") / "specs" / "paper.toml").read_text()
+GOOD_GAINS = EXAMPLES / "paper-pid-pitch.json"
+
+
+def tune(*args: str | Path) -> subprocess.CompletedProcess[str]:
+    """Run the `tune` console script (or, where it is not installed, its entry point) in a fresh process."""
+    script = Path(sys.executable).with_name("tune")
+    command = [str(script)] if script.exists() else [sys.executable, "-c", "from tuner.cli import main; main()"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "250", "NO_COLOR": "1"}
+    return subprocess.run([*command, *map(str, args)], capture_output=True, text=True, env=env, timeout=120, check=False)
+
+
+def test_evaluate_prints_the_examples_table() -> None:
+    run = tune("evaluate", EXAMPLES)
+    assert run.returncode == 0, run.stderr
+    names = sorted(p.name for p in EXAMPLES.glob("*.json"))
+    # The paper's designs: LQR and LQR-FF (§4.3-4.4) and Table 2's PID for pitch and roll, Table 2's yaw PI.
+    paper = {f"paper-{c}-{a}.json" for c in ("lqr", "lqr-ff", "pid") for a in ("pitch", "roll")} | {"paper-pi-yaw.json"}
+    assert paper <= set(names)
+    for name in names:
+        assert name in run.stdout
+    assert run.stdout.count("nominal") >= len(names)
+    assert run.stdout.count("worst") >= len(names)
+    for word in ("rise", "settling", "overshoot", "peak |u|", "pass", "worst of 66", "worst of 17"):
+        assert word in run.stdout
+
+
+def test_evaluate_takes_files_and_an_explicit_rig_and_spec(tmp_path: Path) -> None:
+    rig = tmp_path / "rig.toml"
+    rig.write_text(PAPER_RIG)
+    spec = tmp_path / "spec.toml"
+    spec.write_text(PAPER_SPEC)
+    run = tune("evaluate", GOOD_GAINS, EXAMPLES / "paper-pi-yaw.json", "--rig", rig, "--spec", spec)
+    assert run.returncode == 0, run.stderr
+    assert "paper-pid-pitch.json" in run.stdout and "paper-pi-yaw.json" in run.stdout
+    assert "paper-lqr-pitch.json" not in run.stdout
+
+
+def _gains(tmp_path: Path, text: str) -> list[str | Path]:
+    path = tmp_path / "bad.json"
+    path.write_text(text)
+    return ["evaluate", path]
+
+
+def _with(**changes: object) -> str:
+    return json.dumps({**json.loads(GOOD_GAINS.read_text()), **changes})
+
+
+def _rig(tmp_path: Path, old: str, new: str) -> list[str | Path]:
+    assert old in PAPER_RIG
+    path = tmp_path / "bad.toml"
+    path.write_text(PAPER_RIG.replace(old, new, 1))
+    return ["evaluate", GOOD_GAINS, "--rig", path]
+
+
+def _spec(tmp_path: Path, old: str, new: str) -> list[str | Path]:
+    assert old in PAPER_SPEC
+    path = tmp_path / "bad.toml"
+    path.write_text(PAPER_SPEC.replace(old, new, 1))
+    return ["evaluate", GOOD_GAINS, "--spec", path]
+
+
+BAD = [
+    ("malformed gain file", lambda p: _gains(p, '{"schema": "quadtune.gains/1", '), "bad.json", "(syntax)"),
+    ("missing gain field", lambda p: _gains(p, _with(gains={"kp": 1.0, "kd": 0.0})), "bad.json", "gains.ki"),
+    ("unknown axis", lambda p: _gains(p, _with(axis="heave")), "bad.json", "axis"),
+    ("unknown controller", lambda p: _gains(p, _with(controller="h-infinity")), "bad.json", "controller"),
+    ("gain file for another rate", lambda p: _gains(p, _with(sample_time=0.02)), "bad.json", "sample_time"),
+    ("missing gain file", lambda p: ["evaluate", p / "absent.json"], "absent.json", "(file)"),
+    ("negative inertia", lambda p: _rig(p, "inertia = 0.01", "inertia = -0.01"), "bad.toml", "params.inertia"),
+    ("negative actuator tau", lambda p: _rig(p, "tau = 0.1 }    #", "tau = -0.1 }    #"), "bad.toml", "actuator.thrust.tau"),
+    (
+        "improper transfer function",
+        lambda p: _rig(p, "num = [306.0]", "num = [1.0, 306.0]"),
+        "bad.toml",
+        "models.yaw.identified.num",
+    ),
+    ("malformed spec", lambda p: _spec(p, "[yaw]", "[yaw"), "bad.toml", "(syntax)"),
+    ("missing spec field", lambda p: _spec(p, "horizon = 5.0               #", "#"), "bad.toml", "pitch.horizon"),
+    ("unknown rig name", lambda p: ["evaluate", GOOD_GAINS, "--rig", "nonesuch"], "option", "rig"),
+]
+
+
+@pytest.mark.parametrize(("args", "source", "field"), [b[1:] for b in BAD], ids=[b[0] for b in BAD])
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: object, source: str, field: str) -> None:
+    run = tune(*args(tmp_path))  # type: ignore[operator]
+    assert run.returncode == 2
+    assert "Traceback" not in run.stderr + run.stdout
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 1, run.stderr
+    assert source in lines[0] and field in lines[0] and "expected" in lines[0]
+    assert run.stdout == ""
+
+
+def test_a_gain_file_for_another_rig_is_scored_with_a_warning(tmp_path: Path) -> None:
+    """Analysis may score a design on any rig (only deploy refuses it), but says so, once per file."""
+    other = tmp_path / "bench-pid-pitch.json"
+    other.write_text(_with(rig={"name": "bench", "sha256": "0" * 64}))
+    paper_sha = hashlib.sha256(PAPER_RIG.encode()).hexdigest()
+    run = tune("evaluate", other, EXAMPLES / "paper-pi-yaw.json")
+    assert run.returncode == 0, run.stderr
+    assert run.stderr.splitlines() == [
+        f"tune: warning: {other}: designed for rig 'bench' (sha256 000000000000...), "
+        f"scored on rig 'paper' (paper, sha256 {paper_sha[:12]}...)"
+    ]
+    assert "bench-pid-pitch.json" in run.stdout and "paper-pi-yaw.json" in run.stdout

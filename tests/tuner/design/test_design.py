@@ -1,0 +1,257 @@
+"""`tune design`: the default job on the paper rig, other rigs, honest failure, determinism, bad options."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plant.rig import load_rig
+from support import EXAMPLE_RIGS, REPO, recheck, run_tune
+from tuner.design.axis import design
+from tuner.gainfile import load_gain_file
+from tuner.judge.assess import assess
+from tuner.judge.spec import load_spec, spec_from_text
+
+Job = tuple[Path, subprocess.CompletedProcess[str]]
+
+
+def _doc(out: Path, name: str) -> dict:
+    return json.loads((out / name).read_text())
+
+
+def test_default_job_writes_passing_designs_for_every_axis(default_design: Job) -> None:
+    out, proc = default_design
+    assert proc.returncode == 0, proc.stderr
+    for name in ("pitch-pid", "pitch-lqr-ff", "roll-pid", "roll-lqr-ff", "yaw-pi"):
+        doc = _doc(out, f"{name}.json")
+        assert doc["predicted"]["pass"] is True, name
+        assert doc["predicted"]["scenarios"] == (17 if name.startswith("yaw") else 66)
+    assert (out / "pitch-lqr.json").exists() and (out / "roll-lqr.json").exists()
+    for axis in ("pitch", "roll", "yaw"):
+        assert (out / f"{axis}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    summary = (out / "summary.md").read_text()
+    assert "## Recommended" in summary and "yaw-pi.json" in summary
+    recommended = [Path(p) for p in (out / "recommended.txt").read_text().split()]
+    assert sorted(p.name.split("-")[0] for p in recommended) == ["pitch", "roll", "yaw"]
+    assert all(_doc(out, p.name)["predicted"]["pass"] for p in recommended)
+
+
+def test_gain_file_predictions_are_reproduced_by_tune_evaluate(default_design: Job) -> None:
+    out, _ = default_design
+    rig, spec = load_rig(), load_spec()
+    for path in sorted(out.glob("*.json")):
+        gf = load_gain_file(path)
+        again = assess(gf.servo(), rig, gf.axis, spec).predicted()
+        recorded = gf.extra["predicted"]
+        for case in ("nominal", "worst"):
+            for metric, value in recorded[case].items():
+                expect = again[case][metric]
+                assert (value is None and math.isinf(expect)) or value == pytest.approx(expect, rel=1e-9, abs=1e-12), (
+                    path.name,
+                    metric,
+                )
+        assert recorded["pass"] == again["pass"]
+    proc = run_tune("evaluate", str(out))
+    assert proc.returncode == 0, proc.stderr
+    assert "pitch-lqr-ff.json" in proc.stdout and "worst of 66" in proc.stdout
+
+
+def test_gain_file_records_what_was_checked(default_design: Job) -> None:
+    out, _ = default_design
+    rig = load_rig()
+    doc = _doc(out, "pitch-lqr-ff.json")
+    assert set(doc["gains"]) == {"K", "ki", "kff"}
+    assert len(doc["design"]["Q"]) == 3 and len(doc["design"]["R"]) == 1
+    assert doc["rig"] == {"name": "paper", "sha256": rig.sha256, "source": "paper"}
+    assert doc["spec"]["axes"]["pitch"]["settling_time"] == 2.0
+    for key in ("seed", "evaluations", "wall_time", "method", "objective"):
+        assert key in doc["design"]
+    assert doc["design"]["evaluations"] > 10_000
+    assert set(doc["predicted"]["nominal"]) == {"rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u"}
+    assert isinstance(doc["certificate"]["holds"], bool) and "covers" in doc["certificate"]
+    assert doc["predicted"]["margin"] > 0
+    roll = _doc(out, "roll-lqr-ff.json")
+    assert roll["design"]["reused_from"] == "pitch" and roll["gains"] == doc["gains"]  # the paper's symmetry, §3.1
+    assert "reused_from" not in doc["design"]
+
+
+def test_beats_the_crude_random_search_of_the_issue(default_design: Job) -> None:
+    # Issue 3: 200,000 random candidates on 66 scenarios found PID with worst-case settling ≈ 1.98 s and
+    # LQR-FF with worst-case settling ≈ 1.1 s at ≈ 4.5 % overshoot. PID must beat 1.98 s outright. For
+    # LQR-FF the tuner keeps its peaks 0.5 % inside the ±5 % band (next test), which is the issue's
+    # 4.5 %; at that overshoot it must settle within what "≈ 1.1 s" rounds from (below 1.15 s). That
+    # is a tie on the issue's two significant figures, not a clear win (docs/decisions.md).
+    out, _ = default_design
+    assert _doc(out, "pitch-pid.json")["predicted"]["worst"]["settling_time"] < 1.98
+    lqr_ff = _doc(out, "pitch-lqr-ff.json")["predicted"]["worst"]
+    assert lqr_ff["settling_time"] < 1.15 and lqr_ff["overshoot"] <= 4.5 + 1e-6
+
+
+@pytest.mark.parametrize("spread", [0.195, 0.205])
+def test_worst_case_settling_does_not_hang_on_the_band_edge(default_design: Job, spread: float, tmp_path: Path) -> None:
+    # Settling time jumps where a peak touches the ±5 % band. A design whose vertex peaks sat on that
+    # edge would settle much later on a box a fraction of a per cent smaller or larger than the one
+    # it was tuned on; the tuner's state-feedback designs must not.
+    out, _ = default_design
+    text = (REPO / "tuner" / "specs" / "paper.toml").read_text().replace("\ngain = 0.2 ", f"\ngain = {spread} ")
+    spec = tmp_path / "spec.toml"
+    spec.write_text(text)
+    rig = load_rig()
+    for name in ("pitch-lqr.json", "pitch-lqr-ff.json"):
+        gf = load_gain_file(out / name)
+        tuned = gf.extra["predicted"]["worst"]["settling_time"]
+        again = assess(gf.servo(), rig, "pitch", load_spec(spec))
+        assert again.passed and abs(again.worst["settling_time"] - tuned) < 0.05, (name, spread, again.worst)
+
+
+@pytest.mark.parametrize(("axis", "controller", "nominal_only"), [("yaw", "pi", True), ("pitch", "lqr-ff", False)])
+def test_same_seed_same_gains(axis: str, controller: str, nominal_only: bool) -> None:
+    # the robust LQR-FF path runs every stage: Sobol screening, Nelder-Mead through the Riccati map, IPOPT on kff
+    rig, spec = load_rig(), load_spec()
+    a = design(rig, spec, axis, controller, seed=7, nominal_only=nominal_only)
+    b = design(rig, spec, axis, controller, seed=7, nominal_only=nominal_only)
+    assert a.gains == b.gains and a.simulations == b.simulations
+    assert [s["stage"] for s in a.stages] == [s["stage"] for s in b.stages]
+    other = design(rig, spec, axis, controller, seed=8, nominal_only=nominal_only)
+    assert other.gains != a.gains  # the seed does reach the search
+
+
+def test_inverted_rig_gets_a_stabilising_design_or_an_honest_failure(tmp_path: Path) -> None:
+    rig = load_rig(EXAMPLE_RIGS / "inverted.toml")
+    assert max(np.roots(rig.nominal_model("pitch")[1].den).real) > 0  # open-loop unstable
+    proc = run_tune(
+        "design", "--rig", str(EXAMPLE_RIGS / "inverted.toml"), "--axis", "pitch", "--controller", "lqr", "--out", str(tmp_path)
+    )
+    doc = _doc(tmp_path, "pitch-lqr.json")
+    if doc["predicted"]["pass"]:
+        assert proc.returncode == 0
+        assert recheck(tmp_path / "pitch-lqr.json") == 33  # the spec, by python-control, on every scenario
+    else:
+        assert proc.returncode == 1
+        assert doc["predicted"]["binding"]["requirement"] and doc["predicted"]["binding"]["scenario"]
+
+
+def test_heavier_rig_is_tuned_too(tmp_path: Path) -> None:
+    proc = run_tune(
+        "design", "--rig", str(EXAMPLE_RIGS / "heavy.toml"), "--axis", "pitch", "--controller", "lqr-ff", "--out", str(tmp_path)
+    )
+    doc = _doc(tmp_path, "pitch-lqr-ff.json")
+    assert doc["rig"]["name"] == "heavy"
+    assert doc["predicted"]["scenarios"] == 33  # first-principles model only: 32 vertices + nominal
+    assert proc.returncode == (0 if doc["predicted"]["pass"] else 1)
+    if doc["predicted"]["pass"]:
+        assert recheck(tmp_path / "pitch-lqr-ff.json") == 33
+    else:
+        assert doc["predicted"]["binding"]["requirement"] in (*doc["predicted"]["worst"], "peak_u")
+
+
+def test_impossible_spec_is_an_honest_failure(tmp_path: Path) -> None:
+    spec = tmp_path / "tight.toml"
+    spec.write_text(
+        "[yaw]\nrise_time = 0.05\nsettling_time = 0.1\nsettling_band = 0.05\novershoot = 10.0\n"
+        "steady_state_error = 0.5\nu_max = 50.0\nstep = 0.5\nhorizon = 3.0\n"
+    )
+    spec_from_text(spec.read_text(), str(spec))
+    proc = run_tune("design", "--axis", "yaw", "--spec", str(spec), "--nominal", "--out", str(tmp_path / "g"))
+    assert proc.returncode == 1, proc.stderr
+    doc = _doc(tmp_path / "g", "yaw-pi.json")
+    assert doc["predicted"]["pass"] is False
+    assert doc["predicted"]["binding"]["requirement"] in ("rise_time", "settling_time")
+    assert "no design meets the spec" in (tmp_path / "g" / "summary.md").read_text()
+
+
+@pytest.mark.parametrize(
+    ("args", "needle"),
+    [
+        (["--axis", "sideways"], "--axis"),
+        (["--axis", "yaw", "--controller", "pid"], "controller"),
+        (["--controller", "mpc"], "--controller"),
+        (["--rig", "no-such-rig"], "rig"),
+    ],
+)
+def test_bad_options_exit_2_with_one_line(args: list[str], needle: str, tmp_path: Path) -> None:
+    proc = run_tune("design", *args, "--out", str(tmp_path))
+    assert proc.returncode == 2
+    assert needle in proc.stderr and "Traceback" not in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1
+
+
+def test_existing_output_is_not_overwritten(tmp_path: Path) -> None:
+    mine = tmp_path / "yaw-pi.json"
+    mine.write_text("my notes")
+    proc = run_tune("design", "--axis", "yaw", "--nominal", "--out", str(tmp_path))
+    assert proc.returncode == 2 and "--force" in proc.stderr
+    assert mine.read_text() == "my notes"
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--seed", "-1"], "option: --seed = -1: expected an integer >= 0"),  # scipy's Sobol takes no negative seed
+        (["--seed", "abc"], "option: --seed = 'abc': expected a valid integer"),  # typer's own usage error, in one line
+    ],
+)
+def test_a_bad_seed_is_one_line_before_any_tuning(args: list[str], says: str, tmp_path: Path) -> None:
+    proc = run_tune("design", "--axis", "yaw", *args, "--out", str(tmp_path / "g"))
+    assert proc.returncode == 2
+    [line] = proc.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: {says}")
+    assert not (tmp_path / "g").exists()
+
+
+def test_an_out_that_is_a_file_is_refused_before_any_tuning(tmp_path: Path) -> None:
+    mine = tmp_path / "notes.txt"
+    mine.write_text("my notes")
+    for out in (mine, mine / "gains"):
+        proc = run_tune("design", "--axis", "yaw", "--out", str(out))
+        assert proc.returncode == 2
+        [line] = proc.stderr.strip().splitlines()
+        assert line.startswith(f"tune: error: {out}: (directory) = '{mine}': expected a directory")
+    assert mine.read_text() == "my notes"
+
+
+def test_help_still_prints_and_exits_0() -> None:
+    proc = run_tune("design", "--help")
+    assert proc.returncode == 0 and "--seed" in proc.stdout and proc.stderr == ""
+
+
+def test_a_nominal_design_is_judged_on_the_whole_uncertainty_set(tmp_path: Path) -> None:
+    # --nominal tunes as the paper did, on one model; the gain file must still say how the design fares on
+    # the 66 scenarios, so that "pass" means the same in every gain file (and tune deploy's check holds).
+    proc = run_tune("design", "--axis", "pitch", "--controller", "pid", "--nominal", "--out", str(tmp_path / "g"))
+    doc = _doc(tmp_path / "g", "pitch-pid.json")
+    assert doc["predicted"]["scenarios"] == 66 and doc["design"]["searched_on"].startswith("the nominal model only")
+    rig, spec = load_rig(), load_spec()
+    again = assess(load_gain_file(tmp_path / "g" / "pitch-pid.json").servo(), rig, "pitch", spec)
+    assert doc["predicted"]["pass"] is again.passed and doc["predicted"]["nominal_pass"] is True
+    # the design only had to pass the nominal model: tuned to its edge, it misses somewhere on the 66 scenarios
+    assert proc.returncode == (0 if again.passed else 1), proc.stderr
+
+
+def test_a_spec_without_rise_or_settling_limits_is_tuned(tmp_path: Path) -> None:
+    # the spec format allows inf for a requirement without limit; the envelope problem must not choke on it
+    text = (REPO / "tuner" / "specs" / "paper.toml").read_text()
+    text = text.replace("\nrise_time = 5.0 ", "\nrise_time = inf ").replace("\nsettling_time = 8.0 ", "\nsettling_time = inf ")
+    spec = tmp_path / "open.toml"
+    spec.write_text(text)
+    assert math.isinf(load_spec(spec).requirements("yaw").rise_time)
+    proc = run_tune("design", "--axis", "yaw", "--nominal", "--spec", str(spec), "--out", str(tmp_path / "g"))
+    assert proc.returncode == 0, proc.stderr
+    doc = _doc(tmp_path / "g", "yaw-pi.json")
+    assert doc["predicted"]["pass"] is True and doc["spec"]["axes"]["yaw"]["rise_time"] is None  # JSON null for inf
+
+
+def test_a_file_the_system_refuses_is_one_line(tmp_path: Path) -> None:
+    # a directory where a gain file is to go: the write fails in the operating system, not in tune's checks
+    (tmp_path / "g" / "yaw-pi.json").mkdir(parents=True)
+    proc = run_tune("design", "--axis", "yaw", "--nominal", "--out", str(tmp_path / "g"), "--force")
+    assert proc.returncode == 2
+    [line] = proc.stderr.strip().splitlines()
+    where = tmp_path / "g" / "yaw-pi.json"
+    assert line.startswith(f"tune: error: {where}: (file) = '{where}': expected a file, not a directory ("), line
+    assert "Traceback" not in proc.stderr

@@ -1,0 +1,110 @@
+"""The `tune` command line: the composition root. Bad input is one line on stderr and exit code 2."""
+
+from __future__ import annotations
+
+import errno
+import os
+import sys
+from typing import NoReturn
+
+# quadtune's linear algebra is on 3x3 to 10x10 matrices: OpenBLAS worker threads only add overhead
+# (10-70x on small expm/solve calls on a busy 2-core machine). Set before numpy loads; a user's
+# own setting wins.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import typer
+from typer._click.exceptions import BadParameter, ClickException, MissingParameter, NoArgsIsHelpError
+
+from plant.errors import InputError
+from tuner.cli import deploy, design, evaluate, excite, identify, sweep, virtual_rig
+
+__all__ = ["app", "main", "usage_error"]
+
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, help=__doc__)
+
+
+@app.callback()
+def _root() -> None:
+    """quadtune: tune, sweep, deploy and identify 3-DoF quadcopter attitude controllers."""
+
+
+app.command("deploy")(deploy.command)
+app.command("design")(design.command)
+app.command("evaluate")(evaluate.command)
+app.command("excite")(excite.command)
+app.command("identify")(identify.command)
+app.command("sweep")(sweep.command)
+app.command("virtual-rig")(virtual_rig.command)
+
+
+def main() -> None:
+    """Entry point of the ``tune`` console script: every mistake is one line on stderr and exit code 2.
+
+    typer runs without its standalone mode so that its usage errors (a missing or unparsable
+    option) reach here and are printed in the same one-line form as an :class:`InputError`,
+    instead of its multi-line box. A file the system refuses (permissions, a read-only place, a
+    directory where a file goes) is a one-line error too. ``--help``, ``typer.Exit`` codes and
+    Ctrl-C (130) pass through.
+    """
+    try:
+        code = app(standalone_mode=False)
+    except InputError as exc:
+        _fail(str(exc))
+    except NoArgsIsHelpError as exc:  # `tune` alone: typer has printed the help already
+        sys.exit(exc.exit_code)
+    except ClickException as exc:
+        _fail(usage_error(exc), exc.exit_code)
+    except typer.Abort:  # end of input at a prompt
+        _fail("aborted", 1)
+    except OSError as exc:
+        expected = _FILE_ERRORS.get(exc.errno or 0)
+        if exc.filename is None or expected is None:
+            raise  # not a path the user named and can fix (a lost connection, a fork that failed): a real fault
+        where = str(exc.filename)
+        _fail(str(InputError(where, "(file)", where, f"{expected} ({exc.strerror})")))
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+_FILE_ERRORS = {
+    errno.EACCES: "a path tune may read or write",
+    errno.EPERM: "a path tune may read or write",
+    errno.EROFS: "a path on a writable file system",
+    errno.EISDIR: "a file, not a directory",
+    errno.ENOTDIR: "a path whose parents are directories",
+    errno.ENOENT: "an existing path",
+    errno.EEXIST: "a path that does not exist yet",
+    errno.ENOSPC: "a file system with space for the output",
+    errno.ENAMETOOLONG: "a shorter path",
+}
+"""The file errors a user causes and can fix, by errno, with what was expected instead."""
+
+
+def _fail(message: str, code: int = 2) -> NoReturn:
+    print(f"tune: error: {message}", file=sys.stderr)
+    sys.exit(code)
+
+
+def usage_error(exc: ClickException) -> str:
+    """One line for a usage error of typer's, in :class:`InputError`'s words where it concerns one parameter.
+
+    Example: ``option: --seed = 'abc': expected a valid integer, unable to parse string as an integer``.
+    """
+    ctx = getattr(exc, "ctx", None)
+    see = f" (see '{ctx.command_path} --help')" if ctx is not None else ""
+    param = exc.param if isinstance(exc, BadParameter) else None
+    if param is None:
+        return _one_line(exc.format_message()) + see
+    name = param.opts[0] if param.param_type_name == "option" else (param.name or "").upper()
+    if isinstance(exc, MissingParameter):
+        help_text = (getattr(param, "help", None) or "a value").rstrip(".")
+        return str(InputError("option", name, "(missing)", _one_line(help_text[:1].lower() + help_text[1:]) + see))
+    errors = getattr(exc.__cause__, "errors", None)  # typer converts values with pydantic, whose error holds the input
+    if callable(errors) and errors():
+        first = errors()[0]
+        expected = str(first.get("msg", exc.message)).removeprefix("Input should be ")
+        return str(InputError("option", name, first.get("input"), _one_line(expected) + see))
+    return f"option: {name}: {_one_line(exc.message)}{see}"
+
+
+def _one_line(text: str) -> str:
+    return " ".join(text.split())

@@ -1,0 +1,68 @@
+"""`tune deploy`: validate gain files, run the 100 Hz loop on the simulator or a serial rig, and judge each step."""
+
+from __future__ import annotations
+
+import signal
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tuner.cli.common import RigOption, console, expand_gain_paths
+
+
+def _as_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def command(
+    gain_files: Annotated[
+        list[Path] | None,
+        typer.Argument(help="Gain files (JSON) or directories of them; one per axis per run. None: an open-loop --profile."),
+    ] = None,
+    sim: Annotated[bool, typer.Option("--sim", help="Run on the nonlinear simulator (lock-step, no hardware).")] = False,
+    port: Annotated[str | None, typer.Option(help="Serial port or pyserial URL of the rig (or of `tune virtual-rig`).")] = None,
+    rig: RigOption = "paper",
+    profile: Annotated[str, typer.Option(help="'steps' (multistep in pitch, roll, yaw) or a profile file (CSV).")] = "steps",
+    duration: Annotated[
+        float | None, typer.Option(help="Cut or extend the profile to this many seconds (at most 3600: MAX_RUN).")
+    ] = None,
+    log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
+    force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches (a loud warning).")] = False,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --log file.")] = False,
+    noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
+    baud: Annotated[int, typer.Option(help="Serial line speed in baud.")] = 115200,
+    silence: Annotated[
+        float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s (0 < s <= 1).")
+    ] = 0.05,
+) -> None:
+    """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault."""
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from runtime.safety import SafetyLimits
+    from tuner.deploy.session import deploy, session_table, summary_lines
+
+    if sim == (port is not None):
+        raise InputError("option", "--sim/--port", port, "exactly one of --sim or --port PORT")
+    the_rig = load_rig(rig)
+    # SIGTERM (a `kill`, a service manager, a closed terminal's job control) stops the rig safely as Ctrl-C
+    # does: Python's default for it would end the process with the motors still commanded
+    previous = signal.signal(signal.SIGTERM, _as_interrupt)
+    try:
+        result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
+                        log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
+                        limits=SafetyLimits(silence=silence))  # fmt: skip
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    for warning in result.warnings:
+        console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
+    target = "simulator" if sim else port
+    faulted = False
+    for k, session in enumerate(result.sessions, start=1):
+        files = ", ".join(f"{a}: {Path(f).name}" for a, f in session.files.items())
+        console.print(session_table(session, f"run {k} on {target} ({files}): measured (predicted nominal)"))
+        for line in summary_lines(session.summary):
+            console.print(line, style="bold red" if line.startswith("FAULT") else None)
+        faulted = faulted or bool(session.summary.faults)
+    if faulted:
+        raise typer.Exit(1)

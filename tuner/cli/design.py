@@ -1,0 +1,68 @@
+"""`tune design`: tune PID/PI, LQR and LQR-FF designs robustly and write validated gain files."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tuner.cli.common import RigOption, SpecOption, check_output_directory, console
+
+
+def command(
+    rig: RigOption = "paper",
+    spec: SpecOption = None,
+    axis: Annotated[str, typer.Option(help="pitch, roll, yaw or all.")] = "all",
+    controller: Annotated[str, typer.Option(help="pid, pi, lqr, lqr-ff or all (pitch/roll: pid, lqr, lqr-ff; yaw: pi).")] = "all",
+    out: Annotated[Path, typer.Option(help="Directory for gain files, summary.md and plots.")] = Path("gains"),
+    seed: Annotated[int, typer.Option(help="Seed of the global search: same seed, same gains.")] = 0,
+    nominal: Annotated[
+        bool, typer.Option("--nominal", help="Search on the nominal model only, as the paper did; judged on the uncertainty set.")
+    ] = False,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+) -> None:
+    """Tune every asked axis and controller; exit 0 only if every axis has a passing design, 1 otherwise."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from plant.errors import InputError
+    from plant.rig import AXES, load_rig
+    from runtime.laws import CONTROLLERS
+    from tuner.design.families import family
+    from tuner.design.job import controllers_for, run_design_job
+    from tuner.judge.report import Row, rich_table
+    from tuner.judge.spec import load_spec
+
+    if axis not in (*AXES, "all"):
+        raise InputError("option", "--axis", axis, "pitch, roll, yaw or all")
+    if controller not in (*CONTROLLERS, "all"):
+        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff or all")
+    if seed < 0:
+        raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
+    check_output_directory(out)
+    the_rig = load_rig(rig)
+    the_spec = load_spec(spec)
+    axes = AXES if axis == "all" else (axis,)
+    plan = [(a, c) for a in axes for c in controllers_for(a, controller)]
+    for a, c in plan:
+        the_spec.requirements(a)
+        family(c, a, the_rig)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
+                  console=console, transient=True) as bar:  # fmt: skip
+        task = bar.add_task("tuning", total=len(plan))
+        job = run_design_job(
+            the_rig, the_spec, plan, out, seed=seed, nominal_only=nominal, force=force,
+            progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
+        )  # fmt: skip
+    rows = [Row(p.name, d.axis, d.controller, d.assessment) for p, d in zip(job.gain_files, job.designs, strict=True)]
+    console.print(
+        rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s")
+    )
+    for a, d in job.recommended.items():
+        status = "[green]passes[/green]" if d.assessment.passed else "[red]NO DESIGN PASSES[/red]; best"
+        if nominal and not d.assessment.passed and d.assessment.nominal_pass:
+            status += " (it passes the nominal model it was tuned on, not the uncertainty set)"
+        console.print(f"{a}: recommended {d.axis}-{d.controller}.json {status}")
+    console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
+    if not job.all_pass:
+        raise typer.Exit(1)

@@ -1,0 +1,35 @@
+"""`tune evaluate`: score gain files on a rig's nominal model and its uncertainty set."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tuner.cli.common import RigOption, SpecOption, console, expand_gain_paths, warn_other_rig
+
+
+def command(
+    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them.")],
+    rig: RigOption = "paper",
+    spec: SpecOption = None,
+) -> None:
+    """Print a Table-3-style comparison: nominal and worst case over the uncertainty set."""
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from tuner.gainfile import load_gain_file
+    from tuner.judge.assess import assess
+    from tuner.judge.report import Row, rich_table
+    from tuner.judge.spec import load_spec
+
+    the_rig = load_rig(rig)
+    the_spec = load_spec(spec)
+    rows = []
+    for path in expand_gain_paths(gain_files):
+        gf = load_gain_file(path)
+        if abs(gf.sample_time - the_rig.sample_time) > 1e-12:
+            raise InputError(str(path), "sample_time", gf.sample_time, f"the rig's sample time {the_rig.sample_time} s")
+        warn_other_rig(path, gf, the_rig)
+        rows.append(Row(path.name, gf.axis, gf.controller, assess(gf.servo(), the_rig, gf.axis, the_spec)))
+    console.print(rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: sampled loop at {1 / the_rig.sample_time:g} Hz"))

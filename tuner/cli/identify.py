@@ -1,0 +1,100 @@
+"""`tune identify`: identify an axis model from a run log, cross-validate it, write it and its uncertainty into a rig file."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tuner.cli.common import RigOption, console
+
+
+def command(
+    log: Annotated[Path, typer.Argument(help="Run log (CSV) of an excitation (tune excite, then tune deploy --profile).")],
+    axis: Annotated[str, typer.Option(help="pitch, roll or yaw.")],
+    order: Annotated[int | None, typer.Option(help="2 (angle, Eq. 15) or 1 (yaw rate, Eq. 20); default by axis.")] = None,
+    input_column: Annotated[str | None, typer.Option("--input", help="Command column [PWM]; default u_<axis>.")] = None,
+    output_column: Annotated[str | None, typer.Option("--output", help="Output column [rad, rad/s]; default the axis's.")] = None,
+    validate: Annotated[Path | None, typer.Option(help="A second run log to cross-validate on.")] = None,
+    rig: RigOption = "paper",
+    write: Annotated[Path | None, typer.Option(help="Write a rig file (TOML) with the model and its uncertainty.")] = None,
+    plot: Annotated[Path | None, typer.Option(help="PNG of measured and predicted output; default <log>-<axis>-fit.png.")] = None,
+    delay: Annotated[int | None, typer.Option(help="Input delay [samples]; default the rig's computational delay.")] = None,
+    k_sigma: Annotated[float, typer.Option(help="Standard deviations each side of the estimate in the uncertainty range.")] = 3.0,
+    min_spread: Annotated[
+        float, typer.Option(help="Smallest relative half-range of each coefficient in the uncertainty range (0.05: ±5 %).")
+    ] = 0.05,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite the rig file and the PNG.")] = False,
+) -> None:
+    """Print fits, poles and parameters ± std; write the PNG and, with --write, the rig file."""
+    import functools
+    import math
+
+    from rich.table import Table
+
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from tuner.identify.identification import identify_logs, model_text
+    from tuner.identify.identified_rig import identified_rig_text, write_identified_rig
+    from tuner.identify.plot import plot_identification
+
+    say = functools.partial(console.print, markup=False)  # rig-file tables are [bracketed], not markup
+    the_rig = load_rig(rig)
+    if write is not None and order is not None and order != (1 if axis == "yaw" else 2):
+        raise InputError(
+            "option", "--order", order, f"{1 if axis == 'yaw' else 2} for {axis}, the order rig files hold (Eq. 15, 20)"
+        )
+    if write is not None and delay is not None and delay != the_rig.delay:
+        # the written rig keeps one computational delay for every axis, and the tuner simulates with it
+        raise InputError(
+            "option", "--delay", delay, f"the rig's computational delay ({the_rig.delay} samples) to write a rig file, "
+            "or no --write (a fit with another delay is for comparison only)",
+        )  # fmt: skip
+    if plot is not None and plot.suffix.lower() != ".png":
+        raise InputError("option", "--plot", str(plot), "a .png file name (the fit is written as PNG)")
+    # the arguments and the logs first: an existing output is only worth reporting once they are right
+    ident = identify_logs(log, axis, the_rig, order=order, input_column=input_column, output_column=output_column,
+                          validate=validate, delay=delay, k_sigma=k_sigma, min_spread=min_spread)  # fmt: skip
+    if write is not None:
+        identified_rig_text(ident, str(write))  # the log's sample time and the written rig file checked before any output
+    png = plot or log.with_name(f"{log.stem}-{axis}-fit.png")
+    for path in (png,) if write is None else (write, png):
+        if path.exists() and not force:
+            raise InputError(str(path), "(file)", str(path), "a path that does not exist yet (pass --force to overwrite)")
+        if not path.parent.is_dir():
+            raise InputError(str(path), "(file)", str(path), "a path in an existing directory")
+    m, est = ident.model, ident.estimation
+    act = the_rig.actuator(axis)
+    drive = "torque [N m]" if axis == "yaw" else "thrust F [N]"
+    say(
+        f"{axis} from {log}: {est.record.t.size} samples at {m.sample_time:g} s; {est.record.input_column} [PWM] through "
+        f"the actuator {act.gain:g}/({act.tau:g} s + 1) of rig {the_rig.name!r} into {drive}; output {est.record.output_column}; "
+        f"delay {m.delay} sample(s)"
+    )
+    say(f"model: {model_text(axis, m)}")
+    poles = ", ".join(f"{p.real:.4g}{p.imag:+.4g}i" if p.imag else f"{p.real:.4g}" for p in m.poles)
+    if m.order == 2 and m.den[2] > 0.0:
+        wn = math.sqrt(m.den[2])
+        say(f"poles: {poles} [1/s]; wn {wn:.4g} rad/s, zeta {m.den[1] / (2 * wn):.3g}")
+    elif m.order == 1 and m.den[1] > 0.0:
+        say(f"pole: {poles} [1/s]; time constant {1 / m.den[1]:.4g} s")
+    else:
+        say(f"poles: {poles} [1/s]")
+    table = Table()
+    for head in ("parameter", "value", "std", f"±{k_sigma:g} std"):
+        table.add_column(head, justify="left" if head == "parameter" else "right")
+    for name, value, std in zip(m.parameter_names, m.parameters, m.std, strict=True):
+        table.add_row(name, f"{value:.5g}", f"{std:.3g}", f"{100 * k_sigma * std / abs(value):.2f} %" if value else "inf")
+    console.print(table)
+    say("std: the spread of each estimate, allowing for coloured output noise (plant.identify.coloured_noise_std)")
+    fits = f"fit (MATLAB compare): estimation {est.fit:.1f} % ({log.name})"
+    if ident.validation is not None:
+        fits += f", validation {ident.validation.fit:.1f} % ({Path(ident.validation.record.source).name})"
+    say(fits)
+    if write is not None:
+        write_identified_rig(write, ident, force=force)
+        spreads = ", ".join(f"{k} ±{100 * v:.2f} %" for k, v in ident.spreads.items())
+        floor = f" (±{k_sigma:g} std, at least ±{100 * min_spread:g} %)"
+        say(f"wrote {write}: [models.{axis}] identified, [uncertainty.{axis}] {spreads}{floor}")
+    say(f"wrote {plot_identification(ident, png)}")

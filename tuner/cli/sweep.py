@@ -1,0 +1,75 @@
+"""`tune sweep`: Monte Carlo robustness sweep of gain files: yield, worst cases, margin, CSV and plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, expand_gain_paths, warn_other_rig
+
+
+def command(
+    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them.")],
+    samples: Annotated[int, typer.Option("--samples", help="Scenarios drawn (the same for every file).")] = 10_000,
+    spread: Annotated[
+        str,
+        typer.Option(
+            "--spread", help="Relative spread of every factor (0.2 is ±20 %), or 'auto' to find each file's robustness margin."
+        ),
+    ] = "0.2",
+    distribution: Annotated[
+        str, typer.Option("--distribution", help="uniform on 1 ± spread, or normal (σ = spread/2, truncated at ±spread).")
+    ] = "uniform",
+    seed: Annotated[int, typer.Option("--seed", help="Random seed: the same seed draws the same scenarios on every engine.")] = 0,
+    nonlinear: Annotated[
+        bool, typer.Option("--nonlinear", help="Fly the nonlinear 3-DoF rig simulator instead of the linear axis model.")
+    ] = False,
+    noise: Annotated[
+        bool, typer.Option("--noise", help="Add IMU noise, seen through the complementary filter (Eq. 1-2).")
+    ] = False,
+    coupled: Annotated[
+        bool,
+        typer.Option(
+            "--coupled",
+            help="With --nonlinear: fly every axis that has a gain file closed-loop and stepped at once "
+            "(each file with the first file given for each other axis).",
+        ),
+    ] = False,
+    out: Annotated[Path, typer.Option("--out", help="Output directory: samples.csv, summary.json, PNGs.")] = Path("sweep"),
+    workers: Annotated[int, typer.Option("--workers", help="Local worker processes (1: this process, using every core).")] = 1,
+    scheduler: Annotated[
+        str | None, typer.Option("--scheduler", help="dask.distributed scheduler address, e.g. tcp://host:8786.")
+    ] = None,
+    threshold: Annotated[
+        float | None,
+        typer.Option("--threshold", help="Yield the robustness margin must keep (with --spread auto); default 0.99."),
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    rig: RigOption = "paper",
+    spec: SpecOption = None,
+) -> None:
+    """Sweep gain files over scenarios drawn around the rig's nominal models: yield, per-requirement yield, worst cases."""
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from tuner.gainfile import load_gain_file
+    from tuner.sweep.report import summary_table
+    from tuner.sweep.run import DEFAULT_THRESHOLD, SweepOptions, parse_spread, run_sweep
+
+    the_spread = parse_spread(spread)
+    if threshold is not None and the_spread is not None:
+        raise InputError("option", "--threshold", threshold, "--spread auto as well (--threshold applies to --spread auto)")
+    options = SweepOptions(
+        samples, the_spread, distribution, seed, nonlinear, noise, DEFAULT_THRESHOLD if threshold is None else threshold,
+        workers, scheduler, force, coupled=coupled,
+    )  # fmt: skip
+    paths = expand_gain_paths(gain_files)
+    check_output_directory(out)
+    the_rig = load_rig(rig)
+    loaded = [load_gain_file(p) for p in paths]  # a file that does not load is the one line, with no warning before it
+    for path, gain_file in zip(paths, loaded, strict=True):
+        warn_other_rig(path, gain_file, the_rig)
+    result = run_sweep(paths, out, rig, spec, options)
+    console.print(summary_table(result.summary))
+    console.print(f"wrote {len(result.written)} files to {out}/ ({result.engine})")

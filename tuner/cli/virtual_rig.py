@@ -1,0 +1,47 @@
+"""`tune virtual-rig`: a simulated rig on a pseudo-terminal, for `tune deploy --port` without hardware."""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from tuner.cli.common import RigOption
+
+
+def command(
+    rig: RigOption = "paper",
+    duration: Annotated[float | None, typer.Option(help="Stop after this many seconds (default: run until Ctrl-C).")] = None,
+    fault: Annotated[
+        list[str] | None,
+        typer.Option(help="Inject KIND@SECONDS after arming: corrupt, drop, stall, disconnect, nan or push. Repeatable."),
+    ] = None,
+    noise: Annotated[bool, typer.Option("--noise", help="IMU noise (an MPU-6050's).")] = False,
+    watchdog: Annotated[float, typer.Option(help="The rig's command timeout in s (the protocol's 50 ms).")] = 0.05,
+    attitude: Annotated[bool, typer.Option("--attitude", help="Also send the true attitude as the rig's estimate.")] = False,
+) -> None:
+    """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped."""
+    import math
+
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from plant.simulator import MPU6050_NOISE
+    from runtime.virtual_rig import VirtualRig, parse_injection
+
+    injections = []
+    for text in fault or []:
+        try:
+            injections.append(parse_injection(text))
+        except ValueError as exc:
+            raise InputError("option", "--fault", text, str(exc).split(": expected ", 1)[1]) from None
+    if duration is not None and not (math.isfinite(duration) and duration > 0):
+        raise InputError("option", "--duration", duration, "a positive number of seconds (or no --duration: until Ctrl-C)")
+    if not (math.isfinite(watchdog) and watchdog > 0):
+        raise InputError("option", "--watchdog", watchdog, "a positive number of seconds")
+    vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog,
+                    injections=tuple(injections), send_attitude=attitude)  # fmt: skip
+    print(vr.path, flush=True)
+    try:
+        vr.run(duration)
+    except KeyboardInterrupt:
+        vr.close()

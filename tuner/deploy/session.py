@@ -1,0 +1,470 @@
+"""Deploying gain files: validate them against the target rig, run the 100 Hz loop, and judge each step against the prediction.
+
+What `tune deploy` does, callable from Python. Gain files are checked before anything is armed
+(sample time, rig hash, ``"pass": true``); the step profile is played on the simulator (lock-step)
+or on a serial rig (real time); the run log is scored step by step with
+:func:`tuner.judge.metrics.step_metrics`, and each step's measured metrics are set beside the gain file's
+predicted nominal metrics.
+
+Agreement: a measured metric agrees with its prediction when it is within 10 % of it, or within a
+floor for metrics whose prediction is near zero: one sample period for times (the resolution of the
+sampled loop), 0.5 percentage points for overshoot and steady-state error (the default spec's
+"zero"), 0.5 PWM for peak |u|. ``peak_u`` is measured as the largest change of the law's demand
+from its value just before the step (the prediction is a step from rest; before a later step the
+integrator holds the trim against gravity), and a prediction is scaled to the step's size.
+
+What is refused before anything is opened (an :class:`InputError`, exit 2 from the CLI):
+
+- a gain file whose ``u_max`` exceeds the rig's (the law's clamp would not protect the rig); with
+  the other validation checks, ``force`` overrides it with a warning, and the law then clamps at
+  the rig's ``u_max`` all the same (a check can be overridden, the rig's limit cannot);
+- a ``spec`` block (the step profile and the prediction are made from it) with a step that is zero
+  or not finite, a pitch or roll step whose multistep levels ``±step`` reach the safety envelope
+  (a yaw step: the gyro's full scale), or a horizon or settling band that is not positive and finite;
+- a profile file whose references reach the envelope (yaw: the gyro's full scale), or whose
+  excitations ``u_<axis>`` exceed the rig's ``u_max``;
+- a run longer than :data:`MAX_RUN` (``--duration``, a profile file or the step profile), and a
+  sensor-silence timeout not in ``0 < silence <= MAX_SILENCE``.
+
+A serial port is opened before the log is touched, so a missing or busy port leaves every file as
+it was; an existing log replaced with ``overwrite`` is kept until the run has started
+(:class:`runtime.runlog.RunLog`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+from rich.table import Table
+
+from plant.errors import InputError, shown
+from plant.rig import AXES, Rig
+from runtime.backends import Backend, PortError
+from runtime.clock import Clock, LockstepClock, RealtimeClock
+from runtime.laws import ServoGains
+from runtime.loop import Loop, LoopConfig, Summary
+from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
+from runtime.runlog import RunLog, read_log
+from runtime.safety import SafetyLimits
+from tuner.gainfile import GainFile, load_gain_file
+from tuner.judge.metrics import METRICS, step_metrics
+from tuner.judge.spec import load_spec
+
+__all__ = [
+    "AGREEMENT",
+    "MAX_RUN",
+    "MAX_SILENCE",
+    "DeployResult",
+    "SessionResult",
+    "StepResult",
+    "agrees",
+    "deploy",
+    "measure_steps",
+    "session_table",
+    "summary_lines",
+    "validate",
+]
+
+AGREEMENT = 0.10
+"""Relative tolerance of measured against predicted metrics."""
+
+MAX_RUN = 3600.0
+"""Longest run `tune deploy` plays [s]: one hour. A run logs some 0.5 MB/s, so an hour is about 1.8 GB
+of log; a longer --duration, profile file or step profile is refused rather than left to run unattended."""
+
+MAX_SILENCE = 1.0
+"""Longest sensor-silence timeout accepted [s]: a rig left without a watchdog for longer is not safe."""
+
+_OUTPUT_COLUMN = {"pitch": "pitch", "roll": "roll", "yaw": "yaw_rate"}
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """One step of the profile: measured metrics, the prediction, and which agree."""
+
+    axis: str
+    start: float  #: [s from the start of the profile]
+    before: float  #: reference before the step [rad, yaw rad/s]
+    after: float  #: reference after it
+    measured: dict[str, float]
+    predicted: dict[str, float] | None  #: the gain file's nominal prediction scaled to this step, if it has one
+    agree: dict[str, bool] | None
+    note: str = ""  #: why there is no comparison, if there is none
+
+
+@dataclass(frozen=True)
+class SessionResult:
+    """One run: the gain file of each axis, the loop's summary, and the steps it completed."""
+
+    files: dict[str, str]
+    summary: Summary
+    steps: list[StepResult]
+
+
+@dataclass(frozen=True)
+class DeployResult:
+    """Every session, and the validation warnings that ``force`` overrode."""
+
+    sessions: list[SessionResult]
+    warnings: list[str]
+
+
+# ---------------------------------------------------------------------- validation
+
+
+def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> list[str]:
+    """Check each gain file against ``rig`` before arming; the mismatches, as warnings if ``force``.
+
+    A gain file must have the loop's sample time, a ``u_max`` no larger than the rig's, the target
+    rig's sha256 and ``"pass": true``. Without ``force`` the first mismatch is an
+    :class:`InputError` naming the file and the field.
+    """
+    problems: list[InputError] = []
+    for gf in files:
+        if abs(gf.sample_time - rig.sample_time) > 1e-12:
+            problems.append(InputError(gf.source, "sample_time", gf.sample_time, f"the loop's sample time {rig.sample_time:g} s"))
+        if not (math.isfinite(gf.u_max) and 0 < gf.u_max <= rig.u_max):
+            problems.append(
+                InputError(
+                    gf.source,
+                    "u_max",
+                    gf.u_max,
+                    f"a positive command limit at most the rig {rig.name!r}'s u_max {rig.u_max:g} PWM",
+                )
+            )
+        block = gf.extra.get("rig")
+        made_for = block.get("sha256") if isinstance(block, dict) else None
+        if made_for != rig.sha256:
+            problems.append(InputError(gf.source, "rig.sha256", made_for, f"the target rig {rig.name!r} ({rig.sha256[:12]}...)"))
+        if gf.passed is not True:
+            problems.append(
+                InputError(gf.source, "predicted.pass", gf.passed, "true (a design that met the spec on every scenario)")
+            )
+    if problems and not force:
+        raise problems[0]
+    return [str(p) for p in problems]
+
+
+def _sessions(files: Sequence[GainFile]) -> list[dict[str, GainFile]]:
+    """Session k takes the k-th gain file of each axis (in the order given)."""
+    per_axis: dict[str, list[GainFile]] = {a: [gf for gf in files if gf.axis == a] for a in AXES}
+    count = max(len(v) for v in per_axis.values())
+    return [{a: v[k] for a, v in per_axis.items() if k < len(v)} for k in range(count)]
+
+
+# ---------------------------------------------------------------------- profile and prediction
+
+
+def _step_spec(gf: GainFile) -> tuple[float, float, float]:
+    """(step, horizon, settling band) the prediction was made for: the gain file's spec, else the default."""
+    spec = gf.extra.get("spec")
+    axes = spec.get("axes") if isinstance(spec, dict) else None
+    recorded = axes.get(gf.axis) if isinstance(axes, dict) else None
+    names = ("step", "horizon", "settling_band")
+    if isinstance(recorded, dict) and all(isinstance(recorded.get(k), int | float) for k in names):
+        values = []
+        for k in names:
+            try:
+                values.append(float(recorded[k]))
+            except OverflowError:  # an integer too large for a float
+                raise InputError(gf.source, f"spec.axes.{gf.axis}.{k}", shown(recorded[k]), "a finite number") from None
+        return values[0], values[1], values[2]
+    req = load_spec(None).requirements(gf.axis)
+    return req.step, req.horizon, req.settling_band
+
+
+def _check_spec(gf: GainFile, limits: SafetyLimits, *, steps: bool) -> None:
+    """Refuse a gain file's ``spec`` block that would command nonsense or leave the envelope.
+
+    The step and horizon recorded in it make the prediction's scale and, for the ``steps`` profile,
+    the references played: the multistep goes ``+step, 0, -step, 0``, each level held a horizon.
+    """
+    spec = gf.extra.get("spec")
+    axes = spec.get("axes") if isinstance(spec, dict) else None
+    if not isinstance(axes, dict) or not isinstance(axes.get(gf.axis), dict):
+        return  # no spec recorded: the default spec's (checked when it is loaded)
+    size, horizon, band = _step_spec(gf)
+    field = f"spec.axes.{gf.axis}"
+    if not (math.isfinite(size) and size != 0.0):
+        raise InputError(gf.source, f"{field}.step", size, "a finite, nonzero step (rad; yaw rad/s)")
+    if steps and gf.axis != "yaw" and abs(size) >= limits.envelope:
+        levels, envelope = math.degrees(abs(size)), math.degrees(limits.envelope)
+        expected = f"a step (rad) whose multistep levels ±{levels:g} deg stay inside the ±{envelope:g} deg safety envelope"
+        raise InputError(gf.source, f"{field}.step", size, expected)
+    if steps and gf.axis == "yaw" and abs(size) >= limits.max_rate:
+        levels, scale = math.degrees(abs(size)), math.degrees(limits.max_rate)
+        expected = f"a yaw-rate step (rad/s) whose levels ±{levels:g} deg/s stay inside the gyro's ±{scale:g} deg/s full scale"
+        raise InputError(gf.source, f"{field}.step", size, expected)
+    if not (math.isfinite(horizon) and horizon > 0):
+        raise InputError(gf.source, f"{field}.horizon", horizon, "a positive, finite horizon in s")
+    if not (math.isfinite(band) and 0 < band < 1):
+        raise InputError(gf.source, f"{field}.settling_band", band, "a fraction between 0 and 1 (0.05 is ±5 %)")
+
+
+def _worst(values: Sequence[float]) -> float:
+    return max(values, key=abs)
+
+
+def _profile(choice: str | Path, session: dict[str, GainFile], duration: float | None, rig: Rig, limits: SafetyLimits) -> Profile:
+    steps = str(choice) == "steps"
+    for gf in session.values():
+        _check_spec(gf, limits, steps=steps)
+    if steps:
+        profile = multistep({a: _step_spec(gf)[:2] for a, gf in session.items()})
+    else:
+        try:
+            profile = read_profile(choice)
+        except ProfileError as exc:
+            raise InputError(exc.source, exc.field, exc.value, exc.expected) from None
+        for axis, values in profile.references.items():
+            if axis not in session and any(v != 0.0 for v in values):
+                raise InputError(str(choice), axis, axis, f"references only for axes with a gain file ({', '.join(session)})")
+            worst = _worst(values)
+            if axis != "yaw" and abs(worst) >= limits.envelope:
+                raise InputError(str(choice), axis, f"{math.degrees(worst):g} deg",
+                                 f"|{axis}| below the ±{math.degrees(limits.envelope):g} deg safety envelope")  # fmt: skip
+            if axis == "yaw" and abs(worst) >= limits.max_rate:
+                raise InputError(str(choice), axis, f"{math.degrees(worst):g} deg/s",
+                                 f"|yaw| below the gyro's ±{math.degrees(limits.max_rate):g} deg/s full scale")  # fmt: skip
+        for axis, values in profile.excitations.items():
+            worst = _worst(values)
+            if abs(worst) > rig.u_max:
+                raise InputError(
+                    str(choice), f"u_{axis}", worst, f"|u_{axis}| at most the rig {rig.name!r}'s u_max {rig.u_max:g} PWM"
+                )
+    if duration is not None:
+        profile = profile.until(duration)
+    if profile.end > MAX_RUN:
+        if steps:
+            longest = max(session.values(), key=lambda gf: _step_spec(gf)[1])
+            raise InputError(longest.source, f"spec.axes.{longest.axis}.horizon", _step_spec(longest)[1],
+                             f"a horizon for which the step profile ({profile.end:g} s: 1 s, then 4 horizons per axis) is at "
+                             f"most {MAX_RUN:g} s (MAX_RUN, one hour), or --duration")  # fmt: skip
+        raise InputError(
+            str(choice), "t", profile.end, f"a profile at most {MAX_RUN:g} s long (MAX_RUN, one hour), or --duration"
+        )
+    return profile
+
+
+def _predicted(gf: GainFile, step: Step, sample_time: float) -> tuple[dict[str, float] | None, str]:
+    """The nominal prediction scaled to ``step``, or None and the reason."""
+    block = gf.extra.get("predicted")
+    nominal = block.get("nominal") if isinstance(block, dict) else None
+    if not isinstance(nominal, dict) or not all(isinstance(nominal.get(m), int | float) for m in METRICS):
+        return None, "no prediction in the gain file"
+    size, horizon, _ = _step_spec(gf)
+    if step.stop - step.start < horizon - sample_time / 2:
+        return None, f"window {step.stop - step.start:g} s < predicted horizon {horizon:g} s"
+    out = {m: float(nominal[m]) for m in METRICS}
+    out["peak_u"] *= abs(step.after - step.before) / size  # the loop is linear in the step size
+    return out, ""
+
+
+def agrees(metric: str, measured: float, predicted: float, sample_time: float) -> bool:
+    """Whether one measured metric agrees with its prediction (module docstring)."""
+    if math.isinf(measured) or math.isinf(predicted):
+        return measured == predicted
+    floor = {"rise_time": sample_time, "settling_time": sample_time, "peak_u": 0.5}.get(metric, 0.5)
+    return abs(measured - predicted) <= max(AGREEMENT * abs(predicted), floor)
+
+
+# ---------------------------------------------------------------------- measuring
+
+
+def measure_steps(
+    log_path: str | Path, profile: Profile, run_start: float, bands: dict[str, float]
+) -> list[tuple[Step, dict[str, float]]]:
+    """Metrics of every step the run completed, from its log.
+
+    Each step is judged from its instant to the next change of any input (the profile's window),
+    on the estimated angle (pitch, roll) or the gyro rate (yaw) that the laws used.
+    """
+    log = read_log(log_path)
+    phase = log["phase"]
+    t = np.asarray(log["t"], dtype=np.float64) - run_start
+    out = []
+    for step in profile.steps():
+        window = np.nonzero((t >= step.start - 1e-9) & (t <= step.stop + 1e-9))[0]
+        if window.size < 2 or not np.all(phase[window[:-1]] == "run") or t[window[-1]] < step.stop - 1e-9:
+            continue  # the run stopped before this step was over
+        y = np.asarray(log[_OUTPUT_COLUMN[step.axis]], dtype=np.float64)[window] - step.before
+        demand = np.asarray(log[f"demand_{step.axis}"], dtype=np.float64)
+        # the last sample's command already answers the next step: y to the end, u up to it
+        before = demand[window[0] - 1]
+        u = demand[window[:-1]] - (before if math.isfinite(before) else 0.0)
+        m = step_metrics(t[window] - step.start, y, u, step.after - step.before, bands[step.axis])
+        out.append((step, m.as_dict()))
+    return out
+
+
+# ---------------------------------------------------------------------- running
+
+
+def _log_paths(log: Path | None, count: int, overwrite: bool) -> list[Path]:
+    base = log or Path("runs") / f"deploy-{datetime.now(UTC).strftime('%Y%m%dT%H%M%SZ')}.csv"
+    paths = [base] if count == 1 else [base.with_name(f"{base.stem}-{k + 1}{base.suffix}") for k in range(count)]
+    for p in paths:
+        if p.is_dir():
+            raise InputError(str(p), "(file)", str(p), "a log file path, not a directory")
+        in_the_way = next(a for a in p.absolute().parents if a.exists())
+        if not in_the_way.is_dir():
+            raise InputError(str(p), "(file)", str(in_the_way), "a log path whose parent is a directory (or does not exist yet)")
+        if p.exists() and not overwrite:
+            raise InputError(str(p), "(file)", str(p), "a log path that does not exist yet (pass --overwrite to replace it)")
+    return paths
+
+
+def _clamped(gf: GainFile, rig: Rig) -> ServoGains:
+    """The law of ``gf`` with its clamp no wider than the rig's ``u_max``: ``--force`` overrides a check, not the rig's limit."""
+    servo = gf.servo()
+    inside = math.isfinite(servo.u_max) and 0.0 < servo.u_max <= rig.u_max
+    return servo if inside else dataclasses.replace(servo, u_max=rig.u_max)
+
+
+def _backend(rig: Rig, port: str | None, clock: Clock, noise: bool, baudrate: int) -> Backend:
+    if port is None:
+        from plant.simulator import MPU6050_NOISE
+        from runtime.backends.sim_rig import SimRig
+
+        assert isinstance(clock, LockstepClock)
+        return SimRig(rig, clock, noise=MPU6050_NOISE if noise else None, send_attitude=True)
+    from runtime.backends.serial_rig import SerialRig
+
+    return SerialRig(port, baudrate)
+
+
+def deploy(
+    gain_paths: Sequence[str | Path],
+    rig: Rig,
+    *,
+    port: str | None = None,
+    profile: str | Path = "steps",
+    duration: float | None = None,
+    log: Path | None = None,
+    force: bool = False,
+    overwrite: bool = False,
+    noise: bool = False,
+    baudrate: int = 115200,
+    limits: SafetyLimits | None = None,
+    config: LoopConfig | None = None,
+) -> DeployResult:
+    """Validate, run and judge: the library function behind `tune deploy`.
+
+    Parameters
+    ----------
+    gain_paths : gain files; session k runs the k-th file of each axis together; none plays an
+        open-loop profile (``u_<axis>`` excitations only, as ``tune excite`` writes) with no law
+    rig : the target rig (its hash must match the gain files')
+    port : a serial port or pyserial URL; None runs the simulator in lock-step
+    profile : ``"steps"`` (the multistep of Figs. 14, 16, 18 at each gain file's spec step) or a profile file
+    duration : cut (or extend) the profile to this many seconds, at most :data:`MAX_RUN`
+    log : the run log (CSV); default ``runs/deploy-<UTC time>.csv``, ``-<k>`` per session when several
+    force : run despite validation mismatches (returned as warnings)
+    overwrite : replace an existing log (``force`` does not: overriding a refusal is not consent to lose a log)
+    noise : IMU noise on the simulator (an MPU-6050's)
+    baudrate : serial line speed [baud]
+    limits, config : safety limits and loop pacing (defaults: the issue's 50 ms, ±35°; 100 Hz from the rig);
+        ``limits.silence`` at most :data:`MAX_SILENCE`
+    """
+    if baudrate <= 0:
+        raise InputError("option", "--baud", baudrate, "a positive baud rate, e.g. 115200")
+    limits = limits or SafetyLimits()
+    if not (math.isfinite(limits.silence) and 0 < limits.silence <= MAX_SILENCE):
+        raise InputError("option", "--silence", limits.silence, f"a sensor-silence timeout 0 < s <= {MAX_SILENCE:g} "
+                         "(a rig left without a watchdog for longer is not safe)")  # fmt: skip
+    if duration is not None and not (math.isfinite(duration) and 0 < duration <= MAX_RUN):
+        raise InputError(
+            "option", "--duration", duration, f"a positive number of seconds, at most {MAX_RUN:g} (MAX_RUN, one hour)"
+        )
+    files = [load_gain_file(p) for p in gain_paths]
+    if not files and str(profile) == "steps":
+        raise InputError("option", "GAINFILE", [], "at least one gain file, or an open-loop --profile FILE (tune excite)")
+    warnings = validate(files, rig, force=force)
+    config = config or LoopConfig(sample_time=rig.sample_time)
+    sessions = _sessions(files) if files else [{}]  # no gain file: one open-loop session of the profile's excitations
+    plans = [(s, _profile(profile, s, duration, rig, limits)) for s in sessions]
+    paths = _log_paths(log, len(sessions), overwrite)
+    results = []
+    for (session, prof), path in zip(plans, paths, strict=True):
+        clock: Clock = LockstepClock() if port is None else RealtimeClock()
+        backend = _backend(rig, port, clock, noise, baudrate)
+        if port is not None:  # open the port (the loop's open is then a no-op) before touching the log
+            try:
+                backend.open()
+            except PortError as exc:
+                raise InputError(
+                    "option", "--port", exc.port, f"an existing serial port that no other program holds ({exc.reason})"
+                ) from None
+        laws = {a: _clamped(gf, rig) for a, gf in session.items()}
+        try:
+            run_log = RunLog(path, overwrite=overwrite)  # the last thing before the run: nothing between them can fail
+            loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits)
+        except BaseException:
+            backend.close()
+            raise
+        summary = loop.run()
+        if not run_log.written:  # the run never started: the existing log was kept, this run's rows dropped
+            summary = dataclasses.replace(summary, log=None)
+        bands = {a: _step_spec(gf)[2] for a, gf in session.items()}
+        steps = []
+        if summary.log is not None and not math.isnan(summary.run_start):
+            for step, measured in measure_steps(path, prof, summary.run_start, bands):
+                predicted, note = _predicted(session[step.axis], step, rig.sample_time)
+                agree = {m: agrees(m, measured[m], predicted[m], rig.sample_time) for m in METRICS} if predicted else None
+                steps.append(StepResult(step.axis, step.start, step.before, step.after, measured, predicted, agree, note))
+        results.append(SessionResult({a: gf.source for a, gf in session.items()}, summary, steps))
+    return DeployResult(results, warnings)
+
+
+# ---------------------------------------------------------------------- reporting
+
+
+def _fmt(v: float, digits: int = 2) -> str:
+    return "never" if math.isinf(v) else f"{v:.{digits}f}"
+
+
+def session_table(session: SessionResult, title: str) -> Table:
+    """Each step's measured metrics beside the prediction, ``measured (predicted)``."""
+    table = Table(title=title, title_justify="left")
+    for head in ("axis", "t s", "step", "rise s", "settling s", "overshoot %", "ss error %", "peak |Δu| PWM", "agrees"):
+        table.add_column(head, justify="left" if head in ("axis", "step", "agrees") else "right")
+    digits = {"overshoot": 1, "peak_u": 1}
+    for st in session.steps:
+        unit = "deg/s" if st.axis == "yaw" else "deg"
+        cells = []
+        for m in METRICS:
+            text = _fmt(st.measured[m], digits.get(m, 2))
+            if st.predicted is not None:
+                text += f" ({_fmt(st.predicted[m], digits.get(m, 2))})"
+            cells.append(text)
+        if st.agree is None:
+            verdict = st.note
+        else:
+            off = [m for m in METRICS if not st.agree[m]]
+            verdict = "[green]yes[/green]" if not off else "[red]NO[/red]: " + ", ".join(off)
+        step = f"{math.degrees(st.before):g} → {math.degrees(st.after):g} {unit}"
+        table.add_row(st.axis, f"{st.start:.1f}", step, *cells, verdict)
+    return table
+
+
+def summary_lines(summary: Summary) -> list[str]:
+    """The run summary in words: timing, link and faults."""
+    p, j, c = summary.period, summary.jitter, summary.compute
+    lines = [
+        f"{summary.ticks} ticks in {summary.duration:.2f} s; "
+        f"period p50 {p.p50 * 1e3:.3f} ms, p99 {p.p99 * 1e3:.3f} ms, max {p.max * 1e3:.3f} ms; "
+        f"jitter p50 {j.p50 * 1e6:.0f} us, p99 {j.p99 * 1e6:.0f} us, max {j.max * 1e6:.0f} us; {summary.overruns} overruns",
+        f"compute per tick p50 {c.p50 * 1e6:.0f} us, p99 {c.p99 * 1e6:.0f} us, max {c.max * 1e6:.0f} us; "
+        f"link: {summary.crc_errors} CRC errors, {summary.dropped_frames} dropped frames",
+    ]
+    for f in summary.faults:
+        lines.append(f"FAULT {f.kind} at tick {f.tick} ({f.time:.2f} s): {f.detail}")
+    lines.append("completed the profile" if summary.completed else "stopped before the end of the profile")
+    lines.append(f"log: {summary.log}" if summary.log else "log: none written (the run did not start; an existing log was kept)")
+    return lines

@@ -1,0 +1,185 @@
+"""Designing one controller for one axis: global screening, local refinement, exact judgement, certificate.
+
+The stages, in order (each judged exactly on the sampled loop of every scenario):
+
+1. screening: scrambled-Sobol candidates in the family's bounds through the batched evaluator
+   (:func:`tuner.design.search.screen`);
+2. refinement: for PID/PI gains and for the feedforward gain, the CasADi/IPOPT envelope problem of
+   :mod:`tuner.design.envelope` from the best screened candidate; for Q/R (and Q/R/kff together),
+   Nelder-Mead through the Riccati map (:func:`tuner.design.search.polish`), which also polishes the IPOPT
+   proposal on the exact judge;
+3. the best candidate by :data:`tuner.design.objective.OBJECTIVE` is assessed on every scenario and, where
+   a certificate applies, checked for quadratic stability over the vertex polytope.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from plant.rig import Rig
+from plant.uncertainty import Scenario, scenarios
+from runtime.laws import ServoGains
+from tuner.design.envelope import refine
+from tuner.design.families import Family, family
+from tuner.design.objective import OBJECTIVE
+from tuner.design.search import Judge, polish, screen
+from tuner.judge.assess import Assessment, assess_on
+from tuner.judge.certificate import certify
+from tuner.judge.evaluator import scenario_batch
+from tuner.judge.spec import Spec
+
+__all__ = ["Design", "design"]
+
+SCREEN_CANDIDATES = 8192
+SCREEN_KEEP = 256
+POLISH_EVALUATIONS = 250
+IPOPT_STARTS = 3
+
+
+@dataclass(frozen=True)
+class Design:
+    """A tuned design and everything a gain file records about how it was found."""
+
+    axis: str
+    controller: str
+    gains: dict[str, Any]
+    parameters: dict[str, Any]  #: Q and R where the family uses them
+    servo: ServoGains
+    assessment: Assessment
+    certificate: dict[str, Any]
+    method: str
+    stages: list[dict[str, Any]]  #: score after each stage
+    simulations: int  #: step responses simulated
+    wall_time: float  #: [s]
+    seed: int
+    cases: list[Scenario]
+    reused_from: str | None = None  #: the axis whose search produced these gains, if not this one
+
+
+def _free_parameters(fam: Family) -> tuple[list[tuple[int, ...]], list[int]] | None:
+    """Which canonical entries IPOPT moves, and which entries of theta they are."""
+    if fam.controller == "pid":
+        return [(0, 1), (2,), (3,), (4,)], [0, 1, 2, 3]
+    if fam.controller == "pi":
+        return [(0, 1), (2,)], [0, 1]
+    if fam.controller == "lqr-ff":
+        return [(0,)], [fam.dim - 1]
+    return None
+
+
+def design(
+    rig: Rig,
+    spec: Spec,
+    axis: str,
+    controller: str,
+    *,
+    seed: int = 0,
+    nominal_only: bool = False,
+    progress: Callable[[str], None] | None = None,
+) -> Design:
+    """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` over its uncertainty set.
+
+    With ``nominal_only`` the search sees the nominal model only (as the paper tuned); the design
+    is still assessed and certified on the whole uncertainty set, so that its verdict says how it
+    fares there and never claims more than was checked.
+    """
+    say = progress or (lambda _msg: None)
+    started = time.perf_counter()
+    req = spec.requirements(axis)
+    fam = family(controller, axis, rig)
+    cases = scenarios(rig, axis, spec.robustness)
+    searched = cases[:1] if nominal_only else cases  # the nominal scenario is the first
+    full = scenario_batch(searched, rig.sample_time)
+    subset = scenario_batch(searched[::4], rig.sample_time)
+    judge = Judge(fam, full, req)
+    stages: list[dict[str, Any]] = []
+
+    say(f"{axis} {controller}: screening {SCREEN_CANDIDATES} candidates")
+    top, top_scores = screen(judge, subset, SCREEN_CANDIDATES, SCREEN_KEEP, seed)
+    best, best_score = top[0], float(top_scores[0])
+    stages.append({"stage": "screen", "score": best_score, "seconds": time.perf_counter() - started})
+
+    free = _free_parameters(fam)
+    if free is None:
+        say(f"{axis} {controller}: Nelder-Mead through the Riccati map")
+        for start in top[:2]:
+            cand, sc = polish(judge, start, POLISH_EVALUATIONS)
+            if sc > best_score:
+                best, best_score = cand, sc
+        stages.append({"stage": "nelder-mead (Riccati map)", "score": best_score, "seconds": time.perf_counter() - started})
+    else:
+        if controller == "lqr-ff":
+            say(f"{axis} {controller}: Nelder-Mead on Q, R, kff")
+            cand, sc = polish(judge, best, POLISH_EVALUATIONS)
+            if sc > best_score:
+                best, best_score = cand, sc
+            stages.append({"stage": "nelder-mead (Riccati map)", "score": best_score, "seconds": time.perf_counter() - started})
+        say(f"{axis} {controller}: IPOPT envelope refinement")
+        cols, idx = free
+        lo = [fam.lower[i] for i in idx]
+        hi = [fam.upper[i] for i in idx]
+        starts = [best] if controller == "lqr-ff" else list(top[:IPOPT_STARTS])
+        proposals = []
+        for start in starts:
+            row, gamma, status = refine(
+                fam.servo_rows(start)[0], cols, lo, hi, full, req, time_margin=max(0.05, min(best_score, 0.5))
+            )
+            proposal = start.copy()
+            for j, i in enumerate(idx):
+                proposal[i] = row[cols[j][0]]
+            proposal = np.clip(proposal, fam.lower, fam.upper)
+            sc = float(judge(proposal[None, :])[0])
+            proposals.append((sc, proposal))
+            stages.append(
+                {
+                    "stage": "ipopt envelope",
+                    "score": sc,
+                    "gamma": gamma,
+                    "status": status,
+                    "seconds": time.perf_counter() - started,
+                }
+            )
+        proposals.sort(key=lambda p: -p[0])
+        if proposals[0][0] > best_score:
+            best_score, best = proposals[0]
+        say(f"{axis} {controller}: Nelder-Mead polish on the exact judge")
+        for start in (best, proposals[1][1] if len(proposals) > 1 else top[1]):
+            cand, sc = polish(judge, start, POLISH_EVALUATIONS)
+            if sc > best_score:
+                best, best_score = cand, sc
+        stages.append({"stage": "nelder-mead polish", "score": best_score, "seconds": time.perf_counter() - started})
+
+    gains, params = fam.gains(_as_array(best))
+    servo = ServoGains(*(float(v) for v in fam.servo_rows(best)[0]))
+    assessment = assess_on(servo, cases, req, rig.sample_time, trajectories=True)
+    certificate = _certificate(servo, cases, rig.sample_time)
+    stages.append({"stage": "assess and certify", "score": best_score, "seconds": time.perf_counter() - started})
+    method = (
+        f"{SCREEN_CANDIDATES} scrambled-Sobol candidates (seed {seed}) screened on {len(searched[::4])} of "
+        f"{len(searched)} scenarios{' (the nominal model only: --nominal)' if nominal_only else ''}, "
+        f"best {SCREEN_KEEP} re-judged on {'it' if nominal_only else 'all'}; then "
+        + ("Nelder-Mead through the continuous Riccati map" if free is None else
+           "IPOPT step-response envelope refinement (tuner.design.envelope) and Nelder-Mead polish on the exact judge")
+        + f"; objective: {OBJECTIVE}"
+    )  # fmt: skip
+    return Design(
+        axis, controller, gains, params, servo, assessment, certificate, method, stages,
+        judge.simulations + len(cases), time.perf_counter() - started, seed, cases,
+    )  # fmt: skip
+
+
+def _as_array(theta: NDArray[np.float64]) -> NDArray[np.float64]:
+    return np.asarray(theta, dtype=float)
+
+
+def _certificate(servo: ServoGains, cases: list[Scenario], sample_time: float) -> dict[str, Any]:
+    """Quadratic-stability certificate over the vertex polytope (:mod:`tuner.judge.certificate`)."""
+    cert = certify(servo, [c.discrete(sample_time) for c in cases])
+    result: dict[str, Any] = cert.as_dict()
+    return result

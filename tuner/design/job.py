@@ -1,0 +1,212 @@
+"""`tune design` as a library function: tune each axis and controller; write gain files, summary.md, a PNG per axis."""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from plant.errors import InputError
+from plant.rig import Rig
+from plant.uncertainty import robustness_for
+from tuner.design.axis import Design, design
+from tuner.design.plot import plot_axis
+from tuner.gainfile import VERSION, GainFile, write_gain_file
+from tuner.judge.report import Row, binding_note, markdown_table
+from tuner.judge.spec import Spec
+
+__all__ = ["DEFAULT_CONTROLLERS", "PAPER_TABLE_3", "RECOMMENDED", "DesignJob", "controllers_for", "run_design_job"]
+
+RECOMMENDED = "recommended.txt"
+"""The recommended gain file of each axis, one path a line (what `make run` sweeps)."""
+
+DEFAULT_CONTROLLERS = {"pitch": ("pid", "lqr", "lqr-ff"), "roll": ("pid", "lqr", "lqr-ff"), "yaw": ("pi",)}
+"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4)."""
+
+
+@dataclass(frozen=True)
+class DesignJob:
+    """What a design job produced."""
+
+    designs: list[Design]
+    gain_files: list[Path]
+    summary: Path
+    plots: list[Path]
+    recommended: dict[str, Design]  #: per axis: the passing design with the largest margin (or the best failing one)
+    wall_time: float  #: [s]
+
+    @property
+    def all_pass(self) -> bool:
+        """True when every axis has a passing design."""
+        return all(d.assessment.passed for d in self.recommended.values())
+
+
+PAPER_TABLE_3 = """## For comparison: the paper's Table 3
+
+The paper's hand-tuned designs (Table 2 PID, §4.3.1 LQR, LQR-FF with a hand-tuned kff), measured on
+the physical rig, not on the models above; `tune evaluate tuner/examples/` scores those designs
+on this uncertainty set.
+
+| axis | controller | rise s | settling s | overshoot % | acceptable |
+|---|---|---|---|---|---|
+| pitch | PID | 2 | 3 | 17 | no |
+| pitch | LQR | 2.5 | 3 | 2 | no |
+| pitch | LQR-FF | 0.3 | 1 | 2 | yes |
+| roll | PID | 2 | 3 | 5 | no |
+| roll | LQR | 3.5 | 4 | 2 | no |
+| roll | LQR-FF | 0.2 | 1 | 5 | yes |
+| yaw | PI | 4 | 8 | 5 | yes |
+"""
+"""The paper's measured results (Ahmad & Fareed 2024, Table 3), quoted in summary.md for the paper rig."""
+
+
+def controllers_for(axis: str, controller: str) -> tuple[str, ...]:
+    """The controllers ``--controller`` asks for on ``axis``."""
+    return DEFAULT_CONTROLLERS[axis] if controller == "all" else (controller,)
+
+
+def _outputs(out: Path, plan: Sequence[tuple[str, str]]) -> list[Path]:
+    axes = sorted({a for a, _ in plan})
+    return [out / f"{a}-{c}.json" for a, c in plan] + [out / f"{a}.png" for a in axes] + [out / "summary.md", out / RECOMMENDED]
+
+
+def run_design_job(
+    rig: Rig,
+    spec: Spec,
+    plan: Sequence[tuple[str, str]],
+    out: Path,
+    *,
+    seed: int = 0,
+    nominal_only: bool = False,
+    force: bool = False,
+    progress: Callable[[str], None] | None = None,
+    advance: Callable[[], None] | None = None,
+) -> DesignJob:
+    """Tune each (axis, controller) of ``plan`` and write the results into ``out``.
+
+    Refuses (InputError) before any work if an output file exists and ``force`` is not set.
+    Roll reuses the pitch search when the rig's roll models and the spec's roll requirements equal
+    pitch's (the paper's symmetry, §3.1); the roll design is still assessed on the roll scenarios.
+    """
+    started = time.perf_counter()
+    for path in _outputs(out, plan):
+        if path.exists() and not force:
+            raise InputError(str(path), "(file)", str(path), "an output path that does not exist yet (pass --force to overwrite)")
+    designs: list[Design] = []
+    for axis, controller in plan:
+        mirror = next((d for d in designs if d.axis == "pitch" and d.controller == controller), None)
+        if axis == "roll" and mirror is not None and _symmetric(rig, spec):
+            designs.append(_mirror(mirror, rig, spec))
+        else:
+            designs.append(design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress))
+        if advance:
+            advance()
+    gain_files = [
+        write_gain_file(out / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only), overwrite=force)
+        for d in designs
+    ]
+    recommended = _recommend(designs)
+    plots = [
+        plot_axis([d for d in designs if d.axis == a], spec.requirements(a), out / f"{a}.png", rig.name) for a in recommended
+    ]
+    summary = out / "summary.md"
+    summary.write_text(_summary(designs, recommended, rig, spec, nominal_only, time.perf_counter() - started))
+    (out / RECOMMENDED).write_text("".join(f"{out / f'{d.axis}-{d.controller}.json'}\n" for d in recommended.values()))
+    return DesignJob(designs, gain_files, summary, plots, recommended, time.perf_counter() - started)
+
+
+def _symmetric(rig: Rig, spec: Spec) -> bool:
+    return rig.models["roll"] == rig.models["pitch"] and spec.axes.get("roll") == spec.axes.get("pitch")
+
+
+def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
+    from plant.uncertainty import scenarios
+    from tuner.judge.assess import assess_on
+
+    cases = scenarios(rig, "roll", spec.robustness)[: len(pitch.cases)]
+    assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True)
+    method = (
+        f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"
+    )
+    return dataclasses.replace(
+        pitch, axis="roll", assessment=assessment, cases=cases, method=method, wall_time=0.0, reused_from="pitch"
+    )
+
+
+def _recommend(designs: Sequence[Design]) -> dict[str, Design]:
+    best: dict[str, Design] = {}
+    for d in designs:
+        cur = best.get(d.axis)
+        key = (d.assessment.passed, d.assessment.margin)
+        if cur is None or key > (cur.assessment.passed, cur.assessment.margin):
+            best[d.axis] = d
+    return best
+
+
+def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
+    a = d.assessment
+    design_block = {
+        **d.parameters,
+        "method": d.method,
+        "objective": "largest worst-case spec margin, then fastest worst-case settling",
+        "seed": d.seed,
+        "evaluations": d.simulations,
+        "wall_time": round(d.wall_time, 3),
+        "stages": d.stages,
+        "searched_on": "the nominal model only (--nominal)" if nominal_only else "the uncertainty set",
+        "uncertainty_set": _uncertainty_set(rig, spec, d.axis),  # what predicted and pass were judged on, always
+    }
+    if d.reused_from:
+        design_block["reused_from"] = d.reused_from  # evaluations and stages are those of that axis's search
+    extra = {
+        "design": design_block,
+        "rig": {"name": rig.name, "sha256": rig.sha256, "source": rig.source},
+        "spec": spec.as_dict(),
+        "predicted": a.predicted(),
+        "certificate": d.certificate,
+        "version": VERSION,
+    }
+    return GainFile(d.axis, d.controller, rig.sample_time, rig.u_max, d.gains, extra)
+
+
+def _uncertainty_set(rig: Rig, spec: Spec, axis: str) -> dict[str, Any]:
+    """The robustness the scenarios were built from: the spec's, with spreads the rig file identified."""
+    rob = robustness_for(rig, axis, spec.robustness)
+    out: dict[str, Any] = {f.name: getattr(rob, f.name) for f in dataclasses.fields(rob)}
+    out["spreads_from"] = f"rig file [uncertainty.{axis}]" if rig.uncertainty.get(axis) else "spec [robustness]"
+    return out
+
+
+def _summary(
+    designs: Sequence[Design], recommended: dict[str, Design], rig: Rig, spec: Spec, nominal_only: bool, wall: float
+) -> str:
+    rows = [Row(f"{d.axis}-{d.controller}.json", d.axis, d.controller, d.assessment) for d in designs]
+    where = "every scenario of the uncertainty set"
+    if nominal_only:
+        where += " (the search saw the nominal model only: --nominal, as the paper tuned)"
+    lines = [
+        f"# Designs for rig `{rig.name}` against spec `{spec.source}`",
+        "",
+        f"Judged on the sampled {1 / rig.sample_time:g} Hz loop (ZOH plant, actuator lag, computational delay, "
+        f"±{rig.u_max:g} PWM clamp) on {where}. Worst case is the worst value of each metric over the scenarios.",
+        "",
+        markdown_table(rows),
+        "## Recommended",
+        "",
+    ]
+    for axis, d in recommended.items():
+        verdict = "passes on every scenario" if d.assessment.passed else "**no design meets the spec**; the best one"
+        lines.append(f"- **{axis}**: `{d.axis}-{d.controller}.json` {verdict}: {binding_note(d.assessment)}.")
+    lines += ["", "## Certificates (quadratic stability over the vertex polytope)", ""]
+    for d in designs:
+        c = d.certificate
+        text = f"holds, rho = {c['rho']:.5f} per sample, decay {c['decay_rate']:.3g} 1/s" if c.get("holds") else "does not hold"
+        lines.append(f"- `{d.axis}-{d.controller}`: {text}. {c.get('covers', '')}")
+    if rig.name == "paper":
+        lines += ["", PAPER_TABLE_3]
+    simulated = sum(d.simulations for d in designs if d.reused_from is None)
+    lines += ["", f"Wall time {wall:.1f} s; {simulated:,} step responses simulated.", ""]
+    return "\n".join(lines)

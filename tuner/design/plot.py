@@ -1,0 +1,71 @@
+"""The picture a control engineer looks at: each design's nominal step, the band over the uncertainty set, the spec."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from tuner.design.axis import Design
+from tuner.judge.spec import Requirements
+
+__all__ = ["plot_axis"]
+
+
+def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name: str) -> Path:
+    """One PNG per axis: a column per design, output (deg or deg/s) above, demand u [PWM] below."""
+    axis = designs[0].axis
+    unit = "deg/s" if axis == "yaw" else "deg"
+    fig, axes = plt.subplots(2, len(designs), figsize=(4.6 * len(designs), 6.4), squeeze=False, sharex=True)
+    for col, d in enumerate(designs):
+        ev = d.assessment.evaluation
+        assert ev.y is not None and ev.u is not None
+        t = ev.t
+        y = np.degrees(ev.y[0])
+        u = ev.u[0]
+        r = math.degrees(req.step)
+        top, bottom = axes[0, col], axes[1, col]
+        top.fill_between(t, np.nanmin(y, axis=0), np.nanmax(y, axis=0), color="tab:blue", alpha=0.25, lw=0,
+                         label=f"{len(d.cases)} scenarios")  # fmt: skip
+        top.plot(t, y[0], color="tab:blue", lw=1.6, label="nominal")
+        top.axhline(r, color="k", lw=0.8)
+        if math.isfinite(req.overshoot):
+            top.axhline(r * (1 + req.overshoot / 100), color="tab:red", ls="--", lw=1, label=f"overshoot ≤ {req.overshoot:g} %")
+        ts = req.settling_time
+        band = (r * (1 - req.settling_band), r * (1 + req.settling_band))
+        label = f"±{req.settling_band * 100:g} % after {ts:g} s"
+        top.fill_between([ts, t[-1]], *band, color="tab:green", alpha=0.2, lw=0, label=label)
+        top.plot([req.rise_time, req.rise_time], [0, 0.9 * r], color="tab:orange", lw=1.2)
+        top.plot(
+            [0, req.rise_time], [0.9 * r, 0.9 * r], color="tab:orange", lw=1.2, ls=":", label=f"90 % before {req.rise_time:g} s"
+        )
+        a = d.assessment
+        verdict = "PASS" if a.passed else "FAIL"
+        top.set_title(
+            f"{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\nbinds: {a.binding}", fontsize=9
+        )
+        top.set_ylabel(f"{axis} [{unit}]")
+        top.set_ylim(min(-0.05 * r, float(np.nanmin(y))), max(1.3 * r, min(float(np.nanmax(y)), 3 * r)))
+        top.legend(fontsize=7, loc="lower right")
+        bottom.fill_between(t, np.nanmin(u, axis=0), np.nanmax(u, axis=0), color="tab:purple", alpha=0.25, lw=0)
+        bottom.plot(t, u[0], color="tab:purple", lw=1.4)
+        for lim in (req.u_max, -req.u_max):
+            bottom.axhline(lim, color="tab:red", ls="--", lw=1)
+        if float(np.nanmax(np.abs(u))) > 0.5 * req.u_max:
+            bottom.set_ylim(-1.1 * req.u_max, 1.1 * req.u_max)
+        bottom.set_ylabel("u demand [PWM]")
+        bottom.set_xlabel("t [s]")
+        for ax in (top, bottom):
+            ax.grid(alpha=0.3)
+    fig.suptitle(f"{axis} step of {math.degrees(req.step):g} {unit}, rig {rig_name}, sampled loop", fontsize=11)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

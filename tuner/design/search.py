@@ -1,0 +1,94 @@
+"""The global and local search stages: Sobol screening through the batched evaluator, then derivative-free polish.
+
+Screening draws ``n`` scrambled-Sobol points (seeded) in the family's unit cube, evaluates them all
+on a subset of the scenarios (every fourth, the nominal first), and re-evaluates the best ``keep``
+on the full uncertainty set. The polish is Nelder-Mead in the unit cube on the exact judge
+(:func:`tuner.design.objective.score` of the sampled-loop simulation of every scenario); for the LQR
+families this is the refinement through the Riccati map.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.optimize
+from numpy.typing import NDArray
+from scipy.stats import qmc
+
+from tuner.design.families import Family
+from tuner.design.objective import score
+from tuner.judge.evaluator import ScenarioBatch, evaluate
+from tuner.judge.spec import Requirements
+
+__all__ = ["SEARCH_BAND", "Judge", "polish", "screen"]
+
+SEARCH_BAND = 0.9
+"""The guard of the search's settling time: turning points after settling must stay within this fraction of the band.
+
+Settling time is discontinuous where the response's peak touches the band edge: a peak at 4.99 %
+settles at the first entry into ±5 %, one at 5.01 % a whole oscillation later. Left to itself the
+optimiser parks the peak on that edge, where the vertex scenarios pass but a plant a fraction of a
+per cent away from a vertex does not. The search judges settling by
+:func:`tuner.judge.metrics.guarded_settling`: the approach on the spec's band, but a response whose
+peak or trough after settling lies beyond ±4.5 % (for ±5 %) settles only when it is inside ±4.5 %
+for good. That keeps the peaks of the chosen design clear of the edge without charging the
+approach for the narrower band; gain files and tables report the plain settling time.
+"""
+
+
+@dataclass
+class Judge:
+    """Scores parameter rows of one family on a scenario batch, counting simulated step responses."""
+
+    family: Family
+    batch: ScenarioBatch
+    req: Requirements
+    simulations: int = 0
+
+    def __call__(self, theta: NDArray[np.float64], batch: ScenarioBatch | None = None) -> NDArray[np.float64]:
+        b = batch or self.batch
+        rows = self.family.servo_rows(theta)
+        ok = np.all(np.isfinite(rows), axis=1)
+        out = np.full(rows.shape[0], -1e9)
+        if ok.any():
+            ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band, guard=SEARCH_BAND)
+            out[ok] = score(ev.metrics, self.req)
+            self.simulations += int(ok.sum()) * len(b)
+        return out
+
+
+def screen(judge: Judge, subset: ScenarioBatch, n: int, keep: int, seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Global stage: the best ``keep`` of ``n`` Sobol candidates, as (theta (keep, dim), score (keep,)) best first."""
+    sobol = qmc.Sobol(judge.family.dim, scramble=True, seed=seed)
+    theta = judge.family.from_unit(sobol.random(n))
+    coarse = judge(theta, subset)
+    top = np.argsort(-coarse, kind="stable")[:keep]
+    fine = judge(theta[top])
+    order = np.argsort(-fine, kind="stable")
+    return theta[top][order], fine[order]
+
+
+def polish(judge: Judge, theta0: NDArray[np.float64], max_evaluations: int) -> tuple[NDArray[np.float64], float]:
+    """Local stage: Nelder-Mead on the exact judge from ``theta0``, inside the family's bounds."""
+    fam = judge.family
+
+    def cost(x: NDArray[np.float64]) -> float:
+        return -float(judge(fam.from_unit(np.clip(x, 0.0, 1.0))[None, :])[0])
+
+    x0 = np.clip(fam.to_unit(theta0), 0.0, 1.0)
+    res = scipy.optimize.minimize(
+        cost, x0, method="Nelder-Mead",
+        options={"maxfev": max_evaluations, "xatol": 1e-4, "fatol": 1e-5, "initial_simplex": _simplex(x0, 0.05)},
+    )  # fmt: skip
+    best = fam.from_unit(np.clip(res.x, 0.0, 1.0))
+    return best, -float(res.fun)
+
+
+def _simplex(x0: NDArray[np.float64], step: float) -> NDArray[np.float64]:
+    pts = [x0]
+    for i in range(x0.shape[0]):
+        p = x0.copy()
+        p[i] = p[i] + step if p[i] + step <= 1.0 else p[i] - step
+        pts.append(p)
+    return np.array(pts)

@@ -1,0 +1,1 @@
+"""System identification (`tune excite`, `tune identify`): excitation profiles, models from run logs, rig files."""

@@ -1,0 +1,219 @@
+"""The batched closed-loop evaluator: candidates × scenarios × time steps on the sampled loop.
+
+Each (candidate, scenario) pair is the 100 Hz loop that really runs: the ZOH plant with actuator
+lag (:class:`plant.models.DiscretePlant`), the computational delay, and the law of
+:mod:`runtime.laws` — the same :func:`runtime.laws.servo_step`, compiled with numba — with its
+±u_max clamp and anti-windup. A unit step of size ``r`` is applied at t = 0 from rest.
+
+The response is scored by :func:`tuner.judge.metrics.metrics_into` on the sampled output ``y`` and the
+law's demand ``u`` before the clamp, so a design that saturates shows ``peak_u > u_max``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from plant.rig import MAX_DELAY
+from plant.uncertainty import Scenario
+from runtime.laws import ServoGains, servo_step
+from tuner.judge.metrics import guarded_settling, metrics_into
+
+__all__ = ["Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
+
+_servo = numba.njit(inline="always")(servo_step)
+_NX = 3  # states: up to a second-order plant plus the actuator
+
+
+@dataclass(frozen=True)
+class ScenarioBatch:
+    """Scenarios packed into arrays for the kernel (states padded to 3)."""
+
+    phi: NDArray[np.float64]  #: (S, 3, 3)
+    gamma: NDArray[np.float64]  #: (S, 3)
+    cy: NDArray[np.float64]  #: (S, 3)
+    cd: NDArray[np.float64]  #: (S, 3)
+    delay: NDArray[np.int64]  #: (S,) samples
+    sample_time: float  #: [s]
+
+    def __len__(self) -> int:
+        return int(self.delay.shape[0])
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """Metrics of every (candidate, scenario) pair; trajectories when asked for.
+
+    ``metrics`` has shape (C, S, 5) in :data:`tuner.judge.metrics.METRICS` order; ``t`` (N,) [s];
+    ``y`` (C, S, N) output and ``u`` (C, S, N) demand [PWM] if ``trajectories=True``.
+    """
+
+    metrics: NDArray[np.float64]
+    t: NDArray[np.float64]
+    y: NDArray[np.float64] | None = None
+    u: NDArray[np.float64] | None = None
+
+
+def scenario_batch(scenarios: Sequence[Scenario], sample_time: float) -> ScenarioBatch:
+    """Discretise and pack scenarios at ``sample_time`` [s]."""
+    s = len(scenarios)
+    phi = np.zeros((s, _NX, _NX))
+    gamma = np.zeros((s, _NX))
+    cy = np.zeros((s, _NX))
+    cd = np.zeros((s, _NX))
+    delay = np.zeros(s, dtype=np.int64)
+    for i, sc in enumerate(scenarios):
+        d = sc.discrete(sample_time)
+        n = d.phi.shape[0]
+        phi[i, :n, :n] = d.phi
+        gamma[i, :n] = d.gamma
+        cy[i, :n] = d.cy
+        cd[i, :n] = d.cd
+        if not 0 <= d.delay <= MAX_DELAY:
+            raise ValueError(f"delay {d.delay} outside 0..{MAX_DELAY}")
+        delay[i] = d.delay
+    return ScenarioBatch(phi, gamma, cy, cd, delay, sample_time)
+
+
+@numba.njit(inline="always")
+def plant_step(
+    f: NDArray[np.float64],
+    g: NDArray[np.float64],
+    ring: NDArray[np.float64],
+    k: int,
+    delay: int,
+    u: float,
+    x0: float,
+    x1: float,
+    x2: float,
+) -> tuple[float, float, float]:
+    """Put the law's output ``u`` of sample ``k`` on the delay line and advance the ZOH plant ``(f, g)`` one sample."""
+    ring[k % (MAX_DELAY + 1)] = u
+    ua = ring[(k - delay) % (MAX_DELAY + 1)] if k >= delay else 0.0
+    return (
+        f[0, 0] * x0 + f[0, 1] * x1 + f[0, 2] * x2 + g[0] * ua,
+        f[1, 0] * x0 + f[1, 1] * x1 + f[1, 2] * x2 + g[1] * ua,
+        f[2, 0] * x0 + f[2, 1] * x1 + f[2, 2] * x2 + g[2] * ua,
+    )
+
+
+def gains_array(gains: Sequence[ServoGains]) -> NDArray[np.float64]:
+    """Candidates as a (C, 6) array ``[kr, ky, ki, kd, tf, u_max]``."""
+    return np.array([[g.kr, g.ky, g.ki, g.kd, g.tf, g.u_max] for g in gains], dtype=np.float64).reshape(-1, 6)
+
+
+@numba.njit(cache=True, parallel=True, fastmath=False)
+def _kernel(
+    gains: NDArray[np.float64],
+    phi: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    cd: NDArray[np.float64],
+    delay: NDArray[np.int64],
+    r: NDArray[np.float64],
+    ts: float,
+    t: NDArray[np.float64],
+    band: float,
+    guard: float,
+    metrics: NDArray[np.float64],
+    y_out: NDArray[np.float64],
+    u_out: NDArray[np.float64],
+    store: bool,
+) -> None:
+    n_c = gains.shape[0]
+    n_s = phi.shape[0]
+    n = t.shape[0]
+    for p in numba.prange(n_c * n_s):
+        c = p // n_s
+        s = p % n_s
+        kr, ky, ki, kd, tf, u_max = gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5]
+        f = phi[s]
+        g = gamma[s]
+        c0, c1, c2 = cy[s, 0], cy[s, 1], cy[s, 2]
+        d0, d1, d2 = cd[s, 0], cd[s, 1], cd[s, 2]
+        dl = delay[s]
+        ref = r[s]
+        ring = np.zeros(MAX_DELAY + 1)
+        ys = np.empty(n)
+        us = np.empty(n)
+        x0 = 0.0
+        x1 = 0.0
+        x2 = 0.0
+        integ = 0.0
+        deriv = 0.0
+        for k in range(n):
+            y = c0 * x0 + c1 * x1 + c2 * x2
+            ydot = d0 * x0 + d1 * x1 + d2 * x2
+            u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y, ydot, ref)
+            ys[k] = y
+            us[k] = demand
+            x0, x1, x2 = plant_step(f, g, ring, k, dl, u, x0, x1, x2)
+        metrics_into(t, ys, us, ref, band, metrics[c, s])
+        if guard < 1.0:
+            metrics[c, s, 1] = guarded_settling(t, ys, ref, band, guard)
+        if store:
+            y_out[c, s, :] = ys
+            u_out[c, s, :] = us
+
+
+def evaluate(
+    gains: NDArray[np.float64] | Sequence[ServoGains],
+    scenarios: ScenarioBatch | Sequence[Scenario],
+    reference: ArrayLike,
+    horizon: float,
+    band: float = 0.05,
+    *,
+    guard: float = 1.0,
+    sample_time: float | None = None,
+    trajectories: bool = False,
+) -> Evaluation:
+    """Simulate every candidate on every scenario and score the step responses.
+
+    Parameters
+    ----------
+    gains : (C, 6) array from :func:`gains_array`, or a sequence of :class:`ServoGains`
+    scenarios : a packed :class:`ScenarioBatch` (reuse it across calls) or a sequence of scenarios
+    reference : step size r [rad] (yaw: [rad/s]); a scalar or one per scenario
+    horizon : simulated time [s]; ``round(horizon / Ts) + 1`` samples from t = 0
+    band : settling band, fraction of r
+    guard : below 1, settling times are :func:`tuner.judge.metrics.guarded_settling` (the search's), not the plain ones
+    sample_time : Ts [s], needed when ``scenarios`` is not packed yet
+    trajectories : also return y and u for every pair (memory C × S × N × 16 bytes)
+    """
+    if not isinstance(scenarios, ScenarioBatch):
+        if sample_time is None:
+            raise ValueError("sample_time is required to pack scenarios")
+        scenarios = scenario_batch(scenarios, sample_time)
+    g = gains if isinstance(gains, np.ndarray) else gains_array(gains)
+    g = np.ascontiguousarray(g, dtype=np.float64)
+    ts = scenarios.sample_time
+    n = round(horizon / ts) + 1
+    t = np.arange(n, dtype=np.float64) * ts
+    s = len(scenarios)
+    r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
+    metrics = np.empty((g.shape[0], s, 5))
+    shape = (g.shape[0], s, n) if trajectories else (1, 1, 1)
+    y = np.empty(shape)
+    u = np.empty(shape)
+    _kernel(
+        g,
+        scenarios.phi,
+        scenarios.gamma,
+        scenarios.cy,
+        scenarios.cd,
+        scenarios.delay,
+        r,
+        ts,
+        t,
+        band,
+        guard,
+        metrics,
+        y,
+        u,
+        trajectories,
+    )
+    return Evaluation(metrics, t, y if trajectories else None, u if trajectories else None)

@@ -1,0 +1,208 @@
+"""Spec files (TOML): the requirements per axis (paper §4.0) and the uncertainty set to meet them on."""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from plant.errors import InputError, shown
+from plant.rig import AXES, MAX_DELAY
+from plant.uncertainty import Robustness
+from tuner.judge.metrics import FINAL_WINDOW
+
+__all__ = [
+    "MAX_ACTUATOR_TAU",
+    "MAX_HORIZON",
+    "MAX_STEP",
+    "MIN_ACTUATOR_TAU",
+    "Requirements",
+    "Spec",
+    "load_spec",
+    "spec_from_text",
+]
+
+MAX_HORIZON = 600.0
+"""Longest simulated horizon [s]: ten minutes, 120 x the paper's 5 s. Every scenario of a design is simulated
+over the horizon at the rig's sample time, so a longer one only costs memory and time (1e9 s asks for hundreds of
+GiB, 1e6 s makes a design run for hours)."""
+
+MAX_STEP = 10.0
+"""Largest reference step [rad, yaw rad/s]: an attitude rig swings within a fraction of a turn and spins at a few
+rad/s; a larger step is a mistake (a step in degrees), and a huge one overflows the plotted responses to inf."""
+
+MIN_ACTUATOR_TAU = 1e-3
+"""Shortest actuator time constant [s] in the robustness set: a 1 ms motor is already far faster than any loop
+the rig runs; a tinier one makes the augmented plant singular (1e-300 s: LinAlgError in design, nan in evaluate)."""
+
+MAX_ACTUATOR_TAU = 10.0
+"""Longest actuator time constant [s] in the robustness set: 100 x the paper's 0.1 s (Eq. 22-23); slower is no
+propeller, and no attitude loop could be tuned around it."""
+
+
+@dataclass(frozen=True)
+class Requirements:
+    """What one axis's step response must meet (see the default spec file for the reasons)."""
+
+    rise_time: float  #: s, 10-90 %, strict upper bound
+    settling_time: float  #: s, strict upper bound, into ±settling_band of the reference
+    settling_band: float  #: fraction of the reference, e.g. 0.05
+    overshoot: float  #: % of the reference, at most
+    steady_state_error: float  #: % of the reference at the end of the horizon, at most
+    u_max: float  #: PWM, peak |u| demand, at most
+    step: float  #: reference step [rad] (yaw: [rad/s])
+    horizon: float  #: simulated time [s]
+
+
+@dataclass(frozen=True)
+class Spec:
+    """Requirements per axis and the robustness set; ``source`` names the file."""
+
+    axes: dict[str, Requirements]
+    robustness: Robustness
+    source: str = "paper"
+
+    def requirements(self, axis: str) -> Requirements:
+        """Requirements of one axis, or an InputError naming the missing table."""
+        if axis not in self.axes:
+            raise InputError(self.source, axis, None, f"a [{axis}] table of requirements")
+        return self.axes[axis]
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready form (recorded in gain files)."""
+        return {
+            "source": self.source,
+            "axes": {a: vars(r).copy() for a, r in self.axes.items()},
+            "robustness": {f.name: getattr(self.robustness, f.name) for f in fields(Robustness)},
+        }
+
+
+def load_spec(path: str | Path | None = None) -> Spec:
+    """Load a spec file, or the embedded paper spec when ``path`` is None."""
+    if path is None:
+        return spec_from_text((resources.files("tuner") / "specs" / "paper.toml").read_text(encoding="utf-8"), "paper")
+    try:
+        text = Path(path).read_text(encoding="utf-8")
+    except OSError as exc:
+        raise InputError(str(path), "(file)", str(path), f"a readable spec file ({exc.strerror})") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(
+            str(path), "(file)", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}", "UTF-8 text (a spec file is TOML)"
+        ) from None
+    return spec_from_text(text, str(path))
+
+
+def spec_from_text(text: str, source: str) -> Spec:
+    """Parse and validate spec text; ``source`` names it in error messages."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise InputError(source, "(syntax)", str(exc), "valid TOML") from None
+    except ValueError as exc:  # an integer of more than sys.get_int_max_str_digits() digits
+        raise InputError(source, "(syntax)", str(exc).split(":")[0], "valid TOML with numbers of a sensible size") from None
+    except RecursionError:
+        raise InputError(source, "(syntax)", "arrays or tables nested too deeply", "valid TOML of a sensible depth") from None
+    for key in data:
+        if key not in (*AXES, "robustness"):
+            raise InputError(source, key, key, "an axis table (" + ", ".join(AXES) + ") or [robustness]")
+    axes = {axis: _requirements(data[axis], source, axis) for axis in AXES if axis in data}
+    if not axes:
+        raise InputError(source, "(tables)", None, "at least one of [pitch], [roll], [yaw]")
+    return Spec(axes, _robustness(data.get("robustness", {}), source), source)
+
+
+def _number(value: object) -> float | None:
+    """``value`` as a float, or None if it is no number (a bool, text) or an integer too large for a float."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return None
+    try:
+        return float(value)
+    except OverflowError:
+        return None
+
+
+def _positive(table: dict[str, Any], key: str, source: str, field: str, *, allow_inf: bool = False) -> float:
+    value = table.get(key)
+    number = _number(value)
+    if number is None or not number > 0 or (not allow_inf and not math.isfinite(number)):
+        raise InputError(source, field, shown(value), "a positive number" + (" (inf allowed)" if allow_inf else ""))
+    return number
+
+
+def _requirements(table: object, source: str, axis: str) -> Requirements:
+    if not isinstance(table, dict):
+        raise InputError(source, axis, table, "a table of requirements")
+    names = [f.name for f in fields(Requirements)]
+    for key in table:
+        if key not in names:
+            raise InputError(source, f"{axis}.{key}", table[key], "one of " + ", ".join(names))
+    limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max"}
+    values = {n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits) for n in names}
+    if values["settling_band"] >= 1.0:
+        raise InputError(source, f"{axis}.settling_band", values["settling_band"], "a fraction below 1 (0.05 is ±5 %)")
+    if values["horizon"] > MAX_HORIZON:
+        raise InputError(
+            source, f"{axis}.horizon", values["horizon"],
+            f"at most {MAX_HORIZON:g} s: every scenario is simulated over the horizon, so a longer one only costs "
+            "memory and time",
+        )  # fmt: skip
+    if values["step"] > MAX_STEP:
+        raise InputError(
+            source, f"{axis}.step", values["step"],
+            f"a step of at most {MAX_STEP:g} {'rad/s' if axis == 'yaw' else 'rad'}: an attitude rig's reference "
+            "(a step in degrees is a mistake)",
+        )  # fmt: skip
+    settling = values["settling_time"]
+    if math.isfinite(settling) and values["horizon"] < settling + FINAL_WINDOW:
+        raise InputError(
+            source, f"{axis}.horizon", values["horizon"],
+            f"at least settling_time + {FINAL_WINDOW:g} = {settling + FINAL_WINDOW:g} s: a response must be simulated "
+            f"past the settling limit, and the steady-state error is judged over the horizon's last {FINAL_WINDOW:g} s",
+        )  # fmt: skip
+    return Requirements(**values)
+
+
+def _robustness(table: object, source: str) -> Robustness:
+    if not isinstance(table, dict):
+        raise InputError(source, "robustness", table, "a table")
+    default = Robustness()
+    names = [f.name for f in fields(Robustness)]
+    out: dict[str, Any] = {}
+    for key, value in table.items():
+        field = f"robustness.{key}"
+        if key not in names:
+            raise InputError(source, field, value, "one of " + ", ".join(names))
+        if key == "models":
+            if not isinstance(value, list) or not value or any(v not in ("identified", "first-principles") for v in value):
+                raise InputError(source, field, value, 'a list of "identified" and/or "first-principles"')
+            out[key] = tuple(value)
+        elif key == "nominal":
+            if not isinstance(value, bool):
+                raise InputError(source, field, value, "true or false")
+            out[key] = value
+        elif key == "actuator_tau":
+            taus = [_number(v) for v in value] if isinstance(value, list) else []
+            if not taus or any(t is None or not MIN_ACTUATOR_TAU <= t <= MAX_ACTUATOR_TAU for t in taus):
+                raise InputError(
+                    source, field, shown(value),
+                    f"a non-empty list of actuator time constants in [{MIN_ACTUATOR_TAU:g}, {MAX_ACTUATOR_TAU:g}] s "
+                    "(faster makes the augmented plant singular, slower is no propeller)",
+                )  # fmt: skip
+            out[key] = tuple(t for t in taus if t is not None)
+        elif key == "delay":
+            if (
+                not isinstance(value, list)
+                or not value
+                or any(isinstance(v, bool) or not isinstance(v, int) or not 0 <= v <= MAX_DELAY for v in value)
+            ):
+                raise InputError(source, field, shown(value), f"a non-empty list of integer delays in 0..{MAX_DELAY} samples")
+            out[key] = tuple(value)
+        else:
+            spread = _number(value)
+            if spread is None or not 0 <= spread < 1:
+                raise InputError(source, field, shown(value), "a relative spread in [0, 1)")
+            out[key] = spread
+    return Robustness(**{n: out.get(n, getattr(default, n)) for n in names})

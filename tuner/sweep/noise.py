@@ -1,0 +1,182 @@
+"""The noisy linear path: IMU noise through the complementary filter (Eq. 1-2) on the sampled loop, batched and compiled.
+
+The evaluator's loop feeds the law the true ``y`` and ``ydot``. Here, as on the rig, the law sees
+what the IMU and the filter make of them. For an angle axis each sample: the accelerometer reads the
+specific force of gravity at the true angle plus white noise on each of its three axes, the gyro
+the true rate plus white noise and bias; the estimate is :func:`runtime.estimator.blend` (Eq. 1-2,
+compiled) of the gyro rate and the accelerometer angle, and the law gets ``(estimate, gyro rate)``.
+For the yaw-rate axis the law gets the gyro's yaw rate directly (no filter: the gyro measures it).
+
+With zero noise and a zero filter time constant the estimate is the accelerometer angle, which is
+the true angle, and the result equals :func:`tuner.judge.evaluator.evaluate` to rounding (a test checks it).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from plant.rig import MAX_DELAY
+from plant.simulator import ImuNoise
+from runtime.estimator import TIME_CONSTANT, blend
+from runtime.laws import servo_step
+from tuner.judge.evaluator import Evaluation, plant_step
+from tuner.judge.metrics import metrics_into
+from tuner.judge.spec import Requirements
+from tuner.sweep.plan import Plan
+from tuner.sweep.sampling import Draws, Space, by_block, noise_block
+from tuner.sweep.zoh import scenario_batch
+
+__all__ = ["AXIS_CODE", "CHANNELS", "Noise", "accel_angle", "default_noise", "evaluate_noisy", "noise_for"]
+
+CHANNELS = 4
+"""Noise numbers per scenario and sample: accelerometer x, y, z and the gyro rate of the swept axis."""
+
+AXIS_CODE = {"roll": 0, "pitch": 1, "yaw": 2}
+"""Kernel code of each axis, also the index of its body rate in the gyro's (p, q, r)."""
+
+
+@dataclass(frozen=True)
+class Noise:
+    """IMU noise and the complementary filter that sees it.
+
+    imu: white noise per sample (accelerometer [m/s^2] on each axis, gyro [rad/s]) and gyro bias
+    [rad/s]; time_constant: t_c of Eq. 2 [s]. The defaults: 0.2 m/s^2 (about 0.02 g, what an
+    MPU-class accelerometer shows on a frame with spinning propellers), 0.005 rad/s (0.3 deg/s) on
+    the gyro, no bias, and the runtime's filter constant. gravity: what the accelerometer reads at
+    rest [m/s^2].
+    """
+
+    imu: ImuNoise = field(default_factory=lambda: ImuNoise(accel=0.2, gyro=0.005))
+    time_constant: float = TIME_CONSTANT
+    gravity: float = 9.81
+
+
+def default_noise(gravity: float = 9.81) -> Noise:
+    """The noise ``tune sweep --noise`` applies, on a rig with ``gravity`` [m/s^2]."""
+    return Noise(gravity=gravity)
+
+
+_servo = numba.njit(inline="always")(servo_step)
+_blend = numba.njit(inline="always")(blend)
+
+
+@numba.njit(inline="always")
+def accel_angle(axis: int, angle: float, gravity: float, nx: float, ny: float, nz: float) -> float:
+    """The accelerometer angle [rad] (:func:`runtime.estimator.accel_attitude`) at a true ``angle``, noise ``n*`` [m/s^2]."""
+    if axis == 1:  # pitch: specific force (g sin(theta), 0, -g cos(theta)) in FRD
+        ax, ay, az = gravity * math.sin(angle) + nx, ny, -gravity * math.cos(angle) + nz
+        return math.atan2(ax, math.hypot(ay, az))
+    ax, ay, az = nx, -gravity * math.sin(angle) + ny, -gravity * math.cos(angle) + nz  # roll
+    return math.atan2(-ay, -az)
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel(
+    gains: NDArray[np.float64],
+    phi: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    cd: NDArray[np.float64],
+    delay: NDArray[np.int64],
+    r: NDArray[np.float64],
+    ts: float,
+    t: NDArray[np.float64],
+    band: float,
+    axis: int,
+    gravity: float,
+    accel_sigma: float,
+    gyro_sigma: float,
+    gyro_bias: float,
+    time_constant: float,
+    noise: NDArray[np.float64],
+    metrics: NDArray[np.float64],
+    y_out: NDArray[np.float64],
+    u_out: NDArray[np.float64],
+    store: bool,
+) -> None:
+    n_c = gains.shape[0]
+    n_s = phi.shape[0]
+    n = t.shape[0]
+    for p in numba.prange(n_c * n_s):
+        c = p // n_s
+        s = p % n_s
+        kr, ky, ki, kd, tf, u_max = gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5]
+        f = phi[s]
+        dl = delay[s]
+        ref = r[s]
+        ring = np.zeros(MAX_DELAY + 1)
+        ys = np.empty(n)
+        us = np.empty(n)
+        x0 = 0.0
+        x1 = 0.0
+        x2 = 0.0
+        integ = 0.0
+        deriv = 0.0
+        estimate = 0.0
+        for k in range(n):
+            y = cy[s, 0] * x0 + cy[s, 1] * x1 + cy[s, 2] * x2
+            ydot = cd[s, 0] * x0 + cd[s, 1] * x1 + cd[s, 2] * x2
+            nk = noise[s, k]
+            if axis == 2:
+                y_meas = y + gyro_sigma * nk[3] + gyro_bias
+                rate = ydot  # kd = 0 on yaw: the law takes no rate of the rate
+            else:
+                rate = ydot + gyro_sigma * nk[3] + gyro_bias
+                measured = accel_angle(axis, y, gravity, accel_sigma * nk[0], accel_sigma * nk[1], accel_sigma * nk[2])
+                # The filter starts from the accelerometer alone, as runtime.estimator.filter_step does.
+                estimate = measured if k == 0 else _blend(estimate, rate, measured, time_constant, ts)
+                y_meas = estimate
+            u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y_meas, rate, ref)
+            ys[k] = y
+            us[k] = demand
+            x0, x1, x2 = plant_step(f, gamma[s], ring, k, dl, u, x0, x1, x2)
+        metrics_into(t, ys, us, ref, band, metrics[c, s])
+        if store:
+            y_out[c, s, :] = ys
+            u_out[c, s, :] = us
+
+
+def noise_for(draws: Draws, seed: int, samples: int) -> NDArray[np.float64]:
+    """The standard normal noise (n, samples, CHANNELS) of the drawn scenarios, whatever their numbers."""
+    return by_block(draws.index, lambda b: noise_block(seed, b, samples, CHANNELS))
+
+
+def evaluate_noisy(
+    gains: NDArray[np.float64], draws: Draws, space: Space, plan: Plan, req: Requirements, *, trajectories: bool = False
+) -> Evaluation:
+    """Metrics (C, n, 5) of the designs on the drawn scenarios with IMU noise, block by block (bounded memory)."""
+    assert plan.noise is not None
+    nz = plan.noise
+    imu = nz.imu
+    code = AXIS_CODE[space.axis]
+    n = round(req.horizon / plan.sample_time) + 1
+    t = np.arange(n, dtype=np.float64) * plan.sample_time
+    s = len(draws)
+    c = gains.shape[0]
+    metrics = np.empty((c, s, 5))
+    ys = np.empty((c, s, n) if trajectories else (1, 1, 1))
+    us = np.empty_like(ys)
+    g = np.ascontiguousarray(gains, dtype=np.float64)
+    # A block of scenarios at a time: its noise, BLOCK x n x CHANNELS numbers, is the largest array of the path.
+    lo = 0
+    for part in draws.parts(1):
+        hi = lo + len(part)
+        batch = scenario_batch(part, space, plan.sample_time)
+        m = np.empty((c, len(part), 5))
+        yb = np.empty((c, len(part), n) if trajectories else (1, 1, 1))
+        ub = np.empty_like(yb)
+        _kernel(
+            g, batch.phi, batch.gamma, batch.cy, batch.cd, batch.delay, np.ascontiguousarray(part.step), plan.sample_time, t,
+            req.settling_band, code, nz.gravity, imu.accel, imu.gyro, imu.gyro_bias[code], nz.time_constant,
+            noise_for(part, plan.seed, n), m, yb, ub, trajectories,
+        )  # fmt: skip
+        metrics[:, lo:hi] = m
+        if trajectories:
+            ys[:, lo:hi], us[:, lo:hi] = yb, ub
+        lo = hi
+    return Evaluation(metrics, t, ys if trajectories else None, us if trajectories else None)

@@ -1,0 +1,294 @@
+"""The nonlinear sweep path: every drawn scenario flown on the 3-DoF rig simulator of :mod:`plant.simulator`, batched.
+
+The simulator keeps what the linear axis model drops: the coupling terms of Eq. 3, the pendulum
+torque ``m g r sin(theta)``, X-frame mixing onto four motors with their own lag, and the 0..180 PWM
+motor limits, so large steps are judged honestly. Its small-angle linearisation is the rig's
+nominal model (:func:`plant.simulator.sim_params`); a drawn scenario scales it the way the linear
+path scales the transfer function (Eq. 13, 19):
+
+- plant gain ``g``: the inertia of the stepped axis becomes ``I / g`` (the numerator ``4 R cos(alpha) / I``
+  or ``1 / I_z`` grows by ``g``), and damping and restoring torque are divided by ``g`` too, so the
+  denominator is untouched by it;
+- damping and stiffness (yaw: pole) factors multiply ``b`` and ``k = m g r``;
+- actuator gain and time constant replace those of the thrust (pitch, roll) or torque (yaw) actuator.
+
+Each tick: measure (the true state, or with ``--noise`` the simulator's IMU plus the sweep's noise
+through the complementary filter, as in :mod:`tuner.sweep.noise`), step the law (the one
+:func:`runtime.laws.servo_step`, compiled), delay by the drawn number of samples, mix to the four
+motors (:func:`runtime.mixer.mix`), and advance the simulator one sample period with the commands held.
+
+Single-axis (``--nonlinear``): only the stepped axis's law runs; the other axes get no command.
+Coupled (``--nonlinear --coupled``): every axis with a partner design (:attr:`Design.partners`) is
+closed-loop in the same flight and stepped at t = 0 too, so the products of body rates in Eq. 3,
+the Euler kinematics and the motors' 0..180 limit on the *sum* of the axis commands all act. A
+partner's scenario is the judged design's: the same drawn factors (the same uniforms of
+``(seed, block)``, as :func:`tuner.sweep.sampling.draw` gives for the partner's space at the same
+spread) on the partner's nominal model, step and actuator (:func:`partner_draws`). With noise the
+coupled flight draws six channels per sample (accelerometer x, y, z, gyro p, q, r): one
+accelerometer feeds both angle filters.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+from numpy.typing import NDArray
+
+from plant.rig import MAX_DELAY
+from plant.simulator import NX, SimParams, advance, imu
+from runtime.estimator import blend
+from runtime.laws import servo_step
+from runtime.mixer import mix
+from tuner.judge.evaluator import Evaluation
+from tuner.judge.metrics import step_metrics_batch
+from tuner.sweep.noise import AXIS_CODE, noise_for
+from tuner.sweep.plan import Design, Plan
+from tuner.sweep.sampling import Draws, Space, by_block, noise_block
+
+__all__ = [
+    "COUPLED_CHANNELS",
+    "Flight",
+    "Loop",
+    "accel_angles",
+    "fly",
+    "loops_of",
+    "partner_draws",
+    "perturbed",
+    "perturbed_all",
+    "simulate_nonlinear",
+]
+
+COUPLED_CHANNELS = 6
+"""Noise numbers per scenario and sample of a coupled flight: accelerometer x, y, z, then gyro p, q, r."""
+
+_BLOCKS = 4  # random blocks stepped together without noise
+_servo = numba.njit(inline="always")(servo_step)
+
+
+@numba.njit(cache=True)
+def _law(
+    gains: NDArray[np.float64],
+    ts: float,
+    integral: NDArray[np.float64],
+    derivative: NDArray[np.float64],
+    y: NDArray[np.float64],
+    ydot: NDArray[np.float64],
+    r: NDArray[np.float64],
+    u: NDArray[np.float64],
+    demand: NDArray[np.float64],
+) -> None:
+    """One sample of the law for every scenario (state updated in place)."""
+    kr, ky, ki, kd, tf, u_max = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
+    for i in range(y.shape[0]):
+        u[i], demand[i], integral[i], derivative[i] = _servo(
+            kr, ky, ki, kd, tf, u_max, ts, integral[i], derivative[i], y[i], ydot[i], r[i]
+        )
+
+
+@dataclass(frozen=True)
+class Loop:
+    """One closed axis of a flight: the axis, its law ``[kr, ky, ki, kd, tf, u_max]`` and its drawn scenarios."""
+
+    axis: str
+    gains: NDArray[np.float64]
+    draws: Draws
+
+
+@dataclass(frozen=True)
+class Flight:
+    """What a flight of a batch of s scenarios over n samples logged.
+
+    y: true output (s, n) of each flown axis [rad, yaw rad/s]; u: its law's demand (s, n) [PWM],
+    before the law's ±u_max clamp; motors: the four motor commands (s, n, 4) [PWM] sent in each
+    sample period, before the motors' 0..180 clamp (only when asked for: it is the largest array).
+    """
+
+    y: dict[str, NDArray[np.float64]]
+    u: dict[str, NDArray[np.float64]]
+    motors: NDArray[np.float64] | None
+
+
+def _scale(fields: dict[str, NDArray[np.float64]], base: SimParams, axis: str, draws: Draws) -> None:
+    """Set the fields of ``axis`` to ``base``'s scaled by its draws (module docstring), in place.
+
+    Each field is set from ``base``, never scaled again, so an actuator that two axes share
+    (the thrust of pitch and roll) carries one draw's factor, not the product of two.
+    """
+    g = draws.gain
+    if axis == "yaw":
+        fields["inertia_yaw"] = float(base.inertia_yaw) / g
+        fields["damping_yaw"] = float(base.damping_yaw) * draws.stiffness / g
+        fields["torque_gain"] = float(base.torque_gain) * draws.actuator_gain
+        fields["torque_tau"] = draws.actuator_tau.copy()
+    else:
+        fields[f"inertia_{axis}"] = float(getattr(base, f"inertia_{axis}")) / g
+        fields[f"damping_{axis}"] = float(getattr(base, f"damping_{axis}")) * draws.damping / g
+        fields[f"restoring_{axis}"] = float(getattr(base, f"restoring_{axis}")) * draws.stiffness / g
+        fields["thrust_gain"] = float(base.thrust_gain) * draws.actuator_gain
+        fields["thrust_tau"] = draws.actuator_tau.copy()
+
+
+def _fields(base: SimParams, n: int) -> dict[str, NDArray[np.float64]]:
+    return {f.name: np.full(n, float(getattr(base, f.name))) for f in dataclasses.fields(SimParams)}
+
+
+def perturbed(base: SimParams, axis: str, draws: Draws) -> SimParams:
+    """``base`` with the stepped axis scaled by the draws (module docstring); every field an array (n,)."""
+    fields = _fields(base, len(draws))
+    _scale(fields, base, axis, draws)
+    return SimParams(**fields)
+
+
+def perturbed_all(base: SimParams, loops: Sequence[Loop]) -> SimParams:
+    """``base`` with every flown axis scaled by its draws; the judged (first) loop sets a shared actuator.
+
+    Pitch and roll share the thrust actuator. A partner's draws carry the judged design's factors
+    (:func:`partner_draws`), so either axis sets it to the same value.
+    """
+    fields = _fields(base, len(loops[0].draws))
+    for loop in reversed(loops):
+        _scale(fields, base, loop.axis, loop.draws)
+    return SimParams(**fields)
+
+
+def partner_draws(draws: Draws, own: Space, partner: Space) -> Draws:
+    """The judged design's scenarios ``draws`` (over ``own``) as scenarios of a partner axis (over ``partner``).
+
+    The same factors on the partner's nominal model: every factor is kept, the actuator time
+    constant [s] and the step [rad or rad/s] are rescaled to the partner's nominal ones. This is
+    :func:`tuner.sweep.sampling.draw` for the partner's space at the same spread and distribution
+    (the same uniforms), to rounding, whatever spread the draws were made at.
+    """
+    assert partner.delays == own.delays, "every axis draws its delay from the spec's one robustness.delay"
+    return dataclasses.replace(
+        draws,
+        actuator_tau=draws.actuator_tau * (partner.actuator.tau / own.actuator.tau),
+        step=draws.step * (partner.step / own.step),
+    )
+
+
+def loops_of(design: Design, draws: Draws, coupled: bool) -> list[Loop]:
+    """The loops a design is flown with: its own first, then (coupled) each partner on the same scenarios."""
+    own = Loop(design.axis, design.gains, draws)
+    if not coupled:
+        return [own]
+    return [own, *(Loop(p.axis, p.gains, partner_draws(draws, design.space, p.space)) for p in design.partners)]
+
+
+_OUTPUT = {"roll": (0, 3), "pitch": (1, 4), "yaw": (5, -1)}  # state index of y and of the gyro rate fed as ydot
+
+
+def accel_angles(axis: str, accel: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Pitch or roll [rad] from accelerometer readings (s, 3), as :func:`runtime.estimator.accel_attitude` computes it."""
+    ax, ay, az = accel[:, 0], accel[:, 1], accel[:, 2]
+    return np.arctan2(ax, np.hypot(ay, az)) if axis == "pitch" else np.arctan2(-ay, -az)
+
+
+def _noise(loops: Sequence[Loop], plan: Plan, n: int) -> tuple[NDArray[np.float64] | None, dict[str, int]]:
+    """The standard normal noise (s, n, channels) of a flight and the channel of each axis's gyro rate."""
+    if plan.noise is None:
+        return None, {}
+    index = loops[0].draws.index
+    if len(loops) == 1:  # the single-axis layout of tuner.sweep.noise: accelerometer x, y, z, the axis's gyro
+        return noise_for(loops[0].draws, plan.seed, n), {loops[0].axis: 3}
+    noise = by_block(index, lambda b: noise_block(plan.seed, b, n, COUPLED_CHANNELS))
+    return noise, {loop.axis: 3 + AXIS_CODE[loop.axis] for loop in loops}
+
+
+def _sensed(
+    x: NDArray[np.float64], params: SimParams, plan: Plan, noise: NDArray[np.float64], k: int, channel: dict[str, int]
+) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
+    """The noisy IMU at sample ``k``: accelerometer (s, 3) [m/s^2] and each flown axis's gyro rate (s,) [rad/s]."""
+    assert plan.noise is not None
+    imu_noise = plan.noise.imu
+    accel, gyro = imu(x, params)
+    rates = {
+        axis: gyro[:, AXIS_CODE[axis]] + imu_noise.gyro * noise[:, k, c] + imu_noise.gyro_bias[AXIS_CODE[axis]]
+        for axis, c in channel.items()
+    }
+    return accel + imu_noise.accel * noise[:, k, 0:3], rates
+
+
+def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_motors: bool = False) -> Flight:
+    """Fly a batch with every loop closed and stepped at t = 0, for ``n`` samples; axes without a loop get no command.
+
+    ``params`` are the simulator's, one value per scenario (:func:`perturbed`); ``loops[0].draws``
+    numbers the scenarios (the noise is drawn by them).
+    """
+    s, ts = len(loops[0].draws), plan.sample_time
+    hover = np.asarray(params.hover)
+    x = np.zeros((s, NX))  # level, at rest, every motor settled at hover (zero thrust and torque deviation)
+    noise, channel = _noise(loops, plan, n)
+    rows = np.arange(s)
+    zero = np.zeros(s)
+    state = [(np.zeros(s), np.zeros(s), np.zeros(s), np.zeros((MAX_DELAY + 1, s))) for _ in loops]  # I, D, estimate, ring
+    u, demand = np.empty(s), np.empty(s)
+    y_out = {loop.axis: np.empty((s, n)) for loop in loops}
+    u_out = {loop.axis: np.empty((s, n)) for loop in loops}
+    motors_out = np.empty((s, n, 4)) if log_motors else None
+    for k in range(n):
+        sensed = _sensed(x, params, plan, noise, k, channel) if noise is not None else None
+        commands = {}
+        for loop, (integral, derivative, estimate, ring) in zip(loops, state, strict=True):
+            iy, irate = _OUTPUT[loop.axis]
+            y_true = x[:, iy].copy()
+            if sensed is None:
+                y = y_true
+                ydot = x[:, irate].copy() if irate >= 0 else zero  # kd = 0 on yaw: no rate of the rate is measured
+            elif loop.axis == "yaw":
+                y, ydot = sensed[1]["yaw"], zero  # the gyro measures the yaw rate itself
+            else:
+                assert plan.noise is not None
+                measured = accel_angles(loop.axis, sensed[0])
+                # The filter starts from the accelerometer alone, as runtime.estimator.filter_step does.
+                rate = sensed[1][loop.axis]
+                estimate[:] = measured if k == 0 else blend(estimate, rate, measured, plan.noise.time_constant, ts)  # type: ignore[arg-type]
+                y, ydot = estimate, rate
+            _law(loop.gains, ts, integral, derivative, y, ydot, loop.draws.step, u, demand)
+            y_out[loop.axis][:, k] = y_true
+            u_out[loop.axis][:, k] = demand
+            ring[k % (MAX_DELAY + 1)] = u
+            commands[loop.axis] = np.where(k >= loop.draws.delay, ring[(k - loop.draws.delay) % (MAX_DELAY + 1), rows], 0.0)
+        # The motors carry the sum of the axis commands (runtime.mixer.mix); the simulator clamps each to 0..180.
+        pitch, roll, yaw = (commands.get(a, zero) for a in ("pitch", "roll", "yaw"))
+        motors: NDArray[np.float64] = np.stack(mix(pitch, roll, yaw, hover), axis=-1)  # type: ignore[arg-type]
+        if motors_out is not None:
+            motors_out[:, k] = motors
+        if k < n - 1:
+            x = advance(x, motors, params, ts)
+    return Flight(y_out, u_out, motors_out)
+
+
+def simulate_nonlinear(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool = False) -> Evaluation:
+    """Metrics (C, n, 5) of the designs (all of one axis) on the drawn scenarios, flown on the simulator.
+
+    With ``plan.coupled`` each design is flown with its partners (module docstring); its metrics
+    are those of its own axis's response.
+    """
+    assert plan.nonlinear is not None
+    req = members[0].requirements
+    axis = members[0].axis
+    n = round(req.horizon / plan.sample_time) + 1
+    t = np.arange(n, dtype=np.float64) * plan.sample_time
+    s = len(draws)
+    metrics = np.empty((len(members), s, 5))
+    ys = np.empty((len(members), s, n)) if trajectories else None
+    us = np.empty((len(members), s, n)) if trajectories else None
+    lo = 0
+    # Several random blocks per batch amortise numpy's per-call cost; one block with noise bounds its memory.
+    for part in draws.parts(1 if plan.noise is not None else _BLOCKS):
+        sl = slice(lo, lo + len(part))
+        for c, d in enumerate(members):
+            loops = loops_of(d, part, plan.coupled)
+            params = perturbed_all(plan.nonlinear, loops)
+            flight = fly(loops, params, n, plan)
+            y, u = flight.y[axis], flight.u[axis]
+            metrics[c, sl] = step_metrics_batch(t, y, u, part.step, req.settling_band)
+            if ys is not None and us is not None:
+                ys[c, sl], us[c, sl] = y, u
+        lo += len(part)
+    return Evaluation(metrics, t, ys, us)

@@ -1,0 +1,174 @@
+"""What a sweep says about one design: yield, yield per requirement, metric quantiles and the worst cases.
+
+A :class:`Tally` is updated chunk by chunk in scenario order and keeps a fixed amount of state
+(counts, one :class:`~tuner.sweep.histogram.LogHistogram` per metric, the worst scenario so far),
+so a sweep of 10⁶ scenarios needs no more memory than one of 10³.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from rich.console import Group
+from rich.table import Table
+
+from tuner.judge.metrics import METRICS
+from tuner.judge.spec import Requirements
+from tuner.judge.verdict import STRICT, margins
+from tuner.sweep.histogram import LogHistogram
+from tuner.sweep.plan import Design
+from tuner.sweep.sampling import PARAMETERS
+
+__all__ = ["QUANTILES", "Tally", "Worst", "meets", "summary_table"]
+
+QUANTILES = (0.01, 0.05, 0.5, 0.95, 0.99)
+"""Quantile levels reported for every metric."""
+
+
+def meets(metrics: NDArray[np.float64], req: Requirements) -> NDArray[np.bool_]:
+    """Whether each metric meets its requirement, shape as ``metrics`` (rise and settling strictly)."""
+    m = margins(metrics, req)
+    return np.asarray(np.where(STRICT, m > 0, m >= 0))
+
+
+@dataclass
+class Worst:
+    """The worst scenario of a sweep for one criterion: its number, drawn parameters and metrics.
+
+    ``score`` is what was compared: the smallest relative margin over the requirements (overall),
+    or the metric's value (per requirement).
+    """
+
+    score: float
+    scenario: int = -1
+    params: NDArray[np.float64] = field(default_factory=lambda: np.full(len(PARAMETERS), np.nan))
+    metrics: NDArray[np.float64] = field(default_factory=lambda: np.full(len(METRICS), np.nan))
+    binding: str = ""
+
+
+def _json_number(v: float) -> float | None:
+    """JSON has no inf or nan: they become null (a response that never rose or settled)."""
+    return float(v) if math.isfinite(v) else None
+
+
+class Tally:
+    """Running yield, quantiles and worst cases of one design over the scenarios seen so far."""
+
+    def __init__(self, design: Design) -> None:
+        self.design = design
+        self.samples = 0
+        self.passed = 0
+        self.passed_each = np.zeros(len(METRICS), dtype=np.int64)
+        self.histograms = [LogHistogram() for _ in METRICS]
+        self.worst = Worst(math.inf)
+        self.worst_each = [Worst(-math.inf) for _ in METRICS]
+
+    @property
+    def yield_(self) -> float:
+        """Fraction of the scenarios that meet every requirement."""
+        return self.passed / self.samples if self.samples else math.nan
+
+    def update(self, start: int, params: NDArray[np.float64], metrics: NDArray[np.float64]) -> NDArray[np.bool_]:
+        """Count scenarios ``start ..`` (params (n, 7), metrics (n, 5)); returns the per-requirement flags (n, 5)."""
+        req = self.design.requirements
+        ok = meets(metrics, req)
+        self.samples += metrics.shape[0]
+        self.passed += int(np.count_nonzero(ok.all(axis=1)))
+        self.passed_each += ok.sum(axis=0)
+        for j, h in enumerate(self.histograms):
+            h.add(metrics[:, j])
+        # A nan metric (never reached 10 %) is as bad as never: margin -inf, value inf.
+        mar = np.nan_to_num(margins(metrics, req), nan=-math.inf)
+        row = mar.min(axis=1)
+        k = int(np.argmin(row))
+        if row[k] < self.worst.score:  # strict: the earliest scenario wins a tie, whatever the chunking
+            self.worst = Worst(float(row[k]), start + k, params[k].copy(), metrics[k].copy(), METRICS[int(np.argmin(mar[k]))])
+        values = np.nan_to_num(metrics, nan=math.inf)
+        for j in range(len(METRICS)):
+            k = int(np.argmax(values[:, j]))
+            if values[k, j] > self.worst_each[j].score:
+                self.worst_each[j] = Worst(float(values[k, j]), start + k, params[k].copy(), metrics[k].copy(), METRICS[j])
+        return ok
+
+    def _parameters(self, params: NDArray[np.float64]) -> dict[str, float]:
+        names = list(PARAMETERS)
+        if self.design.space.plant.order == 1:
+            names[1], names[2] = "(unused)", "pole"
+        return {n: float(v) for n, v in zip(names, params, strict=True) if n != "(unused)"}
+
+    def _worst_json(self, w: Worst) -> dict[str, Any]:
+        return {
+            "scenario": w.scenario,
+            "binding": w.binding,
+            "margin": _json_number(w.score) if w is self.worst else None,
+            "parameters": self._parameters(w.params),
+            "metrics": {m: _json_number(float(v)) for m, v in zip(METRICS, w.metrics, strict=True)},
+        }
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary (inf and nan as null)."""
+        d = self.design
+        quantiles: dict[str, dict[str, float | None]] = {}
+        for m, h in zip(METRICS, self.histograms, strict=True):
+            q = {
+                "min": _json_number(h.low),
+                **{f"p{round(level * 100):02d}": _json_number(h.quantile(level)) for level in QUANTILES},
+            }
+            q["max"] = _json_number(h.high)
+            quantiles[m] = {**q, "never": h.infinite} if m in ("rise_time", "settling_time") else q
+        return {
+            "file": d.label,
+            "path": d.path,
+            "axis": d.axis,
+            "controller": d.controller,
+            "samples": self.samples,
+            "spread": d.space.spread,
+            "distribution": d.space.distribution,
+            "yield": self.yield_,
+            "yield_per_requirement": {m: float(c) / self.samples for m, c in zip(METRICS, self.passed_each, strict=True)},
+            "failures": self.samples - self.passed,
+            "quantiles": quantiles,
+            "worst": self._worst_json(self.worst),
+            "worst_per_requirement": {m: self._worst_json(w) for m, w in zip(METRICS, self.worst_each, strict=True)},
+        }
+
+
+def _percent(v: float | None) -> str:
+    return "-" if v is None else f"{v * 100:.2f}"
+
+
+def _share(v: float) -> str:
+    """A yield in percent, five characters at most: ``100`` only when every scenario passed."""
+    return "100" if v == 1.0 else f"{min(v * 100, 99.99):.2f}"
+
+
+def summary_table(summary: dict[str, Any]) -> Group:
+    """The sweep for the terminal: per file the yield and the yield per requirement [%], then each file's worst case."""
+    spread = summary["spread"]
+    title = (
+        f"{summary['mode']} sweep of {summary['samples']} scenarios ({summary['distribution']}, "
+        f"spread {'auto' if spread == 'auto' else f'±{spread:g}'}, seed {summary['seed']}"
+        f"{', IMU noise' if summary['noise'] else ''}) on rig {summary['rig']['name']}: yield [%], overall and per requirement"
+    )
+    table = Table(title=title, title_justify="left", box=None, padding=(0, 1), pad_edge=False, header_style="bold underline")
+    for head in ("file", "axis", "spread", "yield", *(_SHORT[m] for m in METRICS)):
+        table.add_column(head, justify="left" if head in ("file", "axis") else "right", no_wrap=head == "file")
+    notes = []
+    for d in summary["designs"]:
+        w = d["worst"]
+        spread_text = f"{d['spread']:.3g}" + ("*" if "margin" in d else "")
+        table.add_row(
+            d["file"], d["axis"], spread_text, _share(d["yield"]), *(_share(d["yield_per_requirement"][m]) for m in METRICS)
+        )
+        verb = "fails" if d["failures"] else "binds"
+        notes.append(f"{d['file']}: worst case {w['binding']} {verb} (margin {_percent(w['margin'])} %) on {w['label']}")
+    if any("margin" in d for d in summary["designs"]):
+        notes.insert(0, f"* the robustness margin: the largest spread with a yield of at least {summary['threshold']:.1%}")
+    return Group(table, *notes)
+
+
+_SHORT = {"rise_time": "rise", "settling_time": "settle", "overshoot": "OS", "steady_state_error": "sse", "peak_u": "|u|"}

@@ -1,0 +1,391 @@
+"""`tune sweep` as one library call: plan, search the margin if asked, sweep chunk by chunk, and write the results.
+
+Outputs in ``out``: ``samples.csv`` (:mod:`tuner.sweep.samples`), ``summary.json``, and the PNGs
+``histograms-<file>.png``, ``worst-<file>.png`` per gain file and ``yield-vs-spread.png``.
+Nothing already there is replaced unless ``force``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import json
+import math
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rich.console import Console
+from rich.progress import (
+    BarColumn,
+    MofNCompleteColumn,
+    Progress,
+    ProgressColumn,
+    Task,
+    TextColumn,
+    TimeElapsedColumn,
+    TimeRemainingColumn,
+)
+from rich.text import Text
+
+from plant.errors import InputError
+from plant.rig import AXES, Rig, load_rig
+from tuner.gainfile import load_gain_file
+from tuner.judge.evaluator import gains_array
+from tuner.judge.metrics import METRICS
+from tuner.judge.spec import Spec, load_spec
+from tuner.sweep.engine import Engine, open_engine
+from tuner.sweep.margin import MAX_SPREAD, Margin, bisection_steps, curve, find_margin
+from tuner.sweep.plan import Design, Plan
+from tuner.sweep.report import Tally
+from tuner.sweep.samples import SamplesWriter
+from tuner.sweep.sampling import DISTRIBUTIONS, PARAMETERS, Distribution, Space
+from tuner.sweep.simulate import responses
+
+__all__ = [
+    "CURVE_SAMPLES",
+    "DEFAULT_SPREAD",
+    "DEFAULT_THRESHOLD",
+    "MAX_SAMPLES",
+    "SCHEMA",
+    "SweepOptions",
+    "SweepResult",
+    "output_names",
+    "parse_spread",
+    "plan_sweep",
+    "run_sweep",
+    "sweep",
+]
+
+SCHEMA = "quadtune.sweep/1"
+CURVE_SAMPLES = 2048
+"""Scenarios per point of the yield-against-spread curve (the first ones of the sweep)."""
+CURVE_SAMPLES_NONLINEAR = 256
+"""The same on the nonlinear path, where each scenario costs some fifty times more."""
+_CURVE_POINTS = 9
+DEFAULT_SPREAD = 0.2
+"""The default spread: the ±20 % of the paper's default uncertainty set (spec ``[robustness]``)."""
+MAX_SAMPLES = 100_000_000
+"""Most scenarios one sweep draws: 10⁸ rows of samples.csv are some 20 GB per gain file (about 25 min per file here)."""
+DEFAULT_THRESHOLD = 0.99
+"""The yield a robustness margin (``spread=None``) must keep unless told otherwise."""
+
+
+@dataclass(frozen=True)
+class SweepOptions:
+    """How to sweep: see ``tune sweep --help``. ``spread=None`` searches each file's robustness margin.
+
+    coupled: with ``nonlinear``, fly every file with the first file of each other axis closed-loop
+    and stepped at the same time (:mod:`tuner.sweep.nonlinear`).
+    """
+
+    samples: int = 10_000
+    spread: float | None = DEFAULT_SPREAD
+    distribution: str = "uniform"
+    seed: int = 0
+    nonlinear: bool = False
+    noise: bool = False
+    threshold: float = DEFAULT_THRESHOLD
+    workers: int = 1
+    scheduler: str | None = None
+    force: bool = False
+    progress: bool = True
+    coupled: bool = False
+
+
+@dataclass(frozen=True)
+class SweepResult:
+    """What :func:`run_sweep` did: the summary (as written to summary.json) and the files written."""
+
+    summary: dict[str, Any]
+    written: tuple[Path, ...]
+    engine: str
+
+
+def parse_spread(text: str) -> float | None:
+    """``--spread``: a relative spread, or ``auto`` (None: search the margin)."""
+    if text.strip().lower() == "auto":
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        raise InputError("option", "--spread", text, "a relative spread such as 0.2, or auto") from None
+
+
+def _check_options(o: SweepOptions) -> None:
+    if not 1 <= o.samples <= MAX_SAMPLES:
+        raise InputError(
+            "option", "--samples", o.samples,
+            f"a number of scenarios in [1, {MAX_SAMPLES:.0e}] (samples.csv holds about 200 bytes per scenario and file; "
+            "split a larger sweep by --seed)",
+        )  # fmt: skip
+    if o.spread is not None and not 0.0 <= o.spread <= MAX_SPREAD:
+        raise InputError("option", "--spread", o.spread, f"a relative spread in [0, {MAX_SPREAD}] or auto")
+    if o.distribution not in DISTRIBUTIONS:
+        raise InputError("option", "--distribution", o.distribution, " or ".join(DISTRIBUTIONS))
+    if not 0.0 < o.threshold <= 1.0:
+        raise InputError("option", "--threshold", o.threshold, "a yield in (0, 1], e.g. 0.99")
+    if o.seed < 0:
+        raise InputError("option", "--seed", o.seed, "an integer >= 0")
+    if o.coupled and not o.nonlinear:
+        raise InputError("option", "--coupled", True, "--nonlinear as well (coupled axes are flown on the 3-DoF rig simulator)")
+
+
+def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepOptions) -> Plan:
+    """Load the gain files and build the plan; every problem is an :class:`InputError`."""
+    _check_options(options)
+    if not gain_files:
+        raise InputError("option", "GAINFILE", [], "at least one gain file")
+    names = [p.name for p in gain_files]
+    designs = []
+    for path in gain_files:
+        gf = load_gain_file(path)
+        if abs(gf.sample_time - rig.sample_time) > 1e-12:
+            raise InputError(str(path), "sample_time", gf.sample_time, f"the rig's sample time {rig.sample_time} s")
+        req = spec.requirements(gf.axis)
+        model, tf = rig.nominal_model(gf.axis)
+        space = Space(
+            gf.axis, model, tf, rig.actuator(gf.axis), spec.robustness.delay, req.step,
+            DEFAULT_SPREAD if options.spread is None else options.spread, _distribution(options.distribution),
+        )  # fmt: skip
+        label = path.name if names.count(path.name) == 1 else str(path)
+        designs.append(Design(label, str(path), gf.axis, gf.controller, gains_array([gf.servo()])[0], req, space))
+    if options.coupled:
+        designs = _with_partners(designs)
+    noise = None
+    if options.noise:
+        from tuner.sweep.noise import default_noise
+
+        noise = default_noise(rig.params.gravity)
+    nonlinear = None
+    if options.nonlinear:
+        from plant.simulator import sim_params
+
+        nonlinear = sim_params(rig)
+    return Plan(tuple(designs), options.samples, options.seed, rig.sample_time, noise, nonlinear, options.coupled)
+
+
+def _with_partners(designs: list[Design]) -> list[Design]:
+    """Each design with, as partners, the first design given for each other axis (in AXES order)."""
+    first: dict[str, Design] = {}
+    for d in designs:
+        first.setdefault(d.axis, d)
+    return [dataclasses.replace(d, partners=tuple(first[a] for a in AXES if a != d.axis and a in first)) for d in designs]
+
+
+def _distribution(name: str) -> Distribution:
+    return "normal" if name == "normal" else "uniform"
+
+
+def output_names(plan: Plan) -> list[str]:
+    """The files a sweep of ``plan`` writes, in its output directory."""
+    return [
+        "samples.csv",
+        "summary.json",
+        "yield-vs-spread.png",
+        *(f"{kind}-{s}.png" for s in _stems(plan) for kind in ("histograms", "worst")),
+    ]
+
+
+def _stems(plan: Plan) -> list[str]:
+    stems = [Path(d.label).stem for d in plan.designs]
+    return [s if stems.count(s) == 1 else f"{s}-{i}" for i, s in enumerate(stems)]
+
+
+def _check_out(out: Path, plan: Plan, force: bool) -> None:
+    if out.exists() and not out.is_dir():
+        raise InputError(str(out), "(directory)", str(out), "a directory for the sweep's outputs")
+    existing = [n for n in output_names(plan) if (out / n).exists()]
+    if existing and not force:
+        raise InputError(
+            str(out / existing[0]), "(file)", str(out / existing[0]), "a path that does not exist yet (pass --force to overwrite)"
+        )
+
+
+def sweep(
+    plan: Plan, engine: Engine, writer: SamplesWriter | None = None, on_chunk: Callable[[int], None] | None = None
+) -> list[Tally]:
+    """Run every chunk of ``plan`` on ``engine`` in order, tallying each design and writing rows to ``writer``."""
+    tallies = [Tally(d) for d in plan.designs]
+    for chunk in engine.map(plan, plan.chunks()):
+        flags = [t.update(chunk.start, chunk.params[i], chunk.metrics[i]) for i, t in enumerate(tallies)]
+        if writer is not None:
+            writer.write(chunk.start, chunk.params, chunk.metrics, flags)
+        if on_chunk is not None:
+            on_chunk((chunk.stop - chunk.start) * len(plan.designs))
+    return tallies
+
+
+class _Rate(ProgressColumn):
+    """Scenarios per second."""
+
+    def render(self, task: Task) -> Text:
+        return Text(f"{task.speed:,.0f} scenarios/s" if task.speed else "", style="progress.data.speed")
+
+
+@contextlib.contextmanager
+def _progress(enabled: bool) -> Iterator[Progress]:
+    columns = (
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        _Rate(),
+        TimeElapsedColumn(),
+        TimeRemainingColumn(),
+    )
+    with Progress(*columns, console=Console(stderr=True), disable=not enabled) as bar:
+        yield bar
+
+
+def _curve_spreads(plan: Plan, margins: Sequence[Margin | None]) -> np.ndarray:
+    found = [m.spread for m in margins if m is not None]
+    reach = 1.5 * max(found) if found else 2.0 * max(d.space.spread for d in plan.designs)
+    return np.linspace(0.0, min(MAX_SPREAD, max(0.1, reach)), _CURVE_POINTS)
+
+
+def _worst_cases(tally: Tally) -> tuple[list[int], list[str]]:
+    """Scenario numbers worth re-simulating for the picture: the worst overall, then the worst of each metric."""
+    picks = [(tally.worst.scenario, f"worst: {tally.worst.binding} (#{tally.worst.scenario})")]
+    for name, w in zip(METRICS, tally.worst_each, strict=True):
+        if w.scenario >= 0 and all(w.scenario != s for s, _ in picks):
+            picks.append((w.scenario, f"largest {name} (#{w.scenario})"))
+    picks = [p for p in picks if p[0] >= 0]
+    return [s for s, _ in picks], [label for _, label in picks]
+
+
+def _json_ready(value: Any) -> Any:
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_ready(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_json_ready(v) for v in value]
+    return value
+
+
+def run_sweep(
+    gain_files: Sequence[Path],
+    out: Path = Path("sweep"),
+    rig: str | Path = "paper",
+    spec: Path | None = None,
+    options: SweepOptions | None = None,
+) -> SweepResult:
+    """Sweep ``gain_files`` over scenarios drawn around ``rig``'s nominal models, judged by ``spec``; write to ``out``."""
+    o = options or SweepOptions()
+    the_rig, the_spec = load_rig(rig), load_spec(spec)
+    plan = plan_sweep(gain_files, the_rig, the_spec, o)
+    _check_out(out, plan, o.force)
+    margins: list[Margin | None] = [None] * len(plan.designs)
+    with open_engine(o.workers, o.scheduler) as engine, _progress(o.progress) as bar:
+        if o.spread is None:
+            for i, d in enumerate(plan.designs):
+                task = bar.add_task(f"margin {d.label}", total=bisection_steps() * plan.samples)
+                margins[i] = m = find_margin(plan, i, o.threshold, engine, functools.partial(bar.advance, task))
+                bar.update(task, completed=bisection_steps() * plan.samples)
+                plan = _with_spread(plan, i, m.spread)
+        out.mkdir(parents=True, exist_ok=True)
+        task = bar.add_task("sweep", total=plan.samples * len(plan.designs))
+        with SamplesWriter(out / "samples.csv", plan.designs) as writer:
+            tallies = sweep(plan, engine, writer, functools.partial(bar.advance, task))
+        spreads = _curve_spreads(plan, margins)
+        engine_name = engine.name
+        n_curve = min(plan.samples, CURVE_SAMPLES if plan.nonlinear is None else CURVE_SAMPLES_NONLINEAR)
+        task = bar.add_task("yield vs spread", total=None)
+        yields = curve(plan, spreads, n_curve)
+        bar.update(task, total=1, completed=1)
+    written = [out / "samples.csv"]
+    summary = _summary(the_rig, the_spec, plan, o, tallies, margins, spreads, yields, n_curve)
+    written += _plots(plan, tallies, margins, spreads, yields, o.threshold, out)
+    (out / "summary.json").write_text(json.dumps(_json_ready(summary), indent=2, allow_nan=False) + "\n")
+    written.append(out / "summary.json")
+    return SweepResult(summary, tuple(written), engine_name)
+
+
+def _with_spread(plan: Plan, index: int, spread: float) -> Plan:
+    designs = list(plan.designs)
+    designs[index] = plan.only(index, spread=spread).designs[0]
+    return dataclasses.replace(plan, designs=tuple(designs))
+
+
+def _plots(
+    plan: Plan,
+    tallies: list[Tally],
+    margins: Sequence[Margin | None],
+    spreads: np.ndarray,
+    yields: np.ndarray,
+    threshold: float,
+    out: Path,
+) -> list[Path]:
+    from tuner.sweep.plots import plot_histograms, plot_worst, plot_yield_curve
+
+    written = []
+    for i, (tally, stem) in enumerate(zip(tallies, _stems(plan), strict=True)):
+        written.append(plot_histograms(tally, out / f"histograms-{stem}.png"))
+        indices, labels = _worst_cases(tally)
+        t, y, u, draws = responses(plan, i, indices)
+        written.append(plot_worst(tally, t, y, u, draws.step, labels, out / f"worst-{stem}.png"))
+    labels = [d.label for d in plan.designs]
+    written.append(
+        plot_yield_curve(
+            spreads, yields, labels, threshold, [m.spread if m else None for m in margins], out / "yield-vs-spread.png"
+        )
+    )
+    return written
+
+
+def _summary(
+    rig: Rig, spec: Spec, plan: Plan, o: SweepOptions, tallies: list[Tally], margins: Sequence[Margin | None],
+    spreads: np.ndarray, yields: np.ndarray, n_curve: int,
+) -> dict[str, Any]:  # fmt: skip
+    designs = []
+    for i, tally in enumerate(tallies):
+        s = tally.summary()
+        s["worst"]["label"] = _label(plan, i, tally.worst.scenario)
+        m = margins[i]
+        if m is not None:
+            s["margin"] = {
+                "spread": m.spread,
+                "threshold": m.threshold,
+                "yield": m.yield_at,
+                "bounded": m.bounded,
+                "trace": [list(p) for p in m.trace],
+            }
+        s["yield_curve"] = [float(v) for v in yields[:, i]]
+        if plan.coupled:
+            s["partners"] = {p.axis: {"file": p.label, "path": p.path} for p in plan.designs[i].partners}
+        designs.append(s)
+    return {
+        "schema": SCHEMA,
+        "rig": {"name": rig.name, "source": rig.source, "sha256": rig.sha256},
+        "spec": spec.source,
+        "mode": _mode(plan),
+        "noise": None if plan.noise is None else dataclasses.asdict(plan.noise),
+        "samples": plan.samples,
+        "seed": plan.seed,
+        "distribution": o.distribution,
+        "spread": "auto" if o.spread is None else o.spread,
+        "threshold": o.threshold,
+        "parameters": list(PARAMETERS),
+        "curve": {"spreads": [float(s) for s in spreads], "samples": n_curve},
+        "designs": designs,
+        "null": "a metric that never happened: the response never rose or never settled (inf)",
+    }
+
+
+def _mode(plan: Plan) -> str:
+    """``linear``, ``nonlinear``, or ``coupled nonlinear`` (which the printed table's title repeats)."""
+    if plan.nonlinear is None:
+        return "linear"
+    return "coupled nonlinear" if plan.coupled else "nonlinear"
+
+
+def _label(plan: Plan, design: int, scenario: int) -> str:
+    if scenario < 0:
+        return ""
+    from tuner.sweep.sampling import draw
+
+    d = plan.designs[design]
+    return f"scenario {scenario}: " + draw(d.space, plan.seed, scenario, scenario + 1).describe(0, d.space)

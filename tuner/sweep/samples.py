@@ -1,0 +1,84 @@
+"""``samples.csv``: one row per scenario and gain file, written chunk by chunk as the sweep goes.
+
+Columns: ``file, axis, scenario`` (the scenario number, the same plant for every file of an
+axis), the drawn ``gain, damping, stiffness`` factors (``pole`` instead of the last two for
+yaw), ``actuator_gain`` (factor), ``actuator_tau`` [s], ``delay`` [samples], ``step`` [rad or
+rad/s], the five metrics (s, s, %, %, PWM; ``inf`` for never), ``pass_<metric>`` per requirement
+and ``pass`` (1 = meets every requirement). Rows are ordered by scenario, then file, so the file
+does not depend on how the work was split.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import TextIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tuner.judge.metrics import METRICS
+from tuner.sweep.plan import Design
+
+__all__ = ["HEADER", "SamplesWriter"]
+
+HEADER = (
+    "file", "axis", "scenario", "gain", "damping", "stiffness", "pole", "actuator_gain", "actuator_tau", "delay", "step",
+    *METRICS, *(f"pass_{m}" for m in METRICS), "pass",
+)  # fmt: skip
+
+_G = "%.10g"
+
+
+def _quoted(text: str) -> str:
+    return '"' + text.replace('"', '""') + '"' if any(c in text for c in ',"\n') else text
+
+
+class SamplesWriter:
+    """Appends the rows of each chunk to ``path`` (opened on enter, closed on exit)."""
+
+    def __init__(self, path: Path, designs: Sequence[Design]) -> None:
+        self.path = path
+        self._formats = []
+        for d in designs:
+            model = f"{_G},{_G},{_G},," if d.space.plant.order == 2 else f"{_G},,,{_G},"  # yaw: the pole in its own column
+            self._formats.append(
+                f"{_quoted(d.label)},{d.axis},%d,"
+                + model
+                + f"{_G},{_G},%d,{_G},"
+                + ",".join([_G] * len(METRICS))
+                + ","
+                + ",".join(["%d"] * (len(METRICS) + 1))
+            )
+        self._orders = [2 if d.space.plant.order == 2 else 1 for d in designs]
+        self._file: TextIO | None = None
+
+    def __enter__(self) -> SamplesWriter:
+        self._file = self.path.open("w", newline="")
+        self._file.write(",".join(HEADER) + "\n")
+        return self
+
+    def __exit__(self, kind: type[BaseException] | None, exc: BaseException | None, tb: TracebackType | None) -> None:
+        if self._file is not None:
+            self._file.close()
+
+    def write(
+        self,
+        start: int,
+        params: Sequence[NDArray[np.float64]],
+        metrics: Sequence[NDArray[np.float64]],
+        flags: Sequence[NDArray[np.bool_]],
+    ) -> None:
+        """Rows of scenarios ``start ..`` for every design: params (n, 7), metrics (n, 5), flags (n, 5) each."""
+        assert self._file is not None, "use SamplesWriter as a context manager"
+        per_design = []
+        for fmt, order, p, m, ok in zip(self._formats, self._orders, params, metrics, flags, strict=True):
+            n = m.shape[0]
+            index = np.arange(start, start + n, dtype=np.float64)[:, None]
+            model = p[:, 0:3] if order == 2 else p[:, [0, 2]]
+            table = np.hstack(
+                [index, model, p[:, 3:7], m, ok.astype(np.float64), ok.all(axis=1, keepdims=True).astype(np.float64)]
+            )
+            per_design.append([fmt % tuple(row) for row in table.tolist()])
+        self._file.write("".join(line + "\n" for rows in zip(*per_design, strict=True) for line in rows))

@@ -1,0 +1,85 @@
+"""One unit of work: draw a chunk of scenarios and score every design on them (linear, noisy or nonlinear).
+
+This is the function an engine ships to a worker. It keeps no trajectories: a chunk returns its
+drawn parameters and the five step metrics of each (design, scenario) pair.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tuner.judge.evaluator import Evaluation, evaluate
+from tuner.sweep.plan import Design, Plan
+from tuner.sweep.sampling import Draws, Space, draw, draw_at
+from tuner.sweep.zoh import scenario_batch
+
+__all__ = ["ChunkResult", "responses", "score", "simulate_chunk"]
+
+
+@dataclass(frozen=True)
+class ChunkResult:
+    """Scenarios ``start .. stop - 1``: per design, the drawn parameters (n, 7) and the metrics (n, 5)."""
+
+    start: int
+    stop: int
+    params: tuple[NDArray[np.float64], ...]
+    metrics: tuple[NDArray[np.float64], ...]
+
+
+def _groups(designs: tuple[Design, ...]) -> dict[Space, list[int]]:
+    """Designs that share a space share the draws and one batched evaluation."""
+    groups: dict[Space, list[int]] = {}
+    for i, d in enumerate(designs):
+        groups.setdefault(d.space, []).append(i)
+    return groups
+
+
+def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool = False) -> Evaluation:
+    """The designs (all of one axis) on the draws: metrics (C, n, 5), and y, u (C, n, N) when ``trajectories``.
+
+    The draws carry their spread already; the members' space gives the nominal model they scale.
+    """
+    space = members[0].space
+    req = members[0].requirements
+    gains = np.stack([d.gains for d in members])
+    if plan.nonlinear is not None:
+        from tuner.sweep.nonlinear import simulate_nonlinear
+
+        return simulate_nonlinear(plan, members, draws, trajectories=trajectories)
+    if plan.noise is not None:
+        from tuner.sweep.noise import evaluate_noisy
+
+        return evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories)
+    batch = scenario_batch(draws, space, plan.sample_time)
+    return evaluate(gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories)
+
+
+def simulate_chunk(plan: Plan, start: int, stop: int) -> ChunkResult:
+    """Draw scenarios ``start .. stop - 1`` and score every design of ``plan`` on them."""
+    params: list[NDArray[np.float64]] = [np.empty(0)] * len(plan.designs)
+    metrics: list[NDArray[np.float64]] = [np.empty(0)] * len(plan.designs)
+    for space, idx in _groups(plan.designs).items():
+        draws = draw(space, plan.seed, start, stop)
+        m = score(plan, [plan.designs[i] for i in idx], draws).metrics
+        table = draws.table()
+        for c, i in enumerate(idx):
+            params[i] = table
+            metrics[i] = m[c]
+    return ChunkResult(start, stop, tuple(params), tuple(metrics))
+
+
+def responses(
+    plan: Plan, design: int, indices: list[int]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], Draws]:
+    """Re-simulate scenarios ``indices`` of one design with trajectories: t (N,), y (k, N), u (k, N) demand, and their draws.
+
+    The scenarios are drawn again from the seed, so nothing is kept from the sweep itself.
+    """
+    d = plan.designs[design]
+    draws = draw_at(d.space, plan.seed, np.asarray(indices, dtype=np.int64))
+    ev = score(plan, [d], draws, trajectories=True)
+    assert ev.y is not None and ev.u is not None
+    return ev.t, ev.y[0], ev.u[0], draws
