@@ -1,6 +1,6 @@
 """Benchmark of `tune sweep`: a 100,000-scenario linear sweep and a 10,000-scenario nonlinear sweep of one gain file.
 
-Run: ``PYTHONPATH=src python benchmarks/sweep.py``. Each figure is the median of three runs after a
+Run: ``PYTHONPATH=. python benchmarks/sweep.py``. Each figure is the median of three runs after a
 warm-up (which compiles or loads the cached kernels). "sweep" is the work that scales with the
 number of scenarios: draw, discretise, simulate, tally and write samples.csv, in this process on
 every core. "run_sweep" is the whole command as a user runs it: that, plus the yield-against-spread
