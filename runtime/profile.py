@@ -136,7 +136,8 @@ def read_profile(path: str | Path) -> Profile:
         ) from None
     except csv.Error as exc:  # a NUL byte, a field over csv.field_size_limit()
         raise ProfileError(source, "(syntax)", str(exc), "CSV text: a header row, then rows of numbers") from None
-    rows = [r for r in rows if r and not r[0].startswith("#")]
+    numbered = [(n, r) for n, r in enumerate(rows, start=1) if r and not r[0].startswith("#")]  # lines as the file counts them
+    rows = [r for _, r in numbered]
     if len(rows) < 3:
         raise ProfileError(source, "(rows)", len(rows), "a header and at least two rows (the last one ends the profile)")
     header = [h.strip() for h in rows[0]]
@@ -147,7 +148,8 @@ def read_profile(path: str | Path) -> Profile:
     if header[0] != "t" or len(set(header)) != len(header):
         raise ProfileError(source, "(header)", ",".join(header), "t first, then each column at most once")
     columns: dict[str, list[float]] = {h: [] for h in header}
-    for line, row in enumerate(rows[1:], start=2):
+    lines = [n for n, _ in numbered[1:]]
+    for line, row in zip(lines, rows[1:], strict=True):
         if len(row) != len(header):
             raise ProfileError(source, f"line {line}", ",".join(row), f"{len(header)} values")
         for name, text in zip(header, row, strict=True):
@@ -159,8 +161,13 @@ def read_profile(path: str | Path) -> Profile:
                 raise ProfileError(source, f"line {line}: {name}", text, "a finite number")
             columns[name].append(value)
     times = columns.pop("t")
-    if times[0] < 0 or any(b <= a for a, b in itertools.pairwise(times)):
-        raise ProfileError(source, "t", times, "times >= 0, strictly increasing")
+    if times[0] < 0:
+        raise ProfileError(source, "t", times[0], f"times >= 0 (line {lines[0]})")
+    back = next((i for i, (a, b) in enumerate(itertools.pairwise(times), start=1) if b <= a), None)
+    if back is not None:  # the first offending line, not the whole column (a profile is thousands of rows)
+        raise ProfileError(
+            source, "t", times[back], f"strictly increasing times (line {lines[back]} is not after line {lines[back - 1]})"
+        )
     if times[0] > 0:  # before the first row every input rests at 0
         times.insert(0, 0.0)
         for values in columns.values():

@@ -33,3 +33,23 @@ def test_a_number_too_large_for_a_float_is_not_finite(tmp_path: Path) -> None:
     with pytest.raises(ProfileError) as info:
         read_profile(path)
     assert info.value.field == "line 3: pitch" and info.value.expected == "a finite number"
+
+
+def test_times_going_back_name_the_first_bad_line_not_the_column(tmp_path: Path) -> None:
+    path = tmp_path / "back.csv"
+    rows = [f"{k / 100:g},{k % 3}" for k in range(2000)]
+    rows[700] = "6.98,1"  # line 703 (a comment, then the header): not after line 702's 6.99
+    path.write_text("# a comment line is a line too\nt,u_pitch\n" + "\n".join(rows) + "\n")
+    with pytest.raises(ProfileError) as info:
+        read_profile(path)
+    assert (info.value.field, info.value.value) == ("t", 6.98)
+    assert info.value.expected == "strictly increasing times (line 703 is not after line 702)"
+    assert len(str(info.value)) < 200
+
+
+def test_a_negative_first_time_names_its_line(tmp_path: Path) -> None:
+    path = tmp_path / "neg.csv"
+    path.write_text("t,pitch\n-1,0\n1,10\n2,0\n")
+    with pytest.raises(ProfileError) as info:
+        read_profile(path)
+    assert (info.value.field, info.value.value, info.value.expected) == ("t", -1.0, "times >= 0 (line 2)")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -25,7 +26,14 @@ def command(
     min_spread: Annotated[
         float, typer.Option(help="Smallest relative half-range of each coefficient in the uncertainty range (0.05: ±5 %).")
     ] = 0.05,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite the rig file and the PNG.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force",
+            help="Overwrite an existing rig file, or a PNG that is not this command's own fit plot of this log; "
+            "accept a log beyond the safety envelope or a model 10x off the base rig's (warned).",
+        ),
+    ] = False,
 ) -> None:
     """Print fits, poles and parameters ± std; write the PNG and, with --write, the rig file."""
     import functools
@@ -37,7 +45,8 @@ def command(
     from plant.rig import load_rig
     from tuner.identify.identification import identify_logs, model_text
     from tuner.identify.identified_rig import identified_rig_text, write_identified_rig
-    from tuner.identify.plot import plot_identification
+    from tuner.identify.plausibility import doubts
+    from tuner.identify.plot import plot_identification, written_for
 
     say = functools.partial(console.print, markup=False)  # rig-file tables are [bracketed], not markup
     the_rig = load_rig(rig)
@@ -58,9 +67,14 @@ def command(
                           validate=validate, delay=delay, k_sigma=k_sigma, min_spread=min_spread)  # fmt: skip
     if write is not None:
         identified_rig_text(ident, str(write))  # the log's sample time and the written rig file checked before any output
+    for problem in doubts(ident):  # a unit slip (a log in degrees) or another rig: refused before any output
+        if not force:
+            raise problem
+        print(f"tune: warning (--force): {problem}", file=sys.stderr)
     png = plot or log.with_name(f"{log.stem}-{axis}-fit.png")
     for path in (png,) if write is None else (write, png):
-        if path.exists() and not force:
+        # the fit plot this command wrote earlier for the same log is its own output, not the user's: replaced freely
+        if path.exists() and not force and not (path == png and written_for(png, log, axis)):
             raise InputError(str(path), "(file)", str(path), "a path that does not exist yet (pass --force to overwrite)")
         if not path.parent.is_dir():
             raise InputError(str(path), "(file)", str(path), "a path in an existing directory")
@@ -97,4 +111,5 @@ def command(
         spreads = ", ".join(f"{k} ±{100 * v:.2f} %" for k, v in ident.spreads.items())
         floor = f" (±{k_sigma:g} std, at least ±{100 * min_spread:g} %)"
         say(f"wrote {write}: [models.{axis}] identified, [uncertainty.{axis}] {spreads}{floor}")
+        say("tune design judges each coefficient on the wider of this range and the spec's (the paper spec: ±20 %)")
     say(f"wrote {plot_identification(ident, png)}")

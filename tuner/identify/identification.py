@@ -87,6 +87,7 @@ class Record:
     output: FloatArray  #: measured output [rad, yaw rate rad/s]
     input_column: str
     output_column: str
+    lines: tuple[int, ...] = ()  #: the file's line number of each sample, for messages
 
     def column(self, field: str) -> str:
         """The log column an error about ``t``, ``u`` or ``y`` concerns."""
@@ -150,7 +151,7 @@ def read_record(path: str | Path, axis: str, *, input_column: str | None = None,
     if back.size:
         i = int(back[0]) + 1
         raise InputError(source, "t", float(t[i]), f"strictly increasing times (line {kept[i]} is not after line {kept[i - 1]})")
-    return Record(source, t, np.array(columns[ucol]), np.array(columns[ycol]), ucol, ycol)
+    return Record(source, t, np.array(columns[ucol]), np.array(columns[ycol]), ucol, ycol, tuple(kept))
 
 
 @contextmanager
@@ -256,6 +257,9 @@ def identify_logs(
     if validate is not None:
         other = read_record(validate, axis, input_column=input_column, output_column=output_column)
         with _about(other):
+            if np.ptp(other.command) == 0.0:  # the fit's denominator is then the noise alone: -2.6e16 % says nothing
+                quiet = f"a validation log that excites {axis} (this one carries no excitation on that axis)"
+                raise InputError(other.source, "u", f"constant {other.command[0]:g}", quiet)
             f_other = actuator_output(other.command, rig.actuator(axis), _sample_time(other))
             predicted = simulate(model, other.t, f_other, source=other.source)
             validation = Comparison(other, f_other, predicted, fit_percent(other.output, predicted))

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+import struct
 from pathlib import Path
 
 import matplotlib
@@ -12,7 +14,10 @@ import numpy as np
 
 from tuner.identify.identification import Comparison, Identification, model_text
 
-__all__ = ["plot_identification"]
+__all__ = ["plot_identification", "written_for"]
+
+_WRITER = "quadtune identify"
+"""The PNG ``Software`` text of a fit plot; with its ``Source`` (axis and log) it marks a PNG tune may replace."""
 
 
 def plot_identification(ident: Identification, path: Path) -> Path:
@@ -44,6 +49,44 @@ def plot_identification(ident: Identification, path: Path) -> Path:
         bottom.sharex(top)
     fig.suptitle(f"identified {model_text(ident.axis, ident.model)}", fontsize=11)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, metadata={"Software": _WRITER, "Source": _source(ident.axis, ident.estimation.record.source)})
     plt.close(fig)
     return path
+
+
+def written_for(path: Path, log: str | Path, axis: str) -> bool:
+    """True if ``path`` is the fit plot `tune identify` wrote for ``axis`` of the log ``log`` (the same file, resolved).
+
+    Such a PNG is the command's own output for this log, not something a user wrote, so a second
+    run on the same log (say, with ``--write``) replaces it without ``--force``; any other file at
+    that path, a PNG of another log included, still needs ``--force``.
+    """
+    text = _png_text(path)
+    return text.get("Software") == _WRITER and text.get("Source") == _source(axis, log)
+
+
+def _source(axis: str, log: str | Path) -> str:
+    # JSON escapes keep the text Latin-1, so it is a plain tEXt chunk whatever the path holds
+    return json.dumps({"axis": axis, "log": str(Path(log).resolve())})
+
+
+def _png_text(path: Path) -> dict[str, str]:
+    """The tEXt chunks before the image data of a PNG; ``{}`` for anything that is not one (or cannot be read)."""
+    try:
+        with path.open("rb") as f:
+            if f.read(8) != b"\x89PNG\r\n\x1a\n":
+                return {}
+            out: dict[str, str] = {}
+            while True:
+                head = f.read(8)
+                if len(head) < 8:
+                    return out
+                size, kind = struct.unpack(">I4s", head)
+                if kind == b"IDAT" or size > 1 << 20:  # matplotlib writes its text before the image
+                    return out
+                data = f.read(size + 4)[:size]  # the chunk and its CRC
+                if kind == b"tEXt" and b"\0" in data:
+                    key, value = data.split(b"\0", 1)
+                    out[key.decode("latin-1")] = value.decode("latin-1")
+    except OSError:
+        return {}
