@@ -88,7 +88,7 @@ class Rig:
     sha256: str = ""
     uncertainty: dict[str, dict[str, float]] = field(default_factory=dict, hash=False)
     """Per axis, relative coefficient spreads identified from data (``[uncertainty.<axis>]``, written
-    by ``tune identify``); see :func:`plant.uncertainty.robustness_for`."""
+    by ``tune identify``), exactly the tables the file has; see :func:`plant.uncertainty.robustness_for`."""
 
     def actuator(self, axis: str) -> Actuator:
         """Thrust actuator for pitch and roll, torque actuator for yaw."""
@@ -261,23 +261,21 @@ def _warn(source: str, key: str, known: tuple[str, ...]) -> None:
 
 
 def _uncertainty(data: dict[str, Any], source: str) -> dict[str, dict[str, float]]:
-    """The ``[uncertainty.<axis>]`` tables, validated; roll takes pitch's when the file gives roll no model of its own."""
+    """The ``[uncertainty.<axis>]`` tables, validated, as the file has them (roll's use of pitch's: ``plant.uncertainty``)."""
     tables = data.get("uncertainty", {})
     if not isinstance(tables, dict):
         raise InputError(source, "uncertainty", tables, "a table of [uncertainty.<axis>] tables")
-    own_models = data.get("models", {})
     out: dict[str, dict[str, float]] = {}
     for axis in AXES:
-        key = "pitch" if axis == "roll" and "roll" not in tables and "roll" not in own_models else axis
-        table = tables.get(key)
+        table = tables.get(axis)
         if table is None:
             continue
         if not isinstance(table, dict):
-            raise InputError(source, f"uncertainty.{key}", table, "a table of relative spreads")
+            raise InputError(source, f"uncertainty.{axis}", table, "a table of relative spreads")
         allowed = ("gain", "pole") if axis == "yaw" else ("gain", "damping", "stiffness")
         spreads: dict[str, float] = {}
         for name, value in table.items():
-            field_name = f"uncertainty.{key}.{name}"
+            field_name = f"uncertainty.{axis}.{name}"
             if name not in allowed:
                 raise InputError(source, field_name, value, "one of " + ", ".join(allowed))
             if not (finite(value) and 0 <= value < 1):

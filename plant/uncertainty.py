@@ -9,7 +9,17 @@ from dataclasses import dataclass
 from plant.models import DiscretePlant, TransferFunction, discretise
 from plant.rig import Actuator, Rig
 
-__all__ = ["Robustness", "Scenario", "nominal_scenario", "robustness_for", "scenarios"]
+__all__ = [
+    "JudgedSpread",
+    "Robustness",
+    "Scenario",
+    "coefficient_names",
+    "identified_range",
+    "judged_spreads",
+    "nominal_scenario",
+    "robustness_for",
+    "scenarios",
+]
 
 
 @dataclass(frozen=True)
@@ -60,8 +70,8 @@ def scenarios(rig: Rig, axis: str, robustness: Robustness | None = None) -> list
     For each of ``robustness.models`` the rig has: the nominal (if asked) and every vertex of
     ``gain × damping × stiffness`` (second order) or ``gain × pole`` (first order) at ``1 ± spread``,
     times each actuator time constant and each delay. Spreads the rig file identified from data
-    (``[uncertainty.<axis>]``) replace the given ones (:func:`robustness_for`). With the defaults this gives 66 pitch
-    scenarios (2 models × 32 vertices + 2 nominals) and 17 yaw scenarios.
+    (``[uncertainty.<axis>]``) widen the given ones where they are wider (:func:`robustness_for`). With the defaults
+    this gives 66 pitch scenarios (2 models × 32 vertices + 2 nominals) and 17 yaw scenarios.
     """
     rob = robustness_for(rig, axis, robustness)
     act = rig.actuator(axis)
@@ -96,28 +106,79 @@ def scenarios(rig: Rig, axis: str, robustness: Robustness | None = None) -> list
 
 
 def robustness_for(rig: Rig, axis: str, robustness: Robustness | None = None) -> Robustness:
-    """``robustness`` with the coefficient spreads of ``axis`` taken from the rig file, where it has them.
+    """``robustness`` widened, coefficient by coefficient, to the range the rig file identified where that is wider.
 
     ``tune identify`` writes the identified model of an axis together with its uncertainty range,
     relative half-ranges from the estimate's standard deviations, as a table the rig file adds::
 
         [uncertainty.pitch]          # or roll; yaw has gain and pole
-        gain = 0.013
-        damping = 0.017
-        stiffness = 0.008
+        gain = 0.05
+        damping = 0.05
+        stiffness = 0.05
 
-    Those spreads replace the ones of ``robustness`` (the spec's guess) for this axis: the data
-    say how well the coefficients are known. They scale every model in ``robustness.models``, as the
-    spec's do; actuator lags, delays and the model list stay the spec's. Roll takes
-    ``[uncertainty.roll]`` or, when the file gives roll no model of its own (roll is then pitch's
-    model, Eq. 15), ``[uncertainty.pitch]``. A rig without the table leaves ``robustness`` as it is.
+    Both ranges are centred on the rig file's models, so their union is the wider of the two: the
+    judged spread of each coefficient is ``max(spec, identified)`` (:func:`judged_spreads`). Data
+    that pin a coefficient to ±5 % do not narrow the spec's ±20 %: the spec states what the design
+    must survive, and the data say nothing of what the model leaves out; poor data (a range wider
+    than the spec's) do widen it. To judge on a narrower set, say so in the spec file (a smaller
+    ``[robustness]`` spread). Actuator lags, delays and the model list stay the spec's. An axis the
+    rig file has no range for keeps the spec's (roll, while it follows pitch's model, see
+    :func:`identified_range`).
     """
     rob = robustness or Robustness()
-    spreads = rig.uncertainty.get(axis)
-    if not spreads:
-        return rob
-    get = spreads.get
+    judged = {s.name: s.judged for s in judged_spreads(rig, axis, rob)}
+    get = judged.get
     return dataclasses.replace(
         rob, gain=get("gain", rob.gain), damping=get("damping", rob.damping), stiffness=get("stiffness", rob.stiffness),
         pole=get("pole", rob.pole),
     )  # fmt: skip
+
+
+@dataclass(frozen=True)
+class JudgedSpread:
+    """One coefficient's relative half-range in the judged uncertainty set, and where it comes from."""
+
+    name: str  #: gain, damping, stiffness (second order) or gain, pole (first order)
+    spec: float  #: the spec's ``[robustness]`` half-range, relative
+    identified: float | None  #: the rig file's identified half-range, relative, or None
+    table: str | None  #: the rig-file table the identified range was read from, e.g. ``uncertainty.pitch``
+
+    @property
+    def judged(self) -> float:
+        """The half-range the scenarios are built with: the wider of the two (their union)."""
+        return self.spec if self.identified is None else max(self.spec, self.identified)
+
+    @property
+    def source(self) -> str:
+        """Which range decided :attr:`judged`, in a gain file's words."""
+        if self.identified is not None and self.identified > self.spec:
+            return f"rig file [{self.table}]"
+        return "spec [robustness]"
+
+
+def coefficient_names(axis: str) -> tuple[str, ...]:
+    """The spread names of an axis's model: ``gain, pole`` for the first-order yaw rate, else ``gain, damping, stiffness``."""
+    return ("gain", "pole") if axis == "yaw" else ("gain", "damping", "stiffness")
+
+
+def identified_range(rig: Rig, axis: str) -> tuple[str, dict[str, float]] | None:
+    """The rig file's ``[uncertainty.<axis>]`` table as ``(table name, spreads)``, or None.
+
+    Roll without a table of its own takes pitch's while its models are pitch's (a rig file without
+    ``[models.roll]``, the paper's symmetry, §3.1): its nominal model then *is* the one the pitch
+    data identified, known no better than they say. As the union can only widen the spec's range,
+    this changes roll's set only when the pitch data know the model less well than the spec assumes.
+    """
+    if rig.uncertainty.get(axis):
+        return f"uncertainty.{axis}", rig.uncertainty[axis]
+    if axis == "roll" and rig.uncertainty.get("pitch") and rig.models.get("roll") == rig.models.get("pitch"):
+        return "uncertainty.pitch", rig.uncertainty["pitch"]
+    return None
+
+
+def judged_spreads(rig: Rig, axis: str, robustness: Robustness | None = None) -> list[JudgedSpread]:
+    """Each coefficient spread of ``axis``: the spec's, the rig file's identified one and the judged union."""
+    rob = robustness or Robustness()
+    found = identified_range(rig, axis)
+    table, spreads = found if found is not None else (None, {})
+    return [JudgedSpread(n, getattr(rob, n), spreads.get(n), table if n in spreads else None) for n in coefficient_names(axis)]

@@ -107,7 +107,8 @@ def test_scenario_discrete_is_its_zoh_model() -> None:
         assert d.delay == c.delay
 
 
-def test_spreads_identified_in_the_rig_file_replace_the_specs(tmp_path: Path) -> None:
+def test_spreads_identified_in_the_rig_file_never_narrow_the_specs(tmp_path: Path) -> None:
+    """The judged set is the union of the spec's ±20 % and the rig file's range: the data's ±5 % do not replace it."""
     paper = (Path(__file__).resolve().parents[2] / "plant" / "rigs" / "paper.toml").read_text()
     path = tmp_path / "identified.toml"
     path.write_text(paper + "\n[uncertainty.pitch]\ngain = 0.05\ndamping = 0.02\nstiffness = 0.01\n")
@@ -115,11 +116,16 @@ def test_spreads_identified_in_the_rig_file_replace_the_specs(tmp_path: Path) ->
     ident = rig.models["pitch"]["identified"]
     cases = [c for c in scenarios(rig, "pitch", load_spec().robustness) if c.model == "identified"][1:]
     assert len(cases) == 32
-    assert {round(c.plant.num[0] / ident.num[0], 12) for c in cases} == {0.95, 1.05}
-    assert {round(c.plant.den[1] / ident.den[1], 12) for c in cases} == {0.98, 1.02}
-    assert {round(c.plant.den[2] / ident.den[2], 12) for c in cases} == {0.99, 1.01}
-    assert {c.actuator.tau for c in cases} == {0.05, 0.15}  # lags and delays stay the spec's
-    roll = [c for c in scenarios(rig, "roll") if c.model == "identified"][1:]
+    for i in (1, 2):
+        assert {round(c.plant.den[i] / ident.den[i], 12) for c in cases} == {0.8, 1.2}
+    assert {round(c.plant.num[0] / ident.num[0], 12) for c in cases} == {0.8, 1.2}
+    asked = Robustness(gain=0.0, damping=0.0, stiffness=0.0)  # a spec that asks for the data's range alone
+    narrow = [c for c in scenarios(rig, "pitch", asked) if c.model == "identified"][1:]
+    assert {round(c.plant.num[0] / ident.num[0], 12) for c in narrow} == {0.95, 1.05}
+    assert {round(c.plant.den[1] / ident.den[1], 12) for c in narrow} == {0.98, 1.02}
+    assert {round(c.plant.den[2] / ident.den[2], 12) for c in narrow} == {0.99, 1.01}
+    assert {c.actuator.tau for c in narrow} == {0.05, 0.15}  # lags and delays stay the spec's
+    roll = [c for c in scenarios(rig, "roll", asked) if c.model == "identified"][1:]
     assert {round(c.plant.num[0] / ident.num[0], 12) for c in roll} == {0.95, 1.05}  # roll's model is pitch's
     yaw = scenarios(rig, "yaw")[1:]
     assert {round(c.plant.num[0] / rig.models["yaw"]["identified"].num[0], 12) for c in yaw} == {0.8, 1.2}

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -20,7 +21,12 @@ def command(
     nominal: Annotated[
         bool, typer.Option("--nominal", help="Search on the nominal model only, as the paper did; judged on the uncertainty set.")
     ] = False,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option(
+            "--force", help="Overwrite existing output files; design on a spec step beyond the rig's envelope (warned)."
+        ),
+    ] = False,
 ) -> None:
     """Tune every asked axis and controller; exit 0 only if every axis has a passing design, 1 otherwise."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
@@ -29,8 +35,9 @@ def command(
     from plant.rig import AXES, load_rig
     from runtime.laws import CONTROLLERS
     from tuner.design.families import family
-    from tuner.design.job import controllers_for, run_design_job
+    from tuner.design.job import controllers_for, run_design_job, uncertainty_note
     from tuner.judge.report import Row, rich_table
+    from tuner.judge.safe_steps import check_steps
     from tuner.judge.spec import load_spec
 
     if axis not in (*AXES, "all"):
@@ -47,6 +54,8 @@ def command(
     for a, c in plan:
         the_spec.requirements(a)
         family(c, a, the_rig)
+    for warning in check_steps(the_spec, the_rig, axes, force=force):  # a step in degrees, before minutes of work
+        print(f"tune: warning (--force): {warning}", file=sys.stderr)
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
                   console=console, transient=True) as bar:  # fmt: skip
         task = bar.add_task("tuning", total=len(plan))
@@ -58,6 +67,8 @@ def command(
     console.print(
         rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s")
     )
+    for a in job.recommended:  # what the set was, so an identified rig file's narrower range is seen not to replace the spec's
+        console.print(uncertainty_note(the_rig, the_spec, a), markup=False)
     for a, d in job.recommended.items():
         status = "[green]passes[/green]" if d.assessment.passed else "[red]NO DESIGN PASSES[/red]; best"
         if nominal and not d.assessment.passed and d.assessment.nominal_pass:

@@ -20,7 +20,12 @@ def command(
     validate: Annotated[Path | None, typer.Option(help="A second run log to cross-validate on.")] = None,
     rig: RigOption = "paper",
     write: Annotated[Path | None, typer.Option(help="Write a rig file (TOML) with the model and its uncertainty.")] = None,
-    plot: Annotated[Path | None, typer.Option(help="PNG of measured and predicted output; default <log>-<axis>-fit.png.")] = None,
+    plot: Annotated[
+        Path | None,
+        typer.Option(
+            help="PNG of measured and predicted output; default <log>-<axis>-fit.png (tune's own plot of it is replaced)."
+        ),
+    ] = None,
     delay: Annotated[int | None, typer.Option(help="Input delay [samples]; default the rig's computational delay.")] = None,
     k_sigma: Annotated[float, typer.Option(help="Standard deviations each side of the estimate in the uncertainty range.")] = 3.0,
     min_spread: Annotated[

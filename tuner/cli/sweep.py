@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -46,7 +47,10 @@ def command(
         float | None,
         typer.Option("--threshold", help="Yield the robustness margin must keep (with --spread auto); default 0.99."),
     ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option("--force", help="Overwrite existing output files; sweep a spec step beyond the rig's envelope (warned)."),
+    ] = False,
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:
@@ -54,6 +58,8 @@ def command(
     from plant.errors import InputError
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file
+    from tuner.judge.safe_steps import check_steps
+    from tuner.judge.spec import load_spec
     from tuner.sweep.report import summary_table
     from tuner.sweep.run import DEFAULT_THRESHOLD, SweepOptions, parse_spread, run_sweep
 
@@ -70,6 +76,8 @@ def command(
     loaded = [load_gain_file(p) for p in paths]  # a file that does not load is the one line, with no warning before it
     for path, gain_file in zip(paths, loaded, strict=True):
         warn_other_rig(path, gain_file, the_rig)
+    for warning in check_steps(load_spec(spec), the_rig, (gf.axis for gf in loaded), force=force):  # a step in degrees
+        print(f"tune: warning (--force): {warning}", file=sys.stderr)
     result = run_sweep(paths, out, rig, spec, options)
     console.print(summary_table(result.summary))
     console.print(f"wrote {len(result.written)} files to {out}/ ({result.engine})")

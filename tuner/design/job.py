@@ -11,14 +11,22 @@ from typing import Any
 
 from plant.errors import InputError
 from plant.rig import Rig
-from plant.uncertainty import robustness_for
+from plant.uncertainty import judged_spreads, robustness_for
 from tuner.design.axis import Design, design
 from tuner.design.plot import plot_axis
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.judge.report import Row, binding_note, markdown_table
 from tuner.judge.spec import Spec
 
-__all__ = ["DEFAULT_CONTROLLERS", "PAPER_TABLE_3", "RECOMMENDED", "DesignJob", "controllers_for", "run_design_job"]
+__all__ = [
+    "DEFAULT_CONTROLLERS",
+    "PAPER_TABLE_3",
+    "RECOMMENDED",
+    "DesignJob",
+    "controllers_for",
+    "run_design_job",
+    "uncertainty_note",
+]
 
 RECOMMENDED = "recommended.txt"
 """The recommended gain file of each axis, one path a line (what `make run` sweeps)."""
@@ -173,11 +181,37 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
 
 
 def _uncertainty_set(rig: Rig, spec: Spec, axis: str) -> dict[str, Any]:
-    """The robustness the scenarios were built from: the spec's, with spreads the rig file identified."""
+    """The robustness the scenarios were built from, with the spec's and the rig file's range of each coefficient."""
     rob = robustness_for(rig, axis, spec.robustness)
     out: dict[str, Any] = {f.name: getattr(rob, f.name) for f in dataclasses.fields(rob)}
-    out["spreads_from"] = f"rig file [uncertainty.{axis}]" if rig.uncertainty.get(axis) else "spec [robustness]"
+    spreads = judged_spreads(rig, axis, spec.robustness)
+    out["rule"] = "each coefficient's spread is the wider of the spec's and the rig file's identified one (their union)"
+    out["spreads_from"] = {s.name: s.source for s in spreads}
+    out["spec_spreads"] = {s.name: s.spec for s in spreads}
+    out["identified_spreads"] = {s.name: {"value": s.identified, "table": s.table} for s in spreads if s.identified is not None}
     return out
+
+
+def uncertainty_note(rig: Rig, spec: Spec, axis: str) -> str:
+    """One line: the coefficient spreads ``axis`` is judged on and where each comes from (screen and summary.md).
+
+    Example: ``pitch judged on gain ±20 %, damping ±20 %, stiffness ±20 % (the spec's; the rig file's identified
+    [uncertainty.pitch] gain ±5 %, damping ±5 %, stiffness ±5 % is narrower and does not replace it)``.
+    """
+    spreads = judged_spreads(rig, axis, spec.robustness)
+    judged = ", ".join(f"{s.name} ±{100 * s.judged:.3g} %" for s in spreads)
+    identified = [s for s in spreads if s.identified is not None]
+    if not identified:
+        return f"{axis} judged on {judged} (the spec's; the rig file identified no range for {axis})"
+    table = identified[0].table
+    follows = " (roll follows pitch's model)" if axis == "roll" and table == "uncertainty.pitch" else ""
+    data = ", ".join(f"{s.name} ±{100 * (s.identified or 0.0):.3g} %" for s in identified)
+    wider = [s.name for s in identified if s.source != "spec [robustness]"]
+    if not wider:
+        return (f"{axis} judged on {judged} (the spec's; the rig file's identified [{table}]{follows} {data} is narrower "
+                "and does not replace it)")  # fmt: skip
+    return (f"{axis} judged on {judged} (the wider of the spec's and the rig file's identified [{table}]{follows} "
+            f"{data}: {', '.join(wider)} from the data)")  # fmt: skip
 
 
 def _summary(
@@ -192,6 +226,10 @@ def _summary(
         "",
         f"Judged on the sampled {1 / rig.sample_time:g} Hz loop (ZOH plant, actuator lag, computational delay, "
         f"±{rig.u_max:g} PWM clamp) on {where}. Worst case is the worst value of each metric over the scenarios.",
+        "",
+        "Uncertainty set, per axis (the union of the spec's range and any range the rig file identified from data):",
+        "",
+        *(f"- {uncertainty_note(rig, spec, axis)}" for axis in recommended),
         "",
         markdown_table(rows),
         "## Recommended",

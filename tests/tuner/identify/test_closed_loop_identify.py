@@ -10,6 +10,7 @@ rig-hash check that keeps a gain file on the rig it was made for is overridden k
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -58,7 +59,10 @@ def test_excite_identify_design_deploy_meets_the_spec(tmp_path: Path) -> None:
     identified = load_rig(write_identified_rig(tmp_path / "identified.toml", ident))
 
     spec = load_spec(None)
-    robust = Spec(spec.axes, robustness_for(identified, "pitch", spec.robustness), spec.source)
+    # the design on the data's range alone, as a spec asks for it: spreads of its own of 0 (the default spec's ±20 % would
+    # win the union with the data's narrower range, plant.uncertainty.robustness_for)
+    data_only = dataclasses.replace(spec.robustness, gain=0.0, damping=0.0, stiffness=0.0)
+    robust = Spec(spec.axes, robustness_for(identified, "pitch", data_only), spec.source)
     assert robust.robustness.gain == ident.spreads["gain"] < spec.robustness.gain  # the range comes from the data
     job = run_design_job(identified, robust, [("pitch", "lqr-ff")], tmp_path / "gains", seed=0)
     assert job.all_pass, job.recommended["pitch"].assessment.binding

@@ -234,7 +234,9 @@ def test_identify_prints_fits_and_writes_a_rig_file_that_round_trips(pitch_logs:
     assert data["identification"]["pitch"]["fit_validation"] >= 70.0
     assert data["identification"]["pitch"]["log"] == str(est)
     robust = robustness_for(rig, "pitch", Robustness())
-    assert (robust.gain, robust.damping, robust.stiffness) == pytest.approx(tuple(ident.spreads.values()))
+    assert (robust.gain, robust.damping, robust.stiffness) == (0.2, 0.2, 0.2)  # the data's ±5 % do not narrow the spec's ±20 %
+    alone = robustness_for(rig, "pitch", Robustness(gain=0.0, damping=0.0, stiffness=0.0))  # a spec that asks for the data's
+    assert (alone.gain, alone.damping, alone.stiffness) == pytest.approx(tuple(ident.spreads.values()))
     assert robust.actuator_tau == Robustness().actuator_tau  # what the data do not say stays the spec's
 
     again = tune("identify", est, "--axis", "pitch", "--rig", "paper", "--write", out, "--plot", tmp_path / "other.png")
@@ -266,8 +268,8 @@ def test_robustness_for_reads_and_checks_the_rig_files_range(tmp_path: Path) -> 
     path = tmp_path / "rig.toml"
     path.write_text(paper + "\n[uncertainty.pitch]\ngain = 0.03\nstiffness = 0.01\n")
     rig = load_rig(path)
-    spec = Robustness(gain=0.2, damping=0.15, stiffness=0.2)
-    assert robustness_for(rig, "pitch", spec) == Robustness(gain=0.03, damping=0.15, stiffness=0.01)
+    spec = Robustness(gain=0.02, damping=0.15, stiffness=0.2)
+    assert robustness_for(rig, "pitch", spec) == Robustness(gain=0.03, damping=0.15, stiffness=0.2)  # the wider of each
     assert robustness_for(rig, "roll", spec) == robustness_for(rig, "pitch", spec)  # roll's model is pitch's here
     assert robustness_for(rig, "yaw", spec) == spec
     assert robustness_for(PAPER, "pitch", spec) == spec  # the embedded rig has no identified range
