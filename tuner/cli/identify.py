@@ -52,6 +52,7 @@ def command(
     from tuner.identify.identified_rig import identified_rig_text, write_identified_rig
     from tuner.identify.plausibility import doubts
     from tuner.identify.plot import plot_identification, written_for
+    from tuner.judge.spec import load_spec
 
     say = functools.partial(console.print, markup=False)  # rig-file tables are [bracketed], not markup
     the_rig = load_rig(rig)
@@ -116,5 +117,6 @@ def command(
         spreads = ", ".join(f"{k} ±{100 * v:.2f} %" for k, v in ident.spreads.items())
         floor = f" (±{k_sigma:g} std, at least ±{100 * min_spread:g} %)"
         say(f"wrote {write}: [models.{axis}] identified, [uncertainty.{axis}] {spreads}{floor}")
-        say("tune design judges each coefficient on the wider of this range and the spec's (the paper spec: ±20 %)")
+        paper = 100 * load_spec(None).robustness.gain
+        say(f"tune design judges each coefficient on the wider of this and the spec's range (the paper spec's ±{paper:g} %)")
     say(f"wrote {plot_identification(ident, png)}")

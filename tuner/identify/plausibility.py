@@ -65,7 +65,7 @@ def _far_from_base(ident: Identification) -> list[InputError]:
     model = ident.model
     if model.order != base.order:  # --order other than the axis's: no like to compare with
         return []
-    where = f"rig {ident.rig.name!r}'s {name} {ident.axis} model"
+    where = f"the {name} {ident.axis} model of rig {ident.rig.name!r}"
     speed = "sqrt|a0|" if model.order == 2 else "|a0|"
     pairs = [
         ("b0", model.num[0], abs(model.num[0]), abs(base.num[0]), "a gain b0", ""),

@@ -94,7 +94,8 @@ def test_a_small_log_in_degrees_is_refused_by_its_gain(tmp_path: Path) -> None:
     assert line.startswith(prefix), line
     b0 = float(line[len(prefix) :].split(":")[0])
     assert b0 == pytest.approx(60.0 * 180.0 / math.pi, rel=0.02)
-    assert "within 10x of rig 'paper'" in line and "(60)" in line and "57.3x larger" in line and "--force" in line
+    assert "within 10x of the identified pitch model of rig 'paper' (60)" in line
+    assert "57.3x larger" in line and "--force" in line
     assert not rig.exists()
 
     forced = tune("identify", log, "--axis", "pitch", "--write", rig, "--force")
