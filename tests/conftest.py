@@ -1,4 +1,11 @@
-"""Shared fixtures: one run of the default `tune design` job, reused by the design and spec-compliance tests."""
+"""Shared fixtures (one run of the default `tune design` job, for the design and spec tests) and the hypothesis profiles.
+
+Hypothesis profiles: with the ``CI`` environment variable set (``.ci/run`` sets it), the ``ci``
+profile: derandomised (the same examples on every run, so a CI run never fails on a draw no
+earlier run saw), a fixed example budget and no per-example deadline (a busy runner is slow, not
+wrong). Without it, the ``dev`` profile: random examples, so local runs keep exploring; a failure
+found there is replayed from the local example database.
+"""
 
 from __future__ import annotations
 
@@ -10,8 +17,15 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 from support import run_tune
+
+settings.register_profile(
+    "ci", derandomize=True, max_examples=100, deadline=None, print_blob=True, suppress_health_check=[HealthCheck.too_slow]
+)
+settings.register_profile("dev", deadline=None)
+settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 
 @pytest.fixture(scope="session")

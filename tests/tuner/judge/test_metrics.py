@@ -19,35 +19,59 @@ from tuner.judge.verdict import margins, passes
 FloatArray = NDArray[np.float64]
 
 
-@st.composite
-def settling_responses(draw: st.DrawFn) -> tuple[FloatArray, FloatArray, float, float]:
-    """(t, y, r, band): the sampled step response of a random stable 2nd/3rd-order system with unit DC gain.
+def settling_case(
+    wn: float, zeta: float, pole: float | None, zero: float | None, band: float, n: int, stretch: float, r: float
+) -> tuple[FloatArray, FloatArray, float, float]:
+    """(t, y, r, band): ``n`` samples of the step response of a stable 2nd/3rd-order system with unit DC gain.
 
-    The horizon is a random multiple (> 1) of the continuous settling time into the band, so every
-    sampled response ends inside the band whatever the sampling.
+    ``wn`` [rad/s] and ``zeta`` set the complex pair; ``pole`` and ``zero`` (multiples of ``wn``, or None)
+    add a real pole and a minimum-phase zero. The horizon is ``stretch`` (> 1) times the continuous
+    settling time into the band, or into ±10 % if the band is wider, so every sampled response ends
+    inside the band and above 90 % of r whatever the sampling: a response that stays short of 90 %
+    (a slow creep inside a wide band) has no rise time in ``control.step_info``, which raises on it.
     """
-    wn = draw(st.floats(0.3, 30.0))
-    zeta = draw(st.floats(0.1, 2.5))
     den = np.array([1.0, 2 * zeta * wn, wn**2])
     num = np.array([wn**2])
-    if draw(st.booleans()):  # a third, real pole
-        p = wn * draw(st.floats(0.2, 5.0))
+    if pole is not None:  # a third, real pole
+        p = wn * pole
         den, num = np.polymul(den, [1.0, p]), num * p
-    if draw(st.booleans()):  # a minimum-phase zero: more overshoot
-        z = wn * draw(st.floats(0.3, 10.0))
+    if zero is not None:  # a minimum-phase zero: more overshoot, or a slow creep when it is near the real pole
+        z = wn * zero
         num = np.polymul(num, [1.0 / z, 1.0])
     system = control.tf(num.tolist(), den.tolist())
-    band = draw(st.floats(0.01, 0.15))
-    # Continuous settling time into the band, on a fine grid long enough for e^-40 of the slowest mode.
+    # Continuous settling time into the band (at most ±10 %: above 90 % for good), on a fine grid long
+    # enough for e^-40 of the slowest mode.
     fine = np.linspace(0.0, 40.0 / np.min(np.abs(np.roots(den).real)), 4001)
-    outside = np.nonzero(np.abs(np.asarray(control.step_response(system, fine).outputs) - 1.0) >= band)[0]
+    outside = np.nonzero(np.abs(np.asarray(control.step_response(system, fine).outputs) - 1.0) >= min(band, 0.1))[0]
     settled = fine[outside[-1] + 1] if outside.size else fine[1]
-    n = draw(st.integers(40, 3000))
-    dt = settled * draw(st.floats(1.3, 4.0)) / (n - 1)
+    dt = settled * stretch / (n - 1)
     t = np.arange(n) * dt
-    r = draw(st.floats(0.01, 10.0)) * draw(st.sampled_from((-1.0, 1.0)))
     y = r * np.asarray(control.step_response(system, t).outputs, dtype=float)
     return t, y, r, band
+
+
+@st.composite
+def settling_responses(draw: st.DrawFn) -> tuple[FloatArray, FloatArray, float, float]:
+    """A random :func:`settling_case`."""
+    return settling_case(
+        wn=draw(st.floats(0.3, 30.0)),
+        zeta=draw(st.floats(0.1, 2.5)),
+        pole=draw(st.floats(0.2, 5.0)) if draw(st.booleans()) else None,
+        zero=draw(st.floats(0.3, 10.0)) if draw(st.booleans()) else None,
+        band=draw(st.floats(0.01, 0.15)),
+        n=draw(st.integers(40, 3000)),
+        stretch=draw(st.floats(1.3, 4.0)),
+        r=draw(st.floats(0.01, 10.0)) * draw(st.sampled_from((-1.0, 1.0))),
+    )
+
+
+def test_a_slow_creep_inside_a_wide_band_is_still_a_case_both_sides_define() -> None:
+    # A zero at 1.5 times the real pole leaves a third of the step to a slow creep, e^(-0.2 t): the
+    # response enters ±15 % at about 4 s, still short of 90 %, where control.step_info has no rise time
+    # (it indexes the first sample at 90 % and raises IndexError). Every drawn case must reach 90 %.
+    t, y, r, _ = settling_case(wn=1.0, zeta=0.7, pole=0.2, zero=0.3, band=0.15, n=400, stretch=1.3, r=1.0)
+    assert np.max(y / r) >= 0.9
+    control.step_info(y, t, yfinal=r, SettlingTimeThreshold=0.15, RiseTimeLimits=(0.1, 0.9))
 
 
 @settings(max_examples=250, deadline=None)
@@ -113,6 +137,20 @@ def test_never_rising_has_inf_rise_time(level: float) -> None:
     t = np.linspace(0.0, 5.0, 501)
     m = step_metrics(t, level * (1 - np.exp(-t)), np.zeros_like(t), 1.0)
     assert m.rise_time == math.inf and m.settling_time == math.inf  # inf, not nan: a verdict can be drawn
+    assert not passes(np.array([getattr(m, k) for k in METRICS]), REQ)
+
+
+def test_settling_inside_a_wide_band_without_reaching_90_percent_by_hand() -> None:
+    # 0.88 (1 - exp(-t)) never reaches 90 % (rise inf) but enters a ±15 % band at 0.85, when
+    # exp(-t) = 0.03 / 0.88: settling ln(0.88 / 0.03). control.step_info has no rise time here (the
+    # case the random comparison above leaves out), so it is checked by hand.
+    dt = 0.01
+    t = np.arange(0.0, 10.0 + dt / 2, dt)
+    m = step_metrics(t, 0.88 * (1.0 - np.exp(-t)), np.zeros_like(t), 1.0, 0.15)
+    assert m.rise_time == math.inf
+    assert abs(m.settling_time - math.log(0.88 / 0.03)) <= dt**2 / 8 * math.exp(dt)  # as in the first-order case
+    assert m.overshoot == 0.0
+    assert m.steady_state_error == pytest.approx(100.0 * (1.0 - 0.88 * (1.0 - np.exp(-t[t[-1] - t <= 0.5]))).mean(), rel=1e-9)
     assert not passes(np.array([getattr(m, k) for k in METRICS]), REQ)
 
 
