@@ -13,8 +13,11 @@ class InputError(Exception):
     ----------
     source : file name (or "data", "option") the value came from
     field : dotted field name inside the source, e.g. ``params.inertia``
-    value : the offending value
+    value : the offending value; None for a value that is missing (shown ``(missing)``)
     expected : what would have been accepted, in words
+
+    Values are shown as a user writes them in a TOML or JSON file or on the command line, not as
+    Python spells them: ``(missing)`` for None, ``true`` and ``false`` for booleans.
     """
 
     def __init__(self, source: str, field: str, value: object, expected: str) -> None:
@@ -22,7 +25,18 @@ class InputError(Exception):
         self.field = field
         self.value = value
         self.expected = expected
-        super().__init__(f"{source}: {field} = {value!r}: expected {expected}")
+        super().__init__(f"{source}: {field} = {_spelled(value)}: expected {expected}")
+
+
+def _spelled(value: object) -> str:
+    """``value`` in the user's notation: None is a value that is not there, booleans are TOML/JSON ``true``/``false``."""
+    if value is None:
+        return "(missing)"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, list):
+        return "[" + ", ".join(_spelled(v) for v in value) + "]"
+    return repr(value)
 
 
 def finite(value: object) -> TypeGuard[int | float]:

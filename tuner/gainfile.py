@@ -93,7 +93,8 @@ def load_gain_file(path: str | Path) -> GainFile:
     except RecursionError:
         raise InputError(source, "(syntax)", "arrays or objects nested too deeply", "valid JSON of a sensible depth") from None
     if not isinstance(data, dict):
-        raise InputError(source, "(top level)", type(data).__name__, "a JSON object")
+        kind = "an array" if isinstance(data, list) else "a string" if isinstance(data, str) else f"the value {json.dumps(data)}"
+        raise InputError(source, "(top level)", kind, "a JSON object")  # in JSON's words, not Python's type names
     if data.get("schema") != SCHEMA:
         raise InputError(source, "schema", data.get("schema"), f'"{SCHEMA}"')
     axis = data.get("axis")

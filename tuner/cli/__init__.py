@@ -17,10 +17,18 @@ from typer._click.exceptions import BadParameter, ClickException, MissingParamet
 
 from plant.errors import InputError
 from tuner.cli import deploy, design, evaluate, excite, identify, sweep, virtual_rig
+from tuner.cli.help import Command, metavar
 
 __all__ = ["app", "main", "usage_error"]
 
-app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, help=__doc__)
+HELP = (
+    "quadtune: tune, sweep, deploy and identify 3-DoF quadcopter attitude controllers. "
+    "Bad input is one line on stderr and exit code 2."
+)
+"""What `tune --help` says of the tool (the module docstring is for the code's readers)."""
+
+# rich_markup_mode=None: plain-text help, so that the units in brackets in the help strings are not taken for markup
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, help=HELP, rich_markup_mode=None)
 
 
 @app.callback()
@@ -28,13 +36,13 @@ def _root() -> None:
     """quadtune: tune, sweep, deploy and identify 3-DoF quadcopter attitude controllers."""
 
 
-app.command("deploy")(deploy.command)
-app.command("design")(design.command)
-app.command("evaluate")(evaluate.command)
-app.command("excite")(excite.command)
-app.command("identify")(identify.command)
-app.command("sweep")(sweep.command)
-app.command("virtual-rig")(virtual_rig.command)
+app.command("deploy", cls=Command)(deploy.command)
+app.command("design", cls=Command)(design.command)
+app.command("evaluate", cls=Command)(evaluate.command)
+app.command("excite", cls=Command)(excite.command)
+app.command("identify", cls=Command)(identify.command)
+app.command("sweep", cls=Command)(sweep.command)
+app.command("virtual-rig", cls=Command)(virtual_rig.command)
 
 
 def main() -> None:
@@ -94,10 +102,10 @@ def usage_error(exc: ClickException) -> str:
     param = exc.param if isinstance(exc, BadParameter) else None
     if param is None:
         return _one_line(exc.format_message()) + see
-    name = param.opts[0] if param.param_type_name == "option" else (param.name or "").upper()
+    name = param.opts[0] if param.param_type_name == "option" else metavar(param)
     if isinstance(exc, MissingParameter):
         help_text = (getattr(param, "help", None) or "a value").rstrip(".")
-        return str(InputError("option", name, "(missing)", _one_line(help_text[:1].lower() + help_text[1:]) + see))
+        return str(InputError("option", name, None, _one_line(help_text[:1].lower() + help_text[1:]) + see))
     errors = getattr(exc.__cause__, "errors", None)  # typer converts values with pydantic, whose error holds the input
     if callable(errors) and errors():
         first = errors()[0]

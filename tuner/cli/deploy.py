@@ -18,14 +18,17 @@ def _as_interrupt(signum: int, frame: object) -> None:
 def command(
     gain_files: Annotated[
         list[Path] | None,
-        typer.Argument(help="Gain files (JSON) or directories of them; one per axis per run. None: an open-loop --profile."),
+        typer.Argument(
+            metavar="GAIN_FILE",
+            help="Gain files (JSON) or directories of them; one per axis per run. None: an open-loop --profile.",
+        ),
     ] = None,
     sim: Annotated[bool, typer.Option("--sim", help="Run on the nonlinear simulator (lock-step, no hardware).")] = False,
     port: Annotated[str | None, typer.Option(help="Serial port or pyserial URL of the rig (or of `tune virtual-rig`).")] = None,
     rig: RigOption = "paper",
     profile: Annotated[str, typer.Option(help="'steps' (multistep in pitch, roll, yaw) or a profile file (CSV).")] = "steps",
     duration: Annotated[
-        float | None, typer.Option(help="Cut or extend the profile to this many seconds (at most 3600: MAX_RUN).")
+        float | None, typer.Option(help="Cut or extend the profile to this many seconds (at most 3600 s, one hour).")
     ] = None,
     log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
     force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches (a loud warning).")] = False,

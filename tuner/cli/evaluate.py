@@ -11,7 +11,7 @@ from tuner.cli.common import RigOption, SpecOption, console, expand_gain_paths, 
 
 
 def command(
-    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them.")],
+    gain_files: Annotated[list[Path], typer.Argument(metavar="GAIN_FILE", help="Gain files (JSON) or directories of them.")],
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:

@@ -65,7 +65,7 @@ def command(
     say = functools.partial(console.print, markup=False)
     say(f"wrote {path}: {signal} on {axis}, up to {level:g} PWM, {duration:g} s after 1 s at rest ({len(profile.times)} rows)")
     if peak is None:
-        say(f"the nominal {axis} model is open-loop unstable: play it under a stabilising design (tune deploy GAINFILE)")
+        say(f"the nominal {axis} model is open-loop unstable: play it under a stabilising design (tune deploy GAIN_FILE)")
     else:
         unit = "deg/s" if axis == "yaw" else "deg"
         say(f"the nominal model predicts a peak |{axis}| of {math.degrees(peak):.1f} {unit}; play it with tune deploy --profile")

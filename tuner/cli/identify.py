@@ -87,7 +87,7 @@ def command(
     for name, value, std in zip(m.parameter_names, m.parameters, m.std, strict=True):
         table.add_row(name, f"{value:.5g}", f"{std:.3g}", f"{100 * k_sigma * std / abs(value):.2f} %" if value else "inf")
     console.print(table)
-    say("std: the spread of each estimate, allowing for coloured output noise (plant.identify.coloured_noise_std)")
+    say("std: the spread of each estimate, allowing for coloured (not white) output noise")
     fits = f"fit (MATLAB compare): estimation {est.fit:.1f} % ({log.name})"
     if ident.validation is not None:
         fits += f", validation {ident.validation.fit:.1f} % ({Path(ident.validation.record.source).name})"

@@ -11,7 +11,7 @@ from tuner.cli.common import RigOption, SpecOption, check_output_directory, cons
 
 
 def command(
-    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them.")],
+    gain_files: Annotated[list[Path], typer.Argument(metavar="GAIN_FILE", help="Gain files (JSON) or directories of them.")],
     samples: Annotated[int, typer.Option("--samples", help="Scenarios drawn (the same for every file).")] = 10_000,
     spread: Annotated[
         str,

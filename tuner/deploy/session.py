@@ -245,10 +245,8 @@ def _profile(choice: str | Path, session: dict[str, GainFile], duration: float |
             longest = max(session.values(), key=lambda gf: _step_spec(gf)[1])
             raise InputError(longest.source, f"spec.axes.{longest.axis}.horizon", _step_spec(longest)[1],
                              f"a horizon for which the step profile ({profile.end:g} s: 1 s, then 4 horizons per axis) is at "
-                             f"most {MAX_RUN:g} s (MAX_RUN, one hour), or --duration")  # fmt: skip
-        raise InputError(
-            str(choice), "t", profile.end, f"a profile at most {MAX_RUN:g} s long (MAX_RUN, one hour), or --duration"
-        )
+                             f"most {MAX_RUN:g} s (one hour), or --duration")  # fmt: skip
+        raise InputError(str(choice), "t", profile.end, f"a profile at most {MAX_RUN:g} s long (one hour), or --duration")
     return profile
 
 
@@ -379,12 +377,10 @@ def deploy(
         raise InputError("option", "--silence", limits.silence, f"a sensor-silence timeout 0 < s <= {MAX_SILENCE:g} "
                          "(a rig left without a watchdog for longer is not safe)")  # fmt: skip
     if duration is not None and not (math.isfinite(duration) and 0 < duration <= MAX_RUN):
-        raise InputError(
-            "option", "--duration", duration, f"a positive number of seconds, at most {MAX_RUN:g} (MAX_RUN, one hour)"
-        )
+        raise InputError("option", "--duration", duration, f"a positive number of seconds, at most {MAX_RUN:g} (one hour)")
     files = [load_gain_file(p) for p in gain_paths]
     if not files and str(profile) == "steps":
-        raise InputError("option", "GAINFILE", [], "at least one gain file, or an open-loop --profile FILE (tune excite)")
+        raise InputError("option", "GAIN_FILE", [], "at least one gain file, or an open-loop --profile FILE (tune excite)")
     warnings = validate(files, rig, force=force)
     config = config or LoopConfig(sample_time=rig.sample_time)
     sessions = _sessions(files) if files else [{}]  # no gain file: one open-loop session of the profile's excitations

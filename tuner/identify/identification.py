@@ -123,7 +123,7 @@ def read_record(path: str | Path, axis: str, *, input_column: str | None = None,
     for name, option in (("t", None), (ucol, "--input"), (ycol, "--output")):
         if name not in header:
             hint = f" (pick another with {option})" if option else ""
-            raise InputError(source, name, "(missing)", f"a column named {name}{hint}; the log has {', '.join(header)}")
+            raise InputError(source, name, None, f"a column named {name}{hint}; the log has {', '.join(header)}")
     where = {name: header.index(name) for name in ("t", ucol, ycol)}
     phase = header.index("phase") if "phase" in header else None
     columns: dict[str, list[float]] = {name: [] for name in where}

@@ -418,15 +418,15 @@ def test_excite_without_an_axis_is_one_line_naming_it(tmp_path: Path) -> None:
     run = tune("excite", "--out", tmp_path / "x.csv")
     assert run.returncode == 2
     [line] = run.stderr.strip().splitlines()
-    assert line.startswith("tune: error: option: --axis = '(missing)': expected pitch, roll or yaw")
+    assert line.startswith("tune: error: option: --axis = (missing): expected pitch, roll or yaw")
 
 
 @pytest.mark.parametrize(
     ("args", "says"),
     [
         (["--order", "3"], "option: order = 3"),
-        (["--input", "u_foo"], "u_foo = '(missing)'"),
-        (["--output", "foo"], "foo = '(missing)'"),
+        (["--input", "u_foo"], "u_foo = (missing)"),
+        (["--output", "foo"], "foo = (missing)"),
         (["--validate", "{dir}/nope.csv"], "{dir}/nope.csv: (file)"),
     ],
     ids=["order", "input", "output", "validate"],

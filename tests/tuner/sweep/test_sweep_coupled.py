@@ -227,14 +227,14 @@ def test_the_cli_sweeps_coupled_and_records_the_partners(tmp_path: Path) -> None
 
 
 def test_coupled_without_nonlinear_is_one_line_and_exit_2(tmp_path: Path) -> None:
-    with pytest.raises(InputError, match=re.escape("option: --coupled = True: expected --nonlinear as well")):
+    with pytest.raises(InputError, match=re.escape("option: --coupled = true: expected --nonlinear as well")):
         plan_sweep(MIXED, RIG, load_spec(), SweepOptions(coupled=True))
     src = str(Path(__file__).parents[3])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(p for p in (src, os.environ.get("PYTHONPATH")) if p)}
     args = [str(MIXED[0]), "--coupled", "--samples", "10", "--out", str(tmp_path / "out")]
     done = subprocess.run([sys.executable, "-m", "tuner", "sweep", *args], capture_output=True, text=True, env=env, timeout=120)
     assert done.returncode == 2, done.stderr
-    assert "option: --coupled = True: expected --nonlinear as well" in done.stderr and "Traceback" not in done.stderr
+    assert "option: --coupled = true: expected --nonlinear as well" in done.stderr and "Traceback" not in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "out").exists()
 

@@ -192,7 +192,7 @@ def test_the_cli_prints_the_yield_table(tmp_path: Path) -> None:
     [
         (["{good}", "--scheduler", "notanaddress"], "option: --scheduler = 'notanaddress': expected a reachable dask scheduler"),
         (["{good}", "--threshold", "0.5"], "option: --threshold = 0.5: expected --spread auto as well"),
-        ([], "option: GAIN_FILES = '(missing)': expected gain files"),
+        ([], "option: GAIN_FILE = (missing): expected gain files"),
     ],
     ids=["malformed-scheduler", "threshold-without-auto", "no-gain-files"],
 )

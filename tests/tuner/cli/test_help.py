@@ -1,0 +1,83 @@
+"""Every command's `--help` as rendered: units in brackets on screen, conventional metavars, defaults, 80 columns."""
+
+from __future__ import annotations
+
+import re
+
+import pytest
+import typer
+from typer.core import TyperArgument, TyperOption
+from typer.testing import CliRunner
+
+from tuner.cli import app
+
+ROOT = typer.main.get_command(app)
+COMMANDS = sorted(ROOT.commands)  # type: ignore[attr-defined]
+TYPE_NAMES = re.compile(r"<(?:bool|str|int|float|path|file|text|list\[[^\]]*\]|[A-Za-z]+\|[A-Za-z|]+)>", re.IGNORECASE)
+
+
+def _help(*args: str, columns: int = 80) -> str:
+    done = CliRunner().invoke(app, [*args, "--help"], prog_name="tune", env={"COLUMNS": str(columns), "NO_COLOR": "1"})
+    assert done.exit_code == 0, done.output
+    return done.output
+
+
+def _flat(text: str) -> str:
+    """The help with its line wrapping undone (a wrapped ``[rad, rad/s]`` is still on screen)."""
+    return " ".join(text.split())
+
+
+def _params(name: str) -> list[TyperOption | TyperArgument]:
+    return [p for p in ROOT.commands[name].params if isinstance(p, TyperOption | TyperArgument)]  # type: ignore[attr-defined]
+
+
+def test_the_tool_describes_itself_in_the_users_words() -> None:
+    text = _flat(_help())
+    assert "composition root" not in text
+    assert "quadtune" in text and all(name in text for name in COMMANDS)
+
+
+@pytest.mark.parametrize("name", COMMANDS)
+def test_every_bracketed_unit_of_the_source_help_is_on_screen(name: str) -> None:
+    # rich markup took "[s]", "[samples]", "[rad, rad/s]" for tags and dropped them from the help.
+    command = ROOT.commands[name]  # type: ignore[attr-defined]
+    sources = [command.help or "", *(p.help or "" for p in _params(name))]
+    brackets = [b for text in sources for b in re.findall(r"\[[^\[\]]+\]", text)]
+    screen = _flat(_help(name))
+    for text in sources:
+        assert _flat(text.split("\f")[0]) in screen
+    for b in brackets:
+        assert _flat(b) in screen, b
+
+
+@pytest.mark.parametrize("name", COMMANDS)
+def test_metavars_are_conventional(name: str) -> None:
+    text = _help(name)
+    assert not TYPE_NAMES.search(text), TYPE_NAMES.search(text)
+    screen = _flat(text)
+    for p in _params(name):
+        if isinstance(p, TyperOption) and p.is_flag:
+            assert re.search(rf"(^|\s){re.escape(p.opts[0])} {{2,}}\S", text, re.MULTILINE), f"{p.opts[0]} shows a metavar"
+        elif isinstance(p, TyperOption):
+            assert re.search(rf"{re.escape(p.opts[0])} [A-Z][A-Z_@]*\b", screen), f"{p.opts[0]} has no upper-case metavar"
+    usage = next(line for line in text.splitlines() if line.startswith("Usage:"))
+    # "Usage: tune NAME [OPTIONS]", then each argument in capitals, in brackets when it may be left out
+    assert re.fullmatch(rf"Usage: tune {re.escape(name)} \[OPTIONS\]( \[?[A-Z_]+\]?(\.\.\.)?)*", usage.strip()), usage
+    for p in _params(name):
+        if isinstance(p, TyperArgument):
+            assert p.nargs == 1 or "GAIN_FILE..." in screen or f"{(p.name or '').upper()}..." in screen
+
+
+@pytest.mark.parametrize("name", COMMANDS)
+def test_every_default_is_shown(name: str) -> None:
+    screen = _flat(_help(name))
+    for p in _params(name):
+        if isinstance(p, TyperOption) and not p.is_flag and p.default is not None and not callable(p.default):
+            assert f"[default: {p.default}]" in screen, p.opts[0]
+
+
+@pytest.mark.parametrize("name", ["", *COMMANDS])
+def test_help_fits_80_columns_and_is_plain_text(name: str) -> None:
+    text = _help(*([name] if name else []))
+    assert max(len(line) for line in text.splitlines()) <= 80
+    assert not re.search(r"[\u2500-\u257f\x1b]", text)  # no box drawing, no escape codes
