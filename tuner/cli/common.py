@@ -16,9 +16,15 @@ if TYPE_CHECKING:
     from plant.rig import Rig
     from tuner.gainfile import GainFile
 
-__all__ = ["RigOption", "SpecOption", "check_output_directory", "console", "expand_gain_paths", "warn_other_rig"]
+__all__ = [
+    "RigOption", "SpecOption", "check_output_directory", "console", "expand_gain_paths", "progress_console", "warn_other_rig",
+]  # fmt: skip
 
-console = Console(width=None if sys.stdout.isatty() else 220)  # piped output: wide tables, not truncated cells
+console = Console()
+"""Standard output: as wide as COLUMNS says, else the terminal, else 80 columns; no colour when not a terminal."""
+
+progress_console = Console(stderr=True)
+"""Where progress bars go: standard error, so that they never mix with a table or a file piped from stdout."""
 
 RigOption = Annotated[str, typer.Option("--rig", help="Embedded rig name (paper) or path to a rig file (TOML).")]
 SpecOption = Annotated[Path | None, typer.Option("--spec", help="Spec file (TOML); default: the paper's requirements.")]

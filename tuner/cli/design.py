@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, SpecOption, check_output_directory, console
+from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, progress_console
 
 
 def command(
@@ -48,7 +48,7 @@ def command(
         the_spec.requirements(a)
         family(c, a, the_rig)
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
-                  console=console, transient=True) as bar:  # fmt: skip
+                  console=progress_console, transient=True, disable=not progress_console.is_terminal) as bar:  # fmt: skip
         task = bar.add_task("tuning", total=len(plan))
         job = run_design_job(
             the_rig, the_spec, plan, out, seed=seed, nominal_only=nominal, force=force,

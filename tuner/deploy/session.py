@@ -41,7 +41,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
+from rich.console import Group, RenderableType
 from rich.table import Table
+from rich.text import Text
 
 from plant.errors import InputError, shown
 from plant.rig import AXES, Rig
@@ -425,28 +427,36 @@ def _fmt(v: float, digits: int = 2) -> str:
     return "never" if math.isinf(v) else f"{v:.{digits}f}"
 
 
-def session_table(session: SessionResult, title: str) -> Table:
-    """Each step's measured metrics beside the prediction, ``measured (predicted)``."""
-    table = Table(title=title, title_justify="left")
-    for head in ("axis", "t s", "step", "rise s", "settling s", "overshoot %", "ss error %", "peak |Δu| PWM", "agrees"):
-        table.add_column(head, justify="left" if head in ("axis", "step", "agrees") else "right")
+def session_table(session: SessionResult, title: str) -> RenderableType:
+    """Each step's measured metrics, with the prediction on the line below; for 80 columns, no box lines.
+
+    What disagrees, and a step without a prediction, is said in a note below the table rather than
+    in a column, so that the table keeps its width whatever the note says.
+    """
+    table = Table(title=title, title_justify="left", box=None, padding=(0, 1, 0, 0), header_style="bold underline")
+    for head in ("axis", "t s", "step", "", "rise s", "settle s", "OS %", "sse %", "|Δu| PWM", "agrees"):
+        table.add_column(head, justify="left" if head in ("axis", "step", "", "agrees") else "right", no_wrap=True)
     digits = {"overshoot": 1, "peak_u": 1}
+    notes: dict[str, list[str]] = {}  # what is said -> the steps it is said of (once for all of them)
     for st in session.steps:
         unit = "deg/s" if st.axis == "yaw" else "deg"
-        cells = []
-        for m in METRICS:
-            text = _fmt(st.measured[m], digits.get(m, 2))
-            if st.predicted is not None:
-                text += f" ({_fmt(st.predicted[m], digits.get(m, 2))})"
-            cells.append(text)
+        measured = [_fmt(st.measured[m], digits.get(m, 2)) for m in METRICS]
+        step = f"{math.degrees(st.before):g} → {math.degrees(st.after):g} {unit}"
+        where = f"{st.axis} at {st.start:.1f} s"
         if st.agree is None:
-            verdict = st.note
+            verdict = "-"
+            notes.setdefault(st.note, []).append(where)
         else:
             off = [m for m in METRICS if not st.agree[m]]
-            verdict = "[green]yes[/green]" if not off else "[red]NO[/red]: " + ", ".join(off)
-        step = f"{math.degrees(st.before):g} → {math.degrees(st.after):g} {unit}"
-        table.add_row(st.axis, f"{st.start:.1f}", step, *cells, verdict)
-    return table
+            verdict = "[green]yes[/green]" if not off else "[red]NO[/red]"
+            if off:
+                differ = f"measured and predicted differ by more than 10 % in {', '.join(off).replace('_', ' ')}"
+                notes.setdefault(differ, []).append(where)
+        table.add_row(st.axis, f"{st.start:.1f}", step, "measured", *measured, verdict)
+        if st.predicted is not None:
+            table.add_row("", "", "", "predicted", *(_fmt(st.predicted[m], digits.get(m, 2)) for m in METRICS), "")
+    legend = Text("OS overshoot, sse steady-state error, |Δu| peak change of the demand from its value just before the step.")
+    return Group(table, legend, *(Text(f"{'; '.join(steps)}: {note}") for note, steps in notes.items()))
 
 
 def summary_lines(summary: Summary) -> list[str]:

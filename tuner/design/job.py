@@ -200,10 +200,21 @@ def _summary(
     for axis, d in recommended.items():
         verdict = "passes on every scenario" if d.assessment.passed else "**no design meets the spec**; the best one"
         lines.append(f"- **{axis}**: `{d.axis}-{d.controller}.json` {verdict}: {binding_note(d.assessment)}.")
-    lines += ["", "## Certificates (quadratic stability over the vertex polytope)", ""]
+    lines += [
+        "",
+        "## Certificates (quadratic stability over the vertex polytope)",
+        "",
+        "The table above judges each scenario (vertex) one at a time. A certificate is a stronger, separate claim: one "
+        "Lyapunov function proving stability for every plant in the hull of the vertices, even one that drifts while it "
+        "runs. A design can pass every scenario without one.",
+        "",
+    ]
     for d in designs:
         c = d.certificate
-        text = f"holds, rho = {c['rho']:.5f} per sample, decay {c['decay_rate']:.3g} 1/s" if c.get("holds") else "does not hold"
+        if c.get("holds"):
+            text = f"stability proven over the hull, rho = {c['rho']:.5f} per sample, decay {c['decay_rate']:.3g} 1/s"
+        else:
+            text = "no certificate"
         lines.append(f"- `{d.axis}-{d.controller}`: {text}. {c.get('covers', '')}")
     if rig.name == "paper":
         lines += ["", PAPER_TABLE_3]

@@ -18,6 +18,17 @@ from tuner.judge.spec import Requirements
 __all__ = ["plot_axis"]
 
 
+def _crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
+    """First time ``y`` reaches ``level`` (toward the sign of ``level``), interpolated; inf if never."""
+    z = y / level
+    k = int(np.argmax(z >= 1.0))
+    if z[k] < 1.0:
+        return math.inf
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (1.0 - z[k - 1]) / (z[k] - z[k - 1]))
+
+
 def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name: str) -> Path:
     """One PNG per axis: a column per design, output (deg or deg/s) above, demand u [PWM] below."""
     axis = designs[0].axis
@@ -41,10 +52,12 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
         band = (r * (1 - req.settling_band), r * (1 + req.settling_band))
         label = f"±{req.settling_band * 100:g} % after {ts:g} s"
         top.fill_between([ts, t[-1]], *band, color="tab:green", alpha=0.2, lw=0, label=label)
-        top.plot([req.rise_time, req.rise_time], [0, 0.9 * r], color="tab:orange", lw=1.2)
-        top.plot(
-            [0, req.rise_time], [0.9 * r, 0.9 * r], color="tab:orange", lw=1.2, ls=":", label=f"90 % before {req.rise_time:g} s"
-        )
+        # The spec judges the 10-90 % rise time, which no fixed mark on the time axis shows: mark the nominal's own
+        # 10 % and 90 % crossings and say what was measured against what is required.
+        t10, t90 = _crossing(t, y[0], 0.1 * r), _crossing(t, y[0], 0.9 * r)
+        if math.isfinite(t90):
+            top.plot([t10, t10, t90, t90], [0.1 * r, 0.5 * r, 0.5 * r, 0.9 * r], color="tab:orange", lw=1.2, ls=":",
+                     marker="|", label=f"rise 10-90 %: {t90 - t10:.2f} s nominal (spec < {req.rise_time:g} s)")  # fmt: skip
         a = d.assessment
         verdict = "PASS" if a.passed else "FAIL"
         top.set_title(

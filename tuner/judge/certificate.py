@@ -186,7 +186,15 @@ def _measured(loop: FloatArray, plant: DiscretePlant) -> FloatArray:
 
 
 def _fails(vertices: int, radius: float, solver: str, why: str) -> Certificate:
-    return Certificate(False, None, None, vertices, radius, solver, f"nothing is certified: {why}")
+    if radius >= 1.0:
+        return Certificate(False, None, None, vertices, radius, solver, f"no stability proof: {why}")
+    said = (
+        f"no stability proof beyond the vertices: {why}. Each of the {vertices} vertex closed loops is stable on its own "
+        "(the step judgement sees that too); what is not proven is stability for every plant between the vertices and "
+        "for a plant that changes while it runs. This is not a sign of instability: one quadratic Lyapunov function "
+        "for all vertices is a sufficient condition, often too strict for a wide uncertainty set"
+    )
+    return Certificate(False, None, None, vertices, radius, solver, said)
 
 
 def _balancing(mats: Sequence[FloatArray]) -> FloatArray:

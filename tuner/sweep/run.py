@@ -236,7 +236,8 @@ def _progress(enabled: bool) -> Iterator[Progress]:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    with Progress(*columns, console=Console(stderr=True), disable=not enabled) as bar:
+    console = Console(stderr=True)  # on stderr, and only on a terminal: a log of a piped run holds no bar frames
+    with Progress(*columns, console=console, disable=not (enabled and console.is_terminal)) as bar:
         yield bar
 
 

@@ -38,7 +38,7 @@ def test_evaluate_prints_the_examples_table() -> None:
         assert name in run.stdout
     assert run.stdout.count("nominal") >= len(names)
     assert run.stdout.count("worst") >= len(names)
-    for word in ("rise", "settling", "overshoot", "peak |u|", "pass", "worst of 66", "worst of 17"):
+    for word in ("rise s", "settle s", "OS %", "|u| PWM", "pass", "worst of 66", "worst of 17", "overshoot", "peak demand"):
         assert word in run.stdout
 
 

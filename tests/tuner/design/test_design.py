@@ -255,3 +255,25 @@ def test_a_file_the_system_refuses_is_one_line(tmp_path: Path) -> None:
     where = tmp_path / "g" / "yaw-pi.json"
     assert line.startswith(f"tune: error: {where}: (file) = '{where}': expected a file, not a directory ("), line
     assert "Traceback" not in proc.stderr
+
+
+def test_summary_is_markdown_and_says_what_a_missing_certificate_means(default_design: Job) -> None:
+    from markdown_it import MarkdownIt
+
+    out, _ = default_design
+    summary = (out / "summary.md").read_text()
+    tokens = MarkdownIt("commonmark").enable("table").parse(summary)
+    rows: list[int] = []
+    for t in tokens:
+        if t.type == "tr_open":
+            rows.append(0)
+        elif t.type in ("th_open", "td_open"):
+            rows[-1] += 1
+    assert rows and len(set(rows[: 1 + 2 * len(list(out.glob("*.json")))])) == 1  # main table: rows as wide as the head
+    assert "nothing is certified" not in summary
+    for path in sorted(out.glob("*.json")):
+        cert = _doc(out, path.name)["certificate"]
+        line = next(x for x in summary.splitlines() if x.startswith(f"- `{path.stem}`"))
+        if not cert["holds"] and cert["max_vertex_radius"] < 1.0:  # every vertex loop stable: said, with what is not shown
+            assert line.startswith(f"- `{path.stem}`: no certificate. no stability proof beyond the vertices"), line
+            assert f"Each of the {cert['vertices']} vertex closed loops is stable" in line

@@ -54,7 +54,9 @@ def test_stable_vertices_whose_hull_holds_an_unstable_matrix_are_not_certified()
     assert _radius(0.5 * (a1 + a2)) == pytest.approx(1.5)
     cert = certify_matrices([a1, a2], 0.01)
     assert not cert.holds and cert.rho is None and cert.decay_rate is None
-    assert cert.covers.startswith("nothing is certified")
+    # every vertex is stable (numpy above): the text says so, and that only the hull is unproven
+    assert cert.covers.startswith("no stability proof beyond the vertices")
+    assert "Each of the 2 vertex closed loops is stable" in cert.covers
 
 
 def test_an_unstable_design_is_not_certified() -> None:
@@ -62,6 +64,7 @@ def test_an_unstable_design_is_not_certified() -> None:
     assert max(_radius(a) for a in _vertex_loops(servo, PITCH)) > 1.0
     cert = certify(servo, PITCH)
     assert not cert.holds and cert.max_vertex_radius > 1.0
+    assert cert.covers.startswith("no stability proof: a vertex closed loop is unstable")
 
 
 def test_paper_lqr_ff_on_the_default_pitch_set_is_stable_at_every_vertex_but_not_certified() -> None:
@@ -73,7 +76,8 @@ def test_paper_lqr_ff_on_the_default_pitch_set_is_stable_at_every_vertex_but_not
     radius = max(_radius(a) for a in _vertex_loops(servo, PITCH))
     assert radius < 1.0 and radius == pytest.approx(cert.max_vertex_radius, abs=1e-9)
     assert not cert.holds and cert.rho is None and cert.decay_rate is None
-    assert cert.covers.startswith("nothing is certified: no common quadratic Lyapunov function")
+    assert cert.covers.startswith("no stability proof beyond the vertices: no common quadratic Lyapunov function")
+    assert "Each of the 66 vertex closed loops is stable" in cert.covers and "not a sign of instability" in cert.covers
 
 
 def _measured(plant: DiscretePlant, size: int) -> np.ndarray:
