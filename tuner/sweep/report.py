@@ -15,6 +15,7 @@ import numpy as np
 from numpy.typing import NDArray
 from rich.console import Group
 from rich.table import Table
+from rich.text import Text
 
 from tuner.judge.metrics import METRICS
 from tuner.judge.spec import Requirements
@@ -168,7 +169,7 @@ def summary_table(summary: dict[str, Any]) -> Group:
         notes.append(f"{d['file']}: worst case {w['binding']} {verb} (margin {_percent(w['margin'])} %) on {w['label']}")
     if any("margin" in d for d in summary["designs"]):
         notes.insert(0, f"* the robustness margin: the largest spread with a yield of at least {summary['threshold']:.1%}")
-    return Group(table, *notes)
+    return Group(table, *(Text(n) for n in notes))  # Text, not markup: a [bracketed] name stays on screen
 
 
 _SHORT = {"rise_time": "rise", "settling_time": "settle", "overshoot": "OS", "steady_state_error": "sse", "peak_u": "|u|"}
