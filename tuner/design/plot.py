@@ -13,6 +13,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from tuner.design.axis import Design
+from tuner.judge.report import REQUIREMENTS
 from tuner.judge.spec import Requirements
 
 __all__ = ["plot_axis"]
@@ -60,9 +61,8 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
                      marker="|", label=f"rise 10-90 %: {t90 - t10:.2f} s nominal (spec < {req.rise_time:g} s)")  # fmt: skip
         a = d.assessment
         verdict = "PASS" if a.passed else "FAIL"
-        top.set_title(
-            f"{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\nbinds: {a.binding}", fontsize=9
-        )
+        binds = REQUIREMENTS.get(a.binding, a.binding)
+        top.set_title(f"{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\nbinds: {binds}", fontsize=9)
         top.set_ylabel(f"{axis} [{unit}]")
         top.set_ylim(min(-0.05 * r, float(np.nanmin(y))), max(1.3 * r, min(float(np.nanmax(y)), 3 * r)))
         top.legend(fontsize=7, loc="lower right")

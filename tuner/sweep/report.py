@@ -18,6 +18,7 @@ from rich.table import Table
 from rich.text import Text
 
 from tuner.judge.metrics import METRICS
+from tuner.judge.report import REQUIREMENTS
 from tuner.judge.spec import Requirements
 from tuner.judge.verdict import STRICT, margins
 from tuner.sweep.histogram import LogHistogram
@@ -166,7 +167,8 @@ def summary_table(summary: dict[str, Any]) -> Group:
             d["file"], d["axis"], spread_text, _share(d["yield"]), *(_share(d["yield_per_requirement"][m]) for m in METRICS)
         )
         verb = "fails" if d["failures"] else "binds"
-        notes.append(f"{d['file']}: worst case {w['binding']} {verb} (margin {_percent(w['margin'])} %) on {w['label']}")
+        binds = REQUIREMENTS.get(w["binding"], w["binding"])
+        notes.append(f"{d['file']}: worst case {binds} {verb} (margin {_percent(w['margin'])} %) on {w['label']}")
     if any("margin" in d for d in summary["designs"]):
         notes.insert(0, f"* the robustness margin: the largest spread with a yield of at least {summary['threshold']:.1%}")
     return Group(table, *(Text(n) for n in notes))  # Text, not markup: a [bracketed] name stays on screen
