@@ -58,7 +58,7 @@ def identified_rig_text(ident: Identification, destination: str = "rig file") ->
         f"# [models.{axis}] identified: the {axis} output over the actuator's output, the logged command turned into",
         f"# {'torque' if axis == 'yaw' else 'thrust'} by the rig's actuator {act.gain:g}/({act.tau:g} s + 1) (Eq. 21-23).",
         f"# [uncertainty.{axis}]: ±{ident.k_sigma:g} std of each coefficient, relative, at least ±{100 * ident.min_spread:g} %",
-        "# (for what the noise does not show: model structure, the actuator model, drift).",
+        "# (for what the noise does not show: model structure, the actuator model, drift); plant.uncertainty.robustness_for.",
     ]
     text = "\n".join(header) + "\n" + _toml(base)
     rig_from_text(text, destination)  # the file must load as a rig before it is written
