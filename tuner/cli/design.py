@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, SpecOption, check_output_directory, console
+from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, progress_console
 
 
 def command(
@@ -57,7 +57,7 @@ def command(
     for warning in check_steps(the_spec, the_rig, axes, force=force):  # a step in degrees, before minutes of work
         print(f"tune: warning (--force): {warning}", file=sys.stderr)
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
-                  console=console, transient=True) as bar:  # fmt: skip
+                  console=progress_console, transient=True, disable=not progress_console.is_terminal) as bar:  # fmt: skip
         task = bar.add_task("tuning", total=len(plan))
         job = run_design_job(
             the_rig, the_spec, plan, out, seed=seed, nominal_only=nominal, force=force,
