@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
+import math
 import subprocess
 import sys
 from pathlib import Path
@@ -24,6 +26,35 @@ EXAMPLE_RIGS = REPO / "examples" / "rigs"
 def run_tune(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     """Run the `tune` CLI as a user would, in a subprocess."""
     return subprocess.run([sys.executable, "-m", "tuner", *args], capture_output=True, text=True, cwd=cwd, timeout=600)
+
+
+DIGEST_FIELDS = ("axis", "controller", "sample_time", "u_max", "gains", "spec")
+"""The top-level fields a gain file's digest covers, besides ``rig.sha256`` (issue 9)."""
+
+
+def expected_digest(doc: dict[str, Any]) -> str:
+    """The sha256 a gain file's ``digest`` must hold, computed here from the issue's definition, not by quadtune.
+
+    A sha256 over a canonical JSON (sorted keys, no spaces) of gains, axis, controller, sample
+    time, u_max, spec and rig hash, every number as a float and inf as null, so that the
+    spelling of a number (``5`` or ``5.0``) is not content. A PI file may omit kd and tf, which mean 0.
+    """
+
+    def canon(v: Any) -> Any:
+        if isinstance(v, dict):
+            return {k: canon(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [canon(x) for x in v]
+        if isinstance(v, int | float) and not isinstance(v, bool):
+            return float(v) if math.isfinite(v) else None
+        return v
+
+    fields = {k: doc.get(k) for k in DIGEST_FIELDS}
+    if doc["controller"] in ("pi", "pid"):
+        fields["gains"] = {"kd": 0.0, "tf": 0.0, **fields["gains"]}
+    fields["rig.sha256"] = doc["rig"]["sha256"]
+    text = json.dumps(canon(fields), sort_keys=True, separators=(",", ":"), ensure_ascii=False)
+    return hashlib.sha256(text.encode()).hexdigest()
 
 
 def _spec_of(doc: dict[str, Any]) -> tuple[Requirements, Robustness]:
@@ -51,6 +82,8 @@ def recheck(path: Path) -> int:
     """
     doc = json.loads(path.read_text())
     assert doc["predicted"]["pass"] is True, f"{path.name} does not claim to pass"
+    # the content is what was judged: its digest holds (issue 9)
+    assert doc["digest"]["sha256"] == expected_digest(doc), f"{path.name}: content differs from its digest"
     rig = load_rig(doc["rig"]["source"])
     assert rig.sha256 == doc["rig"]["sha256"], f"{path.name}: rig changed since the design"
     req, robustness = _spec_of(doc)

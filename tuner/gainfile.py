@@ -1,23 +1,63 @@
-"""Gain files (JSON, schema ``quadtune.gains/1``), one per axis and controller, written by the tuner, read by deploy and sweep."""
+"""Gain files (JSON, schema ``quadtune.gains/1``), one per axis and controller, written by the tuner, read by deploy and sweep.
+
+A file written by `tune design` carries a ``digest``: the sha256 of a canonical JSON of what was
+judged (:data:`DIGEST_COVERS`), so that a reader can tell a file edited since it was judged (a
+``gains.ki`` typed in by hand, an ``axis`` changed) from the one the judge saw. The key is
+optional, so the schema stays ``quadtune.gains/1``: files of older versions and the shipped
+examples have none and read as before (they are "unverified", see :meth:`GainFile.digest_status`).
+"""
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from plant.errors import InputError, finite, shown
 from plant.rig import AXES
 from runtime.laws import CONTROLLERS, LQRGains, PIDGains, ServoGains
 
-__all__ = ["SCHEMA", "GainFile", "load_gain_file", "write_gain_file"]
+__all__ = ["DIGEST_COVERS", "SCHEMA", "DigestStatus", "GainFile", "canonical_json", "digest_note", "load_gain_file", "write_gain_file"]
 
 SCHEMA = "quadtune.gains/1"
 VERSION = "0.1.0"
+DIGEST_COVERS = ("axis", "controller", "sample_time", "u_max", "gains", "spec", "rig.sha256")
+"""What a gain file's digest covers: the law, the loop it was judged on, the requirements and the rig."""
 _GAIN_KEYS = {"pid": ("kp", "ki", "kd", "tf"), "pi": ("kp", "ki", "kd", "tf"), "lqr": ("K", "ki"), "lqr-ff": ("K", "ki", "kff")}
+
+
+DigestStatus = Literal["holds", "differs", "absent"]
+"""``holds``: the content is what was judged; ``differs``: edited since; ``absent``: unverified (no digest)."""
+
+
+def canonical_json(value: Any) -> str:
+    """``value`` as canonical JSON: sorted keys, no spaces, every number a float, inf and NaN as null.
+
+    Numbers are normalised so that a file re-saved by a tool that writes ``5`` for ``5.0`` (jq) or
+    17 digits for ``0.1`` reads as the same content: the digest is over values, not their spelling.
+    """
+
+    def norm(v: Any) -> Any:
+        if isinstance(v, bool) or v is None or isinstance(v, str):
+            return v
+        if isinstance(v, int | float):
+            try:
+                f = float(v)
+            except OverflowError:  # an integer too large for a float: keep it, it differs from any float
+                return v
+            return f if math.isfinite(f) else None
+        if isinstance(v, dict):
+            return {str(k): norm(x) for k, x in v.items()}
+        if isinstance(v, list | tuple):
+            return [norm(x) for x in v]
+        return str(v)
+
+    return json.dumps(norm(value), sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
 
 
 @dataclass(frozen=True)
@@ -49,6 +89,39 @@ class GainFile:
         p = self.extra.get("predicted", {}).get("pass") if isinstance(self.extra.get("predicted"), dict) else None
         return p if isinstance(p, bool) else None
 
+    def judged(self) -> dict[str, Any]:
+        """The fields the digest covers (:data:`DIGEST_COVERS`), as they stand in this file."""
+        rig = self.extra.get("rig")
+        return {
+            "axis": self.axis,
+            "controller": self.controller,
+            "sample_time": self.sample_time,
+            "u_max": self.u_max,
+            "gains": self.gains,
+            "spec": self.extra.get("spec"),
+            "rig.sha256": rig.get("sha256") if isinstance(rig, dict) else None,
+        }
+
+    def content_digest(self) -> str:
+        """sha256 (hex) of :func:`canonical_json` of :meth:`judged`."""
+        return hashlib.sha256(canonical_json(self.judged()).encode("utf-8")).hexdigest()
+
+    def with_digest(self) -> GainFile:
+        """This file with its digest set to its content: for the writer that has just judged that content."""
+        digest = {"sha256": self.content_digest(), "covers": list(DIGEST_COVERS)}
+        return dataclasses.replace(self, extra={**self.extra, "digest": digest})
+
+    @property
+    def digest_status(self) -> DigestStatus:
+        """Whether the content is what was judged; a file without a digest is ``absent`` (unverified)."""
+        if "digest" not in self.extra:
+            return "absent"
+        # any digest that does not verify, malformed ones included, is an edit: judged afresh, never believed
+        recorded = self.extra["digest"]
+        if not isinstance(recorded, dict) or recorded.get("covers") != list(DIGEST_COVERS):
+            return "differs"
+        return "holds" if recorded.get("sha256") == self.content_digest() else "differs"
+
     def to_json(self) -> dict[str, Any]:
         """The JSON object, in DESIGN.md's key order."""
         out: dict[str, Any] = {
@@ -63,6 +136,14 @@ class GainFile:
         out.setdefault("created", datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"))
         out.setdefault("version", VERSION)
         return out
+
+
+def digest_note(gf: GainFile) -> str | None:
+    """What a reader should say about ``gf``'s digest, in words; None when it holds."""
+    return {
+        "differs": "its content differs from its digest (edited since it was judged): its recorded prediction is not believed",
+        "absent": "it has no digest (an example, or a file written before gain files carried one): unverified",
+    }.get(gf.digest_status)
 
 
 def _number(value: object, source: str, field_name: str, *, positive: bool = False, nonnegative: bool = False) -> float:

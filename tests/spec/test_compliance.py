@@ -3,7 +3,9 @@
 The re-check does not use quadtune's evaluator or metrics: each scenario's sampled loop is built
 with python-control alone (:mod:`tuner.judge.reference`: ``control.c2d``, the law's linear recursion as
 discrete transfer functions, ``control.interconnect``), simulated with ``control.forced_response``,
-and scored with ``control.step_info`` against the reference. A file
+and scored with ``control.step_info`` against the reference; and its ``digest`` must hold (the sha256
+of what was judged, recomputed by :func:`support.expected_digest` from the issue's definition), so
+that the file checked is the file that was judged. A file
 that claims to pass must not saturate, so the unsaturated linear loop is exact for it. Times are
 compared with one sample of slack, the resolution of ``step_info``.
 

@@ -149,3 +149,60 @@ def test_missing_gain_file(tmp_path: Path) -> None:
     with pytest.raises(InputError) as info:
         load_gain_file(tmp_path / "absent.json")
     assert info.value.source == str(tmp_path / "absent.json")
+
+
+# ---------------------------------------------------------------------- the digest of what was judged (issue 9)
+
+SPEC_RECORD = {"source": "paper", "axes": {"yaw": {"rise_time": 5.0, "overshoot": float("inf")}}, "robustness": {"delay": (0, 1)}}
+
+
+def _judged_file(tmp_path: Path) -> Path:
+    gf = GainFile("yaw", "pi", 0.01, 50.0, {"kp": 10.0, "ki": 50.0, "kd": 0.0, "tf": 0.0},
+                  {"rig": {"name": "paper", "sha256": "ab" * 32}, "spec": SPEC_RECORD, "predicted": {"pass": True}})  # fmt: skip
+    return write_gain_file(tmp_path / "yaw-pi.json", gf.with_digest())
+
+
+def test_the_digest_is_the_sha256_of_the_canonical_json_of_what_was_judged(tmp_path: Path) -> None:
+    from support import expected_digest
+
+    doc = json.loads(_judged_file(tmp_path).read_text())
+    assert doc["digest"]["sha256"] == expected_digest(doc)  # computed by the test from the issue's definition
+    assert doc["schema"] == "quadtune.gains/1"  # an optional key: files of older versions still read
+    assert load_gain_file(tmp_path / "yaw-pi.json").digest_status == "holds"
+
+
+@pytest.mark.parametrize(
+    "edit",
+    [
+        lambda d: d["gains"].update(ki=1e6),
+        lambda d: d.update(axis="pitch"),
+        lambda d: d.update(controller="pid"),
+        lambda d: d.update(sample_time=0.02),
+        lambda d: d.update(u_max=60.0),
+        lambda d: d["spec"]["axes"]["yaw"].update(rise_time=50.0),
+        lambda d: d["spec"]["robustness"].update(delay=[0]),
+        lambda d: d["rig"].update(sha256="cd" * 32),
+        lambda d: d["digest"].update(sha256="0" * 64),
+        lambda d: d.update(digest="yes"),
+    ],
+    ids=["gains", "axis", "controller", "sample_time", "u_max", "spec", "robustness", "rig", "forged", "malformed"],
+)
+def test_an_edit_of_any_judged_field_breaks_the_digest(tmp_path: Path, edit: Any) -> None:
+    path = _judged_file(tmp_path)
+    doc = json.loads(path.read_text())
+    edit(doc)
+    path.write_text(json.dumps(doc))
+    assert load_gain_file(path).digest_status == "differs"
+
+
+def test_respelling_numbers_or_editing_what_was_not_judged_keeps_the_digest(tmp_path: Path) -> None:
+    path = _judged_file(tmp_path)
+    doc = json.loads(path.read_text())
+    doc["gains"] = {"kp": 10, "ki": 50}  # as jq writes 10.0; a PI's kd and tf may be left out (0)
+    doc["created"], doc["design"] = "2030-01-01T00:00:00Z", {"note": "moved to the lab PC"}
+    path.write_text(json.dumps(doc, indent=4))
+    assert load_gain_file(path).digest_status == "holds"
+
+
+def test_a_file_without_a_digest_is_unverified(tmp_path: Path) -> None:
+    assert load_gain_file(EXAMPLES / "paper-pi-yaw.json").digest_status == "absent"

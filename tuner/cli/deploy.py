@@ -15,6 +15,14 @@ def _as_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _notify(kind: str, line: str) -> None:
+    """Validation news before the rig arms: a digest note, or a check that --force overrode (loudly)."""
+    if kind == "warning":
+        console.print(f"WARNING (--force): running a gain file that failed validation: {line}", style="bold red", markup=False)
+    else:
+        console.print(f"note: {line}", markup=False)
+
+
 def command(
     gain_files: Annotated[
         list[Path] | None,
@@ -36,7 +44,14 @@ def command(
         float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s (0 < s <= 1).")
     ] = 0.05,
 ) -> None:
-    """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault."""
+    """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault.
+
+    Before anything is armed every gain file is judged afresh on the rig's uncertainty set against
+    the spec it records, by the judge `tune design` uses; a file whose "pass": true does not hold
+    then (edited by hand, an axis changed) is refused with exit 2, naming the failing requirement.
+    A file edited since it was judged (its digest differs) or without a digest is said so and
+    judged afresh all the same. Bad input: exit 2.
+    """
     from plant.errors import InputError
     from plant.rig import load_rig
     from runtime.safety import SafetyLimits
@@ -51,11 +66,9 @@ def command(
     try:
         result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
                         log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
-                        limits=SafetyLimits(silence=silence))  # fmt: skip
+                        limits=SafetyLimits(silence=silence), notify=_notify)  # fmt: skip
     finally:
         signal.signal(signal.SIGTERM, previous)
-    for warning in result.warnings:
-        console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
     target = "simulator" if sim else port
     faulted = False
     for k, session in enumerate(result.sessions, start=1):

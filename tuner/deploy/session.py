@@ -1,10 +1,12 @@
 """Deploying gain files: validate them against the target rig, run the 100 Hz loop, and judge each step against the prediction.
 
 What `tune deploy` does, callable from Python. Gain files are checked before anything is armed
-(sample time, rig hash, ``"pass": true``); the step profile is played on the simulator (lock-step)
-or on a serial rig (real time); the run log is scored step by step with
-:func:`tuner.judge.metrics.step_metrics`, and each step's measured metrics are set beside the gain file's
-predicted nominal metrics.
+(sample time, rig hash, ``"pass": true``) and judged afresh on the target rig's uncertainty set
+(:mod:`tuner.deploy.validate`: a file whose claim does not hold is refused); the step profile is
+played on the simulator (lock-step) or on a serial rig (real time); the run log is scored step by
+step with :func:`tuner.judge.metrics.step_metrics`, and each step's measured metrics are set beside
+the nominal metrics of that fresh judgement (for a file as `tune design` wrote it, its own
+prediction).
 
 Agreement: a measured metric agrees with its prediction when it is within 10 % of it, or within a
 floor for metrics whose prediction is near zero: one sample period for times (the resolution of the
@@ -35,7 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -52,6 +54,7 @@ from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
 from runtime.runlog import RunLog, read_log
 from runtime.safety import SafetyLimits
+from tuner.deploy.validate import law_for, validate
 from tuner.gainfile import GainFile, load_gain_file
 from tuner.judge.metrics import METRICS, step_metrics
 from tuner.judge.spec import load_spec
@@ -109,46 +112,14 @@ class SessionResult:
 
 @dataclass(frozen=True)
 class DeployResult:
-    """Every session, and the validation warnings that ``force`` overrode."""
+    """Every session, the validation warnings that ``force`` overrode, and what each file's digest said."""
 
     sessions: list[SessionResult]
     warnings: list[str]
+    notes: list[str] = dataclasses.field(default_factory=list)
 
 
-# ---------------------------------------------------------------------- validation
-
-
-def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> list[str]:
-    """Check each gain file against ``rig`` before arming; the mismatches, as warnings if ``force``.
-
-    A gain file must have the loop's sample time, a ``u_max`` no larger than the rig's, the target
-    rig's sha256 and ``"pass": true``. Without ``force`` the first mismatch is an
-    :class:`InputError` naming the file and the field.
-    """
-    problems: list[InputError] = []
-    for gf in files:
-        if abs(gf.sample_time - rig.sample_time) > 1e-12:
-            problems.append(InputError(gf.source, "sample_time", gf.sample_time, f"the loop's sample time {rig.sample_time:g} s"))
-        if not (math.isfinite(gf.u_max) and 0 < gf.u_max <= rig.u_max):
-            problems.append(
-                InputError(
-                    gf.source,
-                    "u_max",
-                    gf.u_max,
-                    f"a positive command limit at most the rig {rig.name!r}'s u_max {rig.u_max:g} PWM",
-                )
-            )
-        block = gf.extra.get("rig")
-        made_for = block.get("sha256") if isinstance(block, dict) else None
-        if made_for != rig.sha256:
-            problems.append(InputError(gf.source, "rig.sha256", made_for, f"the target rig {rig.name!r} ({rig.sha256[:12]}...)"))
-        if gf.passed is not True:
-            problems.append(
-                InputError(gf.source, "predicted.pass", gf.passed, "true (a design that met the spec on every scenario)")
-            )
-    if problems and not force:
-        raise problems[0]
-    return [str(p) for p in problems]
+# ---------------------------------------------------------------------- sessions
 
 
 def _sessions(files: Sequence[GainFile]) -> list[dict[str, GainFile]]:
@@ -252,12 +223,8 @@ def _profile(choice: str | Path, session: dict[str, GainFile], duration: float |
     return profile
 
 
-def _predicted(gf: GainFile, step: Step, sample_time: float) -> tuple[dict[str, float] | None, str]:
-    """The nominal prediction scaled to ``step``, or None and the reason."""
-    block = gf.extra.get("predicted")
-    nominal = block.get("nominal") if isinstance(block, dict) else None
-    if not isinstance(nominal, dict) or not all(isinstance(nominal.get(m), int | float) for m in METRICS):
-        return None, "no prediction in the gain file"
+def _predicted(gf: GainFile, nominal: dict[str, float], step: Step, sample_time: float) -> tuple[dict[str, float] | None, str]:
+    """The nominal prediction (judged afresh before arming) scaled to ``step``, or None and the reason."""
     size, horizon, _ = _step_spec(gf)
     if step.stop - step.start < horizon - sample_time / 2:
         return None, f"window {step.stop - step.start:g} s < predicted horizon {horizon:g} s"
@@ -320,13 +287,6 @@ def _log_paths(log: Path | None, count: int, overwrite: bool) -> list[Path]:
     return paths
 
 
-def _clamped(gf: GainFile, rig: Rig) -> ServoGains:
-    """The law of ``gf`` with its clamp no wider than the rig's ``u_max``: ``--force`` overrides a check, not the rig's limit."""
-    servo = gf.servo()
-    inside = math.isfinite(servo.u_max) and 0.0 < servo.u_max <= rig.u_max
-    return servo if inside else dataclasses.replace(servo, u_max=rig.u_max)
-
-
 def _backend(rig: Rig, port: str | None, clock: Clock, noise: bool, baudrate: int) -> Backend:
     if port is None:
         from plant.simulator import MPU6050_NOISE
@@ -353,6 +313,7 @@ def deploy(
     baudrate: int = 115200,
     limits: SafetyLimits | None = None,
     config: LoopConfig | None = None,
+    notify: Callable[[str, str], None] | None = None,
 ) -> DeployResult:
     """Validate, run and judge: the library function behind `tune deploy`.
 
@@ -371,6 +332,9 @@ def deploy(
     baudrate : serial line speed [baud]
     limits, config : safety limits and loop pacing (defaults: the issue's 50 ms, ±35°; 100 Hz from the rig);
         ``limits.silence`` at most :data:`MAX_SILENCE`
+    notify : called as ``notify(kind, line)`` with each digest note (``"note"``) and each warning that
+        ``force`` overrode (``"warning"``) once every file is validated, before anything is opened,
+        so that they are read before the rig arms
     """
     if baudrate <= 0:
         raise InputError("option", "--baud", baudrate, "a positive baud rate, e.g. 115200")
@@ -385,7 +349,14 @@ def deploy(
     files = [load_gain_file(p) for p in gain_paths]
     if not files and str(profile) == "steps":
         raise InputError("option", "GAINFILE", [], "at least one gain file, or an open-loop --profile FILE (tune excite)")
-    warnings = validate(files, rig, force=force)
+    validation = validate(files, rig, force=force)
+    if notify is not None:
+        for line in validation.notes:
+            notify("note", line)
+        for line in validation.warnings:
+            notify("warning", line)
+    # the fresh judgement's nominal metrics, not the file's: what this law does on this rig
+    nominal = {id(j.file): j.assessment.nominal for j in validation.judged}
     config = config or LoopConfig(sample_time=rig.sample_time)
     sessions = _sessions(files) if files else [{}]  # no gain file: one open-loop session of the profile's excitations
     plans = [(s, _profile(profile, s, duration, rig, limits)) for s in sessions]
@@ -401,7 +372,7 @@ def deploy(
                 raise InputError(
                     "option", "--port", exc.port, f"an existing serial port that no other program holds ({exc.reason})"
                 ) from None
-        laws = {a: _clamped(gf, rig) for a, gf in session.items()}
+        laws = {a: law_for(gf, rig) for a, gf in session.items()}
         try:
             run_log = RunLog(path, overwrite=overwrite)  # the last thing before the run: nothing between them can fail
             loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits)
@@ -415,11 +386,12 @@ def deploy(
         steps = []
         if summary.log is not None and not math.isnan(summary.run_start):
             for step, measured in measure_steps(path, prof, summary.run_start, bands):
-                predicted, note = _predicted(session[step.axis], step, rig.sample_time)
+                gf = session[step.axis]
+                predicted, note = _predicted(gf, nominal[id(gf)], step, rig.sample_time)
                 agree = {m: agrees(m, measured[m], predicted[m], rig.sample_time) for m in METRICS} if predicted else None
                 steps.append(StepResult(step.axis, step.start, step.before, step.after, measured, predicted, agree, note))
         results.append(SessionResult({a: gf.source for a, gf in session.items()}, summary, steps))
-    return DeployResult(results, warnings)
+    return DeployResult(results, validation.warnings, validation.notes)
 
 
 # ---------------------------------------------------------------------- reporting

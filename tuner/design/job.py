@@ -169,7 +169,8 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
         "certificate": d.certificate,
         "version": VERSION,
     }
-    return GainFile(d.axis, d.controller, rig.sample_time, rig.u_max, d.gains, extra)
+    # the digest binds the claim in `predicted` to the content it was judged on (gains, axis, loop, spec, rig)
+    return GainFile(d.axis, d.controller, rig.sample_time, rig.u_max, d.gains, extra).with_digest()
 
 
 def _uncertainty_set(rig: Rig, spec: Spec, axis: str) -> dict[str, Any]:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import tomllib
 from dataclasses import dataclass, fields
@@ -22,6 +23,7 @@ __all__ = [
     "Requirements",
     "Spec",
     "load_spec",
+    "spec_from_record",
     "spec_from_text",
 ]
 
@@ -105,6 +107,32 @@ def spec_from_text(text: str, source: str) -> Spec:
         raise InputError(source, "(syntax)", str(exc).split(":")[0], "valid TOML with numbers of a sensible size") from None
     except RecursionError:
         raise InputError(source, "(syntax)", "arrays or tables nested too deeply", "valid TOML of a sensible depth") from None
+    return _spec(data, source)
+
+
+def spec_from_record(record: object, source: str) -> Spec:
+    """The spec a gain file records (:meth:`Spec.as_dict`), validated as a spec file is.
+
+    ``source`` names the gain file; a bad value is an :class:`InputError` naming its field in the
+    gain file (``spec.axes.pitch.overshoot``). A limit written as ``null`` is ``inf`` (JSON has no inf).
+    """
+    if not isinstance(record, dict) or not isinstance(record.get("axes"), dict):
+        raise InputError(source, "spec", shown(record), "an object with the requirements per axis under 'axes' (Spec.as_dict)")
+    axes = record["axes"]
+    data: dict[str, Any] = {
+        a: {k: math.inf if v is None else v for k, v in t.items()} if isinstance(t, dict) else t for a, t in axes.items()
+    }
+    if "robustness" in record:
+        data["robustness"] = record["robustness"]
+    try:
+        spec = _spec(data, source)
+    except InputError as exc:
+        where = exc.field if exc.field.startswith("robustness") else f"axes.{exc.field}"
+        raise InputError(source, f"spec.{where}", exc.value, exc.expected) from None
+    return dataclasses.replace(spec, source=str(record.get("source", source)))
+
+
+def _spec(data: dict[str, Any], source: str) -> Spec:
     for key in data:
         if key not in (*AXES, "robustness"):
             raise InputError(source, key, key, "an axis table (" + ", ".join(AXES) + ") or [robustness]")

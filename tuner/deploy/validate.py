@@ -1,0 +1,146 @@
+"""Validating gain files before arming: the recorded fields against the target rig, the digest, and the claim judged afresh.
+
+A gain file's ``"pass": true`` is a claim, not a fact: nothing stops a hand edit of ``gains.ki`` or
+of ``axis`` from leaving the claim in place. So every file is judged again here, by the judge
+`tune design` uses (:func:`tuner.judge.assess.assess`), on the target rig's uncertainty set
+against the requirements the file records (its ``spec`` block; the default spec if it records
+none), with the law exactly as it will run (its clamp no wider than the rig's ``u_max``). The
+file is refused when that judgement fails, whatever the file says, and the deploy compares its
+measurements with this fresh prediction rather than with the file's.
+
+The digest (:meth:`tuner.gainfile.GainFile.digest_status`) says whether the file is what was
+judged: ``differs`` (edited since) and ``absent`` (an example or a file of an older version:
+unverified) are reported in one line each; neither is refused on its own, because the fresh
+judgement, not the digest, is what stands between the file and the motors, and refusing a
+passing edited file would only push the user to ``--force``, which overrides every check.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from plant.errors import InputError
+from plant.rig import Rig
+from runtime.laws import ServoGains
+from tuner.gainfile import GainFile, digest_note
+from tuner.judge.assess import Assessment, assess
+from tuner.judge.spec import Spec, load_spec, spec_from_record
+from tuner.judge.verdict import STRICT, limits, metric_index
+
+__all__ = ["Judged", "Validation", "judge", "law_for", "recorded_spec", "validate"]
+
+
+@dataclass(frozen=True)
+class Judged:
+    """One gain file judged afresh on the target rig: the spec it was judged against and the verdict."""
+
+    file: GainFile
+    spec: Spec
+    assessment: Assessment
+    seconds: float  #: [s] wall time of the judgement
+
+
+@dataclass(frozen=True)
+class Validation:
+    """What :func:`validate` found: every file judged, the mismatches ``force`` overrode, and digest notes."""
+
+    judged: list[Judged]
+    warnings: list[str]
+    notes: list[str]
+
+
+def law_for(gf: GainFile, rig: Rig) -> ServoGains:
+    """The law of ``gf`` with its clamp no wider than the rig's ``u_max``: ``--force`` overrides a check, not the rig's limit."""
+    servo = gf.servo()
+    inside = math.isfinite(servo.u_max) and 0.0 < servo.u_max <= rig.u_max
+    return servo if inside else dataclasses.replace(servo, u_max=rig.u_max)
+
+
+def recorded_spec(gf: GainFile) -> Spec:
+    """The requirements ``gf`` claims to meet: its ``spec`` block, else the default spec (older files, examples)."""
+    if "spec" not in gf.extra:
+        return load_spec(None)
+    spec = spec_from_record(gf.extra["spec"], gf.source)
+    if gf.axis not in spec.axes:
+        raise InputError(gf.source, f"spec.axes.{gf.axis}", None,
+                         f"the {gf.axis} requirements the file was judged against (it records {', '.join(spec.axes)})")  # fmt: skip
+    return spec
+
+
+def judge(gf: GainFile, rig: Rig) -> Judged:
+    """Judge ``gf`` afresh on ``rig``'s uncertainty set against its recorded spec, with the law as it will run."""
+    import time
+
+    started = time.perf_counter()
+    spec = recorded_spec(gf)
+    assessment = assess(law_for(gf, rig), rig, gf.axis, spec)
+    return Judged(gf, spec, assessment, time.perf_counter() - started)
+
+
+_UNITS = {"rise_time": "s", "settling_time": "s", "overshoot": "%", "steady_state_error": "%", "peak_u": "PWM"}
+
+
+def _shown(value: float, unit: str) -> str:
+    if math.isnan(value):
+        return "diverged"
+    return "never" if math.isinf(value) else f"{value:.4g} {unit}"
+
+
+def failure(j: Judged, rig: Rig) -> InputError:
+    """The one line refusing a file that claims to pass and fails when judged afresh: the requirement, value and limit."""
+    a, gf = j.assessment, j.file
+    k = metric_index(a.binding)
+    limit = float(limits(j.spec.requirements(gf.axis))[k])
+    unit = _UNITS[a.binding]
+    bound = f"{'below' if STRICT[k] else 'at most'} {limit:g} {unit}"
+    edited = {"differs": "; its content differs from its digest: edited since it was judged",
+              "absent": "; it has no digest: unverified"}.get(gf.digest_status, "")  # fmt: skip
+    return InputError(
+        gf.source,
+        f"{a.binding} on {a.binding_scenario}",
+        _shown(a.worst[a.binding], unit),
+        f'{bound} (spec {j.spec.source!r}, {gf.axis}) for the file\'s "pass": true to hold: judged afresh on rig '
+        f"{rig.name!r}'s {a.scenarios} scenarios it fails{edited}",
+    )
+
+
+def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> Validation:
+    """Check each gain file against ``rig`` before arming and judge it afresh; see the module docstring.
+
+    A gain file must have the loop's sample time, a ``u_max`` no larger than the rig's, the target
+    rig's sha256, ``"pass": true``, and pass when judged afresh (:func:`judge`). Without ``force``
+    the first mismatch is an :class:`InputError` naming the file and the field (for a failed
+    judgement, the failing requirement); with it, the mismatches are returned as warnings. A
+    malformed recorded spec is bad input, which ``force`` does not override.
+    """
+    problems: list[InputError] = []
+    judged: list[Judged] = []
+    notes: list[str] = []
+    for gf in files:
+        if abs(gf.sample_time - rig.sample_time) > 1e-12:
+            problems.append(InputError(gf.source, "sample_time", gf.sample_time, f"the loop's sample time {rig.sample_time:g} s"))
+        if not (math.isfinite(gf.u_max) and 0 < gf.u_max <= rig.u_max):
+            expected = f"a positive command limit at most the rig {rig.name!r}'s u_max {rig.u_max:g} PWM"
+            problems.append(InputError(gf.source, "u_max", gf.u_max, expected))
+        block = gf.extra.get("rig")
+        made_for = block.get("sha256") if isinstance(block, dict) else None
+        if made_for != rig.sha256:
+            problems.append(InputError(gf.source, "rig.sha256", made_for, f"the target rig {rig.name!r} ({rig.sha256[:12]}...)"))
+        if gf.passed is not True:
+            problems.append(
+                InputError(gf.source, "predicted.pass", gf.passed, "true (a design that met the spec on every scenario)")
+            )
+        j = judge(gf, rig)
+        judged.append(j)
+        if gf.passed is True and not j.assessment.passed:
+            problems.append(failure(j, rig))
+        note = digest_note(gf)
+        if note is not None:
+            verdict = "passes" if j.assessment.passed else "fails"
+            notes.append(f"{gf.source}: {note}; judged afresh on rig {rig.name!r}: {verdict} ({j.assessment.scenarios} scenarios)")
+    if problems and not force:
+        raise problems[0]
+    return Validation(judged, [str(p) for p in problems], notes)
