@@ -22,7 +22,16 @@ from plant.errors import InputError, finite, shown
 from plant.rig import AXES
 from runtime.laws import CONTROLLERS, LQRGains, PIDGains, ServoGains
 
-__all__ = ["DIGEST_COVERS", "SCHEMA", "DigestStatus", "GainFile", "canonical_json", "digest_note", "load_gain_file", "write_gain_file"]
+__all__ = [
+    "DIGEST_COVERS",
+    "SCHEMA",
+    "DigestStatus",
+    "GainFile",
+    "canonical_json",
+    "digest_note",
+    "load_gain_file",
+    "write_gain_file",
+]
 
 SCHEMA = "quadtune.gains/1"
 VERSION = "0.1.0"

@@ -16,7 +16,7 @@ if TYPE_CHECKING:
     from plant.rig import Rig
     from tuner.gainfile import GainFile
 
-__all__ = ["RigOption", "SpecOption", "check_output_directory", "console", "expand_gain_paths", "warn_other_rig"]
+__all__ = ["RigOption", "SpecOption", "check_output_directory", "console", "expand_gain_paths", "warn_edited", "warn_other_rig"]
 
 console = Console(width=None if sys.stdout.isatty() else 220)  # piped output: wide tables, not truncated cells
 
@@ -64,3 +64,15 @@ def warn_other_rig(path: Path, gain_file: GainFile, rig: Rig) -> None:
     else:
         name = block.get("name") if isinstance(block, dict) else None
         print(f"tune: warning: {path}: designed for rig {name!r} (sha256 {str(made_for)[:12]}...), {scored_on}", file=sys.stderr)
+
+
+def warn_edited(path: Path, gain_file: GainFile) -> None:
+    """One warning line on stderr if ``gain_file``'s content differs from its digest (edited since it was judged).
+
+    Said by the commands that judge a file afresh (`tune evaluate`, `tune sweep`): they never use its
+    recorded prediction, so a file without a digest (unverified) needs no word here; `tune deploy`
+    says that too, since it is the one that arms.
+    """
+    if gain_file.digest_status == "differs":
+        print(f"tune: warning: {path}: its content differs from its digest (edited since it was judged): judged afresh",
+              file=sys.stderr)  # fmt: skip

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, SpecOption, console, expand_gain_paths, warn_other_rig
+from tuner.cli.common import RigOption, SpecOption, console, expand_gain_paths, warn_edited, warn_other_rig
 
 
 def command(
@@ -15,7 +15,13 @@ def command(
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:
-    """Print a Table-3-style comparison: nominal and worst case over the uncertainty set."""
+    """Print a Table-3-style comparison: nominal and worst case over the uncertainty set.
+
+    Every file is judged afresh, whatever its "predicted" block says; a file whose content differs
+    from its digest (edited since tune design judged it) is said so on stderr. Exit 0 when every
+    file meets the spec on every scenario of the set, 1 when one does not (as tune design), 2 on
+    bad input.
+    """
     from plant.errors import InputError
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file
@@ -31,5 +37,8 @@ def command(
         if abs(gf.sample_time - the_rig.sample_time) > 1e-12:
             raise InputError(str(path), "sample_time", gf.sample_time, f"the rig's sample time {the_rig.sample_time} s")
         warn_other_rig(path, gf, the_rig)
+        warn_edited(path, gf)
         rows.append(Row(path.name, gf.axis, gf.controller, assess(gf.servo(), the_rig, gf.axis, the_spec)))
     console.print(rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: sampled loop at {1 / the_rig.sample_time:g} Hz"))
+    if not all(row.assessment.passed for row in rows):
+        raise typer.Exit(1)

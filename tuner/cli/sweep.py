@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, expand_gain_paths, warn_other_rig
+from tuner.cli.common import (
+    RigOption,
+    SpecOption,
+    check_output_directory,
+    console,
+    expand_gain_paths,
+    warn_edited,
+    warn_other_rig,
+)
 
 
 def command(
@@ -44,22 +52,28 @@ def command(
     ] = None,
     threshold: Annotated[
         float | None,
-        typer.Option("--threshold", help="Yield the robustness margin must keep (with --spread auto); default 0.99."),
+        typer.Option(
+            "--threshold",
+            help="Yield each file must keep, default 0.99: a file below it fails (exit 1); with --spread auto, "
+            "the yield the robustness margin keeps.",
+        ),
     ] = None,
     force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:
-    """Sweep gain files over scenarios drawn around the rig's nominal models: yield, per-requirement yield, worst cases."""
-    from plant.errors import InputError
+    """Sweep gain files over scenarios drawn around the rig's nominal models: yield, per-requirement yield, worst cases.
+
+    A file fails the sweep when its yield (the share of scenarios meeting every requirement) is
+    below --threshold (0.99 by default). Exit 0 when no file fails, 1 when one does (as tune design),
+    2 on bad input.
+    """
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file
     from tuner.sweep.report import summary_table
     from tuner.sweep.run import DEFAULT_THRESHOLD, SweepOptions, parse_spread, run_sweep
 
     the_spread = parse_spread(spread)
-    if threshold is not None and the_spread is not None:
-        raise InputError("option", "--threshold", threshold, "--spread auto as well (--threshold applies to --spread auto)")
     options = SweepOptions(
         samples, the_spread, distribution, seed, nonlinear, noise, DEFAULT_THRESHOLD if threshold is None else threshold,
         workers, scheduler, force, coupled=coupled,
@@ -70,6 +84,12 @@ def command(
     loaded = [load_gain_file(p) for p in paths]  # a file that does not load is the one line, with no warning before it
     for path, gain_file in zip(paths, loaded, strict=True):
         warn_other_rig(path, gain_file, the_rig)
+        warn_edited(path, gain_file)
     result = run_sweep(paths, out, rig, spec, options)
     console.print(summary_table(result.summary))
     console.print(f"wrote {len(result.written)} files to {out}/ ({result.engine})")
+    threshold_text = f"{result.summary['threshold'] * 100:g} %"
+    for name in result.failing:
+        console.print(f"{name}: yield below the {threshold_text} threshold: fails the sweep", style="bold red", markup=False)
+    if result.failing:
+        raise typer.Exit(1)

@@ -17,6 +17,10 @@ integrator holds the trim against gravity), and a prediction is scaled to the st
 
 What is refused before anything is opened (an :class:`InputError`, exit 2 from the CLI):
 
+- a gain file whose ``"pass": true`` does not hold when it is judged afresh on the target rig's
+  uncertainty set (:mod:`tuner.deploy.validate`; the line names the failing requirement, its
+  value and the limit), or that makes no such claim; ``force`` overrides these as it does the
+  sample time and rig hash checks;
 - a gain file whose ``u_max`` exceeds the rig's (the law's clamp would not protect the rig); with
   the other validation checks, ``force`` overrides it with a warning, and the law then clamps at
   the rig's ``u_max`` all the same (a check can be overridden, the rig's limit cannot);
@@ -49,7 +53,6 @@ from plant.errors import InputError, shown
 from plant.rig import AXES, Rig
 from runtime.backends import Backend, PortError
 from runtime.clock import Clock, LockstepClock, RealtimeClock
-from runtime.laws import ServoGains
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
 from runtime.runlog import RunLog, read_log

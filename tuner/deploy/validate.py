@@ -65,8 +65,9 @@ def recorded_spec(gf: GainFile) -> Spec:
         return load_spec(None)
     spec = spec_from_record(gf.extra["spec"], gf.source)
     if gf.axis not in spec.axes:
-        raise InputError(gf.source, f"spec.axes.{gf.axis}", None,
-                         f"the {gf.axis} requirements the file was judged against (it records {', '.join(spec.axes)})")  # fmt: skip
+        recorded = ", ".join(spec.axes)
+        expected = f"the {gf.axis} requirements the file was judged against (it records {recorded})"
+        raise InputError(gf.source, f"spec.axes.{gf.axis}", None, expected)
     return spec
 
 
@@ -140,7 +141,8 @@ def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> Val
         note = digest_note(gf)
         if note is not None:
             verdict = "passes" if j.assessment.passed else "fails"
-            notes.append(f"{gf.source}: {note}; judged afresh on rig {rig.name!r}: {verdict} ({j.assessment.scenarios} scenarios)")
+            verdict += f" ({j.assessment.scenarios} scenarios)"
+            notes.append(f"{gf.source}: {note}; judged afresh on rig {rig.name!r}: {verdict}")
     if problems and not force:
         raise problems[0]
     return Validation(judged, [str(p) for p in problems], notes)

@@ -71,7 +71,11 @@ DEFAULT_SPREAD = 0.2
 MAX_SAMPLES = 100_000_000
 """Most scenarios one sweep draws: 10⁸ rows of samples.csv are some 20 GB per gain file (about 25 min per file here)."""
 DEFAULT_THRESHOLD = 0.99
-"""The yield a robustness margin (``spread=None``) must keep unless told otherwise."""
+"""The yield a file must keep unless told otherwise: below it the file fails the sweep (exit 1); a robustness
+margin (``spread=None``) is the largest spread that keeps it. Not 100 %: a design that passes every vertex
+of the uncertainty set can still miss on a few interior draws (the default pitch PID: 1 of 10,000 at ±20 %,
+settling by a hair), and `make run` must not fail on that; one scenario in a hundred failing is a fact about
+the design worth a non-zero exit."""
 
 
 @dataclass(frozen=True)
@@ -88,7 +92,7 @@ class SweepOptions:
     seed: int = 0
     nonlinear: bool = False
     noise: bool = False
-    threshold: float = DEFAULT_THRESHOLD
+    threshold: float = DEFAULT_THRESHOLD  #: the yield each file must keep (and, with spread None, the margin's)
     workers: int = 1
     scheduler: str | None = None
     force: bool = False
@@ -103,6 +107,11 @@ class SweepResult:
     summary: dict[str, Any]
     written: tuple[Path, ...]
     engine: str
+
+    @property
+    def failing(self) -> list[str]:
+        """The files whose yield is below the threshold (``summary["threshold"]``): what makes `tune sweep` exit 1."""
+        return [d["file"] for d in self.summary["designs"] if not d["pass"]]
 
 
 def parse_spread(text: str) -> float | None:
@@ -354,6 +363,7 @@ def _summary(
                 "trace": [list(p) for p in m.trace],
             }
         s["yield_curve"] = [float(v) for v in yields[:, i]]
+        s["pass"] = bool(tally.yield_ >= o.threshold)  # a file fails the sweep when its yield is below the threshold
         if plan.coupled:
             s["partners"] = {p.axis: {"file": p.label, "path": p.path} for p in plan.designs[i].partners}
         designs.append(s)

@@ -29,7 +29,7 @@ def tune(*args: str | Path) -> subprocess.CompletedProcess[str]:
 
 def test_evaluate_prints_the_examples_table() -> None:
     run = tune("evaluate", EXAMPLES)
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 1, run.stderr  # the paper's PID and LQR fail, as its Table 3 found on the rig
     names = sorted(p.name for p in EXAMPLES.glob("*.json"))
     # The paper's designs: LQR and LQR-FF (§4.3-4.4) and Table 2's PID for pitch and roll, Table 2's yaw PI.
     paper = {f"paper-{c}-{a}.json" for c in ("lqr", "lqr-ff", "pid") for a in ("pitch", "roll")} | {"paper-pi-yaw.json"}
@@ -48,7 +48,7 @@ def test_evaluate_takes_files_and_an_explicit_rig_and_spec(tmp_path: Path) -> No
     spec = tmp_path / "spec.toml"
     spec.write_text(PAPER_SPEC)
     run = tune("evaluate", GOOD_GAINS, EXAMPLES / "paper-pi-yaw.json", "--rig", rig, "--spec", spec)
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 1, run.stderr  # the paper's PID fails the set (Table 3: 17 % overshoot on the rig)
     assert "paper-pid-pitch.json" in run.stdout and "paper-pi-yaw.json" in run.stdout
     assert "paper-lqr-pitch.json" not in run.stdout
 
@@ -115,9 +115,37 @@ def test_a_gain_file_for_another_rig_is_scored_with_a_warning(tmp_path: Path) ->
     other.write_text(_with(rig={"name": "bench", "sha256": "0" * 64}))
     paper_sha = hashlib.sha256(PAPER_RIG.encode()).hexdigest()
     run = tune("evaluate", other, EXAMPLES / "paper-pi-yaw.json")
-    assert run.returncode == 0, run.stderr
+    assert run.returncode == 1, run.stderr  # scored, and the paper's PID fails the set
     assert run.stderr.splitlines() == [
         f"tune: warning: {other}: designed for rig 'bench' (sha256 000000000000...), "
         f"scored on rig 'paper' (paper, sha256 {paper_sha[:12]}...)"
     ]
     assert "bench-pid-pitch.json" in run.stdout and "paper-pi-yaw.json" in run.stdout
+
+
+# ---------------------------------------------------------------------- issue 9: exit 1 on a failing file, edited files said
+
+
+def test_evaluate_exits_1_when_a_file_fails_the_spec_and_says_so_in_its_help() -> None:
+    # the paper's Table 3: LQR-FF and the yaw PI acceptable, PID not (17 % overshoot against the 10 % requirement)
+    passing = tune("evaluate", EXAMPLES / "paper-lqr-ff-pitch.json", EXAMPLES / "paper-pi-yaw.json")
+    assert passing.returncode == 0, passing.stderr
+    failing = tune("evaluate", EXAMPLES / "paper-lqr-ff-pitch.json", EXAMPLES / "paper-pid-pitch.json")
+    assert failing.returncode == 1, failing.stderr
+    assert "paper-pid-pitch.json" in failing.stdout and failing.stderr == ""
+    helped = tune("evaluate", "--help")
+    assert helped.returncode == 0 and "1 when one does not" in " ".join(helped.stdout.split()), helped.stdout
+
+
+def test_evaluate_says_when_a_file_was_edited_since_it_was_judged(tmp_path: Path) -> None:
+    from tuner.gainfile import load_gain_file, write_gain_file
+
+    judged = write_gain_file(tmp_path / "judged.json", load_gain_file(EXAMPLES / "paper-pi-yaw.json").with_digest())
+    doc = json.loads(judged.read_text())
+    doc["gains"]["ki"] = 1e6  # by hand
+    edited = tmp_path / "edited.json"
+    edited.write_text(json.dumps(doc))
+    run = tune("evaluate", judged, edited)
+    assert run.returncode == 1  # judged afresh: the edited law fails
+    assert run.stderr.splitlines() == [f"tune: warning: {edited}: its content differs from its digest (edited since it was "
+                                       "judged): judged afresh"]  # fmt: skip

@@ -191,10 +191,10 @@ def test_the_cli_prints_the_yield_table(tmp_path: Path) -> None:
     ("args", "says"),
     [
         (["{good}", "--scheduler", "notanaddress"], "option: --scheduler = 'notanaddress': expected a reachable dask scheduler"),
-        (["{good}", "--threshold", "0.5"], "option: --threshold = 0.5: expected --spread auto as well"),
+        (["{good}", "--threshold", "1.5"], "option: --threshold = 1.5: expected a yield in (0, 1]"),
         ([], "option: GAIN_FILES = '(missing)': expected gain files"),
     ],
-    ids=["malformed-scheduler", "threshold-without-auto", "no-gain-files"],
+    ids=["malformed-scheduler", "threshold-above-1", "no-gain-files"],
 )
 def test_bad_options_are_one_line_with_nothing_after_it(tmp_path: Path, args: list[str], says: str) -> None:
     good = EXAMPLES / "paper-pi-yaw.json"
@@ -235,3 +235,25 @@ def test_a_sweep_that_cannot_be_written_is_refused_before_it_starts(tmp_path: Pa
     [line] = done.stderr.strip().splitlines()
     assert line.startswith("tune: error: " + says.format(mine=mine)), line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"] and mine.read_text() == "mine"
+
+
+# ---------------------------------------------------------------------- issue 9: a file that fails the sweep exits 1
+
+
+def test_a_file_whose_yield_is_below_the_threshold_exits_1_and_is_named(tmp_path: Path) -> None:
+    # kff over-tuned (the paper's is 24.1): above +15 % plant gain it overshoots the spec's 10 % in most scenarios
+    hot = gain_file(tmp_path / "hot-kff-pitch.json", gains={"kff": 30.0})
+    good = str(EXAMPLES / "paper-pi-yaw.json")
+    done = tune(str(hot), good, "--samples", "400", "--spread", "0.3", "--out", str(tmp_path / "out"))
+    assert done.returncode == 1, done.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    by_file = {d["file"]: d for d in summary["designs"]}
+    assert by_file["hot-kff-pitch.json"]["yield"] < 0.99 and by_file["hot-kff-pitch.json"]["pass"] is False
+    assert by_file["paper-pi-yaw.json"]["pass"] is True
+    assert "hot-kff-pitch.json: yield below the 99 % threshold: fails the sweep" in done.stdout
+    assert "paper-pi-yaw.json: yield below" not in done.stdout
+    # the threshold is the user's: at 50 % the same sweep passes
+    lenient = tune(str(hot), "--samples", "400", "--spread", "0.3", "--threshold", "0.5", "--out", str(tmp_path / "o2"))
+    assert lenient.returncode == 0, lenient.stderr
+    helped = tune("--help")
+    assert "fails (exit 1)" in " ".join(helped.stdout.split()), helped.stdout
