@@ -36,7 +36,9 @@ def command(
         float | None, typer.Option(help="Cut or extend the profile to this many seconds (at most 3600: MAX_RUN).")
     ] = None,
     log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches (a loud warning).")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Run despite a failed validation, a failed fresh judgement included (a loud warning).")
+    ] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --log file.")] = False,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
     baud: Annotated[int, typer.Option(help="Serial line speed in baud.")] = 115200,
@@ -46,11 +48,12 @@ def command(
 ) -> None:
     """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault.
 
-    Before anything is armed every gain file is judged afresh on the rig's uncertainty set against
-    the spec it records, by the judge `tune design` uses; a file whose "pass": true does not hold
-    then (edited by hand, an axis changed) is refused with exit 2, naming the failing requirement.
-    A file edited since it was judged (its digest differs) or without a digest is said so and
-    judged afresh all the same. Bad input: exit 2.
+    Before anything is armed, every gain file is judged afresh on the rig's
+    uncertainty set against the spec it records, by tune design's judge.
+    A file whose "pass": true does not hold (edited by hand, an axis
+    changed) is refused: exit 2, naming the failing requirement. A file
+    edited since it was judged (its digest differs) or without a digest
+    is said so, and judged afresh all the same. Bad input: exit 2.
     """
     from plant.errors import InputError
     from plant.rig import load_rig

@@ -17,10 +17,10 @@ def command(
 ) -> None:
     """Print a Table-3-style comparison: nominal and worst case over the uncertainty set.
 
-    Every file is judged afresh, whatever its "predicted" block says; a file whose content differs
-    from its digest (edited since tune design judged it) is said so on stderr. Exit 0 when every
-    file meets the spec on every scenario of the set, 1 when one does not (as tune design), 2 on
-    bad input.
+    Every file is judged afresh, whatever its "predicted" block says; one
+    edited since tune design judged it (its digest differs) is said so on
+    stderr. Exit 0 when every file meets the spec on every scenario of the
+    set, 1 when one does not (as tune design), 2 on bad input.
     """
     from plant.errors import InputError
     from plant.rig import load_rig

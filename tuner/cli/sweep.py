@@ -64,9 +64,9 @@ def command(
 ) -> None:
     """Sweep gain files over scenarios drawn around the rig's nominal models: yield, per-requirement yield, worst cases.
 
-    A file fails the sweep when its yield (the share of scenarios meeting every requirement) is
-    below --threshold (0.99 by default). Exit 0 when no file fails, 1 when one does (as tune design),
-    2 on bad input.
+    A file fails the sweep when its yield (the share of scenarios that meet
+    every requirement) is below --threshold, 0.99 by default. Exit 0 when
+    no file fails, 1 when one does (as tune design), 2 on bad input.
     """
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from plant.rig import load_rig
-from support import EXAMPLE_RIGS, REPO, recheck, run_tune
+from support import EXAMPLE_RIGS, REPO, expected_digest, recheck, run_tune
 from tuner.design.axis import design
 from tuner.gainfile import load_gain_file
 from tuner.judge.assess import assess
@@ -78,6 +78,8 @@ def test_gain_file_records_what_was_checked(default_design: Job) -> None:
     roll = _doc(out, "roll-lqr-ff.json")
     assert roll["design"]["reused_from"] == "pitch" and roll["gains"] == doc["gains"]  # the paper's symmetry, §3.1
     assert "reused_from" not in doc["design"]
+    # issue 9: the digest of what was judged, recomputed by the test from its definition
+    assert doc["digest"]["sha256"] == expected_digest(doc) and roll["digest"]["sha256"] == expected_digest(roll)
 
 
 def test_beats_the_crude_random_search_of_the_issue(default_design: Job) -> None:
