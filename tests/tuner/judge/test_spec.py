@@ -10,7 +10,7 @@ import pytest
 
 from plant.errors import InputError
 from plant.uncertainty import Robustness
-from tuner.judge.spec import load_spec, spec_from_text
+from tuner.judge.spec import load_spec, spec_from_record, spec_from_text
 
 PAPER_TEXT = (resources.files("tuner") / "specs" / "paper.toml").read_text()
 
@@ -166,3 +166,21 @@ def test_a_horizon_must_run_past_the_settling_limit() -> None:
     assert spec_from_text(_replace("horizon = 5.0 ", "horizon = 2.5 "), "edge.toml").requirements("pitch").horizon == 2.5
     unlimited = _replace("horizon = 5.0 ", "horizon = 1.0 ").replace("settling_time = 2.0 ", "settling_time = inf ", 1)
     assert spec_from_text(unlimited, "no-settling.toml").requirements("pitch").horizon == 1.0  # no limit to run past
+
+
+def test_the_spec_a_gain_file_records_reads_back_as_the_spec(tmp_path: Path) -> None:
+    """Issue 9: deploy judges a file against the spec it records; JSON turns tuples into lists and inf into null."""
+    import json
+
+    spec = load_spec(None)
+    recorded = json.loads(json.dumps(spec.as_dict(), default=list).replace("Infinity", "null"))
+    assert recorded["axes"]["yaw"]["overshoot"] is None  # as a gain file holds it
+    assert spec_from_record(recorded, "g.json") == spec
+    recorded["axes"]["pitch"]["horizon"] = -1.0
+    with pytest.raises(InputError) as err:
+        spec_from_record(recorded, "g.json")
+    assert (err.value.source, err.value.field) == ("g.json", "spec.axes.pitch.horizon")
+    recorded["axes"]["pitch"]["horizon"], recorded["robustness"]["delay"] = 5.0, [0, 99]
+    with pytest.raises(InputError) as err:
+        spec_from_record(recorded, "g.json")
+    assert err.value.field == "spec.robustness.delay"
