@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -73,8 +74,6 @@ def recorded_spec(gf: GainFile) -> Spec:
 
 def judge(gf: GainFile, rig: Rig) -> Judged:
     """Judge ``gf`` afresh on ``rig``'s uncertainty set against its recorded spec, with the law as it will run."""
-    import time
-
     started = time.perf_counter()
     spec = recorded_spec(gf)
     assessment = assess(law_for(gf, rig), rig, gf.axis, spec)
@@ -90,7 +89,7 @@ def _shown(value: float, unit: str) -> str:
     return "never" if math.isinf(value) else f"{value:.4g} {unit}"
 
 
-def failure(j: Judged, rig: Rig) -> InputError:
+def _failure(j: Judged, rig: Rig) -> InputError:
     """The one line refusing a file that claims to pass and fails when judged afresh: the requirement, value and limit."""
     a, gf = j.assessment, j.file
     k = metric_index(a.binding)
@@ -137,7 +136,7 @@ def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> Val
         j = judge(gf, rig)
         judged.append(j)
         if gf.passed is True and not j.assessment.passed:
-            problems.append(failure(j, rig))
+            problems.append(_failure(j, rig))
         note = digest_note(gf)
         if note is not None:
             verdict = "passes" if j.assessment.passed else "fails"
