@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -19,7 +20,7 @@ from tuner.cli.common import (
 
 
 def command(
-    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them.")],
+    gain_files: Annotated[list[Path], typer.Argument(metavar="GAIN_FILE", help="Gain files (JSON) or directories of them.")],
     samples: Annotated[int, typer.Option("--samples", help="Scenarios drawn (the same for every file).")] = 10_000,
     spread: Annotated[
         str,
@@ -58,7 +59,10 @@ def command(
             "the yield the robustness margin keeps.",
         ),
     ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    force: Annotated[
+        bool,
+        typer.Option("--force", help="Overwrite existing output files; sweep a spec step beyond the rig's envelope (warned)."),
+    ] = False,
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:
@@ -70,6 +74,8 @@ def command(
     """
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file
+    from tuner.judge.safe_steps import check_steps
+    from tuner.judge.spec import load_spec
     from tuner.sweep.report import summary_table
     from tuner.sweep.run import DEFAULT_THRESHOLD, SweepOptions, parse_spread, run_sweep
 
@@ -85,6 +91,8 @@ def command(
     for path, gain_file in zip(paths, loaded, strict=True):
         warn_other_rig(path, gain_file, the_rig)
         warn_edited(path, gain_file)
+    for warning in check_steps(load_spec(spec), the_rig, (gf.axis for gf in loaded), force=force):  # a step in degrees
+        print(f"tune: warning (--force): {warning}", file=sys.stderr)
     result = run_sweep(paths, out, rig, spec, options)
     console.print(summary_table(result.summary))
     console.print(f"wrote {len(result.written)} files to {out}/ ({result.engine})")

@@ -192,7 +192,7 @@ def test_the_cli_prints_the_yield_table(tmp_path: Path) -> None:
     [
         (["{good}", "--scheduler", "notanaddress"], "option: --scheduler = 'notanaddress': expected a reachable dask scheduler"),
         (["{good}", "--threshold", "1.5"], "option: --threshold = 1.5: expected a yield in (0, 1]"),
-        ([], "option: GAIN_FILES = '(missing)': expected gain files"),
+        ([], "option: GAIN_FILE = (missing): expected gain files"),
     ],
     ids=["malformed-scheduler", "threshold-above-1", "no-gain-files"],
 )
