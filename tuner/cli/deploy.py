@@ -16,11 +16,15 @@ def _as_interrupt(signum: int, frame: object) -> None:
 
 
 def _notify(kind: str, line: str) -> None:
-    """Validation news before the rig arms: a digest note, or a check that --force overrode (loudly)."""
+    """Validation news before the rig arms: a digest note, or a check that --force overrode (loudly).
+
+    Each is one line whatever the width (soft wrap), so that a log or a grep keeps it whole.
+    """
     if kind == "warning":
-        console.print(f"WARNING (--force): running a gain file that failed validation: {line}", style="bold red", markup=False)
+        text = f"WARNING (--force): running a gain file that failed validation: {line}"
+        console.print(text, style="bold red", markup=False, soft_wrap=True)
     else:
-        console.print(f"note: {line}", markup=False)
+        console.print(f"note: {line}", markup=False, soft_wrap=True)
 
 
 def command(
