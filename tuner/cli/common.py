@@ -17,7 +17,8 @@ if TYPE_CHECKING:
     from tuner.gainfile import GainFile
 
 __all__ = [
-    "RigOption", "SpecOption", "check_output_directory", "console", "expand_gain_paths", "progress_console", "warn_other_rig",
+    "RigOption", "SpecOption", "check_output_directory", "console", "expand_gain_paths", "progress_console", "warn_edited",
+    "warn_other_rig",
 ]  # fmt: skip
 
 console = Console()
@@ -70,3 +71,15 @@ def warn_other_rig(path: Path, gain_file: GainFile, rig: Rig) -> None:
     else:
         name = block.get("name") if isinstance(block, dict) else None
         print(f"tune: warning: {path}: designed for rig {name!r} (sha256 {str(made_for)[:12]}...), {scored_on}", file=sys.stderr)
+
+
+def warn_edited(path: Path, gain_file: GainFile) -> None:
+    """One warning line on stderr if ``gain_file``'s content differs from its digest (edited since it was judged).
+
+    Said by the commands that judge a file afresh (`tune evaluate`, `tune sweep`): they never use its
+    recorded prediction, so a file without a digest (unverified) needs no word here; `tune deploy`
+    says that too, since it is the one that arms.
+    """
+    if gain_file.digest_status == "differs":
+        print(f"tune: warning: {path}: its content differs from its digest (edited since it was judged): judged afresh",
+              file=sys.stderr)  # fmt: skip

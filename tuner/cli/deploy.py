@@ -15,6 +15,18 @@ def _as_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt
 
 
+def _notify(kind: str, line: str) -> None:
+    """Validation news before the rig arms: a digest note, or a check that --force overrode (loudly).
+
+    Each is one line whatever the width (soft wrap), so that a log or a grep keeps it whole.
+    """
+    if kind == "warning":
+        text = f"WARNING (--force): running a gain file that failed validation: {line}"
+        console.print(text, style="bold red", markup=False, soft_wrap=True)
+    else:
+        console.print(f"note: {line}", markup=False, soft_wrap=True)
+
+
 def command(
     gain_files: Annotated[
         list[Path] | None,
@@ -31,7 +43,9 @@ def command(
         float | None, typer.Option(help="Cut or extend the profile to this many seconds (at most 3600 s, one hour).")
     ] = None,
     log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches (a loud warning).")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Run despite a failed validation, a failed fresh judgement included (a loud warning).")
+    ] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --log file.")] = False,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
     baud: Annotated[int, typer.Option(help="Serial line speed in baud.")] = 115200,
@@ -39,7 +53,15 @@ def command(
         float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s (0 < s <= 1).")
     ] = 0.05,
 ) -> None:
-    """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault."""
+    """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault.
+
+    Before anything is armed, every gain file is judged afresh on the rig's
+    uncertainty set against the spec it records, by tune design's judge.
+    A file whose "pass": true does not hold (edited by hand, an axis
+    changed) is refused: exit 2, naming the failing requirement. A file
+    edited since it was judged (its digest differs) or without a digest
+    is said so, and judged afresh all the same. Bad input: exit 2.
+    """
     from plant.errors import InputError
     from plant.rig import load_rig
     from runtime.safety import SafetyLimits
@@ -54,11 +76,9 @@ def command(
     try:
         result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
                         log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
-                        limits=SafetyLimits(silence=silence))  # fmt: skip
+                        limits=SafetyLimits(silence=silence), notify=_notify)  # fmt: skip
     finally:
         signal.signal(signal.SIGTERM, previous)
-    for warning in result.warnings:
-        console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
     target = "simulator" if sim else port
     faulted = False
     for k, session in enumerate(result.sessions, start=1):
