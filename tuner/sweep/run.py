@@ -147,7 +147,7 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
     """Load the gain files and build the plan; every problem is an :class:`InputError`."""
     _check_options(options)
     if not gain_files:
-        raise InputError("option", "GAINFILE", [], "at least one gain file")
+        raise InputError("option", "GAIN_FILE", [], "at least one gain file")
     names = [p.name for p in gain_files]
     designs = []
     for path in gain_files:
