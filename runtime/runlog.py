@@ -20,21 +20,26 @@ Columns (SI; :data:`COLUMNS` is the order)::
 
 :func:`read_log` parses a log back into arrays, dropping a last row cut short by a crash.
 
-Replacing an existing log (``overwrite``) does not touch it until the run has started (the first row
-whose motors were commanded to turn, or whose phase is ramp or run): until then the rows go to a
-hidden temporary file beside it, which then takes its place (the open file is renamed, so the rows go
-on being written to the log). A run that fails before it starts (no sample from the rig, ARM
-refused, the link lost in preflight) leaves the old log as it was and deletes the temporary file
-(:attr:`RunLog.replaced` says which happened).
+While the run goes on, the rows go to ``<name>.partial`` beside the log; when the run ends (it
+completed, or stopped safely after a fault or an interrupt: :meth:`RunLog.close`) that file is
+renamed to ``<name>``. So a file under the log's name is always the whole record of a run that
+ended, and a process killed outright (SIGKILL, a crash, power lost) leaves its rows up to the kill
+in ``<name>.partial``: data worth keeping (:func:`read_log` reads it, dropping a last row cut
+short), which no later run overwrites (it is opened exclusively).
+
+Replacing an existing log (``overwrite``) leaves it as it was until the new run ends. A run that
+never started (no row whose motors were commanded to turn or whose phase is ramp or run: no
+sample from the rig, ARM refused, the link lost in preflight) does not replace it: the old log is
+kept and the partial file deleted (:attr:`RunLog.written` says which happened).
 """
 
 from __future__ import annotations
 
-import contextlib
 import csv
+import errno
 import math
 import os
-import tempfile
+import stat
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import IO, Any
@@ -42,7 +47,7 @@ from typing import IO, Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["COLUMNS", "TEXT_COLUMNS", "RunLog", "TickRecord", "read_log"]
+__all__ = ["COLUMNS", "TEXT_COLUMNS", "RunLog", "TickRecord", "partial_path", "read_log"]
 
 
 @dataclass(slots=True)
@@ -95,47 +100,61 @@ def _cell(value: object) -> str:
     return str(value)
 
 
+def partial_path(path: str | Path) -> Path:
+    """Where the rows of a run that has not ended go: ``<name>.partial`` beside the log."""
+    p = Path(path)
+    return p.with_name(p.name + ".partial")
+
+
 class RunLog:
-    """A CSV run log, line-buffered: each row reaches the file when it is written.
+    """A CSV run log, line-buffered: each row reaches the disk when it is written, in :attr:`partial` until :meth:`close`.
 
     Parameters
     ----------
-    path : where to write; its parent directory is created
-    overwrite : replace an existing file once the run has started (module docstring; otherwise FileExistsError)
+    path : the log's name once the run has ended; its parent directory is created
+    overwrite : replace an existing log when the run ends, if it started (module docstring; otherwise FileExistsError)
     """
 
     def __init__(self, path: str | Path, *, overwrite: bool = False) -> None:
         self.path = Path(path)
+        self.partial = partial_path(self.path)  #: the file the rows go to until the run ends
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._pending: Path | None = None  # the temporary file while an existing log waits to be replaced
-        self.replaced = False  #: an existing log was replaced (the run started)
-        if overwrite and self.path.exists():
-            fd, name = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".partial", dir=self.path.parent)
-            os.fchmod(fd, self.path.stat().st_mode & 0o7777)  # the replacement keeps the log's permissions, not mkstemp's 0600
-            self._pending = Path(name)
-            self._file: IO[str] = os.fdopen(fd, "w", buffering=1, newline="")
-        else:
-            self._file = self.path.open("w" if overwrite else "x", buffering=1, newline="")
+        if self.path.exists() and not overwrite:
+            raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(self.path))
+        self._replacing = self.path.exists()
+        self._started = False
+        self._written = False
+        # "x": the partial log of a run that was killed is never overwritten
+        self._file: IO[str] = self.partial.open("x", buffering=1, newline="")
+        if self._replacing:
+            os.chmod(self.partial, stat.S_IMODE(self.path.stat().st_mode))  # the replacement keeps the log's permissions
         self._file.write(",".join(COLUMNS) + "\n")
 
     @property
     def written(self) -> bool:
-        """Whether the log at :attr:`path` holds this run (False while, or after, an existing log was kept)."""
-        return self._pending is None
+        """Whether the log at :attr:`path` holds this run: not until :meth:`close`, nor when an existing log was kept."""
+        return self._written
+
+    @property
+    def replaced(self) -> bool:
+        """Whether an existing log was replaced by this run's (the run started and ended)."""
+        return self._written and self._replacing
 
     def write(self, record: TickRecord) -> None:
         """Append one row (flushed with its newline)."""
-        if self._pending is not None and _started(record):
-            os.replace(self._pending, self.path)  # the open file goes with its name
-            self._pending, self.replaced = None, True
+        self._started = self._started or _started(record)
         self._file.write(",".join(_cell(getattr(record, c)) for c in COLUMNS) + "\n")
 
     def close(self) -> None:
-        """Close the file; a run that never started leaves an existing log as it was."""
+        """End the log: it takes its name, unless the run never started and an existing log is kept."""
+        if self._file.closed:
+            return
         self._file.close()
-        if self._pending is not None:
-            with contextlib.suppress(FileNotFoundError):
-                self._pending.unlink()
+        if self._replacing and not self._started:
+            self.partial.unlink(missing_ok=True)
+            return
+        os.replace(self.partial, self.path)
+        self._written = True
 
 
 def _started(record: TickRecord) -> bool:

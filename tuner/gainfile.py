@@ -12,6 +12,7 @@ from typing import Any
 from plant.errors import InputError, finite, shown
 from plant.rig import AXES
 from runtime.laws import CONTROLLERS, LQRGains, PIDGains, ServoGains
+from tuner.outputs import FileOutput
 
 __all__ = ["SCHEMA", "GainFile", "load_gain_file", "write_gain_file"]
 
@@ -148,13 +149,9 @@ def _strict_json(value: Any) -> Any:
 
 
 def write_gain_file(path: str | Path, gain_file: GainFile, *, overwrite: bool = False) -> Path:
-    """Write a gain file; refuses to replace a file that exists unless ``overwrite``.
+    """Write a gain file whole (:class:`tuner.outputs.FileOutput`); refuses to replace a file that exists unless ``overwrite``.
 
     Non-finite numbers (a predicted settling time that is infinite) are written as ``null``.
     """
-    p = Path(path)
-    if p.exists() and not overwrite:
-        raise InputError(str(p), "(file)", str(p), "a path that does not exist yet (pass --force to overwrite)")
-    p.parent.mkdir(parents=True, exist_ok=True)
-    p.write_text(json.dumps(_strict_json(gain_file.to_json()), indent=2, allow_nan=False) + "\n")
-    return p
+    text = json.dumps(_strict_json(gain_file.to_json()), indent=2, allow_nan=False) + "\n"
+    return FileOutput(Path(path), force=overwrite, make_parents=True).write_text(text)

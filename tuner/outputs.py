@@ -117,14 +117,14 @@ class FileOutput:
 
     @contextlib.contextmanager
     def staged(self) -> Iterator[Path]:
-        """A fresh file beside the target to write into; it takes the target's name when the block ends without error."""
+        """A fresh path beside the target for the block to write; it takes the target's name when the block ends without error."""
         real = self.target.resolve()
         real.parent.mkdir(parents=True, exist_ok=True)
-        partial = _reserve_file(real)
+        partial = _fresh_name(real)
         try:
+            yield partial
             if real.exists():
                 os.chmod(partial, stat.S_IMODE(real.stat().st_mode))  # the replacement keeps the file's permissions
-            yield partial
             with _signals_held():
                 os.replace(partial, real)
                 self.entry.written = True
@@ -139,15 +139,12 @@ class FileOutput:
         return self.target
 
 
-def _reserve_file(real: Path) -> Path:
-    """Create an empty, hidden, uniquely named file beside ``real`` (mode 0666 less the umask, as a new file gets)."""
+def _fresh_name(real: Path) -> Path:
+    """A hidden name beside ``real`` that nothing has; not created, so that writers that refuse an existing file work."""
     while True:
         partial = real.with_name(f".{real.stem}.{secrets.token_hex(4)}.partial{real.suffix}")
-        try:
-            os.close(os.open(partial, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o666))
-        except FileExistsError:
-            continue
-        return partial
+        if not os.path.lexists(partial):
+            return partial
 
 
 # ---------------------------------------------------------------------- directories

@@ -146,10 +146,11 @@ class _Watching(SimRig):
 def test_the_log_is_on_disk_as_each_tick_is_written(rig: Rig, tmp_path: Path) -> None:
     clock = LockstepClock()
     path = tmp_path / "log.csv"
-    backend = _Watching(rig, clock, path, at=40)
+    backend = _Watching(rig, clock, tmp_path / "log.csv.partial", at=40)  # the rows go there while the run goes on
     Loop(backend, clock, {}, Profile((0.0,), 0.1), log=RunLog(path), config=FAST).run()
     assert backend.rows == 40
-    assert read_log(path).keys() == set(COLUMNS)
+    assert read_log(path).keys() == set(COLUMNS)  # the run ended: the log took its name
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["log.csv"]
 
 
 def test_runtime_imports_neither_tuner_nor_casadi_nor_cvxpy() -> None:

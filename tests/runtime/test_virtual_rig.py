@@ -73,8 +73,8 @@ def test_end_to_end_tune_virtual_rig_and_deploys_over_its_pseudo_terminal(rig: R
             # the rig runs on: a second deploy re-arms it, ignoring what it sent while nobody listened
             again = deploy([gains], rig, port=port, profile=profile, log=tmp_path / "again.csv", limits=RELAXED, config=CONFIG)
         finally:
-            proc.send_signal(2)  # Ctrl-C: the virtual rig closes its pty and exits cleanly
-            assert proc.wait(timeout=10) == 0, proc.stderr.read() if proc.stderr else ""
+            proc.send_signal(2)  # Ctrl-C: the virtual rig closes its pty and exits 130, as every command
+            assert proc.wait(timeout=10) == 130, proc.stderr.read() if proc.stderr else ""
     (session,) = result.sessions
     summary = session.summary
     assert summary.completed and summary.faults == () and summary.crc_errors == 0, summary.faults
@@ -199,15 +199,17 @@ def test_sigterm_stops_tune_deploy_safely_as_ctrl_c_does(rig: Rig, tmp_path: Pat
                           "--log", str(log), "--silence", "0.5"]  # fmt: skip
             with subprocess.Popen(deploy_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as run:
                 give_up = time.monotonic() + 60
-                while time.monotonic() < give_up and not (log.exists() and ",run," in log.read_text()):
+                partial = log.with_name(log.name + ".partial")  # the log's name while the run goes on
+                while time.monotonic() < give_up and not (partial.exists() and ",run," in partial.read_text()):
                     time.sleep(0.1)
                 run.terminate()  # SIGTERM
                 out, err = run.communicate(timeout=30)
         finally:
             rig_proc.send_signal(2)
             rig_proc.wait(timeout=10)
-    assert run.returncode == 1, err  # a fault: exit 1, not killed by the signal (-15)
+    assert run.returncode == 143, err  # 128 + SIGTERM, after the safe stop: not killed by the signal (-15)
     assert "FAULT" in out and "interrupt" in out and "Traceback" not in err
+    assert err.strip().splitlines()[-1] == f"tune: interrupted: wrote {log}; run 1 was stopped safely (motors to idle, then off)"
     rows = read_log(log)
     phases = list(dict.fromkeys(rows["phase"]))  # in order of first appearance
     assert phases[phases.index("run") :] == ["run", "stopping", "disarming", "disarmed"]

@@ -95,7 +95,10 @@ def test_a_symbolic_link_to_the_directory_is_kept_and_its_target_replaced(tmp_pa
 @pytest.mark.parametrize(
     ("extra", "says"),
     [
-        ("notes.md", "notes.md: (file) = '{p}': expected only files test writes in its output directory, which it replaces whole"),
+        (
+            "notes.md",
+            "notes.md: (file) = '{p}': expected only files test writes in its output directory, which it replaces whole",
+        ),
         ("sub/", "sub: (file) = '{p}': expected only files test writes"),
     ],
 )
@@ -248,4 +251,3 @@ def test_an_interrupted_line_names_what_was_written_and_what_was_kept(tmp_path: 
     )
     outputs.reset()
     assert outputs.interrupted_line() == "interrupted: nothing written"
-

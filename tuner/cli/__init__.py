@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import os
+import signal
 import sys
 from typing import NoReturn
 
@@ -16,6 +17,7 @@ import typer
 from typer._click.exceptions import BadParameter, ClickException, MissingParameter, NoArgsIsHelpError
 
 from plant.errors import InputError
+from tuner import outputs
 from tuner.cli import deploy, design, evaluate, excite, identify, sweep, virtual_rig
 
 __all__ = ["app", "main", "usage_error"]
@@ -43,11 +45,22 @@ def main() -> None:
     typer runs without its standalone mode so that its usage errors (a missing or unparsable
     option) reach here and are printed in the same one-line form as an :class:`InputError`,
     instead of its multi-line box. A file the system refuses (permissions, a read-only place, a
-    directory where a file goes) is a one-line error too. ``--help``, ``typer.Exit`` codes and
-    Ctrl-C (130) pass through.
+    directory where a file goes) is a one-line error too. ``--help`` and ``typer.Exit`` codes pass
+    through.
+
+    Ctrl-C, and SIGTERM (a `kill`, a service manager, a closed session), interrupt every command the
+    same way: its outputs are left whole (:mod:`tuner.outputs`), `tune deploy` stops the rig safely,
+    and one line says what was kept; exit 130 (SIGINT) or 143 (SIGTERM), 128 + the signal's number.
     """
+    outputs.reset()
+    signal.signal(signal.SIGTERM, _as_interrupt)
     try:
         code = app(standalone_mode=False)
+        if code == _INTERRUPTED:  # typer turns KeyboardInterrupt into this exit code
+            raise KeyboardInterrupt
+    except KeyboardInterrupt:
+        print(f"tune: {outputs.interrupted_line()}", file=sys.stderr)
+        sys.exit(128 + _signal_received)
     except InputError as exc:
         _fail(str(exc))
     except NoArgsIsHelpError as exc:  # `tune` alone: typer has printed the help already
@@ -63,6 +76,22 @@ def main() -> None:
         where = str(exc.filename)
         _fail(str(InputError(where, "(file)", where, f"{expected} ({exc.strerror})")))
     sys.exit(code if isinstance(code, int) else 0)
+
+
+_INTERRUPTED = 128 + signal.SIGINT
+_signal_received: int = signal.SIGINT
+"""The signal that interrupted the command: SIGINT unless the SIGTERM handler saw one."""
+
+
+def _as_interrupt(signum: int, frame: object) -> None:
+    """SIGTERM raises KeyboardInterrupt, as Ctrl-C does: outputs are cleaned up and a rig is stopped safely.
+
+    Python's default for SIGTERM would end the process at once, with a deploy's last motor command
+    still applied and a staging directory left behind.
+    """
+    global _signal_received
+    _signal_received = signum
+    raise KeyboardInterrupt
 
 
 _FILE_ERRORS = {

@@ -16,7 +16,15 @@ if TYPE_CHECKING:
     from plant.rig import Rig
     from tuner.gainfile import GainFile
 
-__all__ = ["RigOption", "SpecOption", "check_output_directory", "console", "expand_gain_paths", "warn_other_rig"]
+__all__ = [
+    "GAIN_FILES_HELP",
+    "RigOption",
+    "SpecOption",
+    "check_output_directory",
+    "console",
+    "expand_gain_paths",
+    "warn_other_rig",
+]
 
 console = Console(width=None if sys.stdout.isatty() else 220)  # piped output: wide tables, not truncated cells
 
@@ -24,8 +32,22 @@ RigOption = Annotated[str, typer.Option("--rig", help="Embedded rig name (paper)
 SpecOption = Annotated[Path | None, typer.Option("--spec", help="Spec file (TOML); default: the paper's requirements.")]
 
 
+GAIN_FILES_HELP = (
+    "Gain files (JSON), directories of them, or a list of them (*.txt, such as tune design's recommended.txt: "
+    "one file a line, relative to the list's own directory)."
+)
+"""What a GAIN_FILE argument may be (:func:`expand_gain_paths`), for the commands' help."""
+
+
 def expand_gain_paths(paths: list[Path]) -> list[Path]:
-    """Files as given, directories expanded to their ``*.json`` files, in name order."""
+    """The gain files ``paths`` name, in order.
+
+    A file is taken as given; a directory stands for its ``*.json`` files, in name order; a list
+    file (``*.txt``, such as the ``recommended.txt`` of `tune design`) for the files it names, one a
+    line (blank lines and ``#`` comments skipped), each relative to the list's own directory unless
+    absolute, so that ``tune sweep gains/recommended.txt`` works from anywhere and in a copy of
+    ``gains/``.
+    """
     out: list[Path] = []
     for p in paths:
         if p.is_dir():
@@ -33,10 +55,34 @@ def expand_gain_paths(paths: list[Path]) -> list[Path]:
             if not found:
                 raise InputError(str(p), "(directory)", str(p), "a directory containing gain files (*.json)")
             out.extend(found)
+        elif p.is_file() and p.suffix == ".txt":
+            out.extend(_listed(p))
         elif p.is_file():
             out.append(p)
         else:
-            raise InputError(str(p), "(file)", str(p), "an existing gain file or directory")
+            raise InputError(str(p), "(file)", str(p), "an existing gain file, directory or list of gain files (*.txt)")
+    return out
+
+
+def _listed(path: Path) -> list[Path]:
+    """The gain files a list file names, resolved against its own directory."""
+    try:
+        lines = path.read_text().splitlines()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(str(path), "(file)", str(path), f"a readable list of gain files, one a line ({exc})") from None
+    out = []
+    for number, line in enumerate(lines, start=1):
+        name = line.strip()
+        if not name or name.startswith("#"):
+            continue
+        listed = path.parent / name  # an absolute name stays absolute
+        if not listed.is_file():
+            raise InputError(
+                str(path), f"line {number}", name, f"a gain file in or relative to the list's directory {path.parent}/"
+            )
+        out.append(listed)
+    if not out:
+        raise InputError(str(path), "(file)", "no gain file named", "a list naming at least one gain file, one a line")
     return out
 
 

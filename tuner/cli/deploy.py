@@ -2,23 +2,18 @@
 
 from __future__ import annotations
 
-import signal
 from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, console, expand_gain_paths
-
-
-def _as_interrupt(signum: int, frame: object) -> None:
-    raise KeyboardInterrupt
+from tuner.cli.common import GAIN_FILES_HELP, RigOption, console, expand_gain_paths
 
 
 def command(
     gain_files: Annotated[
         list[Path] | None,
-        typer.Argument(help="Gain files (JSON) or directories of them; one per axis per run. None: an open-loop --profile."),
+        typer.Argument(help=GAIN_FILES_HELP[:-1] + "; one per axis per run. None: an open-loop --profile."),
     ] = None,
     sim: Annotated[bool, typer.Option("--sim", help="Run on the nonlinear simulator (lock-step, no hardware).")] = False,
     port: Annotated[str | None, typer.Option(help="Serial port or pyserial URL of the rig (or of `tune virtual-rig`).")] = None,
@@ -27,7 +22,13 @@ def command(
     duration: Annotated[
         float | None, typer.Option(help="Cut or extend the profile to this many seconds (at most 3600: MAX_RUN).")
     ] = None,
-    log: Annotated[Path | None, typer.Option(help="Run log (CSV); default runs/deploy-<UTC time>.csv.")] = None,
+    log: Annotated[
+        Path | None,
+        typer.Option(
+            help="Run log (CSV); default runs/deploy-<UTC time>.csv. Written as <log>.partial during the run, "
+            "renamed to <log> when it ends or stops safely; a killed process leaves <log>.partial."
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option("--force", help="Run despite validation mismatches (a loud warning).")] = False,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --log file.")] = False,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
@@ -45,15 +46,10 @@ def command(
     if sim == (port is not None):
         raise InputError("option", "--sim/--port", port, "exactly one of --sim or --port PORT")
     the_rig = load_rig(rig)
-    # SIGTERM (a `kill`, a service manager, a closed terminal's job control) stops the rig safely as Ctrl-C
-    # does: Python's default for it would end the process with the motors still commanded
-    previous = signal.signal(signal.SIGTERM, _as_interrupt)
-    try:
-        result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
-                        log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
-                        limits=SafetyLimits(silence=silence))  # fmt: skip
-    finally:
-        signal.signal(signal.SIGTERM, previous)
+    # SIGTERM reaches the loop as a KeyboardInterrupt, as Ctrl-C does (tuner.cli.main), and stops the rig safely
+    result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
+                    log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
+                    limits=SafetyLimits(silence=silence))  # fmt: skip
     for warning in result.warnings:
         console.print(f"[bold red]WARNING (--force): running a gain file that failed validation: {warning}[/bold red]")
     target = "simulator" if sim else port
@@ -64,5 +60,7 @@ def command(
         for line in summary_lines(session.summary):
             console.print(line, style="bold red" if line.startswith("FAULT") else None)
         faulted = faulted or bool(session.summary.faults)
+    if result.interrupted:
+        raise KeyboardInterrupt  # tuner.cli.main says what was kept and exits 130 (143 for SIGTERM)
     if faulted:
         raise typer.Exit(1)

@@ -15,12 +15,20 @@ def command(
     spec: SpecOption = None,
     axis: Annotated[str, typer.Option(help="pitch, roll, yaw or all.")] = "all",
     controller: Annotated[str, typer.Option(help="pid, pi, lqr, lqr-ff or all (pitch/roll: pid, lqr, lqr-ff; yaw: pi).")] = "all",
-    out: Annotated[Path, typer.Option(help="Directory for gain files, summary.md and plots.")] = Path("gains"),
+    out: Annotated[
+        Path,
+        typer.Option(
+            help="Directory for gain files, summary.md, plots and recommended.txt, written as one set: "
+            "replaced whole once the new set is complete, so an interrupted run leaves it as it was."
+        ),
+    ] = Path("gains"),
     seed: Annotated[int, typer.Option(help="Seed of the global search: same seed, same gains.")] = 0,
     nominal: Annotated[
         bool, typer.Option("--nominal", help="Search on the nominal model only, as the paper did; judged on the uncertainty set.")
     ] = False,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace a previous set in --out (once the new one is complete).")
+    ] = False,
 ) -> None:
     """Tune every asked axis and controller; exit 0 only if every axis has a passing design, 1 otherwise."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn

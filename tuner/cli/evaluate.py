@@ -7,11 +7,11 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, SpecOption, console, expand_gain_paths, warn_other_rig
+from tuner.cli.common import GAIN_FILES_HELP, RigOption, SpecOption, console, expand_gain_paths, warn_other_rig
 
 
 def command(
-    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them.")],
+    gain_files: Annotated[list[Path], typer.Argument(help=GAIN_FILES_HELP)],
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:

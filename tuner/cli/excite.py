@@ -24,17 +24,19 @@ def command(
     seed: Annotated[int, typer.Option(help="Seed of the PRBS or multistep.")] = 0,
     rig: RigOption = "paper",
     out: Annotated[Path | None, typer.Option(help="Profile file (CSV); default excite-<axis>-<signal>.csv.")] = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite an existing profile file.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace an existing profile file (written whole, then renamed into place).")
+    ] = False,
 ) -> None:
     """Write the profile and say what the rig's nominal model predicts it will do."""
     import functools
     import math
-    import os
 
     from plant.errors import InputError
     from plant.rig import load_rig
     from runtime.profile import write_profile
     from tuner.identify.excitation_profile import rig_excitation
+    from tuner.outputs import FileOutput
 
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0")
@@ -47,21 +49,11 @@ def command(
     if path.is_dir():
         raise InputError(str(path), "(file)", str(path), "a profile file to write, not a directory")
     the_rig = load_rig(rig)
-    if path.exists() and not force:
-        raise InputError(str(path), "(file)", str(path), "a path that does not exist yet (pass --force to overwrite)")
-    if not path.parent.is_dir():
-        raise InputError(str(path), "(file)", str(path), "a path in an existing directory")
+    output = FileOutput(path, force=force)
     profile, peak = rig_excitation(the_rig, axis, signal, amplitude=amplitude, duration=duration, hold=hold, seed=seed)
     level = max(abs(v) for v in profile.excitations[axis])
-    if path.exists() and not path.is_file():
-        raise InputError(str(path), "(file)", str(path), "a regular file to replace (not a device, pipe or socket)")
-    fresh = path.with_name(f".{path.name}.{os.getpid()}.partial")
-    fresh.unlink(missing_ok=True)
-    try:
-        write_profile(fresh, profile)
-        os.replace(fresh, path)  # the old profile goes only when the new one is complete
-    finally:
-        fresh.unlink(missing_ok=True)
+    with output.staged() as partial:  # the old profile goes only when the new one is complete
+        write_profile(partial, profile)
     say = functools.partial(console.print, markup=False)
     say(f"wrote {path}: {signal} on {axis}, up to {level:g} PWM, {duration:g} s after 1 s at rest ({len(profile.times)} rows)")
     if peak is None:

@@ -25,7 +25,9 @@ def command(
     min_spread: Annotated[
         float, typer.Option(help="Smallest relative half-range of each coefficient in the uncertainty range (0.05: ±5 %).")
     ] = 0.05,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite the rig file and the PNG.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace the rig file and the PNG (each written whole, then renamed into place).")
+    ] = False,
 ) -> None:
     """Print fits, poles and parameters ± std; write the PNG and, with --write, the rig file."""
     import functools
@@ -36,8 +38,9 @@ def command(
     from plant.errors import InputError
     from plant.rig import load_rig
     from tuner.identify.identification import identify_logs, model_text
-    from tuner.identify.identified_rig import identified_rig_text, write_identified_rig
+    from tuner.identify.identified_rig import identified_rig_text
     from tuner.identify.plot import plot_identification
+    from tuner.outputs import FileOutput
 
     say = functools.partial(console.print, markup=False)  # rig-file tables are [bracketed], not markup
     the_rig = load_rig(rig)
@@ -59,11 +62,9 @@ def command(
     if write is not None:
         identified_rig_text(ident, str(write))  # the log's sample time and the written rig file checked before any output
     png = plot or log.with_name(f"{log.stem}-{axis}-fit.png")
-    for path in (png,) if write is None else (write, png):
-        if path.exists() and not force:
-            raise InputError(str(path), "(file)", str(path), "a path that does not exist yet (pass --force to overwrite)")
-        if not path.parent.is_dir():
-            raise InputError(str(path), "(file)", str(path), "a path in an existing directory")
+    # each file is written whole, beside its target, and renamed into place (tuner.outputs)
+    rig_out = None if write is None else FileOutput(write, force=force)
+    png_out = FileOutput(png, force=force)
     m, est = ident.model, ident.estimation
     act = the_rig.actuator(axis)
     drive = "torque [N m]" if axis == "yaw" else "thrust F [N]"
@@ -92,9 +93,11 @@ def command(
     if ident.validation is not None:
         fits += f", validation {ident.validation.fit:.1f} % ({Path(ident.validation.record.source).name})"
     say(fits)
-    if write is not None:
-        write_identified_rig(write, ident, force=force)
+    if write is not None and rig_out is not None:
+        rig_out.write_text(identified_rig_text(ident, str(write)))
         spreads = ", ".join(f"{k} ±{100 * v:.2f} %" for k, v in ident.spreads.items())
         floor = f" (±{k_sigma:g} std, at least ±{100 * min_spread:g} %)"
         say(f"wrote {write}: [models.{axis}] identified, [uncertainty.{axis}] {spreads}{floor}")
-    say(f"wrote {plot_identification(ident, png)}")
+    with png_out.staged() as partial:
+        plot_identification(ident, partial)
+    say(f"wrote {png}")

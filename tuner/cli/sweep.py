@@ -7,11 +7,19 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, expand_gain_paths, warn_other_rig
+from tuner.cli.common import (
+    GAIN_FILES_HELP,
+    RigOption,
+    SpecOption,
+    check_output_directory,
+    console,
+    expand_gain_paths,
+    warn_other_rig,
+)
 
 
 def command(
-    gain_files: Annotated[list[Path], typer.Argument(help="Gain files (JSON) or directories of them.")],
+    gain_files: Annotated[list[Path], typer.Argument(help=GAIN_FILES_HELP)],
     samples: Annotated[int, typer.Option("--samples", help="Scenarios drawn (the same for every file).")] = 10_000,
     spread: Annotated[
         str,
@@ -37,7 +45,22 @@ def command(
             "(each file with the first file given for each other axis).",
         ),
     ] = False,
-    out: Annotated[Path, typer.Option("--out", help="Output directory: samples.csv, summary.json, PNGs.")] = Path("sweep"),
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            help="Output directory: samples.csv, summary.json, PNGs, written as one set: replaced whole "
+            "once the new set is complete, so an interrupted sweep leaves it as it was.",
+        ),
+    ] = Path("sweep"),
+    samples_csv: Annotated[
+        bool | None,
+        typer.Option(
+            "--samples-csv/--no-samples-csv",
+            help="Write samples.csv (one row per scenario and file), or not. Default: write it if it stays under "
+            "1 GB (estimated up front); a larger one is refused until one of the two is given.",
+        ),
+    ] = None,
     workers: Annotated[int, typer.Option("--workers", help="Local worker processes (1: this process, using every core).")] = 1,
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="dask.distributed scheduler address, e.g. tcp://host:8786.")
@@ -46,7 +69,9 @@ def command(
         float | None,
         typer.Option("--threshold", help="Yield the robustness margin must keep (with --spread auto); default 0.99."),
     ] = None,
-    force: Annotated[bool, typer.Option("--force", help="Overwrite existing output files.")] = False,
+    force: Annotated[
+        bool, typer.Option("--force", help="Replace a previous set in --out (once the new one is complete).")
+    ] = False,
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:
@@ -62,7 +87,7 @@ def command(
         raise InputError("option", "--threshold", threshold, "--spread auto as well (--threshold applies to --spread auto)")
     options = SweepOptions(
         samples, the_spread, distribution, seed, nonlinear, noise, DEFAULT_THRESHOLD if threshold is None else threshold,
-        workers, scheduler, force, coupled=coupled,
+        workers, scheduler, force, coupled=coupled, samples_csv=samples_csv,
     )  # fmt: skip
     paths = expand_gain_paths(gain_files)
     check_output_directory(out)

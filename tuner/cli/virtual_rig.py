@@ -7,6 +7,7 @@ from typing import Annotated
 import typer
 
 from tuner.cli.common import RigOption
+from tuner.outputs import note
 
 
 def command(
@@ -20,7 +21,10 @@ def command(
     watchdog: Annotated[float, typer.Option(help="The rig's command timeout in s (the protocol's 50 ms).")] = 0.05,
     attitude: Annotated[bool, typer.Option("--attitude", help="Also send the true attitude as the rig's estimate.")] = False,
 ) -> None:
-    """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped."""
+    """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped; writes no file.
+
+    Ctrl-C (or SIGTERM) stops it with one line on stderr and exit code 130 (143), as every command.
+    """
     import math
 
     from plant.errors import InputError
@@ -45,3 +49,5 @@ def command(
         vr.run(duration)
     except KeyboardInterrupt:
         vr.close()
+        note(f"the virtual rig on {vr.path} stopped")
+        raise  # tuner.cli.main prints the line and exits 130, as every command does on Ctrl-C

@@ -27,14 +27,18 @@ What is refused before anything is opened (an :class:`InputError`, exit 2 from t
   sensor-silence timeout not in ``0 < silence <= MAX_SILENCE``.
 
 A serial port is opened before the log is touched, so a missing or busy port leaves every file as
-it was; an existing log replaced with ``overwrite`` is kept until the run has started
-(:class:`runtime.runlog.RunLog`).
+it was. The run log is written as ``<log>.partial`` and takes its name when the run ends, completed
+or stopped safely (a fault, Ctrl-C, SIGTERM); an existing log replaced with ``overwrite`` is kept
+until then, and kept for good if the run never started (:class:`runtime.runlog.RunLog`). A process
+killed outright leaves ``<log>.partial``, the run up to the kill, which no later run overwrites.
+An interrupted session (Ctrl-C, SIGTERM) ends the deploy: the sessions after it are not run.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -50,8 +54,9 @@ from runtime.clock import Clock, LockstepClock, RealtimeClock
 from runtime.laws import ServoGains
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
-from runtime.runlog import RunLog, read_log
+from runtime.runlog import RunLog, partial_path, read_log
 from runtime.safety import SafetyLimits
+from tuner import outputs
 from tuner.gainfile import GainFile, load_gain_file
 from tuner.judge.metrics import METRICS, step_metrics
 from tuner.judge.spec import load_spec
@@ -113,6 +118,7 @@ class DeployResult:
 
     sessions: list[SessionResult]
     warnings: list[str]
+    interrupted: bool = False  #: a session was stopped by Ctrl-C or SIGTERM, and the ones after it not run
 
 
 # ---------------------------------------------------------------------- validation
@@ -317,6 +323,12 @@ def _log_paths(log: Path | None, count: int, overwrite: bool) -> list[Path]:
             raise InputError(str(p), "(file)", str(in_the_way), "a log path whose parent is a directory (or does not exist yet)")
         if p.exists() and not overwrite:
             raise InputError(str(p), "(file)", str(p), "a log path that does not exist yet (pass --overwrite to replace it)")
+        partial = partial_path(p)
+        if os.path.lexists(partial):  # the log of a run that was killed: data, never replaced, not even with --overwrite
+            raise InputError(
+                str(partial), "(file)", str(partial),
+                "no partial log of an earlier run that was killed beside the log (rename it to keep it, or remove it)",
+            )  # fmt: skip
     return paths
 
 
@@ -391,6 +403,7 @@ def deploy(
     plans = [(s, _profile(profile, s, duration, rig, limits)) for s in sessions]
     paths = _log_paths(log, len(sessions), overwrite)
     results = []
+    interrupted = False
     for (session, prof), path in zip(plans, paths, strict=True):
         clock: Clock = LockstepClock() if port is None else RealtimeClock()
         backend = _backend(rig, port, clock, noise, baudrate)
@@ -403,14 +416,17 @@ def deploy(
                 ) from None
         laws = {a: _clamped(gf, rig) for a, gf in session.items()}
         try:
+            entry = outputs.declare(path)  # what an interrupted deploy reports
             run_log = RunLog(path, overwrite=overwrite)  # the last thing before the run: nothing between them can fail
             loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits)
         except BaseException:
             backend.close()
             raise
         summary = loop.run()
+        entry.written = run_log.written
         if not run_log.written:  # the run never started: the existing log was kept, this run's rows dropped
             summary = dataclasses.replace(summary, log=None)
+        interrupted = any(f.kind == "interrupt" for f in summary.faults)
         bands = {a: _step_spec(gf)[2] for a, gf in session.items()}
         steps = []
         if summary.log is not None and not math.isnan(summary.run_start):
@@ -419,7 +435,12 @@ def deploy(
                 agree = {m: agrees(m, measured[m], predicted[m], rig.sample_time) for m in METRICS} if predicted else None
                 steps.append(StepResult(step.axis, step.start, step.before, step.after, measured, predicted, agree, note))
         results.append(SessionResult({a: gf.source for a, gf in session.items()}, summary, steps))
-    return DeployResult(results, warnings)
+        if interrupted:
+            outputs.note(f"run {len(results)} was stopped safely (motors to idle, then off)")
+            if len(results) < len(plans):
+                outputs.note(f"runs {len(results) + 1}-{len(plans)} not started")
+            break
+    return DeployResult(results, warnings, interrupted)
 
 
 # ---------------------------------------------------------------------- reporting

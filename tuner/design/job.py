@@ -9,19 +9,32 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from plant.errors import InputError
-from plant.rig import Rig
+from plant.rig import AXES, Rig
 from plant.uncertainty import robustness_for
+from runtime.laws import CONTROLLERS
 from tuner.design.axis import Design, design
 from tuner.design.plot import plot_axis
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.judge.report import Row, binding_note, markdown_table
 from tuner.judge.spec import Spec
+from tuner.outputs import DirectoryOutput
 
-__all__ = ["DEFAULT_CONTROLLERS", "PAPER_TABLE_3", "RECOMMENDED", "DesignJob", "controllers_for", "run_design_job"]
+__all__ = [
+    "DEFAULT_CONTROLLERS",
+    "PAPER_TABLE_3",
+    "RECOMMENDED",
+    "DesignJob",
+    "controllers_for",
+    "is_design_output",
+    "run_design_job",
+]
 
 RECOMMENDED = "recommended.txt"
-"""The recommended gain file of each axis, one path a line (what `make run` sweeps)."""
+"""The recommended gain file of each axis, one name a line, relative to the file's own directory (what `make run` sweeps).
+
+Every command that takes gain files accepts this file in their place (:func:`tuner.cli.common.expand_gain_paths`),
+so a copied or moved directory still works: ``tune sweep gains/recommended.txt``.
+"""
 
 DEFAULT_CONTROLLERS = {"pitch": ("pid", "lqr", "lqr-ff"), "roll": ("pid", "lqr", "lqr-ff"), "yaw": ("pi",)}
 """What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4)."""
@@ -68,9 +81,14 @@ def controllers_for(axis: str, controller: str) -> tuple[str, ...]:
     return DEFAULT_CONTROLLERS[axis] if controller == "all" else (controller,)
 
 
-def _outputs(out: Path, plan: Sequence[tuple[str, str]]) -> list[Path]:
-    axes = sorted({a for a, _ in plan})
-    return [out / f"{a}-{c}.json" for a, c in plan] + [out / f"{a}.png" for a in axes] + [out / "summary.md", out / RECOMMENDED]
+def is_design_output(name: str) -> bool:
+    """Whether ``name`` is a file `tune design` writes in its ``--out`` directory (which it replaces whole)."""
+    return name in _OUTPUT_NAMES
+
+
+_OUTPUT_NAMES = frozenset(
+    [f"{a}-{c}.json" for a in AXES for c in CONTROLLERS] + [f"{a}.png" for a in AXES] + ["summary.md", RECOMMENDED]
+)
 
 
 def run_design_job(
@@ -85,16 +103,18 @@ def run_design_job(
     progress: Callable[[str], None] | None = None,
     advance: Callable[[], None] | None = None,
 ) -> DesignJob:
-    """Tune each (axis, controller) of ``plan`` and write the results into ``out``.
+    """Tune each (axis, controller) of ``plan`` and write the results into ``out``, replacing it whole.
 
-    Refuses (InputError) before any work if an output file exists and ``force`` is not set.
+    ``out`` is written as one set (:class:`tuner.outputs.DirectoryOutput`): the gain files,
+    ``summary.md``, the PNGs and ``recommended.txt`` go into a directory beside it, which takes its
+    place once complete, so an interrupted or failed job leaves ``out`` as it was. Refuses
+    (InputError) before any work if ``out`` holds a previous set and ``force`` is not set, or holds
+    anything `tune design` does not write.
     Roll reuses the pitch search when the rig's roll models and the spec's roll requirements equal
     pitch's (the paper's symmetry, §3.1); the roll design is still assessed on the roll scenarios.
     """
     started = time.perf_counter()
-    for path in _outputs(out, plan):
-        if path.exists() and not force:
-            raise InputError(str(path), "(file)", str(path), "an output path that does not exist yet (pass --force to overwrite)")
+    target = DirectoryOutput(out, force=force, ours=is_design_output, command="tune design")
     designs: list[Design] = []
     for axis, controller in plan:
         mirror = next((d for d in designs if d.axis == "pitch" and d.controller == controller), None)
@@ -104,18 +124,18 @@ def run_design_job(
             designs.append(design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress))
         if advance:
             advance()
-    gain_files = [
-        write_gain_file(out / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only), overwrite=force)
-        for d in designs
-    ]
     recommended = _recommend(designs)
-    plots = [
-        plot_axis([d for d in designs if d.axis == a], spec.requirements(a), out / f"{a}.png", rig.name) for a in recommended
-    ]
-    summary = out / "summary.md"
-    summary.write_text(_summary(designs, recommended, rig, spec, nominal_only, time.perf_counter() - started))
-    (out / RECOMMENDED).write_text("".join(f"{out / f'{d.axis}-{d.controller}.json'}\n" for d in recommended.values()))
-    return DesignJob(designs, gain_files, summary, plots, recommended, time.perf_counter() - started)
+    with target.staged() as stage:
+        for d in designs:
+            write_gain_file(stage / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only))
+        for a in recommended:
+            plot_axis([d for d in designs if d.axis == a], spec.requirements(a), stage / f"{a}.png", rig.name)
+        (stage / "summary.md").write_text(_summary(designs, recommended, rig, spec, nominal_only, time.perf_counter() - started))
+        # names, not paths: the list is read relative to its own directory, wherever that is copied
+        (stage / RECOMMENDED).write_text("".join(f"{d.axis}-{d.controller}.json\n" for d in recommended.values()))
+    gain_files = [out / f"{d.axis}-{d.controller}.json" for d in designs]
+    plots = [out / f"{a}.png" for a in recommended]
+    return DesignJob(designs, gain_files, out / "summary.md", plots, recommended, time.perf_counter() - started)
 
 
 def _symmetric(rig: Rig, spec: Spec) -> bool:

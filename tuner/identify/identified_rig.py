@@ -16,6 +16,7 @@ import numpy as np
 from plant.errors import InputError
 from plant.rig import rig_file_data, rig_from_text
 from tuner.identify.identification import Identification
+from tuner.outputs import FileOutput
 
 __all__ = ["identified_rig_text", "write_identified_rig"]
 
@@ -66,13 +67,9 @@ def identified_rig_text(ident: Identification, destination: str = "rig file") ->
 
 
 def write_identified_rig(path: str | Path, ident: Identification, *, force: bool = False) -> Path:
-    """Write :func:`identified_rig_text` to ``path``; an existing file only with ``force``."""
-    p = Path(path)
-    if p.exists() and not force:
-        raise InputError(str(p), "(file)", str(p), "a path that does not exist yet (pass --force to overwrite)")
-    text = identified_rig_text(ident, str(p))
-    p.write_text(text)
-    return p
+    """Write :func:`identified_rig_text` to ``path`` whole (:class:`tuner.outputs.FileOutput`); a file there only if ``force``."""
+    output = FileOutput(Path(path), force=force)
+    return output.write_text(identified_rig_text(ident, str(path)))
 
 
 def _provenance(ident: Identification) -> dict[str, Any]:

@@ -1,8 +1,11 @@
 """`tune sweep` as one library call: plan, search the margin if asked, sweep chunk by chunk, and write the results.
 
-Outputs in ``out``: ``samples.csv`` (:mod:`tuner.sweep.samples`), ``summary.json``, and the PNGs
-``histograms-<file>.png``, ``worst-<file>.png`` per gain file and ``yield-vs-spread.png``.
-Nothing already there is replaced unless ``force``.
+Outputs in ``out``: ``samples.csv`` (:mod:`tuner.sweep.samples`; unless ``samples_csv`` is False),
+``summary.json``, and the PNGs ``histograms-<file>.png``, ``worst-<file>.png`` per gain file and
+``yield-vs-spread.png``. They are written as one set into a directory beside ``out`` that replaces it
+whole once complete (:class:`tuner.outputs.DirectoryOutput`): an interrupted sweep leaves ``out`` as
+it was, and a partial ``samples.csv`` never appears under that name. A previous set is replaced
+only with ``force``; a directory holding anything else is refused.
 """
 
 from __future__ import annotations
@@ -37,11 +40,12 @@ from tuner.gainfile import load_gain_file
 from tuner.judge.evaluator import gains_array
 from tuner.judge.metrics import METRICS
 from tuner.judge.spec import Spec, load_spec
+from tuner.outputs import DirectoryOutput
 from tuner.sweep.engine import Engine, open_engine
 from tuner.sweep.margin import MAX_SPREAD, Margin, bisection_steps, curve, find_margin
 from tuner.sweep.plan import Design, Plan
 from tuner.sweep.report import Tally
-from tuner.sweep.samples import SamplesWriter
+from tuner.sweep.samples import SamplesWriter, estimated_size
 from tuner.sweep.sampling import DISTRIBUTIONS, PARAMETERS, Distribution, Space
 from tuner.sweep.simulate import responses
 
@@ -50,10 +54,11 @@ __all__ = [
     "DEFAULT_SPREAD",
     "DEFAULT_THRESHOLD",
     "MAX_SAMPLES",
+    "SAMPLES_CSV_LIMIT",
     "SCHEMA",
     "SweepOptions",
     "SweepResult",
-    "output_names",
+    "is_sweep_output",
     "parse_spread",
     "plan_sweep",
     "run_sweep",
@@ -72,6 +77,8 @@ MAX_SAMPLES = 100_000_000
 """Most scenarios one sweep draws: 10⁸ rows of samples.csv are some 20 GB per gain file (about 25 min per file here)."""
 DEFAULT_THRESHOLD = 0.99
 """The yield a robustness margin (``spread=None``) must keep unless told otherwise."""
+SAMPLES_CSV_LIMIT = 1_000_000_000
+"""Largest samples.csv [bytes, estimated up front] a sweep writes without being told to (``samples_csv=True``)."""
 
 
 @dataclass(frozen=True)
@@ -94,6 +101,9 @@ class SweepOptions:
     force: bool = False
     progress: bool = True
     coupled: bool = False
+    samples_csv: bool | None = None
+    """Write samples.csv: True always, False never, None when its estimated size is at most
+    :data:`SAMPLES_CSV_LIMIT` (a larger one is refused up front, asking for True or False)."""
 
 
 @dataclass(frozen=True)
@@ -132,6 +142,21 @@ def _check_options(o: SweepOptions) -> None:
         raise InputError("option", "--seed", o.seed, "an integer >= 0")
     if o.coupled and not o.nonlinear:
         raise InputError("option", "--coupled", True, "--nonlinear as well (coupled axes are flown on the 3-DoF rig simulator)")
+
+
+def _writes_samples_csv(plan: Plan, o: SweepOptions) -> bool:
+    """Whether samples.csv is written; refuses (before any work) one whose size was not asked for beyond the limit."""
+    if o.samples_csv is not None:
+        return o.samples_csv
+    size = estimated_size(plan.designs, plan.samples)
+    if size > SAMPLES_CSV_LIMIT:
+        raise InputError(
+            "option", "--samples", plan.samples,
+            f"a sweep whose samples.csv stays under {SAMPLES_CSV_LIMIT / 1e9:g} GB (this one: about {size / 1e9:.3g} GB for "
+            f"{plan.samples:,} scenarios x {len(plan.designs)} file(s)); pass --samples-csv to write it all the same, "
+            "or --no-samples-csv for summary.json and the plots alone",
+        )  # fmt: skip
+    return True
 
 
 def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepOptions) -> Plan:
@@ -180,29 +205,16 @@ def _distribution(name: str) -> Distribution:
     return "normal" if name == "normal" else "uniform"
 
 
-def output_names(plan: Plan) -> list[str]:
-    """The files a sweep of ``plan`` writes, in its output directory."""
-    return [
-        "samples.csv",
-        "summary.json",
-        "yield-vs-spread.png",
-        *(f"{kind}-{s}.png" for s in _stems(plan) for kind in ("histograms", "worst")),
-    ]
-
-
 def _stems(plan: Plan) -> list[str]:
     stems = [Path(d.label).stem for d in plan.designs]
     return [s if stems.count(s) == 1 else f"{s}-{i}" for i, s in enumerate(stems)]
 
 
-def _check_out(out: Path, plan: Plan, force: bool) -> None:
-    if out.exists() and not out.is_dir():
-        raise InputError(str(out), "(directory)", str(out), "a directory for the sweep's outputs")
-    existing = [n for n in output_names(plan) if (out / n).exists()]
-    if existing and not force:
-        raise InputError(
-            str(out / existing[0]), "(file)", str(out / existing[0]), "a path that does not exist yet (pass --force to overwrite)"
-        )
+def is_sweep_output(name: str) -> bool:
+    """Whether ``name`` is a file `tune sweep` writes in its ``--out`` directory (which it replaces whole)."""
+    return name in ("samples.csv", "summary.json", "yield-vs-spread.png") or (
+        name.endswith(".png") and name.startswith(("histograms-", "worst-"))
+    )
 
 
 def sweep(
@@ -277,7 +289,8 @@ def run_sweep(
     o = options or SweepOptions()
     the_rig, the_spec = load_rig(rig), load_spec(spec)
     plan = plan_sweep(gain_files, the_rig, the_spec, o)
-    _check_out(out, plan, o.force)
+    target = DirectoryOutput(out, force=o.force, ours=is_sweep_output, command="tune sweep")
+    write_csv = _writes_samples_csv(plan, o)
     margins: list[Margin | None] = [None] * len(plan.designs)
     with open_engine(o.workers, o.scheduler) as engine, _progress(o.progress) as bar:
         if o.spread is None:
@@ -286,21 +299,20 @@ def run_sweep(
                 margins[i] = m = find_margin(plan, i, o.threshold, engine, functools.partial(bar.advance, task))
                 bar.update(task, completed=bisection_steps() * plan.samples)
                 plan = _with_spread(plan, i, m.spread)
-        out.mkdir(parents=True, exist_ok=True)
-        task = bar.add_task("sweep", total=plan.samples * len(plan.designs))
-        with SamplesWriter(out / "samples.csv", plan.designs) as writer:
-            tallies = sweep(plan, engine, writer, functools.partial(bar.advance, task))
-        spreads = _curve_spreads(plan, margins)
-        engine_name = engine.name
-        n_curve = min(plan.samples, CURVE_SAMPLES if plan.nonlinear is None else CURVE_SAMPLES_NONLINEAR)
-        task = bar.add_task("yield vs spread", total=None)
-        yields = curve(plan, spreads, n_curve)
-        bar.update(task, total=1, completed=1)
-    written = [out / "samples.csv"]
-    summary = _summary(the_rig, the_spec, plan, o, tallies, margins, spreads, yields, n_curve)
-    written += _plots(plan, tallies, margins, spreads, yields, o.threshold, out)
-    (out / "summary.json").write_text(json.dumps(_json_ready(summary), indent=2, allow_nan=False) + "\n")
-    written.append(out / "summary.json")
+        with target.staged() as stage:
+            task = bar.add_task("sweep", total=plan.samples * len(plan.designs))
+            with SamplesWriter(stage / "samples.csv", plan.designs) if write_csv else contextlib.nullcontext() as writer:
+                tallies = sweep(plan, engine, writer, functools.partial(bar.advance, task))
+            spreads = _curve_spreads(plan, margins)
+            engine_name = engine.name
+            n_curve = min(plan.samples, CURVE_SAMPLES if plan.nonlinear is None else CURVE_SAMPLES_NONLINEAR)
+            task = bar.add_task("yield vs spread", total=None)
+            yields = curve(plan, spreads, n_curve)
+            bar.update(task, total=1, completed=1)
+            summary = _summary(the_rig, the_spec, plan, o, tallies, margins, spreads, yields, n_curve, write_csv)
+            names = [p.name for p in _plots(plan, tallies, margins, spreads, yields, o.threshold, stage)]
+            (stage / "summary.json").write_text(json.dumps(_json_ready(summary), indent=2, allow_nan=False) + "\n")
+    written = [out / n for n in (["samples.csv"] if write_csv else []) + names + ["summary.json"]]
     return SweepResult(summary, tuple(written), engine_name)
 
 
@@ -338,7 +350,7 @@ def _plots(
 
 def _summary(
     rig: Rig, spec: Spec, plan: Plan, o: SweepOptions, tallies: list[Tally], margins: Sequence[Margin | None],
-    spreads: np.ndarray, yields: np.ndarray, n_curve: int,
+    spreads: np.ndarray, yields: np.ndarray, n_curve: int, samples_csv: bool,
 ) -> dict[str, Any]:  # fmt: skip
     designs = []
     for i, tally in enumerate(tallies):
@@ -371,6 +383,7 @@ def _summary(
         "parameters": list(PARAMETERS),
         "curve": {"spreads": [float(s) for s in spreads], "samples": n_curve},
         "designs": designs,
+        "samples_csv": "samples.csv" if samples_csv else None,
         "null": "a metric that never happened: the response never rose or never settled (inf)",
     }
 

@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 from tuner.judge.metrics import METRICS
 from tuner.sweep.plan import Design
 
-__all__ = ["HEADER", "SamplesWriter"]
+__all__ = ["HEADER", "NUMBER_BYTES", "SamplesWriter", "estimated_size"]
 
 HEADER = (
     "file", "axis", "scenario", "gain", "damping", "stiffness", "pole", "actuator_gain", "actuator_tau", "delay", "step",
@@ -29,6 +29,20 @@ HEADER = (
 )  # fmt: skip
 
 _G = "%.10g"
+
+
+NUMBER_BYTES = 13
+"""Bytes a row spends on each of its twelve ``%.10g`` numbers, with its comma: an estimate from real sweeps
+(a factor near 1 such as ``1.039154587`` is 11 characters, a small metric ``0.0001234567891`` 15, ``inf`` 3)."""
+
+
+def estimated_size(designs: Sequence[Design], samples: int) -> int:
+    """Bytes samples.csv will hold for ``samples`` scenarios of ``designs``, estimated before the sweep (within some 10 %)."""
+    per_scenario = sum(
+        len(_quoted(d.label)) + len(d.axis) + len(str(max(samples - 1, 0))) + 12 * NUMBER_BYTES + 2 * (len(METRICS) + 1) + 3
+        for d in designs
+    )
+    return len(",".join(HEADER)) + 1 + samples * per_scenario
 
 
 def _quoted(text: str) -> str:

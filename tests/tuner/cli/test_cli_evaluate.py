@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 from importlib import resources
@@ -121,3 +122,40 @@ def test_a_gain_file_for_another_rig_is_scored_with_a_warning(tmp_path: Path) ->
         f"scored on rig 'paper' (paper, sha256 {paper_sha[:12]}...)"
     ]
     assert "bench-pid-pitch.json" in run.stdout and "paper-pi-yaw.json" in run.stdout
+
+
+def test_a_list_of_gain_files_is_read_relative_to_its_own_directory(tmp_path: Path) -> None:
+    """A list file (tune design's recommended.txt) names files beside it: it works from any directory, and in a copy."""
+    shutil.copytree(EXAMPLES, tmp_path / "copy" / "gains")
+    listed = tmp_path / "copy" / "gains" / "recommended.txt"
+    listed.write_text(f"# the recommended designs\npaper-pid-pitch.json\n\n{EXAMPLES / 'paper-pi-yaw.json'}\n")
+    elsewhere = tmp_path / "elsewhere"
+    elsewhere.mkdir()
+    run = tune_in(elsewhere, "evaluate", "../copy/gains/recommended.txt")
+    assert run.returncode == 0, run.stderr
+    assert "paper-pid-pitch.json" in run.stdout and "paper-pi-yaw.json" in run.stdout
+    assert "paper-lqr-pitch.json" not in run.stdout  # only what the list names
+
+
+@pytest.mark.parametrize(
+    ("text", "says"),
+    [
+        ("paper-pi-yaw.json\nnope.json\n", "list.txt: line 2 = 'nope.json': expected a gain file in or relative to the list's"),
+        ("# nothing\n\n", "list.txt: (file) = 'no gain file named': expected a list naming at least one gain file"),
+    ],
+    ids=["missing-file", "empty-list"],
+)
+def test_a_bad_list_of_gain_files_is_one_line_naming_the_list_and_line(tmp_path: Path, text: str, says: str) -> None:
+    shutil.copy(EXAMPLES / "paper-pi-yaw.json", tmp_path)
+    (tmp_path / "list.txt").write_text(text)
+    run = tune("evaluate", tmp_path / "list.txt")
+    assert run.returncode == 2
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: {tmp_path}/{says}"), line
+
+
+def tune_in(cwd: Path, *args: str | Path) -> subprocess.CompletedProcess[str]:
+    """`tune` run from ``cwd``."""
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "250", "NO_COLOR": "1"}
+    return subprocess.run([sys.executable, "-m", "tuner", *map(str, args)], cwd=cwd, capture_output=True, text=True,
+                          env=env, timeout=120, check=False)  # fmt: skip

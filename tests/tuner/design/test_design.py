@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import subprocess
 from pathlib import Path
 
@@ -39,6 +40,18 @@ def test_default_job_writes_passing_designs_for_every_axis(default_design: Job) 
     recommended = [Path(p) for p in (out / "recommended.txt").read_text().split()]
     assert sorted(p.name.split("-")[0] for p in recommended) == ["pitch", "roll", "yaw"]
     assert all(_doc(out, p.name)["predicted"]["pass"] for p in recommended)
+
+
+def test_recommended_txt_names_files_beside_it_and_works_in_a_copy_from_anywhere(default_design: Job, tmp_path: Path) -> None:
+    out, _ = default_design
+    names = (out / "recommended.txt").read_text().splitlines()
+    assert names and all("/" not in n and (out / n).is_file() for n in names)  # names, relative to the file's own directory
+    shutil.copytree(out, tmp_path / "copied")
+    (tmp_path / "elsewhere").mkdir()
+    proc = run_tune("sweep", "../copied/recommended.txt", "--samples", "20", "--out", "s", cwd=tmp_path / "elsewhere")
+    assert proc.returncode == 0, proc.stderr
+    swept = json.loads((tmp_path / "elsewhere" / "s" / "summary.json").read_text())
+    assert sorted(Path(d["file"]).name for d in swept["designs"]) == sorted(names)
 
 
 def test_gain_file_predictions_are_reproduced_by_tune_evaluate(default_design: Job) -> None:
@@ -246,12 +259,16 @@ def test_a_spec_without_rise_or_settling_limits_is_tuned(tmp_path: Path) -> None
     assert doc["predicted"]["pass"] is True and doc["spec"]["axes"]["yaw"]["rise_time"] is None  # JSON null for inf
 
 
-def test_a_file_the_system_refuses_is_one_line(tmp_path: Path) -> None:
-    # a directory where a gain file is to go: the write fails in the operating system, not in tune's checks
-    (tmp_path / "g" / "yaw-pi.json").mkdir(parents=True)
+@pytest.mark.parametrize("mine", ["yaw-pi.json/", "notes.txt", "pitch-pid-handtuned.json"])
+def test_an_out_holding_anything_design_does_not_write_is_refused_even_with_force(tmp_path: Path, mine: str) -> None:
+    # --out is replaced whole (tuner.outputs): what is not one of its files would be deleted with the old set
+    where = tmp_path / "g" / mine.rstrip("/")
+    where.parent.mkdir()
+    where.mkdir() if mine.endswith("/") else where.write_text("mine")
     proc = run_tune("design", "--axis", "yaw", "--nominal", "--out", str(tmp_path / "g"), "--force")
     assert proc.returncode == 2
     [line] = proc.stderr.strip().splitlines()
-    where = tmp_path / "g" / "yaw-pi.json"
-    assert line.startswith(f"tune: error: {where}: (file) = '{where}': expected a file, not a directory ("), line
-    assert "Traceback" not in proc.stderr
+    assert line.startswith(
+        f"tune: error: {where}: (file) = '{where}': expected only files tune design writes in its output directory"
+    ), line
+    assert where.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["g"]

@@ -7,8 +7,11 @@ import hashlib
 import json
 import math
 import os
+import re
+import signal
 import subprocess
 import sys
+import time
 from importlib import resources
 from pathlib import Path
 
@@ -122,18 +125,27 @@ def test_the_sweep_names_the_planted_high_gain_weakness(swept: tuple[Path, dict[
     assert passed[gain < 0.85].mean() > 0.97 > 0.85 > passed[gain > 1.15].mean()
 
 
-def test_it_refuses_to_overwrite_and_force_overwrites(tmp_path: Path) -> None:
+def test_it_refuses_to_overwrite_and_force_replaces_the_whole_set(tmp_path: Path) -> None:
     files = [EXAMPLES / "paper-pi-yaw.json"]
-    options = SweepOptions(samples=50, progress=False)
-    run_sweep(files, tmp_path, options=options)
-    before = {p.name: p.read_bytes() for p in tmp_path.iterdir()}
+    out = tmp_path / "out"
+    run_sweep(files, out, options=SweepOptions(samples=50, progress=False))
+    before = {p.name: p.read_bytes() for p in out.iterdir()}
+    with pytest.raises(InputError, match=r"--force"):
+        run_sweep(files, out, options=SweepOptions(samples=50, seed=1, progress=False))
+    assert {p.name: p.read_bytes() for p in out.iterdir()} == before  # nothing touched
+    (out / "worst-old-design.png").write_bytes(b"from an earlier sweep of another file")
+    run_sweep(files, out, options=SweepOptions(samples=50, seed=1, progress=False, force=True))
+    assert (out / "samples.csv").read_bytes() != before["samples.csv"]  # other draws: the file was replaced
+    assert sorted(p.name for p in out.iterdir()) == sorted(before)  # the new set alone, no plot of the old one beside it
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]  # and nothing staged left beside it
+
+
+def test_a_directory_holding_other_files_is_refused_even_with_force(tmp_path: Path) -> None:
+    # the sweep replaces --out whole: a file of the user's in it would go with the old set
     (tmp_path / "notes.txt").write_text("mine")
-    with pytest.raises(InputError, match=r"samples\.csv.*--force"):
-        run_sweep(files, tmp_path, options=SweepOptions(samples=50, seed=1, progress=False))
-    assert {p.name: p.read_bytes() for p in tmp_path.iterdir() if p.name != "notes.txt"} == before  # nothing touched
-    run_sweep(files, tmp_path, options=SweepOptions(samples=50, seed=1, progress=False, force=True))
-    assert (tmp_path / "samples.csv").read_bytes() != before["samples.csv"]  # other draws: the file was replaced
-    assert (tmp_path / "notes.txt").read_text() == "mine"  # and only the sweep's own outputs were
+    with pytest.raises(InputError, match=r"notes\.txt.*expected only files tune sweep writes"):
+        run_sweep([EXAMPLES / "paper-pi-yaw.json"], tmp_path, options=SweepOptions(samples=50, progress=False, force=True))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"] and (tmp_path / "notes.txt").read_text() == "mine"
 
 
 def test_spread_auto_reports_the_margin_at_the_threshold(tmp_path: Path) -> None:
@@ -235,3 +247,52 @@ def test_a_sweep_that_cannot_be_written_is_refused_before_it_starts(tmp_path: Pa
     [line] = done.stderr.strip().splitlines()
     assert line.startswith("tune: error: " + says.format(mine=mine)), line
     assert sorted(p.name for p in tmp_path.iterdir()) == ["notes.txt"] and mine.read_text() == "mine"
+
+
+def test_the_samples_csv_size_estimate_is_within_15_percent_of_the_file_written(swept: tuple[Path, dict[str, object]]) -> None:
+    from plant.rig import load_rig
+    from tuner.sweep.run import plan_sweep
+    from tuner.sweep.samples import estimated_size
+
+    out, _ = swept
+    files = [EXAMPLES / "paper-lqr-ff-pitch.json", EXAMPLES / "paper-pi-yaw.json", out.parent / "hot-kff-pitch.json"]
+    plan = plan_sweep(files, load_rig("paper"), SPEC, SweepOptions(samples=3000, spread=0.3, seed=9))
+    written = (out / "samples.csv").stat().st_size
+    assert abs(estimated_size(plan.designs, 3000) - written) <= 0.15 * written
+
+
+def test_a_samples_csv_over_a_gigabyte_is_refused_up_front_unless_asked_for(tmp_path: Path) -> None:
+    done = tune(str(EXAMPLES / "paper-pi-yaw.json"), "--samples", "100000000", "--out", str(tmp_path / "out"))
+    assert done.returncode == 2
+    [line] = done.stderr.strip().splitlines()
+    assert line.startswith(
+        "tune: error: option: --samples = 100000000: expected a sweep whose samples.csv stays under 1 GB (this one: about "
+    ), line
+    size = re.search(r"about ([0-9.]+) GB", line)
+    assert size is not None and 15 < float(size.group(1)) < 25  # 10⁸ rows of some 180 bytes (a yaw row of a real sweep)
+    assert "--samples-csv" in line and "--no-samples-csv" in line and not (tmp_path / "out").exists()
+
+
+def test_samples_csv_asked_for_is_written_however_large(tmp_path: Path) -> None:
+    # the same 20 GB sweep with --samples-csv starts and writes rows; stopped with Ctrl-C, it leaves nothing
+    cmd = [sys.executable, "-m", "tuner", "sweep", str(EXAMPLES / "paper-pi-yaw.json"), "--samples", "100000000",
+           "--samples-csv", "--out", "out"]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).parents[3])}
+    with subprocess.Popen(cmd, cwd=tmp_path, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) as proc:
+        give_up = time.monotonic() + 300
+        while not any(p.stat().st_size > 0 for p in tmp_path.glob(".out.*.partial/samples.csv")):
+            assert proc.poll() is None and time.monotonic() < give_up, proc.stderr.read() if proc.stderr else ""
+            time.sleep(0.01)
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and err.splitlines()[-1] == "tune: interrupted: nothing written; out/ not created"
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_no_samples_csv_writes_the_summary_and_plots_alone(tmp_path: Path) -> None:
+    result = run_sweep(
+        [EXAMPLES / "paper-pi-yaw.json"], tmp_path / "out", options=SweepOptions(samples=50, progress=False, samples_csv=False)
+    )
+    names = sorted(p.name for p in (tmp_path / "out").iterdir())
+    assert "samples.csv" not in names and "summary.json" in names and sorted(p.name for p in result.written) == names
+    assert json.loads((tmp_path / "out" / "summary.json").read_text())["samples_csv"] is None
