@@ -14,13 +14,14 @@ $(STAMP): pyproject.toml constraints.txt
 	@touch $(STAMP)
 
 # The main job: tune the embedded paper rig, then sweep the recommended design of each axis
-# (10,000 Monte Carlo scenarios each). Everything goes to out/paper/, the Makefile's own directory,
-# which each run replaces (hence --force); nothing outside it is written. An axis without a passing
+# (10,000 Monte Carlo scenarios each; recommended.txt names them relative to itself). Everything goes
+# to out/paper/, the Makefile's own directory, which each run replaces (hence --force; each of gains/
+# and sweep/ is swapped in whole once complete); nothing outside it is written. An axis without a passing
 # design (exit 1) is still swept, and make reports the failure.
 OUT := out/paper
 run: $(STAMP)
 	$(BIN)/tune design --out $(OUT)/gains --force; status=$$?; \
-	$(BIN)/tune sweep $$(cat $(OUT)/gains/recommended.txt) --out $(OUT)/sweep --force && exit $$status
+	$(BIN)/tune sweep $(OUT)/gains/recommended.txt --out $(OUT)/sweep --force && exit $$status
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

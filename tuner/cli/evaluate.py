@@ -15,7 +15,7 @@ def command(
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:
-    """Print a Table-3-style comparison: nominal and worst case over the uncertainty set."""
+    """Print a Table-3-style comparison: nominal and worst case over the uncertainty set (writes no file)."""
     from plant.errors import InputError
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file
