@@ -44,8 +44,8 @@ def command(
         raise InputError("option", "--watchdog", watchdog, "a positive number of seconds")
     vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog,
                     injections=tuple(injections), send_attitude=attitude)  # fmt: skip
-    print(vr.path, flush=True)
-    try:
+    try:  # from the moment the path is printed, Ctrl-C is the way to stop it
+        print(vr.path, flush=True)
         vr.run(duration)
     except KeyboardInterrupt:
         vr.close()
