@@ -16,7 +16,13 @@ def command(
     spec: SpecOption = None,
     axis: Annotated[str, typer.Option(help="pitch, roll, yaw or all.")] = "all",
     controller: Annotated[str, typer.Option(help="pid, pi, lqr, lqr-ff or all (pitch/roll: pid, lqr, lqr-ff; yaw: pi).")] = "all",
-    out: Annotated[Path, typer.Option(help="Directory for gain files, summary.md and plots.")] = Path("gains"),
+    out: Annotated[
+        Path,
+        typer.Option(
+            help="Directory for gain files, summary.md, plots and recommended.txt, written as one set: "
+            "replaced whole once the new set is complete, so an interrupted run leaves it as it was."
+        ),
+    ] = Path("gains"),
     seed: Annotated[int, typer.Option(help="Seed of the global search: same seed, same gains.")] = 0,
     nominal: Annotated[
         bool, typer.Option("--nominal", help="Search on the nominal model only, as the paper did; judged on the uncertainty set.")
@@ -24,7 +30,9 @@ def command(
     force: Annotated[
         bool,
         typer.Option(
-            "--force", help="Overwrite existing output files; design on a spec step beyond the rig's envelope (warned)."
+            "--force",
+            help="Replace a previous set in --out (once the new one is complete); design on a spec step beyond the rig's "
+            "envelope (warned).",
         ),
     ] = False,
 ) -> None:

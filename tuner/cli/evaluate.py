@@ -7,15 +7,15 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, SpecOption, console, expand_gain_paths, warn_edited, warn_other_rig
+from tuner.cli.common import GAIN_FILES_HELP, RigOption, SpecOption, console, expand_gain_paths, warn_edited, warn_other_rig
 
 
 def command(
-    gain_files: Annotated[list[Path], typer.Argument(metavar="GAIN_FILE", help="Gain files (JSON) or directories of them.")],
+    gain_files: Annotated[list[Path], typer.Argument(metavar="GAIN_FILE", help=GAIN_FILES_HELP)],
     rig: RigOption = "paper",
     spec: SpecOption = None,
 ) -> None:
-    """Print a Table-3-style comparison: nominal and worst case over the uncertainty set.
+    """Print a Table-3-style comparison: nominal and worst case over the uncertainty set (writes no file).
 
     Every file is judged afresh, whatever its "predicted" block says; one
     edited since tune design judged it (its digest differs) is said so on

@@ -35,8 +35,9 @@ def command(
         bool,
         typer.Option(
             "--force",
-            help="Overwrite an existing rig file, or a PNG that is not this command's own fit plot of this log; "
-            "accept a log beyond the safety envelope or a model 10x off the base rig's (warned).",
+            help="Replace the rig file, or a PNG that is not this command's own fit plot of this log (each written "
+            "whole, then renamed into place); accept a log beyond the safety envelope or a model 10x off the base "
+            "rig's (warned).",
         ),
     ] = False,
 ) -> None:
@@ -49,10 +50,11 @@ def command(
     from plant.errors import InputError
     from plant.rig import load_rig
     from tuner.identify.identification import identify_logs, model_text
-    from tuner.identify.identified_rig import identified_rig_text, write_identified_rig
+    from tuner.identify.identified_rig import identified_rig_text
     from tuner.identify.plausibility import doubts
     from tuner.identify.plot import plot_identification, written_for
     from tuner.judge.spec import load_spec
+    from tuner.outputs import FileOutput
 
     say = functools.partial(console.print, markup=False)  # rig-file tables are [bracketed], not markup
     the_rig = load_rig(rig)
@@ -78,12 +80,10 @@ def command(
             raise problem
         print(f"tune: warning (--force): {problem}", file=sys.stderr)
     png = plot or log.with_name(f"{log.stem}-{axis}-fit.png")
-    for path in (png,) if write is None else (write, png):
-        # the fit plot this command wrote earlier for the same log is its own output, not the user's: replaced freely
-        if path.exists() and not force and not (path == png and written_for(png, log, axis)):
-            raise InputError(str(path), "(file)", str(path), "a path that does not exist yet (pass --force to overwrite)")
-        if not path.parent.is_dir():
-            raise InputError(str(path), "(file)", str(path), "a path in an existing directory")
+    # each file is written whole, beside its target, and renamed into place (tuner.outputs); the fit plot this
+    # command wrote earlier for the same log is its own output, not the user's: replaced freely
+    rig_out = None if write is None else FileOutput(write, force=force)
+    png_out = FileOutput(png, force=force or (png.is_file() and written_for(png, log, axis)))
     m, est = ident.model, ident.estimation
     act = the_rig.actuator(axis)
     drive = "torque [N m]" if axis == "yaw" else "thrust F [N]"
@@ -112,11 +112,13 @@ def command(
     if ident.validation is not None:
         fits += f", validation {ident.validation.fit:.1f} % ({Path(ident.validation.record.source).name})"
     say(fits)
-    if write is not None:
-        write_identified_rig(write, ident, force=force)
+    if write is not None and rig_out is not None:
+        rig_out.write_text(identified_rig_text(ident, str(write)))
         spreads = ", ".join(f"{k} ±{100 * v:.2f} %" for k, v in ident.spreads.items())
         floor = f" (±{k_sigma:g} std, at least ±{100 * min_spread:g} %)"
         say(f"wrote {write}: [models.{axis}] identified, [uncertainty.{axis}] {spreads}{floor}")
         paper = 100 * load_spec(None).robustness.gain
         say(f"tune design judges each coefficient on the wider of this and the spec's range (the paper spec's ±{paper:g} %)")
-    say(f"wrote {plot_identification(ident, png)}")
+    with png_out.staged() as partial:
+        plot_identification(ident, partial)
+    say(f"wrote {png}")

@@ -9,6 +9,7 @@ from typing import Annotated
 import typer
 
 from tuner.cli.common import (
+    GAIN_FILES_HELP,
     RigOption,
     SpecOption,
     check_output_directory,
@@ -20,7 +21,7 @@ from tuner.cli.common import (
 
 
 def command(
-    gain_files: Annotated[list[Path], typer.Argument(metavar="GAIN_FILE", help="Gain files (JSON) or directories of them.")],
+    gain_files: Annotated[list[Path], typer.Argument(metavar="GAIN_FILE", help=GAIN_FILES_HELP)],
     samples: Annotated[int, typer.Option("--samples", help="Scenarios drawn (the same for every file).")] = 10_000,
     spread: Annotated[
         str,
@@ -46,7 +47,22 @@ def command(
             "(each file with the first file given for each other axis).",
         ),
     ] = False,
-    out: Annotated[Path, typer.Option("--out", help="Output directory: samples.csv, summary.json, PNGs.")] = Path("sweep"),
+    out: Annotated[
+        Path,
+        typer.Option(
+            "--out",
+            help="Output directory: samples.csv, summary.json, PNGs, written as one set: replaced whole "
+            "once the new set is complete, so an interrupted sweep leaves it as it was.",
+        ),
+    ] = Path("sweep"),
+    samples_csv: Annotated[
+        bool | None,
+        typer.Option(
+            "--samples-csv/--no-samples-csv",
+            help="Write samples.csv (one row per scenario and file), or not. Default: write it if it stays under "
+            "1 GB (estimated up front); a larger one is refused until one of the two is given.",
+        ),
+    ] = None,
     workers: Annotated[int, typer.Option("--workers", help="Local worker processes (1: this process, using every core).")] = 1,
     scheduler: Annotated[
         str | None, typer.Option("--scheduler", help="dask.distributed scheduler address, e.g. tcp://host:8786.")
@@ -61,7 +77,11 @@ def command(
     ] = None,
     force: Annotated[
         bool,
-        typer.Option("--force", help="Overwrite existing output files; sweep a spec step beyond the rig's envelope (warned)."),
+        typer.Option(
+            "--force",
+            help="Replace a previous set in --out (once the new one is complete); sweep a spec step beyond the rig's "
+            "envelope (warned).",
+        ),
     ] = False,
     rig: RigOption = "paper",
     spec: SpecOption = None,
@@ -82,7 +102,7 @@ def command(
     the_spread = parse_spread(spread)
     options = SweepOptions(
         samples, the_spread, distribution, seed, nonlinear, noise, DEFAULT_THRESHOLD if threshold is None else threshold,
-        workers, scheduler, force, coupled=coupled,
+        workers, scheduler, force, coupled=coupled, samples_csv=samples_csv,
     )  # fmt: skip
     paths = expand_gain_paths(gain_files)
     check_output_directory(out)
