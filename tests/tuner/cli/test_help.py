@@ -57,7 +57,9 @@ def test_metavars_are_conventional(name: str) -> None:
     screen = _flat(text)
     for p in _params(name):
         if isinstance(p, TyperOption) and p.is_flag:
-            assert re.search(rf"(^|\s){re.escape(p.opts[0])} {{2,}}\S", text, re.MULTILINE), f"{p.opts[0]} shows a metavar"
+            # the flag (and its --no- twin), then its help on the same line or, when the names are long, the next
+            shown = rf"(^|\s){re.escape(p.opts[0])}(, --[\w-]+)?( {{2,}}\S|$)"
+            assert re.search(shown, text, re.MULTILINE), f"{p.opts[0]} shows a metavar"
         elif isinstance(p, TyperOption):
             assert re.search(rf"{re.escape(p.opts[0])} [A-Z][A-Z_@]*\b", screen), f"{p.opts[0]} has no upper-case metavar"
     usage = next(line for line in text.splitlines() if line.startswith("Usage:"))
