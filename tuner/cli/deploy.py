@@ -57,8 +57,9 @@ def command(
 
     Before anything is armed, every gain file is judged afresh on the rig's
     uncertainty set against the spec it records, by tune design's judge.
-    A file whose "pass": true does not hold (edited by hand, an axis
-    changed) is refused: exit 2, naming the failing requirement. A file
+    A file that fails it (edited by hand, an axis changed; a file that
+    claims nothing, such as the paper's examples, stands on it alone) or
+    says "pass": false is refused: exit 2, naming the requirement. A file
     edited since it was judged (its digest differs) or without a digest
     is said so, and judged afresh all the same. Bad input: exit 2.
     """

@@ -90,19 +90,20 @@ def _shown(value: float, unit: str) -> str:
 
 
 def _failure(j: Judged, rig: Rig) -> InputError:
-    """The one line refusing a file that claims to pass and fails when judged afresh: the requirement, value and limit."""
+    """The one line refusing a file that fails when judged afresh (claiming to pass or nothing): requirement, value, limit."""
     a, gf = j.assessment, j.file
     k = metric_index(a.binding)
     limit = float(limits(j.spec.requirements(gf.axis))[k])
     unit = _UNITS[a.binding]
     bound = f"{'below' if STRICT[k] else 'at most'} {limit:g} {unit}"
+    claim = 'for the file\'s "pass": true to hold' if gf.passed else "for a file that claims nothing to be deployed"
     edited = {"differs": "; its content differs from its digest: edited since it was judged",
               "absent": "; it has no digest: unverified"}.get(gf.digest_status, "")  # fmt: skip
     return InputError(
         gf.source,
         f"{a.binding} on {a.binding_scenario}",
         _shown(a.worst[a.binding], unit),
-        f'{bound} (spec {j.spec.source!r}, {gf.axis}) for the file\'s "pass": true to hold: judged afresh on rig '
+        f"{bound} (spec {j.spec.source!r}, {gf.axis}) {claim}: judged afresh on rig "
         f"{rig.name!r}'s {a.scenarios} scenarios it fails{edited}",
     )
 
@@ -111,7 +112,8 @@ def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> Val
     """Check each gain file against ``rig`` before arming and judge it afresh; see the module docstring.
 
     A gain file must have the loop's sample time, a ``u_max`` no larger than the rig's, the target
-    rig's sha256, ``"pass": true``, and pass when judged afresh (:func:`judge`). Without ``force``
+    rig's sha256, no ``"pass": false``, and pass when judged afresh (:func:`judge`); a file that claims
+    nothing (the paper's examples) stands on that judgement alone. Without ``force``
     the first mismatch is an :class:`InputError` naming the file and the field (for a failed
     judgement, the failing requirement); with it, the mismatches are returned as warnings. A
     malformed recorded spec is bad input, which ``force`` does not override.
@@ -129,13 +131,14 @@ def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> Val
         made_for = block.get("sha256") if isinstance(block, dict) else None
         if made_for != rig.sha256:
             problems.append(InputError(gf.source, "rig.sha256", made_for, f"the target rig {rig.name!r} ({rig.sha256[:12]}...)"))
-        if gf.passed is not True:
+        if gf.passed is False:  # its designer judged it failing: not ours to overrule without --force
             problems.append(
                 InputError(gf.source, "predicted.pass", gf.passed, "true (a design that met the spec on every scenario)")
             )
         j = judge(gf, rig)
         judged.append(j)
-        if gf.passed is True and not j.assessment.passed:
+        # a file that claims nothing (the paper's examples, a hand-written file) stands on the fresh judgement alone
+        if gf.passed is not False and not j.assessment.passed:
             problems.append(_failure(j, rig))
         note = digest_note(gf)
         if note is not None:

@@ -120,3 +120,13 @@ def test_the_limit_named_is_the_spec_files(designed: Path, tmp_path: Path) -> No
     line = one_line(tune("deploy", path.name, "--sim", cwd=tmp_path))
     assert "rise_time on " in line and "never" in line, line
     assert f"below {SPEC['yaw']['rise_time']:g} s" in line, line
+
+
+def test_a_file_that_claims_nothing_stands_on_the_fresh_judgement(tmp_path: Path) -> None:
+    # the paper's examples carry no "predicted" block: its LQR-FF meets the spec (Table 3), its PID overshoots 17 % > 10 %
+    examples = Path(__file__).resolve().parents[3] / "tuner" / "examples"
+    lqr_ff = tune("deploy", str(examples / "paper-lqr-ff-pitch.json"), "--sim", "--duration", "3", "--log", "r.csv", cwd=tmp_path)
+    assert lqr_ff.returncode == 0, lqr_ff.stderr
+    assert "judged afresh on rig 'paper': passes" in lqr_ff.stdout and "WARNING" not in lqr_ff.stdout, lqr_ff.stdout
+    line = one_line(tune("deploy", str(examples / "paper-pid-pitch.json"), "--sim", cwd=tmp_path))
+    assert "overshoot" in line and "for a file that claims nothing to be deployed" in line, line
