@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 from typing import Annotated
 
@@ -27,6 +28,7 @@ def command(
     from tuner.gainfile import load_gain_file
     from tuner.judge.assess import assess
     from tuner.judge.report import Row, rich_table
+    from tuner.judge.safe_steps import check_steps
     from tuner.judge.spec import load_spec
 
     the_rig = load_rig(rig)
@@ -39,6 +41,9 @@ def command(
         warn_other_rig(path, gf, the_rig)
         warn_edited(path, gf)
         rows.append(Row(path.name, gf.axis, gf.controller, assess(gf.servo(), the_rig, gf.axis, the_spec)))
+    # a step beyond the rig's reach (degrees in a radian field) is said, not refused: evaluate neither writes nor moves
+    for warning in check_steps(the_spec, the_rig, sorted({row.axis for row in rows}), force=True):
+        print(f"tune: warning: {warning}", file=sys.stderr)
     console.print(rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: sampled loop at {1 / the_rig.sample_time:g} Hz"))
     if not all(row.assessment.passed for row in rows):
         raise typer.Exit(1)

@@ -56,7 +56,7 @@ def check_steps(spec: Spec, rig: Rig, axes: Iterable[str], *, force: bool, limit
         unit = "rad/s" if axis == "yaw" else "rad"
         expected = (
             f"a step ({unit}) below {what} ({limit:.3g} {unit}): {step:g} {unit} is {math.degrees(step):.4g} "
-            f"{'deg/s' if axis == 'yaw' else 'deg'} (a step in degrees?); pass --force to use it anyway"
+            f"{'deg/s' if axis == 'yaw' else 'deg'} (a step in degrees?)" + ("" if force else "; pass --force to use it anyway")
         )
         problems.append(InputError(spec.source, f"{axis}.step", step, expected))
     if problems and not force:

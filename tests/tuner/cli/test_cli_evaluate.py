@@ -187,3 +187,16 @@ def tune_in(cwd: Path, *args: str | Path) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "250", "NO_COLOR": "1"}
     return subprocess.run([sys.executable, "-m", "tuner", *map(str, args)], cwd=cwd, capture_output=True, text=True,
                           env=env, timeout=120, check=False)  # fmt: skip
+
+
+def test_a_spec_step_in_degrees_is_warned_about_by_evaluate(tmp_path: Path) -> None:
+    # evaluate writes nothing and moves nothing, so it warns where design and sweep refuse: 10 rad is 573 deg
+    paper = (ROOT / "tuner" / "specs" / "paper.toml").read_text()
+    spec = tmp_path / "deg.toml"
+    spec.write_text(paper.replace("step = 0.17453292519943295", "step = 10", 1))
+    assert spec.read_text() != paper
+    run = tune("evaluate", EXAMPLES / "paper-lqr-ff-pitch.json", "--spec", spec)
+    assert run.returncode == 1  # a 573 deg step saturates: the design fails it
+    [line] = run.stderr.splitlines()
+    assert line.startswith(f"tune: warning: {spec}: pitch.step = 10.0: expected a step (rad) below the ±35 deg"), line
+    assert "573 deg" in line and "--force" not in line
