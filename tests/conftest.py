@@ -13,6 +13,7 @@ import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the `tune` CLI does: small matrices, no BLAS threads
 
+import signal
 import subprocess
 from pathlib import Path
 
@@ -20,6 +21,13 @@ import pytest
 from hypothesis import HealthCheck, settings
 
 from support import run_tune
+
+# A script that starts the suite in the background (`.ci/run &`, a runner's shell) hands it SIGINT
+# ignored, and an ignored signal stays ignored across exec: every `tune` the Ctrl-C tests start would
+# then ignore their SIGINT, and a test waiting for it to stop would wait for ever. A Python handler is
+# reset to the default on exec, so installing Python's own here gives each child the Ctrl-C a user's
+# terminal gives it.
+signal.signal(signal.SIGINT, signal.default_int_handler)
 
 settings.register_profile(
     "ci", derandomize=True, max_examples=100, deadline=None, print_blob=True, suppress_health_check=[HealthCheck.too_slow]
