@@ -60,6 +60,8 @@ class Entry:
 
 
 _ledger: list[Entry | str] = []
+_staging: set[Path] = set()
+"""Directories being written by :meth:`DirectoryOutput.staged`: their directory's entry speaks for the files in them."""
 
 
 def declare(target: Path, *, directory: bool = False) -> Entry:
@@ -113,7 +115,9 @@ class FileOutput:
             raise InputError(where, "(file)", where, "a regular file to replace (not a device, pipe or socket)")
         if not make_parents and not target.absolute().parent.is_dir():
             raise InputError(where, "(file)", where, "a path in an existing directory")
-        self.entry = declare(target)
+        # a file of a set being staged is the set's business: the ledger says what became of the directory
+        inside_set = target.absolute().parent.resolve() in _staging
+        self.entry = Entry(where, False, False) if inside_set else declare(target)
 
     @contextlib.contextmanager
     def staged(self) -> Iterator[Path]:
@@ -202,12 +206,14 @@ class DirectoryOutput:
         created = [p for p in (real.parent, *real.parent.parents) if not p.exists()]
         real.parent.mkdir(parents=True, exist_ok=True)
         partial = _reserve_directory(real)
+        _staging.add(partial)
         try:
             if real.is_dir():
                 os.chmod(partial, stat.S_IMODE(real.stat().st_mode))
             yield partial
             self._swap(partial, real)
         finally:
+            _staging.discard(partial)
             if partial.exists():
                 shutil.rmtree(partial, ignore_errors=True)
                 for p in created:  # innermost first

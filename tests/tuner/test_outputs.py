@@ -251,3 +251,14 @@ def test_an_interrupted_line_names_what_was_written_and_what_was_kept(tmp_path: 
     )
     outputs.reset()
     assert outputs.interrupted_line() == "interrupted: nothing written"
+
+
+def test_an_interrupt_inside_a_staged_set_speaks_of_the_set_not_of_its_files(tmp_path: Path) -> None:
+    # found by a CI run: a Ctrl-C while design wrote a gain file into its staged set named the hidden file as "not written"
+    outputs.reset()
+    out = tmp_path / "gains"
+    with DirectoryOutput(out, force=False, ours=_txt, command="test").staged() as partial:
+        FileOutput(partial / "a.txt", force=False).write_text("half")
+        line = outputs.interrupted_line()
+    assert line == f"interrupted: nothing written; {out}/ not created", line
+    outputs.reset()
