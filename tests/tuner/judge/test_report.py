@@ -85,7 +85,9 @@ def _tune(*args: str, columns: int) -> subprocess.CompletedProcess[str]:
 def test_piped_evaluate_honours_columns_in_plain_text() -> None:
     files = [str(EXAMPLES / "paper-lqr-ff-pitch.json"), str(EXAMPLES / "paper-pid-pitch.json")]
     narrow, wide = _tune("evaluate", *files, columns=80), _tune("evaluate", *files, columns=200)
-    assert narrow.returncode == wide.returncode == 0, narrow.stderr
+    # the paper's PID overshoots the spec on pitch (Table 3), so evaluate exits 1 however wide the table
+    assert narrow.returncode == wide.returncode == 1, narrow.stderr
+    assert "paper-pid-pitch.json" in narrow.stdout and "overshoot fails" in " ".join(narrow.stdout.split())
     assert max(len(line.rstrip()) for line in narrow.stdout.splitlines()) <= 80
     assert max(len(line.rstrip()) for line in wide.stdout.splitlines()) > 80  # a binding note on one line: COLUMNS is read
     assert not BOX.search(narrow.stdout + wide.stdout)

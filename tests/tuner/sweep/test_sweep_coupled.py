@@ -212,8 +212,9 @@ def test_the_cli_sweeps_coupled_and_records_the_partners(tmp_path: Path) -> None
     out = tmp_path / "out"
     args = ["sweep", *map(str, files), "--nonlinear", "--coupled", "--samples", "12", "--seed", "4", "--out", str(out)]
     done = CliRunner().invoke(app, args)
-    assert done.exit_code == 0, done.output
-    assert "coupled nonlinear sweep of 12 scenarios" in " ".join(done.output.split())
+    assert done.exit_code == 1, done.output  # the paper's PID overshoots the spec (Table 3): its yield fails the sweep
+    said = " ".join(done.output.split())
+    assert "coupled nonlinear sweep of 12 scenarios" in said and "paper-pid-pitch.json: yield below the 99 % threshold" in said
     summary = json.loads((out / "summary.json").read_text())
     assert summary["mode"] == "coupled nonlinear"
     partners = {d["file"]: d["partners"] for d in summary["designs"]}
