@@ -101,13 +101,21 @@ def command(
         say(f"pole: {poles} [1/s]; time constant {1 / m.den[1]:.4g} s")
     else:
         say(f"poles: {poles} [1/s]")
-    table = Table()
+    table = Table(box=None, padding=(0, 1, 0, 0), header_style="bold underline")  # no box lines: a log or a pipe reads it
     for head in ("parameter", "value", "std", f"±{k_sigma:g} std"):
         table.add_column(head, justify="left" if head == "parameter" else "right")
+    unresolved = []  # parameters whose ±k std interval includes 0: a relative spread of thousands of % says nothing
     for name, value, std in zip(m.parameter_names, m.parameters, m.std, strict=True):
-        table.add_row(name, f"{value:.5g}", f"{std:.3g}", f"{100 * k_sigma * std / abs(value):.2f} %" if value else "inf")
+        if k_sigma * std >= abs(value):
+            unresolved.append(name)
+            spread = "> 100 %"
+        else:
+            spread = f"{100 * k_sigma * std / abs(value):.2f} %"
+        table.add_row(name, f"{value:.5g}", f"{std:.3g}", spread)
     console.print(table)
     say("std: the spread of each estimate, allowing for coloured (not white) output noise")
+    if unresolved:
+        say(f"{', '.join(unresolved)}: not distinguishable from 0 (±{k_sigma:g} std includes 0)")
     fits = f"fit (MATLAB compare): estimation {est.fit:.1f} % ({log.name})"
     if ident.validation is not None:
         fits += f", validation {ident.validation.fit:.1f} % ({Path(ident.validation.record.source).name})"

@@ -157,3 +157,17 @@ def test_deploy_names_the_first_line_of_a_profile_whose_time_goes_back(tmp_path:
     line = one_line(tune("deploy", "--sim", "--profile", profile, "--log", tmp_path / "run.csv"))
     assert line == f"tune: error: {profile}: t = 11.5: expected strictly increasing times (line 1202 is not after line 1201)"
     assert not (tmp_path / "run.csv").exists()
+
+
+def test_a_piped_identify_table_is_plain_and_says_what_it_cannot_tell_from_zero(tmp_path: Path) -> None:
+    """The log is made without an offset: its estimate is noise, and a relative spread of thousands of % says nothing."""
+    t, u = excitation.prbs(30.0, TS, 2.0, seed=1, min_hold=0.1)
+    noisy = theta(t, u) + np.random.default_rng(3).normal(0.0, 0.002, t.size)  # rad, seeded
+    run = tune("identify", write_log(tmp_path / "run.csv", t, u, noisy), "--axis", "pitch")
+    assert run.returncode == 0, run.stderr
+    assert not any("\u2500" <= ch <= "\u257f" for ch in run.stdout)  # no box lines in a pipe
+    offset = next(line for line in run.stdout.splitlines() if line.startswith("offset "))
+    assert offset.rstrip().endswith("> 100 %")
+    assert "offset: not distinguishable from 0 (±3 std includes 0)" in run.stdout
+    b0 = next(line for line in run.stdout.splitlines() if line.startswith("b0 "))
+    assert "> 100 %" not in b0  # the model's coefficients are resolved
