@@ -395,7 +395,7 @@ def _summary(
         "curve": {"spreads": [float(s) for s in spreads], "samples": n_curve},
         "designs": designs,
         "samples_csv": "samples.csv" if samples_csv else None,
-        "null": "a metric that never happened: the response never rose or never settled (inf)",
+        "null_means": "a metric that never happened: the response never rose or never settled (inf)",
     }
 
 

@@ -197,6 +197,8 @@ def test_the_cli_prints_the_yield_table(tmp_path: Path) -> None:
     assert "paper-pi-yaw.json" in done.stdout and "yield" in done.stdout
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["samples"] == 100 and math.isclose(summary["designs"][0]["yield"], 1.0)
+    # every top-level key names a field of the sweep; what a JSON null stands for is said under a key that says so
+    assert "null" not in summary and "never" in summary["null_means"]
 
 
 @pytest.mark.parametrize(
