@@ -191,8 +191,9 @@ class DirectoryOutput:
                     "(move this one away, or choose another directory)",
                 )  # fmt: skip
             if entries and not force:
+                held = f"{len(entries)} file{'s' if len(entries) > 1 else ''} of an earlier {command}, e.g. {entries[0].name}"
                 raise InputError(
-                    str(entries[0]), "(file)", str(entries[0]), "a path that does not exist yet (pass --force to replace the set)"
+                    where, "(directory)", where, f"a directory without earlier output (it holds {held}; pass --force to replace the set)"
                 )
         self.entry = declare(target, directory=True)
 

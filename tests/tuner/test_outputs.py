@@ -117,8 +117,12 @@ def test_a_directory_holding_anything_else_is_refused_even_with_force(tmp_path: 
 def test_a_previous_set_needs_force_but_an_empty_directory_does_not(tmp_path: Path) -> None:
     out = tmp_path / "out"
     _old_set(out)
-    with pytest.raises(InputError, match=r"a\.txt.*pass --force to replace the set"):
+    with pytest.raises(InputError) as err:
         DirectoryOutput(out, force=False, ours=_txt, command="test")
+    # the message names the directory the user gave, not one file in it
+    held = len(list(out.iterdir()))
+    assert str(err.value).startswith(f"{out}: (directory) = '{out}': expected a directory without earlier output (it holds {held} files")
+    assert "a.txt" in str(err.value) and str(err.value).endswith("pass --force to replace the set)")
     empty = tmp_path / "empty"
     empty.mkdir()
     with DirectoryOutput(empty, force=False, ours=_txt, command="test").staged() as stage:
