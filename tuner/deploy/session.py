@@ -218,7 +218,7 @@ def _profile(choice: str | Path, session: dict[str, GainFile], duration: float |
             worst = _worst(values)
             if abs(worst) > rig.u_max:
                 raise InputError(
-                    str(choice), f"u_{axis}", worst, f"|u_{axis}| at most the rig {rig.name!r}'s u_max {rig.u_max:g} PWM"
+                    str(choice), f"u_{axis}", worst, f"|u_{axis}| at most the u_max {rig.u_max:g} PWM of rig {rig.name!r}"
                 )
     if duration is not None:
         profile = profile.until(duration)

@@ -103,8 +103,8 @@ def _failure(j: Judged, rig: Rig) -> InputError:
         gf.source,
         f"{a.binding} on {a.binding_scenario}",
         _shown(a.worst[a.binding], unit),
-        f"{bound} (spec {j.spec.source!r}, {gf.axis}) {claim}: judged afresh on rig "
-        f"{rig.name!r}'s {a.scenarios} scenarios it fails{edited}",
+        f"{bound} (spec {j.spec.source!r}, {gf.axis}) {claim}: judged afresh on the "
+        f"{a.scenarios} scenarios of rig {rig.name!r} it fails{edited}",
     )
 
 
@@ -125,7 +125,7 @@ def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> Val
         if abs(gf.sample_time - rig.sample_time) > 1e-12:
             problems.append(InputError(gf.source, "sample_time", gf.sample_time, f"the loop's sample time {rig.sample_time:g} s"))
         if not (math.isfinite(gf.u_max) and 0 < gf.u_max <= rig.u_max):
-            expected = f"a positive command limit at most the rig {rig.name!r}'s u_max {rig.u_max:g} PWM"
+            expected = f"a positive command limit at most the u_max {rig.u_max:g} PWM of rig {rig.name!r}"
             problems.append(InputError(gf.source, "u_max", gf.u_max, expected))
         block = gf.extra.get("rig")
         made_for = block.get("sha256") if isinstance(block, dict) else None

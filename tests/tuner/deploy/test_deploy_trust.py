@@ -60,6 +60,7 @@ def test_ki_edited_to_1e6_is_refused_naming_the_file_and_a_failing_requirement(d
     refused = tune("deploy", path.name, "--sim", "--log", "run.csv", cwd=tmp_path)
     line = one_line(refused)
     assert path.name in line and "judged afresh" in line and "digest" in line, line
+    assert "scenarios of rig 'paper' it fails" in line and "''s" not in line, line  # a quoted name takes no possessive
     assert any(f"{r} on " in line for r in REQUIREMENTS), line
     assert not (tmp_path / "run.csv").exists() and not (tmp_path / "runs").exists()  # refused before anything ran
 
