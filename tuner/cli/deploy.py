@@ -80,7 +80,7 @@ def command(
     for k, session in enumerate(result.sessions, start=1):
         files = ", ".join(f"{a}: {Path(f).name}" for a, f in session.files.items())
         console.print(session_table(session, f"run {k} on {target} ({files}): measured (predicted nominal)"))
-        for line in summary_lines(session.summary):
+        for line in summary_lines(session.summary, real_time=not sim):
             console.print(line, style="bold red" if line.startswith("FAULT") else None)
         faulted = faulted or bool(session.summary.faults)
     if result.interrupted:

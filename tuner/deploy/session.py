@@ -455,13 +455,22 @@ def session_table(session: SessionResult, title: str) -> RenderableType:
     return Group(table, legend, *(Text(f"{'; '.join(steps)}: {note}") for note, steps in notes.items()))
 
 
-def summary_lines(summary: Summary) -> list[str]:
-    """The run summary in words: timing, link and faults."""
+def summary_lines(summary: Summary, *, real_time: bool = True) -> list[str]:
+    """The run summary in words: timing, link and faults.
+
+    ``real_time=False`` (the lock-step simulator) leaves out the period, jitter and overruns: its
+    clock advances by exactly one sample per tick, so they would only describe the simulated clock.
+    The compute time per tick is measured on the host either way.
+    """
     p, j, c = summary.period, summary.jitter, summary.compute
-    lines = [
-        f"{summary.ticks} ticks in {summary.duration:.2f} s; "
+    timing = (
         f"period p50 {p.p50 * 1e3:.3f} ms, p99 {p.p99 * 1e3:.3f} ms, max {p.max * 1e3:.3f} ms; "
-        f"jitter p50 {j.p50 * 1e6:.0f} us, p99 {j.p99 * 1e6:.0f} us, max {j.max * 1e6:.0f} us; {summary.overruns} overruns",
+        f"jitter p50 {j.p50 * 1e6:.0f} us, p99 {j.p99 * 1e6:.0f} us, max {j.max * 1e6:.0f} us; {summary.overruns} overruns"
+        if real_time
+        else "lock-step: the clock advances one sample per tick, so no real-time timing to report"
+    )
+    lines = [
+        f"{summary.ticks} ticks in {summary.duration:.2f} s{'' if real_time else ' of simulated time'}; {timing}",
         f"compute per tick p50 {c.p50 * 1e6:.0f} us, p99 {c.p99 * 1e6:.0f} us, max {c.max * 1e6:.0f} us; "
         f"link: {summary.crc_errors} CRC errors, {summary.dropped_frames} dropped frames",
     ]

@@ -64,6 +64,8 @@ def test_tune_deploy_sim_measures_what_the_gain_files_predicted(gains: Path, tmp
     proc = tune("deploy", str(gains), "--sim", "--log", "run.csv", cwd=tmp_path)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.count("yes") == 12 and "NO" not in proc.stdout  # 4 steps on each of 3 axes agree
+    # lock-step: the simulated clock's period and jitter are not measurements, and are not printed as if they were
+    assert "jitter" not in proc.stdout and "s of simulated time; lock-step" in " ".join(proc.stdout.split())
     log = read_log(tmp_path / "run.csv")
     run = log["phase"] == "run"
     t = log["t"] - log["t"][np.argmax(run)]
