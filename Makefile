@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.quadtune-installed
 
-.PHONY: run test spec bench lint lock clean
+.PHONY: run test spec bench lint lock clean firmware firmware-test
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
@@ -23,8 +23,41 @@ run: $(STAMP)
 	$(BIN)/tune design --out $(OUT)/gains --force; status=$$?; \
 	$(BIN)/tune sweep $(OUT)/gains/recommended.txt --out $(OUT)/sweep --force && exit $$status
 
-test: $(STAMP)
+test: firmware-test $(STAMP)
 	$(BIN)/python -m pytest
+
+# The rig firmware's portable core (firmware/core), built with the system cc: its unit tests read the
+# wire-format vectors the Python tests read (firmware/vectors.json); the host HIL program that
+# tests/firmware/ runs against `tune deploy` is built the same way (by the test itself, if absent).
+CC ?= cc
+FW_CFLAGS := -std=c99 -O2 -Wall -Wextra -Wpedantic -Werror
+FW_BUILD := firmware/build
+FW_CORE := $(wildcard firmware/core/*.c)
+FW_HEADERS := $(wildcard firmware/core/*.h firmware/host/*.h firmware/tests/*.h)
+
+$(FW_BUILD)/test_core: $(FW_CORE) firmware/tests/test_core.c firmware/tests/json_min.c $(FW_HEADERS)
+	@mkdir -p $(FW_BUILD)
+	$(CC) $(FW_CFLAGS) -o $@ $(FW_CORE) firmware/tests/test_core.c firmware/tests/json_min.c -lm
+
+$(FW_BUILD)/hil: $(FW_CORE) $(wildcard firmware/host/*.c) $(FW_HEADERS)
+	@mkdir -p $(FW_BUILD)
+	$(CC) $(FW_CFLAGS) -D_DEFAULT_SOURCE -D_XOPEN_SOURCE=700 -o $@ $(FW_CORE) $(wildcard firmware/host/*.c) -lm
+
+firmware-test: $(FW_BUILD)/test_core $(FW_BUILD)/hil
+	$(FW_BUILD)/test_core firmware/vectors.json
+
+# Cross-compile the core and the sketch's configuration for the Due (Cortex-M3, no FPU) and print
+# flash/RAM sizes; without Debian's gcc-arm-none-eabi, one line and success.
+ARM_CC := arm-none-eabi-gcc
+ARM_FLAGS := -mcpu=cortex-m3 -mthumb -mfloat-abi=soft -std=c99 -Os -ffunction-sections -fdata-sections -Wall -Wextra -Werror
+firmware:
+	@if ! command -v $(ARM_CC) >/dev/null 2>&1; then \
+		echo "make firmware: $(ARM_CC) not found (apt-get install gcc-arm-none-eabi); skipped"; exit 0; fi; \
+	mkdir -p $(FW_BUILD)/arm && \
+	for f in $(FW_CORE); do $(ARM_CC) $(ARM_FLAGS) -c $$f -o $(FW_BUILD)/arm/$$(basename $$f .c).o || exit 1; done && \
+	$(ARM_CC) $(ARM_FLAGS) -specs=nano.specs -specs=nosys.specs -Wl,--gc-sections -Wl,-e,qt_firmware_size_probe \
+		-o $(FW_BUILD)/arm/core.elf firmware/tests/size_probe.c $(FW_BUILD)/arm/*.o -lm && \
+	arm-none-eabi-size $(FW_BUILD)/arm/*.o $(FW_BUILD)/arm/core.elf
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/evaluator.py
@@ -46,4 +79,4 @@ lock:
 	.lockenv/bin/pip freeze --exclude-editable | grep -v '^quadtune' > constraints.txt && rm -rf .lockenv
 
 clean:
-	rm -rf $(VENV)
+	rm -rf $(VENV) $(FW_BUILD)

@@ -35,6 +35,7 @@ from enum import IntEnum
 from typing import ClassVar, TypeAlias
 
 __all__ = [
+    "PROTOCOL_VERSION",
     "CRC_SIZE",
     "HEADER_SIZE",
     "MAX_FRAME_SIZE",
@@ -49,6 +50,7 @@ __all__ = [
     "Encoder",
     "Fault",
     "Heartbeat",
+    "Hello",
     "Message",
     "MessageType",
     "Motors",
@@ -58,6 +60,9 @@ __all__ = [
     "crc16",
     "encode",
 ]
+
+PROTOCOL_VERSION = 2
+"""The version of docs/protocol.md this module speaks (a rig states its own in :class:`Hello`)."""
 
 SYNC = b"\xa5\x5a"
 HEADER_SIZE = 6
@@ -119,6 +124,7 @@ class MessageType(IntEnum):
     DISARM = 0x04
     HEARTBEAT = 0x05
     STATUS = 0x06
+    HELLO = 0x07
 
 
 class RigState(IntEnum):
@@ -358,9 +364,80 @@ class Status:
         return cls(_enum_or_int(RigState, state), _enum_or_int(Fault, fault), rx_crc_errors, seq)
 
 
-Message: TypeAlias = Sensor | Motors | Arm | Disarm | Heartbeat | Status
+@dataclass(frozen=True)
+class Hello:
+    """Protocol version and rig identity (version 2): empty from the PC (a request), 28 bytes from the rig.
 
-_MESSAGE_CLASSES: dict[int, type[Message]] = {cls.TYPE: cls for cls in (Sensor, Motors, Arm, Disarm, Heartbeat, Status)}
+    The rig answers every request at once, in any state, and also sends one at boot.
+
+    Attributes
+    ----------
+    version : int
+        The protocol version the rig speaks; 0 in the PC's request.
+    state, fault : int
+        The rig's :class:`RigState` and :class:`Fault` when it answered.
+    attitude : bool
+        Whether the rig's SENSOR frames carry its attitude (40 bytes).
+    sample_period_us : int
+        The rig's SENSOR period [us].
+    watchdog_ms, idle_hold_ms, status_period_ms : int
+        The rig's command timeout, FAILSAFE idle hold and longest STATUS interval [ms].
+    idle : float
+        The rig's idle command [servo PWM].
+    name : str
+        Rig identity, ASCII, at most 12 characters.
+    seq : int
+        Frame sequence number, uint16.
+    """
+
+    TYPE: ClassVar[MessageType] = MessageType.HELLO
+    _LAYOUT: ClassVar[struct.Struct] = struct.Struct("<BBBBHHHHf12s")
+
+    version: int = 0
+    state: int = RigState.DISARMED
+    fault: int = Fault.NONE
+    attitude: bool = False
+    sample_period_us: int = 0
+    watchdog_ms: int = 0
+    idle_hold_ms: int = 0
+    status_period_ms: int = 0
+    idle: float = 0.0
+    name: str = ""
+    seq: int = 0
+
+    @property
+    def request(self) -> bool:
+        """Whether this is the PC's request (empty payload) rather than a rig's answer."""
+        return self.version == 0
+
+    def payload(self) -> bytes:
+        """Empty for a request, else the 28 payload bytes."""
+        if self.request:
+            return b""
+        name = self.name.encode("ascii", "replace")
+        if len(name) > 12:
+            raise ValueError(f"rig name {self.name!r} is longer than 12 characters")
+        fields = (self.state, self.fault, int(self.attitude), self.sample_period_us, self.watchdog_ms)
+        return _pack(self._LAYOUT.format, self.version, *fields, self.idle_hold_ms, self.status_period_ms, self.idle, name)
+
+    @classmethod
+    def from_payload(cls, payload: bytes, seq: int) -> Hello | None:
+        """Parse a payload (empty: a request), or None if its length is wrong."""
+        if not payload:
+            return cls(seq=seq)
+        if len(payload) != cls._LAYOUT.size:
+            return None
+        version, state, fault, flags, period, watchdog, hold, status, idle, name = cls._LAYOUT.unpack(payload)
+        text = name.rstrip(b"\0").decode("ascii", "replace")
+        return cls(version, _enum_or_int(RigState, state), _enum_or_int(Fault, fault), bool(flags & 1), period,
+                   watchdog, hold, status, idle, text, seq)  # fmt: skip
+
+
+Message: TypeAlias = Sensor | Motors | Arm | Disarm | Heartbeat | Status | Hello
+
+_MESSAGE_CLASSES: dict[int, type[Message]] = {
+    cls.TYPE: cls for cls in (Sensor, Motors, Arm, Disarm, Heartbeat, Status, Hello)
+}
 
 
 def encode(msg: Message) -> bytes:
