@@ -181,6 +181,14 @@ static void send_sensor(qt_rig_t *rig, const qt_sample_t *s)
     send(rig, QT_SENSOR, p, rig->cfg.send_attitude ? QT_SENSOR_FULL_LEN : QT_SENSOR_RAW_LEN);
 }
 
+/* Microseconds from `then` to `now` modulo 2^32; a `then` after `now` (a caller's clocks disagreeing by a
+ * little) counts as 0, never as 71 minutes. */
+static uint32_t since(uint32_t now, uint32_t then)
+{
+    uint32_t d = now - then;
+    return d > 0x80000000u ? 0u : d;
+}
+
 static float fabs_(float v) { return v < 0.0f ? -v : v; }
 
 void qt_rig_tick(qt_rig_t *rig, const qt_sample_t *sample, uint32_t now_us)
@@ -196,7 +204,7 @@ void qt_rig_tick(qt_rig_t *rig, const qt_sample_t *sample, uint32_t now_us)
     if (rig->imu_failures >= rig->cfg.imu_fail_limit && rig->state != QT_FAILSAFE) {
         trip(rig, QT_FAULT_IMU); /* in any state: a rig without an IMU must not be armed */
     }
-    if (rig->state == QT_ARMED && (uint32_t)(now_us - rig->last_feed_us) > rig->cfg.watchdog_us) {
+    if (rig->state == QT_ARMED && since(now_us, rig->last_feed_us) > rig->cfg.watchdog_us) {
         trip(rig, QT_FAULT_WATCHDOG);
     }
     if (rig->state == QT_ARMED && rig->attitude.started &&
@@ -206,7 +214,7 @@ void qt_rig_tick(qt_rig_t *rig, const qt_sample_t *sample, uint32_t now_us)
     if (rig->state == QT_ARMED && rig->has_command) {
         memcpy(rig->output, rig->command, sizeof rig->output); /* MOTORS act from the sample after receipt */
     }
-    if (rig->state == QT_FAILSAFE && (uint32_t)(now_us - rig->tripped_us) >= rig->cfg.idle_hold_us) {
+    if (rig->state == QT_FAILSAFE && since(now_us, rig->tripped_us) >= rig->cfg.idle_hold_us) {
         for (int i = 0; i < 4; ++i) {
             rig->output[i] = 0.0f;
         }
@@ -217,7 +225,7 @@ void qt_rig_tick(qt_rig_t *rig, const qt_sample_t *sample, uint32_t now_us)
     if (sample) {
         send_sensor(rig, sample);
     }
-    if ((uint32_t)(now_us - rig->last_status_us) >= rig->cfg.status_period_us) {
+    if (since(now_us, rig->last_status_us) >= rig->cfg.status_period_us) {
         send_status(rig);
     }
 }

@@ -180,8 +180,8 @@ int main(int argc, char **argv)
             if (select(master + 1, &fds, NULL, NULL, &tv) > 0 && !link.silent && now_s() >= frozen_until) {
                 uint8_t buf[512];
                 ssize_t n;
-                while ((n = read(master, buf, sizeof buf)) > 0)
-                    qt_rig_receive(&rig, buf, (size_t)n, clock0 + (uint32_t)((now_s() - start) * 1e6));
+                while ((n = read(master, buf, sizeof buf)) > 0) /* received before the tick it precedes */
+                    qt_rig_receive(&rig, buf, (size_t)n, clock0 + (uint32_t)((fmin(now_s(), deadline) - start) * 1e6));
             } else if (link.silent || now_s() < frozen_until) {
                 struct timespec nap = {0, 1000000}; /* the bytes stay unread: nobody serves the port */
                 nanosleep(&nap, NULL);

@@ -1,0 +1,107 @@
+"""The firmware's host build: compiled once per run with the system cc (`make`), started behind a pty per test."""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import subprocess
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plant.rig import Rig, load_rig
+from tuner.gainfile import load_gain_file, write_gain_file
+from tuner.judge.assess import assess
+from tuner.judge.spec import load_spec
+
+ROOT = Path(__file__).resolve().parents[2]
+BUILD = ROOT / "firmware" / "build"
+DESIGNS = {"pitch": "paper-lqr-ff-pitch", "roll": "paper-lqr-ff-roll", "yaw": "paper-pi-yaw"}  # the paper's passing designs
+
+
+@pytest.fixture(scope="session")
+def firmware_build() -> Path:
+    """firmware/build, with the C unit tests and the HIL program built from the current sources."""
+    proc = subprocess.run(["make", "-s", "firmware/build/test_core", "firmware/build/hil"], cwd=ROOT, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    return BUILD
+
+
+@pytest.fixture(scope="module")
+def rig() -> Rig:
+    return load_rig("paper")
+
+
+@pytest.fixture(scope="module")
+def gains(rig: Rig, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The paper's passing designs as the tuner writes gain files (predicted block, rig name and hash, spec)."""
+    out = tmp_path_factory.mktemp("gains")
+    spec = load_spec(None)
+    for name in DESIGNS.values():
+        gf = load_gain_file(ROOT / "tuner" / "examples" / f"{name}.json")
+        predicted = assess(gf.servo(), rig, gf.axis, spec).predicted()
+        extra = {**gf.extra, "rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
+        write_gain_file(out / f"{name}.json", dataclasses.replace(gf, extra=extra))
+    return out
+
+
+def plant_args(rig: Rig) -> list[str]:
+    """The HIL's plant options from the rig file: the same models the predictions were made on."""
+    p = rig.params
+    pitch = rig.nominal_model("pitch")[1]
+    roll = rig.nominal_model("roll")[1]
+    yaw = rig.nominal_model("yaw")[1]
+
+    def csv_of(*values: float) -> str:
+        return ",".join(repr(float(v)) for v in values)
+
+    return [
+        "--pitch", csv_of(pitch.gain, pitch.den[1], pitch.den[2]),
+        "--roll", csv_of(roll.gain, roll.den[1], roll.den[2]),
+        "--yaw", csv_of(yaw.gain, yaw.den[1]),
+        "--arm", repr(p.arm), "--arm-angle", repr(p.arm_angle),
+        "--thrust", csv_of(rig.thrust.gain, rig.thrust.tau), "--torque", csv_of(rig.torque.gain, rig.torque.tau),
+    ]  # fmt: skip
+
+
+@dataclass
+class Hil:
+    """A running firmware HIL program: the pty it serves, its per-tick log, its process."""
+
+    path: str
+    log: Path
+    proc: subprocess.Popen[str]
+
+    def rows(self) -> dict[str, np.ndarray]:
+        """The log so far, one array per column (``event`` as strings)."""
+        with self.log.open() as f:
+            rows = list(csv.DictReader(f))
+        out: dict[str, np.ndarray] = {"event": np.array([r["event"] for r in rows])}
+        for name in ("t", "state", "fault", "m1", "m2", "m3", "m4", "roll", "pitch", "yaw_rate", "rx_crc_errors"):
+            out[name] = np.array([float(r[name]) for r in rows if r["event"] is not None])
+        return out
+
+
+@pytest.fixture
+def start_hil(firmware_build: Path, rig: Rig, tmp_path: Path) -> Iterator[object]:
+    """``start_hil(*options)`` starts the HIL program on the paper rig (seeded noise); each is stopped after the test."""
+    started: list[Hil] = []
+
+    def start(*options: str) -> Hil:
+        log = tmp_path / f"hil-{len(started)}.csv"
+        cmd = [str(firmware_build / "hil"), "--seed", "1", "--log", str(log), *plant_args(rig), *options]
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        assert proc.stdout is not None
+        path = proc.stdout.readline().strip()
+        assert path.startswith("/dev/"), proc.stderr.read() if proc.stderr else ""
+        hil = Hil(path, log, proc)
+        started.append(hil)
+        return hil
+
+    yield start
+    for hil in started:
+        hil.proc.terminate()
+        hil.proc.wait(timeout=10)
