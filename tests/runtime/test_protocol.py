@@ -5,15 +5,18 @@ from __future__ import annotations
 import ast
 import binascii
 import itertools
+import json
 import re
 import struct
 from pathlib import Path
+from typing import Any
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
 from runtime.protocol import (
+    PROTOCOL_VERSION,
     MAX_FRAME_SIZE,
     MAX_PAYLOAD,
     SYNC,
@@ -23,6 +26,7 @@ from runtime.protocol import (
     Encoder,
     Fault,
     Heartbeat,
+    Hello,
     Message,
     MessageType,
     Motors,
@@ -39,31 +43,36 @@ PROTOCOL_SOURCE = Path(__file__).resolve().parents[2] / "runtime" / "protocol.py
 ACCEL = (0.25, -0.5, -9.8125)
 GYRO = (0.125, -0.0625, 1.5)
 
-# The frames of docs/protocol.md §9. The hex was generated once by `encode` and its CRC checked
-# against binascii.crc_hqx; from then on these bytes are the specification the rig is built to.
-VECTORS: dict[str, tuple[Message, str]] = {
-    "arm": (Arm(seq=0), "a5 5a 03 00 00 00 1c 1f"),
-    "disarm": (Disarm(seq=1), "a5 5a 04 01 00 00 01 79"),
-    "heartbeat": (Heartbeat(counter=0x01020304, seq=2), "a5 5a 05 02 00 04 04 03 02 01 87 75"),
-    "motors": (
-        Motors((90.0, 92.5, 87.5, 90.25), seq=3),
-        "a5 5a 02 03 00 10 00 00 b4 42 00 00 b9 42 00 00 af 42 00 80 b4 42 e0 d5",
-    ),
-    "sensor": (
-        Sensor(1_000_000, ACCEL, GYRO, seq=4),
-        "a5 5a 01 04 00 1c 40 42 0f 00 00 00 80 3e 00 00 00 bf 00 00 1d c1 00 00 00 3e 00 00 80 bd 00 00 c0 3f 82 1b",
-    ),
-    "sensor_attitude": (
-        Sensor(1_010_000, ACCEL, GYRO, (0.0625, -0.03125, 3.0), seq=5),
-        "a5 5a 01 05 00 28 50 69 0f 00 00 00 80 3e 00 00 00 bf 00 00 1d c1 00 00 00 3e 00 00 80 bd"
-        " 00 00 c0 3f 00 00 80 3d 00 00 00 bd 00 00 40 40 07 3c",
-    ),
-    "status_armed": (Status(RigState.ARMED, Fault.NONE, 0, seq=6), "a5 5a 06 06 00 04 01 00 00 00 62 ef"),
-    "status_watchdog": (
-        Status(RigState.FAILSAFE, Fault.WATCHDOG, 3, seq=65535),
-        "a5 5a 06 ff ff 04 02 01 03 00 36 46",
-    ),
-}
+VECTORS_FILE = Path(__file__).resolve().parents[2] / "firmware" / "vectors.json"
+WIRE = json.loads(VECTORS_FILE.read_text(encoding="utf-8"))
+"""The wire format's one source of truth, read by these tests and by firmware/tests/test_core.c alike."""
+
+
+def _message(vector: dict[str, Any]) -> Message:
+    """The message a vector's fields describe, built here field by field."""
+    f, seq = vector["fields"], vector["seq"]
+    kind = vector["message"]
+    if kind == "SENSOR":
+        attitude = tuple(f["attitude"]) if "attitude" in f else None
+        return Sensor(f["timestamp_us"], tuple(f["accel"]), tuple(f["gyro"]), attitude, seq)  # type: ignore[arg-type]
+    if kind == "MOTORS":
+        return Motors(tuple(f["commands"]), seq)  # type: ignore[arg-type]
+    if kind == "HEARTBEAT":
+        return Heartbeat(f["counter"], seq)
+    if kind == "STATUS":
+        return Status(RigState(f["state"]), Fault(f["fault"]), f["rx_crc_errors"], seq)
+    if kind == "HELLO":
+        if not f:
+            return Hello(seq=seq)
+        return Hello(f["version"], RigState(f["state"]), Fault(f["fault"]), bool(f["attitude"]), f["sample_period_us"],
+                     f["watchdog_ms"], f["idle_hold_ms"], f["status_period_ms"], f["idle"], f["name"], seq)  # fmt: skip
+    return {"ARM": Arm, "DISARM": Disarm}[kind](seq)
+
+
+# The frames of firmware/vectors.json (listed in docs/protocol.md §9). The hex was generated once by
+# `encode` and its CRC checked against binascii.crc_hqx; from then on these bytes are the
+# specification the rig is built to.
+VECTORS: dict[str, tuple[Message, str]] = {v["id"]: (_message(v), v["frame"]) for v in WIRE["vectors"]}
 
 
 def crc16_bitwise(data: bytes) -> int:
@@ -104,6 +113,9 @@ messages: st.SearchStrategy[Message] = st.one_of(
     st.builds(Disarm, seq=u16),
     st.builds(Heartbeat, counter=u32, seq=u16),
     st.builds(Status, state=st.integers(0, 255), fault=st.integers(0, 255), rx_crc_errors=u16, seq=u16),
+    st.builds(Hello, version=st.integers(1, 255), state=st.integers(0, 255), fault=st.integers(0, 255), attitude=st.booleans(),
+              sample_period_us=u16, watchdog_ms=u16, idle_hold_ms=u16, status_period_ms=u16, idle=f32,
+              name=st.text("abcxyz-0123", max_size=12), seq=u16),  # fmt: skip
 )
 
 
@@ -152,6 +164,28 @@ def test_vector_decodes_to_its_message(name: str) -> None:
 
 def test_document_lists_exactly_these_vectors() -> None:
     assert doc_vectors() == {name: hex_frame for name, (_, hex_frame) in VECTORS.items()}
+
+
+def test_the_message_table_is_the_code_s() -> None:
+    table = {m["name"]: (m["type"], m["lengths"]) for m in WIRE["messages"]}
+    assert {t.name: int(t) for t in MessageType} == {name: type_id for name, (type_id, _) in table.items()}
+    for name, (type_id, lengths) in table.items():
+        for length in range(MAX_PAYLOAD + 1):
+            parsed = Decoder().feed(raw_frame(type_id, bytes(length)))
+            assert bool(parsed) == (length in lengths), (name, length)
+    assert WIRE["protocol_version"] == PROTOCOL_VERSION and WIRE["max_payload"] == MAX_PAYLOAD
+    assert crc16(WIRE["crc"]["check_input"].encode()) == WIRE["crc"]["check"] == 0x29B1
+
+
+@pytest.mark.parametrize("stream", WIRE["streams"], ids=lambda s: s["id"])
+def test_a_stream_of_the_shared_file_decodes_to_its_frames(stream: dict[str, Any]) -> None:
+    decoder = Decoder()
+    got = decoder.feed(bytes.fromhex(stream["bytes"]))
+    assert got == [VECTORS[name][0] for name in stream["frames"]]
+    if "crc_errors" in stream:
+        assert decoder.crc_errors == stream["crc_errors"]
+    if "malformed" in stream:
+        assert decoder.malformed_frames == stream["malformed"]
 
 
 # --- round trip ---------------------------------------------------------------------------------
