@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.quadtune-installed
 
-.PHONY: run test spec bench lint lock clean firmware firmware-test
+.PHONY: run test spec bench lint lock clean firmware firmware-test firmware-sketch
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
@@ -45,6 +45,10 @@ $(FW_BUILD)/hil: $(FW_CORE) $(wildcard firmware/host/*.c) $(FW_HEADERS)
 
 firmware-test: $(FW_BUILD)/test_core $(FW_BUILD)/hil
 	$(FW_BUILD)/test_core firmware/vectors.json
+
+# The Arduino IDE compiles only what is in the sketch's folder: copy the core beside the sketch.
+firmware-sketch:
+	cp firmware/core/qt_*.c firmware/core/qt_*.h firmware/quadtune_due/
 
 # Cross-compile the core and the sketch's configuration for the Due (Cortex-M3, no FPU) and print
 # flash/RAM sizes; without Debian's gcc-arm-none-eabi, one line and success.
