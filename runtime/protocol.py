@@ -35,11 +35,11 @@ from enum import IntEnum
 from typing import ClassVar, TypeAlias
 
 __all__ = [
-    "PROTOCOL_VERSION",
     "CRC_SIZE",
     "HEADER_SIZE",
     "MAX_FRAME_SIZE",
     "MAX_PAYLOAD",
+    "PROTOCOL_VERSION",
     "PWM_MAX",
     "PWM_MIN",
     "SYNC",
@@ -435,9 +435,7 @@ class Hello:
 
 Message: TypeAlias = Sensor | Motors | Arm | Disarm | Heartbeat | Status | Hello
 
-_MESSAGE_CLASSES: dict[int, type[Message]] = {
-    cls.TYPE: cls for cls in (Sensor, Motors, Arm, Disarm, Heartbeat, Status, Hello)
-}
+_MESSAGE_CLASSES: dict[int, type[Message]] = {cls.TYPE: cls for cls in (Sensor, Motors, Arm, Disarm, Heartbeat, Status, Hello)}
 
 
 def encode(msg: Message) -> bytes:

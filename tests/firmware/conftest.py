@@ -2,30 +2,25 @@
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import subprocess
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import pytest
+from hil_support import BUILD, DESIGNS, ROOT, Hil
 
 from plant.rig import Rig, load_rig
 from tuner.gainfile import load_gain_file, write_gain_file
 from tuner.judge.assess import assess
 from tuner.judge.spec import load_spec
 
-ROOT = Path(__file__).resolve().parents[2]
-BUILD = ROOT / "firmware" / "build"
-DESIGNS = {"pitch": "paper-lqr-ff-pitch", "roll": "paper-lqr-ff-roll", "yaw": "paper-pi-yaw"}  # the paper's passing designs
-
 
 @pytest.fixture(scope="session")
 def firmware_build() -> Path:
     """firmware/build, with the C unit tests and the HIL program built from the current sources."""
-    proc = subprocess.run(["make", "-s", "firmware/build/test_core", "firmware/build/hil"], cwd=ROOT, capture_output=True, text=True)
+    targets = ["firmware/build/test_core", "firmware/build/hil"]
+    proc = subprocess.run(["make", "-s", *targets], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return BUILD
 
@@ -65,24 +60,6 @@ def plant_args(rig: Rig) -> list[str]:
         "--arm", repr(p.arm), "--arm-angle", repr(p.arm_angle),
         "--thrust", csv_of(rig.thrust.gain, rig.thrust.tau), "--torque", csv_of(rig.torque.gain, rig.torque.tau),
     ]  # fmt: skip
-
-
-@dataclass
-class Hil:
-    """A running firmware HIL program: the pty it serves, its per-tick log, its process."""
-
-    path: str
-    log: Path
-    proc: subprocess.Popen[str]
-
-    def rows(self) -> dict[str, np.ndarray]:
-        """The log so far, one array per column (``event`` as strings)."""
-        with self.log.open() as f:
-            rows = list(csv.DictReader(f))
-        out: dict[str, np.ndarray] = {"event": np.array([r["event"] for r in rows])}
-        for name in ("t", "state", "fault", "m1", "m2", "m3", "m4", "roll", "pitch", "yaw_rate", "rx_crc_errors"):
-            out[name] = np.array([float(r[name]) for r in rows if r["event"] is not None])
-        return out
 
 
 @pytest.fixture

@@ -18,8 +18,8 @@ from collections.abc import Callable
 
 import numpy as np
 import serial
+from hil_support import Hil
 
-from conftest import Hil  # type: ignore[import-not-found]
 from runtime.protocol import Arm, Decoder, Encoder, Fault, Hello, Motors, RigState, Status
 
 StartHil = Callable[..., Hil]

@@ -23,8 +23,8 @@ from pathlib import Path
 import control
 import numpy as np
 import pytest
+from hil_support import DESIGNS, ROOT, Hil
 
-from conftest import DESIGNS, ROOT, Hil  # type: ignore[import-not-found]
 from plant.rig import Rig
 from runtime.loop import LoopConfig
 from runtime.profile import Profile, write_profile
@@ -126,7 +126,13 @@ def pc_stopped(summary_kinds: list[str], log_path: Path, first: str) -> None:
     ],
 )
 def test_a_fault_on_the_rig_side_ends_in_the_documented_safe_state(
-    start_hil: StartHil, rig: Rig, gains: Path, tmp_path: Path, inject: str, first_fault: str, rig_state: int,
+    start_hil: StartHil,
+    rig: Rig,
+    gains: Path,
+    tmp_path: Path,
+    inject: str,
+    first_fault: str,
+    rig_state: int,
     rig_fault: int | None,
 ) -> None:
     hil = start_hil("--watchdog-ms", "500", "--inject", f"{inject}@1.0")

@@ -16,9 +16,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from runtime.protocol import (
-    PROTOCOL_VERSION,
     MAX_FRAME_SIZE,
     MAX_PAYLOAD,
+    PROTOCOL_VERSION,
     SYNC,
     Arm,
     Decoder,
@@ -113,9 +113,20 @@ messages: st.SearchStrategy[Message] = st.one_of(
     st.builds(Disarm, seq=u16),
     st.builds(Heartbeat, counter=u32, seq=u16),
     st.builds(Status, state=st.integers(0, 255), fault=st.integers(0, 255), rx_crc_errors=u16, seq=u16),
-    st.builds(Hello, version=st.integers(1, 255), state=st.integers(0, 255), fault=st.integers(0, 255), attitude=st.booleans(),
-              sample_period_us=u16, watchdog_ms=u16, idle_hold_ms=u16, status_period_ms=u16, idle=f32,
-              name=st.text("abcxyz-0123", max_size=12), seq=u16),  # fmt: skip
+    st.builds(
+        Hello,
+        version=st.integers(1, 255),
+        state=st.integers(0, 255),
+        fault=st.integers(0, 255),
+        attitude=st.booleans(),
+        sample_period_us=u16,
+        watchdog_ms=u16,
+        idle_hold_ms=u16,
+        status_period_ms=u16,
+        idle=f32,
+        name=st.text("abcxyz-0123", max_size=12),
+        seq=u16,
+    ),
 )
 
 
