@@ -66,7 +66,9 @@ def test_tune_deploy_against_the_firmware_measures_what_the_gain_files_predicted
         "pitch": (0.0, 10 * deg, 0.0, 0.0, 0.0), "roll": (0.0, 0.0, 0.0, 10 * deg, 10 * deg),
         "yaw": (0.0, 0.0, 0.0, 0.0, 30 * deg)})  # fmt: skip
     write_profile(tmp_path / "steps.csv", profile)
-    hil = start_hil("--watchdog-ms", "500")
+    # noise-free, as the prediction is: with the MPU-6050's noise, a yaw PI ringing at 39 % overshoot settles
+    # when its noisy rate last leaves the band (2.4-3.0 s between runs), and the comparison would be a draw
+    hil = start_hil("--watchdog-ms", "500", "--no-noise")
     files = [str(gains / f"{name}.json") for name in DESIGNS.values()]
     proc = tune("deploy", *files, "--port", hil.path, "--profile", "steps.csv", "--silence", "0.5", "--log", "run.csv",
                 cwd=tmp_path)  # fmt: skip
