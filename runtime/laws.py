@@ -4,12 +4,18 @@ Every law is converted once, when its gains are loaded, into one canonical two-d
 servo form, and :func:`servo_step` is the only implementation of the arithmetic::
 
     e  = r - y
-    D  = a*D - (1 - a)*kd*ydot,        a = tf / (tf + Ts)     (derivative on the measured rate)
-    I  = I + ki*Ts*e                   (held while the output is saturated in the direction of e)
-    u  = kr*r - ky*y + I + D,          clamped to ±u_max
+    D  = a*D - (1 - a)*kd*(ydot - rdot),   a = tf / (tf + Ts)     (derivative on the measured rate)
+    I  = I + ki*Ts*e                       (held while the output is saturated in the direction of e)
+    u  = kr*r - ky*y + I + D + u_ff,       clamped to ±u_max
 
 PID: ``kr = ky = kp``. LQR: ``kr = 0, ky = K[0], kd = K[1], tf = 0``, ``I = kI*xi`` with
 ``xi += Ts*(r - y)``. LQR-FF: as LQR with ``kr = kff``. A yaw-rate LQR has ``K = [K0]`` and ``kd = 0``.
+These laws have a constant reference: ``rdot = 0`` and ``u_ff = 0``. The model-following 2-DOF law
+(:mod:`runtime.model_following`) runs the same arithmetic with ``r``, ``rdot`` and ``u_ff`` from its
+reference model, each tick.
+
+Every law the loop runs offers the small :class:`Law` interface (``reset``, ``step``);
+:class:`ServoLaw` is that interface over :func:`step`.
 
 :func:`servo_step` uses plain float arithmetic only, so the tuner compiles the very same function
 with numba for its batched evaluator.
@@ -18,10 +24,22 @@ with numba for its batched evaluator.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
-__all__ = ["CONTROLLERS", "LQRGains", "LawOutput", "LawState", "PIDGains", "ServoGains", "servo_step", "step"]
+__all__ = [
+    "CONTROLLERS",
+    "LQRGains",
+    "Law",
+    "LawOutput",
+    "LawState",
+    "PIDGains",
+    "ServoGains",
+    "ServoLaw",
+    "servo_step",
+    "step",
+]
 
-CONTROLLERS = ("pid", "pi", "lqr", "lqr-ff")
+CONTROLLERS = ("pid", "pi", "lqr", "lqr-ff", "2dof")
 
 
 @dataclass(frozen=True)
@@ -99,21 +117,25 @@ def servo_step(
     y: float,
     ydot: float,
     r: float,
+    rdot: float = 0.0,
+    u_ff: float = 0.0,
 ) -> tuple[float, float, float, float]:
     """One sample of the canonical law; returns ``(u, demand, integral, derivative)``.
 
     y: measured output [rad] (yaw: [rad/s]); ydot: measured rate [rad/s]; r: reference;
+    rdot: the reference's rate [rad/s] (0 for a constant reference); u_ff: feedforward command [PWM];
     sample_time: Ts [s]. ``u`` is clamped to ±u_max; ``demand`` is the value before the clamp.
+    With ``rdot = u_ff = 0`` the arithmetic is bit for bit that of the constant-reference laws.
     """
     e = r - y
     a = tf / (tf + sample_time)
-    derivative = a * derivative - (1.0 - a) * kd * ydot
+    derivative = a * derivative - (1.0 - a) * kd * (ydot - rdot)
     held = integral
     integral = integral + ki * sample_time * e
-    demand = kr * r - ky * y + integral + derivative
+    demand = kr * r - ky * y + integral + derivative + u_ff
     if (demand > u_max and e > 0.0) or (demand < -u_max and e < 0.0):
         integral = held
-        demand = kr * r - ky * y + integral + derivative
+        demand = kr * r - ky * y + integral + derivative + u_ff
     u = demand
     if u > u_max:
         u = u_max
@@ -129,3 +151,31 @@ def step(gains: ServoGains, state: LawState, y: float, ydot: float, r: float, sa
         state.integral, state.derivative, y, ydot, r,
     )  # fmt: skip
     return LawOutput(u, demand, u != demand), LawState(integral, derivative)
+
+
+class Law(Protocol):
+    """What the loop runs on an axis: reset on arm and disarm, and one step a sample."""
+
+    def reset(self) -> None:
+        """Forget all state (integrators, filters, reference model): the law starts from rest."""
+
+    def step(self, y: float, ydot: float, r: float) -> LawOutput:
+        """One sample: measured output y [rad] (yaw: [rad/s]), rate ydot [rad/s], reference r."""
+
+
+class ServoLaw:
+    """A constant-reference law of canonical gains (PID, PI, LQR, LQR-FF) as a :class:`Law`."""
+
+    def __init__(self, gains: ServoGains, sample_time: float) -> None:
+        self.gains = gains
+        self.sample_time = sample_time  #: Ts [s]
+        self.state = LawState()
+
+    def reset(self) -> None:
+        """Integrator and derivative term to zero."""
+        self.state = LawState()
+
+    def step(self, y: float, ydot: float, r: float) -> LawOutput:
+        """One sample of :func:`step`."""
+        out, self.state = step(self.gains, self.state, y, ydot, r, self.sample_time)
+        return out

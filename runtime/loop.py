@@ -20,7 +20,8 @@ from __future__ import annotations
 import itertools
 import math
 import time
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import dataclass
 from enum import Enum
 
 import numpy as np
@@ -28,7 +29,8 @@ import numpy as np
 from runtime.backends import Backend, Command, LinkError, Reading
 from runtime.clock import Clock, next_tick
 from runtime.estimator import TIME_CONSTANT, Attitude, filter_step
-from runtime.laws import LawOutput, LawState, ServoGains, step
+from runtime.laws import Law, LawOutput, ServoGains, ServoLaw
+from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
 from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
 from runtime.profile import Profile
 from runtime.protocol import Arm, Disarm, Heartbeat, Motors, RigState, Sensor, Status
@@ -110,10 +112,12 @@ class Summary:
     log: str | None = None  #: path of the run log
 
 
-@dataclass
-class _Axis:
-    gains: ServoGains
-    state: LawState = field(default_factory=LawState)
+def _runnable(law: ServoGains | ModelFollowingGains | Law, sample_time: float) -> Law:
+    if isinstance(law, ServoGains):
+        return ServoLaw(law, sample_time)
+    if isinstance(law, ModelFollowingGains):
+        return ModelFollowingLaw(law, sample_time)
+    return law
 
 
 class Loop:
@@ -123,7 +127,9 @@ class Loop:
     ----------
     backend : the rig or the simulator
     clock : real-time for a rig, lock-step for the simulator and tests
-    laws : canonical gains per axis (axes without a law get only the profile's excitation)
+    laws : per axis, a :class:`runtime.laws.Law`, canonical gains (run as a :class:`runtime.laws.ServoLaw`) or
+        a 2-DOF law's gains (run as a :class:`runtime.model_following.ModelFollowingLaw`); axes without a law get
+        only the profile's excitation
     profile : references and excitations to play
     log : the run log, written every tick
     config, limits : pacing and safety limits
@@ -133,7 +139,7 @@ class Loop:
         self,
         backend: Backend,
         clock: Clock,
-        laws: dict[str, ServoGains],
+        laws: Mapping[str, ServoGains | ModelFollowingGains | Law],
         profile: Profile,
         *,
         log: RunLog | None = None,
@@ -142,10 +148,10 @@ class Loop:
     ) -> None:
         self._backend = backend
         self._clock = clock
-        self._axes = {a: _Axis(g) for a, g in laws.items()}
+        self._config = config or LoopConfig()
+        self._axes = {a: _runnable(g, self._config.sample_time) for a, g in laws.items()}
         self._profile = profile
         self._log = log
-        self._config = config or LoopConfig()
         self._limits = limits or SafetyLimits()
         self._link = LinkMonitor(self._limits)
         self._phase = Phase.PREFLIGHT
@@ -324,8 +330,8 @@ class Loop:
         self._motors = (level, level, level, level)
         self._send(Motors(self._motors))
         if fraction >= 1.0:
-            for axis in self._axes.values():
-                axis.state = LawState()
+            for law in self._axes.values():
+                law.reset()
             self._run_start = self._start + self._tick * self._config.sample_time
             self._enter(Phase.RUN, now)
 
@@ -355,9 +361,8 @@ class Loop:
         self._send(Motors(motors))
 
     def _step_law(self, axis: str, reference: float) -> float:
-        law = self._axes[axis]
         y, ydot = self._measurement(axis)
-        out, law.state = step(law.gains, law.state, y, ydot, reference, self._config.sample_time)
+        out = self._axes[axis].step(y, ydot, reference)
         self._outputs[axis] = out
         return out.u
 
@@ -374,8 +379,8 @@ class Loop:
     def _disarm(self, now: float) -> None:
         self._motors = _OFF
         self._stop_tick = self._tick
-        for axis in self._axes.values():
-            axis.state = LawState()  # integrators reset on disarm
+        for law in self._axes.values():
+            law.reset()  # integrators (and any reference model) reset on disarm
         self._enter(Phase.DISARMED, now)
         self._send(Disarm())
 

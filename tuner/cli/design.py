@@ -15,7 +15,7 @@ def command(
     rig: RigOption = "paper",
     spec: SpecOption = None,
     axis: Annotated[str, typer.Option(help="pitch, roll, yaw or all.")] = "all",
-    controller: Annotated[str, typer.Option(help="pid, pi, lqr, lqr-ff or all (pitch/roll: pid, lqr, lqr-ff; yaw: pi).")] = "all",
+    controller: Annotated[str, typer.Option(help="pid, pi, lqr, lqr-ff, 2dof or all (pitch/roll: pid, lqr, lqr-ff, 2dof; yaw: pi).")] = "all",
     out: Annotated[
         Path,
         typer.Option(
@@ -51,7 +51,7 @@ def command(
     if axis not in (*AXES, "all"):
         raise InputError("option", "--axis", axis, "pitch, roll, yaw or all")
     if controller not in (*CONTROLLERS, "all"):
-        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff or all")
+        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof or all")
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
     check_output_directory(out)

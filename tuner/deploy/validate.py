@@ -26,6 +26,7 @@ from dataclasses import dataclass
 from plant.errors import InputError
 from plant.rig import Rig
 from runtime.laws import ServoGains
+from runtime.model_following import ModelFollowingGains
 from tuner.gainfile import GainFile, digest_note
 from tuner.judge.assess import Assessment, assess
 from tuner.judge.spec import Spec, load_spec, spec_from_record
@@ -53,11 +54,13 @@ class Validation:
     notes: list[str]
 
 
-def law_for(gf: GainFile, rig: Rig) -> ServoGains:
+def law_for(gf: GainFile, rig: Rig) -> ServoGains | ModelFollowingGains:
     """The law of ``gf`` with its clamp no wider than the rig's ``u_max``: ``--force`` overrides a check, not the rig's limit."""
-    servo = gf.servo()
+    law = gf.servo()
+    servo = law.feedback if isinstance(law, ModelFollowingGains) else law
     inside = math.isfinite(servo.u_max) and 0.0 < servo.u_max <= rig.u_max
-    return servo if inside else dataclasses.replace(servo, u_max=rig.u_max)
+    clamped = servo if inside else dataclasses.replace(servo, u_max=rig.u_max)
+    return dataclasses.replace(law, feedback=clamped) if isinstance(law, ModelFollowingGains) else clamped
 
 
 def recorded_spec(gf: GainFile) -> Spec:

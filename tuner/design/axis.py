@@ -25,9 +25,10 @@ from numpy.typing import NDArray
 from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
+from runtime.model_following import ModelFollowingGains
 from tuner.design.envelope import refine
 from tuner.design.families import Family, family
-from tuner.design.objective import OBJECTIVE
+from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, speed_score
 from tuner.design.search import Judge, polish, screen
 from tuner.judge.assess import Assessment, assess_on
 from tuner.judge.certificate import certify
@@ -50,7 +51,7 @@ class Design:
     controller: str
     gains: dict[str, Any]
     parameters: dict[str, Any]  #: Q and R where the family uses them
-    servo: ServoGains
+    servo: ServoGains | ModelFollowingGains  #: the law as it runs
     assessment: Assessment
     certificate: dict[str, Any]
     method: str
@@ -97,7 +98,9 @@ def design(
     searched = cases[:1] if nominal_only else cases  # the nominal scenario is the first
     full = scenario_batch(searched, rig.sample_time)
     subset = scenario_batch(searched[::4], rig.sample_time)
-    judge = Judge(fam, full, req)
+    speed_first = controller == "2dof"
+    judge = Judge(fam, full, req, objective=speed_score) if speed_first else Judge(fam, full, req)
+    objective = SPEED_OBJECTIVE if speed_first else OBJECTIVE
     stages: list[dict[str, Any]] = []
 
     say(f"{axis} {controller}: screening {SCREEN_CANDIDATES} candidates")
@@ -107,12 +110,13 @@ def design(
 
     free = _free_parameters(fam)
     if free is None:
-        say(f"{axis} {controller}: Nelder-Mead through the Riccati map")
+        where = "on T and the feedback gains" if speed_first else "through the Riccati map"
+        say(f"{axis} {controller}: Nelder-Mead {where}")
         for start in top[:2]:
             cand, sc = polish(judge, start, POLISH_EVALUATIONS)
             if sc > best_score:
                 best, best_score = cand, sc
-        stages.append({"stage": "nelder-mead (Riccati map)", "score": best_score, "seconds": time.perf_counter() - started})
+        stages.append({"stage": f"nelder-mead ({where})", "score": best_score, "seconds": time.perf_counter() - started})
     else:
         if controller == "lqr-ff":
             say(f"{axis} {controller}: Nelder-Mead on Q, R, kff")
@@ -156,7 +160,7 @@ def design(
         stages.append({"stage": "nelder-mead polish", "score": best_score, "seconds": time.perf_counter() - started})
 
     gains, params = fam.gains(_as_array(best))
-    servo = ServoGains(*(float(v) for v in fam.servo_rows(best)[0]))
+    servo = fam.law(_as_array(best))
     assessment = assess_on(servo, cases, req, rig.sample_time, trajectories=True)
     certificate = _certificate(servo, cases, rig.sample_time)
     stages.append({"stage": "assess and certify", "score": best_score, "seconds": time.perf_counter() - started})
@@ -164,9 +168,10 @@ def design(
         f"{SCREEN_CANDIDATES} scrambled-Sobol candidates (seed {seed}) screened on {len(searched[::4])} of "
         f"{len(searched)} scenarios{' (the nominal model only: --nominal)' if nominal_only else ''}, "
         f"best {SCREEN_KEEP} re-judged on {'it' if nominal_only else 'all'}; then "
-        + ("Nelder-Mead through the continuous Riccati map" if free is None else
+        + ("Nelder-Mead on T and the feedback gains (the feedforward model is the rig's nominal model, not searched)"
+           if speed_first else "Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.design.envelope) and Nelder-Mead polish on the exact judge")
-        + f"; objective: {OBJECTIVE}"
+        + f"; objective: {objective}"
     )  # fmt: skip
     return Design(
         axis, controller, gains, params, servo, assessment, certificate, method, stages,
@@ -178,8 +183,18 @@ def _as_array(theta: NDArray[np.float64]) -> NDArray[np.float64]:
     return np.asarray(theta, dtype=float)
 
 
-def _certificate(servo: ServoGains, cases: list[Scenario], sample_time: float) -> dict[str, Any]:
-    """Quadratic-stability certificate over the vertex polytope (:mod:`tuner.judge.certificate`)."""
+def _certificate(law: ServoGains | ModelFollowingGains, cases: list[Scenario], sample_time: float) -> dict[str, Any]:
+    """Quadratic-stability certificate over the vertex polytope (:mod:`tuner.judge.certificate`).
+
+    A 2-DOF law's certificate is its feedback loop's: the reference model is a fixed, stable,
+    open-loop system feeding that loop (a cascade), so it adds no feedback to certify.
+    """
+    servo = law.feedback if isinstance(law, ModelFollowingGains) else law
     cert = certify(servo, [c.discrete(sample_time) for c in cases])
     result: dict[str, Any] = cert.as_dict()
+    if isinstance(law, ModelFollowingGains) and cert.holds:
+        result["covers"] = (
+            "the feedback loop of the 2-DOF law (PID on the tracking error; the reference model and feedforward are a "
+            "fixed stable open-loop system in cascade before it): " + result["covers"]
+        )
     return result

@@ -5,6 +5,12 @@ A family maps a parameter vector ``theta`` to the canonical law parameters of
 cube; :meth:`Family.from_unit` maps it to ``theta`` (log-uniform where the bound is logarithmic).
 Bounds are wide enough that the paper's hand-picked values are inside: Table 2's PID
 (18, 50, kd ≈ 7.9) and §4.3.1's Q = diag(70, 5, 250), R = 0.1.
+
+The model-following 2-DOF family (``2dof``, :mod:`runtime.model_following`) searches the trajectory
+duration T and the PID (PI on yaw) feedback on the tracking error; its feedforward model is the
+rig's nominal model and is NOT searched: a variant that also searched it passed every vertex and
+failed interior plants with 13 % overshoot (issue 10). Its candidates bring a reference profile
+per T (:meth:`Family.profiles`).
 """
 
 from __future__ import annotations
@@ -17,9 +23,12 @@ from numpy.typing import NDArray
 
 from plant.errors import InputError
 from plant.rig import Rig
+from runtime.laws import ServoGains
+from runtime.model_following import ModelFollowingGains, NominalModel
 from tuner.design.lqr import design_model, lqr_gains_batch
+from tuner.judge.feedforward import nominal_model, unit_profiles
 
-__all__ = ["Family", "family"]
+__all__ = ["MODEL_UNITS", "Family", "family", "model_record"]
 
 FloatArray = NDArray[np.float64]
 
@@ -28,7 +37,7 @@ FloatArray = NDArray[np.float64]
 class Family:
     """One controller family on one axis of one rig."""
 
-    controller: str  #: "pid", "pi", "lqr" or "lqr-ff"
+    controller: str  #: "pid", "pi", "lqr", "lqr-ff" or "2dof"
     axis: str
     names: tuple[str, ...]  #: parameter names, e.g. ("kp", "ki", "kd", "tf")
     lower: tuple[float, ...]
@@ -37,6 +46,7 @@ class Family:
     u_max: float  #: law output limit [PWM]
     a: FloatArray | None = None  #: LQR design model (Riccati families only)
     b: FloatArray | None = None
+    model: NominalModel | None = None  #: the 2-DOF family's nominal model (feedforward and reference)
 
     @property
     def dim(self) -> int:
@@ -66,6 +76,13 @@ class Family:
         m = th.shape[0]
         out = np.zeros((m, 6))
         out[:, 5] = self.u_max
+        if self.controller == "2dof":
+            out[:, 0] = out[:, 1] = th[:, 1]
+            out[:, 2] = th[:, 2]
+            if th.shape[1] > 3:
+                out[:, 3] = th[:, 3]
+                out[:, 4] = th[:, 4]
+            return out
         if self.controller in ("pid", "pi"):
             out[:, 0] = out[:, 1] = th[:, 0]
             out[:, 2] = th[:, 1]
@@ -84,9 +101,28 @@ class Family:
             out[:, 0] = th[:, n + 2]
         return out
 
+    def profiles(self, theta: FloatArray, n: int) -> FloatArray | None:
+        """Unit-step reference profiles (M, n, 3) of parameter rows (M, dim); None for a constant-reference family."""
+        if self.model is None:
+            return None
+        return unit_profiles(self.model, np.atleast_2d(theta)[:, 0], n)
+
+    def law(self, theta: FloatArray) -> ServoGains | ModelFollowingGains:
+        """The law of one parameter vector, as the runtime runs it."""
+        servo = ServoGains(*(float(v) for v in self.servo_rows(theta)[0]))
+        if self.model is None:
+            return servo
+        return ModelFollowingGains(servo, float(np.atleast_1d(theta)[0]), self.model)
+
     def gains(self, theta: FloatArray) -> tuple[dict[str, Any], dict[str, Any]]:
         """The gain file's ``gains`` block and the design parameters (Q, R) for one parameter vector."""
         row = self.servo_rows(theta)[0]
+        if self.controller == "2dof":
+            assert self.model is not None
+            g2: dict[str, Any] = {"T": float(np.atleast_1d(theta)[0]), "kp": float(row[0]), "ki": float(row[2])}
+            if self.axis != "yaw":
+                g2 |= {"kd": float(row[3]), "tf": float(row[4])}
+            return g2 | {"model": model_record(self.model)}, {}
         if self.controller in ("pid", "pi"):
             return {"kp": float(row[0]), "ki": float(row[2]), "kd": float(row[3]), "tf": float(row[4])}, {}
         assert self.a is not None
@@ -130,4 +166,44 @@ def family(controller: str, axis: str, rig: Rig) -> Family:
         if controller == "lqr-ff":
             names, lo, hi, lg = (*names, "kff"), (*lo, 0.1), (*hi, 500.0), (*lg, True)
         return Family(controller, axis, names, lo, hi, lg, u_max, a, b)
-    raise InputError("option", "controller", controller, "one of pid, pi, lqr, lqr-ff")
+    if controller == "2dof":
+        model = nominal_model(rig, axis)
+        if axis == "yaw":  # a rate loop: PI feedback on the rate error (no measured derivative)
+            return Family("2dof", axis, ("T", "kp", "ki"), (0.2, 0.1, 0.1), (8.0, 300.0, 1000.0), (True, True, True), u_max, model=model)
+        return Family(
+            "2dof",
+            axis,
+            ("T", "kp", "ki", "kd", "tf"),
+            (0.2, 0.5, 0.5, 0.05, 0.0),
+            (3.0, 300.0, 1000.0, 60.0, 0.1),
+            (True, True, True, True, False),
+            u_max,
+            model=model,
+        )
+    raise InputError("option", "controller", controller, "one of pid, pi, lqr, lqr-ff, 2dof")
+
+
+def model_record(model: NominalModel) -> dict[str, Any]:
+    """The gain file's ``gains.model`` block: the nominal model the feedforward inverts and the reference model runs."""
+    return {
+        "num": list(model.num),
+        "den": list(model.den),
+        "actuator_gain": model.actuator_gain,
+        "actuator_tau": model.actuator_tau,
+        "delay": model.delay,
+        "sample_time": model.sample_time,
+        "phi": [list(r) for r in model.phi],
+        "gamma": list(model.gamma),
+        "cy": list(model.cy),
+        "cd": list(model.cd),
+        "units": MODEL_UNITS,
+    }
+
+
+MODEL_UNITS = (
+    "num/den: plant from actuator output [N, yaw N m] to y [rad, yaw rad/s], highest power of s first; "
+    "actuator_gain [N/PWM, yaw N m/PWM]; actuator_tau [s]; delay [samples]; sample_time [s]; "
+    "phi, gamma, cy, cd: its ZOH form x[k+1] = phi x[k] + gamma u[k-delay], y = cy x, ydot = cd x, "
+    "state [plant (controllable canonical), actuator output]"
+)
+

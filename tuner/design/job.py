@@ -37,8 +37,8 @@ Every command that takes gain files accepts this file in their place (:func:`tun
 so a copied or moved directory still works: ``tune sweep gains/recommended.txt``.
 """
 
-DEFAULT_CONTROLLERS = {"pitch": ("pid", "lqr", "lqr-ff"), "roll": ("pid", "lqr", "lqr-ff"), "yaw": ("pi",)}
-"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4)."""
+DEFAULT_CONTROLLERS = {"pitch": ("pid", "lqr", "lqr-ff", "2dof"), "roll": ("pid", "lqr", "lqr-ff", "2dof"), "yaw": ("pi",)}
+"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4), and the model-following 2-DOF law."""
 
 
 @dataclass(frozen=True)
@@ -172,7 +172,7 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
     design_block = {
         **d.parameters,
         "method": d.method,
-        "objective": "largest worst-case spec margin, then fastest worst-case settling",
+        "objective": d.method.rsplit("; objective: ", 1)[-1],
         "seed": d.seed,
         "evaluations": d.simulations,
         "wall_time": round(d.wall_time, 3),

@@ -9,6 +9,7 @@ families this is the refinement through the Riccati map.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,6 +46,7 @@ class Judge:
     batch: ScenarioBatch
     req: Requirements
     simulations: int = 0
+    objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] = score
 
     def __call__(self, theta: NDArray[np.float64], batch: ScenarioBatch | None = None) -> NDArray[np.float64]:
         b = batch or self.batch
@@ -52,8 +54,10 @@ class Judge:
         ok = np.all(np.isfinite(rows), axis=1)
         out = np.full(rows.shape[0], -1e9)
         if ok.any():
-            ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band, guard=SEARCH_BAND)
-            out[ok] = score(ev.metrics, self.req)
+            n = round(self.req.horizon / b.sample_time) + 1
+            prof = self.family.profiles(np.atleast_2d(theta)[ok], n)
+            ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band, guard=SEARCH_BAND, profiles=prof)
+            out[ok] = self.objective(ev.metrics, self.req)
             self.simulations += int(ok.sum()) * len(b)
         return out
 

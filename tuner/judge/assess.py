@@ -10,6 +10,7 @@ import numpy as np
 from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
+from runtime.model_following import ModelFollowingGains
 from tuner.judge.evaluator import Evaluation, evaluate, scenario_batch
 from tuner.judge.metrics import METRICS
 from tuner.judge.spec import Requirements, Spec
@@ -52,7 +53,7 @@ class Assessment:
 
 
 def assess_on(
-    gains: ServoGains, cases: list[Scenario], req: Requirements, sample_time: float, *, trajectories: bool = False
+    gains: ServoGains | ModelFollowingGains, cases: list[Scenario], req: Requirements, sample_time: float, *, trajectories: bool = False
 ) -> Assessment:
     """Assess ``gains`` on ``cases`` (the first is taken as nominal) against ``req``."""
     ev = evaluate(
@@ -76,7 +77,7 @@ def assess_on(
 
 
 def assess(
-    gains: ServoGains, rig: Rig, axis: str, spec: Spec, *, nominal_only: bool = False, trajectories: bool = False
+    gains: ServoGains | ModelFollowingGains, rig: Rig, axis: str, spec: Spec, *, nominal_only: bool = False, trajectories: bool = False
 ) -> Assessment:
     """Assess ``gains`` on ``rig``'s ``axis`` over the spec's uncertainty set (or the nominal alone)."""
     cases = scenarios(rig, axis, spec.robustness)

@@ -5,6 +5,12 @@ lag (:class:`plant.models.DiscretePlant`), the computational delay, and the law 
 :mod:`runtime.laws` — the same :func:`runtime.laws.servo_step`, compiled with numba — with its
 ±u_max clamp and anti-windup. A unit step of size ``r`` is applied at t = 0 from rest.
 
+A model-following 2-DOF law (:mod:`runtime.model_following`) brings its reference model as a
+*profile* ``(r, rdot, u_ff)`` per sample of a unit step (:mod:`tuner.judge.feedforward`): it
+depends on the candidate's T and the nominal model only, so it is computed once per candidate and
+scaled by each scenario's step; the kernel runs the feedback with it. A constant-reference law's
+profile is ``(1, 0, 0)``, which leaves its arithmetic bit for bit as before.
+
 The response is scored by :func:`tuner.judge.metrics.metrics_into` on the sampled output ``y`` and the
 law's demand ``u`` before the clamp, so a design that saturates shows ``peak_u > u_max``.
 """
@@ -21,6 +27,8 @@ from numpy.typing import ArrayLike, NDArray
 from plant.rig import MAX_DELAY
 from plant.uncertainty import Scenario
 from runtime.laws import ServoGains, servo_step
+from runtime.model_following import ModelFollowingGains
+from tuner.judge.feedforward import constant_profile, law_profiles
 from tuner.judge.metrics import guarded_settling, metrics_into
 
 __all__ = ["Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
@@ -101,14 +109,16 @@ def plant_step(
     )
 
 
-def gains_array(gains: Sequence[ServoGains]) -> NDArray[np.float64]:
-    """Candidates as a (C, 6) array ``[kr, ky, ki, kd, tf, u_max]``."""
-    return np.array([[g.kr, g.ky, g.ki, g.kd, g.tf, g.u_max] for g in gains], dtype=np.float64).reshape(-1, 6)
+def gains_array(gains: Sequence[ServoGains | ModelFollowingGains]) -> NDArray[np.float64]:
+    """Candidates as a (C, 6) array ``[kr, ky, ki, kd, tf, u_max]`` (a 2-DOF law: its feedback)."""
+    rows = [g.feedback if isinstance(g, ModelFollowingGains) else g for g in gains]
+    return np.array([[g.kr, g.ky, g.ki, g.kd, g.tf, g.u_max] for g in rows], dtype=np.float64).reshape(-1, 6)
 
 
 @numba.njit(cache=True, parallel=True, fastmath=False)
 def _kernel(
     gains: NDArray[np.float64],
+    profiles: NDArray[np.float64],
     phi: NDArray[np.float64],
     gamma: NDArray[np.float64],
     cy: NDArray[np.float64],
@@ -137,6 +147,7 @@ def _kernel(
         d0, d1, d2 = cd[s, 0], cd[s, 1], cd[s, 2]
         dl = delay[s]
         ref = r[s]
+        prof = profiles[c if profiles.shape[0] > 1 else 0]
         ring = np.zeros(MAX_DELAY + 1)
         ys = np.empty(n)
         us = np.empty(n)
@@ -148,7 +159,9 @@ def _kernel(
         for k in range(n):
             y = c0 * x0 + c1 * x1 + c2 * x2
             ydot = d0 * x0 + d1 * x1 + d2 * x2
-            u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y, ydot, ref)
+            u, demand, integ, deriv = _servo(
+                kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y, ydot, ref * prof[k, 0], ref * prof[k, 1], ref * prof[k, 2]
+            )
             ys[k] = y
             us[k] = demand
             x0, x1, x2 = plant_step(f, g, ring, k, dl, u, x0, x1, x2)
@@ -161,7 +174,7 @@ def _kernel(
 
 
 def evaluate(
-    gains: NDArray[np.float64] | Sequence[ServoGains],
+    gains: NDArray[np.float64] | Sequence[ServoGains | ModelFollowingGains],
     scenarios: ScenarioBatch | Sequence[Scenario],
     reference: ArrayLike,
     horizon: float,
@@ -170,12 +183,14 @@ def evaluate(
     guard: float = 1.0,
     sample_time: float | None = None,
     trajectories: bool = False,
+    profiles: NDArray[np.float64] | None = None,
 ) -> Evaluation:
     """Simulate every candidate on every scenario and score the step responses.
 
     Parameters
     ----------
-    gains : (C, 6) array from :func:`gains_array`, or a sequence of :class:`ServoGains`
+    gains : (C, 6) array from :func:`gains_array`, or a sequence of :class:`ServoGains` and
+        :class:`runtime.model_following.ModelFollowingGains` (their profiles are then built here)
     scenarios : a packed :class:`ScenarioBatch` (reuse it across calls) or a sequence of scenarios
     reference : step size r [rad] (yaw: [rad/s]); a scalar or one per scenario
     horizon : simulated time [s]; ``round(horizon / Ts) + 1`` samples from t = 0
@@ -183,15 +198,25 @@ def evaluate(
     guard : below 1, settling times are :func:`tuner.judge.metrics.guarded_settling` (the search's), not the plain ones
     sample_time : Ts [s], needed when ``scenarios`` is not packed yet
     trajectories : also return y and u for every pair (memory C × S × N × 16 bytes)
+    profiles : with an array of gains, the unit-step reference profiles (C or 1, N', 3), N' >= N, of
+        :mod:`tuner.judge.feedforward`; None for constant-reference laws
     """
     if not isinstance(scenarios, ScenarioBatch):
         if sample_time is None:
             raise ValueError("sample_time is required to pack scenarios")
         scenarios = scenario_batch(scenarios, sample_time)
-    g = gains if isinstance(gains, np.ndarray) else gains_array(gains)
-    g = np.ascontiguousarray(g, dtype=np.float64)
     ts = scenarios.sample_time
     n = round(horizon / ts) + 1
+    if isinstance(gains, np.ndarray):
+        g = gains
+        prof = constant_profile(n) if profiles is None else profiles
+    else:
+        g = gains_array(gains)
+        prof = law_profiles(gains, n)
+    g = np.ascontiguousarray(g, dtype=np.float64)
+    if prof.shape[0] not in (1, g.shape[0]) or prof.shape[1] < n or prof.shape[2] != 3:
+        raise ValueError(f"profiles of shape {prof.shape} for {g.shape[0]} candidates and {n} samples")
+    prof = np.ascontiguousarray(prof, dtype=np.float64)
     t = np.arange(n, dtype=np.float64) * ts
     s = len(scenarios)
     r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
@@ -201,6 +226,7 @@ def evaluate(
     u = np.empty(shape)
     _kernel(
         g,
+        prof,
         scenarios.phi,
         scenarios.gamma,
         scenarios.cy,

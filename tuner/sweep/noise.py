@@ -24,6 +24,7 @@ from plant.rig import MAX_DELAY
 from plant.simulator import ImuNoise
 from runtime.estimator import TIME_CONSTANT, blend
 from runtime.laws import servo_step
+from tuner.judge.feedforward import constant_profile
 from tuner.judge.evaluator import Evaluation, plant_step
 from tuner.judge.metrics import metrics_into
 from tuner.judge.spec import Requirements
@@ -78,6 +79,7 @@ def accel_angle(axis: int, angle: float, gravity: float, nx: float, ny: float, n
 @numba.njit(cache=True, parallel=True)
 def _kernel(
     gains: NDArray[np.float64],
+    profiles: NDArray[np.float64],
     phi: NDArray[np.float64],
     gamma: NDArray[np.float64],
     cy: NDArray[np.float64],
@@ -109,6 +111,7 @@ def _kernel(
         f = phi[s]
         dl = delay[s]
         ref = r[s]
+        prof = profiles[c if profiles.shape[0] > 1 else 0]
         ring = np.zeros(MAX_DELAY + 1)
         ys = np.empty(n)
         us = np.empty(n)
@@ -131,7 +134,9 @@ def _kernel(
                 # The filter starts from the accelerometer alone, as runtime.estimator.filter_step does.
                 estimate = measured if k == 0 else _blend(estimate, rate, measured, time_constant, ts)
                 y_meas = estimate
-            u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y_meas, rate, ref)
+            u, demand, integ, deriv = _servo(
+                kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y_meas, rate, ref * prof[k, 0], ref * prof[k, 1], ref * prof[k, 2]
+            )
             ys[k] = y
             us[k] = demand
             x0, x1, x2 = plant_step(f, gamma[s], ring, k, dl, u, x0, x1, x2)
@@ -147,9 +152,19 @@ def noise_for(draws: Draws, seed: int, samples: int) -> NDArray[np.float64]:
 
 
 def evaluate_noisy(
-    gains: NDArray[np.float64], draws: Draws, space: Space, plan: Plan, req: Requirements, *, trajectories: bool = False
+    gains: NDArray[np.float64],
+    draws: Draws,
+    space: Space,
+    plan: Plan,
+    req: Requirements,
+    *,
+    trajectories: bool = False,
+    profiles: NDArray[np.float64] | None = None,
 ) -> Evaluation:
-    """Metrics (C, n, 5) of the designs on the drawn scenarios with IMU noise, block by block (bounded memory)."""
+    """Metrics (C, n, 5) of the designs on the drawn scenarios with IMU noise, block by block (bounded memory).
+
+    ``profiles``: the designs' reference profiles (C, N, 3) (:mod:`tuner.judge.feedforward`), None for constant references.
+    """
     assert plan.noise is not None
     nz = plan.noise
     imu = nz.imu
@@ -162,6 +177,7 @@ def evaluate_noisy(
     ys = np.empty((c, s, n) if trajectories else (1, 1, 1))
     us = np.empty_like(ys)
     g = np.ascontiguousarray(gains, dtype=np.float64)
+    prof = np.ascontiguousarray(constant_profile(n) if profiles is None else profiles, dtype=np.float64)
     # A block of scenarios at a time: its noise, BLOCK x n x CHANNELS numbers, is the largest array of the path.
     lo = 0
     for part in draws.parts(1):
@@ -171,7 +187,7 @@ def evaluate_noisy(
         yb = np.empty((c, len(part), n) if trajectories else (1, 1, 1))
         ub = np.empty_like(yb)
         _kernel(
-            g, batch.phi, batch.gamma, batch.cy, batch.cd, batch.delay, np.ascontiguousarray(part.step), plan.sample_time, t,
+            g, prof, batch.phi, batch.gamma, batch.cy, batch.cd, batch.delay, np.ascontiguousarray(part.step), plan.sample_time, t,
             req.settling_band, code, nz.gravity, imu.accel, imu.gyro, imu.gyro_bias[code], nz.time_constant,
             noise_for(part, plan.seed, n), m, yb, ub, trajectories,
         )  # fmt: skip

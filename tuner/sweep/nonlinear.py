@@ -66,6 +66,7 @@ COUPLED_CHANNELS = 6
 """Noise numbers per scenario and sample of a coupled flight: accelerometer x, y, z, then gyro p, q, r."""
 
 _BLOCKS = 4  # random blocks stepped together without noise
+_CONSTANT = np.array([1.0, 0.0, 0.0])  # the profile sample of a constant-reference law
 _servo = numba.njit(inline="always")(servo_step)
 
 
@@ -78,24 +79,27 @@ def _law(
     y: NDArray[np.float64],
     ydot: NDArray[np.float64],
     r: NDArray[np.float64],
+    profile: NDArray[np.float64],
     u: NDArray[np.float64],
     demand: NDArray[np.float64],
 ) -> None:
-    """One sample of the law for every scenario (state updated in place)."""
+    """One sample of the law for every scenario (state updated in place); ``profile`` is this sample's (r, rdot, u_ff) per unit step."""
     kr, ky, ki, kd, tf, u_max = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
+    pr, prd, pff = profile[0], profile[1], profile[2]
     for i in range(y.shape[0]):
         u[i], demand[i], integral[i], derivative[i] = _servo(
-            kr, ky, ki, kd, tf, u_max, ts, integral[i], derivative[i], y[i], ydot[i], r[i]
+            kr, ky, ki, kd, tf, u_max, ts, integral[i], derivative[i], y[i], ydot[i], r[i] * pr, r[i] * prd, r[i] * pff
         )
 
 
 @dataclass(frozen=True)
 class Loop:
-    """One closed axis of a flight: the axis, its law ``[kr, ky, ki, kd, tf, u_max]`` and its drawn scenarios."""
+    """One closed axis of a flight: the axis, its law ``[kr, ky, ki, kd, tf, u_max]``, its drawn scenarios and its reference profile."""
 
     axis: str
     gains: NDArray[np.float64]
     draws: Draws
+    profile: NDArray[np.float64] | None = None  #: a 2-DOF law's unit-step (r, rdot, u_ff) per sample (N, 3)
 
 
 @dataclass(frozen=True)
@@ -173,10 +177,10 @@ def partner_draws(draws: Draws, own: Space, partner: Space) -> Draws:
 
 def loops_of(design: Design, draws: Draws, coupled: bool) -> list[Loop]:
     """The loops a design is flown with: its own first, then (coupled) each partner on the same scenarios."""
-    own = Loop(design.axis, design.gains, draws)
+    own = Loop(design.axis, design.gains, draws, design.profile)
     if not coupled:
         return [own]
-    return [own, *(Loop(p.axis, p.gains, partner_draws(draws, design.space, p.space)) for p in design.partners)]
+    return [own, *(Loop(p.axis, p.gains, partner_draws(draws, design.space, p.space), p.profile) for p in design.partners)]
 
 
 _OUTPUT = {"roll": (0, 3), "pitch": (1, 4), "yaw": (5, -1)}  # state index of y and of the gyro rate fed as ydot
@@ -248,7 +252,8 @@ def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_mot
                 rate = sensed[1][loop.axis]
                 estimate[:] = measured if k == 0 else blend(estimate, rate, measured, plan.noise.time_constant, ts)  # type: ignore[arg-type]
                 y, ydot = estimate, rate
-            _law(loop.gains, ts, integral, derivative, y, ydot, loop.draws.step, u, demand)
+            prof = _CONSTANT if loop.profile is None else loop.profile[min(k, loop.profile.shape[0] - 1)]
+            _law(loop.gains, ts, integral, derivative, y, ydot, loop.draws.step, prof, u, demand)
             y_out[loop.axis][:, k] = y_true
             u_out[loop.axis][:, k] = demand
             ring[k % (MAX_DELAY + 1)] = u

@@ -29,7 +29,9 @@ class Design:
     label: the file's name; gains: ``[kr, ky, ki, kd, tf, u_max]`` (see :mod:`runtime.laws`);
     requirements: the spec for its axis; space: what its scenarios are drawn over; partners: in a
     coupled sweep, the designs flown on the other axes at the same time (the first file given for
-    each other axis; none for an axis without a file), each without partners of its own.
+    each other axis; none for an axis without a file), each without partners of its own;
+    profile: a 2-DOF law's unit-step reference profile (N, 3) over the horizon
+    (:mod:`tuner.judge.feedforward`), None for a constant-reference law.
     """
 
     label: str
@@ -40,6 +42,7 @@ class Design:
     requirements: Requirements
     space: Space
     partners: tuple[Design, ...] = ()
+    profile: NDArray[np.float64] | None = None
 
 
 @dataclass(frozen=True)

@@ -37,7 +37,9 @@ from rich.text import Text
 from plant.errors import InputError
 from plant.rig import AXES, Rig, load_rig
 from tuner.gainfile import load_gain_file
+from runtime.model_following import ModelFollowingGains
 from tuner.judge.evaluator import gains_array
+from tuner.judge.feedforward import law_profiles
 from tuner.judge.metrics import METRICS
 from tuner.judge.spec import Spec, load_spec
 from tuner.outputs import DirectoryOutput
@@ -186,7 +188,10 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
             DEFAULT_SPREAD if options.spread is None else options.spread, _distribution(options.distribution),
         )  # fmt: skip
         label = path.name if names.count(path.name) == 1 else str(path)
-        designs.append(Design(label, str(path), gf.axis, gf.controller, gains_array([gf.servo()])[0], req, space))
+        law = gf.servo()
+        n = round(req.horizon / rig.sample_time) + 1
+        profile = law_profiles([law], n)[0] if isinstance(law, ModelFollowingGains) else None
+        designs.append(Design(label, str(path), gf.axis, gf.controller, gains_array([law])[0], req, space, profile=profile))
     if options.coupled:
         designs = _with_partners(designs)
     noise = None

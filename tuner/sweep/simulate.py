@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tuner.judge.evaluator import Evaluation, evaluate
+from tuner.judge.feedforward import constant_profile
 from tuner.sweep.plan import Design, Plan
 from tuner.sweep.sampling import Draws, Space, draw, draw_at
 from tuner.sweep.zoh import scenario_batch
@@ -52,9 +53,17 @@ def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool
     if plan.noise is not None:
         from tuner.sweep.noise import evaluate_noisy
 
-        return evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories)
+        return evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories, profiles=profiles_of(members))
     batch = scenario_batch(draws, space, plan.sample_time)
-    return evaluate(gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories)
+    return evaluate(gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories, profiles=profiles_of(members))
+
+
+def profiles_of(members: list[Design]) -> NDArray[np.float64] | None:
+    """The members' reference profiles (C, N, 3) for the evaluator, or None if none has one."""
+    if all(d.profile is None for d in members):
+        return None
+    n = next(d.profile for d in members if d.profile is not None).shape[0]
+    return np.stack([d.profile if d.profile is not None else constant_profile(n)[0] for d in members])
 
 
 def simulate_chunk(plan: Plan, start: int, stop: int) -> ChunkResult:
