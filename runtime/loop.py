@@ -30,8 +30,8 @@ from runtime.backends import Backend, Command, LinkError, Reading
 from runtime.clock import Clock, next_tick
 from runtime.estimator import TIME_CONSTANT, Attitude, filter_step
 from runtime.laws import Law, LawOutput, ServoGains, ServoLaw
-from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
 from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
+from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
 from runtime.profile import Profile
 from runtime.protocol import Arm, Disarm, Heartbeat, Motors, RigState, Sensor, Status
 from runtime.runlog import RunLog, TickRecord

@@ -1,4 +1,4 @@
-"""The model-following two-degree-of-freedom law: a smooth reference trajectory, its model-inverse feedforward, PID on the tracking error.
+"""The model-following two-degree-of-freedom law: a smooth reference, its model-inverse feedforward, PID on the tracking error.
 
 Three parts, each tick ``k`` (sample time Ts):
 
@@ -69,8 +69,10 @@ def trajectory_value(start: float, change: float, duration: float, sigma: float)
     return start + change * smooth_step(sigma / duration)[0]
 
 
-def feedforward(p0: float, p1: float, p2: float, p3: float, start: float, change: float, duration: float, sigma: float) -> float:
-    """``u_ff = p0 y_d + p1 y_d' + p2 y_d'' + p3 y_d'''`` at ``sigma`` [s] of a step ``start -> start + change`` of duration T [s]."""
+def feedforward(
+    p0: float, p1: float, p2: float, p3: float, start: float, change: float, duration: float, sigma: float
+) -> float:
+    """``u_ff = p0 y_d + p1 y_d' + p2 y_d'' + p3 y_d'''`` at ``sigma`` [s] of a step ``start -> start + change`` lasting T [s]."""
     s, s1, s2, s3 = smooth_step(sigma / duration)
     inv = 1.0 / duration
     return p0 * (start + change * s) + change * inv * (p1 * s1 + inv * (p2 * s2 + inv * p3 * s3))

@@ -49,7 +49,9 @@ def validated_2dof(raw: dict[str, Any], axis: str, sample_time: float, source: s
     out: dict[str, Any] = {}
     for key in ("T", "kp", "ki"):
         if key not in raw:
-            raise InputError(source, f"gains.{key}", None, f"a value for {key} (2dof needs T, kp, ki, model; kd, tf on pitch/roll)")
+            raise InputError(
+                source, f"gains.{key}", None, f"a value for {key} (2dof needs T, kp, ki, model; kd, tf on pitch/roll)"
+            )
     out["T"] = _num(raw["T"], source, "gains.T", positive=True)
     for key in ("kp", "ki", "kd", "tf"):
         out[key] = _num(raw.get(key, 0.0), source, f"gains.{key}")

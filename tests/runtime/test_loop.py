@@ -26,9 +26,11 @@ from runtime.estimator import Attitude, accel_attitude, filter_step
 from runtime.laws import LawState, LQRGains, PIDGains, ServoGains
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.mixer import clamp, mix
+from runtime.model_following import ModelFollowingGains
 from runtime.profile import Profile, ProfileError, multistep, read_profile, write_profile
 from runtime.runlog import COLUMNS, RunLog, read_log
 from tuner.judge.evaluator import evaluate
+from tuner.judge.feedforward import nominal_model
 
 TS = 0.01
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)  # paper §4.3-4.4, pitch and roll
@@ -49,10 +51,14 @@ def rig() -> Rig:
 # ---------------------------------------------------------------------- the loop is the evaluator's loop
 
 
-@pytest.mark.parametrize(("axis", "gains", "column"), [("pitch", LQR_FF, "rig_pitch"), ("yaw", PI_YAW, "yaw_rate")])
+@pytest.mark.parametrize(
+    ("axis", "gains", "column"), [("pitch", LQR_FF, "rig_pitch"), ("yaw", PI_YAW, "yaw_rate"), ("pitch", "2dof", "rig_pitch")]
+)
 def test_loop_on_the_simulator_is_the_evaluators_nominal_loop(
-    rig: Rig, tmp_path: Path, axis: str, gains: ServoGains, column: str
+    rig: Rig, tmp_path: Path, axis: str, gains: ServoGains | str, column: str
 ) -> None:
+    if gains == "2dof":  # the model-following law runs through the same Law interface (issue 10)
+        gains = ModelFollowingGains(PIDGains(20.0, 30.0, 4.0, 0.01).servo(50.0), 0.655, nominal_model(rig, axis))
     size, horizon = 0.01, 5.0  # small: the simulator is then its linearisation
     profile = multistep({axis: (size, horizon)}, quiet=0.5)
     config = LoopConfig(preflight=0.1, ramp=0.2, rig_attitude=True)  # exact attitude: the evaluator has no filter

@@ -15,7 +15,9 @@ def command(
     rig: RigOption = "paper",
     spec: SpecOption = None,
     axis: Annotated[str, typer.Option(help="pitch, roll, yaw or all.")] = "all",
-    controller: Annotated[str, typer.Option(help="pid, pi, lqr, lqr-ff, 2dof or all (pitch/roll: pid, lqr, lqr-ff, 2dof; yaw: pi).")] = "all",
+    controller: Annotated[
+        str, typer.Option(help="pid, pi, lqr, lqr-ff, 2dof or all (pitch/roll: pid, lqr, lqr-ff, 2dof; yaw: pi).")
+    ] = "all",
     out: Annotated[
         Path,
         typer.Option(

@@ -169,7 +169,9 @@ def family(controller: str, axis: str, rig: Rig) -> Family:
     if controller == "2dof":
         model = nominal_model(rig, axis)
         if axis == "yaw":  # a rate loop: PI feedback on the rate error (no measured derivative)
-            return Family("2dof", axis, ("T", "kp", "ki"), (0.2, 0.1, 0.1), (8.0, 300.0, 1000.0), (True, True, True), u_max, model=model)
+            return Family(
+                "2dof", axis, ("T", "kp", "ki"), (0.2, 0.1, 0.1), (8.0, 300.0, 1000.0), (True, True, True), u_max, model=model
+            )
         return Family(
             "2dof",
             axis,
@@ -206,4 +208,3 @@ MODEL_UNITS = (
     "phi, gamma, cy, cd: its ZOH form x[k+1] = phi x[k] + gamma u[k-delay], y = cy x, ydot = cd x, "
     "state [plant (controllable canonical), actuator output]"
 )
-

@@ -38,7 +38,7 @@ so a copied or moved directory still works: ``tune sweep gains/recommended.txt``
 """
 
 DEFAULT_CONTROLLERS = {"pitch": ("pid", "lqr", "lqr-ff", "2dof"), "roll": ("pid", "lqr", "lqr-ff", "2dof"), "yaw": ("pi",)}
-"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4), and the model-following 2-DOF law."""
+"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4), and the model-following 2-DOF."""
 
 
 @dataclass(frozen=True)

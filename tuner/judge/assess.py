@@ -53,7 +53,12 @@ class Assessment:
 
 
 def assess_on(
-    gains: ServoGains | ModelFollowingGains, cases: list[Scenario], req: Requirements, sample_time: float, *, trajectories: bool = False
+    gains: ServoGains | ModelFollowingGains,
+    cases: list[Scenario],
+    req: Requirements,
+    sample_time: float,
+    *,
+    trajectories: bool = False,
 ) -> Assessment:
     """Assess ``gains`` on ``cases`` (the first is taken as nominal) against ``req``."""
     ev = evaluate(
@@ -77,7 +82,13 @@ def assess_on(
 
 
 def assess(
-    gains: ServoGains | ModelFollowingGains, rig: Rig, axis: str, spec: Spec, *, nominal_only: bool = False, trajectories: bool = False
+    gains: ServoGains | ModelFollowingGains,
+    rig: Rig,
+    axis: str,
+    spec: Spec,
+    *,
+    nominal_only: bool = False,
+    trajectories: bool = False,
 ) -> Assessment:
     """Assess ``gains`` on ``rig``'s ``axis`` over the spec's uncertainty set (or the nominal alone)."""
     cases = scenarios(rig, axis, spec.robustness)

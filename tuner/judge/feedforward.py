@@ -41,7 +41,10 @@ def nominal_model(rig: Rig, axis: str) -> NominalModel:
     sc = nominal_scenario(rig, axis)
     if len(sc.plant.num) != 1:
         raise InputError(
-            rig.source, f"models.{axis}.{sc.model}.num", list(sc.plant.num), "an all-pole model (one numerator coefficient) to invert"
+            rig.source,
+            f"models.{axis}.{sc.model}.num",
+            list(sc.plant.num),
+            "an all-pole model (one numerator coefficient) to invert",
         )
     d = discretise(sc.plant, sc.actuator.gain, sc.actuator.tau, rig.sample_time, sc.delay)
     return NominalModel(
@@ -112,5 +115,7 @@ def law_profiles(laws: Sequence[ServoGains | ModelFollowingGains], n: int) -> ND
         return constant_profile(n)
     out = np.empty((len(laws), n, 3))
     for i, g in enumerate(laws):
-        out[i] = unit_profiles(g.model, np.array([g.duration]), n)[0] if isinstance(g, ModelFollowingGains) else constant_profile(n)[0]
+        out[i] = (
+            unit_profiles(g.model, np.array([g.duration]), n)[0] if isinstance(g, ModelFollowingGains) else constant_profile(n)[0]
+        )
     return out

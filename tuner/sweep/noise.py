@@ -24,8 +24,8 @@ from plant.rig import MAX_DELAY
 from plant.simulator import ImuNoise
 from runtime.estimator import TIME_CONSTANT, blend
 from runtime.laws import servo_step
-from tuner.judge.feedforward import constant_profile
 from tuner.judge.evaluator import Evaluation, plant_step
+from tuner.judge.feedforward import constant_profile
 from tuner.judge.metrics import metrics_into
 from tuner.judge.spec import Requirements
 from tuner.sweep.plan import Plan
@@ -187,7 +187,8 @@ def evaluate_noisy(
         yb = np.empty((c, len(part), n) if trajectories else (1, 1, 1))
         ub = np.empty_like(yb)
         _kernel(
-            g, prof, batch.phi, batch.gamma, batch.cy, batch.cd, batch.delay, np.ascontiguousarray(part.step), plan.sample_time, t,
+            g, prof, batch.phi, batch.gamma, batch.cy, batch.cd, batch.delay, np.ascontiguousarray(part.step),
+            plan.sample_time, t,
             req.settling_band, code, nz.gravity, imu.accel, imu.gyro, imu.gyro_bias[code], nz.time_constant,
             noise_for(part, plan.seed, n), m, yb, ub, trajectories,
         )  # fmt: skip

@@ -83,7 +83,7 @@ def _law(
     u: NDArray[np.float64],
     demand: NDArray[np.float64],
 ) -> None:
-    """One sample of the law for every scenario (state updated in place); ``profile`` is this sample's (r, rdot, u_ff) per unit step."""
+    """One sample of the law for every scenario (state in place); ``profile``: this sample's (r, rdot, u_ff) per unit step."""
     kr, ky, ki, kd, tf, u_max = gains[0], gains[1], gains[2], gains[3], gains[4], gains[5]
     pr, prd, pff = profile[0], profile[1], profile[2]
     for i in range(y.shape[0]):
@@ -94,7 +94,7 @@ def _law(
 
 @dataclass(frozen=True)
 class Loop:
-    """One closed axis of a flight: the axis, its law ``[kr, ky, ki, kd, tf, u_max]``, its drawn scenarios and its reference profile."""
+    """A closed axis of a flight: its axis, law ``[kr, ky, ki, kd, tf, u_max]``, drawn scenarios and reference profile."""
 
     axis: str
     gains: NDArray[np.float64]

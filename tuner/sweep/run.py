@@ -36,8 +36,8 @@ from rich.text import Text
 
 from plant.errors import InputError
 from plant.rig import AXES, Rig, load_rig
-from tuner.gainfile import load_gain_file
 from runtime.model_following import ModelFollowingGains
+from tuner.gainfile import load_gain_file
 from tuner.judge.evaluator import gains_array
 from tuner.judge.feedforward import law_profiles
 from tuner.judge.metrics import METRICS

@@ -55,7 +55,9 @@ def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool
 
         return evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories, profiles=profiles_of(members))
     batch = scenario_batch(draws, space, plan.sample_time)
-    return evaluate(gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories, profiles=profiles_of(members))
+    return evaluate(
+        gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories, profiles=profiles_of(members)
+    )
 
 
 def profiles_of(members: list[Design]) -> NDArray[np.float64] | None:
