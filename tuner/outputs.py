@@ -195,6 +195,7 @@ class DirectoryOutput:
                 raise InputError(
                     where, "(directory)", where, f"a directory without earlier output (it holds {held}; pass --force to replace the set)"
                 )
+        self._ours, self._command = ours, command
         self.entry = declare(target, directory=True)
 
     @contextlib.contextmanager
@@ -225,6 +226,7 @@ class DirectoryOutput:
         """Put ``partial`` in ``real``'s place with renames; the old set is removed only once the new one is there."""
         with _signals_held():
             old = None
+            self._refuse_foreign(partial, real)
             if real.is_dir():
                 old = real.with_name(f".{real.name}.{secrets.token_hex(4)}.old")
                 os.rename(real, old)
@@ -237,6 +239,26 @@ class DirectoryOutput:
             self.entry.written = True
             if old is not None:
                 shutil.rmtree(old, ignore_errors=True)
+
+
+    def _refuse_foreign(self, partial: Path, real: Path) -> None:
+        """Check the target again just before the swap: a file put there during the run is the user's, not ours.
+
+        The target is then left as it is, and the new set is kept beside it under a visible name
+        that the message gives, so that neither the user's file nor the run's work is lost.
+        """
+        if not real.is_dir():
+            return
+        foreign = next((p for p in sorted(real.iterdir()) if p.is_dir() or not self._ours(p.name)), None)
+        if foreign is None:
+            return
+        kept = real.with_name(f"{real.name}.new-{secrets.token_hex(3)}")
+        os.rename(partial, kept)
+        raise InputError(
+            str(foreign), "(file)", str(foreign),
+            f"only files {self._command} writes in its output directory (this one appeared during the run; "
+            f"{self.target} was left as it was, and the new set is in {kept})",
+        )  # fmt: skip
 
 
 def _reserve_directory(real: Path) -> Path:

@@ -266,3 +266,17 @@ def test_an_interrupt_inside_a_staged_set_speaks_of_the_set_not_of_its_files(tmp
         line = outputs.interrupted_line()
     assert line == f"interrupted: nothing written; {out}/ not created", line
     outputs.reset()
+
+
+def test_a_file_put_into_the_directory_during_the_run_is_kept_and_so_is_the_new_set(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    before = _old_set(out)
+    with pytest.raises(InputError) as err, DirectoryOutput(out, force=True, ours=_txt, command="test").staged() as stage:
+        (stage / "a.txt").write_text("new a")
+        (out / "notes.md").write_text("the user's, written while the run went on")
+    said = str(err.value)
+    assert said.startswith(f"{out / 'notes.md'}: ") and "appeared during the run" in said
+    assert _contents(out) == {**before, "notes.md": b"the user's, written while the run went on"}  # nothing replaced
+    (kept,) = (p for p in tmp_path.iterdir() if p.name.startswith("out.new-"))
+    assert str(kept) in said and (kept / "a.txt").read_text() == "new a"
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]  # no hidden staging left behind
