@@ -8,9 +8,14 @@ the mixer, safety), the loop owns the order, the timing and the phases of a run:
     ramp       motors spun up from 0 to hover together (no torque: the thrust acts at the pivot)
     run        the profile plays: every axis with a law tracks its reference
     stopping   a fault or the end: every motor to min(command, idle)            (one tick)
-    disarming  DISARM sent: motors off                                          (the next tick)
-    disarmed   waiting for the rig's STATUS DISARMED, then done
+    disarming  DISARM sent: motors off (the next tick); then waiting for the rig's STATUS DISARMED
+    disarmed   the tick the rig's STATUS DISARMED arrived on: done
+    unconfirmed  no STATUS DISARMED within ``disarm_timeout`` (a frozen rig, a dead link): done, with a fault
     lost       the link failed: nothing can be sent; the rig's own watchdog stops the motors
+
+The log says "disarmed" only on the tick the rig itself reported DISARMED. ARM waits for a first
+STATUS (a rig left in FAILSAFE by an earlier run is reported as such, before anything is armed), and
+the rig's periodic STATUS is watched as its SENSOR frames are (``SafetyLimits.status_silence``).
 
 Deadlines are absolute (:func:`runtime.clock.next_tick`); the clock is injected.
 """
@@ -35,7 +40,17 @@ from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
 from runtime.profile import Profile
 from runtime.protocol import Arm, Disarm, Heartbeat, Motors, RigState, Sensor, Status
 from runtime.runlog import RunLog, TickRecord
-from runtime.safety import Fault, LinkMonitor, SafetyLimits, bad_sample, idle_commands, outside_envelope, silent
+from runtime.safety import (
+    Fault,
+    LinkMonitor,
+    SafetyLimits,
+    bad_sample,
+    failsafe_at_start,
+    idle_commands,
+    outside_envelope,
+    silent,
+    status_silent,
+)
 
 __all__ = ["AXES", "Loop", "LoopConfig", "Phase", "Stats", "Summary"]
 
@@ -54,6 +69,7 @@ class Phase(Enum):
     STOPPING = "stopping"
     DISARMING = "disarming"
     DISARMED = "disarmed"
+    UNCONFIRMED = "unconfirmed"
     LOST = "lost"
     DONE = "done"
 
@@ -71,7 +87,7 @@ class LoopConfig:
     preflight: float = 0.5  #: samples received before ARM is sent, from the first one
     arm_timeout: float = 0.5  #: longest wait for STATUS ARMED
     ramp: float = 1.0  #: spin-up from 0 to hover
-    disarm_timeout: float = 0.2  #: longest wait for STATUS DISARMED after DISARM
+    disarm_timeout: float = 0.5  #: longest wait for STATUS DISARMED after DISARM (then the fault ``disarm_unconfirmed``)
     time_constant: float = TIME_CONSTANT  #: complementary filter t_c (Eq. 2)
     rig_attitude: bool = False  #: control on the rig's own attitude estimate when it sends one
 
@@ -163,6 +179,7 @@ class Loop:
         self._sample: Sensor | None = None
         self._sample_at = 0.0
         self._first_sample_at = math.nan
+        self._status_at = math.nan  # when the newest STATUS arrived
         self._attitude: Attitude | None = None
         self._reading = Reading((), None)
         self._motors: Motors4 = _OFF
@@ -253,8 +270,10 @@ class Loop:
 
     def _check(self, now: float) -> None:
         reading = self._reading
-        if self._phase in (Phase.DISARMED, Phase.DONE):
-            return
+        if self._stop_tick is not None or self._phase is Phase.DONE:
+            return  # DISARM sent: only its acknowledgement matters now
+        if reading.status is not None:
+            self._status_at = now
         if self._sample is not None:
             complaint = silent(now, self._sample_at, self._limits)
         elif now - self._start > self._config.connect_timeout:
@@ -263,6 +282,11 @@ class Loop:
             complaint = None
         if complaint:
             self._fault("sensor_silence", complaint)
+        elif self._sample is not None:  # while SENSOR frames come, so must STATUS
+            last = self._first_sample_at if math.isnan(self._status_at) else self._status_at
+            complaint = status_silent(self._sample_at, last, self._limits)
+            if complaint:
+                self._fault("status_silence", complaint)
         if self._attitude is not None:
             complaint = outside_envelope(self._attitude, self._limits)
             if complaint:
@@ -274,6 +298,9 @@ class Loop:
             self._rig_status(reading.status)
 
     def _rig_status(self, status: Status) -> None:
+        if status.state == RigState.FAILSAFE and self._phase is Phase.PREFLIGHT:
+            self._fault("rig_failsafe_at_start", failsafe_at_start(status))
+            return
         failed = status.state == RigState.FAILSAFE
         dropped_out = status.state == RigState.DISARMED and self._phase in _SPINNING
         if (failed or dropped_out) and self._phase in (Phase.ARMING, *_SPINNING):
@@ -296,10 +323,10 @@ class Loop:
             self._motors = idle_commands(self._motors, self._limits)
             self._send(Motors(self._motors))
             self._phase = Phase.DISARMING
-        elif phase is Phase.DISARMING:
+        elif phase is Phase.DISARMING and self._stop_tick is None:
             self._disarm(now)
-        elif phase is Phase.DISARMED:
-            self._disarmed(now)
+        elif phase is Phase.DISARMING:
+            self._confirm(now)
 
     def _act_safely(self, now: float) -> None:
         """After a fault inside a tick: the stop sequence's step for this tick, whatever happens."""
@@ -310,7 +337,8 @@ class Loop:
 
     def _preflight(self, now: float) -> None:
         self._heartbeat()
-        if now - self._first_sample_at >= self._config.preflight:  # False while there is none (nan)
+        # False while there is no sample (nan); and the rig's state must be known: a STATUS first
+        if now - self._first_sample_at >= self._config.preflight and not math.isnan(self._status_at):
             self._send(Arm())
             self._enter(Phase.ARMING, now)
 
@@ -381,13 +409,24 @@ class Loop:
         self._stop_tick = self._tick
         for law in self._axes.values():
             law.reset()  # integrators (and any reference model) reset on disarm
-        self._enter(Phase.DISARMED, now)
+        self._phase_start = now
         self._send(Disarm())
 
-    def _disarmed(self, now: float) -> None:
+    def _confirm(self, now: float) -> None:
+        """Done when the rig reports DISARMED; a rig that says nothing (frozen, or the link dead) is not."""
         status = self._reading.status
-        if (status is not None and status.state == RigState.DISARMED) or now - self._phase_start > self._config.disarm_timeout:
+        if status is not None and status.state == RigState.DISARMED:
             self._phase = Phase.DONE
+            self._acted = Phase.DISARMED
+            return
+        if now - self._phase_start > self._config.disarm_timeout:
+            self._phase = Phase.DONE
+            self._acted = Phase.UNCONFIRMED
+            self._fault(
+                "disarm_unconfirmed",
+                f"the rig did not confirm DISARM within {self._config.disarm_timeout:g} s: it may still be armed; "
+                "only its own watchdog stops its motors (check the rig before going near it)",
+            )
             return
         self._heartbeat()
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 
 from runtime.estimator import Attitude
 from runtime.mixer import Motors4
-from runtime.protocol import Sensor
+from runtime.protocol import Fault as ProtocolFault
+from runtime.protocol import Sensor, Status
 
 __all__ = [
     "FAULTS",
@@ -22,9 +23,11 @@ __all__ = [
     "LinkMonitor",
     "SafetyLimits",
     "bad_sample",
+    "failsafe_at_start",
     "idle_commands",
     "outside_envelope",
     "silent",
+    "status_silent",
 ]
 
 FAULTS = (
@@ -35,6 +38,9 @@ FAULTS = (
     "dropped_frames",  # more than SafetyLimits.link_errors frames missing within link_window
     "disconnect",  # the link failed (port closed, device gone, write refused)
     "rig_failsafe",  # the rig reported FAILSAFE (its watchdog or its own fault) or disarmed by itself
+    "rig_failsafe_at_start",  # the rig was in FAILSAFE before this run armed it (an earlier run's, or its own)
+    "status_silence",  # no STATUS for longer than SafetyLimits.status_silence while SENSOR frames came
+    "disarm_unconfirmed",  # no STATUS DISARMED within LoopConfig.disarm_timeout of DISARM
     "arm_refused",  # the rig did not confirm ARM in time
     "bad_output",  # a law produced a non-finite command
     "interrupt",  # Ctrl-C
@@ -48,6 +54,7 @@ class SafetyLimits:
     """Where a safe stop trips; the defaults are the issue's (50 ms, ±35°) and an MPU-6050's full scale."""
 
     silence: float = 0.050  #: longest tolerated gap between SENSOR frames [s]
+    status_silence: float = 0.5  #: longest tolerated gap between STATUS frames [s] (the rig sends one every 100 ms)
     envelope: float = math.radians(35.0)  #: largest |pitch| and |roll| [rad]
     max_rate: float = math.radians(2000.0)  #: gyro full scale [rad/s]
     max_accel: float = 16.0 * 9.81  #: accelerometer full scale [m/s^2]
@@ -92,6 +99,32 @@ def silent(now: float, last_sample: float, limits: SafetyLimits) -> str | None:
     if gap > limits.silence + 1e-9:
         return f"no sensor sample for {gap * 1e3:.0f} ms (limit {limits.silence * 1e3:.0f} ms)"
     return None
+
+
+def status_silent(last_sample: float, last_status: float, limits: SafetyLimits) -> str | None:
+    """A complaint if SENSOR frames went on arriving for more than ``limits.status_silence`` after the last STATUS.
+
+    Times in s: ``last_sample`` is the newest SENSOR's arrival, ``last_status`` the newest STATUS's (or
+    the first sample's while there has been none). A rig that stops sending altogether is no concern
+    of this check but of :func:`silent`.
+    """
+    gap = last_sample - last_status
+    if gap > limits.status_silence + 1e-9:
+        return (f"no STATUS from the rig for {gap * 1e3:.0f} ms while its SENSOR frames arrive "
+                f"(limit {limits.status_silence * 1e3:.0f} ms; it must send one every 100 ms): its state is unknown")  # fmt: skip
+    return None
+
+
+def failsafe_at_start(status: Status) -> str:
+    """What a rig found in FAILSAFE before ARM means, and what to do (the run's safe stop sends DISARM, which clears it)."""
+    fault = getattr(status.fault, "name", status.fault)  # a bare int if unknown
+    why = (
+        "left so by an earlier run that ended without DISARM (killed, or the cable pulled)"
+        if status.fault == ProtocolFault.WATCHDOG
+        else "tripped by the rig's own fault"
+    )
+    return (f"the rig was already in FAILSAFE (fault {fault}) before this run armed it, {why}; "
+            "nothing was armed, and DISARM was sent, which clears it: check the rig, then run again")  # fmt: skip
 
 
 class LinkMonitor:

@@ -3,7 +3,8 @@
 It opens a pty, and anything that speaks serial (pyserial, the runtime's :class:`SerialRig`) can open
 the slave path as if it were the rig's USB port. Every sample period, in real time, it:
 
-1. reads and acts on the PC's frames (ARM, DISARM, MOTORS, HEARTBEAT, §7 of the protocol);
+1. reads and acts on the PC's frames (ARM, DISARM, MOTORS, HEARTBEAT, §7 of the protocol; HELLO, §4.6:
+   it speaks version 2, or the ``version`` it is given: 1 ignores HELLO as a version-1 rig does);
 2. runs its watchdog: armed and no MOTORS or HEARTBEAT for more than 50 ms: FAILSAFE, every motor
    to min(command, idle) at once, off after 0.5 s;
 3. sends a SENSOR frame of the simulated IMU at this instant (and a STATUS every 10th period);
@@ -12,7 +13,8 @@ the slave path as if it were the rig's USB port. Every sample period, in real ti
    paper rig's ``delay = 1``; a rig file with a longer delay adds the rest as a queue.
 
 Faults can be injected, each at a time after the rig was armed (:class:`Injection`): corrupted
-bytes, dropped frames, a stall, a disconnect, a NaN sample, or a push that tips the rig.
+bytes, dropped frames, a stall, a disconnect, a NaN sample, a push that tips the rig, or the periodic
+STATUS stopped.
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ from runtime.protocol import (
     Encoder,
     Fault,
     Heartbeat,
+    Hello,
     Message,
     Motors,
     RigState,
@@ -46,7 +49,10 @@ from runtime.protocol import (
     Status,
 )
 
-__all__ = ["FAILSAFE_IDLE_TIME", "INJECTIONS", "Injection", "VirtualRig", "parse_injection"]
+__all__ = ["FAILSAFE_IDLE_TIME", "INJECTIONS", "NAME", "Injection", "VirtualRig", "parse_injection"]
+
+NAME = "virtual-rig"
+"""The identity the virtual rig states in HELLO."""
 
 INJECTIONS = {
     "corrupt": "flip a byte in every other frame sent, for 0.5 s (CRC failures)",
@@ -55,6 +61,7 @@ INJECTIONS = {
     "disconnect": "close the pseudo-terminal (the cable pulled); the rig runs on until its watchdog stops the motors",
     "nan": "send one SENSOR frame with a NaN gyro rate",
     "push": "a pitch torque of 2 N m for 0.5 s (the rig knocked beyond its envelope)",
+    "nostatus": "stop the periodic STATUS from then on (SENSOR frames go on; a change of state is still reported)",
 }
 """Fault kinds and what each does."""
 
@@ -101,6 +108,8 @@ class VirtualRig:
     injections : faults to inject
     send_attitude : send the true attitude as the rig's own estimate
     params : simulator parameters (default :func:`plant.simulator.sim_params` of ``rig``)
+    version : the protocol version it speaks: 2 answers HELLO; 1 ignores it (a version-1 rig); any other
+        answers HELLO with that number (a rig newer than the PC)
     """
 
     def __init__(
@@ -114,7 +123,9 @@ class VirtualRig:
         injections: tuple[Injection, ...] = (),
         send_attitude: bool = False,
         params: SimParams | None = None,
+        version: int = 2,
     ) -> None:
+        self.version = version
         self.params = params if params is not None else sim_params(rig, hover=HOVER_PWM)
         self.sample_time = rig.sample_time
         self.watchdog = watchdog
@@ -207,8 +218,10 @@ class VirtualRig:
         self._run_watchdog(now)
         self._apply_push()
         if not stalled and not self.closed:
+            if tick == 0:
+                self._hello()  # one at boot
             self._send_sample(tick)
-            if tick % 10 == 0:
+            if tick % 10 == 0 and not self._active("nostatus"):
                 self._report()
         self._queue.append(self.outputs)
         self._applied = self._queue.popleft()
@@ -250,6 +263,15 @@ class VirtualRig:
         elif isinstance(message, Heartbeat):
             self._last_feed = now
             self._send(Heartbeat(message.counter))
+        elif isinstance(message, Hello) and message.request:
+            self._hello()
+
+    def _hello(self) -> None:
+        if self.version == 1:
+            return  # a reserved type to a version-1 rig: ignored
+        ms = round(self.watchdog * 1e3), round(FAILSAFE_IDLE_TIME * 1e3), 100
+        self._send(Hello(self.version, self.rig_state, self.fault, self._send_attitude, round(self.sample_time * 1e6),
+                         *ms, self.idle, NAME))  # fmt: skip
 
     def _run_watchdog(self, now: float) -> None:
         if self.rig_state == RigState.ARMED and now - self._last_feed > self.watchdog:

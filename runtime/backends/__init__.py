@@ -12,11 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-from runtime.protocol import Arm, Disarm, Heartbeat, Motors, Sensor, Status
+from runtime.protocol import Arm, Disarm, Heartbeat, Hello, Motors, Sensor, Status
 
-__all__ = ["Backend", "Command", "LinkError", "PortError", "Reading"]
+__all__ = ["Backend", "Command", "LinkError", "PortError", "Reading", "RigRefused"]
 
-Command = Motors | Arm | Disarm | Heartbeat
+Command = Motors | Arm | Disarm | Heartbeat | Hello
 """What the PC sends."""
 
 
@@ -26,6 +26,15 @@ class LinkError(Exception):
 
 class PortError(Exception):
     """The port could not be opened (it does not exist, or another program holds it)."""
+
+    def __init__(self, port: str, reason: str) -> None:
+        self.port = port
+        self.reason = reason
+        super().__init__(f"{port}: {reason}")
+
+
+class RigRefused(Exception):
+    """The rig answered HELLO with a protocol version the PC does not serve (docs/protocol.md §10)."""
 
     def __init__(self, port: str, reason: str) -> None:
         self.port = port

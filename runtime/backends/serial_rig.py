@@ -3,18 +3,35 @@
 Reads never block: each :meth:`SerialRig.read` takes whatever bytes have arrived and decodes them
 with :class:`runtime.protocol.Decoder`. The port is opened exclusively, so a second program on the
 same port is refused rather than sharing the rig's commands.
+
+On opening the port it asks the rig for its HELLO (docs/protocol.md §4.6), re-asking every
+:data:`HELLO_RETRY`: a rig that answers states its protocol version and identity (:attr:`SerialRig.hello`),
+and one whose version the PC does not serve is refused (:class:`RigRefused`); a rig that sends frames for
+:data:`HELLO_WAIT` without answering is a version-1 rig, still served (``hello`` None, §10). A rig that
+sends nothing at all is waited for up to :data:`CONNECT_WAIT` (a board that resets on open boots
+meanwhile, and sends a HELLO at boot), then left to the loop's own connect timeout.
 """
 
 from __future__ import annotations
 
 import contextlib
+import time
 
 import serial
 
-from runtime.backends import Command, LinkError, PortError, Reading
-from runtime.protocol import Decoder, Encoder, Sensor, Status
+from runtime.backends import Command, LinkError, PortError, Reading, RigRefused
+from runtime.protocol import PROTOCOL_VERSION, Decoder, Encoder, Hello, Sensor, Status
 
-__all__ = ["SerialRig"]
+__all__ = ["CONNECT_WAIT", "HELLO_RETRY", "HELLO_WAIT", "SERVED_VERSIONS", "SerialRig"]
+
+HELLO_WAIT = 0.5
+"""How long a rig may send frames without answering HELLO before it counts as version 1 [s]."""
+HELLO_RETRY = 0.1
+"""Interval between HELLO requests while waiting for the answer [s]."""
+CONNECT_WAIT = 2.0
+"""Longest wait for any frame after opening the port, the loop's connect timeout [s]."""
+SERVED_VERSIONS = range(1, PROTOCOL_VERSION + 1)
+"""The protocol versions the PC serves: 1 (no HELLO) and 2."""
 
 
 class SerialRig:
@@ -35,6 +52,8 @@ class SerialRig:
         self._serial: serial.SerialBase | None = None
         self._decoder = Decoder()
         self._encoder = Encoder()
+        self.hello: Hello | None = None
+        """The rig's HELLO answer, or None for a version-1 rig (set by :meth:`open`)."""
 
     def open(self) -> None:
         """Open the port exclusively and drop what it buffered; :class:`PortError` names the port and why it failed.
@@ -51,9 +70,41 @@ class SerialRig:
             self._serial.reset_input_buffer()
         except (serial.SerialException, OSError, ValueError) as exc:
             raise PortError(self.port, _reason(exc)) from None
+        try:
+            self.hello = self._handshake()
+        except LinkError as exc:
+            self.close()
+            raise PortError(self.port, str(exc)) from None
+        if self.hello is not None and self.hello.version not in SERVED_VERSIONS:
+            version = self.hello.version
+            self.close()
+            raise RigRefused(self.port, f"the rig speaks protocol version {version}, this PC versions "
+                             f"{SERVED_VERSIONS[0]}-{SERVED_VERSIONS[-1]} (docs/protocol.md §10)")  # fmt: skip
+
+    def _handshake(self) -> Hello | None:
+        """Ask for the rig's HELLO until it answers, or it has talked for HELLO_WAIT without one (version 1)."""
+        opened = time.monotonic()
+        heard: float | None = None  # when the first frame arrived
+        asked: float | None = None
+        while (now := time.monotonic()) - opened < CONNECT_WAIT and (heard is None or now - heard < HELLO_WAIT):
+            if asked is None or now - asked >= HELLO_RETRY:
+                self.send(Hello())
+                asked = now
+            for message in self._decoder.feed(self._receive()):
+                heard = now if heard is None else heard
+                if isinstance(message, Hello) and not message.request:
+                    return message
+            time.sleep(0.005)
+        return None
 
     def read(self) -> Reading:
         """Decode every byte received since the last call; :class:`LinkError` if the port failed."""
+        messages = self._decoder.feed(self._receive())
+        samples = tuple(m for m in messages if isinstance(m, Sensor))
+        statuses = [m for m in messages if isinstance(m, Status)]
+        return Reading(samples, statuses[-1] if statuses else None, self._decoder.crc_errors, self._decoder.dropped_frames)
+
+    def _receive(self) -> bytes:
         port = self._port()
         try:
             # read(1) on an empty port returns b"" at once (timeout 0), but on a port that hung up
@@ -63,10 +114,7 @@ class SerialRig:
                 data += port.read(port.in_waiting)
         except (serial.SerialException, OSError) as exc:
             raise LinkError(f"{self.port}: read failed ({_reason(exc)})") from None
-        messages = self._decoder.feed(data)
-        samples = tuple(m for m in messages if isinstance(m, Sensor))
-        statuses = [m for m in messages if isinstance(m, Status)]
-        return Reading(samples, statuses[-1] if statuses else None, self._decoder.crc_errors, self._decoder.dropped_frames)
+        return bytes(data)
 
     def send(self, command: Command) -> None:
         """Frame and write one message; :class:`LinkError` if the port failed or the rig stopped reading.

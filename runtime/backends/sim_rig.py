@@ -68,7 +68,8 @@ class SimRig:
         self._latest: Motors4 = _OFF
         self._rig_state = RigState.DISARMED
         self._sample: Sensor | None = None
-        self._status: Status | None = Status(RigState.DISARMED, Fault.BOOT)
+        self._fault = Fault.BOOT
+        self._status: Status | None = Status(RigState.DISARMED, self._fault)
 
     def open(self) -> None:
         """Start the simulated rig at rest, motors off, and take its first sample."""
@@ -85,12 +86,12 @@ class SimRig:
         """Act on a message as the rig firmware does (docs/protocol.md §7)."""
         if isinstance(command, Arm):
             if self._rig_state == RigState.DISARMED:
-                self._rig_state = RigState.ARMED
-            self._status = Status(self._rig_state, Fault.NONE)
+                self._rig_state, self._fault = RigState.ARMED, Fault.NONE
+            self._status = Status(self._rig_state, self._fault)
         elif isinstance(command, Disarm):
-            self._rig_state = RigState.DISARMED
+            self._rig_state, self._fault = RigState.DISARMED, Fault.NONE
             self._latest = _OFF
-            self._status = Status(self._rig_state, Fault.NONE)
+            self._status = Status(self._rig_state, self._fault)
         elif isinstance(command, Motors) and self._rig_state == RigState.ARMED:
             self._latest = command.commands
 
@@ -105,6 +106,8 @@ class SimRig:
             self._ticks += 1
             self._time = self._start + self._ticks * self.sample_time
             self._sample = self._measure()
+            if self._ticks % 10 == 0 and self._status is None:  # at least every 100 ms (docs/protocol.md §4.5)
+                self._status = Status(self._rig_state, self._fault)
 
     def _measure(self) -> Sensor:
         accel, gyro = imu(self.state, self.params, self._noise, self._rng)

@@ -14,13 +14,14 @@ from runtime.safety import SafetyLimits
 MOTORS = ("m1", "m2", "m3", "m4")
 
 
-def safe_stop(path: Path, kind: str, *, lockstep: bool = False) -> int:
+def safe_stop(path: Path, kind: str, *, lockstep: bool = False, confirmed: bool = True) -> int:
     """Check the log at ``path`` after a ``kind`` fault; returns the row of detection.
 
     The log parses, its ticks increase, the fault is reported on exactly one row, and on that tick
     or the next one served the PC sent DISARM (motors 0), with every motor at or below idle in
     between. In real time a stall of the machine may skip deadlines between two served ticks; in
-    ``lockstep`` none may be skipped.
+    ``lockstep`` none may be skipped. The log then waits ("disarming") and ends on one row that says
+    "disarmed" (the rig confirmed it) or, not ``confirmed``, "unconfirmed" with the fault saying so.
     """
     log = read_log(path)
     ticks = log["tick"]
@@ -34,7 +35,10 @@ def safe_stop(path: Path, kind: str, *, lockstep: bool = False) -> int:
     assert all(log[m][j] == 0.0 for m in MOTORS)
     idle = SafetyLimits().idle
     assert all(log[m][k] <= idle for m in MOTORS for k in range(i, j))
-    assert all(p == "disarmed" for p in log["phase"][j + 1 :])
+    *waiting, last = log["phase"][j + 1 :]
+    assert all(p == "disarming" for p in waiting) and all(log[m][k] == 0.0 for m in MOTORS for k in range(j, ticks.size))
+    assert last == ("disarmed" if confirmed else "unconfirmed"), log["phase"][j:].tolist()
+    assert (log["fault"][-1] == "disarm_unconfirmed") != confirmed
     return i
 
 

@@ -132,7 +132,8 @@ def test_a_fault_while_running_stops_the_motors_within_two_ticks(
 ) -> None:
     summary, path = _run(tmp_path, kind)
     assert [f.kind for f in summary.faults][:1] == [fault] and not summary.completed
-    row = check_safe_stop(path, fault, lockstep=True)
+    # a backend whose every read raises delivers no acknowledgement of the DISARM: the log must not claim one
+    row = check_safe_stop(path, fault, lockstep=True, confirmed=kind != "exception")
     log = read_log(path)
     assert log["phase"][row] == "stopping" and log["m1"][row] == LIMITS.idle  # the motors were spinning at hover
     if kind == "silence":  # read 59 (tick 58) had the last sample; 60 ms later is the first gap beyond 50 ms

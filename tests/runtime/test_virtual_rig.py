@@ -133,7 +133,7 @@ def test_an_injected_fault_stops_the_run_safely(
 ) -> None:
     summary, path, _ = _faulty_run(rig, tmp_path, kind)
     assert summary.faults and summary.faults[0].kind == fault, summary.faults
-    check_safe_stop(path, fault)
+    check_safe_stop(path, fault, confirmed=kind != "stall")  # a hung rig confirms nothing
 
 
 def test_a_disconnect_is_reported_and_the_rigs_watchdog_stops_the_motors(rig: Rig, tmp_path: Path) -> None:

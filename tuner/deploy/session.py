@@ -57,7 +57,7 @@ from rich.text import Text
 
 from plant.errors import InputError, shown
 from plant.rig import AXES, Rig
-from runtime.backends import Backend, PortError
+from runtime.backends import Backend, PortError, RigRefused
 from runtime.clock import Clock, LockstepClock, RealtimeClock
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
@@ -314,6 +314,23 @@ def _backend(rig: Rig, port: str | None, clock: Clock, noise: bool, baudrate: in
     return SerialRig(port, baudrate)
 
 
+def _check_hello(backend: Backend, rig: Rig, port: str, notify: Callable[[str, str], None] | None) -> None:
+    """Say which rig answered (or that it is a version-1 rig), and refuse one that samples at another rate than the rig file."""
+    hello = getattr(backend, "hello", None)
+    if hello is None:
+        line = f"the rig on {port} did not answer HELLO: served as protocol version 1 (docs/protocol.md §10)"
+    else:
+        if abs(hello.sample_period_us - rig.sample_time * 1e6) > 0.5:
+            backend.close()
+            raise InputError("option", "--port", port, f"a rig sampling every {rig.sample_time * 1e6:.0f} us, as rig "
+                             f"{rig.name!r} says (sample_time); its HELLO says {hello.sample_period_us} us")  # fmt: skip
+        state, fault = (getattr(v, "name", v) for v in (hello.state, hello.fault))
+        line = (f"the rig on {port}: {hello.name!r}, protocol version {hello.version}, {state} (fault {fault}), "
+                f"watchdog {hello.watchdog_ms} ms, idle {hello.idle:g} PWM")  # fmt: skip
+    if notify is not None:
+        notify("note", line)
+
+
 def deploy(
     gain_paths: Sequence[str | Path],
     rig: Rig,
@@ -386,6 +403,9 @@ def deploy(
                 raise InputError(
                     "option", "--port", exc.port, f"an existing serial port that no other program holds ({exc.reason})"
                 ) from None
+            except RigRefused as exc:
+                raise InputError("option", "--port", exc.port, f"a rig this PC serves: {exc.reason}") from None
+            _check_hello(backend, rig, port, notify)
         laws = {a: law_for(gf, rig) for a, gf in session.items()}
         try:
             entry = outputs.declare(path)  # what an interrupted deploy reports

@@ -1,0 +1,150 @@
+"""Protocol v2 on the PC side against the virtual rig over a real pty: HELLO, versions, and the three weak spots.
+
+The weak spots of issue 12: a frozen rig must not be logged as one that acknowledged the safe stop;
+a rig left in FAILSAFE by an earlier run must be reported as such before anything is armed; a stop
+of the rig's periodic STATUS must be a fault. Real time on both sides: generous limits (0.5 s), and
+only states and faults are asserted, never timings.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import pytest
+import serial
+
+from plant.errors import InputError
+from plant.rig import Rig, load_rig
+from runtime.backends.serial_rig import SerialRig
+from runtime.clock import RealtimeClock
+from runtime.laws import LQRGains
+from runtime.loop import Loop, LoopConfig, Summary
+from runtime.profile import multistep
+from runtime.protocol import Arm, Decoder, Encoder, Fault, RigState, Status
+from runtime.runlog import RunLog, read_log
+from runtime.safety import SafetyLimits
+from runtime.virtual_rig import NAME, VirtualRig, parse_injection
+
+LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
+CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
+RELAXED = SafetyLimits(silence=0.5)
+
+
+@pytest.fixture(scope="module")
+def rig() -> Rig:
+    return load_rig("paper")
+
+
+def _run(vr: VirtualRig, path: Path, limits: SafetyLimits = RELAXED, seconds: float = 1.5) -> Summary:
+    profile = multistep({"pitch": (math.radians(5.0), seconds)}, quiet=0.2).until(seconds)
+    return Loop(SerialRig(vr.path), RealtimeClock(), {"pitch": LQR_FF}, profile, log=RunLog(path), config=CONFIG,
+                limits=limits).run()  # fmt: skip
+
+
+def test_the_pc_reads_the_virtual_rigs_hello_on_opening_the_port(rig: Rig) -> None:
+    vr = VirtualRig(rig, watchdog=0.5).start()
+    try:
+        link = SerialRig(vr.path)
+        link.open()
+        hello = link.hello
+        link.close()
+    finally:
+        vr.stop()
+    assert hello is not None and hello.version == 2 and hello.name == NAME
+    assert hello.state == RigState.DISARMED and hello.sample_period_us == 10000  # the paper rig's Ts, 0.01 s
+    assert (hello.watchdog_ms, hello.idle_hold_ms, hello.status_period_ms, hello.idle) == (500, 500, 100, 10.0)
+
+
+def test_a_version_1_rig_is_still_served(rig: Rig, tmp_path: Path) -> None:
+    vr = VirtualRig(rig, watchdog=0.5, version=1).start()  # ignores HELLO, as a reserved type
+    try:
+        link = SerialRig(vr.path)
+        link.open()
+        assert link.hello is None
+        link.close()
+        summary = _run(vr, tmp_path / "log.csv")
+    finally:
+        vr.stop()
+    assert summary.completed and summary.faults == (), summary.faults
+
+
+def test_a_rig_of_a_version_the_pc_does_not_serve_is_refused_with_one_line(rig: Rig, tmp_path: Path) -> None:
+    from tuner.deploy.session import deploy
+
+    vr = VirtualRig(rig, watchdog=0.5, version=3).start()
+    try:
+        with pytest.raises(InputError) as caught:
+            deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv")
+        # the port was closed again: the next program can open it
+        serial.serial_for_url(vr.path, exclusive=True).close()
+    finally:
+        vr.stop()
+    assert str(caught.value) == (f"option: --port = {vr.path!r}: expected a rig this PC serves: the rig speaks protocol "
+                                 "version 3, this PC versions 1-2 (docs/protocol.md §10)")  # fmt: skip
+    assert not (tmp_path / "run.csv").exists() and not (tmp_path / "run.csv.partial").exists()  # nothing was started
+
+
+def _open_loop(tmp_path: Path) -> Path:
+    from runtime.profile import Profile, write_profile
+
+    return write_profile(tmp_path / "quiet.csv", Profile((0.0,), 1.0, excitations={"pitch": (0.0,)}))
+
+
+# ---------------------------------------------------------------------- the three weak spots
+
+
+def test_a_frozen_rig_is_not_logged_as_one_that_acknowledged_the_safe_stop(rig: Rig, tmp_path: Path) -> None:
+    vr = VirtualRig(rig, watchdog=0.5, injections=(parse_injection("stall@0.4"),)).start()
+    try:
+        summary = _run(vr, tmp_path / "log.csv")
+    finally:
+        vr.stop()
+    assert [f.kind for f in summary.faults] == ["sensor_silence", "disarm_unconfirmed"], summary.faults
+    assert "may still be armed" in summary.faults[1].detail
+    log = read_log(tmp_path / "log.csv")
+    assert "disarmed" not in set(log["phase"]) and log["phase"][-1] == "unconfirmed"
+
+
+def _leave_in_failsafe(vr: VirtualRig) -> None:
+    """What a run killed while armed leaves: ARM, then nothing; the rig's watchdog trips."""
+    port = serial.serial_for_url(vr.path, timeout=0.05)
+    rx, tx = Decoder(), Encoder()
+    port.write(tx.encode(Arm()))
+    give_up = time.monotonic() + 10.0
+    while time.monotonic() < give_up:
+        if any(isinstance(m, Status) and m.state == RigState.FAILSAFE for m in rx.feed(port.read(256))):
+            break
+    port.close()
+    assert vr.rig_state == RigState.FAILSAFE and vr.fault == Fault.WATCHDOG
+
+
+def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothing_is_armed(rig: Rig, tmp_path: Path) -> None:
+    vr = VirtualRig(rig, watchdog=0.2).start()
+    try:
+        _leave_in_failsafe(vr)
+        summary = _run(vr, tmp_path / "log.csv")
+        cleared = vr.rig_state
+        again = _run(vr, tmp_path / "again.csv")  # the DISARM of the refused run cleared it: the next run is served
+    finally:
+        vr.stop()
+    assert [f.kind for f in summary.faults] == ["rig_failsafe_at_start"], summary.faults
+    detail = summary.faults[0].detail
+    assert "already in FAILSAFE (fault WATCHDOG)" in detail and "earlier run" in detail and "run again" in detail
+    log = read_log(tmp_path / "log.csv")
+    assert set(log["phase"]) <= {"preflight", "disarming", "disarmed"}  # never armed
+    assert cleared == RigState.DISARMED
+    assert again.completed and again.faults == (), again.faults
+
+
+def test_a_stop_of_the_periodic_status_is_a_fault(rig: Rig, tmp_path: Path) -> None:
+    vr = VirtualRig(rig, watchdog=0.5, injections=(parse_injection("nostatus@0.3"),)).start()
+    try:
+        summary = _run(vr, tmp_path / "log.csv", seconds=3.0)
+    finally:
+        vr.stop()
+    assert summary.faults and summary.faults[0].kind == "status_silence", summary.faults
+    assert "no STATUS" in summary.faults[0].detail and "SENSOR frames arrive" in summary.faults[0].detail
+    log = read_log(tmp_path / "log.csv")
+    assert log["phase"][-1] == "disarmed"  # the rig still reports its change of state: the stop is confirmed
