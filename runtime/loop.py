@@ -413,9 +413,12 @@ class Loop:
         self._send(Disarm())
 
     def _confirm(self, now: float) -> None:
-        """Done when the rig reports DISARMED; a rig that says nothing (frozen, or the link dead) is not."""
-        status = self._reading.status
-        if status is not None and status.state == RigState.DISARMED:
+        """Done when the rig reports DISARMED; a rig that says nothing (frozen, or the link dead) is not.
+
+        Any STATUS of the tick counts: a rig whose IMU is dead confirms DISARMED, then trips again at once.
+        """
+        statuses = (*self._reading.statuses, self._reading.status)
+        if any(s is not None and s.state == RigState.DISARMED for s in statuses):
             self._phase = Phase.DONE
             self._acted = Phase.DISARMED
             return

@@ -5,7 +5,7 @@ Columns (SI; :data:`COLUMNS` is the order)::
     tick            tick index; the tick is due at tick * Ts
     t               its deadline [s from the loop's start]
     wake            when the loop actually woke for it [s]
-    phase           preflight | arming | ramp | run | stopping | disarmed
+    phase           preflight | arming | ramp | run | stopping | disarming | disarmed (the rig confirmed) | unconfirmed | lost
     ref_pitch, ref_roll [rad], ref_yaw [rad/s]      references of the profile
     pitch, roll [rad]                               estimated attitude (the laws' y)
     pitch_rate, roll_rate, yaw_rate [rad/s]         gyro rates (the laws' ydot; yaw's y)

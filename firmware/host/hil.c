@@ -14,6 +14,8 @@
  *   imu      every IMU read fails from then on
  *   reboot   the core restarts (a brown-out): outputs 0, DISARMED, fault BOOT, seq from 0
  *   freeze   the core hangs with its outputs held until the hardware watchdog restarts it
+ *            (--hw-watchdog-ms 0: no hardware watchdog, frozen for good)
+ *   nostatus the periodic STATUS stops (a firmware bug); SENSOR frames and state changes go on
  * The log (CSV, one row per tick) has the rig's state, fault and motor outputs [PWM]. SIGTERM or
  * SIGINT ends it (exit 0). */
 #include <errno.h>
@@ -165,7 +167,7 @@ int main(int argc, char **argv)
     const uint32_t clock0 = 1000000u; /* the rig's micros() at the HIL's start */
     double start = now_s(), armed_at = NAN, frozen_until = -1.0;
     long tick = 0, served = -1;
-    int imu_dead = 0;
+    int imu_dead = 0, no_status = 0;
     qt_rig_init(&rig, &cfg, link_write, &link, clock0);
 
     while (!stop) {
@@ -208,7 +210,8 @@ int main(int argc, char **argv)
             if (!strcmp(in->kind, "silence")) link.silent = 1;
             else if (!strcmp(in->kind, "imu")) imu_dead = 1;
             else if (!strcmp(in->kind, "reboot")) { drain(master); qt_rig_init(&rig, &cfg, link_write, &link, now_us); }
-            else if (!strcmp(in->kind, "freeze")) frozen_until = now_s() + hw_watchdog;
+            else if (!strcmp(in->kind, "freeze")) frozen_until = hw_watchdog > 0.0 ? now_s() + hw_watchdog : INFINITY;
+            else if (!strcmp(in->kind, "nostatus")) no_status = 1;
         }
         if (frozen_until > 0.0 && now_s() >= frozen_until) { /* the SAM3X watchdog resets the board */
             frozen_until = -1.0;
@@ -228,6 +231,7 @@ int main(int argc, char **argv)
             }
             qt_mpu6050_unscale(&truth, &cal, raw); /* the bytes the MPU-6050 would send */
             qt_mpu6050_scale(raw, &cal, now_us, &sample);
+            if (no_status) rig.last_status_us = now_us; /* never due: only state changes are reported */
             qt_rig_tick(&rig, imu_dead ? NULL : &sample, now_us);
         }
         memcpy(applied, rig.output, sizeof applied);

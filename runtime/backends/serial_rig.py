@@ -101,8 +101,9 @@ class SerialRig:
         """Decode every byte received since the last call; :class:`LinkError` if the port failed."""
         messages = self._decoder.feed(self._receive())
         samples = tuple(m for m in messages if isinstance(m, Sensor))
-        statuses = [m for m in messages if isinstance(m, Status)]
-        return Reading(samples, statuses[-1] if statuses else None, self._decoder.crc_errors, self._decoder.dropped_frames)
+        statuses = tuple(m for m in messages if isinstance(m, Status))
+        newest = statuses[-1] if statuses else None
+        return Reading(samples, newest, self._decoder.crc_errors, self._decoder.dropped_frames, statuses)
 
     def _receive(self) -> bytes:
         port = self._port()

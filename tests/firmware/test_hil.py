@@ -110,11 +110,13 @@ def tripped_then_off(rows: dict[str, np.ndarray], fault: int) -> None:
     assert late.any() and all(np.all(rows[m][late] == 0.0) for m in MOTORS)
 
 
-def pc_stopped(summary_kinds: list[str], log_path: Path, first: str) -> None:
-    """The PC's first fault is ``first``, and its log ends with the motors off and the rig disarmed."""
+def pc_stopped(summary_kinds: list[str], log_path: Path, first: str, *, confirmed: bool = True) -> None:
+    """The PC's first fault is ``first``, and its log ends with the motors off and the rig disarmed
+    (not ``confirmed``: a stop the rig never acknowledged, said so in the log and a fault)."""
     assert summary_kinds and summary_kinds[0] == first, summary_kinds
     log = read_log(log_path)
-    assert log["phase"][-1] == "disarmed" and all(log[m][-1] == 0.0 for m in MOTORS)
+    assert log["phase"][-1] == ("disarmed" if confirmed else "unconfirmed") and all(log[m][-1] == 0.0 for m in MOTORS)
+    assert ("disarm_unconfirmed" in summary_kinds) != confirmed
 
 
 @pytest.mark.parametrize(
@@ -143,7 +145,8 @@ def test_a_fault_on_the_rig_side_ends_in_the_documented_safe_state(
                     limits=RELAXED, config=config)  # fmt: skip
     time.sleep(IDLE_HOLD + 0.3)  # the rig's own idle-then-off sequence runs on
     summary = result.sessions[0].summary
-    pc_stopped([f.kind for f in summary.faults], tmp_path / "run.csv", first_fault)
+    # a dead link carries no acknowledgement of the DISARM: the log must not say "disarmed"
+    pc_stopped([f.kind for f in summary.faults], tmp_path / "run.csv", first_fault, confirmed=inject != "silence")
     rows = hil.rows()
     assert rows["state"][-1] == rig_state and (rig_fault is None or rows["fault"][-1] == rig_fault)
     assert all(rows[m][-1] == 0.0 for m in MOTORS)
