@@ -96,7 +96,8 @@ def _open_loop(tmp_path: Path) -> Path:
 
 
 def test_a_frozen_rig_is_not_logged_as_one_that_acknowledged_the_safe_stop(rig: Rig, tmp_path: Path) -> None:
-    vr = VirtualRig(rig, watchdog=0.5, injections=(parse_injection("stall@0.4"),)).start()
+    # its watchdog well beyond the PC's silence limit and DISARM wait: the trip's STATUS must not come in time
+    vr = VirtualRig(rig, watchdog=3.0, injections=(parse_injection("stall@0.4"),)).start()
     try:
         summary = _run(vr, tmp_path / "log.csv")
     finally:
