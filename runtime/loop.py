@@ -180,6 +180,7 @@ class Loop:
         self._sample_at = 0.0
         self._first_sample_at = math.nan
         self._status_at = math.nan  # when the newest STATUS arrived
+        self._arm_sent = math.nan  # when ARM was sent
         self._attitude: Attitude | None = None
         self._reading = Reading((), None)
         self._motors: Motors4 = _OFF
@@ -340,6 +341,7 @@ class Loop:
         # False while there is no sample (nan); and the rig's state must be known: a STATUS first
         if now - self._first_sample_at >= self._config.preflight and not math.isnan(self._status_at):
             self._send(Arm())
+            self._arm_sent = now
             self._enter(Phase.ARMING, now)
 
     def _arming(self, now: float) -> None:
@@ -425,6 +427,8 @@ class Loop:
         if now - self._phase_start > self._config.disarm_timeout:
             self._phase = Phase.DONE
             self._acted = Phase.UNCONFIRMED
+            if math.isnan(self._arm_sent):
+                return  # never armed by this run: nothing to confirm but the log's word
             self._fault(
                 "disarm_unconfirmed",
                 f"the rig did not confirm DISARM within {self._config.disarm_timeout:g} s: it may still be armed; "

@@ -40,7 +40,7 @@ FAULTS = (
     "rig_failsafe",  # the rig reported FAILSAFE (its watchdog or its own fault) or disarmed by itself
     "rig_failsafe_at_start",  # the rig was in FAILSAFE before this run armed it (an earlier run's, or its own)
     "status_silence",  # no STATUS for longer than SafetyLimits.status_silence while SENSOR frames came
-    "disarm_unconfirmed",  # no STATUS DISARMED within LoopConfig.disarm_timeout of DISARM
+    "disarm_unconfirmed",  # ARM was sent, and no STATUS DISARMED came within LoopConfig.disarm_timeout of DISARM
     "arm_refused",  # the rig did not confirm ARM in time
     "bad_output",  # a law produced a non-finite command
     "interrupt",  # Ctrl-C
