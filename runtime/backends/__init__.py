@@ -12,11 +12,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol
 
-from runtime.protocol import Arm, Disarm, Heartbeat, Motors, Sensor, Status
+from runtime.protocol import Arm, Disarm, Heartbeat, Hello, Motors, Sensor, Status
 
-__all__ = ["Backend", "Command", "LinkError", "PortError", "Reading"]
+__all__ = ["Backend", "Command", "LinkError", "PortError", "Reading", "RigRefused"]
 
-Command = Motors | Arm | Disarm | Heartbeat
+Command = Motors | Arm | Disarm | Heartbeat | Hello
 """What the PC sends."""
 
 
@@ -33,6 +33,15 @@ class PortError(Exception):
         super().__init__(f"{port}: {reason}")
 
 
+class RigRefused(Exception):
+    """The rig answered HELLO with a protocol version the PC does not serve (docs/protocol.md §10)."""
+
+    def __init__(self, port: str, reason: str) -> None:
+        self.port = port
+        self.reason = reason
+        super().__init__(f"{port}: {reason}")
+
+
 @dataclass(frozen=True)
 class Reading:
     """What arrived since the last :meth:`Backend.read`."""
@@ -41,6 +50,7 @@ class Reading:
     status: Status | None  #: the newest STATUS, or None
     crc_errors: int = 0  #: frames rejected for a bad CRC since the link opened
     dropped_frames: int = 0  #: frames missing from the rig's sequence numbers since the link opened
+    statuses: tuple[Status, ...] = ()  #: every STATUS, oldest first, where the backend keeps them all (``status`` is the newest)
 
     @property
     def sample(self) -> Sensor | None:
