@@ -192,9 +192,8 @@ class DirectoryOutput:
                 )  # fmt: skip
             if entries and not force:
                 held = f"{len(entries)} file{'s' if len(entries) > 1 else ''} of an earlier {command}, e.g. {entries[0].name}"
-                raise InputError(
-                    where, "(directory)", where, f"a directory without earlier output (it holds {held}; pass --force to replace the set)"
-                )
+                expected = f"a directory without earlier output (it holds {held}; pass --force to replace the set)"
+                raise InputError(where, "(directory)", where, expected)
         self._ours, self._command = ours, command
         self.entry = declare(target, directory=True)
 

@@ -121,7 +121,8 @@ def test_a_previous_set_needs_force_but_an_empty_directory_does_not(tmp_path: Pa
         DirectoryOutput(out, force=False, ours=_txt, command="test")
     # the message names the directory the user gave, not one file in it
     held = len(list(out.iterdir()))
-    assert str(err.value).startswith(f"{out}: (directory) = '{out}': expected a directory without earlier output (it holds {held} files")
+    says = f"{out}: (directory) = '{out}': expected a directory without earlier output (it holds {held} files"
+    assert str(err.value).startswith(says)
     assert "a.txt" in str(err.value) and str(err.value).endswith("pass --force to replace the set)")
     empty = tmp_path / "empty"
     empty.mkdir()
