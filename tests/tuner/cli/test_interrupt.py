@@ -41,6 +41,35 @@ def _start(*args: str | Path, cwd: Path) -> subprocess.Popen[str]:
     )  # fmt: skip
 
 
+_HOLD_BEFORE_SWAP = """
+import os, pathlib, runpy, sys, time
+import tuner.outputs as outputs
+marker = pathlib.Path(os.environ["QUADTUNE_TEST_HELD"])
+swap = outputs.DirectoryOutput._swap
+def held(self, partial, real):
+    marker.touch()  # the whole set is staged and not yet swapped in: the test signals now
+    time.sleep(300)
+    swap(self, partial, real)
+outputs.DirectoryOutput._swap = held
+sys.argv[0] = "tune"
+runpy.run_module("tuner", run_name="__main__", alter_sys=True)
+"""
+"""The `tune` CLI, unchanged but for a pause between staging a directory and swapping it in.
+
+A signal sent once the staging directory appears could land after a fast command (a --nominal
+design writes its set in well under a second) had already swapped it in and exited: on a loaded
+machine the test saw exit 1. Holding the command there makes the interrupt land while writing, every time.
+"""
+
+
+def _start_held(*args: str | Path, cwd: Path, marker: Path) -> subprocess.Popen[str]:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "COLUMNS": "200", "QUADTUNE_TEST_HELD": str(marker)}
+    return subprocess.Popen(
+        [sys.executable, "-c", _HOLD_BEFORE_SWAP, *map(str, args)],
+        cwd=cwd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+
+
 def _await(proc: subprocess.Popen[str], ready: object, what: str, timeout: float = 300.0) -> None:
     """Poll ``ready()`` until it holds; fail (with the command's output) if the command ends first."""
     assert callable(ready)
@@ -97,11 +126,15 @@ DESIGN = ("design", "--axis", "yaw", "--controller", "pi", "--nominal")
 
 
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["sigint", "sigterm"])
-def test_design_interrupted_while_writing_keeps_the_previous_set(tmp_path: Path, signum: int) -> None:
+def test_design_interrupted_while_writing_keeps_the_previous_set(
+    tmp_path: Path, tmp_path_factory: pytest.TempPathFactory, signum: int
+) -> None:
     out = tmp_path / "gains"
     before = _old_design_set(out)
-    proc = _start(*DESIGN, "--out", "gains", "--force", cwd=tmp_path)
-    _await(proc, lambda: _staging(tmp_path, "gains"), "the staging directory")
+    marker = tmp_path_factory.mktemp("held") / "staged"
+    proc = _start_held(*DESIGN, "--out", "gains", "--force", cwd=tmp_path, marker=marker)
+    _await(proc, marker.exists, "the staged set")
+    assert _staging(tmp_path, "gains")
     code, _, err = _signal(proc, signum)
     assert code == 128 + signum
     assert _one_line(err) == "tune: interrupted: nothing written; gains/ still holds the previous set"
@@ -123,9 +156,13 @@ def test_design_replaces_the_whole_set_once_complete(tmp_path: Path) -> None:
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gains"]
 
 
-def test_design_interrupted_into_a_new_directory_creates_nothing(tmp_path: Path) -> None:
-    proc = _start(*DESIGN, "--out", "new/gains", cwd=tmp_path)
-    _await(proc, lambda: (tmp_path / "new").is_dir() and _staging(tmp_path / "new", "gains"), "the staging directory")
+def test_design_interrupted_into_a_new_directory_creates_nothing(
+    tmp_path: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    marker = tmp_path_factory.mktemp("held") / "staged"
+    proc = _start_held(*DESIGN, "--out", "new/gains", cwd=tmp_path, marker=marker)
+    _await(proc, marker.exists, "the staged set")
+    assert _staging(tmp_path / "new", "gains")
     code, _, err = _signal(proc)
     assert code == 130
     assert _one_line(err) == "tune: interrupted: nothing written; new/gains/ not created"
