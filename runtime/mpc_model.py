@@ -208,7 +208,9 @@ def build(model: MpcModel, tuning: MpcTuning, u_max: float, sample_time: float, 
     try:
         p = scipy.linalg.solve_discrete_are(a, b[:, None], q, np.array([[r]]), s=s[:, None])
     except (np.linalg.LinAlgError, ValueError) as exc:
-        raise InputError(source, "tuning", "weights without a stabilising Riccati solution", f"detectable weights ({exc})") from None
+        raise InputError(
+            source, "tuning", "weights without a stabilising Riccati solution", f"detectable weights ({exc})"
+        ) from None
     p = 0.5 * (p + p.T)
     k = (b @ p @ a + s) / (r + b @ p @ b)
     # condensed prediction W = Sx w0 + Su V
@@ -228,9 +230,9 @@ def build(model: MpcModel, tuning: MpcTuning, u_max: float, sample_time: float, 
     h2 = 2.0 * (su.T @ qb @ su + r * np.eye(n) + su.T @ sb + sb.T @ su)
     h2 = 0.5 * (h2 + h2.T)
     f = 2.0 * (su.T @ qb + sb.T) @ sx
-    xs_unit = np.linalg.solve(np.eye(3) - model.phi, model.gamma)
-    dc = float(model.cy @ xs_unit)
-    xs_unit = xs_unit / dc
+    steady = np.linalg.solve(np.eye(3) - model.phi, model.gamma)
+    dc = float(model.cy @ steady)
+    xs_unit = np.asarray(steady / dc, dtype=np.float64)
     az, bz, cz, gain = _observer(model, tuning, source)
     return MpcMatrices(model, tuning, float(u_max), a, b, p, k, h2, f, xs_unit, 1.0 / dc, az, bz, cz, gain)
 
@@ -255,6 +257,8 @@ def _observer(model: MpcModel, tuning: MpcTuning, source: str) -> tuple[FloatArr
     try:
         p = scipy.linalg.solve_discrete_are(az.T, cz.T, qn, rn)
     except (np.linalg.LinAlgError, ValueError) as exc:
-        raise InputError(source, "tuning", "observer noise levels without a Kalman solution", f"positive noise levels ({exc})") from None
+        raise InputError(
+            source, "tuning", "observer noise levels without a Kalman solution", f"positive noise levels ({exc})"
+        ) from None
     gain = p @ cz.T @ np.linalg.inv(cz @ p @ cz.T + rn)
     return az, bz, cz, gain

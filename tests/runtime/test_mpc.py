@@ -80,7 +80,7 @@ def test_every_tick_is_counted_and_a_failed_solve_falls_back_to_the_plan_then_th
     w0 = np.concatenate((-m.xs_unit * r, [-u_s]))
     assert u.demand == pytest.approx(u_s - m.k @ w0)
     assert u.u == U_MAX and u.saturated
-    ys, us = run(law, PITCH[0], r, 300)
+    _, us = run(law, PITCH[0], r, 300)
     assert np.abs(us).max() <= U_MAX
     assert sum(law.counters.values()) == 301
     assert set(law.counters) == set(FALLBACKS)
@@ -115,7 +115,9 @@ def bad_inputs() -> list[tuple[str, dict[str, object], dict[str, object], float]
 
 
 @pytest.mark.parametrize(("field", "model", "tuning", "ts"), bad_inputs())
-def test_bad_input_is_one_line_naming_the_field(field: str, model: dict[str, object], tuning: dict[str, object], ts: float) -> None:
+def test_bad_input_is_one_line_naming_the_field(
+    field: str, model: dict[str, object], tuning: dict[str, object], ts: float
+) -> None:
     bad_model = dataclasses.replace(MODEL, **model)  # type: ignore[arg-type]
     bad_tuning = dataclasses.replace(TUNING, **tuning)  # type: ignore[arg-type]
     with pytest.raises(InputError) as info:
@@ -127,5 +129,5 @@ def test_bad_input_is_one_line_naming_the_field(field: str, model: dict[str, obj
 def test_a_model_for_another_sample_time_is_refused_even_if_its_shapes_are_right() -> None:
     other = prediction_model(dataclasses.replace(RIG, sample_time=0.02), "pitch")
     assert isinstance(other, MpcModel) and other.sample_time == 0.02
-    with pytest.raises(InputError, match="model.sample_time = 0.02: expected the loop's sample time 0.01 s"):
+    with pytest.raises(InputError, match=r"model\.sample_time = 0\.02: expected the loop's sample time 0\.01 s"):
         MpcLaw(other, TUNING, U_MAX, TS)

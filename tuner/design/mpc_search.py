@@ -108,9 +108,10 @@ class MpcJudge:
         b = batch or self.batch
         laws = [self.built(row) for row in theta]
         ok = [i for i, m in enumerate(laws) if m is not None]
+        built = [m for m in laws if m is not None]
         out = np.full(theta.shape[0], -1e9)
         if ok:
-            ev = evaluate_mpc([laws[i] for i in ok if laws[i] is not None], b, self.req.step, self.req.horizon,
+            ev = evaluate_mpc(built, b, self.req.step, self.req.horizon,
                               self.req.settling_band, guard=SEARCH_BAND)  # fmt: skip
             out[ok] = speed_score(ev.metrics, self.req)
             self.simulations += len(ok) * len(b)
@@ -130,7 +131,7 @@ def speed_score(metrics: NDArray[np.float64], req: Requirements) -> NDArray[np.f
     m = margins(metrics, tight)
     worst = np.where(np.isfinite(m), m, -10.0).min(axis=(1, 2))
     settle = np.nan_to_num(metrics[..., 1], nan=1e3, posinf=1e3).max(axis=1)
-    return np.where(ok, -settle, -10.0 + np.minimum(worst, 0.0) - 1e-3 * np.minimum(settle, 1e3))
+    return np.asarray(np.where(ok, -settle, -10.0 + np.minimum(worst, 0.0) - 1e-3 * np.minimum(settle, 1e3)), dtype=np.float64)
 
 
 @dataclass(frozen=True)

@@ -27,8 +27,9 @@ MAX_ITERATIONS = 500
 
 @numba.njit(cache=True)
 def _solve_free(
-    h: NDArray[np.float64], rhs: NDArray[np.float64], free: NDArray[np.int64], nf: int, chol: NDArray[np.float64], out: NDArray[np.float64]
-) -> None:
+    h: NDArray[np.float64], rhs: NDArray[np.float64], free: NDArray[np.int64], nf: int,
+    chol: NDArray[np.float64], out: NDArray[np.float64],
+) -> None:  # fmt: skip
     """``H_FF out = rhs`` on the first ``nf`` entries (indices ``free``), by Cholesky into ``chol``."""
     for i in range(nf):
         for j in range(i + 1):
@@ -53,9 +54,10 @@ def _solve_free(
 
 @numba.njit(cache=True)
 def box_qp(
-    h: NDArray[np.float64], hinv: NDArray[np.float64], g: NDArray[np.float64], n: int, lo: float, hi: float, v: NDArray[np.float64]
-) -> int:
-    """Solve the box QP on the leading ``n`` entries into ``v``; returns the active-set iterations (0: unconstrained, -1: gave up).
+    h: NDArray[np.float64], hinv: NDArray[np.float64], g: NDArray[np.float64], n: int, lo: float, hi: float,
+    v: NDArray[np.float64],
+) -> int:  # fmt: skip
+    """Solve the box QP on the leading ``n`` entries into ``v``; returns the active-set iterations (0: interior, -1: gave up).
 
     h: (>= n, >= n) Hessian; hinv: its inverse's leading block (n, n); g: (>= n,) gradient; lo, hi: the bounds.
     """
