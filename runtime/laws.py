@@ -12,7 +12,8 @@ PID: ``kr = ky = kp``. LQR: ``kr = 0, ky = K[0], kd = K[1], tf = 0``, ``I = kI*x
 ``xi += Ts*(r - y)``. LQR-FF: as LQR with ``kr = kff``. A yaw-rate LQR has ``K = [K0]`` and ``kd = 0``.
 These laws have a constant reference: ``rdot = 0`` and ``u_ff = 0``. The model-following 2-DOF law
 (:mod:`runtime.model_following`) runs the same arithmetic with ``r``, ``rdot`` and ``u_ff`` from its
-reference model, each tick.
+reference model, each tick. The constrained MPC (:mod:`runtime.mpc`, model, cost, constraints and
+observer in :mod:`runtime.mpc_model`) is a law of its own on OSQP, with a compiled twin proven equal.
 
 Every law the loop runs offers the small :class:`Law` interface (``reset``, ``step``);
 :class:`ServoLaw` is that interface over :func:`step`.
@@ -24,7 +25,7 @@ with numba for its batched evaluator.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Protocol, runtime_checkable
 
 __all__ = [
     "CONTROLLERS",
@@ -32,14 +33,16 @@ __all__ = [
     "Law",
     "LawOutput",
     "LawState",
+    "LawTick",
     "PIDGains",
     "ServoGains",
     "ServoLaw",
+    "SolvedLaw",
     "servo_step",
     "step",
 ]
 
-CONTROLLERS = ("pid", "pi", "lqr", "lqr-ff", "2dof")
+CONTROLLERS = ("pid", "pi", "lqr", "lqr-ff", "2dof", "mpc")
 
 
 @dataclass(frozen=True)
@@ -153,6 +156,7 @@ def step(gains: ServoGains, state: LawState, y: float, ydot: float, r: float, sa
     return LawOutput(u, demand, u != demand), LawState(integral, derivative)
 
 
+@runtime_checkable
 class Law(Protocol):
     """What the loop runs on an axis: reset on arm and disarm, and one step a sample."""
 
@@ -161,6 +165,36 @@ class Law(Protocol):
 
     def step(self, y: float, ydot: float, r: float) -> LawOutput:
         """One sample: measured output y [rad] (yaw: [rad/s]), rate ydot [rad/s], reference r."""
+
+
+class LawTick(Protocol):
+    """One tick of a law that solves an optimisation problem: what the run log records (:mod:`runtime.runlog`).
+
+    ``status`` the solver's outcome, ``iterations``, ``solve_us`` its own run time [us], ``fallback`` where the command came from.
+    """
+
+    @property
+    def status(self) -> str: ...
+    @property
+    def iterations(self) -> int: ...
+    @property
+    def solve_us(self) -> float: ...
+    @property
+    def fallback(self) -> str: ...
+
+
+@runtime_checkable
+class SolvedLaw(Protocol):
+    """A :class:`Law` on a solver (the MPC of :mod:`runtime.mpc`): its last tick, its fallback uses and time-limit hits."""
+
+    def reset(self) -> None: ...
+    def step(self, y: float, ydot: float, r: float) -> LawOutput: ...
+    @property
+    def last(self) -> LawTick: ...
+    @property
+    def counters(self) -> dict[str, int]: ...
+    @property
+    def time_limits(self) -> int: ...
 
 
 class ServoLaw:

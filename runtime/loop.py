@@ -17,19 +17,24 @@ Deadlines are absolute (:func:`runtime.clock.next_tick`); the clock is injected.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import Enum
+from typing import TYPE_CHECKING, Any, TypeAlias
+
+if TYPE_CHECKING:
+    from runtime.mpc import MpcGains
 
 import numpy as np
 
 from runtime.backends import Backend, Command, LinkError, Reading
 from runtime.clock import Clock, next_tick
 from runtime.estimator import TIME_CONSTANT, Attitude, filter_step
-from runtime.laws import Law, LawOutput, ServoGains, ServoLaw
+from runtime.laws import Law, LawOutput, LawTick, ServoGains, ServoLaw, SolvedLaw
 from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
 from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
 from runtime.profile import Profile
@@ -37,7 +42,7 @@ from runtime.protocol import Arm, Disarm, Heartbeat, Motors, RigState, Sensor, S
 from runtime.runlog import RunLog, TickRecord
 from runtime.safety import Fault, LinkMonitor, SafetyLimits, bad_sample, idle_commands, outside_envelope, silent
 
-__all__ = ["AXES", "Loop", "LoopConfig", "Phase", "Stats", "Summary"]
+__all__ = ["AXES", "LawSpec", "Loop", "LoopConfig", "Phase", "SolverUse", "Stats", "Summary"]
 
 AXES = ("pitch", "roll", "yaw")
 _OFF: Motors4 = (0.0, 0.0, 0.0, 0.0)
@@ -110,13 +115,29 @@ class Summary:
     crc_errors: int
     dropped_frames: int
     log: str | None = None  #: path of the run log
+    solver: dict[str, SolverUse] = dataclasses.field(default_factory=dict)  #: per axis with an MPC law
 
 
-def _runnable(law: ServoGains | ModelFollowingGains | Law, sample_time: float) -> Law:
+@dataclass(frozen=True)
+class SolverUse:
+    """How an MPC law's commands were made over a run: each fallback's uses, the time limit's firings, OSQP's solve times [s]."""
+
+    fallbacks: dict[str, int]  #: uses of each of :data:`runtime.mpc.FALLBACKS`
+    time_limits: int  #: solves the wall-clock safety net stopped
+    solve: Stats  #: OSQP's run time of the ticks that called it [s]
+
+
+LawSpec: TypeAlias = "ServoGains | ModelFollowingGains | MpcGains | Law"
+"""What the loop accepts per axis: a law, or gains it builds the law from once (:class:`Loop`)."""
+
+
+def _runnable(law: LawSpec, sample_time: float) -> Law:
     if isinstance(law, ServoGains):
         return ServoLaw(law, sample_time)
     if isinstance(law, ModelFollowingGains):
         return ModelFollowingLaw(law, sample_time)
+    if not isinstance(law, Law):  # an MPC law's gains (runtime.mpc.MpcGains; not imported: it needs scipy and osqp)
+        return law.law(sample_time)
     return law
 
 
@@ -128,8 +149,9 @@ class Loop:
     backend : the rig or the simulator
     clock : real-time for a rig, lock-step for the simulator and tests
     laws : per axis, a :class:`runtime.laws.Law`, canonical gains (run as a :class:`runtime.laws.ServoLaw`) or
-        a 2-DOF law's gains (run as a :class:`runtime.model_following.ModelFollowingLaw`); axes without a law get
-        only the profile's excitation
+        a 2-DOF law's gains (run as a :class:`runtime.model_following.ModelFollowingLaw`) or an MPC law's
+        (run as a :class:`runtime.mpc.MpcLaw`: its solver status, iterations, solve time and fallback are logged
+        per tick, and their counts summarised); axes without a law get only the profile's excitation
     profile : references and excitations to play
     log : the run log, written every tick
     config, limits : pacing and safety limits
@@ -139,7 +161,7 @@ class Loop:
         self,
         backend: Backend,
         clock: Clock,
-        laws: Mapping[str, ServoGains | ModelFollowingGains | Law],
+        laws: Mapping[str, LawSpec],
         profile: Profile,
         *,
         log: RunLog | None = None,
@@ -167,6 +189,9 @@ class Loop:
         self._reading = Reading((), None)
         self._motors: Motors4 = _OFF
         self._outputs: dict[str, LawOutput] = {}
+        self._solved = {a: law for a, law in self._axes.items() if isinstance(law, SolvedLaw)}
+        self._ticks: dict[str, LawTick] = {}
+        self._solve_times: dict[str, list[float]] = {a: [] for a in self._solved}
         self._commands: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._references: tuple[float, float, float] = (0.0, 0.0, 0.0)
         self._faults: list[Fault] = []
@@ -205,6 +230,7 @@ class Loop:
         began = time.perf_counter()
         self._tick_fault = ""
         self._outputs, self._commands, self._references = {}, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        self._ticks = {}
         try:
             self._sense(wake)
             self._check(wake)
@@ -364,6 +390,11 @@ class Loop:
         y, ydot = self._measurement(axis)
         out = self._axes[axis].step(y, ydot, reference)
         self._outputs[axis] = out
+        solved = self._solved.get(axis)
+        if solved is not None:
+            self._ticks[axis] = solved.last
+            if solved.last.iterations > 0:
+                self._solve_times[axis].append(solved.last.solve_us * 1e-6)
         return out.u
 
     def _measurement(self, axis: str) -> tuple[float, float]:
@@ -442,8 +473,18 @@ class Loop:
                 demand_yaw=demand.get("yaw", math.nan),
                 m1=m[0], m2=m[1], m3=m[2], m4=m[3],
                 sample_age=wake - self._sample_at, compute_us=compute * 1e6, fault=self._tick_fault,
+                **self._solver_columns(),
             )
         )  # fmt: skip
+
+    def _solver_columns(self) -> dict[str, Any]:
+        """The run log's MPC columns of this tick (:mod:`runtime.runlog`)."""
+        out: dict[str, Any] = {}
+        for axis, tick in self._ticks.items():
+            if axis in ("pitch", "roll"):
+                out |= {f"qp_status_{axis}": tick.status, f"qp_iter_{axis}": float(tick.iterations),
+                        f"qp_us_{axis}": tick.solve_us, f"fallback_{axis}": tick.fallback}  # fmt: skip
+        return out
 
     def _summary(self) -> Summary:
         wakes = self._wakes
@@ -462,4 +503,8 @@ class Loop:
             crc_errors=self._reading.crc_errors,
             dropped_frames=self._reading.dropped_frames,
             log=str(self._log.path) if self._log is not None else None,
+            solver={
+                a: SolverUse(dict(law.counters), law.time_limits, Stats.of(self._solve_times[a]))
+                for a, law in self._solved.items()
+            },
         )

@@ -28,9 +28,17 @@ What happens on each outcome (each use counted in :attr:`MpcLaw.counters`, the t
 OSQP's settings (:data:`OSQP_SETTINGS`): ``eps_abs = eps_rel = 1e-7`` with solution polishing, so
 that a constrained solution is the exact solution of its active set (OSQP polishes only a
 solution with an active bound, which is why the interior case is taken first: OSQP would print a
-line on each interior polish); ``max_iter = 400`` and ``time_limit = 2 ms`` so that one solve can
-never take the 10 ms tick. The law never reads a clock: the solve time it reports is OSQP's own
-``run_time``.
+line on each interior polish). A solve is bounded by ``max_iter = 400``, which is deterministic:
+the same QP takes the same iterations on any machine. The runtime adds ``time_limit = 4 ms`` as a
+safety net only (a solve measured 37 µs median, 105 µs p99 on this problem, so 4 ms is hit only
+when the host stalls, and 4 ms leaves 6 ms of the 10 ms tick for the rest of the loop); each time
+it fires is counted in :attr:`MpcLaw.time_limits` and the tick goes down the fallback chain.
+
+A judge must not depend on the load of the machine it runs on: a time limit that fires on a
+loaded host would make the same gain file pass on one run and fail on the next. So everything
+that judges a law on OSQP (the design's re-check, :func:`tuner.design.mpc_search.osqp_check`) runs
+:data:`JUDGE_SETTINGS`: the runtime's settings with the time limit off, iteration-bounded like the
+runtime. The law never reads a clock: the solve time it reports is OSQP's own ``run_time``.
 """
 
 from __future__ import annotations
@@ -44,7 +52,7 @@ import scipy.sparse
 from runtime.laws import LawOutput
 from runtime.mpc_model import MpcMatrices, MpcModel, MpcTuning, build
 
-__all__ = ["FALLBACKS", "OSQP_SETTINGS", "MpcLaw", "MpcTick"]
+__all__ = ["FALLBACKS", "JUDGE_SETTINGS", "OSQP_SETTINGS", "MpcGains", "MpcLaw", "MpcTick"]
 
 FALLBACKS = ("interior", "qp", "inaccurate", "shifted", "lqr")
 """Where a tick's command came from, best first (module docstring)."""
@@ -55,14 +63,18 @@ OSQP_SETTINGS: dict[str, float | int | bool] = {
     "polishing": True,
     "polish_refine_iter": 3,
     "max_iter": 400,
-    "time_limit": 2e-3,  # s: a fifth of the 10 ms tick
+    "time_limit": 4e-3,  # s: a safety net only, counted when it fires (module docstring)
     "warm_starting": True,
     "verbose": False,
 }
 """OSQP's settings in the runtime (module docstring)."""
 
+JUDGE_SETTINGS: dict[str, float | int | bool] = {**OSQP_SETTINGS, "time_limit": 1e10}
+"""The runtime's settings without the wall-clock limit (1e10 s, OSQP's own "no limit"): what a judge runs (module docstring)."""
+
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 _INACCURATE = int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_TIME_LIMIT = int(osqp.SolverStatus.OSQP_TIME_LIMIT_REACHED)
 
 
 @dataclass(frozen=True)
@@ -73,6 +85,26 @@ class MpcTick:
     iterations: int
     solve_us: float
     fallback: str  #: one of :data:`FALLBACKS` (empty before the first tick)
+
+
+@dataclass(frozen=True)
+class MpcGains:
+    """An MPC law as a gain file records it: the prediction model, the tuning and the box ``u_max`` [PWM].
+
+    :meth:`law` builds the runnable :class:`MpcLaw` for a loop of sample time Ts [s] (validated there).
+    """
+
+    model: MpcModel
+    tuning: MpcTuning
+    u_max: float
+
+    def law(self, sample_time: float, source: str = "mpc", settings: dict[str, float | int | bool] | None = None) -> MpcLaw:
+        """The law on OSQP (``settings`` override :data:`OSQP_SETTINGS`)."""
+        return MpcLaw(self.model, self.tuning, self.u_max, sample_time, source, dict(settings or {}))
+
+    def matrices(self, sample_time: float, source: str = "mpc") -> MpcMatrices:
+        """The law's matrices (:func:`runtime.mpc_model.build`), for the batched twin."""
+        return build(self.model, self.tuning, self.u_max, sample_time, source)
 
 
 @dataclass
@@ -101,6 +133,7 @@ class MpcLaw:
     settings: dict[str, float | int | bool] = field(default_factory=dict)
     matrices: MpcMatrices = field(init=False)
     counters: dict[str, int] = field(init=False)
+    time_limits: int = field(init=False)  #: solves the wall-clock safety net stopped (module docstring)
     last: MpcTick = field(init=False)
 
     def __post_init__(self) -> None:
@@ -114,6 +147,7 @@ class MpcLaw:
         )  # fmt: skip
         self._hinv = np.linalg.inv(m.h2)
         self.counters = dict.fromkeys(FALLBACKS, 0)
+        self.time_limits = 0
         self.reset()
 
     def reset(self) -> None:
@@ -141,6 +175,7 @@ class MpcLaw:
         q = m.f @ w0
         self._solver.update(q=q, l=np.full(n, lo), u=np.full(n, hi))
         status, text, iterations, solve_us, x, duals = self._solve(q, lo, hi, u_s)
+        self.time_limits += int(status == _TIME_LIMIT)
         # 5. command, through the fallback chain
         if status in (_SOLVED, _INACCURATE) and x is not None and np.isfinite(x).all():
             fallback = ("interior" if text == "interior" else "qp") if status == _SOLVED else "inaccurate"

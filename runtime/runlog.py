@@ -17,6 +17,12 @@ Columns (SI; :data:`COLUMNS` is the order)::
     sample_age [s]                                  time since the newest sample arrived
     compute_us [us]                                 wake to command sent
     fault                                           the fault kind on the tick it was detected, else empty
+    qp_status_pitch, qp_status_roll                 an MPC law's solver outcome this tick (OSQP's status text, or
+                                                    "interior": the unconstrained minimiser was in the box, no solve)
+    qp_iter_pitch, qp_iter_roll                     OSQP iterations (0 without a solve)
+    qp_us_pitch, qp_us_roll [us]                    OSQP's own run time of the solve
+    fallback_pitch, fallback_roll                   where the command came from (runtime.mpc.FALLBACKS); all four
+                                                    empty or nan on an axis without an MPC law
 
 :func:`read_log` parses a log back into arrays, dropping a last row cut short by a crash.
 
@@ -88,10 +94,18 @@ class TickRecord:
     sample_age: float
     compute_us: float
     fault: str
+    qp_status_pitch: str = ""
+    qp_status_roll: str = ""
+    qp_iter_pitch: float = math.nan
+    qp_iter_roll: float = math.nan
+    qp_us_pitch: float = math.nan
+    qp_us_roll: float = math.nan
+    fallback_pitch: str = ""
+    fallback_roll: str = ""
 
 
 COLUMNS = tuple(f.name for f in fields(TickRecord))
-TEXT_COLUMNS = ("phase", "fault")
+TEXT_COLUMNS = ("phase", "fault", "qp_status_pitch", "qp_status_roll", "fallback_pitch", "fallback_roll")
 
 
 def _cell(value: object) -> str:

@@ -22,7 +22,9 @@ from plant.errors import InputError, finite, shown
 from plant.rig import AXES
 from runtime.laws import CONTROLLERS, LQRGains, PIDGains, ServoGains
 from runtime.model_following import ModelFollowingGains
+from runtime.mpc import MpcGains
 from tuner.gainfile_2dof import law_2dof, validated_2dof
+from tuner.gainfile_mpc import law_mpc, validated_mpc
 from tuner.outputs import FileOutput
 
 __all__ = [
@@ -84,19 +86,21 @@ class GainFile:
     extra: dict[str, Any] = field(default_factory=dict)
     source: str = ""
 
-    def law(self) -> PIDGains | LQRGains | ModelFollowingGains:
-        """The law's gains in the form the paper writes them (a 2-DOF law: as it runs)."""
+    def law(self) -> PIDGains | LQRGains | ModelFollowingGains | MpcGains:
+        """The law's gains in the form the paper writes them (a 2-DOF or MPC law: as it runs)."""
         g = self.gains
+        if self.controller == "mpc":
+            return law_mpc(g, self.u_max)
         if self.controller == "2dof":
             return law_2dof(g, self.u_max)
         if self.controller in ("pid", "pi"):
             return PIDGains(g["kp"], g["ki"], g["kd"], g["tf"])
         return LQRGains(tuple(g["K"]), g["ki"], g.get("kff", 0.0))
 
-    def servo(self) -> ServoGains | ModelFollowingGains:
-        """The law as it runs: canonical law parameters, or the 2-DOF law (converted once, at load)."""
+    def servo(self) -> ServoGains | ModelFollowingGains | MpcGains:
+        """The law as it runs: canonical law parameters, or the 2-DOF or MPC law (converted once, at load)."""
         law = self.law()
-        return law if isinstance(law, ModelFollowingGains) else law.servo(self.u_max)
+        return law if isinstance(law, ModelFollowingGains | MpcGains) else law.servo(self.u_max)
 
     @property
     def passed(self) -> bool | None:
@@ -204,7 +208,12 @@ def load_gain_file(path: str | Path) -> GainFile:
     raw = data.get("gains")
     if not isinstance(raw, dict):
         raise InputError(source, "gains", raw, "an object of gains")
-    gains = validated_2dof(raw, axis, sample_time, source) if controller == "2dof" else _gains(raw, controller, axis, source)
+    if controller == "mpc":
+        gains = validated_mpc(raw, axis, sample_time, u_max, source)
+    elif controller == "2dof":
+        gains = validated_2dof(raw, axis, sample_time, source)
+    else:
+        gains = _gains(raw, controller, axis, source)
     extra = {k: v for k, v in data.items() if k not in ("schema", "axis", "controller", "sample_time", "u_max", "gains")}
     return GainFile(axis, controller, sample_time, u_max, gains, extra, source)
 

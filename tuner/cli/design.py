@@ -16,7 +16,7 @@ def command(
     spec: SpecOption = None,
     axis: Annotated[str, typer.Option(help="pitch, roll, yaw or all.")] = "all",
     controller: Annotated[
-        str, typer.Option(help="pid, pi, lqr, lqr-ff, 2dof or all (pitch/roll: pid, lqr, lqr-ff, 2dof; yaw: pi).")
+        str, typer.Option(help="pid, pi, lqr, lqr-ff, 2dof, mpc or all (pitch/roll: pid, lqr, lqr-ff, 2dof, mpc; yaw: pi).")
     ] = "all",
     out: Annotated[
         Path,
@@ -46,6 +46,7 @@ def command(
     from runtime.laws import CONTROLLERS
     from tuner.design.families import family
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
+    from tuner.design.mpc_design import check_axis
     from tuner.judge.report import Row, rich_table
     from tuner.judge.safe_steps import check_steps
     from tuner.judge.spec import load_spec
@@ -53,7 +54,7 @@ def command(
     if axis not in (*AXES, "all"):
         raise InputError("option", "--axis", axis, "pitch, roll, yaw or all")
     if controller not in (*CONTROLLERS, "all"):
-        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof or all")
+        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof, mpc or all")
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
     check_output_directory(out)
@@ -63,7 +64,10 @@ def command(
     plan = [(a, c) for a in axes for c in controllers_for(a, controller)]
     for a, c in plan:
         the_spec.requirements(a)
-        family(c, a, the_rig)
+        if c == "mpc":
+            check_axis(a)
+        else:
+            family(c, a, the_rig)
     for warning in check_steps(the_spec, the_rig, axes, force=force):  # a step in degrees, before minutes of work
         print(f"tune: warning (--force): {warning}", file=sys.stderr)
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),

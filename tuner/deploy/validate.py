@@ -27,6 +27,7 @@ from plant.errors import InputError
 from plant.rig import Rig
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
+from runtime.mpc import MpcGains
 from tuner.gainfile import GainFile, digest_note
 from tuner.judge.assess import Assessment, assess
 from tuner.judge.spec import Spec, load_spec, spec_from_record
@@ -54,9 +55,12 @@ class Validation:
     notes: list[str]
 
 
-def law_for(gf: GainFile, rig: Rig) -> ServoGains | ModelFollowingGains:
+def law_for(gf: GainFile, rig: Rig) -> ServoGains | ModelFollowingGains | MpcGains:
     """The law of ``gf`` with its clamp no wider than the rig's ``u_max``: ``--force`` overrides a check, not the rig's limit."""
     law = gf.servo()
+    if isinstance(law, MpcGains):  # the MPC's box is its clamp
+        inside = math.isfinite(law.u_max) and 0.0 < law.u_max <= rig.u_max
+        return law if inside else dataclasses.replace(law, u_max=rig.u_max)
     servo = law.feedback if isinstance(law, ModelFollowingGains) else law
     inside = math.isfinite(servo.u_max) and 0.0 < servo.u_max <= rig.u_max
     clamped = servo if inside else dataclasses.replace(servo, u_max=rig.u_max)

@@ -26,6 +26,7 @@ from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
+from runtime.mpc import MpcGains
 from tuner.design.envelope import refine
 from tuner.design.families import Family, family
 from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, speed_score
@@ -51,7 +52,7 @@ class Design:
     controller: str
     gains: dict[str, Any]
     parameters: dict[str, Any]  #: Q and R where the family uses them
-    servo: ServoGains | ModelFollowingGains  #: the law as it runs
+    servo: ServoGains | ModelFollowingGains | MpcGains  #: the law as it runs
     assessment: Assessment
     certificate: dict[str, Any]
     method: str
@@ -90,6 +91,10 @@ def design(
     is still assessed and certified on the whole uncertainty set, so that its verdict says how it
     fares there and never claims more than was checked.
     """
+    if controller == "mpc":
+        from tuner.design.mpc_design import design_mpc
+
+        return design_mpc(rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress)
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)

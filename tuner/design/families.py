@@ -182,7 +182,7 @@ def family(controller: str, axis: str, rig: Rig) -> Family:
             u_max,
             model=model,
         )
-    raise InputError("option", "controller", controller, "one of pid, pi, lqr, lqr-ff, 2dof")
+    raise InputError("option", "controller", controller, "one of pid, pi, lqr, lqr-ff, 2dof (mpc: tuner.design.mpc_design)")
 
 
 def model_record(model: NominalModel) -> dict[str, Any]:

@@ -37,8 +37,11 @@ Every command that takes gain files accepts this file in their place (:func:`tun
 so a copied or moved directory still works: ``tune sweep gains/recommended.txt``.
 """
 
-DEFAULT_CONTROLLERS = {"pitch": ("pid", "lqr", "lqr-ff", "2dof"), "roll": ("pid", "lqr", "lqr-ff", "2dof"), "yaw": ("pi",)}
-"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4), and the model-following 2-DOF."""
+DEFAULT_CONTROLLERS = {
+    "pitch": ("pid", "lqr", "lqr-ff", "2dof", "mpc"), "roll": ("pid", "lqr", "lqr-ff", "2dof", "mpc"), "yaw": ("pi",)
+}  # fmt: skip
+"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4), the model-following 2-DOF
+and the constrained MPC (roll reuses pitch's search on a symmetric rig, so the MPC's search runs once)."""
 
 
 @dataclass(frozen=True)

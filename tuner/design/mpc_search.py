@@ -30,7 +30,7 @@ from scipy.stats import qmc
 
 from plant.errors import InputError
 from plant.uncertainty import Scenario
-from runtime.mpc import MpcLaw
+from runtime.mpc import JUDGE_SETTINGS, MpcLaw
 from runtime.mpc_model import MpcMatrices, MpcModel, MpcTuning, build
 from tuner.design.search import SEARCH_BAND
 from tuner.judge.evaluator import ScenarioBatch, scenario_batch
@@ -182,9 +182,10 @@ def osqp_check(
 
     Each scenario is the sampled loop of the evaluator (ZOH plant with its actuator lag and delay,
     from rest, a step of ``req.step`` at t = 0) driven by :meth:`runtime.mpc.MpcLaw.step`. ``settings``
-    overrides the runtime's OSQP settings (None: exactly the runtime's, time limit included).
+    overrides the runtime's OSQP settings (None: :data:`runtime.mpc.JUDGE_SETTINGS`, the runtime's without its
+    wall-clock time limit, so that the verdict does not depend on the machine's load).
     """
-    law = MpcLaw(model, tuning, u_max, sample_time, settings=dict(settings or {}))
+    law = MpcLaw(model, tuning, u_max, sample_time, settings=dict(JUDGE_SETTINGS if settings is None else settings))
     n = round(req.horizon / sample_time) + 1
     t = np.arange(n) * sample_time
     out = np.empty((len(scenarios), 5))

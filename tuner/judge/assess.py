@@ -11,12 +11,13 @@ from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
+from runtime.mpc import MpcGains
 from tuner.judge.evaluator import Evaluation, evaluate, scenario_batch
 from tuner.judge.metrics import METRICS
 from tuner.judge.spec import Requirements, Spec
 from tuner.judge.verdict import margins, passes
 
-__all__ = ["Assessment", "assess", "assess_on"]
+__all__ = ["Assessment", "assess", "assess_on", "judged_on"]
 
 
 @dataclass(frozen=True)
@@ -52,8 +53,27 @@ class Assessment:
         }
 
 
+def judged_on(
+    gains: ServoGains | ModelFollowingGains | MpcGains,
+    cases: list[Scenario],
+    req: Requirements,
+    sample_time: float,
+    *,
+    trajectories: bool = False,
+) -> Evaluation:
+    """The evaluation of one law on ``cases``: the batched evaluator, or for an MPC law its exact twin
+    (:func:`tuner.judge.mpc_twin.evaluate_mpc`, whose metrics are the evaluator's)."""
+    batch = scenario_batch(cases, sample_time)
+    if isinstance(gains, MpcGains):
+        from tuner.judge.mpc_twin import evaluate_mpc
+
+        m = gains.matrices(sample_time)
+        return evaluate_mpc([m], batch, req.step, req.horizon, req.settling_band, trajectories=trajectories)
+    return evaluate([gains], batch, req.step, req.horizon, req.settling_band, trajectories=trajectories)
+
+
 def assess_on(
-    gains: ServoGains | ModelFollowingGains,
+    gains: ServoGains | ModelFollowingGains | MpcGains,
     cases: list[Scenario],
     req: Requirements,
     sample_time: float,
@@ -61,9 +81,7 @@ def assess_on(
     trajectories: bool = False,
 ) -> Assessment:
     """Assess ``gains`` on ``cases`` (the first is taken as nominal) against ``req``."""
-    ev = evaluate(
-        [gains], scenario_batch(cases, sample_time), req.step, req.horizon, req.settling_band, trajectories=trajectories
-    )
+    ev = judged_on(gains, cases, req, sample_time, trajectories=trajectories)
     m = ev.metrics[0]
     mar = margins(m, req)
     s, j = np.unravel_index(int(np.argmin(mar)), mar.shape)
@@ -82,7 +100,7 @@ def assess_on(
 
 
 def assess(
-    gains: ServoGains | ModelFollowingGains,
+    gains: ServoGains | ModelFollowingGains | MpcGains,
     rig: Rig,
     axis: str,
     spec: Spec,

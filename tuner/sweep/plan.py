@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from runtime.mpc import MpcGains
 from tuner.judge.spec import Requirements
 from tuner.sweep.sampling import BLOCK, Space
 
@@ -31,7 +32,8 @@ class Design:
     coupled sweep, the designs flown on the other axes at the same time (the first file given for
     each other axis; none for an axis without a file), each without partners of its own;
     profile: a 2-DOF law's unit-step reference profile (N, 3) over the horizon
-    (:mod:`tuner.judge.feedforward`), None for a constant-reference law.
+    (:mod:`tuner.judge.feedforward`), None for a constant-reference law; mpc: an MPC law (its ``gains`` row
+    is then nan: the law is judged by its batched twin, :func:`tuner.judge.mpc_twin.evaluate_mpc`).
     """
 
     label: str
@@ -43,6 +45,7 @@ class Design:
     space: Space
     partners: tuple[Design, ...] = ()
     profile: NDArray[np.float64] | None = None
+    mpc: MpcGains | None = None
 
 
 @dataclass(frozen=True)

@@ -37,6 +37,7 @@ from rich.text import Text
 from plant.errors import InputError
 from plant.rig import AXES, Rig, load_rig
 from runtime.model_following import ModelFollowingGains
+from runtime.mpc import MpcGains
 from tuner.gainfile import load_gain_file
 from tuner.judge.evaluator import gains_array
 from tuner.judge.feedforward import law_profiles
@@ -170,6 +171,17 @@ def _writes_samples_csv(plan: Plan, o: SweepOptions) -> bool:
     return True
 
 
+def _check_mpc_options(path: Path, o: SweepOptions) -> None:
+    """An MPC gain file is swept on the linear path only, for now: refuse, in one line, what is not supported yet."""
+    missing = [flag for flag, on in (("--nonlinear", o.nonlinear), ("--noise", o.noise), ("--coupled", o.coupled)) if on]
+    if missing:
+        raise InputError(
+            str(path), "controller", "mpc",
+            f"a sweep without {', '.join(missing)}: an MPC gain file is swept on the linear path only "
+            "(its batched twin); the nonlinear, noisy and coupled paths of mpc are not supported yet",
+        )  # fmt: skip
+
+
 def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepOptions) -> Plan:
     """Load the gain files and build the plan; every problem is an :class:`InputError`."""
     _check_options(options)
@@ -189,6 +201,10 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
         )  # fmt: skip
         label = path.name if names.count(path.name) == 1 else str(path)
         law = gf.servo()
+        if isinstance(law, MpcGains):
+            _check_mpc_options(path, options)
+            designs.append(Design(label, str(path), gf.axis, gf.controller, np.full(6, np.nan), req, space, mpc=law))
+            continue
         n = round(req.horizon / rig.sample_time) + 1
         profile = law_profiles([law], n)[0] if isinstance(law, ModelFollowingGains) else None
         designs.append(Design(label, str(path), gf.axis, gf.controller, gains_array([law])[0], req, space, profile=profile))

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from tuner.judge.evaluator import Evaluation, evaluate
+from tuner.judge.evaluator import Evaluation, ScenarioBatch, evaluate
 from tuner.judge.feedforward import constant_profile
 from tuner.sweep.plan import Design, Plan
 from tuner.sweep.sampling import Draws, Space, draw, draw_at
@@ -55,9 +55,39 @@ def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool
 
         return evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories, profiles=profiles_of(members))
     batch = scenario_batch(draws, space, plan.sample_time)
+    if any(d.mpc is not None for d in members):
+        return _mixed(plan, members, batch, draws, trajectories)
     return evaluate(
         gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories, profiles=profiles_of(members)
     )
+
+
+def _mixed(plan: Plan, members: list[Design], batch: ScenarioBatch, draws: Draws, trajectories: bool) -> Evaluation:
+    """The linear path with MPC members: those through their batched twin, the others through the evaluator, merged in order."""
+    from tuner.judge.mpc_twin import evaluate_mpc
+
+    req = members[0].requirements
+    parts: list[tuple[list[int], Evaluation]] = []
+    mpc = [i for i, d in enumerate(members) if d.mpc is not None]
+    for i in mpc:  # one at a time: candidates of one twin call share a prediction delay
+        law = members[i].mpc
+        assert law is not None
+        twin = evaluate_mpc([law.matrices(plan.sample_time)], batch, draws.step, req.horizon, req.settling_band,
+                            trajectories=trajectories)  # fmt: skip
+        parts.append(([i], twin))
+    rest = [i for i in range(len(members)) if i not in mpc]
+    if rest:
+        others = [members[i] for i in rest]
+        ev = evaluate(np.stack([d.gains for d in others]), batch, draws.step, req.horizon, req.settling_band,
+                      trajectories=trajectories, profiles=profiles_of(others))  # fmt: skip
+        parts.append((rest, ev))
+    order = np.argsort([i for idx, _ in parts for i in idx], kind="stable")
+    metrics = np.concatenate([ev.metrics for _, ev in parts])[order]
+    y = u = None
+    if trajectories:
+        y = np.concatenate([ev.y for _, ev in parts if ev.y is not None])[order]
+        u = np.concatenate([ev.u for _, ev in parts if ev.u is not None])[order]
+    return Evaluation(metrics, parts[0][1].t, y, u)
 
 
 def profiles_of(members: list[Design]) -> NDArray[np.float64] | None:

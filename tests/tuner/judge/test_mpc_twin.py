@@ -9,13 +9,12 @@
 
 from __future__ import annotations
 
-import cvxpy as cp
 import numpy as np
 import osqp
 import pytest
-import scipy.linalg
 import scipy.sparse
 
+from mpc_reference import cvxpy_commands
 from plant.rig import load_rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.mpc import MpcLaw
@@ -97,60 +96,9 @@ def test_the_twin_gives_the_runtime_laws_commands() -> None:
 
 
 def cvxpy_law(ticks: int, scenario: Scenario) -> np.ndarray:
-    """The documented law built here: observer (Kalman DARE), target, non-condensed QP with Riccati terminal cost, in cvxpy."""
-    phi, gamma, cy, cd = MODEL.phi, MODEL.gamma, MODEL.cy, MODEL.cd
-    t = TUNING
-    # observer on z = [x; d] (module docstring of runtime.mpc_model)
-    az = np.block([[phi, gamma[:, None]], [np.zeros((1, 3)), np.ones((1, 1))]])
-    bz = np.append(gamma, 0.0)
-    cz = np.vstack([np.append(cy, 0.0), np.append(cd, 0.0)])
-    g = np.zeros((4, 2))
-    g[:3, 0], g[3, 1] = gamma, 1.0
-    qn = g @ np.diag([t.sigma_u**2, t.sigma_d**2]) @ g.T + 1e-12 * np.eye(4)
-    rn = np.diag([t.sigma_y**2, t.sigma_ydot**2])
-    pz = scipy.linalg.solve_discrete_are(az.T, cz.T, qn, rn)
-    gain = pz @ cz.T @ np.linalg.inv(cz @ pz @ cz.T + rn)
-    # prediction model in absolute variables: plant state x, the one-sample delayed input b
-    xs_unit = np.linalg.solve(np.eye(3) - phi, gamma)
-    dc = cy @ xs_unit
-    a = np.zeros((4, 4))
-    a[:3, :3], a[:3, 3] = phi, gamma
-    b = np.array([0.0, 0.0, 0.0, 1.0])
-    cw = np.zeros((2, 4))
-    cw[0, :3], cw[1, :3] = cy, cd
-    q = cw.T @ np.diag([t.q_y, t.q_v]) @ cw + t.r_du * np.outer(b, b)
-    p = scipy.linalg.solve_discrete_are(a, b[:, None], q, np.array([[t.r_u + t.r_du]]), s=-t.r_du * b[:, None])
-    n = t.horizon
-    w0 = cp.Parameter(4)
-    ws = cp.Parameter(4)
-    us_ = cp.Parameter()
-    w = cp.Variable((4, n + 1))
-    u = cp.Variable(n)
-    cost = cp.quad_form(w[:, n] - ws, p)
-    cons = [w[:, 0] == w0, cp.abs(u) <= U_MAX]
-    for i in range(n):
-        dw = w[:, i] - ws
-        cost += t.q_y * cp.square(cw[0] @ dw) + t.q_v * cp.square(cw[1] @ dw)
-        cost += t.r_u * cp.square(u[i] - us_) + t.r_du * cp.square(u[i] - w[3, i])
-        cons.append(w[:, i + 1] == a @ w[:, i] + b * u[i])
-    problem = cp.Problem(cp.Minimize(cost / t.q_y), cons)  # scaled: Clarabel is inaccurate on a cost of 1e4 PWM^2/rad^2
-    d = scenario.discrete(TS)
-    x = np.zeros(3)
-    z = np.zeros(4)
-    past = 0.0
-    out = np.empty(ticks)
-    for k in range(ticks):
-        zc = z + gain @ (np.array([d.cy @ x, d.cd @ x]) - cz @ z)
-        u_s = R / dc - zc[3]
-        w0.value = np.append(zc[:3], past)
-        ws.value = np.append(xs_unit * R / dc, u_s)
-        us_.value = u_s
-        problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
-        out[k] = float(np.clip(u.value[0], -U_MAX, U_MAX))
-        z = az @ zc + bz * past
-        past = out[k]
-        x = d.phi @ x + d.gamma * (out[k - d.delay] if k >= d.delay else 0.0)
-    return out
+    """The documented law built in cvxpy (:func:`mpc_reference.cvxpy_commands`) with this module's model and tuning."""
+    weights = {k: getattr(TUNING, k) for k in ("q_y", "q_v", "r_u", "r_du", "sigma_y", "sigma_ydot", "sigma_u", "sigma_d")}
+    return cvxpy_commands(MODEL.phi, MODEL.gamma, MODEL.cy, MODEL.cd, weights, TUNING.horizon, U_MAX, R, scenario, TS, ticks)
 
 
 @pytest.mark.parametrize("index", [0])  # CASES[3] differs by 0.5 PWM from tick 4: open, see the branch report

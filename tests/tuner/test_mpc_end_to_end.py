@@ -1,0 +1,132 @@
+"""The MPC family through the CLI: design, the gain file re-simulated independently, evaluate, deploy --sim, sweep, bad files.
+
+Facts from outside the code: the issue's acceptance (worst-case settling <= 0.50 s on the paper
+rig's 66 vertices for a 10 deg step, worst overshoot <= 8 % = 80 % of the 10 % limit; sweep yield
+>= 99 % at ±20 %; deploy --sim within 10 % of the prediction); an independent cvxpy formulation
+built from the documented equations and the gain file's own numbers (:mod:`mpc_reference`) gives
+the commands of the law the file loads to 1e-6; OSQP's re-check at design time runs without a
+wall-clock limit, so its verdict is the same on a loaded machine.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from mpc_reference import cvxpy_commands
+from plant.rig import load_rig
+from plant.uncertainty import scenarios
+from runtime.mpc import MpcGains
+from runtime.runlog import read_log
+from support import run_tune
+from tuner.gainfile import load_gain_file
+
+STEP = np.deg2rad(10.0)
+RIG = load_rig("paper")
+TS = RIG.sample_time
+
+
+@pytest.fixture(scope="module")
+def gains(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("mpc") / "gains"
+    proc = run_tune("design", "--axis", "pitch", "--controller", "mpc", "--out", str(out))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out
+
+
+def doc(gains: Path) -> dict[str, Any]:
+    return dict(json.loads((gains / "pitch-mpc.json").read_text()))
+
+
+def test_design_meets_the_issues_speed_target_and_osqp_confirms_it(gains: Path) -> None:
+    d = doc(gains)
+    assert d["controller"] == "mpc" and d["predicted"]["pass"] is True and d["predicted"]["scenarios"] == 66
+    worst = d["predicted"]["worst"]
+    assert worst["settling_time"] <= 0.50 and worst["overshoot"] <= 8.0 and worst["peak_u"] <= 50.0 + 1e-9
+    check = d["design"]["osqp_check"]
+    assert check["pass"] is True and check["scenarios"] == 66
+    assert check["settings"]["time_limit"] >= 1e9  # iteration-bounded only: the verdict does not depend on load
+    assert check["fallbacks"]["shifted"] == check["fallbacks"]["lqr"] == 0
+    g = d["gains"]
+    assert {"q_y", "q_v", "r_u", "r_du", "horizon", "sigma_y", "sigma_ydot", "sigma_u", "sigma_d", "model", "units"} == set(g)
+    assert g["horizon"] >= 1 and g["model"]["delay"] == 1 and g["model"]["sample_time"] == TS
+    assert np.array(g["model"]["phi"]).shape == (3, 3)
+
+
+@pytest.mark.parametrize("scenario_index", [0, 41])
+def test_an_independent_cvxpy_formulation_of_the_gain_file_gives_the_same_commands(gains: Path, scenario_index: int) -> None:
+    g = doc(gains)["gains"]
+    m = g["model"]
+    arrays = [np.array(m[k], dtype=float) for k in ("phi", "gamma", "cy", "cd")]
+    sc = scenarios(RIG, "pitch")[scenario_index]
+    ticks = 100
+    theirs = cvxpy_commands(*arrays, g, g["horizon"], doc(gains)["u_max"], STEP, sc, TS, ticks)
+    law = load_gain_file(gains / "pitch-mpc.json").servo()
+    assert isinstance(law, MpcGains)
+    mpc = law.law(TS, settings={"time_limit": 1e10, "max_iter": 20000})
+    d = sc.discrete(TS)
+    x = np.zeros(d.phi.shape[0])
+    mine = np.empty(ticks)
+    for k in range(ticks):
+        mine[k] = mpc.step(float(d.cy @ x), float(d.cd @ x), STEP).u
+        x = d.phi @ x + d.gamma * (mine[k - d.delay] if k >= d.delay else 0.0)
+    assert np.abs(mine).max() == pytest.approx(50.0)  # the box is active: the QP, not only the LQR, is compared
+    assert np.abs(mine - theirs).max() < 1e-6
+
+
+def test_evaluate_and_deploy_sim_agree_with_the_prediction(gains: Path, tmp_path: Path) -> None:
+    path = str(gains / "pitch-mpc.json")
+    evaluated = run_tune("evaluate", path)
+    assert evaluated.returncode == 0, evaluated.stdout + evaluated.stderr
+    assert "mpc" in evaluated.stdout
+    log = tmp_path / "run.csv"
+    deployed = run_tune("deploy", path, "--sim", "--log", str(log))
+    out = deployed.stdout
+    assert deployed.returncode == 0 and "completed the profile" in out, out + deployed.stderr
+    assert "differ by more than 10 %" not in out and "NO" not in out.split(), out  # rise, settling, overshoot, peak demand
+    assert out.count("yes") >= 4, out  # the multistep's four steps, each compared
+    assert "mpc pitch:" in out and "time limits hit" in out, out
+    columns = read_log(log)
+    run = columns["phase"] == "run"
+    assert set(columns["fallback_pitch"][run]) <= {"interior", "qp", "inaccurate", "shifted", "lqr"}
+    assert "qp" in set(columns["fallback_pitch"][run])  # the box was active, OSQP solved
+    assert np.all(np.isfinite(columns["qp_us_pitch"][run])) and np.all(columns["qp_iter_pitch"][run] >= 0)
+
+
+def test_sweep_linear_yields_and_the_other_paths_refuse_in_one_line(gains: Path, tmp_path: Path) -> None:
+    path = str(gains / "pitch-mpc.json")
+    out = tmp_path / "linear"
+    swept = run_tune("sweep", path, "--samples", "2000", "--out", str(out))
+    assert swept.returncode in (0, 1), swept.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert 100.0 * float(summary["designs"][0]["yield"]) >= 99.0, summary
+    for flag in ("--nonlinear", "--noise"):
+        proc = run_tune("sweep", path, "--samples", "100", "--out", str(tmp_path / flag.strip("-")), flag)
+        lines = proc.stderr.strip().splitlines()
+        assert proc.returncode == 2 and len(lines) == 1 and "not supported yet" in lines[0] and flag in lines[0], proc.stderr
+
+
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        (lambda g: g["model"].update(phi=[[1.0, 0.0], [0.0, 1.0]]), "gains.model.phi"),
+        (lambda g: g["model"].update(gamma=[0.0, 0.0]), "gains.model.gamma"),
+        (lambda g: g.update(horizon=0), "gains.horizon = 0: expected an integer horizon in 1..200"),
+        (lambda g: g.update(r_u=0.0), "gains.r_u = 0.0: expected a positive finite weight"),
+        (lambda g: g.update(q_y=-1.0), "gains.q_y = -1.0"),
+        (lambda g: g["model"].update(sample_time=0.02), "gains.model.sample_time = 0.02"),
+    ],
+)
+def test_a_bad_mpc_gain_file_is_one_line_and_exit_2(gains: Path, tmp_path: Path, edit: Any, says: str) -> None:
+    d = doc(gains)
+    edit(d["gains"])
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps(d))
+    proc = run_tune("evaluate", str(bad))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.json" in lines[0] and says in lines[0], proc.stderr

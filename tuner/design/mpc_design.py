@@ -1,0 +1,116 @@
+"""Designing the MPC of one axis for `tune design`: the speed-first search, the twin's assessment, and the OSQP re-check.
+
+The search is :func:`tuner.design.mpc_search.search` on the axis's uncertainty set (the prediction
+model is the rig's nominal model, :func:`tuner.judge.mpc_twin.prediction_model`, not searched).
+The chosen law is assessed by the exact batched twin, as every later judge of its gain file does
+(:func:`tuner.judge.assess.assess_on`), and before its gain file is written its claimed pass is
+re-checked with OSQP itself, as :class:`runtime.mpc.MpcLaw` runs it, on every scenario
+(:func:`tuner.design.mpc_search.osqp_check`, the runtime's settings without the wall-clock limit:
+:data:`runtime.mpc.JUDGE_SETTINGS`). The file claims a pass only if both agree it passes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+
+from plant.errors import InputError
+from plant.rig import Rig
+from plant.uncertainty import scenarios
+from runtime.mpc import JUDGE_SETTINGS, MpcGains
+from tuner.design.axis import Design
+from tuner.design.mpc_search import OVERSHOOT_FLOOR, osqp_check, search
+from tuner.gainfile_mpc import mpc_record
+from tuner.judge.assess import assess_on
+from tuner.judge.metrics import METRICS
+from tuner.judge.mpc_twin import prediction_model
+from tuner.judge.spec import Spec
+from tuner.judge.verdict import passes
+
+__all__ = ["CANDIDATES", "POLISH_EVALUATIONS", "check_axis", "design_mpc"]
+
+CANDIDATES = 64
+"""Scrambled-Sobol candidates of the first stage (judged on a quarter of the scenarios)."""
+
+POLISH_EVALUATIONS = 40
+"""Nelder-Mead evaluations on every scenario from the best screened candidate."""
+
+OBJECTIVE = (
+    "speed first: min worst-case settling time among designs meeting every requirement on every scenario with worst "
+    f"overshoot and steady-state error <= {OVERSHOOT_FLOOR:g} x their limits; otherwise max-min relative margin"
+)
+
+NOT_CERTIFIED = (
+    "no quadratic-stability certificate: the constrained MPC is a piecewise-affine law with an observer, which "
+    "tuner.judge.certificate does not cover; its robustness is the simulated verdict on every scenario"
+)
+
+
+def check_axis(axis: str) -> None:
+    """Refuse an axis the MPC family does not cover (InputError): the yaw rate's MPC is not supported yet."""
+    if axis == "yaw":
+        raise InputError(
+            "option",
+            "--controller",
+            "mpc",
+            "pitch or roll for mpc (MPC on the yaw rate is not supported yet: use --axis pitch or roll)",
+        )
+
+
+def design_mpc(
+    rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None
+) -> Design:
+    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set."""
+    check_axis(axis)
+    say = progress or (lambda _msg: None)
+    started = time.perf_counter()
+    req = spec.requirements(axis)
+    cases = scenarios(rig, axis, spec.robustness)
+    searched = cases[:1] if nominal_only else cases
+    model = prediction_model(rig, axis)
+    say(f"{axis} mpc: Sobol screening and Nelder-Mead on the weights, horizon and observer noise")
+    choice = search(
+        model, searched, req, rig.u_max, rig.sample_time, n=CANDIDATES, polish_evaluations=POLISH_EVALUATIONS, seed=seed
+    )
+    stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,
+                                     "seconds": time.perf_counter() - started}]  # fmt: skip
+    law = MpcGains(model, choice.tuning, rig.u_max)
+    assessment = assess_on(law, cases, req, rig.sample_time, trajectories=True)
+    say(f"{axis} mpc: re-checking on OSQP itself, every scenario")
+    metrics, fallbacks, solve_us = osqp_check(model, choice.tuning, cases, req, rig.u_max, rig.sample_time)
+    osqp_pass = bool(passes(metrics, req).all())
+    twin = assessment.evaluation.metrics[0]
+    check: dict[str, Any] = {
+        "pass": osqp_pass,
+        "settings": {k: v for k, v in JUDGE_SETTINGS.items() if k != "verbose"},
+        "worst": dict(zip(METRICS, (float(v) for v in metrics.max(axis=0)), strict=True)),
+        "largest_difference_from_the_twin": dict(
+            zip(METRICS, (float(v) for v in np.nan_to_num(np.abs(metrics - twin), nan=np.inf).max(axis=0)), strict=True)
+        ),
+        "fallbacks": fallbacks,
+        "solve_us": {"p50": float(np.nanpercentile(solve_us, 50)), "p99": float(np.nanpercentile(solve_us, 99)),
+                     "max": float(np.nanmax(solve_us))},
+        "scenarios": len(cases),
+    }  # fmt: skip
+    stages.append({"stage": "assess (twin) and OSQP re-check", "passed": osqp_pass, "seconds": time.perf_counter() - started})
+    if assessment.passed and not osqp_pass:
+        assessment = dataclasses.replace(assessment, passed=False)  # claim only what OSQP confirms
+    searched_on = f"{len(searched)} scenarios" + (" (the nominal model only: --nominal)" if nominal_only else "")
+    method = (
+        f"{CANDIDATES} scrambled-Sobol candidates (seed {seed}) of the MPC weights, horizon and observer process noise "
+        f"screened on a quarter of {searched_on}, the best 6 re-judged on all, then Nelder-Mead ({POLISH_EVALUATIONS} "
+        "evaluations), all on the exact batched twin (tuner.judge.mpc_twin); the prediction model is the rig's nominal "
+        "model and the measurement noise the IMU's, not searched; re-checked on OSQP itself before writing"
+        f"; objective: {OBJECTIVE}"
+    )
+    gains = mpc_record(law)
+    parameters = {"osqp_check": check, "certificate_note": NOT_CERTIFIED}
+    certificate = {"holds": None, "covers": NOT_CERTIFIED}
+    return Design(
+        axis, "mpc", gains, parameters, law, assessment, certificate, method, stages,
+        choice.simulations + 2 * len(cases), time.perf_counter() - started, seed, cases,
+    )  # fmt: skip
