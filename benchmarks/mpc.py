@@ -5,10 +5,12 @@
   (:func:`tuner.judge.mpc_twin.evaluate_mpc`, exact box QP) in steps/s, against OSQP called per
   step through :class:`runtime.mpc.MpcLaw` (the runtime's law, judge settings) in steps/s;
   one run each, side by side, and their ratio. The twin's numba compilation is done before timing.
-- design: `tune design --axis pitch --controller mpc` in a subprocess, wall time to exit, and the
-  search's own ``design.wall_time`` from the gain file (roll reuses pitch's search on the paper rig).
-- runtime: `tune deploy --sim` of that gain file (lock-step, the nonlinear simulator), the loop's
-  compute per tick p50/p99/max from its summary (wake to command sent, on this host).
+- design: the default `tune design` (every family, MPC included) in a subprocess, wall time to exit,
+  and the MPC search's own ``design.wall_time`` per axis from its gain files (roll reuses pitch's
+  search on the paper rig: 0 s).
+- runtime: `tune deploy --sim` of MPC on pitch and roll and PI on yaw (lock-step, the nonlinear
+  simulator, the default multistep profile), the loop's compute per tick p50/p99/max from the run
+  log (wake to command sent, on this host), and the deploy summary's MPC lines.
 
 Run: ``python benchmarks/mpc.py`` (prints one line per figure).
 """
@@ -57,21 +59,22 @@ def osqp_steps(law: MpcGains, cases: list, step: float, ticks: int, ts: float) -
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--gains", type=Path, help="an mpc gain file (default: design one now)")
+    parser.add_argument("--gains", type=Path, help="a `tune design` output directory (default: run the default design now)")
     args = parser.parse_args()
     rig = load_rig("paper")
     req = load_spec(None).requirements("pitch")
     with tempfile.TemporaryDirectory() as tmp:
-        path = args.gains
-        if path is None:
+        out = args.gains
+        if out is None:
             out = Path(tmp) / "gains"
             started = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "tuner", "design", "--axis", "pitch", "--controller", "mpc", "--out", str(out)],
-                           check=False, capture_output=True)  # fmt: skip
-            wall = time.perf_counter() - started
-            path = out / "pitch-mpc.json"
-            search = json.loads(path.read_text())["design"]["wall_time"]
-            print(f"design pitch mpc: {wall:.1f} s wall (tune design, to exit); search and checks {search:.1f} s")
+            subprocess.run([sys.executable, "-m", "tuner", "design", "--out", str(out)], check=False, capture_output=True)
+            print(f"default tune design (MPC included): {time.perf_counter() - started:.1f} s wall, to exit")
+        for axis in ("pitch", "roll"):
+            design = json.loads((out / f"{axis}-mpc.json").read_text())["design"]
+            print(f"MPC design {axis}: {design['wall_time']:.1f} s (search, assessment, OSQP re-check)"
+                  + (f", reused from {design['reused_from']}" if "reused_from" in design else ""))  # fmt: skip
+        path = out / "pitch-mpc.json"
         law = load_gain_file(path).servo()
         assert isinstance(law, MpcGains)
         cases = scenarios(rig, "pitch")
@@ -87,12 +90,13 @@ def main() -> None:
         print(f"twin {steps / twin:,.0f} steps/s, OSQP per step {steps / osqp:,.0f} steps/s, ratio {osqp / twin:.0f} "
               f"({len(cases)} scenarios x {ticks} ticks)")  # fmt: skip
         log = Path(tmp) / "run.csv"
-        proc = subprocess.run([sys.executable, "-m", "tuner", "deploy", str(path), "--sim", "--log", str(log)],
+        files = [str(out / f) for f in ("pitch-mpc.json", "roll-mpc.json", "yaw-pi.json")]
+        proc = subprocess.run([sys.executable, "-m", "tuner", "deploy", *files, "--sim", "--log", str(log)],
                               capture_output=True, text=True, check=False)  # fmt: skip
         columns = read_log(log)
         run = columns["phase"] == "run"
         c = columns["compute_us"][run]
-        print(f"runtime compute per tick (MPC on pitch, lock-step sim): p50 {np.percentile(c, 50):.0f} us, "
+        print(f"runtime compute per tick (MPC on pitch and roll, PI on yaw; lock-step sim): p50 {np.percentile(c, 50):.0f} us, "
               f"p99 {np.percentile(c, 99):.0f} us, max {c.max():.0f} us over {run.sum()} ticks")  # fmt: skip
         for line in proc.stdout.splitlines():
             if line.startswith("mpc "):

@@ -35,7 +35,8 @@ def cvxpy_commands(
     rn = np.diag([t["sigma_y"] ** 2, t["sigma_ydot"] ** 2])
     pz = scipy.linalg.solve_discrete_are(az.T, cz.T, qn, rn)
     gain = pz @ cz.T @ np.linalg.inv(cz @ pz @ cz.T + rn)
-    # prediction model in absolute variables: plant state x, the one-sample delayed input b
+    # prediction model in absolute variables: plant state x, the one-sample delayed input b, and the estimated
+    # input disturbance d held over the horizon (offset-free: it moves the steady state the cost aims at)
     xs_unit = np.linalg.solve(np.eye(3) - phi, gamma)
     dc = cy @ xs_unit
     a = np.zeros((4, 4))
@@ -49,6 +50,8 @@ def cvxpy_commands(
     w0 = cp.Parameter(4)
     ws = cp.Parameter(4)
     us_ = cp.Parameter()
+    dh = cp.Parameter()  # the disturbance estimate, acting with the input in the prediction (x+ = Phi x + Gamma (u + d))
+    ed = np.append(gamma, 0.0)
     w = cp.Variable((4, n + 1))
     u = cp.Variable(n)
     cost = cp.quad_form(w[:, n] - ws, p)
@@ -57,7 +60,7 @@ def cvxpy_commands(
         dw = w[:, i] - ws
         cost += t["q_y"] * cp.square(cw[0] @ dw) + t["q_v"] * cp.square(cw[1] @ dw)
         cost += t["r_u"] * cp.square(u[i] - us_) + t["r_du"] * cp.square(u[i] - w[3, i])
-        cons.append(w[:, i + 1] == a @ w[:, i] + b * u[i])
+        cons.append(w[:, i + 1] == a @ w[:, i] + b * u[i] + ed * dh)
     problem = cp.Problem(cp.Minimize(cost / t["q_y"]), cons)  # scaled: Clarabel is inaccurate on a cost of 1e4 PWM^2/rad^2
     d = scenario.discrete(sample_time)
     x = np.zeros(d.phi.shape[0])
@@ -70,6 +73,7 @@ def cvxpy_commands(
         w0.value = np.append(zc[:3], past)
         ws.value = np.append(xs_unit * r / dc, u_s)
         us_.value = u_s
+        dh.value = zc[3]
         problem.solve(solver=cp.CLARABEL, tol_gap_abs=1e-12, tol_gap_rel=1e-12, tol_feas=1e-12)
         out[k] = float(np.clip(u.value[0], -u_max, u_max))
         z = az @ zc + bz * past

@@ -34,10 +34,16 @@ from tuner.judge.verdict import passes
 __all__ = ["CANDIDATES", "POLISH_EVALUATIONS", "check_axis", "design_mpc"]
 
 CANDIDATES = 64
-"""Scrambled-Sobol candidates of the first stage (judged on a quarter of the scenarios)."""
+"""Scrambled-Sobol candidates of the first stage (judged on a quarter of the scenarios).
+
+With :data:`POLISH_EVALUATIONS`, chosen so that the MPC fits in the default `tune design` job. Measured on the
+paper rig's 66 pitch scenarios (seed 0, 2-core machine under load, CPU seconds of the search alone):
+128 / 80 (the search's own defaults) 0.443 s worst settling in 35-37 s; 64 / 80 0.401 s in 24 s;
+64 / 40 0.426 s in 16 s; 32 / 40 0.426 s in 12 s. Every one passes; 64 / 40 halves the cost for the same
+class of result (Nelder-Mead's end point, not the screen's size, decides the last hundredths)."""
 
 POLISH_EVALUATIONS = 40
-"""Nelder-Mead evaluations on every scenario from the best screened candidate."""
+"""Nelder-Mead evaluations on every scenario from the best screened candidate (see :data:`CANDIDATES`)."""
 
 OBJECTIVE = (
     "speed first: min worst-case settling time among designs meeting every requirement on every scenario with worst "

@@ -101,7 +101,7 @@ def cvxpy_law(ticks: int, scenario: Scenario) -> np.ndarray:
     return cvxpy_commands(MODEL.phi, MODEL.gamma, MODEL.cy, MODEL.cd, weights, TUNING.horizon, U_MAX, R, scenario, TS, ticks)
 
 
-@pytest.mark.parametrize("index", [0])  # CASES[3] differs by 0.5 PWM from tick 4: open, see the branch report
+@pytest.mark.parametrize("index", [0, 3])  # CASES[3]: a plant unlike the model, the disturbance estimate moves
 def test_an_independent_cvxpy_formulation_gives_the_same_commands(index: int) -> None:
     ticks = 120
     law = MpcLaw(MODEL, TUNING, U_MAX, TS, settings=NO_TIME_LIMIT)
