@@ -7,9 +7,9 @@ reference ``r``::
     1. observer correction   z = z⁻ + L ([y; ydot] - Cz z⁻),  z = [x̂; d̂]
     2. target                u_s = r/G - d̂,  x_s = x_s,unit r
     3. deviation state       w0 = [x̂ - x_s; u[k-1] - u_s, .., u[k-m] - u_s]
-    4. QP (set up once)      OSQP.update(q = F w0, l = -u_max - u_s, u = u_max - u_s) every tick; if the
-                             unconstrained minimiser -H2^-1 q lies in the box it is the exact solution
-                             and OSQP is not called; else OSQP solves, warm-started from the previous
+    4. QP (set up once)      q = F w0; if the unconstrained minimiser -H2^-1 q lies in the box
+                             [-u_max - u_s, u_max - u_s] it is the exact solution and OSQP is not called;
+                             else OSQP.update(q, l, u) and OSQP solves, warm-started from the previous
                              plan shifted one sample (primal and dual), with polishing
     5. command               u = clamp(u_s + v_0, ±u_max)     (see the fallback chain below)
     6. observer prediction   z⁻ = Az z + Bz u[k-D]
@@ -173,7 +173,6 @@ class MpcLaw:
         lo = -m.u_max - u_s
         hi = m.u_max - u_s
         q = m.f @ w0
-        self._solver.update(q=q, l=np.full(n, lo), u=np.full(n, hi))
         status, text, iterations, solve_us, x, duals = self._solve(q, lo, hi, u_s)
         self.time_limits += int(status == _TIME_LIMIT)
         # 5. command, through the fallback chain
@@ -208,6 +207,8 @@ class MpcLaw:
         unconstrained = -(self._hinv @ q)
         if np.all(unconstrained >= lo) and np.all(unconstrained <= hi):
             return _SOLVED, "interior", 0, 0.0, unconstrained, np.zeros_like(q)
+        n = q.shape[0]
+        self._solver.update(q=q, l=np.full(n, lo), u=np.full(n, hi))  # only when OSQP is called: most ticks are interior
         if st.plan is not None:
             age = st.plan_age + 1
             shifted = np.concatenate((st.plan[age:], np.full(age, st.plan[-1])))

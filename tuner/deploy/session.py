@@ -481,7 +481,7 @@ def summary_lines(summary: Summary, *, real_time: bool = True) -> list[str]:
             f"OSQP solve p50 {solve.p50 * 1e6:.0f} us, p99 {solve.p99 * 1e6:.0f} us, max {solve.max * 1e6:.0f} us"
             if math.isfinite(solve.max) else "OSQP never called"
         )  # fmt: skip
-        lines.append(f"mpc {axis}: {counts} (fallback chain, ticks); {use.time_limits} time limits hit; {times}")
+        lines.append(f"mpc {axis}: {counts}; {use.time_limits} time limits hit; {times}")
     for f in summary.faults:
         lines.append(f"FAULT {f.kind} at tick {f.tick} ({f.time:.2f} s): {f.detail}")
     lines.append("completed the profile" if summary.completed else "stopped before the end of the profile")

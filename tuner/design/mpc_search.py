@@ -175,7 +175,12 @@ def search(
 
 
 def osqp_check(
-    model: MpcModel, tuning: MpcTuning, scenarios: Sequence[Scenario], req: Requirements, u_max: float, sample_time: float,
+    model: MpcModel,
+    tuning: MpcTuning,
+    scenarios: Sequence[Scenario],
+    req: Requirements,
+    u_max: float,
+    sample_time: float,
     settings: dict[str, float | int | bool] | None = None,
 ) -> tuple[NDArray[np.float64], dict[str, int], NDArray[np.float64]]:
     """The law on OSQP itself, as the runtime runs it, on every scenario: ``(metrics (S, 5), fallback counts, solve µs)``.
