@@ -89,7 +89,8 @@ def test_evaluate_and_deploy_sim_agree_with_the_prediction(gains: Path, tmp_path
     assert deployed.returncode == 0 and "completed the profile" in out, out + deployed.stderr
     assert "differ by more than 10 %" not in out and "NO" not in out.split(), out  # rise, settling, overshoot, peak demand
     assert out.count("yes") >= 4, out  # the multistep's four steps, each compared
-    assert "mpc pitch:" in out and "time limits hit" in out, out
+    words = " ".join(out.split())  # the console wraps its lines at 80 columns
+    assert "mpc pitch:" in words and "time limits hit" in words and "interior" in words, out
     columns = read_log(log)
     run = columns["phase"] == "run"
     assert set(columns["fallback_pitch"][run]) <= {"interior", "qp", "inaccurate", "shifted", "lqr"}

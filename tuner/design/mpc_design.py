@@ -115,7 +115,8 @@ def design_mpc(
     )
     gains = mpc_record(law)
     parameters = {"osqp_check": check, "certificate_note": NOT_CERTIFIED}
-    certificate = {"holds": None, "covers": NOT_CERTIFIED}
+    certificate = {"holds": False, "rho": None, "decay_rate": None, "vertices": len(cases), "max_vertex_radius": None,
+                   "solver": None, "covers": NOT_CERTIFIED}  # fmt: skip
     return Design(
         axis, "mpc", gains, parameters, law, assessment, certificate, method, stages,
         choice.simulations + 2 * len(cases), time.perf_counter() - started, seed, cases,

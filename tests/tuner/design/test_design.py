@@ -294,6 +294,8 @@ def test_summary_is_markdown_and_says_what_a_missing_certificate_means(default_d
     for path in sorted(out.glob("*.json")):
         cert = _doc(out, path.name)["certificate"]
         line = next(x for x in summary.splitlines() if x.startswith(f"- `{path.stem}`"))
-        if not cert["holds"] and cert["max_vertex_radius"] < 1.0:  # every vertex loop stable: said, with what is not shown
+        if cert["max_vertex_radius"] is None:  # the MPC: a piecewise-affine law with an observer, not certified
+            assert line.startswith(f"- `{path.stem}`: no certificate. no quadratic-stability certificate"), line
+        elif not cert["holds"] and cert["max_vertex_radius"] < 1.0:  # every vertex loop stable: said, with what is not shown
             assert line.startswith(f"- `{path.stem}`: no certificate. no stability proof beyond the vertices"), line
             assert f"Each of the {cert['vertices']} vertex closed loops is stable" in line
