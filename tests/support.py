@@ -14,7 +14,8 @@ import control as ct
 import numpy as np
 
 from plant.rig import load_rig
-from plant.uncertainty import Robustness, scenarios
+from plant.uncertainty import Robustness, Scenario, scenarios
+from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from tuner.gainfile import load_gain_file
 from tuner.judge.reference import step_response
 from tuner.judge.spec import Requirements, spec_from_text
@@ -71,6 +72,36 @@ def _spec_of(doc: dict[str, Any]) -> tuple[Requirements, Robustness]:
     return parsed.requirements(doc["axis"]), parsed.robustness
 
 
+def mpc_step_response(
+    gains: MpcGains, scenario: Scenario, sample_time: float, reference: float, horizon: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, y, u)`` of an MPC law on OSQP (deterministic settings) driving the plant as python-control discretises it.
+
+    The plant, its gyro-rate channel and the delay are built here from the scenario's transfer
+    functions with ``control.c2d`` (ZOH) and stepped tick by tick; the law is the runtime's
+    :class:`runtime.mpc.MpcLaw`, what runs on the rig, with the judge's settings (no wall-clock limit).
+    """
+    ts = sample_time
+    act, plant = scenario.actuator, scenario.plant
+    axis = ct.tf([act.gain], [act.tau, 1.0]) * ct.tf(list(plant.num), list(plant.den))
+    y_of_u = ct.ss(ct.c2d(axis, ts, "zoh"))
+    rate_of_u = ct.ss(ct.c2d(ct.tf([1.0, 0.0], [1.0]) * axis, ts, "zoh")) if plant.order == 2 else None
+    law = gains.law(ts, settings=dict(JUDGE_SETTINGS))
+    n = round(horizon / ts) + 1
+    xy, xr = np.zeros(y_of_u.nstates), np.zeros(rate_of_u.nstates if rate_of_u is not None else 0)
+    ys, us = np.empty(n), np.empty(n)
+    assert y_of_u.D.item() == 0.0 and (rate_of_u is None or rate_of_u.D.item() == 0.0)  # ZOH of a strictly proper plant
+    for k in range(n):
+        ys[k] = (y_of_u.C @ xy).item()
+        ydot = 0.0 if rate_of_u is None else (rate_of_u.C @ xr).item()
+        us[k] = law.step(float(ys[k]), float(ydot), reference).u
+        ua = us[k - scenario.delay] if k >= scenario.delay else 0.0
+        xy = y_of_u.A @ xy + y_of_u.B[:, 0] * ua
+        if rate_of_u is not None:
+            xr = rate_of_u.A @ xr + rate_of_u.B[:, 0] * ua
+    return np.arange(n) * ts, ys, us
+
+
 def recheck(path: Path) -> int:
     """Re-check a gain file that claims to pass on every scenario it names, with python-control alone; the count checked.
 
@@ -92,7 +123,10 @@ def recheck(path: Path) -> int:
     gains = load_gain_file(path).servo()
     ts = doc["sample_time"]
     for sc in cases:
-        t, y, u = step_response(gains, sc, ts, req.step, req.horizon)
+        if isinstance(gains, MpcGains):  # a constrained law: the box binds, so no linear loop is exact for it
+            t, y, u = mpc_step_response(gains, sc, ts, req.step, req.horizon)
+        else:
+            t, y, u = step_response(gains, sc, ts, req.step, req.horizon)
         info = ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band, RiseTimeLimits=(0.1, 0.9))
         where = f"{path.name} on {sc.label}"
         assert info["RiseTime"] < req.rise_time + ts, where

@@ -6,8 +6,10 @@ discrete transfer functions, ``control.interconnect``), simulated with ``control
 and scored with ``control.step_info`` against the reference; and its ``digest`` must hold (the sha256
 of what was judged, recomputed by :func:`support.expected_digest` from the issue's definition), so
 that the file checked is the file that was judged. A file
-that claims to pass must not saturate, so the unsaturated linear loop is exact for it. Times are
-compared with one sample of slack, the resolution of ``step_info``.
+that claims to pass must not saturate, so the unsaturated linear loop is exact for it; the
+exception is the MPC, whose box is part of the law: it is re-run as the rig runs it (the runtime's
+OSQP law, deterministic settings) on the plant python-control discretises, and scored the same way
+(:func:`support.mpc_step_response`). Times are compared with one sample of slack, the resolution of ``step_info``.
 
 Gain files checked: those the default ``tune design`` writes (the session fixture), plus any in
 the directory named by ``QUADTUNE_GAINS``.
