@@ -13,7 +13,7 @@ from typing import Any
 import control as ct
 import numpy as np
 
-from plant.rig import load_rig
+from plant.rig import Rig, load_rig
 from plant.uncertainty import Robustness, Scenario, scenarios
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from tuner.gainfile import load_gain_file
@@ -70,6 +70,27 @@ def _spec_of(doc: dict[str, Any]) -> tuple[Requirements, Robustness]:
         lines.append(f"{k} = {json.dumps(v)}")
     parsed = spec_from_text("\n".join(lines), "gain file spec")
     return parsed.requirements(doc["axis"]), parsed.robustness
+
+
+PAPER_DESIGNS = {"pitch": "paper-lqr-ff-pitch", "roll": "paper-lqr-ff-roll", "yaw": "paper-pi-yaw"}
+"""The paper's designs that pass the spec, one per axis (tuner/examples/)."""
+
+
+def write_paper_designs(out: Path, rig: Rig) -> Path:
+    """The paper's passing designs as the tuner writes gain files (predicted block, rig name and hash) into ``out``."""
+    import dataclasses
+
+    from tuner.gainfile import write_gain_file
+    from tuner.judge.assess import assess
+    from tuner.judge.spec import load_spec
+
+    spec = load_spec(None)
+    for name in PAPER_DESIGNS.values():
+        gf = load_gain_file(Path(__file__).resolve().parents[1] / "tuner" / "examples" / f"{name}.json")
+        predicted = assess(gf.servo(), rig, gf.axis, spec).predicted()
+        extra = {**gf.extra, "rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
+        write_gain_file(out / f"{name}.json", dataclasses.replace(gf, extra=extra))
+    return out
 
 
 def mpc_step_response(

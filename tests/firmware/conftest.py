@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-import dataclasses
 import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from hil_support import BUILD, DESIGNS, ROOT, Hil
+from hil_support import BUILD, ROOT, Hil
 
 from plant.rig import Rig, load_rig
-from tuner.gainfile import load_gain_file, write_gain_file
-from tuner.judge.assess import assess
-from tuner.judge.spec import load_spec
+from support import write_paper_designs
 
 
 @pytest.fixture(scope="session")
@@ -33,14 +30,7 @@ def rig() -> Rig:
 @pytest.fixture(scope="module")
 def gains(rig: Rig, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The paper's passing designs as the tuner writes gain files (predicted block, rig name and hash, spec)."""
-    out = tmp_path_factory.mktemp("gains")
-    spec = load_spec(None)
-    for name in DESIGNS.values():
-        gf = load_gain_file(ROOT / "tuner" / "examples" / f"{name}.json")
-        predicted = assess(gf.servo(), rig, gf.axis, spec).predicted()
-        extra = {**gf.extra, "rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
-        write_gain_file(out / f"{name}.json", dataclasses.replace(gf, extra=extra))
-    return out
+    return write_paper_designs(tmp_path_factory.mktemp("gains"), rig)
 
 
 def plant_args(rig: Rig) -> list[str]:

@@ -9,9 +9,11 @@ from pathlib import Path
 
 import numpy as np
 
+from support import PAPER_DESIGNS
+
 ROOT = Path(__file__).resolve().parents[2]
 BUILD = ROOT / "firmware" / "build"
-DESIGNS = {"pitch": "paper-lqr-ff-pitch", "roll": "paper-lqr-ff-roll", "yaw": "paper-pi-yaw"}  # the paper's passing designs
+DESIGNS = PAPER_DESIGNS
 
 
 @dataclass

@@ -26,14 +26,14 @@ from runtime.profile import Profile, write_profile
 from runtime.runlog import read_log
 from runtime.safety import SafetyLimits
 from runtime.virtual_rig import VirtualRig
+from support import PAPER_DESIGNS, write_paper_designs
 from tuner.deploy.session import MAX_RUN, agrees, deploy
 from tuner.gainfile import load_gain_file, write_gain_file
-from tuner.judge.assess import assess
 from tuner.judge.spec import load_spec
 
 ROOT = Path(__file__).resolve().parents[3]
 EXAMPLES = ROOT / "tuner" / "examples"
-DESIGNS = {"pitch": "paper-lqr-ff-pitch", "roll": "paper-lqr-ff-roll", "yaw": "paper-pi-yaw"}  # the paper's passing designs
+DESIGNS = PAPER_DESIGNS
 
 
 def tune(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
@@ -50,14 +50,7 @@ def rig() -> Rig:
 @pytest.fixture(scope="module")
 def gains(rig: Rig, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The paper's passing designs as the tuner writes gain files: predicted block, rig name and hash, spec."""
-    out = tmp_path_factory.mktemp("gains")
-    spec = load_spec(None)
-    for name in DESIGNS.values():
-        gf = load_gain_file(EXAMPLES / f"{name}.json")
-        predicted = assess(gf.servo(), rig, gf.axis, spec).predicted()
-        extra = {**gf.extra, "rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
-        write_gain_file(out / f"{name}.json", dataclasses.replace(gf, extra=extra))
-    return out
+    return write_paper_designs(tmp_path_factory.mktemp("gains"), rig)
 
 
 def test_tune_deploy_sim_measures_what_the_gain_files_predicted(gains: Path, tmp_path: Path) -> None:
