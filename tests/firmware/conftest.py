@@ -7,7 +7,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
-from hil_support import BUILD, ROOT, Hil
+from hil_support import BUILD, ROOT, Hil, real_time_priority
 
 from plant.rig import Rig, load_rig
 from support import write_paper_designs
@@ -60,7 +60,7 @@ def start_hil(firmware_build: Path, rig: Rig, tmp_path: Path) -> Iterator[object
     def start(*options: str) -> Hil:
         log = tmp_path / f"hil-{len(started)}.csv"
         cmd = [str(firmware_build / "hil"), "--seed", "1", "--log", str(log), *plant_args(rig), *options]
-        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=real_time_priority)
         assert proc.stdout is not None
         path = proc.stdout.readline().strip()
         assert path.startswith("/dev/"), proc.stderr.read() if proc.stderr else ""

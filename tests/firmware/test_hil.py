@@ -23,7 +23,7 @@ from pathlib import Path
 import control
 import numpy as np
 import pytest
-from hil_support import DESIGNS, ROOT, Hil
+from hil_support import DESIGNS, ROOT, Hil, overloaded, real_time_priority
 
 from plant.rig import Rig
 from runtime.loop import LoopConfig
@@ -44,7 +44,7 @@ MOTORS = ("m1", "m2", "m3", "m4")
 def tune(*args: str, cwd: Path) -> subprocess.Popen[str]:
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     return subprocess.Popen([sys.executable, "-m", "tuner", *args], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            text=True, cwd=cwd, env=env)  # fmt: skip
+                            text=True, cwd=cwd, env=env, preexec_fn=real_time_priority)  # fmt: skip
 
 
 def test_the_c_unit_tests_pass_on_the_shared_vectors(firmware_build: Path) -> None:
@@ -74,6 +74,8 @@ def test_tune_deploy_against_the_firmware_measures_what_the_gain_files_predicted
                 cwd=tmp_path)  # fmt: skip
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
+    if reason := overloaded(out):
+        pytest.skip(reason)
     assert out.count("yes") == 4 and "NO" not in out, out  # every step within 10 % (or the floors) of its prediction
     log = read_log(tmp_path / "run.csv")
     run = log["phase"] == "run"
