@@ -54,7 +54,9 @@ def cvxpy_commands(
     ed = np.append(gamma, 0.0)
     w = cp.Variable((4, n + 1))
     u = cp.Variable(n)
-    cost = cp.quad_form(w[:, n] - ws, p)
+    # the terminal cost as |L^T (w_N - w_s)|^2 with P = L L^T: quad_form of an argument that holds a parameter is not
+    # DPP for a QP solver, and cvxpy would then compile the problem anew on every tick
+    cost = cp.sum_squares(np.linalg.cholesky(p).T @ (w[:, n] - ws))
     cons = [w[:, 0] == w0, cp.abs(u) <= u_max]
     for i in range(n):
         dw = w[:, i] - ws

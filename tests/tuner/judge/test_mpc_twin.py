@@ -77,7 +77,7 @@ def test_box_qp_agrees_with_osqp_on_every_step_of_a_test_set() -> None:
         assert iterations >= 0
         constrained += iterations > 0
         solver.update(q=q, l=np.full(n, lo), u=np.full(n, hi))
-        res = solver.solve()
+        res = solver.solve(raise_error=False)
         assert res.info.status == "solved"
         assert np.abs(res.x - v).max() < 1e-6
     assert constrained > 100  # the set holds constrained QPs, not only interior ones
