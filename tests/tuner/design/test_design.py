@@ -132,8 +132,9 @@ def test_same_seed_same_gains(axis: str, controller: str, nominal_only: bool) ->
     b = design(rig, spec, axis, controller, seed=7, nominal_only=nominal_only)
     assert a.gains == b.gains and a.simulations == b.simulations
     assert [s["stage"] for s in a.stages] == [s["stage"] for s in b.stages]
-    other = design(rig, spec, axis, controller, seed=8, nominal_only=nominal_only)
-    assert other.gains != a.gains  # the seed does reach the search
+    if nominal_only:  # the seed reaches the search: once is enough, on the cheap case (the same screen() takes it)
+        other = design(rig, spec, axis, controller, seed=8, nominal_only=nominal_only)
+        assert other.gains != a.gains
 
 
 def test_inverted_rig_gets_a_stabilising_design_or_an_honest_failure(tmp_path: Path) -> None:

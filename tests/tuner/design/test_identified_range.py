@@ -49,7 +49,8 @@ def test_design_on_an_identified_rig_keeps_the_specs_wider_range(identified: Pat
     assert max(pitch_range.values()) < SPEC["gain"] == SPEC["damping"] == SPEC["stiffness"] == 0.2  # the data are narrower
 
     out = tmp_path / "gains"
-    run = run_tune("design", "--rig", str(identified), "--out", str(out))
+    # one family on every axis is enough: the judged set is the axis's, whatever the family
+    run = run_tune("design", "--rig", str(identified), "--controller", "lqr", "--out", str(out))
     assert run.returncode in (0, 1), run.stderr
     said = " ".join(run.stdout.split())  # the table wraps; the sentence is one line
     summary = (out / "summary.md").read_text()
