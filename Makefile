@@ -23,8 +23,10 @@ run: $(STAMP)
 	$(BIN)/tune design --out $(OUT)/gains --force; status=$$?; \
 	$(BIN)/tune sweep $(OUT)/gains/recommended.txt --out $(OUT)/sweep --force && exit $$status
 
+# The suite on every core (pytest-xdist), a test file per worker so that a module's fixtures are built once;
+# `.venv/bin/python -m pytest <file>` runs one file in this process.
 test: firmware-test $(STAMP)
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # The rig firmware's portable core (firmware/core), built with the system cc: its unit tests read the
 # wire-format vectors the Python tests read (firmware/vectors.json); the host HIL program that

@@ -9,6 +9,7 @@ found there is replayed from the local example database.
 
 from __future__ import annotations
 
+import json
 import os
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the `tune` CLI does: small matrices, no BLAS threads
@@ -20,7 +21,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, settings
 
-from support import run_tune
+from support import exclusive, run_tune
 
 # A script that starts the suite in the background (`.ci/run &`, a runner's shell) hands it SIGINT
 # ignored, and an ignored signal stays ignored across exec: every `tune` the Ctrl-C tests start would
@@ -37,8 +38,21 @@ settings.load_profile("ci" if os.environ.get("CI") else "dev")
 
 
 @pytest.fixture(scope="session")
-def default_design(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, subprocess.CompletedProcess[str]]:
-    """`tune design` with no options but --out, on the embedded paper rig: (output dir, completed process)."""
-    out = tmp_path_factory.mktemp("design") / "gains"
-    proc = run_tune("design", "--out", str(out))
-    return out, proc
+def default_design(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    """`tune design` with no options but --out, on the embedded paper rig: (output dir, completed process).
+
+    Run once per test run: under pytest-xdist (``make test``), the first worker that asks runs it into the
+    run's shared temporary directory while the others wait on a lock, then all read it (tests copy what they edit).
+    """
+    if worker_id == "master":  # no xdist: this process is the whole run
+        out = tmp_path_factory.mktemp("design") / "gains"
+        return out, run_tune("design", "--out", str(out))
+    shared = tmp_path_factory.getbasetemp().parent / "default-design"  # the run's directory, above each worker's
+    out, done = shared / "gains", shared / "process.json"
+    with exclusive(shared.parent / "default-design.lock"):
+        if not done.exists():
+            proc = run_tune("design", "--out", str(out))
+            done.write_text(json.dumps({"args": proc.args, "returncode": proc.returncode, "stdout": proc.stdout,
+                                        "stderr": proc.stderr}))  # fmt: skip
+    record = json.loads(done.read_text())
+    return out, subprocess.CompletedProcess(record["args"], record["returncode"], record["stdout"], record["stderr"])

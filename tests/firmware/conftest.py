@@ -10,14 +10,15 @@ import pytest
 from hil_support import BUILD, ROOT, Hil, real_time_priority
 
 from plant.rig import Rig, load_rig
-from support import write_paper_designs
+from support import exclusive, write_paper_designs
 
 
 @pytest.fixture(scope="session")
 def firmware_build() -> Path:
     """firmware/build, with the C unit tests and the HIL program built from the current sources."""
     targets = ["firmware/build/test_core", "firmware/build/hil"]
-    proc = subprocess.run(["make", "-s", *targets], cwd=ROOT, capture_output=True, text=True)
+    with exclusive(BUILD.parent / ".build.lock"):  # pytest-xdist workers: one make at a time, the next finds it built
+        proc = subprocess.run(["make", "-s", *targets], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return BUILD
 
