@@ -1,0 +1,248 @@
+"""What a job may ask of each `tune` command: its options (a whitelist), its input files and where its outputs go.
+
+A job is the real command line: ``tune <command> <inputs> <options> <outputs>``, run as a
+subprocess with the job's ``inputs/`` directory as its working directory. Its inputs are checked
+here, before it is queued, by the same parts the CLI uses: typer's own parser (the options' types,
+in :func:`tuner.cli.usage_error`'s words) and the same readers (rig, spec, gain file, run log), so
+a bad input is a 422 with the CLI's one line. What the command checks later, in its body, fails
+the job with the same line (exit code 2).
+
+An option of a command is passed on by name: a new option of `tune design` (``--front N``) needs one
+entry in :data:`COMMANDS`, nothing else.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from plant.errors import InputError
+
+__all__ = ["COMMANDS", "FLAG", "NAME", "TOGGLE", "VALUE", "CommandSpec", "Prepared", "Slot", "prepare", "safe_name"]
+
+VALUE, FLAG, TOGGLE, NAME = "value", "flag", "toggle", "name"
+"""Option kinds: ``--opt VALUE``; ``--opt`` when true; ``--opt``/``--no-opt``; a file name written into the job's out/."""
+
+OUT = "../out"
+"""The job's output directory, relative to its working directory (``inputs/``): the CLI's own --out layout."""
+
+
+@dataclass(frozen=True)
+class Slot:
+    """An input file of a command: the form field it is uploaded as and where it goes on the command line."""
+
+    field: str
+    option: str | None
+    """The option that takes its path (``--rig``), or None for the command's positional argument."""
+    many: bool = False
+    required: bool = False
+    reader: str = ""
+    """Which reader checks it: rig, spec, gains or log."""
+
+
+@dataclass(frozen=True)
+class CommandSpec:
+    """One command a job may run."""
+
+    name: str
+    options: Mapping[str, str]
+    slots: tuple[Slot, ...] = ()
+    outputs: Callable[[dict[str, Any]], list[str]] = field(default=lambda params: [])
+    """The output arguments, from the parsed options: always inside :data:`OUT`."""
+
+
+def _design_out(params: dict[str, Any]) -> list[str]:
+    return ["--out", OUT]
+
+
+def _excite_out(params: dict[str, Any]) -> list[str]:
+    return ["--out", f"{OUT}/excite-{params['axis']}-{params['signal']}.csv"]
+
+
+def _identify_out(params: dict[str, Any]) -> list[str]:
+    log = Path(str(params["log"]))
+    return ["--plot", f"{OUT}/{log.stem}-{params['axis']}-fit.png"]
+
+
+_RIG = Slot("rig", "--rig", reader="rig")
+_SPEC = Slot("spec", "--spec", reader="spec")
+_GAINS = Slot("gains", None, many=True, required=True, reader="gains")
+
+COMMANDS: dict[str, CommandSpec] = {
+    "design": CommandSpec(
+        "design",
+        {"rig": VALUE, "axis": VALUE, "controller": VALUE, "seed": VALUE, "nominal": FLAG, "force": FLAG},
+        (_RIG, _SPEC),
+        _design_out,
+    ),
+    "evaluate": CommandSpec("evaluate", {"rig": VALUE}, (_GAINS, _RIG, _SPEC)),
+    "sweep": CommandSpec(
+        "sweep",
+        {"rig": VALUE, "samples": VALUE, "spread": VALUE, "distribution": VALUE, "seed": VALUE, "nonlinear": FLAG,
+         "noise": FLAG, "coupled": FLAG, "samples-csv": TOGGLE, "threshold": VALUE, "force": FLAG},
+        (_GAINS, _RIG, _SPEC),
+        _design_out,
+    ),  # fmt: skip
+    "identify": CommandSpec(
+        "identify",
+        {"rig": VALUE, "axis": VALUE, "order": VALUE, "input": VALUE, "output": VALUE, "delay": VALUE,
+         "k-sigma": VALUE, "min-spread": VALUE, "force": FLAG, "write": NAME},
+        (Slot("log", None, required=True, reader="log"), Slot("validate", "--validate", reader="log"), _RIG),
+        _identify_out,
+    ),  # fmt: skip
+    "excite": CommandSpec(
+        "excite",
+        {"rig": VALUE, "axis": VALUE, "signal": VALUE, "amplitude": VALUE, "duration": VALUE, "hold": VALUE, "seed": VALUE},
+        (_RIG,),
+        _excite_out,
+    ),
+}
+"""The commands a job may run, with the options passed on to each (by the CLI's long name, without ``--``)."""
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A checked job: the command line to run and the key of its inputs."""
+
+    command: str
+    argv: list[str]
+    """``[command, ...]`` as `tune` takes it, paths relative to the job's ``inputs/``."""
+    options: dict[str, Any]
+    inputs: dict[str, str]
+    """Input file name -> sha256."""
+    key: str
+
+
+def safe_name(name: str, fallback: str) -> str:
+    """A plain file name for an upload: its base name, with anything but letters, digits, ``.``, ``_``, ``-`` replaced."""
+    base = re.sub(r"[^A-Za-z0-9._-]", "_", name.replace("\\", "/").rsplit("/", 1)[-1])
+    return base if base.strip("._") else fallback
+
+
+def prepare(
+    command: str, options: Mapping[str, Any], files: Mapping[str, list[tuple[str, bytes]]], inputs_dir: Path, version: str
+) -> Prepared:
+    """Check a job's inputs as the CLI would and write its files into ``inputs_dir``; :class:`InputError` if one is bad.
+
+    ``files`` maps a form field (``rig``, ``spec``, ``gains``, ``log``, ``validate``) to its uploads
+    (file name, bytes). The key is the sha256 of the quadtune version, the command, its options as
+    typer parsed them (defaults included, so ``{}`` and ``{"seed": 0}`` are one job) and the name and
+    sha256 of each input file.
+    """
+    spec = COMMANDS[command]
+    opts = {name.replace("_", "-"): value for name, value in options.items()}
+    for name, value in opts.items():
+        if name not in spec.options:
+            raise InputError("option", f"--{name}", value, f"one of the options a tune {command} job takes: "
+                             + ", ".join(f"--{o}" for o in spec.options))  # fmt: skip
+        if not isinstance(value, str | int | float | bool) or isinstance(value, float) and value != value:
+            raise InputError("option", f"--{name}", value, "a string, number or true/false")
+    slots = {s.field: s for s in spec.slots}
+    for field_name, uploads in files.items():
+        if field_name not in slots:
+            raise InputError("upload", field_name, ", ".join(n for n, _ in uploads), "a file field of tune "
+                             f"{command}: " + (", ".join(slots) or "none"))  # fmt: skip
+        if len(uploads) > 1 and not slots[field_name].many:
+            raise InputError("upload", field_name, f"{len(uploads)} files", "one file")
+    if "rig" in opts and files.get("rig"):
+        raise InputError("option", "--rig", opts["rig"], "either an embedded rig name or an uploaded rig file, not both")
+    if "rig" in opts and not re.fullmatch(r"[A-Za-z0-9_-]+", str(opts["rig"])):
+        raise InputError("option", "--rig", opts["rig"], "an embedded rig name (paper); upload a rig file as the field rig")
+
+    inputs_dir.mkdir(parents=True, exist_ok=True)
+    positional: list[str] = []
+    file_args: list[str] = []
+    written: dict[str, list[Path]] = {}
+    hashes: dict[str, str] = {}
+    for slot in spec.slots:
+        uploads = files.get(slot.field, [])
+        if slot.required and not uploads:
+            raise InputError("upload", slot.field, "none", f"{'one or more files' if slot.many else 'a file'} (tune {command} needs it)")
+        for original, data in uploads:
+            name = safe_name(original, f"{slot.field}.upload")
+            while name in hashes:
+                name = f"{len(hashes)}-{name}"
+            (inputs_dir / name).write_bytes(data)
+            hashes[name] = hashlib.sha256(data).hexdigest()
+            written.setdefault(slot.field, []).append(inputs_dir / name)
+            (positional if slot.option is None else file_args).extend([name] if slot.option is None else [slot.option, name])
+
+    option_args: list[str] = []
+    for name in sorted(opts):
+        value, kind = opts[name], spec.options[name]
+        if kind in (FLAG, TOGGLE):
+            if not isinstance(value, bool):
+                raise InputError("option", f"--{name}", value, "true or false")
+            if value or kind == TOGGLE:
+                option_args.append(f"--{name}" if value else f"--no-{name}")
+        elif kind == NAME:
+            option_args += [f"--{name}", f"{OUT}/{safe_name(str(value), name)}"]
+        else:
+            option_args += [f"--{name}", str(value).lower() if isinstance(value, bool) else str(value)]
+
+    argv = [command, *positional, *file_args, *option_args]
+    params = _parse(argv)
+    _read(spec, written, params, inputs_dir)
+    canonical = {k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(params.items())}
+    key = hashlib.sha256(
+        json.dumps({"version": version, "command": command, "options": canonical, "inputs": hashes}, sort_keys=True,
+                   default=str).encode()
+    ).hexdigest()  # fmt: skip
+    return Prepared(command, argv + spec.outputs(params), dict(opts), hashes, key)
+
+
+def _parse(argv: list[str]) -> dict[str, Any]:
+    """The options as `tune` parses them (types converted, defaults filled); a usage error in the CLI's one line."""
+    import typer.main
+    from typer._click.exceptions import ClickException
+
+    from tuner.cli import app, usage_error
+
+    group = typer.main.get_command(app)
+    command = group.commands[argv[0]]  # type: ignore[attr-defined]
+    try:
+        with command.make_context(f"tune {argv[0]}", list(argv[1:])) as ctx:
+            return dict(ctx.params)
+    except ClickException as exc:
+        raise _UsageError(usage_error(exc)) from None
+
+
+class _UsageError(InputError):
+    """A usage error of typer's, already in one line."""
+
+    def __init__(self, line: str) -> None:
+        Exception.__init__(self, line)
+        self.line = line
+
+    def __str__(self) -> str:
+        return self.line
+
+
+def _read(spec: CommandSpec, written: dict[str, list[Path]], params: dict[str, Any], inputs_dir: Path) -> None:
+    """Read every input file with the reader the CLI uses; its message names the file as the job will (its base name)."""
+    from plant.rig import load_rig
+    from tuner.gainfile import load_gain_file
+    from tuner.identify.identification import read_record
+    from tuner.judge.spec import load_spec
+
+    try:
+        if "rig" in params and not written.get("rig"):
+            load_rig(str(params["rig"]))  # an embedded name: a wrong one is the CLI's message
+        for slot in spec.slots:
+            for path in written.get(slot.field, []):
+                if slot.reader == "rig":
+                    load_rig(path)
+                elif slot.reader == "spec":
+                    load_spec(path)
+                elif slot.reader == "gains":
+                    load_gain_file(path)
+                elif slot.reader == "log":
+                    read_record(path, str(params["axis"]), input_column=params.get("input_column"),
+                                output_column=params.get("output_column"))  # fmt: skip
+    except InputError as exc:
+        raise _UsageError(str(exc).replace(f"{inputs_dir}/", "")) from None

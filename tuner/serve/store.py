@@ -1,0 +1,221 @@
+"""The job store: one SQLite table of jobs (WAL journal), artifacts on the file system beside it.
+
+A job is its command, its options, the sha256 of each input file, its state, its progress and its
+timings. The store is the service's only durable state: the dask cluster that runs the jobs keeps
+none, so a restarted server reads this table and re-queues what was running when it died.
+"""
+
+from __future__ import annotations
+
+import json
+import secrets
+import sqlite3
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+__all__ = ["ACTIVE", "FINISHED", "STATES", "Job", "JobStore"]
+
+STATES = ("queued", "running", "done", "failed", "cancelled")
+"""A job's states, in the order a job passes them (done, failed and cancelled are final)."""
+ACTIVE = ("queued", "running")
+FINISHED = ("done", "failed", "cancelled")
+
+MAX_ATTEMPTS = 3
+"""Runs a job is given across server restarts before it is marked failed (a job that kills its server)."""
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    id TEXT PRIMARY KEY,
+    command TEXT NOT NULL,
+    options TEXT NOT NULL,
+    argv TEXT NOT NULL,
+    inputs TEXT NOT NULL,
+    key TEXT NOT NULL,
+    state TEXT NOT NULL,
+    progress TEXT NOT NULL DEFAULT '',
+    fraction REAL,
+    error TEXT NOT NULL DEFAULT '',
+    exit_code INTEGER,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    created REAL NOT NULL,
+    started REAL,
+    finished REAL,
+    note TEXT NOT NULL DEFAULT ''
+);
+CREATE INDEX IF NOT EXISTS jobs_key ON jobs (key, state);
+CREATE INDEX IF NOT EXISTS jobs_created ON jobs (created);
+"""
+
+
+@dataclass(frozen=True)
+class Job:
+    """One job as the store holds it; times are seconds since the epoch (UTC)."""
+
+    id: str
+    command: str
+    options: dict[str, Any]
+    argv: list[str]
+    """The command line the job runs, ``[command, ...]``, paths relative to its ``inputs/``."""
+    inputs: dict[str, str]
+    """Input file name -> sha256 of its bytes (the files are in the job's ``inputs/`` directory)."""
+    key: str
+    state: str
+    progress: str = ""
+    fraction: float | None = None
+    """Completed share of the work in [0, 1], when the command's output says it."""
+    error: str = ""
+    exit_code: int | None = None
+    attempts: int = 0
+    created: float = 0.0
+    started: float | None = None
+    finished: float | None = None
+    note: str = ""
+    """Why the job was re-queued or failed other than by its command (a server restart)."""
+
+    def public(self) -> dict[str, Any]:
+        """The job as the API shows it (JSON)."""
+        wall = None
+        if self.started is not None:
+            wall = (self.finished or time.time()) - self.started
+        return {
+            "id": self.id, "command": self.command, "options": self.options, "argv": self.argv, "inputs": self.inputs, "key": self.key,
+            "state": self.state, "progress": self.progress, "fraction": self.fraction, "error": self.error,
+            "exit_code": self.exit_code, "attempts": self.attempts, "note": self.note,
+            "created": self.created, "started": self.started, "finished": self.finished,
+            "queued_time": None if self.started is None else self.started - self.created, "wall_time": wall,
+        }  # fmt: skip
+
+
+class JobStore:
+    """The jobs table of ``path`` (an SQLite file in WAL mode), safe to use from several threads."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._db = sqlite3.connect(path, check_same_thread=False, isolation_level=None, timeout=30.0)
+        self._db.row_factory = sqlite3.Row
+        self._db.execute("PRAGMA journal_mode=WAL")
+        self._db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a committed job survives a killed process
+        self._db.executescript(_SCHEMA)
+
+    def close(self) -> None:
+        with self._lock:
+            self._db.close()
+
+    @contextmanager
+    def _tx(self) -> Iterator[sqlite3.Connection]:
+        with self._lock:
+            self._db.execute("BEGIN IMMEDIATE")
+            try:
+                yield self._db
+            except BaseException:
+                self._db.execute("ROLLBACK")
+                raise
+            self._db.execute("COMMIT")
+
+    def create(self, command: str, options: dict[str, Any], argv: list[str], inputs: dict[str, str], key: str) -> Job:
+        """A new queued job."""
+        job_id = time.strftime("%Y%m%d-%H%M%S", time.gmtime()) + "-" + secrets.token_hex(4)
+        with self._tx() as db:
+            db.execute(
+                "INSERT INTO jobs (id, command, options, argv, inputs, key, state, created) "
+                "VALUES (?, ?, ?, ?, ?, ?, 'queued', ?)",
+                (job_id, command, json.dumps(options, sort_keys=True), json.dumps(argv), json.dumps(inputs, sort_keys=True),
+                 key, time.time()),
+            )
+        job = self.get(job_id)
+        assert job is not None
+        return job
+
+    def get(self, job_id: str) -> Job | None:
+        with self._lock:
+            row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return None if row is None else _job(row)
+
+    def list(self, *, limit: int = 100, before: float | None = None, state: str | None = None) -> list[Job]:
+        """The newest ``limit`` jobs created before ``before`` (a page of the job list), newest first."""
+        sql, args = "SELECT * FROM jobs WHERE created < ?", [before if before is not None else float("inf")]
+        if state is not None:
+            sql += " AND state = ?"
+            args.append(state)
+        sql += " ORDER BY created DESC LIMIT ?"
+        args.append(limit)
+        with self._lock:
+            rows = self._db.execute(sql, args).fetchall()
+        return [_job(r) for r in rows]
+
+    def counts(self) -> dict[str, int]:
+        with self._lock:
+            rows = self._db.execute("SELECT state, COUNT(*) FROM jobs GROUP BY state").fetchall()
+        return {s: 0 for s in STATES} | {r[0]: r[1] for r in rows}
+
+    def find(self, key: str) -> Job | None:
+        """The newest job with ``key`` that is queued, running or done: identical inputs answered from the store."""
+        with self._lock:
+            row = self._db.execute(
+                "SELECT * FROM jobs WHERE key = ? AND state IN ('queued', 'running', 'done') ORDER BY created DESC LIMIT 1",
+                (key,),
+            ).fetchone()
+        return None if row is None else _job(row)
+
+    def start(self, job_id: str) -> bool:
+        """Mark a queued job running; False if it is no longer queued (cancelled meanwhile)."""
+        with self._tx() as db:
+            cur = db.execute(
+                "UPDATE jobs SET state = 'running', started = ?, attempts = attempts + 1, progress = 'started' "
+                "WHERE id = ? AND state = 'queued'",
+                (time.time(), job_id),
+            )
+            return cur.rowcount == 1
+
+    def progress(self, job_id: str, text: str, fraction: float | None) -> None:
+        with self._tx() as db:
+            db.execute(
+                "UPDATE jobs SET progress = ?, fraction = COALESCE(?, fraction) WHERE id = ? AND state = 'running'",
+                (text, fraction, job_id),
+            )
+
+    def finish(self, job_id: str, state: str, *, exit_code: int | None, error: str = "") -> bool:
+        """Mark an active job ``state`` (done, failed or cancelled); False if it had finished already."""
+        assert state in FINISHED
+        with self._tx() as db:
+            cur = db.execute(
+                "UPDATE jobs SET state = ?, exit_code = ?, error = ?, finished = ?, "
+                "fraction = CASE WHEN ? = 'done' THEN 1.0 ELSE fraction END WHERE id = ? AND state IN ('queued', 'running')",
+                (state, exit_code, error, time.time(), state, job_id),
+            )
+            return cur.rowcount == 1
+
+    def recover(self) -> list[Job]:
+        """After a restart: running jobs go back to the queue (failed after :data:`MAX_ATTEMPTS` runs); the queue, oldest first."""
+        with self._tx() as db:
+            db.execute(
+                "UPDATE jobs SET state = 'failed', finished = ?, error = ?, note = ? WHERE state = 'running' AND attempts >= ?",
+                (time.time(), f"the server stopped during each of its {MAX_ATTEMPTS} runs", "given up after restarts",
+                 MAX_ATTEMPTS),
+            )  # fmt: skip
+            db.execute(
+                "UPDATE jobs SET state = 'queued', started = NULL, fraction = NULL, progress = '', "
+                "note = 're-queued: the server stopped while it ran (attempt ' || attempts || ')' WHERE state = 'running'"
+            )
+            rows = db.execute("SELECT * FROM jobs WHERE state = 'queued' ORDER BY created").fetchall()
+        return [_job(r) for r in rows]
+
+    def integrity(self) -> str:
+        """SQLite's own integrity check: ``ok`` for an intact store."""
+        with self._lock:
+            return str(self._db.execute("PRAGMA integrity_check").fetchone()[0])
+
+
+def _job(row: sqlite3.Row) -> Job:
+    d = dict(row)
+    d["options"] = json.loads(d["options"])
+    d["inputs"] = json.loads(d["inputs"])
+    d["argv"] = json.loads(d["argv"])
+    return Job(**d)
