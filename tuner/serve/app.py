@@ -275,8 +275,8 @@ def _disconnect(cluster: Any, client: Any) -> None:
         cluster.close()
 
 
-class _TooLarge(Exception):
-    pass
+class _TooLarge(BaseException):
+    """A body over the limit; a BaseException so that FastAPI's body parsing, which turns any Exception into a 400, lets it through."""
 
 
 class _BodyLimit:

@@ -87,6 +87,7 @@ def _run(job_id: str, argv: list[str], cwd: Path, events: Any, cancel: Any) -> t
         proc = subprocess.Popen(
             [sys.executable, "-m", "tuner", *argv], cwd=cwd, stdin=stdin, stdout=subprocess.PIPE, stderr=slave, env=env,
             start_new_session=True,  # its own process group: SIGTERM reaches it alone, and a Ctrl-C at the server does not
+            preexec_fn=_end_with_parent,
         )  # fmt: skip
     os.close(slave)
     stdout_chunks: list[bytes] = []
@@ -118,6 +119,14 @@ def _run(job_id: str, argv: list[str], cwd: Path, events: Any, cancel: Any) -> t
         os.close(master)
     stderr = _plain(b"".join(stderr_chunks).decode(errors="replace"))
     return proc.returncode, cancelled, b"".join(stdout_chunks).decode(errors="replace"), stderr
+
+
+def _end_with_parent() -> None:
+    """In the child, before exec: SIGTERM when the worker dies (Linux), so a killed server leaves no orphan running its job."""
+    with contextlib.suppress(Exception):
+        import ctypes
+
+        ctypes.CDLL(None).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
 
 
 def _read_pty(fd: int, chunks: list[bytes]) -> None:

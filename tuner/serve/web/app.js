@@ -5,7 +5,19 @@ const view = document.getElementById("view");
 const tokenInput = document.getElementById("token");
 tokenInput.value = localStorage.getItem("quadtune-token") || "";
 tokenInput.addEventListener("change", () => localStorage.setItem("quadtune-token", tokenInput.value));
-let timer = null;
+let generation = 0; // bumped on every page change: a poll of an older page stops
+
+// Poll with setTimeout after each answer, never setInterval: a slow answer delays the next poll instead of piling them up.
+function poll(fn, ms) {
+  const mine = generation;
+  const tick = async () => {
+    if (mine !== generation) return;
+    let again = false;
+    try { again = await fn(); } catch (e) { again = true; }
+    if (again && mine === generation) setTimeout(tick, ms);
+  };
+  return tick();
+}
 
 function el(tag, attrs = {}, ...children) {
   const node = document.createElement(tag);
@@ -40,8 +52,7 @@ async function home() {
   document.getElementById("design-form").addEventListener("submit", submitDesign);
   document.getElementById("more").addEventListener("click", () => listJobs(true));
   document.getElementById("compare").addEventListener("click", () => { location.hash = "#/compare/" + [...picked].join("/"); });
-  await listJobs(false);
-  timer = setInterval(() => listJobs(false), 2000);
+  await poll(async () => { await listJobs(false); return true; }, 2000);
 }
 
 async function listJobs(older) {
@@ -148,13 +159,10 @@ async function sweepOf(id) {
 async function jobPage(id) {
   const pane = el("section", { class: "card" });
   view.replaceChildren(pane);
-  const refresh = async () => {
+  await poll(async () => {
     const job = await jobPane(id, pane);
-    if (job.state !== "queued" && job.state !== "running") { clearInterval(timer); timer = null; }
-  };
-  await refresh();
-  if (timer === null && pane.querySelector("progress")) timer = setInterval(refresh, 1000);
-  else if (pane.querySelector("progress")) { clearInterval(timer); timer = setInterval(refresh, 1000); }
+    return job.state === "queued" || job.state === "running";
+  }, 1000);
 }
 
 async function comparePage(a, b) {
@@ -164,7 +172,7 @@ async function comparePage(a, b) {
 }
 
 async function route() {
-  if (timer !== null) { clearInterval(timer); timer = null; }
+  generation += 1;
   const parts = location.hash.replace(/^#\/?/, "").split("/");
   try {
     if (parts[0] === "job" && parts[1]) await jobPage(parts[1]);

@@ -1,0 +1,87 @@
+"""Helpers of the service tests: a job followed to its end, a free port, a `tune serve` subprocess."""
+
+from __future__ import annotations
+
+import os
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import httpx
+
+FINAL = ("done", "failed", "cancelled")
+
+
+def wait_for(client: Any, job_id: str, states: tuple[str, ...] = FINAL, timeout: float = 240.0) -> dict[str, Any]:
+    """Poll ``GET /api/jobs/<id>`` until the job is in one of ``states``."""
+    deadline = time.monotonic() + timeout
+    while True:
+        job: dict[str, Any] = client.get(f"/api/jobs/{job_id}").json()
+        if job["state"] in states:
+            return job
+        assert time.monotonic() < deadline, f"job {job_id} still {job['state']} after {timeout} s: {job}"
+        time.sleep(0.3)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def start_server(data: Path, port: int, *extra: str, log: Path) -> subprocess.Popen[bytes]:
+    """`tune serve` in a subprocess, returned once /api/health answers."""
+    with open(log, "ab") as sink:
+        proc = subprocess.Popen([sys.executable, "-m", "tuner", "serve", "--data", str(data), "--port", str(port), *extra],
+                                stdout=sink, stderr=sink, env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
+    deadline = time.monotonic() + 90.0
+    while time.monotonic() < deadline:
+        assert proc.poll() is None, f"tune serve exited with {proc.returncode}: {log.read_text()}"
+        try:
+            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=2.0).status_code == 200:
+                return proc
+        except httpx.HTTPError:
+            pass
+        time.sleep(0.3)
+    proc.kill()
+    raise AssertionError(f"tune serve did not answer in 90 s: {log.read_text()}")
+
+
+def run_main(*args: str, cwd: Path | None = None) -> tuple[int, str, str]:
+    """`tune` run in this process by its own entry point (``tuner.cli.main``): exit code, stdout, stderr.
+
+    The CLI's reference answers without a second interpreter's start-up: its messages are the same.
+    """
+    import contextlib
+    import io
+    import signal
+
+    import tuner.cli
+
+    saved = sys.argv, os.getcwd(), signal.getsignal(signal.SIGTERM)
+    out, err = io.StringIO(), io.StringIO()
+    sys.argv = ["tune", *args]
+    if cwd is not None:
+        os.chdir(cwd)
+    code: Any = 0
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            tuner.cli.main()
+    except SystemExit as exc:
+        code = exc.code
+    finally:
+        sys.argv = saved[0]
+        os.chdir(saved[1])
+        signal.signal(signal.SIGTERM, saved[2])
+    return int(code or 0), out.getvalue(), err.getvalue()
+
+
+def cli_error(*args: str, cwd: Path | None = None) -> str:
+    """The one line `tune` prints for bad input (exit code 2), without its ``tune: error:`` prefix."""
+    code, _, err = run_main(*args, cwd=cwd)
+    assert code == 2, err
+    (line,) = err.splitlines()
+    return line.removeprefix("tune: error: ")
