@@ -10,16 +10,19 @@ import typer
 
 
 def command(
-    host: Annotated[str, typer.Option(help="Address to bind; anything but loopback needs --token for writes.")] = "127.0.0.1",
+    host: Annotated[str, typer.Option(help="Address to bind; off loopback, writes need --token.")] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="TCP port.")] = 8765,
-    data: Annotated[Path, typer.Option(help="Directory of the job store (jobs.sqlite) and the jobs' files.")] = Path("tune-serve"),
+    data: Annotated[Path, typer.Option(help="Directory of the job store (jobs.sqlite) and the jobs' files.")] = Path("serve"),
     scheduler: Annotated[
-        str | None, typer.Option(help="dask.distributed scheduler address (tcp://host:8786); default a LocalCluster of this machine.")
+        str | None,
+        typer.Option(help="dask.distributed scheduler address (tcp://host:8786); default a LocalCluster of this machine."),
     ] = None,
-    workers: Annotated[int | None, typer.Option(help="Jobs run at once by the LocalCluster; default the machine's cores.")] = None,
+    workers: Annotated[
+        int | None, typer.Option(help="Jobs run at once by the LocalCluster; default the machine's cores.")
+    ] = None,
     token: Annotated[
         str | None,
-        typer.Option(envvar="QUADTUNE_TOKEN", help="Bearer token every write (submit, cancel) must carry; required off loopback."),
+        typer.Option(envvar="QUADTUNE_TOKEN", help="Bearer token each write (submit, cancel) must carry; required off loopback."),
     ] = None,
     max_upload: Annotated[int, typer.Option(help="Largest request body [bytes]; a larger upload gets 413.")] = 32 * 2**20,
 ) -> None:

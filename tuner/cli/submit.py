@@ -14,8 +14,10 @@ def command(
         list[str] | None, typer.Argument(metavar="ARGS", help="The command's own arguments and options, as for tune COMMAND.")
     ] = None,
     server: Annotated[str, typer.Option(envvar="QUADTUNE_SERVER", help="The service's URL.")] = "http://127.0.0.1:8765",
-    token: Annotated[str | None, typer.Option(envvar="QUADTUNE_TOKEN", help="Bearer token of the service (tune serve --token).")] = None,
-    wait: Annotated[bool, typer.Option("--wait/--no-wait", help="Follow the job and download its files, or only queue it.")] = True,
+    token: Annotated[
+        str | None, typer.Option(envvar="QUADTUNE_TOKEN", help="Bearer token of the service (tune serve --token).")
+    ] = None,
+    wait: Annotated[bool, typer.Option("--wait/--no-wait", help="Follow the job and download its files, or queue it.")] = True,
 ) -> None:
     """tune submit design --axis pitch --out my-gains: as tune design, run by the service; same files, same exit code.
 

@@ -30,7 +30,8 @@ from plant.errors import InputError
 from tuner.gainfile import VERSION
 from tuner.serve.commands import COMMANDS, prepare
 from tuner.serve.runner import Runner, job_dir
-from tuner.serve.store import STATES, JobStore
+from tuner.serve.store import STATES, Job, JobStore
+from tuner.serve.worker import dask_distributed
 
 __all__ = ["MAX_UPLOAD", "Settings", "create_app", "is_loopback"]
 
@@ -122,22 +123,25 @@ def create_app(settings: Settings) -> FastAPI:
     def health() -> dict[str, Any]:
         """The service's version, its job counts by state and its dask workers."""
         client = state["client"]
-        return {"version": VERSION, "jobs": store().counts(), "workers": len(client.scheduler_info()["workers"]),
-                "scheduler": client.scheduler.address, "token_required": settings.token is not None
-                or not is_loopback(settings.host)}  # fmt: skip
+        return {
+            "version": VERSION, "jobs": store().counts(), "workers": len(client.scheduler_info()["workers"]),
+            "scheduler": client.scheduler.address, "token_required": settings.token is not None or not is_loopback(settings.host),
+        }  # fmt: skip
 
     @app.get("/api/commands")
     def commands() -> dict[str, Any]:
         """For each command a job may run: its options (name -> value, flag, toggle or name) and its file fields."""
-        return {name: {"options": dict(c.options), "files": {s.field: {"many": s.many, "required": s.required}
-                                                               for s in c.slots}} for name, c in COMMANDS.items()}  # fmt: skip
+        return {
+            name: {"options": dict(c.options), "files": {s.field: {"many": s.many, "required": s.required} for s in c.slots}}
+            for name, c in COMMANDS.items()
+        }
 
     @app.get("/api/jobs")
     def list_jobs(limit: int = 100, before: float | None = None, state: str | None = None) -> list[dict[str, Any]]:
         """The newest jobs first; page with ``before`` = the ``created`` of the last one shown."""
         if state is not None and state not in STATES:
             raise InputError("query", "state", state, "one of " + ", ".join(STATES))
-        return [j.public() for j in store().list(limit=max(1, min(limit, 1000)), before=before, state=state)]
+        return [j.public() for j in store().page(limit=max(1, min(limit, 1000)), before=before, state=state)]
 
     @app.post("/api/jobs/{command}", status_code=201, dependencies=[Depends(write_access)])
     def submit(
@@ -150,9 +154,9 @@ def create_app(settings: Settings) -> FastAPI:
         spec: Annotated[UploadFile | None, File()] = None,
         gains: Annotated[list[UploadFile] | None, File()] = None,
         log: Annotated[UploadFile | None, File(description="run log (identify)")] = None,
-        second_log: Annotated[UploadFile | None, File(alias="validate", description="second run log (identify --validate)")] = None,
+        second_log: Annotated[UploadFile | None, File(alias="validate", description="second run log (--validate)")] = None,
     ) -> dict[str, Any]:
-        """Queue a job running ``tune <command>``; a job with the same inputs already queued, running or done is answered instead (200)."""
+        """Queue a job running ``tune <command>``; a job with the same inputs queued, running or done answers instead (200)."""
         if command not in COMMANDS:
             raise HTTPException(404, f"no command {command!r}: one of {', '.join(COMMANDS)}")
         try:
@@ -190,8 +194,8 @@ def create_app(settings: Settings) -> FastAPI:
     def cancel(job_id: str) -> dict[str, Any]:
         """Cancel a queued job, or stop a running one (its command gets SIGTERM); a finished job is left as it is."""
         _job(store(), job_id)
-        job = state["runner"].cancel(job_id)
-        return job.public()  # type: ignore[no-any-return]
+        job: Job = state["runner"].cancel(job_id)
+        return job.public()
 
     @app.get("/api/jobs/{job_id}/artifacts")
     def artifacts(job_id: str) -> list[dict[str, Any]]:
@@ -200,8 +204,8 @@ def create_app(settings: Settings) -> FastAPI:
         out = job_dir(settings.data, job_id) / "out"
         if not out.is_dir():
             return []
-        return [{"path": str(p.relative_to(out)), "size": p.stat().st_size, "url": f"/api/jobs/{job_id}/artifacts/{p.relative_to(out)}"}
-                for p in sorted(out.rglob("*")) if p.is_file() and not _hidden(p.relative_to(out))]  # fmt: skip
+        names = [p.relative_to(out) for p in sorted(out.rglob("*")) if p.is_file() and not _hidden(p.relative_to(out))]
+        return [{"path": str(n), "size": (out / n).stat().st_size, "url": f"/api/jobs/{job_id}/artifacts/{n}"} for n in names]
 
     @app.get("/api/jobs/{job_id}/artifacts/{path:path}")
     def artifact(job_id: str, path: str) -> FileResponse:
@@ -230,7 +234,7 @@ def create_app(settings: Settings) -> FastAPI:
     return app
 
 
-def _job(store: JobStore, job_id: str) -> Any:
+def _job(store: JobStore, job_id: str) -> Job:
     job = store.get(job_id) if _JOB_ID.fullmatch(job_id) else None
     if job is None:
         raise HTTPException(404, f"no job {job_id!r}")
@@ -258,15 +262,14 @@ def _gain_files_of(data: Path, store: JobStore, job_id: str) -> list[tuple[str, 
 
 
 def _connect(settings: Settings) -> tuple[Any, Any]:
-    from distributed import Client, LocalCluster
-
+    dd = dask_distributed()
     if settings.scheduler is not None:
-        return None, Client(settings.scheduler)
-    cluster = LocalCluster(
+        return None, dd.Client(settings.scheduler)
+    cluster = dd.LocalCluster(
         n_workers=settings.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
         dashboard_address=None, silence_logs=logging.WARNING,
     )  # fmt: skip
-    return cluster, Client(cluster)
+    return cluster, dd.Client(cluster)
 
 
 def _disconnect(cluster: Any, client: Any) -> None:
@@ -276,7 +279,7 @@ def _disconnect(cluster: Any, client: Any) -> None:
 
 
 class _TooLarge(BaseException):
-    """A body over the limit; a BaseException so that FastAPI's body parsing, which turns any Exception into a 400, lets it through."""
+    """A body over the limit: a BaseException, which FastAPI's body parsing (any Exception: a 400) lets through."""
 
 
 class _BodyLimit:

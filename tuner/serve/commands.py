@@ -87,14 +87,14 @@ COMMANDS: dict[str, CommandSpec] = {
          "noise": FLAG, "coupled": FLAG, "samples-csv": TOGGLE, "threshold": VALUE, "force": FLAG},
         (_GAINS, _RIG, _SPEC),
         _design_out,
-    ),  # fmt: skip
+    ),
     "identify": CommandSpec(
         "identify",
         {"rig": VALUE, "axis": VALUE, "order": VALUE, "input": VALUE, "output": VALUE, "delay": VALUE,
          "k-sigma": VALUE, "min-spread": VALUE, "force": FLAG, "write": NAME},
         (Slot("log", None, required=True, reader="log"), Slot("validate", "--validate", reader="log"), _RIG),
         _identify_out,
-    ),  # fmt: skip
+    ),
     "excite": CommandSpec(
         "excite",
         {"rig": VALUE, "axis": VALUE, "signal": VALUE, "amplitude": VALUE, "duration": VALUE, "hold": VALUE, "seed": VALUE},
@@ -139,14 +139,14 @@ def prepare(
     for name, value in opts.items():
         if name not in spec.options:
             raise InputError("option", f"--{name}", value, f"one of the options a tune {command} job takes: "
-                             + ", ".join(f"--{o}" for o in spec.options))  # fmt: skip
-        if not isinstance(value, str | int | float | bool) or isinstance(value, float) and value != value:
+                             + ", ".join(f"--{o}" for o in spec.options))
+        if not isinstance(value, str | int | float | bool) or (isinstance(value, float) and value != value):
             raise InputError("option", f"--{name}", value, "a string, number or true/false")
     slots = {s.field: s for s in spec.slots}
     for field_name, uploads in files.items():
         if field_name not in slots:
             raise InputError("upload", field_name, ", ".join(n for n, _ in uploads), "a file field of tune "
-                             f"{command}: " + (", ".join(slots) or "none"))  # fmt: skip
+                             f"{command}: " + (", ".join(slots) or "none"))
         if len(uploads) > 1 and not slots[field_name].many:
             raise InputError("upload", field_name, f"{len(uploads)} files", "one file")
     if "rig" in opts and files.get("rig"):
@@ -162,7 +162,8 @@ def prepare(
     for slot in spec.slots:
         uploads = files.get(slot.field, [])
         if slot.required and not uploads:
-            raise InputError("upload", slot.field, "none", f"{'one or more files' if slot.many else 'a file'} (tune {command} needs it)")
+            wanted = "one or more files" if slot.many else "a file"
+            raise InputError("upload", slot.field, "none", f"{wanted} (tune {command} needs it)")
         for original, data in uploads:
             name = safe_name(original, f"{slot.field}.upload")
             while name in hashes:
@@ -192,7 +193,7 @@ def prepare(
     key = hashlib.sha256(
         json.dumps({"version": version, "command": command, "options": canonical, "inputs": hashes}, sort_keys=True,
                    default=str).encode()
-    ).hexdigest()  # fmt: skip
+    ).hexdigest()
     return Prepared(command, argv + spec.outputs(params), dict(opts), hashes, key)
 
 
@@ -243,6 +244,6 @@ def _read(spec: CommandSpec, written: dict[str, list[Path]], params: dict[str, A
                     load_gain_file(path)
                 elif slot.reader == "log":
                     read_record(path, str(params["axis"]), input_column=params.get("input_column"),
-                                output_column=params.get("output_column"))  # fmt: skip
+                                output_column=params.get("output_column"))
     except InputError as exc:
         raise _UsageError(str(exc).replace(f"{inputs_dir}/", "")) from None

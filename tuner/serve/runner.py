@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from tuner.serve.store import Job, JobStore
-from tuner.serve.worker import CANCEL_PREFIX, EVENTS_QUEUE, run_job
+from tuner.serve.worker import CANCEL_PREFIX, EVENTS_QUEUE, dask_distributed, run_job
 
 __all__ = ["Runner", "job_dir", "outcome"]
 
@@ -80,12 +80,10 @@ class Runner:
 
     def cancel(self, job_id: str) -> Job | None:
         """Ask a job to stop: a queued one is cancelled at once, a running one when its command has stopped."""
-        from distributed import Event
-
         job = self.store.get(job_id)
         if job is None or job.state not in ("queued", "running"):
             return job
-        Event(CANCEL_PREFIX + job_id, client=self.client).set()
+        dask_distributed().Event(CANCEL_PREFIX + job_id, client=self.client).set()
         if job.state == "queued":
             future = self._futures.get(job_id)
             if future is not None:
@@ -94,9 +92,8 @@ class Runner:
         return self.store.get(job_id)
 
     def _follow_events(self) -> None:
-        from distributed import Event, Queue
-
-        events = Queue(EVENTS_QUEUE, client=self.client)
+        dd = dask_distributed()
+        events = dd.Queue(EVENTS_QUEUE, client=self.client)
         while not self._stop.is_set():
             try:
                 batch = events.get(timeout=1.0, batch=True)
@@ -107,7 +104,7 @@ class Runner:
                 job_id = event["job"]
                 if event["event"] == "started":
                     if not self.store.start(job_id):  # cancelled while it waited for a worker
-                        Event(CANCEL_PREFIX + job_id, client=self.client).set()
+                        dd.Event(CANCEL_PREFIX + job_id, client=self.client).set()
                 elif event["event"] == "progress":
                     self.store.progress(job_id, event["text"], event["fraction"])
 

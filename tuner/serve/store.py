@@ -83,7 +83,8 @@ class Job:
         if self.started is not None:
             wall = (self.finished or time.time()) - self.started
         return {
-            "id": self.id, "command": self.command, "options": self.options, "argv": self.argv, "inputs": self.inputs, "key": self.key,
+            "id": self.id, "command": self.command, "options": self.options, "argv": self.argv, "inputs": self.inputs,
+            "key": self.key,
             "state": self.state, "progress": self.progress, "fraction": self.fraction, "error": self.error,
             "exit_code": self.exit_code, "attempts": self.attempts, "note": self.note,
             "created": self.created, "started": self.started, "finished": self.finished,
@@ -138,9 +139,10 @@ class JobStore:
             row = self._db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
         return None if row is None else _job(row)
 
-    def list(self, *, limit: int = 100, before: float | None = None, state: str | None = None) -> list[Job]:
+    def page(self, *, limit: int = 100, before: float | None = None, state: str | None = None) -> list[Job]:
         """The newest ``limit`` jobs created before ``before`` (a page of the job list), newest first."""
-        sql, args = "SELECT * FROM jobs WHERE created < ?", [before if before is not None else float("inf")]
+        sql = "SELECT * FROM jobs WHERE created < ?"
+        args: list[object] = [before if before is not None else float("inf")]
         if state is not None:
             sql += " AND state = ?"
             args.append(state)
@@ -193,7 +195,7 @@ class JobStore:
             return cur.rowcount == 1
 
     def recover(self) -> list[Job]:
-        """After a restart: running jobs go back to the queue (failed after :data:`MAX_ATTEMPTS` runs); the queue, oldest first."""
+        """After a restart: running jobs back to the queue (failed after :data:`MAX_ATTEMPTS` runs); the queue, oldest first."""
         with self._tx() as db:
             db.execute(
                 "UPDATE jobs SET state = 'failed', finished = ?, error = ?, note = ? WHERE state = 'running' AND attempts >= ?",

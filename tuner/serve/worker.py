@@ -25,7 +25,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-__all__ = ["CANCEL_PREFIX", "EVENTS_QUEUE", "parse_progress", "run_job"]
+__all__ = ["CANCEL_PREFIX", "EVENTS_QUEUE", "dask_distributed", "parse_progress", "run_job"]
 
 EVENTS_QUEUE = "quadtune-job-events"
 """The dask queue on which tasks report a job's start and progress, read by the server."""
@@ -39,6 +39,13 @@ POLL = 0.5
 _ANSI = re.compile(r"\x1b\[[0-9;?]*[A-Za-z]|\x1b[()][A-Za-z0-9]|\x1b[=>]")
 _COUNT = re.compile(r"(\d[\d,]*)/(\d[\d,]*)")
 _BAR = re.compile(r"[━╸╺─•]+")
+
+
+def dask_distributed() -> Any:
+    """The ``distributed`` module, untyped (its Queue, Event and Client have no annotations)."""
+    import distributed
+
+    return distributed
 
 
 def parse_progress(frame: str) -> tuple[str, float | None] | None:
@@ -58,9 +65,8 @@ def run_job(job_id: str, argv: list[str], inputs: dict[str, bytes]) -> dict[str,
     Returns ``exit_code``, ``cancelled``, ``stdout``, ``stderr`` (text) and ``files`` (path relative
     to ``out/`` -> bytes).
     """
-    from distributed import Event, Queue
-
-    events, cancel = Queue(EVENTS_QUEUE), Event(CANCEL_PREFIX + job_id)
+    dd = dask_distributed()
+    events, cancel = dd.Queue(EVENTS_QUEUE), dd.Event(CANCEL_PREFIX + job_id)
     if cancel.is_set():
         return {"exit_code": None, "cancelled": True, "stdout": "", "stderr": "", "files": {}}
     with tempfile.TemporaryDirectory(prefix="quadtune-job-") as tmp:
@@ -106,7 +112,7 @@ def _run(job_id: str, argv: list[str], cwd: Path, events: Any, cancel: Any) -> t
         if not cancelled and cancel.is_set():
             cancelled = True
             proc.send_signal(signal.SIGTERM)
-            threading.Timer(GRACE, lambda: proc.poll() is None and proc.kill()).start()
+            threading.Timer(GRACE, _kill_if_running, args=(proc,)).start()
         now = time.monotonic()
         if now - last_sent >= POLL:
             latest = _latest_progress(b"".join(stderr_chunks).decode(errors="replace"))
@@ -119,6 +125,11 @@ def _run(job_id: str, argv: list[str], cwd: Path, events: Any, cancel: Any) -> t
         os.close(master)
     stderr = _plain(b"".join(stderr_chunks).decode(errors="replace"))
     return proc.returncode, cancelled, b"".join(stdout_chunks).decode(errors="replace"), stderr
+
+
+def _kill_if_running(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        proc.kill()
 
 
 def _end_with_parent() -> None:

@@ -23,7 +23,8 @@ from serving import free_port, start_server
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 pytestmark = pytest.mark.skipif(
-    CHROMIUM is None or DRIVER is None, reason="chromium and chromium-driver not installed (apt-get install chromium chromium-driver)"
+    CHROMIUM is None or DRIVER is None,
+    reason="chromium and chromium-driver not installed (apt-get install chromium chromium-driver)",
 )
 
 
@@ -48,7 +49,8 @@ def browser(tmp_path: Path) -> Iterator[object]:
     options.binary_location = str(CHROMIUM)
     for flag in ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--disable-dev-shm-usage", "--window-size=1280,1400", f"--user-data-dir={tmp_path / 'chromium-profile'}"):  # fmt: skip
+                 "--disable-dev-shm-usage", "--window-size=1280,1400",
+                 f"--user-data-dir={tmp_path / 'chromium-profile'}"):  # fmt: skip
         options.add_argument(flag)
     driver = webdriver.Chrome(options=options, service=Service(executable_path=str(DRIVER)))
     yield driver

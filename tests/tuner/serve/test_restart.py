@@ -46,7 +46,7 @@ def test_a_killed_server_re_queues_its_running_job_and_loses_nothing(tmp_path: P
         assert kept["state"] == "done" and kept["finished"] == finished["finished"]
         assert http.get(f"/api/jobs/{done['id']}/artifacts/excite-pitch-prbs.csv").content == profile
         resubmitted = http.post("/api/jobs/design", data={"options": json.dumps(options)})
-        assert resubmitted.status_code == 200 and resubmitted.json()["job"]["id"] == running["id"]  # the same inputs: the same job
+        assert resubmitted.status_code == 200 and resubmitted.json()["job"]["id"] == running["id"]  # same inputs, same job
         assert http.post(f"/api/jobs/{running['id']}/cancel").status_code == 200
         assert wait_for(http, running["id"], timeout=60.0)["state"] in ("cancelled", "done")
         server.send_signal(signal.SIGTERM)

@@ -67,7 +67,8 @@ def test_an_upload_over_the_limit_is_413(public: TestClient, tmp_path: Path) -> 
         for _ in range(4):
             yield b"0.0,0.0,0.0\n" * 2_000
 
-    streamed = public.post("/api/jobs/identify", content=chunks(), headers=AUTH | {"Content-Type": "multipart/form-data; boundary=b"})
+    multipart = {"Content-Type": "multipart/form-data; boundary=b"}
+    streamed = public.post("/api/jobs/identify", content=chunks(), headers=AUTH | multipart)
     assert streamed.status_code == 413
 
 
