@@ -10,6 +10,7 @@ exit code.
 from __future__ import annotations
 
 import json
+import re
 import sys
 import time
 from collections.abc import Callable
@@ -18,9 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from plant.errors import InputError
-from tuner.serve.commands import COMMANDS, FLAG, NAME, TOGGLE
+from tuner.serve.commands import COMMANDS, FLAG, NAME, OUT, TOGGLE
 
-__all__ = ["Request", "ServiceError", "parse_command_line", "run_remote"]
+__all__ = ["Request", "ServiceError", "local_paths", "parse_command_line", "run_remote"]
 
 POLL = 0.5
 """Seconds between polls of the job's state."""
@@ -149,11 +150,25 @@ def run_remote(request: Request, server: str, token: str | None = None, *, say: 
         except KeyboardInterrupt:
             http.post(f"/api/jobs/{job['id']}/cancel")
             raise
-        stdout = http.get(f"/api/jobs/{job['id']}/log/stdout").text
-        stderr = http.get(f"/api/jobs/{job['id']}/log/stderr").text
+        stdout = local_paths(http.get(f"/api/jobs/{job['id']}/log/stdout").text, request)
+        stderr = local_paths(http.get(f"/api/jobs/{job['id']}/log/stderr").text, request)
         if job["state"] == "done":
             _download(http, job["id"], request, target)
         return job, stdout, stderr
+
+
+def local_paths(text: str, request: Request) -> str:
+    """The command's output with the job's own output paths (``../out/...``) put as the user named them."""
+    if request.command in ("design", "sweep") and request.out is not None:
+        return text.replace(f"{OUT}/", f"{request.out}/").replace(OUT, str(request.out))
+    if request.command == "excite" and request.out is not None:
+        return re.sub(rf"{re.escape(OUT)}/excite-\S+\.csv", str(request.out), text)
+    if request.command == "identify":
+        if request.write is not None:
+            text = text.replace(f"{OUT}/{request.write.name}", str(request.write))
+        if request.plot is not None:
+            text = re.sub(rf"{re.escape(OUT)}/\S+-fit\.png", str(request.plot), text)
+    return text.replace(f"{OUT}/", "")
 
 
 def _read(path: Path) -> bytes:
