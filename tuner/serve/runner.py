@@ -95,11 +95,13 @@ class Runner:
         dd = dask_distributed()
         events = dd.Queue(EVENTS_QUEUE, client=self.client)
         while not self._stop.is_set():
-            try:
-                batch = events.get(timeout=1.0, batch=True)
+            try:  # wait for one event (a batch get returns at once, even empty), then take what else is waiting
+                first = events.get(timeout=1.0)
+                batch = [first, *events.get(batch=True)]
             except Exception:  # a timeout, or the cluster going away at shutdown
                 batch = []
-                self._stop.wait(0.2)
+                if not self._stop.is_set():
+                    self._stop.wait(0.05)
             for event in batch:
                 job_id = event["job"]
                 if event["event"] == "started":

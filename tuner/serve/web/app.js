@@ -89,6 +89,9 @@ async function submitDesign(event) {
   error.textContent = "";
   const options = { axis: form.axis.value, controller: form.controller.value, seed: Number(form.seed.value) };
   if (form.nominal.checked) options.nominal = true;
+  if (form.extra.value.trim()) {
+    try { Object.assign(options, JSON.parse(form.extra.value)); } catch (e) { error.textContent = "more options: " + e.message; return; }
+  }
   const data = new FormData();
   if (form.rig.value) options.rig = form.rig.value;
   else if (form.rigfile.files[0]) data.append("rig", form.rigfile.files[0]);
