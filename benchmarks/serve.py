@@ -138,16 +138,19 @@ def main() -> None:
     ids = {j["id"] for j in jobs}
     lat = sorted(latencies)
     med = statistics.median
-    print(f"machine: {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f} at the end; LocalCluster of {args.workers} workers")
-    print(f"direct `tune evaluate` (subprocess): median {med(direct):.2f} s of {args.repeats} ({min(direct):.2f}-{max(direct):.2f})")
+    load = os.getloadavg()[0]
+    print(f"machine: {os.cpu_count()} cores, load average {load:.1f} at the end; LocalCluster of {args.workers} workers")
+    spread = f"{min(direct):.2f}-{max(direct):.2f}"
+    print(f"direct `tune evaluate` (subprocess): median {med(direct):.2f} s of {args.repeats} ({spread})")
     print(f"one evaluate job via the API, POST to seen done: median {med(single):.2f} s; the command inside the job "
           f"(worker subprocess) {med(inner):.2f} s")  # fmt: skip
     print(f"API overhead per job: {med(single) - med(direct):+.2f} s ({med(single) / med(direct):.2f}x the direct run)")
     print(f"load: {len(evaluates)} evaluates + {len(designs)} designs at once: wall {load_wall:.0f} s; "
-          f"{ok_e}/{len(evaluates)} evaluates and {ok_d}/{len(designs)} designs done with their files; {len(ids)} distinct jobs; "
+          f"{ok_e}/{len(evaluates)} evaluates and {ok_d}/{len(designs)} designs done with their files; "
+          f"{len(ids)} distinct jobs; "
           f"store counts {health['jobs']}")  # fmt: skip
-    print(f"GET /api/jobs/<id> during the load: median {1000 * med(lat):.0f} ms, p95 {1000 * lat[int(0.95 * (len(lat) - 1))]:.0f} ms "
-          f"over {len(lat)} polls")  # fmt: skip
+    p95 = lat[int(0.95 * (len(lat) - 1))]
+    print(f"GET /api/jobs/<id> during the load: median {1000 * med(lat):.0f} ms, p95 {1000 * p95:.0f} ms over {len(lat)} polls")
     print(f"serve: {ok_e + ok_d} jobs done of {len(jobs)}, overhead {med(single) - med(direct):.2f} s per job")
 
 
