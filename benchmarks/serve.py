@@ -80,12 +80,14 @@ def main() -> None:
     parser.add_argument("--designs", type=int, default=5)
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    parser.add_argument("--log", type=Path, default=Path(tempfile.gettempdir()) / "quadtune-serve-bench.log",
+                        help="where the server's own log goes")  # fmt: skip
     args = parser.parse_args()
 
     direct = _direct(args.repeats)
     with tempfile.TemporaryDirectory() as tmp:
         port = _port()
-        log = open(Path(tmp) / "serve.log", "wb")  # noqa: SIM115
+        log = open(args.log, "wb")  # noqa: SIM115
         server = subprocess.Popen([sys.executable, "-m", "tuner", "serve", "--data", f"{tmp}/store", "--port", str(port),
                                    "--workers", str(args.workers)], stdout=log, stderr=log)  # fmt: skip
         try:

@@ -24,6 +24,9 @@ __all__ = ["Runner", "job_dir", "outcome"]
 
 log = logging.getLogger("quadtune.serve")
 
+EVENT_POLL = 0.25
+"""Seconds between reads of the tasks' event queue when it was empty."""
+
 
 def job_dir(data: Path, job_id: str) -> Path:
     """Where a job's files live: ``inputs/`` (as uploaded), ``out/`` (the command's outputs), stdout.txt, stderr.txt."""
@@ -95,13 +98,13 @@ class Runner:
         dd = dask_distributed()
         events = dd.Queue(EVENTS_QUEUE, client=self.client)
         while not self._stop.is_set():
-            try:  # wait for one event (a batch get returns at once, even empty), then take what else is waiting
-                first = events.get(timeout=1.0)
-                batch = [first, *events.get(batch=True)]
-            except Exception:  # a timeout, or the cluster going away at shutdown
+            # what is waiting, at once (a get with a timeout logs an error at the scheduler each time it expires)
+            try:
+                batch = events.get(batch=True)
+            except Exception:  # the cluster going away at shutdown
                 batch = []
-                if not self._stop.is_set():
-                    self._stop.wait(0.05)
+            if not batch:
+                self._stop.wait(EVENT_POLL)
             for event in batch:
                 job_id = event["job"]
                 if event["event"] == "started":

@@ -139,3 +139,19 @@ def test_the_openapi_schema_lists_the_routes(client: TestClient) -> None:
     assert {"/api/jobs", "/api/jobs/{command}", "/api/jobs/{job_id}", "/api/jobs/{job_id}/cancel",
             "/api/jobs/{job_id}/artifacts/{path}"} <= set(paths)  # fmt: skip
     assert client.get("/").status_code == 200 and "<script" in client.get("/").text
+
+
+def test_a_sweep_job_gives_the_yield_tune_sweep_gives(client: TestClient, tmp_path: Path) -> None:
+    path = EXAMPLES / "paper-lqr-ff-pitch.json"
+    options = {"samples": 200, "seed": 5, "samples-csv": False}
+    job = wait_for(client, submit(client, "sweep", options, gains=[path]).json()["job"]["id"])
+    assert job["state"] == "done", job
+    names = {a["path"] for a in client.get(f"/api/jobs/{job['id']}/artifacts").json()}
+    assert "summary.json" in names and "samples.csv" not in names and any(n.endswith(".png") for n in names)
+    served = client.get(f"/api/jobs/{job['id']}/artifacts/summary.json").json()
+    out = str(tmp_path / "s")
+    code, _, err = run_main("sweep", str(path), "--samples", "200", "--seed", "5", "--no-samples-csv", "--out", out)
+    assert code == job["exit_code"], err
+    direct = json.loads((tmp_path / "s" / "summary.json").read_text())
+    assert [d["yield"] for d in served["designs"]] == [d["yield"] for d in direct["designs"]]
+    assert served["designs"][0]["worst"] == direct["designs"][0]["worst"]
