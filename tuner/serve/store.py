@@ -167,11 +167,11 @@ class JobStore:
         return None if row is None else _job(row)
 
     def start(self, job_id: str) -> bool:
-        """Mark a queued job running; False if it is no longer queued (cancelled meanwhile)."""
+        """Mark a job running (again, when dask re-runs the task of a lost worker); False if it has finished (cancelled)."""
         with self._tx() as db:
             cur = db.execute(
                 "UPDATE jobs SET state = 'running', started = ?, attempts = attempts + 1, progress = 'started' "
-                "WHERE id = ? AND state = 'queued'",
+                "WHERE id = ? AND state IN ('queued', 'running')",
                 (time.time(), job_id),
             )
             return cur.rowcount == 1
