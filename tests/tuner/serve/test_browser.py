@@ -85,7 +85,15 @@ def test_a_design_submitted_on_the_page_shows_its_plot_and_gain_file(server: str
     if os.environ.get("QUADTUNE_SCREENSHOT"):
         driver.save_screenshot(os.environ["QUADTUNE_SCREENSHOT"])  # type: ignore[attr-defined]
 
-    served = json.loads(httpx.get(link.get_attribute("href"), timeout=30).content)
+    href = link.get_attribute("href")
+
+    driver.get(f"{server}/#/")  # type: ignore[attr-defined]
+    row = WebDriverWait(driver, 30).until(ec.presence_of_element_located((By.CSS_SELECTOR, f"tr[data-job='{job_id}']")))
+    assert "done" in row.text and "--axis pitch" in row.text
+    driver.get(f"{server}/#/compare/{job_id}/{job_id}")  # type: ignore[attr-defined]
+    WebDriverWait(driver, 30).until(lambda d: len(d.find_elements(By.CSS_SELECTOR, ".side img[alt='pitch.png']")) == 2)
+
+    served = json.loads(httpx.get(href, timeout=30).content)
     assert served["schema"] == "quadtune.gains/1" and (served["axis"], served["controller"]) == ("pitch", "lqr")
     assert httpx.get(f"{server}/api/jobs/{job_id}").json()["exit_code"] == 0
     assert direct.wait(timeout=300) == 0, direct.stderr.read() if direct.stderr else ""
