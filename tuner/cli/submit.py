@@ -13,7 +13,7 @@ def command(
     args: Annotated[
         list[str] | None, typer.Argument(metavar="ARGS", help="The command's own arguments and options, as for tune COMMAND.")
     ] = None,
-    server: Annotated[str, typer.Option(envvar="QUADTUNE_SERVER", help="The service's URL.")] = "http://127.0.0.1:8765",
+    server: Annotated[str, typer.Option(help="The service's URL.")] = "http://127.0.0.1:8765",
     token: Annotated[
         str | None, typer.Option(envvar="QUADTUNE_TOKEN", help="Bearer token of the service (tune serve --token).")
     ] = None,
