@@ -12,6 +12,7 @@ import contextlib
 import logging
 import os
 import queue
+import secrets
 import shutil
 import threading
 from pathlib import Path
@@ -60,6 +61,7 @@ class Runner:
         self._futures: dict[str, Any] = {}
         self._results: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._stop = threading.Event()
+        self._events = f"{EVENTS_QUEUE}-{secrets.token_hex(6)}"  # this server's own: servers may share a scheduler
         self._threads = [
             threading.Thread(target=self._follow_events, name="quadtune-events", daemon=True),
             threading.Thread(target=self._file_results, name="quadtune-results", daemon=True),
@@ -77,7 +79,8 @@ class Runner:
         """Hand ``job`` to the cluster with its input files."""
         inputs = job_dir(self.data, job.id) / "inputs"
         files = {p.name: p.read_bytes() for p in sorted(inputs.iterdir()) if p.is_file()} if inputs.is_dir() else {}
-        future = self.client.submit(run_job, job.id, argv, files, key=f"quadtune-job-{job.id}-{job.attempts}", pure=False)
+        future = self.client.submit(run_job, job.id, argv, files, self._events, key=f"quadtune-job-{job.id}-{job.attempts}",
+                                    pure=False)  # fmt: skip
         self._futures[job.id] = future
         future.add_done_callback(lambda f, job_id=job.id: self._results.put((job_id, f)))
 
@@ -96,7 +99,7 @@ class Runner:
 
     def _follow_events(self) -> None:
         dd = dask_distributed()
-        events = dd.Queue(EVENTS_QUEUE, client=self.client)
+        events = dd.Queue(self._events, client=self.client)
         while not self._stop.is_set():
             # what is waiting, at once (a get with a timeout logs an error at the scheduler each time it expires)
             try:

@@ -28,7 +28,7 @@ from typing import Any
 __all__ = ["CANCEL_PREFIX", "EVENTS_QUEUE", "dask_distributed", "parse_progress", "run_job"]
 
 EVENTS_QUEUE = "quadtune-job-events"
-"""The dask queue on which tasks report a job's start and progress, read by the server."""
+"""Name prefix of the dask queue on which tasks report a job's start and progress to their server (one per server)."""
 CANCEL_PREFIX = "quadtune-cancel-"
 """Name prefix of the dask event that asks a job's task to stop."""
 GRACE = 10.0
@@ -59,14 +59,14 @@ def parse_progress(frame: str) -> tuple[str, float | None] | None:
     return text, (done / total if total else None)
 
 
-def run_job(job_id: str, argv: list[str], inputs: dict[str, bytes]) -> dict[str, Any]:
+def run_job(job_id: str, argv: list[str], inputs: dict[str, bytes], events_queue: str) -> dict[str, Any]:
     """Run ``tune *argv`` in ``inputs/`` of a fresh directory; its outputs go to ``out/`` beside it.
 
     Returns ``exit_code``, ``cancelled``, ``stdout``, ``stderr`` (text) and ``files`` (path relative
     to ``out/`` -> bytes).
     """
     dd = dask_distributed()
-    events, cancel = dd.Queue(EVENTS_QUEUE), dd.Event(CANCEL_PREFIX + job_id)
+    events, cancel = dd.Queue(events_queue), dd.Event(CANCEL_PREFIX + job_id)
     if cancel.is_set():
         return {"exit_code": None, "cancelled": True, "stdout": "", "stderr": "", "files": {}}
     with tempfile.TemporaryDirectory(prefix="quadtune-job-") as tmp:
