@@ -1,4 +1,8 @@
-"""A server killed by its PID mid-job: restarted, it re-queues the job it was running, and keeps everything it had finished."""
+"""A server killed by its PID mid-job: restarted, it re-queues the job it was running, and keeps everything it had finished.
+
+A server stopped by SIGTERM mid-job leaves the job running in the store (to be re-queued at its next
+start), not cancelled: a shutdown is not the user's cancel.
+"""
 
 from __future__ import annotations
 
@@ -47,10 +51,12 @@ def test_a_killed_server_re_queues_its_running_job_and_loses_nothing(tmp_path: P
         assert http.get(f"/api/jobs/{done['id']}/artifacts/excite-pitch-prbs.csv").content == profile
         resubmitted = http.post("/api/jobs/design", data={"options": json.dumps(options)})
         assert resubmitted.status_code == 200 and resubmitted.json()["job"]["id"] == running["id"]  # same inputs, same job
-        assert http.post(f"/api/jobs/{running['id']}/cancel").status_code == 200
-        assert wait_for(http, running["id"], timeout=60.0)["state"] in ("cancelled", "done")
         server.send_signal(signal.SIGTERM)
         assert server.wait(timeout=60) in (0, 143), log.read_text()
     finally:
         if server.poll() is None:
             server.kill()
+    with sqlite3.connect(data / "jobs.sqlite") as db:
+        assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
+        state = db.execute("SELECT state FROM jobs WHERE id = ?", (running["id"],)).fetchone()[0]
+    assert state in ("running", "done")  # running: re-queued at the next start; done if it finished before the stop
