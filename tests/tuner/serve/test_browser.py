@@ -57,6 +57,17 @@ def browser(tmp_path: Path) -> Iterator[object]:
     driver.quit()
 
 
+def ended(driver: object) -> None:
+    """Wait until the job page shows a final state (the page redraws its pane each second while the job runs)."""
+    from selenium.common.exceptions import StaleElementReferenceException
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    WebDriverWait(driver, 300, poll_frequency=1, ignored_exceptions=(StaleElementReferenceException,)).until(
+        lambda d: d.find_element(By.ID, "state").text in ("done", "failed", "cancelled")
+    )
+
+
 def test_a_design_submitted_on_the_page_shows_its_plot_and_gain_file(server: str, browser: object, tmp_path: Path) -> None:
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as ec
@@ -74,9 +85,7 @@ def test_a_design_submitted_on_the_page_shows_its_plot_and_gain_file(server: str
     form.find_element(By.ID, "submit-design").click()
     wait.until(lambda d: "#/job/" in d.current_url)
     job_id = driver.current_url.rsplit("/", 1)[-1]  # type: ignore[attr-defined]
-    WebDriverWait(driver, 300, poll_frequency=1).until(
-        lambda d: d.find_element(By.ID, "state").text in ("done", "failed", "cancelled")
-    )
+    ended(driver)
     assert driver.find_element(By.ID, "state").text == "done"  # type: ignore[attr-defined]
     plot = wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "img[alt='pitch.png']")))
     wait.until(lambda d: d.execute_script("return arguments[0].complete && arguments[0].naturalWidth", plot) > 0)
@@ -86,6 +95,14 @@ def test_a_design_submitted_on_the_page_shows_its_plot_and_gain_file(server: str
         driver.save_screenshot(os.environ["QUADTUNE_SCREENSHOT"])  # type: ignore[attr-defined]
 
     href = link.get_attribute("href")
+
+    driver.find_element(By.XPATH, "//button[starts-with(., 'Sweep the recommended designs')]").click()  # type: ignore[attr-defined]
+    wait.until(lambda d: "#/job/" in d.current_url and not d.current_url.endswith(job_id))
+    ended(driver)
+    assert driver.find_element(By.ID, "state").text == "done"  # type: ignore[attr-defined]
+    table = wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "table.yield")))
+    assert "pitch-lqr.json" in table.text and "%" in table.text
+    assert driver.find_elements(By.CSS_SELECTOR, "img[alt^='histograms-']")  # type: ignore[attr-defined]
 
     driver.get(f"{server}/#/")  # type: ignore[attr-defined]
     row = WebDriverWait(driver, 30).until(ec.presence_of_element_located((By.CSS_SELECTOR, f"tr[data-job='{job_id}']")))

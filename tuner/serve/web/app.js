@@ -58,7 +58,8 @@ async function home() {
 async function listJobs(older) {
   const tbody = document.querySelector("#jobs tbody");
   if (!tbody) return;
-  const query = older && oldest != null ? `?before=${oldest}` : "";
+  const shown = tbody.children.length;
+  const query = older && oldest != null ? `?before=${oldest}` : `?limit=${Math.max(100, shown)}`;
   const jobs = await api("/api/jobs" + query);
   if (!older) tbody.replaceChildren();
   for (const job of jobs) {
