@@ -116,7 +116,8 @@ class FileOutput:
         if not make_parents and not target.absolute().parent.is_dir():
             raise InputError(where, "(file)", where, "a path in an existing directory")
         # a file of a set being staged is the set's business: the ledger says what became of the directory
-        inside_set = target.absolute().parent.resolve() in _staging
+        parent = target.absolute().parent.resolve()
+        inside_set = any(p in _staging for p in (parent, *parent.parents))
         self.entry = Entry(where, False, False) if inside_set else declare(target)
 
     @contextlib.contextmanager
@@ -183,7 +184,7 @@ class DirectoryOutput:
             raise InputError(where, "(directory)", where, expected)
         if target.is_dir():
             entries = sorted(target.iterdir())
-            foreign = next((p for p in entries if p.is_dir() or not ours(p.name)), None)
+            foreign = _foreign(target, ours)
             if foreign is not None:
                 raise InputError(
                     str(foreign), "(file)", str(foreign),
@@ -248,7 +249,7 @@ class DirectoryOutput:
         """
         if not real.is_dir():
             return
-        foreign = next((p for p in sorted(real.iterdir()) if p.is_dir() or not self._ours(p.name)), None)
+        foreign = _foreign(real, self._ours)
         if foreign is None:
             return
         kept = real.with_name(f"{real.name}.new-{secrets.token_hex(3)}")
@@ -258,6 +259,24 @@ class DirectoryOutput:
             f"only files {self._command} writes in its output directory (this one appeared during the run; "
             f"{self.target} was left as it was, and the new set is in {kept})",
         )  # fmt: skip
+
+
+def _foreign(directory: Path, ours: Callable[[str], bool]) -> Path | None:
+    """The first entry under ``directory`` that ``ours`` does not claim, or None.
+
+    ``ours`` sees each name relative to ``directory``; a sub-directory's ends in ``/`` (``front/``), and its
+    entries are checked in turn (a directory a command does not write, such as a user's, is foreign whole).
+    """
+    pending = [directory]
+    while pending:
+        here = pending.pop(0)
+        for p in sorted(here.iterdir()):
+            rel = p.relative_to(directory).as_posix()
+            if p.is_dir() and not p.is_symlink() and ours(rel + "/"):
+                pending.append(p)
+            elif p.is_dir() or not ours(rel):
+                return p
+    return None
 
 
 def _reserve_directory(real: Path) -> Path:

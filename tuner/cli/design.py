@@ -29,6 +29,29 @@ def command(
     nominal: Annotated[
         bool, typer.Option("--nominal", help="Search on the nominal model only, as the paper did; judged on the uncertainty set.")
     ] = False,
+    settling: Annotated[
+        float | None,
+        typer.Option(
+            "--settling",
+            help="Hard goal: worst-case settling time <= this many s on the whole set; the most robust design meeting it "
+            "(else the fastest passing one, said so, exit 1). Refused below the minimum-time bound of the step.",
+        ),
+    ] = None,
+    objective: Annotated[
+        str | None,
+        typer.Option(
+            help="robust (largest worst-case spec margin), fast (smallest worst-case settling with margin floors) or "
+            "balanced (a settling target half-way between the family's fast and robust designs). Default: robust for "
+            "pid/pi/lqr/lqr-ff, fast for 2dof/mpc."
+        ),
+    ] = None,
+    front: Annotated[
+        int | None,
+        typer.Option(
+            help="Trace each family's front of this many designs (2..50), fastest passing to most robust: "
+            "front/<axis>-<family>/NN.json, front.csv, front-<axis>.png."
+        ),
+    ] = None,
     force: Annotated[
         bool,
         typer.Option(
@@ -38,14 +61,18 @@ def command(
         ),
     ] = False,
 ) -> None:
-    """Tune every asked axis and controller; exit 0 only if every axis has a passing design, 1 otherwise."""
+    """Tune every asked axis and controller; exit 0 only if every axis has a passing design (and every --settling or
+    --objective goal is met), 1 otherwise."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from plant.errors import InputError
     from plant.rig import AXES, load_rig
     from runtime.laws import CONTROLLERS
     from tuner.design.families import family
+    from tuner.design.front import check_front_size
+    from tuner.design.goal import OBJECTIVES
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
+    from tuner.design.knob import check_settling
     from tuner.design.mpc_design import check_axis
     from tuner.judge.report import Row, rich_table
     from tuner.judge.safe_steps import check_steps
@@ -57,10 +84,19 @@ def command(
         raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof, mpc or all")
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
+    if objective is not None and objective not in OBJECTIVES:
+        raise InputError("option", "--objective", objective, "robust, balanced or fast")
+    if front is not None:
+        check_front_size(front)
+    asked = [(flag, v) for flag, v in (("--settling", settling), ("--objective", objective), ("--front", front)) if v is not None]
+    if len(asked) > 1:
+        raise InputError("option", asked[1][0], asked[1][1], f"one of --settling, --objective, --front (not with {asked[0][0]})")
     check_output_directory(out)
     the_rig = load_rig(rig)
     the_spec = load_spec(spec)
     axes = AXES if axis == "all" else (axis,)
+    if settling is not None:
+        check_settling(settling, the_rig, the_spec, axes)
     plan = [(a, c) for a in axes for c in controllers_for(a, controller)]
     for a, c in plan:
         the_spec.requirements(a)
@@ -76,6 +112,7 @@ def command(
         job = run_design_job(
             the_rig, the_spec, plan, out, seed=seed, nominal_only=nominal, force=force,
             progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
+            settling_target=settling, objective=objective, front=front,
         )  # fmt: skip
     rows = [Row(p.name, d.axis, d.controller, d.assessment) for p, d in zip(job.gain_files, job.designs, strict=True)]
     console.print(
@@ -88,6 +125,11 @@ def command(
         if nominal and not d.assessment.passed and d.assessment.nominal_pass:
             status += " (it passes the nominal model it was tuned on, not the uncertainty set)"
         console.print(f"{a}: recommended {d.axis}-{d.controller}.json {status}")
+    for f in job.fronts:
+        console.print(f.note(), markup=False)
+    missed = [d for d in job.designs if d.goal and d.goal.get("met") is False]
+    for d in missed:
+        console.print(f"{d.axis}-{d.controller}.json: {d.goal.get('note', 'goal not met')}", markup=False, soft_wrap=True)  # type: ignore[union-attr]
     console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
-    if not job.all_pass:
+    if not job.all_pass or missed:
         raise typer.Exit(1)

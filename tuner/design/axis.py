@@ -14,6 +14,7 @@ The stages, in order (each judged exactly on the sampled loop of every scenario)
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,7 +30,8 @@ from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from tuner.design.envelope import refine
 from tuner.design.families import Family, family
-from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, speed_score
+from tuner.design.goal import Goal, Score, goal_for, settling_objective
+from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, score, speed_score
 from tuner.design.search import Judge, polish, screen
 from tuner.judge.assess import Assessment, assess_on
 from tuner.judge.certificate import certify
@@ -62,6 +64,7 @@ class Design:
     seed: int
     cases: list[Scenario]
     reused_from: str | None = None  #: the axis whose search produced these gains, if not this one
+    goal: dict[str, Any] | None = None  #: the asked goal and whether it was met (``tune design --settling/--objective``)
 
 
 def _free_parameters(fam: Family) -> tuple[list[tuple[int, ...]], list[int]] | None:
@@ -84,17 +87,22 @@ def design(
     seed: int = 0,
     nominal_only: bool = False,
     progress: Callable[[str], None] | None = None,
+    goal: Goal | None = None,
+    effort: float = 1.0,
 ) -> Design:
     """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` over its uncertainty set.
 
     With ``nominal_only`` the search sees the nominal model only (as the paper tuned); the design
     is still assessed and certified on the whole uncertainty set, so that its verdict says how it
-    fares there and never claims more than was checked.
+    fares there and never claims more than was checked. ``goal`` is what the search aims for
+    (:mod:`tuner.design.goal`; None: the family's default, as before issue 11). ``effort`` scales the
+    search's budget (Sobol candidates, candidates kept, Nelder-Mead evaluations), e.g. 0.25 for a front's
+    interior points.
     """
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
 
-        return design_mpc(rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress)
+        return design_mpc(rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort)
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
@@ -104,12 +112,16 @@ def design(
     full = scenario_batch(searched, rig.sample_time)
     subset = scenario_batch(searched[::4], rig.sample_time)
     speed_first = controller == "2dof"
-    judge = Judge(fam, full, req, objective=speed_score) if speed_first else Judge(fam, full, req)
-    objective = SPEED_OBJECTIVE if speed_first else OBJECTIVE
+    aim = goal_for(controller, goal)
+    score_fn, objective = servo_objective(aim)
+    judge = Judge(fam, full, req, objective=score_fn)
+    envelope_req = dataclasses.replace(req, settling_time=min(req.settling_time, aim.target))  # IPOPT's bands
     stages: list[dict[str, Any]] = []
+    candidates, keep = max(64, round(SCREEN_CANDIDATES * effort)), max(8, round(SCREEN_KEEP * effort))
+    evaluations = max(20, round(POLISH_EVALUATIONS * effort))
 
-    say(f"{axis} {controller}: screening {SCREEN_CANDIDATES} candidates")
-    top, top_scores = screen(judge, subset, SCREEN_CANDIDATES, SCREEN_KEEP, seed)
+    say(f"{axis} {controller}: screening {candidates} candidates")
+    top, top_scores = screen(judge, subset, candidates, keep, seed)
     best, best_score = top[0], float(top_scores[0])
     stages.append({"stage": "screen", "score": best_score, "seconds": time.perf_counter() - started})
 
@@ -118,14 +130,14 @@ def design(
         where = "on T and the feedback gains" if speed_first else "through the Riccati map"
         say(f"{axis} {controller}: Nelder-Mead {where}")
         for start in top[:2]:
-            cand, sc = polish(judge, start, POLISH_EVALUATIONS)
+            cand, sc = polish(judge, start, evaluations)
             if sc > best_score:
                 best, best_score = cand, sc
         stages.append({"stage": f"nelder-mead ({where})", "score": best_score, "seconds": time.perf_counter() - started})
     else:
         if controller == "lqr-ff":
             say(f"{axis} {controller}: Nelder-Mead on Q, R, kff")
-            cand, sc = polish(judge, best, POLISH_EVALUATIONS)
+            cand, sc = polish(judge, best, evaluations)
             if sc > best_score:
                 best, best_score = cand, sc
             stages.append({"stage": "nelder-mead (Riccati map)", "score": best_score, "seconds": time.perf_counter() - started})
@@ -137,7 +149,7 @@ def design(
         proposals = []
         for start in starts:
             row, gamma, status = refine(
-                fam.servo_rows(start)[0], cols, lo, hi, full, req, time_margin=max(0.05, min(best_score, 0.5))
+                fam.servo_rows(start)[0], cols, lo, hi, full, envelope_req, time_margin=max(0.05, min(best_score, 0.5))
             )
             proposal = start.copy()
             for j, i in enumerate(idx):
@@ -159,7 +171,7 @@ def design(
             best_score, best = proposals[0]
         say(f"{axis} {controller}: Nelder-Mead polish on the exact judge")
         for start in (best, proposals[1][1] if len(proposals) > 1 else top[1]):
-            cand, sc = polish(judge, start, POLISH_EVALUATIONS)
+            cand, sc = polish(judge, start, evaluations)
             if sc > best_score:
                 best, best_score = cand, sc
         stages.append({"stage": "nelder-mead polish", "score": best_score, "seconds": time.perf_counter() - started})
@@ -170,9 +182,9 @@ def design(
     certificate = _certificate(servo, cases, rig.sample_time)
     stages.append({"stage": "assess and certify", "score": best_score, "seconds": time.perf_counter() - started})
     method = (
-        f"{SCREEN_CANDIDATES} scrambled-Sobol candidates (seed {seed}) screened on {len(searched[::4])} of "
+        f"{candidates} scrambled-Sobol candidates (seed {seed}) screened on {len(searched[::4])} of "
         f"{len(searched)} scenarios{' (the nominal model only: --nominal)' if nominal_only else ''}, "
-        f"best {SCREEN_KEEP} re-judged on {'it' if nominal_only else 'all'}; then "
+        f"best {keep} re-judged on {'it' if nominal_only else 'all'}; then "
         + ("Nelder-Mead on T and the feedback gains (the feedforward model is the rig's nominal model, not searched)"
            if speed_first else "Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.design.envelope) and Nelder-Mead polish on the exact judge")
@@ -182,6 +194,15 @@ def design(
         axis, controller, gains, params, servo, assessment, certificate, method, stages,
         judge.simulations + len(cases), time.perf_counter() - started, seed, cases,
     )  # fmt: skip
+
+
+def servo_objective(goal: Goal) -> tuple[Score, str]:
+    """The search score of ``goal`` for the PID/PI, LQR and 2-DOF families, and its description."""
+    if goal.kind == "fast":
+        return speed_score, SPEED_OBJECTIVE
+    if goal.kind == "settling":
+        return settling_objective(goal.target, score), goal.describe()
+    return score, OBJECTIVE
 
 
 def _as_array(theta: NDArray[np.float64]) -> NDArray[np.float64]:

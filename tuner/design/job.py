@@ -13,7 +13,11 @@ from plant.rig import AXES, Rig
 from plant.uncertainty import judged_spreads, robustness_for
 from runtime.laws import CONTROLLERS
 from tuner.design.axis import Design, design
+from tuner.design.front import Front, front_csv, front_file, trace_front
+from tuner.design.front_plot import plot_fronts
+from tuner.design.knob import design_to
 from tuner.design.plot import plot_axis
+from tuner.design.recommend import RULE, Recommendation, name, recommend, settling
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.judge.report import Row, binding_note, markdown_table
 from tuner.judge.spec import Spec
@@ -52,8 +56,10 @@ class DesignJob:
     gain_files: list[Path]
     summary: Path
     plots: list[Path]
-    recommended: dict[str, Design]  #: per axis: the passing design with the largest margin (or the best failing one)
+    recommended: dict[str, Design]  #: per axis: by the rule of :mod:`tuner.design.recommend`
     wall_time: float  #: [s]
+    recommendations: dict[str, Recommendation] = dataclasses.field(default_factory=dict)  #: with runner-up and reasons
+    fronts: list[Front] = dataclasses.field(default_factory=list)  #: with ``--front``: per axis and family
 
     @property
     def all_pass(self) -> bool:
@@ -86,12 +92,21 @@ def controllers_for(axis: str, controller: str) -> tuple[str, ...]:
 
 
 def is_design_output(name: str) -> bool:
-    """Whether ``name`` is a file `tune design` writes in its ``--out`` directory (which it replaces whole)."""
-    return name in _OUTPUT_NAMES
+    """Whether ``name`` is a file `tune design` writes in its ``--out`` directory (which it replaces whole).
+
+    ``name`` is relative to the directory; a sub-directory ends in ``/`` (``front/``, ``front/pitch-lqr/``).
+    """
+    if name in _OUTPUT_NAMES or name == "front/":
+        return True
+    parts = name.split("/")
+    if len(parts) != 3 or parts[0] != "front" or f"{parts[1]}.json" not in _OUTPUT_NAMES:
+        return False
+    return parts[2] == "" or (len(parts[2]) == 7 and parts[2][:2].isdigit() and parts[2].endswith(".json"))
 
 
 _OUTPUT_NAMES = frozenset(
     [f"{a}-{c}.json" for a in AXES for c in CONTROLLERS] + [f"{a}.png" for a in AXES] + ["summary.md", RECOMMENDED]
+    + [f"front-{a}.png" for a in AXES] + ["front.csv"]
 )
 
 
@@ -106,6 +121,9 @@ def run_design_job(
     force: bool = False,
     progress: Callable[[str], None] | None = None,
     advance: Callable[[], None] | None = None,
+    settling_target: float | None = None,
+    objective: str | None = None,
+    front: int | None = None,
 ) -> DesignJob:
     """Tune each (axis, controller) of ``plan`` and write the results into ``out``, replacing it whole.
 
@@ -116,30 +134,95 @@ def run_design_job(
     anything `tune design` does not write.
     Roll reuses the pitch search when the rig's roll models and the spec's roll requirements equal
     pitch's (the paper's symmetry, §3.1); the roll design is still assessed on the roll scenarios.
+    ``settling_target`` [s] and ``objective`` are the response-time knob (:mod:`tuner.design.knob`);
+    ``front`` the number of designs of each family's front (:mod:`tuner.design.front`), written under
+    ``front/`` with ``front.csv`` and ``front-<axis>.png``; the family's gain file is then its front's
+    recommended point. Each axis's recommendation follows :data:`tuner.design.recommend.RULE`.
     """
     started = time.perf_counter()
     target = DirectoryOutput(out, force=force, ours=is_design_output, command="tune design")
     designs: list[Design] = []
+    fronts: list[Front] = []
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress)
     for axis, controller in plan:
         mirror = next((d for d in designs if d.axis == "pitch" and d.controller == controller), None)
         if axis == "roll" and mirror is not None and _symmetric(rig, spec):
-            designs.append(_mirror(mirror, rig, spec))
+            if front:
+                pitch = next(f for f in fronts if f.axis == "pitch" and f.controller == controller)
+                fronts.append(dataclasses.replace(pitch, axis="roll", points=[_mirror(d, rig, spec) for d in pitch.points]))
+                designs.append(recommend(fronts[-1].points).chosen)
+            else:
+                designs.append(_mirror(mirror, rig, spec))
+        elif front:
+            fronts.append(trace_front(rig, spec, axis, controller, front, **run))
+            designs.append(recommend(fronts[-1].points).chosen)
+        elif settling_target is not None or objective is not None:
+            designs.append(design_to(rig, spec, axis, controller, settling_target=settling_target, objective=objective, **run))
         else:
             designs.append(design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress))
         if advance:
             advance()
-    recommended = _recommend(designs)
+    axes = list(dict.fromkeys(d.axis for d in designs))
+    recommendations = {
+        a: recommend([p for f in fronts if f.axis == a for p in f.points] if fronts else [d for d in designs if d.axis == a])
+        for a in axes
+    }
+    recommended = {a: r.chosen for a, r in recommendations.items()}
     with target.staged() as stage:
         for d in designs:
             write_gain_file(stage / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only))
+        for f in fronts:
+            for d in f.points:
+                write_gain_file(stage / front_file(d), _gain_file(d, rig, spec, nominal_only))
+        if fronts:
+            (stage / "front.csv").write_text(front_csv(fronts))
         for a in recommended:
             plot_axis([d for d in designs if d.axis == a], spec.requirements(a), stage / f"{a}.png", rig.name)
-        (stage / "summary.md").write_text(_summary(designs, recommended, rig, spec, nominal_only, time.perf_counter() - started))
+            if fronts:
+                mine = [f for f in fronts if f.axis == a]
+                plot_fronts(mine, recommended[a], spec.requirements(a), stage / f"front-{a}.png", rig.name)
+        summary = _summary(designs, recommendations, rig, spec, nominal_only, time.perf_counter() - started, fronts)
+        (stage / "summary.md").write_text(summary)
         # names, not paths: the list is read relative to its own directory, wherever that is copied
         (stage / RECOMMENDED).write_text("".join(f"{d.axis}-{d.controller}.json\n" for d in recommended.values()))
     gain_files = [out / f"{d.axis}-{d.controller}.json" for d in designs]
     plots = [out / f"{a}.png" for a in recommended]
-    return DesignJob(designs, gain_files, out / "summary.md", plots, recommended, time.perf_counter() - started)
+    return DesignJob(
+        designs, gain_files, out / "summary.md", plots, recommended, time.perf_counter() - started, recommendations, fronts
+    )
+
+
+DISK_NOTE = (
+    "The disk margin is not computed in this build (tuner.design.recommend.disk_margin is NaN): its floor is not applied."
+)
+
+
+def _goal_lines(designs: Sequence[Design]) -> list[str]:
+    """The ``--settling``/``--objective`` outcome of each design that was asked one, as a section (empty if none)."""
+    asked = [d for d in designs if d.goal and "front_index" not in d.goal]
+    if not asked:
+        return []
+    out = ["## Response-time goal", ""]
+    for d in asked:
+        g = d.goal or {}
+        what = f"worst-case settling <= {g['settling_target']:.3g} s" if "settling_target" in g else ""
+        if "objective" in g:
+            what = f"--objective {g['objective']}" + (f" ({what})" if what else "")
+        text = "met" if g.get("met") else f"**not met**: {g.get('note', 'the design fails the spec')}"
+        out.append(f"- `{d.axis}-{d.controller}.json`, {what}: {text} (worst-case settling {settling(d):.3f} s).")
+    return [*out, ""]
+
+
+def _front_lines(fronts: Sequence[Front]) -> list[str]:
+    """What each front holds (front.csv, front-<axis>.png), as a section (empty without --front)."""
+    if not fronts:
+        return []
+    out = ["## Fronts (front.csv, front-<axis>.png, front/<axis>-<family>/NN.json)", "",
+           "Each family's designs from the fastest passing to the most robust, with the dominated and failing ones "
+           "dropped, so that along a front a faster design is never more robust. Command noise is not computed yet "
+           "(NaN in front.csv); nor is the disk margin in this build.", ""]  # fmt: skip
+    out += [f"- {f.note()}." for f in fronts]
+    return [*out, ""]
 
 
 def _symmetric(rig: Rig, spec: Spec) -> bool:
@@ -160,16 +243,6 @@ def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
     )
 
 
-def _recommend(designs: Sequence[Design]) -> dict[str, Design]:
-    best: dict[str, Design] = {}
-    for d in designs:
-        cur = best.get(d.axis)
-        key = (d.assessment.passed, d.assessment.margin)
-        if cur is None or key > (cur.assessment.passed, cur.assessment.margin):
-            best[d.axis] = d
-    return best
-
-
 def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
     a = d.assessment
     design_block = {
@@ -183,6 +256,8 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
         "searched_on": "the nominal model only (--nominal)" if nominal_only else "the uncertainty set",
         "uncertainty_set": _uncertainty_set(rig, spec, d.axis),  # what predicted and pass were judged on, always
     }
+    if d.goal:
+        design_block["goal"] = d.goal  # the knob or front this design answers (tune design --settling/--objective/--front)
     if d.reused_from:
         design_block["reused_from"] = d.reused_from  # evaluations and stages are those of that axis's search
     extra = {
@@ -232,8 +307,9 @@ def uncertainty_note(rig: Rig, spec: Spec, axis: str) -> str:
 
 
 def _summary(
-    designs: Sequence[Design], recommended: dict[str, Design], rig: Rig, spec: Spec, nominal_only: bool, wall: float
-) -> str:
+    designs: Sequence[Design], recommendations: dict[str, Recommendation], rig: Rig, spec: Spec, nominal_only: bool,
+    wall: float, fronts: Sequence[Front] = (),
+) -> str:  # fmt: skip
     rows = [Row(f"{d.axis}-{d.controller}.json", d.axis, d.controller, d.assessment) for d in designs]
     where = "every scenario of the uncertainty set"
     if nominal_only:
@@ -246,15 +322,22 @@ def _summary(
         "",
         "Uncertainty set, per axis (the union of the spec's range and any range the rig file identified from data):",
         "",
-        *(f"- {uncertainty_note(rig, spec, axis)}" for axis in recommended),
+        *(f"- {uncertainty_note(rig, spec, axis)}" for axis in recommendations),
         "",
         markdown_table(rows),
+        *_goal_lines(designs),
+        *_front_lines(fronts),
         "## Recommended",
         "",
+        f"The rule (tuner.design.recommend): {RULE}. {DISK_NOTE}",
+        "",
     ]
-    for axis, d in recommended.items():
+    for axis, r in recommendations.items():
+        d = r.chosen
         verdict = "passes on every scenario" if d.assessment.passed else "**no design meets the spec**; the best one"
-        lines.append(f"- **{axis}**: `{d.axis}-{d.controller}.json` {verdict}: {binding_note(d.assessment)}.")
+        lines.append(f"- **{axis}**: `{d.axis}-{d.controller}.json` {verdict}: {binding_note(d.assessment)}; {r.why_chosen}.")
+        if r.runner_up is not None:
+            lines.append(f"  Runner-up `{name(r.runner_up)}`, lost: {r.why_runner_up_lost}.")
     lines += [
         "",
         "## Certificates (quadratic stability over the vertex polytope)",

@@ -23,7 +23,9 @@ from plant.rig import Rig
 from plant.uncertainty import scenarios
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from tuner.design.axis import Design
+from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.mpc_search import OVERSHOOT_FLOOR, osqp_check, search
+from tuner.design.objective import score
 from tuner.gainfile_mpc import mpc_record
 from tuner.judge.assess import assess_on
 from tuner.judge.metrics import METRICS
@@ -50,10 +52,22 @@ OBJECTIVE = (
     f"overshoot and steady-state error <= {OVERSHOOT_FLOOR:g} x their limits; otherwise max-min relative margin"
 )
 
+OBJECTIVE_ROBUST = ("max-min relative spec margin over requirements and scenarios (--objective robust), "
+                    "then min worst-case settling time (weight 1e-3)")
+
 NOT_CERTIFIED = (
     "no quadratic-stability certificate: the constrained MPC is a piecewise-affine law with an observer, which "
     "tuner.judge.certificate does not cover; its robustness is the simulated verdict on every scenario"
 )
+
+
+def mpc_objective(goal: Goal) -> tuple[Score | None, str]:
+    """The MPC search's score for ``goal`` (None: its own speed-first score) and its description."""
+    if goal.kind == "robust":
+        return score, OBJECTIVE_ROBUST
+    if goal.kind == "settling":
+        return settling_objective(goal.target, score), goal.describe()
+    return None, OBJECTIVE
 
 
 def check_axis(axis: str) -> None:
@@ -68,9 +82,15 @@ def check_axis(axis: str) -> None:
 
 
 def design_mpc(
-    rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None
-) -> Design:
-    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set."""
+    rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None,
+    goal: Goal | None = None, effort: float = 1.0,
+) -> Design:  # fmt: skip
+    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set.
+
+    ``goal`` (:mod:`tuner.design.goal`) replaces the speed-first objective: ``robust`` maximises the
+    worst-case spec margin, ``settling`` does so under a hard settling target. ``effort`` scales the search's
+    budget (:data:`CANDIDATES`, :data:`POLISH_EVALUATIONS`).
+    """
     check_axis(axis)
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
@@ -79,9 +99,13 @@ def design_mpc(
     searched = cases[:1] if nominal_only else cases
     model = prediction_model(rig, axis)
     say(f"{axis} mpc: Sobol screening and Nelder-Mead on the weights, horizon and observer noise")
+    aim = goal_for("mpc", goal)
+    score_fn, objective = mpc_objective(aim)
+    candidates, evaluations = max(16, round(CANDIDATES * effort)), max(12, round(POLISH_EVALUATIONS * effort))
     choice = search(
-        model, searched, req, rig.u_max, rig.sample_time, n=CANDIDATES, polish_evaluations=POLISH_EVALUATIONS, seed=seed
-    )
+        model, searched, req, rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
+        objective=score_fn,
+    )  # fmt: skip
     stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,
                                      "seconds": time.perf_counter() - started}]  # fmt: skip
     law = MpcGains(model, choice.tuning, rig.u_max)
@@ -107,11 +131,11 @@ def design_mpc(
         assessment = dataclasses.replace(assessment, passed=False)  # claim only what OSQP confirms
     searched_on = f"{len(searched)} scenarios" + (" (the nominal model only: --nominal)" if nominal_only else "")
     method = (
-        f"{CANDIDATES} scrambled-Sobol candidates (seed {seed}) of the MPC weights, horizon and observer process noise "
-        f"screened on a quarter of {searched_on}, the best 6 re-judged on all, then Nelder-Mead ({POLISH_EVALUATIONS} "
+        f"{candidates} scrambled-Sobol candidates (seed {seed}) of the MPC weights, horizon and observer process noise "
+        f"screened on a quarter of {searched_on}, the best 6 re-judged on all, then Nelder-Mead ({evaluations} "
         "evaluations), all on the exact batched twin (tuner.judge.mpc_twin); the prediction model is the rig's nominal "
         "model and the measurement noise the IMU's, not searched; re-checked on OSQP itself before writing"
-        f"; objective: {OBJECTIVE}"
+        f"; objective: {objective}"
     )
     gains = mpc_record(law)
     parameters = {"osqp_check": check, "certificate_note": NOT_CERTIFIED}

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -96,6 +96,7 @@ class MpcJudge:
     req: Requirements
     u_max: float
     simulations: int = 0
+    objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] | None = None  #: None: :func:`speed_score`
 
     def built(self, theta: NDArray[np.float64]) -> MpcMatrices | None:
         """The law of one row, or None if its weights have no Riccati or Kalman solution."""
@@ -113,7 +114,7 @@ class MpcJudge:
         if ok:
             ev = evaluate_mpc(built, b, self.req.step, self.req.horizon,
                               self.req.settling_band, guard=SEARCH_BAND)  # fmt: skip
-            out[ok] = speed_score(ev.metrics, self.req)
+            out[ok] = (self.objective or speed_score)(ev.metrics, self.req)
             self.simulations += len(ok) * len(b)
         return out
 
@@ -148,11 +149,15 @@ class MpcChoice:
 def search(
     model: MpcModel, scenarios: Sequence[Scenario], req: Requirements, u_max: float, sample_time: float,
     *, n: int = 128, keep: int = 6, polish_evaluations: int = 80, seed: int = 0,
+    objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] | None = None,
 ) -> MpcChoice:  # fmt: skip
-    """Speed-first MPC design on ``scenarios`` (the nominal first); ``sample_time`` the loop's Ts [s]."""
+    """Speed-first MPC design on ``scenarios`` (the nominal first); ``sample_time`` the loop's Ts [s].
+
+    ``objective`` replaces the speed-first score (:mod:`tuner.design.goal`: robust, or a settling target).
+    """
     batch = scenario_batch(scenarios, sample_time)
     subset = scenario_batch(list(scenarios)[::4], sample_time)
-    judge = MpcJudge(model, batch, req, u_max)
+    judge = MpcJudge(model, batch, req, u_max, objective=objective)
     lo, hi = BOUNDS[:, 0], BOUNDS[:, 1]
     theta = lo + (hi - lo) * qmc.Sobol(len(BOUNDS), scramble=True, seed=seed).random(n)
     coarse = judge(theta, subset)
