@@ -105,8 +105,11 @@ def is_design_output(name: str) -> bool:
 
 
 _OUTPUT_NAMES = frozenset(
-    [f"{a}-{c}.json" for a in AXES for c in CONTROLLERS] + [f"{a}.png" for a in AXES] + ["summary.md", RECOMMENDED]
-    + [f"front-{a}.png" for a in AXES] + ["front.csv"]
+    [f"{a}-{c}.json" for a in AXES for c in CONTROLLERS]
+    + [f"{a}.png" for a in AXES]
+    + ["summary.md", RECOMMENDED]
+    + [f"front-{a}.png" for a in AXES]
+    + ["front.csv"]
 )
 
 

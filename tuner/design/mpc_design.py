@@ -12,6 +12,7 @@ re-checked with OSQP itself, as :class:`runtime.mpc.MpcLaw` runs it, on every sc
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable
 from typing import Any
@@ -52,8 +53,10 @@ OBJECTIVE = (
     f"overshoot and steady-state error <= {OVERSHOOT_FLOOR:g} x their limits; otherwise max-min relative margin"
 )
 
-OBJECTIVE_ROBUST = ("max-min relative spec margin over requirements and scenarios (--objective robust), "
-                    "then min worst-case settling time (weight 1e-3)")
+OBJECTIVE_ROBUST = (
+    "max-min relative spec margin over requirements and scenarios (--objective robust), "
+    "then min worst-case settling time (weight 1e-3)"
+)
 
 NOT_CERTIFIED = (
     "no quadratic-stability certificate: the constrained MPC is a piecewise-affine law with an observer, which "
@@ -68,6 +71,15 @@ def mpc_objective(goal: Goal) -> tuple[Score | None, str]:
     if goal.kind == "settling":
         return settling_objective(goal.target, score), goal.describe()
     return None, OBJECTIVE
+
+
+def _solve_stats(solve_us: np.ndarray) -> dict[str, float]:
+    """p50, p99 and max of the QP solve times [us]; NaN (null in the file) when no tick needed the QP (a robust law
+    whose box never binds), without numpy's all-NaN warning on the user's screen."""
+    finite = solve_us[np.isfinite(solve_us)]
+    if finite.size == 0:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    return {"p50": float(np.percentile(finite, 50)), "p99": float(np.percentile(finite, 99)), "max": float(finite.max())}
 
 
 def check_axis(axis: str) -> None:
@@ -122,8 +134,7 @@ def design_mpc(
             zip(METRICS, (float(v) for v in np.nan_to_num(np.abs(metrics - twin), nan=np.inf).max(axis=0)), strict=True)
         ),
         "fallbacks": fallbacks,
-        "solve_us": {"p50": float(np.nanpercentile(solve_us, 50)), "p99": float(np.nanpercentile(solve_us, 99)),
-                     "max": float(np.nanmax(solve_us))},
+        "solve_us": _solve_stats(solve_us),
         "scenarios": len(cases),
     }  # fmt: skip
     stages.append({"stage": "assess (twin) and OSQP re-check", "passed": osqp_pass, "seconds": time.perf_counter() - started})

@@ -1,0 +1,197 @@
+"""Speed against robustness (issue 11): the --settling knob, the front per family, the recommendation rule, bad input."""
+
+from __future__ import annotations
+
+import csv
+import itertools
+import json
+import math
+from pathlib import Path
+
+import control as ct
+import numpy as np
+import pytest
+
+from plant.rig import load_rig
+from plant.uncertainty import scenarios
+from runtime.mpc import MpcGains
+from support import REPO, mpc_step_response, run_tune
+from tuner.design.job import run_design_job
+from tuner.design.knob import design_to, settling_bound
+from tuner.design.recommend import SPEC_MARGIN_FLOOR
+from tuner.gainfile import load_gain_file
+from tuner.judge.reference import step_response
+from tuner.judge.spec import load_spec, spec_from_text
+
+NARROW = (
+    (REPO / "tuner" / "specs" / "paper.toml").read_text().split("[robustness]")[0]
+    + """
+[robustness]
+models = ["identified"]
+gain = 0.2
+damping = 0.2
+stiffness = 0.2
+pole = 0.2
+actuator_tau = [0.1]
+delay = [1]
+nominal = true
+"""
+)
+"""The paper's requirements on a small set (the identified model's 8 vertices and nominal): a front in seconds."""
+
+
+def test_the_minimum_time_bound_is_the_full_thrust_step_of_python_controls_sampled_plant() -> None:
+    # Hand-derived: from rest, y[k] <= u_max * sum |h|; the nominal pitch impulse response is positive until the first
+    # peak, so the bound is the time the full-thrust (+50 PWM) step response first reaches 95 % of the 10 deg step.
+    rig, spec = load_rig(), load_spec()
+    req = spec.requirements("pitch")
+    nominal = scenarios(rig, "pitch", spec.robustness)[0]
+    assert nominal.delay == 1 and nominal.actuator.tau == 0.1
+    plant = ct.tf([nominal.actuator.gain], [nominal.actuator.tau, 1.0]) * ct.tf(list(nominal.plant.num), list(nominal.plant.den))
+    loop = ct.c2d(plant, rig.sample_time, "zoh") * ct.tf([1.0], [1.0, 0.0], rig.sample_time)  # one sample of delay
+    t = np.arange(0, 1.0, rig.sample_time)
+    y = ct.step_response(rig.u_max * loop, t).outputs
+    level = 0.95 * req.step
+    k = int(np.argmax(y >= level))
+    expected = t[k - 1] + (level - y[k - 1]) / (y[k] - y[k - 1]) * rig.sample_time
+    assert np.all(np.diff(y[: k + 1]) >= 0)  # the impulse response is positive up to there: full thrust is bang-bang
+    assert settling_bound(rig, spec, "pitch") == pytest.approx(expected, rel=1e-9)
+    assert 0.05 < expected < 0.3  # a fraction of the paper's 1 s LQR-FF settling
+
+
+@pytest.mark.parametrize(
+    ("args", "says"),
+    [
+        (["--settling", "0"], "--settling = 0.0: expected a worst-case settling time in s, > 0"),
+        (["--settling", "-1"], "--settling = -1.0: expected a worst-case settling time in s, > 0"),
+        (["--settling", "0.05"], "--settling = 0.05: expected a worst-case settling time of at least 0."),
+        (["--front", "0"], "--front = 0: expected a number of designs per front from 2 to 50"),
+        (["--front", "1000"], "--front = 1000: expected a number of designs per front from 2 to 50"),
+        (["--objective", "quick"], "--objective = 'quick': expected robust, balanced or fast"),
+        (["--settling", "1", "--front", "3"], "--front = 3: expected one of --settling, --objective, --front"),
+    ],
+)
+def test_bad_knob_and_front_options_are_one_line_and_exit_2(args: list[str], says: str, tmp_path: Path) -> None:
+    done = run_tune("design", "--axis", "pitch", "--controller", "lqr", "--out", str(tmp_path / "g"), *args)
+    assert done.returncode == 2, done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1 and "Traceback" not in done.stderr
+    assert done.stderr.startswith(f"tune: error: option: {says}"), done.stderr
+    assert not (tmp_path / "g").exists()
+
+
+@pytest.fixture(scope="module")
+def narrow_front(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("front") / "gains"
+    spec = spec_from_text(NARROW, "narrow.toml")
+    plan = [("pitch", c) for c in FAMILIES]
+    run_design_job(load_rig(), spec, plan, out, front=3)
+    return out
+
+
+FAMILIES = ("pid", "lqr", "2dof", "mpc")
+"""The families whose fronts the narrow job traces: the Riccati, PID, model-following and constrained-MPC searches."""
+
+
+def _rows(out: Path) -> list[dict[str, str]]:
+    with (out / "front.csv").open() as f:
+        return list(csv.DictReader(f))
+
+
+def test_every_family_front_is_monotone_faster_never_more_robust(narrow_front: Path) -> None:
+    rows = _rows(narrow_front)
+    assert {r["family"] for r in rows} == set(FAMILIES) and {r["axis"] for r in rows} == {"pitch"}
+    for family in FAMILIES:
+        mine = sorted((r for r in rows if r["family"] == family), key=lambda r: int(r["index"]))
+        settle = [float(r["worst_settling_s"]) for r in mine]
+        margin = [float(r["spec_margin"]) for r in mine]
+        assert all(a < b for a, b in itertools.pairwise(settle)), (family, settle)
+        assert all(a < b for a, b in itertools.pairwise(margin)), (family, margin)
+        for r in mine:  # each point is a gain file that claims what the csv says, and passes on python-control's loop
+            doc = json.loads((narrow_front / r["file"]).read_text())
+            assert doc["predicted"]["pass"] is True
+            assert doc["predicted"]["worst"]["settling_time"] == pytest.approx(float(r["worst_settling_s"]), rel=1e-5)
+            assert math.isnan(float(r["disk_margin"])) and math.isnan(float(r["command_noise_pwm"]))  # not computed yet
+    assert (narrow_front / "front-pitch.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_worst_settling_of_front_points_is_python_controls(narrow_front: Path) -> None:
+    rig, spec = load_rig(), spec_from_text(NARROW, "narrow.toml")
+    req = spec.requirements("pitch")
+    cases = scenarios(rig, "pitch", spec.robustness)
+    for r in _rows(narrow_front):
+        law = load_gain_file(narrow_front / r["file"]).servo()
+        worst = 0.0
+        for sc in cases:
+            if isinstance(law, MpcGains):  # the constrained law on OSQP, the plant as python-control discretises it
+                t, y, _ = mpc_step_response(law, sc, rig.sample_time, req.step, req.horizon)
+            else:
+                t, y, _ = step_response(law, sc, rig.sample_time, req.step, req.horizon)
+            info = ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band)
+            worst = max(worst, info["SettlingTime"])
+        assert worst == pytest.approx(float(r["worst_settling_s"]), abs=rig.sample_time + 1e-9), r["file"]
+
+
+def test_the_recommended_point_is_on_the_front_and_follows_the_rule(narrow_front: Path) -> None:
+    rows = _rows(narrow_front)
+    (name,) = (narrow_front / "recommended.txt").read_text().split()
+    chosen = json.loads((narrow_front / name).read_text())
+    on_front = [r for r in rows if json.loads((narrow_front / r["file"]).read_text())["gains"] == chosen["gains"]]
+    assert len(on_front) == 1 and on_front[0]["family"] == chosen["controller"]
+    # the rule, from the csv: the fastest point whose spec margin is above the floor, else the most robust
+    eligible = [r for r in rows if float(r["spec_margin"]) >= SPEC_MARGIN_FLOOR]
+    if eligible:
+        expect = min(eligible, key=lambda r: float(r["worst_settling_s"]))
+    else:
+        expect = max(rows, key=lambda r: float(r["spec_margin"]))
+    assert on_front[0]["file"] == expect["file"]
+    summary = (narrow_front / "summary.md").read_text()
+    assert "## Recommended" in summary and "Runner-up" in summary and "lost:" in summary
+    assert "## Fronts" in summary and "disk margin is not computed" in summary
+
+
+def test_settling_0_9_on_lqr_ff_passes_or_says_plainly_it_cannot(tmp_path: Path) -> None:
+    # Issue 11's acceptance, on the paper rig and its whole set.
+    out = tmp_path / "g"
+    done = run_tune("design", "--axis", "pitch", "--controller", "lqr-ff", "--settling", "0.9", "--out", str(out))
+    assert done.returncode in (0, 1), done.stderr
+    doc = json.loads((out / "pitch-lqr-ff.json").read_text())
+    rig, spec = load_rig(), load_spec()
+    req = spec.requirements("pitch")
+    law = load_gain_file(out / "pitch-lqr-ff.json").servo()
+    measured = []
+    for sc in scenarios(rig, "pitch", spec.robustness):
+        t, y, _ = step_response(law, sc, rig.sample_time, req.step, req.horizon)
+        measured.append(ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band)["SettlingTime"])
+    worst = max(measured)
+    goal = doc["design"]["goal"]
+    assert goal["settling_target"] == 0.9 and doc["predicted"]["pass"] is True
+    if goal["met"]:
+        assert done.returncode == 0 and worst <= 0.9 + rig.sample_time
+    else:
+        assert done.returncode == 1
+        said = "cannot meet worst-case settling <= 0.9 s with every requirement on every scenario: the fastest passing lqr-ff"
+        assert said in done.stdout.replace("\n", " ")
+        fastest = float(goal["note"].split("settles in ")[1].split(" s")[0])
+        assert fastest > 0.9 and worst == pytest.approx(fastest, abs=rig.sample_time + 1e-3)
+
+
+def test_balanced_lies_between_fast_and_robust_and_a_met_target_is_met_on_python_controls_loop() -> None:
+    # yaw PI on the narrow set: two gains, five scenarios, a second per search
+    rig, spec = load_rig(), spec_from_text(NARROW, "narrow.toml")
+    req = spec.requirements("yaw")
+    fast = design_to(rig, spec, "yaw", "pi", objective="fast")
+    robust = design_to(rig, spec, "yaw", "pi", objective="robust")
+    balanced = design_to(rig, spec, "yaw", "pi", objective="balanced")
+    worst = {d.goal["objective"]: d.assessment.worst["settling_time"] for d in (fast, robust, balanced)}  # type: ignore[index]
+    assert fast.assessment.passed and robust.assessment.passed and balanced.assessment.passed
+    assert worst["fast"] < worst["robust"], worst
+    target = balanced.goal["settling_target"]  # type: ignore[index]
+    assert target == pytest.approx((worst["fast"] + worst["robust"]) / 2) and balanced.goal["met"]  # type: ignore[index]
+    assert worst["fast"] <= worst["balanced"] <= target
+    assert robust.assessment.margin >= balanced.assessment.margin - 1e-9  # the robust end is the most robust
+    law = balanced.servo
+    measured = 0.0
+    for sc in scenarios(rig, "yaw", spec.robustness):
+        t, y, _ = step_response(law, sc, rig.sample_time, req.step, req.horizon)
+        measured = max(measured, ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band)["SettlingTime"])
+    assert measured <= target + rig.sample_time
