@@ -96,8 +96,8 @@ def design(
     is still assessed and certified on the whole uncertainty set, so that its verdict says how it
     fares there and never claims more than was checked. ``goal`` is what the search aims for
     (:mod:`tuner.design.goal`; None: the family's default, as before issue 11). ``effort`` scales the
-    search's budget (Sobol candidates, candidates kept, Nelder-Mead evaluations), e.g. 0.25 for a front's
-    interior points.
+    search's budget (Sobol candidates, candidates kept, Nelder-Mead evaluations, IPOPT starts), e.g. 0.25 for
+    a front's interior points.
     """
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
@@ -145,7 +145,7 @@ def design(
         cols, idx = free
         lo = [fam.lower[i] for i in idx]
         hi = [fam.upper[i] for i in idx]
-        starts = [best] if controller == "lqr-ff" else list(top[:IPOPT_STARTS])
+        starts = [best] if controller == "lqr-ff" else list(top[: max(1, round(IPOPT_STARTS * min(effort, 1.0)))])
         proposals = []
         for start in starts:
             row, gamma, status = refine(

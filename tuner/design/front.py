@@ -91,18 +91,22 @@ def non_dominated(designs: list[Design]) -> list[Design]:
 
 def trace_front(
     rig: Rig, spec: Spec, axis: str, controller: str, n: int, *, seed: int = 0, nominal_only: bool = False,
-    progress: Callable[[str], None] | None = None,
+    progress: Callable[[str], None] | None = None, effort: float = 1.0,
 ) -> Front:  # fmt: skip
-    """Search ``n`` designs of ``controller`` on ``axis`` and keep the front (module docstring)."""
+    """Search ``n`` designs of ``controller`` on ``axis`` and keep the front (module docstring).
+
+    ``effort`` scales every search's budget (:func:`tuner.design.axis.design`); the interior points get
+    :data:`INTERIOR_EFFORT` of it.
+    """
     check_front_size(n)
     run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress)
-    robust = design(rig, spec, axis, controller, goal=Goal("robust"), **run)
-    fast = design(rig, spec, axis, controller, goal=Goal("fast"), **run)
+    robust = design(rig, spec, axis, controller, goal=Goal("robust"), effort=effort, **run)
+    fast = design(rig, spec, axis, controller, goal=Goal("fast"), effort=effort, **run)
     searched = [fast, robust]
     if fast.assessment.passed and robust.assessment.passed and settling(fast) < settling(robust):
         for target in np.linspace(settling(fast), settling(robust), n)[1:-1]:
             goal = Goal("settling", float(target))
-            searched.append(design(rig, spec, axis, controller, goal=goal, effort=INTERIOR_EFFORT, **run))
+            searched.append(design(rig, spec, axis, controller, goal=goal, effort=effort * INTERIOR_EFFORT, **run))
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
     if not points:

@@ -127,6 +127,7 @@ def run_design_job(
     settling_target: float | None = None,
     objective: str | None = None,
     front: int | None = None,
+    effort: float = 1.0,
 ) -> DesignJob:
     """Tune each (axis, controller) of ``plan`` and write the results into ``out``, replacing it whole.
 
@@ -140,7 +141,8 @@ def run_design_job(
     ``settling_target`` [s] and ``objective`` are the response-time knob (:mod:`tuner.design.knob`);
     ``front`` the number of designs of each family's front (:mod:`tuner.design.front`), written under
     ``front/`` with ``front.csv`` and ``front-<axis>.png``; the family's gain file is then its front's
-    recommended point. Each axis's recommendation follows :data:`tuner.design.recommend.RULE`.
+    recommended point. Each axis's recommendation follows :data:`tuner.design.recommend.RULE`. ``effort`` scales
+    the budget of the knob's and the front's searches (:func:`tuner.design.axis.design`; tests use less).
     """
     started = time.perf_counter()
     target = DirectoryOutput(out, force=force, ours=is_design_output, command="tune design")
@@ -157,10 +159,14 @@ def run_design_job(
             else:
                 designs.append(_mirror(mirror, rig, spec))
         elif front:
-            fronts.append(trace_front(rig, spec, axis, controller, front, **run))
+            fronts.append(trace_front(rig, spec, axis, controller, front, effort=effort, **run))
             designs.append(recommend(fronts[-1].points).chosen)
         elif settling_target is not None or objective is not None:
-            designs.append(design_to(rig, spec, axis, controller, settling_target=settling_target, objective=objective, **run))
+            designs.append(
+                design_to(
+                    rig, spec, axis, controller, settling_target=settling_target, objective=objective, effort=effort, **run
+                )
+            )
         else:
             designs.append(design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress))
         if advance:

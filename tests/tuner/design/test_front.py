@@ -12,16 +12,18 @@ import control as ct
 import numpy as np
 import pytest
 
+from plant.errors import InputError
 from plant.rig import load_rig
 from plant.uncertainty import scenarios
 from runtime.mpc import MpcGains
 from support import REPO, mpc_step_response, run_tune
-from tuner.design.job import run_design_job
+from tuner.design.job import is_design_output, run_design_job
 from tuner.design.knob import design_to, settling_bound
 from tuner.design.recommend import SPEC_MARGIN_FLOOR
 from tuner.gainfile import load_gain_file
 from tuner.judge.reference import step_response
 from tuner.judge.spec import load_spec, spec_from_text
+from tuner.outputs import DirectoryOutput
 
 NARROW = (
     (REPO / "tuner" / "specs" / "paper.toml").read_text().split("[robustness]")[0]
@@ -83,10 +85,13 @@ def test_bad_knob_and_front_options_are_one_line_and_exit_2(args: list[str], say
 def narrow_front(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("front") / "gains"
     spec = spec_from_text(NARROW, "narrow.toml")
-    plan = [("pitch", c) for c in FAMILIES]
-    run_design_job(load_rig(), spec, plan, out, front=3)
+    plan = [("pitch", c) for c in FAMILIES] + [("roll", "lqr")]
+    run_design_job(load_rig(), spec, plan, out, front=3, effort=EFFORT)
     return out
 
+
+EFFORT = 0.25
+"""A quarter of the search budget: the narrow set's fronts are about facts (monotone, the rule), not the best gains."""
 
 FAMILIES = ("pid", "lqr", "2dof", "mpc")
 """The families whose fronts the narrow job traces: the Riccati, PID, model-following and constrained-MPC searches."""
@@ -99,9 +104,9 @@ def _rows(out: Path) -> list[dict[str, str]]:
 
 def test_every_family_front_is_monotone_faster_never_more_robust(narrow_front: Path) -> None:
     rows = _rows(narrow_front)
-    assert {r["family"] for r in rows} == set(FAMILIES) and {r["axis"] for r in rows} == {"pitch"}
-    for family in FAMILIES:
-        mine = sorted((r for r in rows if r["family"] == family), key=lambda r: int(r["index"]))
+    assert {r["family"] for r in rows} == set(FAMILIES) and {r["axis"] for r in rows} == {"pitch", "roll"}
+    for axis, family in [("pitch", f) for f in FAMILIES] + [("roll", "lqr")]:
+        mine = sorted((r for r in rows if (r["axis"], r["family"]) == (axis, family)), key=lambda r: int(r["index"]))
         settle = [float(r["worst_settling_s"]) for r in mine]
         margin = [float(r["spec_margin"]) for r in mine]
         assert all(a < b for a, b in itertools.pairwise(settle)), (family, settle)
@@ -111,14 +116,20 @@ def test_every_family_front_is_monotone_faster_never_more_robust(narrow_front: P
             assert doc["predicted"]["pass"] is True
             assert doc["predicted"]["worst"]["settling_time"] == pytest.approx(float(r["worst_settling_s"]), rel=1e-5)
             assert math.isnan(float(r["disk_margin"])) and math.isnan(float(r["command_noise_pwm"]))  # not computed yet
-    assert (narrow_front / "front-pitch.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for axis in ("pitch", "roll"):
+        assert (narrow_front / f"front-{axis}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    roll = json.loads((narrow_front / "front/roll-lqr/01.json").read_text())
+    assert (
+        roll["design"]["reused_from"] == "pitch"
+        and roll["gains"] == json.loads((narrow_front / "front/pitch-lqr/01.json").read_text())["gains"]
+    )
 
 
 def test_the_worst_settling_of_front_points_is_python_controls(narrow_front: Path) -> None:
     rig, spec = load_rig(), spec_from_text(NARROW, "narrow.toml")
     req = spec.requirements("pitch")
     cases = scenarios(rig, "pitch", spec.robustness)
-    for r in _rows(narrow_front):
+    for r in (r for r in _rows(narrow_front) if r["axis"] == "pitch"):
         law = load_gain_file(narrow_front / r["file"]).servo()
         worst = 0.0
         for sc in cases:
@@ -132,8 +143,8 @@ def test_the_worst_settling_of_front_points_is_python_controls(narrow_front: Pat
 
 
 def test_the_recommended_point_is_on_the_front_and_follows_the_rule(narrow_front: Path) -> None:
-    rows = _rows(narrow_front)
-    (name,) = (narrow_front / "recommended.txt").read_text().split()
+    rows = [r for r in _rows(narrow_front) if r["axis"] == "pitch"]
+    name = next(n for n in (narrow_front / "recommended.txt").read_text().split() if n.startswith("pitch-"))
     chosen = json.loads((narrow_front / name).read_text())
     on_front = [r for r in rows if json.loads((narrow_front / r["file"]).read_text())["gains"] == chosen["gains"]]
     assert len(on_front) == 1 and on_front[0]["family"] == chosen["controller"]
@@ -176,12 +187,12 @@ def test_settling_0_9_on_lqr_ff_passes_or_says_plainly_it_cannot(tmp_path: Path)
 
 
 def test_balanced_lies_between_fast_and_robust_and_a_met_target_is_met_on_python_controls_loop() -> None:
-    # yaw PI on the narrow set: two gains, five scenarios, a second per search
+    # yaw LQR on the narrow set: a first-order rate loop, five scenarios, a small budget
     rig, spec = load_rig(), spec_from_text(NARROW, "narrow.toml")
     req = spec.requirements("yaw")
-    fast = design_to(rig, spec, "yaw", "pi", objective="fast")
-    robust = design_to(rig, spec, "yaw", "pi", objective="robust")
-    balanced = design_to(rig, spec, "yaw", "pi", objective="balanced")
+    fast, robust, balanced = (
+        design_to(rig, spec, "yaw", "lqr", objective=o, effort=EFFORT) for o in ("fast", "robust", "balanced")
+    )
     worst = {d.goal["objective"]: d.assessment.worst["settling_time"] for d in (fast, robust, balanced)}  # type: ignore[index]
     assert fast.assessment.passed and robust.assessment.passed and balanced.assessment.passed
     assert worst["fast"] < worst["robust"], worst
@@ -195,3 +206,18 @@ def test_balanced_lies_between_fast_and_robust_and_a_met_target_is_met_on_python
         t, y, _ = step_response(law, sc, rig.sample_time, req.step, req.horizon)
         measured = max(measured, ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band)["SettlingTime"])
     assert measured <= target + rig.sample_time
+
+
+def test_an_earlier_front_is_replaced_whole_but_a_users_file_inside_it_is_refused(tmp_path: Path) -> None:
+    out = tmp_path / "gains"
+    (out / "front" / "pitch-lqr").mkdir(parents=True)
+    for name in ("summary.md", "front.csv", "front-pitch.png", "front/pitch-lqr/01.json", "front/pitch-lqr/02.json"):
+        (out / name).write_text("earlier")
+    DirectoryOutput(out, force=True, ours=is_design_output, command="tune design")  # a previous set: accepted
+    (out / "front" / "pitch-lqr" / "notes.txt").write_text("mine")
+    with pytest.raises(InputError, match=r"notes\.txt"):
+        DirectoryOutput(out, force=True, ours=is_design_output, command="tune design")
+    (out / "front" / "pitch-lqr" / "notes.txt").unlink()
+    (out / "front" / "mine").mkdir()
+    with pytest.raises(InputError, match="mine"):
+        DirectoryOutput(out, force=True, ours=is_design_output, command="tune design")
