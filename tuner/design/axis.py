@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -65,6 +65,7 @@ class Design:
     cases: list[Scenario]
     reused_from: str | None = None  #: the axis whose search produced these gains, if not this one
     goal: dict[str, Any] | None = None  #: the asked goal and whether it was met (``tune design --settling/--objective``)
+    theta: NDArray[np.float64] | None = None  #: the searched parameters it came from (a warm start for a front's next point)
 
 
 def _free_parameters(fam: Family) -> tuple[list[tuple[int, ...]], list[int]] | None:
@@ -89,6 +90,7 @@ def design(
     progress: Callable[[str], None] | None = None,
     goal: Goal | None = None,
     effort: float = 1.0,
+    warm: Sequence[NDArray[np.float64]] = (),
 ) -> Design:
     """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` over its uncertainty set.
 
@@ -102,7 +104,9 @@ def design(
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
 
-        return design_mpc(rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort)
+        return design_mpc(
+            rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort, warm=warm
+        )
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
@@ -122,6 +126,8 @@ def design(
 
     say(f"{axis} {controller}: screening {candidates} candidates")
     top, top_scores = screen(judge, subset, candidates, keep, seed)
+    if warm:
+        top, top_scores = _ranked(judge, top, top_scores, np.array(warm, dtype=float))
     best, best_score = top[0], float(top_scores[0])
     stages.append({"stage": "screen", "score": best_score, "seconds": time.perf_counter() - started})
 
@@ -192,7 +198,7 @@ def design(
     )  # fmt: skip
     return Design(
         axis, controller, gains, params, servo, assessment, certificate, method, stages,
-        judge.simulations + len(cases), time.perf_counter() - started, seed, cases,
+        judge.simulations + len(cases), time.perf_counter() - started, seed, cases, theta=_as_array(best),
     )  # fmt: skip
 
 
@@ -203,6 +209,16 @@ def servo_objective(goal: Goal) -> tuple[Score, str]:
     if goal.kind == "settling":
         return settling_objective(goal.target, score), goal.describe()
     return score, OBJECTIVE
+
+
+def _ranked(
+    judge: Judge, top: NDArray[np.float64], scores: NDArray[np.float64], warm: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """The screened candidates with the warm starts (judged on every scenario) among them, best first."""
+    theta = np.vstack([warm, top])
+    both = np.concatenate([judge(warm), scores])
+    order = np.argsort(-both, kind="stable")
+    return theta[order], both[order]
 
 
 def _as_array(theta: NDArray[np.float64]) -> NDArray[np.float64]:

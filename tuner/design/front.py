@@ -4,9 +4,10 @@ Construction (`tune design --front N`):
 
 1. the two ends, each a full search: the most robust design (:class:`tuner.design.goal.Goal` ``robust``) and
    the fastest passing one (``fast``);
-2. N - 2 interior points: the most robust design under the hard settling goal ``T_i``, for ``T_i`` evenly
-   spaced between the two ends' worst-case settling times, each a search at :data:`INTERIOR_EFFORT` of the
-   full budget (a quarter: the goal narrows the search to a neighbourhood of the ends);
+2. N - 2 interior points, from the fast end up: the most robust design under the hard settling goal ``T_i``,
+   for ``T_i`` evenly spaced between the two ends' worst-case settling times, each a search at
+   :data:`INTERIOR_EFFORT` of the full budget, warm-started from the fast end (which meets every ``T_i``)
+   and from the previous point (which met a slightly tighter one);
 3. the front is what is left after dropping what is not on it: failing designs, and designs *dominated* by
    another (one at least as fast with at least as large a spec margin, one of the two strictly). What is
    left is monotone, faster never more robust; the dropped count is reported (:attr:`Front.dropped`).
@@ -106,7 +107,8 @@ def trace_front(
     if fast.assessment.passed and robust.assessment.passed and settling(fast) < settling(robust):
         for target in np.linspace(settling(fast), settling(robust), n)[1:-1]:
             goal = Goal("settling", float(target))
-            searched.append(design(rig, spec, axis, controller, goal=goal, effort=effort * INTERIOR_EFFORT, **run))
+            warm = [d.theta for d in (fast, searched[-1]) if d.theta is not None]  # it meets the goal; the last neighbour
+            searched.append(design(rig, spec, axis, controller, goal=goal, effort=effort * INTERIOR_EFFORT, warm=warm, **run))
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
     if not points:

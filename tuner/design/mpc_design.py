@@ -14,7 +14,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -95,13 +95,13 @@ def check_axis(axis: str) -> None:
 
 def design_mpc(
     rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None,
-    goal: Goal | None = None, effort: float = 1.0,
+    goal: Goal | None = None, effort: float = 1.0, warm: Sequence[np.ndarray] = (),
 ) -> Design:  # fmt: skip
     """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set.
 
     ``goal`` (:mod:`tuner.design.goal`) replaces the speed-first objective: ``robust`` maximises the
     worst-case spec margin, ``settling`` does so under a hard settling target. ``effort`` scales the search's
-    budget (:data:`CANDIDATES`, :data:`POLISH_EVALUATIONS`).
+    budget (:data:`CANDIDATES`, :data:`POLISH_EVALUATIONS`); ``warm`` are earlier designs' parameter rows.
     """
     check_axis(axis)
     say = progress or (lambda _msg: None)
@@ -116,7 +116,7 @@ def design_mpc(
     candidates, evaluations = max(16, round(CANDIDATES * effort)), max(12, round(POLISH_EVALUATIONS * effort))
     choice = search(
         model, searched, req, rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
-        objective=score_fn,
+        objective=score_fn, warm=warm,
     )  # fmt: skip
     stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,
                                      "seconds": time.perf_counter() - started}]  # fmt: skip
@@ -154,5 +154,5 @@ def design_mpc(
                    "solver": None, "covers": NOT_CERTIFIED}  # fmt: skip
     return Design(
         axis, "mpc", gains, parameters, law, assessment, certificate, method, stages,
-        choice.simulations + 2 * len(cases), time.perf_counter() - started, seed, cases,
+        choice.simulations + 2 * len(cases), time.perf_counter() - started, seed, cases, theta=choice.theta,
     )  # fmt: skip

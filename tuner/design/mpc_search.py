@@ -150,10 +150,12 @@ def search(
     model: MpcModel, scenarios: Sequence[Scenario], req: Requirements, u_max: float, sample_time: float,
     *, n: int = 128, keep: int = 6, polish_evaluations: int = 80, seed: int = 0,
     objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] | None = None,
+    warm: Sequence[NDArray[np.float64]] = (),
 ) -> MpcChoice:  # fmt: skip
     """Speed-first MPC design on ``scenarios`` (the nominal first); ``sample_time`` the loop's Ts [s].
 
-    ``objective`` replaces the speed-first score (:mod:`tuner.design.goal`: robust, or a settling target).
+    ``objective`` replaces the speed-first score (:mod:`tuner.design.goal`: robust, or a settling target);
+    ``warm`` are parameter rows of earlier designs, ranked with the screened ones (a front's neighbours).
     """
     batch = scenario_batch(scenarios, sample_time)
     subset = scenario_batch(list(scenarios)[::4], sample_time)
@@ -163,6 +165,8 @@ def search(
     coarse = judge(theta, subset)
     top = theta[np.argsort(-coarse, kind="stable")[:keep]]
     fine = judge(top)
+    if warm:
+        top, fine = np.vstack([np.array(warm, dtype=float), top]), np.concatenate([judge(np.array(warm, dtype=float)), fine])
     best = top[int(np.argmax(fine))]
 
     def cost(x: NDArray[np.float64]) -> float:
