@@ -38,7 +38,7 @@ __all__ = [
 Score = Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]]
 
 OBJECTIVES = ("robust", "balanced", "fast")
-"""The presets of ``tune design --objective``; ``balanced`` is resolved per family (:func:`tuner.design.knob.balanced_target`)."""
+"""The presets of ``tune design --objective``; ``balanced`` is resolved per family (:data:`tuner.design.knob.BALANCED`)."""
 
 DEFAULT_FAST = frozenset({"2dof", "mpc"})
 """Families whose search without a goal is speed first (as before issue 11); the others' is ``robust``."""

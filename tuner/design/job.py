@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -17,7 +18,7 @@ from tuner.design.front import Front, front_csv, front_file, trace_front
 from tuner.design.front_plot import plot_fronts
 from tuner.design.knob import design_to
 from tuner.design.plot import plot_axis
-from tuner.design.recommend import RULE, Recommendation, name, recommend, settling
+from tuner.design.recommend import RULE, Recommendation, disk_margin, name, recommend, settling
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.judge.report import Row, binding_note, markdown_table
 from tuner.judge.spec import Spec
@@ -201,9 +202,12 @@ def run_design_job(
     )
 
 
-DISK_NOTE = (
-    "The disk margin is not computed in this build (tuner.design.recommend.disk_margin is NaN): its floor is not applied."
-)
+def _disk_note(designs: Sequence[Design], fronts: Sequence[Front]) -> str:
+    """A sentence if any design's disk margin is not computed (NaN): then its floor was not applied to it."""
+    judged = [*designs, *(p for f in fronts for p in f.points)]
+    if not any(math.isnan(disk_margin(d)) for d in judged):
+        return ""
+    return " The disk margin is not computed for every design here (NaN): its floor is not applied where it is missing."
 
 
 def _goal_lines(designs: Sequence[Design]) -> list[str]:
@@ -229,7 +233,7 @@ def _front_lines(fronts: Sequence[Front]) -> list[str]:
     out = ["## Fronts (front.csv, front-<axis>.png, front/<axis>-<family>/NN.json)", "",
            "Each family's designs from the fastest passing to the most robust, with the dominated and failing ones "
            "dropped, so that along a front a faster design is never more robust. Command noise is not computed yet "
-           "(NaN in front.csv); nor is the disk margin in this build.", ""]  # fmt: skip
+           "(NaN in front.csv).", ""]  # fmt: skip
     out += [f"- {f.note()}." for f in fronts]
     return [*out, ""]
 
@@ -338,7 +342,7 @@ def _summary(
         *_front_lines(fronts),
         "## Recommended",
         "",
-        f"The rule (tuner.design.recommend): {RULE}. {DISK_NOTE}",
+        f"The rule (tuner.design.recommend): {RULE}.{_disk_note(designs, fronts)}",
         "",
     ]
     for axis, r in recommendations.items():

@@ -157,7 +157,7 @@ def test_the_recommended_point_is_on_the_front_and_follows_the_rule(narrow_front
     assert on_front[0]["file"] == expect["file"]
     summary = (narrow_front / "summary.md").read_text()
     assert "## Recommended" in summary and "Runner-up" in summary and "lost:" in summary
-    assert "## Fronts" in summary and "disk margin is not computed" in summary
+    assert "## Fronts" in summary and "disk margin is not computed" in summary  # until the margins are wired
 
 
 def test_settling_0_9_on_lqr_ff_passes_or_says_plainly_it_cannot(tmp_path: Path) -> None:
