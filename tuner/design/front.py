@@ -23,6 +23,7 @@ import csv
 import dataclasses
 import io
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -57,6 +58,7 @@ class Front:
     points: list[Design]  #: on the front, fastest first (worst-case settling ascending, spec margin ascending)
     searched: int  #: designs searched
     dropped: dict[str, int]  #: {"failing": k, "dominated": m}
+    wall_time: float = 0.0  #: [s] of the searches (0 for a mirrored front)
 
     def note(self) -> str:
         """One sentence on what the front holds."""
@@ -64,6 +66,7 @@ class Front:
         parts = [f"{n} {why}" for why, n in self.dropped.items() if n]
         text = f"{self.axis} {self.controller}: {kept} of {self.searched} designs on the front"
         text += f" ({', '.join(parts)} dropped)" if parts else ""
+        text += f", searched in {self.wall_time:.0f} s" if self.wall_time else " (reused)"
         if not self.points[0].assessment.passed:
             text += "; no passing design: the front is the most robust failing one"
         elif kept == 1:
@@ -100,6 +103,7 @@ def trace_front(
     :data:`INTERIOR_EFFORT` of it.
     """
     check_front_size(n)
+    started = time.perf_counter()
     run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress)
     robust = design(rig, spec, axis, controller, goal=Goal("robust"), effort=effort, **run)
     fast = design(rig, spec, axis, controller, goal=Goal("fast"), effort=effort, **run)
@@ -115,7 +119,8 @@ def trace_front(
         points = [max(searched, key=lambda d: d.assessment.margin)]
     dominated = len(searched) - failing - len(points) if points[0].assessment.passed else 0
     points = [dataclasses.replace(d, goal={**(d.goal or {}), "front_index": i + 1}) for i, d in enumerate(points)]
-    return Front(axis, controller, points, len(searched), {"failing": failing, "dominated": dominated})
+    dropped = {"failing": failing, "dominated": dominated}
+    return Front(axis, controller, points, len(searched), dropped, time.perf_counter() - started)
 
 
 FRONT_COLUMNS = (

@@ -155,7 +155,8 @@ def run_design_job(
         if axis == "roll" and mirror is not None and _symmetric(rig, spec):
             if front:
                 pitch = next(f for f in fronts if f.axis == "pitch" and f.controller == controller)
-                fronts.append(dataclasses.replace(pitch, axis="roll", points=[_mirror(d, rig, spec) for d in pitch.points]))
+                points = [_mirror(d, rig, spec) for d in pitch.points]
+                fronts.append(dataclasses.replace(pitch, axis="roll", points=points, wall_time=0.0))
                 designs.append(recommend(fronts[-1].points).chosen)
             else:
                 designs.append(_mirror(mirror, rig, spec))
