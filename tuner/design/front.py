@@ -6,8 +6,8 @@ Construction (`tune design --front N`):
    the fastest passing one (``fast``);
 2. N - 2 interior points, from the fast end up: the most robust design under the hard settling goal ``T_i``,
    for ``T_i`` evenly spaced between the two ends' worst-case settling times, each a search at
-   :data:`INTERIOR_EFFORT` of the full budget, warm-started from the fast end (which meets every ``T_i``)
-   and from the previous point (which met a slightly tighter one);
+   :data:`INTERIOR_EFFORT` of the full budget, warm-started (:data:`WARM_STARTED`) from the fast end (which
+   meets every ``T_i``) and from the previous point (which met a slightly tighter one);
 3. the front is what is left after dropping what is not on it: failing designs, and designs *dominated* by
    another (one at least as fast with at least as large a spec margin, one of the two strictly). What is
    left is monotone, faster never more robust; the dropped count is reported (:attr:`Front.dropped`).
@@ -44,6 +44,11 @@ __all__ = [
 FRONT_SIZES = (2, 50)
 """Accepted ``--front`` sizes: at least the two ends; at most 50, about an hour of searching for one family on a busy
 2-core machine, and more points than a plot of settling against margin can show apart."""
+
+WARM_STARTED = frozenset({"pid", "pi", "lqr", "lqr-ff", "2dof"})
+"""Families whose interior points are warm-started from the fast end and the previous point. Measured on the paper
+rig's pitch, 10 points: 2-DOF kept 6 on the front warm-started, 2 without; the MPC kept 2 warm-started, 4 without
+(its interior search, 16 candidates and 12 Nelder-Mead steps in six dimensions, stays by the fast end's corner)."""
 
 INTERIOR_EFFORT = 0.25
 """Search budget of an interior point as a fraction of a full design's (Sobol candidates, kept, Nelder-Mead evaluations)."""
@@ -111,7 +116,8 @@ def trace_front(
     if fast.assessment.passed and robust.assessment.passed and settling(fast) < settling(robust):
         for target in np.linspace(settling(fast), settling(robust), n)[1:-1]:
             goal = Goal("settling", float(target))
-            warm = [d.theta for d in (fast, searched[-1]) if d.theta is not None]  # it meets the goal; the last neighbour
+            # the fast end meets every goal, the last point a slightly tighter one; not the MPC's (WARM_STARTED)
+            warm = [d.theta for d in (fast, searched[-1]) if d.theta is not None] if controller in WARM_STARTED else []
             searched.append(design(rig, spec, axis, controller, goal=goal, effort=effort * INTERIOR_EFFORT, warm=warm, **run))
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
