@@ -125,21 +125,34 @@ def test_every_family_front_is_monotone_faster_never_more_robust(narrow_front: P
     )
 
 
-def test_the_worst_settling_of_front_points_is_python_controls(narrow_front: Path) -> None:
+def test_the_worst_settling_and_spec_margin_of_front_points_are_python_controls(narrow_front: Path) -> None:
+    # Each point's worst settling and spec margin, rebuilt from control.step_info on python-control's sampled loop of
+    # every scenario: the smallest (limit - value) / limit over rise, settling, overshoot, steady-state error, peak |u|.
     rig, spec = load_rig(), spec_from_text(NARROW, "narrow.toml")
     req = spec.requirements("pitch")
     cases = scenarios(rig, "pitch", spec.robustness)
     for r in (r for r in _rows(narrow_front) if r["axis"] == "pitch"):
         law = load_gain_file(narrow_front / r["file"]).servo()
-        worst = 0.0
+        worst, margin = 0.0, math.inf
         for sc in cases:
             if isinstance(law, MpcGains):  # the constrained law on OSQP, the plant as python-control discretises it
-                t, y, _ = mpc_step_response(law, sc, rig.sample_time, req.step, req.horizon)
+                t, y, u = mpc_step_response(law, sc, rig.sample_time, req.step, req.horizon)
             else:
-                t, y, _ = step_response(law, sc, rig.sample_time, req.step, req.horizon)
-            info = ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band)
+                t, y, u = step_response(law, sc, rig.sample_time, req.step, req.horizon)
+            info = ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band, RiseTimeLimits=(0.1, 0.9))
+            sse = abs(req.step - y[t[-1] - t <= 0.5].mean()) / req.step * 100
             worst = max(worst, info["SettlingTime"])
+            margin = min(
+                margin,
+                (req.rise_time - info["RiseTime"]) / req.rise_time,
+                (req.settling_time - info["SettlingTime"]) / req.settling_time,
+                (req.overshoot - info["Overshoot"]) / req.overshoot,
+                (req.steady_state_error - sse) / req.steady_state_error,
+                (req.u_max - float(np.max(np.abs(u)))) / req.u_max,
+            )
         assert worst == pytest.approx(float(r["worst_settling_s"]), abs=rig.sample_time + 1e-9), r["file"]
+        # step_info's times are sample-resolved: one sample of the 1.5 s rise limit is 0.7 % of margin
+        assert margin == pytest.approx(float(r["spec_margin"]), abs=rig.sample_time / req.rise_time + 1e-6), r["file"]
 
 
 def test_the_recommended_point_is_on_the_front_and_follows_the_rule(narrow_front: Path) -> None:
