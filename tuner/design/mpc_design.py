@@ -12,8 +12,9 @@ re-checked with OSQP itself, as :class:`runtime.mpc.MpcLaw` runs it, on every sc
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -23,7 +24,9 @@ from plant.rig import Rig
 from plant.uncertainty import scenarios
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from tuner.design.axis import Design
+from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.mpc_search import OVERSHOOT_FLOOR, osqp_check, search
+from tuner.design.objective import score
 from tuner.gainfile_mpc import mpc_record
 from tuner.judge.assess import assess_on
 from tuner.judge.metrics import METRICS
@@ -50,10 +53,33 @@ OBJECTIVE = (
     f"overshoot and steady-state error <= {OVERSHOOT_FLOOR:g} x their limits; otherwise max-min relative margin"
 )
 
+OBJECTIVE_ROBUST = (
+    "max-min relative spec margin over requirements and scenarios (--objective robust), "
+    "then min worst-case settling time (weight 1e-3)"
+)
+
 NOT_CERTIFIED = (
     "no quadratic-stability certificate: the constrained MPC is a piecewise-affine law with an observer, which "
     "tuner.judge.certificate does not cover; its robustness is the simulated verdict on every scenario"
 )
+
+
+def mpc_objective(goal: Goal) -> tuple[Score | None, str]:
+    """The MPC search's score for ``goal`` (None: its own speed-first score) and its description."""
+    if goal.kind == "robust":
+        return score, OBJECTIVE_ROBUST
+    if goal.kind == "settling":
+        return settling_objective(goal.target, score), goal.describe()
+    return None, OBJECTIVE
+
+
+def _solve_stats(solve_us: np.ndarray) -> dict[str, float]:
+    """p50, p99 and max of the QP solve times [us]; NaN (null in the file) when no tick needed the QP (a robust law
+    whose box never binds), without numpy's all-NaN warning on the user's screen."""
+    finite = solve_us[np.isfinite(solve_us)]
+    if finite.size == 0:
+        return {"p50": math.nan, "p99": math.nan, "max": math.nan}
+    return {"p50": float(np.percentile(finite, 50)), "p99": float(np.percentile(finite, 99)), "max": float(finite.max())}
 
 
 def check_axis(axis: str) -> None:
@@ -68,9 +94,15 @@ def check_axis(axis: str) -> None:
 
 
 def design_mpc(
-    rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None
-) -> Design:
-    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set."""
+    rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None,
+    goal: Goal | None = None, effort: float = 1.0, warm: Sequence[np.ndarray] = (),
+) -> Design:  # fmt: skip
+    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set.
+
+    ``goal`` (:mod:`tuner.design.goal`) replaces the speed-first objective: ``robust`` maximises the
+    worst-case spec margin, ``settling`` does so under a hard settling target. ``effort`` scales the search's
+    budget (:data:`CANDIDATES`, :data:`POLISH_EVALUATIONS`); ``warm`` are earlier designs' parameter rows.
+    """
     check_axis(axis)
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
@@ -79,9 +111,13 @@ def design_mpc(
     searched = cases[:1] if nominal_only else cases
     model = prediction_model(rig, axis)
     say(f"{axis} mpc: Sobol screening and Nelder-Mead on the weights, horizon and observer noise")
+    aim = goal_for("mpc", goal)
+    score_fn, objective = mpc_objective(aim)
+    candidates, evaluations = max(16, round(CANDIDATES * effort)), max(12, round(POLISH_EVALUATIONS * effort))
     choice = search(
-        model, searched, req, rig.u_max, rig.sample_time, n=CANDIDATES, polish_evaluations=POLISH_EVALUATIONS, seed=seed
-    )
+        model, searched, req, rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
+        objective=score_fn, warm=warm,
+    )  # fmt: skip
     stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,
                                      "seconds": time.perf_counter() - started}]  # fmt: skip
     law = MpcGains(model, choice.tuning, rig.u_max)
@@ -98,8 +134,7 @@ def design_mpc(
             zip(METRICS, (float(v) for v in np.nan_to_num(np.abs(metrics - twin), nan=np.inf).max(axis=0)), strict=True)
         ),
         "fallbacks": fallbacks,
-        "solve_us": {"p50": float(np.nanpercentile(solve_us, 50)), "p99": float(np.nanpercentile(solve_us, 99)),
-                     "max": float(np.nanmax(solve_us))},
+        "solve_us": _solve_stats(solve_us),
         "scenarios": len(cases),
     }  # fmt: skip
     stages.append({"stage": "assess (twin) and OSQP re-check", "passed": osqp_pass, "seconds": time.perf_counter() - started})
@@ -107,11 +142,11 @@ def design_mpc(
         assessment = dataclasses.replace(assessment, passed=False)  # claim only what OSQP confirms
     searched_on = f"{len(searched)} scenarios" + (" (the nominal model only: --nominal)" if nominal_only else "")
     method = (
-        f"{CANDIDATES} scrambled-Sobol candidates (seed {seed}) of the MPC weights, horizon and observer process noise "
-        f"screened on a quarter of {searched_on}, the best 6 re-judged on all, then Nelder-Mead ({POLISH_EVALUATIONS} "
+        f"{candidates} scrambled-Sobol candidates (seed {seed}) of the MPC weights, horizon and observer process noise "
+        f"screened on a quarter of {searched_on}, the best 6 re-judged on all, then Nelder-Mead ({evaluations} "
         "evaluations), all on the exact batched twin (tuner.judge.mpc_twin); the prediction model is the rig's nominal "
         "model and the measurement noise the IMU's, not searched; re-checked on OSQP itself before writing"
-        f"; objective: {OBJECTIVE}"
+        f"; objective: {objective}"
     )
     gains = mpc_record(law)
     parameters = {"osqp_check": check, "certificate_note": NOT_CERTIFIED}
@@ -119,5 +154,5 @@ def design_mpc(
                    "solver": None, "covers": NOT_CERTIFIED}  # fmt: skip
     return Design(
         axis, "mpc", gains, parameters, law, assessment, certificate, method, stages,
-        choice.simulations + 2 * len(cases), time.perf_counter() - started, seed, cases,
+        choice.simulations + 2 * len(cases), time.perf_counter() - started, seed, cases, theta=choice.theta,
     )  # fmt: skip
