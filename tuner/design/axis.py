@@ -15,7 +15,7 @@ The stages, in order (each judged exactly on the sampled loop of every scenario)
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -84,22 +84,24 @@ def design(
     seed: int = 0,
     nominal_only: bool = False,
     progress: Callable[[str], None] | None = None,
+    extra: Sequence[Scenario] = (),
 ) -> Design:
     """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` over its uncertainty set.
 
     With ``nominal_only`` the search sees the nominal model only (as the paper tuned); the design
     is still assessed and certified on the whole uncertainty set, so that its verdict says how it
-    fares there and never claims more than was checked.
+    fares there and never claims more than was checked. ``extra`` scenarios (interior plants the
+    worst-case search found, :mod:`tuner.design.worst_case`) join the set after its vertices.
     """
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
 
-        return design_mpc(rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress)
+        return design_mpc(rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, extra=extra)
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
     fam = family(controller, axis, rig)
-    cases = scenarios(rig, axis, spec.robustness)
+    cases = scenarios(rig, axis, spec.robustness) + list(extra)
     searched = cases[:1] if nominal_only else cases  # the nominal scenario is the first
     full = scenario_batch(searched, rig.sample_time)
     subset = scenario_batch(searched[::4], rig.sample_time)

@@ -13,14 +13,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
 from plant.errors import InputError
 from plant.rig import Rig
-from plant.uncertainty import scenarios
+from plant.uncertainty import Scenario, scenarios
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from tuner.design.axis import Design
 from tuner.design.mpc_search import OVERSHOOT_FLOOR, osqp_check, search
@@ -68,14 +68,15 @@ def check_axis(axis: str) -> None:
 
 
 def design_mpc(
-    rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None
+    rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None,
+    extra: Sequence[Scenario] = (),
 ) -> Design:
-    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set."""
+    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set (and ``extra``)."""
     check_axis(axis)
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
-    cases = scenarios(rig, axis, spec.robustness)
+    cases = scenarios(rig, axis, spec.robustness) + list(extra)
     searched = cases[:1] if nominal_only else cases
     model = prediction_model(rig, axis)
     say(f"{axis} mpc: Sobol screening and Nelder-Mead on the weights, horizon and observer noise")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -39,6 +39,7 @@ class Assessment:
     binding: str
     binding_scenario: str
     evaluation: Evaluation
+    claims: dict[str, Any] = field(default_factory=dict)  #: checks beyond the scenarios (tuner.design.claim), by name
 
     def predicted(self) -> dict[str, Any]:
         """The ``predicted`` block of a gain file."""
@@ -50,6 +51,7 @@ class Assessment:
             "nominal_pass": self.nominal_pass,
             "margin": self.margin,
             "binding": {"requirement": self.binding, "scenario": self.binding_scenario},
+            **self.claims,
         }
 
 

@@ -57,6 +57,7 @@ class Requirements:
     u_max: float  #: PWM, peak |u| demand, at most
     step: float  #: reference step [rad] (yaw: [rad/s])
     horizon: float  #: simulated time [s]
+    command_noise: float = math.inf  #: PWM, RMS of the demand caused by IMU noise, at most (inf: not required)
 
 
 @dataclass(frozen=True)
@@ -167,8 +168,13 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
     for key in table:
         if key not in names:
             raise InputError(source, f"{axis}.{key}", table[key], "one of " + ", ".join(names))
-    limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max"}
-    values = {n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits) for n in names}
+    limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max", "command_noise"}
+    optional = {"command_noise"}  # a spec file (or an older gain file's spec) without it does not require it
+    values = {
+        n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits)
+        for n in names
+        if n not in optional or n in table
+    }
     if values["settling_band"] >= 1.0:
         raise InputError(source, f"{axis}.settling_band", values["settling_band"], "a fraction below 1 (0.05 is ±5 %)")
     if values["horizon"] > MAX_HORIZON:

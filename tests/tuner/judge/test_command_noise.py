@@ -1,0 +1,91 @@
+"""Command noise (tuner.judge.command_noise): a hand-derived case, and seeded simulations of the runtime's laws with IMU noise."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from plant.models import DiscretePlant
+from plant.rig import load_rig
+from plant.simulator import ImuNoise
+from plant.uncertainty import nominal_scenario
+from runtime.estimator import accel_attitude, filter_step
+from runtime.laws import ServoGains, servo_step
+from runtime.mpc import JUDGE_SETTINGS, MpcGains, MpcLaw
+from runtime.mpc_model import MpcTuning
+from tuner.gainfile import load_gain_file
+from tuner.judge.command_noise import command_noise
+from tuner.judge.mpc_twin import prediction_model
+from tuner.sweep.noise import Noise
+
+from support import REPO
+
+RIG = load_rig("paper")
+TS = RIG.sample_time
+NOISE = Noise(ImuNoise(accel=0.2, gyro=0.005), time_constant=0.5, gravity=9.81)
+
+
+def test_a_proportional_law_on_a_plant_that_does_not_move_has_the_filtered_noise_of_an_ar1_process() -> None:
+    # No plant output: the estimate is e[k] = a e[k-1] + a Ts n_g + (1 - a) n_a, an AR(1) process, and u = -ky e.
+    plant = DiscretePlant(np.eye(2) * 0.5, np.array([0.0, 1.0]), np.zeros(2), np.zeros(2), 1, TS)
+    ky = 7.0
+    law = ServoGains(kr=0.0, ky=ky, ki=0.0, kd=0.0, tf=0.0, u_max=50.0)
+    a = 0.5 / (0.5 + TS)
+    sa, sg = 0.2 / 9.81, 0.005
+    var = (a**2 * TS**2 * sg**2 + (1 - a) ** 2 * sa**2) / (1 - a**2)
+    assert command_noise(law, [plant], True, NOISE)[0] == pytest.approx(ky * math.sqrt(var), rel=1e-9)
+
+
+def _simulated_rms(step_law, plant: DiscretePlant, n: int, seed: int) -> float:
+    """RMS of u at rest with the IMU noise on the nonlinear accelerometer model, through runtime.estimator.filter_step."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros(plant.phi.shape[0])
+    ring = [0.0] * (plant.delay + 1)
+    state = None
+    us = np.empty(n)
+    for k in range(n):
+        theta, rate = float(plant.cy @ x), float(plant.cd @ x)
+        na = rng.standard_normal(3) * 0.2
+        gyro = rate + 0.005 * rng.standard_normal()
+        accel = (9.81 * math.sin(theta) + na[0], na[1], -9.81 * math.cos(theta) + na[2])  # FRD specific force, pitch
+        state = filter_step(state, accel, (0.0, gyro, 0.0), TS, 0.5)
+        us[k] = step_law(state.pitch, gyro)
+        ring = [us[k], *ring[:-1]]
+        x = plant.phi @ x + plant.gamma * ring[plant.delay]
+    assert accel_attitude((0.0, 0.0, -9.81)).pitch == 0.0
+    return float(np.sqrt(np.mean(us[n // 10 :] ** 2)))
+
+
+def test_the_paper_lqr_ff_command_noise_agrees_with_a_seeded_simulation_of_the_runtime_law() -> None:
+    law = load_gain_file(REPO / "tuner" / "examples" / "paper-lqr-ff-pitch.json").servo()
+    assert isinstance(law, ServoGains)
+    plant = nominal_scenario(RIG, "pitch").discrete(TS)
+    st = {"i": 0.0, "d": 0.0}
+
+    def step(y: float, ydot: float) -> float:
+        _, demand, st["i"], st["d"] = servo_step(law.kr, law.ky, law.ki, law.kd, law.tf, law.u_max, TS, st["i"], st["d"], y, ydot, 0.0)
+        return demand
+
+    simulated = _simulated_rms(step, plant, 60_000, seed=1)
+    analytic = command_noise(law, [plant], True, NOISE)[0]
+    assert analytic == pytest.approx(simulated, rel=0.06)
+
+
+def test_the_mpc_command_noise_agrees_with_the_runtime_mpc_on_osqp() -> None:
+    model = prediction_model(RIG, "pitch")
+    tuning = MpcTuning(q_y=1e4, q_v=1e2, r_u=0.05, r_du=0.01, horizon=20, sigma_y=2e-3, sigma_ydot=5e-3, sigma_u=1.0, sigma_d=0.1)
+    gains = MpcGains(model, tuning, RIG.u_max)
+    runtime = MpcLaw(model, tuning, RIG.u_max, TS, settings=dict(JUDGE_SETTINGS))
+    plant = nominal_scenario(RIG, "pitch").discrete(TS)
+    simulated = _simulated_rms(lambda y, ydot: runtime.step(y, ydot, 0.0).demand, plant, 20_000, seed=2)
+    assert runtime.counters["interior"] == 20_000  # the noise never reaches the box: the unconstrained law ran throughout
+    analytic = command_noise(gains, [plant], True, NOISE)[0]
+    assert analytic == pytest.approx(simulated, rel=0.1)
+
+
+def test_an_unstable_loop_has_infinite_command_noise() -> None:
+    plant = nominal_scenario(RIG, "pitch").discrete(TS)
+    law = ServoGains(kr=-500.0, ky=-500.0, ki=0.0, kd=0.0, tf=0.0, u_max=50.0)  # positive feedback
+    assert math.isinf(command_noise(law, [plant], True, NOISE)[0])

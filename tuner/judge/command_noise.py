@@ -1,0 +1,169 @@
+"""Command noise: the RMS of the law's command caused by the IMU's noise through the complementary filter (Eq. 1-2).
+
+A fast design can meet every step requirement by trusting its sensors too much and chatter the motors
+with their noise. This is judged analytically, per scenario, on the sampled loop that runs: the plant
+(ZOH, actuator lag, computational delay), the complementary filter of :mod:`runtime.estimator` on the
+accelerometer angle and the gyro rate, and the law, all linear about rest (the noise is small: the
+clamp and, for the MPC, the ±u_max box are inactive, so the MPC is its unconstrained law, the one the
+runtime takes on the interior path). The closed loop from the two white noises ``w = (n_a, n_g)`` to
+the demand ``u`` is read off one tick of the loop written with the runtime's own arithmetic
+(:func:`runtime.laws.servo_step`, :func:`runtime.estimator.blend`; the MPC's per-tick equations of
+:mod:`runtime.mpc_model`): ``X+ = A X + B w``, ``u = C X + D w``, exact because the tick is linear. Its
+stationary RMS is ``sqrt(C P C' + D W D')`` with ``P = A P A' + B W B'`` (discrete Lyapunov), ``inf``
+for an unstable loop.
+
+The accelerometer angle's noise is ``sigma_accel / g`` [rad] (first order in the noise, at any angle:
+the noise along and across gravity add to ``(sigma/g)^2 (cos^2 + sin^2)``); the gyro's ``sigma_gyro``
+[rad/s] enters the filter and the law's rate term. The yaw-rate law sees the gyro's rate directly.
+A test checks the analytic RMS against a seeded simulation of the runtime's laws (the MPC on OSQP)
+with noise on the nonlinear accelerometer model.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from plant.models import DiscretePlant
+from runtime.estimator import blend
+from runtime.laws import ServoGains, servo_step
+from runtime.model_following import ModelFollowingGains
+from runtime.mpc import MpcGains
+from tuner.sweep.noise import Noise, default_noise
+
+__all__ = ["NOISE_NOTE", "command_noise", "loop_matrices"]
+
+NOISE_NOTE = (
+    "stationary RMS of the demand [PWM] from the IMU's white noise (accelerometer {accel:g} m/s^2, gyro {gyro:g} rad/s "
+    "per sample, tune sweep --noise's) through the complementary filter (t_c = {tc:g} s) and the linear loop about rest "
+    "(the MPC: its unconstrained law), from the closed-loop noise-to-u transfer (discrete Lyapunov), worst over the "
+    "scenarios"
+)
+
+Law = ServoGains | ModelFollowingGains | MpcGains
+Tick = Callable[[NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np.float64], float]]
+
+
+def _servo_law(g: ServoGains, ts: float) -> tuple[int, Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]]:
+    def law(state: NDArray[np.float64], y: float, ydot: float) -> tuple[NDArray[np.float64], float]:
+        # u_max = inf: the loop about rest is unclamped, and the probe stays exactly linear
+        _, demand, integral, derivative = servo_step(g.kr, g.ky, g.ki, g.kd, g.tf, math.inf, ts, state[0], state[1], y, ydot, 0.0)
+        return np.array([integral, derivative]), demand
+
+    return 2, law
+
+
+def _mpc_law(g: MpcGains, ts: float) -> tuple[int, Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]]:
+    m = g.matrices(ts)
+    first = -(np.linalg.inv(m.h2) @ m.f)[0]  # the unconstrained QP's first move per unit of w0 (the interior path)
+    mem, delay = m.memory, m.model.delay
+
+    def law(state: NDArray[np.float64], y: float, ydot: float) -> tuple[NDArray[np.float64], float]:
+        z, past = state[:4], state[4:]
+        z = z + m.gain @ (np.array([y, ydot]) - m.cz @ z)  # observer correction
+        u_s = -z[3]  # target at r = 0
+        u = u_s + float(first @ np.concatenate((z[:3], past - u_s)))
+        acting = u if delay == 0 else past[delay - 1]
+        return np.concatenate((m.az @ z + m.bz * acting, [u], past[: mem - 1])), u
+
+    return 4 + mem, law
+
+
+LawStep = Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]
+
+
+def _law_step(law: Law, ts: float) -> tuple[int, LawStep]:
+    """The law about rest as ``(state size, step(state, y, ydot) -> (state, u))``, built once."""
+    if isinstance(law, MpcGains):
+        return _mpc_law(law, ts)
+    return _servo_law(law.feedback if isinstance(law, ModelFollowingGains) else law, ts)
+
+
+def loop_matrices(
+    law: Law | tuple[int, LawStep], plant: DiscretePlant, angle: bool, time_constant: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``(A, B, C, D)`` of the closed loop from the noises ``(n_a [rad], n_g [rad/s])`` to the demand ``u`` [PWM].
+
+    State ``X = [plant x, past commands u[k-1..k-D], filter estimate (angle axes), law state]``.
+    """
+    ts = plant.sample_time
+    nl, step = law if isinstance(law, tuple) else _law_step(law, ts)
+    nx, dl = plant.phi.shape[0], plant.delay
+    ne = 1 if angle else 0
+    a_blend = time_constant > 0.0
+
+    def tick(xv: NDArray[np.float64], w: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+        x, ring, est, ls = xv[:nx], xv[nx : nx + dl], xv[nx + dl : nx + dl + ne], xv[nx + dl + ne :]
+        y, ydot = float(plant.cy @ x), float(plant.cd @ x)
+        if angle:
+            rate = ydot + w[1]
+            e = blend(float(est[0]), rate, y + w[0], time_constant, ts) if a_blend else y + w[0]
+            ls2, u = step(ls, e, rate)
+            est2 = [e]
+        else:
+            ls2, u = step(ls, y + w[1], ydot)
+            est2 = []
+        acting = u if dl == 0 else float(ring[dl - 1])
+        x2 = plant.phi @ x + plant.gamma * acting
+        ring2 = np.concatenate(([u], ring[: dl - 1])) if dl else np.zeros(0)
+        return np.concatenate((x2, ring2, est2, ls2)), u
+
+    n = nx + dl + ne + nl
+    zero_w = np.zeros(2)
+    a, c = np.zeros((n, n)), np.zeros((1, n))
+    for i in range(n):
+        col, u = tick(np.eye(n)[i], zero_w)
+        a[:, i], c[0, i] = col, u
+    b, d = np.zeros((n, 2)), np.zeros((1, 2))
+    for i in range(2):
+        col, u = tick(np.zeros(n), np.eye(2)[i])
+        b[:, i], d[0, i] = col, u
+    return a, b, c, d
+
+
+def _reachable(
+    a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64], d: NDArray[np.float64]
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """The loop restricted to the states the noise reaches (an integrator with ki = 0 is a mode at 1 it never drives)."""
+    krylov = np.hstack([np.linalg.matrix_power(a, k) @ b for k in range(a.shape[0])])
+    if not np.all(np.isfinite(krylov)):
+        return a, b, c, d
+    basis, sv, _ = np.linalg.svd(krylov, full_matrices=False)
+    q = basis[:, sv > 1e-10 * max(sv[0], 1e-300)]
+    return q.T @ a @ q, q.T @ b, c @ q, d
+
+
+def command_noise(
+    law: Law, plants: Sequence[DiscretePlant], angle: bool, noise: Noise | None = None, gravity: float = 9.81
+) -> NDArray[np.float64]:
+    """Stationary RMS [PWM] of the demand from IMU noise on each plant (module docstring); ``inf`` if a loop is unstable.
+
+    ``angle``: an attitude axis (the law sees the complementary filter's angle), else the yaw-rate axis.
+    ``noise``: the IMU's (default :func:`tuner.sweep.noise.default_noise`, what ``tune sweep --noise`` applies).
+    """
+    nz = noise or default_noise(gravity)
+    w = np.diag([(nz.imu.accel / nz.gravity) ** 2, nz.imu.gyro**2])
+    out = np.empty(len(plants))
+    built = _law_step(law, plants[0].sample_time) if plants else (0, None)
+    for i, p in enumerate(plants):
+        a, b, c, d = _reachable(*loop_matrices(built, p, angle, nz.time_constant))  # type: ignore[arg-type]
+        if not np.all(np.isfinite(a)) or (a.size and max(abs(np.linalg.eigvals(a))) >= 1.0):
+            out[i] = math.inf
+            continue
+        cov = _lyapunov(a, b @ w @ b.T)
+        out[i] = math.sqrt(max(float((c @ cov @ c.T + d @ w @ d.T)[0, 0]), 0.0))
+    return out
+
+
+def _lyapunov(a: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
+    """``P = sum_k A^k Q A'^k`` by doubling (Smith's method): well conditioned however the loop's states are scaled."""
+    p, ak = q.copy(), a.copy()
+    for _ in range(64):
+        p = p + ak @ p @ ak.T
+        ak = ak @ ak
+        if not np.any(np.abs(ak) > 1e-18):
+            break
+    return p
