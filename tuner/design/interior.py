@@ -16,6 +16,7 @@ coefficient and one for the actuator time constant: factor ``1 + spread (2 x - 1
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -136,7 +137,10 @@ class Box:
 
 
 def box(rig: Rig, axis: str, robustness: Robustness | None) -> Box:
-    """The box whose corners are the vertices of :func:`plant.uncertainty.scenarios` (the same judged spreads)."""
+    """The box whose corners are the vertices of :func:`plant.uncertainty.scenarios` (the same judged spreads).
+
+    It is the spec's box: the actuator time constant spans the spec's ``actuator_tau`` and the delays are the spec's,
+    also where the rig's nominal scenario (always judged) lies outside them."""
     rob = robustness_for(rig, axis, robustness)
     available = rig.axis_models(axis)
     nominal, _ = rig.nominal_model(axis)
@@ -144,22 +148,34 @@ def box(rig: Rig, axis: str, robustness: Robustness | None) -> Box:
     models = tuple((m, available[m]) for m in names if m in available)
     coefficients = coefficient_names(axis)
     act = rig.actuator(axis)
-    taus = (*rob.actuator_tau, act.tau)
-    delays = tuple(sorted({*rob.delay, rig.delay}))
+    taus = rob.actuator_tau
+    delays = tuple(sorted(set(rob.delay)))
     return Box(axis, models, coefficients, tuple(float(getattr(rob, c)) for c in coefficients), (min(taus), max(taus)),
                delays, act.gain)  # fmt: skip
 
 
-def judge_points(law: Law, bx: Box, points: Points, req: Requirements, sample_time: float) -> NDArray[np.float64]:
-    """Metrics (n, 5) of ``law`` on the plants ``points`` of ``bx`` (the evaluator's; an MPC: its exact twin)."""
-    batch = bx.batch(points, sample_time)
+def judge_points(law: Law, bx: Box, req: Requirements, sample_time: float) -> Callable[[Points], NDArray[np.float64]]:
+    """A function scoring plants of ``bx``: points -> metrics (n, 5) of ``law`` (the evaluator's; an MPC: its exact twin).
+
+    The law is built once (an MPC's matrices take tens of ms), so the function can be called many times.
+    """
     if isinstance(law, MpcGains):
         from tuner.judge.mpc_twin import evaluate_mpc
 
-        ev = evaluate_mpc([law.matrices(sample_time)], batch, req.step, req.horizon, req.settling_band)
-    else:
-        ev = evaluate([law], batch, req.step, req.horizon, req.settling_band)
-    return np.asarray(ev.metrics[0], dtype=np.float64)
+        built = law.matrices(sample_time)
+
+        def mpc(points: Points) -> NDArray[np.float64]:
+            batch = bx.batch(points, sample_time)
+            ev = evaluate_mpc([built], batch, req.step, req.horizon, req.settling_band)
+            return np.asarray(ev.metrics[0], dtype=np.float64)
+
+        return mpc
+
+    def servo(points: Points) -> NDArray[np.float64]:
+        ev = evaluate([law], bx.batch(points, sample_time), req.step, req.horizon, req.settling_band)
+        return np.asarray(ev.metrics[0], dtype=np.float64)
+
+    return servo
 
 
 @dataclass(frozen=True)
@@ -192,7 +208,7 @@ def interior_check(
     """Judge ``law`` on ``plants`` random plants of ``axis``'s box (seeded), every requirement of ``req``."""
     bx = box(rig, axis, robustness)
     points = bx.sample(plants, seed)
-    metrics = judge_points(law, bx, points, req, rig.sample_time)
+    metrics = judge_points(law, bx, req, rig.sample_time)(points)
     mar = margins(metrics, req)
     j, r = np.unravel_index(int(np.argmin(np.nan_to_num(mar, nan=-np.inf))), mar.shape)
     ok = passes(metrics, req)

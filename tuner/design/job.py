@@ -12,8 +12,10 @@ from typing import Any
 from plant.rig import AXES, Rig
 from plant.uncertainty import judged_spreads, robustness_for
 from runtime.laws import CONTROLLERS
-from tuner.design.axis import Design, design
+from tuner.design.axis import Design
+from tuner.design.claim import claimed
 from tuner.design.plot import plot_axis
+from tuner.design.worst_case import tune_robustly
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.judge.report import Row, binding_note, markdown_table
 from tuner.judge.spec import Spec
@@ -123,9 +125,10 @@ def run_design_job(
     for axis, controller in plan:
         mirror = next((d for d in designs if d.axis == "pitch" and d.controller == controller), None)
         if axis == "roll" and mirror is not None and _symmetric(rig, spec):
-            designs.append(_mirror(mirror, rig, spec))
+            d = _mirror(mirror, rig, spec)
         else:
-            designs.append(design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress))
+            d = tune_robustly(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress)
+        designs.append(claimed(d, rig, spec))  # beyond the scenarios: interior plants and command noise
         if advance:
             advance()
     recommended = _recommend(designs)

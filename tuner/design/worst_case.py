@@ -1,10 +1,14 @@
 """Worst case inside the box, as systune's robust mode does it: search the interior for the plant that fails, add it, re-tune.
 
 After a design passes every scenario of the set, :func:`worst_inside` looks for the plant of the
-continuous uncertainty box (:class:`tuner.design.interior.Box`) that minimises its spec margin: a
-Nelder-Mead search in the unit cube of the box's continuous coordinates (coefficient factors and
+continuous uncertainty box (:class:`tuner.design.interior.Box`) that minimises its spec margin: local
+compass searches in the unit cube of the box's continuous coordinates (coefficient factors and
 actuator time constant; model and delay held at the start's), from the :data:`CORNER_STARTS` worst
-corners and the :data:`RANDOM_STARTS` worst of :data:`RANDOM_PROBES` seeded random plants. The margin
+corners and the :data:`RANDOM_STARTS` worst of :data:`RANDOM_PROBES` seeded random plants. A compass
+(pattern) search polls ``x ± step e_i`` for every coordinate, moves to the worst poll if it is worse
+than ``x``, else halves the step; all searches poll together, one batch of the evaluator per round.
+Nelder-Mead, tried first, needs one evaluator call per plant: 430 calls took 10 s on the loaded
+2-core machine, where one batched call of 1,000 plants takes 20 ms. The margin
 is the smallest relative spec margin of the plain metrics (:func:`tuner.judge.verdict.margins`; a
 response that never settles ranks by its final error). :func:`tune_robustly` adds a failing plant to
 the scenario set and re-tunes, until the search finds none or :data:`MAX_ROUNDS` plants were added
@@ -13,13 +17,13 @@ the scenario set and re-tunes, until the search finds none or :data:`MAX_ROUNDS`
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import scipy.optimize
 from numpy.typing import NDArray
 
 from plant.rig import Rig
@@ -41,11 +45,17 @@ CORNER_STARTS = 3
 RANDOM_STARTS = 2
 """Local searches started from the worst of :data:`RANDOM_PROBES` random interior plants."""
 
-RANDOM_PROBES = 64
+RANDOM_PROBES = 256
 """Seeded random interior plants screened for the random starts."""
 
-EVALUATIONS = 60
-"""Nelder-Mead evaluations (one simulated step response each) per local search."""
+INITIAL_STEP = 0.25
+"""First poll step of each compass search, in the unit cube (a quarter of each coordinate's range)."""
+
+MIN_STEP = 1.0 / 128
+"""A compass search stops when its step is below this (under 1 % of each coordinate's range)."""
+
+MAX_POLLS = 40
+"""Poll rounds at most (each one batch of 2 x dim plants per active search)."""
 
 SEARCH_SEED = 11
 """Seed of the random probes (fixed: the search is deterministic)."""
@@ -82,33 +92,41 @@ def _corners(bx: Box) -> Points:
 
 
 def worst_inside(law: Law, bx: Box, req: Requirements, sample_time: float) -> WorstCase:
-    """The plant of ``bx`` where ``law`` has the smallest spec margin, by local searches (module docstring)."""
+    """The plant of ``bx`` where ``law`` has the smallest spec margin, by batched compass searches (module docstring)."""
     started = time.perf_counter()
+    judge = judge_points(law, bx, req, sample_time)
     corners = _corners(bx)
     probes = bx.sample(RANDOM_PROBES, SEARCH_SEED)
-    mc = _margin(judge_points(law, bx, corners, req, sample_time), req)
-    mp = _margin(judge_points(law, bx, probes, req, sample_time), req)
-    evaluations = len(corners) + len(probes)
-    starts = [corners.take([int(i)]) for i in np.argsort(mc, kind="stable")[:CORNER_STARTS]]
-    starts += [probes.take([int(i)]) for i in np.argsort(mp, kind="stable")[:RANDOM_STARTS]]
-    best_x, best_m, best_at = None, np.inf, starts[0]
-    for start in starts:
-
-        def cost(x: NDArray[np.float64], s: Points = start) -> float:
-            p = Points(s.model, s.delay, np.clip(x, 0.0, 1.0)[None, :])
-            return float(_margin(judge_points(law, bx, p, req, sample_time), req)[0])
-
-        x0 = start.x[0]
-        simplex = np.vstack([x0] + [np.clip(x0 + np.where(x0 > 0.5, -0.15, 0.15) * np.eye(bx.dim)[i], 0, 1)
-                                    for i in range(bx.dim)])  # fmt: skip
-        res = scipy.optimize.minimize(cost, x0, method="Nelder-Mead",
-                                      options={"maxfev": EVALUATIONS, "initial_simplex": simplex, "xatol": 1e-3, "fatol": 1e-4})  # fmt: skip
-        evaluations += int(res.nfev)
-        if res.fun < best_m:
-            best_x, best_m, best_at = np.clip(res.x, 0.0, 1.0), float(res.fun), start
-    assert best_x is not None
-    found = Points(best_at.model, best_at.delay, best_x[None, :])
-    metrics = judge_points(law, bx, found, req, sample_time)
+    first = Points(np.concatenate((corners.model, probes.model)), np.concatenate((corners.delay, probes.delay)),
+                   np.vstack((corners.x, probes.x)))  # fmt: skip
+    m0 = _margin(judge(first), req)
+    evaluations = len(first)
+    rank_c = np.argsort(m0[: len(corners)], kind="stable")[:CORNER_STARTS]
+    rank_p = len(corners) + np.argsort(m0[len(corners) :], kind="stable")[:RANDOM_STARTS]
+    cur = first.take(np.concatenate((rank_c, rank_p)))
+    f = m0[np.concatenate((rank_c, rank_p))].copy()
+    k, dim = len(cur), bx.dim
+    step = np.full(k, INITIAL_STEP)
+    directions = np.vstack((np.eye(dim), -np.eye(dim)))
+    for _ in range(MAX_POLLS):
+        active = np.flatnonzero(step >= MIN_STEP)
+        if active.size == 0:
+            break
+        # every active search polls x ± step e_i at once: one batch for all of them
+        x = np.clip(cur.x[active, None, :] + step[active, None, None] * directions[None], 0.0, 1.0).reshape(-1, dim)
+        rows = np.repeat(active, len(directions))
+        fp = _margin(judge(Points(cur.model[rows], cur.delay[rows], x)), req).reshape(active.size, len(directions))
+        evaluations += x.shape[0]
+        best = np.argmin(fp, axis=1)
+        for j, i in enumerate(active):
+            if fp[j, best[j]] < f[i] - 1e-9:
+                cur.x[i] = x[j * len(directions) + best[j]]
+                f[i] = fp[j, best[j]]
+            else:
+                step[i] /= 2.0
+    i = int(np.argmin(f))
+    found = cur.take([i])
+    metrics = judge(found)
     mar = margins(metrics, req)[0]
     return WorstCase(
         float(_margin(metrics, req)[0]), METRICS[int(np.argmin(np.nan_to_num(mar, nan=-np.inf)))], bx.scenario(found, 0),
@@ -150,7 +168,8 @@ def tune_robustly(
                 "run": True, "added": [s.label for s in added], "plants_added": len(added),
                 "worst_margin_inside": found.margin, "binding": {"requirement": found.requirement, "plant": found.plant.label},
                 "cap": rounds, "cap_bound": capped, "rounds": history,
-                "method": f"Nelder-Mead ({EVALUATIONS} evaluations each) in the box's continuous coordinates from the "
+                "method": "compass searches (poll x ± step on each coordinate, halve the step when no poll is worse; "
+                          f"from step {INITIAL_STEP:g} to {MIN_STEP:g} of the range) in the box's continuous coordinates from the "
                           f"{CORNER_STARTS} worst corners and the {RANDOM_STARTS} worst of {RANDOM_PROBES} random plants "
                           f"(seed {SEARCH_SEED}); a failing plant joins the scenario set and the design is re-tuned",
             }  # fmt: skip
@@ -161,6 +180,4 @@ def tune_robustly(
             "adding it and re-tuning")  # fmt: skip
         added.append(found.plant)
     parameters = {**d.parameters, "worst_case_search": block}
-    import dataclasses
-
     return dataclasses.replace(d, parameters=parameters, wall_time=time.perf_counter() - started)
