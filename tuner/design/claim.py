@@ -5,7 +5,9 @@ added, :mod:`tuner.design.worst_case`) is a claim about the whole box and about 
 are noisy. Before its gain file is written, :func:`claimed` also judges it on
 :data:`tuner.design.interior.INTERIOR_PLANTS` seeded random interior plants
 (:func:`tuner.design.interior.interior_check`) and on the spec's command-noise requirement on every
-scenario (:func:`tuner.judge.command_noise.command_noise`). The design passes only if all three
+scenario (:func:`tuner.judge.command_noise.command_noise`), whose linear loop (the complementary filter
+in it) must also be stable on every scenario: a loop unstable there has infinite command noise and fails,
+whatever the limit (the step's 5 s horizon can hide a slowly growing oscillation). The design passes only if all three
 hold; its margin and binding requirement are the smallest over all three, so a design that fails
 inside says which requirement and which plant.
 """
@@ -38,18 +40,20 @@ def claimed(d: Design, rig: Rig, spec: Spec) -> Design:
     worst = int(np.argmax(np.nan_to_num(rms, nan=math.inf)))
     value = float(rms[worst])
     limit = req.command_noise
-    noise_margin = 1.0 if math.isinf(limit) else (limit - value) / limit
-    noise_ok = math.isinf(limit) or value <= limit
+    unstable = [c.label for c, v in zip(d.cases, rms, strict=True) if not math.isfinite(v)]
+    # an unstable linear loop fails whatever the limit: its noise (and any small disturbance) grows without bound
+    noise_margin = -math.inf if unstable else 1.0 if math.isinf(limit) else (limit - value) / limit
+    noise_ok = not unstable and value <= limit
     noise_block: dict[str, Any] = {
         "worst": value, "nominal": float(rms[0]), "limit": limit, "pass": noise_ok, "margin": noise_margin,
-        "scenario": d.cases[worst].label, "scenarios": len(rms),
+        "scenario": d.cases[worst].label, "scenarios": len(rms), "unstable_with_the_filter": unstable,
         "method": NOISE_NOTE.format(accel=noise.imu.accel, gyro=noise.imu.gyro, tc=noise.time_constant),
         "units": "PWM RMS",
     }  # fmt: skip
     candidates = [
         (a.margin, a.binding, a.binding_scenario),
         (interior.margin, interior.binding, f"interior {interior.plant}"),
-        (noise_margin, "command_noise", d.cases[worst].label),
+        (noise_margin, "command_noise (closed loop unstable)" if unstable else "command_noise", d.cases[worst].label),
     ]
     margin, binding, where = min(candidates, key=lambda c: c[0])
     claims = {"interior": interior.as_dict(), "command_noise": noise_block}

@@ -26,8 +26,8 @@ from numpy.typing import NDArray
 from plant.models import TransferFunction
 from plant.rig import Actuator, Rig
 from plant.uncertainty import Robustness, Scenario, coefficient_names, robustness_for
-from runtime.model_following import ModelFollowingGains
 from runtime.laws import ServoGains
+from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from tuner.judge.evaluator import ScenarioBatch, evaluate
 from tuner.judge.metrics import METRICS

@@ -234,6 +234,31 @@ def uncertainty_note(rig: Rig, spec: Spec, axis: str) -> str:
             f"{data}: {', '.join(wider)} from the data)")  # fmt: skip
 
 
+def _beyond_the_vertices(designs: Sequence[Design]) -> list[str]:
+    """summary.md's lines on the claims beyond the scenario set: interior plants, the worst-case search, command noise."""
+    lines = [
+        "## Beyond the vertices: interior plants and sensor noise",
+        "",
+        "Each design is also judged on random plants inside the uncertainty box (seeded), searched for its worst plant "
+        "inside the box (a failing one joins the scenario set and the design is re-tuned), and judged on the RMS command "
+        "its IMU noise causes through the complementary filter (Eq. 1-2).",
+        "",
+        "| design | interior plants | fail | worst margin inside | plants added by the search | command noise PWM RMS (limit) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for d in designs:
+        c = d.assessment.claims
+        if not c:
+            continue
+        i, n = c["interior"], c["command_noise"]
+        w = d.parameters.get("worst_case_search", {})
+        added = str(w.get("plants_added", 0)) + (" (cap reached)" if w.get("cap_bound") else "") if w.get("run") else "not run"
+        inside = min(i["margin"], w["worst_margin_inside"]) if w.get("run") else i["margin"]
+        lines.append(f"| `{d.axis}-{d.controller}` | {i['plants']} (seed {i['seed']}) | {i['failures']} | {100 * inside:.1f} % "
+                     f"| {added} | {n['worst']:.3g} ({n['limit']:g}) |")  # fmt: skip
+    return lines
+
+
 def _summary(
     designs: Sequence[Design], recommended: dict[str, Design], rig: Rig, spec: Spec, nominal_only: bool, wall: float
 ) -> str:
@@ -258,6 +283,7 @@ def _summary(
     for axis, d in recommended.items():
         verdict = "passes on every scenario" if d.assessment.passed else "**no design meets the spec**; the best one"
         lines.append(f"- **{axis}**: `{d.axis}-{d.controller}.json` {verdict}: {binding_note(d.assessment)}.")
+    lines += ["", *_beyond_the_vertices(designs)]
     lines += [
         "",
         "## Certificates (quadratic stability over the vertex polytope)",

@@ -124,8 +124,7 @@ def worst_inside(law: Law, bx: Box, req: Requirements, sample_time: float) -> Wo
                 f[i] = fp[j, best[j]]
             else:
                 step[i] /= 2.0
-    i = int(np.argmin(f))
-    found = cur.take([i])
+    found = cur.take([int(np.argmin(f))])
     metrics = judge(found)
     mar = margins(metrics, req)[0]
     return WorstCase(
@@ -154,14 +153,21 @@ def tune_robustly(
     while True:
         d = design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress, extra=added)
         if nominal_only or not d.assessment.passed:
-            note = "not run: the search saw the nominal model only (--nominal)" if nominal_only else (
-                "not run: the design fails on the scenario set already")  # fmt: skip
+            if nominal_only:
+                note = "not run: the search saw the nominal model only (--nominal)"
+            elif added:
+                note = (f"stopped: re-tuned with {len(added)} interior plant(s) added, the design fails on the enlarged "
+                        "scenario set (its verdict says where)")  # fmt: skip
+            else:
+                note = "not run: the design fails on the scenario set already"
             block: dict[str, Any] = {"run": False, "note": note, "added": [s.label for s in added], "rounds": history}
             break
         say(f"{axis} {controller}: searching the interior of the box for its worst plant")
         found = worst_inside(d.servo, bx, req, rig.sample_time)
-        history.append({"margin": found.margin, "requirement": found.requirement, "plant": found.plant.label,
-                        "passed": found.passed, "evaluations": found.evaluations, "seconds": round(found.seconds, 3)})  # fmt: skip
+        history.append({
+            "margin": found.margin, "requirement": found.requirement, "plant": found.plant.label, "passed": found.passed,
+            "evaluations": found.evaluations, "seconds": round(found.seconds, 3),
+        })  # fmt: skip
         if found.passed or len(added) >= rounds:
             capped = not found.passed
             block = {
@@ -169,9 +175,9 @@ def tune_robustly(
                 "worst_margin_inside": found.margin, "binding": {"requirement": found.requirement, "plant": found.plant.label},
                 "cap": rounds, "cap_bound": capped, "rounds": history,
                 "method": "compass searches (poll x ± step on each coordinate, halve the step when no poll is worse; "
-                          f"from step {INITIAL_STEP:g} to {MIN_STEP:g} of the range) in the box's continuous coordinates from the "
-                          f"{CORNER_STARTS} worst corners and the {RANDOM_STARTS} worst of {RANDOM_PROBES} random plants "
-                          f"(seed {SEARCH_SEED}); a failing plant joins the scenario set and the design is re-tuned",
+                          f"from step {INITIAL_STEP:g} to {MIN_STEP:g} of the range) in the box's continuous coordinates "
+                          f"from the {CORNER_STARTS} worst corners and the {RANDOM_STARTS} worst of {RANDOM_PROBES} "
+                          f"random plants (seed {SEARCH_SEED}); a failing plant joins the set and the design is re-tuned",
             }  # fmt: skip
             if capped:
                 say(f"{axis} {controller}: still fails inside after {rounds} added plants (the cap): {found.plant.label}")

@@ -44,10 +44,10 @@ NOISE_NOTE = (
 )
 
 Law = ServoGains | ModelFollowingGains | MpcGains
-Tick = Callable[[NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np.float64], float]]
+LawStep = Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]
 
 
-def _servo_law(g: ServoGains, ts: float) -> tuple[int, Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]]:
+def _servo_law(g: ServoGains, ts: float) -> tuple[int, LawStep]:
     def law(state: NDArray[np.float64], y: float, ydot: float) -> tuple[NDArray[np.float64], float]:
         # u_max = inf: the loop about rest is unclamped, and the probe stays exactly linear
         _, demand, integral, derivative = servo_step(g.kr, g.ky, g.ki, g.kd, g.tf, math.inf, ts, state[0], state[1], y, ydot, 0.0)
@@ -56,7 +56,7 @@ def _servo_law(g: ServoGains, ts: float) -> tuple[int, Callable[[NDArray[np.floa
     return 2, law
 
 
-def _mpc_law(g: MpcGains, ts: float) -> tuple[int, Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]]:
+def _mpc_law(g: MpcGains, ts: float) -> tuple[int, LawStep]:
     m = g.matrices(ts)
     first = -(np.linalg.inv(m.h2) @ m.f)[0]  # the unconstrained QP's first move per unit of w0 (the interior path)
     mem, delay = m.memory, m.model.delay
@@ -70,9 +70,6 @@ def _mpc_law(g: MpcGains, ts: float) -> tuple[int, Callable[[NDArray[np.float64]
         return np.concatenate((m.az @ z + m.bz * acting, [u], past[: mem - 1])), u
 
     return 4 + mem, law
-
-
-LawStep = Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]
 
 
 def _law_step(law: Law, ts: float) -> tuple[int, LawStep]:

@@ -11,6 +11,7 @@ import tuner.design.axis as axis_module
 from plant.rig import load_rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
+from support import REPO
 from tuner.design.axis import design
 from tuner.design.interior import INTERIOR_PLANTS, Points, box, interior_check
 from tuner.design.worst_case import tune_robustly, worst_inside
@@ -18,8 +19,6 @@ from tuner.gainfile import load_gain_file
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.reference import step_response
 from tuner.judge.spec import load_spec, spec_from_text
-
-from support import REPO
 
 RIG = load_rig("paper")
 SPEC = load_spec()

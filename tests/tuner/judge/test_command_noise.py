@@ -15,12 +15,11 @@ from runtime.estimator import accel_attitude, filter_step
 from runtime.laws import ServoGains, servo_step
 from runtime.mpc import JUDGE_SETTINGS, MpcGains, MpcLaw
 from runtime.mpc_model import MpcTuning
+from support import REPO
 from tuner.gainfile import load_gain_file
 from tuner.judge.command_noise import command_noise
 from tuner.judge.mpc_twin import prediction_model
 from tuner.sweep.noise import Noise
-
-from support import REPO
 
 RIG = load_rig("paper")
 TS = RIG.sample_time
@@ -65,7 +64,9 @@ def test_the_paper_lqr_ff_command_noise_agrees_with_a_seeded_simulation_of_the_r
     st = {"i": 0.0, "d": 0.0}
 
     def step(y: float, ydot: float) -> float:
-        _, demand, st["i"], st["d"] = servo_step(law.kr, law.ky, law.ki, law.kd, law.tf, law.u_max, TS, st["i"], st["d"], y, ydot, 0.0)
+        _, demand, st["i"], st["d"] = servo_step(
+            law.kr, law.ky, law.ki, law.kd, law.tf, law.u_max, TS, st["i"], st["d"], y, ydot, 0.0
+        )
         return demand
 
     simulated = _simulated_rms(step, plant, 60_000, seed=1)
