@@ -24,6 +24,7 @@ from numpy.typing import NDArray
 
 from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
+from runtime.estimator import TIME_CONSTANT
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
@@ -106,7 +107,8 @@ def design(
     full = scenario_batch(searched, rig.sample_time)
     subset = scenario_batch(searched[::4], rig.sample_time)
     speed_first = controller == "2dof"
-    judge = Judge(fam, full, req, objective=speed_score) if speed_first else Judge(fam, full, req)
+    # the 2-DOF's speed-first search also asks for a stable loop with the complementary filter (tuner.judge.loop_stability)
+    judge = Judge(fam, full, req, objective=speed_score, stability=TIME_CONSTANT) if speed_first else Judge(fam, full, req)
     objective = SPEED_OBJECTIVE if speed_first else OBJECTIVE
     stages: list[dict[str, Any]] = []
 

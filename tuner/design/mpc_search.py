@@ -29,10 +29,12 @@ from numpy.typing import NDArray
 from scipy.stats import qmc
 
 from plant.errors import InputError
+from plant.models import DiscretePlant
 from plant.uncertainty import Scenario
 from runtime.mpc import JUDGE_SETTINGS, MpcLaw
 from runtime.mpc_model import MpcMatrices, MpcModel, MpcTuning, build
 from tuner.design.search import SEARCH_BAND
+from tuner.judge.command_noise import command_noise
 from tuner.judge.evaluator import ScenarioBatch, scenario_batch
 from tuner.judge.metrics import step_metrics
 from tuner.judge.mpc_twin import evaluate_mpc
@@ -96,6 +98,7 @@ class MpcJudge:
     req: Requirements
     u_max: float
     simulations: int = 0
+    noise_plants: Sequence[DiscretePlant] = ()  #: the batch's plants, for the command-noise requirement (a quarter on a subset)
 
     def built(self, theta: NDArray[np.float64]) -> MpcMatrices | None:
         """The law of one row, or None if its weights have no Riccati or Kalman solution."""
@@ -113,7 +116,11 @@ class MpcJudge:
         if ok:
             ev = evaluate_mpc(built, b, self.req.step, self.req.horizon,
                               self.req.settling_band, guard=SEARCH_BAND)  # fmt: skip
-            out[ok] = speed_score(ev.metrics, self.req)
+            noise = None
+            if self.noise_plants and math.isfinite(self.req.command_noise):
+                plants = self.noise_plants if batch is None else self.noise_plants[::4]  # the screen's subset: a quarter
+                noise = np.array([command_noise(m, plants, True).max() for m in built])
+            out[ok] = speed_score(ev.metrics, self.req, noise)
             self.simulations += len(ok) * len(b)
         return out
 
@@ -124,12 +131,22 @@ def _tightened(req: Requirements) -> Requirements:
     )
 
 
-def speed_score(metrics: NDArray[np.float64], req: Requirements) -> NDArray[np.float64]:
-    """Scores (C,) of metrics (C, S, 5): ``-worst settling [s]`` if every tightened requirement holds, else below -10."""
+def speed_score(
+    metrics: NDArray[np.float64], req: Requirements, noise: NDArray[np.float64] | None = None
+) -> NDArray[np.float64]:
+    """Scores (C,) of metrics (C, S, 5): ``-worst settling [s]`` if every tightened requirement holds, else below -10.
+
+    ``noise``: each candidate's worst command noise [PWM RMS] (:mod:`tuner.judge.command_noise`), held to the same
+    floor of ``req.command_noise``; ``inf`` (an unstable loop) fails.
+    """
     tight = _tightened(req)
     ok = passes(metrics, tight).all(axis=1)
     m = margins(metrics, tight)
     worst = np.where(np.isfinite(m), m, -10.0).min(axis=(1, 2))
+    if noise is not None:
+        limit = req.command_noise * OVERSHOOT_FLOOR
+        ok &= noise <= limit
+        worst = np.minimum(worst, np.where(np.isfinite(noise), (limit - noise) / limit, -10.0))
     settle = np.nan_to_num(metrics[..., 1], nan=1e3, posinf=1e3).max(axis=1)
     return np.asarray(np.where(ok, -settle, -10.0 + np.minimum(worst, 0.0) - 1e-3 * np.minimum(settle, 1e3)), dtype=np.float64)
 
@@ -152,7 +169,7 @@ def search(
     """Speed-first MPC design on ``scenarios`` (the nominal first); ``sample_time`` the loop's Ts [s]."""
     batch = scenario_batch(scenarios, sample_time)
     subset = scenario_batch(list(scenarios)[::4], sample_time)
-    judge = MpcJudge(model, batch, req, u_max)
+    judge = MpcJudge(model, batch, req, u_max, noise_plants=[s.discrete(sample_time) for s in scenarios])
     lo, hi = BOUNDS[:, 0], BOUNDS[:, 1]
     theta = lo + (hi - lo) * qmc.Sobol(len(BOUNDS), scramble=True, seed=seed).random(n)
     coarse = judge(theta, subset)

@@ -18,9 +18,11 @@ from numpy.typing import NDArray
 from scipy.stats import qmc
 
 from tuner.design.families import Family
-from tuner.design.objective import score
+from tuner.design.objective import OVERSHOOT_FLOOR, score
 from tuner.judge.evaluator import ScenarioBatch, evaluate
+from tuner.judge.loop_stability import command_noise_batch
 from tuner.judge.spec import Requirements
+from tuner.sweep.noise import default_noise
 
 __all__ = ["SEARCH_BAND", "Judge", "polish", "screen"]
 
@@ -47,6 +49,7 @@ class Judge:
     req: Requirements
     simulations: int = 0
     objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] = score
+    stability: float | None = None  #: speed-first only: the filter's t_c [s] for the stability and command-noise check
 
     def __call__(self, theta: NDArray[np.float64], batch: ScenarioBatch | None = None) -> NDArray[np.float64]:
         b = batch or self.batch
@@ -59,6 +62,18 @@ class Judge:
             ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band, guard=SEARCH_BAND, profiles=prof)
             out[ok] = self.objective(ev.metrics, self.req)
             self.simulations += int(ok.sum()) * len(b)
+        if self.stability is not None:
+            # A speed-first score above 1 meets every requirement; it must also be a stable loop with the filter in it
+            # (a finite horizon hides a slowly growing oscillation) whose command noise is within the floor of its
+            # limit (tuner.judge.command_noise), else it ranks below every feasible one by how far it misses.
+            feasible = np.flatnonzero(out > 1.0)
+            if feasible.size and np.isfinite(self.req.command_noise):
+                nz = default_noise()
+                var = ((nz.imu.accel / nz.gravity) ** 2, nz.imu.gyro**2)
+                rms = command_noise_batch(rows[feasible], b, var, self.stability, angle=self.family.axis != "yaw").max(axis=1)
+                limit = self.req.command_noise * (1.0 - OVERSHOOT_FLOOR)
+                miss = np.where(np.isfinite(rms), (rms - limit) / limit, 1.0)
+                out[feasible] = np.where(miss <= 0.0, out[feasible], -np.minimum(miss, 1.0) - 1e-6)
         return out
 
 

@@ -32,6 +32,7 @@ from runtime.estimator import blend
 from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.mpc_model import MpcMatrices
 from tuner.sweep.noise import Noise, default_noise
 
 __all__ = ["NOISE_NOTE", "command_noise", "loop_matrices"]
@@ -43,7 +44,7 @@ NOISE_NOTE = (
     "scenarios"
 )
 
-Law = ServoGains | ModelFollowingGains | MpcGains
+Law = ServoGains | ModelFollowingGains | MpcGains | MpcMatrices
 LawStep = Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]
 
 
@@ -56,8 +57,8 @@ def _servo_law(g: ServoGains, ts: float) -> tuple[int, LawStep]:
     return 2, law
 
 
-def _mpc_law(g: MpcGains, ts: float) -> tuple[int, LawStep]:
-    m = g.matrices(ts)
+def _mpc_law(g: MpcGains | MpcMatrices, ts: float) -> tuple[int, LawStep]:
+    m = g.matrices(ts) if isinstance(g, MpcGains) else g
     first = -(np.linalg.inv(m.h2) @ m.f)[0]  # the unconstrained QP's first move per unit of w0 (the interior path)
     mem, delay = m.memory, m.model.delay
 
@@ -74,7 +75,7 @@ def _mpc_law(g: MpcGains, ts: float) -> tuple[int, LawStep]:
 
 def _law_step(law: Law, ts: float) -> tuple[int, LawStep]:
     """The law about rest as ``(state size, step(state, y, ydot) -> (state, u))``, built once."""
-    if isinstance(law, MpcGains):
+    if isinstance(law, MpcGains | MpcMatrices):
         return _mpc_law(law, ts)
     return _servo_law(law.feedback if isinstance(law, ModelFollowingGains) else law, ts)
 
