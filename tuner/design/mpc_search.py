@@ -131,9 +131,7 @@ def _tightened(req: Requirements) -> Requirements:
     )
 
 
-def speed_score(
-    metrics: NDArray[np.float64], req: Requirements, noise: NDArray[np.float64] | None = None
-) -> NDArray[np.float64]:
+def speed_score(metrics: NDArray[np.float64], req: Requirements, noise: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
     """Scores (C,) of metrics (C, S, 5): ``-worst settling [s]`` if every tightened requirement holds, else below -10.
 
     ``noise``: each candidate's worst command noise [PWM RMS] (:mod:`tuner.judge.command_noise`), held to the same

@@ -90,3 +90,36 @@ def test_an_unstable_loop_has_infinite_command_noise() -> None:
     plant = nominal_scenario(RIG, "pitch").discrete(TS)
     law = ServoGains(kr=-500.0, ky=-500.0, ki=0.0, kd=0.0, tf=0.0, u_max=50.0)  # positive feedback
     assert math.isinf(command_noise(law, [plant], True, NOISE)[0])
+
+
+def test_the_batched_loops_agree_with_the_one_tick_reading_on_every_vertex() -> None:
+    from plant.uncertainty import scenarios
+    from tuner.judge.command_noise import loop_matrices
+    from tuner.judge.evaluator import gains_array, scenario_batch
+    from tuner.judge.loop_stability import command_noise_batch, spectral_radius
+    from tuner.judge.spec import load_spec
+
+    cases = scenarios(RIG, "pitch", load_spec().robustness)
+    batch = scenario_batch(cases, TS)
+    laws = [load_gain_file(REPO / "tuner" / "examples" / f"paper-{n}-pitch.json").servo() for n in ("pid", "lqr", "lqr-ff")]
+    rows = gains_array(laws)
+    rho = spectral_radius(rows, batch, 0.5)
+    rms = command_noise_batch(rows, batch, ((0.2 / 9.81) ** 2, 0.005**2), 0.5)
+    for c, law in enumerate(laws):
+        plants = [s.discrete(TS) for s in cases]
+        ref = [max(abs(np.linalg.eigvals(loop_matrices(law, p, True, 0.5)[0]))) for p in plants]
+        np.testing.assert_allclose(rho[c], ref, rtol=1e-9)
+        np.testing.assert_allclose(rms[c], command_noise(law, plants, True, NOISE), rtol=1e-7)
+
+
+def test_a_spec_sets_command_noise_or_leaves_it_unrequired() -> None:
+    from plant.errors import InputError
+    from tuner.judge.spec import load_spec, spec_from_text
+
+    assert load_spec().requirements("pitch").command_noise == 2.5
+    text = (REPO / "tuner" / "specs" / "paper.toml").read_text()
+    without = "\n".join(line for line in text.splitlines() if not line.startswith("command_noise"))
+    assert math.isinf(spec_from_text(without, "old").requirements("pitch").command_noise)
+    with pytest.raises(InputError) as err:
+        spec_from_text(text.replace("command_noise = 2.5\n", "command_noise = -1.0\n", 1), "bad.toml")
+    assert "command_noise" in str(err.value) and "positive" in str(err.value)
