@@ -107,7 +107,7 @@ def design(
     full = scenario_batch(searched, rig.sample_time)
     subset = scenario_batch(searched[::4], rig.sample_time)
     speed_first = controller == "2dof"
-    # the 2-DOF's speed-first search also asks for a stable loop with the complementary filter (tuner.judge.loop_stability)
+    # the 2-DOF's speed-first search also asks for a stable loop with the filter, within the command-noise floor
     judge = Judge(fam, full, req, objective=speed_score, stability=TIME_CONSTANT) if speed_first else Judge(fam, full, req)
     objective = SPEED_OBJECTIVE if speed_first else OBJECTIVE
     stages: list[dict[str, Any]] = []

@@ -70,7 +70,7 @@ def check_axis(axis: str) -> None:
 def design_mpc(
     rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None,
     extra: Sequence[Scenario] = (),
-) -> Design:
+) -> Design:  # fmt: skip
     """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set (and ``extra``)."""
     check_axis(axis)
     say = progress or (lambda _msg: None)

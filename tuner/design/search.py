@@ -67,12 +67,12 @@ class Judge:
             # (a finite horizon hides a slowly growing oscillation) whose command noise is within the floor of its
             # limit (tuner.judge.command_noise), else it ranks below every feasible one by how far it misses.
             feasible = np.flatnonzero(out > 1.0)
-            if feasible.size and np.isfinite(self.req.command_noise):
+            if feasible.size:
                 nz = default_noise()
                 var = ((nz.imu.accel / nz.gravity) ** 2, nz.imu.gyro**2)
                 rms = command_noise_batch(rows[feasible], b, var, self.stability, angle=self.family.axis != "yaw").max(axis=1)
-                limit = self.req.command_noise * (1.0 - OVERSHOOT_FLOOR)
-                miss = np.where(np.isfinite(rms), (rms - limit) / limit, 1.0)
+                limit = self.req.command_noise * (1.0 - OVERSHOOT_FLOOR)  # inf: stability alone
+                miss = np.where(np.isfinite(rms), (rms - limit) / limit if np.isfinite(limit) else -1.0, 1.0)
                 out[feasible] = np.where(miss <= 0.0, out[feasible], -np.minimum(miss, 1.0) - 1e-6)
         return out
 
