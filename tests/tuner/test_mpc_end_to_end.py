@@ -64,7 +64,9 @@ def test_an_independent_cvxpy_formulation_of_the_gain_file_gives_the_same_comman
     arrays = [np.array(m[k], dtype=float) for k in ("phi", "gamma", "cy", "cd")]
     sc = scenarios(RIG, "pitch")[scenario_index]
     ticks = 100
-    theirs = cvxpy_commands(*arrays, g, g["horizon"], doc(gains)["u_max"], STEP, sc, TS, ticks)
+    # twice the spec's step, so that the box binds (the design, held to its command-noise limit, peaks at ~44 PWM on 10°)
+    step = 2 * STEP
+    theirs = cvxpy_commands(*arrays, g, g["horizon"], doc(gains)["u_max"], step, sc, TS, ticks)
     law = load_gain_file(gains / "pitch-mpc.json").servo()
     assert isinstance(law, MpcGains)
     mpc = law.law(TS, settings={"time_limit": 1e10, "max_iter": 20000})
@@ -72,7 +74,7 @@ def test_an_independent_cvxpy_formulation_of_the_gain_file_gives_the_same_comman
     x = np.zeros(d.phi.shape[0])
     mine = np.empty(ticks)
     for k in range(ticks):
-        mine[k] = mpc.step(float(d.cy @ x), float(d.cd @ x), STEP).u
+        mine[k] = mpc.step(float(d.cy @ x), float(d.cd @ x), step).u
         x = d.phi @ x + d.gamma * (mine[k - d.delay] if k >= d.delay else 0.0)
     assert np.abs(mine).max() == pytest.approx(50.0)  # the box is active: the QP, not only the LQR, is compared
     assert np.abs(mine - theirs).max() < 1e-6

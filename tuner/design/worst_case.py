@@ -186,4 +186,7 @@ def tune_robustly(
             "adding it and re-tuning")  # fmt: skip
         added.append(found.plant)
     parameters = {**d.parameters, "worst_case_search": block}
-    return dataclasses.replace(d, parameters=parameters, wall_time=time.perf_counter() - started)
+    searched = sum(int(r["evaluations"]) for r in history)  # step responses the interior searches simulated
+    return dataclasses.replace(
+        d, parameters=parameters, simulations=d.simulations + searched, wall_time=time.perf_counter() - started
+    )
