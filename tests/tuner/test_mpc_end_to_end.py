@@ -96,7 +96,10 @@ def test_evaluate_and_deploy_sim_agree_with_the_prediction(gains: Path, tmp_path
     columns = read_log(log)
     run = columns["phase"] == "run"
     assert set(columns["fallback_pitch"][run]) <= {"interior", "qp", "inaccurate", "shifted", "lqr"}
-    assert "qp" in set(columns["fallback_pitch"][run])  # the box was active, OSQP solved
+    # Where the nominal response reaches the box, OSQP must have solved; the design held to its command-noise limit
+    # peaks below it on the 10° steps (the runtime's OSQP path is compared with cvxpy on a 20° step above).
+    nominal_peak = doc(gains)["predicted"]["nominal"]["peak_u"]
+    assert "qp" in set(columns["fallback_pitch"][run]) or nominal_peak < doc(gains)["u_max"] - 1e-6
     assert np.all(np.isfinite(columns["qp_us_pitch"][run])) and np.all(columns["qp_iter_pitch"][run] >= 0)
 
 
