@@ -27,7 +27,9 @@ class Assessment:
     ``nominal`` are the metrics on the nominal scenario; ``worst`` the worst value of each metric
     over all scenarios (each may come from a different scenario). ``margin`` is the smallest
     relative margin over requirements and scenarios; ``binding`` names that requirement and
-    ``binding_scenario`` the scenario where it binds.
+    ``binding_scenario`` the scenario where it binds. ``claims`` holds the checks beyond the scenarios
+    that :func:`tuner.design.claim.claimed` adds before a gain file is written (interior plants, command
+    noise); ``passed``, ``margin`` and ``binding`` then cover them too.
     """
 
     nominal: dict[str, float]
