@@ -171,9 +171,7 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
     limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max", "command_noise"}
     optional = {"command_noise"}  # a spec file (or an older gain file's spec) without it does not require it
     values = {
-        n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits)
-        for n in names
-        if n not in optional or n in table
+        n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits) for n in names if n not in optional or n in table
     }
     if values["settling_band"] >= 1.0:
         raise InputError(source, f"{axis}.settling_band", values["settling_band"], "a fraction below 1 (0.05 is ±5 %)")
