@@ -25,6 +25,7 @@ from numpy.typing import NDArray
 
 from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
+from runtime.estimator import TIME_CONSTANT
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
@@ -91,6 +92,7 @@ def design(
     goal: Goal | None = None,
     effort: float = 1.0,
     warm: Sequence[NDArray[np.float64]] = (),
+    extra: Sequence[Scenario] = (),
 ) -> Design:
     """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` over its uncertainty set.
 
@@ -99,26 +101,31 @@ def design(
     fares there and never claims more than was checked. ``goal`` is what the search aims for
     (:mod:`tuner.design.goal`; None: the family's default, as before issue 11). ``effort`` scales the
     search's budget (Sobol candidates, candidates kept, Nelder-Mead evaluations, IPOPT starts), e.g. 0.25 for
-    a front's interior points.
+    a front's interior points. ``extra`` scenarios (interior plants the worst-case search found,
+    :mod:`tuner.design.worst_case`) join the set after its vertices.
     """
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
 
         return design_mpc(
-            rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort, warm=warm
-        )
+            rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort, warm=warm,
+            extra=extra,
+        )  # fmt: skip
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
     fam = family(controller, axis, rig)
-    cases = scenarios(rig, axis, spec.robustness)
+    cases = scenarios(rig, axis, spec.robustness) + list(extra)
     searched = cases[:1] if nominal_only else cases  # the nominal scenario is the first
     full = scenario_batch(searched, rig.sample_time)
     subset = scenario_batch(searched[::4], rig.sample_time)
     speed_first = controller == "2dof"
     aim = goal_for(controller, goal)
     score_fn, objective = servo_objective(aim)
-    judge = Judge(fam, full, req, objective=score_fn)
+    # the 2-DOF's speed-first search also asks for a stable loop with the filter, within the command-noise floor
+    # (its scale: a speed-first score above 1 meets every requirement; the other goals leave it to the claim)
+    stability = TIME_CONSTANT if speed_first and aim.kind == "fast" else None
+    judge = Judge(fam, full, req, objective=score_fn, stability=stability)
     envelope_req = dataclasses.replace(req, settling_time=min(req.settling_time, aim.target))  # IPOPT's bands
     stages: list[dict[str, Any]] = []
     candidates, keep = max(64, round(SCREEN_CANDIDATES * effort)), max(8, round(SCREEN_KEEP * effort))

@@ -32,6 +32,7 @@ import numpy as np
 
 from plant.rig import Rig
 from tuner.design.axis import Design, design
+from tuner.design.claim import claimed
 from tuner.design.goal import Goal
 from tuner.design.recommend import disk_margin, settling
 from tuner.judge.spec import Spec
@@ -119,6 +120,7 @@ def trace_front(
             # the fast end meets every goal, the last point a slightly tighter one; not the MPC's (WARM_STARTED)
             warm = [d.theta for d in (fast, searched[-1]) if d.theta is not None] if controller in WARM_STARTED else []
             searched.append(design(rig, spec, axis, controller, goal=goal, effort=effort * INTERIOR_EFFORT, warm=warm, **run))
+    searched = [claimed(d, rig, spec) for d in searched]  # beyond the scenarios: interior plants and command noise
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
     if not points:
@@ -139,12 +141,10 @@ worst over the set, and the gain file relative to the csv."""
 
 
 def command_noise(design: Design) -> float:
-    """The law's command noise [PWM rms] from the IMU's noise; NaN: not computed.
-
-    No part of quadtune computes it yet (the sweep injects IMU noise into the nonlinear simulator, but
-    reports step metrics only): front.csv says NaN rather than a number nobody measured.
-    """
-    return math.nan
+    """The law's command noise [PWM rms] from the IMU's noise, worst over its scenarios (:mod:`tuner.design.claim`);
+    NaN: not judged (a design that has not been through the claim)."""
+    claims = design.assessment.claims or {}
+    return float(claims["command_noise"]["worst"]) if "command_noise" in claims else math.nan
 
 
 def front_file(d: Design) -> str:

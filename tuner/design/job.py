@@ -13,12 +13,14 @@ from typing import Any
 from plant.rig import AXES, Rig
 from plant.uncertainty import judged_spreads, robustness_for
 from runtime.laws import CONTROLLERS
-from tuner.design.axis import Design, design
+from tuner.design.axis import Design
+from tuner.design.claim import claimed
 from tuner.design.front import Front, front_csv, front_file, trace_front
 from tuner.design.front_plot import plot_fronts
 from tuner.design.knob import design_to
 from tuner.design.plot import plot_axis
 from tuner.design.recommend import RULE, Recommendation, disk_margin, name, recommend, settling
+from tuner.design.worst_case import tune_robustly
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.judge.report import Row, binding_note, markdown_table
 from tuner.judge.spec import Spec
@@ -155,22 +157,21 @@ def run_design_job(
         if axis == "roll" and mirror is not None and _symmetric(rig, spec):
             if front:
                 pitch = next(f for f in fronts if f.axis == "pitch" and f.controller == controller)
-                points = [_mirror(d, rig, spec) for d in pitch.points]
+                points = [claimed(_mirror(d, rig, spec), rig, spec) for d in pitch.points]
                 fronts.append(dataclasses.replace(pitch, axis="roll", points=points, wall_time=0.0))
-                designs.append(recommend(fronts[-1].points).chosen)
+                designs.append(recommend(points).chosen)
             else:
-                designs.append(_mirror(mirror, rig, spec))
+                designs.append(claimed(_mirror(mirror, rig, spec), rig, spec))
         elif front:
+            # the points are claimed in trace_front, before the front is filtered (interior plants, command noise)
             fronts.append(trace_front(rig, spec, axis, controller, front, effort=effort, **run))
             designs.append(recommend(fronts[-1].points).chosen)
         elif settling_target is not None or objective is not None:
-            designs.append(
-                design_to(
-                    rig, spec, axis, controller, settling_target=settling_target, objective=objective, effort=effort, **run
-                )
-            )
+            d = design_to(rig, spec, axis, controller, settling_target=settling_target, objective=objective, effort=effort, **run)
+            designs.append(claimed(d, rig, spec))  # beyond the scenarios: interior plants and command noise
         else:
-            designs.append(design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress))
+            d = tune_robustly(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress)
+            designs.append(claimed(d, rig, spec))
         if advance:
             advance()
     axes = list(dict.fromkeys(d.axis for d in designs))
@@ -233,8 +234,8 @@ def _front_lines(fronts: Sequence[Front]) -> list[str]:
         return []
     out = ["## Fronts (front.csv, front-<axis>.png, front/<axis>-<family>/NN.json)", "",
            "Each family's designs from the fastest passing to the most robust, with the dominated and failing ones "
-           "dropped, so that along a front a faster design is never more robust. Command noise is not computed yet "
-           "(NaN in front.csv).", ""]  # fmt: skip
+           "dropped, so that along a front a faster design is never more robust; each point judged, as every gain file "
+           "is, beyond its scenarios too (interior plants, command noise).", ""]  # fmt: skip
     out += [f"- {f.note()}." for f in fronts]
     return [*out, ""]
 
@@ -320,6 +321,31 @@ def uncertainty_note(rig: Rig, spec: Spec, axis: str) -> str:
             f"{data}: {', '.join(wider)} from the data)")  # fmt: skip
 
 
+def _beyond_the_vertices(designs: Sequence[Design]) -> list[str]:
+    """summary.md's lines on the claims beyond the scenario set: interior plants, the worst-case search, command noise."""
+    lines = [
+        "## Beyond the vertices: interior plants and sensor noise",
+        "",
+        "Each design is also judged on random plants inside the uncertainty box (seeded), searched for its worst plant "
+        "inside the box (a failing one joins the scenario set and the design is re-tuned), and judged on the RMS command "
+        "its IMU noise causes through the complementary filter (Eq. 1-2).",
+        "",
+        "| design | interior plants | fail | worst margin inside | plants added by the search | command noise PWM RMS (limit) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for d in designs:
+        c = d.assessment.claims
+        if not c:
+            continue
+        i, n = c["interior"], c["command_noise"]
+        w = d.parameters.get("worst_case_search", {})
+        added = str(w.get("plants_added", 0)) + (" (cap reached)" if w.get("cap_bound") else "") if w.get("run") else "not run"
+        inside = min(i["margin"], w["worst_margin_inside"]) if w.get("run") else i["margin"]
+        lines.append(f"| `{d.axis}-{d.controller}` | {i['plants']} (seed {i['seed']}) | {i['failures']} | {100 * inside:.1f} % "
+                     f"| {added} | {n['worst']:.3g} ({n['limit']:g}) |")  # fmt: skip
+    return lines
+
+
 def _summary(
     designs: Sequence[Design], recommendations: dict[str, Recommendation], rig: Rig, spec: Spec, nominal_only: bool,
     wall: float, fronts: Sequence[Front] = (),
@@ -352,6 +378,7 @@ def _summary(
         lines.append(f"- **{axis}**: `{d.axis}-{d.controller}.json` {verdict}: {binding_note(d.assessment)}; {r.why_chosen}.")
         if r.runner_up is not None:
             lines.append(f"  Runner-up `{name(r.runner_up)}`, lost: {r.why_runner_up_lost}.")
+    lines += ["", *_beyond_the_vertices(designs)]
     lines += [
         "",
         "## Certificates (quadratic stability over the vertex polytope)",

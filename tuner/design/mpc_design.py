@@ -21,7 +21,7 @@ import numpy as np
 
 from plant.errors import InputError
 from plant.rig import Rig
-from plant.uncertainty import scenarios
+from plant.uncertainty import Scenario, scenarios
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from tuner.design.axis import Design
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
@@ -95,9 +95,9 @@ def check_axis(axis: str) -> None:
 
 def design_mpc(
     rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None,
-    goal: Goal | None = None, effort: float = 1.0, warm: Sequence[np.ndarray] = (),
+    goal: Goal | None = None, effort: float = 1.0, warm: Sequence[np.ndarray] = (), extra: Sequence[Scenario] = (),
 ) -> Design:  # fmt: skip
-    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set.
+    """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set (and ``extra``).
 
     ``goal`` (:mod:`tuner.design.goal`) replaces the speed-first objective: ``robust`` maximises the
     worst-case spec margin, ``settling`` does so under a hard settling target. ``effort`` scales the search's
@@ -107,7 +107,7 @@ def design_mpc(
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
-    cases = scenarios(rig, axis, spec.robustness)
+    cases = scenarios(rig, axis, spec.robustness) + list(extra)
     searched = cases[:1] if nominal_only else cases
     model = prediction_model(rig, axis)
     say(f"{axis} mpc: Sobol screening and Nelder-Mead on the weights, horizon and observer noise")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -27,7 +27,9 @@ class Assessment:
     ``nominal`` are the metrics on the nominal scenario; ``worst`` the worst value of each metric
     over all scenarios (each may come from a different scenario). ``margin`` is the smallest
     relative margin over requirements and scenarios; ``binding`` names that requirement and
-    ``binding_scenario`` the scenario where it binds.
+    ``binding_scenario`` the scenario where it binds. ``claims`` holds the checks beyond the scenarios
+    that :func:`tuner.design.claim.claimed` adds before a gain file is written (interior plants, command
+    noise); ``passed``, ``margin`` and ``binding`` then cover them too.
     """
 
     nominal: dict[str, float]
@@ -39,6 +41,7 @@ class Assessment:
     binding: str
     binding_scenario: str
     evaluation: Evaluation
+    claims: dict[str, Any] = field(default_factory=dict)  #: checks beyond the scenarios (tuner.design.claim), by name
 
     def predicted(self) -> dict[str, Any]:
         """The ``predicted`` block of a gain file."""
@@ -50,6 +53,7 @@ class Assessment:
             "nominal_pass": self.nominal_pass,
             "margin": self.margin,
             "binding": {"requirement": self.binding, "scenario": self.binding_scenario},
+            **self.claims,
         }
 
 

@@ -115,7 +115,8 @@ def test_every_family_front_is_monotone_faster_never_more_robust(narrow_front: P
             doc = json.loads((narrow_front / r["file"]).read_text())
             assert doc["predicted"]["pass"] is True
             assert doc["predicted"]["worst"]["settling_time"] == pytest.approx(float(r["worst_settling_s"]), rel=1e-5)
-            assert math.isnan(float(r["disk_margin"])) and math.isnan(float(r["command_noise_pwm"]))  # not computed yet
+            assert math.isnan(float(r["disk_margin"]))  # not computed yet
+            assert float(r["command_noise_pwm"]) == pytest.approx(doc["predicted"]["command_noise"]["worst"], rel=1e-6)
     for axis in ("pitch", "roll"):
         assert (narrow_front / f"front-{axis}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     roll = json.loads((narrow_front / "front/roll-lqr/01.json").read_text())
