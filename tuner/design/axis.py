@@ -166,7 +166,7 @@ def design(
 
     gains, params = fam.gains(_as_array(best))
     servo = fam.law(_as_array(best))
-    assessment = assess_on(servo, cases, req, rig.sample_time, trajectories=True)
+    assessment = assess_on(servo, cases, req, rig.sample_time, trajectories=True, rig=rig)
     certificate = _certificate(servo, cases, rig.sample_time)
     stages.append({"stage": "assess and certify", "score": best_score, "seconds": time.perf_counter() - started})
     method = (

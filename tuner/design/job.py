@@ -151,7 +151,7 @@ def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
     from tuner.judge.assess import assess_on
 
     cases = scenarios(rig, "roll", spec.robustness)[: len(pitch.cases)]
-    assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True)
+    assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True, rig=rig)
     method = (
         f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"
     )

@@ -85,7 +85,7 @@ def design_mpc(
     stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,
                                      "seconds": time.perf_counter() - started}]  # fmt: skip
     law = MpcGains(model, choice.tuning, rig.u_max)
-    assessment = assess_on(law, cases, req, rig.sample_time, trajectories=True)
+    assessment = assess_on(law, cases, req, rig.sample_time, trajectories=True, rig=rig)
     say(f"{axis} mpc: re-checking on OSQP itself, every scenario")
     metrics, fallbacks, solve_us = osqp_check(model, choice.tuning, cases, req, rig.u_max, rig.sample_time)
     osqp_pass = bool(passes(metrics, req).all())

@@ -2,12 +2,16 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from plant.rig import Rig
+from tuner.judge.disturbance import DisturbanceResponse, equivalent_pwm, input_per_torque, reject
+from tuner.judge.linear_law import linear_law
+from tuner.judge.margins import LoopMargins, loop_margins, worst_margins
 from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
@@ -15,7 +19,8 @@ from runtime.mpc import MpcGains
 from tuner.judge.evaluator import Evaluation, evaluate, scenario_batch
 from tuner.judge.metrics import METRICS
 from tuner.judge.spec import Requirements, Spec
-from tuner.judge.verdict import margins, passes
+from tuner.judge.robust_verdict import robust_margins
+from tuner.judge.verdict import STRICT, margins
 
 __all__ = ["Assessment", "assess", "assess_on", "judged_on"]
 
@@ -27,7 +32,10 @@ class Assessment:
     ``nominal`` are the metrics on the nominal scenario; ``worst`` the worst value of each metric
     over all scenarios (each may come from a different scenario). ``margin`` is the smallest
     relative margin over requirements and scenarios; ``binding`` names that requirement and
-    ``binding_scenario`` the scenario where it binds.
+    ``binding_scenario`` the scenario where it binds. The requirements are the step's and any
+    robustness ones of the spec (:mod:`tuner.judge.robust_verdict`): ``stability`` holds every
+    scenario's stability margins (:mod:`tuner.judge.margins`), ``disturbance`` the torque step's
+    response when the spec asks for one, and ``labels`` the scenarios' names.
     """
 
     nominal: dict[str, float]
@@ -39,9 +47,22 @@ class Assessment:
     binding: str
     binding_scenario: str
     evaluation: Evaluation
+    stability: LoopMargins | None = None
+    disturbance: DisturbanceResponse | None = None
+    disturbance_pwm: float = 0.0  #: the steady command that cancels the torque [PWM]
+    labels: tuple[str, ...] = ()
+
+    def margins_block(self) -> dict[str, Any] | None:
+        """The ``margins`` block of a gain file (worst over the set, with the scenario), or None."""
+        return None if self.stability is None else worst_margins(self.stability, self.labels)
+
+    def disturbance_block(self) -> dict[str, Any] | None:
+        """The ``disturbance`` block of a gain file, or None when the spec asks for no torque step."""
+        return None if self.disturbance is None else self.disturbance.block(self.labels, self.disturbance_pwm)
 
     def predicted(self) -> dict[str, Any]:
         """The ``predicted`` block of a gain file."""
+        robust = {k: v for k, v in (("margins", self.margins_block()), ("disturbance", self.disturbance_block())) if v}
         return {
             "nominal": self.nominal,
             "worst": self.worst,
@@ -50,6 +71,7 @@ class Assessment:
             "nominal_pass": self.nominal_pass,
             "margin": self.margin,
             "binding": {"requirement": self.binding, "scenario": self.binding_scenario},
+            **robust,
         }
 
 
@@ -79,13 +101,32 @@ def assess_on(
     sample_time: float,
     *,
     trajectories: bool = False,
+    rig: Rig | None = None,
 ) -> Assessment:
-    """Assess ``gains`` on ``cases`` (the first is taken as nominal) against ``req``."""
+    """Assess ``gains`` on ``cases`` (the first is taken as nominal) against ``req``.
+
+    ``rig`` gives the torque-to-plant-input gain of the axis (:func:`tuner.judge.disturbance.input_per_torque`);
+    it is required when ``req`` asks for a disturbance test.
+    """
     ev = judged_on(gains, cases, req, sample_time, trajectories=trajectories)
     m = ev.metrics[0]
-    mar = margins(m, req)
+    stability = loop_margins(linear_law(gains, sample_time), [c.discrete(sample_time) for c in cases])
+    disturbance, pwm = None, 0.0
+    if req.disturbance_torque > 0:
+        if rig is None:
+            raise TypeError("assess_on needs the rig to judge a disturbance requirement (its torque-to-input gain)")
+        axis = cases[0].axis
+        band = math.radians(req.disturbance_band_deg) if req.disturbance_band_deg > 0 else req.settling_band * req.step
+        disturbance = reject(
+            gains, cases, sample_time, req.disturbance_torque, input_per_torque(rig, axis), band, req.horizon
+        )
+        pwm = equivalent_pwm(rig, axis, req.disturbance_torque)
+    names, extra, extra_strict = robust_margins(req, stability, disturbance)
+    mar = np.concatenate((margins(m, req), extra), axis=1)
+    strict = np.concatenate((STRICT, extra_strict))
+    ok = np.all(np.where(strict, mar > 0, mar >= 0), axis=1)
+    every = (*METRICS, *names)
     s, j = np.unravel_index(int(np.argmin(mar)), mar.shape)
-    ok = passes(m, req)
     return Assessment(
         nominal=dict(zip(METRICS, (float(v) for v in m[0]), strict=True)),
         worst=dict(zip(METRICS, (float(v) for v in m.max(axis=0)), strict=True)),
@@ -93,9 +134,13 @@ def assess_on(
         nominal_pass=bool(ok[0]),
         passed=bool(ok.all()),
         margin=float(mar[s, j]),
-        binding=METRICS[int(j)],
+        binding=every[int(j)],
         binding_scenario=cases[int(s)].label,
         evaluation=ev,
+        stability=stability,
+        disturbance=disturbance,
+        disturbance_pwm=pwm,
+        labels=tuple(c.label for c in cases),
     )
 
 
@@ -111,5 +156,6 @@ def assess(
     """Assess ``gains`` on ``rig``'s ``axis`` over the spec's uncertainty set (or the nominal alone)."""
     cases = scenarios(rig, axis, spec.robustness)
     return assess_on(
-        gains, cases[:1] if nominal_only else cases, spec.requirements(axis), rig.sample_time, trajectories=trajectories
-    )
+        gains, cases[:1] if nominal_only else cases, spec.requirements(axis), rig.sample_time, trajectories=trajectories,
+        rig=rig,
+    )  # fmt: skip

@@ -19,7 +19,9 @@ __all__ = [
     "MAX_ACTUATOR_TAU",
     "MAX_HORIZON",
     "MAX_STEP",
+    "MAX_TORQUE",
     "MIN_ACTUATOR_TAU",
+    "ROBUSTNESS_FIELDS",
     "Requirements",
     "Spec",
     "load_spec",
@@ -35,6 +37,10 @@ GiB, 1e6 s makes a design run for hours)."""
 MAX_STEP = 10.0
 """Largest reference step [rad, yaw rad/s]: an attitude rig swings within a fraction of a turn and spins at a few
 rad/s; a larger step is a mistake (a step in degrees), and a huge one overflows the plotted responses to inf."""
+
+MAX_TORQUE = 10.0
+"""Largest disturbance torque [N m]: ten times what the paper's rig makes at full differential thrust (4 R cos(alpha)
+x 0.03 N/PWM x 50 PWM = 0.95 N m); a larger one is a unit mistake."""
 
 MIN_ACTUATOR_TAU = 1e-3
 """Shortest actuator time constant [s] in the robustness set: a 1 ms motor is already far faster than any loop
@@ -57,6 +63,15 @@ class Requirements:
     u_max: float  #: PWM, peak |u| demand, at most
     step: float  #: reference step [rad] (yaw: [rad/s])
     horizon: float  #: simulated time [s]
+    # robustness (issue 11), optional: a floor of 0, a torque of 0 or a limit of inf is no requirement
+    gain_margin_db: float = 0.0  #: dB, smaller of the upper and lower gain margins, at least
+    phase_margin_deg: float = 0.0  #: deg, at least
+    delay_margin_ms: float = 0.0  #: ms, at least
+    disk_margin: float = 0.0  #: balanced disk margin alpha (skew 0), at least; below 2
+    disturbance_torque: float = 0.0  #: N m, step torque at the plant input; 0 is no disturbance test
+    disturbance_peak_deg: float = math.inf  #: deg (yaw: deg/s), peak |deviation| after the torque step, at most
+    disturbance_recovery: float = math.inf  #: s, back into ±disturbance_band_deg for good, strictly less than
+    disturbance_band_deg: float = 0.0  #: deg (yaw: deg/s); 0 is the step's own band, settling_band x step
 
 
 @dataclass(frozen=True)
@@ -163,12 +178,14 @@ def _positive(table: dict[str, Any], key: str, source: str, field: str, *, allow
 def _requirements(table: object, source: str, axis: str) -> Requirements:
     if not isinstance(table, dict):
         raise InputError(source, axis, table, "a table of requirements")
-    names = [f.name for f in fields(Requirements)]
+    every = [f.name for f in fields(Requirements)]
     for key in table:
-        if key not in names:
-            raise InputError(source, f"{axis}.{key}", table[key], "one of " + ", ".join(names))
+        if key not in every:
+            raise InputError(source, f"{axis}.{key}", table[key], "one of " + ", ".join(every))
+    names = [n for n in every if n not in ROBUSTNESS_FIELDS]
     limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max"}
-    values = {n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits) for n in names}
+    values: dict[str, float] = {n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits) for n in names}
+    values.update(_robustness_requirements(table, source, axis, values["horizon"]))
     if values["settling_band"] >= 1.0:
         raise InputError(source, f"{axis}.settling_band", values["settling_band"], "a fraction below 1 (0.05 is ±5 %)")
     if values["horizon"] > MAX_HORIZON:
@@ -191,6 +208,40 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
             f"past the settling limit, and the steady-state error is judged over the horizon's last {FINAL_WINDOW:g} s",
         )  # fmt: skip
     return Requirements(**values)
+
+
+ROBUSTNESS_FIELDS = {
+    "gain_margin_db": "a gain margin floor of at least 0 dB (0: none; 6 dB is the textbook floor)",
+    "phase_margin_deg": "a phase margin floor in [0, 180) deg (0: none; 30-45 deg is the textbook floor)",
+    "delay_margin_ms": "a delay margin floor of at least 0 ms (0: none)",
+    "disk_margin": "a disk margin floor in [0, 2) (0: none; alpha is at most 2 at skew 0, 0.3-0.5 is the usual floor)",
+    "disturbance_torque": f"a step torque of at least 0 N m, at most {MAX_TORQUE:g} N m (0: no disturbance test)",
+    "disturbance_peak_deg": "a positive peak deviation [deg] (inf: no limit)",
+    "disturbance_recovery": "a positive recovery time [s] within the horizon (inf: no limit)",
+    "disturbance_band_deg": "a band of at least 0 deg (0: the step's band, settling_band x step)",
+}
+"""The optional robustness requirements (issue 11) and, for a bad value, what was expected."""
+
+
+def _valid_robustness(key: str, value: float, horizon: float) -> bool:
+    """Whether ``value`` is a valid ``key`` of :data:`ROBUSTNESS_FIELDS` (NaN is never valid)."""
+    if key in ("disturbance_peak_deg", "disturbance_recovery"):
+        return value > 0 and (key != "disturbance_recovery" or math.isinf(value) or value <= horizon)
+    upper = {"phase_margin_deg": 180.0, "disk_margin": 2.0, "disturbance_torque": MAX_TORQUE}.get(key, math.inf)
+    return 0 <= value < upper if upper != MAX_TORQUE else 0 <= value <= upper
+
+
+def _robustness_requirements(table: dict[str, Any], source: str, axis: str, horizon: float) -> dict[str, float]:
+    """The optional robustness requirements of an axis table, validated; missing ones keep their defaults."""
+    out: dict[str, float] = {}
+    for key, expected in ROBUSTNESS_FIELDS.items():
+        if key not in table:
+            continue
+        value = _number(table[key])
+        if value is None or math.isnan(value) or not _valid_robustness(key, value, horizon):
+            raise InputError(source, f"{axis}.{key}", shown(table[key]), expected)
+        out[key] = value
+    return out
 
 
 def _robustness(table: object, source: str) -> Robustness:

@@ -1,0 +1,216 @@
+"""Disturbance rejection: a step torque at the plant input, on the sampled loop of every scenario.
+
+The paper's rig is pushed by hand in its experiments; a design that tracks a step fast but
+rejects a push slowly is a poor one. The loop starts at rest on its reference (r = 0, the linear
+loop about any attitude), and at t = 0 a torque ``tau_d`` [N m] steps on and stays. It acts on the
+body, where the actuator's output acts: after the actuator lag, not through it. In the plant's input
+units (:func:`input_per_torque`) it is ``F_d = tau_d / (4 R cos(alpha))`` [N] on pitch and roll (the
+torque of one newton of differential thrust, Eq. 13's input gain) and ``tau_d`` itself on the yaw
+rate (whose input is the yaw torque, Eq. 20); the command that holds it in steady state is
+``F_d / k_actuator`` [PWM] (:func:`equivalent_pwm`; 0.05 N m on the paper's pitch is 2.6 PWM).
+
+Scored per scenario: the peak deviation ``max |y|`` [rad] (yaw: [rad/s]), the recovery time [s]
+(the last time ``|y|`` leaves the band ``±b``, interpolated between samples as the step's settling
+time is; ``inf`` if it is outside at the horizon's end) and the peak demand ``max |u|`` [PWM].
+
+The servo families (PID, PI, LQR, LQR-FF, and the 2-DOF law, whose reference model stays at rest)
+run in a compiled kernel built like :mod:`tuner.judge.evaluator`'s: :func:`runtime.laws.servo_step`
+with its clamp and anti-windup, the evaluator's delay line, the plant's ZOH step plus the
+disturbance's. The MPC runs as its unconstrained linear law (:mod:`tuner.judge.linear_law`): a
+push the rig's ±u_max box would clip makes its recovery ``inf`` (judged failing, never guessed).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numba
+import numpy as np
+import scipy.linalg
+from numpy.typing import NDArray
+
+from plant.models import augmented_state_space
+from plant.rig import MAX_DELAY, Rig
+from plant.uncertainty import Scenario
+from runtime.laws import ServoGains, servo_step
+from runtime.model_following import ModelFollowingGains
+from runtime.mpc import MpcGains
+from tuner.judge.evaluator import ScenarioBatch, gains_array, plant_step, scenario_batch
+from tuner.judge.linear_law import linear_law
+
+__all__ = ["DisturbanceResponse", "disturbance_gamma", "equivalent_pwm", "input_per_torque", "reject", "recovery_time"]
+
+FloatArray = NDArray[np.float64]
+
+_servo = numba.njit(inline="always")(servo_step)
+
+
+def input_per_torque(rig: Rig, axis: str) -> float:
+    """The plant input equivalent to 1 N m of torque on the body: [N/(N m)] on pitch and roll, 1 on the yaw rate."""
+    if axis == "yaw":
+        return 1.0
+    p = rig.params
+    return 1.0 / (4.0 * p.arm * math.cos(p.arm_angle))
+
+
+def equivalent_pwm(rig: Rig, axis: str, torque: float) -> float:
+    """The steady command [PWM] that cancels ``torque`` [N m]: its plant-input equivalent over the actuator gain."""
+    return torque * input_per_torque(rig, axis) / rig.actuator(axis).gain
+
+
+def disturbance_gamma(scenario: Scenario, sample_time: float) -> FloatArray:
+    """ZOH input vector (padded to 3) of a unit constant plant input that bypasses the actuator (module docstring)."""
+    a, _, _, _ = augmented_state_space(scenario.plant, scenario.actuator.gain, scenario.actuator.tau)
+    n = a.shape[0]
+    block = np.zeros((n + 1, n + 1))
+    block[:n, :n] = a
+    block[0, n] = 1.0  # the plant's input enters its first (controllable canonical) state, as the actuator's output does
+    e = scipy.linalg.expm(block * sample_time)
+    out = np.zeros(3)
+    out[:n] = e[:n, n]
+    return out
+
+
+@numba.njit(cache=True)
+def recovery_time(t: FloatArray, y: FloatArray, band: float) -> float:
+    """The last time ``|y|`` leaves ``±band`` [s], interpolated; 0 if never outside, inf if outside at the end."""
+    n = y.shape[0]
+    last = -1
+    for k in range(n - 1, -1, -1):
+        if abs(y[k]) > band:
+            last = k
+            break
+    if last == n - 1:
+        return math.inf
+    if last < 0:
+        return 0.0
+    yk = y[last]
+    level = band if yk > 0.0 else -band
+    frac = (yk - level) / (yk - y[last + 1])
+    return float(t[last] + frac * (t[last + 1] - t[last]) - t[0])
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel(
+    gains: FloatArray, phi: FloatArray, gamma: FloatArray, gd: FloatArray, cy: FloatArray, cd: FloatArray,
+    delay: NDArray[np.int64], dist: FloatArray, ts: float, t: FloatArray, band: float, out: FloatArray,
+) -> None:  # fmt: skip
+    n_c = gains.shape[0]
+    n_s = phi.shape[0]
+    n = t.shape[0]
+    for p in numba.prange(n_c * n_s):
+        c = p // n_s
+        s = p % n_s
+        kr, ky, ki, kd, tf, u_max = gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5]
+        f = phi[s]
+        g = gamma[s]
+        w0, w1, w2 = gd[s, 0] * dist[s], gd[s, 1] * dist[s], gd[s, 2] * dist[s]
+        ring = np.zeros(MAX_DELAY + 1)
+        ys = np.empty(n)
+        x0 = 0.0
+        x1 = 0.0
+        x2 = 0.0
+        integ = 0.0
+        deriv = 0.0
+        peak_u = 0.0
+        for k in range(n):
+            y = cy[s, 0] * x0 + cy[s, 1] * x1 + cy[s, 2] * x2
+            ydot = cd[s, 0] * x0 + cd[s, 1] * x1 + cd[s, 2] * x2
+            u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y, ydot, 0.0, 0.0, 0.0)
+            ys[k] = y
+            peak_u = max(peak_u, abs(demand))
+            x0, x1, x2 = plant_step(f, g, ring, k, delay[s], u, x0, x1, x2)
+            x0, x1, x2 = x0 + w0, x1 + w1, x2 + w2
+        out[c, s, 0] = np.abs(ys).max()
+        out[c, s, 1] = recovery_time(t, ys, band)
+        out[c, s, 2] = peak_u
+
+
+@dataclass(frozen=True)
+class DisturbanceResponse:
+    """The torque step's response on every scenario: arrays (S,) (module docstring)."""
+
+    torque: float  #: N m
+    band: float  #: recovery band [rad] (yaw: [rad/s])
+    peak: FloatArray  #: max |y| [rad] (yaw: [rad/s])
+    recovery: FloatArray  #: s
+    peak_u: FloatArray  #: max |u| demand [PWM]
+
+    def block(self, labels: Sequence[str], pwm: float) -> dict[str, Any]:
+        """The ``disturbance`` block of a gain file: worst peak and recovery over the set with their scenarios."""
+        ip, ir = int(np.argmax(self.peak)), int(np.argmax(self.recovery))
+        return {
+            "torque_nm": self.torque,
+            "equivalent_pwm": pwm,
+            "band_deg": math.degrees(self.band),
+            "worst": {
+                "peak_deg": {"value": math.degrees(float(self.peak[ip])), "scenario": labels[ip]},
+                "recovery_time": {"value": float(self.recovery[ir]), "scenario": labels[ir]},
+                "peak_u": float(self.peak_u.max()),
+            },
+            "nominal": {
+                "peak_deg": math.degrees(float(self.peak[0])),
+                "recovery_time": float(self.recovery[0]),
+                "peak_u": float(self.peak_u[0]),
+            },
+        }
+
+
+def reject(
+    gains: ServoGains | ModelFollowingGains | MpcGains,
+    cases: Sequence[Scenario],
+    sample_time: float,
+    torque: float,
+    per_torque: float,
+    band: float,
+    horizon: float,
+) -> DisturbanceResponse:
+    """Simulate the torque step ``torque`` [N m] (``per_torque`` plant input per N m) on every case over ``horizon`` [s].
+
+    ``band`` is the recovery band [rad] (yaw: [rad/s]).
+    """
+    batch = scenario_batch(cases, sample_time)
+    gd = np.array([disturbance_gamma(c, sample_time) for c in cases])
+    dist = np.full(len(cases), torque * per_torque)
+    n = round(horizon / sample_time) + 1
+    t = np.arange(n, dtype=np.float64) * sample_time
+    if isinstance(gains, MpcGains):
+        peak, rec, pu = _linear(gains, batch, gd, dist, t, band)
+        rec = np.where(pu >= gains.u_max, math.inf, rec)  # the box would clip this push: not the linear law's response
+    else:
+        out = np.empty((1, len(cases), 3))
+        g = np.ascontiguousarray(gains_array([gains]))
+        _kernel(g, batch.phi, batch.gamma, gd, batch.cy, batch.cd, batch.delay, dist, sample_time, t, band, out)
+        peak, rec, pu = out[0, :, 0], out[0, :, 1], out[0, :, 2]
+    return DisturbanceResponse(torque, band, peak, rec, pu)
+
+
+def _linear(
+    gains: MpcGains, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, t: FloatArray, band: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The MPC's unconstrained law on every scenario: ``(peak |y|, recovery time, peak |u|)``, each (S,)."""
+    a, b, c, d = linear_law(gains, batch.sample_time)
+    nc = a.shape[0]
+    s = len(batch)
+    x = np.zeros((s, 3))
+    xc = np.zeros((s, nc))
+    ring = np.zeros((s, MAX_DELAY + 1))
+    ys = np.empty((s, t.size))
+    peak_u = np.zeros(s)
+    rows = np.arange(s)
+    for k in range(t.size):
+        y = np.einsum("si,si->s", batch.cy, x)
+        ydot = np.einsum("si,si->s", batch.cd, x)
+        m = np.stack((y, ydot), axis=1)
+        u = xc @ c + m @ d
+        ys[:, k] = y
+        peak_u = np.maximum(peak_u, np.abs(u))
+        xc = xc @ a.T + m @ b.T
+        ring[:, k % (MAX_DELAY + 1)] = u
+        ua = np.where(k >= batch.delay, ring[rows, (k - batch.delay) % (MAX_DELAY + 1)], 0.0)
+        x = np.einsum("sij,sj->si", batch.phi, x) + batch.gamma * ua[:, None] + gd * dist[:, None]
+    recovery = np.array([recovery_time(t, y, band) for y in ys])
+    return np.abs(ys).max(axis=1), recovery, peak_u
