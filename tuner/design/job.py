@@ -15,7 +15,7 @@ from runtime.laws import CONTROLLERS
 from tuner.design.axis import Design, design
 from tuner.design.plot import plot_axis
 from tuner.gainfile import VERSION, GainFile, write_gain_file
-from tuner.judge.report import Row, binding_note, markdown_table
+from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
 from tuner.judge.spec import Spec
 from tuner.outputs import DirectoryOutput
 
@@ -249,6 +249,11 @@ def _summary(
         *(f"- {uncertainty_note(rig, spec, axis)}" for axis in recommended),
         "",
         markdown_table(rows),
+        "Stability margins of the sampled loop broken at the actuator input (the MPC: its unconstrained law; the "
+        "2-DOF: its feedback), the worst of each over the set, and the response to the spec's step torque at the plant "
+        "input (worst peak deviation, worst recovery into the band):",
+        "",
+        robustness_markdown(rows),
         "## Recommended",
         "",
     ]

@@ -9,17 +9,17 @@ from typing import Any
 import numpy as np
 
 from plant.rig import Rig
-from tuner.judge.disturbance import DisturbanceResponse, equivalent_pwm, input_per_torque, reject
-from tuner.judge.linear_law import linear_law
-from tuner.judge.margins import LoopMargins, loop_margins, worst_margins
 from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from tuner.judge.disturbance import DisturbanceResponse, equivalent_pwm, input_per_torque, reject
 from tuner.judge.evaluator import Evaluation, evaluate, scenario_batch
+from tuner.judge.linear_law import linear_law
+from tuner.judge.margins import LoopMargins, loop_margins, worst_margins
 from tuner.judge.metrics import METRICS
-from tuner.judge.spec import Requirements, Spec
 from tuner.judge.robust_verdict import robust_margins
+from tuner.judge.spec import Requirements, Spec
 from tuner.judge.verdict import STRICT, margins
 
 __all__ = ["Assessment", "assess", "assess_on", "judged_on"]

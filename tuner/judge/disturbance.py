@@ -41,7 +41,7 @@ from runtime.mpc import MpcGains
 from tuner.judge.evaluator import ScenarioBatch, gains_array, plant_step, scenario_batch
 from tuner.judge.linear_law import linear_law
 
-__all__ = ["DisturbanceResponse", "disturbance_gamma", "equivalent_pwm", "input_per_torque", "reject", "recovery_time"]
+__all__ = ["DisturbanceResponse", "disturbance_gamma", "equivalent_pwm", "input_per_torque", "recovery_time", "reject"]
 
 FloatArray = NDArray[np.float64]
 

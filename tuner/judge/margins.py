@@ -31,7 +31,7 @@ unstable has every margin 0 (there is no robustness to speak of); its step fails
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -56,7 +56,7 @@ MARGINS = ("gain_margin_upper_db", "gain_margin_lower_db", "phase_margin_deg", "
 """The margins' names, as gain files and the spec spell them."""
 
 _NX = 3
-_STEPS = 40  # refinement steps: bisection halves a 0.85 % bracket to 1e-14, golden section a 1.7 % one to 1e-10 (the peak value to 1e-20)
+_STEPS = 40  # refinement steps: bisection takes a 0.85 % bracket to 1e-14, golden section a 1.7 % one to 1e-10
 _PEAKS = 3  # local maxima of |S - 1/2| refined per scenario
 
 
@@ -236,7 +236,9 @@ def loop_margins(law: LinearLaw, plants: Sequence[DiscretePlant]) -> LoopMargins
         loop, (gs, grid[gw], grid[gw + 1]), (ps, grid[pw], grid[pw + 1]),
         (ds, grid[np.maximum(dw - 1, 0)], grid[np.minimum(dw + 1, GRID - 1)]),
     )  # fmt: skip
-    rc, r180, rpk = np.split(loop.response(np.concatenate((gs, ps, ds)), np.concatenate((wc, w180, wpk))), [gs.size, gs.size + ps.size])
+    rc, r180, rpk = np.split(
+        loop.response(np.concatenate((gs, ps, ds)), np.concatenate((wc, w180, wpk))), [gs.size, gs.size + ps.size]
+    )
 
     # gain crossovers -> phase and delay margins
     pm = np.remainder(np.angle(rc, deg=True), 360.0) - 180.0

@@ -17,8 +17,9 @@ from rich.table import Table
 from rich.text import Text
 
 from tuner.judge.assess import Assessment
+from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS
 
-__all__ = ["REQUIREMENTS", "Row", "binding_note", "markdown_table", "rich_table"]
+__all__ = ["REQUIREMENTS", "Row", "binding_note", "markdown_table", "rich_table", "robustness_markdown", "robustness_note"]
 
 _HEAD = ("axis", "controller", "case", "rise s", "settling s", "overshoot %", "ss error %", "peak |u| PWM", "pass")
 _SHORT = ("case", "rise s", "settle s", "OS %", "sse %", "|u| PWM", "pass")
@@ -57,6 +58,7 @@ REQUIREMENTS = {
     "overshoot": "overshoot",
     "steady_state_error": "steady-state error",
     "peak_u": "peak |u|",
+    **ROBUST_REQUIREMENTS,
 }
 """Each metric's requirement as a sentence names it (the metric names are the gain files' keys)."""
 
@@ -65,6 +67,56 @@ def binding_note(a: Assessment) -> str:
     """Which requirement binds and where, in words."""
     verb = "binds" if a.passed else "fails"
     return f"{REQUIREMENTS.get(a.binding, a.binding)} {verb} (margin {a.margin * 100:+.1f} %) on {a.binding_scenario}"
+
+
+def _db(v: float) -> str:
+    return "inf" if math.isinf(v) else f"{v:.1f}"
+
+
+def robustness_note(a: Assessment, axis: str) -> str:
+    """The worst stability margins over the set (and the torque step's response), in one line of words."""
+    if a.stability is None:
+        return "no stability margins"
+    w = {k: v["value"] for k, v in (a.margins_block() or {})["worst"].items()}
+    text = (
+        f"margins (worst of {a.scenarios}): gain up {_db(w['gain_margin_upper_db'])} dB, "
+        f"down {_db(w['gain_margin_lower_db'])} dB, "
+        f"phase {_fmt(w['phase_margin_deg'], 1)} deg, delay {_fmt(w['delay_margin_ms'], 1)} ms, disk {w['disk_margin']:.3f}"
+    )
+    unstable = int((~a.stability.stable).sum())
+    if unstable:
+        text += f"; the unsaturated loop is UNSTABLE on {unstable} scenario{'s' if unstable > 1 else ''}"
+    d = a.disturbance_block()
+    if d is not None:
+        unit = "deg/s" if axis == "yaw" else "deg"
+        recovery = d["worst"]["recovery_time"]["value"]
+        back = f"never back within ±{d['band_deg']:.2f} {unit}" if math.isinf(recovery) else (
+            f"back within ±{d['band_deg']:.2f} {unit} in {recovery:.2f} s")  # fmt: skip
+        peak = d["worst"]["peak_deg"]["value"]
+        text += f"; a {d['torque_nm']:g} N m push ({d['equivalent_pwm']:.1f} PWM): peak {peak:.2f} {unit}, {back}"
+    return text
+
+
+def robustness_markdown(rows: Sequence[Row]) -> str:
+    """Stability margins (worst over the set, and the scenario of the worst disk margin) and disturbance rejection."""
+    head = ["design", "gain up dB", "gain down dB", "phase deg", "delay ms", "disk", "worst disk on", "push peak", "recovery s"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for row in rows:
+        block = row.assessment.margins_block()
+        if block is None:
+            continue
+        w = block["worst"]
+        d = row.assessment.disturbance_block()
+        unit = "deg/s" if row.axis == "yaw" else "deg"
+        peak = "" if d is None else f"{d['worst']['peak_deg']['value']:.2f} {unit}"
+        rec = "" if d is None else _fmt(d["worst"]["recovery_time"]["value"])
+        cells = [
+            row.label, _db(w["gain_margin_upper_db"]["value"]), _db(w["gain_margin_lower_db"]["value"]),
+            _fmt(w["phase_margin_deg"]["value"], 1), _fmt(w["delay_margin_ms"]["value"], 1),
+            f"{w['disk_margin']['value']:.3f}", w["disk_margin"]["scenario"], peak, rec,
+        ]  # fmt: skip
+        lines.append("| " + " | ".join(_md(c) for c in cells) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def rich_table(rows: Sequence[Row], title: str) -> RenderableType:
@@ -79,6 +131,8 @@ def rich_table(rows: Sequence[Row], title: str) -> RenderableType:
         table.add_row(Text(row.label), *nominal)
         table.add_row("", *worst)
         notes.append(Text(f"{row.label} ({row.axis} {row.controller}): {binding_note(row.assessment)}"))
+        if row.assessment.stability is not None:
+            notes.append(Text(f"  {robustness_note(row.assessment, row.axis)}"))
     legend = Text("OS overshoot, sse steady-state error, |u| peak demand before the clamp.")
     return Group(table, legend, Text("What binds (the smallest margin), and where:"), *notes)
 

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 
@@ -32,7 +31,8 @@ def _measurements(n: int, scale: float) -> np.ndarray:
 
 
 @pytest.mark.parametrize(
-    "gains", [PIDGains(40.0, 30.0, 8.0, 0.02).servo(1e9), LQRGains((33.1, 7.9), 50.0).servo(1e9), PIDGains(5.0, 9.0, 0.0).servo(1e9)]
+    "gains",
+    [PIDGains(40.0, 30.0, 8.0, 0.02).servo(1e9), LQRGains((33.1, 7.9), 50.0).servo(1e9), PIDGains(5.0, 9.0, 0.0).servo(1e9)],
 )
 def test_servo_linear_law_is_the_runtime_law_unclamped(gains) -> None:
     meas = _measurements(300, 0.2)
@@ -46,7 +46,9 @@ def test_mpc_linear_law_is_the_osqp_law_while_its_box_is_inactive(delay: int) ->
     rig = load_rig("paper")
     model = prediction_model(rig, "pitch")
     model = type(model)(model.phi, model.gamma, model.cy, model.cd, delay, model.sample_time)
-    tuning = MpcTuning(q_y=2000.0, q_v=20.0, r_u=1.0, r_du=0.5, horizon=20, sigma_y=1e-3, sigma_ydot=1e-2, sigma_u=1.0, sigma_d=0.1)
+    tuning = MpcTuning(
+        q_y=2000.0, q_v=20.0, r_u=1.0, r_du=0.5, horizon=20, sigma_y=1e-3, sigma_ydot=1e-2, sigma_u=1.0, sigma_d=0.1
+    )
     gains = MpcGains(model, tuning, 50.0)
     mpc = gains.law(TS, settings=JUDGE_SETTINGS)
     meas = _measurements(300, 0.002)  # small: the plan stays inside the ±50 PWM box
