@@ -181,11 +181,25 @@ def reject(
         peak, rec, pu = _linear(gains, batch, gd, dist, t, band)
         rec = np.where(pu >= gains.u_max, math.inf, rec)  # the box would clip this push: not the linear law's response
     else:
-        out = np.empty((1, len(cases), 3))
-        g = np.ascontiguousarray(gains_array([gains]))
-        _kernel(g, batch.phi, batch.gamma, gd, batch.cy, batch.cd, batch.delay, dist, sample_time, t, band, out)
-        peak, rec, pu = out[0, :, 0], out[0, :, 1], out[0, :, 2]
+        peak, rec, pu = reject_batch(gains_array([gains]), batch, gd, dist, horizon, band)[0].T
     return DisturbanceResponse(torque, band, peak, rec, pu)
+
+
+def reject_batch(
+    gains: FloatArray, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, horizon: float, band: float
+) -> FloatArray:
+    """The compiled kernel: candidates (C, 6) of :func:`tuner.judge.evaluator.gains_array` on a packed batch.
+
+    ``gd`` (S, 3) the disturbance's ZOH input vectors (:func:`disturbance_gamma`), ``dist`` (S,) its size in plant
+    input units, ``band`` [rad]. Returns (C, S, 3): peak |y|, recovery time [s], peak |u| [PWM].
+    """
+    ts = batch.sample_time
+    n = round(horizon / ts) + 1
+    t = np.arange(n, dtype=np.float64) * ts
+    out = np.empty((gains.shape[0], len(batch), 3))
+    g = np.ascontiguousarray(gains, dtype=np.float64)
+    _kernel(g, batch.phi, batch.gamma, np.ascontiguousarray(gd), batch.cy, batch.cd, batch.delay, dist, ts, t, band, out)
+    return out
 
 
 def _linear(
