@@ -16,7 +16,7 @@ from plant.uncertainty import nominal_scenario, scenarios
 from runtime.laws import LQRGains, PIDGains, ServoGains
 from support import run_tune
 from tuner.judge.assess import assess, assess_on
-from tuner.judge.disturbance import disturbance_gamma, equivalent_pwm, input_per_torque, reject, reject_batch
+from tuner.judge.disturbance import equivalent_pwm, input_per_torque, reject, reject_batch
 from tuner.judge.evaluator import ScenarioBatch, gains_array
 from tuner.judge.report import binding_note
 from tuner.judge.spec import load_spec, spec_from_text
@@ -35,11 +35,9 @@ def test_recovery_of_a_first_order_loop_is_the_closed_form() -> None:
     """
     phi, gamma, rho, d, band = 0.9, 0.1, 0.8, 1.0, 0.01
     kp, ki = phi / gamma, (1.0 - rho) / (gamma * TS)
-    pad = np.zeros((1, 3))
-    batch = ScenarioBatch(
-        np.diag([phi, 0.0, 0.0])[None], pad + [gamma, 0, 0], pad + [1.0, 0, 0], pad.copy(), np.zeros(1, dtype=np.int64), TS
-    )
-    out = reject_batch(gains_array([ServoGains(kp, kp, ki, 0.0, 0.0, 1e9)]), batch, pad + [gamma, 0, 0], np.array([d]), 1.0, band)
+    g, cy = np.array([[gamma, 0.0, 0.0]]), np.array([[1.0, 0.0, 0.0]])
+    batch = ScenarioBatch(np.diag([phi, 0.0, 0.0])[None], g, cy, np.zeros((1, 3)), np.zeros(1, dtype=np.int64), TS)
+    out = reject_batch(gains_array([ServoGains(kp, kp, ki, 0.0, 0.0, 1e9)]), batch, g.copy(), np.array([d]), 1.0, band)
     peak, recovery, peak_u = out[0, 0]
     k_last = math.ceil(math.log(band / (gamma * d)) / math.log(rho))  # last k with gamma d rho^(k-1) > band
     y = [gamma * d * rho ** (k - 1) for k in (k_last, k_last + 1)]
@@ -60,7 +58,8 @@ def test_the_torque_step_on_the_paper_rig_is_python_controls_forced_response() -
     assert equivalent_pwm(rig, "pitch", 0.05) == pytest.approx(f_d / 0.03)
     gains = LQRGains((33.1, 7.9), 50.0).servo(50.0)
     got = reject(gains, [sc], TS, 0.05, input_per_torque(rig, "pitch"), math.radians(0.5), 5.0)
-    # reference: theta = P(s) (F + F_d), F = 0.03/(0.1 s + 1) u; ZOH of both inputs; u = -(K0 + kI Ts z/(z-1)) theta - K1 theta_dot
+    # reference: theta = P(s) (F + F_d), F = 0.03/(0.1 s + 1) u; ZOH of both inputs;
+    # u = -(K0 + kI Ts z/(z-1)) theta - K1 theta_dot
     s = ct.tf("s")
     body = ct.ss(60.0 / (s**2 + 3.3 * s + 13.6))
     act = ct.ss(0.03 / (0.1 * s + 1.0))
@@ -78,7 +77,9 @@ def test_the_torque_step_on_the_paper_rig_is_python_controls_forced_response() -
 
 
 def _close(p: ct.StateSpace, k0: float, k1: float, ki: float) -> ct.StateSpace:
-    """Close u = -(k0 theta + k1 theta_dot) + I, I_k = I_{k-1} - ki Ts theta_k around p (inputs u, F_d): input F_d, output theta."""
+    """Close u = -(k0 theta + k1 theta_dot) + I, I_k = I_{k-1} - ki Ts theta_k around p (inputs u, F_d).
+
+    The closed loop's input is F_d, its output theta."""
     a, b, c = p.A, p.B, p.C
     n = a.shape[0]
     # state [x, I_{k-1}]; u_k = -(k0 + ki Ts) theta_k - k1 theta_dot_k + I_{k-1}
@@ -142,7 +143,8 @@ def test_the_default_spec_states_the_robustness_requirements() -> None:
     ("field", "value"),
     [("gain_margin_db", "-6.0"), ("phase_margin_deg", "-30.0"), ("disk_margin", "-0.3"), ("delay_margin_ms", "-1.0"),
      ("disk_margin", "2.5"), ("phase_margin_deg", "180.0"), ("disturbance_torque", "-0.05"), ("disturbance_torque", "50.0"),
-     ("disturbance_recovery", "0.0"), ("disturbance_recovery", "9.0"), ("disturbance_peak_deg", "-1.0"), ("gain_margin_db", "nan")],
+     ("disturbance_recovery", "0.0"), ("disturbance_recovery", "9.0"), ("disturbance_peak_deg", "-1.0"),
+     ("gain_margin_db", "nan")],
 )  # fmt: skip
 def test_a_bad_robustness_requirement_is_one_line_naming_it(field: str, value: str) -> None:
     lines = [ln for ln in PAPER_TEXT.splitlines() if not ln.startswith(f"{field} =")]
