@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+import math
 from dataclasses import dataclass
 
 from plant.models import DiscretePlant, TransferFunction, discretise
@@ -19,6 +20,7 @@ __all__ = [
     "nominal_scenario",
     "robustness_for",
     "scenarios",
+    "torque_input",
 ]
 
 
@@ -51,17 +53,27 @@ class Scenario:
     actuator: Actuator
     delay: int  #: computational delay [samples]
     label: str  #: human-readable description, e.g. "identified gain+20% tau=0.15s delay=1"
+    torque_input: float | None = None  #: plant input per N m of torque on the body (:func:`torque_input`)
 
     def discrete(self, sample_time: float) -> DiscretePlant:
         """ZOH form at ``sample_time`` [s]."""
         return discretise(self.plant, self.actuator.gain, self.actuator.tau, sample_time, self.delay)
 
 
+def torque_input(rig: Rig, axis: str) -> float:
+    """The plant input that acts as 1 N m of torque on the body: 1 / (4 R cos(alpha)) [N/(N m)] on pitch and roll
+    (the torque of one newton of differential thrust, Eq. 13), 1 on the yaw rate (its input is the torque, Eq. 20)."""
+    if axis == "yaw":
+        return 1.0
+    return 1.0 / (4.0 * rig.params.arm * math.cos(rig.params.arm_angle))
+
+
 def nominal_scenario(rig: Rig, axis: str) -> Scenario:
     """The rig's nominal model of ``axis`` with its actuator and delay as the rig file gives them."""
     name, tf = rig.nominal_model(axis)
     act = rig.actuator(axis)
-    return Scenario(axis, name, tf, act, rig.delay, f"{name} nominal tau={act.tau:g}s delay={rig.delay}")
+    label = f"{name} nominal tau={act.tau:g}s delay={rig.delay}"
+    return Scenario(axis, name, tf, act, rig.delay, label, torque_input(rig, axis))
 
 
 def scenarios(rig: Rig, axis: str, robustness: Robustness | None = None) -> list[Scenario]:
@@ -82,7 +94,8 @@ def scenarios(rig: Rig, axis: str, robustness: Robustness | None = None) -> list
         if tf is None:
             continue
         if rob.nominal and name != out[0].model:
-            out.append(Scenario(axis, name, tf, act, rig.delay, f"{name} nominal tau={act.tau:g}s delay={rig.delay}"))
+            label = f"{name} nominal tau={act.tau:g}s delay={rig.delay}"
+            out.append(Scenario(axis, name, tf, act, rig.delay, label, torque_input(rig, axis)))
         spreads = [("gain", rob.gain)]
         spreads += [("damping", rob.damping), ("stiffness", rob.stiffness)] if tf.order == 2 else [("pole", rob.pole)]
         spreads = [(k, s) for k, s in spreads if s > 0]
@@ -99,7 +112,8 @@ def scenarios(rig: Rig, axis: str, robustness: Robustness | None = None) -> list
                 for delay in rob.delay:
                     out.append(
                         Scenario(
-                            axis, name, perturbed, Actuator(act.gain, tau), delay, f"{name} {text} tau={tau:g}s delay={delay}"
+                            axis, name, perturbed, Actuator(act.gain, tau), delay, f"{name} {text} tau={tau:g}s delay={delay}",
+                            torque_input(rig, axis),
                         )
                     )
     return out

@@ -13,7 +13,7 @@ from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
-from tuner.judge.disturbance import DisturbanceResponse, equivalent_pwm, input_per_torque, reject
+from tuner.judge.disturbance import DisturbanceResponse, input_per_torque, reject
 from tuner.judge.evaluator import Evaluation, evaluate, scenario_batch
 from tuner.judge.linear_law import linear_law
 from tuner.judge.margins import LoopMargins, loop_margins, worst_margins
@@ -105,22 +105,21 @@ def assess_on(
 ) -> Assessment:
     """Assess ``gains`` on ``cases`` (the first is taken as nominal) against ``req``.
 
-    ``rig`` gives the torque-to-plant-input gain of the axis (:func:`tuner.judge.disturbance.input_per_torque`);
-    it is required when ``req`` asks for a disturbance test.
+    The torque-to-plant-input gain of a disturbance test is ``rig``'s (:func:`plant.uncertainty.torque_input`), else
+    the scenarios' own (:attr:`plant.uncertainty.Scenario.torque_input`, set by :func:`plant.uncertainty.scenarios`).
     """
     ev = judged_on(gains, cases, req, sample_time, trajectories=trajectories)
     m = ev.metrics[0]
     stability = loop_margins(linear_law(gains, sample_time), [c.discrete(sample_time) for c in cases])
     disturbance, pwm = None, 0.0
     if req.disturbance_torque > 0:
-        if rig is None:
-            raise TypeError("assess_on needs the rig to judge a disturbance requirement (its torque-to-input gain)")
         axis = cases[0].axis
+        per_torque = input_per_torque(rig, axis) if rig is not None else cases[0].torque_input
+        if per_torque is None:
+            raise TypeError("a disturbance test needs the rig or scenarios that know their torque input")
         band = math.radians(req.disturbance_band_deg) if req.disturbance_band_deg > 0 else req.settling_band * req.step
-        disturbance = reject(
-            gains, cases, sample_time, req.disturbance_torque, input_per_torque(rig, axis), band, req.horizon
-        )
-        pwm = equivalent_pwm(rig, axis, req.disturbance_torque)
+        disturbance = reject(gains, cases, sample_time, req.disturbance_torque, per_torque, band, req.horizon)
+        pwm = req.disturbance_torque * per_torque / cases[0].actuator.gain
     names, extra, extra_strict = robust_margins(req, stability, disturbance)
     mar = np.concatenate((margins(m, req), extra), axis=1)
     strict = np.concatenate((STRICT, extra_strict))

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from plant.models import augmented_state_space
 from plant.rig import MAX_DELAY, Rig
-from plant.uncertainty import Scenario
+from plant.uncertainty import Scenario, torque_input
 from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
@@ -50,10 +50,7 @@ _servo = numba.njit(inline="always")(servo_step)
 
 def input_per_torque(rig: Rig, axis: str) -> float:
     """The plant input equivalent to 1 N m of torque on the body: [N/(N m)] on pitch and roll, 1 on the yaw rate."""
-    if axis == "yaw":
-        return 1.0
-    p = rig.params
-    return 1.0 / (4.0 * p.arm * math.cos(p.arm_angle))
+    return torque_input(rig, axis)
 
 
 def equivalent_pwm(rig: Rig, axis: str, torque: float) -> float:

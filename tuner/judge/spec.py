@@ -185,7 +185,6 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
     names = [n for n in every if n not in ROBUSTNESS_FIELDS]
     limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max"}
     values: dict[str, float] = {n: _positive(table, n, source, f"{axis}.{n}", allow_inf=n in limits) for n in names}
-    values.update(_robustness_requirements(table, source, axis, values["horizon"]))
     if values["settling_band"] >= 1.0:
         raise InputError(source, f"{axis}.settling_band", values["settling_band"], "a fraction below 1 (0.05 is ±5 %)")
     if values["horizon"] > MAX_HORIZON:
@@ -207,6 +206,7 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
             f"at least settling_time + {FINAL_WINDOW:g} = {settling + FINAL_WINDOW:g} s: a response must be simulated "
             f"past the settling limit, and the steady-state error is judged over the horizon's last {FINAL_WINDOW:g} s",
         )  # fmt: skip
+    values.update(_robustness_requirements(table, source, axis))
     return Requirements(**values)
 
 
@@ -217,28 +217,28 @@ ROBUSTNESS_FIELDS = {
     "disk_margin": "a disk margin floor in [0, 2) (0: none; alpha is at most 2 at skew 0, 0.3-0.5 is the usual floor)",
     "disturbance_torque": f"a step torque of at least 0 N m, at most {MAX_TORQUE:g} N m (0: no disturbance test)",
     "disturbance_peak_deg": "a positive peak deviation [deg] (inf: no limit)",
-    "disturbance_recovery": "a positive recovery time [s] within the horizon (inf: no limit)",
+    "disturbance_recovery": "a positive recovery time [s] (inf: no limit; judged within the horizon)",
     "disturbance_band_deg": "a band of at least 0 deg (0: the step's band, settling_band x step)",
 }
 """The optional robustness requirements (issue 11) and, for a bad value, what was expected."""
 
 
-def _valid_robustness(key: str, value: float, horizon: float) -> bool:
+def _valid_robustness(key: str, value: float) -> bool:
     """Whether ``value`` is a valid ``key`` of :data:`ROBUSTNESS_FIELDS` (NaN is never valid)."""
     if key in ("disturbance_peak_deg", "disturbance_recovery"):
-        return value > 0 and (key != "disturbance_recovery" or math.isinf(value) or value <= horizon)
+        return value > 0
     upper = {"phase_margin_deg": 180.0, "disk_margin": 2.0, "disturbance_torque": MAX_TORQUE}.get(key, math.inf)
     return 0 <= value < upper if upper != MAX_TORQUE else 0 <= value <= upper
 
 
-def _robustness_requirements(table: dict[str, Any], source: str, axis: str, horizon: float) -> dict[str, float]:
+def _robustness_requirements(table: dict[str, Any], source: str, axis: str) -> dict[str, float]:
     """The optional robustness requirements of an axis table, validated; missing ones keep their defaults."""
     out: dict[str, float] = {}
     for key, expected in ROBUSTNESS_FIELDS.items():
         if key not in table:
             continue
         value = _number(table[key])
-        if value is None or math.isnan(value) or not _valid_robustness(key, value, horizon):
+        if value is None or math.isnan(value) or not _valid_robustness(key, value):
             raise InputError(source, f"{axis}.{key}", shown(table[key]), expected)
         out[key] = value
     return out

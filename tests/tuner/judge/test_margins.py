@@ -47,7 +47,7 @@ def _ours(gains, delay: int):
 
 
 @pytest.mark.parametrize("delay", [0, 1])
-@pytest.mark.filterwarnings("ignore:stability_margins")
+@pytest.mark.filterwarnings("ignore:stability_margins", "ignore:Badly conditioned")
 def test_paper_lqr_margins_agree_with_python_control(delay: int) -> None:
     m = _ours(LQRGains((33.1, 7.9), 50.0).servo(50.0), delay)
     loop = _reference_loop(33.1, 50.0, 7.9, delay)
@@ -67,7 +67,7 @@ def test_paper_lqr_margins_agree_with_python_control(delay: int) -> None:
     assert m.disk_margin[0] <= dm + 1e-9  # ours is the refined peak: never above a grid's
 
 
-@pytest.mark.filterwarnings("ignore:stability_margins")
+@pytest.mark.filterwarnings("ignore:stability_margins", "ignore:Badly conditioned")
 def test_pid_margins_agree_with_python_control() -> None:
     m = _ours(PIDGains(40.0, 30.0, 8.0).servo(50.0), 1)
     loop = _reference_loop(40.0, 30.0, 8.0, 1)

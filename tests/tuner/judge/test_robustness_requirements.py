@@ -120,8 +120,9 @@ def test_an_unstable_loop_fails_its_margins_and_never_recovers_from_a_push() -> 
     a = assess_on(hot, cases, load_spec().requirements("pitch"), TS, rig=rig)
     assert not a.passed and not a.stability.stable.any()
     assert np.isinf(a.disturbance.recovery).all()
-    with pytest.raises(TypeError, match="rig"):
-        assess_on(hot, cases, load_spec().requirements("pitch"), TS)
+    # without the rig, the scenarios' own torque input is used: the same push
+    again = assess_on(hot, cases, load_spec().requirements("pitch"), TS)
+    assert again.disturbance_block() == a.disturbance_block()
 
 
 def test_the_default_spec_states_the_robustness_requirements() -> None:
@@ -143,7 +144,7 @@ def test_the_default_spec_states_the_robustness_requirements() -> None:
     ("field", "value"),
     [("gain_margin_db", "-6.0"), ("phase_margin_deg", "-30.0"), ("disk_margin", "-0.3"), ("delay_margin_ms", "-1.0"),
      ("disk_margin", "2.5"), ("phase_margin_deg", "180.0"), ("disturbance_torque", "-0.05"), ("disturbance_torque", "50.0"),
-     ("disturbance_recovery", "0.0"), ("disturbance_recovery", "9.0"), ("disturbance_peak_deg", "-1.0"),
+     ("disturbance_recovery", "0.0"), ("disturbance_recovery", "-9.0"), ("disturbance_peak_deg", "-1.0"),
      ("gain_margin_db", "nan")],
 )  # fmt: skip
 def test_a_bad_robustness_requirement_is_one_line_naming_it(field: str, value: str) -> None:
