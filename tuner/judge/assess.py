@@ -14,7 +14,7 @@ from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from tuner.judge.disturbance import DisturbanceResponse, input_per_torque, reject
-from tuner.judge.evaluator import Evaluation, evaluate, scenario_batch
+from tuner.judge.evaluator import Evaluation, ScenarioBatch, evaluate, scenario_batch
 from tuner.judge.linear_law import linear_law
 from tuner.judge.margins import LoopMargins, loop_margins, worst_margins
 from tuner.judge.metrics import METRICS
@@ -82,10 +82,11 @@ def judged_on(
     sample_time: float,
     *,
     trajectories: bool = False,
+    batch: ScenarioBatch | None = None,
 ) -> Evaluation:
     """The evaluation of one law on ``cases``: the batched evaluator, or for an MPC law its exact twin
-    (:func:`tuner.judge.mpc_twin.evaluate_mpc`, whose metrics are the evaluator's)."""
-    batch = scenario_batch(cases, sample_time)
+    (:func:`tuner.judge.mpc_twin.evaluate_mpc`, whose metrics are the evaluator's); ``batch`` the cases packed."""
+    batch = scenario_batch(cases, sample_time) if batch is None else batch
     if isinstance(gains, MpcGains):
         from tuner.judge.mpc_twin import evaluate_mpc
 
@@ -108,9 +109,10 @@ def assess_on(
     The torque-to-plant-input gain of a disturbance test is ``rig``'s (:func:`plant.uncertainty.torque_input`), else
     the scenarios' own (:attr:`plant.uncertainty.Scenario.torque_input`, set by :func:`plant.uncertainty.scenarios`).
     """
-    ev = judged_on(gains, cases, req, sample_time, trajectories=trajectories)
+    batch = scenario_batch(cases, sample_time)  # discretised once for the step, the margins and the push
+    ev = judged_on(gains, cases, req, sample_time, trajectories=trajectories, batch=batch)
     m = ev.metrics[0]
-    stability = loop_margins(linear_law(gains, sample_time), [c.discrete(sample_time) for c in cases])
+    stability = loop_margins(linear_law(gains, sample_time), batch)
     disturbance, pwm = None, 0.0
     if req.disturbance_torque > 0:
         axis = cases[0].axis
@@ -118,7 +120,7 @@ def assess_on(
         if per_torque is None:
             raise TypeError("a disturbance test needs the rig or scenarios that know their torque input")
         band = math.radians(req.disturbance_band_deg) if req.disturbance_band_deg > 0 else req.settling_band * req.step
-        disturbance = reject(gains, cases, sample_time, req.disturbance_torque, per_torque, band, req.horizon)
+        disturbance = reject(gains, cases, sample_time, req.disturbance_torque, per_torque, band, req.horizon, batch=batch)
         pwm = req.disturbance_torque * per_torque / cases[0].actuator.gain
     names, extra, extra_strict = robust_margins(req, stability, disturbance)
     mar = np.concatenate((margins(m, req), extra), axis=1)

@@ -40,6 +40,7 @@ from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from tuner.judge.evaluator import ScenarioBatch, gains_array, plant_step, scenario_batch
 from tuner.judge.linear_law import linear_law
+from tuner.judge.margins import closed_loop
 
 __all__ = ["DisturbanceResponse", "disturbance_gamma", "equivalent_pwm", "input_per_torque", "recovery_time", "reject"]
 
@@ -58,10 +59,18 @@ def equivalent_pwm(rig: Rig, axis: str, torque: float) -> float:
     return torque * input_per_torque(rig, axis) / rig.actuator(axis).gain
 
 
-def disturbance_gamma(scenario: Scenario, sample_time: float) -> FloatArray:
-    """ZOH input vector (padded to 3) of a unit constant plant input that bypasses the actuator (module docstring)."""
+def disturbance_gamma(scenario: Scenario, sample_time: float, phi: FloatArray | None = None) -> FloatArray:
+    """ZOH input vector (padded to 3) of a unit constant plant input that bypasses the actuator (module docstring).
+
+    ``integral_0^Ts e^(A t) dt e0``: with the scenario's ``phi = e^(A Ts)`` given (the evaluator's), it is
+    ``A^-1 (phi - I) e0`` where A is well conditioned, else the matrix exponential of the augmented block.
+    """
     a, _, _, _ = augmented_state_space(scenario.plant, scenario.actuator.gain, scenario.actuator.tau)
     n = a.shape[0]
+    if phi is not None and np.linalg.cond(a) < 1e8:
+        out = np.zeros(3)
+        out[:n] = np.linalg.solve(a, phi[:n, 0] - np.eye(n)[:, 0])
+        return out
     block = np.zeros((n + 1, n + 1))
     block[:n, :n] = a
     block[0, n] = 1.0  # the plant's input enters its first (controllable canonical) state, as the actuator's output does
@@ -164,13 +173,15 @@ def reject(
     per_torque: float,
     band: float,
     horizon: float,
+    *,
+    batch: ScenarioBatch | None = None,
 ) -> DisturbanceResponse:
     """Simulate the torque step ``torque`` [N m] (``per_torque`` plant input per N m) on every case over ``horizon`` [s].
 
-    ``band`` is the recovery band [rad] (yaw: [rad/s]).
+    ``band`` is the recovery band [rad] (yaw: [rad/s]); ``batch`` the cases already packed.
     """
-    batch = scenario_batch(cases, sample_time)
-    gd = np.array([disturbance_gamma(c, sample_time) for c in cases])
+    batch = scenario_batch(cases, sample_time) if batch is None else batch
+    gd = np.array([disturbance_gamma(c, sample_time, batch.phi[i]) for i, c in enumerate(cases)])
     dist = np.full(len(cases), torque * per_torque)
     n = round(horizon / sample_time) + 1
     t = np.arange(n, dtype=np.float64) * sample_time
@@ -203,25 +214,16 @@ def _linear(
     gains: MpcGains, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, t: FloatArray, band: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The MPC's unconstrained law on every scenario: ``(peak |y|, recovery time, peak |u|)``, each (S,)."""
-    a, b, c, d = linear_law(gains, batch.sample_time)
-    nc = a.shape[0]
+    acl, urow = closed_loop(linear_law(gains, batch.sample_time), batch)
     s = len(batch)
-    x = np.zeros((s, 3))
-    xc = np.zeros((s, nc))
-    ring = np.zeros((s, MAX_DELAY + 1))
+    x = np.zeros((s, acl.shape[1]))
+    push = np.zeros_like(x)
+    push[:, :3] = gd * dist[:, None]  # the torque acts on the plant's states, after the actuator
     ys = np.empty((s, t.size))
     peak_u = np.zeros(s)
-    rows = np.arange(s)
     for k in range(t.size):
-        y = np.einsum("si,si->s", batch.cy, x)
-        ydot = np.einsum("si,si->s", batch.cd, x)
-        m = np.stack((y, ydot), axis=1)
-        u = xc @ c + m @ d
-        ys[:, k] = y
-        peak_u = np.maximum(peak_u, np.abs(u))
-        xc = xc @ a.T + m @ b.T
-        ring[:, k % (MAX_DELAY + 1)] = u
-        ua = np.where(k >= batch.delay, ring[rows, (k - batch.delay) % (MAX_DELAY + 1)], 0.0)
-        x = np.einsum("sij,sj->si", batch.phi, x) + batch.gamma * ua[:, None] + gd * dist[:, None]
+        ys[:, k] = np.einsum("si,si->s", batch.cy, x[:, :3])
+        peak_u = np.maximum(peak_u, np.abs(np.einsum("si,si->s", urow, x)))
+        x = np.einsum("sij,sj->si", acl, x) + push
     recovery = np.array([recovery_time(t, y, band) for y in ys])
     return np.abs(ys).max(axis=1), recovery, peak_u

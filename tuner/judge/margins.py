@@ -39,9 +39,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant.models import DiscretePlant
+from tuner.judge.evaluator import ScenarioBatch
 from tuner.judge.linear_law import LinearLaw
 
-__all__ = ["GRID", "MARGINS", "W_MIN", "LoopMargins", "loop_margins", "worst_margins"]
+__all__ = ["GRID", "MARGINS", "W_MIN", "LoopMargins", "closed_loop", "loop_margins", "worst_margins"]
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -87,7 +88,13 @@ class LoopMargins:
 class _Loop:
     """The loop's pieces packed for evaluation at (scenario, frequency) pairs."""
 
-    def __init__(self, law: LinearLaw, plants: Sequence[DiscretePlant]) -> None:
+    def __init__(self, law: LinearLaw, plants: Sequence[DiscretePlant] | ScenarioBatch) -> None:
+        self.law = law
+        if isinstance(plants, ScenarioBatch):  # already packed (padded to 3 states) by the evaluator
+            self.ts = plants.sample_time
+            self.phi, self.gamma, self.delay = plants.phi, plants.gamma, plants.delay
+            self.cm = np.stack((plants.cy, plants.cd), axis=1)
+            return
         s = len(plants)
         self.ts = plants[0].sample_time
         self.phi = np.zeros((s, _NX, _NX))
@@ -100,7 +107,6 @@ class _Loop:
             self.gamma[i, :n] = p.gamma
             self.cm[i, 0, :n] = p.cy
             self.cm[i, 1, :n] = p.cd
-        self.law = law
 
     def response(self, sidx: NDArray[np.int64], w: FloatArray) -> ComplexArray:
         """``L`` at the pairs ``(sidx[j], w[j])`` [rad/s]; any common shape."""
@@ -135,14 +141,18 @@ class _Loop:
         xc = np.linalg.solve(z[..., None, None] * np.eye(nc) - a, np.broadcast_to(b.astype(complex), (*z.shape, nc, 2)))
         return np.asarray(np.einsum("i,...ij->...j", c, xc) + d)
 
-    def stable(self) -> NDArray[np.bool_]:
-        """Whether each scenario's unsaturated closed loop is stable (every eigenvalue inside the unit circle)."""
+    def closed_loop(self) -> tuple[FloatArray, FloatArray]:
+        """The unsaturated closed loop of every scenario: ``A`` (S, N, N) and the command's row ``u = U X`` (S, N).
+
+        State ``X = [x (3), u[k-1] .. u[k-m] (the delay line, m the longest delay), xc (the law's)]``.
+        """
         a, b, c, d = self.law
         nc = a.shape[0]
         s = self.phi.shape[0]
         m = max(int(self.delay.max()), 0)
         n = _NX + m + nc
         acl = np.zeros((s, n, n))
+        urow = np.zeros((s, n))
         for i in range(s):
             dl = int(self.delay[i])
             ap = np.zeros((_NX + m, _NX + m))
@@ -157,10 +167,16 @@ class _Loop:
                     ap[_NX + j, _NX + j - 1] = 1.0
             cp = np.zeros((2, _NX + m))
             cp[:, :_NX] = self.cm[i]
-            acl[i, : _NX + m, : _NX + m] = ap + np.outer(bp, d @ cp)
-            acl[i, : _NX + m, _NX + m :] = np.outer(bp, c)
+            urow[i, : _NX + m] = d @ cp
+            urow[i, _NX + m :] = c
+            acl[i, : _NX + m] = np.hstack((ap, np.zeros((_NX + m, nc)))) + np.outer(bp, urow[i])
             acl[i, _NX + m :, : _NX + m] = b @ cp
             acl[i, _NX + m :, _NX + m :] = a
+        return acl, urow
+
+    def stable(self) -> NDArray[np.bool_]:
+        """Whether each scenario's unsaturated closed loop is stable (every eigenvalue inside the unit circle)."""
+        acl, _ = self.closed_loop()
         return np.asarray(np.abs(np.linalg.eigvals(acl)).max(axis=1) < 1.0)
 
 
@@ -213,10 +229,10 @@ def _min_by(index: NDArray[np.int64], values: FloatArray, size: int, at: FloatAr
     return best, where
 
 
-def loop_margins(law: LinearLaw, plants: Sequence[DiscretePlant]) -> LoopMargins:
-    """Margins of ``law`` on every plant (module docstring); ``plants`` share one sample time."""
+def loop_margins(law: LinearLaw, plants: Sequence[DiscretePlant] | ScenarioBatch) -> LoopMargins:
+    """Margins of ``law`` on every plant (module docstring); ``plants`` share one sample time (or come packed)."""
     loop = _Loop(law, plants)
-    s = len(plants)
+    s = loop.phi.shape[0]
     nyquist = math.pi / loop.ts
     grid = np.geomspace(W_MIN, nyquist, GRID)
     lg = loop.on_grid(grid)
@@ -269,6 +285,12 @@ def loop_margins(law: LinearLaw, plants: Sequence[DiscretePlant]) -> LoopMargins
         unless_unstable(upper), unless_unstable(lower), unless_unstable(phase), unless_unstable(delay),
         unless_unstable(disk), stable, gain_freq, phase_freq, disk_freq,
     )  # fmt: skip
+
+
+def closed_loop(law: LinearLaw, batch: ScenarioBatch) -> tuple[FloatArray, FloatArray]:
+    """The unsaturated closed loop of ``law`` on every packed scenario: ``(A (S, N, N), u row (S, N))``, state
+    ``[x (3), delay line, law state]`` (the plant's first three)."""
+    return _Loop(law, batch).closed_loop()
 
 
 def worst_margins(margins: LoopMargins, labels: Sequence[str]) -> dict[str, Any]:

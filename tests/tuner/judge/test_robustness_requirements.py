@@ -16,7 +16,7 @@ from plant.uncertainty import nominal_scenario, scenarios
 from runtime.laws import LQRGains, PIDGains, ServoGains
 from support import run_tune
 from tuner.judge.assess import assess, assess_on
-from tuner.judge.disturbance import equivalent_pwm, input_per_torque, reject, reject_batch
+from tuner.judge.disturbance import disturbance_gamma, equivalent_pwm, input_per_torque, reject, reject_batch
 from tuner.judge.evaluator import ScenarioBatch, gains_array
 from tuner.judge.report import binding_note
 from tuner.judge.spec import load_spec, spec_from_text
@@ -163,3 +163,22 @@ def test_a_margin_of_the_wrong_sign_exits_2_with_one_line(tmp_path: Path) -> Non
     assert proc.returncode == 2 and proc.stdout == ""
     assert len(proc.stderr.strip().splitlines()) == 1 and "pitch.disk_margin" in proc.stderr and "-0.2" in proc.stderr
     assert "Traceback" not in proc.stderr
+
+
+def test_the_linear_law_push_is_the_kernels_while_nothing_clamps() -> None:
+    """The MPC's push runs its linear law on the closed-loop matrices; on a servo law that path is the compiled kernel's."""
+    from tuner.judge.disturbance import _linear
+    from tuner.judge.evaluator import scenario_batch
+
+    rig = load_rig("paper")
+    cases = scenarios(rig, "pitch")[:8]
+    gains = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
+    kernel = reject(gains, cases, TS, 0.05, input_per_torque(rig, "pitch"), math.radians(0.5), 5.0)
+    batch = scenario_batch(cases, TS)
+    gd = np.array([disturbance_gamma(c, TS) for c in cases])  # by the matrix exponential here
+    dist = np.full(len(cases), 0.05 * input_per_torque(rig, "pitch"))
+    peak, recovery, peak_u = _linear(gains, batch, gd, dist, np.arange(501) * TS, math.radians(0.5))  # type: ignore[arg-type]
+    assert kernel.peak_u.max() < 50.0
+    np.testing.assert_allclose(peak, kernel.peak, rtol=1e-9)
+    np.testing.assert_allclose(recovery, kernel.recovery, rtol=1e-9)
+    np.testing.assert_allclose(peak_u, kernel.peak_u, rtol=1e-9)
