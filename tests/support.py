@@ -29,6 +29,27 @@ def run_tune(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess
     return subprocess.run([sys.executable, "-m", "tuner", *args], capture_output=True, text=True, cwd=cwd, timeout=600)
 
 
+ROBUSTNESS_KEYS = (
+    "gain_margin_db", "phase_margin_deg", "delay_margin_ms", "disk_margin",
+    "disturbance_torque", "disturbance_peak_deg", "disturbance_recovery", "disturbance_band_deg",
+)  # fmt: skip
+"""The spec's robustness requirements (issue 11)."""
+
+
+def step_only_spec(directory: Path) -> Path:
+    """The paper's spec without its robustness requirements (issue 11), written into ``directory``.
+
+    For tests of a family's machinery (its search, its gain file, evaluate, deploy, sweep): today's search
+    does not see the stability margins, and the 2-DOF, MPC and LQR designs it finds fail them
+    (docs/decisions.md, issue 11), which the margins' own tests say.
+    """
+    text = (REPO / "tuner" / "specs" / "paper.toml").read_text()
+    kept = [ln for ln in text.splitlines() if ln.split("=")[0].strip() not in ROBUSTNESS_KEYS]
+    path = directory / "step-only.toml"
+    path.write_text("\n".join(kept) + "\n")
+    return path
+
+
 DIGEST_FIELDS = ("axis", "controller", "sample_time", "u_max", "gains", "spec")
 """The top-level fields a gain file's digest covers, besides ``rig.sha256`` (issue 9)."""
 

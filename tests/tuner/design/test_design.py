@@ -12,10 +12,11 @@ import numpy as np
 import pytest
 
 from plant.rig import load_rig
-from support import EXAMPLE_RIGS, REPO, expected_digest, recheck, run_tune
+from support import EXAMPLE_RIGS, REPO, expected_digest, recheck, run_tune, step_only_spec
 from tuner.design.axis import design
 from tuner.gainfile import load_gain_file
 from tuner.judge.assess import assess
+from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS
 from tuner.judge.spec import load_spec, spec_from_text
 
 Job = tuple[Path, subprocess.CompletedProcess[str]]
@@ -28,10 +29,17 @@ def _doc(out: Path, name: str) -> dict:
 def test_default_job_writes_passing_designs_for_every_axis(default_design: Job) -> None:
     out, proc = default_design
     assert proc.returncode == 0, proc.stderr
-    for name in ("pitch-pid", "pitch-lqr-ff", "roll-pid", "roll-lqr-ff", "yaw-pi"):
+    # with the spec's stability margins (issue 11) the searched PID and PI pass; the LQR-FF fails them (the search does
+    # not see them yet: docs/decisions.md), and says which one and where
+    for name in ("pitch-pid", "roll-pid", "yaw-pi"):
         doc = _doc(out, f"{name}.json")
         assert doc["predicted"]["pass"] is True, name
         assert doc["predicted"]["scenarios"] == (17 if name.startswith("yaw") else 66)
+    for name in ("pitch-lqr-ff", "roll-lqr-ff"):
+        p = _doc(out, f"{name}.json")["predicted"]
+        assert (p["margin"] >= 0 if p["pass"] else p["margin"] <= 0) and {"margins", "disturbance"} <= set(p)
+        if not p["pass"]:
+            assert p["binding"]["requirement"] in ROBUST_REQUIREMENTS
     assert (out / "pitch-lqr.json").exists() and (out / "roll-lqr.json").exists()
     for axis in ("pitch", "roll", "yaw"):
         assert (out / f"{axis}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -70,8 +78,9 @@ def test_gain_file_predictions_are_reproduced_by_tune_evaluate(default_design: J
                 )
         assert recorded["pass"] == again["pass"]
     proc = run_tune("evaluate", str(out))
-    assert proc.returncode == 0, proc.stderr
-    assert "pitch-lqr-ff.json" in proc.stdout and "worst of 66" in proc.stdout
+    every = all(load_gain_file(p).extra["predicted"]["pass"] for p in out.glob("*.json"))
+    assert proc.returncode == (0 if every else 1), proc.stderr
+    assert "pitch-lqr-ff.json" in proc.stdout and "worst of 66" in proc.stdout and "margins (worst of 66)" in proc.stdout
 
 
 def test_gain_file_records_what_was_checked(default_design: Job) -> None:
@@ -87,7 +96,7 @@ def test_gain_file_records_what_was_checked(default_design: Job) -> None:
     assert doc["design"]["evaluations"] > 10_000
     assert set(doc["predicted"]["nominal"]) == {"rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u"}
     assert isinstance(doc["certificate"]["holds"], bool) and "covers" in doc["certificate"]
-    assert doc["predicted"]["margin"] > 0
+    assert doc["predicted"]["margin"] >= 0 if doc["predicted"]["pass"] else doc["predicted"]["margin"] <= 0
     roll = _doc(out, "roll-lqr-ff.json")
     assert roll["design"]["reused_from"] == "pitch" and roll["gains"] == doc["gains"]  # the paper's symmetry, §3.1
     assert "reused_from" not in doc["design"]
@@ -113,7 +122,8 @@ def test_worst_case_settling_does_not_hang_on_the_band_edge(default_design: Job,
     # edge would settle much later on a box a fraction of a per cent smaller or larger than the one
     # it was tuned on; the tuner's state-feedback designs must not.
     out, _ = default_design
-    text = (REPO / "tuner" / "specs" / "paper.toml").read_text().replace("\ngain = 0.2 ", f"\ngain = {spread} ")
+    # the step's spec: these searched designs fail the stability margins (issue 11), which is not this test's matter
+    text = step_only_spec(tmp_path).read_text().replace("\ngain = 0.2 ", f"\ngain = {spread} ")
     spec = tmp_path / "spec.toml"
     spec.write_text(text)
     rig = load_rig()
@@ -162,7 +172,7 @@ def test_heavier_rig_is_tuned_too(tmp_path: Path) -> None:
     if doc["predicted"]["pass"]:
         assert recheck(tmp_path / "pitch-lqr-ff.json") == 33
     else:
-        assert doc["predicted"]["binding"]["requirement"] in (*doc["predicted"]["worst"], "peak_u")
+        assert doc["predicted"]["binding"]["requirement"] in (*doc["predicted"]["worst"], "peak_u", *ROBUST_REQUIREMENTS)
 
 
 def test_impossible_spec_is_an_honest_failure(tmp_path: Path) -> None:
