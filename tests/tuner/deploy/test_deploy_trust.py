@@ -56,7 +56,7 @@ def one_line(proc: subprocess.CompletedProcess[str]) -> str:
 
 def test_ki_edited_to_1e6_is_refused_naming_the_file_and_a_failing_requirement(designed: Path, tmp_path: Path) -> None:
     # the ghuge.json: before, all four steps ran with 269 % overshoot and the command exited 0
-    path = hand_edit(designed, "pitch-lqr-ff.json", tmp_path, lambda d: d["gains"].update(ki=1e6))
+    path = hand_edit(designed, "pitch-pid.json", tmp_path, lambda d: d["gains"].update(ki=1e6))
     refused = tune("deploy", path.name, "--sim", "--log", "run.csv", cwd=tmp_path)
     line = one_line(refused)
     assert path.name in line and "judged afresh" in line and "digest" in line, line
