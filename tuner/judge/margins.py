@@ -299,12 +299,14 @@ def worst_margins(margins: LoopMargins, labels: Sequence[str]) -> dict[str, Any]
     ``nominal`` holds the first scenario's values (the nominal model). Infinite values (no crossing
     of that kind) are written as null by the gain-file writer.
     """
-    out: dict[str, Any] = {"loop": "sampled loop broken at the actuator input (the MPC: its unconstrained law)"}
+    out: dict[str, Any] = {
+        "loop": "sampled loop broken at the actuator input (the MPC: its unconstrained law; the 2-DOF: its feedback)"
+    }
     worst: dict[str, Any] = {}
     for name in MARGINS:
         v = margins.value(name)
         i = int(np.argmin(v))
-        worst[name] = {"value": float(v[i]), "scenario": labels[i]}
+        worst[name] = {"value": float(v[i]), "scenario": labels[i] if math.isfinite(v[i]) else None}  # inf: none anywhere
     out["worst"] = worst
     out["nominal"] = {name: float(margins.value(name)[0]) for name in MARGINS}
     out["unstable_scenarios"] = int(np.count_nonzero(~margins.stable))
