@@ -30,6 +30,7 @@ from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from tuner.gainfile import GainFile, digest_note
 from tuner.judge.assess import Assessment, assess
+from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS, ROBUST_UNITS, robust_bound
 from tuner.judge.spec import Spec, load_spec, spec_from_record
 from tuner.judge.verdict import STRICT, limits, metric_index
 
@@ -99,17 +100,24 @@ def _shown(value: float, unit: str) -> str:
 def _failure(j: Judged, rig: Rig) -> InputError:
     """The one line refusing a file that fails when judged afresh (claiming to pass or nothing): requirement, value, limit."""
     a, gf = j.assessment, j.file
-    k = metric_index(a.binding)
-    limit = float(limits(j.spec.requirements(gf.axis))[k])
-    unit = _UNITS[a.binding]
-    bound = f"{'below' if STRICT[k] else 'at most'} {limit:g} {unit}"
+    if a.binding in ROBUST_REQUIREMENTS and a.stability is not None:  # a stability margin or the push (issue 11)
+        v, bound = robust_bound(
+            a.binding, j.spec.requirements(gf.axis), a.stability, a.disturbance, a.labels.index(a.binding_scenario)
+        )
+        shown = _shown(v, ROBUST_UNITS[a.binding]).strip()
+    else:
+        k = metric_index(a.binding)
+        limit = float(limits(j.spec.requirements(gf.axis))[k])
+        unit = _UNITS[a.binding]
+        bound = f"{'below' if STRICT[k] else 'at most'} {limit:g} {unit}"
+        shown = _shown(a.worst[a.binding], unit)
     claim = 'for the file\'s "pass": true to hold' if gf.passed else "for a file that claims nothing to be deployed"
     edited = {"differs": "; its content differs from its digest: edited since it was judged",
               "absent": "; it has no digest: unverified"}.get(gf.digest_status, "")  # fmt: skip
     return InputError(
         gf.source,
         f"{a.binding} on {a.binding_scenario}",
-        _shown(a.worst[a.binding], unit),
+        shown,
         f"{bound} (spec {j.spec.source!r}, {gf.axis}) {claim}: judged afresh on the "
         f"{a.scenarios} scenarios of rig {rig.name!r} it fails{edited}",
     )

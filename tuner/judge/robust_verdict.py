@@ -17,7 +17,7 @@ from tuner.judge.disturbance import DisturbanceResponse
 from tuner.judge.margins import LoopMargins
 from tuner.judge.spec import Requirements
 
-__all__ = ["ROBUST_REQUIREMENTS", "robust_margins"]
+__all__ = ["ROBUST_REQUIREMENTS", "ROBUST_UNITS", "robust_bound", "robust_margins"]
 
 ROBUST_REQUIREMENTS = {
     "gain_margin_db": "gain margin",
@@ -28,6 +28,31 @@ ROBUST_REQUIREMENTS = {
     "disturbance_recovery": "disturbance recovery",
 }
 """Each robustness requirement as a sentence names it."""
+
+ROBUST_UNITS = {
+    "gain_margin_db": "dB", "phase_margin_deg": "deg", "delay_margin_ms": "ms", "disk_margin": "",
+    "disturbance_peak_deg": "deg", "disturbance_recovery": "s",
+}  # fmt: skip
+"""The unit each robustness requirement is stated in (yaw's peak is in deg/s)."""
+
+
+def robust_bound(
+    name: str, req: Requirements, margins: LoopMargins, disturbance: DisturbanceResponse | None, scenario: int
+) -> tuple[float, str]:
+    """The value of requirement ``name`` on one scenario and its bound in words (``at least 0.2``, ``below 4 s``)."""
+    unit = ROBUST_UNITS[name]
+    limit = float(getattr(req, name))
+    if name in ("disturbance_peak_deg", "disturbance_recovery"):
+        if disturbance is None:
+            raise ValueError(f"{name} binds, but no disturbance response was simulated")
+        value = float(
+            np.degrees(disturbance.peak[scenario]) if name == "disturbance_peak_deg" else disturbance.recovery[scenario]
+        )
+        word = "at most" if name == "disturbance_peak_deg" else "below"
+    else:
+        value = float(margins.value(name)[scenario])
+        word = "at least"
+    return value, f"{word} {limit:g}{' ' + unit if unit else ''}"
 
 
 def robust_margins(

@@ -182,3 +182,21 @@ def test_the_linear_law_push_is_the_kernels_while_nothing_clamps() -> None:
     np.testing.assert_allclose(peak, kernel.peak, rtol=1e-9)
     np.testing.assert_allclose(recovery, kernel.recovery, rtol=1e-9)
     np.testing.assert_allclose(peak_u, kernel.peak_u, rtol=1e-9)
+
+
+def test_deploy_refuses_a_file_failing_its_disk_margin_in_one_line(tmp_path: Path) -> None:
+    import json
+
+    example = Path(__file__).resolve().parents[3] / "tuner" / "examples" / "paper-lqr-ff-pitch.json"
+    doc = json.loads(example.read_text())
+    spec = load_spec().as_dict()
+    spec["axes"]["pitch"]["disk_margin"] = 0.3  # the paper's LQR-FF has 0.213 at its worst vertex
+    doc["spec"] = json.loads(json.dumps(spec).replace("Infinity", "null"))
+    doc.pop("digest", None)
+    path = tmp_path / "strict.json"
+    path.write_text(json.dumps(doc))
+    proc = run_tune("deploy", str(path), "--sim", "--log", str(tmp_path / "run.csv"))
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    [line] = proc.stderr.strip().splitlines()
+    assert "disk_margin on first-principles" in line and "at least 0.3" in line and "0.2129" in line, line
+    assert not (tmp_path / "run.csv").exists()
