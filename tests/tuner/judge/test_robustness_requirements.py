@@ -200,3 +200,24 @@ def test_deploy_refuses_a_file_failing_its_disk_margin_in_one_line(tmp_path: Pat
     [line] = proc.stderr.strip().splitlines()
     assert "disk_margin on first-principles" in line and "at least 0.3" in line and "0.2129" in line, line
     assert not (tmp_path / "run.csv").exists()
+
+
+def test_a_gain_file_written_before_the_robustness_requirements_still_loads_and_judges() -> None:
+    """An older gain file records a spec without the new fields: it reads back with none, and evaluate judges it."""
+    from tuner.gainfile import load_gain_file
+    from tuner.judge.spec import spec_from_record
+
+    example = Path(__file__).resolve().parents[3] / "tuner" / "examples" / "paper-lqr-ff-pitch.json"
+    gf = load_gain_file(example)
+    import json
+
+    old = json.loads(json.dumps(load_spec().as_dict()))  # as a gain file holds it (lists, not tuples)
+    for table in old["axes"].values():
+        for key in ("gain_margin_db", "phase_margin_deg", "delay_margin_ms", "disk_margin", "disturbance_torque",
+                    "disturbance_peak_deg", "disturbance_recovery", "disturbance_band_deg"):  # fmt: skip
+            table.pop(key)
+    spec = spec_from_record(old, "old.json")
+    req = spec.requirements("pitch")
+    assert (req.disk_margin, req.disturbance_torque, req.disturbance_peak_deg) == (0.0, 0.0, math.inf)
+    a = assess(gf.servo(), load_rig("paper"), "pitch", spec)
+    assert a.passed and a.disturbance is None and "disturbance" not in a.predicted() and "margins" in a.predicted()
