@@ -22,7 +22,7 @@ from tuner.design.plot import plot_axis
 from tuner.design.recommend import RULE, Recommendation, disk_margin, name, recommend, settling
 from tuner.design.worst_case import tune_robustly
 from tuner.gainfile import VERSION, GainFile, write_gain_file
-from tuner.judge.report import Row, binding_note, markdown_table
+from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
 from tuner.judge.spec import Spec
 from tuner.outputs import DirectoryOutput
 
@@ -249,7 +249,7 @@ def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
     from tuner.judge.assess import assess_on
 
     cases = scenarios(rig, "roll", spec.robustness)[: len(pitch.cases)]
-    assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True)
+    assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True, rig=rig)
     method = (
         f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"
     )
@@ -365,6 +365,11 @@ def _summary(
         *(f"- {uncertainty_note(rig, spec, axis)}" for axis in recommendations),
         "",
         markdown_table(rows),
+        "Stability margins of the sampled loop broken at the actuator input (the MPC: its unconstrained law; the "
+        "2-DOF: its feedback), the worst of each over the set, and the response to the spec's step torque at the plant "
+        "input (worst peak deviation, worst recovery into the band):",
+        "",
+        robustness_markdown(rows),
         *_goal_lines(designs),
         *_front_lines(fronts),
         "## Recommended",

@@ -19,6 +19,8 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from tuner.design.axis import Design
 
 __all__ = ["DISK_MARGIN_FLOOR", "RULE", "SPEC_MARGIN_FLOOR", "Recommendation", "disk_margin", "name", "recommend", "settling"]
@@ -46,13 +48,10 @@ RULE = (
 
 
 def disk_margin(design: Design) -> float:
-    """The design's disk margin, worst over its scenarios, of the sampled loop broken at the actuator input.
-
-    NaN: not computed. The classical margins are issue 11's part 3 (``tuner/judge/margins.py``, on another
-    branch); this is the one place the front, ``front.csv`` and the recommendation take them from, to be wired
-    there at merge. Until then the disk-margin floor is not applied, and the summary says so.
-    """
-    return math.nan
+    """The design's disk margin, worst over its scenarios, of the sampled loop broken at the actuator input
+    (:mod:`tuner.judge.margins`; 0 where the loop is unstable). NaN: not computed (an assessment without margins)."""
+    stability = design.assessment.stability
+    return math.nan if stability is None else float(np.min(stability.value("disk_margin")))
 
 
 def settling(design: Design) -> float:

@@ -115,7 +115,7 @@ def test_every_family_front_is_monotone_faster_never_more_robust(narrow_front: P
             doc = json.loads((narrow_front / r["file"]).read_text())
             assert doc["predicted"]["pass"] is True
             assert doc["predicted"]["worst"]["settling_time"] == pytest.approx(float(r["worst_settling_s"]), rel=1e-5)
-            assert math.isnan(float(r["disk_margin"]))  # not computed yet
+            assert float(r["disk_margin"]) == pytest.approx(doc["predicted"]["margins"]["worst"]["disk_margin"]["value"])
             assert float(r["command_noise_pwm"]) == pytest.approx(doc["predicted"]["command_noise"]["worst"], rel=1e-6)
     for axis in ("pitch", "roll"):
         assert (narrow_front / f"front-{axis}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -171,7 +171,7 @@ def test_the_recommended_point_is_on_the_front_and_follows_the_rule(narrow_front
     assert on_front[0]["file"] == expect["file"]
     summary = (narrow_front / "summary.md").read_text()
     assert "## Recommended" in summary and "Runner-up" in summary and "lost:" in summary
-    assert "## Fronts" in summary and "disk margin is not computed" in summary  # until the margins are wired
+    assert "## Fronts" in summary and "disk margin is not computed" not in summary  # every design's is (tuner.judge.margins)
 
 
 def test_settling_0_9_on_lqr_ff_passes_or_says_plainly_it_cannot(tmp_path: Path) -> None:
