@@ -94,11 +94,13 @@ def command_noise_batch(
     w = np.diag(noise_var)
     p = b @ w @ np.swapaxes(b, -1, -2)
     ak = a.copy()
-    for _ in range(64):  # Smith's doubling: P = sum A^k Q A'^k
-        p = p + ak @ p @ np.swapaxes(ak, -1, -2)
-        ak = ak @ ak
-        if not np.any(np.abs(ak) > 1e-18):
-            break
-    var = np.einsum("csi,csij,csj->cs", cu, p, cu) + np.einsum("csi,ij,csj->cs", du, w, du)
+    # an unstable candidate's sum diverges to inf/nan: expected (it is reported as inf below), not a warning to show
+    with np.errstate(over="ignore", invalid="ignore"):
+        for _ in range(64):  # Smith's doubling: P = sum A^k Q A'^k
+            p = p + ak @ p @ np.swapaxes(ak, -1, -2)
+            ak = ak @ ak
+            if not np.any(np.abs(ak) > 1e-18):
+                break
+        var = np.einsum("csi,csij,csj->cs", cu, p, cu) + np.einsum("csi,ij,csj->cs", du, w, du)
     stable = np.abs(np.linalg.eigvals(a)).max(axis=-1) < 1.0
     return np.asarray(np.where(stable, np.sqrt(np.maximum(var, 0.0)), np.inf), dtype=np.float64)
