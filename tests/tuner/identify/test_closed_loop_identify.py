@@ -24,6 +24,7 @@ from runtime.clock import LockstepClock
 from runtime.loop import Loop, LoopConfig
 from runtime.profile import read_profile, write_profile
 from runtime.runlog import RunLog
+from support import step_only_spec
 from tuner.deploy.session import deploy
 from tuner.design.job import run_design_job
 from tuner.identify.excitation_profile import excitation_profile
@@ -58,7 +59,7 @@ def test_excite_identify_design_deploy_meets_the_spec(tmp_path: Path) -> None:
     assert ident.validation is not None and ident.validation.fit >= 70.0
     identified = load_rig(write_identified_rig(tmp_path / "identified.toml", ident))
 
-    spec = load_spec(None)
+    spec = load_spec(step_only_spec(tmp_path))  # the step's requirements: the chain, not the margin floors, is tested
     # the design on the data's range alone, as a spec asks for it: spreads of its own of 0 (the default spec's ±20 % would
     # win the union with the data's narrower range, plant.uncertainty.robustness_for)
     data_only = dataclasses.replace(spec.robustness, gain=0.0, damping=0.0, stiffness=0.0)

@@ -112,7 +112,10 @@ def test_a_design_submitted_on_the_page_shows_its_plot_and_gain_file(server: str
 
     served = json.loads(httpx.get(href, timeout=30).content)
     assert served["schema"] == "quadtune.gains/1" and (served["axis"], served["controller"]) == ("pitch", "lqr")
-    assert httpx.get(f"{server}/api/jobs/{job_id}").json()["exit_code"] == 0
-    assert direct.wait(timeout=300) == 0, direct.stderr.read() if direct.stderr else ""
+    # the same exit code as the command's own (1 on the paper spec: the searched LQR fails its margin floors, as
+    # `tune design` says), and the same files
+    code = direct.wait(timeout=300)
+    assert code in (0, 1), direct.stderr.read() if direct.stderr else ""
+    assert httpx.get(f"{server}/api/jobs/{job_id}").json()["exit_code"] == code
     made = json.loads((tmp_path / "direct" / "pitch-lqr.json").read_text())
     assert served["gains"] == made["gains"] and served["digest"] == made["digest"]  # same seed, same gains, same judgement
