@@ -212,6 +212,8 @@ def create_app(settings: Settings) -> FastAPI:
         """One file the job wrote; a name outside the job's out/ is a 404."""
         _job(store(), job_id)
         out = (job_dir(settings.data, job_id) / "out").resolve()
+        if "\x00" in path:  # no file name holds a NUL (the file system would refuse it with a ValueError: a 500)
+            raise HTTPException(404, f"job {job_id} has no artifact {path!r}")
         target = (out / path).resolve()
         if not target.is_relative_to(out) or _hidden(target.relative_to(out)) or not target.is_file():
             raise HTTPException(404, f"job {job_id} has no artifact {path!r}")

@@ -138,23 +138,45 @@ def run_remote(request: Request, server: str, token: str | None = None, *, say: 
         say(f"tune: job {job['id']} on {server}" + (" (answered from the store)" if reply.status_code == 200 else ""))
         if not wait:
             return job, "", ""
-        shown = ""
         try:
-            while job["state"] in ("queued", "running"):
-                time.sleep(POLL)
-                job = _check(http.get(f"/api/jobs/{job['id']}")).json()
-                line = f"{job['state']}: {job['progress']}" if job["progress"] else job["state"]
-                if line != shown:
-                    say(f"tune: {line}")
-                    shown = line
+            job = _follow(http, job, server, say)
         except KeyboardInterrupt:
             http.post(f"/api/jobs/{job['id']}/cancel")
             raise
-        stdout = local_paths(http.get(f"/api/jobs/{job['id']}/log/stdout").text, request)
-        stderr = local_paths(http.get(f"/api/jobs/{job['id']}/log/stderr").text, request)
-        if job["state"] == "done":
-            _download(http, job["id"], request, target)
+        try:
+            stdout = local_paths(http.get(f"/api/jobs/{job['id']}/log/stdout").text, request)
+            stderr = local_paths(http.get(f"/api/jobs/{job['id']}/log/stderr").text, request)
+            if job["state"] == "done":
+                _download(http, job["id"], request, target)
+        except httpx.HTTPError as exc:
+            raise _lost(server, job, exc) from None
         return job, stdout, stderr
+
+
+def _lost(server: str, job: dict[str, Any], exc: Exception) -> ServiceError:
+    """The one line for a server that went away while a job was followed: the job lives on in its store."""
+    return ServiceError(
+        f"{server}: (connection): expected the server to stay up while job {job['id']} runs ({exc}); the job is kept "
+        f"in its store and re-queued when it starts again: GET {server.rstrip('/')}/api/jobs/{job['id']}"
+    )
+
+
+def _follow(http: Any, job: dict[str, Any], server: str, say: Callable[[str], None]) -> dict[str, Any]:
+    """Poll ``job`` until it ends, saying each new state or progress; a lost server is one line (:func:`_lost`)."""
+    import httpx
+
+    shown = ""
+    try:
+        while job["state"] in ("queued", "running"):
+            time.sleep(POLL)
+            job = _check(http.get(f"/api/jobs/{job['id']}")).json()
+            line = f"{job['state']}: {job['progress']}" if job["progress"] else job["state"]
+            if line != shown:
+                say(f"tune: {line}")
+                shown = line
+    except httpx.HTTPError as exc:
+        raise _lost(server, job, exc) from None
+    return job
 
 
 def local_paths(text: str, request: Request) -> str:
@@ -202,8 +224,15 @@ def _local_target(request: Request) -> Any:
         return DirectoryOutput(request.out or Path("sweep"), force=request.force, ours=is_sweep_output, command="tune sweep")
     if request.command == "excite" and request.out is not None:
         return FileOutput(request.out, force=request.force)
-    if request.command == "identify" and request.write is not None:
-        return FileOutput(request.write, force=request.force)
+    if request.command == "identify":
+        # the fit plot is checked before the job too: a file the user has there is replaced only with --force
+        log = next((path for field, path in request.files if field == "log"), None)
+        axis = request.options.get("axis")
+        if request.plot is not None or (log is not None and isinstance(axis, str)):
+            plot = request.plot or log.with_name(f"{log.stem}-{axis}-fit.png")  # type: ignore[union-attr]
+            FileOutput(plot, force=request.force)
+        if request.write is not None:
+            return FileOutput(request.write, force=request.force)
     return None
 
 
@@ -228,7 +257,8 @@ def _download(http: Any, job_id: str, request: Request, target: Any) -> None:
             path = request.write
         else:
             path = Path(name)
+        # nothing local is replaced without --force, a fit plot included: the service's plot is not of this log's path
         output = target if isinstance(target, FileOutput) and path == getattr(target, "target", None) else FileOutput(
-            path, force=True if path.suffix == ".png" else request.force)  # fmt: skip
+            path, force=request.force)  # fmt: skip
         with output.staged() as partial:
             partial.write_bytes(data)

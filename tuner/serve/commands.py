@@ -76,7 +76,8 @@ _GAINS = Slot("gains", None, many=True, required=True, reader="gains")
 COMMANDS: dict[str, CommandSpec] = {
     "design": CommandSpec(
         "design",
-        {"rig": VALUE, "axis": VALUE, "controller": VALUE, "seed": VALUE, "nominal": FLAG, "force": FLAG},
+        {"rig": VALUE, "axis": VALUE, "controller": VALUE, "seed": VALUE, "nominal": FLAG, "force": FLAG,
+         "settling": VALUE, "objective": VALUE, "front": VALUE},
         (_RIG, _SPEC),
         _design_out,
     ),
@@ -142,6 +143,8 @@ def prepare(
                              + ", ".join(f"--{o}" for o in spec.options))
         if not isinstance(value, str | int | float | bool) or (isinstance(value, float) and value != value):
             raise InputError("option", f"--{name}", value, "a string, number or true/false")
+        if isinstance(value, str) and "\x00" in value:  # no command line can carry it: the job would fail in its task
+            raise InputError("option", f"--{name}", value.replace("\x00", "\\0"), "text without a NUL character")
     slots = {s.field: s for s in spec.slots}
     for field_name, uploads in files.items():
         if field_name not in slots:

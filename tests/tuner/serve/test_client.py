@@ -51,3 +51,13 @@ def test_submit_bad_input_is_the_clis_line_and_exit_2(server: str, tmp_path: Pat
     assert err.splitlines()[-1] == local[2].strip()
     code, _, err = run_main("submit", "--server", server, "design", "--frnt", "3", cwd=tmp_path)
     assert code == 2 and err.startswith("tune: error: option: --frnt") and len(err.splitlines()) == 1
+
+
+def test_submit_identify_does_not_replace_a_users_file_at_the_fit_plots_path(server: str, tmp_path: Path) -> None:
+    # a new user's trial: `tune submit identify` replaced their own notes, saved where the fit plot goes, without --force
+    (tmp_path / "run.csv").write_text("t,u_pitch,pitch\n0.0,0.0,0.0\n")
+    mine = tmp_path / "run-pitch-fit.png"
+    mine.write_text("MY OWN NOTES")
+    code, _, err = run_main("submit", "--server", server, "identify", "run.csv", "--axis", "pitch", cwd=tmp_path)
+    assert code == 2 and "run-pitch-fit.png" in err and "pass --force to overwrite" in err, err
+    assert mine.read_text() == "MY OWN NOTES"  # refused before the job was sent

@@ -53,6 +53,13 @@ def test_path_traversal_in_an_artifact_name_is_404(public: TestClient, tmp_path:
                  "../inputs", ".stdout.txt", "nothing.csv"):  # fmt: skip
         assert public.get(base + name).status_code == 404, name
     assert public.get("/api/jobs/..%2F..%2Fetc/artifacts/passwd").status_code == 404
+    for name in ("excite-pitch-prbs.csv%00.txt", "%00"):  # no file name holds a NUL: a 404, not the file system's 500
+        assert public.get(base + name).status_code == 404, name
+
+
+def test_an_option_holding_a_nul_is_422_not_a_failed_job(public: TestClient) -> None:
+    reply = public.post("/api/jobs/excite", data={"options": json.dumps({"axis": "pitch\u0000"})}, headers=AUTH)
+    assert reply.status_code == 422 and "--axis" in reply.json()["detail"] and "NUL" in reply.json()["detail"], reply.text
 
 
 def test_an_upload_over_the_limit_is_413(public: TestClient, tmp_path: Path) -> None:
