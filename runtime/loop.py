@@ -231,7 +231,10 @@ class Loop:
             self._start = self._clock.now()
             self._sample_at = self._start
             while self._phase not in (Phase.DONE, Phase.LOST):
-                self._serve_tick()
+                try:
+                    self._serve_tick()
+                except KeyboardInterrupt:  # between the guarded parts of a tick (logging its row, the next deadline)
+                    self._fault("interrupt", "Ctrl-C or SIGTERM")  # the safe stop goes on over the next ticks
         finally:
             self._backend.close()
             if self._log is not None:

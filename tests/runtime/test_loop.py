@@ -28,7 +28,7 @@ from runtime.loop import Loop, LoopConfig, Summary
 from runtime.mixer import clamp, mix
 from runtime.model_following import ModelFollowingGains
 from runtime.profile import Profile, ProfileError, multistep, read_profile, write_profile
-from runtime.runlog import COLUMNS, RunLog, read_log
+from runtime.runlog import COLUMNS, RunLog, TickRecord, read_log
 from tuner.judge.evaluator import evaluate
 from tuner.judge.feedforward import nominal_model
 
@@ -147,6 +147,34 @@ class _Watching(SimRig):
         if self._reads == self._at + 1:
             self.rows = len(self._path.read_text().splitlines()) - 1
         return super().read()
+
+
+class _InterruptedLog(RunLog):
+    """A Ctrl-C that lands while a run tick's row is logged: Python raises KeyboardInterrupt wherever the loop is."""
+
+    def __init__(self, path: Path, at: int) -> None:
+        super().__init__(path)
+        self._at, self._runs = at, 0
+
+    def write(self, record: TickRecord) -> None:
+        super().write(record)
+        self._runs += record.phase == "run"
+        if self._runs == self._at:
+            self._runs += 1
+            raise KeyboardInterrupt
+
+
+def test_a_ctrl_c_while_a_tick_is_logged_still_stops_the_rig_safely(rig: Rig, tmp_path: Path) -> None:
+    # a fresh-clone run: the signal landed outside the guarded parts of a tick, left run(), skipped the safe stop
+    clock = LockstepClock()
+    profile = multistep({"pitch": (0.05, 0.3)}, quiet=0.1)
+    log = _InterruptedLog(tmp_path / "l.csv", at=10)
+    summary = Loop(SimRig(rig, clock), clock, {"pitch": LQR_FF}, profile, log=log, config=FAST).run()
+    assert [f.kind for f in summary.faults] == ["interrupt"]
+    rows = read_log(tmp_path / "l.csv")
+    phases = list(dict.fromkeys(rows["phase"]))
+    assert phases[phases.index("run") :] == ["run", "stopping", "disarming", "disarmed"]
+    assert all(rows[m][-1] == 0.0 for m in ("m1", "m2", "m3", "m4"))
 
 
 def test_the_log_is_on_disk_as_each_tick_is_written(rig: Rig, tmp_path: Path) -> None:

@@ -414,8 +414,10 @@ def deploy(
         except BaseException:
             backend.close()
             raise
-        summary = loop.run()
-        entry.written = run_log.written
+        try:
+            summary = loop.run()
+        finally:  # whatever ends the run, an interrupted deploy reports the log as it is
+            entry.written = run_log.written
         if not run_log.written:  # the run never started: the existing log was kept, this run's rows dropped
             summary = dataclasses.replace(summary, log=None)
         interrupted = any(f.kind == "interrupt" for f in summary.faults)
