@@ -32,6 +32,7 @@ from runtime.mpc import MpcGains
 from tuner.design.envelope import refine
 from tuner.design.families import Family, family
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
+from tuner.design.margin_goal import MARGINS_NOTE, margin_term, servo_laws
 from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, score, speed_score
 from tuner.design.search import Judge, polish, screen
 from tuner.judge.assess import Assessment, assess_on
@@ -125,7 +126,7 @@ def design(
     # the 2-DOF's speed-first search also asks for a stable loop with the filter, within the command-noise floor
     # (its scale: a speed-first score above 1 meets every requirement; the other goals leave it to the claim)
     stability = TIME_CONSTANT if speed_first and aim.kind == "fast" else None
-    judge = Judge(fam, full, req, objective=score_fn, stability=stability)
+    judge = Judge(fam, full, req, objective=score_fn, stability=stability, margins=margin_term(req, full, aim))
     envelope_req = dataclasses.replace(req, settling_time=min(req.settling_time, aim.target))  # IPOPT's bands
     stages: list[dict[str, Any]] = []
     candidates, keep = max(64, round(SCREEN_CANDIDATES * effort)), max(8, round(SCREEN_KEEP * effort))
@@ -188,6 +189,7 @@ def design(
             if sc > best_score:
                 best, best_score = cand, sc
         stages.append({"stage": "nelder-mead polish", "score": best_score, "seconds": time.perf_counter() - started})
+    best, best_score = _margins_covered(judge, best, best_score, evaluations, stages, started)
 
     gains, params = fam.gains(_as_array(best))
     servo = fam.law(_as_array(best))
@@ -201,7 +203,7 @@ def design(
         + ("Nelder-Mead on T and the feedback gains (the feedforward model is the rig's nominal model, not searched)"
            if speed_first else "Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.design.envelope) and Nelder-Mead polish on the exact judge")
-        + f"; objective: {objective}"
+        + f"; objective: {objective}" + (MARGINS_NOTE if judge.margins is not None else "")
     )  # fmt: skip
     return Design(
         axis, controller, gains, params, servo, assessment, certificate, method, stages,
@@ -216,6 +218,24 @@ def servo_objective(goal: Goal) -> tuple[Score, str]:
     if goal.kind == "settling":
         return settling_objective(goal.target, score), goal.describe()
     return score, OBJECTIVE
+
+
+def _margins_covered(
+    judge: Judge, best: NDArray[np.float64], best_score: float, evaluations: int, stages: list[dict[str, Any]], started: float
+) -> tuple[NDArray[np.float64], float]:
+    """``best`` judged for margins on every scenario; where one outside the search's subset binds lower, it joins the
+    subset and the design is polished again (at most twice; :meth:`tuner.design.margin_goal.MarginTerm.widen`)."""
+    term = judge.margins
+    for _ in range(2):
+        if term is None or not term.widen(servo_laws(judge.family.servo_rows(best), judge.batch.sample_time)):
+            break
+        best_score = float(judge(best[None, :])[0])
+        cand, sc = polish(judge, best, evaluations)
+        if sc > best_score:
+            best, best_score = cand, sc
+        stages.append({"stage": "nelder-mead (margins on a widened subset)", "score": best_score,
+                       "seconds": time.perf_counter() - started})  # fmt: skip
+    return best, best_score
 
 
 def _ranked(

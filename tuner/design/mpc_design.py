@@ -25,6 +25,7 @@ from plant.uncertainty import Scenario, scenarios
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from tuner.design.axis import Design
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
+from tuner.design.margin_goal import FLOORS, MARGINS_NOTE
 from tuner.design.mpc_search import OVERSHOOT_FLOOR, osqp_check, search
 from tuner.design.objective import score
 from tuner.gainfile_mpc import mpc_record
@@ -116,7 +117,7 @@ def design_mpc(
     candidates, evaluations = max(16, round(CANDIDATES * effort)), max(12, round(POLISH_EVALUATIONS * effort))
     choice = search(
         model, searched, req, rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
-        objective=score_fn, warm=warm,
+        objective=score_fn, warm=warm, goal=aim,
     )  # fmt: skip
     stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,
                                      "seconds": time.perf_counter() - started}]  # fmt: skip
@@ -146,7 +147,7 @@ def design_mpc(
         f"screened on a quarter of {searched_on}, the best 6 re-judged on all, then Nelder-Mead ({evaluations} "
         "evaluations), all on the exact batched twin (tuner.judge.mpc_twin); the prediction model is the rig's nominal "
         "model and the measurement noise the IMU's, not searched; re-checked on OSQP itself before writing"
-        f"; objective: {objective}"
+        f"; objective: {objective}" + (MARGINS_NOTE if any(getattr(req, n) > 0 for n in FLOORS) else "")
     )
     gains = mpc_record(law)
     parameters = {"osqp_check": check, "certificate_note": NOT_CERTIFIED}

@@ -33,9 +33,12 @@ from plant.models import DiscretePlant
 from plant.uncertainty import Scenario
 from runtime.mpc import JUDGE_SETTINGS, MpcLaw
 from runtime.mpc_model import MpcMatrices, MpcModel, MpcTuning, build
+from tuner.design.goal import Goal
+from tuner.design.margin_goal import MarginTerm, margin_term, stacked
 from tuner.design.search import SEARCH_BAND
 from tuner.judge.command_noise import command_noise
 from tuner.judge.evaluator import ScenarioBatch, scenario_batch
+from tuner.judge.linear_law import mpc_linear_law
 from tuner.judge.metrics import step_metrics
 from tuner.judge.mpc_twin import evaluate_mpc
 from tuner.judge.spec import Requirements
@@ -89,6 +92,11 @@ def tuning_of(theta: NDArray[np.float64]) -> MpcTuning:
     )  # fmt: skip
 
 
+MARGIN_POOL = 4
+"""With margin floors, the screen draws this many times its candidates and keeps those that meet the floors
+(:meth:`tuner.design.margin_goal.MarginTerm.feasible_first`): the fastest of the box mostly miss them."""
+
+
 @dataclass
 class MpcJudge:
     """Scores parameter rows (module docstring) on a scenario batch through the batched twin, counting step responses."""
@@ -100,6 +108,7 @@ class MpcJudge:
     simulations: int = 0
     objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] | None = None  #: None: :func:`speed_score`
     noise_plants: Sequence[DiscretePlant] = ()  #: the batch's plants, for the command-noise requirement (a quarter on a subset)
+    margins: MarginTerm | None = None  #: the spec's margin floors (tuner.design.margin_goal), judged on every call
 
     def built(self, theta: NDArray[np.float64]) -> MpcMatrices | None:
         """The law of one row, or None if its weights have no Riccati or Kalman solution."""
@@ -126,6 +135,9 @@ class MpcJudge:
                     noise = np.array([command_noise(m, plants, True).max() for m in built])
                 out[ok] = speed_score(ev.metrics, self.req, noise)
             self.simulations += len(ok) * len(b)
+            if self.margins is not None:  # every candidate: its twin simulation costs far more than its margins
+                laws = stacked([mpc_linear_law(m) for m in built])
+                out[ok] = self.margins.combine(out[ok], self.margins(laws, out[ok]), ev.metrics)
         return out
 
 
@@ -168,18 +180,26 @@ def search(
     model: MpcModel, scenarios: Sequence[Scenario], req: Requirements, u_max: float, sample_time: float,
     *, n: int = 128, keep: int = 6, polish_evaluations: int = 80, seed: int = 0,
     objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] | None = None,
-    warm: Sequence[NDArray[np.float64]] = (),
+    warm: Sequence[NDArray[np.float64]] = (), goal: Goal | None = None,
 ) -> MpcChoice:  # fmt: skip
     """Speed-first MPC design on ``scenarios`` (the nominal first); ``sample_time`` the loop's Ts [s].
 
     ``objective`` replaces the speed-first score (:mod:`tuner.design.goal`: robust, or a settling target);
-    ``warm`` are parameter rows of earlier designs, ranked with the screened ones (a front's neighbours).
+    ``warm`` are parameter rows of earlier designs, ranked with the screened ones (a front's neighbours); ``goal``
+    the search's (None: speed first), for the spec's margin floors (:mod:`tuner.design.margin_goal`).
     """
     batch = scenario_batch(scenarios, sample_time)
     subset = scenario_batch(list(scenarios)[::4], sample_time)
-    judge = MpcJudge(model, batch, req, u_max, objective=objective, noise_plants=[s.discrete(sample_time) for s in scenarios])
+    judge = MpcJudge(model, batch, req, u_max, objective=objective, noise_plants=[s.discrete(sample_time) for s in scenarios],
+                     margins=margin_term(req, batch, goal or Goal("fast"), mpc=True))  # fmt: skip
     lo, hi = BOUNDS[:, 0], BOUNDS[:, 1]
-    theta = lo + (hi - lo) * qmc.Sobol(len(BOUNDS), scramble=True, seed=seed).random(n)
+    pool = judge.margins is not None
+    theta = lo + (hi - lo) * qmc.Sobol(len(BOUNDS), scramble=True, seed=seed).random(n * (MARGIN_POOL if pool else 1))
+    if judge.margins is not None:  # the margin floors pre-screen a larger pool: the twin simulates the n that meet them
+        built = [judge.built(row) for row in theta]
+        ok = np.array([i for i, m in enumerate(built) if m is not None], dtype=np.int64)
+        laws = stacked([mpc_linear_law(m) for m in built if m is not None])
+        theta = theta[ok[judge.margins.feasible_first(laws, n)]]
     coarse = judge(theta, subset)
     top = theta[np.argsort(-coarse, kind="stable")[:keep]]
     fine = judge(top)
@@ -190,11 +210,19 @@ def search(
     def cost(x: NDArray[np.float64]) -> float:
         return -float(judge(np.clip(x, lo, hi)[None, :])[0])
 
-    res = scipy.optimize.minimize(cost, best, method="Nelder-Mead", options={
-        "maxfev": polish_evaluations, "xatol": 1e-3, "fatol": 1e-4,
-        "initial_simplex": np.vstack([best] + [best + np.eye(len(best))[i] * 0.1 * (hi - lo)[i] for i in range(len(best))]),
-    })  # fmt: skip
-    chosen = np.clip(res.x, lo, hi) if -res.fun >= fine.max() else best
+    def nelder_mead(start: NDArray[np.float64], start_score: float) -> tuple[NDArray[np.float64], float]:
+        res = scipy.optimize.minimize(cost, start, method="Nelder-Mead", options={
+            "maxfev": polish_evaluations, "xatol": 1e-3, "fatol": 1e-4,
+            "initial_simplex": np.vstack([start] + [start + np.eye(len(start))[i] * 0.1 * (hi - lo)[i] for i in range(len(start))]),
+        })  # fmt: skip
+        return (np.clip(res.x, lo, hi), -float(res.fun)) if -res.fun >= start_score else (start, start_score)
+
+    chosen, _ = nelder_mead(best, float(fine.max()))
+    for _ in range(2):  # a scenario outside the margin term's subset binds lower: it joins, and the search polishes again
+        built = judge.built(chosen)
+        if judge.margins is None or built is None or not judge.margins.widen(stacked([mpc_linear_law(built)])):
+            break
+        chosen, _ = nelder_mead(chosen, float(judge(chosen[None, :])[0]))
     law = judge.built(chosen)
     assert law is not None  # it scored, so it built
     ev = evaluate_mpc([law], batch, req.step, req.horizon, req.settling_band)

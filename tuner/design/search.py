@@ -18,6 +18,7 @@ from numpy.typing import NDArray
 from scipy.stats import qmc
 
 from tuner.design.families import Family
+from tuner.design.margin_goal import MarginTerm, servo_laws
 from tuner.design.objective import OVERSHOOT_FLOOR, score
 from tuner.judge.evaluator import ScenarioBatch, evaluate
 from tuner.judge.loop_stability import command_noise_batch
@@ -50,6 +51,7 @@ class Judge:
     simulations: int = 0
     objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] = score
     stability: float | None = None  #: speed-first only: the filter's t_c [s] for the stability and command-noise check
+    margins: MarginTerm | None = None  #: the spec's margin floors, judged on the full batch only (tuner.design.margin_goal)
 
     def __call__(self, theta: NDArray[np.float64], batch: ScenarioBatch | None = None) -> NDArray[np.float64]:
         b = batch or self.batch
@@ -62,6 +64,9 @@ class Judge:
             ev = evaluate(rows[ok], b, self.req.step, self.req.horizon, self.req.settling_band, guard=SEARCH_BAND, profiles=prof)
             out[ok] = self.objective(ev.metrics, self.req)
             self.simulations += int(ok.sum()) * len(b)
+            if self.margins is not None and b is self.batch:  # the candidates kept after screening, every polish step
+                laws = servo_laws(rows[ok], b.sample_time)
+                out[ok] = self.margins.combine(out[ok], self.margins(laws, out[ok]), ev.metrics)
         if self.stability is not None:
             # A speed-first score above 1 meets every requirement; it must also be a stable loop with the filter in it
             # (a finite horizon hides a slowly growing oscillation) whose command noise is within the floor of its
