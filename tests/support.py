@@ -54,9 +54,10 @@ ROBUSTNESS_KEYS = (
 def step_only_spec(directory: Path) -> Path:
     """The paper's spec without its robustness requirements (issue 11), written into ``directory``.
 
-    For tests of a family's machinery (its search, its gain file, evaluate, deploy, sweep): today's search
-    does not see the stability margins, and the 2-DOF, MPC and LQR designs it finds fail them
-    (docs/decisions.md, issue 11), which the margins' own tests say.
+    For tests of a family's machinery (its search, its gain file, evaluate, deploy, sweep) that compare against
+    figures found on the step's requirements alone. The searches see the margin floors (tuner.design.margin_goal)
+    and every family's design meets them on the paper rig (tests/tuner/design/test_margin_goal.py and the default
+    job's test); with them the fast families are slower (docs/decisions.md, issue 11: margin-aware search).
     """
     text = (REPO / "tuner" / "specs" / "paper.toml").read_text()
     kept = [ln for ln in text.splitlines() if ln.split("=")[0].strip() not in ROBUSTNESS_KEYS]

@@ -31,7 +31,8 @@ STEP = np.deg2rad(10.0)
 @pytest.fixture(scope="module")
 def gains(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("2dof") / "gains"
-    # the step's spec: this family's search does not see the stability margins yet, and fails them (issue 11)
+    # the step's spec: the speed target below is issue 10's, on the step's requirements; held to the margin floors too
+    # (issue 11: margin-aware search) the 2-DOF settles in 1.06 s worst case, tested in tests/tuner/design/test_design.py
     spec = step_only_spec(out.parent)
     proc = run_tune("design", "--axis", "pitch", "--controller", "2dof", "--out", str(out), "--spec", str(spec))
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -98,7 +98,9 @@ def _controller_response(law: LinearLaw, z: NDArray[np.complex128]) -> NDArray[n
     """``K(z)`` of stacked laws: (C, W, 2)."""
     a, b, c, d = law
     nc = a.shape[1]
-    xc = np.linalg.solve(z[None, :, None, None] * np.eye(nc) - a[:, None], np.broadcast_to(b[:, None] + 0j, (a.shape[0], z.size, nc, 2)))
+    xc = np.linalg.solve(
+        z[None, :, None, None] * np.eye(nc) - a[:, None], np.broadcast_to(b[:, None] + 0j, (a.shape[0], z.size, nc, 2))
+    )
     return np.asarray(np.einsum("ci,cwij->cwj", c, xc) + d[:, None, :])
 
 
@@ -162,7 +164,11 @@ def grid_margins(law: LinearLaw, plant: NDArray[np.complex128], w: FloatArray, s
         tp = np.where(pc, im[..., :-1] / (im[..., :-1] - im[..., 1:]), 0.0)
         r = re[..., :-1] + tp * (re[..., 1:] - re[..., :-1])
         pc &= r < 0
-        gm = np.concatenate((np.where(pc, -20.0 * np.log10(np.abs(r)), np.nan), np.where(re[..., -1:] < 0, -20.0 * np.log10(np.abs(re[..., -1:])), np.nan)), axis=-1)
+        nyquist = re[..., -1:]
+        gm = np.concatenate(
+            (np.where(pc, -20.0 * np.log10(np.abs(r)), np.nan), np.where(nyquist < 0, -20.0 * np.log10(np.abs(nyquist)), np.nan)),
+            axis=-1,
+        )
         upper = np.where(gm > 0, gm, inf).min(axis=-1)
         lower = np.where(gm < 0, -gm, inf).min(axis=-1)
         disk = 1.0 / np.abs(1.0 / (1.0 + lg) - 0.5).max(axis=-1)
@@ -254,8 +260,8 @@ class MarginTerm:
         robust = np.minimum(score, term - nudge)
         if self.goal.kind == "settling":
             met = settle <= self.goal.target
-            return np.where(met, robust, score + np.minimum(term, 0.0))
-        return robust
+            return np.asarray(np.where(met, robust, score + np.minimum(term, 0.0)), dtype=np.float64)
+        return np.asarray(robust, dtype=np.float64)
 
 
 def margin_term(req: Requirements, batch: ScenarioBatch, goal: Goal, *, mpc: bool = False) -> MarginTerm | None:

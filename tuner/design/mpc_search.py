@@ -136,8 +136,8 @@ class MpcJudge:
                 out[ok] = speed_score(ev.metrics, self.req, noise)
             self.simulations += len(ok) * len(b)
             if self.margins is not None:  # every candidate: its twin simulation costs far more than its margins
-                laws = stacked([mpc_linear_law(m) for m in built])
-                out[ok] = self.margins.combine(out[ok], self.margins(laws, out[ok]), ev.metrics)
+                linear = stacked([mpc_linear_law(m) for m in built])
+                out[ok] = self.margins.combine(out[ok], self.margins(linear, out[ok]), ev.metrics)
         return out
 
 
@@ -196,9 +196,9 @@ def search(
     pool = judge.margins is not None
     theta = lo + (hi - lo) * qmc.Sobol(len(BOUNDS), scramble=True, seed=seed).random(n * (MARGIN_POOL if pool else 1))
     if judge.margins is not None:  # the margin floors pre-screen a larger pool: the twin simulates the n that meet them
-        built = [judge.built(row) for row in theta]
-        ok = np.array([i for i, m in enumerate(built) if m is not None], dtype=np.int64)
-        laws = stacked([mpc_linear_law(m) for m in built if m is not None])
+        pooled = [judge.built(row) for row in theta]
+        ok = np.array([i for i, m in enumerate(pooled) if m is not None], dtype=np.int64)
+        laws = stacked([mpc_linear_law(m) for m in pooled if m is not None])
         theta = theta[ok[judge.margins.feasible_first(laws, n)]]
     coarse = judge(theta, subset)
     top = theta[np.argsort(-coarse, kind="stable")[:keep]]
@@ -213,14 +213,14 @@ def search(
     def nelder_mead(start: NDArray[np.float64], start_score: float) -> tuple[NDArray[np.float64], float]:
         res = scipy.optimize.minimize(cost, start, method="Nelder-Mead", options={
             "maxfev": polish_evaluations, "xatol": 1e-3, "fatol": 1e-4,
-            "initial_simplex": np.vstack([start] + [start + np.eye(len(start))[i] * 0.1 * (hi - lo)[i] for i in range(len(start))]),
+            "initial_simplex": np.vstack([start] + [start + e * 0.1 * (hi - lo) for e in np.eye(start.size)]),
         })  # fmt: skip
         return (np.clip(res.x, lo, hi), -float(res.fun)) if -res.fun >= start_score else (start, start_score)
 
     chosen, _ = nelder_mead(best, float(fine.max()))
     for _ in range(2):  # a scenario outside the margin term's subset binds lower: it joins, and the search polishes again
-        built = judge.built(chosen)
-        if judge.margins is None or built is None or not judge.margins.widen(stacked([mpc_linear_law(built)])):
+        last = judge.built(chosen)
+        if judge.margins is None or last is None or not judge.margins.widen(stacked([mpc_linear_law(last)])):
             break
         chosen, _ = nelder_mead(chosen, float(judge(chosen[None, :])[0]))
     law = judge.built(chosen)

@@ -29,17 +29,19 @@ def _doc(out: Path, name: str) -> dict:
 def test_default_job_writes_passing_designs_for_every_axis(default_design: Job) -> None:
     out, proc = default_design
     assert proc.returncode == 0, proc.stderr
-    # with the spec's stability margins (issue 11) the searched PID and PI pass; the LQR-FF fails them (the search does
-    # not see them yet: docs/decisions.md), and says which one and where
-    for name in ("pitch-pid", "roll-pid", "yaw-pi"):
-        doc = _doc(out, f"{name}.json")
-        assert doc["predicted"]["pass"] is True, name
-        assert doc["predicted"]["scenarios"] == (17 if name.startswith("yaw") else 66)
-    for name in ("pitch-lqr-ff", "roll-lqr-ff"):
+    # with the spec's stability margins (issue 11), which the searches see (tuner.design.margin_goal), every family's
+    # design passes them on every scenario, as it passes the step, the interior plants and the command noise
+    for name in ("pitch-pid", "roll-pid", "yaw-pi", "pitch-lqr", "roll-lqr", "pitch-lqr-ff", "roll-lqr-ff",
+                 "pitch-2dof", "roll-2dof", "pitch-mpc", "roll-mpc"):  # fmt: skip
         p = _doc(out, f"{name}.json")["predicted"]
-        assert (p["margin"] >= 0 if p["pass"] else p["margin"] <= 0) and {"margins", "disturbance"} <= set(p)
-        if not p["pass"]:
-            assert p["binding"]["requirement"] in ROBUST_REQUIREMENTS
+        assert p["pass"] is True and p["margin"] >= 0, (name, p["binding"], p["margin"])
+        assert p["scenarios"] == (17 if name.startswith("yaw") else 66)
+        assert {"margins", "disturbance"} <= set(p)
+        floors = load_spec().requirements(name.split("-")[0])
+        worst = p["margins"]["worst"]
+        gm = min(v if v is not None else math.inf for v in (worst["gain_margin_upper_db"]["value"],
+                                                             worst["gain_margin_lower_db"]["value"]))  # fmt: skip
+        assert gm >= floors.gain_margin_db and worst["disk_margin"]["value"] >= floors.disk_margin, name
     assert (out / "pitch-lqr.json").exists() and (out / "roll-lqr.json").exists()
     for axis in ("pitch", "roll", "yaw"):
         assert (out / f"{axis}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -190,7 +190,7 @@ def test_the_recommended_point_is_on_the_front_and_follows_the_rule(narrow_front
 def test_settling_0_9_on_lqr_ff_passes_or_says_plainly_it_cannot(tmp_path: Path) -> None:
     # Issue 11's acceptance, on the paper rig and its whole set.
     out = tmp_path / "g"
-    step_only = step_only_spec(tmp_path)  # the step's requirements: the knob, not the margins the search does not see
+    step_only = step_only_spec(tmp_path)  # the step's requirements: the knob, on the figures issue 11 quoted for it
     done = run_tune(
         "design", "--axis", "pitch", "--controller", "lqr-ff", "--settling", "0.9", "--spec", str(step_only), "--out", str(out)
     )
