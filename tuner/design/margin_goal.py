@@ -50,8 +50,8 @@ W_MIN = 1e-3
 
 GUARD = 0.01
 """Relative margin the search keeps on every floor: the grid's interpolated crossings and peaks against the judge's
-refined ones differ by under 0.2 % of a floor on the paper rig's designs (a test); 1 % keeps a design the search
-finds at a floor above it in the verdict."""
+refined ones differ by under 0.2 % of the larger of the value and the floor on the paper rig's LQRs (a test); 1 %
+keeps a design the search finds at a floor above it in the verdict."""
 
 MARGINS_NOTE = (
     ", with the spec's stability-margin floors as one more requirement (tuner.design.margin_goal: gain, phase, delay and "

@@ -45,8 +45,9 @@ nominal = true
 )
 """The paper's step requirements on a small set (the identified model's 8 vertices and nominal): a front in seconds.
 
-Without the stability-margin and disturbance requirements: the searches do not see them yet, and the fast
-families' designs fail them (docs/decisions.md, issue 11); the knob and the front are what is tested here."""
+Without the stability-margin and disturbance requirements, so that each point's spec margin is the step's, which
+the tests rebuild from control.step_info; the knob and the front are what is tested here (the searches see the margin
+floors when a spec asks for them: tests/tuner/design/test_margin_goal.py)."""
 
 
 def test_the_minimum_time_bound_is_the_full_thrust_step_of_python_controls_sampled_plant() -> None:
