@@ -13,7 +13,10 @@ overshoot and steady-state-error limits tightened to :data:`OVERSHOOT_FLOOR` of 
 (:func:`tuner.judge.verdict.margins`), so a failing search still ranks by how far it misses.
 Search: scrambled Sobol screening on a subset of the scenarios, the best re-judged on all of them,
 then Nelder-Mead on the full set from the best; the choice is re-checked with OSQP itself
-(:func:`osqp_check`), exactly as :class:`runtime.mpc.MpcLaw` runs it, on every scenario.
+(:func:`osqp_check`), exactly as :class:`runtime.mpc.MpcLaw` runs it, on every scenario. With the spec's
+stability-margin floors, every candidate's unconstrained law is also judged on them
+(:mod:`tuner.design.margin_goal`), and the screen keeps, of :data:`MARGIN_POOL` times its candidates, those
+that meet them.
 """
 
 from __future__ import annotations
@@ -193,8 +196,8 @@ def search(
     judge = MpcJudge(model, batch, req, u_max, objective=objective, noise_plants=[s.discrete(sample_time) for s in scenarios],
                      margins=margin_term(req, batch, goal or Goal("fast"), mpc=True))  # fmt: skip
     lo, hi = BOUNDS[:, 0], BOUNDS[:, 1]
-    pool = judge.margins is not None
-    theta = lo + (hi - lo) * qmc.Sobol(len(BOUNDS), scramble=True, seed=seed).random(n * (MARGIN_POOL if pool else 1))
+    drawn = n * (MARGIN_POOL if judge.margins is not None else 1)
+    theta = lo + (hi - lo) * qmc.Sobol(len(BOUNDS), scramble=True, seed=seed).random(drawn)
     if judge.margins is not None:  # the margin floors pre-screen a larger pool: the twin simulates the n that meet them
         pooled = [judge.built(row) for row in theta]
         ok = np.array([i for i, m in enumerate(pooled) if m is not None], dtype=np.int64)
