@@ -112,8 +112,8 @@ def test_a_design_submitted_on_the_page_shows_its_plot_and_gain_file(server: str
 
     served = json.loads(httpx.get(href, timeout=30).content)
     assert served["schema"] == "quadtune.gains/1" and (served["axis"], served["controller"]) == ("pitch", "lqr")
-    # the same exit code as the command's own (1 on the paper spec: the searched LQR fails its margin floors, as
-    # `tune design` says), and the same files
+    # the same exit code as the command's own (0 on the paper spec since the search sees its margin floors; 1 for a
+    # design that fails, as `tune design` says), and the same files
     code = direct.wait(timeout=300)
     assert code in (0, 1), direct.stderr.read() if direct.stderr else ""
     assert httpx.get(f"{server}/api/jobs/{job_id}").json()["exit_code"] == code
