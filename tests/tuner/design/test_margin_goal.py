@@ -149,3 +149,39 @@ def test_the_search_grid_agrees_with_the_judge_within_its_guard() -> None:
             exact = judge.value(name)
             diff = np.abs(ours[name][0] - exact) / np.maximum(floor, exact)
             assert np.nanmax(np.where(np.isinf(exact), 0.0, diff)) < GUARD / 5, (f, name)
+
+
+def test_the_mpc_screen_puts_the_candidates_that_meet_the_floors_first() -> None:
+    """Of a Sobol pool of MPC weights, the pre-screen (tuner.design.mpc_search's, before any step simulation) ranks
+    every law the judge's own margins (tuner.judge.margins, on the term's scenarios) find above the floors before
+    every law they find below them."""
+    from scipy.stats import qmc
+
+    from tuner.design.goal import Goal
+    from tuner.design.margin_goal import margin_term, stacked
+    from tuner.design.mpc_search import BOUNDS, MpcJudge
+    from tuner.judge.linear_law import mpc_linear_law
+    from tuner.judge.mpc_twin import prediction_model
+
+    rig, spec = load_rig("paper"), load_spec()
+    req = spec.requirements("pitch")
+    cases = scenarios(rig, "pitch", spec.robustness)
+    batch = scenario_batch(cases, TS)
+    judge = MpcJudge(prediction_model(rig, "pitch"), batch, req, rig.u_max)
+    theta = BOUNDS[:, 0] + (BOUNDS[:, 1] - BOUNDS[:, 0]) * qmc.Sobol(len(BOUNDS), scramble=True, seed=3).random(64)
+    laws = [m for m in (judge.built(row) for row in theta) if m is not None]
+    term = margin_term(req, batch, Goal("fast"), mpc=True)
+    assert term is not None
+    order = list(term.feasible_first(stacked([mpc_linear_law(m) for m in laws]), len(laws)))
+    assert sorted(order) == list(range(len(laws)))
+    assert term.subset is not None
+    judged = scenario_batch([cases[i] for i in term.subset], TS)
+    floors = {n: getattr(req, n) for n in ("gain_margin_db", "phase_margin_deg", "delay_margin_ms", "disk_margin")}
+    rel = []
+    for m in laws:
+        exact = loop_margins(mpc_linear_law(m), judged)
+        rel.append(min(float(np.min((exact.value(n) - f) / f)) for n, f in floors.items()))
+    above = [order.index(i) for i, r in enumerate(rel) if r > GUARD + 0.005]
+    below = [order.index(i) for i, r in enumerate(rel) if r < GUARD - 0.005]
+    assert above and below  # the pool holds both
+    assert max(above) < min(below)
