@@ -240,7 +240,8 @@ class MarginTerm:
         """Indices of ``n`` of the stacked laws for a screen: those meeting every floor (term >= 0) in their order, then
         the others by their term, best first (a pre-screen on the margins alone, before the step's simulations)."""
         term = self(law, -np.arange(law.a.shape[0], dtype=float))  # no step score yet: the first laws probe the subset
-        order = np.concatenate((np.flatnonzero(term >= 0.0), np.argsort(-np.where(term >= 0.0, -np.inf, term), kind="stable")))
+        short = np.flatnonzero(term < 0.0)
+        order = np.concatenate((np.flatnonzero(term >= 0.0), short[np.argsort(-term[short], kind="stable")]))
         return np.asarray(order[:n], dtype=np.int64)
 
     def combine(self, score: FloatArray, term: FloatArray, metrics: FloatArray) -> FloatArray:
