@@ -14,7 +14,8 @@ path scales the transfer function (Eq. 13, 19):
 
 Each tick: measure (the true state, or with ``--noise`` the simulator's IMU plus the sweep's noise
 through the complementary filter, as in :mod:`tuner.sweep.noise`), step the law (the one
-:func:`runtime.laws.servo_step`, compiled), delay by the drawn number of samples, mix to the four
+:func:`runtime.laws.servo_step`, compiled; an MPC gain file's law through :mod:`tuner.sweep.mpc_law`,
+the runtime's tick with its QP solved exactly), delay by the drawn number of samples, mix to the four
 motors (:func:`runtime.mixer.mix`), and advance the simulator one sample period with the commands held.
 
 Single-axis (``--nonlinear``): only the stepped axis's law runs; the other axes get no command.
@@ -45,7 +46,9 @@ from runtime.laws import servo_step
 from runtime.mixer import mix
 from tuner.judge.evaluator import Evaluation
 from tuner.judge.metrics import step_metrics_batch
+from tuner.judge.mpc_twin import MpcBatch
 from tuner.sweep.noise import AXIS_CODE, noise_for
+from tuner.sweep.mpc_law import MpcState, packed
 from tuner.sweep.plan import Design, Plan
 from tuner.sweep.sampling import Draws, Space, by_block, noise_block
 
@@ -94,12 +97,16 @@ def _law(
 
 @dataclass(frozen=True)
 class Loop:
-    """A closed axis of a flight: its axis, law ``[kr, ky, ki, kd, tf, u_max]``, drawn scenarios and reference profile."""
+    """A closed axis of a flight: its axis, law ``[kr, ky, ki, kd, tf, u_max]``, drawn scenarios and reference profile.
+
+    mpc: an MPC gain file's packed law (:func:`tuner.sweep.mpc_law.packed`), which then runs instead of the servo law.
+    """
 
     axis: str
     gains: NDArray[np.float64]
     draws: Draws
     profile: NDArray[np.float64] | None = None  #: a 2-DOF law's unit-step (r, rdot, u_ff) per sample (N, 3)
+    mpc: MpcBatch | None = None
 
 
 @dataclass(frozen=True)
@@ -177,10 +184,14 @@ def partner_draws(draws: Draws, own: Space, partner: Space) -> Draws:
 
 def loops_of(design: Design, draws: Draws, coupled: bool) -> list[Loop]:
     """The loops a design is flown with: its own first, then (coupled) each partner on the same scenarios."""
-    own = Loop(design.axis, design.gains, draws, design.profile)
+
+    def loop(d: Design, on: Draws) -> Loop:
+        return Loop(d.axis, d.gains, on, d.profile, None if d.mpc is None else packed(d.mpc, d.mpc.model.sample_time))
+
+    own = loop(design, draws)
     if not coupled:
         return [own]
-    return [own, *(Loop(p.axis, p.gains, partner_draws(draws, design.space, p.space), p.profile) for p in design.partners)]
+    return [own, *(loop(p, partner_draws(draws, design.space, p.space)) for p in design.partners)]
 
 
 _OUTPUT = {"roll": (0, 3), "pitch": (1, 4), "yaw": (5, -1)}  # state index of y and of the gyro rate fed as ydot
@@ -230,6 +241,7 @@ def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_mot
     rows = np.arange(s)
     zero = np.zeros(s)
     state = [(np.zeros(s), np.zeros(s), np.zeros(s), np.zeros((MAX_DELAY + 1, s))) for _ in loops]  # I, D, estimate, ring
+    mpcs = [None if loop.mpc is None else MpcState(loop.mpc, s) for loop in loops]
     u, demand = np.empty(s), np.empty(s)
     y_out = {loop.axis: np.empty((s, n)) for loop in loops}
     u_out = {loop.axis: np.empty((s, n)) for loop in loops}
@@ -237,7 +249,7 @@ def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_mot
     for k in range(n):
         sensed = _sensed(x, params, plan, noise, k, channel) if noise is not None else None
         commands = {}
-        for loop, (integral, derivative, estimate, ring) in zip(loops, state, strict=True):
+        for loop, (integral, derivative, estimate, ring), mpc in zip(loops, state, mpcs, strict=True):
             iy, irate = _OUTPUT[loop.axis]
             y_true = x[:, iy].copy()
             if sensed is None:
@@ -252,8 +264,12 @@ def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_mot
                 rate = sensed[1][loop.axis]
                 estimate[:] = measured if k == 0 else blend(estimate, rate, measured, plan.noise.time_constant, ts)  # type: ignore[arg-type]
                 y, ydot = estimate, rate
-            prof = _CONSTANT if loop.profile is None else loop.profile[min(k, loop.profile.shape[0] - 1)]
-            _law(loop.gains, ts, integral, derivative, y, ydot, loop.draws.step, prof, u, demand)
+            if mpc is not None:  # the command is within the box: the box is the law's clamp, so demand = command
+                mpc.step(y, ydot, loop.draws.step, u)
+                demand[:] = u
+            else:
+                prof = _CONSTANT if loop.profile is None else loop.profile[min(k, loop.profile.shape[0] - 1)]
+                _law(loop.gains, ts, integral, derivative, y, ydot, loop.draws.step, prof, u, demand)
             y_out[loop.axis][:, k] = y_true
             u_out[loop.axis][:, k] = demand
             ring[k % (MAX_DELAY + 1)] = u

@@ -33,7 +33,8 @@ class Design:
     each other axis; none for an axis without a file), each without partners of its own;
     profile: a 2-DOF law's unit-step reference profile (N, 3) over the horizon
     (:mod:`tuner.judge.feedforward`), None for a constant-reference law; mpc: an MPC law (its ``gains`` row
-    is then nan: the law is judged by its batched twin, :func:`tuner.judge.mpc_twin.evaluate_mpc`).
+    is then nan: the law is judged by its batched twin, :func:`tuner.judge.mpc_twin.evaluate_mpc`, on the linear
+    path, and by :mod:`tuner.sweep.mpc_law`'s tick on the noisy and nonlinear ones).
     """
 
     label: str

@@ -171,17 +171,6 @@ def _writes_samples_csv(plan: Plan, o: SweepOptions) -> bool:
     return True
 
 
-def _check_mpc_options(path: Path, o: SweepOptions) -> None:
-    """An MPC gain file is swept on the linear path only, for now: refuse, in one line, what is not supported yet."""
-    missing = [flag for flag, on in (("--nonlinear", o.nonlinear), ("--noise", o.noise), ("--coupled", o.coupled)) if on]
-    if missing:
-        raise InputError(
-            str(path), "controller", "mpc",
-            f"a sweep without {', '.join(missing)}: an MPC gain file is swept on the linear path only "
-            "(its batched twin); the nonlinear, noisy and coupled paths of mpc are not supported yet",
-        )  # fmt: skip
-
-
 def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepOptions) -> Plan:
     """Load the gain files and build the plan; every problem is an :class:`InputError`."""
     _check_options(options)
@@ -202,7 +191,6 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
         label = path.name if names.count(path.name) == 1 else str(path)
         law = gf.servo()
         if isinstance(law, MpcGains):
-            _check_mpc_options(path, options)
             designs.append(Design(label, str(path), gf.axis, gf.controller, np.full(6, np.nan), req, space, mpc=law))
             continue
         n = round(req.horizon / rig.sample_time) + 1

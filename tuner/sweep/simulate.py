@@ -51,35 +51,54 @@ def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool
 
         return simulate_nonlinear(plan, members, draws, trajectories=trajectories)
     if plan.noise is not None:
+        if any(d.mpc is not None for d in members):
+            return _mixed(plan, members, draws, trajectories)
         from tuner.sweep.noise import evaluate_noisy
 
         return evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories, profiles=profiles_of(members))
-    batch = scenario_batch(draws, space, plan.sample_time)
     if any(d.mpc is not None for d in members):
-        return _mixed(plan, members, batch, draws, trajectories)
+        return _mixed(plan, members, draws, trajectories)
+    batch = scenario_batch(draws, space, plan.sample_time)
     return evaluate(
         gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories, profiles=profiles_of(members)
     )
 
 
-def _mixed(plan: Plan, members: list[Design], batch: ScenarioBatch, draws: Draws, trajectories: bool) -> Evaluation:
-    """The linear path with MPC members: those through their batched twin, the others through the evaluator, merged in order."""
+def _mixed(plan: Plan, members: list[Design], draws: Draws, trajectories: bool) -> Evaluation:
+    """A linear path (noisy or not) with MPC members, merged in order.
+
+    Without noise the MPC members go through their batched twin, with noise through
+    :func:`tuner.sweep.mpc_law.evaluate_mpc_noisy`; the others through the evaluator or its noisy kernel.
+    """
     from tuner.judge.mpc_twin import evaluate_mpc
 
     req = members[0].requirements
+    space = members[0].space
+    batch: ScenarioBatch | None = None if plan.noise is not None else scenario_batch(draws, space, plan.sample_time)
     parts: list[tuple[list[int], Evaluation]] = []
     mpc = [i for i, d in enumerate(members) if d.mpc is not None]
     for i in mpc:  # one at a time: candidates of one twin call share a prediction delay
         law = members[i].mpc
         assert law is not None
-        twin = evaluate_mpc([law.matrices(plan.sample_time)], batch, draws.step, req.horizon, req.settling_band,
-                            trajectories=trajectories)  # fmt: skip
-        parts.append(([i], twin))
+        if batch is None:
+            from tuner.sweep.mpc_law import evaluate_mpc_noisy
+
+            ev: Evaluation = evaluate_mpc_noisy(law, draws, space, plan, req, trajectories=trajectories)
+        else:
+            ev = evaluate_mpc([law.matrices(plan.sample_time)], batch, draws.step, req.horizon, req.settling_band,
+                              trajectories=trajectories)  # fmt: skip
+        parts.append(([i], ev))
     rest = [i for i in range(len(members)) if i not in mpc]
     if rest:
         others = [members[i] for i in rest]
-        ev = evaluate(np.stack([d.gains for d in others]), batch, draws.step, req.horizon, req.settling_band,
-                      trajectories=trajectories, profiles=profiles_of(others))  # fmt: skip
+        gains = np.stack([d.gains for d in others])
+        if batch is None:
+            from tuner.sweep.noise import evaluate_noisy
+
+            ev = evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories, profiles=profiles_of(others))
+        else:
+            ev = evaluate(gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories,
+                          profiles=profiles_of(others))  # fmt: skip
         parts.append((rest, ev))
     order = np.argsort([i for idx, _ in parts for i in idx], kind="stable")
     metrics = np.concatenate([ev.metrics for _, ev in parts])[order]
