@@ -75,6 +75,8 @@ def test_evaluate_deploy_sim_and_sweeps_accept_the_2dof_file(gains: Path, tmp_pa
     assert "completed the profile" in deployed.stdout, deployed.stdout + deployed.stderr
     lines = [ln for ln in deployed.stdout.splitlines() if ln.lstrip().startswith("pitch") or "measured" in ln]
     assert lines
+    # within 10 % of the prediction, the overshoot predicted ~0 within a tenth of its 10 % limit (tuner.deploy.session)
+    assert "differ by more than 10 %" not in deployed.stdout and "NO" not in deployed.stdout.split(), deployed.stdout
     for kind, extra in (("linear", []), ("nonlinear", ["--nonlinear"])):
         out = tmp_path / kind
         swept = run_tune("sweep", path, "--samples", "2000", "--out", str(out), "--spec", str(step_only_spec(tmp_path)), *extra)

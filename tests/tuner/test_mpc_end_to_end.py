@@ -1,4 +1,4 @@
-"""The MPC family through the CLI: design, the gain file re-simulated independently, evaluate, deploy --sim, sweep, bad files.
+"""The MPC family through the CLI: design, the gain file re-simulated independently, evaluate, deploy --sim, sweep (linear and nonlinear), bad files.
 
 Facts from outside the code: the issue's acceptance (worst-case settling <= 0.50 s on the paper
 rig's 66 vertices for a 10 deg step, worst overshoot <= 8 % = 80 % of the 10 % limit; sweep yield
@@ -105,18 +105,16 @@ def test_evaluate_and_deploy_sim_agree_with_the_prediction(gains: Path, tmp_path
     assert np.all(np.isfinite(columns["qp_us_pitch"][run])) and np.all(columns["qp_iter_pitch"][run] >= 0)
 
 
-def test_sweep_linear_yields_and_the_other_paths_refuse_in_one_line(gains: Path, tmp_path: Path) -> None:
+def test_sweep_yields_at_least_99_percent_linear_and_nonlinear(gains: Path, tmp_path: Path) -> None:
     path = str(gains / "pitch-mpc.json")
-    out = tmp_path / "linear"
-    swept = run_tune("sweep", path, "--samples", "2000", "--out", str(out), "--spec", str(step_only_spec(tmp_path)))
-    assert swept.returncode in (0, 1), swept.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert 100.0 * float(summary["designs"][0]["yield"]) >= 99.0, summary
-    for flag in ("--nonlinear", "--noise"):
-        spec = str(step_only_spec(tmp_path))
-        proc = run_tune("sweep", path, "--samples", "100", "--out", str(tmp_path / flag.strip("-")), "--spec", spec, flag)
-        lines = proc.stderr.strip().splitlines()
-        assert proc.returncode == 2 and len(lines) == 1 and "not supported yet" in lines[0] and flag in lines[0], proc.stderr
+    spec = str(step_only_spec(tmp_path))
+    for flags, samples in (((), "2000"), (("--nonlinear",), "200")):
+        out = tmp_path / ("nonlinear" if flags else "linear")
+        swept = run_tune("sweep", path, "--samples", samples, "--out", str(out), "--spec", spec, "--no-samples-csv", *flags)
+        assert swept.returncode in (0, 1), swept.stderr
+        summary = json.loads((out / "summary.json").read_text())
+        assert summary["mode"] == ("nonlinear" if flags else "linear")
+        assert 100.0 * float(summary["designs"][0]["yield"]) >= 99.0, summary
 
 
 @pytest.mark.parametrize(

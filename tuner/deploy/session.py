@@ -11,7 +11,9 @@ prediction).
 Agreement: a measured metric agrees with its prediction when it is within 10 % of it, or within a
 floor for metrics whose prediction is near zero: one sample period for times (the resolution of the
 sampled loop), 0.5 percentage points for overshoot and steady-state error (the default spec's
-"zero"), 0.5 PWM for peak |u|. ``peak_u`` is measured as the largest change of the law's demand
+"zero") or 10 % of the requirement's limit if that is larger (1 point of a 10 % overshoot limit;
+docs/decisions.md, issue 10: a 2-DOF predicted at 0.0 % overshoots 0.8 % through the
+complementary filter), 0.5 PWM for peak |u|. ``peak_u`` is measured as the largest change of the law's demand
 from its value just before the step (the prediction is a step from rest; before a later step the
 integrator holds the trim against gravity), and a prediction is scaled to the step's size.
 
@@ -143,6 +145,19 @@ def _sessions(files: Sequence[GainFile]) -> list[dict[str, GainFile]]:
 # ---------------------------------------------------------------------- profile and prediction
 
 
+def _limits(gf: GainFile) -> dict[str, float]:
+    """The overshoot and steady-state-error limits [%] the prediction was judged by: the gain file's spec, else the default."""
+    spec = gf.extra.get("spec")
+    axes = spec.get("axes") if isinstance(spec, dict) else None
+    recorded = axes.get(gf.axis) if isinstance(axes, dict) else None
+    req = load_spec(None).requirements(gf.axis)
+    out = {}
+    for k in ("overshoot", "steady_state_error"):
+        value = recorded.get(k) if isinstance(recorded, dict) else None
+        out[k] = float(value) if isinstance(value, int | float) and not isinstance(value, bool) else float(getattr(req, k))
+    return out
+
+
 def _step_spec(gf: GainFile) -> tuple[float, float, float]:
     """(step, horizon, settling band) the prediction was made for: the gain file's spec, else the default."""
     spec = gf.extra.get("spec")
@@ -242,11 +257,13 @@ def _predicted(gf: GainFile, nominal: dict[str, float], step: Step, sample_time:
     return out, ""
 
 
-def agrees(metric: str, measured: float, predicted: float, sample_time: float) -> bool:
-    """Whether one measured metric agrees with its prediction (module docstring)."""
+def agrees(metric: str, measured: float, predicted: float, sample_time: float, limit: float = math.inf) -> bool:
+    """Whether one measured metric agrees with its prediction (module docstring); ``limit``: its requirement's bound."""
     if math.isinf(measured) or math.isinf(predicted):
         return measured == predicted
     floor = {"rise_time": sample_time, "settling_time": sample_time, "peak_u": 0.5}.get(metric, 0.5)
+    if metric in ("overshoot", "steady_state_error") and math.isfinite(limit):
+        floor = max(floor, AGREEMENT * limit)
     return abs(measured - predicted) <= max(AGREEMENT * abs(predicted), floor)
 
 
@@ -427,7 +444,12 @@ def deploy(
             for step, measured in measure_steps(path, prof, summary.run_start, bands):
                 gf = session[step.axis]
                 predicted, note = _predicted(gf, nominal[id(gf)], step, rig.sample_time)
-                agree = {m: agrees(m, measured[m], predicted[m], rig.sample_time) for m in METRICS} if predicted else None
+                limit = _limits(gf)
+                agree = (
+                    {m: agrees(m, measured[m], predicted[m], rig.sample_time, limit.get(m, math.inf)) for m in METRICS}
+                    if predicted
+                    else None
+                )
                 steps.append(StepResult(step.axis, step.start, step.before, step.after, measured, predicted, agree, note))
         results.append(SessionResult({a: gf.source for a, gf in session.items()}, summary, steps))
         if interrupted:

@@ -164,6 +164,11 @@ def test_agreement_is_ten_percent_or_a_floor_near_zero() -> None:
     assert agrees("rise_time", 0.65, 0.60, 0.01) and not agrees("rise_time", 0.67, 0.60, 0.01)
     assert agrees("overshoot", 0.4, 0.0, 0.01) and not agrees("overshoot", 0.6, 0.0, 0.01)
     assert agrees("settling_time", math.inf, math.inf, 0.01) and not agrees("settling_time", 2.0, math.inf, 0.01)
+    # near zero, a tenth of the requirement's limit when that is above the 0.5-point floor (10 % overshoot: 1 point)
+    assert agrees("overshoot", 0.8, 0.0, 0.01, 10.0) and not agrees("overshoot", 1.1, 0.0, 0.01, 10.0)
+    assert not agrees("overshoot", 0.6, 0.0, 0.01, math.inf)  # yaw: no overshoot limit, the floor stays 0.5
+    assert not agrees("steady_state_error", 0.6, 0.0, 0.01, 0.5)  # a tenth of 0.5 % is below the floor: 0.5 stays
+    assert not agrees("overshoot", 12.0, 10.0, 0.01, 10.0)  # away from zero it is 10 % of the prediction
 
 
 def test_an_open_loop_excitation_plays_without_gain_files(tmp_path: Path) -> None:

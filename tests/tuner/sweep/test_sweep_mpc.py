@@ -35,6 +35,7 @@ from tuner.sweep.nonlinear import perturbed, simulate_nonlinear
 from tuner.sweep.plan import Plan
 from tuner.sweep.run import SweepOptions, plan_sweep
 from tuner.sweep.sampling import draw
+from tuner.sweep.simulate import simulate_chunk
 from tuner.sweep.zoh import scenario_batch
 
 RIG = load_rig("paper")
@@ -166,17 +167,32 @@ def test_a_one_degree_step_flies_as_the_linear_twin_within_the_bound_sin_theta_l
         np.testing.assert_allclose(flown.metrics[0][:, j], twin.metrics[0][:, j], rtol=1e-3)
 
 
-def test_sweep_runs_an_mpc_file_nonlinear_noisy_and_coupled(tmp_path: Path) -> None:
+def test_sweep_runs_an_mpc_file_coupled_nonlinear_and_noisy_beside_a_servo_file(tmp_path: Path) -> None:
     pitch = str(mpc_file(tmp_path))
     yaw = str(EXAMPLES / "paper-pi-yaw.json")
-    for flags, mode in ((["--nonlinear"], "nonlinear"), (["--noise"], "linear"), (["--nonlinear", "--coupled"], "coupled nonlinear")):
-        out = tmp_path / "-".join(f.strip("-") for f in flags)
-        proc = run_tune("sweep", pitch, yaw, "--samples", "64", "--out", str(out), "--no-samples-csv", *flags)
-        assert proc.returncode in (0, 1), proc.stdout + proc.stderr
-        summary = json.loads((out / "summary.json").read_text())
-        assert summary["mode"] == mode and summary["samples"] == 64
-        assert [x["file"] for x in summary["designs"]] == ["pitch-mpc.json", "paper-pi-yaw.json"]
-        assert (out / "worst-pitch-mpc.png").is_file()
+    out = tmp_path / "coupled"
+    flags = ("--nonlinear", "--coupled", "--noise")
+    proc = run_tune("sweep", pitch, yaw, "--samples", "32", "--out", str(out), "--no-samples-csv", *flags)
+    assert proc.returncode in (0, 1), proc.stdout + proc.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["mode"] == "coupled nonlinear" and summary["samples"] == 32 and summary["noise"] is not None
+    assert [x["file"] for x in summary["designs"]] == ["pitch-mpc.json", "paper-pi-yaw.json"]
+    assert summary["designs"][0]["partners"]["yaw"]["file"] == "paper-pi-yaw.json"
+    assert (out / "worst-pitch-mpc.png").is_file()
+
+
+def test_the_noisy_linear_sweep_scores_an_mpc_file_beside_a_servo_file_of_its_axis(tmp_path: Path) -> None:
+    """The MPC member through its noisy path, the servo member through the noisy evaluator, each as alone."""
+    files = [mpc_file(tmp_path), EXAMPLES / "paper-lqr-ff-pitch.json"]
+    both = plan_sweep(files, RIG, SPEC, SweepOptions(samples=50, spread=0.2, seed=4, noise=True))
+    together = simulate_chunk(both, 0, 50)
+    for i in range(2):
+        alone = simulate_chunk(both.only(i), 0, 50)
+        np.testing.assert_array_equal(together.metrics[i], alone.metrics[0])
+    d = both.designs[0]
+    assert d.mpc is not None
+    own = evaluate_mpc_noisy(d.mpc, draw(d.space, both.seed, 0, 50), d.space, both, d.requirements)
+    np.testing.assert_array_equal(together.metrics[0], own.metrics[0])
 
 
 def test_a_dask_local_cluster_sweeps_an_mpc_file_nonlinear_as_this_process_does(tmp_path: Path) -> None:
