@@ -1,4 +1,5 @@
-"""The MPC family through the CLI: design, the gain file re-simulated independently, evaluate, deploy --sim, sweep (linear and nonlinear), bad files.
+"""The MPC family through the CLI: design, the gain file re-simulated independently, evaluate, deploy --sim,
+sweep (linear and nonlinear), bad files.
 
 Facts from outside the code: the issue's acceptance (worst-case settling <= 0.50 s on the paper
 rig's 66 vertices for a 10 deg step, worst overshoot <= 8 % = 80 % of the 10 % limit; sweep yield

@@ -1,4 +1,4 @@
-"""The MPC law on the sweep's noisy and nonlinear paths: one tick of :meth:`runtime.mpc.MpcLaw.step` for a batch of scenarios, compiled.
+"""The MPC law on the sweep's noisy and nonlinear paths: :meth:`runtime.mpc.MpcLaw.step`'s tick for a batch, compiled.
 
 The linear noise-free sweep runs an MPC gain file through the batched twin
 (:func:`tuner.judge.mpc_twin.evaluate_mpc`), whose kernel owns its loop over time. The noisy linear

@@ -47,8 +47,8 @@ from runtime.mixer import mix
 from tuner.judge.evaluator import Evaluation
 from tuner.judge.metrics import step_metrics_batch
 from tuner.judge.mpc_twin import MpcBatch
-from tuner.sweep.noise import AXIS_CODE, noise_for
 from tuner.sweep.mpc_law import MpcState, packed
+from tuner.sweep.noise import AXIS_CODE, noise_for
 from tuner.sweep.plan import Design, Plan
 from tuner.sweep.sampling import Draws, Space, by_block, noise_block
 

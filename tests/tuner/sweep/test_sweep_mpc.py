@@ -91,7 +91,7 @@ def runtime_flight(plan: Plan, j: int, step_scale: float = 1.0) -> tuple[np.ndar
         us.append(u)
         sent.append(u)
         command = sent[k - delay] if k >= delay else 0.0
-        motors = np.stack(mix(np.array([command]), np.zeros(1), np.zeros(1), np.asarray(params.hover)), axis=-1)
+        motors = np.array([mix(command, 0.0, 0.0, float(np.asarray(params.hover)[0]))])
         x = advance(x, motors, params, TS)
     return np.array(ys), np.array(us), dict(mpc.counters)
 
@@ -198,9 +198,11 @@ def test_the_noisy_linear_sweep_scores_an_mpc_file_beside_a_servo_file_of_its_ax
 def test_a_dask_local_cluster_sweeps_an_mpc_file_nonlinear_as_this_process_does(tmp_path: Path) -> None:
     plan = mpc_plan(tmp_path, 40, nonlinear=True, noise=True)
     here = list(InProcess().map(plan, plan.chunks()))
-    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
-        with DaskCluster(cluster.scheduler_address) as engine:
-            there = list(engine.map(plan, plan.chunks()))
+    with (
+        LocalCluster(n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None) as cluster,
+        DaskCluster(cluster.scheduler_address) as engine,
+    ):
+        there = list(engine.map(plan, plan.chunks()))
     for a, b in zip(here, there, strict=True):
         np.testing.assert_array_equal(a.metrics[0], b.metrics[0])
         np.testing.assert_array_equal(a.params[0], b.params[0])
