@@ -7,7 +7,7 @@ reference ``r``::
     1. observer correction   z = z⁻ + L ([y; ydot] - Cz z⁻),  z = [x̂; d̂]
     2. target                u_s = r/G - d̂,  x_s = x_s,unit r
     3. deviation state       w0 = [x̂ - x_s; u[k-1] - u_s, .., u[k-m] - u_s]
-    4. QP (set up once)      q = F w0; if the unconstrained minimiser -H2^-1 q lies in the box
+    4. QP (set up once)      q = F w0; if the unconstrained minimiser -H2^-1 q (computed as -(H2^-1 F) w0) lies in the box
                              [-u_max - u_s, u_max - u_s] it is the exact solution and OSQP is not called;
                              else OSQP.update(q, l, u) and OSQP solves, warm-started from the previous
                              plan shifted one sample (primal and dual), with polishing
@@ -146,6 +146,8 @@ class MpcLaw:
             -np.full(n, m.u_max), np.full(n, m.u_max), **{**OSQP_SETTINGS, **self.settings},
         )  # fmt: skip
         self._hinv = np.linalg.inv(m.h2)
+        self._hinv_f = self._hinv @ m.f  # the unconstrained minimiser is -(H2^-1 F) w0: one product per tick
+        self._no_duals = np.zeros(n)
         self.counters = dict.fromkeys(FALLBACKS, 0)
         self.time_limits = 0
         self.reset()
@@ -172,8 +174,7 @@ class MpcLaw:
         # 4. QP
         lo = -m.u_max - u_s
         hi = m.u_max - u_s
-        q = m.f @ w0
-        status, text, iterations, solve_us, x, duals = self._solve(q, lo, hi, u_s)
+        status, text, iterations, solve_us, x, duals = self._solve(w0, lo, hi, u_s)
         self.time_limits += int(status == _TIME_LIMIT)
         # 5. command, through the fallback chain
         if status in (_SOLVED, _INACCURATE) and x is not None and np.isfinite(x).all():
@@ -200,13 +201,14 @@ class MpcLaw:
         return LawOutput(u, demand, abs(demand) >= m.u_max)
 
     def _solve(
-        self, q: np.ndarray, lo: float, hi: float, u_s: float
+        self, w0: np.ndarray, lo: float, hi: float, u_s: float
     ) -> tuple[int, str, int, float, np.ndarray | None, np.ndarray | None]:
         """The QP's solution: ``(status, status text, iterations, solve µs, v, duals)``; the interior case without OSQP."""
         st = self._state
-        unconstrained = -(self._hinv @ q)
-        if np.all(unconstrained >= lo) and np.all(unconstrained <= hi):
-            return _SOLVED, "interior", 0, 0.0, unconstrained, np.zeros_like(q)
+        unconstrained = -(self._hinv_f @ w0)
+        if unconstrained.min() >= lo and unconstrained.max() <= hi:
+            return _SOLVED, "interior", 0, 0.0, unconstrained, self._no_duals
+        q = self.matrices.f @ w0
         n = q.shape[0]
         self._solver.update(q=q, l=np.full(n, lo), u=np.full(n, hi))  # only when OSQP is called: most ticks are interior
         if st.plan is not None:
