@@ -20,7 +20,7 @@ The gain files (``--gains DIR``: ``pitch-mpc.json``, ``roll-mpc.json``, ``yaw-pi
 which says nothing about its compute time. Without ``--gains`` the default ``tune design`` runs first.
 
 Run: ``python benchmarks/runtime_mpc.py --gains out/paper/gains [--seconds 600]``. The last line is
-``runtime mpc: <p99> us compute p99 lock-step, <p99> us real time, <n> deadline misses in <s> s``.
+``runtime mpc: <p99> us compute p99 lock-step, <p99> us real time, <n> deadline misses in <s> s of <asked> s``.
 """
 
 from __future__ import annotations
@@ -65,7 +65,7 @@ def figures(us: np.ndarray) -> tuple[float, float, float]:
 def mpc_lines(stdout: str) -> list[str]:
     """The deploy summary's MPC lines (fallback counts, time limits), joined back where the console wrapped them."""
     words = " ".join(stdout.split())
-    return re.findall(r"mpc (?:pitch|roll):.*?(?=mpc (?:pitch|roll):|completed the profile|log:|$)", words)
+    return re.findall(r"mpc (?:pitch|roll):.*?(?=mpc (?:pitch|roll):|completed the profile|FAULT|log:|$)", words)
 
 
 def deploy_sim(files: list[str], log: Path) -> subprocess.CompletedProcess[str]:
@@ -116,18 +116,21 @@ def main() -> None:
         out = " ".join(proc.stdout.split())
         timing = re.search(r"\d+ ticks in [\d.]+ s; period .*? overruns", out)
         misses = re.search(r"(\d+) overruns", out)
+        ran = re.search(r"\d+ ticks in ([\d.]+) s", out)
+        fault = re.search(r"FAULT (.*?)(?= log:| mpc |$)", out)
         assert timing is not None and misses is not None, proc.stdout + proc.stderr
         us = compute_us(log)
         p50, p99, top = figures(us)
         completed = "completed the profile" in out
         print(f"real time ({args.seconds:g} s): {timing.group(0)}")
-        print(f"  compute over {len(us)} run ticks: p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us; "
-              f"{'completed the profile' if completed else 'did NOT complete: ' + out[-300:]}")  # fmt: skip
+        stop = "completed the profile" if completed else f"did NOT complete: {fault.group(1) if fault else out[-300:]}"
+        print(f"  compute over {len(us)} run ticks: p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us; {stop}")
         for line in mpc_lines(proc.stdout):
             print(f"  {line}")
     print(
         f"runtime mpc: {statistics.median(p99s):.0f} us compute p99 lock-step, {p99:.0f} us real time, "
-        f"{misses.group(1)} deadline misses in {args.seconds:g} s"
+        f"{misses.group(1)} deadline misses in {ran.group(1) if ran else '?'} s of {args.seconds:g} s"
+        f"{'' if completed else ' (stopped early)'}"
     )
 
 
