@@ -114,8 +114,9 @@ class Flight:
     """What a flight of a batch of s scenarios over n samples logged.
 
     y: true output (s, n) of each flown axis [rad, yaw rad/s]; u: its law's demand (s, n) [PWM],
-    before the law's ±u_max clamp (an MPC's: the command, within its box); motors: the four motor commands (s, n, 4) [PWM] sent in each
-    sample period, before the motors' 0..180 clamp (only when asked for: it is the largest array).
+    before the law's ±u_max clamp (an MPC's: the command, within its box); motors: the four motor
+    commands (s, n, 4) [PWM] sent in each sample period, before the motors' 0..180 clamp (only when
+    asked for: it is the largest array).
     """
 
     y: dict[str, NDArray[np.float64]]
