@@ -106,15 +106,19 @@ def test_gain_file_records_what_was_checked(default_design: Job) -> None:
     assert doc["digest"]["sha256"] == expected_digest(doc) and roll["digest"]["sha256"] == expected_digest(roll)
 
 
-def test_beats_the_crude_random_search_of_the_issue(default_design: Job) -> None:
+def test_beats_the_crude_random_search_of_the_issue(default_design: Job, tmp_path: Path) -> None:
     # Issue 3: 200,000 random candidates on 66 scenarios found PID with worst-case settling ≈ 1.98 s and
-    # LQR-FF with worst-case settling ≈ 1.1 s at ≈ 4.5 % overshoot. PID must beat 1.98 s outright. For
-    # LQR-FF the tuner keeps its peaks 0.5 % inside the ±5 % band (next test), which is the issue's
-    # 4.5 %; at that overshoot it must settle within what "≈ 1.1 s" rounds from (below 1.15 s). That
-    # is a tie on the issue's two significant figures, not a clear win (docs/decisions.md).
+    # LQR-FF with worst-case settling ≈ 1.1 s at ≈ 4.5 % overshoot, judged on the step's requirements alone.
+    # PID must beat 1.98 s outright (the default job's, stability margins included). For LQR-FF the
+    # comparison is the issue's own, on the step alone: the default job's LQR-FF also meets the stability
+    # margin floors (issue 11), which costs it settling time. The tuner keeps its peaks 0.5 % inside the
+    # ±5 % band (next test), which is the issue's 4.5 %; at that overshoot it must settle within what
+    # "≈ 1.1 s" rounds from (below 1.15 s). That is a tie on the issue's two significant figures, not a
+    # clear win (docs/decisions.md).
     out, _ = default_design
     assert _doc(out, "pitch-pid.json")["predicted"]["worst"]["settling_time"] < 1.98
-    lqr_ff = _doc(out, "pitch-lqr-ff.json")["predicted"]["worst"]
+    step_only = design(load_rig(), load_spec(step_only_spec(tmp_path)), "pitch", "lqr-ff")
+    lqr_ff = step_only.assessment.worst
     assert lqr_ff["settling_time"] < 1.15 and lqr_ff["overshoot"] <= 4.5 + 1e-6
 
 
