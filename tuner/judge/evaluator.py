@@ -11,12 +11,15 @@ depends on the candidate's T and the nominal model only, so it is computed once 
 scaled by each scenario's step; the kernel runs the feedback with it. A constant-reference law's
 profile is ``(1, 0, 0)``, which leaves its arithmetic bit for bit as before.
 
-The response is scored by :func:`tuner.judge.metrics.metrics_into` on the sampled output ``y`` and the
-law's demand ``u`` before the clamp, so a design that saturates shows ``peak_u > u_max``.
+The response is scored as :func:`tuner.judge.metrics.metrics_into` scores the sampled output ``y`` and the
+law's demand ``u`` before the clamp (so a design that saturates shows ``peak_u > u_max``), bit for bit, but
+inside the simulation loop: no trajectory is stored unless asked for. Small calls run on one thread
+(:data:`SERIAL_STEPS`), large ones on numba's threads.
 """
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -29,9 +32,9 @@ from plant.uncertainty import Scenario
 from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from tuner.judge.feedforward import constant_profile, law_profiles
-from tuner.judge.metrics import guarded_settling, metrics_into
+from tuner.judge.metrics import crossing_at, final_window_start, settling_after
 
-__all__ = ["Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
+__all__ = ["SERIAL_STEPS", "Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
 
 _servo = numba.njit(inline="always")(servo_step)
 _NX = 3  # states: up to a second-order plant plus the actuator
@@ -115,8 +118,10 @@ def gains_array(gains: Sequence[ServoGains | ModelFollowingGains]) -> NDArray[np
     return np.array([[g.kr, g.ky, g.ki, g.kd, g.tf, g.u_max] for g in rows], dtype=np.float64).reshape(-1, 6)
 
 
-@numba.njit(cache=True, parallel=True, fastmath=False)
-def _kernel(
+@numba.njit(cache=True)
+def _pairs(
+    lo: int,
+    hi: int,
     gains: NDArray[np.float64],
     profiles: NDArray[np.float64],
     phi: NDArray[np.float64],
@@ -134,43 +139,146 @@ def _kernel(
     u_out: NDArray[np.float64],
     store: bool,
 ) -> None:
-    n_c = gains.shape[0]
+    """Simulate and score the pairs ``lo..hi-1`` (pair p = candidate p // S, scenario p % S), metrics fused into the loop.
+
+    Bit for bit what :func:`tuner.judge.metrics.metrics_into` (and, with ``guard < 1``,
+    :func:`tuner.judge.metrics.guarded_settling`) give on the stored trajectory, without storing it:
+    first crossings of 10 % and 90 %, running peaks, the last sample outside each band with z there
+    and after it, the last turning point beyond the guard band, and the final window (summed
+    backwards at the end, in the reference's order). The delay line is a shift register.
+    """
     n_s = phi.shape[0]
     n = t.shape[0]
-    for p in numba.prange(n_c * n_s):
+    k0 = final_window_start(t)
+    window = np.empty(n - k0)
+    guarded = guard < 1.0
+    gband = guard * band
+    for p in range(lo, hi):
         c = p // n_s
         s = p % n_s
         kr, ky, ki, kd, tf, u_max = gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5]
-        f = phi[s]
-        g = gamma[s]
+        f00, f01, f02 = phi[s, 0, 0], phi[s, 0, 1], phi[s, 0, 2]
+        f10, f11, f12 = phi[s, 1, 0], phi[s, 1, 1], phi[s, 1, 2]
+        f20, f21, f22 = phi[s, 2, 0], phi[s, 2, 1], phi[s, 2, 2]
+        g0, g1, g2 = gamma[s, 0], gamma[s, 1], gamma[s, 2]
         c0, c1, c2 = cy[s, 0], cy[s, 1], cy[s, 2]
         d0, d1, d2 = cd[s, 0], cd[s, 1], cd[s, 2]
         dl = delay[s]
         ref = r[s]
         prof = profiles[c if profiles.shape[0] > 1 else 0]
-        ring = np.zeros(MAX_DELAY + 1)
-        ys = np.empty(n)
-        us = np.empty(n)
         x0 = 0.0
         x1 = 0.0
         x2 = 0.0
         integ = 0.0
         deriv = 0.0
+        u1 = 0.0  # the commands of the last MAX_DELAY samples, newest first
+        u2 = 0.0
+        u3 = 0.0
+        u4 = 0.0
+        z_prev = 0.0
+        z_prev2 = 0.0
+        t10 = math.inf
+        t90 = math.inf
+        peak = 0.0
+        peak_u = 0.0
+        out = -1  # last sample outside the band, z there and after it
+        z_out = 0.0
+        z_next = 0.0
+        g_out = -1  # the same for the guard band
+        gz_out = 0.0
+        gz_next = 0.0
+        turn = -1  # last turning point farther than the guard band from the reference
         for k in range(n):
             y = c0 * x0 + c1 * x1 + c2 * x2
             ydot = d0 * x0 + d1 * x1 + d2 * x2
             u, demand, integ, deriv = _servo(
                 kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y, ydot, ref * prof[k, 0], ref * prof[k, 1], ref * prof[k, 2]
             )
-            ys[k] = y
-            us[k] = demand
-            x0, x1, x2 = plant_step(f, g, ring, k, dl, u, x0, x1, x2)
-        metrics_into(t, ys, us, ref, band, metrics[c, s])
-        if guard < 1.0:
-            metrics[c, s, 1] = guarded_settling(t, ys, ref, band, guard)
-        if store:
-            y_out[c, s, :] = ys
-            u_out[c, s, :] = us
+            ua = u if dl == 0 else u1 if dl == 1 else u2 if dl == 2 else u3 if dl == 3 else u4
+            x0, x1, x2 = (
+                f00 * x0 + f01 * x1 + f02 * x2 + g0 * ua,
+                f10 * x0 + f11 * x1 + f12 * x2 + g1 * ua,
+                f20 * x0 + f21 * x1 + f22 * x2 + g2 * ua,
+            )
+            u4, u3, u2, u1 = u3, u2, u1, u
+            if store:
+                y_out[c, s, k] = y
+                u_out[c, s, k] = demand
+            # the step metrics of the sample
+            z = y / ref
+            if math.isinf(t10) and z >= 0.1:
+                t10 = crossing_at(t, k, z_prev, z, 0.1)
+            if math.isinf(t90) and z >= 0.9:
+                t90 = crossing_at(t, k, z_prev, z, 0.9)
+            if k == 0:
+                peak = z
+            peak = max(peak, z)
+            peak_u = max(peak_u, abs(demand))
+            if abs(z - 1.0) > band:
+                out = k
+                z_out = z
+            elif out == k - 1:
+                z_next = z
+            if guarded:
+                if abs(z - 1.0) > gband:
+                    g_out = k
+                    gz_out = z
+                elif g_out == k - 1:
+                    gz_next = z
+                if k >= 2 and (z_prev - z_prev2) * (z - z_prev) <= 0.0 and abs(z_prev - 1.0) > gband:
+                    turn = k - 1
+            if k >= k0:
+                window[k - k0] = z
+            z_prev2 = z_prev
+            z_prev = z
+        m = metrics[c, s]
+        m[0] = math.inf if math.isinf(t90) else t90 - t10
+        m[1] = settling_after(t, n, out, z_out, z_next, band)
+        if guarded and not math.isinf(m[1]) and turn >= max(out + 1, 1):
+            m[1] = settling_after(t, n, g_out, gz_out, gz_next, gband)
+        m[2] = max(0.0, (peak - 1.0) * 100.0)
+        total = 0.0
+        for j in range(n - k0 - 1, -1, -1):
+            total += window[j]
+        m[3] = abs(1.0 - total / (n - k0)) * 100.0
+        m[4] = peak_u
+
+
+@numba.njit(cache=True, parallel=True)
+def _kernel_parallel(
+    gains: NDArray[np.float64],
+    profiles: NDArray[np.float64],
+    phi: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    cd: NDArray[np.float64],
+    delay: NDArray[np.int64],
+    r: NDArray[np.float64],
+    ts: float,
+    t: NDArray[np.float64],
+    band: float,
+    guard: float,
+    metrics: NDArray[np.float64],
+    y_out: NDArray[np.float64],
+    u_out: NDArray[np.float64],
+    store: bool,
+) -> None:
+    pairs = gains.shape[0] * phi.shape[0]
+    chunks = min(pairs, _CHUNKS)
+    for j in numba.prange(chunks):
+        _pairs(
+            j * pairs // chunks, (j + 1) * pairs // chunks, gains, profiles, phi, gamma, cy, cd, delay, r, ts, t, band,
+            guard, metrics, y_out, u_out, store,
+        )  # fmt: skip
+
+
+_CHUNKS = 64  # blocks of pairs the threads share out
+SERIAL_STEPS = 2_000_000
+"""Below this many closed-loop steps a call runs on one thread (:func:`_pairs` directly).
+
+On a busy machine waking numba's second thread costs milliseconds (median 16 ms for 1 candidate × 66
+scenarios under load, against 0.5 ms on one thread: docs/benchmarks.md); a design calls the evaluator
+hundreds of times with one candidate."""
 
 
 def evaluate(
@@ -224,7 +332,7 @@ def evaluate(
     shape = (g.shape[0], s, n) if trajectories else (1, 1, 1)
     y = np.empty(shape)
     u = np.empty(shape)
-    _kernel(
+    args = (
         g,
         prof,
         scenarios.phi,
@@ -242,4 +350,8 @@ def evaluate(
         u,
         trajectories,
     )
+    if g.shape[0] * s * n < SERIAL_STEPS:
+        _pairs(0, g.shape[0] * s, *args)
+    else:
+        _kernel_parallel(*args)
     return Evaluation(metrics, t, y if trajectories else None, u if trajectories else None)

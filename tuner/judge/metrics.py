@@ -17,7 +17,18 @@ import numba
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["FINAL_WINDOW", "METRICS", "StepMetrics", "guarded_settling", "metrics_into", "step_metrics", "step_metrics_batch"]
+__all__ = [
+    "FINAL_WINDOW",
+    "METRICS",
+    "StepMetrics",
+    "crossing_at",
+    "final_window_start",
+    "guarded_settling",
+    "metrics_into",
+    "settling_after",
+    "step_metrics",
+    "step_metrics_batch",
+]
 
 METRICS = ("rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u")
 """Metric names, in the order of the arrays: s, s, %, %, PWM."""
@@ -46,10 +57,16 @@ def _crossing(t: NDArray[np.float64], z: NDArray[np.float64], level: float) -> f
     """First time z reaches ``level`` (z normalised by the reference), interpolated; inf if never."""
     for k in range(z.shape[0]):
         if z[k] >= level:
-            if k == 0:
-                return float(t[0])
-            return float(t[k - 1] + (t[k] - t[k - 1]) * (level - z[k - 1]) / (z[k] - z[k - 1]))
+            return crossing_at(t, k, z[k - 1] if k > 0 else 0.0, z[k], level)
     return math.inf
+
+
+@numba.njit(cache=True, inline="always")
+def crossing_at(t: NDArray[np.float64], k: int, z_before: float, z_k: float, level: float) -> float:
+    """The time z reached ``level``, interpolated between samples k - 1 and k (``z_before``, ``z_k``); t[0] if k = 0."""
+    if k == 0:
+        return float(t[0])
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (level - z_before) / (z_k - z_before))
 
 
 @numba.njit(cache=True)
@@ -61,14 +78,35 @@ def _settling(t: NDArray[np.float64], z: NDArray[np.float64], band: float) -> tu
         if abs(z[k] - 1.0) > band:
             last_out = k
             break
+    if last_out < 0 or last_out == n - 1:
+        return settling_after(t, n, last_out, 0.0, 0.0, band), last_out
+    return settling_after(t, n, last_out, z[last_out], z[last_out + 1], band), last_out
+
+
+@numba.njit(cache=True, inline="always")
+def settling_after(t: NDArray[np.float64], n: int, last_out: int, z_out: float, z_next: float, band: float) -> float:
+    """Settling time [s] from the last of ``n`` samples outside ``1 ± band`` (``last_out``, -1: none) and z there and after.
+
+    Interpolated between ``last_out`` (z = ``z_out``) and the next sample (``z_next``); inf if the last
+    sample is outside, 0 if none is. The one formula of :func:`metrics_into` and the fused evaluator.
+    """
     if last_out == n - 1:
-        return math.inf, last_out
+        return math.inf
     if last_out < 0:
-        return 0.0, last_out
-    zk = z[last_out]
-    level = 1.0 + band if zk > 1.0 else 1.0 - band
-    frac = (zk - level) / (zk - z[last_out + 1])
-    return t[last_out] + frac * (t[last_out + 1] - t[last_out]) - t[0], last_out
+        return 0.0
+    level = 1.0 + band if z_out > 1.0 else 1.0 - band
+    frac = (z_out - level) / (z_out - z_next)
+    return t[last_out] + frac * (t[last_out + 1] - t[last_out]) - t[0]
+
+
+@numba.njit(cache=True)
+def final_window_start(t: NDArray[np.float64]) -> int:
+    """First index of the last :data:`FINAL_WINDOW` seconds of ``t`` (the samples the steady-state error averages)."""
+    n = t.shape[0]
+    k = n - 1
+    while k >= 0 and not t[n - 1] - t[k] > FINAL_WINDOW:
+        k -= 1
+    return k + 1
 
 
 @numba.njit(cache=True)
@@ -133,6 +171,23 @@ def _batch(
         metrics_into(t, y[i], u[i], r[i], band, out[i])
 
 
+@numba.njit(cache=True)
+def _batch_serial(
+    t: NDArray[np.float64],
+    y: NDArray[np.float64],
+    u: NDArray[np.float64],
+    r: NDArray[np.float64],
+    band: float,
+    out: NDArray[np.float64],
+) -> None:
+    for i in range(y.shape[0]):
+        metrics_into(t, y[i], u[i], r[i], band, out[i])
+
+
+SERIAL_SAMPLES = 1_000_000
+"""Below this many samples a batch is scored on one thread: waking numba's second thread costs more on a busy machine."""
+
+
 def step_metrics(t: ArrayLike, y: ArrayLike, u: ArrayLike, reference: float, band: float = 0.05) -> StepMetrics:
     """Metrics of one response.
 
@@ -167,5 +222,5 @@ def step_metrics_batch(t: ArrayLike, y: ArrayLike, u: ArrayLike, reference: Arra
     if np.any(r == 0.0):
         raise ValueError("reference must be non-zero")
     out = np.empty((ya.shape[0], len(METRICS)))
-    _batch(ta, ya, ua, r, float(band), out)
+    (_batch_serial if ya.size < SERIAL_SAMPLES else _batch)(ta, ya, ua, r, float(band), out)
     return out
