@@ -4,10 +4,10 @@ The stages, in order (each judged exactly on the sampled loop of every scenario)
 
 1. screening: scrambled-Sobol candidates in the family's bounds through the batched evaluator
    (:func:`tuner.design.search.screen`);
-2. refinement: for PID/PI gains and for the feedforward gain, the CasADi/IPOPT envelope problem of
-   :mod:`tuner.design.envelope` from the best screened candidate; for Q/R (and Q/R/kff together),
-   Nelder-Mead through the Riccati map (:func:`tuner.design.search.polish`), which also polishes the IPOPT
-   proposal on the exact judge;
+2. refinement: Nelder-Mead on the exact judge (:func:`tuner.design.search.polish`) from the best screened
+   candidates: on the PID/PI gains, through the Riccati map for Q/R (and Q/R/kff together); with
+   :data:`ENVELOPE` set, the CasADi/IPOPT envelope problem of :mod:`tuner.design.envelope` first proposes
+   PID/PI gains and the feedforward gain (off by default: the polish finds as good a design, faster);
 3. the best candidate by :data:`tuner.design.objective.OBJECTIVE` is assessed on every scenario and, where
    a certificate applies, checked for quadratic stability over the vertex polytope.
 """
@@ -45,6 +45,16 @@ SCREEN_CANDIDATES = 8192
 SCREEN_KEEP = 256
 POLISH_EVALUATIONS = 250
 IPOPT_STARTS = 3
+POLISH_STARTS = {"pid": 8, "pi": 8}
+"""Nelder-Mead starts (the best screened candidates) per family; 2 for the others (their polish costs a Riccati
+solve or a feedforward profile per evaluation, and more starts found nothing better: docs/benchmarks.md)."""
+ENVELOPE = False
+"""Whether PID/PI and LQR-FF run the IPOPT envelope refinement (:mod:`tuner.design.envelope`) before the polish.
+
+Off since issue 11 part 7: with the evaluator's single-call cost down to ~0.5 ms, Nelder-Mead from the 8 best
+screened PID/PI candidates reaches a design at least as good as IPOPT's three starts did (pitch PID: spec
+margin 0.051 against 0.045, worst settling 1.899 s against 1.910 s; yaw PI and pitch LQR-FF the same design),
+in a fraction of the time (IPOPT was 12-17 s of a 16-20 s PID design under load): docs/benchmarks.md."""
 
 
 @dataclass(frozen=True)
@@ -138,11 +148,11 @@ def design(
     best, best_score = top[0], float(top_scores[0])
     stages.append({"stage": "screen", "score": best_score, "seconds": time.perf_counter() - started})
 
-    free = _free_parameters(fam)
+    free = _free_parameters(fam) if ENVELOPE else None
     if free is None:
-        where = "on T and the feedback gains" if speed_first else "through the Riccati map"
+        where = "on T and the feedback gains" if speed_first else "on the gains" if controller in POLISH_STARTS else "through the Riccati map"
         say(f"{axis} {controller}: Nelder-Mead {where}")
-        for start in top[:2]:
+        for start in top[: POLISH_STARTS.get(controller, 2)]:
             cand, sc = polish(judge, start, evaluations)
             if sc > best_score:
                 best, best_score = cand, sc
@@ -199,7 +209,8 @@ def design(
         f"{len(searched)} scenarios{' (the nominal model only: --nominal)' if nominal_only else ''}, "
         f"best {keep} re-judged on {'it' if nominal_only else 'all'}; then "
         + ("Nelder-Mead on T and the feedback gains (the feedforward model is the rig's nominal model, not searched)"
-           if speed_first else "Nelder-Mead through the continuous Riccati map" if free is None else
+           if speed_first else f"Nelder-Mead on the gains from the best {POLISH_STARTS[controller]} screened candidates"
+           if free is None and controller in POLISH_STARTS else "Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.design.envelope) and Nelder-Mead polish on the exact judge")
         + f"; objective: {objective}"
     )  # fmt: skip
