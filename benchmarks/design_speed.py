@@ -93,12 +93,14 @@ def compare(name: str, trees: dict[str, Path], args: list[str], runs: int, files
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--old", type=Path, help="an export of the older tree to compare with")
+    parser.add_argument("--new", type=Path, default=NEW, help="the tree to time (default: this one; an export keeps edits out)")
     parser.add_argument("--runs", type=int, default=3)
     parser.add_argument("--what", default="design,job,front")
     parser.add_argument("--front", type=int, default=10, help="points per front")
     parser.add_argument("--front-old", action="store_true", help="also time the old tree's front (slow)")
     args = parser.parse_args()
-    trees = {"old": args.old.resolve(), "new": NEW} if args.old else {"new": NEW}
+    new = args.new.resolve()
+    trees = {"old": args.old.resolve(), "new": new} if args.old else {"new": new}
     what = args.what.split(",")
     with tempfile.TemporaryDirectory() as tmp_dir:
         tmp = Path(tmp_dir)
@@ -110,7 +112,7 @@ def main() -> None:
             compare("7-design job (pid, lqr, lqr-ff, pi)", trees, ["paper"], args.runs, [], tmp / "job7")
             compare("default job (every family)", trees, [], args.runs, [], tmp / "job")
         if "front" in what:
-            chosen = trees if args.front_old else {"new": NEW}
+            chosen = trees if args.front_old else {"new": new}
             compare(f"front of {args.front} (every axis and family)", chosen, ["--front", str(args.front)], 1, [], tmp / "front")
 
 
