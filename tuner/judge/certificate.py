@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 from plant.models import DiscretePlant
 from runtime.laws import ServoGains
 from tuner.judge.closed_loop import closed_loop_matrices
+from tuner.judge.lmi_direct import DirectLMI
 
 __all__ = ["SOLVERS", "Certificate", "certify", "certify_matrices"]
 
@@ -145,7 +146,7 @@ def certify_matrices(matrices: Sequence[FloatArray], sample_time: float, *, stat
         return _fails(len(mats), radius, "none", f"a vertex closed loop is unstable (spectral radius {radius:.6g} >= 1)")
     scale = _balancing(mats)
     balanced = [a * scale[None, :] / scale[:, None] for a in mats]  # T^-1 A T with T = diag(scale)
-    lmi = _LyapunovLMI(balanced, sample_time)
+    lmi = _Lmi(balanced, sample_time)
     lo, hi = radius, 1.0 - tol  # start below 1 so that a certificate that holds always has rho < 1
     best = lmi.solve(hi)
     if best is None:
@@ -203,6 +204,27 @@ def _balancing(mats: Sequence[FloatArray]) -> FloatArray:
     envelope = np.max(np.abs(np.stack([a - eye for a in mats])), axis=0)
     _, (scale, _) = scipy.linalg.matrix_balance(envelope, permute=False, separate=True)
     return np.asarray(scale, dtype=float)
+
+
+class _Lmi:
+    """The LMIs solved by Clarabel directly (:mod:`tuner.judge.lmi_direct`, no cvxpy compilation); through cvxpy
+    (:class:`_LyapunovLMI`: Clarabel, then SCS) from the first solve that ends without a usable point."""
+
+    def __init__(self, mats: Sequence[FloatArray], sample_time: float) -> None:
+        self.direct = DirectLMI(mats, sample_time, _verified)
+        self.mats, self.sample_time = mats, sample_time
+        self.fallback: _LyapunovLMI | None = None
+        self.solver = DirectLMI.solver
+
+    def solve(self, rho: float) -> FloatArray | None:
+        if self.fallback is None:
+            try:
+                return self.direct.solve(rho)
+            except RuntimeError:
+                self.fallback = _LyapunovLMI(self.mats, self.sample_time)
+        found = self.fallback.solve(rho)
+        self.solver = self.fallback.solver
+        return found
 
 
 class _LyapunovLMI:

@@ -96,13 +96,13 @@ def settling_after(t: NDArray[np.float64], n: int, last_out: int, z_out: float, 
         return 0.0
     level = 1.0 + band if z_out > 1.0 else 1.0 - band
     frac = (z_out - level) / (z_out - z_next)
-    return t[last_out] + frac * (t[last_out + 1] - t[last_out]) - t[0]
+    return float(t[last_out] + frac * (t[last_out + 1] - t[last_out]) - t[0])
 
 
 @numba.njit(cache=True)
 def final_window_start(t: NDArray[np.float64]) -> int:
     """First index of the last :data:`FINAL_WINDOW` seconds of ``t`` (the samples the steady-state error averages)."""
-    n = t.shape[0]
+    n: int = t.shape[0]
     k = n - 1
     while k >= 0 and not t[n - 1] - t[k] > FINAL_WINDOW:
         k -= 1
