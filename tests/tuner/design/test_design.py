@@ -136,7 +136,7 @@ def test_worst_case_settling_does_not_hang_on_the_band_edge(default_design: Job,
 
 @pytest.mark.parametrize(("axis", "controller", "nominal_only"), [("yaw", "pi", True), ("pitch", "lqr-ff", False)])
 def test_same_seed_same_gains(axis: str, controller: str, nominal_only: bool) -> None:
-    # the robust LQR-FF path runs every stage: Sobol screening, Nelder-Mead through the Riccati map, IPOPT on kff
+    # the robust LQR-FF path runs every default stage: Sobol screening, Nelder-Mead through the Riccati map
     rig, spec = load_rig(), load_spec()
     a = design(rig, spec, axis, controller, seed=7, nominal_only=nominal_only)
     b = design(rig, spec, axis, controller, seed=7, nominal_only=nominal_only)
