@@ -150,7 +150,8 @@ def design(
 
     free = _free_parameters(fam) if ENVELOPE else None
     if free is None:
-        where = "on T and the feedback gains" if speed_first else "on the gains" if controller in POLISH_STARTS else "through the Riccati map"
+        riccati = "on the gains" if controller in POLISH_STARTS else "through the Riccati map"
+        where = "on T and the feedback gains" if speed_first else riccati
         say(f"{axis} {controller}: Nelder-Mead {where}")
         for start in top[: POLISH_STARTS.get(controller, 2)]:
             cand, sc = polish(judge, start, evaluations)
@@ -210,7 +211,8 @@ def design(
         f"best {keep} re-judged on {'it' if nominal_only else 'all'}; then "
         + ("Nelder-Mead on T and the feedback gains (the feedforward model is the rig's nominal model, not searched)"
            if speed_first else f"Nelder-Mead on the gains from the best {POLISH_STARTS[controller]} screened candidates"
-           if free is None and controller in POLISH_STARTS else "Nelder-Mead through the continuous Riccati map" if free is None else
+           if free is None and controller in POLISH_STARTS else
+           "Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.design.envelope) and Nelder-Mead polish on the exact judge")
         + f"; objective: {objective}"
     )  # fmt: skip
