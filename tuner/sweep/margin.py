@@ -15,7 +15,8 @@ from numpy.typing import NDArray
 
 from tuner.sweep.engine import Engine
 from tuner.sweep.plan import Plan
-from tuner.sweep.report import meets
+from tuner.sweep.report import Tally
+from tuner.sweep.robustness import robust_judge
 from tuner.sweep.sampling import Draws, Space, draw
 from tuner.sweep.simulate import score
 
@@ -45,14 +46,15 @@ class Margin:
 
 
 def yields(plan: Plan, engine: Engine, on_chunk: Callable[[int], None] | None = None) -> NDArray[np.float64]:
-    """Fraction of the plan's scenarios on which each design meets every requirement."""
-    passed = np.zeros(len(plan.designs))
+    """Fraction of the plan's scenarios on which each design meets every requirement (the robustness ones too,
+    :mod:`tuner.sweep.robustness`)."""
+    tallies = [Tally(d, robust_judge(d, plan)) for d in plan.designs]
     for chunk in engine.map(plan, plan.chunks()):
-        for i, d in enumerate(plan.designs):
-            passed[i] += np.count_nonzero(meets(chunk.metrics[i], d.requirements).all(axis=1))
+        for i, t in enumerate(tallies):
+            t.update(chunk.start, chunk.params[i], chunk.metrics[i])
         if on_chunk is not None:
             on_chunk(chunk.stop - chunk.start)
-    return passed / plan.samples
+    return np.array([t.passed for t in tallies], dtype=np.float64) / plan.samples
 
 
 def find_margin(plan: Plan, index: int, threshold: float, engine: Engine, on_step: Callable[[int], None] | None = None) -> Margin:
@@ -102,7 +104,8 @@ def curve(plan: Plan, spreads: NDArray[np.float64], samples: int) -> NDArray[np.
     for space, members in groups.items():
         draws = Draws.joined([draw(dataclasses.replace(space, spread=float(s)), plan.seed, 0, samples) for s in spreads])
         metrics = score(plan, [plan.designs[i] for i in members], draws).metrics
+        table = draws.table()
         for c, i in enumerate(members):
-            ok = meets(metrics[c], plan.designs[i].requirements).all(axis=1)
+            ok = Tally(plan.designs[i], robust_judge(plan.designs[i], plan)).update(0, table, metrics[c]).all(axis=1)
             out[:, i] = ok.reshape(len(spreads), samples).mean(axis=1)
     return out

@@ -48,6 +48,7 @@ from tuner.sweep.engine import Engine, open_engine
 from tuner.sweep.margin import MAX_SPREAD, Margin, bisection_steps, curve, find_margin
 from tuner.sweep.plan import Design, Plan
 from tuner.sweep.report import Tally
+from tuner.sweep.robustness import robust_judge
 from tuner.sweep.samples import SamplesWriter, estimated_size
 from tuner.sweep.sampling import DISTRIBUTIONS, PARAMETERS, Distribution, Space
 from tuner.sweep.simulate import responses
@@ -251,7 +252,7 @@ def sweep(
     plan: Plan, engine: Engine, writer: SamplesWriter | None = None, on_chunk: Callable[[int], None] | None = None
 ) -> list[Tally]:
     """Run every chunk of ``plan`` on ``engine`` in order, tallying each design and writing rows to ``writer``."""
-    tallies = [Tally(d) for d in plan.designs]
+    tallies = [Tally(d, robust_judge(d, plan)) for d in plan.designs]  # the step's requirements and the robustness ones
     for chunk in engine.map(plan, plan.chunks()):
         flags = [t.update(chunk.start, chunk.params[i], chunk.metrics[i]) for i, t in enumerate(tallies)]
         if writer is not None:

@@ -3,8 +3,8 @@
 Columns: ``file, axis, scenario`` (the scenario number, the same plant for every file of an
 axis), the drawn ``gain, damping, stiffness`` factors (``pole`` instead of the last two for
 yaw), ``actuator_gain`` (factor), ``actuator_tau`` [s], ``delay`` [samples], ``step`` [rad or
-rad/s], the five metrics (s, s, %, %, PWM; ``inf`` for never), ``pass_<metric>`` per requirement
-and ``pass`` (1 = meets every requirement). Rows are ordered by scenario, then file, so the file
+rad/s], the five metrics (s, s, %, %, PWM; ``inf`` for never), ``pass_<metric>`` per step requirement
+and ``pass`` (1 = meets every requirement: the step's and the robustness ones, :mod:`tuner.sweep.robustness`). Rows are ordered by scenario, then file, so the file
 does not depend on how the work was split.
 """
 
@@ -84,7 +84,8 @@ class SamplesWriter:
         metrics: Sequence[NDArray[np.float64]],
         flags: Sequence[NDArray[np.bool_]],
     ) -> None:
-        """Rows of scenarios ``start ..`` for every design: params (n, 7), metrics (n, 5), flags (n, 5) each."""
+        """Rows of scenarios ``start ..`` for every design: params (n, 7), metrics (n, 5), flags (n, 5 + k) each
+        (the step's five, then any robustness requirement's: they count in ``pass``)."""
         assert self._file is not None, "use SamplesWriter as a context manager"
         per_design = []
         for fmt, order, p, m, ok in zip(self._formats, self._orders, params, metrics, flags, strict=True):
@@ -92,7 +93,7 @@ class SamplesWriter:
             index = np.arange(start, start + n, dtype=np.float64)[:, None]
             model = p[:, 0:3] if order == 2 else p[:, [0, 2]]
             table = np.hstack(
-                [index, model, p[:, 3:7], m, ok.astype(np.float64), ok.all(axis=1, keepdims=True).astype(np.float64)]
+                [index, model, p[:, 3:7], m, ok[:, : len(METRICS)].astype(np.float64), ok.all(axis=1, keepdims=True).astype(np.float64)]
             )
             per_design.append([fmt % tuple(row) for row in table.tolist()])
         self._file.write("".join(line + "\n" for rows in zip(*per_design, strict=True) for line in rows))
