@@ -30,6 +30,7 @@ from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from tuner.gainfile import GainFile, digest_note
 from tuner.judge.assess import Assessment, assess
+from tuner.judge.report import REQUIREMENTS
 from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS, ROBUST_UNITS, robust_bound
 from tuner.judge.spec import Spec, load_spec, spec_from_record
 from tuner.judge.verdict import STRICT, limits, metric_index
@@ -97,20 +98,45 @@ def _shown(value: float, unit: str) -> str:
     return "never" if math.isinf(value) else f"{value:.4g} {unit}"
 
 
-def _failure(j: Judged, rig: Rig) -> InputError:
-    """The one line refusing a file that fails when judged afresh (claiming to pass or nothing): requirement, value, limit."""
+def _binding(j: Judged) -> tuple[str, str]:
+    """The fresh judgement's binding requirement: its value and its bound in words (``0.061``, ``at least 0.2``)."""
     a, gf = j.assessment, j.file
     if a.binding in ROBUST_REQUIREMENTS and a.stability is not None:  # a stability margin or the push (issue 11)
         v, bound = robust_bound(
             a.binding, j.spec.requirements(gf.axis), a.stability, a.disturbance, a.labels.index(a.binding_scenario)
         )
-        shown = _shown(v, ROBUST_UNITS[a.binding]).strip()
-    else:
-        k = metric_index(a.binding)
-        limit = float(limits(j.spec.requirements(gf.axis))[k])
-        unit = _UNITS[a.binding]
-        bound = f"{'below' if STRICT[k] else 'at most'} {limit:g} {unit}"
-        shown = _shown(a.worst[a.binding], unit)
+        return _shown(v, ROBUST_UNITS[a.binding]).strip(), bound
+    k = metric_index(a.binding)
+    limit = float(limits(j.spec.requirements(gf.axis))[k])
+    unit = _UNITS[a.binding]
+    return _shown(a.worst[a.binding], unit), f"{'below' if STRICT[k] else 'at most'} {limit:g} {unit}"
+
+
+def _claims_failing(j: Judged, rig: Rig) -> InputError:
+    """The one line refusing a file whose designer judged it failing: what binds, where, its value and its limit."""
+    a, gf = j.assessment, j.file
+    if not a.passed:
+        shown, bound = _binding(j)
+        why = (
+            f"; it fails {REQUIREMENTS.get(a.binding, a.binding)} on {a.binding_scenario}: {shown}, required {bound} "
+            f"(judged afresh on the {a.scenarios} scenarios of rig {rig.name!r}, spec {j.spec.source!r})"
+        )
+    else:  # passes here (another rig or spec than its designer's): what the file itself records as binding
+        block = gf.extra.get("predicted", {}).get("binding") if isinstance(gf.extra.get("predicted"), dict) else None
+        said = block if isinstance(block, dict) else {}
+        why = (
+            f"; the file records {REQUIREMENTS.get(str(said.get('requirement')), said.get('requirement'))} failing on "
+            f"{said.get('scenario')}, though judged afresh on rig {rig.name!r} it passes"
+        )
+    return InputError(
+        gf.source, "predicted.pass", gf.passed, f"true (a design that met the spec on every scenario){why}; --force to deploy it"
+    )
+
+
+def _failure(j: Judged, rig: Rig) -> InputError:
+    """The one line refusing a file that fails when judged afresh (claiming to pass or nothing): requirement, value, limit."""
+    a, gf = j.assessment, j.file
+    shown, bound = _binding(j)
     claim = 'for the file\'s "pass": true to hold' if gf.passed else "for a file that claims nothing to be deployed"
     edited = {"differs": "; its content differs from its digest: edited since it was judged",
               "absent": "; it has no digest: unverified"}.get(gf.digest_status, "")  # fmt: skip
@@ -146,12 +172,10 @@ def validate(files: Sequence[GainFile], rig: Rig, *, force: bool = False) -> Val
         made_for = block.get("sha256") if isinstance(block, dict) else None
         if made_for != rig.sha256:
             problems.append(InputError(gf.source, "rig.sha256", made_for, f"the target rig {rig.name!r} ({rig.sha256[:12]}...)"))
-        if gf.passed is False:  # its designer judged it failing: not ours to overrule without --force
-            problems.append(
-                InputError(gf.source, "predicted.pass", gf.passed, "true (a design that met the spec on every scenario)")
-            )
         j = judge(gf, rig)
         judged.append(j)
+        if gf.passed is False:  # its designer judged it failing: not ours to overrule without --force
+            problems.append(_claims_failing(j, rig))
         # a file that claims nothing (the paper's examples, a hand-written file) stands on the fresh judgement alone
         if gf.passed is not False and not j.assessment.passed:
             problems.append(_failure(j, rig))

@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 
 from plant.rig import load_rig
-from tests.support import step_only_spec
+from reference_loop import attitude_loop
+from support import step_only_spec
 from tuner.judge.spec import load_spec
 from tuner.sweep.engine import open_engine
 from tuner.sweep.report import summary_table
@@ -51,20 +52,14 @@ def _reference_gain_margin_db(plan, scenario: int) -> float:
     draws = draw_at(d.space, plan.seed, np.array([scenario]))
     rig = load_rig("paper")
     _, tf = rig.nominal_model("pitch")
-    ts = plan.sample_time
-    s = ct.tf("s")
-    num = np.asarray(tf.num, dtype=float) * draws.gain[0]
     den = np.asarray(tf.den, dtype=float).copy()  # monic s^2 + a1 s + a0
     den[1] *= draws.damping[0]
     den[2] *= draws.stiffness[0]
     act = rig.actuator("pitch")
-    plant = ct.ss(ct.tf(num, den) * act.gain * draws.actuator_gain[0] / (draws.actuator_tau[0] * s + 1.0))
-    both = ct.ss(plant.A, plant.B, np.vstack((plant.C, plant.C @ plant.A)), np.zeros((2, 1)))  # theta, theta_dot
-    p = ct.c2d(both, ts, "zoh")
-    z = ct.tf([1.0, 0.0], [1.0], ts)
-    loop = ct.ss(K[0] + KI * ts * z / (z - 1)) * p[0, 0] + K[1] * p[1, 0]
-    if draws.delay[0]:
-        loop = loop * ct.ss(z ** (-int(draws.delay[0])))
+    loop = attitude_loop(
+        np.asarray(tf.num, dtype=float) * draws.gain[0], den, act.gain * draws.actuator_gain[0], draws.actuator_tau[0],
+        int(draws.delay[0]), K[0], KI, K[1], plan.sample_time,
+    )  # fmt: skip
     gm, _pm, _sm, _w180, _wc, _ws = ct.stability_margins(loop, returnall=True)
     return float(20 * np.log10(min(g for g in gm if g > 1)))
 
