@@ -63,7 +63,7 @@ class Front:
     controller: str
     points: list[Design]  #: on the front, fastest first (worst-case settling ascending, spec margin ascending)
     searched: int  #: designs searched
-    dropped: dict[str, int]  #: {"failing": k, "dominated": m}
+    dropped: dict[str, int]  #: {"failing": k, "dominated": m}; ``len(points) + k + m == searched``
     wall_time: float = 0.0  #: [s] of the searches (0 for a mirrored front)
 
     def note(self) -> str:
@@ -74,7 +74,7 @@ class Front:
         text += f" ({', '.join(parts)} dropped)" if parts else ""
         text += f", searched in {self.wall_time:.0f} s" if self.wall_time else " (reused)"
         if not self.points[0].assessment.passed:
-            text += "; no passing design: the front is the most robust failing one"
+            text += "; none of them passes: the front is the most robust failing one"
         elif kept == 1:
             text += "; the most robust design is also the fastest passing one found"
         return text
@@ -123,8 +123,9 @@ def trace_front(
     searched = [claimed(d, rig, spec) for d in searched]  # beyond the scenarios: interior plants and command noise
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
-    if not points:
+    if not points:  # the most robust failing design stands for the family: kept, so not counted as dropped
         points = [max(searched, key=lambda d: d.assessment.margin)]
+        failing -= 1
     dominated = len(searched) - failing - len(points) if points[0].assessment.passed else 0
     points = [dataclasses.replace(d, goal={**(d.goal or {}), "front_index": i + 1}) for i, d in enumerate(points)]
     dropped = {"failing": failing, "dominated": dominated}

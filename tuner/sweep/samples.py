@@ -3,8 +3,10 @@
 Columns: ``file, axis, scenario`` (the scenario number, the same plant for every file of an
 axis), the drawn ``gain, damping, stiffness`` factors (``pole`` instead of the last two for
 yaw), ``actuator_gain`` (factor), ``actuator_tau`` [s], ``delay`` [samples], ``step`` [rad or
-rad/s], the five metrics (s, s, %, %, PWM; ``inf`` for never), ``pass_<metric>`` per step requirement
-and ``pass`` (1 = meets every requirement: the step's and the robustness ones, :mod:`tuner.sweep.robustness`). Rows are ordered by scenario, then file, so the file
+rad/s], the five metrics (s, s, %, %, PWM; ``inf`` for never), ``pass_<metric>`` per step requirement,
+``pass_robustness`` (1 = meets every stability-margin and command-noise requirement of
+:mod:`tuner.sweep.robustness`; empty where they are not judged: the nonlinear path, or a spec without
+them) and ``pass`` (1 = meets every requirement). Rows are ordered by scenario, then file, so the file
 does not depend on how the work was split.
 """
 
@@ -25,7 +27,7 @@ __all__ = ["HEADER", "NUMBER_BYTES", "SamplesWriter", "estimated_size"]
 
 HEADER = (
     "file", "axis", "scenario", "gain", "damping", "stiffness", "pole", "actuator_gain", "actuator_tau", "delay", "step",
-    *METRICS, *(f"pass_{m}" for m in METRICS), "pass",
+    *METRICS, *(f"pass_{m}" for m in METRICS), "pass_robustness", "pass",
 )  # fmt: skip
 
 _G = "%.10g"
@@ -39,7 +41,7 @@ NUMBER_BYTES = 13
 def estimated_size(designs: Sequence[Design], samples: int) -> int:
     """Bytes samples.csv will hold for ``samples`` scenarios of ``designs``, estimated before the sweep (within some 10 %)."""
     per_scenario = sum(
-        len(_quoted(d.label)) + len(d.axis) + len(str(max(samples - 1, 0))) + 12 * NUMBER_BYTES + 2 * (len(METRICS) + 1) + 3
+        len(_quoted(d.label)) + len(d.axis) + len(str(max(samples - 1, 0))) + 12 * NUMBER_BYTES + 2 * (len(METRICS) + 2) + 3
         for d in designs
     )
     return len(",".join(HEADER)) + 1 + samples * per_scenario
@@ -63,7 +65,7 @@ class SamplesWriter:
                 + f"{_G},{_G},%d,{_G},"
                 + ",".join([_G] * len(METRICS))
                 + ","
-                + ",".join(["%d"] * (len(METRICS) + 1))
+                + ",".join(["%d"] * len(METRICS))
             )
         self._orders = [2 if d.space.plant.order == 2 else 1 for d in designs]
         self._file: TextIO | None = None
@@ -92,8 +94,12 @@ class SamplesWriter:
             n = m.shape[0]
             index = np.arange(start, start + n, dtype=np.float64)[:, None]
             model = p[:, 0:3] if order == 2 else p[:, [0, 2]]
+            judged = ok.shape[1] > len(METRICS)
+            robust = [ok[:, len(METRICS) :].all(axis=1, keepdims=True).astype(np.float64)] if judged else []
             table = np.hstack(
-                [index, model, p[:, 3:7], m, ok[:, : len(METRICS)].astype(np.float64), ok.all(axis=1, keepdims=True).astype(np.float64)]
-            )
-            per_design.append([fmt % tuple(row) for row in table.tolist()])
+                [index, model, p[:, 3:7], m, ok[:, : len(METRICS)].astype(np.float64), *robust,
+                 ok.all(axis=1, keepdims=True).astype(np.float64)]
+            )  # fmt: skip
+            row_fmt = fmt + (",%d,%d" if judged else ",,%d")
+            per_design.append([row_fmt % tuple(row) for row in table.tolist()])
         self._file.write("".join(line + "\n" for rows in zip(*per_design, strict=True) for line in rows))

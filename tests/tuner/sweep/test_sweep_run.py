@@ -87,7 +87,8 @@ def test_yield_and_quantiles_are_those_of_the_csv(swept: tuple[Path, dict[str, o
         metrics = np.column_stack([column(mine, m) for m in METRIC_COLUMNS])
         strict = metrics[:, :2] < lim[:2]
         ok = np.column_stack([strict, metrics[:, 2:] <= lim[2:]])
-        assert design["yield"] == pytest.approx(ok.all(axis=1).mean(), abs=1e-12)
+        robust = column(mine, "pass_robustness") == 1  # the stability margins and command noise (test_sweep_robustness.py)
+        assert design["yield"] == pytest.approx((ok.all(axis=1) & robust).mean(), abs=1e-12)
         assert design["yield"] == pytest.approx(column(mine, "pass").mean(), abs=1e-12)
         for j, m in enumerate(METRIC_COLUMNS):
             assert design["yield_per_requirement"][m] == pytest.approx(ok[:, j].mean(), abs=1e-12)
@@ -107,10 +108,16 @@ def test_the_worst_case_is_the_csv_row_of_smallest_margin(swept: tuple[Path, dic
         metrics = np.column_stack([column(mine, m) for m in METRIC_COLUMNS])
         with np.errstate(invalid="ignore"):
             margin = np.where(np.isinf(lim), 1.0, (lim - metrics) / lim).min(axis=1)
+        worst = design["worst"]
+        if worst["binding"] not in METRIC_COLUMNS:  # a stability margin binds (its value is in the summary, not the csv)
+            floor = getattr(SPEC.requirements(design["axis"]), worst["binding"])
+            assert worst["margin"] <= margin.min()
+            assert worst["margin"] == pytest.approx((worst["robustness"][worst["binding"]] - floor) / floor, rel=1e-12)
+            continue
         k = int(np.argmin(margin))
-        assert design["worst"]["scenario"] == k
-        assert design["worst"]["margin"] == pytest.approx(margin[k], rel=1e-8)
-        assert design["worst"]["label"].startswith(f"scenario {k}: gain x{float(mine[k]['gain']):.3f}")
+        assert worst["scenario"] == k
+        assert worst["margin"] == pytest.approx(margin[k], rel=1e-8)
+        assert worst["label"].startswith(f"scenario {k}: gain x{float(mine[k]['gain']):.3f}")
 
 
 def test_the_sweep_names_the_planted_high_gain_weakness(swept: tuple[Path, dict[str, object]]) -> None:
