@@ -19,7 +19,7 @@ from tuner.design.front import Front, front_csv, front_file, trace_front
 from tuner.design.front_plot import plot_fronts
 from tuner.design.knob import design_to
 from tuner.design.plot import plot_axis
-from tuner.design.recommend import RULE, Recommendation, disk_margin, name, recommend, settling
+from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
 from tuner.design.worst_case import tune_robustly
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
@@ -212,6 +212,21 @@ def _disk_note(designs: Sequence[Design], fronts: Sequence[Front]) -> str:
     return " The disk margin is not computed for every design here (NaN): its floor is not applied where it is missing."
 
 
+def _two_disk_margins(spec: Spec, axes: Sequence[str]) -> str:
+    """Why two disk-margin numbers appear: the spec's requirement (pass or fail) and the rule's floor (which to recommend)."""
+    required = sorted({spec.requirements(a).disk_margin for a in axes})
+    stated = " and ".join(f"{v:g}" for v in required) if any(v > 0 for v in required) else "none"
+    return (
+        f"Two disk-margin numbers appear in this summary and they are not the same kind of thing. The spec's "
+        f"`disk_margin` requirement ({stated}; the `required` row above) decides pass or fail: a design below it on "
+        f"any scenario fails the spec, like a missed settling time. The rule's floor ({DISK_MARGIN_FLOOR:g}) is not "
+        f"a requirement: it only decides which passing design is recommended, the fastest one that also keeps "
+        f"{DISK_MARGIN_FLOOR:g}, the textbook nominal target (about ±4.4 dB and ±28 deg at once); a design between "
+        f"the two passes the spec but is not the rule's first choice; if no passing design keeps the floor, the rule "
+        f"falls back to the most robust one."
+    )
+
+
 def _goal_lines(designs: Sequence[Design]) -> list[str]:
     """The ``--settling``/``--objective`` outcome of each design that was asked one, as a section (empty if none)."""
     asked = [d for d in designs if d.goal and "front_index" not in d.goal]
@@ -369,12 +384,14 @@ def _summary(
         "2-DOF: its feedback), the worst of each over the set, and the response to the spec's step torque at the plant "
         "input (worst peak deviation, worst recovery into the band):",
         "",
-        robustness_markdown(rows),
+        robustness_markdown(rows, {axis: spec.requirements(axis) for axis in {d.axis for d in designs}}),
         *_goal_lines(designs),
         *_front_lines(fronts),
         "## Recommended",
         "",
         f"The rule (tuner.design.recommend): {RULE}.{_disk_note(designs, fronts)}",
+        "",
+        _two_disk_margins(spec, [*recommendations]),
         "",
     ]
     for axis, r in recommendations.items():

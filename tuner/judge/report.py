@@ -9,7 +9,7 @@ box lines, so piped output is plain text. The Markdown table (summary.md) keeps 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 from rich.console import Group, RenderableType
@@ -18,6 +18,7 @@ from rich.text import Text
 
 from tuner.judge.assess import Assessment
 from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS
+from tuner.judge.spec import Requirements
 
 __all__ = ["REQUIREMENTS", "Row", "binding_note", "markdown_table", "rich_table", "robustness_markdown", "robustness_note"]
 
@@ -97,26 +98,58 @@ def robustness_note(a: Assessment, axis: str) -> str:
     return text
 
 
-def robustness_markdown(rows: Sequence[Row]) -> str:
-    """Stability margins (worst over the set, and the scenario of the worst disk margin) and disturbance rejection."""
+def robustness_markdown(rows: Sequence[Row], requirements: Mapping[str, Requirements] | None = None) -> str:
+    """Stability margins (worst over the set, and the scenario of the worst disk margin) and disturbance rejection.
+
+    With ``requirements`` (per axis), a ``required`` row per axis gives the spec's floors and limits first
+    (``-`` where none is stated), and a worst value that fails its requirement is in bold.
+    """
     head = ["design", "gain up dB", "gain down dB", "phase deg", "delay ms", "disk", "worst disk on", "push peak", "recovery s"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    shown: set[str] = set()
     for row in rows:
         block = row.assessment.margins_block()
         if block is None:
             continue
+        req = None if requirements is None else requirements.get(row.axis)
+        unit = "deg/s" if row.axis == "yaw" else "deg"
+        if req is not None and row.axis not in shown:
+            shown.add(row.axis)
+            lines.append("| " + " | ".join(_md(c) for c in _required_cells(row.axis, req, unit)) + " |")
         w = block["worst"]
         d = row.assessment.disturbance_block()
-        unit = "deg/s" if row.axis == "yaw" else "deg"
         peak = "" if d is None else f"{d['worst']['peak_deg']['value']:.2f} {unit}"
         rec = "" if d is None else _fmt(d["worst"]["recovery_time"]["value"])
+
+        def bold(text: str, value: float, name: str) -> str:
+            floor = 0.0 if req is None else float(getattr(req, name))
+            return f"**{text}**" if floor > 0 and value < floor else text
+
         cells = [
-            row.label, _db(w["gain_margin_upper_db"]["value"]), _db(w["gain_margin_lower_db"]["value"]),
-            _fmt(w["phase_margin_deg"]["value"], 1), _fmt(w["delay_margin_ms"]["value"], 1),
-            f"{w['disk_margin']['value']:.3f}", w["disk_margin"]["scenario"], peak, rec,
+            row.label,
+            bold(_db(w["gain_margin_upper_db"]["value"]), w["gain_margin_upper_db"]["value"], "gain_margin_db"),
+            bold(_db(w["gain_margin_lower_db"]["value"]), w["gain_margin_lower_db"]["value"], "gain_margin_db"),
+            bold(_fmt(w["phase_margin_deg"]["value"], 1), w["phase_margin_deg"]["value"], "phase_margin_deg"),
+            bold(_fmt(w["delay_margin_ms"]["value"], 1), w["delay_margin_ms"]["value"], "delay_margin_ms"),
+            bold(f"{w['disk_margin']['value']:.3f}", w["disk_margin"]["value"], "disk_margin"),
+            w["disk_margin"]["scenario"], peak, rec,
         ]  # fmt: skip
         lines.append("| " + " | ".join(_md(c) for c in cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def _required_cells(axis: str, req: Requirements, unit: str) -> list[str]:
+    """The ``required`` row of :func:`robustness_markdown`: the spec's floors (>=) and limits (<=, <) on ``axis``."""
+
+    def floor(v: float, digits: str = "g") -> str:
+        return f">= {v:{digits}}" if v > 0 else "-"
+
+    pushed = req.disturbance_torque > 0
+    peak = f"<= {req.disturbance_peak_deg:g} {unit}" if pushed and math.isfinite(req.disturbance_peak_deg) else "-"
+    rec = f"< {req.disturbance_recovery:g}" if pushed and math.isfinite(req.disturbance_recovery) else "-"
+    gm = floor(req.gain_margin_db)
+    return [f"required ({axis}, spec)", gm, gm, floor(req.phase_margin_deg), floor(req.delay_margin_ms),
+            floor(req.disk_margin), "", peak, rec]  # fmt: skip
 
 
 def rich_table(rows: Sequence[Row], title: str) -> RenderableType:
