@@ -26,5 +26,6 @@ def attitude_loop(
     both = ct.ss(plant.A, plant.B, np.vstack((plant.C, plant.C @ plant.A)), np.zeros((2, 1)))
     p = ct.c2d(both, ts, "zoh")
     z = ct.tf([1.0, 0.0], [1.0], ts)
-    loop = ct.ss(kp + ki * ts * z / (z - 1)) * p[0, 0] + kd * p[1, 0]  # kept in state space: see tests/tuner/judge/test_margins.py
+    # kept in state space: see tests/tuner/judge/test_margins.py
+    loop = ct.ss(kp + ki * ts * z / (z - 1)) * p[0, 0] + kd * p[1, 0]
     return loop * ct.ss(z ** (-delay)) if delay else loop

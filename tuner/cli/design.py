@@ -65,12 +65,8 @@ def command(
     --objective goal is met), 1 otherwise."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from plant.errors import InputError
     from plant.rig import AXES, load_rig
-    from runtime.laws import CONTROLLERS
     from tuner.design.families import family
-    from tuner.design.front import check_front_size
-    from tuner.design.goal import OBJECTIVES
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
     from tuner.design.knob import check_settling
     from tuner.design.mpc_design import check_axis
@@ -78,19 +74,7 @@ def command(
     from tuner.judge.safe_steps import check_steps
     from tuner.judge.spec import load_spec
 
-    if axis not in (*AXES, "all"):
-        raise InputError("option", "--axis", axis, "pitch, roll, yaw or all")
-    if controller not in (*CONTROLLERS, "all"):
-        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof, mpc or all")
-    if seed < 0:
-        raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
-    if objective is not None and objective not in OBJECTIVES:
-        raise InputError("option", "--objective", objective, "robust, balanced or fast")
-    if front is not None:
-        check_front_size(front)
-    asked = [(flag, v) for flag, v in (("--settling", settling), ("--objective", objective), ("--front", front)) if v is not None]
-    if len(asked) > 1:
-        raise InputError("option", asked[1][0], asked[1][1], f"one of --settling, --objective, --front (not with {asked[0][0]})")
+    check_options(axis, controller, seed, objective, front, settling)
     check_output_directory(out)
     the_rig = load_rig(rig)
     the_spec = load_spec(spec)
@@ -133,3 +117,28 @@ def command(
     console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
     if not job.all_pass or missed:
         raise typer.Exit(1)
+
+
+def check_options(
+    axis: str, controller: str, seed: int, objective: str | None, front: int | None, settling: float | None
+) -> None:
+    """The checks of `tune design`'s options that need no rig or spec (``tune serve`` runs them before it queues a job)."""
+    from plant.errors import InputError
+    from plant.rig import AXES
+    from runtime.laws import CONTROLLERS
+    from tuner.design.front import check_front_size
+    from tuner.design.goal import OBJECTIVES
+
+    if axis not in (*AXES, "all"):
+        raise InputError("option", "--axis", axis, "pitch, roll, yaw or all")
+    if controller not in (*CONTROLLERS, "all"):
+        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof, mpc or all")
+    if seed < 0:
+        raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
+    if objective is not None and objective not in OBJECTIVES:
+        raise InputError("option", "--objective", objective, "robust, balanced or fast")
+    if front is not None:
+        check_front_size(front)
+    asked = [(flag, v) for flag, v in (("--settling", settling), ("--objective", objective), ("--front", front)) if v is not None]
+    if len(asked) > 1:
+        raise InputError("option", asked[1][0], asked[1][1], f"one of --settling, --objective, --front (not with {asked[0][0]})")

@@ -38,13 +38,7 @@ def command(
     from tuner.identify.excitation_profile import rig_excitation
     from tuner.outputs import FileOutput
 
-    if seed < 0:
-        raise InputError("option", "--seed", seed, "an integer >= 0")
-    if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
-        raise InputError(
-            "option", "--duration", duration,
-            f"a length in (0, {MAX_DURATION:g}] s (generated at the loop rate; an hour is far more than identification needs)",
-        )  # fmt: skip
+    check_options(seed, duration)
     path = out or Path(f"excite-{axis}-{signal}.csv")
     if path.is_dir():
         raise InputError(str(path), "(file)", str(path), "a profile file to write, not a directory")
@@ -61,3 +55,18 @@ def command(
     else:
         unit = "deg/s" if axis == "yaw" else "deg"
         say(f"the nominal model predicts a peak |{axis}| of {math.degrees(peak):.1f} {unit}; play it with tune deploy --profile")
+
+
+def check_options(seed: int, duration: float) -> None:
+    """The checks of `tune excite`'s options that need no rig (``tune serve`` runs them before it queues a job)."""
+    import math
+
+    from plant.errors import InputError
+
+    if seed < 0:
+        raise InputError("option", "--seed", seed, "an integer >= 0")
+    if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):
+        raise InputError(
+            "option", "--duration", duration,
+            f"a length in (0, {MAX_DURATION:g}] s (generated at the loop rate; an hour is far more than identification needs)",
+        )  # fmt: skip

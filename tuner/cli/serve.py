@@ -42,9 +42,34 @@ def command(
     if token is not None and len(token) < 16:
         raise InputError("option", "--token", "(hidden)", "at least 16 characters")
     check_output_directory(data)
+    _check_port_free(host, port)  # before the banner: a busy port is the one line, not a banner and then a failure
     if not is_loopback(host) and token is None:
         print(f"tune: warning: bound to {host} without --token: every write (submit, cancel) is refused with 401",
               file=sys.stderr)  # fmt: skip
     print(f"tune serve: http://{host}:{port}/ (API /api, schema /openapi.json; jobs in {data}/)", file=sys.stderr, flush=True)
     settings = Settings(data=data, host=host, token=token, scheduler=scheduler, workers=workers, max_upload=max_upload)
     uvicorn.run(create_app(settings), host=host, port=port, log_level="warning")
+
+
+def _check_port_free(host: str, port: int) -> None:
+    """Refuse (InputError) a ``port`` that another process listens on at ``host``, as uvicorn would when it binds.
+
+    The probe binds with SO_REUSEADDR, as uvicorn does, so a port a finished server left in TIME_WAIT is free.
+    """
+    import socket
+
+    from plant.errors import InputError
+
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM, flags=socket.AI_PASSIVE)
+    except socket.gaierror as exc:
+        raise InputError("option", "--host", host, f"an address this machine can bind ({exc.strerror})") from None
+    family, kind, proto, _, address = infos[0]
+    with socket.socket(family, kind, proto) as probe:
+        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            probe.bind(address)
+        except OSError as exc:
+            raise InputError(
+                "option", "--port", port, f"a free TCP port on {host} ({exc.strerror}: another server listens there?)"
+            ) from None

@@ -38,7 +38,8 @@ def command(
         sys.stderr.write("".join(ln + "\n" for ln in stderr.splitlines() if not ln.startswith("tune: error: ")))
     else:
         sys.stderr.write(stderr)
-    if job["state"] in ("queued", "running"):
+    if job["state"] in ("queued", "running"):  # --no-wait: the id on stdout, for a script to follow it
+        print(job["id"])
         return
     if job["state"] == "failed":
         print(f"tune: error: {job['error']}", file=sys.stderr)

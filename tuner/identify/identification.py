@@ -48,6 +48,7 @@ __all__ = [
     "Identification",
     "Record",
     "actuator_output",
+    "check_spread_options",
     "identify_logs",
     "model_text",
     "read_record",
@@ -154,6 +155,14 @@ def read_record(path: str | Path, axis: str, *, input_column: str | None = None,
     return Record(source, t, np.array(columns[ucol]), np.array(columns[ycol]), ucol, ycol, tuple(kept))
 
 
+def check_spread_options(k_sigma: float, min_spread: float) -> None:
+    """``--k-sigma`` and ``--min-spread`` of :func:`identify` (``tune serve`` checks them before it queues a job)."""
+    if not (math.isfinite(k_sigma) and k_sigma > 0.0):
+        raise InputError("option", "--k-sigma", k_sigma, "a finite number of standard deviations > 0")
+    if not (math.isfinite(min_spread) and 0.0 <= min_spread < 1.0):
+        raise InputError("option", "--min-spread", min_spread, "a fraction in [0, 1) (0.05 is ±5 %)")
+
+
 @contextmanager
 def _about(record: Record) -> Iterator[None]:
     """Re-raise an error about the arrays ``t``, ``u``, ``y`` as one about the record's file and columns."""
@@ -238,10 +247,7 @@ def identify_logs(
     k_sigma : standard deviations each side of the estimate in :attr:`Identification.spreads`
     min_spread : smallest relative half-range in :attr:`Identification.spreads` (0.05 is ±5 %)
     """
-    if not (math.isfinite(k_sigma) and k_sigma > 0.0):
-        raise InputError("option", "--k-sigma", k_sigma, "a finite number of standard deviations > 0")
-    if not (math.isfinite(min_spread) and 0.0 <= min_spread < 1.0):
-        raise InputError("option", "--min-spread", min_spread, "a fraction in [0, 1) (0.05 is ±5 %)")
+    check_spread_options(k_sigma, min_spread)
     record = read_record(log, axis, input_column=input_column, output_column=output_column)
     lag = rig.delay if delay is None else delay
     with _about(record):

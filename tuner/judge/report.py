@@ -121,7 +121,7 @@ def robustness_markdown(rows: Sequence[Row], requirements: Mapping[str, Requirem
         peak = "" if d is None else f"{d['worst']['peak_deg']['value']:.2f} {unit}"
         rec = "" if d is None else _fmt(d["worst"]["recovery_time"]["value"])
 
-        def bold(text: str, value: float, name: str) -> str:
+        def bold(text: str, value: float, name: str, req: Requirements | None = req) -> str:
             floor = 0.0 if req is None else float(getattr(req, name))
             return f"**{text}**" if floor > 0 and value < floor else text
 

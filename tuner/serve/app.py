@@ -37,6 +37,8 @@ __all__ = ["MAX_UPLOAD", "Settings", "create_app", "is_loopback"]
 
 MAX_UPLOAD = 32 * 2**20
 """Largest request body [bytes] by default: a run log of an hour at 100 Hz is some 30 MB."""
+MAX_PAGE = 1000
+"""Most jobs one page of ``GET /api/jobs`` holds."""
 WEB = Path(__file__).parent / "web"
 _JOB_ID = re.compile(r"\d{8}-\d{6}-[0-9a-f]{8}")
 log = logging.getLogger("quadtune.serve")
@@ -85,8 +87,9 @@ def create_app(settings: Settings) -> FastAPI:
         try:
             yield
         finally:
-            runner.close()
+            runner.close()  # no result is filed from here on: a job the stop interrupts stays running in the store
             await run_in_threadpool(_disconnect, cluster, client)
+            store.interrupt()  # a graceful stop: those go back to the queue, not counted as an attempt
             store.close()
 
     app = FastAPI(
@@ -104,8 +107,9 @@ def create_app(settings: Settings) -> FastAPI:
         """Writes need the token when one is set, and always off loopback (no token set: no writes there)."""
         if settings.token is None and is_loopback(settings.host):
             return
-        given = request.headers.get("authorization", "")
-        if settings.token is None or not secrets.compare_digest(given.encode(), f"Bearer {settings.token}".encode()):
+        scheme, _, credentials = request.headers.get("authorization", "").strip().partition(" ")
+        given = credentials.strip() if scheme.lower() == "bearer" else ""  # the scheme is case-insensitive (RFC 7235)
+        if settings.token is None or not secrets.compare_digest(given.encode(), settings.token.encode()):
             raise HTTPException(401, "a write needs 'Authorization: Bearer <token>' (tune serve --token)",
                                 headers={"WWW-Authenticate": "Bearer"})  # fmt: skip
 
@@ -141,7 +145,9 @@ def create_app(settings: Settings) -> FastAPI:
         """The newest jobs first; page with ``before`` = the ``created`` of the last one shown."""
         if state is not None and state not in STATES:
             raise InputError("query", "state", state, "one of " + ", ".join(STATES))
-        return [j.public() for j in store().page(limit=max(1, min(limit, 1000)), before=before, state=state)]
+        if not 0 <= limit <= MAX_PAGE:
+            raise InputError("query", "limit", limit, f"a number of jobs from 0 to {MAX_PAGE}")
+        return [j.public() for j in store().page(limit=limit, before=before, state=state)] if limit else []
 
     @app.post("/api/jobs/{command}", status_code=201, dependencies=[Depends(write_access)])
     def submit(

@@ -21,7 +21,7 @@ from typing import Any
 from plant.errors import InputError
 from tuner.serve.commands import COMMANDS, FLAG, NAME, OUT, TOGGLE
 
-__all__ = ["Request", "ServiceError", "local_paths", "parse_command_line", "run_remote"]
+__all__ = ["Request", "ServiceError", "local_paths", "parse_command_line", "progress_key", "run_remote"]
 
 POLL = 0.5
 """Seconds between polls of the job's state."""
@@ -166,17 +166,24 @@ def _follow(http: Any, job: dict[str, Any], server: str, say: Callable[[str], No
     import httpx
 
     shown = ""
+    interactive = sys.stdout.isatty() and sys.stderr.isatty()
     try:
         while job["state"] in ("queued", "running"):
             time.sleep(POLL)
             job = _check(http.get(f"/api/jobs/{job['id']}")).json()
             line = f"{job['state']}: {job['progress']}" if job["progress"] else job["state"]
-            if line != shown:
+            if progress_key(line, interactive) != progress_key(shown, interactive):
                 say(f"tune: {line}")
                 shown = line
     except httpx.HTTPError as exc:
         raise _lost(server, job, exc) from None
     return job
+
+
+def progress_key(line: str, interactive: bool) -> str:
+    """What must change for a progress line to be printed again: the whole line on a terminal; off one (a log, a
+    pipe), the line without its clock readings (``0:00:04``), which change every second while nothing else does."""
+    return line if interactive else re.sub(r"\b\d+:\d{2}(?::\d{2})?\b", "", line)
 
 
 def local_paths(text: str, request: Request) -> str:

@@ -133,7 +133,7 @@ def prepare(
     ``files`` maps a form field (``rig``, ``spec``, ``gains``, ``log``, ``validate``) to its uploads
     (file name, bytes). The key is the sha256 of the quadtune version, the command, its options as
     typer parsed them (defaults included, so ``{}`` and ``{"seed": 0}`` are one job) and the name and
-    sha256 of each input file.
+    sha256 of each input file; ``--force`` is not part of it.
     """
     spec = COMMANDS[command]
     opts = {name.replace("_", "-"): value for name, value in options.items()}
@@ -191,8 +191,11 @@ def prepare(
 
     argv = [command, *positional, *file_args, *option_args]
     params = _parse(argv)
+    _check_ranges(command, params)
     _read(spec, written, params, inputs_dir)
-    canonical = {k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(params.items())}
+    # --force only lets the command replace its own earlier outputs (a job's are always new) or go past a warning: the
+    # same inputs with or without it are one job
+    canonical = {k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(params.items()) if k != "force"}
     key = hashlib.sha256(
         json.dumps({"version": version, "command": command, "options": canonical, "inputs": hashes}, sort_keys=True,
                    default=str).encode()
@@ -225,6 +228,30 @@ class _UsageError(InputError):
 
     def __str__(self) -> str:
         return self.line
+
+
+def _check_ranges(command: str, p: dict[str, Any]) -> None:
+    """The range checks the command runs in its body before any work (``--seed -1``), run here by the same functions:
+    a 422 with the CLI's line instead of a failed job. Checks that need the rig or the spec stay in the command."""
+    if command == "design":
+        from tuner.cli.design import check_options
+
+        check_options(p["axis"], p["controller"], p["seed"], p["objective"], p["front"], p["settling"])
+    elif command == "sweep":
+        from tuner.sweep.run import SweepOptions, _check_options, parse_spread
+
+        _check_options(SweepOptions(
+            samples=p["samples"], spread=parse_spread(p["spread"]), distribution=p["distribution"], seed=p["seed"],
+            nonlinear=p["nonlinear"], threshold=0.99 if p["threshold"] is None else p["threshold"], coupled=p["coupled"],
+        ))  # fmt: skip
+    elif command == "excite":
+        from tuner.cli.excite import check_options as check_excite
+
+        check_excite(p["seed"], p["duration"])
+    elif command == "identify":
+        from tuner.identify.identification import check_spread_options
+
+        check_spread_options(p["k_sigma"], p["min_spread"])
 
 
 def _read(spec: CommandSpec, written: dict[str, list[Path]], params: dict[str, Any], inputs_dir: Path) -> None:

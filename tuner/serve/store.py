@@ -209,6 +209,18 @@ class JobStore:
             rows = db.execute("SELECT * FROM jobs WHERE state = 'queued' ORDER BY created").fetchall()
         return [_job(r) for r in rows]
 
+    def interrupt(self) -> int:
+        """At a graceful stop (SIGTERM, Ctrl-C): running jobs back to the queue, this run not counted toward
+        :data:`MAX_ATTEMPTS` (the limit is for jobs that kill their server, not for a server stopped on purpose).
+        Returns how many were re-queued."""
+        with self._tx() as db:
+            cur = db.execute(
+                "UPDATE jobs SET state = 'queued', started = NULL, fraction = NULL, progress = '', "
+                "attempts = MAX(attempts - 1, 0), note = 're-queued: the server was stopped while it ran (not counted "
+                "as an attempt)' WHERE state = 'running'"
+            )
+            return cur.rowcount
+
     def integrity(self) -> str:
         """SQLite's own integrity check: ``ok`` for an intact store."""
         with self._lock:

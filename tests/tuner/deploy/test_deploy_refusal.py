@@ -16,11 +16,11 @@ from pathlib import Path
 import control as ct
 import numpy as np
 import pytest
-from reference_loop import attitude_loop
-from support import run_tune
 
 from plant.rig import load_rig
 from plant.uncertainty import scenarios
+from reference_loop import attitude_loop
+from support import run_tune
 from tuner.judge.spec import load_spec
 
 EXAMPLES = Path(str(resources.files("tuner") / "examples"))

@@ -13,8 +13,9 @@ from support import REPO
 from tuner.design.front import trace_front
 from tuner.judge.spec import spec_from_text
 
+STEP_AND_FLOORS = (REPO / "tuner" / "specs" / "paper.toml").read_text().split("[robustness]")[0]
 UNREACHABLE = (
-    (REPO / "tuner" / "specs" / "paper.toml").read_text().split("[robustness]")[0].replace("gain_margin_db = 6.0", "gain_margin_db = 60.0")
+    STEP_AND_FLOORS.replace("gain_margin_db = 6.0", "gain_margin_db = 60.0")
     + """
 [robustness]
 models = ["identified"]

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import socket
 import subprocess
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -48,6 +51,24 @@ def start_server(data: Path, port: int, *extra: str, log: Path) -> subprocess.Po
         time.sleep(0.3)
     proc.kill()
     raise AssertionError(f"tune serve did not answer in 90 s: {log.read_text()}")
+
+
+@contextlib.contextmanager
+def serving(where: Path, workers: int) -> Iterator[str]:
+    """A `tune serve` of ``workers`` on a free port with its store in ``where/store`` (log ``where/serve.log``): its URL.
+
+    Stopped as a user stops it, by SIGTERM (killed if it has not stopped in 60 s).
+    """
+    port = free_port()
+    proc = start_server(where / "store", port, "--workers", str(workers), log=where / "serve.log")
+    try:
+        yield f"http://127.0.0.1:{port}"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
 
 
 def run_main(*args: str, cwd: Path | None = None) -> tuple[int, str, str]:

@@ -2,28 +2,20 @@
 
 from __future__ import annotations
 
-import signal
-import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
+import httpx
 import pytest
-from serving import free_port, run_main, start_server
+from serving import run_main, serving
 
 from support import REPO
 
 
 @pytest.fixture(scope="module")
 def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
-    where = tmp_path_factory.mktemp("serve")
-    port = free_port()
-    proc = start_server(where / "store", port, "--workers", "2", log=where / "serve.log")
-    yield f"http://127.0.0.1:{port}"
-    proc.send_signal(signal.SIGTERM)
-    try:
-        proc.wait(timeout=60)
-    except subprocess.TimeoutExpired:
-        proc.kill()
+    with serving(tmp_path_factory.mktemp("serve"), workers=2) as url:
+        yield url
 
 
 def test_submit_excite_writes_what_tune_excite_writes(server: str, tmp_path: Path) -> None:
@@ -35,6 +27,15 @@ def test_submit_excite_writes_what_tune_excite_writes(server: str, tmp_path: Pat
     assert (tmp_path / "remote.csv").read_bytes() == (tmp_path / "local.csv").read_bytes()
     code, _, err = run_main("submit", "--server", server, *args, "--out", "remote.csv", cwd=tmp_path)
     assert code == 2 and "pass --force to overwrite" in err  # as tune excite: checked before the job is sent
+
+
+def test_submit_no_wait_prints_the_job_id_on_stdout(server: str, tmp_path: Path) -> None:
+    args = ("excite", "--axis", "roll", "--duration", "3", "--seed", "5")
+    code, out, err = run_main("submit", "--server", server, "--no-wait", *args, "--out", "x.csv", cwd=tmp_path)
+    assert code == 0, err
+    (job_id,) = out.splitlines()
+    assert f"tune: job {job_id} on {server}" in err
+    assert httpx.get(f"{server}/api/jobs/{job_id}").json()["id"] == job_id
 
 
 def test_submit_evaluate_gives_the_commands_exit_code(server: str) -> None:

@@ -1,7 +1,7 @@
 """A server killed by its PID mid-job: restarted, it re-queues the job it was running, and keeps everything it had finished.
 
-A server stopped by SIGTERM mid-job leaves the job running in the store (to be re-queued at its next
-start), not cancelled: a shutdown is not the user's cancel.
+A server stopped by SIGTERM mid-job puts the job back in the queue (run again at its next start), not
+cancelled: a shutdown is not the user's cancel; and that run does not count toward the job's 3 runs.
 """
 
 from __future__ import annotations
@@ -58,5 +58,6 @@ def test_a_killed_server_re_queues_its_running_job_and_loses_nothing(tmp_path: P
             server.kill()
     with sqlite3.connect(data / "jobs.sqlite") as db:
         assert db.execute("PRAGMA integrity_check").fetchone()[0] == "ok"
-        state = db.execute("SELECT state FROM jobs WHERE id = ?", (running["id"],)).fetchone()[0]
-    assert state in ("running", "done")  # running: re-queued at the next start; done if it finished before the stop
+        state, attempts = db.execute("SELECT state, attempts FROM jobs WHERE id = ?", (running["id"],)).fetchone()
+    # queued by the graceful stop, its run there not counted (the killed one was); done if it finished before the stop
+    assert (state, attempts) in (("queued", 1), ("done", 2)), (state, attempts)

@@ -90,7 +90,8 @@ def test_a_file_that_fails_its_margin_floors_does_not_sweep_at_full_yield(tmp_pa
         "rig": {"name": "paper"}, "threshold": 0.99, "designs": [{**summary, "worst": {**worst, "label": "x"}}],
     }))  # fmt: skip
     text = console.export_text()
-    assert f"{summary['failures']:,} of {SAMPLES:,} scenarios fail; binding there: gain margin {by['gain_margin_db']:,} (at least 6 dB)" in text
+    said = f"{summary['failures']:,} of {SAMPLES:,} scenarios fail; binding there: gain margin {by['gain_margin_db']:,}"
+    assert f"{said} (at least 6 dB)" in text
 
 
 def test_the_margins_and_noise_judged_agree_with_the_gain_file_judge() -> None:

@@ -59,7 +59,7 @@ async function listJobs(older) {
   const tbody = document.querySelector("#jobs tbody");
   if (!tbody) return;
   const shown = tbody.children.length;
-  const query = older && oldest != null ? `?before=${oldest}` : `?limit=${Math.max(100, shown)}`;
+  const query = older && oldest != null ? `?before=${oldest}` : `?limit=${Math.min(1000, Math.max(100, shown))}`;
   const jobs = await api("/api/jobs" + query);
   if (!older) tbody.replaceChildren();
   for (const job of jobs) {
