@@ -33,6 +33,7 @@ from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from runtime.mpc_model import MpcMatrices
+from tuner.judge.lyapunov import lyapunov_sum
 from tuner.sweep.noise import Noise, default_noise
 
 __all__ = ["NOISE_NOTE", "command_noise", "loop_matrices"]
@@ -151,17 +152,6 @@ def command_noise(
         if not np.all(np.isfinite(a)) or (a.size and max(abs(np.linalg.eigvals(a))) >= 1.0):
             out[i] = math.inf
             continue
-        cov = _lyapunov(a, b @ w @ b.T)
+        cov = lyapunov_sum(a, b @ w @ b.T)
         out[i] = math.sqrt(max(float((c @ cov @ c.T + d @ w @ d.T)[0, 0]), 0.0))
     return out
-
-
-def _lyapunov(a: NDArray[np.float64], q: NDArray[np.float64]) -> NDArray[np.float64]:
-    """``P = sum_k A^k Q A'^k`` by doubling (Smith's method): well conditioned however the loop's states are scaled."""
-    p, ak = q.copy(), a.copy()
-    for _ in range(64):
-        p = p + ak @ p @ ak.T
-        ak = ak @ ak
-        if not np.any(np.abs(ak) > 1e-18):
-            break
-    return p

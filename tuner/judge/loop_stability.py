@@ -16,6 +16,7 @@ from numpy.typing import NDArray
 
 from plant.rig import MAX_DELAY
 from tuner.judge.evaluator import ScenarioBatch
+from tuner.judge.lyapunov import lyapunov_sum
 
 __all__ = ["command_noise_batch", "loop_batch", "spectral_radius"]
 
@@ -92,15 +93,9 @@ def command_noise_batch(
     ``inf`` where the loop is unstable (:func:`tuner.judge.command_noise.command_noise`, batched)."""
     a, b, cu, du = loop_batch(rows, batch, time_constant, angle=angle)
     w = np.diag(noise_var)
-    p = b @ w @ np.swapaxes(b, -1, -2)
-    ak = a.copy()
+    p = lyapunov_sum(a, b @ w @ np.swapaxes(b, -1, -2))
     # an unstable candidate's sum diverges to inf/nan: expected (it is reported as inf below), not a warning to show
     with np.errstate(over="ignore", invalid="ignore"):
-        for _ in range(64):  # Smith's doubling: P = sum A^k Q A'^k
-            p = p + ak @ p @ np.swapaxes(ak, -1, -2)
-            ak = ak @ ak
-            if not np.any(np.abs(ak) > 1e-18):
-                break
         var = np.einsum("csi,csij,csj->cs", cu, p, cu) + np.einsum("csi,ij,csj->cs", du, w, du)
     stable = np.abs(np.linalg.eigvals(a)).max(axis=-1) < 1.0
     return np.asarray(np.where(stable, np.sqrt(np.maximum(var, 0.0)), np.inf), dtype=np.float64)
