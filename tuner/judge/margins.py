@@ -108,36 +108,62 @@ class _Loop:
             self.cm[i, 0, :n] = p.cy
             self.cm[i, 1, :n] = p.cd
 
+    def _solved(self, sidx: NDArray[np.int64], z: ComplexArray) -> ComplexArray:
+        """``[Py, Pd]`` (..., 2) at the pairs ``(sidx, z)`` by a linear solve per pair."""
+        x = np.linalg.solve(z[..., None, None] * np.eye(_NX) - self.phi[sidx], self.gamma[sidx][..., None].astype(complex))
+        return np.asarray(np.einsum("...ij,...j->...i", self.cm[sidx], x[..., 0]))
+
+    def _modes(self) -> tuple[ComplexArray, ComplexArray, NDArray[np.bool_]]:
+        """Each plant's modal (partial-fraction) form: poles (S, 3), residues (S, 2, 3), and whether it is usable
+        (eigenvectors well conditioned; a nearly defective plant is solved instead). Computed once."""
+        if not hasattr(self, "_modal"):
+            lam, vec = np.linalg.eig(self.phi)
+            usable = np.linalg.cond(vec) <= 1e6
+            safe = np.where(usable[:, None, None], vec, np.eye(_NX))
+            residues = np.einsum("sij,sj->sij", self.cm @ safe, np.linalg.solve(safe, self.gamma.astype(complex)[..., None])[..., 0])
+            self._modal = (lam, residues, usable)
+        return self._modal
+
+    def _plant(self, sidx: NDArray[np.int64], z: ComplexArray) -> ComplexArray:
+        """``[Py, Pd]`` (..., 2) at the pairs ``(sidx, z)``: by the modal form where usable, else solved."""
+        lam, residues, usable = self._modes()
+        p = np.einsum("...jk,...k->...j", residues[sidx], 1.0 / (z[..., None] - lam[sidx]))
+        bad = ~usable[sidx]
+        if bad.any():
+            p[bad] = self._solved(sidx[bad], z[bad])
+        return np.asarray(p)
+
     def response(self, sidx: NDArray[np.int64], w: FloatArray) -> ComplexArray:
         """``L`` at the pairs ``(sidx[j], w[j])`` [rad/s]; any common shape."""
+        sidx = np.asarray(sidx)
         z = np.exp(1j * w * self.ts)
-        eye = np.eye(_NX)
-        x = np.linalg.solve(z[..., None, None] * eye - self.phi[sidx], self.gamma[sidx][..., None].astype(complex))[..., 0]
-        p = np.einsum("...ij,...j->...i", self.cm[sidx], x)  # [Py, Pd]
+        p = self._plant(sidx, z)  # [Py, Pd]
         return np.asarray(-np.einsum("...i,...i->...", self._controller(z), p) * z ** (-self.delay[sidx]))
 
     def on_grid(self, w: FloatArray) -> ComplexArray:
         """``L`` of every scenario at the frequencies ``w`` (W,) [rad/s], shape (S, W).
 
-        The same function as :meth:`response`, faster: the law once for all scenarios, and each plant
-        by its modal (partial-fraction) form where its eigenvectors are well conditioned.
+        The same function as :meth:`response`, the law evaluated once for all scenarios.
         """
         z = np.exp(1j * w * self.ts)
         k = self._controller(z)  # (W, 2)
-        lam, vec = np.linalg.eig(self.phi)
-        out = np.empty((self.phi.shape[0], w.size), dtype=complex)
-        for i in range(self.phi.shape[0]):
-            if np.linalg.cond(vec[i]) > 1e6:  # nearly defective: solve instead
-                out[i] = self.response(np.full(w.size, i), w)
-                continue
-            residues = (self.cm[i] @ vec[i]) * np.linalg.solve(vec[i], self.gamma[i])  # (2, 3)
-            p = (1.0 / (z[:, None] - lam[i])) @ residues.T  # (W, 2)
-            out[i] = -np.einsum("wj,wj->w", k, p) * z ** (-int(self.delay[i]))
-        return out
+        lam, residues, usable = self._modes()
+        p = (1.0 / (z[None, :, None] - lam[:, None, :])) @ np.swapaxes(residues, 1, 2)  # (S, W, 2)
+        for i in np.flatnonzero(~usable):  # nearly defective: solved instead
+            p[i] = self._solved(np.full(w.size, i), z)
+        powers = z[None, :] ** -np.arange(int(self.delay.max(initial=0)) + 1)[:, None]  # z^-D for each D in use
+        return np.asarray(-(p * k[None]).sum(axis=-1) * powers[self.delay])
 
     def _controller(self, z: ComplexArray) -> ComplexArray:
+        """``K(z)`` (..., 2): by the law's modal form when its eigenvectors are well conditioned, else a solve per point."""
         a, b, c, d = self.law
         nc = a.shape[0]
+        if nc == 0:
+            return np.broadcast_to(d.astype(complex), (*z.shape, 2)).copy()
+        lam, vec = np.linalg.eig(a)
+        if np.linalg.cond(vec) <= 1e6:
+            left, right = c @ vec, np.linalg.solve(vec, b.astype(complex))  # (nc,), (nc, 2)
+            return np.asarray((left / (z[..., None] - lam)) @ right + d)
         xc = np.linalg.solve(z[..., None, None] * np.eye(nc) - a, np.broadcast_to(b.astype(complex), (*z.shape, nc, 2)))
         return np.asarray(np.einsum("i,...ij->...j", c, xc) + d)
 
