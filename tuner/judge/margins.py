@@ -148,11 +148,13 @@ class _Loop:
         z = np.exp(1j * w * self.ts)
         k = self._controller(z)  # (W, 2)
         lam, residues, usable = self._modes()
-        p = (1.0 / (z[None, :, None] - lam[:, None, :])) @ np.swapaxes(residues, 1, 2)  # (S, W, 2)
+        # K P = sum over the plant's poles of (K [residue_y; residue_d]) / (z - pole): the law folded in first
+        folded = k[None, :, 0, None] * residues[:, None, 0, :] + k[None, :, 1, None] * residues[:, None, 1, :]  # (S, W, 3)
+        kp = (folded / (z[None, :, None] - lam[:, None, :])).sum(axis=-1)  # (S, W)
         for i in np.flatnonzero(~usable):  # nearly defective: solved instead
-            p[i] = self._solved(np.full(w.size, i), z)
+            kp[i] = np.einsum("wj,wj->w", k, self._solved(np.full(w.size, i), z))
         powers = z[None, :] ** -np.arange(int(self.delay.max(initial=0)) + 1)[:, None]  # z^-D for each D in use
-        return np.asarray(-(p * k[None]).sum(axis=-1) * powers[self.delay])
+        return np.asarray(-kp * powers[self.delay])
 
     def _controller(self, z: ComplexArray) -> ComplexArray:
         """``K(z)`` (..., 2): by the law's modal form when its eigenvectors are well conditioned, else a solve per point."""

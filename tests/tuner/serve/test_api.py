@@ -116,10 +116,14 @@ def test_bad_input_is_a_422_with_the_clis_line(client: TestClient, tmp_path: Pat
 
 
 def test_a_check_of_the_commands_body_fails_the_job_with_its_line(client: TestClient, tmp_path: Path) -> None:
-    """--axis is checked by `tune design` itself, after parsing: the job fails (not a 500) with the CLI's line."""
-    job = wait_for(client, submit(client, "design", {"axis": "pitchh"}).json()["job"]["id"])
+    """--axis is checked before the job is queued (a 422, the CLI's line); --settling below the minimum-time bound
+    needs the rig, so `tune design` checks it in its body: the job fails (not a 500) with the CLI's line."""
+    early = submit(client, "design", {"axis": "pitchh"})
+    assert early.status_code == 422 and early.json()["detail"] == cli_error("design", "--axis", "pitchh", cwd=tmp_path)
+    job = wait_for(client, submit(client, "design", {"axis": "pitch", "settling": 0.05}).json()["job"]["id"])
     assert job["state"] == "failed" and job["exit_code"] == 2
-    assert job["error"] == cli_error("design", "--axis", "pitchh", "--out", str(tmp_path / "never"))
+    local = cli_error("design", "--axis", "pitch", "--settling", "0.05", "--out", str(tmp_path / "never"))
+    assert job["error"] == local
 
 
 def test_cancel_stops_a_running_design(client: TestClient) -> None:
