@@ -16,14 +16,14 @@ from pathlib import Path
 # A script's own directory comes first on sys.path, and benchmarks/runtime.py would shadow the runtime package.
 sys.path.remove(os.path.dirname(os.path.abspath(__file__)))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from plant.rig import load_rig  # noqa: E402
-from tuner.judge.spec import load_spec  # noqa: E402
-from tuner.sweep.robustness import robust_judge  # noqa: E402
-from tuner.sweep.run import SweepOptions, plan_sweep  # noqa: E402
-from tuner.sweep.sampling import draw  # noqa: E402
-from tuner.sweep.simulate import simulate_chunk  # noqa: E402
+from plant.rig import load_rig
+from tuner.judge.spec import load_spec
+from tuner.sweep.robustness import robust_judge
+from tuner.sweep.run import SweepOptions, plan_sweep
+from tuner.sweep.sampling import draw
+from tuner.sweep.simulate import simulate_chunk
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "tuner" / "examples"
 

@@ -120,7 +120,8 @@ class _Loop:
             lam, vec = np.linalg.eig(self.phi)
             usable = np.linalg.cond(vec) <= 1e6
             safe = np.where(usable[:, None, None], vec, np.eye(_NX))
-            residues = np.einsum("sij,sj->sij", self.cm @ safe, np.linalg.solve(safe, self.gamma.astype(complex)[..., None])[..., 0])
+            weights = np.linalg.solve(safe, self.gamma.astype(complex)[..., None])[..., 0]  # (S, 3)
+            residues = (self.cm @ safe) * weights[:, None, :]  # (S, 2, 3)
             self._modal = (lam, residues, usable)
         return self._modal
 
