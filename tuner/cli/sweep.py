@@ -89,8 +89,11 @@ def command(
     """Sweep gain files over scenarios drawn around the rig's nominal models: yield, per-requirement yield, worst cases.
 
     A file fails the sweep when its yield (the share of scenarios that meet
-    every requirement) is below --threshold, 0.99 by default. Exit 0 when
-    no file fails, 1 when one does (as tune design), 2 on bad input.
+    every requirement: the step's and, on the linear path, the spec's
+    stability-margin floors and command noise) is below --threshold, 0.99
+    by default; the failures are counted by the requirement that binds in
+    each. Exit 0 when no file fails, 1 when one does (as tune design), 2 on
+    bad input.
     """
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file
