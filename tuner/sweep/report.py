@@ -74,6 +74,7 @@ class Tally:
         self.samples = 0
         self.passed = 0
         self.passed_each = np.zeros(len(self.names), dtype=np.int64)
+        self.passed_robust = 0  #: scenarios meeting every robustness requirement
         self.failing_by = np.zeros(len(self.names), dtype=np.int64)
         self.histograms = [LogHistogram() for _ in METRICS]
         self.worst = Worst(math.inf)
@@ -101,6 +102,7 @@ class Tally:
         self.samples += metrics.shape[0]
         self.passed += int(np.count_nonzero(every))
         self.passed_each += ok.sum(axis=0)
+        self.passed_robust += int(np.count_nonzero(ok[:, len(METRICS) :].all(axis=1)))
         np.add.at(self.failing_by, np.argmin(mar[~every], axis=1), 1)
         for j, h in enumerate(self.histograms):
             h.add(metrics[:, j])
@@ -162,6 +164,7 @@ class Tally:
             "distribution": d.space.distribution,
             "yield": self.yield_,
             "yield_per_requirement": {m: float(c) / self.samples for m, c in zip(self.names, self.passed_each, strict=True)},
+            "yield_robustness": self.passed_robust / self.samples if self.robust is not None else None,
             "failures": self.samples - self.passed,
             "failures_by_binding": {m: int(c) for m, c in zip(self.names, self.failing_by, strict=True) if c},
             "requirements": {m: _json_number(float(v)) for m, v in zip(self.names, self._limits(), strict=True)},
@@ -181,8 +184,10 @@ def _share(v: float) -> str:
 
 
 def summary_table(summary: dict[str, Any]) -> Group:
-    """The sweep for the terminal: per file the yield and the yield per requirement [%], then each file's worst case
-    and, where scenarios fail, how many fail on each requirement (the one that binds there)."""
+    """The sweep for the terminal: per file the yield and the yield per step requirement [%], and of the robustness
+    requirements together (``margins``: the stability-margin floors and command noise; each one's in a note where it
+    is below 100), then each file's worst case and, where scenarios fail, how many fail on each requirement (the one
+    that binds there)."""
     spread = summary["spread"]
     title = (
         f"{summary['mode']} sweep of {summary['samples']} scenarios ({summary['distribution']}, "
@@ -190,18 +195,22 @@ def summary_table(summary: dict[str, Any]) -> Group:
         f"{', IMU noise' if summary['noise'] else ''}) on rig {summary['rig']['name']}: yield [%], overall and per requirement"
     )
     table = Table(title=title, title_justify="left", box=None, padding=(0, 1), pad_edge=False, header_style="bold underline")
-    extra = [n for n in _SHORT if n not in METRICS and any(n in d["yield_per_requirement"] for d in summary["designs"])]
-    for head in ("file", "axis", "spread", "yield", *(_SHORT[m] for m in (*METRICS, *extra))):
+    robust = any(d.get("yield_robustness") is not None for d in summary["designs"])
+    for head in ("file", "axis", "spread", "yield", *(_SHORT[m] for m in METRICS), *(("margins",) if robust else ())):
         table.add_column(head, justify="left" if head in ("file", "axis") else "right", no_wrap=head == "file")
     notes = []
     for d in summary["designs"]:
         w = d["worst"]
         spread_text = f"{d['spread']:.3g}" + ("*" if "margin" in d else "")
         each = d["yield_per_requirement"]
+        ry = d.get("yield_robustness")
         table.add_row(
-            d["file"], d["axis"], spread_text, _share(d["yield"]),
-            *(_share(each[m]) if m in each else "-" for m in (*METRICS, *extra)),
+            d["file"], d["axis"], spread_text, _share(d["yield"]), *(_share(each[m]) for m in METRICS),
+            *((_share(ry) if ry is not None else "-",) if robust else ()),
         )  # fmt: skip
+        if ry is not None and ry < 1.0:
+            shares = ", ".join(f"{_WORDS.get(m, m)} {_share(v)}" for m, v in each.items() if m not in METRICS and v < 1.0)
+            notes.append(f"{d['file']}: yield per robustness requirement [%]: {shares}")
         verb = "fails" if d["failures"] else "binds"
         binds = _WORDS.get(w["binding"], w["binding"])
         notes.append(f"{d['file']}: worst case {binds} {verb} (margin {_percent(w['margin'])} %) on {w['label']}")

@@ -77,6 +77,7 @@ def test_a_file_that_fails_its_margin_floors_does_not_sweep_at_full_yield(tmp_pa
     assert max(by, key=by.__getitem__) == "gain_margin_db"
     assert summary["yield_per_requirement"]["gain_margin_db"] < 1.0
     assert summary["requirements"]["gain_margin_db"] == 6.0
+    assert summary["yield_robustness"] == pytest.approx(tally.yield_, abs=1e-12)  # the step passes everywhere
     worst = summary["worst"]
     assert worst["binding"] in by and worst["margin"] < 0
     gm = _reference_gain_margin_db(plan, worst["scenario"])
@@ -84,12 +85,13 @@ def test_a_file_that_fails_its_margin_floors_does_not_sweep_at_full_yield(tmp_pa
     # the printed report names the requirement that binds in the failures, with its bound
     from rich.console import Console
 
-    console = Console(width=300, record=True)
+    console = Console(width=80, record=True)  # a plain terminal: the table's numbers are not cut
     console.print(summary_table({
         "spread": 0.2, "mode": "linear", "samples": SAMPLES, "distribution": "uniform", "seed": 0, "noise": None,
         "rig": {"name": "paper"}, "threshold": 0.99, "designs": [{**summary, "worst": {**worst, "label": "x"}}],
     }))  # fmt: skip
-    text = console.export_text()
+    text = " ".join(console.export_text().split())  # the notes wrap at 80 columns
+    assert f"searched-lqr.json pitch 0.2 {tally.yield_ * 100:.2f} 100 100 100 100 100 {tally.yield_ * 100:.2f}" in text
     said = f"{summary['failures']:,} of {SAMPLES:,} scenarios fail; binding there: gain margin {by['gain_margin_db']:,}"
     assert f"{said} (at least 6 dB)" in text
 
