@@ -122,7 +122,9 @@ class _Loop:
             safe = np.where(usable[:, None, None], vec, np.eye(_NX))
             weights = np.linalg.solve(safe, self.gamma.astype(complex)[..., None])[..., 0]  # (S, 3)
             residues = (self.cm @ safe) * weights[:, None, :]  # (S, 2, 3)
-            self._modal = (lam, residues, usable)
+            self._modal = (
+                np.asarray(lam, dtype=np.complex128), np.asarray(residues, dtype=np.complex128), np.asarray(usable, dtype=bool)
+            )
         return self._modal
 
     def _plant(self, sidx: NDArray[np.int64], z: ComplexArray) -> ComplexArray:
