@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import re
 
+import numpy as np
+
 from plant.rig import load_rig
 from support import REPO
 from tuner.design.front import trace_front
@@ -37,7 +39,12 @@ def test_a_front_whose_designs_all_fail_counts_what_it_kept_once() -> None:
     assert spec.requirements("pitch").gain_margin_db == 60.0
     front = trace_front(load_rig(), spec, "pitch", "lqr", 3, effort=0.25)
     assert not any(d.assessment.passed for d in front.points)
-    assert len(front.points) == 1 and front.points[0].assessment.binding == "gain_margin_db"
+    # the margin-aware search trades the unreachable floor against the step, so which requirement binds varies;
+    # the floor itself is missed on some scenario, whatever binds
+    kept_design = front.points[0].assessment
+    assert len(front.points) == 1 and kept_design.stability is not None
+    gain_margin = np.minimum(kept_design.stability.gain_margin_upper_db, kept_design.stability.gain_margin_lower_db)
+    assert gain_margin.min() < 60.0
     assert len(front.points) + sum(front.dropped.values()) == front.searched
     note = front.note()
     kept, searched = map(int, re.search(r"(\d+) of (\d+) designs on the front", note).groups())
