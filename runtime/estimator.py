@@ -11,16 +11,26 @@ gyro's drift). The weights are therefore the standard complementary filter's, fo
 defines ``a``: the gyro is trusted above ``1/(2 pi t_c)`` Hz, the accelerometer below.
 
 The accelerometer angles, for specific force in FRD axes (level at rest it reads (0, 0, -g), see
-docs/protocol.md §4): ``pitch = atan2(ax, sqrt(ay^2 + az^2))``, ``roll = atan2(-ay, -az)``. Body
-rates stand in for Euler rates, the small-perturbation relation of Eq. 5.
+docs/protocol.md §4): ``pitch = atan2(ax, sqrt(ay^2 + az^2))``, ``roll = atan2(-ay, -az)``.
+
+The gyro reads body rates (p, q, r); Eq. 1 integrates Euler angle rates. They differ as soon as
+the body is tilted and turning (the rig yawing while pitched or rolled: ``q`` is then
+``theta_dot cos(phi) + psi_dot sin(phi) cos(theta)``, not zero at rest), so each step converts
+the body rates to Euler rates with the filter's own roll and pitch (:func:`euler_rates`, the
+kinematics of :mod:`plant.simulator`) before integrating them. Eq. 5's small-perturbation
+relation (body rates = Euler rates) is its limit at zero tilt.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TypeVar
 
-__all__ = ["TIME_CONSTANT", "Attitude", "accel_attitude", "blend", "filter_step"]
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["TIME_CONSTANT", "Attitude", "accel_attitude", "blend", "euler_rates", "filter_step"]
 
 TIME_CONSTANT = 0.5
 """Default t_c [s] (the paper gives none): a crossover at 0.3 Hz, below the 3-5 Hz loop bandwidth
@@ -28,6 +38,7 @@ TIME_CONSTANT = 0.5
 0.005 rad."""
 
 Vector3 = tuple[float, float, float]
+F = TypeVar("F", float, NDArray[np.float64])
 
 
 @dataclass(frozen=True)
@@ -44,10 +55,29 @@ def accel_attitude(accel: Vector3) -> Attitude:
     return Attitude(roll=math.atan2(-ay, -az), pitch=math.atan2(ax, math.hypot(ay, az)))
 
 
+def euler_rates(roll: F, pitch: F, p: F, q: F, r: F) -> tuple[F, F, F]:
+    """Euler angle rates ``(phi_dot, theta_dot, psi_dot)`` [rad/s] of body rates ``(p, q, r)`` [rad/s].
+
+    roll ``phi``, pitch ``theta`` [rad]: the attitude the rates are taken at (ZYX Euler angles, the
+    kinematics of :mod:`plant.simulator`)::
+
+        phi_dot   = p + (q sin(phi) + r cos(phi)) tan(theta)
+        theta_dot = q cos(phi) - r sin(phi)
+        psi_dot   = (q sin(phi) + r cos(phi)) / cos(theta)
+
+    At zero tilt it is the identity (Eq. 5's small-perturbation relation). Singular at
+    ``theta = ±90 deg``, far outside the rig's ±35 deg envelope. Floats or arrays (broadcast).
+    """
+    s_phi, c_phi = np.sin(roll), np.cos(roll)
+    t_theta, c_theta = np.tan(pitch), np.cos(pitch)
+    lateral = q * s_phi + r * c_phi
+    return p + lateral * t_theta, q * c_phi - r * s_phi, lateral / c_theta  # type: ignore[return-value]
+
+
 def blend(previous: float, rate: float, measured: float, time_constant: float, dt: float) -> float:
     """One step of Eq. 1 for one angle: ``a (previous + rate dt) + (1 - a) measured``, ``a`` from Eq. 2.
 
-    previous: last estimate [rad]; rate: gyro rate [rad/s]; measured: accelerometer angle [rad];
+    previous: last estimate [rad]; rate: the angle's Euler rate [rad/s] (:func:`euler_rates`); measured: accelerometer angle [rad];
     time_constant: t_c [s]; dt: time since the last sample [s].
     """
     a = time_constant / (time_constant + dt)
@@ -60,11 +90,14 @@ def filter_step(
     """The next estimate from one IMU sample; ``state=None`` starts from the accelerometer alone.
 
     accel: specific force [m/s^2]; gyro: body rates (p, q, r) [rad/s]; dt: sample interval [s].
+    The body rates are converted to Euler rates at the last estimate (:func:`euler_rates`) and
+    integrated by Eq. 1.
     """
     measured = accel_attitude(accel)
     if state is None:
         return measured
+    roll_rate, pitch_rate, _ = euler_rates(state.roll, state.pitch, gyro[0], gyro[1], gyro[2])
     return Attitude(
-        roll=blend(state.roll, gyro[0], measured.roll, time_constant, dt),
-        pitch=blend(state.pitch, gyro[1], measured.pitch, time_constant, dt),
+        roll=float(blend(state.roll, roll_rate, measured.roll, time_constant, dt)),
+        pitch=float(blend(state.pitch, pitch_rate, measured.pitch, time_constant, dt)),
     )

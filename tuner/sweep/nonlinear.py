@@ -13,7 +13,10 @@ path scales the transfer function (Eq. 13, 19):
 - actuator gain and time constant replace those of the thrust (pitch, roll) or torque (yaw) actuator.
 
 Each tick: measure (the true state, or with ``--noise`` the simulator's IMU plus the sweep's noise
-through the complementary filter, as in :mod:`tuner.sweep.noise`), step the law (the one
+through the complementary filter, as in :mod:`tuner.sweep.noise`; the laws of pitch and roll get
+the Euler rate of their angle, the gyro's body rates converted at the true or the estimated
+attitude by :func:`runtime.estimator.euler_rates`, as the runtime loop does; yaw gets the gyro's
+r), step the law (the one
 :func:`runtime.laws.servo_step`, compiled; an MPC gain file's law through :mod:`tuner.sweep.mpc_law`,
 the runtime's tick with its QP solved exactly), delay by the drawn number of samples, mix to the four
 motors (:func:`runtime.mixer.mix`), and advance the simulator one sample period with the commands held.
@@ -41,7 +44,7 @@ from numpy.typing import NDArray
 
 from plant.rig import MAX_DELAY
 from plant.simulator import NX, SimParams, advance, imu
-from runtime.estimator import blend
+from runtime.estimator import blend, euler_rates
 from runtime.laws import servo_step
 from runtime.mixer import mix
 from tuner.judge.evaluator import Evaluation
@@ -195,7 +198,8 @@ def loops_of(design: Design, draws: Draws, coupled: bool) -> list[Loop]:
     return [own, *(loop(p, partner_draws(draws, design.space, p.space)) for p in design.partners)]
 
 
-_OUTPUT = {"roll": (0, 3), "pitch": (1, 4), "yaw": (5, -1)}  # state index of y and of the gyro rate fed as ydot
+_OUTPUT = {"roll": 0, "pitch": 1, "yaw": 5}  # state index of y: the angle, or the body yaw rate r
+_EULER = {"roll": 0, "pitch": 1}  # index of the axis's Euler rate in runtime.estimator.euler_rates's result
 
 
 def accel_angles(axis: str, accel: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -218,15 +222,18 @@ def _noise(loops: Sequence[Loop], plan: Plan, n: int) -> tuple[NDArray[np.float6
 def _sensed(
     x: NDArray[np.float64], params: SimParams, plan: Plan, noise: NDArray[np.float64], k: int, channel: dict[str, int]
 ) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
-    """The noisy IMU at sample ``k``: accelerometer (s, 3) [m/s^2] and each flown axis's gyro rate (s,) [rad/s]."""
+    """The noisy IMU at sample ``k``: accelerometer (s, 3) [m/s^2] and gyro (s, 3) [rad/s].
+
+    A gyro axis with a noise channel carries its noise and bias; one without (the other axes of a
+    single-axis flight, which stay at rest) reads the true rate.
+    """
     assert plan.noise is not None
     imu_noise = plan.noise.imu
     accel, gyro = imu(x, params)
-    rates = {
-        axis: gyro[:, AXIS_CODE[axis]] + imu_noise.gyro * noise[:, k, c] + imu_noise.gyro_bias[AXIS_CODE[axis]]
-        for axis, c in channel.items()
-    }
-    return accel + imu_noise.accel * noise[:, k, 0:3], rates
+    for axis, c in channel.items():
+        i = AXIS_CODE[axis]
+        gyro[:, i] += imu_noise.gyro * noise[:, k, c] + imu_noise.gyro_bias[i]
+    return accel + imu_noise.accel * noise[:, k, 0:3], gyro
 
 
 def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_motors: bool = False) -> Flight:
@@ -241,30 +248,37 @@ def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_mot
     noise, channel = _noise(loops, plan, n)
     rows = np.arange(s)
     zero = np.zeros(s)
-    state = [(np.zeros(s), np.zeros(s), np.zeros(s), np.zeros((MAX_DELAY + 1, s))) for _ in loops]  # I, D, estimate, ring
+    state = [(np.zeros(s), np.zeros(s), np.zeros((MAX_DELAY + 1, s))) for _ in loops]  # I, D, ring
+    roll_est, pitch_est = np.zeros(s), np.zeros(s)  # the complementary filter's estimates (with noise)
     mpcs = [None if loop.mpc is None else MpcState(loop.mpc, s) for loop in loops]
     u, demand = np.empty(s), np.empty(s)
     y_out = {loop.axis: np.empty((s, n)) for loop in loops}
     u_out = {loop.axis: np.empty((s, n)) for loop in loops}
     motors_out = np.empty((s, n, 4)) if log_motors else None
     for k in range(n):
-        sensed = _sensed(x, params, plan, noise, k, channel) if noise is not None else None
+        if noise is None:
+            angles, gyro = {"roll": x[:, 0], "pitch": x[:, 1]}, x[:, 3:6]
+        else:
+            assert plan.noise is not None
+            accel, gyro = _sensed(x, params, plan, noise, k, channel)
+            roll_m, pitch_m = accel_angles("roll", accel), accel_angles("pitch", accel)
+            if k == 0:  # the filter starts from the accelerometer alone, as runtime.estimator.filter_step does
+                roll_est, pitch_est = roll_m, pitch_m
+            else:  # filter_step: the body rates integrated as Euler rates at the last estimate
+                tc = plan.noise.time_constant
+                roll_rate, pitch_rate, _ = euler_rates(roll_est, pitch_est, gyro[:, 0], gyro[:, 1], gyro[:, 2])
+                roll_est = blend(roll_est, roll_rate, roll_m, tc, ts)  # type: ignore[arg-type]
+                pitch_est = blend(pitch_est, pitch_rate, pitch_m, tc, ts)  # type: ignore[arg-type]
+            angles = {"roll": roll_est, "pitch": pitch_est}
+        # The laws' ydot: Euler rates at the current attitude (true, or estimated), as runtime.loop gives them.
+        rates = euler_rates(angles["roll"], angles["pitch"], gyro[:, 0], gyro[:, 1], gyro[:, 2])
         commands = {}
-        for loop, (integral, derivative, estimate, ring), mpc in zip(loops, state, mpcs, strict=True):
-            iy, irate = _OUTPUT[loop.axis]
-            y_true = x[:, iy].copy()
-            if sensed is None:
-                y = y_true
-                ydot = x[:, irate].copy() if irate >= 0 else zero  # kd = 0 on yaw: no rate of the rate is measured
-            elif loop.axis == "yaw":
-                y, ydot = sensed[1]["yaw"], zero  # the gyro measures the yaw rate itself
+        for loop, (integral, derivative, ring), mpc in zip(loops, state, mpcs, strict=True):
+            y_true = x[:, _OUTPUT[loop.axis]].copy()
+            if loop.axis == "yaw":
+                y, ydot = gyro[:, 2].copy(), zero  # the gyro's r; kd = 0 on yaw: no rate of the rate is measured
             else:
-                assert plan.noise is not None
-                measured = accel_angles(loop.axis, sensed[0])
-                # The filter starts from the accelerometer alone, as runtime.estimator.filter_step does.
-                rate = sensed[1][loop.axis]
-                estimate[:] = measured if k == 0 else blend(estimate, rate, measured, plan.noise.time_constant, ts)  # type: ignore[arg-type]
-                y, ydot = estimate, rate
+                y, ydot = angles[loop.axis].copy(), rates[_EULER[loop.axis]]
             if mpc is not None:  # the command is within the box: the box is the law's clamp, so demand = command
                 mpc.step(y, ydot, loop.draws.step, u)
                 demand[:] = u

@@ -19,7 +19,7 @@ from distributed import LocalCluster
 
 from plant.rig import load_rig
 from plant.simulator import NX, ImuNoise, advance, imu, sim_params
-from runtime.estimator import filter_step
+from runtime.estimator import euler_rates, filter_step
 from runtime.mixer import mix
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from runtime.mpc_model import MpcTuning
@@ -85,7 +85,7 @@ def runtime_flight(plan: Plan, j: int, step_scale: float = 1.0) -> tuple[np.ndar
             a = accel[0] + nz.imu.accel * noise[k, :3]
             w = (0.0, float(gyro[0, 1]) + nz.imu.gyro * noise[k, 3] + nz.imu.gyro_bias[1], 0.0)
             estimate = filter_step(estimate, (a[0], a[1], a[2]), w, TS, nz.time_constant)
-            measured, rate = estimate.pitch, w[1]
+            measured, rate = estimate.pitch, float(euler_rates(estimate.roll, estimate.pitch, *w)[1])
         u = mpc.step(measured, rate, r).u
         ys.append(theta)
         us.append(u)
