@@ -77,8 +77,8 @@ def euler_rates(roll: F, pitch: F, p: F, q: F, r: F) -> tuple[F, F, F]:
 def blend(previous: float, rate: float, measured: float, time_constant: float, dt: float) -> float:
     """One step of Eq. 1 for one angle: ``a (previous + rate dt) + (1 - a) measured``, ``a`` from Eq. 2.
 
-    previous: last estimate [rad]; rate: the angle's Euler rate [rad/s] (:func:`euler_rates`); measured: accelerometer angle [rad];
-    time_constant: t_c [s]; dt: time since the last sample [s].
+    previous: last estimate [rad]; rate: the angle's Euler rate [rad/s] (:func:`euler_rates`);
+    measured: accelerometer angle [rad]; time_constant: t_c [s]; dt: time since the last sample [s].
     """
     a = time_constant / (time_constant + dt)
     return a * (previous + rate * dt) + (1.0 - a) * measured

@@ -26,21 +26,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant.rig import MAX_DELAY
-from runtime.estimator import blend
 from runtime.mpc import MpcGains
 from tuner.judge.evaluator import Evaluation, plant_step
 from tuner.judge.metrics import metrics_into
 from tuner.judge.mpc_qp import box_qp
 from tuner.judge.mpc_twin import MpcBatch, pack
 from tuner.judge.spec import Requirements
-from tuner.sweep.noise import AXIS_CODE, accel_angle, noise_for
+from tuner.sweep.noise import AXIS_CODE, noise_for, single_axis_filter
 from tuner.sweep.plan import Plan
 from tuner.sweep.sampling import Draws, Space
 from tuner.sweep.zoh import scenario_batch
 
 __all__ = ["MpcState", "evaluate_mpc_noisy", "mpc_batch", "mpc_tick", "packed"]
-
-_blend = numba.njit(inline="always")(blend)
 
 
 def packed(gains: MpcGains, sample_time: float) -> MpcBatch:
@@ -177,15 +174,18 @@ def _noisy_kernel(
         x0 = 0.0
         x1 = 0.0
         x2 = 0.0
-        estimate = 0.0
+        roll = 0.0
+        pitch = 0.0
         for k in range(n):
             y = cy[s, 0] * x0 + cy[s, 1] * x1 + cy[s, 2] * x2
             ydot = cd[s, 0] * x0 + cd[s, 1] * x1 + cd[s, 2] * x2
             nk = noise[s, k]
-            rate = ydot + gyro_sigma * nk[3] + gyro_bias
-            measured = accel_angle(axis, y, gravity, accel_sigma * nk[0], accel_sigma * nk[1], accel_sigma * nk[2])
-            # The filter starts from the accelerometer alone, as runtime.estimator.filter_step does.
-            estimate = measured if k == 0 else _blend(estimate, rate, measured, time_constant, ts)
+            gyro = ydot + gyro_sigma * nk[3] + gyro_bias
+            roll, pitch, rate = single_axis_filter(
+                axis, y, gyro, gravity, accel_sigma * nk[0], accel_sigma * nk[1], accel_sigma * nk[2], k == 0,
+                roll, pitch, time_constant, ts,
+            )  # fmt: skip
+            estimate = pitch if axis == 1 else roll
             u, _ = mpc_tick(
                 h2, hinv, f, xs_unit, inv_gain, az, bz, cz, gain, u_max, nh, pdelay, estimate, rate, ref, z, past,
                 zc, w0, g, v,

@@ -4,7 +4,11 @@ The evaluator's loop feeds the law the true ``y`` and ``ydot``. Here, as on the 
 what the IMU and the filter make of them. For an angle axis each sample: the accelerometer reads the
 specific force of gravity at the true angle plus white noise on each of its three axes, the gyro
 the true rate plus white noise and bias; the estimate is :func:`runtime.estimator.blend` (Eq. 1-2,
-compiled) of the gyro rate and the accelerometer angle, and the law gets ``(estimate, gyro rate)``.
+compiled) of the gyro rate and the accelerometer angle, and the law gets ``(estimate, Euler rate)``.
+Both angles are filtered, as :func:`runtime.estimator.filter_step` does, and the gyro's body rates
+(the other axes' at rest, read without noise) are converted to Euler rates at the estimate
+(:func:`single_axis_filter`); at rest the other angle's estimate is the accelerometer's noise, so
+the conversion changes the rate by a factor ``cos`` of it, about 2e-4.
 For the yaw-rate axis the law gets the gyro's yaw rate directly (no filter: the gyro measures it).
 
 With zero noise and a zero filter time constant the estimate is the accelerometer angle, which is
@@ -22,7 +26,7 @@ from numpy.typing import NDArray
 
 from plant.rig import MAX_DELAY
 from plant.simulator import ImuNoise
-from runtime.estimator import TIME_CONSTANT, blend
+from runtime.estimator import TIME_CONSTANT, blend, euler_rates
 from runtime.laws import servo_step
 from tuner.judge.evaluator import Evaluation, plant_step
 from tuner.judge.feedforward import constant_profile
@@ -32,7 +36,7 @@ from tuner.sweep.plan import Plan
 from tuner.sweep.sampling import Draws, Space, by_block, noise_block
 from tuner.sweep.zoh import scenario_batch
 
-__all__ = ["AXIS_CODE", "CHANNELS", "Noise", "accel_angle", "default_noise", "evaluate_noisy", "noise_for"]
+__all__ = ["AXIS_CODE", "CHANNELS", "Noise", "accel_angle", "default_noise", "evaluate_noisy", "noise_for", "single_axis_filter"]
 
 CHANNELS = 4
 """Noise numbers per scenario and sample: accelerometer x, y, z and the gyro rate of the swept axis."""
@@ -64,6 +68,7 @@ def default_noise(gravity: float = 9.81) -> Noise:
 
 _servo = numba.njit(inline="always")(servo_step)
 _blend = numba.njit(inline="always")(blend)
+_euler = numba.njit(inline="always")(euler_rates)
 
 
 @numba.njit(inline="always")
@@ -74,6 +79,32 @@ def accel_angle(axis: int, angle: float, gravity: float, nx: float, ny: float, n
         return math.atan2(ax, math.hypot(ay, az))
     ax, ay, az = nx, -gravity * math.sin(angle) + ny, -gravity * math.cos(angle) + nz  # roll
     return math.atan2(-ay, -az)
+
+
+@numba.njit(inline="always")
+def single_axis_filter(
+    axis: int, angle: float, rate: float, gravity: float, nx: float, ny: float, nz: float, first: bool,
+    roll: float, pitch: float, time_constant: float, ts: float,
+) -> tuple[float, float, float]:  # fmt: skip
+    """:func:`runtime.estimator.filter_step` on a single-axis flight: new (roll, pitch) [rad], the axis's Euler rate [rad/s].
+
+    axis 1 pitch or 0 roll at the true ``angle`` [rad], its gyro reading ``rate`` [rad/s] (the
+    other body rates zero), accelerometer noise ``n*`` [m/s^2]; ``roll``, ``pitch``: last estimates.
+    """
+    p, q = (0.0, rate) if axis == 1 else (rate, 0.0)
+    if axis == 1:
+        ax, ay, az = gravity * math.sin(angle) + nx, ny, -gravity * math.cos(angle) + nz
+    else:
+        ax, ay, az = nx, -gravity * math.sin(angle) + ny, -gravity * math.cos(angle) + nz
+    roll_m, pitch_m = math.atan2(-ay, -az), math.atan2(ax, math.hypot(ay, az))
+    if first:
+        roll, pitch = roll_m, pitch_m
+    else:
+        roll_rate, pitch_rate, _ = _euler(roll, pitch, p, q, 0.0)
+        roll = _blend(roll, roll_rate, roll_m, time_constant, ts)
+        pitch = _blend(pitch, pitch_rate, pitch_m, time_constant, ts)
+    roll_rate, pitch_rate, _ = _euler(roll, pitch, p, q, 0.0)
+    return roll, pitch, pitch_rate if axis == 1 else roll_rate
 
 
 @numba.njit(cache=True, parallel=True)
@@ -120,7 +151,8 @@ def _kernel(
         x2 = 0.0
         integ = 0.0
         deriv = 0.0
-        estimate = 0.0
+        roll = 0.0
+        pitch = 0.0
         for k in range(n):
             y = cy[s, 0] * x0 + cy[s, 1] * x1 + cy[s, 2] * x2
             ydot = cd[s, 0] * x0 + cd[s, 1] * x1 + cd[s, 2] * x2
@@ -129,11 +161,12 @@ def _kernel(
                 y_meas = y + gyro_sigma * nk[3] + gyro_bias
                 rate = ydot  # kd = 0 on yaw: the law takes no rate of the rate
             else:
-                rate = ydot + gyro_sigma * nk[3] + gyro_bias
-                measured = accel_angle(axis, y, gravity, accel_sigma * nk[0], accel_sigma * nk[1], accel_sigma * nk[2])
-                # The filter starts from the accelerometer alone, as runtime.estimator.filter_step does.
-                estimate = measured if k == 0 else _blend(estimate, rate, measured, time_constant, ts)
-                y_meas = estimate
+                gyro = ydot + gyro_sigma * nk[3] + gyro_bias
+                roll, pitch, rate = single_axis_filter(
+                    axis, y, gyro, gravity, accel_sigma * nk[0], accel_sigma * nk[1], accel_sigma * nk[2], k == 0,
+                    roll, pitch, time_constant, ts,
+                )  # fmt: skip
+                y_meas = pitch if axis == 1 else roll
             u, demand, integ, deriv = _servo(
                 kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y_meas, rate, ref * prof[k, 0], ref * prof[k, 1], ref * prof[k, 2]
             )

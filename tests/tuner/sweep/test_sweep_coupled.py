@@ -119,8 +119,13 @@ def test_large_steps_hold_the_gyroscopic_torque_of_eq_3(tmp_path: Path) -> None:
     i.e. the demands u_pitch = M / (4 R cos(alpha) k_F), u_roll = L / (4 R sin(alpha) k_F) [PWM].
     The simulator's I_z = 1/306 is a third of I_x, I_y, so the gyroscopic term is 6 % of the pitch
     demand and 14 % of the roll demand; alone, the pitch axis holds k_y sin(theta) only.
+    Flown 10 s, not the spec's 5: at 5 s the coupled transient has not died out (the yaw rate
+    0.3 % above its step), which leaves the settled demand 0.5 % off.
     """
-    spec = spec_file(tmp_path / "large.toml", 30.0, 60.0)
+    large = tmp_path / "large.toml"
+    spec_file(large, 30.0, 60.0)
+    large.write_text(re.sub(r"^horizon = 5\.0", "horizon = 10.0", large.read_text(), flags=re.MULTILINE))
+    spec = load_spec(large)
     single, coupled = twin_plans(
         [EXAMPLES / "paper-lqr-ff-pitch.json", EXAMPLES / "paper-lqr-ff-roll.json", MIXED[2]], spec, 2, 0.0
     )
