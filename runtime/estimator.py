@@ -30,7 +30,7 @@ from typing import TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["TIME_CONSTANT", "Attitude", "accel_attitude", "blend", "euler_rates", "filter_step"]
+__all__ = ["TIME_CONSTANT", "Attitude", "accel_attitude", "blend", "euler_rates", "filter_step", "measurement"]
 
 TIME_CONSTANT = 0.5
 """Default t_c [s] (the paper gives none): a crossover at 0.3 Hz, below the 3-5 Hz loop bandwidth
@@ -101,3 +101,19 @@ def filter_step(
         roll=float(blend(state.roll, roll_rate, measured.roll, time_constant, dt)),
         pitch=float(blend(state.pitch, pitch_rate, measured.pitch, time_constant, dt)),
     )
+
+
+def measurement(axis: str, attitude: Attitude, gyro: Vector3) -> tuple[float, float]:
+    """A law's ``(y, ydot)`` from the estimate [rad] and the gyro's body rates (p, q, r) [rad/s].
+
+    Pitch and roll: the angle and its Euler rate at the estimate (:func:`euler_rates`), theta_dot or
+    phi_dot [rad/s]. Yaw: the gyro's body yaw rate r [rad/s] and 0 (its laws have kd = 0): the yaw
+    model (Eq. 20) was identified on the gyro's yaw rate and the yaw torque acts on r, so r, not
+    psi_dot, is the output of the yaw-rate loop.
+    """
+    if axis == "yaw":
+        return gyro[2], 0.0
+    roll_rate, pitch_rate, _ = euler_rates(attitude.roll, attitude.pitch, gyro[0], gyro[1], gyro[2])
+    if axis == "pitch":
+        return attitude.pitch, float(pitch_rate)
+    return attitude.roll, float(roll_rate)

@@ -38,7 +38,7 @@ import numpy as np
 
 from runtime.backends import Backend, Command, LinkError, Reading
 from runtime.clock import Clock, next_tick
-from runtime.estimator import TIME_CONSTANT, Attitude, euler_rates, filter_step
+from runtime.estimator import TIME_CONSTANT, Attitude, filter_step, measurement
 from runtime.laws import Law, LawOutput, LawTick, ServoGains, ServoLaw, SolvedLaw
 from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
 from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
@@ -431,20 +431,9 @@ class Loop:
         return out.u
 
     def _measurement(self, axis: str) -> tuple[float, float]:
-        """The law's ``(y, ydot)``: angle and its Euler rate for pitch and roll, the body yaw rate r for yaw.
-
-        The gyro's body rates become Euler rates at the current estimate (:func:`euler_rates`):
-        pitch ``theta_dot``, roll ``phi_dot``. Yaw keeps the gyro's ``r``: its model (Eq. 20) was
-        identified on the gyro's yaw rate and the torque acts on ``r`` (docs/decisions.md).
-        """
+        """The law's ``(y, ydot)``: angle and Euler rate for pitch and roll, the gyro's r for yaw (:func:`measurement`)."""
         gyro = self._sample.gyro if self._sample is not None else (0.0, 0.0, 0.0)
-        att = self._attitude or Attitude(0.0, 0.0)
-        if axis == "yaw":
-            return gyro[2], 0.0  # yaw-rate loop: y is the rate; its laws have kd = 0
-        roll_rate, pitch_rate, _ = euler_rates(att.roll, att.pitch, gyro[0], gyro[1], gyro[2])
-        if axis == "pitch":
-            return att.pitch, float(pitch_rate)
-        return att.roll, float(roll_rate)
+        return measurement(axis, self._attitude or Attitude(0.0, 0.0), gyro)
 
     def _disarm(self, now: float) -> None:
         self._motors = _OFF

@@ -18,7 +18,9 @@ the true angle, and the result equals :func:`tuner.judge.evaluator.evaluate` to 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import cast
 
 import numba
 import numpy as np
@@ -68,7 +70,9 @@ def default_noise(gravity: float = 9.81) -> Noise:
 
 _servo = numba.njit(inline="always")(servo_step)
 _blend = numba.njit(inline="always")(blend)
-_euler = numba.njit(inline="always")(euler_rates)
+_euler = cast(  # its floats' instance (euler_rates is generic over floats and arrays)
+    Callable[[float, float, float, float, float], tuple[float, float, float]], numba.njit(inline="always")(euler_rates)
+)
 
 
 @numba.njit(inline="always")

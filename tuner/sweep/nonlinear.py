@@ -221,7 +221,7 @@ def _noise(loops: Sequence[Loop], plan: Plan, n: int) -> tuple[NDArray[np.float6
 
 def _sensed(
     x: NDArray[np.float64], params: SimParams, plan: Plan, noise: NDArray[np.float64], k: int, channel: dict[str, int]
-) -> tuple[NDArray[np.float64], dict[str, NDArray[np.float64]]]:
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """The noisy IMU at sample ``k``: accelerometer (s, 3) [m/s^2] and gyro (s, 3) [rad/s].
 
     A gyro axis with a noise channel carries its noise and bias; one without (the other axes of a
@@ -267,8 +267,8 @@ def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_mot
             else:  # filter_step: the body rates integrated as Euler rates at the last estimate
                 tc = plan.noise.time_constant
                 roll_rate, pitch_rate, _ = euler_rates(roll_est, pitch_est, gyro[:, 0], gyro[:, 1], gyro[:, 2])
-                roll_est = blend(roll_est, roll_rate, roll_m, tc, ts)  # type: ignore[arg-type]
-                pitch_est = blend(pitch_est, pitch_rate, pitch_m, tc, ts)  # type: ignore[arg-type]
+                roll_est = blend(roll_est, roll_rate, roll_m, tc, ts)  # type: ignore[arg-type, assignment]
+                pitch_est = blend(pitch_est, pitch_rate, pitch_m, tc, ts)  # type: ignore[arg-type, assignment]
             angles = {"roll": roll_est, "pitch": pitch_est}
         # The laws' ydot: Euler rates at the current attitude (true, or estimated), as runtime.loop gives them.
         rates = euler_rates(angles["roll"], angles["pitch"], gyro[:, 0], gyro[:, 1], gyro[:, 2])

@@ -19,7 +19,7 @@ from distributed import LocalCluster
 
 from plant.rig import load_rig
 from plant.simulator import NX, ImuNoise, advance, imu, sim_params
-from runtime.estimator import euler_rates, filter_step
+from runtime.estimator import filter_step, measurement
 from runtime.mixer import mix
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
 from runtime.mpc_model import MpcTuning
@@ -85,7 +85,7 @@ def runtime_flight(plan: Plan, j: int, step_scale: float = 1.0) -> tuple[np.ndar
             a = accel[0] + nz.imu.accel * noise[k, :3]
             w = (0.0, float(gyro[0, 1]) + nz.imu.gyro * noise[k, 3] + nz.imu.gyro_bias[1], 0.0)
             estimate = filter_step(estimate, (a[0], a[1], a[2]), w, TS, nz.time_constant)
-            measured, rate = estimate.pitch, float(euler_rates(estimate.roll, estimate.pitch, *w)[1])
+            measured, rate = measurement("pitch", estimate, w)  # what runtime.loop gives the law
         u = mpc.step(measured, rate, r).u
         ys.append(theta)
         us.append(u)
@@ -134,7 +134,7 @@ def test_the_noisy_linear_path_is_the_runtime_law_over_the_sampled_model(tmp_pat
             rate = ydot + NOISY.imu.gyro * noise[k, 3] + NOISY.imu.gyro_bias[1]
             accel = (g * np.sin(y) + a[0], a[1], -g * np.cos(y) + a[2])
             estimate = filter_step(estimate, accel, (0.0, rate, 0.0), TS, NOISY.time_constant)
-            sent.append(mpc.step(estimate.pitch, rate, float(one.step[0])).u)
+            sent.append(mpc.step(*measurement("pitch", estimate, (0.0, rate, 0.0)), float(one.step[0])).u)
             x = p.phi @ x + p.gamma * (sent[k - p.delay] if k >= p.delay else 0.0)
         np.testing.assert_allclose(ev.u[0, j], sent, rtol=0, atol=1e-6)
 

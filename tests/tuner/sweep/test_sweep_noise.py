@@ -11,7 +11,7 @@ import pytest
 
 from plant.rig import load_rig
 from plant.simulator import ImuNoise
-from runtime.estimator import filter_step
+from runtime.estimator import filter_step, measurement
 from runtime.laws import LawState, ServoGains, step
 from tuner.judge.evaluator import evaluate
 from tuner.judge.spec import load_spec
@@ -61,7 +61,7 @@ def runtime_response(plan: Plan, j: int) -> tuple[np.ndarray, np.ndarray]:
             else:
                 accel = (a[0], -g * np.sin(y) + a[1], -g * np.cos(y) + a[2])
             estimate = filter_step(estimate, accel, (gyro[0], gyro[1], gyro[2]), ts, nz.time_constant)
-            measured, rate = getattr(estimate, d.axis), gyro[code]
+            measured, rate = measurement(d.axis, estimate, (gyro[0], gyro[1], gyro[2]))  # what runtime.loop gives the law
         out, state = step(gains, state, measured, rate, r, ts)
         ys.append(y)
         us.append(out.demand)
