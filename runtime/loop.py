@@ -38,7 +38,7 @@ import numpy as np
 
 from runtime.backends import Backend, Command, LinkError, Reading
 from runtime.clock import Clock, next_tick
-from runtime.estimator import TIME_CONSTANT, Attitude, filter_step
+from runtime.estimator import TIME_CONSTANT, Attitude, filter_step, measurement
 from runtime.laws import Law, LawOutput, LawTick, ServoGains, ServoLaw, SolvedLaw
 from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
 from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
@@ -431,14 +431,9 @@ class Loop:
         return out.u
 
     def _measurement(self, axis: str) -> tuple[float, float]:
-        """The law's ``(y, ydot)``: angle and gyro rate for pitch and roll, the gyro rate for yaw."""
+        """The law's ``(y, ydot)``: angle and Euler rate for pitch and roll, the gyro's r for yaw (:func:`measurement`)."""
         gyro = self._sample.gyro if self._sample is not None else (0.0, 0.0, 0.0)
-        att = self._attitude or Attitude(0.0, 0.0)
-        if axis == "pitch":
-            return att.pitch, gyro[1]
-        if axis == "roll":
-            return att.roll, gyro[0]
-        return gyro[2], 0.0  # yaw-rate loop: y is the rate; its laws have kd = 0
+        return measurement(axis, self._attitude or Attitude(0.0, 0.0), gyro)
 
     def _disarm(self, now: float) -> None:
         self._motors = _OFF
