@@ -1,4 +1,4 @@
-/* IMU scaling and the rig's attitude estimate (paper Eq. 1-2). */
+/* IMU scaling and the rig's attitude estimate (paper Eq. 1-2, on Euler rates). */
 #include "qt_imu.h"
 
 #include <math.h>
@@ -72,9 +72,15 @@ void qt_attitude_update(qt_attitude_t *a, const qt_sample_t *s, float time_const
         /* the rig's own timestamps, clamped as the PC clamps them: 0.5 to 5 sample periods of 10 ms */
         float dt = (float)(uint32_t)(s->t_us - a->last_us) * 1e-6f;
         dt = dt < 0.005f ? 0.005f : (dt > 0.05f ? 0.05f : dt);
+        /* body rates (p, q, r) -> Euler rates at the last estimate, as runtime/estimator.py
+         * euler_rates: the gyro's q is not the pitch rate once the body is tilted and turning */
+        float sin_r = sinf(a->roll), cos_r = cosf(a->roll);
+        float lateral = s->gyro[1] * sin_r + s->gyro[2] * cos_r;
+        float roll_rate = s->gyro[0] + lateral * tanf(a->pitch);
+        float pitch_rate = s->gyro[1] * cos_r - s->gyro[2] * sin_r;
         float w = time_constant / (time_constant + dt); /* Eq. 2 */
-        a->roll = w * (a->roll + s->gyro[0] * dt) + (1.0f - w) * roll_a; /* Eq. 1 */
-        a->pitch = w * (a->pitch + s->gyro[1] * dt) + (1.0f - w) * pitch_a;
+        a->roll = w * (a->roll + roll_rate * dt) + (1.0f - w) * roll_a; /* Eq. 1 */
+        a->pitch = w * (a->pitch + pitch_rate * dt) + (1.0f - w) * pitch_a;
         a->yaw = wrap_pi(a->yaw + s->gyro[2] * dt);
     }
     a->last_us = s->t_us;

@@ -30,8 +30,10 @@ void qt_mpu6050_scale(const uint8_t raw[14], const qt_imu_cal_t *cal, uint32_t t
  * (rounded and saturated to int16). */
 void qt_mpu6050_unscale(const qt_sample_t *s, const qt_imu_cal_t *cal, uint8_t raw[14]);
 
-/* Roll and pitch by the complementary filter (Eq. 1-2, weights as in runtime/estimator.py), and
- * yaw integrated from the yaw rate: zero at the first sample, wrapped to (-pi, pi]. */
+/* Roll and pitch by the complementary filter (Eq. 1-2, weights as in runtime/estimator.py) on the
+ * Euler rates of the body rates at the last estimate (runtime/estimator.py filter_step), and yaw
+ * integrated from the body yaw rate r (docs/protocol.md 4.1): zero at the first sample, wrapped to
+ * (-pi, pi]. */
 typedef struct {
     float roll, pitch, yaw; /* [rad] */
     uint32_t last_us;

@@ -430,6 +430,49 @@ static void test_attitude_filter(void)
     CHECK(fabsf(a.pitch - pitch) < 1e-4f && fabsf(a.roll) < 1e-6f, "pitch %g", a.pitch);
 }
 
+/* The filter in a steady yaw turn of the tilted body (firmware/vectors.json "filter", written from
+ * runtime/estimator.py filter_step by firmware/tests/filter_vectors.py): from level, the estimate
+ * converges on the true roll and pitch, and equals the Python filter's along the way. Integrating
+ * the gyro's q as the pitch rate would settle t_c r tan(phi) off (5 deg at phi = 10 deg). */
+static void test_attitude_filter_tilted_turn(const jnode *root)
+{
+    const jnode *filter = json_get(root, "filter"), *cases = filter ? json_get(filter, "cases") : NULL;
+    CHECK(cases && json_len(cases) >= 2, "filter vectors present");
+    if (!cases) return;
+    float tc = (float)json_get(filter, "time_constant")->num;
+    uint32_t dt_us = (uint32_t)json_get(filter, "dt_us")->num;
+    for (int i = 0; i < json_len(cases); ++i) {
+        const jnode *c = json_at(cases, i), *checkpoints = json_get(c, "checkpoints");
+        const char *id = json_get(c, "id")->str;
+        qt_sample_t s = {0, {0.0f, 0.0f, 0.0f}, {0.0f, 0.0f, 0.0f}};
+        for (int k = 0; k < 3; ++k) s.accel[k] = (float)json_at(json_get(c, "start_accel"), k)->num;
+        qt_attitude_t a;
+        qt_attitude_reset(&a);
+        qt_attitude_update(&a, &s, tc);
+        for (int k = 0; k < 3; ++k) {
+            s.accel[k] = (float)json_at(json_get(c, "accel"), k)->num;
+            s.gyro[k] = (float)json_at(json_get(c, "gyro"), k)->num;
+        }
+        int steps = (int)json_get(c, "steps")->num, next = 0;
+        double worst = 0.0;
+        for (int k = 1; k <= steps; ++k) {
+            s.t_us = (uint32_t)k * dt_us;
+            qt_attitude_update(&a, &s, tc);
+            const jnode *cp = next < json_len(checkpoints) ? json_at(checkpoints, next) : NULL;
+            if (cp && (int)json_get(cp, "step")->num == k) {
+                double e = fmax(fabs(a.roll - json_get(cp, "roll")->num), fabs(a.pitch - json_get(cp, "pitch")->num));
+                worst = fmax(worst, e);
+                ++next;
+            }
+        }
+        CHECK(next == json_len(checkpoints), "%s: all %d checkpoints reached", id, json_len(checkpoints));
+        CHECK(worst < 1e-5, "%s: equals runtime/estimator.py filter_step to float tolerance: worst %.3g rad", id, worst);
+        double roll_err = fabs(a.roll - json_get(c, "true_roll")->num), pitch_err = fabs(a.pitch - json_get(c, "true_pitch")->num);
+        CHECK(roll_err < 1e-5 && pitch_err < 1e-5, "%s: converges on the true angles: roll off %.3g, pitch off %.3g rad",
+              id, roll_err, pitch_err);
+    }
+}
+
 int main(int argc, char **argv)
 {
     jnode *root = json_parse_file(argc > 1 ? argv[1] : "firmware/vectors.json");
@@ -445,6 +488,7 @@ int main(int argc, char **argv)
     test_envelope();
     test_imu_scaling_and_outputs();
     test_attitude_filter();
+    test_attitude_filter_tilted_turn(root);
     printf("firmware core: %d checks, %d failed\n", checks, failures);
     return failures ? 1 : 0;
 }
