@@ -16,8 +16,8 @@ Work (issue 10's real-time check), through the commands a user runs:
   10-minute run.
 
 The gain files (``--gains DIR``: ``pitch-mpc.json``, ``roll-mpc.json``, ``yaw-pi.json``) are run with
-``--force``: the default design's MPC fails the spec's margin floors (docs/decisions.md, issue 11),
-which says nothing about its compute time. Without ``--gains`` the default ``tune design`` runs first.
+``--force``, so that a file failing its spec (as the MPC did before the margin-aware search of issue 11) is
+still timed: a verdict says nothing about compute time. Without ``--gains`` the default ``tune design`` runs first.
 
 Run: ``python benchmarks/runtime_mpc.py --gains out/paper/gains [--seconds 600]``. The last line is
 ``runtime mpc: <p99> us compute p99 lock-step, <p99> us real time, <n> deadline misses in <s> s of <asked> s``.
