@@ -41,6 +41,31 @@ def overloaded(summary: str) -> str | None:
     return f"the machine did not hold the 100 Hz schedule ({overruns} overruns in {ticks} ticks): agreement not measurable"
 
 
+def missed_in_disagreeing_steps(summary: str, log: Path, horizon: float = 5.0, sample_time: float = 0.01) -> str | None:
+    """Why the steps a `tune deploy` summary says disagree cannot be judged (deadlines missed inside them), or None.
+
+    A tick skipped during a step's rise holds the command one sample too long, which is the machine's doing, not the
+    law's: a run whose few overruns are under :data:`MAX_OVERRUN_SHARE` can still land them all in one step's rise
+    (a fresh-clone run: 3 missed ticks in the pitch step's first 0.25 s, rise 0.68 s against 0.60 s). A step that
+    disagrees with no deadline missed in its first ``horizon`` seconds is the law's, and this returns None for it.
+    """
+    lines = [ln for ln in summary.splitlines() if "measured and predicted differ" in ln]  # "pitch at 1.0 s; roll at ...: ..."
+    steps = [float(t) for ln in lines for t in re.findall(r"\b[a-z]+ at ([\d.]+) s\b", ln.split(":")[0])]
+    if not steps:
+        return None
+    with log.open(newline="") as f:
+        rows = [(float(r["t"]), r["phase"]) for r in csv.DictReader(f)]
+    t = np.array([r[0] for r in rows])
+    start = next(t[i] for i, r in enumerate(rows) if r[1] == "run")
+    skipped = np.diff(t) > 1.5 * sample_time  # a gap in the deadlines run: ticks skipped
+    at = t[:-1][skipped] - start
+    for step in steps:
+        missed = int(np.count_nonzero((at >= step) & (at < step + horizon)))
+        if missed == 0:
+            return None
+    return f"deadlines were missed inside every step that disagrees ({len(steps)}): agreement not measurable there"
+
+
 @dataclass
 class Hil:
     """A running firmware HIL program: the pty it serves, its per-tick log, its process."""

@@ -23,7 +23,7 @@ from pathlib import Path
 import control
 import numpy as np
 import pytest
-from hil_support import DESIGNS, ROOT, Hil, overloaded, real_time_priority
+from hil_support import DESIGNS, ROOT, Hil, missed_in_disagreeing_steps, overloaded, real_time_priority
 
 from plant.rig import Rig
 from runtime.loop import LoopConfig
@@ -74,7 +74,7 @@ def test_tune_deploy_against_the_firmware_measures_what_the_gain_files_predicted
                 cwd=tmp_path)  # fmt: skip
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 0, err
-    if reason := overloaded(out):
+    if reason := overloaded(out) or missed_in_disagreeing_steps(out, tmp_path / "run.csv"):
         pytest.skip(reason)
     assert out.count("yes") == 4 and "NO" not in out, out  # every step within 10 % (or the floors) of its prediction
     log = read_log(tmp_path / "run.csv")
