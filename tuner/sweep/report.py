@@ -221,6 +221,13 @@ def summary_table(summary: dict[str, Any]) -> Group:
                 for m, c in sorted(by.items(), key=lambda kv: -kv[1])
             )
             notes.append(f"{d['file']}: {d['failures']:,} of {d['samples']:,} scenarios fail; binding there: {counts}")
+        floor = d.get("sensor_floor")
+        if floor is not None and by.get("steady_state_error"):
+            notes.append(
+                f"{d['file']}: the IMU noise alone moves the final window's mean by {floor['steady_state_error']:.2g} % "
+                f"of the step (1 sigma; the limit is {floor['limit']:g} %): its steady-state-error failures measure the "
+                "sensor as much as the design"
+            )
     if any("margin" in d for d in summary["designs"]):
         notes.insert(0, f"* the robustness margin: the largest spread with a yield of at least {summary['threshold']:.1%}")
     return Group(table, *(Text(n) for n in notes))  # Text, not markup: a [bracketed] name stays on screen

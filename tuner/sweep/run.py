@@ -41,7 +41,7 @@ from runtime.mpc import MpcGains
 from tuner.gainfile import load_gain_file
 from tuner.judge.evaluator import gains_array
 from tuner.judge.feedforward import law_profiles
-from tuner.judge.metrics import METRICS
+from tuner.judge.metrics import METRICS, final_window_start
 from tuner.judge.spec import Spec, load_spec
 from tuner.outputs import DirectoryOutput
 from tuner.sweep.engine import Engine, open_engine
@@ -51,6 +51,7 @@ from tuner.sweep.report import Tally
 from tuner.sweep.robustness import robust_judge
 from tuner.sweep.samples import SamplesWriter, estimated_size
 from tuner.sweep.sampling import DISTRIBUTIONS, PARAMETERS, Distribution, Space
+from tuner.sweep.sensor_floor import window_mean_spread
 from tuner.sweep.simulate import responses
 
 __all__ = [
@@ -387,6 +388,8 @@ def _summary(
             }
         s["yield_curve"] = [float(v) for v in yields[:, i]]
         s["pass"] = bool(tally.yield_ >= o.threshold)  # a file fails the sweep when its yield is below the threshold
+        if plan.noise is not None:
+            s["sensor_floor"] = _sensor_floor(plan, plan.designs[i])
         if plan.coupled:
             s["partners"] = {p.axis: {"file": p.label, "path": p.path} for p in plan.designs[i].partners}
         designs.append(s)
@@ -406,6 +409,19 @@ def _summary(
         "designs": designs,
         "samples_csv": "samples.csv" if samples_csv else None,
         "null_means": "a metric that never happened: the response never rose or never settled (inf)",
+    }
+
+
+def _sensor_floor(plan: Plan, design: Design) -> dict[str, float]:
+    """The steady-state error [%] one standard deviation of the IMU noise gives by itself on the design's nominal step
+    (:mod:`tuner.sweep.sensor_floor`), and the requirement's limit [%] it is to be read against."""
+    assert plan.noise is not None
+    n = round(design.requirements.horizon / plan.sample_time) + 1
+    window = n - final_window_start(np.arange(n, dtype=np.float64) * plan.sample_time)
+    spread = window_mean_spread(plan.noise, design.axis, plan.sample_time, window)
+    return {
+        "steady_state_error": 100.0 * spread / abs(design.space.step),
+        "limit": float(design.requirements.steady_state_error),
     }
 
 
