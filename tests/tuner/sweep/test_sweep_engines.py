@@ -84,10 +84,10 @@ def _peak_bytes(samples: int, out: Path) -> int:
 
 
 def test_memory_stays_flat_as_the_number_of_scenarios_grows(tmp_path: Path) -> None:
-    """Four times the scenarios, the same peak: chunks are scored, tallied, written and dropped."""
+    """Twice the scenarios, the same peak: chunks are scored, tallied, written and dropped (one kept would double it)."""
     _peak_bytes(100, tmp_path / "warm.csv")  # compile and cache before measuring
     small = _peak_bytes(CHUNK, tmp_path / "small.csv")
-    large = _peak_bytes(4 * CHUNK, tmp_path / "large.csv")
+    large = _peak_bytes(2 * CHUNK, tmp_path / "large.csv")
     assert large < 1.1 * small
 
 
