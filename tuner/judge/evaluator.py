@@ -32,6 +32,7 @@ from plant.uncertainty import Scenario
 from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from tuner.judge.feedforward import constant_profile, law_profiles
+from tuner.judge.lanes import blocks, lane_blocks
 from tuner.judge.metrics import crossing_at, final_window_start, settling_after
 
 __all__ = ["SERIAL_STEPS", "Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
@@ -263,12 +264,12 @@ def _kernel_parallel(
     u_out: NDArray[np.float64],
     store: bool,
 ) -> None:
-    pairs = gains.shape[0] * phi.shape[0]
-    chunks = min(pairs, _CHUNKS)
+    n_blocks = gains.shape[0] * blocks(phi.shape[0])
+    chunks = min(n_blocks, _CHUNKS)
     for j in numba.prange(chunks):
-        _pairs(
-            j * pairs // chunks, (j + 1) * pairs // chunks, gains, profiles, phi, gamma, cy, cd, delay, r, ts, t, band,
-            guard, metrics, y_out, u_out, store,
+        lane_blocks(
+            j * n_blocks // chunks, (j + 1) * n_blocks // chunks, gains, profiles, phi, gamma, cy, cd, delay, r, ts, t,
+            band, guard, metrics, y_out, u_out, store,
         )  # fmt: skip
 
 
@@ -351,7 +352,7 @@ def evaluate(
         trajectories,
     )
     if g.shape[0] * s * n < SERIAL_STEPS:
-        _pairs(0, g.shape[0] * s, *args)
+        lane_blocks(0, g.shape[0] * blocks(s), *args)
     else:
         _kernel_parallel(*args)
     return Evaluation(metrics, t, y if trajectories else None, u if trajectories else None)

@@ -1,0 +1,270 @@
+"""The evaluator's kernel in lanes: :data:`LANES` scenarios of one candidate simulated in lock step.
+
+One closed-loop sample depends on the last, so one (candidate, scenario) pair is a serial chain that
+no vector unit can shorten. :data:`LANES` pairs of the same candidate are independent chains: the
+kernel runs them side by side, the time loop outside and the lane loop inside, and the lane loop is
+branch-free (selects only) so that LLVM turns it into vector instructions (``<4 x double>`` on an
+AVX2 machine). The state of every lane lives in one (rows, LANES) array whose rows are at constant
+offsets, so the compiler sees that the rows cannot overlap. The arithmetic of each lane is that of
+:func:`tuner.judge.evaluator._pairs`, operation for operation, so the results are bit for bit
+the same (no fastmath: it would reorder the sums):
+
+- the law is :func:`servo_lane`, :func:`runtime.laws.servo_step` with its two branches written as
+  selects (both demands computed, one kept), proven equal to it in the tests;
+- the delay line is four registers per lane and a select on the lane's delay;
+- the first crossings of 10 % and 90 % keep the sample index and z before and at it; the
+  interpolated time (:func:`tuner.judge.metrics.crossing_at`) is taken after the loop;
+- the last sample outside the band (and the guard band) and the last turning point are indices
+  kept as doubles (exact below 2^53), with z there and after it;
+- the final window is stored per lane and summed backwards after the loop, in the reference's order.
+
+A block is (candidate, LANES consecutive scenarios); the last block of a candidate is padded with
+copies of its last scenario, whose results are dropped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+from numpy.typing import NDArray
+
+from tuner.judge.metrics import crossing_at, final_window_start, settling_after
+
+__all__ = ["LANES", "blocks", "lane_blocks", "servo_lane"]
+
+LANES = 16
+"""Scenarios run in lock step (two AVX2 vectors of four doubles)."""
+
+# offsets of the rows (LANES doubles each) of the one flat lane array: first the parameters
+_F00, _F01, _F02, _F10, _F11, _F12, _F20, _F21, _F22 = (LANES * i for i in range(9))
+_G0, _G1, _G2, _C0, _C1, _C2, _D0, _D1, _D2, _DL, _REF = (LANES * i for i in range(9, 20))
+# then the state: plant, law, delay line, last outputs, then the metrics' bookkeeping
+_X0, _X1, _X2, _INTEG, _DERIV, _U1, _U2, _U3, _U4, _ZP, _ZP2, _Y, _DEMAND = (LANES * i for i in range(20, 33))
+_K10, _ZB10, _ZA10, _K90, _ZB90, _ZA90, _PEAK, _PEAK_U = (LANES * i for i in range(33, 41))
+_OUT, _Z_OUT, _Z_NEXT, _G_OUT, _GZ_OUT, _GZ_NEXT, _TURN = (LANES * i for i in range(41, 48))
+_ROWS = 48
+
+
+@intrinsic
+def _select(typingctx: object, cond: types.Type, a: types.Type, b: types.Type) -> tuple[object, object] | None:
+    """``a if cond else b`` as one LLVM ``select`` (a ternary is two branches, which stop the vectoriser)."""
+    if not (isinstance(cond, types.Boolean) and a == types.float64 and b == types.float64):
+        return None
+
+    def codegen(context: object, builder: object, signature: object, args: tuple[object, object, object]) -> object:
+        return builder.select(*args)  # type: ignore[attr-defined]
+
+    return types.float64(types.boolean, types.float64, types.float64), codegen
+
+
+@numba.njit(cache=True, inline="always")
+def servo_lane(
+    kr: float,
+    ky: float,
+    ki: float,
+    kd: float,
+    tf: float,
+    u_max: float,
+    sample_time: float,
+    integral: float,
+    derivative: float,
+    y: float,
+    ydot: float,
+    r: float,
+    rdot: float,
+    u_ff: float,
+) -> tuple[float, float, float, float]:
+    """:func:`runtime.laws.servo_step` without branches: ``(u, demand, integral, derivative)``, bit for bit.
+
+    Both demands (integral advanced and held) are computed and the anti-windup condition selects one;
+    the clamp is a select too. Every value is computed by the same operations in the same order.
+    """
+    e = r - y
+    a = tf / (tf + sample_time)
+    derivative = a * derivative - (1.0 - a) * kd * (ydot - rdot)
+    held = integral
+    advanced = integral + ki * sample_time * e
+    demand_advanced = kr * r - ky * y + advanced + derivative + u_ff
+    demand_held = kr * r - ky * y + held + derivative + u_ff
+    wind = ((demand_advanced > u_max) & (e > 0.0)) | ((demand_advanced < -u_max) & (e < 0.0))
+    integral = _select(wind, held, advanced)
+    demand = _select(wind, demand_held, demand_advanced)
+    u = _select(demand < -u_max, -u_max, demand)  # the upper limit second: it wins, as in servo_step
+    u = _select(demand > u_max, u_max, u)
+    return u, demand, integral, derivative
+
+
+@numba.njit(cache=True, error_model="numpy")
+def lane_blocks(
+    lo: int,
+    hi: int,
+    gains: NDArray[np.float64],
+    profiles: NDArray[np.float64],
+    phi: NDArray[np.float64],
+    gamma: NDArray[np.float64],
+    cy: NDArray[np.float64],
+    cd: NDArray[np.float64],
+    delay: NDArray[np.int64],
+    r: NDArray[np.float64],
+    ts: float,
+    t: NDArray[np.float64],
+    band: float,
+    guard: float,
+    metrics: NDArray[np.float64],
+    y_out: NDArray[np.float64],
+    u_out: NDArray[np.float64],
+    store: bool,
+) -> None:
+    """Simulate and score the blocks ``lo..hi-1`` (block b = candidate b // B, scenarios LANES (b % B) onwards, B = :func:`blocks`).
+
+    The arguments are those of :func:`tuner.judge.evaluator._pairs`; the results are bit for bit its.
+    """
+    n_s = phi.shape[0]
+    per_candidate = blocks(n_s)
+    n = t.shape[0]
+    k0 = final_window_start(t)
+    guarded = guard < 1.0
+    gband = guard * band
+    v = np.zeros(_ROWS * LANES)  # one array: the compiler sees that its rows do not overlap
+    window = np.empty((n - k0) * LANES)
+    ys = np.empty((n if store else 1) * LANES)
+    us = np.empty((n if store else 1) * LANES)
+    for b in range(lo, hi):
+        c = b // per_candidate
+        s0 = (b % per_candidate) * LANES
+        for lane in range(LANES):
+            s = min(s0 + lane, n_s - 1)
+            v[_F00 + lane], v[_F01 + lane], v[_F02 + lane] = phi[s, 0, 0], phi[s, 0, 1], phi[s, 0, 2]
+            v[_F10 + lane], v[_F11 + lane], v[_F12 + lane] = phi[s, 1, 0], phi[s, 1, 1], phi[s, 1, 2]
+            v[_F20 + lane], v[_F21 + lane], v[_F22 + lane] = phi[s, 2, 0], phi[s, 2, 1], phi[s, 2, 2]
+            v[_G0 + lane], v[_G1 + lane], v[_G2 + lane] = gamma[s, 0], gamma[s, 1], gamma[s, 2]
+            v[_C0 + lane], v[_C1 + lane], v[_C2 + lane] = cy[s, 0], cy[s, 1], cy[s, 2]
+            v[_D0 + lane], v[_D1 + lane], v[_D2 + lane] = cd[s, 0], cd[s, 1], cd[s, 2]
+            v[_DL + lane] = float(delay[s])
+            v[_REF + lane] = r[s]
+        v[_X0:] = 0.0
+        for row in (_K10, _K90, _OUT, _G_OUT, _TURN):
+            v[row : row + LANES] = -1.0
+        kr, ky, ki, kd, tf, u_max = gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5]
+        prof = profiles[c if profiles.shape[0] > 1 else 0]
+        for k in range(n):
+            kf = float(k)
+            r0, r1, r2 = prof[k, 0], prof[k, 1], prof[k, 2]
+            first = k == 0
+            turning = k >= 2
+            for lane in range(LANES):  # one sample of every lane, selects only (no call here: it would stop the vectoriser)
+                x0 = v[_X0 + lane]
+                x1 = v[_X1 + lane]
+                x2 = v[_X2 + lane]
+                y = v[_C0 + lane] * x0 + v[_C1 + lane] * x1 + v[_C2 + lane] * x2
+                ydot = v[_D0 + lane] * x0 + v[_D1 + lane] * x1 + v[_D2 + lane] * x2
+                ref = v[_REF + lane]
+                u, demand, integ, deriv = servo_lane(
+                    kr, ky, ki, kd, tf, u_max, ts, v[_INTEG + lane], v[_DERIV + lane], y, ydot, ref * r0, ref * r1, ref * r2
+                )
+                v[_INTEG + lane] = integ
+                v[_DERIV + lane] = deriv
+                dl = v[_DL + lane]
+                u1 = v[_U1 + lane]
+                u2 = v[_U2 + lane]
+                u3 = v[_U3 + lane]
+                u4 = v[_U4 + lane]
+                ua = u4  # the sample sent dl samples ago: a chain of two-way selects (a nested one stays branches)
+                ua = _select(dl == 3.0, u3, ua)
+                ua = _select(dl == 2.0, u2, ua)
+                ua = _select(dl == 1.0, u1, ua)
+                ua = _select(dl == 0.0, u, ua)
+                v[_X0 + lane] = v[_F00 + lane] * x0 + v[_F01 + lane] * x1 + v[_F02 + lane] * x2 + v[_G0 + lane] * ua
+                v[_X1 + lane] = v[_F10 + lane] * x0 + v[_F11 + lane] * x1 + v[_F12 + lane] * x2 + v[_G1 + lane] * ua
+                v[_X2 + lane] = v[_F20 + lane] * x0 + v[_F21 + lane] * x1 + v[_F22 + lane] * x2 + v[_G2 + lane] * ua
+                v[_U4 + lane] = u3
+                v[_U3 + lane] = u2
+                v[_U2 + lane] = u1
+                v[_U1 + lane] = u
+                v[_Y + lane] = y
+                v[_DEMAND + lane] = demand
+                # the step metrics of the sample: every value read first, so that each update is a select of two values
+                z = y / ref
+                zp = v[_ZP + lane]
+                zp2 = v[_ZP2 + lane]
+                k10 = v[_K10 + lane]
+                zb10 = v[_ZB10 + lane]
+                za10 = v[_ZA10 + lane]
+                k90 = v[_K90 + lane]
+                zb90 = v[_ZB90 + lane]
+                za90 = v[_ZA90 + lane]
+                peak = v[_PEAK + lane]
+                peak_u = v[_PEAK_U + lane]
+                out = v[_OUT + lane]
+                z_out = v[_Z_OUT + lane]
+                z_next = v[_Z_NEXT + lane]
+                hit = (k10 < 0.0) & (z >= 0.1)
+                v[_K10 + lane] = _select(hit, kf, k10)
+                v[_ZB10 + lane] = _select(hit, zp, zb10)
+                v[_ZA10 + lane] = _select(hit, z, za10)
+                hit = (k90 < 0.0) & (z >= 0.9)
+                v[_K90 + lane] = _select(hit, kf, k90)
+                v[_ZB90 + lane] = _select(hit, zp, zb90)
+                v[_ZA90 + lane] = _select(hit, z, za90)
+                peak = _select(first, z, peak)
+                v[_PEAK + lane] = max(peak, z)
+                v[_PEAK_U + lane] = max(peak_u, abs(demand))
+                outside = abs(z - 1.0) > band
+                after = (not outside) & (out == kf - 1.0)
+                v[_OUT + lane] = _select(outside, kf, out)
+                v[_Z_OUT + lane] = _select(outside, z, z_out)
+                v[_Z_NEXT + lane] = _select(after, z, z_next)
+                # the guard band and the turning points (a guard of 1 selects nothing: no branch in the lane loop)
+                g_out = v[_G_OUT + lane]
+                gz_out = v[_GZ_OUT + lane]
+                gz_next = v[_GZ_NEXT + lane]
+                turn = v[_TURN + lane]
+                outside = guarded & (abs(z - 1.0) > gband)
+                after = guarded & (not outside) & (g_out == kf - 1.0)
+                v[_G_OUT + lane] = _select(outside, kf, g_out)
+                v[_GZ_OUT + lane] = _select(outside, z, gz_out)
+                v[_GZ_NEXT + lane] = _select(after, z, gz_next)
+                turning_here = guarded & turning & ((zp - zp2) * (z - zp) <= 0.0) & (abs(zp - 1.0) > gband)
+                v[_TURN + lane] = _select(turning_here, kf - 1.0, turn)
+                v[_ZP2 + lane] = zp
+                v[_ZP + lane] = z
+            if k >= k0:
+                for lane in range(LANES):
+                    window[(k - k0) * LANES + lane] = v[_ZP + lane]
+            if store:
+                for lane in range(LANES):
+                    ys[k * LANES + lane] = v[_Y + lane]
+                    us[k * LANES + lane] = v[_DEMAND + lane]
+        for lane in range(min(LANES, n_s - s0)):
+            s = s0 + lane
+            k10 = int(v[_K10 + lane])
+            k90 = int(v[_K90 + lane])
+            t10 = math.inf if k10 < 0 else crossing_at(t, k10, v[_ZB10 + lane], v[_ZA10 + lane], 0.1)
+            t90 = math.inf if k90 < 0 else crossing_at(t, k90, v[_ZB90 + lane], v[_ZA90 + lane], 0.9)
+            out = int(v[_OUT + lane])
+            m = metrics[c, s]
+            m[0] = math.inf if math.isinf(t90) else t90 - t10
+            m[1] = settling_after(t, n, out, v[_Z_OUT + lane], v[_Z_NEXT + lane], band)
+            if guarded and not math.isinf(m[1]) and int(v[_TURN + lane]) >= max(out + 1, 1):
+                m[1] = settling_after(t, n, int(v[_G_OUT + lane]), v[_GZ_OUT + lane], v[_GZ_NEXT + lane], gband)
+            m[2] = max(0.0, (v[_PEAK + lane] - 1.0) * 100.0)
+            total = 0.0
+            for j in range(n - k0 - 1, -1, -1):
+                total += window[j * LANES + lane]
+            m[3] = abs(1.0 - total / (n - k0)) * 100.0
+            m[4] = v[_PEAK_U + lane]
+            if store:
+                for k in range(n):
+                    y_out[c, s, k] = ys[k * LANES + lane]
+                    u_out[c, s, k] = us[k * LANES + lane]
+
+
+@numba.njit(cache=True, inline="always")
+def blocks(scenarios: int) -> int:
+    """Blocks of :data:`LANES` scenarios one candidate needs (the last one padded)."""
+    return (scenarios + LANES - 1) // LANES
