@@ -13,8 +13,10 @@ profile is ``(1, 0, 0)``, which leaves its arithmetic bit for bit as before.
 
 The response is scored as :func:`tuner.judge.metrics.metrics_into` scores the sampled output ``y`` and the
 law's demand ``u`` before the clamp (so a design that saturates shows ``peak_u > u_max``), bit for bit, but
-inside the simulation loop: no trajectory is stored unless asked for. Small calls run on one thread
-(:data:`SERIAL_STEPS`), large ones on numba's threads.
+inside the simulation loop: no trajectory is stored unless asked for. The kernel is
+:func:`tuner.judge.lanes.lane_blocks`: :data:`tuner.judge.lanes.LANES` scenarios of one candidate in lock
+step, vectorised, bit for bit the one-pair-at-a-time :func:`_pairs` (kept as its readable reference and
+tested against it). Small calls run on one thread (:data:`SERIAL_STEPS`), large ones on numba's threads.
 """
 
 from __future__ import annotations
@@ -141,6 +143,8 @@ def _pairs(
     store: bool,
 ) -> None:
     """Simulate and score the pairs ``lo..hi-1`` (pair p = candidate p // S, scenario p % S), metrics fused into the loop.
+
+    The scalar reference of :func:`tuner.judge.lanes.lane_blocks`, which :func:`evaluate` runs (tests/tuner/judge/test_lanes.py).
 
     Bit for bit what :func:`tuner.judge.metrics.metrics_into` (and, with ``guard < 1``,
     :func:`tuner.judge.metrics.guarded_settling`) give on the stored trajectory, without storing it:
@@ -273,7 +277,7 @@ def _kernel_parallel(
         )  # fmt: skip
 
 
-_CHUNKS = 64  # blocks of pairs the threads share out
+_CHUNKS = 64  # chunks of lane blocks the threads share out
 SERIAL_STEPS = 2_000_000
 """Below this many closed-loop steps a call runs on one thread (:func:`_pairs` directly).
 
@@ -329,6 +333,8 @@ def evaluate(
     t = np.arange(n, dtype=np.float64) * ts
     s = len(scenarios)
     r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
+    if np.any(r == 0.0):
+        raise ValueError("reference must be non-zero")  # the lanes divide without a check (numba's numpy error model)
     metrics = np.empty((g.shape[0], s, 5))
     shape = (g.shape[0], s, n) if trajectories else (1, 1, 1)
     y = np.empty(shape)
