@@ -25,11 +25,12 @@ copies of its last scenario, whose results are dropped.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
+from typing import cast
 
 import numba
 import numpy as np
 from numba import types
-from numba.core import cgutils
 from numba.extending import intrinsic
 from numpy.typing import NDArray
 
@@ -51,7 +52,7 @@ _ROWS = 48
 
 
 @intrinsic
-def _select(typingctx: object, cond: types.Type, a: types.Type, b: types.Type) -> tuple[object, object] | None:
+def _select_intrinsic(typingctx: object, cond: types.Type, a: types.Type, b: types.Type) -> tuple[object, object] | None:
     """``a if cond else b`` as one LLVM ``select`` (a ternary is two branches, which stop the vectoriser)."""
     if not (isinstance(cond, types.Boolean) and a == types.float64 and b == types.float64):
         return None
@@ -60,6 +61,9 @@ def _select(typingctx: object, cond: types.Type, a: types.Type, b: types.Type) -
         return builder.select(*args)  # type: ignore[attr-defined]
 
     return types.float64(types.boolean, types.float64, types.float64), codegen
+
+
+_select = cast(Callable[[bool, float, float], float], _select_intrinsic)
 
 
 @numba.njit(cache=True, inline="always")
@@ -120,7 +124,7 @@ def lane_blocks(
     u_out: NDArray[np.float64],
     store: bool,
 ) -> None:
-    """Simulate and score the blocks ``lo..hi-1`` (block b = candidate b // B, scenarios LANES (b % B) onwards, B = :func:`blocks`).
+    """Simulate and score the blocks ``lo..hi-1``: block b is candidate b // B, scenarios LANES (b % B) on (B: :func:`blocks`).
 
     The arguments are those of :func:`tuner.judge.evaluator._pairs`; the results are bit for bit its.
     """

@@ -94,7 +94,7 @@ def test_lane_kernel_equals_the_scalar_kernel(guard: float, shared_profile: bool
     gains = _candidates("pid", "pitch", 6)
     ts = RIG.sample_time
     n = round(req.horizon / ts) + 1
-    t = np.arange(n) * ts
+    t = (np.arange(n) * ts).astype(np.float64)
     rng = np.random.default_rng(7)
     # a profile that moves: r, rdot and u_ff all vary in time (a 2-DOF law's reference model)
     c_prof = 1 if shared_profile else gains.shape[0]
@@ -104,7 +104,10 @@ def test_lane_kernel_equals_the_scalar_kernel(guard: float, shared_profile: bool
     prof[..., 2] = rng.uniform(-30, 30, (c_prof, 1)) * np.exp(-np.arange(n + 3) * ts / 0.1)
     r = rng.uniform(0.05, 0.3, len(cases)) * np.where(rng.random(len(cases)) < 0.3, -1.0, 1.0)
     results = []
-    for kernel, count in ((evaluator._pairs, gains.shape[0] * len(cases)), (lanes.lane_blocks, gains.shape[0] * lanes.blocks(len(cases)))):
+    for kernel, count in (
+        (evaluator._pairs, gains.shape[0] * len(cases)),
+        (lanes.lane_blocks, gains.shape[0] * lanes.blocks(len(cases))),
+    ):
         metrics = np.full((gains.shape[0], len(cases), 5), -7.0)
         y = np.full((gains.shape[0], len(cases), n), -7.0)
         u = np.full((gains.shape[0], len(cases), n), -7.0)
