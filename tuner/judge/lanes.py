@@ -12,11 +12,11 @@ the same (no fastmath: it would reorder the sums):
 - the law is :func:`servo_lane`, :func:`runtime.laws.servo_step` with its two branches written as
   selects (both demands computed, one kept), proven equal to it in the tests;
 - the delay line is four registers per lane and a select on the lane's delay;
-- the first crossings of 10 % and 90 % keep the sample index and z before and at it; the
-  interpolated time (:func:`tuner.judge.metrics.crossing_at`) is taken after the loop;
-- the last sample outside the band (and the guard band) and the last turning point are indices
-  kept as doubles (exact below 2^53), with z there and after it;
-- the final window is stored per lane and summed backwards after the loop, in the reference's order.
+- z = y / r of every sample is stored per lane (one store a sample); the loop keeps only indices:
+  the first samples at or above 10 % and 90 %, the last sample outside the band (and the guard
+  band), the last turning point, as doubles (exact below 2^53); after the loop the metrics read z
+  at those indices (:func:`tuner.judge.metrics.crossing_at`, :func:`tuner.judge.metrics.settling_after`),
+  and the final window is summed backwards, in the reference's order.
 
 A block is (candidate, LANES consecutive scenarios); the last block of a candidate is padded with
 copies of its last scenario, whose results are dropped.
@@ -46,9 +46,8 @@ _F00, _F01, _F02, _F10, _F11, _F12, _F20, _F21, _F22 = (LANES * i for i in range
 _G0, _G1, _G2, _C0, _C1, _C2, _D0, _D1, _D2, _DL, _REF = (LANES * i for i in range(9, 20))
 # then the state: plant, law, delay line, last outputs, then the metrics' bookkeeping
 _X0, _X1, _X2, _INTEG, _DERIV, _U1, _U2, _U3, _U4, _ZP, _ZP2, _Y, _DEMAND = (LANES * i for i in range(20, 33))
-_K10, _ZB10, _ZA10, _K90, _ZB90, _ZA90, _PEAK, _PEAK_U = (LANES * i for i in range(33, 41))
-_OUT, _Z_OUT, _Z_NEXT, _G_OUT, _GZ_OUT, _GZ_NEXT, _TURN = (LANES * i for i in range(41, 48))
-_ROWS = 48
+_K10, _K90, _PEAK, _PEAK_U, _OUT, _G_OUT, _TURN = (LANES * i for i in range(33, 40))
+_ROWS = 40
 
 
 @intrinsic
@@ -135,7 +134,7 @@ def lane_blocks(
     guarded = guard < 1.0
     gband = guard * band
     v = np.zeros(_ROWS * LANES)  # one array: the compiler sees that its rows do not overlap
-    window = np.empty((n - k0) * LANES)
+    zs = np.empty(n * LANES)  # z of every sample and lane: the metrics read z at their indices after the loop
     ys = np.empty((n if store else 1) * LANES)
     us = np.empty((n if store else 1) * LANES)
     for b in range(lo, hi):
@@ -197,49 +196,29 @@ def lane_blocks(
                 zp = v[_ZP + lane]
                 zp2 = v[_ZP2 + lane]
                 k10 = v[_K10 + lane]
-                zb10 = v[_ZB10 + lane]
-                za10 = v[_ZA10 + lane]
                 k90 = v[_K90 + lane]
-                zb90 = v[_ZB90 + lane]
-                za90 = v[_ZA90 + lane]
                 peak = v[_PEAK + lane]
                 peak_u = v[_PEAK_U + lane]
                 out = v[_OUT + lane]
-                z_out = v[_Z_OUT + lane]
-                z_next = v[_Z_NEXT + lane]
                 hit = (k10 < 0.0) & (z >= 0.1)
                 v[_K10 + lane] = _select(hit, kf, k10)
-                v[_ZB10 + lane] = _select(hit, zp, zb10)
-                v[_ZA10 + lane] = _select(hit, z, za10)
                 hit = (k90 < 0.0) & (z >= 0.9)
                 v[_K90 + lane] = _select(hit, kf, k90)
-                v[_ZB90 + lane] = _select(hit, zp, zb90)
-                v[_ZA90 + lane] = _select(hit, z, za90)
                 peak = _select(first, z, peak)
                 v[_PEAK + lane] = max(peak, z)
                 v[_PEAK_U + lane] = max(peak_u, abs(demand))
                 outside = abs(z - 1.0) > band
-                after = (not outside) & (out == kf - 1.0)
                 v[_OUT + lane] = _select(outside, kf, out)
-                v[_Z_OUT + lane] = _select(outside, z, z_out)
-                v[_Z_NEXT + lane] = _select(after, z, z_next)
                 # the guard band and the turning points (a guard of 1 selects nothing: no branch in the lane loop)
                 g_out = v[_G_OUT + lane]
-                gz_out = v[_GZ_OUT + lane]
-                gz_next = v[_GZ_NEXT + lane]
                 turn = v[_TURN + lane]
                 outside = guarded & (abs(z - 1.0) > gband)
-                after = guarded & (not outside) & (g_out == kf - 1.0)
                 v[_G_OUT + lane] = _select(outside, kf, g_out)
-                v[_GZ_OUT + lane] = _select(outside, z, gz_out)
-                v[_GZ_NEXT + lane] = _select(after, z, gz_next)
                 turning_here = guarded & turning & ((zp - zp2) * (z - zp) <= 0.0) & (abs(zp - 1.0) > gband)
                 v[_TURN + lane] = _select(turning_here, kf - 1.0, turn)
                 v[_ZP2 + lane] = zp
                 v[_ZP + lane] = z
-            if k >= k0:
-                for lane in range(LANES):
-                    window[(k - k0) * LANES + lane] = v[_ZP + lane]
+                zs[k * LANES + lane] = z
             if store:
                 for lane in range(LANES):
                     ys[k * LANES + lane] = v[_Y + lane]
@@ -248,24 +227,31 @@ def lane_blocks(
             s = s0 + lane
             k10 = int(v[_K10 + lane])
             k90 = int(v[_K90 + lane])
-            t10 = math.inf if k10 < 0 else crossing_at(t, k10, v[_ZB10 + lane], v[_ZA10 + lane], 0.1)
-            t90 = math.inf if k90 < 0 else crossing_at(t, k90, v[_ZB90 + lane], v[_ZA90 + lane], 0.9)
+            t10 = math.inf if k10 < 0 else crossing_at(t, k10, _z(zs, k10 - 1, lane), zs[k10 * LANES + lane], 0.1)
+            t90 = math.inf if k90 < 0 else crossing_at(t, k90, _z(zs, k90 - 1, lane), zs[k90 * LANES + lane], 0.9)
             out = int(v[_OUT + lane])
             m = metrics[c, s]
             m[0] = math.inf if math.isinf(t90) else t90 - t10
-            m[1] = settling_after(t, n, out, v[_Z_OUT + lane], v[_Z_NEXT + lane], band)
+            m[1] = settling_after(t, n, out, _z(zs, out, lane), _z(zs, min(out + 1, n - 1), lane), band)
             if guarded and not math.isinf(m[1]) and int(v[_TURN + lane]) >= max(out + 1, 1):
-                m[1] = settling_after(t, n, int(v[_G_OUT + lane]), v[_GZ_OUT + lane], v[_GZ_NEXT + lane], gband)
+                g_out = int(v[_G_OUT + lane])
+                m[1] = settling_after(t, n, g_out, _z(zs, g_out, lane), _z(zs, min(g_out + 1, n - 1), lane), gband)
             m[2] = max(0.0, (v[_PEAK + lane] - 1.0) * 100.0)
             total = 0.0
             for j in range(n - k0 - 1, -1, -1):
-                total += window[j * LANES + lane]
+                total += zs[(k0 + j) * LANES + lane]
             m[3] = abs(1.0 - total / (n - k0)) * 100.0
             m[4] = v[_PEAK_U + lane]
             if store:
                 for k in range(n):
                     y_out[c, s, k] = ys[k * LANES + lane]
                     u_out[c, s, k] = us[k * LANES + lane]
+
+
+@numba.njit(cache=True, inline="always")
+def _z(zs: NDArray[np.float64], k: int, lane: int) -> float:
+    """z of sample ``k`` of ``lane``; 0 (the output at rest) before the first sample."""
+    return zs[k * LANES + lane] if k >= 0 else 0.0
 
 
 @numba.njit(cache=True, inline="always")
