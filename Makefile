@@ -67,6 +67,7 @@ firmware:
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/evaluator.py
+	$(BIN)/python benchmarks/evaluator_small.py
 	$(BIN)/python benchmarks/design.py
 	$(BIN)/python benchmarks/sweep.py
 	$(BIN)/python benchmarks/runtime.py
