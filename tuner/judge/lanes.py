@@ -3,9 +3,11 @@
 One closed-loop sample depends on the last, so one (candidate, scenario) pair is a serial chain that
 no vector unit can shorten. :data:`LANES` pairs of the same candidate are independent chains: the
 kernel runs them side by side, the time loop outside and the lane loop inside, and the lane loop is
-branch-free (selects only) so that LLVM turns it into vector instructions (``<4 x double>`` on an
-AVX2 machine). The state of every lane lives in one (rows, LANES) array whose rows are at constant
-offsets, so the compiler sees that the rows cannot overlap. The arithmetic of each lane is that of
+branch-free (selects only, no call) so that LLVM turns it into vector instructions (``<8 x double>``
+on this AVX-512 machine, ``<4 x double>`` with AVX2). The parameters and state of every lane live in
+one flat array of rows of LANES doubles at constant offsets, so the compiler sees that the rows cannot
+overlap. Why each of these is needed: docs/decisions.md, "Issue 11 part 7: the evaluator's lanes".
+The arithmetic of each lane is that of
 :func:`tuner.judge.evaluator._pairs`, operation for operation, so the results are bit for bit
 the same (no fastmath: it would reorder the sums):
 
@@ -39,7 +41,7 @@ from tuner.judge.metrics import crossing_at, final_window_start, settling_after
 __all__ = ["LANES", "blocks", "lane_blocks", "servo_lane"]
 
 LANES = 16
-"""Scenarios run in lock step (two AVX2 vectors of four doubles)."""
+"""Scenarios run in lock step: two AVX-512 vectors of eight doubles (8 and 32 were slower here)."""
 
 # offsets of the rows (LANES doubles each) of the one flat lane array: first the parameters
 _F00, _F01, _F02, _F10, _F11, _F12, _F20, _F21, _F22 = (LANES * i for i in range(9))
