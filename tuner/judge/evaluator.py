@@ -13,8 +13,10 @@ profile is ``(1, 0, 0)``, which leaves its arithmetic bit for bit as before.
 
 The response is scored as :func:`tuner.judge.metrics.metrics_into` scores the sampled output ``y`` and the
 law's demand ``u`` before the clamp (so a design that saturates shows ``peak_u > u_max``), bit for bit, but
-inside the simulation loop: no trajectory is stored unless asked for. Small calls run on one thread
-(:data:`SERIAL_STEPS`), large ones on numba's threads.
+inside the simulation loop: no trajectory is stored unless asked for. The kernel is
+:func:`tuner.judge.lanes.lane_blocks`: :data:`tuner.judge.lanes.LANES` scenarios of one candidate in lock
+step, vectorised, bit for bit the one-pair-at-a-time :func:`_pairs` (kept as its readable reference and
+tested against it). Small calls run on one thread (:data:`SERIAL_STEPS`), large ones on numba's threads.
 """
 
 from __future__ import annotations
@@ -32,6 +34,7 @@ from plant.uncertainty import Scenario
 from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from tuner.judge.feedforward import constant_profile, law_profiles
+from tuner.judge.lanes import blocks, lane_blocks
 from tuner.judge.metrics import crossing_at, final_window_start, settling_after
 
 __all__ = ["SERIAL_STEPS", "Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
@@ -140,6 +143,8 @@ def _pairs(
     store: bool,
 ) -> None:
     """Simulate and score the pairs ``lo..hi-1`` (pair p = candidate p // S, scenario p % S), metrics fused into the loop.
+
+    The scalar reference of :func:`tuner.judge.lanes.lane_blocks`, which :func:`evaluate` runs (tests/tuner/judge/test_lanes.py).
 
     Bit for bit what :func:`tuner.judge.metrics.metrics_into` (and, with ``guard < 1``,
     :func:`tuner.judge.metrics.guarded_settling`) give on the stored trajectory, without storing it:
@@ -263,16 +268,16 @@ def _kernel_parallel(
     u_out: NDArray[np.float64],
     store: bool,
 ) -> None:
-    pairs = gains.shape[0] * phi.shape[0]
-    chunks = min(pairs, _CHUNKS)
+    n_blocks = gains.shape[0] * blocks(phi.shape[0])
+    chunks = min(n_blocks, _CHUNKS)
     for j in numba.prange(chunks):
-        _pairs(
-            j * pairs // chunks, (j + 1) * pairs // chunks, gains, profiles, phi, gamma, cy, cd, delay, r, ts, t, band,
-            guard, metrics, y_out, u_out, store,
+        lane_blocks(
+            j * n_blocks // chunks, (j + 1) * n_blocks // chunks, gains, profiles, phi, gamma, cy, cd, delay, r, ts, t,
+            band, guard, metrics, y_out, u_out, store,
         )  # fmt: skip
 
 
-_CHUNKS = 64  # blocks of pairs the threads share out
+_CHUNKS = 64  # chunks of lane blocks the threads share out
 SERIAL_STEPS = 2_000_000
 """Below this many closed-loop steps a call runs on one thread (:func:`_pairs` directly).
 
@@ -328,6 +333,8 @@ def evaluate(
     t = np.arange(n, dtype=np.float64) * ts
     s = len(scenarios)
     r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
+    if np.any(r == 0.0):
+        raise ValueError("reference must be non-zero")  # the lanes divide without a check (numba's numpy error model)
     metrics = np.empty((g.shape[0], s, 5))
     shape = (g.shape[0], s, n) if trajectories else (1, 1, 1)
     y = np.empty(shape)
@@ -351,7 +358,7 @@ def evaluate(
         trajectories,
     )
     if g.shape[0] * s * n < SERIAL_STEPS:
-        _pairs(0, g.shape[0] * s, *args)
+        lane_blocks(0, g.shape[0] * blocks(s), *args)
     else:
         _kernel_parallel(*args)
     return Evaluation(metrics, t, y if trajectories else None, u if trajectories else None)
