@@ -8,8 +8,9 @@ convention of python-control::
 
     L(z) = -z^-D K(z) [Py(z); Pd(z)],   Py = Cy (zI - Phi)^-1 Gamma,  Pd = Cd (zI - Phi)^-1 Gamma,  z = e^{j w Ts}
 
-Per scenario (all at once with numpy: L on a log grid of :data:`GRID` frequencies from
-:data:`W_MIN` to the Nyquist frequency ``pi / Ts``, then every crossing refined on its own bracket):
+Per scenario, by :mod:`tuner.judge.loop_frequency` (the one implementation the sweep and the searches use
+too): ``L`` exact on a coarse log grid to the Nyquist frequency ``pi / Ts``, every crossing and peak
+bracketed there (an extremum inside a grid interval splits it) and refined on the exact ``L``:
 
 - gain margins [dB], both directions: at each phase crossover (``L`` real and negative, the Nyquist
   frequency included when ``L(-1) < 0``), ``-20 log10 |L|``. ``upper`` is the smallest factor the
@@ -22,10 +23,7 @@ Per scenario (all at once with numpy: L on a log grid of :data:`GRID` frequencie
   ``alpha = 1 / max_w |S - 1/2|``, ``S = 1 / (1 + L)``; the loop stays stable for any gain and phase
   change inside the disk it defines (alpha 0.4 is a ±3.5 dB, ±22.6° disk).
 
-Crossings are bracketed on the grid and refined by bisection in log frequency, disk-margin peaks by
-golden-section search, to 1e-12 in relative frequency. Two crossings closer than one grid step
-(0.85 %) can be missed; no loop of this rig has them. A scenario whose unsaturated closed loop is
-unstable has every margin 0 (there is no robustness to speak of); its step fails anyway.
+A scenario whose unsaturated closed loop is unstable has every margin 0 (there is no robustness to speak of); its step fails anyway.
 """
 
 from __future__ import annotations
@@ -41,29 +39,25 @@ from numpy.typing import NDArray
 from plant.models import DiscretePlant
 from tuner.judge.evaluator import ScenarioBatch
 from tuner.judge.linear_law import LinearLaw
+from tuner.judge.loop_frequency import GRID, W_MIN, closed_loops, pair_margins
 
-__all__ = ["GRID", "MARGINS", "W_MIN", "LoopMargins", "closed_loop", "loop_margins", "worst_margins"]
+__all__ = [
+    "GRID", "MARGINS", "W_MIN", "LoopMargins", "Plants", "closed_loop", "loop_margins", "margins_of", "stable_pairs",
+    "worst_margins",
+]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
-ComplexArray = NDArray[np.complex128]
-
-GRID = 1200
-"""Grid frequencies per scenario: log-spaced, a step of 0.85 % (refinement does the rest)."""
-
-W_MIN = 1e-3
-"""Lowest grid frequency [rad/s]: far below any crossover of an attitude loop (1-30 rad/s)."""
 
 MARGINS = ("gain_margin_upper_db", "gain_margin_lower_db", "phase_margin_deg", "delay_margin_ms", "disk_margin")
 """The margins' names, as gain files and the spec spell them."""
 
 _NX = 3
-_STEPS = 40  # refinement steps: bisection takes a 0.85 % bracket to 1e-14, golden section a 1.7 % one to 1e-10
-_PEAKS = 3  # local maxima of |S - 1/2| refined per scenario
 
 
 @dataclass(frozen=True)
 class LoopMargins:
-    """Margins of every scenario, arrays of shape (S,) (module docstring for each definition).
+    """Margins of every scenario, arrays of shape (S,) (module docstring for each definition); (C, S) from
+    :func:`margins_of` for C stacked laws.
 
     ``*_freq`` [rad/s] are where each margin is taken (nan when there is no such crossing).
     """
@@ -85,243 +79,72 @@ class LoopMargins:
         return np.asarray(getattr(self, name))
 
 
-class _Loop:
-    """The loop's pieces packed for evaluation at (scenario, frequency) pairs."""
+@dataclass(frozen=True)
+class Plants:
+    """Plants packed (states padded to 3): ``phi`` (S, 3, 3), ``gamma`` (S, 3), ``cm = [Cy; Cd]`` (S, 2, 3),
+    ``delay`` (S,) [samples], one sample time [s]."""
 
-    def __init__(self, law: LinearLaw, plants: Sequence[DiscretePlant] | ScenarioBatch) -> None:
-        self.law = law
-        if isinstance(plants, ScenarioBatch):  # already packed (padded to 3 states) by the evaluator
-            self.ts = plants.sample_time
-            self.phi, self.gamma, self.delay = plants.phi, plants.gamma, plants.delay
-            self.cm = np.stack((plants.cy, plants.cd), axis=1)
-            return
+    phi: FloatArray
+    gamma: FloatArray
+    cm: FloatArray
+    delay: NDArray[np.int64]
+    sample_time: float
+
+    @staticmethod
+    def of(plants: Sequence[DiscretePlant] | ScenarioBatch) -> Plants:
+        """Pack plants that share one sample time (a scenario batch is packed already)."""
+        if isinstance(plants, ScenarioBatch):
+            return Plants(plants.phi, plants.gamma, np.stack((plants.cy, plants.cd), axis=1), plants.delay, plants.sample_time)
         s = len(plants)
-        self.ts = plants[0].sample_time
-        self.phi = np.zeros((s, _NX, _NX))
-        self.gamma = np.zeros((s, _NX))
-        self.cm = np.zeros((s, 2, _NX))
-        self.delay = np.array([p.delay for p in plants], dtype=np.int64)
+        phi, gamma, cm = np.zeros((s, _NX, _NX)), np.zeros((s, _NX)), np.zeros((s, 2, _NX))
         for i, p in enumerate(plants):
             n = p.phi.shape[0]
-            self.phi[i, :n, :n] = p.phi
-            self.gamma[i, :n] = p.gamma
-            self.cm[i, 0, :n] = p.cy
-            self.cm[i, 1, :n] = p.cd
+            phi[i, :n, :n], gamma[i, :n], cm[i, 0, :n], cm[i, 1, :n] = p.phi, p.gamma, p.cy, p.cd
+        delay = np.array([p.delay for p in plants], dtype=np.int64)
+        return Plants(phi, gamma, cm, delay, plants[0].sample_time)
 
-    def _solved(self, sidx: NDArray[np.int64], z: ComplexArray) -> ComplexArray:
-        """``[Py, Pd]`` (..., 2) at the pairs ``(sidx, z)`` by a linear solve per pair."""
-        x = np.linalg.solve(z[..., None, None] * np.eye(_NX) - self.phi[sidx], self.gamma[sidx][..., None].astype(complex))
-        return np.asarray(np.einsum("...ij,...j->...i", self.cm[sidx], x[..., 0]))
-
-    def _modes(self) -> tuple[ComplexArray, ComplexArray, NDArray[np.bool_]]:
-        """Each plant's modal (partial-fraction) form: poles (S, 3), residues (S, 2, 3), and whether it is usable
-        (eigenvectors well conditioned; a nearly defective plant is solved instead). Computed once."""
-        if not hasattr(self, "_modal"):
-            lam, vec = np.linalg.eig(self.phi)
-            usable = np.linalg.cond(vec) <= 1e6
-            safe = np.where(usable[:, None, None], vec, np.eye(_NX))
-            weights = np.linalg.solve(safe, self.gamma.astype(complex)[..., None])[..., 0]  # (S, 3)
-            residues = (self.cm @ safe) * weights[:, None, :]  # (S, 2, 3)
-            self._modal = (
-                np.asarray(lam, dtype=np.complex128), np.asarray(residues, dtype=np.complex128), np.asarray(usable, dtype=bool)
-            )
-        return self._modal
-
-    def _plant(self, sidx: NDArray[np.int64], z: ComplexArray) -> ComplexArray:
-        """``[Py, Pd]`` (..., 2) at the pairs ``(sidx, z)``: by the modal form where usable, else solved."""
-        lam, residues, usable = self._modes()
-        p = np.einsum("...jk,...k->...j", residues[sidx], 1.0 / (z[..., None] - lam[sidx]))
-        bad = ~usable[sidx]
-        if bad.any():
-            p[bad] = self._solved(sidx[bad], z[bad])
-        return np.asarray(p)
-
-    def response(self, sidx: NDArray[np.int64], w: FloatArray) -> ComplexArray:
-        """``L`` at the pairs ``(sidx[j], w[j])`` [rad/s]; any common shape."""
-        sidx = np.asarray(sidx)
-        z = np.exp(1j * w * self.ts)
-        p = self._plant(sidx, z)  # [Py, Pd]
-        return np.asarray(-np.einsum("...i,...i->...", self._controller(z), p) * z ** (-self.delay[sidx]))
-
-    def on_grid(self, w: FloatArray) -> ComplexArray:
-        """``L`` of every scenario at the frequencies ``w`` (W,) [rad/s], shape (S, W).
-
-        The same function as :meth:`response`, the law evaluated once for all scenarios.
-        """
-        z = np.exp(1j * w * self.ts)
-        k = self._controller(z)  # (W, 2)
-        lam, residues, usable = self._modes()
-        # K P = sum over the plant's poles of (K [residue_y; residue_d]) / (z - pole): the law folded in first
-        folded = k[None, :, 0, None] * residues[:, None, 0, :] + k[None, :, 1, None] * residues[:, None, 1, :]  # (S, W, 3)
-        kp = (folded / (z[None, :, None] - lam[:, None, :])).sum(axis=-1)  # (S, W)
-        for i in np.flatnonzero(~usable):  # nearly defective: solved instead
-            kp[i] = np.einsum("wj,wj->w", k, self._solved(np.full(w.size, i), z))
-        powers = z[None, :] ** -np.arange(int(self.delay.max(initial=0)) + 1)[:, None]  # z^-D for each D in use
-        return np.asarray(-kp * powers[self.delay])
-
-    def _controller(self, z: ComplexArray) -> ComplexArray:
-        """``K(z)`` (..., 2): by the law's modal form when its eigenvectors are well conditioned, else a solve per point."""
-        a, b, c, d = self.law
-        nc = a.shape[0]
-        if nc == 0:
-            return np.broadcast_to(d.astype(complex), (*z.shape, 2)).copy()
-        lam, vec = np.linalg.eig(a)
-        if np.linalg.cond(vec) <= 1e6:
-            left, right = c @ vec, np.linalg.solve(vec, b.astype(complex))  # (nc,), (nc, 2)
-            return np.asarray((left / (z[..., None] - lam)) @ right + d)
-        xc = np.linalg.solve(z[..., None, None] * np.eye(nc) - a, np.broadcast_to(b.astype(complex), (*z.shape, nc, 2)))
-        return np.asarray(np.einsum("i,...ij->...j", c, xc) + d)
-
-    def closed_loop(self) -> tuple[FloatArray, FloatArray]:
-        """The unsaturated closed loop of every scenario: ``A`` (S, N, N) and the command's row ``u = U X`` (S, N).
-
-        State ``X = [x (3), u[k-1] .. u[k-m] (the delay line, m the longest delay), xc (the law's)]``.
-        """
-        a, b, c, d = self.law
-        nc = a.shape[0]
-        s = self.phi.shape[0]
-        m = max(int(self.delay.max()), 0)
-        n = _NX + m + nc
-        acl = np.zeros((s, n, n))
-        urow = np.zeros((s, n))
-        for i in range(s):
-            dl = int(self.delay[i])
-            ap = np.zeros((_NX + m, _NX + m))
-            bp = np.zeros(_NX + m)
-            ap[:_NX, :_NX] = self.phi[i]
-            if dl == 0:
-                bp[:_NX] = self.gamma[i]
-            else:  # u[k] enters the delay line, u[k - dl] the plant
-                ap[:_NX, _NX + dl - 1] = self.gamma[i]
-                bp[_NX] = 1.0
-                for j in range(1, m):
-                    ap[_NX + j, _NX + j - 1] = 1.0
-            cp = np.zeros((2, _NX + m))
-            cp[:, :_NX] = self.cm[i]
-            urow[i, : _NX + m] = d @ cp
-            urow[i, _NX + m :] = c
-            acl[i, : _NX + m] = np.hstack((ap, np.zeros((_NX + m, nc)))) + np.outer(bp, urow[i])
-            acl[i, _NX + m :, : _NX + m] = b @ cp
-            acl[i, _NX + m :, _NX + m :] = a
-        return acl, urow
-
-    def stable(self) -> NDArray[np.bool_]:
-        """Whether each scenario's unsaturated closed loop is stable (every eigenvalue inside the unit circle)."""
-        acl, _ = self.closed_loop()
-        return np.asarray(np.abs(np.linalg.eigvals(acl)).max(axis=1) < 1.0)
+    def take(self, idx: NDArray[np.int64]) -> Plants:
+        """The plants ``idx``."""
+        return Plants(self.phi[idx], self.gamma[idx], self.cm[idx], self.delay[idx], self.sample_time)
 
 
-def _refine(
-    loop: _Loop,
-    gain: tuple[NDArray[np.int64], FloatArray, FloatArray],
-    phase: tuple[NDArray[np.int64], FloatArray, FloatArray],
-    disk: tuple[NDArray[np.int64], FloatArray, FloatArray],
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Each bracket ``(scenario, lo, hi)`` [rad/s] refined, all in one evaluation of ``L`` per step.
-
-    Gain crossovers (a sign change of log|L|) and phase crossovers (of Im L) by bisection in log w,
-    peaks of |S - 1/2| by golden-section search in log w. Returns the three sets of frequencies.
-    """
-    g = (math.sqrt(5.0) - 1.0) / 2.0
-    (gs, glo, ghi), (ps, plo, phi), (ds, dlo, dhi) = gain, phase, disk
-    ng, np_ = gs.size, ps.size
-    sidx = np.concatenate((gs, ps, ds, ds))
-
-    def at(w: FloatArray) -> tuple[ComplexArray, ComplexArray, FloatArray, FloatArray]:
-        r = loop.response(sidx, w)
-        bal = np.abs(1.0 / (1.0 + r[ng + np_ :]) - 0.5)
-        return r[:ng], r[ng : ng + np_], bal[: ds.size], bal[ds.size :]
-
-    lo, hi = np.log(np.concatenate((glo, plo))), np.log(np.concatenate((ghi, phi)))
-    a, b = np.log(dlo), np.log(dhi)
-    c, d = b - g * (b - a), a + g * (b - a)
-    rg, rp, _, _ = at(np.exp(np.concatenate((lo, c, d))))
-    flo = np.sign(np.concatenate((np.log(np.abs(rg)), rp.imag)))
-    fc = fd = None
-    for _ in range(_STEPS):
-        mid = 0.5 * (lo + hi)
-        rg, rp, fc, fd = at(np.exp(np.concatenate((mid, c, d))))
-        left = np.sign(np.concatenate((np.log(np.abs(rg)), rp.imag))) == flo
-        lo, hi = np.where(left, mid, lo), np.where(left, hi, mid)
-        up = fc > fd  # the peak is in [a, d], else in [c, b]
-        a, b = np.where(up, a, c), np.where(up, d, b)
-        c, d = b - g * (b - a), a + g * (b - a)
-    root = np.exp(0.5 * (lo + hi))
-    return root[:ng], root[ng:], np.exp(0.5 * (a + b))
+def _stacked(law: LinearLaw) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """``law`` with a leading candidate axis (a single law gets one of length 1)."""
+    a, b, c, d = (np.asarray(x, dtype=np.float64) for x in law)
+    if a.ndim == 2:
+        a, b, c, d = a[None], b[None], c[None], d[None]
+    return a, b, c, d
 
 
-def _min_by(index: NDArray[np.int64], values: FloatArray, size: int, at: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """Per scenario, the smallest of ``values`` (inf if none) and the ``at`` where it is (nan if none)."""
-    best = np.full(size, np.inf)
-    where = np.full(size, np.nan)
-    order = np.argsort(-values, kind="stable")  # largest first, so the smallest is written last
-    best[index[order]] = values[order]
-    where[index[order]] = at[order]
-    return best, where
+def stable_pairs(law: LinearLaw, plants: Plants) -> NDArray[np.bool_]:
+    """Whether each (law, plant) unsaturated closed loop is stable (every eigenvalue inside the unit circle): (C, S)."""
+    acl, _ = closed_loops(_stacked(law), plants.phi, plants.gamma, plants.cm, plants.delay)
+    return np.asarray(np.abs(np.linalg.eigvals(acl)).max(axis=-1) < 1.0)
 
 
-def loop_margins(law: LinearLaw, plants: Sequence[DiscretePlant] | ScenarioBatch) -> LoopMargins:
-    """Margins of ``law`` on every plant (module docstring); ``plants`` share one sample time (or come packed)."""
-    loop = _Loop(law, plants)
-    s = loop.phi.shape[0]
-    nyquist = math.pi / loop.ts
-    grid = np.geomspace(W_MIN, nyquist, GRID)
-    lg = loop.on_grid(grid)
-    lg[:, -1] = lg[:, -1].real  # L(-1) is real: its rounding must not fake a crossing
-
-    lm = np.log(np.abs(lg))
-    gs, gw = np.nonzero(np.sign(lm[:, :-1]) * np.sign(lm[:, 1:]) < 0)  # gain crossovers
-    im = lg.imag
-    ps, pw = np.nonzero((np.sign(im[:, :-1]) * np.sign(im[:, 1:]) < 0) & ((lg.real[:, :-1] < 0) | (lg.real[:, 1:] < 0)))
-    bal = np.abs(1.0 / (1.0 + lg) - 0.5)  # disk margin: the peaks of |S - 1/2|
-    padded = np.pad(bal, ((0, 0), (1, 1)), constant_values=-np.inf)
-    ranked = np.where((padded[:, 1:-1] >= padded[:, :-2]) & (padded[:, 1:-1] >= padded[:, 2:]), bal, -np.inf)
-    top = np.argsort(-ranked, axis=1)[:, :_PEAKS]
-    ds, dw = np.repeat(np.arange(s), top.shape[1]), top.ravel()
-    ds, dw = ds[np.isfinite(ranked[ds, dw])], dw[np.isfinite(ranked[ds, dw])]
-    wc, w180, wpk = _refine(
-        loop, (gs, grid[gw], grid[gw + 1]), (ps, grid[pw], grid[pw + 1]),
-        (ds, grid[np.maximum(dw - 1, 0)], grid[np.minimum(dw + 1, GRID - 1)]),
-    )  # fmt: skip
-    rc, r180, rpk = np.split(
-        loop.response(np.concatenate((gs, ps, ds)), np.concatenate((wc, w180, wpk))), [gs.size, gs.size + ps.size]
-    )
-
-    # gain crossovers -> phase and delay margins
-    pm = np.remainder(np.angle(rc, deg=True), 360.0) - 180.0
-    phase, phase_freq = _min_by(gs, pm, s, wc)
-    delay, _ = _min_by(gs, np.radians(np.remainder(pm, 360.0)) / wc * 1e3, s, wc)
-
-    # phase crossovers (the Nyquist frequency too, where L is real) -> gain margins, both directions
-    keep = r180.real < 0
-    at_nyquist = np.nonzero(lg[:, -1].real < 0)[0]
-    ps = np.concatenate((ps[keep], at_nyquist))
-    w180 = np.concatenate((w180[keep], np.full(at_nyquist.size, nyquist)))
-    gm = -20.0 * np.log10(np.abs(np.concatenate((r180.real[keep], lg[at_nyquist, -1].real))))
-    up = gm > 0
-    upper, gain_freq = _min_by(ps[up], gm[up], s, w180[up])
-    lower, _ = _min_by(ps[~up], -gm[~up], s, w180[~up])
-
-    # disk margin: the highest refined peak (never below its grid value)
-    fpk = np.maximum(np.abs(1.0 / (1.0 + rpk) - 0.5), bal[ds, dw])
-    worst_bal, disk_freq = _min_by(ds, -fpk, s, wpk)
-    disk = 1.0 / -worst_bal
-
-    stable = loop.stable()
+def margins_of(law: LinearLaw, plants: Plants) -> LoopMargins:
+    """Margins of stacked laws (C, or a single law: C = 1) on every plant, arrays (C, S) (module docstring)."""
+    out = pair_margins(_stacked(law), plants.phi, plants.gamma, plants.cm, plants.delay, plants.sample_time)
+    stable = stable_pairs(law, plants)
 
     def unless_unstable(v: FloatArray) -> FloatArray:
         return np.where(stable, v, 0.0)
 
-    return LoopMargins(
-        unless_unstable(upper), unless_unstable(lower), unless_unstable(phase), unless_unstable(delay),
-        unless_unstable(disk), stable, gain_freq, phase_freq, disk_freq,
-    )  # fmt: skip
+    return LoopMargins(*(unless_unstable(out[..., j]) for j in range(5)), stable, out[..., 5], out[..., 6], out[..., 7])
+
+
+def loop_margins(law: LinearLaw, plants: Sequence[DiscretePlant] | ScenarioBatch) -> LoopMargins:
+    """Margins of ``law`` on every plant (module docstring); ``plants`` share one sample time (or come packed)."""
+    m = margins_of(law, Plants.of(plants))
+    return LoopMargins(*(np.asarray(getattr(m, f)[0]) for f in LoopMargins.__dataclass_fields__))
 
 
 def closed_loop(law: LinearLaw, batch: ScenarioBatch) -> tuple[FloatArray, FloatArray]:
     """The unsaturated closed loop of ``law`` on every packed scenario: ``(A (S, N, N), u row (S, N))``, state
     ``[x (3), delay line, law state]`` (the plant's first three)."""
-    return _Loop(law, batch).closed_loop()
+    p = Plants.of(batch)
+    acl, urow = closed_loops(_stacked(law), p.phi, p.gamma, p.cm, p.delay)
+    return acl[0], urow[0]
 
 
 def worst_margins(margins: LoopMargins, labels: Sequence[str]) -> dict[str, Any]:
