@@ -76,89 +76,130 @@ def law_on_grid(a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, z: C
 
 
 @numba.njit(cache=True)
-def _solve(m: ComplexArray, rhs: ComplexArray) -> None:
-    """Solve ``m x = rhs`` (n, k) in place by Gaussian elimination with partial pivoting (``m`` is overwritten)."""
-    n = m.shape[0]
-    k = rhs.shape[1]
-    for col in range(n):
-        piv = col
-        best = abs(m[col, col])
-        for r in range(col + 1, n):
-            if abs(m[r, col]) > best:
-                best, piv = abs(m[r, col]), r
-        if piv != col:
-            for j in range(n):
-                m[col, j], m[piv, j] = m[piv, j], m[col, j]
-            for j in range(k):
-                rhs[col, j], rhs[piv, j] = rhs[piv, j], rhs[col, j]
-        for r in range(col + 1, n):
-            f = m[r, col] / m[col, col]
-            if f != 0:
-                for j in range(col, n):
-                    m[r, j] -= f * m[col, j]
-                for j in range(k):
-                    rhs[r, j] -= f * rhs[col, j]
-    for col in range(n - 1, -1, -1):
-        for j in range(k):
-            s = rhs[col, j]
-            for q in range(col + 1, n):
-                s -= m[col, q] * rhs[q, j]
-            rhs[col, j] = s / m[col, col]
+def _plant_at(phi: FloatArray, gamma: FloatArray, cm: FloatArray, z: complex) -> tuple[complex, complex, complex, complex]:
+    """``Py, Pd`` and their ``d/dz`` at ``z`` for a 3-state plant: ``(zI - Phi)^-1`` by its adjugate (exact for any
+    plant, defective ones included; ``zI - Phi`` is well away from singular on the unit circle for a plant without
+    poles on it)."""
+    m00, m01, m02 = z - phi[0, 0], -phi[0, 1], -phi[0, 2]
+    m10, m11, m12 = -phi[1, 0], z - phi[1, 1], -phi[1, 2]
+    m20, m21, m22 = -phi[2, 0], -phi[2, 1], z - phi[2, 2]
+    c00, c01, c02 = m11 * m22 - m12 * m21, m12 * m20 - m10 * m22, m10 * m21 - m11 * m20
+    c10, c11, c12 = m02 * m21 - m01 * m22, m00 * m22 - m02 * m20, m01 * m20 - m00 * m21
+    c20, c21, c22 = m01 * m12 - m02 * m11, m02 * m10 - m00 * m12, m00 * m11 - m01 * m10
+    inv = 1.0 / (m00 * c00 + m01 * c01 + m02 * c02)
+    g0, g1, g2 = gamma[0], gamma[1], gamma[2]
+    x0 = (c00 * g0 + c10 * g1 + c20 * g2) * inv  # x = (zI - Phi)^-1 Gamma
+    x1 = (c01 * g0 + c11 * g1 + c21 * g2) * inv
+    x2 = (c02 * g0 + c12 * g1 + c22 * g2) * inv
+    y0 = (c00 * x0 + c10 * x1 + c20 * x2) * inv  # (zI - Phi)^-1 x
+    y1 = (c01 * x0 + c11 * x1 + c21 * x2) * inv
+    y2 = (c02 * x0 + c12 * x1 + c22 * x2) * inv
+    py = cm[0, 0] * x0 + cm[0, 1] * x1 + cm[0, 2] * x2
+    pd = cm[1, 0] * x0 + cm[1, 1] * x1 + cm[1, 2] * x2
+    return py, pd, -(cm[0, 0] * y0 + cm[0, 1] * y1 + cm[0, 2] * y2), -(cm[1, 0] * y0 + cm[1, 1] * y1 + cm[1, 2] * y2)
 
 
 @numba.njit(cache=True)
-def _resolvent(a: FloatArray, z: complex, rhs: ComplexArray, work: ComplexArray) -> None:
-    """``rhs`` (n, k) <- ``(zI - a)^-1 rhs``, then its second column block ``(zI - a)^-2`` of the first (see callers)."""
-    n = a.shape[0]
-    for i in range(n):
-        for j in range(n):
-            work[i, j] = -a[i, j]
-        work[i, i] += z
-    _solve(work, rhs)
+def _law_at(
+    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, z: complex, lu: ComplexArray, x: ComplexArray
+) -> tuple[complex, complex, complex, complex]:
+    """``K = [Ky, Kd]`` and ``dK/dz`` at ``z``: ``zI - A`` factored (LU, partial pivoting) into ``lu``; ``x`` (nc, 4) work."""
+    nc = a.shape[0]
+    ky, kd = complex(d[0]), complex(d[1])
+    if nc == 0:
+        return ky, kd, 0j, 0j
+    for i in range(nc):
+        for j in range(nc):
+            lu[i, j] = -a[i, j]
+        lu[i, i] += z
+        x[i, 0], x[i, 1] = b[i, 0], b[i, 1]
+    for col in range(nc):  # factor, applying the row operations to x's first two columns as they go
+        piv, best = col, abs(lu[col, col])
+        for r in range(col + 1, nc):
+            if abs(lu[r, col]) > best:
+                piv, best = r, abs(lu[r, col])
+        if piv != col:
+            for j in range(nc):
+                lu[col, j], lu[piv, j] = lu[piv, j], lu[col, j]
+            x[col, 0], x[piv, 0] = x[piv, 0], x[col, 0]
+            x[col, 1], x[piv, 1] = x[piv, 1], x[col, 1]
+            x[col, 2] = piv  # the pivot, kept for the second solve
+        else:
+            x[col, 2] = col
+        for r in range(col + 1, nc):
+            f = lu[r, col] / lu[col, col]
+            lu[r, col] = f
+            for j in range(col + 1, nc):
+                lu[r, j] -= f * lu[col, j]
+            x[r, 0] -= f * x[col, 0]
+            x[r, 1] -= f * x[col, 1]
+    _back(lu, x, 0)
+    _back(lu, x, 1)
+    for i in range(nc):  # the second solve: (zI - A)^-1 X, the pivots replayed
+        x[i, 3] = x[i, 0]
+    for col in range(nc):
+        piv = int(x[col, 2].real)
+        x[col, 3], x[piv, 3] = x[piv, 3], x[col, 3]
+        for r in range(col + 1, nc):
+            x[r, 3] -= lu[r, col] * x[col, 3]
+    _back(lu, x, 3)
+    dky = 0j
+    for i in range(nc):
+        ky += c[i] * x[i, 0]
+        kd += c[i] * x[i, 1]
+        dky -= c[i] * x[i, 3]
+        x[i, 3] = x[i, 1]
+    for col in range(nc):
+        piv = int(x[col, 2].real)
+        x[col, 3], x[piv, 3] = x[piv, 3], x[col, 3]
+        for r in range(col + 1, nc):
+            x[r, 3] -= lu[r, col] * x[col, 3]
+    _back(lu, x, 3)
+    dkd = 0j
+    for i in range(nc):
+        dkd -= c[i] * x[i, 3]
+    return ky, kd, dky, dkd
+
+
+@numba.njit(cache=True)
+def _back(lu: ComplexArray, x: ComplexArray, col: int) -> None:
+    """Back substitution with the upper triangle of ``lu`` on column ``col`` of ``x``, in place."""
+    n = lu.shape[0]
+    for i in range(n - 1, -1, -1):
+        s = x[i, col]
+        for q in range(i + 1, n):
+            s -= lu[i, q] * x[q, col]
+        x[i, col] = s / lu[i, i]
 
 
 @numba.njit(cache=True)
 def _loop_at(
     phi: FloatArray, gamma: FloatArray, cm: FloatArray, delay: int,
-    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
-    ts: float, w: float, wp: ComplexArray, wl: ComplexArray, rp: ComplexArray, rl: ComplexArray,
+    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lam: ComplexArray, res: ComplexArray,
+    ts: float, w: float, lu: ComplexArray, x: ComplexArray,
 ) -> tuple[complex, complex]:  # fmt: skip
-    """``L`` and ``dL/du`` (u = log w) of one pair at ``w`` [rad/s]; ``wp, rp, wl, rl`` are work arrays."""
+    """``L`` and ``dL/du`` (u = log w) of one pair at ``w`` [rad/s]; ``lu``, ``x`` are work arrays (:func:`_law_at`)."""
     z = complex(math.cos(w * ts), math.sin(w * ts))
-    nx = phi.shape[0]
-    for i in range(nx):  # x = (zI - Phi)^-1 Gamma, then (zI - Phi)^-1 x
-        rp[i, 0] = gamma[i]
-    _resolvent(phi, z, rp[:, 0:1], wp)
-    for i in range(nx):
-        rp[i, 1] = rp[i, 0]
-    _resolvent(phi, z, rp[:, 1:2], wp)
-    py = pd = dpy = dpd = 0j
-    for i in range(nx):
-        py += cm[0, i] * rp[i, 0]
-        pd += cm[1, i] * rp[i, 0]
-        dpy -= cm[0, i] * rp[i, 1]
-        dpd -= cm[1, i] * rp[i, 1]
-    nc = a.shape[0]
-    ky, kd, dky, dkd = complex(d[0]), complex(d[1]), 0j, 0j
-    if nc > 0:
-        for i in range(nc):
-            rl[i, 0], rl[i, 1] = b[i, 0], b[i, 1]
-        _resolvent(a, z, rl[:, 0:2], wl)
-        for i in range(nc):
-            rl[i, 2], rl[i, 3] = rl[i, 0], rl[i, 1]
-        _resolvent(a, z, rl[:, 2:4], wl)
-        for i in range(nc):
-            ky += c[i] * rl[i, 0]
-            kd += c[i] * rl[i, 1]
-            dky -= c[i] * rl[i, 2]
-            dkd -= c[i] * rl[i, 3]
+    py, pd, dpy, dpd = _plant_at(phi, gamma, cm, z)
+    if lam.size == a.shape[0] and lam.size > 0:  # the law's modal form: K = sum res_i / (z - lam_i) + d
+        ky, kd, dky, dkd = complex(d[0]), complex(d[1]), 0j, 0j
+        for i in range(lam.size):
+            q = 1.0 / (z - lam[i])
+            ky += res[i, 0] * q
+            kd += res[i, 1] * q
+            dky -= res[i, 0] * q * q
+            dkd -= res[i, 1] * q * q
+    else:
+        ky, kd, dky, dkd = _law_at(a, b, c, d, z, lu, x)
     return _assemble(ky * py + kd * pd, dky * py + dkd * pd + ky * dpy + kd * dpd, z, delay, w, ts)
 
 
 @numba.njit(cache=True)
 def _assemble(kp: complex, dkp: complex, z: complex, delay: int, w: float, ts: float) -> tuple[complex, complex]:
     """``L = -KP z^-D`` and ``dL/du = w jTs z dL/dz`` from ``KP`` and ``d(KP)/dz``."""
-    zd = z**-delay
+    zd = 1.0 + 0j
+    for _ in range(delay):  # z^-D; |z| = 1
+        zd *= z.conjugate()
     lv = -kp * zd
     lz = -dkp * zd - delay * lv / z
     return lv, lz * 1j * ts * z * w
@@ -185,8 +226,8 @@ def _value(kind: int, lv: complex, lu: complex, theta: float) -> float:
 def _root(
     kind: int, ua: float, ub: float, fa: float, fb: float,
     phi: FloatArray, gamma: FloatArray, cm: FloatArray, delay: int,
-    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
-    ts: float, wp: ComplexArray, wl: ComplexArray, rp: ComplexArray, rl: ComplexArray,
+    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lam: ComplexArray, res: ComplexArray,
+    ts: float, lu: ComplexArray, x: ComplexArray,
 ) -> float:  # fmt: skip
     """The zero of the ``kind`` function (:func:`_value`) in ``[ua, ub]`` (log w; ``fa``, ``fb`` of opposite signs),
     by the Illinois method to :data:`TOL`."""
@@ -199,8 +240,8 @@ def _root(
         if not ua < uc < ub:
             uc = 0.5 * (ua + ub)
         w = math.exp(uc)
-        lv, lu = _loop_at(phi, gamma, cm, delay, a, b, c, d, ts, w, wp, wl, rp, rl)
-        fc = _value(kind, lv, lu, w * ts)
+        lv, lq = _loop_at(phi, gamma, cm, delay, a, b, c, d, lam, res, ts, w, lu, x)
+        fc = _value(kind, lv, lq, w * ts)
         if fc == 0.0:
             return uc
         if (fc > 0.0) == (fa > 0.0):
@@ -219,16 +260,14 @@ def _root(
 @numba.njit(cache=True)
 def _pair(
     phi: FloatArray, gamma: FloatArray, cm: FloatArray, delay: int,
-    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
+    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lam: ComplexArray, res: ComplexArray,
     kg: ComplexArray, dkg: ComplexArray, w: FloatArray, ts: float, out: FloatArray,
 ) -> None:  # fmt: skip
     """The margins of one pair into ``out`` (:data:`OUT`); ``kg``, ``dkg`` (W, 2): the law and its dK/dz on the grid ``w``."""
     nw = w.size
     nx, nc = phi.shape[0], a.shape[0]
-    wp = np.empty((nx, nx), dtype=np.complex128)
-    rp = np.empty((nx, 2), dtype=np.complex128)
-    wl = np.empty((max(nc, 1), max(nc, 1)), dtype=np.complex128)
-    rl = np.empty((max(nc, 1), 4), dtype=np.complex128)
+    lu = np.empty((max(nc, 1), max(nc, 1)), dtype=np.complex128)
+    x = np.empty((max(nc, 1), 4), dtype=np.complex128)
     u = np.log(w)
     f = np.empty((5, nw))  # the five kinds of _value on the grid
     bal = np.empty(nw)
@@ -238,26 +277,15 @@ def _pair(
         z = complex(math.cos(theta), math.sin(theta))
         if k == nw - 1:
             z = -1.0 + 0j
-        for i in range(nx):
-            rp[i, 0] = gamma[i]
-        _resolvent(phi, z, rp[:, 0:1], wp)
-        for i in range(nx):
-            rp[i, 1] = rp[i, 0]
-        _resolvent(phi, z, rp[:, 1:2], wp)
-        py = pd = dpy = dpd = 0j
-        for i in range(nx):
-            py += cm[0, i] * rp[i, 0]
-            pd += cm[1, i] * rp[i, 0]
-            dpy -= cm[0, i] * rp[i, 1]
-            dpd -= cm[1, i] * rp[i, 1]
-        lv, lu = _assemble(kg[k, 0] * py + kg[k, 1] * pd, dkg[k, 0] * py + dkg[k, 1] * pd + kg[k, 0] * dpy + kg[k, 1] * dpd,
+        py, pd, dpy, dpd = _plant_at(phi, gamma, cm, z)
+        lv, lq = _assemble(kg[k, 0] * py + kg[k, 1] * pd, dkg[k, 0] * py + dkg[k, 1] * pd + kg[k, 0] * dpy + kg[k, 1] * dpd,
                            z, delay, w[k], ts)  # fmt: skip
         if k == nw - 1:  # L(-1) is real and dL/du imaginary there: rounding must not fake a crossing
             lv = complex(lv.real, 0.0)
-            lu = complex(0.0, lu.imag)
+            lq = complex(0.0, lq.imag)
         for kind in range(4):
-            f[kind, k] = _value(kind, lv, lu, theta)
-        f[4, k] = _value(4, lv, lu, theta) if k < nw - 1 else np.nan
+            f[kind, k] = _value(kind, lv, lq, theta)
+        f[4, k] = _value(4, lv, lq, theta) if k < nw - 1 else np.nan
         bal[k] = abs(1.0 / (1.0 + lv) - 0.5)
         re[k] = lv.real
 
@@ -281,21 +309,21 @@ def _pair(
             f0, f1 = f[kind, k], f[kind, k + 1]
             n = 0
             if f0 * f1 < 0.0:
-                roots[0] = _root(kind, u[k], u[k + 1], f0, f1, phi, gamma, cm, delay, a, b, c, d, ts, wp, wl, rp, rl)
+                roots[0] = _root(kind, u[k], u[k + 1], f0, f1, phi, gamma, cm, delay, a, b, c, d, lam, res, ts, lu, x)
                 n = 1
             else:  # an extremum heading for zero inside the interval: split the interval there
                 g0, g1 = f[kind + 3, k], f[kind + 3, k + 1]
                 if g0 * g1 < 0.0 and f0 * g0 < 0.0 and f0 * f1 > 0.0:
-                    um = _root(kind + 3, u[k], u[k + 1], g0, g1, phi, gamma, cm, delay, a, b, c, d, ts, wp, wl, rp, rl)
-                    lv, lu = _loop_at(phi, gamma, cm, delay, a, b, c, d, ts, math.exp(um), wp, wl, rp, rl)
-                    fm = _value(kind, lv, lu, math.exp(um) * ts)
+                    um = _root(kind + 3, u[k], u[k + 1], g0, g1, phi, gamma, cm, delay, a, b, c, d, lam, res, ts, lu, x)
+                    lv, lq = _loop_at(phi, gamma, cm, delay, a, b, c, d, lam, res, ts, math.exp(um), lu, x)
+                    fm = _value(kind, lv, lq, math.exp(um) * ts)
                     if fm * f0 < 0.0:
-                        roots[0] = _root(kind, u[k], um, f0, fm, phi, gamma, cm, delay, a, b, c, d, ts, wp, wl, rp, rl)
-                        roots[1] = _root(kind, um, u[k + 1], fm, f1, phi, gamma, cm, delay, a, b, c, d, ts, wp, wl, rp, rl)
+                        roots[0] = _root(kind, u[k], um, f0, fm, phi, gamma, cm, delay, a, b, c, d, lam, res, ts, lu, x)
+                        roots[1] = _root(kind, um, u[k + 1], fm, f1, phi, gamma, cm, delay, a, b, c, d, lam, res, ts, lu, x)
                         n = 2
             for r in range(n):
                 wr = math.exp(roots[r])
-                lv, lu = _loop_at(phi, gamma, cm, delay, a, b, c, d, ts, wr, wp, wl, rp, rl)
+                lv, lq = _loop_at(phi, gamma, cm, delay, a, b, c, d, lam, res, ts, wr, lu, x)
                 if kind == 0:
                     ang = math.degrees(math.atan2(lv.imag, lv.real))
                     pm = ang - 360.0 * math.floor(ang / 360.0) - 180.0
@@ -314,8 +342,8 @@ def _pair(
         if g0 > 0.0 and g1 <= 0.0:  # a peak of |S - 1/2|
             wr = w[k + 1]
             if g1 < 0.0:
-                wr = math.exp(_root(2, u[k], u[k + 1], g0, g1, phi, gamma, cm, delay, a, b, c, d, ts, wp, wl, rp, rl))
-            lv, lu = _loop_at(phi, gamma, cm, delay, a, b, c, d, ts, wr, wp, wl, rp, rl)
+                wr = math.exp(_root(2, u[k], u[k + 1], g0, g1, phi, gamma, cm, delay, a, b, c, d, lam, res, ts, lu, x))
+            lv, lq = _loop_at(phi, gamma, cm, delay, a, b, c, d, lam, res, ts, wr, lu, x)
             v = abs(1.0 / (1.0 + lv) - 0.5)
             if v > best:
                 best, disk_freq = v, wr
@@ -326,13 +354,30 @@ def _pair(
 @numba.njit(cache=True)
 def _pairs(
     phi: FloatArray, gamma: FloatArray, cm: FloatArray, delay: NDArray[np.int64],
-    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray,
-    kg: ComplexArray, dkg: ComplexArray, w: FloatArray, ts: float, out: FloatArray,
+    a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lam: ComplexArray, res: ComplexArray,
+    modal: NDArray[np.bool_], kg: ComplexArray, dkg: ComplexArray, w: FloatArray, ts: float, out: FloatArray,
 ) -> None:  # fmt: skip
-    """Every (law, plant) pair: ``out`` (C, S, 8)."""
+    """Every (law, plant) pair: ``out`` (C, S, 8); the law's modal form (``lam`` (C, nc), ``res`` (C, nc, 2)) where
+    ``modal``, else its solves."""
+    none = np.empty(0, dtype=np.complex128)
     for j in range(a.shape[0]):
+        lj = lam[j] if modal[j] else none
         for i in range(phi.shape[0]):
-            _pair(phi[i], gamma[i], cm[i], delay[i], a[j], b[j], c[j], d[j], kg[j], dkg[j], w, ts, out[j, i])
+            _pair(phi[i], gamma[i], cm[i], delay[i], a[j], b[j], c[j], d[j], lj, res[j], kg[j], dkg[j], w, ts, out[j, i])
+
+
+def _law_modes(a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[ComplexArray, ComplexArray, NDArray[np.bool_]]:
+    """Stacked laws' modal forms: poles (C, nc), residues (C, nc, 2) of ``K - d``, and whether each is usable (its
+    eigenvectors well conditioned; a nearly defective law is solved instead, :func:`_law_at`)."""
+    cands, nc = a.shape[0], a.shape[1]
+    if nc == 0:
+        return np.zeros((cands, 0), dtype=complex), np.zeros((cands, 0, 2), dtype=complex), np.zeros(cands, dtype=bool)
+    lam, vec = np.linalg.eig(a)
+    modal = np.linalg.cond(vec) <= 1e6
+    safe = np.where(modal[:, None, None], vec, np.eye(nc))
+    right = np.linalg.solve(safe, b.astype(complex))  # (C, nc, 2)
+    left = np.einsum("ci,cij->cj", c, safe)  # (C, nc)
+    return np.ascontiguousarray(lam, dtype=complex), np.ascontiguousarray(left[:, :, None] * right), np.asarray(modal)
 
 
 def pair_margins(
@@ -350,10 +395,12 @@ def pair_margins(
     kg, dkg = law_on_grid(a, b, c, d, np.exp(1j * w * sample_time))
     kg[:, -1] = kg[:, -1].real  # K(-1) is real
     out = np.empty((a.shape[0], phi.shape[0], len(OUT)))
+    assert phi.shape[1:] == (3, 3), "plants are packed to 3 states"
+    lam, res, modal = _law_modes(a, b, c)
     _pairs(
         np.ascontiguousarray(phi, dtype=np.float64), np.ascontiguousarray(gamma, dtype=np.float64),
         np.ascontiguousarray(cm, dtype=np.float64), np.ascontiguousarray(delay, dtype=np.int64),
-        a, b, c, d, kg, dkg, w, float(sample_time), out,
+        a, b, c, d, lam, res, modal, kg, dkg, w, float(sample_time), out,
     )  # fmt: skip
     return out
 
@@ -380,10 +427,11 @@ def closed_loops(
     rows = np.arange(s)
     late = delay > 0
     bp[~late, :nx] = gamma[~late]
-    ap[rows[late], :nx, nx + delay[late] - 1] = gamma[late]
-    bp[late, nx] = 1.0
-    for j in range(1, m):
-        ap[late, nx + j, nx + j - 1] = 1.0
+    if m > 0:
+        ap[rows[late], :nx, nx + delay[late] - 1] = gamma[late]
+        bp[late, nx] = 1.0
+        for j in range(1, m):
+            ap[late, nx + j, nx + j - 1] = 1.0
     cp = np.zeros((s, 2, npl))
     cp[:, :, :nx] = cm
     urow = np.zeros((cands, s, n))
