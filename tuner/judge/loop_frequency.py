@@ -137,11 +137,7 @@ def _law_at(
     _back(lu, x, 1)
     for i in range(nc):  # the second solve: (zI - A)^-1 X, the pivots replayed
         x[i, 3] = x[i, 0]
-    for col in range(nc):
-        piv = int(x[col, 2].real)
-        x[col, 3], x[piv, 3] = x[piv, 3], x[col, 3]
-        for r in range(col + 1, nc):
-            x[r, 3] -= lu[r, col] * x[col, 3]
+    _forward(lu, x)
     _back(lu, x, 3)
     dky = 0j
     for i in range(nc):
@@ -149,16 +145,25 @@ def _law_at(
         kd += c[i] * x[i, 1]
         dky -= c[i] * x[i, 3]
         x[i, 3] = x[i, 1]
-    for col in range(nc):
-        piv = int(x[col, 2].real)
-        x[col, 3], x[piv, 3] = x[piv, 3], x[col, 3]
-        for r in range(col + 1, nc):
-            x[r, 3] -= lu[r, col] * x[col, 3]
+    _forward(lu, x)
     _back(lu, x, 3)
     dkd = 0j
     for i in range(nc):
         dkd -= c[i] * x[i, 3]
     return ky, kd, dky, dkd
+
+
+@numba.njit(cache=True)
+def _forward(lu: ComplexArray, x: ComplexArray) -> None:
+    """Column 3 of ``x`` <- ``L^-1 P`` of it: the factorisation's row swaps (kept in column 2; whole rows were swapped,
+    the multipliers with them) all first, then forward substitution with the unit lower triangle of ``lu``."""
+    n = lu.shape[0]
+    for col in range(n):
+        piv = int(x[col, 2].real)
+        x[col, 3], x[piv, 3] = x[piv, 3], x[col, 3]
+    for col in range(n):
+        for r in range(col + 1, n):
+            x[r, 3] -= lu[r, col] * x[col, 3]
 
 
 @numba.njit(cache=True)
@@ -258,16 +263,67 @@ def _root(
 
 
 @numba.njit(cache=True)
+def _near_poles(poles: ComplexArray, theta_min: float, ratio: float) -> FloatArray:
+    """Extra angles [rad] around every pole within a grid step of the unit circle (the coarse grid's spacing is
+    ``ratio``): at the pole's angle and at ``±delta 2^k`` from it, ``delta = |1 - |p||``, up to one grid step; a
+    feature of the response narrower than the grid comes from such a pole (open loop: a peak of ``L``; closed
+    loop: a peak of ``S``)."""
+    out = np.empty(poles.size * 64)
+    n = 0
+    step = ratio - 1.0
+    for p in poles:
+        r = abs(p)
+        if not (r > 0.5):  # nan included
+            continue
+        ang = abs(math.atan2(p.imag, p.real))
+        delta = abs(1.0 - r)
+        if ang <= theta_min or delta >= step * ang:
+            continue
+        if ang < math.pi:
+            out[n] = ang
+            n += 1
+        o = max(0.5 * delta, 1e-9 * ang)
+        while o < step * ang and n < out.size - 2:
+            if ang - o > theta_min:
+                out[n] = ang - o
+                n += 1
+            if ang + o < math.pi:
+                out[n] = ang + o
+                n += 1
+            o *= 2.0
+    return np.sort(out[:n])
+
+
+@numba.njit(cache=True)
+def _merged(wg: FloatArray, extra: FloatArray) -> tuple[FloatArray, NDArray[np.int64]]:
+    """The grid ``wg`` and the sorted ``extra`` frequencies merged; ``src`` is each one's grid index, -1 for an extra."""
+    n = wg.size + extra.size
+    w = np.empty(n)
+    src = np.empty(n, dtype=np.int64)
+    i = j = 0
+    for k in range(n):
+        if j < extra.size and (i >= wg.size - 1 or extra[j] < wg[i]):  # the Nyquist frequency stays last
+            w[k], src[k] = extra[j], -1
+            j += 1
+        else:
+            w[k], src[k] = wg[i], i
+            i += 1
+    return w, src
+
+
+@numba.njit(cache=True)
 def _pair(
     phi: FloatArray, gamma: FloatArray, cm: FloatArray, delay: int,
     a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lam: ComplexArray, res: ComplexArray,
-    kg: ComplexArray, dkg: ComplexArray, w: FloatArray, ts: float, out: FloatArray,
+    kg: ComplexArray, dkg: ComplexArray, wg: FloatArray, poles: ComplexArray, ts: float, out: FloatArray,
 ) -> None:  # fmt: skip
-    """The margins of one pair into ``out`` (:data:`OUT`); ``kg``, ``dkg`` (W, 2): the law and its dK/dz on the grid ``w``."""
-    nw = w.size
-    nx, nc = phi.shape[0], a.shape[0]
+    """The margins of one pair into ``out`` (:data:`OUT`); ``kg``, ``dkg`` (W, 2): the law and its dK/dz on the grid
+    ``wg``; ``poles``: the loop's poles, open and closed (:func:`_near_poles` adds frequencies around them)."""
+    nc = a.shape[0]
     lu = np.empty((max(nc, 1), max(nc, 1)), dtype=np.complex128)
     x = np.empty((max(nc, 1), 4), dtype=np.complex128)
+    w, src = _merged(wg, _near_poles(poles, wg[0] * ts, wg[1] / wg[0]) / ts)
+    nw = w.size
     u = np.log(w)
     f = np.empty((5, nw))  # the five kinds of _value on the grid
     bal = np.empty(nw)
@@ -277,9 +333,13 @@ def _pair(
         z = complex(math.cos(theta), math.sin(theta))
         if k == nw - 1:
             z = -1.0 + 0j
-        py, pd, dpy, dpd = _plant_at(phi, gamma, cm, z)
-        lv, lq = _assemble(kg[k, 0] * py + kg[k, 1] * pd, dkg[k, 0] * py + dkg[k, 1] * pd + kg[k, 0] * dpy + kg[k, 1] * dpd,
-                           z, delay, w[k], ts)  # fmt: skip
+        j = src[k]
+        if j >= 0:
+            py, pd, dpy, dpd = _plant_at(phi, gamma, cm, z)
+            lv, lq = _assemble(kg[j, 0] * py + kg[j, 1] * pd, dkg[j, 0] * py + dkg[j, 1] * pd + kg[j, 0] * dpy + kg[j, 1] * dpd,
+                               z, delay, w[k], ts)  # fmt: skip
+        else:
+            lv, lq = _loop_at(phi, gamma, cm, delay, a, b, c, d, lam, res, ts, w[k], lu, x)
         if k == nw - 1:  # L(-1) is real and dL/du imaginary there: rounding must not fake a crossing
             lv = complex(lv.real, 0.0)
             lq = complex(0.0, lq.imag)
@@ -355,7 +415,8 @@ def _pair(
 def _pairs(
     phi: FloatArray, gamma: FloatArray, cm: FloatArray, delay: NDArray[np.int64],
     a: FloatArray, b: FloatArray, c: FloatArray, d: FloatArray, lam: ComplexArray, res: ComplexArray,
-    modal: NDArray[np.bool_], kg: ComplexArray, dkg: ComplexArray, w: FloatArray, ts: float, out: FloatArray,
+    modal: NDArray[np.bool_], kg: ComplexArray, dkg: ComplexArray, w: FloatArray, poles: ComplexArray, ts: float,
+    out: FloatArray,
 ) -> None:  # fmt: skip
     """Every (law, plant) pair: ``out`` (C, S, 8); the law's modal form (``lam`` (C, nc), ``res`` (C, nc, 2)) where
     ``modal``, else its solves."""
@@ -363,7 +424,8 @@ def _pairs(
     for j in range(a.shape[0]):
         lj = lam[j] if modal[j] else none
         for i in range(phi.shape[0]):
-            _pair(phi[i], gamma[i], cm[i], delay[i], a[j], b[j], c[j], d[j], lj, res[j], kg[j], dkg[j], w, ts, out[j, i])
+            _pair(phi[i], gamma[i], cm[i], delay[i], a[j], b[j], c[j], d[j], lj, res[j], kg[j], dkg[j], w, poles[j, i], ts,
+                  out[j, i])
 
 
 def _law_modes(a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[ComplexArray, ComplexArray, NDArray[np.bool_]]:
@@ -383,12 +445,15 @@ def _law_modes(a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[ComplexArra
 def pair_margins(
     law: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
     phi: FloatArray, gamma: FloatArray, cm: FloatArray, delay: NDArray[np.int64], sample_time: float,
+    closed: ComplexArray | None = None,
 ) -> FloatArray:  # fmt: skip
     """Margins (C, S, 8) (columns :data:`OUT`) of stacked laws ``(a (C, nc, nc), b (C, nc, 2), c (C, nc), d (C, 2))`` on
     every plant ``phi (S, n, n), gamma (S, n), cm (S, 2, n) = [Cy; Cd], delay (S,)`` [samples] at ``sample_time`` [s].
 
     Units: gain margins [dB], phase [deg], delay [ms], disk (a number), frequencies [rad/s]; ``inf`` where
-    there is no crossing of that kind, ``nan`` frequencies with it. Stability is not checked here.
+    there is no crossing of that kind, ``nan`` frequencies with it. Stability is not checked here; ``closed`` (C, S, N)
+    are the closed loops' eigenvalues if the caller has them (:func:`closed_loops`; computed here otherwise): with the
+    plant's and the law's poles they place extra frequencies where the response has features narrower than the grid.
     """
     a, b, c, d = (np.ascontiguousarray(x, dtype=np.float64) for x in law)
     w = grid(sample_time)
@@ -397,10 +462,17 @@ def pair_margins(
     out = np.empty((a.shape[0], phi.shape[0], len(OUT)))
     assert phi.shape[1:] == (3, 3), "plants are packed to 3 states"
     lam, res, modal = _law_modes(a, b, c)
+    if closed is None:
+        closed = np.linalg.eigvals(closed_loops((a, b, c, d), phi, gamma, cm, delay)[0])
+    cands, s = a.shape[0], phi.shape[0]
+    opened = [np.broadcast_to(np.linalg.eigvals(phi)[None], (cands, s, 3))]
+    if a.shape[1]:
+        opened.append(np.broadcast_to(np.linalg.eigvals(a)[:, None], (cands, s, a.shape[1])))
+    poles = np.ascontiguousarray(np.concatenate([closed, *opened], axis=-1), dtype=complex)
     _pairs(
         np.ascontiguousarray(phi, dtype=np.float64), np.ascontiguousarray(gamma, dtype=np.float64),
         np.ascontiguousarray(cm, dtype=np.float64), np.ascontiguousarray(delay, dtype=np.int64),
-        a, b, c, d, lam, res, modal, kg, dkg, w, float(sample_time), out,
+        a, b, c, d, lam, res, modal, kg, dkg, w, poles, float(sample_time), out,
     )  # fmt: skip
     return out
 

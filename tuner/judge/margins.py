@@ -42,7 +42,7 @@ from tuner.judge.linear_law import LinearLaw
 from tuner.judge.loop_frequency import GRID, W_MIN, closed_loops, pair_margins
 
 __all__ = [
-    "GRID", "MARGINS", "W_MIN", "LoopMargins", "Plants", "closed_loop", "loop_margins", "margins_of", "stable_pairs",
+    "GRID", "MARGINS", "W_MIN", "LoopMargins", "Plants", "closed_loop", "closed_poles", "loop_margins", "margins_of",
     "worst_margins",
 ]  # fmt: skip
 
@@ -116,16 +116,17 @@ def _stacked(law: LinearLaw) -> tuple[FloatArray, FloatArray, FloatArray, FloatA
     return a, b, c, d
 
 
-def stable_pairs(law: LinearLaw, plants: Plants) -> NDArray[np.bool_]:
-    """Whether each (law, plant) unsaturated closed loop is stable (every eigenvalue inside the unit circle): (C, S)."""
+def closed_poles(law: LinearLaw, plants: Plants) -> NDArray[np.complex128]:
+    """The eigenvalues of each (law, plant) unsaturated closed loop: (C, S, N)."""
     acl, _ = closed_loops(_stacked(law), plants.phi, plants.gamma, plants.cm, plants.delay)
-    return np.asarray(np.abs(np.linalg.eigvals(acl)).max(axis=-1) < 1.0)
+    return np.asarray(np.linalg.eigvals(acl), dtype=np.complex128)
 
 
 def margins_of(law: LinearLaw, plants: Plants) -> LoopMargins:
     """Margins of stacked laws (C, or a single law: C = 1) on every plant, arrays (C, S) (module docstring)."""
-    out = pair_margins(_stacked(law), plants.phi, plants.gamma, plants.cm, plants.delay, plants.sample_time)
-    stable = stable_pairs(law, plants)
+    poles = closed_poles(law, plants)
+    stable = np.abs(poles).max(axis=-1) < 1.0  # every eigenvalue inside the unit circle
+    out = pair_margins(_stacked(law), plants.phi, plants.gamma, plants.cm, plants.delay, plants.sample_time, poles)
 
     def unless_unstable(v: FloatArray) -> FloatArray:
         return np.where(stable, v, 0.0)
