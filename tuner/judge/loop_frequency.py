@@ -424,8 +424,8 @@ def _pairs(
     for j in range(a.shape[0]):
         lj = lam[j] if modal[j] else none
         for i in range(phi.shape[0]):
-            _pair(phi[i], gamma[i], cm[i], delay[i], a[j], b[j], c[j], d[j], lj, res[j], kg[j], dkg[j], w, poles[j, i], ts,
-                  out[j, i])
+            aj, bj, cj, dj = a[j], b[j], c[j], d[j]
+            _pair(phi[i], gamma[i], cm[i], delay[i], aj, bj, cj, dj, lj, res[j], kg[j], dkg[j], w, poles[j, i], ts, out[j, i])
 
 
 def _law_modes(a: FloatArray, b: FloatArray, c: FloatArray) -> tuple[ComplexArray, ComplexArray, NDArray[np.bool_]]:

@@ -23,7 +23,8 @@ bracketed there (an extremum inside a grid interval splits it) and refined on th
   ``alpha = 1 / max_w |S - 1/2|``, ``S = 1 / (1 + L)``; the loop stays stable for any gain and phase
   change inside the disk it defines (alpha 0.4 is a ±3.5 dB, ±22.6° disk).
 
-A scenario whose unsaturated closed loop is unstable has every margin 0 (there is no robustness to speak of); its step fails anyway.
+A scenario whose unsaturated closed loop is unstable has every margin 0 (there is no robustness to speak of);
+its step fails anyway.
 """
 
 from __future__ import annotations

@@ -20,7 +20,7 @@ from plant.uncertainty import scenarios
 from runtime.laws import LQRGains
 from support import REPO
 from tuner.design.axis import design
-from tuner.design.margin_goal import GRID, GUARD, W_MIN, _plant_response, grid_margins, servo_laws
+from tuner.design.margin_goal import GUARD, margin_term, servo_laws
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.linear_law import linear_law
 from tuner.judge.margins import loop_margins
@@ -128,27 +128,25 @@ def test_a_floor_no_design_meets_is_reported_as_binding_and_by_how_much() -> Non
     assert gm.min() > 12.0
 
 
-def test_the_search_grid_agrees_with_the_judge_within_its_guard() -> None:
-    """The search's interpolated margins (tuner.design.margin_goal) against the judge's refined ones
-    (tuner.judge.margins) for the paper's LQR and two detuned versions on all 66 pitch scenarios: every difference is
-    under a fifth of the guard, relative to the larger of the value and the paper spec's floor (where a margin is
-    near its floor, relative to the floor: the search's relative margin is off by less than its guard)."""
+def test_the_search_term_is_the_judges_margins() -> None:
+    """The search's margin term (tuner.design.margin_goal) judges with the judge's own implementation
+    (tuner.judge.margins): for the paper's LQR and two detuned versions on all 66 pitch scenarios its relative
+    margins are the judge's, floor by floor, to rounding (one implementation, issue 11)."""
+    from tuner.design.goal import Goal
+
     rig, spec = load_rig("paper"), load_spec()
     req = spec.requirements("pitch")
     batch = scenario_batch(scenarios(rig, "pitch", spec.robustness), TS)
-    w = np.geomspace(W_MIN, np.pi / TS, GRID)
-    plant = _plant_response(batch, w)
-    for f in (0.5, 0.8, 1.0):
-        servo = LQRGains((33.1 * f, 7.9 * f), 50.0 * f).servo(50.0)
-        row = np.array([[servo.kr, servo.ky, servo.ki, servo.kd, servo.tf, servo.u_max]])
-        ours = grid_margins(servo_laws(row, TS), plant, w, TS)
+    term = margin_term(req, batch, Goal("robust"))
+    assert term is not None
+    servos = [LQRGains((33.1 * f, 7.9 * f), 50.0 * f).servo(50.0) for f in (0.5, 0.8, 1.0)]
+    rows = np.array([[s.kr, s.ky, s.ki, s.kd, s.tf, s.u_max] for s in servos])
+    rel = term.relative(servo_laws(rows, TS), np.arange(len(batch)))  # (3, 66, 4)
+    for c, servo in enumerate(servos):
         judge = loop_margins(linear_law(servo, TS), batch)
         assert judge.stable.all()
-        for name in ("gain_margin_db", "phase_margin_deg", "delay_margin_ms", "disk_margin"):
-            floor = getattr(req, name)
-            exact = judge.value(name)
-            diff = np.abs(ours[name][0] - exact) / np.maximum(floor, exact)
-            assert np.nanmax(np.where(np.isinf(exact), 0.0, diff)) < GUARD / 5, (f, name)
+        for j, (name, floor) in enumerate(term.floors().items()):
+            assert np.allclose(rel[c, :, j], (judge.value(name) - floor) / floor, rtol=1e-9, atol=1e-12), (c, name)
 
 
 def test_the_mpc_screen_puts_the_candidates_that_meet_the_floors_first() -> None:
