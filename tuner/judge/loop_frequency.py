@@ -463,7 +463,7 @@ def pair_margins(
     assert phi.shape[1:] == (3, 3), "plants are packed to 3 states"
     lam, res, modal = _law_modes(a, b, c)
     if closed is None:
-        closed = np.linalg.eigvals(closed_loops((a, b, c, d), phi, gamma, cm, delay)[0])
+        closed = np.asarray(np.linalg.eigvals(closed_loops((a, b, c, d), phi, gamma, cm, delay)[0]), dtype=np.complex128)
     cands, s = a.shape[0], phi.shape[0]
     opened = [np.broadcast_to(np.linalg.eigvals(phi)[None], (cands, s, 3))]
     if a.shape[1]:

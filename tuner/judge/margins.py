@@ -132,7 +132,8 @@ def margins_of(law: LinearLaw, plants: Plants) -> LoopMargins:
     def unless_unstable(v: FloatArray) -> FloatArray:
         return np.where(stable, v, 0.0)
 
-    return LoopMargins(*(unless_unstable(out[..., j]) for j in range(5)), stable, out[..., 5], out[..., 6], out[..., 7])
+    upper, lower, phase, delay, disk = (unless_unstable(out[..., j]) for j in range(5))
+    return LoopMargins(upper, lower, phase, delay, disk, stable, out[..., 5], out[..., 6], out[..., 7])
 
 
 def loop_margins(law: LinearLaw, plants: Sequence[DiscretePlant] | ScenarioBatch) -> LoopMargins:

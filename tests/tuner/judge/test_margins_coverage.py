@@ -45,6 +45,7 @@ def _reference(law: LinearLaw, plant: ct.StateSpace, w_peak: float) -> tuple[flo
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         gm, pm, _sm, _w180, _wc, _ws = ct.stability_margins(loop, returnall=True)
+
     # every crossing python-control finds, polished on its own response (its polynomial method loses digits on the
     # MPC's higher-order loop; the FRD fallback interpolates)
     def at(w: float) -> complex:
@@ -64,6 +65,7 @@ def _reference(law: LinearLaw, plant: ct.StateSpace, w_peak: float) -> tuple[flo
     dense = np.geomspace(W_MIN, np.pi / TS, 8001)[:-1]
     resp = np.asarray(loop.frequency_response(dense).complex).ravel()
     mag, im = np.log(np.abs(resp)), resp.imag
+
     def union(theirs: list[float], grid: list[float]) -> list[float]:  # python-control's, where not on the grid's
         return grid + [w for w in theirs if not any(abs(w - v) < 2e-3 * v for v in grid)]
 
@@ -157,7 +159,8 @@ def test_every_margin_on_random_interior_plants_agrees_with_python_control(which
     checked = 0
     for i, p in enumerate(params):
         if not ours.stable[i]:  # no margins to compare; python-control agrees it is unstable
-            assert np.abs(ct.poles(ct.feedback(-(ct.ss(law.a, law.b, law.c[None, :], law.d[None, :], TS) * _plant(*p)), 1))).max() > 1
+            k = ct.ss(law.a, law.b, law.c[None, :], law.d[None, :], TS)
+            assert np.abs(ct.poles(ct.feedback(-(k * _plant(*p)), 1))).max() > 1
             continue
         _check(law, ours, i, _plant(*p))
         checked += 1
