@@ -9,10 +9,15 @@ wrapping those two methods.
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable
 from typing import Any
+
+# A script's own directory comes first on sys.path, and benchmarks/runtime.py would shadow the runtime package.
+if os.path.dirname(os.path.abspath(__file__)) in sys.path:
+    sys.path.remove(os.path.dirname(os.path.abspath(__file__)))
 
 from plant.rig import load_rig
 from tuner.design import margin_goal

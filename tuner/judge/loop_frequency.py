@@ -457,11 +457,17 @@ def pair_margins(
     """
     a, b, c, d = (np.ascontiguousarray(x, dtype=np.float64) for x in law)
     w = grid(sample_time)
-    kg, dkg = law_on_grid(a, b, c, d, np.exp(1j * w * sample_time))
+    z = np.exp(1j * w * sample_time)
+    lam, res, modal = _law_modes(a, b, c)
+    q = 1.0 / (z[None, :, None] - lam[:, None, :])  # (C, W, nc): the modal form where usable (most laws)
+    kg = np.einsum("cwi,cij->cwj", q, res) + d[:, None, :]
+    dkg = -np.einsum("cwi,cij->cwj", q * q, res)
+    if not modal.all():  # nearly defective laws: solved
+        bad = ~modal
+        kg[bad], dkg[bad] = law_on_grid(a[bad], b[bad], c[bad], d[bad], z)
     kg[:, -1] = kg[:, -1].real  # K(-1) is real
     out = np.empty((a.shape[0], phi.shape[0], len(OUT)))
     assert phi.shape[1:] == (3, 3), "plants are packed to 3 states"
-    lam, res, modal = _law_modes(a, b, c)
     if closed is None:
         closed = np.asarray(np.linalg.eigvals(closed_loops((a, b, c, d), phi, gamma, cm, delay)[0]), dtype=np.complex128)
     cands, s = a.shape[0], phi.shape[0]

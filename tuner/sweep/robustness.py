@@ -42,7 +42,8 @@ from tuner.sweep.zoh import scenario_batch
 __all__ = ["PART", "RobustJudge", "draws_of", "robust_judge"]
 
 PART = 1024
-"""Scenarios judged per piece: the margins' frequency grid is 1,200 complex numbers per scenario (20 MB a piece)."""
+"""Scenarios judged per piece (the margins' kernel, :mod:`tuner.judge.loop_frequency`, works one scenario at a time;
+a piece bounds the closed loops' eigenvalue problem, 1,024 small matrices)."""
 
 
 @dataclass(frozen=True)
