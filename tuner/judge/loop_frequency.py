@@ -6,8 +6,9 @@ with the negative-feedback convention of python-control::
 
     L(z) = -z^-D K(z) [Py(z); Pd(z)],   [Py; Pd] = [Cy; Cd] (zI - Phi)^-1 Gamma,   K(z) = c (zI - A)^-1 b + d,   z = e^{j w Ts}
 
-is evaluated exactly (a pivoted solve of ``zI - Phi`` and of ``zI - A`` at every frequency, no modal form
-to condition) with its derivative ``dL/du`` in ``u = log w``, by a numba kernel, one pair at a time:
+is evaluated exactly with its derivative ``dL/du`` in ``u = log w`` (the plant's ``(zI - Phi)^-1`` by its 3x3
+adjugate, defective plants included; the law by its modal form, or a pivoted LU of ``zI - A`` when its
+eigenvectors are ill conditioned), by a numba kernel, one pair at a time:
 
 1. **Coarse grid.** :data:`GRID` log-spaced frequencies from :data:`W_MIN` to the Nyquist frequency pi/Ts
    (:func:`grid`, the one place that defines it): a step of 6.6 % in frequency at 100 Hz.
