@@ -93,14 +93,11 @@ def test_delay_margin_is_the_extra_delay_the_loop_survives() -> None:
     assert np.abs(ct.poles(ct.feedback(loop * z ** (-above), 1))).max() > 1
 
 
-def test_an_unstable_scenario_has_no_margin_and_the_set_costs_under_a_second() -> None:
-    import time
-
+def test_an_unstable_scenario_has_no_margin() -> None:
+    """(Its cost is measured in benchmarks/sweep_robustness.py, not timed here.)"""
     rig = load_rig("paper")
     plants = [c.discrete(TS) for c in scenarios(rig, "pitch")]
     hot = PIDGains(400.0, 30.0, 8.0).servo(50.0)  # kp far past the gain margin
-    started = time.perf_counter()
     m = loop_margins(linear_law(hot, TS), plants)
-    assert time.perf_counter() - started < 2.0  # a loaded CI machine; ~0.1 s unloaded
     assert not m.stable.any()
     assert np.all(m.disk_margin == 0) and np.all(m.phase_margin_deg == 0)
