@@ -29,7 +29,6 @@ from runtime.estimator import TIME_CONSTANT
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
-from tuner.design.envelope import refine
 from tuner.design.families import Family, family
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import MARGINS_NOTE, margin_term, servo_laws
@@ -167,6 +166,8 @@ def design(
                 best, best_score = cand, sc
             stages.append({"stage": "nelder-mead (Riccati map)", "score": best_score, "seconds": time.perf_counter() - started})
         say(f"{axis} {controller}: IPOPT envelope refinement")
+        from tuner.design.envelope import refine  # casadi: only with ENVELOPE set (0.3 s of every command otherwise)
+
         cols, idx = free
         lo = [fam.lower[i] for i in idx]
         hi = [fam.upper[i] for i in idx]

@@ -6,10 +6,7 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
+from matplotlib.figure import Figure  # not pyplot: 0.2 s less to import, no global figures; .png saves through Agg
 
 from tuner.design.axis import Design
 from tuner.design.front import Front
@@ -22,7 +19,8 @@ __all__ = ["plot_fronts"]
 def plot_fronts(fronts: Sequence[Front], recommended: Design, req: Requirements, path: Path, rig_name: str) -> Path:
     """One PNG for one axis: a line per family through its front points, fastest left; a star on ``recommended``."""
     axis = fronts[0].axis
-    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    fig = Figure(figsize=(7.5, 5.0))
+    ax = fig.subplots()
     for f in fronts:
         xs = [settling(d) for d in f.points]
         ys = [100 * d.assessment.margin for d in f.points]
@@ -41,5 +39,4 @@ def plot_fronts(fronts: Sequence[Front], recommended: Design, req: Requirements,
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

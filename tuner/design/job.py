@@ -16,7 +16,6 @@ from runtime.laws import CONTROLLERS
 from tuner.design.axis import Design
 from tuner.design.claim import claimed
 from tuner.design.front import Front, front_csv, front_file, trace_front
-from tuner.design.front_plot import plot_fronts
 from tuner.design.knob import design_to
 from tuner.design.plot import plot_axis
 from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
@@ -191,6 +190,8 @@ def run_design_job(
         for a in recommended:
             plot_axis([d for d in designs if d.axis == a], spec.requirements(a), stage / f"{a}.png", rig.name)
             if fronts:
+                from tuner.design.front_plot import plot_fronts
+
                 mine = [f for f in fronts if f.axis == a]
                 plot_fronts(mine, recommended[a], spec.requirements(a), stage / f"front-{a}.png", rig.name)
         summary = _summary(designs, recommendations, rig, spec, nominal_only, time.perf_counter() - started, fronts)

@@ -29,7 +29,6 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 from numpy.typing import NDArray
-from scipy.stats import qmc
 
 from plant.errors import InputError
 from plant.models import DiscretePlant
@@ -39,6 +38,7 @@ from runtime.mpc_model import MpcMatrices, MpcModel, MpcTuning, build
 from tuner.design.goal import Goal
 from tuner.design.margin_goal import MarginTerm, margin_term, stacked
 from tuner.design.search import SEARCH_BAND
+from tuner.design.sobol import scrambled_sobol
 from tuner.judge.command_noise import command_noise
 from tuner.judge.evaluator import ScenarioBatch, scenario_batch
 from tuner.judge.linear_law import mpc_linear_law
@@ -197,7 +197,7 @@ def search(
                      margins=margin_term(req, batch, goal or Goal("fast"), mpc=True))  # fmt: skip
     lo, hi = BOUNDS[:, 0], BOUNDS[:, 1]
     drawn = n * (MARGIN_POOL if judge.margins is not None else 1)
-    theta = lo + (hi - lo) * qmc.Sobol(len(BOUNDS), scramble=True, seed=seed).random(drawn)
+    theta = lo + (hi - lo) * scrambled_sobol(len(BOUNDS), drawn, seed)
     if judge.margins is not None:  # the margin floors pre-screen a larger pool: the twin simulates the n that meet them
         pooled = [judge.built(row) for row in theta]
         ok = np.array([i for i, m in enumerate(pooled) if m is not None], dtype=np.int64)

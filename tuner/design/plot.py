@@ -6,11 +6,8 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.figure import Figure  # not pyplot: 0.2 s less to import, no global figures; .png saves through Agg
 
 from tuner.design.axis import Design
 from tuner.judge.report import REQUIREMENTS
@@ -34,7 +31,8 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
     """One PNG per axis: a column per design, output (deg or deg/s) above, demand u [PWM] below."""
     axis = designs[0].axis
     unit = "deg/s" if axis == "yaw" else "deg"
-    fig, axes = plt.subplots(2, len(designs), figsize=(4.6 * len(designs), 6.4), squeeze=False, sharex=True)
+    fig = Figure(figsize=(4.6 * len(designs), 6.4))
+    axes = fig.subplots(2, len(designs), squeeze=False, sharex=True)
     for col, d in enumerate(designs):
         ev = d.assessment.evaluation
         assert ev.y is not None and ev.u is not None
@@ -80,5 +78,4 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
-    plt.close(fig)
     return path

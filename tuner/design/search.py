@@ -15,11 +15,11 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.optimize
 from numpy.typing import NDArray
-from scipy.stats import qmc
 
 from tuner.design.families import Family
 from tuner.design.margin_goal import MarginTerm, servo_laws
 from tuner.design.objective import OVERSHOOT_FLOOR, score
+from tuner.design.sobol import scrambled_sobol
 from tuner.judge.evaluator import ScenarioBatch, evaluate
 from tuner.judge.loop_stability import command_noise_batch
 from tuner.judge.spec import Requirements
@@ -84,8 +84,7 @@ class Judge:
 
 def screen(judge: Judge, subset: ScenarioBatch, n: int, keep: int, seed: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
     """Global stage: the best ``keep`` of ``n`` Sobol candidates, as (theta (keep, dim), score (keep,)) best first."""
-    sobol = qmc.Sobol(judge.family.dim, scramble=True, seed=seed)
-    theta = judge.family.from_unit(sobol.random(n))
+    theta = judge.family.from_unit(scrambled_sobol(judge.family.dim, n, seed))  # scipy's qmc.Sobol points
     coarse = judge(theta, subset)
     top = np.argsort(-coarse, kind="stable")[:keep]
     fine = judge(theta[top])

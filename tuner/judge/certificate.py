@@ -48,7 +48,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-import cvxpy as cp
 import numpy as np
 import scipy.linalg
 from numpy.typing import NDArray
@@ -231,6 +230,9 @@ class _LyapunovLMI:
     """The LMIs at a given rho in delta form, compiled once (c = (1 - rho^2) / Ts is a cvxpy parameter)."""
 
     def __init__(self, mats: Sequence[FloatArray], sample_time: float) -> None:
+        import cvxpy as cp  # only here: the fallback is rare, and importing cvxpy costs every `tune design` 0.2 s
+
+        self.cp = cp
         size = mats[0].shape[0]
         eye = np.eye(size)
         self.mats = mats
@@ -248,6 +250,7 @@ class _LyapunovLMI:
 
     def solve(self, rho: float) -> FloatArray | None:
         """A P (balanced coordinates) that passes the numpy check at ``rho``, or None."""
+        cp = self.cp
         self.c.value = (1.0 - rho * rho) / self.sample_time
         for name in SOLVERS:
             try:

@@ -10,6 +10,21 @@ worst cases in constant memory, :mod:`~tuner.sweep.margin` bisects the robustnes
 :func:`~tuner.sweep.run.run_sweep` is the one call the CLI makes.
 """
 
-from tuner.sweep.run import SweepOptions, SweepResult, run_sweep
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from tuner.sweep.run import SweepOptions, SweepResult, run_sweep
 
 __all__ = ["SweepOptions", "SweepResult", "run_sweep"]
+
+
+def __getattr__(name: str) -> Any:
+    """``tuner.sweep.run_sweep`` etc. on first use: `tune design` imports :mod:`tuner.sweep.noise` and
+    :mod:`tuner.sweep.zoh` only, and should not pay for the sweep's engine, report and plots (0.1-0.3 s)."""
+    if name in __all__:
+        from tuner.sweep import run
+
+        return getattr(run, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
