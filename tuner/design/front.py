@@ -34,6 +34,7 @@ from plant.rig import Rig
 from tuner.design.axis import Design, design
 from tuner.design.claim import claimed
 from tuner.design.goal import Goal
+from tuner.design.parallel import Submit, inline
 from tuner.design.recommend import disk_margin, settling
 from tuner.judge.spec import Spec
 
@@ -101,26 +102,32 @@ def non_dominated(designs: list[Design]) -> list[Design]:
 
 def trace_front(
     rig: Rig, spec: Spec, axis: str, controller: str, n: int, *, seed: int = 0, nominal_only: bool = False,
-    progress: Callable[[str], None] | None = None, effort: float = 1.0,
+    progress: Callable[[str], None] | None = None, effort: float = 1.0, submit: Submit = inline,
 ) -> Front:  # fmt: skip
     """Search ``n`` designs of ``controller`` on ``axis`` and keep the front (module docstring).
 
     ``effort`` scales every search's budget (:func:`tuner.design.axis.design`); the interior points get
-    :data:`INTERIOR_EFFORT` of it.
+    :data:`INTERIOR_EFFORT` of it. The searches and claims go through ``submit`` (:mod:`tuner.design.parallel`: at once
+    in this process by default); the front is the same either way.
     """
     check_front_size(n)
     started = time.perf_counter()
     run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress)
-    robust = design(rig, spec, axis, controller, goal=Goal("robust"), effort=effort, **run)
-    fast = design(rig, spec, axis, controller, goal=Goal("fast"), effort=effort, **run)
+    ends = [submit(design, rig, spec, axis, controller, goal=Goal(g), effort=effort, **run) for g in ("robust", "fast")]
+    robust, fast = (f.result() for f in ends)
     searched = [fast, robust]
     if fast.assessment.passed and robust.assessment.passed and settling(fast) < settling(robust):
-        for target in np.linspace(settling(fast), settling(robust), n)[1:-1]:
-            goal = Goal("settling", float(target))
-            # the fast end meets every goal, the last point a slightly tighter one; not the MPC's (WARM_STARTED)
-            warm = [d.theta for d in (fast, searched[-1]) if d.theta is not None] if controller in WARM_STARTED else []
-            searched.append(design(rig, spec, axis, controller, goal=goal, effort=effort * INTERIOR_EFFORT, warm=warm, **run))
-    searched = [claimed(d, rig, spec) for d in searched]  # beyond the scenarios: interior plants and command noise
+        interior = [Goal("settling", float(t)) for t in np.linspace(settling(fast), settling(robust), n)[1:-1]]
+        budget = effort * INTERIOR_EFFORT
+        if controller in WARM_STARTED:  # the fast end meets every goal, the last point a slightly tighter one
+            for goal in interior:
+                warm = [d.theta for d in (fast, searched[-1]) if d.theta is not None]
+                searched.append(submit(design, rig, spec, axis, controller, goal=goal, effort=budget, warm=warm, **run).result())
+        else:  # independent of each other: searched at once where submit has workers
+            pending = [submit(design, rig, spec, axis, controller, goal=goal, effort=budget, **run) for goal in interior]
+            searched += [f.result() for f in pending]
+    # beyond the scenarios: interior plants and command noise
+    searched = [f.result() for f in [submit(claimed, d, rig, spec) for d in searched]]
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
     if not points:  # the most robust failing design stands for the family: kept, so not counted as dropped

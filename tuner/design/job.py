@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import tempfile
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor, as_completed
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -17,12 +19,13 @@ from tuner.design.axis import Design
 from tuner.design.claim import claimed
 from tuner.design.front import Front, front_csv, front_file, trace_front
 from tuner.design.knob import design_to
+from tuner.design.parallel import Submit, pool, workers
 from tuner.design.plot import plot_axis
 from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
 from tuner.design.worst_case import tune_robustly
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
-from tuner.judge.spec import Spec
+from tuner.judge.spec import Requirements, Spec
 from tuner.outputs import DirectoryOutput
 
 __all__ = [
@@ -130,6 +133,7 @@ def run_design_job(
     objective: str | None = None,
     front: int | None = None,
     effort: float = 1.0,
+    jobs: int | None = None,
 ) -> DesignJob:
     """Tune each (axis, controller) of ``plan`` and write the results into ``out``, replacing it whole.
 
@@ -144,40 +148,59 @@ def run_design_job(
     ``front`` the number of designs of each family's front (:mod:`tuner.design.front`), written under
     ``front/`` with ``front.csv`` and ``front-<axis>.png``; the family's gain file is then its front's
     recommended point. Each axis's recommendation follows :data:`tuner.design.recommend.RULE`. ``effort`` scales
-    the budget of the knob's and the front's searches (:func:`tuner.design.axis.design`; tests use less).
+    the budget of the knob's and the front's searches (:func:`tuner.design.axis.design`; tests use less). ``jobs`` is
+    the number of processes the searches run on (None: one per CPU; :mod:`tuner.design.parallel`, which also says when
+    it falls back to one); the results are the same on any number.
     """
     started = time.perf_counter()
     target = DirectoryOutput(out, force=force, ours=is_design_output, command="tune design")
-    designs: list[Design] = []
-    fronts: list[Front] = []
-    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress)
+    symmetric = _symmetric(rig, spec)
+    # one search per (axis, controller), in plan order; roll's entry reuses an earlier pitch search of its controller
+    searches: list[tuple[str, str]] = []
+    mirrored: set[str] = set()
     for axis, controller in plan:
-        mirror = next((d for d in designs if d.axis == "pitch" and d.controller == controller), None)
-        if axis == "roll" and mirror is not None and _symmetric(rig, spec):
-            if front:
-                pitch = next(f for f in fronts if f.axis == "pitch" and f.controller == controller)
-                points = [claimed(_mirror(d, rig, spec), rig, spec) for d in pitch.points]
-                fronts.append(dataclasses.replace(pitch, axis="roll", points=points, wall_time=0.0))
-                designs.append(recommend(points).chosen)
-            else:
-                designs.append(claimed(_mirror(mirror, rig, spec), rig, spec))
-        elif front:
-            # the points are claimed in trace_front, before the front is filtered (interior plants, command noise)
-            fronts.append(trace_front(rig, spec, axis, controller, front, effort=effort, **run))
-            designs.append(recommend(fronts[-1].points).chosen)
-        elif settling_target is not None or objective is not None:
-            d = design_to(rig, spec, axis, controller, settling_target=settling_target, objective=objective, effort=effort, **run)
-            designs.append(claimed(d, rig, spec))  # beyond the scenarios: interior plants and command noise
+        if axis == "roll" and symmetric and ("pitch", controller) in searches:
+            mirrored.add(controller)
         else:
-            d = tune_robustly(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress)
-            designs.append(claimed(d, rig, spec))
-        if advance:
-            advance()
+            searches.append((axis, controller))
+    knob = dict(settling_target=settling_target, objective=objective, front=front, effort=effort)
+    jobs = workers(jobs, len(searches) * (2 if front else 1))  # a front's two ends are searched at once
+    say = progress or (lambda _msg: None)
+    # on workers, a search's own progress messages stay there; this process says which search finished
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress if jobs == 1 else None)
+    order = sorted(range(len(searches)), key=lambda i: -_COST.get(searches[i][1], 1.0))  # the longest first
+    found: dict[tuple[str, str], tuple[Design, Front | None]] = {}
+    pngs: dict[str, Future[dict[str, bytes]]] = {}
+    with pool(jobs) as submit:
+
+        def finished(result: list[tuple[Design, Front | None]]) -> None:
+            for d, f in result:
+                found[(d.axis, d.controller)] = (d, f)
+                if jobs > 1:
+                    say(f"{d.axis} {d.controller}: done")
+                if advance:
+                    advance()
+            for a in dict.fromkeys(a for a, _ in plan):  # an axis complete: its PNGs, while the other axes search
+                if a not in pngs and all(e in found for e in plan if e[0] == a):
+                    mine = [found[e] for e in plan if e[0] == a]
+                    pngs[a] = submit(_axis_pngs, a, mine, spec.requirements(a), rig.name)
+
+        calls = [(rig, spec, *searches[i], searches[i][0] == "pitch" and searches[i][1] in mirrored, run, knob) for i in order]
+        if jobs == 1:
+            for c in calls:
+                finished(_tuned(*c, submit))
+        else:
+            threads = ThreadPoolExecutor(len(calls))  # each waits on its search's futures in the pool
+            try:
+                for future in as_completed([threads.submit(_tuned, *c, submit) for c in calls]):
+                    finished(future.result())
+            finally:  # not waiting for the threads on an error or Ctrl-C: the pool ends their workers (parallel.pool)
+                threads.shutdown(wait=False, cancel_futures=True)
+        images = {name: data for f in pngs.values() for name, data in f.result().items()}
+    designs = [found[entry][0] for entry in plan]
+    fronts = [f for entry in plan if (f := found[entry][1]) is not None]
     axes = list(dict.fromkeys(d.axis for d in designs))
-    recommendations = {
-        a: recommend([p for f in fronts if f.axis == a for p in f.points] if fronts else [d for d in designs if d.axis == a])
-        for a in axes
-    }
+    recommendations = {a: _recommendation(a, designs, fronts) for a in axes}
     recommended = {a: r.chosen for a, r in recommendations.items()}
     with target.staged() as stage:
         for d in designs:
@@ -187,13 +210,8 @@ def run_design_job(
                 write_gain_file(stage / front_file(d), _gain_file(d, rig, spec, nominal_only))
         if fronts:
             (stage / "front.csv").write_text(front_csv(fronts))
-        for a in recommended:
-            plot_axis([d for d in designs if d.axis == a], spec.requirements(a), stage / f"{a}.png", rig.name)
-            if fronts:
-                from tuner.design.front_plot import plot_fronts
-
-                mine = [f for f in fronts if f.axis == a]
-                plot_fronts(mine, recommended[a], spec.requirements(a), stage / f"front-{a}.png", rig.name)
+        for png, data in images.items():
+            (stage / png).write_bytes(data)
         summary = _summary(designs, recommendations, rig, spec, nominal_only, time.perf_counter() - started, fronts)
         (stage / "summary.md").write_text(summary)
         # names, not paths: the list is read relative to its own directory, wherever that is copied
@@ -254,6 +272,66 @@ def _front_lines(fronts: Sequence[Front]) -> list[str]:
            "is, beyond its scenarios too (interior plants, command noise).", ""]  # fmt: skip
     out += [f"- {f.note()}." for f in fronts]
     return [*out, ""]
+
+
+_COST = {"mpc": 4.0, "2dof": 1.5, "pid": 1.3, "lqr-ff": 1.1, "lqr": 1.0, "pi": 0.7}
+"""Relative wall time of each family's search (docs/benchmarks.md), to hand the longest out first to the workers."""
+
+
+def _tuned(
+    rig: Rig, spec: Spec, axis: str, controller: str, mirrored: bool, run: dict[str, Any], knob: dict[str, Any],
+    submit: Submit,
+) -> list[tuple[Design, Front | None]]:  # fmt: skip
+    """One search of a job's plan, claimed: [(design, its front or None)], and roll's reuse of it with ``mirrored``.
+
+    The searches and claims go through ``submit`` (:mod:`tuner.design.parallel`); this waits for them.
+    """
+    if knob["front"]:
+        # the points are claimed in trace_front, before the front is filtered (interior plants, command noise)
+        traced = trace_front(rig, spec, axis, controller, knob["front"], effort=knob["effort"], submit=submit, **run)
+        out: list[tuple[Design, Front | None]] = [(recommend(traced.points).chosen, traced)]
+        if mirrored:
+            claims = [submit(_mirrored, p, rig, spec) for p in traced.points]
+            points = [c.result() for c in claims]
+            out.append((recommend(points).chosen, dataclasses.replace(traced, axis="roll", points=points, wall_time=0.0)))
+        return out
+    d = submit(_searched, rig, spec, axis, controller, run, knob).result()
+    return [(d, None), (submit(_mirrored, d, rig, spec).result(), None)] if mirrored else [(d, None)]
+
+
+def _searched(rig: Rig, spec: Spec, axis: str, controller: str, run: dict[str, Any], knob: dict[str, Any]) -> Design:
+    """One design of the plan (with ``--settling``/``--objective``: the knob's), claimed beyond its scenarios."""
+    if knob["settling_target"] is not None or knob["objective"] is not None:
+        d = design_to(rig, spec, axis, controller, settling_target=knob["settling_target"], objective=knob["objective"],
+                      effort=knob["effort"], **run)  # fmt: skip
+    else:
+        d = tune_robustly(rig, spec, axis, controller, **run)
+    return claimed(d, rig, spec)  # beyond the scenarios: interior plants and command noise
+
+
+def _mirrored(pitch: Design, rig: Rig, spec: Spec) -> Design:
+    """The pitch design reused on roll, judged on roll's scenarios and claimed there."""
+    return claimed(_mirror(pitch, rig, spec), rig, spec)
+
+
+def _recommendation(axis: str, designs: Sequence[Design], fronts: Sequence[Front]) -> Recommendation:
+    """The axis's recommendation among its fronts' points (with ``--front``), else among its designs."""
+    points = [p for f in fronts if f.axis == axis for p in f.points]
+    return recommend(points if fronts else [d for d in designs if d.axis == axis])
+
+
+def _axis_pngs(axis: str, results: list[tuple[Design, Front | None]], req: Requirements, rig_name: str) -> dict[str, bytes]:
+    """The PNGs of one axis, as {file name: bytes}: ``<axis>.png`` and, with fronts, ``front-<axis>.png``."""
+    designs = [d for d, _ in results]
+    fronts = [f for _, f in results if f is not None]
+    with tempfile.TemporaryDirectory() as tmp:
+        paths = [plot_axis(designs, req, Path(tmp) / f"{axis}.png", rig_name)]
+        if fronts:
+            from tuner.design.front_plot import plot_fronts
+
+            chosen = _recommendation(axis, designs, fronts).chosen
+            paths.append(plot_fronts(fronts, chosen, req, Path(tmp) / f"front-{axis}.png", rig_name))
+        return {p.name: p.read_bytes() for p in paths}
 
 
 def _symmetric(rig: Rig, spec: Spec) -> bool:
