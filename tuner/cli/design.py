@@ -60,6 +60,10 @@ def command(
             "envelope (warned).",
         ),
     ] = False,
+    jobs: Annotated[
+        int | None,
+        typer.Option(help="Processes to run the searches on (default: one per CPU); the results are the same on any number."),
+    ] = None,
 ) -> None:
     """Tune every asked axis and controller; exit 0 only if every axis has a passing design (and every --settling or
     --objective goal is met), 1 otherwise."""
@@ -75,6 +79,10 @@ def command(
     from tuner.judge.spec import load_spec
 
     check_options(axis, controller, seed, objective, front, settling)
+    if jobs is not None and jobs < 1:
+        from plant.errors import InputError
+
+        raise InputError("option", "--jobs", jobs, "a number of processes >= 1")
     check_output_directory(out)
     the_rig = load_rig(rig)
     the_spec = load_spec(spec)
@@ -96,7 +104,7 @@ def command(
         job = run_design_job(
             the_rig, the_spec, plan, out, seed=seed, nominal_only=nominal, force=force,
             progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
-            settling_target=settling, objective=objective, front=front,
+            settling_target=settling, objective=objective, front=front, jobs=jobs,
         )  # fmt: skip
     rows = [Row(p.name, d.axis, d.controller, d.assessment) for p, d in zip(job.gain_files, job.designs, strict=True)]
     console.print(

@@ -79,6 +79,7 @@ def test_the_minimum_time_bound_is_the_full_thrust_step_of_python_controls_sampl
         (["--front", "1000"], "--front = 1000: expected a number of designs per front from 2 to 50"),
         (["--objective", "quick"], "--objective = 'quick': expected robust, balanced or fast"),
         (["--settling", "1", "--front", "3"], "--front = 3: expected one of --settling, --objective, --front"),
+        (["--jobs", "0"], "--jobs = 0: expected a number of processes >= 1"),
     ],
 )
 def test_bad_knob_and_front_options_are_one_line_and_exit_2(args: list[str], says: str, tmp_path: Path) -> None:
