@@ -77,10 +77,17 @@ def workers(requested: int | None, tasks: int) -> int:
     return 1 if n > 1 and serial_reason() is not None else n
 
 
-def _worker(n: int) -> None:
-    """A worker's start: its numba threads, and Ctrl-C left to the job's process, which ends the workers itself."""
+def _worker(n: int, parent: int) -> None:
+    """A worker's start: its numba threads, Ctrl-C left to the job's process (which ends the workers itself), and on
+    Linux an end with that process however it ends (``kill -9`` too: a worker would otherwise finish its search)."""
     import numba
 
+    if sys.platform == "linux":
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(1, signal.SIGTERM)  # PR_SET_PDEATHSIG
+        if os.getppid() != parent:  # it ended before prctl
+            os._exit(1)
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # a terminal's Ctrl-C reaches the whole group: no traceback per worker
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the CLI's handler (tuner.cli), inherited: the job ends it so
     numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))  # type: ignore[attr-defined]
@@ -95,7 +102,7 @@ def pool(jobs: int) -> Iterator[Submit]:
         yield inline
         return
     context = multiprocessing.get_context("fork")
-    executor = ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker, initargs=(cpus() // jobs,))
+    executor = ProcessPoolExecutor(jobs, mp_context=context, initializer=_worker, initargs=(cpus() // jobs, os.getpid()))
     try:
         executor.submit(os.getpid).result()  # fork every worker now, before the caller starts threads of its own
         yield executor.submit
