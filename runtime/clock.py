@@ -12,7 +12,7 @@ import time
 from collections.abc import Callable
 from typing import Protocol
 
-__all__ = ["Clock", "LockstepClock", "RealtimeClock", "next_tick"]
+__all__ = ["WARM_LEAD", "Clock", "LockstepClock", "RealtimeClock", "next_tick"]
 
 
 class Clock(Protocol):
@@ -27,11 +27,23 @@ class Clock(Protocol):
         ...
 
 
-class RealtimeClock:
-    """Wall time (``time.monotonic``), sleeping until absolute deadlines."""
+WARM_LEAD = 1e-3
+"""How long before a deadline a warming :class:`RealtimeClock` wakes to rehearse the tick [s] (docs/decisions.md, issue 10)."""
 
-    def __init__(self) -> None:
+
+class RealtimeClock:
+    """Wall time (``time.monotonic``), sleeping until absolute deadlines.
+
+    With a ``lead`` [s] it wakes that long before each deadline, runs the callbacks registered with
+    :meth:`on_warm` (the loop rehearses its tick on shadow copies, so that its code and data are in
+    the caches when the real tick runs: after 10 ms asleep on a virtual machine a tick runs several
+    times slower than back to back) and then spins to the deadline. Without one it only sleeps.
+    """
+
+    def __init__(self, lead: float = 0.0) -> None:
         self._start = time.monotonic()
+        self.lead = lead
+        self._warmers: list[Callable[[], None]] = []
 
     def now(self) -> float:
         """Seconds since this clock was made."""
@@ -39,9 +51,22 @@ class RealtimeClock:
 
     def sleep_until(self, deadline: float) -> None:
         """Sleep until ``deadline`` [s]; a late wake-up is what the loop measures as jitter."""
+        if self.lead > 0.0 and self._warmers:
+            early = deadline - self.lead - self.now()
+            if early > 0.0:  # a deadline already close (or passed) is not rehearsed for
+                time.sleep(early)
+                for warm in self._warmers:
+                    warm()
+            while self.now() < deadline:  # spin the rest: a sleep would wake some 0.1 ms late, cold again
+                pass
+            return
         remaining = deadline - self.now()
         if remaining > 0.0:
             time.sleep(remaining)
+
+    def on_warm(self, callback: Callable[[], None]) -> None:
+        """Call ``callback()`` ``lead`` s before every deadline (nothing without a lead)."""
+        self._warmers.append(callback)
 
 
 class LockstepClock:

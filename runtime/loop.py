@@ -17,7 +17,12 @@ The log says "disarmed" only on the tick the rig itself reported DISARMED. ARM w
 STATUS (a rig left in FAILSAFE by an earlier run is reported as such, before anything is armed), and
 the rig's periodic STATUS is watched as its SENSOR frames are (``SafetyLimits.status_silence``).
 
-Deadlines are absolute (:func:`runtime.clock.next_tick`); the clock is injected.
+Deadlines are absolute (:func:`runtime.clock.next_tick`); the clock is injected. On a backend that
+can be aligned to (a serial rig: :meth:`runtime.backends.serial_rig.SerialRig.align`), the ticks are
+timed from the rig's own sample instants, ``LoopConfig.sample_offset`` after them, so that every
+command reaches the rig before its next sample (docs/protocol.md §4.2; docs/decisions.md, issue 10).
+A clock that warms (:class:`runtime.clock.RealtimeClock` with a lead) has the loop rehearse each run
+tick on shadow copies just before it (:meth:`Loop._rehearse`).
 """
 
 from __future__ import annotations
@@ -43,7 +48,7 @@ from runtime.laws import Law, LawOutput, LawTick, ServoGains, ServoLaw, SolvedLa
 from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
 from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
 from runtime.profile import Profile
-from runtime.protocol import Arm, Disarm, Heartbeat, Motors, RigState, Sensor, Status
+from runtime.protocol import Arm, Disarm, Encoder, Heartbeat, Motors, RigState, Sensor, Status
 from runtime.runlog import RunLog, TickRecord
 from runtime.safety import (
     Fault,
@@ -95,6 +100,7 @@ class LoopConfig:
     disarm_timeout: float = 0.5  #: longest wait for STATUS DISARMED after DISARM (then the fault ``disarm_unconfirmed``)
     time_constant: float = TIME_CONSTANT  #: complementary filter t_c (Eq. 2)
     rig_attitude: bool = False  #: control on the rig's own attitude estimate when it sends one
+    sample_offset: float = 2e-3  #: on a rig that can be aligned to, each tick this long after the rig's sample instant
 
 
 @dataclass(frozen=True)
@@ -188,6 +194,11 @@ class Loop:
         self._clock = clock
         self._config = config or LoopConfig()
         self._axes = {a: _runnable(g, self._config.sample_time) for a, g in laws.items()}
+        self._shadows: dict[str, Law] = {}  # rehearsal copies (:meth:`_rehearse`), for a clock that warms
+        self._rehearsal = Encoder()
+        if callable(getattr(clock, "on_warm", None)) and getattr(clock, "lead", 0.0) > 0.0:
+            self._shadows = {a: _runnable(g, self._config.sample_time) for a, g in laws.items() if not isinstance(g, Law)}
+            clock.on_warm(self._rehearse)  # type: ignore[attr-defined]
         self._profile = profile
         self._log = log
         self._limits = limits or SafetyLimits()
@@ -229,6 +240,11 @@ class Loop:
         try:
             self._backend.open()  # inside: a port that fails to open still closes the log (and drops a pending one)
             self._start = self._clock.now()
+            align = getattr(self._backend, "align", None)
+            if align is not None and align(self._config.connect_timeout):
+                # tick 0 (and so every tick) a fixed offset after the rig's sample instant: a command
+                # then reaches the rig well before its next sample, the protocol's one sample of delay
+                self._start = self._clock.now() + self._config.sample_offset
             self._sample_at = self._start
             while self._phase not in (Phase.DONE, Phase.LOST):
                 try:
@@ -389,7 +405,7 @@ class Loop:
         self._motors = (level, level, level, level)
         self._send(Motors(self._motors))
         if fraction >= 1.0:
-            for law in self._axes.values():
+            for law in (*self._axes.values(), *self._shadows.values()):
                 law.reset()
             self._run_start = self._start + self._tick * self._config.sample_time
             self._enter(Phase.RUN, now)
@@ -438,7 +454,7 @@ class Loop:
     def _disarm(self, now: float) -> None:
         self._motors = _OFF
         self._stop_tick = self._tick
-        for law in self._axes.values():
+        for law in (*self._axes.values(), *self._shadows.values()):
             law.reset()  # integrators (and any reference model) reset on disarm
         self._phase_start = now
         self._send(Disarm())
@@ -465,6 +481,29 @@ class Loop:
             )
             return
         self._heartbeat()
+
+    def _rehearse(self) -> None:
+        """Warm the caches just before a run tick (:class:`runtime.clock.RealtimeClock` with a lead).
+
+        The same arithmetic as the tick, on the last tick's inputs, with nothing of the run's state
+        touched: the complementary filter's result is dropped, the laws stepped are shadow copies
+        (reset with the real ones, fed the same measurements and references one tick behind), the
+        mixed command is framed by an encoder of its own and never sent. Outside the tick's compute
+        time; a failure here is ignored (the real tick does the work that matters).
+        """
+        if self._phase is not Phase.RUN:
+            return
+        try:
+            sample = self._sample
+            if sample is not None and not self._config.rig_attitude:
+                filter_step(self._attitude, sample.accel, sample.gyro, self._config.sample_time, self._config.time_constant)
+            for n, axis in enumerate(AXES):
+                shadow = self._shadows.get(axis)
+                if shadow is not None:
+                    shadow.step(*self._measurement(axis), self._references[n])
+            self._rehearsal.encode(Motors(clamp(mix(*self._commands, base=self._config.hover))))
+        except Exception:
+            pass
 
     # ------------------------------------------------------------------ helpers
 

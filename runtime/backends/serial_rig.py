@@ -15,6 +15,7 @@ meanwhile, and sends a HELLO at boot), then left to the loop's own connect timeo
 from __future__ import annotations
 
 import contextlib
+import select
 import time
 
 import serial
@@ -52,6 +53,7 @@ class SerialRig:
         self._serial: serial.SerialBase | None = None
         self._decoder = Decoder()
         self._encoder = Encoder()
+        self._pending = b""  # bytes received by align(), for the next read()
         self.hello: Hello | None = None
         """The rig's HELLO answer, or None for a version-1 rig (set by :meth:`open`)."""
 
@@ -97,9 +99,33 @@ class SerialRig:
             time.sleep(0.005)
         return None
 
+    def align(self, timeout: float) -> bool:
+        """Return as soon as the rig sends anything after what has arrived so far (False: nothing within ``timeout`` [s]).
+
+        The rig writes only at its sample instants (its SENSOR frame, and STATUS or answers with it), so
+        the arrival of new bytes marks one: the loop times its ticks from it (:meth:`runtime.loop.Loop.run`).
+        Nothing is lost: the bytes are kept for the next :meth:`read`.
+        """
+        port = self._port()
+        self._pending += self._receive()
+        give_up = time.monotonic() + timeout
+        fileno = getattr(port, "fileno", None)
+        while time.monotonic() < give_up:
+            if fileno is not None:  # a device or a pty: wait in select, woken by the first byte
+                with contextlib.suppress(OSError, ValueError, serial.SerialException):
+                    select.select([fileno()], [], [], max(0.0, give_up - time.monotonic()))
+            else:  # a URL handler (loop://, socket://): poll
+                time.sleep(2e-4)
+            data = self._receive()
+            if data:
+                self._pending += data
+                return True
+        return False
+
     def read(self) -> Reading:
         """Decode every byte received since the last call; :class:`LinkError` if the port failed."""
-        messages = self._decoder.feed(self._receive())
+        data, self._pending = self._pending + self._receive(), b""
+        messages = self._decoder.feed(data)
         samples = tuple(m for m in messages if isinstance(m, Sensor))
         statuses = tuple(m for m in messages if isinstance(m, Status))
         newest = statuses[-1] if statuses else None

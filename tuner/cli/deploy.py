@@ -49,6 +49,10 @@ def command(
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace an existing --log file.")] = False,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise on the simulator (an MPU-6050's).")] = False,
     baud: Annotated[int, typer.Option(help="Serial line speed in baud.")] = 115200,
+    realtime: Annotated[
+        bool,
+        typer.Option("--realtime/--no-realtime", help="On --port: real-time scheduling where permitted; each tick warmed up."),
+    ] = True,
     silence: Annotated[
         float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s (0 < s <= 1).")
     ] = 0.05,
@@ -74,7 +78,7 @@ def command(
     # SIGTERM reaches the loop as a KeyboardInterrupt, as Ctrl-C does (tuner.cli.main), and stops the rig safely
     result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
                     log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
-                    limits=SafetyLimits(silence=silence), notify=_notify)  # fmt: skip
+                    limits=SafetyLimits(silence=silence), notify=_notify, realtime=realtime)  # fmt: skip
     target = "simulator" if sim else port
     faulted = False
     for k, session in enumerate(result.sessions, start=1):

@@ -20,6 +20,9 @@ def command(
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise (an MPU-6050's).")] = False,
     watchdog: Annotated[float, typer.Option(help="The rig's command timeout in s (the protocol's 50 ms).")] = 0.05,
     attitude: Annotated[bool, typer.Option("--attitude", help="Also send the true attitude as the rig's estimate.")] = False,
+    realtime: Annotated[
+        bool, typer.Option("--realtime/--no-realtime", help="Real-time scheduling where permitted (one below deploy's).")
+    ] = True,
 ) -> None:
     """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped; writes no file.
 
@@ -30,6 +33,7 @@ def command(
     from plant.errors import InputError
     from plant.rig import load_rig
     from plant.simulator import MPU6050_NOISE
+    from runtime.realtime import PRIORITY, raise_priority
     from runtime.virtual_rig import VirtualRig, parse_injection
 
     injections = []
@@ -42,6 +46,8 @@ def command(
         raise InputError("option", "--duration", duration, "a positive number of seconds (or no --duration: until Ctrl-C)")
     if not (math.isfinite(watchdog) and watchdog > 0):
         raise InputError("option", "--watchdog", watchdog, "a positive number of seconds")
+    if realtime:  # a rig keeps its own clock: its process must not wait for a core behind the PC's work
+        typer.echo(f"note: the virtual rig runs with {raise_priority(PRIORITY - 1)}", err=True)
     vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog,
                     injections=tuple(injections), send_attitude=attitude)  # fmt: skip
     try:  # from the moment the path is printed, Ctrl-C is the way to stop it

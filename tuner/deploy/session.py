@@ -44,6 +44,7 @@ An interrupted session (Ctrl-C, SIGTERM) ends the deploy: the sessions after it 
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 import os
@@ -60,9 +61,10 @@ from rich.text import Text
 from plant.errors import InputError, shown
 from plant.rig import AXES, Rig
 from runtime.backends import Backend, PortError, RigRefused
-from runtime.clock import Clock, LockstepClock, RealtimeClock
+from runtime.clock import WARM_LEAD, Clock, LockstepClock, RealtimeClock
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
+from runtime.realtime import frozen_heap, raise_priority
 from runtime.runlog import RunLog, partial_path, read_log
 from runtime.safety import SafetyLimits
 from tuner import outputs
@@ -363,6 +365,7 @@ def deploy(
     limits: SafetyLimits | None = None,
     config: LoopConfig | None = None,
     notify: Callable[[str, str], None] | None = None,
+    realtime: bool = True,
 ) -> DeployResult:
     """Validate, run and judge: the library function behind `tune deploy`.
 
@@ -381,6 +384,8 @@ def deploy(
     baudrate : serial line speed [baud]
     limits, config : safety limits and loop pacing (defaults: the issue's 50 ms, ±35°; 100 Hz from the rig);
         ``limits.silence`` at most :data:`MAX_SILENCE`
+    realtime : on a serial rig, ask for real-time scheduling (:func:`runtime.realtime.raise_priority`, said in a
+        note) and warm each tick up (:data:`runtime.clock.WARM_LEAD`); False runs the loop as any process
     notify : called as ``notify(kind, line)`` with each digest note (``"note"``) and each warning that
         ``force`` overrode (``"warning"``) once every file is validated, before anything is opened,
         so that they are read before the rig arms
@@ -410,8 +415,12 @@ def deploy(
     paths = _log_paths(log, len(sessions), overwrite)
     results = []
     interrupted = False
+    if port is not None and realtime and notify is not None:
+        notify("note", f"the loop runs with {raise_priority()}")
+    elif port is not None and realtime:
+        raise_priority()
     for (session, prof), path in zip(plans, paths, strict=True):
-        clock: Clock = LockstepClock() if port is None else RealtimeClock()
+        clock: Clock = LockstepClock() if port is None else RealtimeClock(lead=WARM_LEAD if realtime else 0.0)
         backend = _backend(rig, port, clock, noise, baudrate)
         if port is not None:  # open the port (the loop's open is then a no-op) before touching the log
             try:
@@ -432,7 +441,8 @@ def deploy(
             backend.close()
             raise
         try:
-            summary = loop.run()
+            with frozen_heap() if port is not None else contextlib.nullcontext():
+                summary = loop.run()
         finally:  # whatever ends the run, an interrupted deploy reports the log as it is
             entry.written = run_log.written
         if not run_log.written:  # the run never started: the existing log was kept, this run's rows dropped
