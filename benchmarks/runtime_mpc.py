@@ -19,7 +19,13 @@ The gain files (``--gains DIR``: ``pitch-mpc.json``, ``roll-mpc.json``, ``yaw-pi
 ``--force``, so that a file failing its spec (as the MPC did before the margin-aware search of issue 11) is
 still timed: a verdict says nothing about compute time. Without ``--gains`` the default ``tune design`` runs first.
 
-Run: ``python benchmarks/runtime_mpc.py --gains out/paper/gains [--seconds 600]``. The last line is
+- **the box** (``--box``): on the default multistep the MPC never leaves its interior solution, so
+  OSQP is never called. ``--box`` adds lock-step runs of a profile of large steps that drive the
+  ±50 PWM box: pitch, then roll, -30° → +30° → -30° → 0 (each 5 s; 60° steps ask some 100 PWM of
+  a law that asks 16.5 for 10°), and reports OSQP's own solve time p50/p99/max over the ticks that
+  called it, from deploy's summary.
+
+Run: ``python benchmarks/runtime_mpc.py --gains out/paper/gains [--seconds 600] [--box]``. The last line is
 ``runtime mpc: <p99> us compute p99 lock-step, <p99> us real time, <n> deadline misses in <s> s of <asked> s``.
 """
 
@@ -72,6 +78,20 @@ def deploy_sim(files: list[str], log: Path) -> subprocess.CompletedProcess[str]:
     return tune("deploy", *files, "--sim", "--force", "--log", str(log), "--overwrite")
 
 
+BOX_DEG = 30.0  # the box profile's levels (module docstring), inside the ±35° envelope
+
+
+def box_profile(path: Path) -> None:
+    """Write the box-driving profile (module docstring)."""
+    from runtime.profile import Profile, write_profile
+
+    a = np.radians(BOX_DEG)
+    times = (0.0, 1.0, 6.0, 11.0, 16.0, 21.0, 26.0, 31.0)
+    pitch = (0.0, -a, a, -a, 0.0, 0.0, 0.0, 0.0)
+    roll = (0.0, 0.0, 0.0, 0.0, -a, a, -a, 0.0)
+    write_profile(path, Profile(times, 36.0, references={"pitch": pitch, "roll": roll, "yaw": (0.0,) * 8}))
+
+
 def deploy_port(files: list[str], seconds: float, log: Path) -> subprocess.CompletedProcess[str]:
     rig = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", str(RELAXED)]
     with subprocess.Popen(rig, stdout=subprocess.PIPE, text=True) as rig_process:
@@ -91,6 +111,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--gains", type=Path, help="a `tune design` output directory (default: run the default design now)")
     parser.add_argument("--runs", type=int, default=3, help="lock-step runs of the default multistep")
+    parser.add_argument("--box", action="store_true", help="also time OSQP on a profile that drives the box (lock-step)")
     parser.add_argument("--seconds", type=float, default=30.0, help="length of the real-time run [s] (600: the 10-minute run)")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -111,6 +132,19 @@ def main() -> None:
             print(f"lock-step run {i + 1}: {n} run ticks; compute p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us")
             for line in mpc_lines(proc.stdout):
                 print(f"  {line}")
+        if args.box:
+            box_profile(Path(tmp) / "box.csv")
+            for i in range(args.runs):
+                log = Path(tmp) / f"box-{i}.csv"
+                proc = tune("deploy", *files, "--sim", "--force", "--profile", str(Path(tmp) / "box.csv"), "--log", str(log),
+                            "--overwrite")  # fmt: skip
+                assert "completed the profile" in proc.stdout, proc.stdout + proc.stderr
+                p50, p99, top = figures(compute_us(log))
+                print(f"box run {i + 1}: compute p50 {p50:.0f} us, p99 {p99:.0f} us, max {top:.0f} us")
+                for line in mpc_lines(proc.stdout):
+                    print(f"  {line}")
+        if args.seconds <= 0:
+            return
         log = Path(tmp) / "port.csv"
         proc = deploy_port(files, args.seconds, log)
         out = " ".join(proc.stdout.split())

@@ -28,12 +28,13 @@ def command(
 
     Ctrl-C (or SIGTERM) stops it with one line on stderr and exit code 130 (143), as every command.
     """
+    import contextlib
     import math
 
     from plant.errors import InputError
     from plant.rig import load_rig
     from plant.simulator import MPU6050_NOISE
-    from runtime.realtime import PRIORITY, raise_priority
+    from runtime.realtime import PRIORITY, raised_priority
     from runtime.virtual_rig import VirtualRig, parse_injection
 
     injections = []
@@ -46,13 +47,15 @@ def command(
         raise InputError("option", "--duration", duration, "a positive number of seconds (or no --duration: until Ctrl-C)")
     if not (math.isfinite(watchdog) and watchdog > 0):
         raise InputError("option", "--watchdog", watchdog, "a positive number of seconds")
-    if realtime:  # a rig keeps its own clock: its process must not wait for a core behind the PC's work
-        typer.echo(f"note: the virtual rig runs with {raise_priority(PRIORITY - 1)}", err=True)
     vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog,
                     injections=tuple(injections), send_attitude=attitude)  # fmt: skip
     try:  # from the moment the path is printed, Ctrl-C is the way to stop it
         print(vr.path, flush=True)
-        vr.run(duration)
+        with contextlib.ExitStack() as stack:
+            if realtime:  # a rig keeps its own clock: its process must not wait for a core behind the PC's work
+                got = stack.enter_context(raised_priority(PRIORITY - 1))
+                typer.echo(f"note: the virtual rig runs with {got}", err=True)
+            vr.run(duration)
     except KeyboardInterrupt:
         vr.close()
         note(f"the virtual rig on {vr.path} stopped")

@@ -64,7 +64,7 @@ from runtime.backends import Backend, PortError, RigRefused
 from runtime.clock import WARM_LEAD, Clock, LockstepClock, RealtimeClock
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
-from runtime.realtime import frozen_heap, raise_priority
+from runtime.realtime import frozen_heap, raised_priority
 from runtime.runlog import RunLog, partial_path, read_log
 from runtime.safety import SafetyLimits
 from tuner import outputs
@@ -415,10 +415,6 @@ def deploy(
     paths = _log_paths(log, len(sessions), overwrite)
     results = []
     interrupted = False
-    if port is not None and realtime and notify is not None:
-        notify("note", f"the loop runs with {raise_priority()}")
-    elif port is not None and realtime:
-        raise_priority()
     for (session, prof), path in zip(plans, paths, strict=True):
         clock: Clock = LockstepClock() if port is None else RealtimeClock(lead=WARM_LEAD if realtime else 0.0)
         backend = _backend(rig, port, clock, noise, baudrate)
@@ -441,7 +437,13 @@ def deploy(
             backend.close()
             raise
         try:
-            with frozen_heap() if port is not None else contextlib.nullcontext():
+            with contextlib.ExitStack() as stack:
+                if port is not None:
+                    stack.enter_context(frozen_heap())
+                if port is not None and realtime:
+                    got = stack.enter_context(raised_priority())
+                    if notify is not None:
+                        notify("note", f"the loop runs with {got}")
                 summary = loop.run()
         finally:  # whatever ends the run, an interrupted deploy reports the log as it is
             entry.written = run_log.written
