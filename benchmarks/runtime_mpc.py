@@ -103,7 +103,7 @@ def deploy_port(files: list[str], seconds: float, log: Path) -> subprocess.Compl
                 "--log", str(log), "--overwrite",
             )  # fmt: skip
         finally:
-            rig_process.send_signal(2)
+            rig_process.terminate()  # SIGTERM: stops it as Ctrl-C does, even where SIGINT is ignored (a background job)
             rig_process.wait(timeout=10)
 
 
@@ -162,7 +162,7 @@ def main() -> None:
         for line in mpc_lines(proc.stdout):
             print(f"  {line}")
     print(
-        f"runtime mpc: {statistics.median(p99s):.0f} us compute p99 lock-step, {p99:.0f} us real time, "
+        f"runtime mpc: {statistics.median(p99s) if p99s else float('nan'):.0f} us compute p99 lock-step, {p99:.0f} us real time, "
         f"{misses.group(1)} deadline misses in {ran.group(1) if ran else '?'} s of {args.seconds:g} s"
         f"{'' if completed else ' (stopped early)'}"
     )
