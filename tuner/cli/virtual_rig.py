@@ -20,16 +20,21 @@ def command(
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise (an MPU-6050's).")] = False,
     watchdog: Annotated[float, typer.Option(help="The rig's command timeout in s (the protocol's 50 ms).")] = 0.05,
     attitude: Annotated[bool, typer.Option("--attitude", help="Also send the true attitude as the rig's estimate.")] = False,
+    realtime: Annotated[
+        bool, typer.Option("--realtime/--no-realtime", help="Real-time scheduling where permitted (one below deploy's).")
+    ] = True,
 ) -> None:
     """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped; writes no file.
 
     Ctrl-C (or SIGTERM) stops it with one line on stderr and exit code 130 (143), as every command.
     """
+    import contextlib
     import math
 
     from plant.errors import InputError
     from plant.rig import load_rig
     from plant.simulator import MPU6050_NOISE
+    from runtime.realtime import PRIORITY, raised_priority
     from runtime.virtual_rig import VirtualRig, parse_injection
 
     injections = []
@@ -46,7 +51,11 @@ def command(
                     injections=tuple(injections), send_attitude=attitude)  # fmt: skip
     try:  # from the moment the path is printed, Ctrl-C is the way to stop it
         print(vr.path, flush=True)
-        vr.run(duration)
+        with contextlib.ExitStack() as stack:
+            if realtime:  # a rig keeps its own clock: its process must not wait for a core behind the PC's work
+                got = stack.enter_context(raised_priority(PRIORITY - 1))
+                typer.echo(f"note: the virtual rig runs with {got}", err=True)
+            vr.run(duration)
     except KeyboardInterrupt:
         vr.close()
         note(f"the virtual rig on {vr.path} stopped")
