@@ -13,10 +13,10 @@ from types import SimpleNamespace
 from typing import Any
 
 import control
-import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 from markdown_it import MarkdownIt
+from matplotlib.figure import Figure
 from rich.console import Console
 
 from plant.rig import load_rig
@@ -120,11 +120,16 @@ def test_the_design_plot_marks_the_10_to_90_percent_rise_it_judges(monkeypatch: 
     gf = load_gain_file(EXAMPLES / "paper-lqr-ff-pitch.json")
     a = assess_on(gf.servo(), cases, req, rig.sample_time, trajectories=True)
     figures: list[Any] = []
-    monkeypatch.setattr(design_plot.plt, "close", figures.append)
+
+    class Recorded(Figure):  # the figure plot_axis draws, kept for the test to read
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            figures.append(self)
+
+    monkeypatch.setattr(design_plot, "Figure", Recorded)
     design = SimpleNamespace(axis="pitch", controller="lqr-ff", assessment=a, cases=cases)
     design_plot.plot_axis([design], req, tmp_path / "p.png", "paper")  # type: ignore[list-item]
     labels = [t.get_text() for ax in figures[0].axes if ax.get_legend() for t in ax.get_legend().get_texts()]
-    plt.close(figures[0])
     assert not any("90 % before" in label for label in labels)
     [rise] = [label for label in labels if label.startswith("rise 10-90 %")]
     ev = a.evaluation
