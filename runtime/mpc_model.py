@@ -220,9 +220,13 @@ def build(model: MpcModel, tuning: MpcTuning, u_max: float, sample_time: float, 
     for i in range(n + 1):
         sx[i * nw : (i + 1) * nw] = power
         power = a @ power
+    ab = np.empty((n, nw))  # A^k b, k = 0 .. n - 1: the Toeplitz blocks of Su
+    ab[0] = b
+    for i in range(1, n):
+        ab[i] = a @ ab[i - 1]
     for i in range(1, n + 1):
         for j in range(i):
-            su[i * nw : (i + 1) * nw, j] = np.linalg.matrix_power(a, i - 1 - j) @ b
+            su[i * nw : (i + 1) * nw, j] = ab[i - 1 - j]
     qb = scipy.linalg.block_diag(*([q] * n), p)
     sb = np.zeros(((n + 1) * nw, n))
     for i in range(n):

@@ -46,14 +46,23 @@ NOISE_NOTE = (
 )
 
 Law = ServoGains | ModelFollowingGains | MpcGains | MpcMatrices
-LawStep = Callable[[NDArray[np.float64], float, float], tuple[NDArray[np.float64], float]]
+LawStep = Callable[
+    [NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]
+]
+"""One tick of a law about rest on a batch of columns: ``step(state (n, k), y (k,), ydot (k,)) -> (state, u (k,))``."""
 
 
 def _servo_law(g: ServoGains, ts: float) -> tuple[int, LawStep]:
-    def law(state: NDArray[np.float64], y: float, ydot: float) -> tuple[NDArray[np.float64], float]:
-        # u_max = inf: the loop about rest is unclamped, and the probe stays exactly linear
-        _, demand, integral, derivative = servo_step(g.kr, g.ky, g.ki, g.kd, g.tf, math.inf, ts, state[0], state[1], y, ydot, 0.0)
-        return np.array([integral, derivative]), demand
+    def law(
+        state: NDArray[np.float64], y: NDArray[np.float64], ydot: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        out, u = np.empty_like(state), np.empty(y.shape[0])
+        for j in range(y.shape[0]):  # column by column through the runtime's own scalar law
+            # u_max = inf: the loop about rest is unclamped, and the probe stays exactly linear
+            _, u[j], out[0, j], out[1, j] = servo_step(
+                g.kr, g.ky, g.ki, g.kd, g.tf, math.inf, ts, state[0, j], state[1, j], y[j], ydot[j], 0.0
+            )
+        return out, u
 
     return 2, law
 
@@ -63,19 +72,21 @@ def _mpc_law(g: MpcGains | MpcMatrices, ts: float) -> tuple[int, LawStep]:
     first = -(np.linalg.inv(m.h2) @ m.f)[0]  # the unconstrained QP's first move per unit of w0 (the interior path)
     mem, delay = m.memory, m.model.delay
 
-    def law(state: NDArray[np.float64], y: float, ydot: float) -> tuple[NDArray[np.float64], float]:
+    def law(
+        state: NDArray[np.float64], y: NDArray[np.float64], ydot: NDArray[np.float64]
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         z, past = state[:4], state[4:]
-        z = z + m.gain @ (np.array([y, ydot]) - m.cz @ z)  # observer correction
+        z = z + m.gain @ (np.vstack((y, ydot)) - m.cz @ z)  # observer correction
         u_s = -z[3]  # target at r = 0
-        u = u_s + float(first @ np.concatenate((z[:3], past - u_s)))
+        u = u_s + first @ np.vstack((z[:3], past - u_s))
         acting = u if delay == 0 else past[delay - 1]
-        return np.concatenate((m.az @ z + m.bz * acting, [u], past[: mem - 1])), u
+        return np.vstack((m.az @ z + np.outer(m.bz, acting), u[None], past[: mem - 1])), u
 
     return 4 + mem, law
 
 
 def _law_step(law: Law, ts: float) -> tuple[int, LawStep]:
-    """The law about rest as ``(state size, step(state, y, ydot) -> (state, u))``, built once."""
+    """The law about rest as ``(state size, step)`` (:data:`LawStep`), built once."""
     if isinstance(law, MpcGains | MpcMatrices):
         return _mpc_law(law, ts)
     return _servo_law(law.feedback if isinstance(law, ModelFollowingGains) else law, ts)
@@ -86,7 +97,8 @@ def loop_matrices(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """``(A, B, C, D)`` of the closed loop from the noises ``(n_a [rad], n_g [rad/s])`` to the demand ``u`` [PWM].
 
-    State ``X = [plant x, past commands u[k-1..k-D], filter estimate (angle axes), law state]``.
+    State ``X = [plant x, past commands u[k-1..k-D], filter estimate (angle axes), law state]``. The tick
+    is applied to the unit vectors all at once (a column each), which the loop's linearity makes exact.
     """
     ts = plant.sample_time
     nl, step = law if isinstance(law, tuple) else _law_step(law, ts)
@@ -94,40 +106,36 @@ def loop_matrices(
     ne = 1 if angle else 0
     a_blend = time_constant > 0.0
 
-    def tick(xv: NDArray[np.float64], w: NDArray[np.float64]) -> tuple[NDArray[np.float64], float]:
+    def tick(xv: NDArray[np.float64], w: NDArray[np.float64]) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         x, ring, est, ls = xv[:nx], xv[nx : nx + dl], xv[nx + dl : nx + dl + ne], xv[nx + dl + ne :]
-        y, ydot = float(plant.cy @ x), float(plant.cd @ x)
+        y, ydot = plant.cy @ x, plant.cd @ x
         if angle:
             rate = ydot + w[1]
-            e = blend(float(est[0]), rate, y + w[0], time_constant, ts) if a_blend else y + w[0]
+            e = np.asarray(blend(est[0], rate, y + w[0], time_constant, ts), dtype=np.float64) if a_blend else y + w[0]
             ls2, u = step(ls, e, rate)
-            est2 = [e]
+            est2 = e[None]
         else:
             ls2, u = step(ls, y + w[1], ydot)
-            est2 = []
-        acting = u if dl == 0 else float(ring[dl - 1])
-        x2 = plant.phi @ x + plant.gamma * acting
-        ring2 = np.concatenate(([u], ring[: dl - 1])) if dl else np.zeros(0)
-        return np.concatenate((x2, ring2, est2, ls2)), u
+            est2 = np.zeros((0, xv.shape[1]))
+        acting = u if dl == 0 else ring[dl - 1]
+        x2 = plant.phi @ x + np.outer(plant.gamma, acting)
+        ring2 = np.vstack((u[None], ring[: dl - 1])) if dl else np.zeros((0, xv.shape[1]))
+        return np.vstack((x2, ring2, est2, ls2)), u
 
     n = nx + dl + ne + nl
-    zero_w = np.zeros(2)
-    a, c = np.zeros((n, n)), np.zeros((1, n))
-    for i in range(n):
-        col, u = tick(np.eye(n)[i], zero_w)
-        a[:, i], c[0, i] = col, u
-    b, d = np.zeros((n, 2)), np.zeros((1, 2))
-    for i in range(2):
-        col, u = tick(np.zeros(n), np.eye(2)[i])
-        b[:, i], d[0, i] = col, u
-    return a, b, c, d
+    a, c = tick(np.eye(n), np.zeros((2, n)))
+    b, d = tick(np.zeros((n, 2)), np.eye(2))
+    return a, b, c[None, :], d[None, :]
 
 
 def _reachable(
     a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64], d: NDArray[np.float64]
 ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
     """The loop restricted to the states the noise reaches (an integrator with ki = 0 is a mode at 1 it never drives)."""
-    krylov = np.hstack([np.linalg.matrix_power(a, k) @ b for k in range(a.shape[0])])
+    blocks = [b]
+    for _ in range(1, a.shape[0]):
+        blocks.append(a @ blocks[-1])
+    krylov = np.hstack(blocks)  # [B, AB, A^2 B, ...]
     if not np.all(np.isfinite(krylov)):
         return a, b, c, d
     basis, sv, _ = np.linalg.svd(krylov, full_matrices=False)
@@ -145,13 +153,20 @@ def command_noise(
     """
     nz = noise or default_noise(gravity)
     w = np.diag([(nz.imu.accel / nz.gravity) ** 2, nz.imu.gyro**2])
-    out = np.empty(len(plants))
+    out = np.full(len(plants), math.inf)
     built = _law_step(law, plants[0].sample_time) if plants else (0, None)
-    for i, p in enumerate(plants):
-        a, b, c, d = _reachable(*loop_matrices(built, p, angle, nz.time_constant))  # type: ignore[arg-type]
-        if not np.all(np.isfinite(a)) or (a.size and max(abs(np.linalg.eigvals(a))) >= 1.0):
-            out[i] = math.inf
-            continue
-        cov = lyapunov_sum(a, b @ w @ b.T)
-        out[i] = math.sqrt(max(float((c @ cov @ c.T + d @ w @ d.T)[0, 0]), 0.0))
+    loops = [_reachable(*loop_matrices(built, p, angle, nz.time_constant)) for p in plants]  # type: ignore[arg-type]
+    for size in sorted({lp[0].shape[0] for lp in loops}):  # loops of one size at once: one batched Lyapunov sum
+        idx = [i for i, lp in enumerate(loops) if lp[0].shape[0] == size]
+        a, b, c, d = (np.stack([loops[i][j] for i in idx]) for j in range(4))
+        finite: NDArray[np.bool_] = np.asarray(np.isfinite(a).all(axis=(1, 2)))
+        stable = finite.copy()
+        if size:
+            stable[finite] = np.abs(np.linalg.eigvals(a[finite])).max(axis=1) < 1.0
+        if not stable.any():
+            continue  # an unstable loop's noise grows without bound: inf
+        a, b, c, d = a[stable], b[stable], c[stable], d[stable]
+        cov = lyapunov_sum(a, b @ w @ np.swapaxes(b, 1, 2))
+        var = (c @ cov @ np.swapaxes(c, 1, 2) + d @ w @ np.swapaxes(d, 1, 2))[:, 0, 0]
+        out[np.asarray(idx)[stable]] = np.sqrt(np.maximum(var, 0.0))
     return out
