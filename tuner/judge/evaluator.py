@@ -279,7 +279,7 @@ def _kernel_parallel(
 
 _CHUNKS = 64  # chunks of lane blocks the threads share out
 SERIAL_STEPS = 2_000_000
-"""Below this many closed-loop steps a call runs on one thread (:func:`_pairs` directly).
+"""Below this many closed-loop steps a call runs on one thread (:func:`tuner.judge.lanes.lane_blocks` directly).
 
 On a busy machine waking numba's second thread costs milliseconds (median 16 ms for 1 candidate × 66
 scenarios under load, against 0.5 ms on one thread: docs/benchmarks.md); a design calls the evaluator
