@@ -147,6 +147,10 @@ def check_options(
         raise InputError("option", "--objective", objective, "robust, balanced or fast")
     if front is not None:
         check_front_size(front)
+    if settling is not None:
+        from tuner.design.goal import check_target
+
+        check_target(settling, axis, 0.0)  # positive and finite; the bound that needs the rig is checked with it
     asked = [(flag, v) for flag, v in (("--settling", settling), ("--objective", objective), ("--front", front)) if v is not None]
     if len(asked) > 1:
         raise InputError("option", asked[1][0], asked[1][1], f"one of --settling, --objective, --front (not with {asked[0][0]})")

@@ -38,7 +38,7 @@ def command(
     from tuner.identify.excitation_profile import rig_excitation
     from tuner.outputs import FileOutput
 
-    check_options(seed, duration)
+    check_options(seed, duration, axis=axis, signal=signal, amplitude=amplitude, hold=hold)
     path = out or Path(f"excite-{axis}-{signal}.csv")
     if path.is_dir():
         raise InputError(str(path), "(file)", str(path), "a profile file to write, not a directory")
@@ -57,12 +57,25 @@ def command(
         say(f"the nominal model predicts a peak |{axis}| of {math.degrees(peak):.1f} {unit}; play it with tune deploy --profile")
 
 
-def check_options(seed: int, duration: float) -> None:
+def check_options(
+    seed: int, duration: float, *, axis: str = "pitch", signal: str = "prbs", amplitude: float | None = None,
+    hold: float | None = None,
+) -> None:
     """The checks of `tune excite`'s options that need no rig (``tune serve`` runs them before it queues a job)."""
     import math
 
     from plant.errors import InputError
+    from plant.rig import AXES
+    from tuner.identify.excitation_profile import SIGNALS
 
+    if axis not in AXES:  # before any path is built from it (the default output name holds it)
+        raise InputError("option", "--axis", axis, "one of " + ", ".join(AXES))
+    if signal not in SIGNALS:
+        raise InputError("option", "--signal", signal, "one of " + ", ".join(SIGNALS))
+    if amplitude is not None and not (math.isfinite(amplitude) and amplitude > 0):
+        raise InputError("option", "--amplitude", amplitude, "a level > 0 [PWM around hover]")
+    if hold is not None and not (math.isfinite(hold) and hold > 0):
+        raise InputError("option", "--hold", hold, "a hold time > 0 s")
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0")
     if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):

@@ -25,6 +25,18 @@ def command(
         typer.Option(envvar="QUADTUNE_TOKEN", help="Bearer token each write (submit, cancel) must carry; required off loopback."),
     ] = None,
     max_upload: Annotated[int, typer.Option(help="Largest request body [bytes]; a larger upload gets 413.")] = 32 * 2**20,
+    allow_host: Annotated[
+        list[str] | None,
+        typer.Option(help="A DNS name clients reach the server by (repeatable); other Host headers get 400."),
+    ] = None,
+    max_queue: Annotated[int, typer.Option(help="Most jobs waiting at once; one more gets 429.")] = 100,
+    max_uploads: Annotated[int, typer.Option(help="Most uploads received at once; one more gets 429.")] = 8,
+    max_output: Annotated[int, typer.Option(help="Most bytes a job may write; past it the job is stopped and failed.")] = 2
+    * 2**30,
+    max_wall_time: Annotated[float, typer.Option(help="Longest a job may run [s]; past it it is stopped and failed.")] = 3600.0,
+    keep_days: Annotated[
+        float | None, typer.Option(help="Delete finished jobs (and their files) this many days after they ended.")
+    ] = None,
 ) -> None:
     """Serve the API (/api, schema at /openapi.json) and the web page (/) until Ctrl-C; jobs persist in --data."""
     import uvicorn
@@ -32,6 +44,8 @@ def command(
     from plant.errors import InputError
     from tuner.cli.common import check_output_directory
     from tuner.serve.app import Settings, create_app, is_loopback
+    from tuner.serve.lock import lock_data
+    from tuner.serve.worker import Limits
 
     if not 0 < port < 65536:
         raise InputError("option", "--port", port, "a TCP port in 1..65535")
@@ -41,13 +55,30 @@ def command(
         raise InputError("option", "--max-upload", max_upload, "a size in bytes >= 1")
     if token is not None and len(token) < 16:
         raise InputError("option", "--token", "(hidden)", "at least 16 characters")
+    for name, value, least in (("--max-queue", max_queue, 1), ("--max-uploads", max_uploads, 1),
+                               ("--max-output", max_output, 1)):  # fmt: skip
+        if value < least:
+            raise InputError("option", name, value, f"at least {least}")
+    if not (max_wall_time > 0 and max_wall_time < float("inf")):
+        raise InputError("option", "--max-wall-time", max_wall_time, "a time in s, > 0")
+    if keep_days is not None and not (keep_days > 0 and keep_days < float("inf")):
+        raise InputError("option", "--keep-days", keep_days, "a number of days, > 0")
+    for name in allow_host or []:
+        if not name or any(c in name for c in "/ :@"):
+            raise InputError("option", "--allow-host", name, "a host name (no scheme, port or path)")
     check_output_directory(data)
     _check_port_free(host, port)  # before the banner: a busy port is the one line, not a banner and then a failure
+    lock = lock_data(data)  # one server per store, held until this process exits
     if not is_loopback(host) and token is None:
         print(f"tune: warning: bound to {host} without --token: every write (submit, cancel) is refused with 401",
               file=sys.stderr)  # fmt: skip
-    print(f"tune serve: http://{host}:{port}/ (API /api, schema /openapi.json; jobs in {data}/)", file=sys.stderr, flush=True)
-    settings = Settings(data=data, host=host, token=token, scheduler=scheduler, workers=workers, max_upload=max_upload)
+    shown = f"[{host}]" if ":" in host else host
+    print(f"tune serve: http://{shown}:{port}/ (API /api, schema /openapi.json; jobs in {data}/)", file=sys.stderr, flush=True)
+    settings = Settings(
+        data=data, host=host, token=token, scheduler=scheduler, workers=workers, max_upload=max_upload,
+        allow_hosts=tuple(allow_host or ()), max_queue=max_queue, max_uploads=max_uploads,
+        limits=Limits(wall_time=max_wall_time, output=max_output), keep_days=keep_days, lock=lock,
+    )  # fmt: skip
     uvicorn.run(create_app(settings), host=host, port=port, log_level="warning")
 
 

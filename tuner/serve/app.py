@@ -1,117 +1,145 @@
-"""The HTTP API of `tune serve` (FastAPI): jobs, their progress and artifacts, and the web page that uses them.
+"""The HTTP API of `tune serve` (FastAPI): jobs, their progress, results and artifacts, and the web page that uses them.
 
 Routes under ``/api`` are the whole interface; the page in ``web/`` calls them with ``fetch`` like
-any other client, and ``/openapi.json`` describes them. Bad input is a 422 whose ``detail`` is the
-CLI's one line; nothing a client sends produces a traceback in a response.
+any other client, and ``/openapi.json`` describes them (no Swagger page: it would load its script
+from a CDN). Bad input is a 4xx whose ``detail`` is one line (the CLI's, for a command's options
+and files); nothing a client sends produces a traceback in a response. Who may call what is
+:mod:`tuner.serve.guard`'s.
 """
 
 from __future__ import annotations
 
-import ipaddress
+import hashlib
 import json
 import logging
 import os
-import re
 import secrets
 import shutil
-from collections.abc import AsyncIterator, Awaitable, Callable, MutableMapping
+import threading
+import time
+from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Any
 
-from fastapi import Depends, FastAPI, File, Form, HTTPException, Request, UploadFile
+from fastapi import Depends, FastAPI, HTTPException, Request, Response
 from fastapi.exceptions import RequestValidationError
-from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
 from starlette.concurrency import run_in_threadpool
+from starlette.datastructures import UploadFile
 
 from plant.errors import InputError
 from tuner.gainfile import VERSION
-from tuner.serve.commands import COMMANDS, prepare
+from tuner.serve.commands import COMMANDS, FIELDS, MAX_NAME, Upload, check_name, prepare, safe_name
+from tuner.serve.guard import Guard, allowed_hosts, check_token, check_write_origin, is_loopback
+from tuner.serve.lock import DataLock, lock_data
+from tuner.serve.metrics import metrics_text
+from tuner.serve.results import RESULTS
 from tuner.serve.runner import Runner, job_dir
-from tuner.serve.store import STATES, Job, JobStore
-from tuner.serve.worker import dask_distributed
+from tuner.serve.store import ACTIVE, STATES, Job, JobStore, QueueFull
+from tuner.serve.worker import STDERR, STDOUT, Limits, dask_distributed
 
 __all__ = ["MAX_UPLOAD", "Settings", "create_app", "is_loopback"]
 
 MAX_UPLOAD = 32 * 2**20
 """Largest request body [bytes] by default: a run log of an hour at 100 Hz is some 30 MB."""
+MAX_SMALL = 4 * 2**20
+"""Largest rig, spec or gain file [bytes]: these are read in the request (a run log is read by the command)."""
 MAX_PAGE = 1000
 """Most jobs one page of ``GET /api/jobs`` holds."""
+CHUNK = 2**20
+"""Bytes copied at a time from an upload to the job's directory."""
+RETENTION_EVERY = 600.0
+"""Seconds between two passes of the retention (``--keep-days``)."""
 WEB = Path(__file__).parent / "web"
-_JOB_ID = re.compile(r"\d{8}-\d{6}-[0-9a-f]{8}")
+TEXT_FIELDS = ("options", "fresh", "from_job")
+"""The form's text fields; its file fields are :data:`tuner.serve.commands.FIELDS`."""
+ARTIFACT_TYPES = {".png": "image/png", ".json": "application/json", ".csv": "text/plain; charset=utf-8",
+                  ".txt": "text/plain; charset=utf-8", ".md": "text/plain; charset=utf-8",
+                  ".toml": "text/plain; charset=utf-8"}  # fmt: skip
+"""The types an artifact is served as, by suffix (anything else: application/octet-stream); always as an attachment."""
+ARTIFACT_CSP = "sandbox; default-src 'none'; img-src 'self'; style-src 'unsafe-inline'"
 log = logging.getLogger("quadtune.serve")
-
-Scalar = Any
 
 
 @dataclass(frozen=True)
 class Settings:
-    """How the service runs: where its store is, the address it is bound to, who may write."""
+    """How the service runs: where its store is, the address it is bound to, who may call it, what a job may use."""
 
     data: Path
     host: str = "127.0.0.1"
     token: str | None = None
-    """Bearer token for every write (submit, cancel); required on a non-loopback bind, where writes without it get 401."""
+    """Bearer token of every route under /api (reads too) when set; required for writes on a non-loopback bind."""
     scheduler: str | None = None
     """A dask.distributed scheduler address; None starts a LocalCluster of this machine's cores."""
     workers: int | None = None
     """Workers of the LocalCluster (default: the machine's cores)."""
     max_upload: int = MAX_UPLOAD
-
-
-def is_loopback(host: str) -> bool:
-    """Whether ``host`` is a loopback address (127.0.0.0/8, ::1, localhost)."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+    allow_hosts: tuple[str, ...] = ()
+    """DNS names the server answers to besides localhost (and, on a wildcard bind, this machine's name)."""
+    max_queue: int = 100
+    """Most jobs waiting at once; one more is a 429."""
+    max_uploads: int = 8
+    """Most requests with a body received at once; one more is a 429."""
+    limits: Limits = field(default_factory=Limits)
+    keep_days: float | None = None
+    """Finished jobs older than this are deleted (None: kept for ever)."""
+    lock: DataLock | None = None
+    """The data directory's lock, when the caller took it already (`tune serve` does, before its banner)."""
 
 
 def create_app(settings: Settings) -> FastAPI:
-    """The service's app; its lifespan starts the dask client (and LocalCluster), re-queues what a restart interrupted."""
+    """The service's app; its lifespan locks the data directory, starts the dask client (and LocalCluster) and re-queues
+    what a restart interrupted."""
     state: dict[str, Any] = {}
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
-        settings.data.mkdir(parents=True, exist_ok=True)
+        lock = settings.lock or lock_data(settings.data)
         store = JobStore(settings.data / "jobs.sqlite")
         cluster, client = await run_in_threadpool(_connect, settings)
-        runner = Runner(store, settings.data, client)
+        runner = Runner(store, settings.data, client, settings.limits)
         for job in store.recover():  # what was queued or running when the server stopped
             runner.submit(job, job.argv)
+        stop = threading.Event()
+        retention = threading.Thread(target=_retain, args=(settings, store, stop), name="quadtune-retention", daemon=True)
+        retention.start()
         state.update(store=store, runner=runner, client=client)
         try:
             yield
         finally:
+            stop.set()
             runner.close()  # no result is filed from here on: a job the stop interrupts stays running in the store
             await run_in_threadpool(_disconnect, cluster, client)
             store.interrupt()  # a graceful stop: those go back to the queue, not counted as an attempt
             store.close()
+            retention.join(timeout=5.0)
+            if settings.lock is None:
+                lock.release()
 
     app = FastAPI(
-        title="quadtune service",
-        version=VERSION,
-        description="Controller tuning as a service: the `tune` commands as jobs, their progress and their files.",
-        lifespan=lifespan,
-    )
-    app.add_middleware(_BodyLimit, limit=settings.max_upload)  # type: ignore[arg-type]
+        title="quadtune service", version=VERSION, lifespan=lifespan, docs_url=None, redoc_url=None,
+        description="Controller tuning as a service: the `tune` commands as jobs, their progress, results and files.",
+    )  # fmt: skip
+    app.add_middleware(Guard, bound=settings.host, names=allowed_hosts(settings.host, settings.allow_hosts),  # type: ignore[arg-type]
+                       limit=settings.max_upload, uploads=settings.max_uploads)  # fmt: skip
+    writes_need_token = settings.token is not None or not is_loopback(settings.host)
 
     def store() -> JobStore:
         return state["store"]  # type: ignore[no-any-return]
 
+    def read_access(request: Request) -> None:
+        """Every read needs the token when one is set."""
+        if settings.token is not None:
+            check_token(request, settings.token)
+
     def write_access(request: Request) -> None:
-        """Writes need the token when one is set, and always off loopback (no token set: no writes there)."""
-        if settings.token is None and is_loopback(settings.host):
-            return
-        scheme, _, credentials = request.headers.get("authorization", "").strip().partition(" ")
-        given = credentials.strip() if scheme.lower() == "bearer" else ""  # the scheme is case-insensitive (RFC 7235)
-        if settings.token is None or not secrets.compare_digest(given.encode(), settings.token.encode()):
-            raise HTTPException(401, "a write needs 'Authorization: Bearer <token>' (tune serve --token)",
-                                headers={"WWW-Authenticate": "Bearer"})  # fmt: skip
+        """A write comes from this service's page or a client that is no browser, and carries the token when needed."""
+        check_write_origin(request)
+        if writes_need_token:
+            check_token(request, settings.token)
 
     @app.exception_handler(InputError)
     async def _bad_input(request: Request, exc: InputError) -> JSONResponse:
@@ -123,16 +151,19 @@ def create_app(settings: Settings) -> FastAPI:
         where = ".".join(str(p) for p in first.get("loc", ()))
         return JSONResponse({"detail": f"request: {where}: {first.get('msg', 'invalid')}"}, status_code=422)
 
-    @app.get("/api/health")
+    reads = [Depends(read_access)]
+
+    @app.get("/api/health", dependencies=reads)
     def health() -> dict[str, Any]:
         """The service's version, its job counts by state and its dask workers."""
         client = state["client"]
         return {
             "version": VERSION, "jobs": store().counts(), "workers": len(client.scheduler_info()["workers"]),
-            "scheduler": client.scheduler.address, "token_required": settings.token is not None or not is_loopback(settings.host),
+            "scheduler": client.scheduler.address, "token_required": writes_need_token,
+            "max_queue": settings.max_queue, "keep_days": settings.keep_days,
         }  # fmt: skip
 
-    @app.get("/api/commands")
+    @app.get("/api/commands", dependencies=reads)
     def commands() -> dict[str, Any]:
         """For each command a job may run: its options (name -> value, flag, toggle or name) and its file fields."""
         return {
@@ -140,7 +171,7 @@ def create_app(settings: Settings) -> FastAPI:
             for name, c in COMMANDS.items()
         }
 
-    @app.get("/api/jobs")
+    @app.get("/api/jobs", dependencies=reads)
     def list_jobs(limit: int = 100, before: float | None = None, state: str | None = None) -> list[dict[str, Any]]:
         """The newest jobs first; page with ``before`` = the ``created`` of the last one shown."""
         if state is not None and state not in STATES:
@@ -149,41 +180,43 @@ def create_app(settings: Settings) -> FastAPI:
             raise InputError("query", "limit", limit, f"a number of jobs from 0 to {MAX_PAGE}")
         return [j.public() for j in store().page(limit=limit, before=before, state=state)] if limit else []
 
-    @app.post("/api/jobs/{command}", status_code=201, dependencies=[Depends(write_access)])
-    def submit(
-        command: str,
-        response: Response,
-        options: Annotated[str, Form(description="JSON object: option name (the CLI's, without --) -> value")] = "{}",
-        fresh: Annotated[bool, Form(description="Run again even if a job with the same inputs is done")] = False,
-        from_job: Annotated[str | None, Form(description="Take the gain files from this job (its recommended.txt)")] = None,
-        rig: Annotated[UploadFile | None, File()] = None,
-        spec: Annotated[UploadFile | None, File()] = None,
-        gains: Annotated[list[UploadFile] | None, File()] = None,
-        log: Annotated[UploadFile | None, File(description="run log (identify)")] = None,
-        second_log: Annotated[UploadFile | None, File(alias="validate", description="second run log (--validate)")] = None,
-    ) -> dict[str, Any]:
-        """Queue a job running ``tune <command>``; a job with the same inputs queued, running or done answers instead (200)."""
+    @app.post("/api/jobs/{command}", status_code=201, dependencies=[Depends(write_access)],
+              openapi_extra={"requestBody": {"content": {"multipart/form-data": {"schema": {"type": "object", "properties": {
+                  "options": {"type": "string", "description": "JSON object: option name (the CLI's, without --) -> value"},
+                  "fresh": {"type": "boolean"}, "from_job": {"type": "string"},
+                  **{f: {"type": "string", "format": "binary"} for f in FIELDS}}}}}}})  # fmt: skip
+    async def submit(command: str, request: Request, response: Response) -> dict[str, Any]:
+        """Queue a job running ``tune <command>``; a job with the same inputs queued, running or done answers instead (200).
+
+        The body is a multipart form (anything else: 415) of the text fields ``options`` (JSON), ``fresh``,
+        ``from_job`` and the file fields ``rig``, ``spec``, ``gains`` (one or more), ``log``, ``validate``; any other
+        field, or a field twice that is not ``gains``, is a 422.
+        """
         if command not in COMMANDS:
             raise HTTPException(404, f"no command {command!r}: one of {', '.join(COMMANDS)}")
-        try:
-            opts = json.loads(options)
-        except json.JSONDecodeError as exc:
-            raise InputError("request", "options", options[:80], f"a JSON object of options ({exc.msg})") from None
-        if not isinstance(opts, dict):
-            raise InputError("request", "options", options[:80], "a JSON object of options")
-        files = {name: [(u.filename or name, u.file.read()) for u in uploads] for name, uploads in
-                 (("rig", [rig] if rig else []), ("spec", [spec] if spec else []), ("gains", gains or []),
-                  ("log", [log] if log else []), ("validate", [second_log] if second_log else [])) if uploads}  # fmt: skip
-        if from_job is not None:
-            files["gains"] = [*files.get("gains", []), *_gain_files_of(settings.data, store(), from_job)]
+        kind = request.headers.get("content-type", "").split(";", 1)[0].strip().lower()
+        if kind != "multipart/form-data":
+            raise HTTPException(415, f"a job is a multipart/form-data body (curl -F), not {kind or 'no content type'}")
         staging = settings.data / "jobs" / f".staging-{secrets.token_hex(8)}"
         try:
-            prepared = prepare(command, opts, files, staging, VERSION)
-            found = None if fresh else store().find(prepared.key)
-            if found is not None:
+            async with request.form(max_files=64, max_fields=16) as form:
+                texts, sent = _fields(form)
+                uploads = await run_in_threadpool(_stream, sent, staging)
+            opts = _options(texts.get("options", "{}"))
+            fresh = _flag("fresh", texts.get("fresh", "false"))
+            parent = texts.get("from_job")
+            if parent is not None:
+                uploads += await run_in_threadpool(_gain_files_of, settings.data, store(), parent, staging, len(uploads))
+            prepared = await run_in_threadpool(prepare, command, opts, uploads, staging, VERSION)
+            try:
+                job, created = store().create(command, prepared.options, prepared.argv, prepared.inputs, prepared.key,
+                                              fresh=fresh, parent=parent, max_queue=settings.max_queue)  # fmt: skip
+            except QueueFull as full:
+                raise HTTPException(429, f"the queue holds {full.args[0]} jobs, the service's limit (tune serve --max-queue): "
+                                    "try again when some have run", headers={"Retry-After": "30"}) from None  # fmt: skip
+            if not created:
                 response.status_code = 200
-                return {"job": found.public(), "cached": True}
-            job = store().create(command, prepared.options, prepared.argv, prepared.inputs, prepared.key)
+                return {"job": job.public(), "cached": True}
             job_dir(settings.data, job.id).mkdir(parents=True)
             os.replace(staging, job_dir(settings.data, job.id) / "inputs")
         finally:
@@ -191,10 +224,18 @@ def create_app(settings: Settings) -> FastAPI:
         state["runner"].submit(job, job.argv)
         return {"job": job.public(), "cached": False}
 
-    @app.get("/api/jobs/{job_id}")
+    @app.get("/api/jobs/{job_id}", dependencies=reads)
     def get_job(job_id: str) -> dict[str, Any]:
-        """A job: its state, progress, timings, exit code and error line."""
-        return _job(store(), job_id).public()
+        """A job: its state, progress, timings, exit code and error line; its results as data once it is done (for a
+        design, each gain file's verdict, binding requirement, worst metrics, margins, gains and step response, and the
+        recommendation; for a sweep, each design's yield and worst case); the jobs made from it (its sweeps)."""
+        job = _job(store(), job_id)
+        where = job_dir(settings.data, job_id)
+        results: dict[str, Any] = {}
+        if job.state in ("done", "failed") and (where / RESULTS).is_file():
+            results = json.loads((where / RESULTS).read_text())
+        children = [{"id": c.id, "command": c.command, "state": c.state} for c in store().children(job_id)]
+        return job.public() | {"results": results, "children": children}
 
     @app.post("/api/jobs/{job_id}/cancel", dependencies=[Depends(write_access)])
     def cancel(job_id: str) -> dict[str, Any]:
@@ -203,7 +244,16 @@ def create_app(settings: Settings) -> FastAPI:
         job: Job = state["runner"].cancel(job_id)
         return job.public()
 
-    @app.get("/api/jobs/{job_id}/artifacts")
+    @app.delete("/api/jobs/{job_id}", dependencies=[Depends(write_access)])
+    def delete(job_id: str) -> dict[str, Any]:
+        """Delete a finished job and its files (a queued or running one is a 409: cancel it first)."""
+        job = _job(store(), job_id)
+        if job.state in ACTIVE or not store().delete(job_id):
+            raise HTTPException(409, f"job {job_id} is {job.state}: cancel it first")
+        shutil.rmtree(job_dir(settings.data, job_id), ignore_errors=True)
+        return {"deleted": job_id}
+
+    @app.get("/api/jobs/{job_id}/artifacts", dependencies=reads)
     def artifacts(job_id: str) -> list[dict[str, Any]]:
         """The files the job's command wrote (its --out layout), once the job is done."""
         _job(store(), job_id)
@@ -213,26 +263,42 @@ def create_app(settings: Settings) -> FastAPI:
         names = [p.relative_to(out) for p in sorted(out.rglob("*")) if p.is_file() and not _hidden(p.relative_to(out))]
         return [{"path": str(n), "size": (out / n).stat().st_size, "url": f"/api/jobs/{job_id}/artifacts/{n}"} for n in names]
 
-    @app.get("/api/jobs/{job_id}/artifacts/{path:path}")
+    @app.get("/api/jobs/{job_id}/artifacts/{path:path}", dependencies=reads)
     def artifact(job_id: str, path: str) -> FileResponse:
-        """One file the job wrote; a name outside the job's out/ is a 404."""
+        """One file the job wrote, as an attachment of an allowed type in a sandbox; a name outside the job's out/ is 404."""
         _job(store(), job_id)
         out = (job_dir(settings.data, job_id) / "out").resolve()
-        if "\x00" in path:  # no file name holds a NUL (the file system would refuse it with a ValueError: a 500)
-            raise HTTPException(404, f"job {job_id} has no artifact {path!r}")
-        target = (out / path).resolve()
-        if not target.is_relative_to(out) or _hidden(target.relative_to(out)) or not target.is_file():
-            raise HTTPException(404, f"job {job_id} has no artifact {path!r}")
-        return FileResponse(target)
+        missing = HTTPException(404, f"job {job_id} has no artifact {path[:300]!r}")
+        if "\x00" in path or any(len(part.encode()) > MAX_NAME for part in path.split("/")):
+            raise missing  # no file name holds a NUL or more than 255 bytes (the file system would raise: a 500)
+        try:
+            target = (out / path).resolve()
+            if not target.is_relative_to(out) or _hidden(target.relative_to(out)) or not target.is_file():
+                raise missing
+        except OSError:
+            raise missing from None
+        return FileResponse(target, media_type=ARTIFACT_TYPES.get(target.suffix.lower(), "application/octet-stream"),
+                            filename=target.name, content_disposition_type="attachment",
+                            headers={"Content-Security-Policy": ARTIFACT_CSP})  # fmt: skip
 
-    @app.get("/api/jobs/{job_id}/log/{stream}", response_class=PlainTextResponse)
-    def job_log(job_id: str, stream: str) -> str:
-        """What the command printed: ``stdout`` (its tables) or ``stderr`` (warnings, its error line)."""
+    @app.get("/api/jobs/{job_id}/log/{stream}", dependencies=reads, response_model=None)
+    def job_log(job_id: str, stream: str) -> FileResponse | PlainTextResponse:
+        """What the command printed: ``stdout`` (its tables) or ``stderr`` (warnings, its error line), as plain text."""
         _job(store(), job_id)
         if stream not in ("stdout", "stderr"):
             raise HTTPException(404, "a log is stdout or stderr")
-        path = job_dir(settings.data, job_id) / "out" / f".{stream}.txt"
-        return path.read_text() if path.is_file() else ""
+        where = job_dir(settings.data, job_id)
+        path = where / (STDOUT if stream == "stdout" else STDERR)
+        if not path.is_file():
+            path = where / "out" / f".{stream}.txt"  # where a store of an earlier version kept it
+        if not path.is_file():
+            return PlainTextResponse("")
+        return FileResponse(path, media_type="text/plain; charset=utf-8", headers={"Content-Security-Policy": ARTIFACT_CSP})
+
+    @app.get("/metrics", dependencies=reads, response_class=PlainTextResponse)
+    def metrics() -> str:
+        """Prometheus text: jobs by state (the queue depth), run time by command and state, failures by command."""
+        return metrics_text(store())
 
     @app.get("/", include_in_schema=False)
     def index() -> FileResponse:
@@ -242,31 +308,117 @@ def create_app(settings: Settings) -> FastAPI:
     return app
 
 
+def _fields(form: Any) -> tuple[dict[str, str], list[tuple[str, UploadFile]]]:
+    """The form's text fields and file uploads; any other field, a text as a file or a field twice is a 422."""
+    texts: dict[str, str] = {}
+    files: list[tuple[str, UploadFile]] = []
+    for name, value in form.multi_items():
+        if name in TEXT_FIELDS:
+            if not isinstance(value, str):
+                raise InputError("request", name, getattr(value, "filename", "(a file)"), "a text field, not a file")
+            if name in texts:
+                raise InputError("request", name, value[:80], "the field once")
+            texts[name] = value
+        elif name in FIELDS:
+            if isinstance(value, str):
+                raise InputError("upload", name, value[:80], "a file (curl -F 'NAME=@path'), not a text field")
+            if name != "gains" and any(n == name for n, _ in files):
+                raise InputError("upload", name, value.filename or "(unnamed)", "one file")
+            files.append((name, value))
+        else:
+            raise InputError("request", str(name)[:80], "", "one of the fields " + ", ".join((*TEXT_FIELDS, *FIELDS)))
+    return texts, files
+
+
+def _options(text: str) -> dict[str, Any]:
+    try:
+        opts = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise InputError("request", "options", text[:80], f"a JSON object of options ({exc.msg})") from None
+    if not isinstance(opts, dict):
+        raise InputError("request", "options", text[:80], "a JSON object of options")
+    return opts
+
+
+def _flag(name: str, text: str) -> bool:
+    if text.lower() not in ("true", "false", "1", "0"):
+        raise InputError("request", name, text[:80], "true or false")
+    return text.lower() in ("true", "1")
+
+
+def _stream(sent: list[tuple[str, UploadFile]], staging: Path) -> list[Upload]:
+    """Copy each upload to ``staging`` under a plain name, a chunk at a time, hashing it on the way."""
+    staging.mkdir(parents=True, exist_ok=True)
+    uploads: list[Upload] = []
+    for field_name, upload in sent:
+        original = upload.filename or field_name
+        check_name(f"upload {field_name}", original)
+        name = safe_name(original, f"{field_name}.upload")
+        while (staging / name).exists():
+            name = f"{len(uploads)}-{name}"
+        digest, size = hashlib.sha256(), 0
+        with open(staging / name, "wb") as sink:
+            upload.file.seek(0)
+            while chunk := upload.file.read(CHUNK):
+                digest.update(chunk)
+                sink.write(chunk)
+                size += len(chunk)
+                if field_name not in ("log", "validate") and size > MAX_SMALL:
+                    raise HTTPException(413, f"upload {field_name}: {original[:80]} is over {MAX_SMALL} bytes "
+                                        "(a rig, spec or gain file is a few kB)")  # fmt: skip
+        uploads.append(Upload(field_name, original, staging / name, digest.hexdigest()))
+    return uploads
+
+
 def _job(store: JobStore, job_id: str) -> Job:
-    job = store.get(job_id) if _JOB_ID.fullmatch(job_id) else None
+    job = store.get(job_id) if _is_job_id(job_id) else None
     if job is None:
-        raise HTTPException(404, f"no job {job_id!r}")
+        raise HTTPException(404, f"no job {job_id[:80]!r}")
     return job
+
+
+def _is_job_id(text: str) -> bool:
+    import re
+
+    return re.fullmatch(r"\d{8}-\d{6}-[0-9a-f]{8}", text) is not None
 
 
 def _hidden(relative: Path) -> bool:
     return any(part.startswith(".") for part in relative.parts)
 
 
-def _gain_files_of(data: Path, store: JobStore, job_id: str) -> list[tuple[str, bytes]]:
-    """The gain files job ``job_id`` wrote: those its recommended.txt names, else all of them."""
-    job = store.get(job_id) if _JOB_ID.fullmatch(job_id) else None
+def _gain_files_of(data: Path, store: JobStore, job_id: str, staging: Path, taken: int) -> list[Upload]:
+    """The gain files job ``job_id`` wrote (those its recommended.txt names, else all), copied into ``staging``."""
+    job = store.get(job_id) if _is_job_id(job_id) else None
     if job is None or job.state != "done":
-        raise InputError("request", "from_job", job_id, "a done job that wrote gain files")
-    out = job_dir(data, job_id) / "out"
+        raise InputError("request", "from_job", job_id[:80], "a done job that wrote gain files")
+    out = (job_dir(data, job_id) / "out").resolve()
     listed = out / "recommended.txt"
     if listed.is_file():
         names = [ln.strip() for ln in listed.read_text().splitlines() if ln.strip() and not ln.startswith("#")]
     else:
         names = sorted(p.name for p in out.glob("*.json") if p.name != "summary.json")
-    if not names:
+    files = [out / n for n in names if (out / n).resolve().is_relative_to(out) and (out / n).is_file()]
+    if not files:
         raise InputError("request", "from_job", job_id, "a done job that wrote gain files")
-    return [(n, (out / n).read_bytes()) for n in names if (out / n).resolve().is_relative_to(out.resolve())]
+    staging.mkdir(parents=True, exist_ok=True)
+    uploads: list[Upload] = []
+    for path in files:
+        name = safe_name(path.name, "gains.upload")
+        while (staging / name).exists():
+            name = f"{taken + len(uploads)}-{name}"
+        shutil.copyfile(path, staging / name)
+        uploads.append(Upload("gains", path.name, staging / name, hashlib.sha256((staging / name).read_bytes()).hexdigest()))
+    return uploads
+
+
+def _retain(settings: Settings, store: JobStore, stop: threading.Event) -> None:
+    """Delete the finished jobs older than ``settings.keep_days``, at start and every :data:`RETENTION_EVERY` s."""
+    while settings.keep_days is not None and not stop.is_set():
+        for job_id in store.finished_before(time.time() - settings.keep_days * 86400.0):
+            if store.delete(job_id):
+                shutil.rmtree(job_dir(settings.data, job_id), ignore_errors=True)
+        stop.wait(RETENTION_EVERY)
 
 
 def _connect(settings: Settings) -> tuple[Any, Any]:
@@ -275,7 +427,7 @@ def _connect(settings: Settings) -> tuple[Any, Any]:
         return None, dd.Client(settings.scheduler)
     cluster = dd.LocalCluster(
         n_workers=settings.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-        dashboard_address=None, silence_logs=logging.WARNING,
+        dashboard_address=None, silence_logs=logging.WARNING, host="127.0.0.1",
     )  # fmt: skip
     return cluster, dd.Client(cluster)
 
@@ -284,50 +436,3 @@ def _disconnect(cluster: Any, client: Any) -> None:
     client.close()
     if cluster is not None:
         cluster.close()
-
-
-class _TooLarge(BaseException):
-    """A body over the limit: a BaseException, which FastAPI's body parsing (any Exception: a 400) lets through."""
-
-
-class _BodyLimit:
-    """A request body over ``limit`` bytes is a 413, whether its Content-Length says so or its stream shows it."""
-
-    def __init__(self, app: Callable[..., Awaitable[None]], limit: int) -> None:
-        self.app, self.limit = app, limit
-
-    async def __call__(self, scope: MutableMapping[str, Any], receive: Callable[[], Awaitable[Any]],
-                       send: Callable[[Any], Awaitable[None]]) -> None:  # fmt: skip
-        if scope["type"] != "http":
-            await self.app(scope, receive, send)
-            return
-        length = dict(scope["headers"]).get(b"content-length")
-        if length is not None and length.isdigit() and int(length) > self.limit:
-            await self._refuse(send)
-            return
-        seen = 0
-        started = False
-
-        async def counted() -> Any:
-            nonlocal seen
-            message = await receive()
-            seen += len(message.get("body", b""))
-            if seen > self.limit:
-                raise _TooLarge
-            return message
-
-        async def watched(message: Any) -> None:
-            nonlocal started
-            started = started or message["type"] == "http.response.start"
-            await send(message)
-
-        try:
-            await self.app(scope, counted, watched)
-        except _TooLarge:
-            if not started:
-                await self._refuse(send)
-
-    async def _refuse(self, send: Callable[[Any], Awaitable[None]]) -> None:
-        body = json.dumps({"detail": f"request body over the service's limit of {self.limit} bytes"}).encode()
-        await send({"type": "http.response.start", "status": 413, "headers": [(b"content-type", b"application/json")]})
-        await send({"type": "http.response.body", "body": body})

@@ -1,11 +1,13 @@
 """What a job may ask of each `tune` command: its options (a whitelist), its input files and where its outputs go.
 
-A job is the real command line: ``tune <command> <inputs> <options> <outputs>``, run as a
-subprocess with the job's ``inputs/`` directory as its working directory. Its inputs are checked
-here, before it is queued, by the same parts the CLI uses: typer's own parser (the options' types,
-in :func:`tuner.cli.usage_error`'s words) and the same readers (rig, spec, gain file, run log), so
-a bad input is a 422 with the CLI's one line. What the command checks later, in its body, fails
-the job with the same line (exit code 2).
+A job is the real command line: ``tune <command> <file options> <options> <outputs> -- <inputs>``,
+run as a subprocess with the job's ``inputs/`` directory as its working directory (the ``--``: an
+upload named ``--nonlinear`` is a file name, never an option). Its inputs are checked here, before
+it is queued, by the same parts the CLI uses: typer's own parser (the options' types, in
+:func:`tuner.cli.usage_error`'s words), the command's own range checks and the same readers (rig,
+spec, gain file), so a bad input is a 422 with the CLI's one line. A run log, which may be tens of
+MB, is only streamed to disk here: the command reads it in the worker, and a bad one fails the job
+with the CLI's line (exit code 2), as does what the command checks later, in its body.
 
 An option of a command is passed on by name: a new option of `tune design` (``--front N``) needs one
 entry in :data:`COMMANDS`, nothing else.
@@ -15,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -23,10 +26,18 @@ from typing import Any
 
 from plant.errors import InputError
 
-__all__ = ["COMMANDS", "FLAG", "NAME", "TOGGLE", "VALUE", "CommandSpec", "Prepared", "Slot", "prepare", "safe_name"]
+__all__ = [
+    "COMMANDS", "FIELDS", "FLAG", "MAX_NAME", "NAME", "TOGGLE", "VALUE", "CommandSpec", "Prepared", "Slot", "Upload",
+    "check_name", "prepare", "safe_name",
+]  # fmt: skip
 
 VALUE, FLAG, TOGGLE, NAME = "value", "flag", "toggle", "name"
 """Option kinds: ``--opt VALUE``; ``--opt`` when true; ``--opt``/``--no-opt``; a file name written into the job's out/."""
+
+MAX_NAME = 255
+"""Longest file name [bytes, UTF-8] an upload or an output may have: what a Linux file system holds."""
+FIELDS = ("rig", "spec", "gains", "log", "validate")
+"""Every file field of a job's form, whichever command it is."""
 
 OUT = "../out"
 """The job's output directory, relative to its working directory (``inputs/``): the CLI's own --out layout."""
@@ -54,6 +65,8 @@ class CommandSpec:
     slots: tuple[Slot, ...] = ()
     outputs: Callable[[dict[str, Any]], list[str]] = field(default=lambda params: [])
     """The output arguments, from the parsed options: always inside :data:`OUT`."""
+    names: Mapping[str, tuple[str, str]] = field(default_factory=dict)
+    """Of each :data:`NAME` option: the suffix its file must have and what such a file is (``(".toml", "a rig file")``)."""
 
 
 def _design_out(params: dict[str, Any]) -> list[str]:
@@ -95,6 +108,7 @@ COMMANDS: dict[str, CommandSpec] = {
          "k-sigma": VALUE, "min-spread": VALUE, "force": FLAG, "write": NAME},
         (Slot("log", None, required=True, reader="log"), Slot("validate", "--validate", reader="log"), _RIG),
         _identify_out,
+        {"write": (".toml", "a rig file name (the identified rig, TOML)")},
     ),
     "excite": CommandSpec(
         "excite",
@@ -119,21 +133,36 @@ class Prepared:
     key: str
 
 
+@dataclass(frozen=True)
+class Upload:
+    """An uploaded file, already on disk: its form field, the name it was sent as, where it is, its sha256."""
+
+    field: str
+    original: str
+    path: Path
+    sha256: str
+
+
+def check_name(where: str, name: str) -> None:
+    """Refuse (InputError) a file name longer than :data:`MAX_NAME` bytes, which no file system here could hold."""
+    if len(name.encode("utf-8", errors="surrogatepass")) > MAX_NAME:
+        raise InputError(where, "file name", name[:40] + "...", f"a file name of at most {MAX_NAME} bytes")
+
+
 def safe_name(name: str, fallback: str) -> str:
-    """A plain file name for an upload: its base name, with anything but letters, digits, ``.``, ``_``, ``-`` replaced."""
+    """A plain file name for an upload: its base name, with anything but letters, digits, ``.``, ``_``, ``-`` replaced,
+    and no leading ``-`` (a file name that reads as an option)."""
     base = re.sub(r"[^A-Za-z0-9._-]", "_", name.replace("\\", "/").rsplit("/", 1)[-1])
+    base = re.sub(r"^-+", lambda m: "_" * len(m.group()), base)
     return base if base.strip("._") else fallback
 
 
-def prepare(
-    command: str, options: Mapping[str, Any], files: Mapping[str, list[tuple[str, bytes]]], inputs_dir: Path, version: str
-) -> Prepared:
-    """Check a job's inputs as the CLI would and write its files into ``inputs_dir``; :class:`InputError` if one is bad.
+def prepare(command: str, options: Mapping[str, Any], uploads: list[Upload], inputs_dir: Path, version: str) -> Prepared:
+    """Check a job's inputs as the CLI would (its files already in ``inputs_dir``); :class:`InputError` if one is bad.
 
-    ``files`` maps a form field (``rig``, ``spec``, ``gains``, ``log``, ``validate``) to its uploads
-    (file name, bytes). The key is the sha256 of the quadtune version, the command, its options as
-    typer parsed them (defaults included, so ``{}`` and ``{"seed": 0}`` are one job) and the name and
-    sha256 of each input file; ``--force`` is not part of it.
+    The key is the sha256 of the quadtune version, the command, its options as typer parsed them
+    (defaults included, so ``{}`` and ``{"seed": 0}`` are one job) and the name and sha256 of each
+    input file; ``--force`` is not part of it.
     """
     spec = COMMANDS[command]
     opts = {name.replace("_", "-"): value for name, value in options.items()}
@@ -141,40 +170,37 @@ def prepare(
         if name not in spec.options:
             raise InputError("option", f"--{name}", value, f"one of the options a tune {command} job takes: "
                              + ", ".join(f"--{o}" for o in spec.options))
-        if not isinstance(value, str | int | float | bool) or (isinstance(value, float) and value != value):
-            raise InputError("option", f"--{name}", value, "a string, number or true/false")
+        if not isinstance(value, str | int | float | bool) or (isinstance(value, float) and not math.isfinite(value)):
+            raise InputError("option", f"--{name}", value, "a string, finite number or true/false")
         if isinstance(value, str) and "\x00" in value:  # no command line can carry it: the job would fail in its task
             raise InputError("option", f"--{name}", value.replace("\x00", "\\0"), "text without a NUL character")
+        if isinstance(value, str) and len(value) > 1000:
+            raise InputError("option", f"--{name}", value[:40] + "...", "a value of at most 1000 characters")
     slots = {s.field: s for s in spec.slots}
-    for field_name, uploads in files.items():
-        if field_name not in slots:
-            raise InputError("upload", field_name, ", ".join(n for n, _ in uploads), "a file field of tune "
-                             f"{command}: " + (", ".join(slots) or "none"))
-        if len(uploads) > 1 and not slots[field_name].many:
-            raise InputError("upload", field_name, f"{len(uploads)} files", "one file")
-    if "rig" in opts and files.get("rig"):
+    by_field: dict[str, list[Upload]] = {}
+    for upload in uploads:
+        if upload.field not in slots:
+            raise InputError("upload", upload.field, upload.original, f"a file field of tune {command}: "
+                             + (", ".join(slots) or "none"))  # fmt: skip
+        by_field.setdefault(upload.field, []).append(upload)
+    for field_name, sent in by_field.items():
+        if len(sent) > 1 and not slots[field_name].many:
+            raise InputError("upload", field_name, f"{len(sent)} files", "one file")
+    if "rig" in opts and by_field.get("rig"):
         raise InputError("option", "--rig", opts["rig"], "either an embedded rig name or an uploaded rig file, not both")
     if "rig" in opts and not re.fullmatch(r"[A-Za-z0-9_-]+", str(opts["rig"])):
         raise InputError("option", "--rig", opts["rig"], "an embedded rig name (paper); upload a rig file as the field rig")
 
-    inputs_dir.mkdir(parents=True, exist_ok=True)
     positional: list[str] = []
     file_args: list[str] = []
-    written: dict[str, list[Path]] = {}
-    hashes: dict[str, str] = {}
     for slot in spec.slots:
-        uploads = files.get(slot.field, [])
-        if slot.required and not uploads:
+        sent = by_field.get(slot.field, [])
+        if slot.required and not sent:
             wanted = "one or more files" if slot.many else "a file"
             raise InputError("upload", slot.field, "none", f"{wanted} (tune {command} needs it)")
-        for original, data in uploads:
-            name = safe_name(original, f"{slot.field}.upload")
-            while name in hashes:
-                name = f"{len(hashes)}-{name}"
-            (inputs_dir / name).write_bytes(data)
-            hashes[name] = hashlib.sha256(data).hexdigest()
-            written.setdefault(slot.field, []).append(inputs_dir / name)
-            (positional if slot.option is None else file_args).extend([name] if slot.option is None else [slot.option, name])
+        for upload in sent:
+            (positional if slot.option is None else file_args).extend(
+                [upload.path.name] if slot.option is None else [slot.option, upload.path.name])
 
     option_args: list[str] = []
     for name in sorted(opts):
@@ -185,22 +211,34 @@ def prepare(
             if value or kind == TOGGLE:
                 option_args.append(f"--{name}" if value else f"--no-{name}")
         elif kind == NAME:
-            option_args += [f"--{name}", f"{OUT}/{safe_name(str(value), name)}"]
+            suffix, what = spec.names[name]
+            plain = safe_name(str(value), name)
+            check_name("option", plain)
+            if not plain.endswith(suffix) or plain == suffix:
+                raise InputError("option", f"--{name}", value, f"{what} ending in {suffix}")
+            option_args += [f"--{name}", f"{OUT}/{plain}"]
         else:
             option_args += [f"--{name}", str(value).lower() if isinstance(value, bool) else str(value)]
 
-    argv = [command, *positional, *file_args, *option_args]
-    params = _parse(argv)
+    params = _parse([command, *file_args, *option_args, "--", *positional])
+    for name, value in params.items():  # "nan" and "inf" parse as floats: no option of a job means them
+        if isinstance(value, float) and not math.isfinite(value):
+            raise InputError("option", f"--{name.replace('_', '-')}", value, "a finite number")
     _check_ranges(command, params)
-    _read(spec, written, params, inputs_dir)
+    _read(spec, by_field, params, inputs_dir)
+    outputs = spec.outputs(params)
+    for arg in outputs:
+        check_name("output", Path(arg).name)
     # --force only lets the command replace its own earlier outputs (a job's are always new) or go past a warning: the
     # same inputs with or without it are one job
     canonical = {k: (str(v) if isinstance(v, Path) else v) for k, v in sorted(params.items()) if k != "force"}
+    hashes = {u.path.name: u.sha256 for u in uploads}
     key = hashlib.sha256(
         json.dumps({"version": version, "command": command, "options": canonical, "inputs": hashes}, sort_keys=True,
                    default=str).encode()
     ).hexdigest()
-    return Prepared(command, argv + spec.outputs(params), dict(opts), hashes, key)
+    argv = [command, *file_args, *option_args, *outputs, "--", *positional]
+    return Prepared(command, argv, dict(opts), hashes, key)
 
 
 def _parse(argv: list[str]) -> dict[str, Any]:
@@ -247,33 +285,30 @@ def _check_ranges(command: str, p: dict[str, Any]) -> None:
     elif command == "excite":
         from tuner.cli.excite import check_options as check_excite
 
-        check_excite(p["seed"], p["duration"])
+        check_excite(p["seed"], p["duration"], axis=p["axis"], signal=p["signal"], amplitude=p["amplitude"], hold=p["hold"])
     elif command == "identify":
+        from plant.rig import AXES
         from tuner.identify.identification import check_spread_options
 
+        if p["axis"] not in AXES:  # before the fit plot's name is built from it
+            raise InputError("option", "--axis", p["axis"], "one of " + ", ".join(AXES))
         check_spread_options(p["k_sigma"], p["min_spread"])
 
 
-def _read(spec: CommandSpec, written: dict[str, list[Path]], params: dict[str, Any], inputs_dir: Path) -> None:
-    """Read every input file with the reader the CLI uses; its message names the file as the job will (its base name)."""
+def _read(spec: CommandSpec, by_field: dict[str, list[Upload]], params: dict[str, Any], inputs_dir: Path) -> None:
+    """Read the rig, spec and gain files with the readers the CLI uses (a run log is the command's to read, in the
+    worker); the message names the file as the job will (its base name)."""
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file
-    from tuner.identify.identification import read_record
     from tuner.judge.spec import load_spec
 
+    readers: dict[str, Callable[[Path], object]] = {"rig": load_rig, "spec": load_spec, "gains": load_gain_file}
     try:
-        if "rig" in params and not written.get("rig"):
+        if "rig" in params and not by_field.get("rig"):
             load_rig(str(params["rig"]))  # an embedded name: a wrong one is the CLI's message
         for slot in spec.slots:
-            for path in written.get(slot.field, []):
-                if slot.reader == "rig":
-                    load_rig(path)
-                elif slot.reader == "spec":
-                    load_spec(path)
-                elif slot.reader == "gains":
-                    load_gain_file(path)
-                elif slot.reader == "log":
-                    read_record(path, str(params["axis"]), input_column=params.get("input_column"),
-                                output_column=params.get("output_column"))
+            for upload in by_field.get(slot.field, []):
+                if slot.reader in readers:
+                    readers[slot.reader](upload.path)
     except InputError as exc:
         raise _UsageError(str(exc).replace(f"{inputs_dir}/", "")) from None

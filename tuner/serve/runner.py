@@ -1,25 +1,22 @@
 """The server's side of running jobs: hand queued jobs to dask, follow their progress, file their results.
 
 The web process never runs a command itself (FastAPI's background tasks die with it): each job is
-a dask task (:func:`tuner.serve.worker.run_job`) whose result, the files the command wrote, is
-written into the job's directory and the store. A job whose server died is re-queued by the store
+a dask task (:func:`tuner.serve.worker.run_job`) that writes the command's files into the job's
+directory itself; what comes back is its exit code, filed here in the store. A job whose server died is re-queued by the store
 on restart (:meth:`tuner.serve.store.JobStore.recover`) and submitted again here.
 """
 
 from __future__ import annotations
 
-import contextlib
 import logging
-import os
 import queue
 import secrets
-import shutil
 import threading
 from pathlib import Path
 from typing import Any
 
 from tuner.serve.store import Job, JobStore
-from tuner.serve.worker import CANCEL_PREFIX, EVENTS_QUEUE, dask_distributed, run_job
+from tuner.serve.worker import CANCEL_PREFIX, EVENTS_QUEUE, STDERR, Limits, dask_distributed, run_job
 
 __all__ = ["Runner", "job_dir", "outcome"]
 
@@ -30,7 +27,8 @@ EVENT_POLL = 0.25
 
 
 def job_dir(data: Path, job_id: str) -> Path:
-    """Where a job's files live: ``inputs/`` (as uploaded), ``out/`` (the command's outputs), stdout.txt, stderr.txt."""
+    """Where a job's files live: ``inputs/`` (as uploaded), ``out/`` (the command's outputs), stdout.txt, stderr.txt,
+    results.json."""
     return data / "jobs" / job_id
 
 
@@ -44,6 +42,8 @@ def outcome(result: dict[str, Any]) -> tuple[str, str]:
     code = result["exit_code"]
     lines = [ln for ln in result["stderr"].splitlines() if ln.strip()]
     errors = [ln.removeprefix("tune: error: ") for ln in lines if ln.startswith("tune: error: ")]
+    if result.get("limit"):
+        return "failed", result["limit"]
     if result["cancelled"]:
         return "cancelled", ""
     if code in (0, 1):
@@ -56,8 +56,8 @@ def outcome(result: dict[str, Any]) -> tuple[str, str]:
 class Runner:
     """Submits jobs of ``store`` to the dask ``client`` and files their results under ``data``."""
 
-    def __init__(self, store: JobStore, data: Path, client: Any) -> None:
-        self.store, self.data, self.client = store, data, client
+    def __init__(self, store: JobStore, data: Path, client: Any, limits: Limits | None = None) -> None:
+        self.store, self.data, self.client, self.limits = store, data, client, limits or Limits()
         self._futures: dict[str, Any] = {}
         self._results: queue.Queue[tuple[str, Any]] = queue.Queue()
         self._stop = threading.Event()
@@ -76,11 +76,10 @@ class Runner:
             t.join(timeout=5.0)
 
     def submit(self, job: Job, argv: list[str]) -> None:
-        """Hand ``job`` to the cluster with its input files."""
-        inputs = job_dir(self.data, job.id) / "inputs"
-        files = {p.name: p.read_bytes() for p in sorted(inputs.iterdir()) if p.is_file()} if inputs.is_dir() else {}
-        future = self.client.submit(run_job, job.id, argv, files, self._events, key=f"quadtune-job-{job.id}-{job.attempts}",
-                                    pure=False)  # fmt: skip
+        """Hand ``job`` to the cluster: the path of its directory, not its files (the worker reads and writes them)."""
+        where = str(job_dir(self.data, job.id).resolve())
+        future = self.client.submit(run_job, job.id, where, argv, self._events, self.limits,
+                                    key=f"quadtune-job-{job.id}-{job.attempts}", pure=False)  # fmt: skip
         self._futures[job.id] = future
         future.add_done_callback(lambda f, job_id=job.id: self._results.put((job_id, f)))
 
@@ -136,18 +135,14 @@ class Runner:
             self.store.finish(job_id, "failed", exit_code=None, error=f"the job's task failed: {future.exception()}")
             return
         result = future.result()
-        where = job_dir(self.data, job_id)
-        staging = where / ".out.partial"
-        shutil.rmtree(staging, ignore_errors=True)
-        staging.mkdir(parents=True)
-        for name, data in result["files"].items():
-            target = staging / name
-            target.parent.mkdir(parents=True, exist_ok=True)
-            target.write_bytes(data)
-        (staging / ".stdout.txt").write_text(result["stdout"])
-        (staging / ".stderr.txt").write_text(result["stderr"])
-        with contextlib.suppress(FileNotFoundError):
-            shutil.rmtree(where / "out")
-        os.replace(staging, where / "out")  # the outputs appear whole, then the state says done
+        stderr = job_dir(self.data, job_id) / STDERR
+        result["stderr"] = _tail(stderr) if stderr.is_file() else ""
         state, error = outcome(result)
         self.store.finish(job_id, state, exit_code=result["exit_code"], error=error)
+
+
+def _tail(path: Path, size: int = 65536) -> str:
+    """The last ``size`` bytes of ``path`` as text: the error line is at the end of a log that may be megabytes long."""
+    with open(path, "rb") as f:
+        f.seek(max(0, path.stat().st_size - size))
+        return f.read().decode(errors="replace")

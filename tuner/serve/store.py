@@ -18,7 +18,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-__all__ = ["ACTIVE", "FINISHED", "STATES", "Job", "JobStore"]
+__all__ = ["ACTIVE", "FINISHED", "STATES", "Job", "JobStore", "QueueFull"]
 
 STATES = ("queued", "running", "done", "failed", "cancelled")
 """A job's states, in the order a job passes them (done, failed and cancelled are final)."""
@@ -45,11 +45,24 @@ CREATE TABLE IF NOT EXISTS jobs (
     created REAL NOT NULL,
     started REAL,
     finished REAL,
-    note TEXT NOT NULL DEFAULT ''
+    note TEXT NOT NULL DEFAULT '',
+    dedup TEXT,
+    parent TEXT
 );
+"""
+_ADDED = {"dedup": "TEXT", "parent": "TEXT"}
+"""Columns a store written by an earlier version lacks, added when it is opened."""
+_INDEXES = """
 CREATE INDEX IF NOT EXISTS jobs_key ON jobs (key, state);
 CREATE INDEX IF NOT EXISTS jobs_created ON jobs (created);
+CREATE UNIQUE INDEX IF NOT EXISTS jobs_dedup ON jobs (dedup);
+CREATE INDEX IF NOT EXISTS jobs_parent ON jobs (parent);
 """
+_LIVE = "('queued', 'running', 'done')"
+
+
+class QueueFull(Exception):
+    """The queue holds as many jobs as the service takes (tune serve --max-queue)."""
 
 
 @dataclass(frozen=True)
@@ -76,6 +89,11 @@ class Job:
     finished: float | None = None
     note: str = ""
     """Why the job was re-queued or failed other than by its command (a server restart)."""
+    dedup: str | None = None
+    """The key while the job answers identical submissions (queued, running or done, and not superseded by a fresh run);
+    unique in the table, so that a burst of identical submissions makes one job."""
+    parent: str | None = None
+    """The job whose gain files this one took (a sweep of a design's recommended files)."""
 
     def public(self) -> dict[str, Any]:
         """The job as the API shows it (JSON)."""
@@ -86,7 +104,7 @@ class Job:
             "id": self.id, "command": self.command, "options": self.options, "argv": self.argv, "inputs": self.inputs,
             "key": self.key,
             "state": self.state, "progress": self.progress, "fraction": self.fraction, "error": self.error,
-            "exit_code": self.exit_code, "attempts": self.attempts, "note": self.note,
+            "exit_code": self.exit_code, "attempts": self.attempts, "note": self.note, "parent": self.parent,
             "created": self.created, "started": self.started, "finished": self.finished,
             "queued_time": None if self.started is None else self.started - self.created, "wall_time": wall,
         }  # fmt: skip
@@ -104,6 +122,20 @@ class JobStore:
         self._db.execute("PRAGMA journal_mode=WAL")
         self._db.execute("PRAGMA synchronous=NORMAL")  # WAL + NORMAL: a committed job survives a killed process
         self._db.executescript(_SCHEMA)
+        self._migrate()
+
+    def _migrate(self) -> None:
+        """Add the columns an earlier version's store lacks; its newest live job of each key answers that key."""
+        have = {r[1] for r in self._db.execute("PRAGMA table_info(jobs)")}
+        for name, kind in _ADDED.items():
+            if name not in have:
+                self._db.execute(f"ALTER TABLE jobs ADD COLUMN {name} {kind}")
+        if "dedup" not in have:
+            self._db.execute(
+                f"UPDATE jobs SET dedup = key WHERE state IN {_LIVE} AND id = (SELECT j.id FROM jobs j WHERE j.key = "
+                f"jobs.key AND j.state IN {_LIVE} ORDER BY j.created DESC LIMIT 1)"
+            )
+        self._db.executescript(_INDEXES)
 
     def close(self) -> None:
         with self._lock:
@@ -120,19 +152,63 @@ class JobStore:
                 raise
             self._db.execute("COMMIT")
 
-    def create(self, command: str, options: dict[str, Any], argv: list[str], inputs: dict[str, str], key: str) -> Job:
-        """A new queued job."""
+    def create(
+        self, command: str, options: dict[str, Any], argv: list[str], inputs: dict[str, str], key: str, *,
+        fresh: bool = False, parent: str | None = None, max_queue: int | None = None,
+    ) -> tuple[Job, bool]:  # fmt: skip
+        """A new queued job, or the live job of ``key`` (False: not created); ``fresh`` runs again all the same.
+
+        One transaction: of identical submissions at once, one creates the job and the others get it. Raises
+        :class:`QueueFull` when ``max_queue`` jobs are queued already.
+        """
         job_id = time.strftime("%Y%m%d-%H%M%S", time.gmtime()) + "-" + secrets.token_hex(4)
         with self._tx() as db:
+            if fresh:
+                db.execute("UPDATE jobs SET dedup = NULL WHERE dedup = ?", (key,))
+            else:
+                row = db.execute("SELECT * FROM jobs WHERE dedup = ?", (key,)).fetchone()
+                if row is not None:
+                    return _job(row), False
+            if max_queue is not None:
+                (queued,) = db.execute("SELECT COUNT(*) FROM jobs WHERE state = 'queued'").fetchone()
+                if queued >= max_queue:
+                    raise QueueFull(queued)
             db.execute(
-                "INSERT INTO jobs (id, command, options, argv, inputs, key, state, created) "
-                "VALUES (?, ?, ?, ?, ?, ?, 'queued', ?)",
+                "INSERT INTO jobs (id, command, options, argv, inputs, key, state, created, dedup, parent) "
+                "VALUES (?, ?, ?, ?, ?, ?, 'queued', ?, ?, ?)",
                 (job_id, command, json.dumps(options, sort_keys=True), json.dumps(argv), json.dumps(inputs, sort_keys=True),
-                 key, time.time()),
-            )
-        job = self.get(job_id)
-        assert job is not None
-        return job
+                 key, time.time(), key, parent),
+            )  # fmt: skip
+            row = db.execute("SELECT * FROM jobs WHERE id = ?", (job_id,)).fetchone()
+        return _job(row), True
+
+    def delete(self, job_id: str) -> bool:
+        """Remove a finished job's row (its files are the caller's); False if it is queued or running, or not there."""
+        with self._tx() as db:
+            return db.execute("DELETE FROM jobs WHERE id = ? AND state IN ('done', 'failed', 'cancelled')",
+                              (job_id,)).rowcount == 1  # fmt: skip
+
+    def children(self, job_id: str) -> list[Job]:
+        """The jobs that took their gain files from ``job_id`` (its sweeps), oldest first."""
+        with self._lock:
+            rows = self._db.execute("SELECT * FROM jobs WHERE parent = ? ORDER BY created", (job_id,)).fetchall()
+        return [_job(r) for r in rows]
+
+    def finished_before(self, when: float) -> list[str]:
+        """Ids of the jobs that finished before ``when`` [s since the epoch]: what a retention of that age removes."""
+        with self._lock:
+            rows = self._db.execute("SELECT id FROM jobs WHERE state IN ('done', 'failed', 'cancelled') AND finished < ?",
+                                    (when,)).fetchall()  # fmt: skip
+        return [r[0] for r in rows]
+
+    def durations(self) -> list[tuple[str, str, int, float]]:
+        """Per command and final state: how many jobs and their total run time [s] (started to finished)."""
+        with self._lock:
+            rows = self._db.execute(
+                "SELECT command, state, COUNT(*), COALESCE(SUM(finished - started), 0) FROM jobs "
+                "WHERE state IN ('done', 'failed', 'cancelled') GROUP BY command, state ORDER BY command, state"
+            ).fetchall()
+        return [(r[0], r[1], int(r[2]), float(r[3])) for r in rows]
 
     def get(self, job_id: str) -> Job | None:
         with self._lock:
@@ -158,12 +234,9 @@ class JobStore:
         return {s: 0 for s in STATES} | {r[0]: r[1] for r in rows}
 
     def find(self, key: str) -> Job | None:
-        """The newest job with ``key`` that is queued, running or done: identical inputs answered from the store."""
+        """The job that answers ``key``: queued, running or done, and not superseded by a fresh run."""
         with self._lock:
-            row = self._db.execute(
-                "SELECT * FROM jobs WHERE key = ? AND state IN ('queued', 'running', 'done') ORDER BY created DESC LIMIT 1",
-                (key,),
-            ).fetchone()
+            row = self._db.execute("SELECT * FROM jobs WHERE dedup = ?", (key,)).fetchone()
         return None if row is None else _job(row)
 
     def start(self, job_id: str) -> bool:
@@ -189,8 +262,9 @@ class JobStore:
         with self._tx() as db:
             cur = db.execute(
                 "UPDATE jobs SET state = ?, exit_code = ?, error = ?, finished = ?, "
-                "fraction = CASE WHEN ? = 'done' THEN 1.0 ELSE fraction END WHERE id = ? AND state IN ('queued', 'running')",
-                (state, exit_code, error, time.time(), state, job_id),
+                "fraction = CASE WHEN ? = 'done' THEN 1.0 ELSE fraction END, "
+                "dedup = CASE WHEN ? = 'done' THEN dedup ELSE NULL END WHERE id = ? AND state IN ('queued', 'running')",
+                (state, exit_code, error, time.time(), state, state, job_id),
             )
             return cur.rowcount == 1
 
@@ -198,7 +272,8 @@ class JobStore:
         """After a restart: running jobs back to the queue (failed after :data:`MAX_ATTEMPTS` runs); the queue, oldest first."""
         with self._tx() as db:
             db.execute(
-                "UPDATE jobs SET state = 'failed', finished = ?, error = ?, note = ? WHERE state = 'running' AND attempts >= ?",
+                "UPDATE jobs SET state = 'failed', finished = ?, error = ?, note = ?, dedup = NULL "
+                "WHERE state = 'running' AND attempts >= ?",
                 (time.time(), f"the server stopped during each of its {MAX_ATTEMPTS} runs", "given up after restarts",
                  MAX_ATTEMPTS),
             )  # fmt: skip

@@ -1,0 +1,181 @@
+"""Who may talk to `tune serve` and how: the Host it answers to, the origin of a write, the token, the size of a body.
+
+- **Host**: a request whose ``Host`` is not a name the server is bound to is refused (400) before any
+  route runs, so a page on ``attacker.example`` that DNS-rebinds its name to 127.0.0.1 reads nothing.
+  An IP literal cannot be rebound; a DNS name must be one the server was given (``--allow-host``),
+  ``localhost``, or, on a wildcard bind, this machine's own host name.
+- **Writes** (submit, cancel, delete) from a browser must come from the service's own page: a
+  ``Sec-Fetch-Site`` other than ``same-origin``/``none``, or an ``Origin`` other than the one the
+  ``Host`` names, is a 403, even on loopback (a page on another origin can post a multipart form
+  without any CORS preflight). Clients that are not browsers send neither header.
+- **The token**, when one is set, is needed by every route under ``/api`` and ``/metrics``, reads
+  included; off loopback it is needed, and without one no write is allowed.
+- **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429.
+- **Headers** on every response: ``nosniff``, no framing, no referrer, and a CSP that lets the page
+  run only its own script; an artifact carries its own (``sandbox``).
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import secrets
+import socket
+from collections.abc import Awaitable, Callable, MutableMapping
+from typing import Any
+
+from fastapi import HTTPException, Request
+
+__all__ = ["PAGE_CSP", "Guard", "allowed_hosts", "check_token", "check_write_origin", "host_name", "is_loopback"]
+
+PAGE_CSP = (
+    "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; connect-src 'self'; "
+    "object-src 'none'; base-uri 'none'; form-action 'self'; frame-ancestors 'none'"
+)
+"""The page's Content-Security-Policy: its own script and style only, images from the API (as blobs)."""
+_HEADERS = [(b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY"), (b"referrer-policy", b"no-referrer"),
+            (b"cross-origin-resource-policy", b"same-origin")]  # fmt: skip
+_LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+
+ASGIApp = Callable[[MutableMapping[str, Any], Callable[[], Awaitable[Any]], Callable[[Any], Awaitable[None]]], Awaitable[None]]
+
+
+def is_loopback(host: str) -> bool:
+    """Whether ``host`` is a loopback address (127.0.0.0/8, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def _is_ip(name: str) -> bool:
+    try:
+        ipaddress.ip_address(name)
+    except ValueError:
+        return False
+    return True
+
+
+def allowed_hosts(bound: str, extra: tuple[str, ...] = ()) -> frozenset[str] | None:
+    """The DNS names a server bound to ``bound`` answers to (lower case), besides IP literals; None: any IP literal."""
+    names = {n.lower().rstrip(".") for n in extra}
+    if is_loopback(bound):
+        return frozenset(names | set(_LOOPBACK_NAMES) | {bound})
+    names |= set(_LOOPBACK_NAMES) | {bound.lower()}
+    if bound in ("0.0.0.0", "::", ""):
+        names |= {socket.gethostname().lower(), socket.getfqdn().lower()}
+    return frozenset(names)
+
+
+def host_name(host_header: str) -> str:
+    """The name of a ``Host`` header without its port (``[::1]:8765`` -> ``::1``), lower case."""
+    h = host_header.strip().lower()
+    if h.startswith("["):
+        return h[1:].split("]", 1)[0]
+    return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
+
+
+def host_allowed(host_header: str, bound: str, names: frozenset[str] | None) -> bool:
+    """Whether a request with ``Host: host_header`` is addressed to this server."""
+    name = host_name(host_header).rstrip(".")
+    if not name:
+        return False
+    if _is_ip(name):  # not rebindable: on a loopback bind only loopback, on a wildcard bind any of the machine's
+        return is_loopback(name) if is_loopback(bound) else (bound in ("0.0.0.0", "::") or name == bound or is_loopback(name))
+    return names is not None and name in names
+
+
+def check_write_origin(request: Request) -> None:
+    """A write from a browser page on another origin is a 403 (Sec-Fetch-Site, else Origin against the Host)."""
+    site = request.headers.get("sec-fetch-site")
+    if site is not None and site not in ("same-origin", "none"):
+        raise HTTPException(403, f"a write from another site (Sec-Fetch-Site: {site}) is refused: use the service's own page")
+    origin = request.headers.get("origin")
+    if origin is not None:
+        own = f"{request.url.scheme}://{request.headers.get('host', '')}"
+        if origin.lower() != own.lower():
+            raise HTTPException(403, f"a write from the origin {origin[:80]} is refused: use the service's own page ({own})")
+
+
+def check_token(request: Request, token: str | None) -> None:
+    """``Authorization: Bearer <token>`` (the scheme in any case, RFC 7235) or a 401."""
+    scheme, _, credentials = request.headers.get("authorization", "").strip().partition(" ")
+    given = credentials.strip() if scheme.lower() == "bearer" else ""
+    if token is None or not secrets.compare_digest(given.encode(), token.encode()):
+        raise HTTPException(401, "this needs 'Authorization: Bearer <token>' (tune serve --token)",
+                            headers={"WWW-Authenticate": "Bearer"})  # fmt: skip
+
+
+class _TooLarge(BaseException):
+    """A body over the limit: a BaseException, which FastAPI's body parsing (any Exception: a 400) lets through."""
+
+
+class Guard:
+    """ASGI middleware: the Host check, the security headers, the body limit and the cap on uploads at once."""
+
+    def __init__(self, app: ASGIApp, *, bound: str, names: frozenset[str] | None, limit: int, uploads: int) -> None:
+        self.app, self.bound, self.names, self.limit = app, bound, names, limit
+        self.uploads, self.receiving = uploads, 0
+
+    async def __call__(self, scope: MutableMapping[str, Any], receive: Callable[[], Awaitable[Any]],
+                       send: Callable[[Any], Awaitable[None]]) -> None:  # fmt: skip
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = dict(scope["headers"])
+        host = headers.get(b"host", b"").decode("latin-1")
+        if not host_allowed(host, self.bound, self.names):
+            await _refuse(send, 400, f"Host {host[:80]!r} is not a name this service is bound to (tune serve --allow-host)")
+            return
+        length = headers.get(b"content-length")
+        if length is not None and length.isdigit() and int(length) > self.limit:
+            await _refuse(send, 413, f"request body over the service's limit of {self.limit} bytes")
+            return
+        body = scope["method"] in ("POST", "PUT", "PATCH") and (length is None or length != b"0")
+        if body and self.receiving >= self.uploads:
+            await _refuse(send, 429, f"{self.uploads} uploads are being received already (tune serve --max-uploads): "
+                          "try again when one has finished", retry=True)  # fmt: skip
+            return
+        seen, started = 0, False
+
+        async def counted() -> Any:
+            nonlocal seen
+            message = await receive()
+            seen += len(message.get("body", b""))
+            if seen > self.limit:
+                raise _TooLarge
+            return message
+
+        async def with_headers(message: Any) -> None:
+            nonlocal started
+            if message["type"] == "http.response.start":
+                started = True
+                have = {k.lower() for k, _ in message.get("headers", [])}
+                extra = [(k, v) for k, v in _HEADERS if k not in have]
+                if b"content-security-policy" not in have:
+                    extra.append((b"content-security-policy", PAGE_CSP.encode()))
+                message = {**message, "headers": [*message.get("headers", []), *extra]}
+            await send(message)
+
+        if body:
+            self.receiving += 1  # one event loop: no lock needed
+        try:
+            await self.app(scope, counted, with_headers)
+        except _TooLarge:
+            if not started:
+                await _refuse(send, 413, f"request body over the service's limit of {self.limit} bytes")
+        finally:
+            if body:
+                self.receiving -= 1
+
+
+async def _refuse(send: Callable[[Any], Awaitable[None]], status: int, detail: str, *, retry: bool = False) -> None:
+    body = json.dumps({"detail": detail}).encode()
+    headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()), *_HEADERS,
+               (b"content-security-policy", PAGE_CSP.encode())]  # fmt: skip
+    if retry:
+        headers.append((b"retry-after", b"5"))
+    await send({"type": "http.response.start", "status": status, "headers": headers})
+    await send({"type": "http.response.body", "body": body})
