@@ -128,9 +128,9 @@ def run_remote(request: Request, server: str, token: str | None = None, *, say: 
     headers = {"Authorization": f"Bearer {token}"} if token else {}
     with httpx.Client(base_url=server.rstrip("/"), headers=headers, timeout=60.0) as http:
         uploads = [(fieldname, (path.name, _read(path))) for fieldname, path in request.files]
+        form: list[tuple[str, Any]] = [("options", (None, json.dumps(request.options))), *uploads]  # always multipart
         try:
-            reply = http.post(f"/api/jobs/{request.command}", data={"options": json.dumps(request.options)},
-                              files=uploads or None)  # fmt: skip
+            reply = http.post(f"/api/jobs/{request.command}", files=form)
         except httpx.HTTPError as exc:
             raise ServiceError(f"{server}: (connection): expected a running tune serve ({exc})") from None
         _check(reply)

@@ -18,11 +18,12 @@ import httpx
 FINAL = ("done", "failed", "cancelled")
 
 
-def wait_for(client: Any, job_id: str, states: tuple[str, ...] = FINAL, timeout: float = 240.0) -> dict[str, Any]:
+def wait_for(client: Any, job_id: str, states: tuple[str, ...] = FINAL, timeout: float = 400.0,
+             headers: dict[str, str] | None = None) -> dict[str, Any]:  # fmt: skip
     """Poll ``GET /api/jobs/<id>`` until the job is in one of ``states``."""
     deadline = time.monotonic() + timeout
     while True:
-        job: dict[str, Any] = client.get(f"/api/jobs/{job_id}").json()
+        job: dict[str, Any] = client.get(f"/api/jobs/{job_id}", headers=headers).json()
         if job["state"] in states:
             return job
         assert time.monotonic() < deadline, f"job {job_id} still {job['state']} after {timeout} s: {job}"

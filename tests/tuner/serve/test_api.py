@@ -21,19 +21,19 @@ EXAMPLES = REPO / "tuner" / "examples"
 def client(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     """The app on a LocalCluster of two workers (its lifespan starts and stops the cluster)."""
     app = create_app(Settings(data=tmp_path_factory.mktemp("serve"), workers=2))
-    with TestClient(app) as c:
+    with TestClient(app, base_url="http://127.0.0.1:8765") as c:
         yield c
 
 
 def submit(client: TestClient, command: str, options: dict[str, Any] | None = None, **fields: Any) -> Any:
-    data = {"options": json.dumps(options or {})}
-    files = []
+    """A multipart form, as curl -F and the page send it."""
+    files: list[tuple[str, Any]] = [("options", (None, json.dumps(options or {})))]
     for name, value in fields.items():
         if name in ("fresh", "from_job"):
-            data[name] = str(value).lower() if isinstance(value, bool) else value
+            files.append((name, (None, str(value).lower() if isinstance(value, bool) else value)))
         else:
             files += [(name, (p.name, p.read_bytes())) for p in (value if isinstance(value, list) else [value])]
-    return client.post(f"/api/jobs/{command}", data=data, files=files or None)
+    return client.post(f"/api/jobs/{command}", files=files)
 
 
 def test_an_excite_job_writes_the_file_tune_excite_writes(client: TestClient, tmp_path: Path) -> None:
@@ -107,10 +107,12 @@ def test_bad_input_is_a_422_with_the_clis_line(client: TestClient, tmp_path: Pat
     assert unknown.status_code == 422 and unknown.json()["detail"].startswith("option: --frnot = 3: expected one of")
     log = tmp_path / "run.csv"
     log.write_text("t,u_pitch\n0,1\n")
-    bad_log = submit(client, "identify", {"axis": "pitch"}, log=log)
-    assert bad_log.status_code == 422
-    assert bad_log.json()["detail"] == cli_error("identify", "run.csv", "--axis", "pitch", cwd=tmp_path)
-    for reply in (bad_seed, bad_rig, unknown, bad_log, client.post("/api/jobs/design", data={"options": "{not json"})):
+    bad_log = submit(client, "identify", {"axis": "pitch"}, log=log)  # a run log is read by the command, in the worker
+    assert bad_log.status_code == 201
+    failed = wait_for(client, bad_log.json()["job"]["id"])
+    assert failed["state"] == "failed" and failed["exit_code"] == 2
+    assert failed["error"] == cli_error("identify", "run.csv", "--axis", "pitch", cwd=tmp_path)
+    for reply in (bad_seed, bad_rig, unknown, client.post("/api/jobs/design", files={"options": (None, "{not json")})):
         assert reply.status_code == 422 and "Traceback" not in reply.text
     assert client.post("/api/jobs/deploy").status_code == 404  # no command that moves a rig
 

@@ -22,12 +22,12 @@ def test_a_killed_server_re_queues_its_running_job_and_loses_nothing(tmp_path: P
     server = start_server(data, port, "--workers", "1", log=log)
     try:
         http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0)
-        done = http.post("/api/jobs/excite", data={"options": json.dumps({"axis": "pitch", "duration": 2})}).json()["job"]
+        done = http.post("/api/jobs/excite", files={"options": (None, json.dumps({"axis": "pitch", "duration": 2}))}).json()["job"]
         finished = wait_for(http, done["id"])
         assert finished["state"] == "done"
         profile = http.get(f"/api/jobs/{done['id']}/artifacts/excite-pitch-prbs.csv").content
         options = {"axis": "pitch", "controller": "lqr", "seed": 11}
-        running = http.post("/api/jobs/design", data={"options": json.dumps(options)}).json()["job"]
+        running = http.post("/api/jobs/design", files={"options": (None, json.dumps(options))}).json()["job"]
         wait_for(http, running["id"], ("running",))
         os.kill(server.pid, signal.SIGKILL)  # no shutdown of any kind: as a crash or a lost machine
         server.wait(timeout=30)
@@ -49,7 +49,7 @@ def test_a_killed_server_re_queues_its_running_job_and_loses_nothing(tmp_path: P
         kept = http.get(f"/api/jobs/{done['id']}").json()
         assert kept["state"] == "done" and kept["finished"] == finished["finished"]
         assert http.get(f"/api/jobs/{done['id']}/artifacts/excite-pitch-prbs.csv").content == profile
-        resubmitted = http.post("/api/jobs/design", data={"options": json.dumps(options)})
+        resubmitted = http.post("/api/jobs/design", files={"options": (None, json.dumps(options))})
         assert resubmitted.status_code == 200 and resubmitted.json()["job"]["id"] == running["id"]  # same inputs, same job
         server.send_signal(signal.SIGTERM)
         assert server.wait(timeout=60) in (0, 143), log.read_text()

@@ -19,7 +19,7 @@ TOKEN = "s3cret-token-of-the-lab"
 def public(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     """The app as bound to 0.0.0.0 with a token and a 64 kB upload limit (TestClient calls it without a socket)."""
     settings = Settings(data=tmp_path_factory.mktemp("serve"), host="0.0.0.0", token=TOKEN, workers=1, max_upload=64_000)
-    with TestClient(create_app(settings)) as c:
+    with TestClient(create_app(settings), base_url="http://192.0.2.10:8765") as c:
         yield c
 
 
@@ -28,45 +28,48 @@ AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 def test_a_write_without_the_token_off_loopback_is_401(public: TestClient) -> None:
     for headers in ({}, {"Authorization": "Bearer wrong"}, {"Authorization": TOKEN}):
-        reply = public.post("/api/jobs/excite", data={"options": json.dumps({"axis": "pitch"})}, headers=headers)
+        reply = public.post("/api/jobs/excite", files={"options": (None, json.dumps({"axis": "pitch"}))}, headers=headers)
         assert reply.status_code == 401 and reply.headers["www-authenticate"] == "Bearer"
-    assert public.get("/api/jobs").json() == []  # nothing was queued
-    assert public.get("/api/health").status_code == 200  # reads need no token
+    assert public.get("/api/jobs", headers=AUTH).json() == []  # nothing was queued
+    for read in ("/api/health", "/api/jobs", "/metrics", "/api/commands"):  # with a token set, reads need it too
+        assert public.get(read).status_code == 401, read
+        assert public.get(read, headers=AUTH).status_code == 200, read
 
 
 def test_no_token_given_off_loopback_means_no_writes(tmp_path: Path, public: TestClient) -> None:
-    scheduler = public.get("/api/health").json()["scheduler"]  # reuse the running cluster
-    with TestClient(create_app(Settings(data=tmp_path, host="192.0.2.1", scheduler=scheduler))) as c:
-        reply = c.post("/api/jobs/excite", data={"options": "{}"}, headers={"Authorization": "Bearer "})
+    scheduler = public.get("/api/health", headers=AUTH).json()["scheduler"]  # reuse the running cluster
+    with TestClient(create_app(Settings(data=tmp_path, host="192.0.2.1", scheduler=scheduler)),
+                    base_url="http://192.0.2.1:8765") as c:  # fmt: skip
+        reply = c.post("/api/jobs/excite", files={"options": (None, "{}")}, headers={"Authorization": "Bearer "})
         assert reply.status_code == 401
         assert c.post("/api/jobs/20261221-000000-00000000/cancel").status_code == 401
 
 
 def test_path_traversal_in_an_artifact_name_is_404(public: TestClient, tmp_path: Path) -> None:
-    reply = public.post("/api/jobs/excite", data={"options": json.dumps({"axis": "pitch", "duration": 1})}, headers=AUTH)
+    reply = public.post("/api/jobs/excite", files={"options": (None, json.dumps({"axis": "pitch", "duration": 1}))}, headers=AUTH)
     assert reply.status_code == 201, reply.text
-    job = wait_for(public, reply.json()["job"]["id"])
+    job = wait_for(public, reply.json()["job"]["id"], headers=AUTH)
     assert job["state"] == "done"
     base = f"/api/jobs/{job['id']}/artifacts/"
-    assert public.get(base + "excite-pitch-prbs.csv").status_code == 200
+    assert public.get(base + "excite-pitch-prbs.csv", headers=AUTH).status_code == 200
+    assert public.get(base + "excite-pitch-prbs.csv").status_code == 401
     for name in ("../../jobs.sqlite", "..%2F..%2Fjobs.sqlite", "%2e%2e/%2e%2e/jobs.sqlite", "/etc/passwd", "%2Fetc%2Fpasswd",
                  "../inputs", ".stdout.txt", "nothing.csv"):  # fmt: skip
-        assert public.get(base + name).status_code == 404, name
-    assert public.get("/api/jobs/..%2F..%2Fetc/artifacts/passwd").status_code == 404
+        assert public.get(base + name, headers=AUTH).status_code == 404, name
+    assert public.get("/api/jobs/..%2F..%2Fetc/artifacts/passwd", headers=AUTH).status_code == 404
     for name in ("excite-pitch-prbs.csv%00.txt", "%00"):  # no file name holds a NUL: a 404, not the file system's 500
-        assert public.get(base + name).status_code == 404, name
+        assert public.get(base + name, headers=AUTH).status_code == 404, name
 
 
 def test_an_option_holding_a_nul_is_422_not_a_failed_job(public: TestClient) -> None:
-    reply = public.post("/api/jobs/excite", data={"options": json.dumps({"axis": "pitch\u0000"})}, headers=AUTH)
+    reply = public.post("/api/jobs/excite", files={"options": (None, json.dumps({"axis": "pitch\u0000"}))}, headers=AUTH)
     assert reply.status_code == 422 and "--axis" in reply.json()["detail"] and "NUL" in reply.json()["detail"], reply.text
 
 
 def test_an_upload_over_the_limit_is_413(public: TestClient, tmp_path: Path) -> None:
     log = tmp_path / "big.csv"
     log.write_text("t,u_pitch,pitch\n" + "0.0,0.0,0.0\n" * 10_000)  # 120 kB
-    reply = public.post("/api/jobs/identify", data={"options": json.dumps({"axis": "pitch"})},
-                        files={"log": (log.name, log.read_bytes())}, headers=AUTH)  # fmt: skip
+    reply = public.post("/api/jobs/identify", files={"options": (None, json.dumps({"axis": "pitch"})), "log": (log.name, log.read_bytes())}, headers=AUTH)  # fmt: skip
     assert reply.status_code == 413
 
     def chunks() -> Iterator[bytes]:  # no Content-Length: the stream is counted
@@ -82,8 +85,7 @@ def test_an_upload_over_the_limit_is_413(public: TestClient, tmp_path: Path) -> 
 def test_a_malformed_rig_file_is_422_with_the_readers_line(public: TestClient, tmp_path: Path) -> None:
     rig = tmp_path / "lab-rig.toml"
     rig.write_text('name = "lab"\nsample_time = 0.01\n[params\ninertia = 0.01\n')  # a TOML syntax error
-    reply = public.post("/api/jobs/design", data={"options": json.dumps({"axis": "pitch"})},
-                        files={"rig": (rig.name, rig.read_bytes())}, headers=AUTH)  # fmt: skip
+    reply = public.post("/api/jobs/design", files={"options": (None, json.dumps({"axis": "pitch"})), "rig": (rig.name, rig.read_bytes())}, headers=AUTH)  # fmt: skip
     assert reply.status_code == 422
     assert reply.json() == {"detail": cli_error("design", "--axis", "pitch", "--rig", "lab-rig.toml", cwd=tmp_path)}
     assert "lab-rig.toml" in reply.json()["detail"] and "Traceback" not in reply.text
@@ -93,9 +95,8 @@ def test_a_malformed_rig_file_is_422_with_the_readers_line(public: TestClient, t
 
 
 def test_an_upload_name_cannot_leave_the_jobs_directory(public: TestClient, tmp_path: Path) -> None:
-    reply = public.post("/api/jobs/design", data={"options": json.dumps({"axis": "pitch"})},
-                        files={"rig": ("../../../evil.toml", b"not = [toml")}, headers=AUTH)  # fmt: skip
+    reply = public.post("/api/jobs/design", files={"options": (None, json.dumps({"axis": "pitch"})), "rig": ("../../../evil.toml", b"not = [toml")}, headers=AUTH)  # fmt: skip
     assert reply.status_code == 422 and reply.json()["detail"].startswith("evil.toml:")
     assert not any(tmp_path.parents[2].glob("evil.toml"))
-    named = public.post("/api/jobs/design", data={"options": json.dumps({"rig": "../../etc/passwd"})}, headers=AUTH)
+    named = public.post("/api/jobs/design", files={"options": (None, json.dumps({"rig": "../../etc/passwd"}))}, headers=AUTH)
     assert named.status_code == 422 and "embedded rig name" in named.json()["detail"]

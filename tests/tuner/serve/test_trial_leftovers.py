@@ -25,24 +25,25 @@ from tuner.serve.client import progress_key
 from tuner.serve.store import MAX_ATTEMPTS, JobStore
 
 TOKEN = "s3cret-token-of-the-lab"
+AUTH = {"Authorization": f"Bearer {TOKEN}"}
 
 
 @pytest.fixture(scope="module")
 def public(tmp_path_factory: pytest.TempPathFactory) -> Iterator[TestClient]:
     settings = Settings(data=tmp_path_factory.mktemp("serve"), host="0.0.0.0", token=TOKEN, workers=1)
-    with TestClient(create_app(settings)) as c:
+    with TestClient(create_app(settings), base_url="http://192.0.2.10:8765") as c:
         yield c
 
 
 def _post(client: TestClient, command: str, options: dict[str, object], auth: str = f"Bearer {TOKEN}", **files: Path):
     uploads = [(name, (p.name, p.read_bytes())) for name, p in files.items()]
-    return client.post(f"/api/jobs/{command}", data={"options": json.dumps(options)}, files=uploads or None,
+    return client.post(f"/api/jobs/{command}", files=[("options", (None, json.dumps(options))), *uploads],
                        headers={"Authorization": auth})  # fmt: skip
 
 
 def test_graceful_stops_do_not_use_up_a_jobs_runs(tmp_path: Path) -> None:
     store = JobStore(tmp_path / "jobs.sqlite")
-    job = store.create("design", {}, ["design"], {}, "k")
+    job, _ = store.create("design", {}, ["design"], {}, "k")
     for _ in range(MAX_ATTEMPTS + 1):  # started, then the server stopped by SIGTERM, more times than the limit
         assert store.start(job.id)
         assert store.interrupt() == 1
@@ -72,19 +73,19 @@ def test_graceful_stops_do_not_use_up_a_jobs_runs(tmp_path: Path) -> None:
 def test_a_range_error_is_a_422_with_the_clis_line_and_no_job(
     public: TestClient, tmp_path: Path, command: str, options: dict[str, object], cli: tuple[str, ...]
 ) -> None:
-    before = public.get("/api/health").json()["jobs"]
+    before = public.get("/api/health", headers=AUTH).json()["jobs"]
     files = {"gains": REPO / "tuner/examples/paper-pi-yaw.json"} if command == "sweep" else {}
     reply = _post(public, command, options, **files)
     assert reply.status_code == 422, reply.text
     assert reply.json()["detail"] == cli_error(*cli, cwd=tmp_path).replace(str(REPO / "tuner/examples") + "/", "")
-    assert public.get("/api/health").json()["jobs"] == before  # nothing queued
+    assert public.get("/api/health", headers=AUTH).json()["jobs"] == before  # nothing queued
 
 
 def test_limit_0_is_an_empty_page_and_a_negative_one_is_422(public: TestClient) -> None:
     assert _post(public, "excite", {"axis": "yaw", "duration": 1}).status_code in (200, 201)
-    assert public.get("/api/jobs?limit=0").json() == []
-    assert len(public.get("/api/jobs?limit=1").json()) == 1
-    bad = public.get("/api/jobs?limit=-1")
+    assert public.get("/api/jobs?limit=0", headers=AUTH).json() == []
+    assert len(public.get("/api/jobs?limit=1", headers=AUTH).json()) == 1
+    bad = public.get("/api/jobs?limit=-1", headers=AUTH)
     assert bad.status_code == 422 and bad.json()["detail"] == "query: limit = -1: expected a number of jobs from 0 to 1000"
 
 
