@@ -149,7 +149,7 @@ def _run(job_id: str, argv: list[str], root: Path, events: Any, cancel: Any, lim
             elif now - started > limits.wall_time:
                 limit = f"ran longer than the service's wall-time limit of {limits.wall_time:g} s (tune serve --max-wall-time)"
             elif _written(root) > limits.output:
-                limit = f"wrote more than the service's output limit of {limits.output} bytes (tune serve --max-output)"
+                limit = _over(limits)
             if cancelled or limit:
                 proc.send_signal(signal.SIGTERM)
                 threading.Timer(GRACE, _kill_if_running, args=(proc,)).start()
@@ -158,6 +158,8 @@ def _run(job_id: str, argv: list[str], root: Path, events: Any, cancel: Any, lim
             if latest is not None and latest[0] != sent_text:
                 events.put({"job": job_id, "event": "progress", "text": latest[0], "fraction": latest[1]})
                 sent_text, last_sent = latest[0], now
+    if not cancelled and not limit and _written(root) > limits.output:  # a command that wrote it all between two looks
+        limit = _over(limits)
     err_reader.join(timeout=5.0)
     with contextlib.suppress(OSError):
         os.close(master)
@@ -165,6 +167,10 @@ def _run(job_id: str, argv: list[str], root: Path, events: Any, cancel: Any, lim
     (root / STDERR).write_text(_plain(stderr.text()))
     (root / STDERR_RAW).unlink(missing_ok=True)
     return proc.returncode, cancelled, limit
+
+
+def _over(limits: Limits) -> str:
+    return f"wrote more than the service's output limit of {limits.output} bytes (tune serve --max-output)"
 
 
 class _Stderr:

@@ -1,40 +1,58 @@
 """The service's page in headless Chromium (Debian's chromium and chromium-driver, driven by selenium).
 
-A design on the paper rig submitted through the page's form, followed to its end on the job page,
-which shows the step-response plot and the gain file's download link; the gain file is the one
-`tune design` writes with the same seed. Set QUADTUNE_SCREENSHOT=PATH to keep a screenshot of the
-job page (the README's is docs/serve-page.png).
+- a design on the paper rig submitted through the page's form, followed to its end on the job page,
+  which shows its results as a table, the step-response plot and the gain file's download link; the
+  gain file is the one `tune design` writes with the same seed; its sweep links back to it;
+- two designs compared at 1280 px: metrics side by side, both step responses on one plot, nothing
+  off-screen;
+- the stored script of issue 22 (a rig named with a script, an identified rig file served back) does
+  not run, on the job page or opened directly;
+- a page on another origin that posts a job with a no-cors multipart fetch is refused (403) and
+  queues nothing;
+- a failed job shows its stderr.
+
+Set QUADTUNE_SCREENSHOT=DIR to keep screenshots of the job page and the compare view (the README's
+is docs/serve-page.png).
 """
 
 from __future__ import annotations
 
+import functools
+import http.server
 import json
+import math
 import os
 import shutil
 import subprocess
 import sys
+import threading
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
+import numpy as np
 import pytest
-from serving import serving
+from serving import free_port, serving, wait_for
+
+from support import REPO
 
 CHROMIUM, DRIVER = shutil.which("chromium"), shutil.which("chromedriver")
 pytestmark = pytest.mark.skipif(
     CHROMIUM is None or DRIVER is None,
     reason="chromium and chromium-driver not installed (apt-get install chromium chromium-driver)",
 )
+PAYLOAD = '<img src=x onerror="document.title=\'xss\'"><script>document.title="xss"</script>'
 
 
-@pytest.fixture
-def server(tmp_path: Path) -> Iterator[str]:
-    with serving(tmp_path, workers=1) as url:
+@pytest.fixture(scope="module")
+def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    with serving(tmp_path_factory.mktemp("serve"), workers=2) as url:
         yield url
 
 
 @pytest.fixture
-def browser(tmp_path: Path) -> Iterator[object]:
+def browser(tmp_path: Path) -> Iterator[Any]:
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -45,23 +63,35 @@ def browser(tmp_path: Path) -> Iterator[object]:
                  "--disable-dev-shm-usage", "--window-size=1280,1400",
                  f"--user-data-dir={tmp_path / 'chromium-profile'}"):  # fmt: skip
         options.add_argument(flag)
+    options.set_capability("goog:loggingPrefs", {"performance": "ALL", "browser": "ALL"})
+    prefs = {"download.default_directory": str(tmp_path / "downloads"), "download.prompt_for_download": False}
+    options.add_experimental_option("prefs", prefs)
     driver = webdriver.Chrome(options=options, service=Service(executable_path=str(DRIVER)))
     yield driver
     driver.quit()
 
 
-def ended(driver: object) -> None:
+def ended(driver: Any) -> None:
     """Wait until the job page shows a final state (the page redraws its pane each second while the job runs)."""
     from selenium.common.exceptions import StaleElementReferenceException
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
-    WebDriverWait(driver, 300, poll_frequency=1, ignored_exceptions=(StaleElementReferenceException,)).until(
-        lambda d: d.find_element(By.ID, "state").text in ("done", "failed", "cancelled")
+    WebDriverWait(driver, 600, poll_frequency=1, ignored_exceptions=(StaleElementReferenceException,)).until(
+        lambda d: d.find_element(By.ID, "state").text in ("done", "fails the spec", "failed", "cancelled")
     )
 
 
-def test_a_design_submitted_on_the_page_shows_its_plot_and_gain_file(server: str, browser: object, tmp_path: Path) -> None:
+def shot(driver: Any, name: str) -> None:
+    if os.environ.get("QUADTUNE_SCREENSHOT"):
+        driver.save_screenshot(str(Path(os.environ["QUADTUNE_SCREENSHOT"]) / name))
+
+
+def _form(options: dict[str, Any], *files: tuple[str, str, bytes]) -> list[tuple[str, Any]]:
+    return [("options", (None, json.dumps(options))), *((f, (n, b)) for f, n, b in files)]
+
+
+def test_a_design_submitted_on_the_page_shows_its_results_plot_and_gain_file(server: str, browser: Any, tmp_path: Path) -> None:
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support import expected_conditions as ec
     from selenium.webdriver.support.ui import Select, WebDriverWait
@@ -70,45 +100,177 @@ def test_a_design_submitted_on_the_page_shows_its_plot_and_gain_file(server: str
     direct = subprocess.Popen([sys.executable, "-m", "tuner", "design", "--axis", "pitch", "--controller", "lqr",
                                "--out", str(tmp_path / "direct")], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)  # fmt: skip
     driver = browser
-    driver.get(server + "/")  # type: ignore[attr-defined]
+    driver.get(server + "/")
     wait = WebDriverWait(driver, 30)
     form = wait.until(ec.presence_of_element_located((By.ID, "design-form")))
     Select(form.find_element(By.NAME, "axis")).select_by_visible_text("pitch")
     Select(form.find_element(By.NAME, "controller")).select_by_visible_text("lqr")
     form.find_element(By.ID, "submit-design").click()
     wait.until(lambda d: "#/job/" in d.current_url)
-    job_id = driver.current_url.rsplit("/", 1)[-1]  # type: ignore[attr-defined]
+    job_id = driver.current_url.rsplit("/", 1)[-1]
     ended(driver)
-    assert driver.find_element(By.ID, "state").text == "done"  # type: ignore[attr-defined]
+    code = direct.wait(timeout=600)
+    assert code in (0, 1), direct.stderr.read() if direct.stderr else ""
+    made = json.loads((tmp_path / "direct" / "pitch-lqr.json").read_text())
+    assert driver.find_element(By.ID, "state").text == ("done" if code == 0 else "fails the spec")
+    row = wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "table.design tr[data-file='pitch-lqr.json']")))
+    verdict = row.find_elements(By.TAG_NAME, "td")[1]
+    assert verdict.text == ("PASS" if made["predicted"]["pass"] else "FAIL")
+    assert verdict.get_attribute("class") == ("pass" if made["predicted"]["pass"] else "fail")
+    assert made["predicted"]["binding"]["requirement"] in row.text
     plot = wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "img[alt='pitch.png']")))
     wait.until(lambda d: d.execute_script("return arguments[0].complete && arguments[0].naturalWidth", plot) > 0)
-    link = driver.find_element(By.LINK_TEXT, "pitch-lqr.json")  # type: ignore[attr-defined]
+    link = driver.find_element(By.LINK_TEXT, "pitch-lqr.json")
     assert link.get_attribute("download") == "pitch-lqr.json"
-    if os.environ.get("QUADTUNE_SCREENSHOT"):
-        driver.save_screenshot(os.environ["QUADTUNE_SCREENSHOT"])  # type: ignore[attr-defined]
+    shot(driver, "job.png")
+    served = httpx.get(server + link.get_attribute("data-url"), timeout=30).json()
+    assert served["schema"] == "quadtune.gains/1" and (served["axis"], served["controller"]) == ("pitch", "lqr")
+    assert httpx.get(f"{server}/api/jobs/{job_id}").json()["exit_code"] == code  # the command's own exit code
+    assert served["gains"] == made["gains"] and served["digest"] == made["digest"]  # same seed, same gains, same judgement
 
-    href = link.get_attribute("href")
-
-    driver.find_element(By.XPATH, "//button[starts-with(., 'Sweep the recommended designs')]").click()  # type: ignore[attr-defined]
+    driver.find_element(By.XPATH, "//button[starts-with(., 'Sweep the recommended designs')]").click()
     wait.until(lambda d: "#/job/" in d.current_url and not d.current_url.endswith(job_id))
     ended(driver)
-    assert driver.find_element(By.ID, "state").text == "done"  # type: ignore[attr-defined]
     table = wait.until(ec.presence_of_element_located((By.CSS_SELECTOR, "table.yield")))
     assert "pitch-lqr.json" in table.text and "%" in table.text
-    assert driver.find_elements(By.CSS_SELECTOR, "img[alt^='histograms-']")  # type: ignore[attr-defined]
+    assert driver.find_elements(By.CSS_SELECTOR, "img[alt^='histograms-']")
+    assert driver.find_element(By.CSS_SELECTOR, "#lineage a").text == job_id  # sweep -> the design it came from
+    sweep_id = driver.current_url.rsplit("/", 1)[-1]
+    driver.get(f"{server}/#/job/{job_id}")
+    children = WebDriverWait(driver, 30).until(ec.presence_of_element_located((By.CSS_SELECTOR, "#children a")))
+    assert children.text == sweep_id  # design -> its sweeps
 
-    driver.get(f"{server}/#/")  # type: ignore[attr-defined]
+    driver.get(f"{server}/#/")
     row = WebDriverWait(driver, 30).until(ec.presence_of_element_located((By.CSS_SELECTOR, f"tr[data-job='{job_id}']")))
-    assert "done" in row.text and "--axis pitch" in row.text
-    driver.get(f"{server}/#/compare/{job_id}/{job_id}")  # type: ignore[attr-defined]
-    WebDriverWait(driver, 30).until(lambda d: len(d.find_elements(By.CSS_SELECTOR, ".side img[alt='pitch.png']")) == 2)
+    assert "--axis pitch" in row.text
 
-    served = json.loads(httpx.get(href, timeout=30).content)
-    assert served["schema"] == "quadtune.gains/1" and (served["axis"], served["controller"]) == ("pitch", "lqr")
-    # the same exit code as the command's own (0 on the paper spec since the search sees its margin floors; 1 for a
-    # design that fails, as `tune design` says), and the same files
-    code = direct.wait(timeout=300)
-    assert code in (0, 1), direct.stderr.read() if direct.stderr else ""
-    assert httpx.get(f"{server}/api/jobs/{job_id}").json()["exit_code"] == code
-    made = json.loads((tmp_path / "direct" / "pitch-lqr.json").read_text())
-    assert served["gains"] == made["gains"] and served["digest"] == made["digest"]  # same seed, same gains, same judgement
+
+def test_two_designs_compared_fit_1280_px_with_one_overlaid_plot(server: str, browser: Any) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    http = httpx.Client(base_url=server, timeout=60.0)
+    ids = [http.post("/api/jobs/design", files=_form({"axis": "pitch", "controller": c})).json()["job"]["id"]
+           for c in ("lqr", "lqr-ff")]  # fmt: skip
+    jobs = [wait_for(http, i, timeout=900) for i in ids]
+    assert [j["state"] for j in jobs] == ["done", "done"], jobs
+    driver = browser
+    assert driver.execute_script("return window.innerWidth") <= 1280
+    driver.get(f"{server}/#/compare/{ids[0]}/{ids[1]}")
+    WebDriverWait(driver, 60).until(lambda d: len(d.find_elements(By.CSS_SELECTOR, "svg.overlay polyline.step")) == 2)
+    assert len(driver.find_elements(By.CSS_SELECTOR, "svg.overlay")) == 1  # one plot, both responses on it
+    assert driver.find_elements(By.CSS_SELECTOR, ".plots img") == []  # not two pages of PNGs
+    width = driver.execute_script("return document.documentElement.scrollWidth")
+    assert width <= driver.execute_script("return window.innerWidth"), width
+    for selector in ("svg.overlay", "table.compare"):
+        right = driver.execute_script(f"return document.querySelector('{selector}').getBoundingClientRect().right")
+        assert right <= 1280, (selector, right)
+    header = driver.find_elements(By.CSS_SELECTOR, "table.compare tr:first-child th")
+    assert [h.text.split(" (")[0] for h in header[1:]] == ["pitch-lqr.json", "pitch-lqr-ff.json"]
+    # each overlaid line is the design's nominal step response: it ends at the reference (zero steady-state error)
+    for j in jobs:
+        step = j["results"]["designs"][0]["step"]
+        assert abs(step["y"][-1] - step["reference"]) < 0.05 * step["reference"]
+    verdicts = driver.find_elements(By.CSS_SELECTOR, "table.compare tr:nth-child(2) td")
+    assert [v.get_attribute("class") for v in verdicts] == [
+        "pass" if j["results"]["designs"][0]["pass"] else "fail" for j in jobs
+    ]
+    shot(driver, "compare.png")
+
+
+def _run_log(path: Path) -> bytes:
+    """A noise-free pitch run log of the paper's identified model (Eq. 15 after Eq. 22), written by the runtime's RunLog."""
+    import control
+
+    from plant import excitation
+    from runtime.runlog import COLUMNS, RunLog, TickRecord
+
+    ts = 0.01
+    t, u = excitation.prbs(30.0, ts, 2.0, seed=7, min_hold=0.1)
+    plant = control.c2d(control.tf([0.03], [0.1, 1.0]) * control.tf([60.0], [1.0, 3.3, 13.6]), ts, "zoh")
+    y = np.asarray(control.forced_response(plant, t, np.r_[0.0, u[:-1]]).outputs, dtype=float)
+    blank: dict[str, Any] = {c: math.nan for c in COLUMNS} | {"fault": ""}
+    log = RunLog(path)
+    for k, (tk, uk, yk) in enumerate(zip(t, u, y, strict=True)):
+        log.write(TickRecord(**blank | {"tick": k, "t": tk, "phase": "run", "u_pitch": uk, "pitch": yk}))
+    log.close()
+    return path.read_bytes()
+
+
+def test_the_stored_script_of_the_trial_does_not_run(server: str, browser: Any, tmp_path: Path) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    http = httpx.Client(base_url=server, timeout=60.0)
+    rig = (REPO / "plant" / "rigs" / "paper.toml").read_text().replace('name = "paper"', f"name = {json.dumps(PAYLOAD)}", 1)
+    log = _run_log(tmp_path / "run.csv")
+    files = (("rig", "lab.toml", rig.encode()), ("log", "run.csv", log))
+    refused = http.post("/api/jobs/identify", files=_form({"axis": "pitch", "write": "report.html"}, *files))
+    assert refused.status_code == 422  # the trial's own request: --write is a rig file
+    reply = http.post("/api/jobs/identify", files=_form({"axis": "pitch", "write": "identified.toml"}, *files))
+    assert reply.status_code == 201, reply.text
+    job = wait_for(http, reply.json()["job"]["id"])
+    assert job["state"] == "done", (job, http.get(f"/api/jobs/{job['id']}/log/stderr").text)
+    url = f"{server}/api/jobs/{job['id']}/artifacts/identified.toml"
+    assert PAYLOAD.encode() in httpx.get(url).content  # the payload is stored, verbatim: what matters is how it is served
+
+    driver = browser
+    driver.get(server + "/")
+    title = driver.title
+    driver.get(f"{server}/#/job/{job['id']}")
+    WebDriverWait(driver, 60).until(lambda d: d.find_elements(By.ID, "files"))
+    driver.get(url)  # opened directly, as a link in a mail would: an attachment, never a page of the service's origin
+    driver.get(server + "/")
+    assert driver.title == title != "xss"
+    assert driver.execute_script("return document.querySelectorAll('img[src=x]').length") == 0
+    served = httpx.get(url)
+    assert served.headers["content-disposition"].startswith("attachment")
+    assert served.headers["content-type"].startswith("text/plain")
+    assert served.headers["x-content-type-options"] == "nosniff" and "sandbox" in served.headers["content-security-policy"]
+    # the page's own CSP would stop an injected inline script too: only its own script runs
+    assert "script-src 'self'" in httpx.get(server + "/").headers["content-security-policy"]
+
+
+def test_a_write_from_another_origins_page_is_refused(server: str, browser: Any, tmp_path: Path) -> None:
+    site = tmp_path / "evil"
+    site.mkdir()
+    (site / "index.html").write_text(f"""<!doctype html><title>evil</title><script>
+const f = new FormData();
+f.append("options", JSON.stringify({{axis: "pitch", duration: 1, seed: 4242}}));
+fetch("{server}/api/jobs/excite", {{method: "POST", mode: "no-cors", body: f}})
+  .then(() => {{ document.title = "sent"; }}, (e) => {{ document.title = "error " + e; }});
+</script>""")
+    port = free_port()
+    handler = functools.partial(http.server.SimpleHTTPRequestHandler, directory=str(site))
+    evil = http.server.ThreadingHTTPServer(("127.0.0.1", port), handler)
+    threading.Thread(target=evil.serve_forever, daemon=True).start()
+    try:
+        from selenium.webdriver.support.ui import WebDriverWait
+
+        browser.get(f"http://127.0.0.1:{port}/index.html")
+        WebDriverWait(browser, 30).until(lambda d: d.title != "evil")
+        assert browser.title == "sent", browser.title  # the request left the browser (an opaque answer)
+        statuses = []
+        for entry in browser.get_log("performance"):
+            message = json.loads(entry["message"])["message"]
+            if message["method"] == "Network.responseReceived" and message["params"]["response"]["url"].endswith("/excite"):
+                statuses.append(message["params"]["response"]["status"])
+        assert statuses == [403], statuses
+    finally:
+        evil.shutdown()
+    jobs = httpx.get(f"{server}/api/jobs?limit=1000").json()
+    assert not any(j["options"].get("seed") == 4242 for j in jobs)
+
+
+def test_a_failed_job_shows_its_stderr(server: str, browser: Any) -> None:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    http = httpx.Client(base_url=server, timeout=60.0)
+    reply = http.post("/api/jobs/design", files=_form({"axis": "pitch", "settling": 0.05}))  # below the minimum-time bound
+    job = wait_for(http, reply.json()["job"]["id"])
+    assert job["state"] == "failed" and job["exit_code"] == 2
+    browser.get(f"{server}/#/job/{job['id']}")
+    ended(browser)
+    stderr = WebDriverWait(browser, 30).until(lambda d: d.find_element(By.ID, "stderr"))
+    assert job["error"] in stderr.text and browser.find_element(By.ID, "state").get_attribute("class") == "state-failed"

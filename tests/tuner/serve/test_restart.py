@@ -22,7 +22,8 @@ def test_a_killed_server_re_queues_its_running_job_and_loses_nothing(tmp_path: P
     server = start_server(data, port, "--workers", "1", log=log)
     try:
         http = httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30.0)
-        done = http.post("/api/jobs/excite", files={"options": (None, json.dumps({"axis": "pitch", "duration": 2}))}).json()["job"]
+        excite = {"options": (None, json.dumps({"axis": "pitch", "duration": 2}))}
+        done = http.post("/api/jobs/excite", files=excite).json()["job"]
         finished = wait_for(http, done["id"])
         assert finished["state"] == "done"
         profile = http.get(f"/api/jobs/{done['id']}/artifacts/excite-pitch-prbs.csv").content

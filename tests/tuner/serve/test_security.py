@@ -69,7 +69,8 @@ def test_an_option_holding_a_nul_is_422_not_a_failed_job(public: TestClient) -> 
 def test_an_upload_over_the_limit_is_413(public: TestClient, tmp_path: Path) -> None:
     log = tmp_path / "big.csv"
     log.write_text("t,u_pitch,pitch\n" + "0.0,0.0,0.0\n" * 10_000)  # 120 kB
-    reply = public.post("/api/jobs/identify", files={"options": (None, json.dumps({"axis": "pitch"})), "log": (log.name, log.read_bytes())}, headers=AUTH)  # fmt: skip
+    reply = public.post("/api/jobs/identify", headers=AUTH,
+                        files={"options": (None, json.dumps({"axis": "pitch"})), "log": (log.name, log.read_bytes())})
     assert reply.status_code == 413
 
     def chunks() -> Iterator[bytes]:  # no Content-Length: the stream is counted
@@ -85,7 +86,8 @@ def test_an_upload_over_the_limit_is_413(public: TestClient, tmp_path: Path) -> 
 def test_a_malformed_rig_file_is_422_with_the_readers_line(public: TestClient, tmp_path: Path) -> None:
     rig = tmp_path / "lab-rig.toml"
     rig.write_text('name = "lab"\nsample_time = 0.01\n[params\ninertia = 0.01\n')  # a TOML syntax error
-    reply = public.post("/api/jobs/design", files={"options": (None, json.dumps({"axis": "pitch"})), "rig": (rig.name, rig.read_bytes())}, headers=AUTH)  # fmt: skip
+    reply = public.post("/api/jobs/design", headers=AUTH,
+                        files={"options": (None, json.dumps({"axis": "pitch"})), "rig": (rig.name, rig.read_bytes())})
     assert reply.status_code == 422
     assert reply.json() == {"detail": cli_error("design", "--axis", "pitch", "--rig", "lab-rig.toml", cwd=tmp_path)}
     assert "lab-rig.toml" in reply.json()["detail"] and "Traceback" not in reply.text
@@ -95,7 +97,8 @@ def test_a_malformed_rig_file_is_422_with_the_readers_line(public: TestClient, t
 
 
 def test_an_upload_name_cannot_leave_the_jobs_directory(public: TestClient, tmp_path: Path) -> None:
-    reply = public.post("/api/jobs/design", files={"options": (None, json.dumps({"axis": "pitch"})), "rig": ("../../../evil.toml", b"not = [toml")}, headers=AUTH)  # fmt: skip
+    reply = public.post("/api/jobs/design", headers=AUTH,
+                        files={"options": (None, json.dumps({"axis": "pitch"})), "rig": ("../../../evil.toml", b"not = [toml")})
     assert reply.status_code == 422 and reply.json()["detail"].startswith("evil.toml:")
     assert not any(tmp_path.parents[2].glob("evil.toml"))
     named = public.post("/api/jobs/design", files={"options": (None, json.dumps({"rig": "../../etc/passwd"}))}, headers=AUTH)
