@@ -335,6 +335,8 @@ def _options(text: str) -> dict[str, Any]:
         opts = json.loads(text)
     except json.JSONDecodeError as exc:
         raise InputError("request", "options", text[:80], f"a JSON object of options ({exc.msg})") from None
+    except RecursionError:  # [[[[... deeper than the parser goes
+        raise InputError("request", "options", text[:80], "a JSON object of options (flat: name -> value)") from None
     if not isinstance(opts, dict):
         raise InputError("request", "options", text[:80], "a JSON object of options")
     return opts

@@ -185,7 +185,7 @@ def test_identical_submissions_in_a_burst_make_one_job(client: TestClient) -> No
 
 
 def test_an_output_over_the_cap_fails_the_job_and_is_not_kept(client: TestClient) -> None:
-    reply = client.post("/api/jobs/excite", files=form({"axis": "yaw", "duration": 600, "seed": 3}))  # 60,000 rows
+    reply = client.post("/api/jobs/excite", files=form({"axis": "yaw", "signal": "chirp", "duration": 600}))  # 1.1 MB
     job = wait_for(client, reply.json()["job"]["id"])
     assert job["state"] == "failed" and "output limit of 40000 bytes" in job["error"], job
     assert client.get(f"/api/jobs/{job['id']}/artifacts").json() == []
@@ -214,15 +214,21 @@ def test_delete_removes_a_finished_job_and_refuses_an_active_one(client: TestCli
     active = client.delete(f"/api/jobs/{job_id}")
     finished = wait_for(client, job_id)
     assert finished["state"] == "done"
+    metrics = client.get("/metrics").text
+    counts = client.get("/api/health").json()["jobs"]
+    for state, n in counts.items():
+        assert f'quadtune_jobs{{state="{state}"}} {n}\n' in metrics
+    assert f"quadtune_queue_depth {counts['queued']}\n" in metrics
+    done = [j for j in client.get("/api/jobs?limit=1000&state=done").json() if j["command"] == "excite"]
+    assert f'quadtune_job_duration_seconds_count{{command="excite",state="done"}} {len(done)}\n' in metrics
+    failed = [j for j in client.get("/api/jobs?limit=1000&state=failed").json() if j["command"] == "excite"]
+    assert (f'quadtune_job_failures{{command="excite"}} {len(failed)}\n' in metrics) == bool(failed)
+
     assert active.status_code in (200, 409)  # 409 while it was queued or running
     if active.status_code == 409:
         assert client.delete(f"/api/jobs/{job_id}").status_code == 200
     assert client.get(f"/api/jobs/{job_id}").status_code == 404
     assert client.get(f"/api/jobs/{job_id}/artifacts").status_code == 404
-    metrics = client.get("/metrics").text
-    assert 'quadtune_jobs{state="done"}' in metrics and "quadtune_queue_depth" in metrics
-    assert 'quadtune_job_duration_seconds_count{command="excite",state="done"}' in metrics
-    assert 'quadtune_job_failures{command="excite"}' in metrics  # the capped output above
 
 
 def test_retention_lists_only_jobs_finished_before_the_cutoff(tmp_path: Path) -> None:
