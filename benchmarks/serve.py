@@ -58,8 +58,10 @@ def _direct(repeats: int) -> list[float]:
 
 
 def _submit(http: httpx.Client, command: str, options: dict[str, Any], gains: bool) -> str:
-    files = [("gains", (GAIN_FILE.name, GAIN_FILE.read_bytes()))] if gains else None
-    reply = http.post(f"/api/jobs/{command}", data={"options": json.dumps(options), "fresh": "true"}, files=files)
+    files: list[tuple[str, Any]] = [("options", (None, json.dumps(options))), ("fresh", (None, "true"))]  # multipart
+    if gains:
+        files.append(("gains", (GAIN_FILE.name, GAIN_FILE.read_bytes())))
+    reply = http.post(f"/api/jobs/{command}", files=files)
     assert reply.status_code == 201, reply.text
     return str(reply.json()["job"]["id"])
 
