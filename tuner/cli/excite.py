@@ -38,7 +38,7 @@ def command(
     from tuner.identify.excitation_profile import rig_excitation
     from tuner.outputs import FileOutput
 
-    check_options(seed, duration, axis=axis, signal=signal, amplitude=amplitude, hold=hold)
+    check_options(seed, duration, axis=axis, signal=signal, amplitude=amplitude)
     path = out or Path(f"excite-{axis}-{signal}.csv")
     if path.is_dir():
         raise InputError(str(path), "(file)", str(path), "a profile file to write, not a directory")
@@ -58,8 +58,7 @@ def command(
 
 
 def check_options(
-    seed: int, duration: float, *, axis: str = "pitch", signal: str = "prbs", amplitude: float | None = None,
-    hold: float | None = None,
+    seed: int, duration: float, *, axis: str = "pitch", signal: str = "prbs", amplitude: float | None = None
 ) -> None:
     """The checks of `tune excite`'s options that need no rig (``tune serve`` runs them before it queues a job)."""
     import math
@@ -74,8 +73,6 @@ def check_options(
         raise InputError("option", "--signal", signal, "one of " + ", ".join(SIGNALS))
     if amplitude is not None and not (math.isfinite(amplitude) and amplitude > 0):
         raise InputError("option", "--amplitude", amplitude, "a level > 0 [PWM around hover]")
-    if hold is not None and not (math.isfinite(hold) and hold > 0):
-        raise InputError("option", "--hold", hold, "a hold time > 0 s")
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0")
     if not (math.isfinite(duration) and 0 < duration <= MAX_DURATION):

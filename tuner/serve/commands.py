@@ -285,7 +285,7 @@ def _check_ranges(command: str, p: dict[str, Any]) -> None:
     elif command == "excite":
         from tuner.cli.excite import check_options as check_excite
 
-        check_excite(p["seed"], p["duration"], axis=p["axis"], signal=p["signal"], amplitude=p["amplitude"], hold=p["hold"])
+        check_excite(p["seed"], p["duration"], axis=p["axis"], signal=p["signal"], amplitude=p["amplitude"])
     elif command == "identify":
         from plant.rig import AXES
         from tuner.identify.identification import check_spread_options

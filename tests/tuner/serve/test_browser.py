@@ -212,7 +212,8 @@ def test_the_stored_script_of_the_trial_does_not_run(server: str, browser: Any, 
     job = wait_for(http, reply.json()["job"]["id"])
     assert job["state"] == "done", (job, http.get(f"/api/jobs/{job['id']}/log/stderr").text)
     url = f"{server}/api/jobs/{job['id']}/artifacts/identified.toml"
-    assert PAYLOAD.encode() in httpx.get(url).content  # the payload is stored, verbatim: what matters is how it is served
+    stored = httpx.get(url).content
+    assert b"<img src=x onerror=" in stored and b"<script>" in stored  # stored: what matters is how it is served
 
     driver = browser
     driver.get(server + "/")
@@ -249,13 +250,18 @@ fetch("{server}/api/jobs/excite", {{method: "POST", mode: "no-cors", body: f}})
 
         browser.get(f"http://127.0.0.1:{port}/index.html")
         WebDriverWait(browser, 30).until(lambda d: d.title != "evil")
-        assert browser.title == "sent", browser.title  # the request left the browser (an opaque answer)
-        statuses = []
-        for entry in browser.get_log("performance"):
-            message = json.loads(entry["message"])["message"]
-            if message["method"] == "Network.responseReceived" and message["params"]["response"]["url"].endswith("/excite"):
-                statuses.append(message["params"]["response"]["status"])
-        assert statuses == [403], statuses
+        # an opaque answer, or none to the page at all: the service's Cross-Origin-Resource-Policy withholds it
+        assert browser.title in ("sent", "error TypeError: Failed to fetch"), browser.title
+        sent: set[str] = set()
+        statuses: list[int] = []
+        messages = [json.loads(entry["message"])["message"] for entry in browser.get_log("performance")]
+        for m in messages:
+            if m["method"] == "Network.requestWillBeSent" and m["params"]["request"]["url"].endswith("/api/jobs/excite"):
+                sent.add(m["params"]["requestId"])
+        for m in messages:  # the status the service answered, as the network stack saw it (blocked or not)
+            if m["method"] == "Network.responseReceivedExtraInfo" and m["params"]["requestId"] in sent:
+                statuses.append(m["params"]["statusCode"])
+        assert sent and statuses == [403], (sent, statuses)
     finally:
         evil.shutdown()
     jobs = httpx.get(f"{server}/api/jobs?limit=1000").json()

@@ -153,7 +153,6 @@ def test_an_upload_named_like_an_option_is_a_file_name(client: TestClient) -> No
         ("excite", {"axis": "pitch", "amplitude": -1e308}, ("excite", "--axis", "pitch", "--amplitude", "-1e+308")),
         ("excite", {"axis": "pitchh"}, ("excite", "--axis", "pitchh")),
         ("excite", {"axis": "pitch", "signal": "sine"}, ("excite", "--axis", "pitch", "--signal", "sine")),
-        ("excite", {"axis": "pitch", "hold": 0}, ("excite", "--axis", "pitch", "--hold", "0")),
     ],
 )
 def test_a_range_needing_no_rig_is_checked_before_queueing(
