@@ -207,7 +207,7 @@ def create_app(settings: Settings) -> FastAPI:
             parent = texts.get("from_job")
             if parent is not None:
                 uploads += await run_in_threadpool(_gain_files_of, settings.data, store(), parent, staging, len(uploads))
-            prepared = await run_in_threadpool(prepare, command, opts, uploads, staging, VERSION)
+            prepared = await run_in_threadpool(prepare, command, opts, uploads, staging, VERSION, settings.limits.output)
             try:
                 job, created = store().create(command, prepared.options, prepared.argv, prepared.inputs, prepared.key,
                                               fresh=fresh, parent=parent, max_queue=settings.max_queue)  # fmt: skip

@@ -157,8 +157,13 @@ def safe_name(name: str, fallback: str) -> str:
     return base if base.strip("._") else fallback
 
 
-def prepare(command: str, options: Mapping[str, Any], uploads: list[Upload], inputs_dir: Path, version: str) -> Prepared:
+def prepare(
+    command: str, options: Mapping[str, Any], uploads: list[Upload], inputs_dir: Path, version: str,
+    max_output: int | None = None,
+) -> Prepared:  # fmt: skip
     """Check a job's inputs as the CLI would (its files already in ``inputs_dir``); :class:`InputError` if one is bad.
+
+    ``max_output`` [bytes] is what the service lets a job write: a sweep whose samples.csv must be larger is refused.
 
     The key is the sha256 of the quadtune version, the command, its options as typer parsed them
     (defaults included, so ``{}`` and ``{"seed": 0}`` are one job) and the name and sha256 of each
@@ -225,6 +230,8 @@ def prepare(command: str, options: Mapping[str, Any], uploads: list[Upload], inp
         if isinstance(value, float) and not math.isfinite(value):
             raise InputError("option", f"--{name.replace('_', '-')}", value, "a finite number")
     _check_ranges(command, params)
+    if command == "sweep" and params["samples_csv"] and max_output is not None:
+        _check_samples_csv(params["samples"], len(by_field.get("gains", [])), max_output)
     _read(spec, by_field, params, inputs_dir)
     outputs = spec.outputs(params)
     for arg in outputs:
@@ -293,6 +300,19 @@ def _check_ranges(command: str, p: dict[str, Any]) -> None:
         if p["axis"] not in AXES:  # before the fit plot's name is built from it
             raise InputError("option", "--axis", p["axis"], "one of " + ", ".join(AXES))
         check_spread_options(p["k_sigma"], p["min_spread"])
+
+
+SAMPLE_ROW = 64
+"""Fewest bytes a row of samples.csv takes [bytes] (its 23 fields; a real row is some 150)."""
+
+
+def _check_samples_csv(samples: int, designs: int, max_output: int) -> None:
+    """Refuse a sweep whose samples.csv (a row per scenario and design) cannot fit in the job's output limit."""
+    if samples * max(designs, 1) * SAMPLE_ROW > max_output:
+        most = max_output // (SAMPLE_ROW * max(designs, 1))
+        raise InputError("option", "--samples", samples, f"at most {most} scenarios with samples.csv for {designs} design(s) "
+                         f"(a row is over {SAMPLE_ROW} bytes and a job may write {max_output}: tune serve --max-output), "
+                         "or samples-csv false")  # fmt: skip
 
 
 def _read(spec: CommandSpec, by_field: dict[str, list[Upload]], params: dict[str, Any], inputs_dir: Path) -> None:

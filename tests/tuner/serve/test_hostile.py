@@ -190,6 +190,14 @@ def test_an_output_over_the_cap_fails_the_job_and_is_not_kept(client: TestClient
     assert client.get(f"/api/jobs/{job['id']}/artifacts").json() == []
 
 
+def test_a_sweep_whose_samples_csv_cannot_fit_the_output_cap_is_422(client: TestClient) -> None:
+    gains = ("gains", "g.json", (REPO / "tuner/examples/paper-pi-yaw.json").read_bytes())
+    reply = client.post("/api/jobs/sweep", files=form({"samples": 100_000_000}, gains))  # the trial's 18 GB samples.csv
+    assert reply.status_code == 422 and reply.json()["detail"].startswith("option: --samples = 100000000: expected at most")
+    # without samples.csv the sweep is bounded by its wall time, not its output
+    assert client.post("/api/jobs/sweep", files=form({"samples": 8, "samples-csv": True}, gains)).status_code == 201
+
+
 def test_the_queue_cap_is_a_429(client: TestClient) -> None:
     ids = []
     for seed in range(5):  # one worker, a queue of 3: a design runs, three wait, the next is refused
