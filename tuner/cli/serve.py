@@ -70,7 +70,7 @@ def command(
     _check_port_free(host, port)  # before the banner: a busy port is the one line, not a banner and then a failure
     lock = lock_data(data)  # one server per store, held until this process exits
     if not is_loopback(host) and token is None:
-        print(f"tune: warning: bound to {host} without --token: every write (submit, cancel) is refused with 401",
+        print(f"tune: warning: bound to {host} without --token: every write (submit, cancel, delete) is refused with 401",
               file=sys.stderr)  # fmt: skip
     shown = f"[{host}]" if ":" in host else host
     print(f"tune serve: http://{shown}:{port}/ (API /api, schema /openapi.json; jobs in {data}/)", file=sys.stderr, flush=True)
