@@ -230,8 +230,11 @@ def prepare(
         if isinstance(value, float) and not math.isfinite(value):
             raise InputError("option", f"--{name.replace('_', '-')}", value, "a finite number")
     _check_ranges(command, params)
-    if command == "sweep" and params["samples_csv"] and max_output is not None:
-        _check_samples_csv(params["samples"], len(by_field.get("gains", [])), max_output)
+    if command == "sweep" and params["samples_csv"] is not False and max_output is not None:
+        from tuner.sweep.run import SAMPLES_CSV_LIMIT  # what the command writes unasked (samples-csv not given)
+
+        limit = max_output if params["samples_csv"] else min(max_output, SAMPLES_CSV_LIMIT)
+        _check_samples_csv(params["samples"], len(by_field.get("gains", [])), limit)
     _read(spec, by_field, params, inputs_dir)
     outputs = spec.outputs(params)
     for arg in outputs:
@@ -307,7 +310,7 @@ SAMPLE_ROW = 64
 
 
 def _check_samples_csv(samples: int, designs: int, max_output: int) -> None:
-    """Refuse a sweep whose samples.csv (a row per scenario and design) cannot fit in the job's output limit."""
+    """Refuse a sweep whose samples.csv (a row per scenario and design) cannot fit in ``max_output`` [bytes]."""
     if samples * max(designs, 1) * SAMPLE_ROW > max_output:
         most = max_output // (SAMPLE_ROW * max(designs, 1))
         raise InputError("option", "--samples", samples, f"at most {most} scenarios with samples.csv for {designs} design(s) "

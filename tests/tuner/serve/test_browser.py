@@ -108,6 +108,12 @@ def test_a_design_submitted_on_the_page_shows_its_results_plot_and_gain_file(ser
     form.find_element(By.ID, "submit-design").click()
     wait.until(lambda d: "#/job/" in d.current_url)
     job_id = driver.current_url.rsplit("/", 1)[-1]
+    from selenium.common.exceptions import NoSuchElementException, StaleElementReferenceException
+
+    stage = WebDriverWait(driver, 120, ignored_exceptions=(NoSuchElementException, StaleElementReferenceException)).until(
+        lambda d: d.find_element(By.CSS_SELECTOR, "#stage b").text
+    )
+    print(f"stage shown: {stage}")  # queued: "waiting for a worker"; running: the command's own progress line
     ended(driver)
     code = direct.wait(timeout=600)
     assert code in (0, 1), direct.stderr.read() if direct.stderr else ""
