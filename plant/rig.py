@@ -22,6 +22,7 @@ __all__ = [
     "MAX_SAMPLE_TIME",
     "MIN_SAMPLE_TIME",
     "Actuator",
+    "Imu",
     "Params",
     "Rig",
     "load_rig",
@@ -69,6 +70,22 @@ class Actuator:
 
 
 @dataclass(frozen=True)
+class Imu:
+    """The IMU's white noise and the complementary filter the loop runs on it (Eq. 1-2): a rig file's ``[imu]`` table.
+
+    Each key is optional; the defaults are the figures quadtune has always judged with: 0.2 m/s^2 on each
+    accelerometer axis (about 0.02 g, what an MPU-class accelerometer shows on a frame with spinning
+    propellers), 0.005 rad/s (0.3 deg/s) on the gyro, standard deviations per sample, and the filter's
+    t_c = 0.5 s. The command-noise claim of a design (``predicted.command_noise``) and ``tune sweep --noise``
+    use them.
+    """
+
+    accel_noise: float = 0.2  #: accelerometer white noise, per axis and sample [m/s^2]
+    gyro_noise: float = 0.005  #: gyro white noise per sample [rad/s]
+    filter_time_constant: float = 0.5  #: complementary filter t_c (Eq. 2) [s]
+
+
+@dataclass(frozen=True)
 class Rig:
     """One rig: what :func:`load_rig` makes of a rig file.
 
@@ -89,6 +106,7 @@ class Rig:
     uncertainty: dict[str, dict[str, float]] = field(default_factory=dict, hash=False)
     """Per axis, relative coefficient spreads identified from data (``[uncertainty.<axis>]``, written
     by ``tune identify``), exactly the tables the file has; see :func:`plant.uncertainty.robustness_for`."""
+    imu: Imu = field(default_factory=Imu)  #: ``[imu]``: noise figures and the filter constant (defaults if absent)
 
     def actuator(self, axis: str) -> Actuator:
         """Thrust actuator for pitch and roll, torque actuator for yaw."""
@@ -111,6 +129,7 @@ class Rig:
 _ACTUATOR_KEYS = ("thrust", "torque")
 _ACTUATOR_FIELDS = tuple(f.name for f in fields(Actuator))
 _PARAMS_FIELDS = tuple(f.name for f in fields(Params))
+_IMU_FIELDS = tuple(f.name for f in fields(Imu))
 
 
 def load_rig(name_or_path: str | Path = "paper") -> Rig:
@@ -203,6 +222,7 @@ def rig_from_text(text: str, source: str) -> Rig:
     models = _models(data, params, source)
     _check_sampled(models, thrust, torque, sample_time, source)
     uncertainty = _uncertainty(data, source)
+    imu = _imu(data, source)
     return Rig(
         name=name,
         sample_time=sample_time,
@@ -215,7 +235,22 @@ def rig_from_text(text: str, source: str) -> Rig:
         source=source,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
         uncertainty=uncertainty,
+        imu=imu,
     )
+
+
+def _imu(data: dict[str, Any], source: str) -> Imu:
+    """The ``[imu]`` table, each key defaulting to :class:`Imu`'s."""
+    table = data.get("imu", {})
+    if not isinstance(table, dict):
+        raise InputError(source, "imu", table, "an [imu] table")
+    r = _Reader(data, source)
+    default = Imu()
+    values = {
+        f.name: r.number(table, f"imu.{f.name}", nonnegative=True) if f.name in table else getattr(default, f.name)
+        for f in fields(Imu)
+    }
+    return Imu(**values)
 
 
 def _warn_unknown_keys(data: dict[str, Any], source: str) -> None:
@@ -238,6 +273,9 @@ def _warn_unknown_keys(data: dict[str, Any], source: str) -> None:
         for name in _ACTUATOR_KEYS:
             if isinstance(actuators.get(name), dict):
                 checks.append((f"actuator.{name}.", actuators[name], _ACTUATOR_FIELDS))
+    imu = data.get("imu")
+    if isinstance(imu, dict):
+        checks.append(("imu.", imu, _IMU_FIELDS))
     for prefix, table, known in checks:
         for key in table:
             if key not in known:

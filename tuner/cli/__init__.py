@@ -18,7 +18,7 @@ from typer._click.exceptions import BadParameter, ClickException, MissingParamet
 
 from plant.errors import InputError
 from tuner import outputs
-from tuner.cli import deploy, design, evaluate, excite, identify, serve, submit, sweep, virtual_rig
+from tuner.cli import deploy, design, evaluate, excite, export, identify, serve, submit, sweep, virtual_rig
 from tuner.cli.help import Command, metavar
 
 __all__ = ["app", "main", "usage_error"]
@@ -42,6 +42,7 @@ app.command("deploy", cls=Command)(deploy.command)
 app.command("design", cls=Command)(design.command)
 app.command("evaluate", cls=Command)(evaluate.command)
 app.command("excite", cls=Command)(excite.command)
+app.command("export", cls=Command)(export.command)
 app.command("identify", cls=Command)(identify.command)
 app.command("serve", cls=Command)(serve.command)
 app.command("submit", cls=Command, context_settings={"allow_extra_args": True, "ignore_unknown_options": True})(submit.command)

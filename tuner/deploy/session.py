@@ -409,7 +409,7 @@ def deploy(
             notify("warning", line)
     # the fresh judgement's nominal metrics, not the file's: what this law does on this rig
     nominal = {id(j.file): j.assessment.nominal for j in validation.judged}
-    config = config or LoopConfig(sample_time=rig.sample_time)
+    config = config or LoopConfig(sample_time=rig.sample_time, time_constant=rig.imu.filter_time_constant)
     sessions = _sessions(files) if files else [{}]  # no gain file: one open-loop session of the profile's excitations
     plans = [(s, _profile(profile, s, duration, rig, limits)) for s in sessions]
     paths = _log_paths(log, len(sessions), overwrite)

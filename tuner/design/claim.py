@@ -25,7 +25,7 @@ from tuner.design.axis import Design
 from tuner.design.interior import interior_check
 from tuner.judge.command_noise import NOISE_NOTE, command_noise
 from tuner.judge.spec import Spec
-from tuner.sweep.noise import default_noise
+from tuner.sweep.noise import noise_of
 
 __all__ = ["claimed"]
 
@@ -35,7 +35,7 @@ def claimed(d: Design, rig: Rig, spec: Spec) -> Design:
     req = spec.requirements(d.axis)
     a = d.assessment
     interior = interior_check(d.servo, rig, d.axis, spec.robustness, req)
-    noise = default_noise(rig.params.gravity)
+    noise = noise_of(rig)
     rms = command_noise(d.servo, [c.discrete(rig.sample_time) for c in d.cases], d.axis != "yaw", noise)
     worst = int(np.argmax(np.nan_to_num(rms, nan=math.inf)))
     value = float(rms[worst])

@@ -34,6 +34,7 @@ __all__ = [
     "RECOMMENDED",
     "DesignJob",
     "controllers_for",
+    "gain_file_of",
     "is_design_output",
     "run_design_job",
     "uncertainty_note",
@@ -204,10 +205,10 @@ def run_design_job(
     recommended = {a: r.chosen for a, r in recommendations.items()}
     with target.staged() as stage:
         for d in designs:
-            write_gain_file(stage / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only))
+            write_gain_file(stage / f"{d.axis}-{d.controller}.json", gain_file_of(d, rig, spec, nominal_only))
         for f in fronts:
             for d in f.points:
-                write_gain_file(stage / front_file(d), _gain_file(d, rig, spec, nominal_only))
+                write_gain_file(stage / front_file(d), gain_file_of(d, rig, spec, nominal_only))
         if fronts:
             (stage / "front.csv").write_text(front_csv(fronts))
         for png, data in images.items():
@@ -352,7 +353,8 @@ def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
     )
 
 
-def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
+def gain_file_of(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
+    """The gain file of a claimed design (:func:`tuner.design.claim.claimed`), with its digest: what `tune design` writes."""
     a = d.assessment
     design_block = {
         **d.parameters,

@@ -18,7 +18,7 @@ from plant.rig import rig_file_data, rig_from_text
 from tuner.identify.identification import Identification
 from tuner.outputs import FileOutput
 
-__all__ = ["identified_rig_text", "write_identified_rig"]
+__all__ = ["identified_rig_text", "toml_text", "write_identified_rig"]
 
 
 def identified_rig_text(ident: Identification, destination: str = "rig file") -> str:
@@ -62,7 +62,7 @@ def identified_rig_text(ident: Identification, destination: str = "rig file") ->
         "# (for what the noise does not show: model structure, the actuator model, drift). The tuner judges each",
         "# coefficient on the wider of this range and the spec's [robustness] one (their union): it never narrows the spec's.",
     ]
-    text = "\n".join(header) + "\n" + _toml(base)
+    text = "\n".join(header) + "\n" + toml_text(base)
     rig_from_text(text, destination)  # the file must load as a rig before it is written
     return text
 
@@ -102,7 +102,7 @@ def _sha256(path: str) -> str:
 _BARE_KEY = re.compile(r"[A-Za-z0-9_-]+")
 
 
-def _toml(data: dict[str, Any]) -> str:
+def toml_text(data: dict[str, Any]) -> str:
     """TOML text of ``data``: tables at the first two levels as ``[a.b]`` headers, deeper ones inline.
 
     That is the layout of a rig file (``[params]``, ``[models.pitch]`` with ``identified = {...}``);

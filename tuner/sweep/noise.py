@@ -26,7 +26,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-from plant.rig import MAX_DELAY
+from plant.rig import MAX_DELAY, Rig
 from plant.simulator import ImuNoise
 from runtime.estimator import TIME_CONSTANT, blend, euler_rates
 from runtime.laws import servo_step
@@ -38,7 +38,10 @@ from tuner.sweep.plan import Plan
 from tuner.sweep.sampling import Draws, Space, by_block, noise_block
 from tuner.sweep.zoh import scenario_batch
 
-__all__ = ["AXIS_CODE", "CHANNELS", "Noise", "accel_angle", "default_noise", "evaluate_noisy", "noise_for", "single_axis_filter"]
+__all__ = [
+    "AXIS_CODE", "CHANNELS", "Noise", "accel_angle", "default_noise", "evaluate_noisy", "noise_for", "noise_of",
+    "single_axis_filter",
+]  # fmt: skip
 
 CHANNELS = 4
 """Noise numbers per scenario and sample: accelerometer x, y, z and the gyro rate of the swept axis."""
@@ -64,8 +67,15 @@ class Noise:
 
 
 def default_noise(gravity: float = 9.81) -> Noise:
-    """The noise ``tune sweep --noise`` applies, on a rig with ``gravity`` [m/s^2]."""
+    """The default noise (:class:`plant.rig.Imu`'s figures) on a rig with ``gravity`` [m/s^2]."""
     return Noise(gravity=gravity)
+
+
+def noise_of(rig: Rig) -> Noise:
+    """The noise of ``rig``'s ``[imu]`` table (its defaults where the file says nothing): what ``tune sweep --noise`` applies
+    and the command-noise claim is judged on."""
+    imu = rig.imu
+    return Noise(ImuNoise(accel=imu.accel_noise, gyro=imu.gyro_noise), imu.filter_time_constant, rig.params.gravity)
 
 
 _servo = numba.njit(inline="always")(servo_step)

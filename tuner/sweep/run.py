@@ -202,9 +202,9 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
         designs = _with_partners(designs)
     noise = None
     if options.noise:
-        from tuner.sweep.noise import default_noise
+        from tuner.sweep.noise import noise_of
 
-        noise = default_noise(rig.params.gravity)
+        noise = noise_of(rig)
     nonlinear = None
     if options.nonlinear:
         from plant.simulator import sim_params
