@@ -218,5 +218,5 @@ def interior_check(
     )  # fmt: skip
     return InteriorCheck(
         plants, seed, bool(ok.all()), int((~ok).sum()), float(mar[j, r]), METRICS[int(r)], bx.describe(points, int(j)),
-        dict(zip(METRICS, (float(v) for v in np.nan_to_num(metrics, nan=np.inf).max(axis=0)), strict=True)), judged_by,
+        dict(zip(METRICS, (float(v) for v in np.where(np.isnan(metrics), np.inf, metrics).max(axis=0)), strict=True)), judged_by,
     )  # fmt: skip

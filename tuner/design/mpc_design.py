@@ -127,12 +127,13 @@ def design_mpc(
     metrics, fallbacks, solve_us = osqp_check(model, choice.tuning, cases, req, rig.u_max, rig.sample_time)
     osqp_pass = bool(passes(metrics, req).all())
     twin = assessment.evaluation.metrics[0]
+    gap = np.abs(metrics - twin)  # nan where both are inf; inf stays inf (nan_to_num would write the largest float)
     check: dict[str, Any] = {
         "pass": osqp_pass,
         "settings": {k: v for k, v in JUDGE_SETTINGS.items() if k != "verbose"},
         "worst": dict(zip(METRICS, (float(v) for v in metrics.max(axis=0)), strict=True)),
         "largest_difference_from_the_twin": dict(
-            zip(METRICS, (float(v) for v in np.nan_to_num(np.abs(metrics - twin), nan=np.inf).max(axis=0)), strict=True)
+            zip(METRICS, (float(v) for v in np.where(np.isnan(gap), np.inf, gap).max(axis=0)), strict=True)
         ),
         "fallbacks": fallbacks,
         "solve_us": _solve_stats(solve_us),

@@ -113,7 +113,7 @@ class Tally:
                 float(row[k]), start + k, params[k].copy(), metrics[k].copy(), self.names[int(np.argmin(mar[k]))],
                 values[k].copy(),
             )  # fmt: skip
-        values = np.nan_to_num(metrics, nan=math.inf)
+        values = np.nan_to_num(metrics, nan=math.inf, posinf=math.inf)  # inf stays inf (not the largest float)
         for j in range(len(METRICS)):
             k = int(np.argmax(values[:, j]))
             if values[k, j] > self.worst_each[j].score:
