@@ -32,6 +32,7 @@ if TYPE_CHECKING:
     from tuner.sweep.run import SweepResult
 
 __all__ = [
+    "EXAMPLES",
     "Assessment",
     "GainFile",
     "Rig",
@@ -51,6 +52,9 @@ __all__ = [
     "scenarios",
     "sweep",
 ]
+
+EXAMPLES = Path(__file__).parent / "examples"
+"""The paper's own designs as gain files (Table 2 PID, §4.3.1 LQR, LQR-FF, the yaw PI), shipped in the package."""
 
 RigLike = str | Path | Rig
 SpecLike = str | Path | Spec | None
