@@ -201,7 +201,7 @@ def scenarios(axis: str, *, rig: RigLike = "paper", spec: SpecLike = None) -> li
     --------
     >>> cases = scenarios("pitch")
     >>> cases[0].label, len(cases)
-    ('identified nominal tau=0.1s delay=1', 33)
+    ('identified nominal tau=0.1s delay=1', 66)
     """
     from plant.uncertainty import scenarios as _scenarios
 
@@ -315,7 +315,7 @@ def evaluate(gain_file: GainFileLike, *, rig: RigLike = "paper", spec: SpecLike 
     --------
     >>> a = evaluate(EXAMPLES / "paper-lqr-ff-pitch.json")
     >>> round(a.nominal["overshoot"], 2), a.scenarios, a.passed
-    (2.66, 33, True)
+    (1.41, 66, True)
     """
     from tuner.judge.assess import assess
 
@@ -399,11 +399,11 @@ def closed_loop(
 
     Examples
     --------
-    >>> import control
+    >>> import control, numpy as np
     >>> cl = closed_loop(EXAMPLES / "paper-lqr-ff-pitch.json")
-    >>> info = control.step_info(cl[0, 0], T=np.arange(0, 801) * 0.01, SettlingTimeThreshold=0.05)
-    >>> round(info["Overshoot"], 2)
-    2.66
+    >>> info = control.step_info(cl[0, 0], T=np.arange(501) * 0.01, SettlingTimeThreshold=0.05)
+    >>> round(info["Overshoot"], 2), round(info["SettlingTime"], 2)  # %, s
+    (1.41, 0.84)
     """
     from tuner.loops import closed_loop_of
 
@@ -422,10 +422,12 @@ def loop(
 
     Examples
     --------
-    >>> import control
-    >>> gm, pm, *_ = control.stability_margins(loop(EXAMPLES / "paper-lqr-ff-pitch.json"))
-    >>> round(20 * np.log10(gm), 2), round(pm, 2)  # dB, deg
-    (12.18, 54.43)
+    >>> import control, numpy as np, warnings
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("ignore")  # python-control's note that it uses its frequency-response method
+    ...     gm, pm, *_ = control.stability_margins(loop(EXAMPLES / "paper-lqr-ff-pitch.json"))
+    >>> round(float(20 * np.log10(gm)), 2), round(float(pm), 2)  # dB, deg
+    (12.67, 30.61)
     """
     from tuner.loops import loop_at_input_of
 
