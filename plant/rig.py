@@ -158,7 +158,7 @@ def _read_text(path: Path, source: str) -> str:
 def rig_file_data(rig: Rig) -> dict[str, Any]:
     """The parsed TOML of the file ``rig`` was loaded from, with the tables a rig file may add.
 
-    A rig file may add keys to the format (DESIGN.md), for example the ``[uncertainty.<axis>]``
+    A rig file may add keys to the format (docs/reference.md §13), for example the ``[uncertainty.<axis>]``
     ranges that ``tune identify`` writes; :func:`load_rig` keeps only what it knows, and this reads
     the rest back. The text must still hash to ``rig.sha256``, so the extra tables belong to the same
     file as the models; a file edited since it was loaded is an :class:`InputError`. A rig made in
@@ -256,7 +256,7 @@ def _imu(data: dict[str, Any], source: str) -> Imu:
 def _warn_unknown_keys(data: dict[str, Any], source: str) -> None:
     """One warning line on stderr per key a rig file misspells, which would otherwise leave the default in force.
 
-    A rig file may add tables and keys to the format (DESIGN.md; ``tune identify`` adds ``[identification]``),
+    A rig file may add tables and keys to the format (docs/reference.md §13; ``tune identify`` adds ``[identification]``),
     so an unknown key is not refused: only unknown top-level scalars and unknown keys inside the tables whose
     every key is known (``[params]``, ``[actuator]``, ``[actuator.<name>]``) are reported, once per file and key in a process.
     """

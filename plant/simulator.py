@@ -17,12 +17,12 @@ with the ZYX kinematics from body rates to Euler rates. ``k = m g r`` is the pen
 stiffness (§3.1: the CG sits ``r`` below the pivot); the gravity torque of a CG at ``(0, 0, r)`` in
 FRD is ``-m g r (sin(phi) cos(theta), sin(theta), 0)``. Motor positions are those of the paper's
 Fig. 2 (1 front right, 2 front left, 3 rear left, 4 rear right, at radius R and angle alpha to the
-x axis), so DESIGN.md's mixing signs (``m1 = base + up - ur + uy`` ...) give positive pitch, roll
+x axis), so the mixing signs of docs/reference.md §1 (``m1 = base + up - ur + uy`` ...) give positive pitch, roll
 and yaw. The spin directions are taken so that raising the diagonal pair 1, 3 yaws positive (nose
-right), as DESIGN.md's yaw sign and the positive gain of Eq. 20 require; the paper does not say
+right), as that yaw sign and the positive gain of Eq. 20 require; the paper does not say
 from which side its "clockwise" is seen.
 
-Linearised at hover (all angles and rates 0, every motor at ``hover``) with DESIGN.md's mixing, the
+Linearised at hover (all angles and rates 0, every motor at ``hover``) with that mixing, the
 pitch axis is ``theta/u_p = k_F/(tau_F s + 1) * (4 R cos(a)/I_y) / (s^2 + (b_y/I_y) s + k_y/I_y)``, the
 roll axis the same with ``sin(a)`` and the x-axis values, and the yaw rate
 ``r/u_y = k_Q/(tau_Q s + 1) * (1/I_z) / (s + b_z/I_z)``. :func:`sim_params` chooses I, b and k so

@@ -1,4 +1,4 @@
-"""The X-frame mixer: per-axis commands to four motor commands, with DESIGN.md's signs (paper §2.2).
+"""The X-frame mixer: per-axis commands to four motor commands, with the signs of docs/reference.md §1 (paper §2.2).
 
 Positive pitch raises motors 1 and 2 (front) and lowers 3 and 4; positive roll raises 2 and 3 (left)
 and lowers 1 and 4; positive yaw raises the diagonal pair 1, 3 and lowers 2, 4::

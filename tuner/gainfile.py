@@ -142,7 +142,7 @@ class GainFile:
         return "holds" if recorded.get("sha256") == self.content_digest() else "differs"
 
     def to_json(self) -> dict[str, Any]:
-        """The JSON object, in DESIGN.md's key order."""
+        """The JSON object, in the key order of docs/reference.md §15."""
         out: dict[str, Any] = {
             "schema": SCHEMA,
             "axis": self.axis,
