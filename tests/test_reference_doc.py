@@ -1,0 +1,181 @@
+"""docs/reference.md is enough to rebuild the judge: a re-implementation written from it alone reproduces the claims.
+
+Everything between the two rulers below uses numpy, scipy and tomllib only, reads the rig and spec files
+as TOML and the gain files as JSON, and follows the reference's sections (§2 plant, §3 uncertainty set,
+§4 loop, §5.1 law, §7 metrics). It is checked against what quadtune's judge says of the paper's examples
+(``tuner.api.evaluate``): every metric of every scenario to 1e-6.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import tomllib
+
+import numpy as np
+import pytest
+import scipy.linalg
+
+import tuner.api as qt
+from support import REPO
+
+# ---------------------------------------------------------------------------------------------------------------
+# A judge from docs/reference.md
+
+
+def _monic(num, den):
+    return [c / den[0] for c in num], [c / den[0] for c in den]
+
+
+def _models(rig, axis):
+    """§2: the axis's models, nominal first (identified, then first-principles for pitch/roll)."""
+    tables = rig.get("models", {})
+    table = tables.get(axis, tables.get("pitch") if axis == "roll" else None) or {}
+    out = {}
+    if "identified" in table:
+        out["identified"] = _monic(table["identified"]["num"], table["identified"]["den"])
+    if axis != "yaw":
+        p = rig["params"]
+        b0 = 4 * p["arm"] * math.cos(p["arm_angle"]) / p["inertia"]
+        a0 = p["mass"] * p["gravity"] * p["cg_offset"] / p["inertia"]
+        out["first-principles"] = ([b0], [1.0, p["damping"] / p["inertia"], a0])
+    return out
+
+
+def _scenarios(rig, spec, axis):
+    """§3, in order: (num, den, actuator gain, tau, delay) of each scenario."""
+    act = rig["actuator"]["torque" if axis == "yaw" else "thrust"]
+    models = _models(rig, axis)
+    rob = spec["robustness"]
+    nominal_name = next(iter(models))
+    out = [(*models[nominal_name], act["gain"], act["tau"], rig.get("delay", 1))]
+    for name in rob["models"]:
+        if name not in models:
+            continue
+        num, den = models[name]
+        if rob["nominal"] and name != nominal_name:
+            out.append((num, den, act["gain"], act["tau"], rig.get("delay", 1)))
+        names = ["gain", "damping", "stiffness"] if len(den) == 3 else ["gain", "pole"]
+        spreads = [(k, rob[k]) for k in names if rob[k] > 0]
+        for signs in itertools.product((-1.0, 1.0), repeat=len(spreads)):
+            f = {k: 1 + sg * s for (k, s), sg in zip(spreads, signs, strict=True)}
+            d = list(den)
+            d[-1] *= f.get("stiffness", f.get("pole", 1.0))
+            if len(den) == 3:
+                d[1] *= f.get("damping", 1.0)
+            n = [c * f.get("gain", 1.0) for c in num]
+            for tau in rob["actuator_tau"]:
+                for delay in rob["delay"]:
+                    out.append((n, d, act["gain"], tau, delay))
+    return out
+
+
+def _zoh(num, den, k, tau, ts):
+    """§2: the augmented continuous state space, then the zero-order hold."""
+    n = len(den) - 1
+    a = np.zeros((n + 1, n + 1))
+    a[0, :n] = -np.array(den[1:])
+    a[1:n, : n - 1] = np.eye(n - 1)
+    a[0, n] = 1.0
+    a[n, n] = -1.0 / tau
+    b = np.zeros(n + 1)
+    b[n] = k / tau
+    cy = np.zeros(n + 1)
+    cy[n - len(num) : n] = num
+    cd = cy @ a
+    m = np.zeros((n + 2, n + 2))
+    m[: n + 1, : n + 1], m[: n + 1, n + 1] = a, b
+    e = scipy.linalg.expm(m * ts)
+    return e[: n + 1, : n + 1], e[: n + 1, n + 1], cy, cd
+
+
+def _canonical(gf):
+    """§5.1's table: (kr, ky, ki, kd, tf)."""
+    g = gf["gains"]
+    if gf["controller"] in ("pid", "pi"):
+        return g["kp"], g["kp"], g["ki"], g.get("kd", 0.0), g.get("tf", 0.0)
+    k = g["K"]
+    return g.get("kff", 0.0), k[0], g["ki"], k[1] if len(k) > 1 else 0.0, 0.0
+
+
+def _simulate(law, u_max, plant, delay, r, n, ts):
+    """§4 with §5.1's step, from rest; returns y and the demand."""
+    kr, ky, ki, kd, tf = law
+    phi, gamma, cy, cd = plant
+    x = np.zeros(phi.shape[0])
+    integ = deriv = 0.0
+    sent = []
+    ys, us = np.empty(n), np.empty(n)
+    for k in range(n):
+        y, ydot = cy @ x, cd @ x
+        e = r - y
+        a = tf / (tf + ts)
+        deriv = a * deriv - (1 - a) * kd * ydot
+        held = integ
+        integ = integ + ki * ts * e
+        demand = kr * r - ky * y + integ + deriv
+        if (demand > u_max and e > 0) or (demand < -u_max and e < 0):
+            integ = held
+            demand = kr * r - ky * y + integ + deriv
+        u = min(max(demand, -u_max), u_max)
+        sent.append(u)
+        acting = sent[k - delay] if k >= delay else 0.0
+        ys[k], us[k] = y, demand
+        x = phi @ x + gamma * acting
+    return ys, us
+
+
+def _metrics(t, y, u, r, band):
+    """§7."""
+    z = y / r
+
+    def crossing(level):
+        for k in range(len(z)):
+            if z[k] >= level:
+                return t[0] if k == 0 else t[k - 1] + (t[k] - t[k - 1]) * (level - z[k - 1]) / (z[k] - z[k - 1])
+        return math.inf
+
+    t90 = crossing(0.9)
+    rise = math.inf if math.isinf(t90) else t90 - crossing(0.1)
+    outside = [k for k in range(len(z)) if abs(z[k] - 1) > band]
+    if not outside:
+        settling = 0.0
+    elif outside[-1] == len(z) - 1:
+        settling = math.inf
+    else:
+        k = outside[-1]
+        level = 1 + band if z[k] > 1 else 1 - band
+        settling = t[k] + (t[k + 1] - t[k]) * (z[k] - level) / (z[k] - z[k + 1]) - t[0]
+    window = z[t[-1] - t <= 0.5]
+    return [rise, settling, max(0.0, (z.max() - 1) * 100), abs(1 - window.mean()) * 100, np.abs(u).max()]
+
+
+def judge(gain_file_path, rig_path, spec_path):
+    """Every scenario's five metrics of the gain file's step (§3, §4, §7): an (S, 5) array."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    req = spec[gf["axis"]]
+    ts = gf["sample_time"]
+    n = round(req["horizon"] / ts) + 1
+    t = np.arange(n) * ts
+    out = []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        y, u = _simulate(_canonical(gf), gf["u_max"], _zoh(num, den, k, tau, ts), delay, req["step"], n, ts)
+        out.append(_metrics(t, y, u, req["step"], req["settling_band"]))
+    return np.array(out)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (REPO / "tuner" / "examples").glob("*.json")))
+def test_a_judge_written_from_the_reference_agrees_with_quadtunes(name):
+    path = REPO / "tuner" / "examples" / name
+    mine = judge(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    theirs = qt.evaluate(path).evaluation.metrics[0]
+    assert mine.shape == theirs.shape
+    assert np.array_equal(np.isinf(mine), np.isinf(theirs))
+    finite = np.isfinite(theirs)
+    np.testing.assert_allclose(mine[finite], theirs[finite], rtol=0, atol=1e-6)
