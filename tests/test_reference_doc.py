@@ -126,6 +126,63 @@ def _simulate(law, u_max, plant, delay, r, n, ts):
     return ys, us
 
 
+def _smooth(tau):
+    """§5.2: s and its first three derivatives, tau clipped to [0, 1]."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0, 0.0
+    s0 = 35 * tau**4 - 84 * tau**5 + 70 * tau**6 - 20 * tau**7
+    s1 = 140 * tau**3 - 420 * tau**4 + 420 * tau**5 - 140 * tau**6
+    s2 = 420 * tau**2 - 1680 * tau**3 + 2100 * tau**4 - 840 * tau**5
+    return s0, s1, s2, 840 * tau - 5040 * tau**2 + 8400 * tau**3 - 4200 * tau**4
+
+
+def _reference_model(g, r, n, ts):
+    """§5.2 steps 1-3 and 5 for a step r at tick 0 from rest: (y_ref, ydot_ref, u_ff) per tick."""
+    m = g["model"]
+    d = list(reversed(m["den"]))
+    poly = [d[i] + (m["actuator_tau"] * d[i - 1] if i > 0 else 0.0) for i in range(len(d))] + [m["actuator_tau"] * d[-1]]
+    p = [c / (m["actuator_gain"] * m["num"][-1]) for c in poly] + [0.0] * (4 - len(poly))
+    phi, gamma, cy, cd = (np.array(m[k]) for k in ("phi", "gamma", "cy", "cd"))
+    x = np.zeros(len(gamma))
+    ring = []
+    out = np.empty((n, 3))
+    for k in range(n):
+        s, s1, s2, s3 = _smooth((k + 0.5) * ts / g["T"])
+        u_ff = p[0] * r * s + (r / g["T"]) * (p[1] * s1 + (1 / g["T"]) * (p[2] * s2 + (1 / g["T"]) * p[3] * s3))
+        out[k] = cy @ x, cd @ x, u_ff
+        ring.append(u_ff)
+        x = phi @ x + gamma * (ring[k - m["delay"]] if k >= m["delay"] else 0.0)
+    return out
+
+
+def _simulate_2dof(g, u_max, plant, delay, r, n, ts):
+    """§4 with §5.2's feedback on the reference model's trajectory."""
+    phi, gamma, cy, cd = plant
+    ref = _reference_model(g, r, n, ts)
+    x = np.zeros(phi.shape[0])
+    integ = deriv = 0.0
+    sent = []
+    ys, us = np.empty(n), np.empty(n)
+    a = g["tf"] / (g["tf"] + ts)
+    for k in range(n):
+        y, ydot = cy @ x, cd @ x
+        y_ref, ydot_ref, u_ff = ref[k]
+        e = y_ref - y
+        deriv = a * deriv - (1 - a) * g["kd"] * (ydot - ydot_ref)
+        held = integ
+        integ = integ + g["ki"] * ts * e
+        demand = g["kp"] * y_ref - g["kp"] * y + integ + deriv + u_ff
+        if (demand > u_max and e > 0) or (demand < -u_max and e < 0):
+            integ = held
+            demand = g["kp"] * y_ref - g["kp"] * y + integ + deriv + u_ff
+        sent.append(min(max(demand, -u_max), u_max))
+        ys[k], us[k] = y, demand
+        x = phi @ x + gamma * (sent[k - delay] if k >= delay else 0.0)
+    return ys, us
+
+
 def _metrics(t, y, u, r, band):
     """§7."""
     z = y / r
@@ -162,7 +219,11 @@ def judge(gain_file_path, rig_path, spec_path):
     t = np.arange(n) * ts
     out = []
     for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
-        y, u = _simulate(_canonical(gf), gf["u_max"], _zoh(num, den, k, tau, ts), delay, req["step"], n, ts)
+        plant = _zoh(num, den, k, tau, ts)
+        if gf["controller"] == "2dof":
+            y, u = _simulate_2dof(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
+        else:
+            y, u = _simulate(_canonical(gf), gf["u_max"], plant, delay, req["step"], n, ts)
         out.append(_metrics(t, y, u, req["step"], req["settling_band"]))
     return np.array(out)
 
@@ -179,3 +240,15 @@ def test_a_judge_written_from_the_reference_agrees_with_quadtunes(name):
     assert np.array_equal(np.isinf(mine), np.isinf(theirs))
     finite = np.isfinite(theirs)
     np.testing.assert_allclose(mine[finite], theirs[finite], rtol=0, atol=1e-6)
+
+
+def test_the_2dof_law_written_from_the_reference_reproduces_a_gain_files_claim():
+    """A 2-DOF gain file of `tune design` (tests/data/pitch-2dof.json, the paper rig, seed 0): its claimed nominal and
+    worst metrics, rebuilt from §5.2."""
+    path = REPO / "tests" / "data" / "pitch-2dof.json"
+    claim = json.loads(path.read_text())["predicted"]
+    mine = judge(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    names = ("rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u")
+    np.testing.assert_allclose(mine[0], [claim["nominal"][k] for k in names], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(mine.max(axis=0), [claim["worst"][k] for k in names], rtol=0, atol=1e-6)
+    assert len(mine) == claim["scenarios"]
