@@ -208,6 +208,57 @@ def _metrics(t, y, u, r, band):
     return [rise, settling, max(0.0, (z.max() - 1) * 100), abs(1 - window.mean()) * 100, np.abs(u).max()]
 
 
+def _feedback(gf):
+    """§5.3: the law's linear form about rest (the 2-DOF law's PID): (ky, ki, kd, tf)."""
+    if gf["controller"] == "2dof":
+        g = gf["gains"]
+        return g["kp"], g["ki"], g["kd"], g["tf"]
+    _, ky, ki, kd, tf = _canonical(gf)
+    return ky, ki, kd, tf
+
+
+def command_noise(gain_file_path, rig_path, spec_path):
+    """§11 on every scenario: the stationary RMS [PWM] of the demand from the IMU's white noise."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    imu = {"accel_noise": 0.2, "gyro_noise": 0.005, "filter_time_constant": 0.5, **rig.get("imu", {})}
+    ts, angle = gf["sample_time"], gf["axis"] != "yaw"
+    ky, ki, kd, tf = _feedback(gf)
+    w = np.diag([(imu["accel_noise"] / rig["params"]["gravity"]) ** 2, imu["gyro_noise"] ** 2])
+    out = []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        phi, gamma, cy, cd = _zoh(num, den, k, tau, ts)
+        nx, ne = phi.shape[0], 1 if angle else 0
+
+        def tick(xv, noise, nx=nx, ne=ne, phi=phi, gamma=gamma, cy=cy, cd=cd, delay=delay):
+            x, ring = xv[:nx], xv[nx : nx + delay]
+            est, integ, deriv = xv[nx + delay : nx + delay + ne], xv[-2], xv[-1]
+            y, ydot = cy @ x, cd @ x
+            if angle:
+                rate = ydot + noise[1]
+                a = imu["filter_time_constant"] / (imu["filter_time_constant"] + ts)
+                meas = a * (est[0] + rate * ts) + (1 - a) * (y + noise[0])
+            else:
+                meas, rate = y + noise[1], ydot
+            af = tf / (tf + ts)
+            deriv = af * deriv - (1 - af) * kd * rate
+            integ = integ + ki * ts * (0.0 - meas)
+            u = -ky * meas + integ + deriv
+            acting = u if delay == 0 else ring[delay - 1]
+            nxt = [phi @ x + gamma * acting, [u, *ring[: delay - 1]] if delay else [], [meas] if angle else [], [integ, deriv]]
+            return np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)) for v in nxt]), u
+
+        n = nx + delay + ne + 2
+        a_cl = np.column_stack([tick(e, np.zeros(2))[0] for e in np.eye(n)])
+        c_cl = np.array([tick(e, np.zeros(2))[1] for e in np.eye(n)])
+        b_cl = np.column_stack([tick(np.zeros(n), e)[0] for e in np.eye(2)])
+        d_cl = np.array([tick(np.zeros(n), e)[1] for e in np.eye(2)])
+        p = scipy.linalg.solve_discrete_lyapunov(a_cl, b_cl @ w @ b_cl.T)
+        out.append(math.sqrt(c_cl @ p @ c_cl + d_cl @ w @ d_cl))
+    return np.array(out)
+
+
 def judge(gain_file_path, rig_path, spec_path):
     """Every scenario's five metrics of the gain file's step (§3, §4, §7): an (S, 5) array."""
     gf = json.loads(gain_file_path.read_text())
@@ -252,3 +303,12 @@ def test_the_2dof_law_written_from_the_reference_reproduces_a_gain_files_claim()
     np.testing.assert_allclose(mine[0], [claim["nominal"][k] for k in names], rtol=0, atol=1e-6)
     np.testing.assert_allclose(mine.max(axis=0), [claim["worst"][k] for k in names], rtol=0, atol=1e-6)
     assert len(mine) == claim["scenarios"]
+
+
+def test_command_noise_written_from_the_reference_reproduces_the_claim():
+    """§11 on the 2-DOF gain file: the claimed worst and nominal command noise [PWM RMS]."""
+    path = REPO / "tests" / "data" / "pitch-2dof.json"
+    claim = json.loads(path.read_text())["predicted"]["command_noise"]
+    rms = command_noise(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    assert rms[0] == pytest.approx(claim["nominal"], abs=1e-6)
+    assert rms.max() == pytest.approx(claim["worst"], abs=1e-6)
