@@ -34,10 +34,10 @@ def command(
 ) -> None:
     """Export a gain file's law and sampled loop to python-control, MATLAB (.mat), JSON or a C header (docs/api.md).
 
-    The controller, the sampled closed loop from r to [y, u] (PID, PI, LQR,
-    LQR-FF) and the loop broken at the actuator input on one scenario, linear,
-    discrete at the rig's sample time, without the clamp. Exit 2 on bad input
-    or a file in the way (without --force).
+    The controller, the sampled closed loop from r to [y, u] (PID, PI and
+    both LQR laws) and the loop broken at the actuator input on one scenario,
+    linear, discrete at the rig's sample time, without the clamp. Exit 2 on
+    bad input or a file in the way (without --force).
     """
     from plant.errors import InputError
     from tuner import api
