@@ -16,6 +16,7 @@ import tomllib
 import numpy as np
 import pytest
 import scipy.linalg
+import scipy.optimize
 
 import tuner.api as qt
 from support import REPO
@@ -183,6 +184,89 @@ def _simulate_2dof(g, u_max, plant, delay, r, n, ts):
     return ys, us
 
 
+def _mpc(g, u_max):
+    """§5.4: the law's matrices from the recorded model and tuning."""
+    m = g["model"]
+    phi, gamma, cy, cd = (np.array(m[k], dtype=float) for k in ("phi", "gamma", "cy", "cd"))
+    d, mem, n = m["delay"], max(m["delay"], 1), g["horizon"]
+    nw = 3 + mem
+    a, b = np.zeros((nw, nw)), np.zeros(nw)
+    a[:3, :3] = phi
+    if d == 0:
+        b[:3] = gamma
+    else:
+        a[:3, 3 + d - 1] = gamma
+    b[3] = 1.0
+    for i in range(1, mem):
+        a[3 + i, 3 + i - 1] = 1.0
+    cw = np.zeros((2, nw))
+    cw[0, :3], cw[1, :3] = cy, cd
+    e1 = np.eye(nw)[3]
+    q = cw.T @ np.diag([g["q_y"], g["q_v"]]) @ cw + g["r_du"] * np.outer(e1, e1)
+    r, s = g["r_u"] + g["r_du"], -g["r_du"] * e1
+    p = scipy.linalg.solve_discrete_are(a, b[:, None], q, np.array([[r]]), s=s[:, None])
+    p = 0.5 * (p + p.T)
+    sx = np.vstack([np.linalg.matrix_power(a, i) for i in range(n + 1)])
+    su = np.zeros(((n + 1) * nw, n))
+    for i in range(1, n + 1):
+        for j in range(i):
+            su[i * nw : (i + 1) * nw, j] = np.linalg.matrix_power(a, i - 1 - j) @ b
+    qb = scipy.linalg.block_diag(*([q] * n), p)
+    sb = np.zeros(((n + 1) * nw, n))
+    for i in range(n):
+        sb[i * nw : (i + 1) * nw, i] = s
+    h2 = 2 * (su.T @ qb @ su + r * np.eye(n) + su.T @ sb + sb.T @ su)
+    h2 = 0.5 * (h2 + h2.T)
+    f = 2 * (su.T @ qb + sb.T) @ sx
+    steady = np.linalg.solve(np.eye(3) - phi, gamma)
+    dc = cy @ steady
+    az = np.eye(4)
+    az[:3, :3], az[:3, 3] = phi, gamma
+    bz = np.append(gamma, 0.0)
+    cz = np.zeros((2, 4))
+    cz[0, :3], cz[1, :3] = cy, cd
+    gn = np.zeros((4, 2))
+    gn[:3, 0], gn[3, 1] = gamma, 1.0
+    qn = gn @ np.diag([g["sigma_u"] ** 2, g["sigma_d"] ** 2]) @ gn.T + 1e-12 * np.eye(4)
+    rn = np.diag([g["sigma_y"] ** 2, g["sigma_ydot"] ** 2])
+    pk = scipy.linalg.solve_discrete_are(az.T, cz.T, qn, rn)
+    gain = pk @ cz.T @ np.linalg.inv(cz @ pk @ cz.T + rn)
+    return {"h2": h2, "f": f, "xs": steady / dc, "inv_gain": 1 / dc, "az": az, "bz": bz, "cz": cz, "L": gain, "d": d,
+            "mem": mem, "u_max": u_max}
+
+
+def _box_qp(h2, q, lo, hi):
+    """The exact minimiser of 1/2 V' H2 V + q' V on the box: bounded least squares (an active-set method)."""
+    v = -np.linalg.solve(h2, q)
+    if v.min() >= lo and v.max() <= hi:
+        return v
+    chol = np.linalg.cholesky(h2).T  # H2 = R' R
+    return scipy.optimize.lsq_linear(chol, -np.linalg.solve(chol.T, q), bounds=(lo, hi), method="bvls", tol=1e-14).x
+
+
+def _simulate_mpc(g, u_max, plant, delay, r, n, ts):
+    """§4 with §5.4's tick."""
+    m = _mpc(g, u_max)
+    phi, gamma, cy, cd = plant
+    x = np.zeros(phi.shape[0])
+    z, past, sent = np.zeros(4), np.zeros(m["mem"]), []
+    ys, us = np.empty(n), np.empty(n)
+    for k in range(n):
+        y, ydot = cy @ x, cd @ x
+        zc = z + m["L"] @ (np.array([y, ydot]) - m["cz"] @ z)
+        u_s = r * m["inv_gain"] - zc[3]
+        w0 = np.concatenate((zc[:3] - m["xs"] * r, past - u_s))
+        v = _box_qp(m["h2"], m["f"] @ w0, -u_max - u_s, u_max - u_s)
+        u = min(max(u_s + v[0], -u_max), u_max)
+        acting_model = u if m["d"] == 0 else past[m["d"] - 1]
+        z = m["az"] @ zc + m["bz"] * acting_model
+        past = np.concatenate(([u], past[:-1]))
+        sent.append(u)
+        ys[k], us[k] = y, u
+        x = phi @ x + gamma * (sent[k - delay] if k >= delay else 0.0)
+    return ys, us
+
+
 def _metrics(t, y, u, r, band):
     """§7."""
     z = y / r
@@ -271,7 +355,9 @@ def judge(gain_file_path, rig_path, spec_path):
     out = []
     for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
         plant = _zoh(num, den, k, tau, ts)
-        if gf["controller"] == "2dof":
+        if gf["controller"] == "mpc":
+            y, u = _simulate_mpc(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
+        elif gf["controller"] == "2dof":
             y, u = _simulate_2dof(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
         else:
             y, u = _simulate(_canonical(gf), gf["u_max"], plant, delay, req["step"], n, ts)
@@ -293,10 +379,11 @@ def test_a_judge_written_from_the_reference_agrees_with_quadtunes(name):
     np.testing.assert_allclose(mine[finite], theirs[finite], rtol=0, atol=1e-6)
 
 
-def test_the_2dof_law_written_from_the_reference_reproduces_a_gain_files_claim():
-    """A 2-DOF gain file of `tune design` (tests/data/pitch-2dof.json, the paper rig, seed 0): its claimed nominal and
-    worst metrics, rebuilt from §5.2."""
-    path = REPO / "tests" / "data" / "pitch-2dof.json"
+@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json"])
+def test_the_2dof_and_mpc_laws_written_from_the_reference_reproduce_a_gain_files_claim(name):
+    """Gain files of `tune design` (tests/data/, the paper rig, seed 0): their claimed nominal and worst metrics, rebuilt
+    from §5.2 and §5.4."""
+    path = REPO / "tests" / "data" / name
     claim = json.loads(path.read_text())["predicted"]
     mine = judge(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
     names = ("rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u")
