@@ -16,6 +16,7 @@ import control
 import numpy as np
 import pytest
 import scipy.io
+import scipy.optimize
 
 import tuner.api as qt
 from runtime.laws import ServoLaw
@@ -100,3 +101,49 @@ def test_export_refuses_bad_input_and_a_file_in_the_way(tmp_path):
     scenario = run_tune("export", str(LQR_FF), "--format", "json", "--scenario", "999", cwd=tmp_path)
     assert scenario.returncode == 2 and "--scenario" in scenario.stderr and scenario.stderr.count("\n") == 1
 
+
+
+@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json"])
+def test_the_loop_at_the_input_of_every_family_has_the_claimed_margins(name):
+    """python-control's crossings of the exported loop, with the judge's definitions (tests/tuner/test_api_notebook.py),
+    equal the claimed nominal margins of a 2-DOF and an MPC gain file of tune design (tests/data/).
+
+    python-control 0.10.2 also reports, for the MPC's loop (a pole at z = 1, the disturbance estimate's integrator),
+    phase crossovers where L is not on the real axis at all (w = 0, where |L| is infinite, and 6.1 and 9.4 rad/s, where
+    L = -2.9 - 4.5j and -1.5 - 2.0j), and a gain crossover at 0.54 rad/s where |L| = 29: only those where L is real
+    and negative, or |L| is 1, are crossings. And its frequency-response
+    method places the MPC's gain crossover where |L| = 1.000008 (phase 3e-5 deg off): each crossing it reports is
+    refined here on python-control's own L(z) by a root finder (brentq) to 1e-12 before the judge's definitions apply.
+    """
+    import math
+    import warnings
+
+    gf = qt.load_gain_file(REPO / "tests" / "data" / name)
+    claimed = gf.extra["predicted"]["margins"]["nominal"]
+    loop = qt.loop(gf)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # python-control's note that it falls back to its frequency-response method
+        _, pm, _, w180, wc, _ = control.stability_margins(loop, returnall=True)
+    ts = gf.sample_time
+
+    def at(w: float) -> complex:
+        return complex(loop(np.exp(1j * w * ts)))
+
+    def refined(f, w: float) -> float:
+        return w if f(w) == 0 else scipy.optimize.brentq(f, w * (1 - 1e-3), min(w * (1 + 1e-3), math.pi / ts), xtol=1e-12)
+
+    w180 = [refined(lambda w: at(w).imag, w) for w in w180 if w > 0 and abs(at(w).imag) <= 1e-3 * abs(at(w))]
+    crossings = [at(w) for w in w180 if at(w).real < 0]
+    wc = [refined(lambda w: abs(at(w)) - 1.0, w) for w in wc if abs(abs(at(w)) - 1.0) <= 1e-3]  # (0.54 rad/s: |L| = 29)
+    pm = [np.remainder(np.degrees(np.angle(at(w))), 360.0) - 180.0 for w in wc]
+    db = -20 * np.log10(np.abs(crossings))  # 20 log10 GM, GM = 1 / |L|
+    upper = min((v for v in db if v > 0), default=math.inf)
+    lower = min((-v for v in db if v < 0), default=math.inf)
+    assert upper == pytest.approx(claimed["gain_margin_upper_db"], abs=1e-6)
+    claimed_lower = claimed["gain_margin_lower_db"]
+    assert lower == (math.inf if claimed_lower is None else pytest.approx(claimed_lower, abs=1e-6))
+    assert min(pm) == pytest.approx(claimed["phase_margin_deg"], abs=1e-6)
+    delay = min(np.radians(np.remainder(np.asarray(pm, dtype=float), 360.0)) / np.asarray(wc, dtype=float)) * 1e3
+    assert delay == pytest.approx(claimed["delay_margin_ms"], rel=1e-6)
+    with pytest.raises(qt.InputError if hasattr(qt, "InputError") else Exception, match="closed loop from r"):
+        qt.closed_loop(gf)
