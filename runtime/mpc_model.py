@@ -53,9 +53,13 @@ from numpy.typing import NDArray
 
 from plant.errors import InputError
 
-__all__ = ["MAX_HORIZON", "MpcMatrices", "MpcModel", "MpcTuning", "build"]
+__all__ = ["MAX_HORIZON", "PROCESS_NOISE_FLOOR", "MpcMatrices", "MpcModel", "MpcTuning", "build"]
 
 FloatArray = NDArray[np.float64]
+
+PROCESS_NOISE_FLOOR = 1e-12
+"""Added to every diagonal entry of the observer's process-noise covariance: a state the noise does not reach (the
+padding of a first-order axis) gets this floor so that the Kalman filter's Riccati equation is well posed."""
 
 MAX_HORIZON = 200
 """Longest horizon [samples] the law accepts: 2 s at 100 Hz; the condensed QP grows as N^2."""
@@ -255,8 +259,7 @@ def _observer(model: MpcModel, tuning: MpcTuning, source: str) -> tuple[FloatArr
     g[:3, 0] = model.gamma
     g[3, 1] = 1.0
     qn = g @ np.diag([tuning.sigma_u**2, tuning.sigma_d**2]) @ g.T
-    # a state the noise does not reach (the padding of a first-order axis) gets a tiny floor so the DARE is well posed
-    qn = qn + 1e-12 * np.eye(4)
+    qn = qn + PROCESS_NOISE_FLOOR * np.eye(4)
     rn = np.diag([tuning.sigma_y**2, tuning.sigma_ydot**2])
     try:
         p = scipy.linalg.solve_discrete_are(az.T, cz.T, qn, rn)
