@@ -343,6 +343,59 @@ def command_noise(gain_file_path, rig_path, spec_path):
     return np.array(out)
 
 
+def disturbance(gain_file_path, rig_path, spec_path):
+    """§10 for a servo or 2-DOF law on every scenario: (peak [deg], recovery [s], peak |u| [PWM]) rows."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    req, ts, u_max = spec[gf["axis"]], gf["sample_time"], gf["u_max"]
+    ky, ki, kd, tf = _feedback(gf)
+    p = rig["params"]
+    per_torque = 1.0 if gf["axis"] == "yaw" else 1.0 / (4 * p["arm"] * math.cos(p["arm_angle"]))
+    push = req["disturbance_torque"] * per_torque
+    band_deg = req.get("disturbance_band_deg", 0.0)
+    band = math.radians(band_deg) if band_deg > 0 else req["settling_band"] * req["step"]
+    n = round(req["horizon"] / ts) + 1
+    t = np.arange(n) * ts
+    out = []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        phi, gamma, cy, cd = _zoh(num, den, k, tau, ts)
+        order = len(den) - 1
+        a = np.zeros((order + 1, order + 1))  # §2's continuous A, for gd = A^-1 (Phi - I) e1
+        a[0, :order] = -np.array(den[1:])
+        a[1:order, : order - 1] = np.eye(order - 1)
+        a[0, order], a[order, order] = 1.0, -1.0 / tau
+        gd = np.linalg.solve(a, phi[:, 0] - np.eye(order + 1)[:, 0])
+        x = np.zeros(order + 1)
+        integ = deriv = 0.0
+        sent, ys, peak_u = [], np.empty(n), 0.0
+        af = tf / (tf + ts)
+        for j in range(n):
+            y, ydot = cy @ x, cd @ x
+            e = -y
+            deriv = af * deriv - (1 - af) * kd * ydot
+            held = integ
+            integ = integ + ki * ts * e
+            demand = -ky * y + integ + deriv
+            if (demand > u_max and e > 0) or (demand < -u_max and e < 0):
+                integ = held
+                demand = -ky * y + integ + deriv
+            sent.append(min(max(demand, -u_max), u_max))
+            ys[j], peak_u = y, max(peak_u, abs(demand))
+            x = phi @ x + gamma * (sent[j - delay] if j >= delay else 0.0) + gd * push
+        outside = [j for j in range(n) if abs(ys[j]) > band]
+        if not outside:
+            recovery = 0.0
+        elif outside[-1] == n - 1:
+            recovery = math.inf
+        else:
+            j = outside[-1]
+            level = band if ys[j] > 0 else -band
+            recovery = t[j] + (t[j + 1] - t[j]) * (ys[j] - level) / (ys[j] - ys[j + 1]) - t[0]
+        out.append((math.degrees(np.abs(ys).max()), recovery, peak_u))
+    return np.array(out)
+
+
 def judge(gain_file_path, rig_path, spec_path):
     """Every scenario's five metrics of the gain file's step (§3, §4, §7): an (S, 5) array."""
     gf = json.loads(gain_file_path.read_text())
@@ -399,3 +452,16 @@ def test_command_noise_written_from_the_reference_reproduces_the_claim():
     rms = command_noise(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
     assert rms[0] == pytest.approx(claim["nominal"], abs=1e-6)
     assert rms.max() == pytest.approx(claim["worst"], abs=1e-6)
+
+
+def test_the_disturbance_response_written_from_the_reference_reproduces_the_claim():
+    """§10 on the 2-DOF gain file (its PID, the reference model at rest): the claimed nominal and worst push."""
+    path = REPO / "tests" / "data" / "pitch-2dof.json"
+    claim = json.loads(path.read_text())["predicted"]["disturbance"]
+    rows = disturbance(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    nominal = claim["nominal"]
+    np.testing.assert_allclose(rows[0], [nominal["peak_deg"], nominal["recovery_time"], nominal["peak_u"]], rtol=0, atol=1e-6)
+    worst = claim["worst"]
+    assert rows[:, 0].max() == pytest.approx(worst["peak_deg"]["value"], abs=1e-6)
+    assert rows[:, 1].max() == pytest.approx(worst["recovery_time"]["value"], abs=1e-6)
+    assert rows[:, 2].max() == pytest.approx(worst["peak_u"], abs=1e-6)
