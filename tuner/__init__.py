@@ -1,6 +1,7 @@
 """How gains are found and judged: specs, step metrics, the batched evaluator, the tuner, sweeps, gain files and the `tune` CLI.
 
-The names below are imported lazily, so that ``tune --help`` does not pay for numba.
+The public Python API is :mod:`tuner.api` (``import tuner.api as qt``; docs/api.md). The names below are imported
+lazily, so that ``tune --help`` does not pay for numba.
 """
 
 from __future__ import annotations
