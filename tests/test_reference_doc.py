@@ -1,0 +1,467 @@
+"""docs/reference.md is enough to rebuild the judge: a re-implementation written from it alone reproduces the claims.
+
+Everything between the two rulers below uses numpy, scipy and tomllib only, reads the rig and spec files
+as TOML and the gain files as JSON, and follows the reference's sections (§2 plant, §3 uncertainty set,
+§4 loop, §5.1 law, §7 metrics). It is checked against what quadtune's judge says of the paper's examples
+(``tuner.api.evaluate``): every metric of every scenario to 1e-6.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import tomllib
+
+import numpy as np
+import pytest
+import scipy.linalg
+import scipy.optimize
+
+import tuner.api as qt
+from support import REPO
+
+# ---------------------------------------------------------------------------------------------------------------
+# A judge from docs/reference.md
+
+
+def _monic(num, den):
+    return [c / den[0] for c in num], [c / den[0] for c in den]
+
+
+def _models(rig, axis):
+    """§2: the axis's models, nominal first (identified, then first-principles for pitch/roll)."""
+    tables = rig.get("models", {})
+    table = tables.get(axis, tables.get("pitch") if axis == "roll" else None) or {}
+    out = {}
+    if "identified" in table:
+        out["identified"] = _monic(table["identified"]["num"], table["identified"]["den"])
+    if axis != "yaw":
+        p = rig["params"]
+        b0 = 4 * p["arm"] * math.cos(p["arm_angle"]) / p["inertia"]
+        a0 = p["mass"] * p["gravity"] * p["cg_offset"] / p["inertia"]
+        out["first-principles"] = ([b0], [1.0, p["damping"] / p["inertia"], a0])
+    return out
+
+
+def _scenarios(rig, spec, axis):
+    """§3, in order: (num, den, actuator gain, tau, delay) of each scenario."""
+    act = rig["actuator"]["torque" if axis == "yaw" else "thrust"]
+    models = _models(rig, axis)
+    rob = spec["robustness"]
+    nominal_name = next(iter(models))
+    out = [(*models[nominal_name], act["gain"], act["tau"], rig.get("delay", 1))]
+    for name in rob["models"]:
+        if name not in models:
+            continue
+        num, den = models[name]
+        if rob["nominal"] and name != nominal_name:
+            out.append((num, den, act["gain"], act["tau"], rig.get("delay", 1)))
+        names = ["gain", "damping", "stiffness"] if len(den) == 3 else ["gain", "pole"]
+        spreads = [(k, rob[k]) for k in names if rob[k] > 0]
+        for signs in itertools.product((-1.0, 1.0), repeat=len(spreads)):
+            f = {k: 1 + sg * s for (k, s), sg in zip(spreads, signs, strict=True)}
+            d = list(den)
+            d[-1] *= f.get("stiffness", f.get("pole", 1.0))
+            if len(den) == 3:
+                d[1] *= f.get("damping", 1.0)
+            n = [c * f.get("gain", 1.0) for c in num]
+            for tau in rob["actuator_tau"]:
+                for delay in rob["delay"]:
+                    out.append((n, d, act["gain"], tau, delay))
+    return out
+
+
+def _zoh(num, den, k, tau, ts):
+    """§2: the augmented continuous state space, then the zero-order hold."""
+    n = len(den) - 1
+    a = np.zeros((n + 1, n + 1))
+    a[0, :n] = -np.array(den[1:])
+    a[1:n, : n - 1] = np.eye(n - 1)
+    a[0, n] = 1.0
+    a[n, n] = -1.0 / tau
+    b = np.zeros(n + 1)
+    b[n] = k / tau
+    cy = np.zeros(n + 1)
+    cy[n - len(num) : n] = num
+    cd = cy @ a
+    m = np.zeros((n + 2, n + 2))
+    m[: n + 1, : n + 1], m[: n + 1, n + 1] = a, b
+    e = scipy.linalg.expm(m * ts)
+    return e[: n + 1, : n + 1], e[: n + 1, n + 1], cy, cd
+
+
+def _canonical(gf):
+    """§5.1's table: (kr, ky, ki, kd, tf)."""
+    g = gf["gains"]
+    if gf["controller"] in ("pid", "pi"):
+        return g["kp"], g["kp"], g["ki"], g.get("kd", 0.0), g.get("tf", 0.0)
+    k = g["K"]
+    return g.get("kff", 0.0), k[0], g["ki"], k[1] if len(k) > 1 else 0.0, 0.0
+
+
+def _simulate(law, u_max, plant, delay, r, n, ts):
+    """§4 with §5.1's step, from rest; returns y and the demand."""
+    kr, ky, ki, kd, tf = law
+    phi, gamma, cy, cd = plant
+    x = np.zeros(phi.shape[0])
+    integ = deriv = 0.0
+    sent = []
+    ys, us = np.empty(n), np.empty(n)
+    for k in range(n):
+        y, ydot = cy @ x, cd @ x
+        e = r - y
+        a = tf / (tf + ts)
+        deriv = a * deriv - (1 - a) * kd * ydot
+        held = integ
+        integ = integ + ki * ts * e
+        demand = kr * r - ky * y + integ + deriv
+        if (demand > u_max and e > 0) or (demand < -u_max and e < 0):
+            integ = held
+            demand = kr * r - ky * y + integ + deriv
+        u = min(max(demand, -u_max), u_max)
+        sent.append(u)
+        acting = sent[k - delay] if k >= delay else 0.0
+        ys[k], us[k] = y, demand
+        x = phi @ x + gamma * acting
+    return ys, us
+
+
+def _smooth(tau):
+    """§5.2: s and its first three derivatives, tau clipped to [0, 1]."""
+    if tau <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    if tau >= 1.0:
+        return 1.0, 0.0, 0.0, 0.0
+    s0 = 35 * tau**4 - 84 * tau**5 + 70 * tau**6 - 20 * tau**7
+    s1 = 140 * tau**3 - 420 * tau**4 + 420 * tau**5 - 140 * tau**6
+    s2 = 420 * tau**2 - 1680 * tau**3 + 2100 * tau**4 - 840 * tau**5
+    return s0, s1, s2, 840 * tau - 5040 * tau**2 + 8400 * tau**3 - 4200 * tau**4
+
+
+def _reference_model(g, r, n, ts):
+    """§5.2 steps 1-3 and 5 for a step r at tick 0 from rest: (y_ref, ydot_ref, u_ff) per tick."""
+    m = g["model"]
+    d = list(reversed(m["den"]))
+    poly = [d[i] + (m["actuator_tau"] * d[i - 1] if i > 0 else 0.0) for i in range(len(d))] + [m["actuator_tau"] * d[-1]]
+    p = [c / (m["actuator_gain"] * m["num"][-1]) for c in poly] + [0.0] * (4 - len(poly))
+    phi, gamma, cy, cd = (np.array(m[k]) for k in ("phi", "gamma", "cy", "cd"))
+    x = np.zeros(len(gamma))
+    ring = []
+    out = np.empty((n, 3))
+    for k in range(n):
+        s, s1, s2, s3 = _smooth((k + 0.5) * ts / g["T"])
+        u_ff = p[0] * r * s + (r / g["T"]) * (p[1] * s1 + (1 / g["T"]) * (p[2] * s2 + (1 / g["T"]) * p[3] * s3))
+        out[k] = cy @ x, cd @ x, u_ff
+        ring.append(u_ff)
+        x = phi @ x + gamma * (ring[k - m["delay"]] if k >= m["delay"] else 0.0)
+    return out
+
+
+def _simulate_2dof(g, u_max, plant, delay, r, n, ts):
+    """§4 with §5.2's feedback on the reference model's trajectory."""
+    phi, gamma, cy, cd = plant
+    ref = _reference_model(g, r, n, ts)
+    x = np.zeros(phi.shape[0])
+    integ = deriv = 0.0
+    sent = []
+    ys, us = np.empty(n), np.empty(n)
+    a = g["tf"] / (g["tf"] + ts)
+    for k in range(n):
+        y, ydot = cy @ x, cd @ x
+        y_ref, ydot_ref, u_ff = ref[k]
+        e = y_ref - y
+        deriv = a * deriv - (1 - a) * g["kd"] * (ydot - ydot_ref)
+        held = integ
+        integ = integ + g["ki"] * ts * e
+        demand = g["kp"] * y_ref - g["kp"] * y + integ + deriv + u_ff
+        if (demand > u_max and e > 0) or (demand < -u_max and e < 0):
+            integ = held
+            demand = g["kp"] * y_ref - g["kp"] * y + integ + deriv + u_ff
+        sent.append(min(max(demand, -u_max), u_max))
+        ys[k], us[k] = y, demand
+        x = phi @ x + gamma * (sent[k - delay] if k >= delay else 0.0)
+    return ys, us
+
+
+def _mpc(g, u_max):
+    """§5.4: the law's matrices from the recorded model and tuning."""
+    m = g["model"]
+    phi, gamma, cy, cd = (np.array(m[k], dtype=float) for k in ("phi", "gamma", "cy", "cd"))
+    d, mem, n = m["delay"], max(m["delay"], 1), g["horizon"]
+    nw = 3 + mem
+    a, b = np.zeros((nw, nw)), np.zeros(nw)
+    a[:3, :3] = phi
+    if d == 0:
+        b[:3] = gamma
+    else:
+        a[:3, 3 + d - 1] = gamma
+    b[3] = 1.0
+    for i in range(1, mem):
+        a[3 + i, 3 + i - 1] = 1.0
+    cw = np.zeros((2, nw))
+    cw[0, :3], cw[1, :3] = cy, cd
+    e1 = np.eye(nw)[3]
+    q = cw.T @ np.diag([g["q_y"], g["q_v"]]) @ cw + g["r_du"] * np.outer(e1, e1)
+    r, s = g["r_u"] + g["r_du"], -g["r_du"] * e1
+    p = scipy.linalg.solve_discrete_are(a, b[:, None], q, np.array([[r]]), s=s[:, None])
+    p = 0.5 * (p + p.T)
+    sx = np.vstack([np.linalg.matrix_power(a, i) for i in range(n + 1)])
+    su = np.zeros(((n + 1) * nw, n))
+    for i in range(1, n + 1):
+        for j in range(i):
+            su[i * nw : (i + 1) * nw, j] = np.linalg.matrix_power(a, i - 1 - j) @ b
+    qb = scipy.linalg.block_diag(*([q] * n), p)
+    sb = np.zeros(((n + 1) * nw, n))
+    for i in range(n):
+        sb[i * nw : (i + 1) * nw, i] = s
+    h2 = 2 * (su.T @ qb @ su + r * np.eye(n) + su.T @ sb + sb.T @ su)
+    h2 = 0.5 * (h2 + h2.T)
+    f = 2 * (su.T @ qb + sb.T) @ sx
+    steady = np.linalg.solve(np.eye(3) - phi, gamma)
+    dc = cy @ steady
+    az = np.eye(4)
+    az[:3, :3], az[:3, 3] = phi, gamma
+    bz = np.append(gamma, 0.0)
+    cz = np.zeros((2, 4))
+    cz[0, :3], cz[1, :3] = cy, cd
+    gn = np.zeros((4, 2))
+    gn[:3, 0], gn[3, 1] = gamma, 1.0
+    qn = gn @ np.diag([g["sigma_u"] ** 2, g["sigma_d"] ** 2]) @ gn.T + 1e-12 * np.eye(4)
+    rn = np.diag([g["sigma_y"] ** 2, g["sigma_ydot"] ** 2])
+    pk = scipy.linalg.solve_discrete_are(az.T, cz.T, qn, rn)
+    gain = pk @ cz.T @ np.linalg.inv(cz @ pk @ cz.T + rn)
+    return {"h2": h2, "f": f, "xs": steady / dc, "inv_gain": 1 / dc, "az": az, "bz": bz, "cz": cz, "L": gain, "d": d,
+            "mem": mem, "u_max": u_max}
+
+
+def _box_qp(h2, q, lo, hi):
+    """The exact minimiser of 1/2 V' H2 V + q' V on the box: bounded least squares (an active-set method)."""
+    v = -np.linalg.solve(h2, q)
+    if v.min() >= lo and v.max() <= hi:
+        return v
+    chol = np.linalg.cholesky(h2).T  # H2 = R' R
+    return scipy.optimize.lsq_linear(chol, -np.linalg.solve(chol.T, q), bounds=(lo, hi), method="bvls", tol=1e-14).x
+
+
+def _simulate_mpc(g, u_max, plant, delay, r, n, ts):
+    """§4 with §5.4's tick."""
+    m = _mpc(g, u_max)
+    phi, gamma, cy, cd = plant
+    x = np.zeros(phi.shape[0])
+    z, past, sent = np.zeros(4), np.zeros(m["mem"]), []
+    ys, us = np.empty(n), np.empty(n)
+    for k in range(n):
+        y, ydot = cy @ x, cd @ x
+        zc = z + m["L"] @ (np.array([y, ydot]) - m["cz"] @ z)
+        u_s = r * m["inv_gain"] - zc[3]
+        w0 = np.concatenate((zc[:3] - m["xs"] * r, past - u_s))
+        v = _box_qp(m["h2"], m["f"] @ w0, -u_max - u_s, u_max - u_s)
+        u = min(max(u_s + v[0], -u_max), u_max)
+        acting_model = u if m["d"] == 0 else past[m["d"] - 1]
+        z = m["az"] @ zc + m["bz"] * acting_model
+        past = np.concatenate(([u], past[:-1]))
+        sent.append(u)
+        ys[k], us[k] = y, u
+        x = phi @ x + gamma * (sent[k - delay] if k >= delay else 0.0)
+    return ys, us
+
+
+def _metrics(t, y, u, r, band):
+    """§7."""
+    z = y / r
+
+    def crossing(level):
+        for k in range(len(z)):
+            if z[k] >= level:
+                return t[0] if k == 0 else t[k - 1] + (t[k] - t[k - 1]) * (level - z[k - 1]) / (z[k] - z[k - 1])
+        return math.inf
+
+    t90 = crossing(0.9)
+    rise = math.inf if math.isinf(t90) else t90 - crossing(0.1)
+    outside = [k for k in range(len(z)) if abs(z[k] - 1) > band]
+    if not outside:
+        settling = 0.0
+    elif outside[-1] == len(z) - 1:
+        settling = math.inf
+    else:
+        k = outside[-1]
+        level = 1 + band if z[k] > 1 else 1 - band
+        settling = t[k] + (t[k + 1] - t[k]) * (z[k] - level) / (z[k] - z[k + 1]) - t[0]
+    window = z[t[-1] - t <= 0.5]
+    return [rise, settling, max(0.0, (z.max() - 1) * 100), abs(1 - window.mean()) * 100, np.abs(u).max()]
+
+
+def _feedback(gf):
+    """§5.3: the law's linear form about rest (the 2-DOF law's PID): (ky, ki, kd, tf)."""
+    if gf["controller"] == "2dof":
+        g = gf["gains"]
+        return g["kp"], g["ki"], g["kd"], g["tf"]
+    _, ky, ki, kd, tf = _canonical(gf)
+    return ky, ki, kd, tf
+
+
+def command_noise(gain_file_path, rig_path, spec_path):
+    """§11 on every scenario: the stationary RMS [PWM] of the demand from the IMU's white noise."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    imu = {"accel_noise": 0.2, "gyro_noise": 0.005, "filter_time_constant": 0.5, **rig.get("imu", {})}
+    ts, angle = gf["sample_time"], gf["axis"] != "yaw"
+    ky, ki, kd, tf = _feedback(gf)
+    w = np.diag([(imu["accel_noise"] / rig["params"]["gravity"]) ** 2, imu["gyro_noise"] ** 2])
+    out = []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        phi, gamma, cy, cd = _zoh(num, den, k, tau, ts)
+        nx, ne = phi.shape[0], 1 if angle else 0
+
+        def tick(xv, noise, nx=nx, ne=ne, phi=phi, gamma=gamma, cy=cy, cd=cd, delay=delay):
+            x, ring = xv[:nx], xv[nx : nx + delay]
+            est, integ, deriv = xv[nx + delay : nx + delay + ne], xv[-2], xv[-1]
+            y, ydot = cy @ x, cd @ x
+            if angle:
+                rate = ydot + noise[1]
+                a = imu["filter_time_constant"] / (imu["filter_time_constant"] + ts)
+                meas = a * (est[0] + rate * ts) + (1 - a) * (y + noise[0])
+            else:
+                meas, rate = y + noise[1], ydot
+            af = tf / (tf + ts)
+            deriv = af * deriv - (1 - af) * kd * rate
+            integ = integ + ki * ts * (0.0 - meas)
+            u = -ky * meas + integ + deriv
+            acting = u if delay == 0 else ring[delay - 1]
+            nxt = [phi @ x + gamma * acting, [u, *ring[: delay - 1]] if delay else [], [meas] if angle else [], [integ, deriv]]
+            return np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)) for v in nxt]), u
+
+        n = nx + delay + ne + 2
+        a_cl = np.column_stack([tick(e, np.zeros(2))[0] for e in np.eye(n)])
+        c_cl = np.array([tick(e, np.zeros(2))[1] for e in np.eye(n)])
+        b_cl = np.column_stack([tick(np.zeros(n), e)[0] for e in np.eye(2)])
+        d_cl = np.array([tick(np.zeros(n), e)[1] for e in np.eye(2)])
+        p = scipy.linalg.solve_discrete_lyapunov(a_cl, b_cl @ w @ b_cl.T)
+        out.append(math.sqrt(c_cl @ p @ c_cl + d_cl @ w @ d_cl))
+    return np.array(out)
+
+
+def disturbance(gain_file_path, rig_path, spec_path):
+    """§10 for a servo or 2-DOF law on every scenario: (peak [deg], recovery [s], peak |u| [PWM]) rows."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    req, ts, u_max = spec[gf["axis"]], gf["sample_time"], gf["u_max"]
+    ky, ki, kd, tf = _feedback(gf)
+    p = rig["params"]
+    per_torque = 1.0 if gf["axis"] == "yaw" else 1.0 / (4 * p["arm"] * math.cos(p["arm_angle"]))
+    push = req["disturbance_torque"] * per_torque
+    band_deg = req.get("disturbance_band_deg", 0.0)
+    band = math.radians(band_deg) if band_deg > 0 else req["settling_band"] * req["step"]
+    n = round(req["horizon"] / ts) + 1
+    t = np.arange(n) * ts
+    out = []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        phi, gamma, cy, cd = _zoh(num, den, k, tau, ts)
+        order = len(den) - 1
+        a = np.zeros((order + 1, order + 1))  # §2's continuous A, for gd = A^-1 (Phi - I) e1
+        a[0, :order] = -np.array(den[1:])
+        a[1:order, : order - 1] = np.eye(order - 1)
+        a[0, order], a[order, order] = 1.0, -1.0 / tau
+        gd = np.linalg.solve(a, phi[:, 0] - np.eye(order + 1)[:, 0])
+        x = np.zeros(order + 1)
+        integ = deriv = 0.0
+        sent, ys, peak_u = [], np.empty(n), 0.0
+        af = tf / (tf + ts)
+        for j in range(n):
+            y, ydot = cy @ x, cd @ x
+            e = -y
+            deriv = af * deriv - (1 - af) * kd * ydot
+            held = integ
+            integ = integ + ki * ts * e
+            demand = -ky * y + integ + deriv
+            if (demand > u_max and e > 0) or (demand < -u_max and e < 0):
+                integ = held
+                demand = -ky * y + integ + deriv
+            sent.append(min(max(demand, -u_max), u_max))
+            ys[j], peak_u = y, max(peak_u, abs(demand))
+            x = phi @ x + gamma * (sent[j - delay] if j >= delay else 0.0) + gd * push
+        outside = [j for j in range(n) if abs(ys[j]) > band]
+        if not outside:
+            recovery = 0.0
+        elif outside[-1] == n - 1:
+            recovery = math.inf
+        else:
+            j = outside[-1]
+            level = band if ys[j] > 0 else -band
+            recovery = t[j] + (t[j + 1] - t[j]) * (ys[j] - level) / (ys[j] - ys[j + 1]) - t[0]
+        out.append((math.degrees(np.abs(ys).max()), recovery, peak_u))
+    return np.array(out)
+
+
+def judge(gain_file_path, rig_path, spec_path):
+    """Every scenario's five metrics of the gain file's step (§3, §4, §7): an (S, 5) array."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    req = spec[gf["axis"]]
+    ts = gf["sample_time"]
+    n = round(req["horizon"] / ts) + 1
+    t = np.arange(n) * ts
+    out = []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        plant = _zoh(num, den, k, tau, ts)
+        if gf["controller"] == "mpc":
+            y, u = _simulate_mpc(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
+        elif gf["controller"] == "2dof":
+            y, u = _simulate_2dof(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
+        else:
+            y, u = _simulate(_canonical(gf), gf["u_max"], plant, delay, req["step"], n, ts)
+        out.append(_metrics(t, y, u, req["step"], req["settling_band"]))
+    return np.array(out)
+
+
+# ---------------------------------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (REPO / "tuner" / "examples").glob("*.json")))
+def test_a_judge_written_from_the_reference_agrees_with_quadtunes(name):
+    path = REPO / "tuner" / "examples" / name
+    mine = judge(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    theirs = qt.evaluate(path).evaluation.metrics[0]
+    assert mine.shape == theirs.shape
+    assert np.array_equal(np.isinf(mine), np.isinf(theirs))
+    finite = np.isfinite(theirs)
+    np.testing.assert_allclose(mine[finite], theirs[finite], rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json"])
+def test_the_2dof_and_mpc_laws_written_from_the_reference_reproduce_a_gain_files_claim(name):
+    """Gain files of `tune design` (tests/data/, the paper rig, seed 0): their claimed nominal and worst metrics, rebuilt
+    from §5.2 and §5.4."""
+    path = REPO / "tests" / "data" / name
+    claim = json.loads(path.read_text())["predicted"]
+    mine = judge(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    names = ("rise_time", "settling_time", "overshoot", "steady_state_error", "peak_u")
+    np.testing.assert_allclose(mine[0], [claim["nominal"][k] for k in names], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(mine.max(axis=0), [claim["worst"][k] for k in names], rtol=0, atol=1e-6)
+    assert len(mine) == claim["scenarios"]
+
+
+def test_command_noise_written_from_the_reference_reproduces_the_claim():
+    """§11 on the 2-DOF gain file: the claimed worst and nominal command noise [PWM RMS]."""
+    path = REPO / "tests" / "data" / "pitch-2dof.json"
+    claim = json.loads(path.read_text())["predicted"]["command_noise"]
+    rms = command_noise(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    assert rms[0] == pytest.approx(claim["nominal"], abs=1e-6)
+    assert rms.max() == pytest.approx(claim["worst"], abs=1e-6)
+
+
+def test_the_disturbance_response_written_from_the_reference_reproduces_the_claim():
+    """§10 on the 2-DOF gain file (its PID, the reference model at rest): the claimed nominal and worst push."""
+    path = REPO / "tests" / "data" / "pitch-2dof.json"
+    claim = json.loads(path.read_text())["predicted"]["disturbance"]
+    rows = disturbance(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    nominal = claim["nominal"]
+    np.testing.assert_allclose(rows[0], [nominal["peak_deg"], nominal["recovery_time"], nominal["peak_u"]], rtol=0, atol=1e-6)
+    worst = claim["worst"]
+    assert rows[:, 0].max() == pytest.approx(worst["peak_deg"]["value"], abs=1e-6)
+    assert rows[:, 1].max() == pytest.approx(worst["recovery_time"]["value"], abs=1e-6)
+    assert rows[:, 2].max() == pytest.approx(worst["peak_u"], abs=1e-6)
