@@ -21,7 +21,7 @@ from tuner import outputs
 from tuner.cli import deploy, design, evaluate, excite, identify, serve, submit, sweep, virtual_rig
 from tuner.cli.help import Command, metavar
 
-__all__ = ["app", "main", "usage_error"]
+__all__ = ["SUMMARIES", "app", "main", "usage_error"]
 
 HELP = (
     "quadtune: tune, sweep, deploy and identify 3-DoF quadcopter attitude controllers. "
@@ -30,7 +30,9 @@ HELP = (
 """What `tune --help` says of the tool (the module docstring is for the code's readers)."""
 
 # rich_markup_mode=None: plain-text help, so that the units in brackets in the help strings are not taken for markup
-app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, help=HELP, rich_markup_mode=None)
+# max_content_width: the help fills COLUMNS (click stops at 80 by default), so a wide terminal shows each summary on one line
+app = typer.Typer(no_args_is_help=True, add_completion=False, pretty_exceptions_enable=False, help=HELP, rich_markup_mode=None,
+                  context_settings={"max_content_width": 400})  # fmt: skip
 
 
 @app.callback()
@@ -38,15 +40,24 @@ def _root() -> None:
     """quadtune: tune, sweep, deploy and identify 3-DoF quadcopter attitude controllers."""
 
 
-app.command("deploy", cls=Command)(deploy.command)
-app.command("design", cls=Command)(design.command)
-app.command("evaluate", cls=Command)(evaluate.command)
-app.command("excite", cls=Command)(excite.command)
-app.command("identify", cls=Command)(identify.command)
-app.command("serve", cls=Command)(serve.command)
-app.command("submit", cls=Command, context_settings={"allow_extra_args": True, "ignore_unknown_options": True})(submit.command)
-app.command("sweep", cls=Command)(sweep.command)
-app.command("virtual-rig", cls=Command)(virtual_rig.command)
+SUMMARIES = {
+    "deploy": "Run gain files at 100 Hz on the simulator or on the rig over serial, each judged afresh before it is armed.",
+    "design": "Tune controllers for each axis robustly; write gain files, summary.md, plots and the recommendation.",
+    "evaluate": "Score gain files on the rig's model and uncertainty set, beside the paper's measured Table 3.",
+    "excite": "Write an open-loop excitation profile (PRBS, chirp, multistep) for system identification.",
+    "identify": "Identify transfer-function models and their uncertainty from run logs; write them into a rig file.",
+    "serve": "Serve the commands as jobs over HTTP, with a job store, live progress and a web page.",
+    "submit": "Run a command (design, evaluate, sweep, excite, identify) as a job of a tune serve service.",
+    "sweep": "Monte Carlo robustness sweep of gain files: yield, per-requirement yield, worst cases, plots.",
+    "virtual-rig": "Simulate the rig on a pseudo-terminal, speaking the wire protocol, for tune deploy --port.",
+}
+"""Each command's one-line summary in `tune --help`: what the command is (its docstring says what it does)."""
+
+_MODULES = {"deploy": deploy, "design": design, "evaluate": evaluate, "excite": excite, "identify": identify,
+            "serve": serve, "submit": submit, "sweep": sweep, "virtual-rig": virtual_rig}  # fmt: skip
+for _name, _module in _MODULES.items():
+    _extra = {"allow_extra_args": True, "ignore_unknown_options": True} if _name == "submit" else None
+    app.command(_name, cls=Command, short_help=SUMMARIES[_name], context_settings=_extra)(_module.command)
 
 
 def main() -> None:

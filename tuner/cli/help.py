@@ -46,6 +46,11 @@ class Command(TyperCommand):
                 pieces.append(name + ("..." if param.nargs != 1 else ""))
         return pieces
 
+    def get_short_help_str(self, limit: int = 45) -> str:
+        """The command's one-line summary whole (click cuts it at ``limit`` characters with "..."): the group's help wraps
+        it to the width instead."""
+        return self.short_help or super().get_short_help_str(limit=10_000)
+
     def format_options(self, ctx: _click.Context, formatter: _click.HelpFormatter) -> None:
         """Arguments, then options, each with typer's help text and its ``[default: ...]``, under :func:`_label`."""
         sections: dict[str, list[tuple[str, str]]] = {"Arguments": [], "Options": []}

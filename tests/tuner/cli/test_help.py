@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 import re
+import subprocess
+import sys
 
 import pytest
 import typer
@@ -83,3 +86,27 @@ def test_help_fits_80_columns_and_is_plain_text(name: str) -> None:
     text = _help(*([name] if name else []))
     assert max(len(line) for line in text.splitlines()) <= 80
     assert not re.search(r"[\u2500-\u257f\x1b]", text)  # no box drawing, no escape codes
+
+
+def test_at_200_columns_every_summary_is_whole_on_one_line() -> None:
+    """`COLUMNS=200 tune --help` in a fresh process, as a user runs it: one line a command, each summary a whole
+    sentence (click cut every summary at 45 characters with "...", whatever the width: issue 23)."""
+    env = {**os.environ, "COLUMNS": "200", "NO_COLOR": "1"}
+    run = subprocess.run([sys.executable, "-m", "tuner", "--help"], capture_output=True, text=True, env=env, timeout=120)
+    assert run.returncode == 0, run.stderr
+    listed = run.stdout.split("Commands:\n", 1)[1].rstrip("\n").splitlines()
+    assert [line.split()[0] for line in listed] == COMMANDS  # no continuation line: each summary fits on its own
+    for line in listed:
+        summary = line.split(maxsplit=1)[1]
+        assert summary.endswith(".") and not summary.endswith("...") and len(summary) > 45, line
+        assert "composition root" not in summary and not summary.lower().startswith(("print", "tune every")), line
+
+
+def test_at_80_columns_a_summary_wraps_whole_instead_of_being_cut() -> None:
+    listed = _help().split("Commands:\n", 1)[1]
+    assert "..." not in listed
+    entries = re.split(r"\n(?=  \S)", "\n" + listed.strip("\n"))[1:]  # a command's line and its continuation lines
+    assert [e.split()[0] for e in entries] == COMMANDS
+    for entry in entries:
+        summary = " ".join(entry.split()[1:])
+        assert summary.endswith(".") and len(summary) > 45, summary
