@@ -34,7 +34,8 @@ def command(
         typer.Option(
             "--settling",
             help="Hard goal: worst-case settling time <= this many s on the whole set; the most robust design meeting it "
-            "(else the fastest passing one, said so, exit 1). Refused below the minimum-time bound of the step.",
+            "(else the fastest passing one, said so, exit 1). Refused below the minimum-time bound of the step, and "
+            "beyond the spec's horizon (5 s on the paper's pitch: a unit slip) unless --force.",
         ),
     ] = None,
     objective: Annotated[
@@ -57,19 +58,25 @@ def command(
         typer.Option(
             "--force",
             help="Replace a previous set in --out (once the new one is complete); design on a spec step beyond the rig's "
-            "envelope (warned).",
+            "envelope (warned); take a --settling beyond the horizon, refused as a unit slip (600 meant as ms), as given.",
         ),
     ] = False,
     jobs: Annotated[
         int | None,
         typer.Option(help="Processes to run the searches on (default: one per CPU); the results are the same on any number."),
     ] = None,
+    verbose: Annotated[
+        bool,
+        typer.Option("--verbose", help="Also each design's nominal row, what binds and where, its stability margins and "
+                     "push response, and the uncertainty set each axis was judged on (summary.md has them all)."),
+    ] = False,
 ) -> None:
     """Tune every asked axis and controller; exit 0 only if every axis has a passing design (and every --settling or
     --objective goal is met), 1 otherwise."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from plant.rig import AXES, load_rig
+    from plant.uncertainty import judged_spreads
     from tuner.design.families import family
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
     from tuner.design.knob import check_settling
@@ -88,7 +95,7 @@ def command(
     the_spec = load_spec(spec)
     axes = AXES if axis == "all" else (axis,)
     if settling is not None:
-        check_settling(settling, the_rig, the_spec, axes)
+        check_settling(settling, the_rig, the_spec, axes, force=force)
     plan = [(a, c) for a in axes for c in controllers_for(a, controller)]
     for a, c in plan:
         the_spec.requirements(a)
@@ -107,11 +114,11 @@ def command(
             settling_target=settling, objective=objective, front=front, jobs=jobs,
         )  # fmt: skip
     rows = [Row(p.name, d.axis, d.controller, d.assessment) for p, d in zip(job.gain_files, job.designs, strict=True)]
-    console.print(
-        rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s")
-    )
-    for a in job.recommended:  # what the set was, so an identified rig file's narrower range is seen not to replace the spec's
-        console.print(uncertainty_note(the_rig, the_spec, a), markup=False)
+    title = f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s"
+    console.print(rich_table(rows, title, verbose=verbose))
+    for a in job.recommended:  # the set, so an identified rig file's narrower range is seen not to replace the spec's
+        if verbose or any(s.identified is not None for s in judged_spreads(the_rig, a, the_spec.robustness)):
+            console.print(uncertainty_note(the_rig, the_spec, a), markup=False)
     for a, d in job.recommended.items():
         status = "[green]passes[/green]" if d.assessment.passed else "[red]NO DESIGN PASSES[/red]; best"
         if nominal and not d.assessment.passed and d.assessment.nominal_pass:
@@ -123,6 +130,8 @@ def command(
     for d in missed:
         console.print(f"{d.axis}-{d.controller}.json: {d.goal.get('note', 'goal not met')}", markup=False, soft_wrap=True)  # type: ignore[union-attr]
     console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
+    if not verbose:
+        console.print("(--verbose: what binds each design and where, its margins and push response, the uncertainty set)")
     if not job.all_pass or missed:
         raise typer.Exit(1)
 

@@ -18,11 +18,16 @@ def command(
         typer.Option(help="Inject KIND@SECONDS after arming: corrupt, drop, stall, disconnect, nan or push. Repeatable."),
     ] = None,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise (an MPU-6050's).")] = False,
-    watchdog: Annotated[float, typer.Option(help="The rig's command timeout in s (the protocol's 50 ms).")] = 0.05,
+    watchdog: Annotated[
+        float, typer.Option(help="The rig's command timeout in s (the protocol's 50 ms: 0.05); above 1 s refused as a unit slip.")
+    ] = 0.05,
     attitude: Annotated[bool, typer.Option("--attitude", help="Also send the true attitude as the rig's estimate.")] = False,
     realtime: Annotated[
         bool, typer.Option("--realtime/--no-realtime", help="Real-time scheduling where permitted (one below deploy's).")
     ] = True,
+    force: Annotated[
+        bool, typer.Option("--force", help="Take a --watchdog above 1 s (refused as a unit slip) as given.")
+    ] = False,
 ) -> None:
     """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped; writes no file.
 
@@ -36,6 +41,7 @@ def command(
     from plant.simulator import MPU6050_NOISE
     from runtime.realtime import PRIORITY, raised_priority
     from runtime.virtual_rig import VirtualRig, parse_injection
+    from tuner.unit_slip import WATCHDOG_MAX, check_seconds
 
     injections = []
     for text in fault or []:
@@ -47,6 +53,7 @@ def command(
         raise InputError("option", "--duration", duration, "a positive number of seconds (or no --duration: until Ctrl-C)")
     if not (math.isfinite(watchdog) and watchdog > 0):
         raise InputError("option", "--watchdog", watchdog, "a positive number of seconds")
+    check_seconds("--watchdog", watchdog, 0.0, WATCHDOG_MAX, force=force, what="the rig's command timeout")
     vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog,
                     injections=tuple(injections), send_attitude=attitude)  # fmt: skip
     try:  # from the moment the path is printed, Ctrl-C is the way to stop it

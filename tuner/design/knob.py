@@ -37,11 +37,18 @@ def settling_bound(rig: Rig, spec: Spec, axis: str) -> float:
     return minimum_settling_time(nominal, req, rig.sample_time, min(rig.u_max, req.u_max))
 
 
-def check_settling(target: float, rig: Rig, spec: Spec, axes: tuple[str, ...]) -> None:
-    """Refuse (InputError) a ``--settling`` target that is not positive or below any asked axis's bound."""
+def check_settling(target: float, rig: Rig, spec: Spec, axes: tuple[str, ...], *, force: bool = False) -> None:
+    """Refuse (InputError) a ``--settling`` target that is not positive, below any asked axis's bound or, unless
+    ``force``, beyond an asked axis's simulated horizon: a unit slip (``--settling 600`` meant as 600 ms)."""
+    from tuner.unit_slip import check_seconds
+
     check_target(target, axes[0], 0.0)
     for axis in axes:
-        check_target(target, axis, settling_bound(rig, spec, axis))
+        bound = settling_bound(rig, spec, axis)
+        check_target(target, axis, bound)
+        horizon = spec.requirements(axis).horizon
+        check_seconds("--settling", target, bound, horizon, force=force,
+                      what=f"a worst-case settling target within {axis}'s simulated horizon")  # fmt: skip
 
 
 def design_to(
