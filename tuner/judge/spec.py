@@ -1,4 +1,10 @@
-"""Spec files (TOML): the requirements per axis (paper §4.0) and the uncertainty set to meet them on."""
+"""Spec files (TOML): the requirements per axis (paper §4.0) and the uncertainty set to meet them on.
+
+One unit convention (:data:`UNITS`): a field is in SI units (s, rad, rad/s, N m) or a fraction (``settling_band``,
+the ``[robustness]`` spreads) unless its name ends in its unit (``_deg``, ``_db``, ``_ms``); the two step metrics
+``overshoot`` and ``steady_state_error`` are in percent of the reference, as the gain files' metrics are. The step
+may be given either way: ``step`` [rad] (yaw: [rad/s]) or ``step_deg`` [deg] (yaw: [deg/s]), not both.
+"""
 
 from __future__ import annotations
 
@@ -22,6 +28,7 @@ __all__ = [
     "MAX_TORQUE",
     "MIN_ACTUATOR_TAU",
     "ROBUSTNESS_FIELDS",
+    "UNITS",
     "Requirements",
     "Spec",
     "load_spec",
@@ -49,6 +56,16 @@ the rig runs; a tinier one makes the augmented plant singular (1e-300 s: LinAlgE
 MAX_ACTUATOR_TAU = 10.0
 """Longest actuator time constant [s] in the robustness set: 100 x the paper's 0.1 s (Eq. 22-23); slower is no
 propeller, and no attitude loop could be tuned around it."""
+
+
+UNITS = (
+    "SI (s, rad, rad/s, N m) or a fraction unless the name ends in its unit (_deg, _db, _ms); overshoot and "
+    "steady_state_error in percent of the reference"
+)
+"""The spec files' unit convention, in words (module docstring)."""
+
+_ALIASES = {"step_deg": ("step", math.radians), "step_rad": ("step", float)}
+"""Spec-file fields that name their unit, as (the field they give, its conversion to SI)."""
 
 
 @dataclass(frozen=True)
@@ -181,8 +198,9 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
         raise InputError(source, axis, table, "a table of requirements")
     every = [f.name for f in fields(Requirements)]
     for key in table:
-        if key not in every:
-            raise InputError(source, f"{axis}.{key}", table[key], "one of " + ", ".join(every))
+        if key not in every and key not in _ALIASES:
+            raise InputError(source, f"{axis}.{key}", table[key], "one of " + ", ".join([*every, *_ALIASES]))
+    table = _in_si(table, source, axis)
     names = [n for n in every if n not in ROBUSTNESS_FIELDS]
     limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max", "command_noise"}
     optional = {"command_noise"}  # a spec file (or an older gain file's spec) without it does not require it
@@ -201,7 +219,7 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
         raise InputError(
             source, f"{axis}.step", values["step"],
             f"a step of at most {MAX_STEP:g} {'rad/s' if axis == 'yaw' else 'rad'}: an attitude rig's reference "
-            "(a step in degrees is a mistake)",
+            "(a step in degrees is a mistake: write it as step_deg)",
         )  # fmt: skip
     settling = values["settling_time"]
     if math.isfinite(settling) and values["horizon"] < settling + FINAL_WINDOW:
@@ -212,6 +230,23 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
         )  # fmt: skip
     values.update(_robustness_requirements(table, source, axis))
     return Requirements(**values)
+
+
+def _in_si(table: dict[str, Any], source: str, axis: str) -> dict[str, Any]:
+    """``table`` with each unit-suffixed alias (``step_deg``) replaced by its SI field (``step`` [rad]); one of each."""
+    out = dict(table)
+    for alias, (name, to_si) in _ALIASES.items():
+        if alias not in table:
+            continue
+        given = [k for k in (name, *(a for a, (n, _) in _ALIASES.items() if n == name)) if k in table]
+        if len(given) > 1:
+            raise InputError(source, f"{axis}.{alias}", shown(table[alias]), f"only one of {', '.join(given)} (the same step)")
+        value = _number(table[alias])
+        if value is None or not math.isfinite(value):
+            raise InputError(source, f"{axis}.{alias}", shown(table[alias]), "a positive finite number")
+        out[name] = to_si(value)
+        del out[alias]
+    return out
 
 
 ROBUSTNESS_FIELDS = {

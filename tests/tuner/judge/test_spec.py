@@ -184,3 +184,34 @@ def test_the_spec_a_gain_file_records_reads_back_as_the_spec(tmp_path: Path) -> 
     with pytest.raises(InputError) as err:
         spec_from_record(recorded, "g.json")
     assert err.value.field == "spec.robustness.delay"
+
+
+def _with_step(line: str) -> str:
+    """The paper spec with its pitch step line replaced by ``line`` (empty: removed)."""
+    head, rest = PAPER_TEXT.split("[pitch]", 1)
+    old = next(x for x in rest.splitlines() if x.startswith("step = "))
+    return head + "[pitch]" + rest.replace(old, line, 1)
+
+
+def test_the_step_may_name_its_unit_in_degrees() -> None:
+    """``step_deg = 10`` is the paper's 10 deg step (Figs. 14-18), the same requirement as ``step = 0.1745...`` rad."""
+    spec = spec_from_text(_with_step("step_deg = 10.0"), "s.toml")
+    assert spec.requirements("pitch").step == pytest.approx(math.pi / 18, rel=1e-15)
+    assert spec.requirements("pitch") == load_spec().requirements("pitch")  # and what a gain file records, in rad
+    assert spec_from_text(_with_step("step_rad = 0.2"), "s.toml").requirements("pitch").step == 0.2
+
+
+def test_a_step_given_twice_or_in_degrees_without_saying_so_is_refused_naming_the_field() -> None:
+    twice = _with_step("step = 0.2\nstep_deg = 10.0")
+    with pytest.raises(InputError) as exc:
+        spec_from_text(twice, "s.toml")
+    assert str(exc.value).startswith("s.toml: pitch.step_deg = 10.0: expected only one of step, step_deg")
+    with pytest.raises(InputError) as exc:
+        spec_from_text(_with_step("step = 30"), "s.toml")  # 30 deg written into the radian field
+    assert "pitch.step = 30.0" in str(exc.value) and "step_deg" in str(exc.value)
+    with pytest.raises(InputError, match=r"pitch\.step_deg = 'ten'"):
+        spec_from_text(_with_step('step_deg = "ten"'), "s.toml")
+
+
+def test_the_paper_spec_states_its_unit_convention() -> None:
+    assert "Units: SI (s, rad, rad/s, N m) or a fraction unless" in PAPER_TEXT and "_deg" in PAPER_TEXT
