@@ -31,7 +31,8 @@ def doubts(ident: Identification, limits: SafetyLimits | None = None) -> list[In
     """What makes ``ident`` implausible for its base rig, each as one line naming the file, the field and the value.
 
     - a logged output (estimation or validation) at or beyond the safety envelope, ±35 deg for pitch
-      and roll, the gyro's full scale for the yaw rate: the first such line of the log;
+      and roll, the gyro's full scale for the yaw rate: the peak |value| of the log and its line (the peak, not
+      the first sample past the bound, is what tells degrees from an excursion: 20.5 in a log of a ±20 deg run);
     - the gain ``b0`` or the pole speed (``sqrt|a0|`` of Eq. 15, ``|a0|`` of Eq. 20 [1/s]) more than
       :data:`MODEL_FACTOR` times off the base rig's nominal model of the axis (of the same order).
 
@@ -51,11 +52,12 @@ def _outside(c: Comparison, axis: str, limits: SafetyLimits) -> InputError | Non
     beyond = np.flatnonzero(np.abs(c.record.output) >= bound)
     if not beyond.size:
         return None
-    i = int(beyond[0])
+    i = int(np.argmax(np.abs(c.record.output)))  # the peak: a log in degrees shows its scale there, not at the first crossing
     line = f"line {c.record.lines[i]}" if c.record.lines else f"t = {c.record.t[i]:g} s"
     return InputError(
         c.record.source, c.record.output_column, float(c.record.output[i]),
-        f"a {unit} value inside ±{bound:.3g} {unit} ({line}; ±{math.degrees(bound):g} {unit.replace('rad', 'deg')}, {words}): "
+        f"a {unit} log whose peak |value| is inside ±{bound:.3g} {unit} (peak at {line}, {beyond.size} samples beyond; "
+        f"±{math.degrees(bound):g} {unit.replace('rad', 'deg')}, {words}): "
         "a log in degrees? pass --force to identify from it anyway",
     )  # fmt: skip
 

@@ -58,13 +58,14 @@ def prbs_log(path: Path, *, amplitude: float = 2.0, scale: float = 1.0, seed: in
     return write_log(path, t, u, scale * theta(t, u))
 
 
-def first_line_beyond(path: Path, bound: float) -> tuple[int, float]:
-    """(line number, value) of the first row whose pitch is at least ``bound`` in size."""
+def peak_line(path: Path, bound: float) -> tuple[int, float, int]:
+    """(line number, value) of the row whose pitch is largest in size, and how many rows are at least ``bound`` in size."""
     with path.open() as f:
-        for n, row in enumerate(csv.reader(f), start=1):
-            if n > 1 and abs(float(row[2])) >= bound:
-                return n, float(row[2])
-    raise AssertionError("no such row")
+        rows = [(n, float(row[2])) for n, row in enumerate(csv.reader(f), start=1) if n > 1]
+    n, value = max(rows, key=lambda r: abs(r[1]))
+    beyond = sum(abs(v) >= bound for _, v in rows)
+    assert beyond, "no row beyond the bound"
+    return n, value, beyond
 
 
 def one_line(run: subprocess.CompletedProcess[str]) -> str:
@@ -74,12 +75,17 @@ def one_line(run: subprocess.CompletedProcess[str]) -> str:
     return lines[0]
 
 
-def test_a_log_in_degrees_beyond_the_envelope_is_refused_naming_the_line(tmp_path: Path) -> None:
+def test_a_log_in_degrees_beyond_the_envelope_is_refused_naming_its_peak(tmp_path: Path) -> None:
+    """The error quotes the log's peak (issue 23: it quoted the first sample past the bound, 0.65 for a 20.5 peak)."""
     log = prbs_log(tmp_path / "deg.csv", scale=180.0 / math.pi)
     rig = tmp_path / "rig.toml"
     line = one_line(tune("identify", log, "--axis", "pitch", "--write", rig))
-    n, value = first_line_beyond(log, ENVELOPE)
-    assert line.startswith(f"tune: error: {log}: pitch = {value!r}: expected a rad value inside ±0.611 rad (line {n}; "), line
+    n, value, beyond = peak_line(log, ENVELOPE)
+    assert abs(value) > 5.0  # a degrees-sized peak, not a sample just past 0.611
+    assert line.startswith(
+        f"tune: error: {log}: pitch = {value!r}: expected a rad log whose peak |value| is inside ±0.611 rad "
+        f"(peak at line {n}, {beyond} samples beyond; "
+    ), line
     assert "degrees" in line and "--force" in line
     assert not rig.exists() and list(tmp_path.iterdir()) == [log]
 
