@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import os
+import re
 import sys
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
+from rich.console import Console, ConsoleDimensions
+from rich.segment import Segment
 
 from plant.errors import InputError
 
@@ -28,8 +31,36 @@ __all__ = [
     "warn_other_rig",
 ]
 
-console = Console()
-"""Standard output: as wide as COLUMNS says, else the terminal, else 80 columns; no colour when not a terminal."""
+UNWRAPPED = 100_000
+"""The width of standard output when it is not a terminal [characters]: in effect none (no line is that long)."""
+
+_TRAILING = re.compile(r"[ \t]+$", re.MULTILINE)
+
+
+class _Stdout(Console):
+    """Standard output. On a terminal: as wide as COLUMNS says, else the terminal. Not on a terminal (a pipe, a file):
+    no line ends in spaces (a table's padding), no colour, and nothing is wrapped (a scenario name is never split,
+    ``grep`` finds every line whole) unless COLUMNS is in the environment (a shell keeps its own COLUMNS unexported,
+    so ``tune design > log.txt`` is unwrapped; ``COLUMNS=80 tune ... | less`` asks for 80 columns and gets them)."""
+
+    @property
+    def size(self) -> ConsoleDimensions:
+        size = super().size
+        if self.is_terminal or os.environ.get("COLUMNS", "").isdigit():
+            return size
+        return ConsoleDimensions(UNWRAPPED, size.height)
+
+    @size.setter
+    def size(self, new_size: tuple[int, int]) -> None:
+        Console.size.fset(self, new_size)  # type: ignore[attr-defined]
+
+    def _render_buffer(self, buffer: Iterable[Segment]) -> str:
+        text = super()._render_buffer(buffer)
+        return text if self.is_terminal else _TRAILING.sub("", text)
+
+
+console: Console = _Stdout()
+"""Standard output (:class:`_Stdout`): wrapped to the terminal on one, unwrapped and without trailing spaces otherwise."""
 
 progress_console = Console(stderr=True)
 """Where progress bars go: standard error, so that they never mix with a table or a file piped from stdout."""

@@ -152,22 +152,32 @@ def _required_cells(axis: str, req: Requirements, unit: str) -> list[str]:
             floor(req.disk_margin), "", peak, rec]  # fmt: skip
 
 
-def rich_table(rows: Sequence[Row], title: str) -> RenderableType:
-    """The table for the terminal (80 columns): a row per design and case, then a note per design on what binds."""
-    table = Table(title=title, title_justify="left", box=None, padding=(0, 1, 0, 0), header_style="bold underline")
+def rich_table(rows: Sequence[Row], title: str, *, verbose: bool = True) -> RenderableType:
+    """The table for the terminal (80 columns): a row per design and case, then a note per design on what binds.
+
+    Not ``verbose`` (`tune design`'s default): a row per design, its worst case over the set (what passes or fails
+    it), and no notes; `tune design --verbose` and `tune evaluate` show the nominal row and the notes too.
+    """
+    # the title above the table, not its caption: a caption wraps to the table's width, however wide the screen
+    table = Table(box=None, padding=(0, 1, 0, 0), header_style="bold underline")
     table.add_column("design", overflow="fold")  # a name longer than the screen folds: it is never cut to "pit…"
     for h in _SHORT:
         table.add_column(h, justify="left" if h in ("case", "pass") else "right", no_wrap=True)
     notes = []
     for row in rows:
         nominal, worst = (cells[2:] for cells in _cells(row))
-        table.add_row(Text(row.label), *nominal)
-        table.add_row("", *worst)
+        if verbose:
+            table.add_row(Text(row.label), *nominal)
+            table.add_row("", *worst)
+        else:
+            table.add_row(Text(row.label), *worst)
         notes.append(Text(f"{row.label} ({row.axis} {row.controller}): {binding_note(row.assessment)}"))
         if row.assessment.stability is not None:
             notes.append(Text(f"  {robustness_note(row.assessment, row.axis)}"))
     legend = Text("OS overshoot, sse steady-state error, |u| peak demand before the clamp.")
-    return Group(table, legend, Text("What binds (the smallest margin), and where:"), *notes)
+    if not verbose:
+        return Group(Text(title), table, legend)
+    return Group(Text(title), table, legend, Text("What binds (the smallest margin), and where:"), *notes)
 
 
 def _md(cell: str) -> str:
