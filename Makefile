@@ -1,17 +1,24 @@
 # `make run` and `make test` each bootstrap .venv from nothing (idempotent: a stamp file skips the
-# install when pyproject.toml and constraints.txt are unchanged), then do their job.
+# install when pyproject.toml and constraints.txt are unchanged), then do their job. `make run` installs
+# what running needs (the package and its dependencies); `make test` (and `lint`, `spec`) adds the test
+# extra on top (pytest, hypothesis, ruff, mypy, selenium...).
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.quadtune-installed
+TEST_STAMP := $(VENV)/.quadtune-test-installed
 
 .PHONY: run test spec bench lint lock clean firmware firmware-test firmware-sketch
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e .
 	@touch $(STAMP)
+
+$(TEST_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	@touch $(TEST_STAMP)
 
 # The main job: tune the embedded paper rig, then sweep the recommended design of each axis
 # (10,000 Monte Carlo scenarios each; recommended.txt names them relative to itself). Everything goes
@@ -25,7 +32,7 @@ run: $(STAMP)
 
 # The suite on every core (pytest-xdist), a test file per worker so that a module's fixtures are built once;
 # `.venv/bin/python -m pytest <file>` runs one file in this process.
-test: firmware-test $(STAMP)
+test: firmware-test $(TEST_STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # The rig firmware's portable core (firmware/core), built with the system cc: its unit tests read the
@@ -73,10 +80,10 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/runtime.py
 	$(BIN)/python benchmarks/identify.py
 
-spec: $(STAMP)
+spec: $(TEST_STAMP)
 	$(BIN)/python -m pytest -m spec
 
-lint: $(STAMP)
+lint: $(TEST_STAMP)
 	$(BIN)/ruff check plant tuner runtime tests benchmarks
 	$(BIN)/mypy
 
