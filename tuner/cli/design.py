@@ -16,7 +16,12 @@ def command(
     spec: SpecOption = None,
     axis: Annotated[str, typer.Option(help="pitch, roll, yaw or all.")] = "all",
     controller: Annotated[
-        str, typer.Option(help="pid, pi, lqr, lqr-ff, 2dof, mpc or all (pitch/roll: pid, lqr, lqr-ff, 2dof, mpc; yaw: pi).")
+        str,
+        typer.Option(
+            help="pid, pi, lqr, lqr-ff, 2dof, mpc or all. Pitch and roll take pid, pi, lqr, lqr-ff, 2dof, mpc (all: pid, "
+            "lqr, lqr-ff, 2dof, mpc); yaw takes pi, lqr, lqr-ff, 2dof (all: pi; no pid, whose derivative a rate loop "
+            "does not measure, and no mpc yet)."
+        ),
     ] = "all",
     out: Annotated[
         Path,

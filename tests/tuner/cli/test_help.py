@@ -110,3 +110,32 @@ def test_at_80_columns_a_summary_wraps_whole_instead_of_being_cut() -> None:
     for entry in entries:
         summary = " ".join(entry.split()[1:])
         assert summary.endswith(".") and len(summary) > 45, summary
+
+
+def test_the_controller_help_says_truthfully_which_families_each_axis_takes() -> None:
+    """Each axis's list in `tune design --help` is exactly the families the design accepts on it (issue 23: the help said
+    yaw takes only pi while --axis yaw --controller lqr works)."""
+    from plant.errors import InputError
+    from plant.rig import load_rig
+    from runtime.laws import CONTROLLERS
+    from tuner.design.families import family
+    from tuner.design.job import DEFAULT_CONTROLLERS
+    from tuner.design.mpc_design import check_axis
+
+    rig = load_rig("paper")
+
+    def accepted(axis: str, controller: str) -> bool:
+        try:
+            check_axis(axis) if controller == "mpc" else family(controller, axis, rig)
+        except InputError:
+            return False
+        return True
+
+    screen = _flat(_help("design"))
+    text = screen.split("--controller CONTROLLER", 1)[1]
+    for axes, axis in (("Pitch and roll take", "pitch"), ("Pitch and roll take", "roll"), ("yaw takes", "yaw")):
+        listed = re.search(re.escape(axes) + r" ([\w, -]+) \(all: ([\w, -]+?)[;)]", text)
+        assert listed, (axes, text[:400])
+        takes = {c.strip() for c in listed.group(1).split(",")}
+        assert takes == {c for c in CONTROLLERS if accepted(axis, c)}, axis
+        assert {c.strip() for c in listed.group(2).split(",")} == set(DEFAULT_CONTROLLERS[axis]), axis
