@@ -18,6 +18,10 @@ def command(
 ) -> None:
     """Print a Table-3-style comparison: nominal and worst case over the uncertainty set (writes no file).
 
+    The paper's own designs (tuner/examples/) on the paper rig are also
+    shown beside the paper's Table 3, measured on the rig, with each
+    metric the model predicts more than 4x off the rig's flagged.
+
     Every file is judged afresh, whatever its "predicted" block says; one
     edited since tune design judged it (its digest differs) is said so on
     stderr. Exit 0 when every file meets the spec on every scenario of the
@@ -27,13 +31,14 @@ def command(
     from plant.rig import load_rig
     from tuner.gainfile import load_gain_file
     from tuner.judge.assess import assess
+    from tuner.judge.paper_table import paper_table
     from tuner.judge.report import Row, rich_table
     from tuner.judge.safe_steps import check_steps
     from tuner.judge.spec import load_spec
 
     the_rig = load_rig(rig)
     the_spec = load_spec(spec)
-    rows = []
+    rows, gains = [], []
     for path in expand_gain_paths(gain_files):
         gf = load_gain_file(path)
         if abs(gf.sample_time - the_rig.sample_time) > 1e-12:
@@ -41,9 +46,13 @@ def command(
         warn_other_rig(path, gf, the_rig)
         warn_edited(path, gf)
         rows.append(Row(path.name, gf.axis, gf.controller, assess(gf.servo(), the_rig, gf.axis, the_spec)))
+        gains.append(gf.gains)
     # a step beyond the rig's reach (degrees in a radian field) is said, not refused: evaluate neither writes nor moves
     for warning in check_steps(the_spec, the_rig, sorted({row.axis for row in rows}), force=True):
         print(f"tune: warning: {warning}", file=sys.stderr)
     console.print(rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: sampled loop at {1 / the_rig.sample_time:g} Hz"))
+    measured = paper_table(rows, gains) if the_rig.name == "paper" else None  # Table 3 was measured on the paper's rig
+    if measured is not None:
+        console.print(measured)
     if not all(row.assessment.passed for row in rows):
         raise typer.Exit(1)

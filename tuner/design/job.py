@@ -24,6 +24,7 @@ from tuner.design.plot import plot_axis
 from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
 from tuner.design.worst_case import tune_robustly
 from tuner.gainfile import VERSION, GainFile, write_gain_file
+from tuner.judge.paper_table import table_3_markdown
 from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
 from tuner.judge.spec import Requirements, Spec
 from tuner.outputs import DirectoryOutput
@@ -72,22 +73,13 @@ class DesignJob:
         return all(d.assessment.passed for d in self.recommended.values())
 
 
-PAPER_TABLE_3 = """## For comparison: the paper's Table 3
+PAPER_TABLE_3 = f"""## For comparison: the paper's Table 3
 
 The paper's hand-tuned designs (Table 2 PID, §4.3.1 LQR, LQR-FF with a hand-tuned kff), measured on
 the physical rig, not on the models above; `tune evaluate tuner/examples/` scores those designs
 on this uncertainty set.
 
-| axis | controller | rise s | settling s | overshoot % | acceptable |
-|---|---|---|---|---|---|
-| pitch | PID | 2 | 3 | 17 | no |
-| pitch | LQR | 2.5 | 3 | 2 | no |
-| pitch | LQR-FF | 0.3 | 1 | 2 | yes |
-| roll | PID | 2 | 3 | 5 | no |
-| roll | LQR | 3.5 | 4 | 2 | no |
-| roll | LQR-FF | 0.2 | 1 | 5 | yes |
-| yaw | PI | 4 | 8 | 5 | yes |
-"""
+{table_3_markdown()}"""
 """The paper's measured results (Ahmad & Fareed 2024, Table 3), quoted in summary.md for the paper rig."""
 
 

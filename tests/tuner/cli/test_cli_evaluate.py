@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -200,3 +201,39 @@ def test_a_spec_step_in_degrees_is_warned_about_by_evaluate(tmp_path: Path) -> N
     [line] = run.stderr.splitlines()
     assert line.startswith(f"tune: warning: {spec}: pitch.step = 10.0: expected a step (rad) below the ±35 deg"), line
     assert "573 deg" in line and "--force" not in line
+
+
+TABLE_3 = {  # the paper's Table 3, measured on the rig: rise s, settling s, overshoot %
+    "paper-pid-pitch.json": (2.0, 3.0, 17.0), "paper-lqr-pitch.json": (2.5, 3.0, 2.0), "paper-lqr-ff-pitch.json": (0.3, 1.0, 2.0),
+    "paper-pid-roll.json": (2.0, 3.0, 5.0), "paper-lqr-roll.json": (3.5, 4.0, 2.0), "paper-lqr-ff-roll.json": (0.2, 1.0, 5.0),
+    "paper-pi-yaw.json": (4.0, 8.0, 5.0),
+}  # fmt: skip
+
+
+def test_evaluate_shows_the_papers_measured_values_beside_the_predictions_and_flags_the_gaps() -> None:
+    """Issue 23: the paper's Table 3 beside the model's prediction; a gap beyond the stated 4x flagged (the yaw PI:
+    0.36 s rise and 38.7 % overshoot predicted, 4 s and 5 % measured)."""
+    run = tune("evaluate", EXAMPLES)
+    assert run.returncode == 1, run.stderr
+    text = run.stdout.split("measured on the rig, the paper's Table 3", 1)[1]
+    assert "more than 4x off the rig's" in text
+    number = r"(\d+\.\d+) \((\d+(?:\.\d+)?)\)"
+    for name, measured in TABLE_3.items():
+        line = next(ln for ln in text.splitlines() if ln.startswith(name + " "))
+        pairs = [(float(p), float(m)) for p, m in re.findall(number, line)]
+        assert [m for _, m in pairs] == list(measured), line  # the paper's figures, in order
+        floor = (0.0, 0.0, 1.0)  # overshoots compared from 1 % up
+        beyond = [max(p, f) / max(m, f) > 4 or max(p, f) / max(m, f) < 0.25 for (p, m), f in zip(pairs, floor, strict=True)]
+        assert ("GAP:" in line) == any(beyond), line
+    yaw = next(ln for ln in text.splitlines() if ln.startswith("paper-pi-yaw.json "))
+    assert "rise" in yaw.split("GAP:")[1] and "overshoot" in yaw.split("GAP:")[1] and "settling" not in yaw.split("GAP:")[1]
+    assert "GAP" not in next(ln for ln in text.splitlines() if ln.startswith("paper-lqr-ff-pitch.json "))
+
+
+def test_a_file_whose_gains_are_not_the_papers_gets_no_measured_values(tmp_path: Path) -> None:
+    doc = json.loads((EXAMPLES / "paper-pi-yaw.json").read_text())
+    doc["gains"]["kp"] *= 1.01
+    path = tmp_path / "my-yaw.json"
+    path.write_text(json.dumps(doc))
+    run = tune("evaluate", path)
+    assert "my-yaw.json" in run.stdout and "Table 3" not in run.stdout
