@@ -106,6 +106,7 @@ _OUTPUT_NAMES = frozenset(
     + [f"{a}.png" for a in AXES]
     + ["summary.md", RECOMMENDED]
     + [f"front-{a}.png" for a in AXES]
+    + [f"{a}-{kind}.png" for a in AXES for kind in ("loop", "disturbance")]
     + ["front.csv"]
 )
 
@@ -175,7 +176,7 @@ def run_design_job(
             for a in dict.fromkeys(a for a, _ in plan):  # an axis complete: its PNGs, while the other axes search
                 if a not in pngs and all(e in found for e in plan if e[0] == a):
                     mine = [found[e] for e in plan if e[0] == a]
-                    pngs[a] = submit(_axis_pngs, a, mine, spec.requirements(a), rig.name)
+                    pngs[a] = submit(_axis_pngs, a, mine, spec.requirements(a), rig.name, rig.sample_time)
 
         calls = [(rig, spec, *searches[i], searches[i][0] == "pitch" and searches[i][1] in mirrored, run, knob) for i in order]
         if jobs == 1:
@@ -209,7 +210,7 @@ def run_design_job(
         # names, not paths: the list is read relative to its own directory, wherever that is copied
         (stage / RECOMMENDED).write_text("".join(f"{d.axis}-{d.controller}.json\n" for d in recommended.values()))
     gain_files = [out / f"{d.axis}-{d.controller}.json" for d in designs]
-    plots = [out / f"{a}.png" for a in recommended]
+    plots = [out / name for a in recommended for name in (f"{a}.png", f"{a}-loop.png", f"{a}-disturbance.png") if name in images]
     return DesignJob(
         designs, gain_files, out / "summary.md", plots, recommended, time.perf_counter() - started, recommendations, fronts
     )
@@ -312,16 +313,30 @@ def _recommendation(axis: str, designs: Sequence[Design], fronts: Sequence[Front
     return recommend(points if fronts else [d for d in designs if d.axis == axis])
 
 
-def _axis_pngs(axis: str, results: list[tuple[Design, Front | None]], req: Requirements, rig_name: str) -> dict[str, bytes]:
-    """The PNGs of one axis, as {file name: bytes}: ``<axis>.png`` and, with fronts, ``front-<axis>.png``."""
+def _axis_pngs(
+    axis: str, results: list[tuple[Design, Front | None]], req: Requirements, rig_name: str, sample_time: float
+) -> dict[str, bytes]:
+    """The PNGs of one axis, as {file name: bytes}: ``<axis>.png`` (steps), ``<axis>-loop.png`` (Bode and Nyquist of the
+    worst scenario), ``<axis>-disturbance.png`` (the torque step, when the spec asks for one) and, with fronts,
+    ``front-<axis>.png``; the recommended design marked on each."""
+    from tuner.design.loop_plot import plot_loops
+    from tuner.design.push_plot import plot_pushes
+
     designs = [d for d, _ in results]
     fronts = [f for _, f in results if f is not None]
+    chosen = _recommendation(axis, designs, fronts).chosen
+    mark = chosen.controller if any(d is chosen for d in designs) else None  # a front point of another family: none
     with tempfile.TemporaryDirectory() as tmp:
-        paths = [plot_axis(designs, req, Path(tmp) / f"{axis}.png", rig_name)]
+        paths = [
+            plot_axis(designs, req, Path(tmp) / f"{axis}.png", rig_name, recommended=mark),
+            plot_loops(designs, req, Path(tmp) / f"{axis}-loop.png", rig_name, sample_time, recommended=mark),
+        ]
+        pushed = plot_pushes(designs, req, Path(tmp) / f"{axis}-disturbance.png", rig_name, sample_time, recommended=mark)
+        if pushed is not None:
+            paths.append(pushed)
         if fronts:
             from tuner.design.front_plot import plot_fronts
 
-            chosen = _recommendation(axis, designs, fronts).chosen
             paths.append(plot_fronts(fronts, chosen, req, Path(tmp) / f"front-{axis}.png", rig_name))
         return {p.name: p.read_bytes() for p in paths}
 

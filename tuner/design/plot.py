@@ -27,11 +27,16 @@ def _crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
     return float(t[k - 1] + (t[k] - t[k - 1]) * (1.0 - z[k - 1]) / (z[k] - z[k - 1]))
 
 
-def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name: str) -> Path:
-    """One PNG per axis: a column per design, output (deg or deg/s) above, demand u [PWM] below."""
+def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name: str, recommended: str | None = None) -> Path:
+    """One PNG per axis: a column per design, output (deg or deg/s) above, demand u [PWM] below.
+
+    ``recommended`` names the recommended design's controller: its column is titled and framed so. A design asked a
+    ``--settling`` goal has it drawn (a vertical line at the target). The u panel is scaled to what the design uses
+    (the ±u_max limit drawn when it is within reach), so a demand of a few PWM is not a flat line on a ±50 scale.
+    """
     axis = designs[0].axis
     unit = "deg/s" if axis == "yaw" else "deg"
-    fig = Figure(figsize=(4.6 * len(designs), 6.4))
+    fig = Figure(figsize=(max(4.6 * len(designs), 8.0), 6.4))
     axes = fig.subplots(2, len(designs), squeeze=False, sharex=True)
     for col, d in enumerate(designs):
         ev = d.assessment.evaluation
@@ -51,6 +56,11 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
         band = (r * (1 - req.settling_band), r * (1 + req.settling_band))
         label = f"±{req.settling_band * 100:g} % after {ts:g} s"
         top.fill_between([ts, t[-1]], *band, color="tab:green", alpha=0.2, lw=0, label=label)
+        target = (d.goal or {}).get("settling_target")
+        if target is not None:
+            met = "met" if (d.goal or {}).get("met") else "NOT met"
+            goal = f"goal: worst settling ≤ {float(target):g} s ({met})"
+            top.axvline(float(target), color="tab:purple", ls="-.", lw=1.3, label=goal)
         # The spec judges the 10-90 % rise time, which no fixed mark on the time axis shows: mark the nominal's own
         # 10 % and 90 % crossings and say what was measured against what is required.
         t10, t90 = _crossing(t, y[0], 0.1 * r), _crossing(t, y[0], 0.9 * r)
@@ -60,17 +70,29 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
         a = d.assessment
         verdict = "PASS" if a.passed else "FAIL"
         binds = REQUIREMENTS.get(a.binding, a.binding)
-        top.set_title(f"{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\nbinds: {binds}", fontsize=9)
+        chosen = d.controller == recommended
+        tag = "★ RECOMMENDED " if chosen else ""
+        top.set_title(f"{tag}{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\nbinds: {binds}",
+                      fontsize=9, fontweight="bold" if chosen else "normal")  # fmt: skip
+        if chosen:
+            for ax in (top, bottom):
+                for spine in ax.spines.values():
+                    spine.set_edgecolor("goldenrod")
+                    spine.set_linewidth(2.5)
         top.set_ylabel(f"{axis} [{unit}]")
         top.set_ylim(min(-0.05 * r, float(np.nanmin(y))), max(1.3 * r, min(float(np.nanmax(y)), 3 * r)))
         top.legend(fontsize=7, loc="lower right")
         bottom.fill_between(t, np.nanmin(u, axis=0), np.nanmax(u, axis=0), color="tab:purple", alpha=0.25, lw=0)
         bottom.plot(t, u[0], color="tab:purple", lw=1.4)
-        for lim in (req.u_max, -req.u_max):
-            bottom.axhline(lim, color="tab:red", ls="--", lw=1)
-        if float(np.nanmax(np.abs(u))) > 0.5 * req.u_max:
-            bottom.set_ylim(-1.1 * req.u_max, 1.1 * req.u_max)
-        bottom.set_ylabel("u demand [PWM]")
+        used = max(float(np.nanmax(np.abs(u))), 1e-3)
+        if used > 0.6 * req.u_max:  # near the limit: show it
+            for lim in (req.u_max, -req.u_max):
+                bottom.axhline(lim, color="tab:red", ls="--", lw=1)
+            bottom.set_ylim(-1.1 * max(req.u_max, used), 1.1 * max(req.u_max, used))
+        else:
+            low = min(float(np.nanmin(u)), 0.0)
+            bottom.set_ylim(low - 0.15 * used, 1.15 * max(float(np.nanmax(u)), 0.0) + 0.15 * used)
+        bottom.set_ylabel(f"u demand [PWM] (limit ±{req.u_max:g}; peak {used:.3g})")
         bottom.set_xlabel("t [s]")
         for ax in (top, bottom):
             ax.grid(alpha=0.3)

@@ -42,7 +42,9 @@ from tuner.judge.evaluator import ScenarioBatch, gains_array, plant_step, scenar
 from tuner.judge.linear_law import linear_law
 from tuner.judge.margins import closed_loop
 
-__all__ = ["DisturbanceResponse", "disturbance_gamma", "equivalent_pwm", "input_per_torque", "recovery_time", "reject"]
+__all__ = [
+    "DisturbanceResponse", "disturbance_gamma", "equivalent_pwm", "input_per_torque", "recovery_time", "reject", "trajectories",
+]  # fmt: skip
 
 FloatArray = NDArray[np.float64]
 
@@ -99,6 +101,30 @@ def recovery_time(t: FloatArray, y: FloatArray, band: float) -> float:
     return float(t[last] + frac * (t[last + 1] - t[last]) - t[0])
 
 
+@numba.njit(cache=True)
+def _respond(
+    g: FloatArray, f: FloatArray, gm: FloatArray, w: FloatArray, cy: FloatArray, cd: FloatArray, delay: int, ts: float,
+    ys: FloatArray, us: FloatArray,
+) -> None:  # fmt: skip
+    """One (law, plant) pair from rest with the push ``w`` (3,) added to the state each sample: ``y`` and the demand
+    ``u`` [PWM] (before the clamp) into ``ys``, ``us`` (N,); ``g`` a row of :func:`tuner.judge.evaluator.gains_array`."""
+    kr, ky, ki, kd, tf, u_max = g[0], g[1], g[2], g[3], g[4], g[5]
+    ring = np.zeros(MAX_DELAY + 1)
+    x0 = 0.0
+    x1 = 0.0
+    x2 = 0.0
+    integ = 0.0
+    deriv = 0.0
+    for k in range(ys.shape[0]):
+        y = cy[0] * x0 + cy[1] * x1 + cy[2] * x2
+        ydot = cd[0] * x0 + cd[1] * x1 + cd[2] * x2
+        u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y, ydot, 0.0, 0.0, 0.0)
+        ys[k] = y
+        us[k] = demand
+        x0, x1, x2 = plant_step(f, gm, ring, k, delay, u, x0, x1, x2)
+        x0, x1, x2 = x0 + w[0], x1 + w[1], x2 + w[2]
+
+
 @numba.njit(cache=True, parallel=True)
 def _kernel(
     gains: FloatArray, phi: FloatArray, gamma: FloatArray, gd: FloatArray, cy: FloatArray, cd: FloatArray,
@@ -110,29 +136,12 @@ def _kernel(
     for p in numba.prange(n_c * n_s):
         c = p // n_s
         s = p % n_s
-        kr, ky, ki, kd, tf, u_max = gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5]
-        f = phi[s]
-        g = gamma[s]
-        w0, w1, w2 = gd[s, 0] * dist[s], gd[s, 1] * dist[s], gd[s, 2] * dist[s]
-        ring = np.zeros(MAX_DELAY + 1)
         ys = np.empty(n)
-        x0 = 0.0
-        x1 = 0.0
-        x2 = 0.0
-        integ = 0.0
-        deriv = 0.0
-        peak_u = 0.0
-        for k in range(n):
-            y = cy[s, 0] * x0 + cy[s, 1] * x1 + cy[s, 2] * x2
-            ydot = cd[s, 0] * x0 + cd[s, 1] * x1 + cd[s, 2] * x2
-            u, demand, integ, deriv = _servo(kr, ky, ki, kd, tf, u_max, ts, integ, deriv, y, ydot, 0.0, 0.0, 0.0)
-            ys[k] = y
-            peak_u = max(peak_u, abs(demand))
-            x0, x1, x2 = plant_step(f, g, ring, k, delay[s], u, x0, x1, x2)
-            x0, x1, x2 = x0 + w0, x1 + w1, x2 + w2
+        us = np.empty(n)
+        _respond(gains[c], phi[s], gamma[s], gd[s] * dist[s], cy[s], cd[s], delay[s], ts, ys, us)
         out[c, s, 0] = np.abs(ys).max()
         out[c, s, 1] = recovery_time(t, ys, band)
-        out[c, s, 2] = peak_u
+        out[c, s, 2] = np.abs(us).max()
 
 
 @dataclass(frozen=True)
@@ -193,6 +202,33 @@ def reject(
     return DisturbanceResponse(torque, band, peak, rec, pu)
 
 
+def trajectories(
+    gains: ServoGains | ModelFollowingGains | MpcGains,
+    cases: Sequence[Scenario],
+    sample_time: float,
+    torque: float,
+    per_torque: float,
+    horizon: float,
+    *,
+    batch: ScenarioBatch | None = None,
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The torque step's responses that :func:`reject` scores, for plots: ``t`` (N,) [s], ``y`` (S, N) [rad] (yaw:
+    [rad/s]) and the demand ``u`` (S, N) [PWM] on every case (the MPC: its unconstrained linear law)."""
+    batch = scenario_batch(cases, sample_time) if batch is None else batch
+    gd = np.array([disturbance_gamma(c, sample_time, batch.phi[i]) for i, c in enumerate(cases)])
+    dist = np.full(len(cases), torque * per_torque)
+    t = np.arange(round(horizon / sample_time) + 1, dtype=np.float64) * sample_time
+    if isinstance(gains, MpcGains):
+        ys, us = _linear_responses(gains, batch, gd, dist, t)
+        return t, ys, us
+    g = gains_array([gains])[0]
+    ys, us = np.empty((len(cases), t.size)), np.empty((len(cases), t.size))
+    for s in range(len(cases)):
+        _respond(g, batch.phi[s], batch.gamma[s], np.ascontiguousarray(gd[s] * dist[s]), batch.cy[s], batch.cd[s],
+                 int(batch.delay[s]), sample_time, ys[s], us[s])  # fmt: skip
+    return t, ys, us
+
+
 def reject_batch(
     gains: FloatArray, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, horizon: float, band: float
 ) -> FloatArray:
@@ -210,20 +246,28 @@ def reject_batch(
     return out
 
 
-def _linear(
-    gains: MpcGains, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, t: FloatArray, band: float
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The MPC's unconstrained law on every scenario: ``(peak |y|, recovery time, peak |u|)``, each (S,)."""
+def _linear_responses(
+    gains: MpcGains, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, t: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """The MPC's unconstrained law on every scenario: ``y`` (S, N) and the demand ``u`` (S, N)."""
     acl, urow = closed_loop(linear_law(gains, batch.sample_time), batch)
     s = len(batch)
     x = np.zeros((s, acl.shape[1]))
     push = np.zeros_like(x)
     push[:, :3] = gd * dist[:, None]  # the torque acts on the plant's states, after the actuator
     ys = np.empty((s, t.size))
-    peak_u = np.zeros(s)
+    us = np.empty((s, t.size))
     for k in range(t.size):
         ys[:, k] = np.einsum("si,si->s", batch.cy, x[:, :3])
-        peak_u = np.maximum(peak_u, np.abs(np.einsum("si,si->s", urow, x)))
+        us[:, k] = np.einsum("si,si->s", urow, x)
         x = np.einsum("sij,sj->si", acl, x) + push
+    return ys, us
+
+
+def _linear(
+    gains: MpcGains, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, t: FloatArray, band: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The MPC's unconstrained law on every scenario: ``(peak |y|, recovery time, peak |u|)``, each (S,)."""
+    ys, us = _linear_responses(gains, batch, gd, dist, t)
     recovery = np.array([recovery_time(t, y, band) for y in ys])
-    return np.abs(ys).max(axis=1), recovery, peak_u
+    return np.abs(ys).max(axis=1), recovery, np.abs(us).max(axis=1)

@@ -39,7 +39,7 @@ import numba
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["GRID", "OUT", "TOL", "W_MIN", "closed_loops", "grid", "law_on_grid", "pair_margins"]
+__all__ = ["GRID", "OUT", "TOL", "W_MIN", "closed_loops", "grid", "law_on_grid", "loop_response", "pair_margins"]
 
 FloatArray = NDArray[np.float64]
 ComplexArray = NDArray[np.complex128]
@@ -482,6 +482,24 @@ def pair_margins(
         a, b, c, d, lam, res, modal, kg, dkg, w, poles, float(sample_time), out,
     )  # fmt: skip
     return out
+
+
+def loop_response(
+    law: tuple[FloatArray, FloatArray, FloatArray, FloatArray],
+    phi: FloatArray, gamma: FloatArray, cm: FloatArray, delay: int, sample_time: float, w: FloatArray,
+) -> ComplexArray:  # fmt: skip
+    """The loop ``L(e^{j w Ts})`` of one law ``(a (nc, nc), b (nc, 2), c (nc,), d (2,))`` on one packed plant (as
+    :func:`pair_margins`) at the frequencies ``w`` [rad/s], by the kernel the margins are found with (for plots)."""
+    a, b, c, d = (np.ascontiguousarray(np.asarray(x, dtype=np.float64)[None]) for x in law)
+    lam, res, modal = _law_modes(a, b, c)
+    nc = a.shape[1]
+    lu = np.empty((max(nc, 1), max(nc, 1)), dtype=np.complex128)
+    x = np.empty((max(nc, 1), 4), dtype=np.complex128)
+    modes = lam[0] if modal[0] else np.empty(0, dtype=np.complex128)
+    args = (np.ascontiguousarray(phi, dtype=np.float64), np.ascontiguousarray(gamma, dtype=np.float64),
+            np.ascontiguousarray(cm, dtype=np.float64), int(delay), a[0], b[0], c[0], d[0],
+            np.ascontiguousarray(modes), np.ascontiguousarray(res[0]))  # fmt: skip
+    return np.array([_loop_at(*args, float(sample_time), float(wk), lu, x)[0] for wk in w], dtype=np.complex128)
 
 
 def closed_loops(
