@@ -43,8 +43,10 @@ def test_default_job_writes_passing_designs_for_every_axis(default_design: Job) 
                                                              worst["gain_margin_lower_db"]["value"]))  # fmt: skip
         assert gm >= floors.gain_margin_db and worst["disk_margin"]["value"] >= floors.disk_margin, name
     assert (out / "pitch-lqr.json").exists() and (out / "roll-lqr.json").exists()
-    for axis in ("pitch", "roll", "yaw"):
-        assert (out / f"{axis}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for axis in ("pitch", "roll", "yaw"):  # the steps, the loop in frequency, the torque step (issue 23)
+        for png in (f"{axis}.png", f"{axis}-loop.png", f"{axis}-disturbance.png"):
+            assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n", png
+            assert str(out / png) in proc.stdout  # named on screen
     summary = (out / "summary.md").read_text()
     assert "## Recommended" in summary and "yaw-pi.json" in summary
     recommended = [Path(p) for p in (out / "recommended.txt").read_text().split()]
