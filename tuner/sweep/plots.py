@@ -116,6 +116,10 @@ def plot_yield_curve(
     ax.set_xlabel("spread ± [%]")
     ax.set_ylabel("yield [%]")
     ax.set_ylim(-2, 102)
+    held = [label for j, label in enumerate(labels) if yields[-1, j] >= threshold]
+    if held:  # the curve reached the largest spread searched without falling below the threshold: say so
+        ax.text(0.02, 0.04, f"at ±{spreads[-1] * 100:.0f} % (the largest spread searched) still above the threshold: "
+                + ", ".join(held), transform=ax.transAxes, fontsize=7, wrap=True)  # fmt: skip
     ax.legend(fontsize=8)
     ax.set_title(
         "yield against spread (dotted: robustness margin)" if any(m is not None for m in margins) else "yield against spread"

@@ -279,6 +279,21 @@ def _curve_spreads(plan: Plan, margins: Sequence[Margin | None]) -> np.ndarray:
     return np.linspace(0.0, min(MAX_SPREAD, max(0.1, reach)), _CURVE_POINTS)
 
 
+def _extended_curve(
+    plan: Plan, spreads: np.ndarray, samples: int, threshold: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The yield curve on ``spreads``, extended (doubling its reach, up to :data:`MAX_SPREAD`) while every design still
+    meets ``threshold`` at its largest spread: a curve at 100 % everywhere says nothing of where the yield falls."""
+    yields = curve(plan, spreads, samples)
+    while yields[-1].min() >= threshold and spreads[-1] < MAX_SPREAD:
+        step = spreads[1] - spreads[0]
+        more = np.arange(spreads[-1] + step, min(MAX_SPREAD, 2.0 * spreads[-1]) + 1e-12, step)
+        if more.size == 0 or more[-1] < min(MAX_SPREAD, 2.0 * spreads[-1]) - 1e-12:
+            more = np.append(more, min(MAX_SPREAD, 2.0 * spreads[-1]))
+        spreads, yields = np.concatenate((spreads, more)), np.concatenate((yields, curve(plan, more, samples)))
+    return spreads, yields
+
+
 def _worst_cases(tally: Tally) -> tuple[list[int], list[str]]:
     """Scenario numbers worth re-simulating for the picture: the worst overall, then the worst of each metric."""
     picks = [(tally.worst.scenario, f"worst: {tally.worst.binding} (#{tally.worst.scenario})")]
@@ -328,7 +343,7 @@ def run_sweep(
             engine_name = engine.name
             n_curve = min(plan.samples, CURVE_SAMPLES if plan.nonlinear is None else CURVE_SAMPLES_NONLINEAR)
             task = bar.add_task("yield vs spread", total=None)
-            yields = curve(plan, spreads, n_curve)
+            spreads, yields = _extended_curve(plan, spreads, n_curve, o.threshold)
             bar.update(task, total=1, completed=1)
             summary = _summary(the_rig, the_spec, plan, o, tallies, margins, spreads, yields, n_curve, write_csv)
             names = [p.name for p in _plots(plan, tallies, margins, spreads, yields, o.threshold, stage)]
