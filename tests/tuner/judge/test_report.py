@@ -127,7 +127,7 @@ def test_the_design_plot_marks_the_10_to_90_percent_rise_it_judges(monkeypatch: 
             figures.append(self)
 
     monkeypatch.setattr(design_plot, "Figure", Recorded)
-    design = SimpleNamespace(axis="pitch", controller="lqr-ff", assessment=a, cases=cases)
+    design = SimpleNamespace(axis="pitch", controller="lqr-ff", assessment=a, cases=cases, goal=None)
     design_plot.plot_axis([design], req, tmp_path / "p.png", "paper")  # type: ignore[list-item]
     labels = [t.get_text() for ax in figures[0].axes if ax.get_legend() for t in ax.get_legend().get_texts()]
     assert not any("90 % before" in label for label in labels)
@@ -138,3 +138,36 @@ def test_the_design_plot_marks_the_10_to_90_percent_rise_it_judges(monkeypatch: 
     assert abs(shown - info["RiseTime"]) <= rig.sample_time + 0.005  # step_info's sample resolution, and 2 decimals
     assert f"spec < {req.rise_time:g} s" in rise
     assert np.isfinite(shown)
+
+
+def test_the_design_plot_marks_the_recommended_design_the_goal_and_scales_u_to_its_use(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Issue 23: the recommended column is said so, a --settling goal is drawn where it is, and the u panel spans what
+    the design demands (the paper's LQR-FF peaks near 5 PWM: a ±50 scale showed a flat line)."""
+    rig, spec = load_rig("paper"), load_spec()
+    req = spec.requirements("pitch")
+    cases = scenarios(rig, "pitch", spec.robustness)[:4]
+    designs = []
+    for name, goal in (("paper-lqr-ff-pitch.json", {"settling_target": 1.2, "met": True}), ("paper-pid-pitch.json", None)):
+        gf = load_gain_file(EXAMPLES / name)
+        a = assess_on(gf.servo(), cases, req, rig.sample_time, trajectories=True)
+        designs.append(SimpleNamespace(axis="pitch", controller=gf.controller, assessment=a, cases=cases, goal=goal))
+    figures: list[Any] = []
+
+    class Recorded(Figure):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            figures.append(self)
+
+    monkeypatch.setattr(design_plot, "Figure", Recorded)
+    design_plot.plot_axis(designs, req, tmp_path / "p.png", "paper", recommended="lqr-ff")  # type: ignore[arg-type]
+    (fig,) = figures
+    top_ff, top_pid, u_ff, _u_pid = fig.axes
+    assert "RECOMMENDED lqr-ff" in top_ff.get_title() and "RECOMMENDED" not in top_pid.get_title()
+    goal = [ln for ln in top_ff.get_lines() if ln.get_label().startswith("goal: worst settling ≤ 1.2 s")]
+    assert goal and set(goal[0].get_xdata()) == {1.2}
+    assert not any(str(ln.get_label()).startswith("goal") for ln in top_pid.get_lines())
+    used = float(np.abs(designs[0].assessment.evaluation.u[0]).max())
+    low, high = u_ff.get_ylim()
+    assert used < 0.6 * req.u_max and low <= -0.0 and high >= used and high - low < 2 * used  # spans the use, not ±50
