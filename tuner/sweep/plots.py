@@ -88,9 +88,14 @@ def plot_worst(
     top.set_ylabel("y / r")
     top.legend(fontsize=7, loc="lower right")
     top.set_title(f"{tally.design.label}: worst cases of {tally.samples} scenarios (yield {tally.yield_:.2%})")
-    for level in (req.u_max, -req.u_max):
-        bottom.axhline(level, color="tab:red", linestyle="--", linewidth=1.0)
-    bottom.set_ylabel("u demand [PWM]")
+    used = max(float(np.nanmax(np.abs(u[: len(labels)]))), 1e-3)
+    if used > 0.6 * req.u_max:  # near the limit: show it; else the scale of what is used (2 PWM is no flat line)
+        for level in (req.u_max, -req.u_max):
+            bottom.axhline(level, color="tab:red", linestyle="--", linewidth=1.0)
+    else:
+        shown = u[: len(labels)]
+        bottom.set_ylim(min(float(np.nanmin(shown)), 0.0) - 0.15 * used, max(float(np.nanmax(shown)), 0.0) + 0.15 * used)
+    bottom.set_ylabel(f"u demand [PWM] (limit ±{req.u_max:g}; peak {used:.3g})")
     bottom.set_xlabel("t [s]")
     fig.savefig(path, dpi=_DPI)
     return path
