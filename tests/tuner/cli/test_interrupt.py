@@ -150,7 +150,9 @@ def test_design_replaces_the_whole_set_once_complete(tmp_path: Path) -> None:
     )  # fmt: skip
     assert done.returncode in (0, 1), done.stderr
     # the new set alone: the old pitch-pid.json, which this run does not write, went with the old set
-    assert sorted(p.name for p in out.iterdir()) == ["recommended.txt", "summary.md", "yaw-pi.json", "yaw.png"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        "recommended.txt", "summary.md", "yaw-disturbance.png", "yaw-loop.png", "yaw-pi.json", "yaw.png"
+    ]  # fmt: skip
     assert json.loads((out / "yaw-pi.json").read_text())["axis"] == "yaw"
     assert (out / "yaw.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["gains"]
