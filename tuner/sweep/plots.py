@@ -88,9 +88,14 @@ def plot_worst(
     top.set_ylabel("y / r")
     top.legend(fontsize=7, loc="lower right")
     top.set_title(f"{tally.design.label}: worst cases of {tally.samples} scenarios (yield {tally.yield_:.2%})")
-    for level in (req.u_max, -req.u_max):
-        bottom.axhline(level, color="tab:red", linestyle="--", linewidth=1.0)
-    bottom.set_ylabel("u demand [PWM]")
+    used = max(float(np.nanmax(np.abs(u[: len(labels)]))), 1e-3)
+    if used > 0.6 * req.u_max:  # near the limit: show it; else the scale of what is used (2 PWM is no flat line)
+        for level in (req.u_max, -req.u_max):
+            bottom.axhline(level, color="tab:red", linestyle="--", linewidth=1.0)
+    else:
+        shown = u[: len(labels)]
+        bottom.set_ylim(min(float(np.nanmin(shown)), 0.0) - 0.15 * used, max(float(np.nanmax(shown)), 0.0) + 0.15 * used)
+    bottom.set_ylabel(f"u demand [PWM] (limit ±{req.u_max:g}; peak {used:.3g})")
     bottom.set_xlabel("t [s]")
     fig.savefig(path, dpi=_DPI)
     return path
@@ -116,6 +121,10 @@ def plot_yield_curve(
     ax.set_xlabel("spread ± [%]")
     ax.set_ylabel("yield [%]")
     ax.set_ylim(-2, 102)
+    held = [label for j, label in enumerate(labels) if yields[-1, j] >= threshold]
+    if held:  # the curve reached the largest spread searched without falling below the threshold: say so
+        ax.text(0.02, 0.04, f"at ±{spreads[-1] * 100:.0f} % (the largest spread searched) still above the threshold: "
+                + ", ".join(held), transform=ax.transAxes, fontsize=7, wrap=True)  # fmt: skip
     ax.legend(fontsize=8)
     ax.set_title(
         "yield against spread (dotted: robustness margin)" if any(m is not None for m in margins) else "yield against spread"
