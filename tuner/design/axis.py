@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,13 +27,13 @@ from plant.uncertainty import Scenario, scenarios
 from runtime.estimator import TIME_CONSTANT
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
-from runtime.mpc import MpcGains
 from tuner.design.families import Family, family
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import MARGINS_NOTE, margin_term, servo_laws
 from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, score, speed_score
 from tuner.design.search import Judge, polish, screen
-from tuner.judge.assess import Assessment, assess_on
+from tuner.design.tuned import Design
+from tuner.judge.assess import assess_on
 from tuner.judge.certificate import certify
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.spec import Spec
@@ -55,28 +54,6 @@ Off since issue 11 part 7: with the evaluator's single-call cost down to ~0.5 ms
 screened PID/PI candidates reaches a design at least as good as IPOPT's three starts did (pitch PID: spec
 margin 0.051 against 0.045, worst settling 1.899 s against 1.910 s; yaw PI and pitch LQR-FF the same design),
 in a fraction of the time (IPOPT was 12-17 s of a 16-20 s PID design under load): docs/benchmarks.md."""
-
-
-@dataclass(frozen=True)
-class Design:
-    """A tuned design and everything a gain file records about how it was found."""
-
-    axis: str
-    controller: str
-    gains: dict[str, Any]
-    parameters: dict[str, Any]  #: Q and R where the family uses them
-    servo: ServoGains | ModelFollowingGains | MpcGains  #: the law as it runs
-    assessment: Assessment
-    certificate: dict[str, Any]
-    method: str
-    stages: list[dict[str, Any]]  #: score after each stage
-    simulations: int  #: step responses simulated
-    wall_time: float  #: [s]
-    seed: int
-    cases: list[Scenario]
-    reused_from: str | None = None  #: the axis whose search produced these gains, if not this one
-    goal: dict[str, Any] | None = None  #: the asked goal and whether it was met (``tune design --settling/--objective``)
-    theta: NDArray[np.float64] | None = None  #: the searched parameters it came from (a warm start for a front's next point)
 
 
 def _free_parameters(fam: Family) -> tuple[list[tuple[int, ...]], list[int]] | None:

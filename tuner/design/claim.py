@@ -21,11 +21,11 @@ from typing import Any
 import numpy as np
 
 from plant.rig import Rig
-from tuner.design.axis import Design
 from tuner.design.interior import interior_check
+from tuner.design.tuned import Design
 from tuner.judge.command_noise import NOISE_NOTE, command_noise
 from tuner.judge.spec import Spec
-from tuner.sweep.noise import default_noise
+from tuner.sweep.imu_noise import default_noise
 
 __all__ = ["claimed"]
 

@@ -8,9 +8,9 @@ from pathlib import Path
 
 from matplotlib.figure import Figure  # not pyplot: 0.2 s less to import, no global figures; .png saves through Agg
 
-from tuner.design.axis import Design
 from tuner.design.front import Front
 from tuner.design.recommend import SPEC_MARGIN_FLOOR, settling
+from tuner.design.tuned import Design
 from tuner.judge.spec import Requirements
 
 __all__ = ["plot_fronts"]

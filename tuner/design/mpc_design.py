@@ -23,11 +23,11 @@ from plant.errors import InputError
 from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
-from tuner.design.axis import Design
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import FLOORS, MARGINS_NOTE
 from tuner.design.mpc_search import OVERSHOOT_FLOOR, osqp_check, search
 from tuner.design.objective import score
+from tuner.design.tuned import Design
 from tuner.gainfile_mpc import mpc_record
 from tuner.judge.assess import assess_on
 from tuner.judge.metrics import METRICS

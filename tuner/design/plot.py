@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure  # not pyplot: 0.2 s less to import, no global figures; .png saves through Agg
 
-from tuner.design.axis import Design
+from tuner.design.tuned import Design
 from tuner.judge.report import REQUIREMENTS
 from tuner.judge.spec import Requirements
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tuner.design.axis import Design
+from tuner.design.tuned import Design
 
 __all__ = ["DISK_MARGIN_FLOOR", "RULE", "SPEC_MARGIN_FLOOR", "Recommendation", "disk_margin", "name", "recommend", "settling"]
 

@@ -23,7 +23,7 @@ from tuner.design.sobol import scrambled_sobol
 from tuner.judge.evaluator import ScenarioBatch, evaluate
 from tuner.judge.loop_stability import command_noise_batch
 from tuner.judge.spec import Requirements
-from tuner.sweep.noise import default_noise
+from tuner.sweep.imu_noise import default_noise
 
 __all__ = ["SEARCH_BAND", "Judge", "polish", "screen"]
 

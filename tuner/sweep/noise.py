@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import cast
 
 import numba
@@ -27,13 +26,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant.rig import MAX_DELAY
-from plant.simulator import ImuNoise
-from runtime.estimator import TIME_CONSTANT, blend, euler_rates
+from runtime.estimator import blend, euler_rates
 from runtime.laws import servo_step
 from tuner.judge.evaluator import Evaluation, plant_step
 from tuner.judge.feedforward import constant_profile
 from tuner.judge.metrics import metrics_into
 from tuner.judge.spec import Requirements
+from tuner.sweep.imu_noise import Noise, default_noise
 from tuner.sweep.plan import Plan
 from tuner.sweep.sampling import Draws, Space, by_block, noise_block
 from tuner.sweep.zoh import scenario_batch
@@ -45,27 +44,6 @@ CHANNELS = 4
 
 AXIS_CODE = {"roll": 0, "pitch": 1, "yaw": 2}
 """Kernel code of each axis, also the index of its body rate in the gyro's (p, q, r)."""
-
-
-@dataclass(frozen=True)
-class Noise:
-    """IMU noise and the complementary filter that sees it.
-
-    imu: white noise per sample (accelerometer [m/s^2] on each axis, gyro [rad/s]) and gyro bias
-    [rad/s]; time_constant: t_c of Eq. 2 [s]. The defaults: 0.2 m/s^2 (about 0.02 g, what an
-    MPU-class accelerometer shows on a frame with spinning propellers), 0.005 rad/s (0.3 deg/s) on
-    the gyro, no bias, and the runtime's filter constant. gravity: what the accelerometer reads at
-    rest [m/s^2].
-    """
-
-    imu: ImuNoise = field(default_factory=lambda: ImuNoise(accel=0.2, gyro=0.005))
-    time_constant: float = TIME_CONSTANT
-    gravity: float = 9.81
-
-
-def default_noise(gravity: float = 9.81) -> Noise:
-    """The noise ``tune sweep --noise`` applies, on a rig with ``gravity`` [m/s^2]."""
-    return Noise(gravity=gravity)
 
 
 _servo = numba.njit(inline="always")(servo_step)

@@ -11,11 +11,11 @@ from numpy.typing import NDArray
 
 from runtime.mpc import MpcGains
 from tuner.judge.spec import Requirements
+from tuner.sweep.imu_noise import Noise
 from tuner.sweep.sampling import BLOCK, Space
 
 if TYPE_CHECKING:
     from plant.simulator import SimParams
-    from tuner.sweep.noise import Noise
 
 __all__ = ["CHUNK", "Design", "Plan"]
 

@@ -34,7 +34,7 @@ from tuner.judge.loop_stability import command_noise_batch
 from tuner.judge.margins import loop_margins
 from tuner.judge.robust_verdict import robust_margins
 from tuner.judge.spec import Requirements
-from tuner.sweep.noise import default_noise
+from tuner.sweep.imu_noise import default_noise
 from tuner.sweep.plan import Design, Plan
 from tuner.sweep.sampling import Draws, Space
 from tuner.sweep.zoh import scenario_batch

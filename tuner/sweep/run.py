@@ -202,7 +202,7 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
         designs = _with_partners(designs)
     noise = None
     if options.noise:
-        from tuner.sweep.noise import default_noise
+        from tuner.sweep.imu_noise import default_noise
 
         noise = default_noise(rig.params.gravity)
     nonlinear = None

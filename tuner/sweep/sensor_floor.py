@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import math
 
-from tuner.sweep.noise import Noise
+from tuner.sweep.imu_noise import Noise
 
 __all__ = ["window_mean_spread"]
 
