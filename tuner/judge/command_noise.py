@@ -25,6 +25,7 @@ import math
 from collections.abc import Callable, Sequence
 
 import numpy as np
+import scipy.linalg
 from numpy.typing import NDArray
 
 from plant.models import DiscretePlant
@@ -34,9 +35,9 @@ from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from runtime.mpc_model import MpcMatrices
 from tuner.judge.lyapunov import lyapunov_sum
-from tuner.sweep.noise import Noise, default_noise
+from tuner.sweep.imu_noise import Noise, default_noise
 
-__all__ = ["NOISE_NOTE", "command_noise", "loop_matrices"]
+__all__ = ["NOISE_NOTE", "STABLE", "UNREACHED", "command_noise", "loop_matrices", "stationary_rms"]
 
 NOISE_NOTE = (
     "stationary RMS of the demand [PWM] from the IMU's white noise (accelerometer {accel:g} m/s^2, gyro {gyro:g} rad/s "
@@ -46,6 +47,8 @@ NOISE_NOTE = (
 )
 
 Law = ServoGains | ModelFollowingGains | MpcGains | MpcMatrices
+Loop = tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]
+"""A linear loop ``(A, B, C, D)``: ``X+ = A X + B w``, ``u = C X + D w``."""
 LawStep = Callable[
     [NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]
 ]
@@ -128,19 +131,36 @@ def loop_matrices(
     return a, b, c[None, :], d[None, :]
 
 
+STABLE = 1.0 - 1e-9
+"""A mode is stable if its eigenvalue's magnitude is below this (a mode at 1, an integrator, is not)."""
+
+UNREACHED = 1e-9
+"""Unstable modes count as unreached by the noise where their part of ``B`` is below this fraction of ``B``'s norm."""
+
+
 def _reachable(
     a: NDArray[np.float64], b: NDArray[np.float64], c: NDArray[np.float64], d: NDArray[np.float64]
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
-    """The loop restricted to the states the noise reaches (an integrator with ki = 0 is a mode at 1 it never drives)."""
-    blocks = [b]
-    for _ in range(1, a.shape[0]):
-        blocks.append(a @ blocks[-1])
-    krylov = np.hstack(blocks)  # [B, AB, A^2 B, ...]
-    if not np.all(np.isfinite(krylov)):
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]] | None:
+    """The loop on its stable modes, or None if the noise reaches a mode that is not stable (the RMS is then inf).
+
+    An integrator with ki = 0 is a mode at 1 the noise never drives; it must not make the loop's noise infinite. The
+    ordered real Schur form ``A = U [[T11, T12], [0, T22]] U'`` puts the stable modes in ``T11`` and the others in
+    ``T22``; the left-invariant subspace ``U2`` of ``T22`` evolves as ``z2+ = T22 z2 + U2' B w``, so where
+    ``U2' B = 0`` it stays at rest and the loop is exactly ``(T11, U1' B, C U1, D)``. Schur vectors are orthonormal
+    and computed backward-stably, so this never turns a stable loop unstable, as restricting ``A`` to a numerical
+    basis of its Krylov space ``[B, AB, A^2 B, ...]`` did: the powers of a loop with a spectral radius near 1 make that
+    basis inexact, and the compression of a non-normal ``A`` onto an inexact subspace can have eigenvalues beyond the
+    unit circle (spectral radius 0.986 full, 1.009 reduced, on an H-infinity loop of issue 19).
+    """
+    if not (np.all(np.isfinite(a)) and np.all(np.isfinite(b))):
+        return None
+    if a.shape[0] == 0:
         return a, b, c, d
-    basis, sv, _ = np.linalg.svd(krylov, full_matrices=False)
-    q = basis[:, sv > 1e-10 * max(sv[0], 1e-300)]
-    return q.T @ a @ q, q.T @ b, c @ q, d
+    t, u, k = scipy.linalg.schur(a, output="real", sort=lambda re, im: re * re + im * im < STABLE * STABLE)
+    if k < a.shape[0] and np.linalg.norm(u[:, k:].T @ b) > UNREACHED * max(float(np.linalg.norm(b)), 1e-300):
+        return None
+    u1 = u[:, :k]
+    return t[:k, :k], u1.T @ b, c @ u1, d
 
 
 def command_noise(
@@ -153,20 +173,23 @@ def command_noise(
     """
     nz = noise or default_noise(gravity)
     w = np.diag([(nz.imu.accel / nz.gravity) ** 2, nz.imu.gyro**2])
-    out = np.full(len(plants), math.inf)
     built = _law_step(law, plants[0].sample_time) if plants else (0, None)
-    loops = [_reachable(*loop_matrices(built, p, angle, nz.time_constant)) for p in plants]  # type: ignore[arg-type]
-    for size in sorted({lp[0].shape[0] for lp in loops}):  # loops of one size at once: one batched Lyapunov sum
-        idx = [i for i, lp in enumerate(loops) if lp[0].shape[0] == size]
-        a, b, c, d = (np.stack([loops[i][j] for i in idx]) for j in range(4))
-        finite: NDArray[np.bool_] = np.asarray(np.isfinite(a).all(axis=(1, 2)))
-        stable = finite.copy()
-        if size:
-            stable[finite] = np.abs(np.linalg.eigvals(a[finite])).max(axis=1) < 1.0
-        if not stable.any():
-            continue  # an unstable loop's noise grows without bound: inf
-        a, b, c, d = a[stable], b[stable], c[stable], d[stable]
+    return stationary_rms([loop_matrices(built, p, angle, nz.time_constant) for p in plants], w)  # type: ignore[arg-type]
+
+
+def stationary_rms(loops: Sequence[Loop], w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Stationary RMS of the output of each loop ``(A, B, C, D)`` driven by white noise of covariance ``w``.
+
+    ``sqrt(C P C' + D W D')`` with ``P = A P A' + B W B'`` on the loop's stable modes (:func:`_reachable`); ``inf``
+    where the noise reaches a mode that is not stable.
+    """
+    out = np.full(len(loops), math.inf)
+    reduced = [_reachable(*lp) for lp in loops]
+    # an unstable loop's noise grows without bound: None there, and its RMS stays inf
+    for size in sorted({lp[0].shape[0] for lp in reduced if lp is not None}):  # one size at once: one batched sum
+        idx = [i for i, lp in enumerate(reduced) if lp is not None and lp[0].shape[0] == size]
+        a, b, c, d = (np.stack([reduced[i][j] for i in idx]) for j in range(4))  # type: ignore[index]
         cov = lyapunov_sum(a, b @ w @ np.swapaxes(b, 1, 2))
         var = (c @ cov @ np.swapaxes(c, 1, 2) + d @ w @ np.swapaxes(d, 1, 2))[:, 0, 0]
-        out[np.asarray(idx)[stable]] = np.sqrt(np.maximum(var, 0.0))
+        out[np.asarray(idx)] = np.sqrt(np.maximum(var, 0.0))
     return out

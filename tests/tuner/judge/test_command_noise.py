@@ -123,3 +123,65 @@ def test_a_spec_sets_command_noise_or_leaves_it_unrequired() -> None:
     with pytest.raises(InputError) as err:
         spec_from_text(text.replace("command_noise = 2.5\n", "command_noise = -1.0\n", 1), "bad.toml")
     assert "command_noise" in str(err.value) and "positive" in str(err.value)
+
+
+def _cascade(stages: int, pole: float, gain: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """``stages`` first-order lags (pole ``pole`` each) in cascade, ``gain`` between stages, both noises into the first,
+    the output the sum of the stages: stable (spectral radius ``pole``) and far from normal."""
+    a = pole * np.eye(stages) + gain * np.eye(stages, k=1)
+    b = np.zeros((stages, 2))
+    b[-1] = (1.0, 0.5)
+    return a, b, np.ones((1, stages)), np.zeros((1, 2))
+
+
+def test_a_stable_loop_whose_krylov_reduction_is_unstable_has_the_noise_of_its_full_lyapunov_solution() -> None:
+    # Issue 19: restricting A to a numerical basis of [B, AB, A^2 B, ...] called a stable loop unstable (spectral
+    # radius 0.986 full, 1.009 reduced). This cascade is such a loop: every pole is 0.98, and the matrix that reduction
+    # leaves has an eigenvalue of magnitude 1.009 (a chain of equal poles is defective: rounding in the change of basis
+    # moves its eigenvalues by far more than itself).
+    from tuner.judge.command_noise import stationary_rms
+
+    a, b, c, d = _cascade(9, 0.98, 2.0)
+    blocks = [b]
+    for _ in range(1, 9):
+        blocks.append(a @ blocks[-1])
+    basis, sv, _ = np.linalg.svd(np.hstack(blocks), full_matrices=False)
+    q = basis[:, sv > 1e-10 * sv[0]]
+    assert max(abs(np.linalg.eigvals(q.T @ a @ q))) > 1.0  # the reduction that was wrong
+    w = np.diag([0.3, 0.7])
+    p, ak = np.zeros((9, 9)), np.eye(9)
+    for _ in range(5000):  # the covariance's own series, sum_k A^k B W B' A'^k, term by term (0.98^5000 ~ 1e-44)
+        p += ak @ b @ w @ b.T @ ak.T
+        ak = a @ ak
+    assert stationary_rms([(a, b, c, d)], w)[0] == pytest.approx(math.sqrt(float((c @ p @ c.T)[0, 0])), rel=1e-9)
+
+
+def test_the_stationary_rms_agrees_with_a_seeded_simulation_of_the_loop() -> None:
+    from tuner.judge.command_noise import stationary_rms
+
+    a, b, c, d = _cascade(4, 0.8, 2.0)
+    rng = np.random.default_rng(7)
+    w = np.diag([0.3, 0.7])
+    noise = rng.standard_normal((200_000, 2)) * np.sqrt(np.diag(w))
+    x, out = np.zeros(4), np.empty(noise.shape[0])
+    for k, wk in enumerate(noise):
+        out[k] = float((c @ x + d @ wk)[0])
+        x = a @ x + b @ wk
+    assert stationary_rms([(a, b, c, d)], w)[0] == pytest.approx(float(np.sqrt(np.mean(out[1000:] ** 2))), rel=0.03)
+
+
+def test_a_mode_the_noise_never_reaches_does_not_count_and_one_it_reaches_does() -> None:
+    # A PID law with ki = 0 keeps an integrator (a mode at 1) that the noise never drives: its noise is that of the
+    # loop without it. The same mode driven by the noise makes the RMS infinite.
+    from tuner.judge.command_noise import stationary_rms
+
+    a, b, c, d = _cascade(3, 0.5, 1.0)
+    big = np.zeros((4, 4))
+    big[:3, :3], big[3, 3] = a, 1.0
+    big[0, 3] = 2.0  # the integrator feeds the loop, but nothing feeds it
+    w = np.eye(2)
+    reached = np.vstack((b, [[0.0, 1.0]]))
+    unreached = np.vstack((b, [[0.0, 0.0]]))
+    c4 = np.hstack((c, [[1.0]]))
+    rms = stationary_rms([(big, unreached, c4, d), (big, reached, c4, d), (a, b, c, d)], w)
+    assert rms[0] == pytest.approx(rms[2], rel=1e-12) and math.isinf(rms[1])
