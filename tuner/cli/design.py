@@ -74,6 +74,7 @@ def command(
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
     from tuner.design.knob import check_settling
     from tuner.design.mpc_design import check_axis
+    from tuner.gains_text import gains_text
     from tuner.judge.report import Row, rich_table
     from tuner.judge.safe_steps import check_steps
     from tuner.judge.spec import load_spec
@@ -106,7 +107,8 @@ def command(
             progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
             settling_target=settling, objective=objective, front=front, jobs=jobs,
         )  # fmt: skip
-    rows = [Row(p.name, d.axis, d.controller, d.assessment) for p, d in zip(job.gain_files, job.designs, strict=True)]
+    rows = [Row(p.name, d.axis, d.controller, d.assessment, gains_text(d.gains, d.parameters))
+            for p, d in zip(job.gain_files, job.designs, strict=True)]  # fmt: skip
     console.print(
         rich_table(rows, f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s")
     )

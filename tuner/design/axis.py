@@ -27,6 +27,7 @@ from plant.uncertainty import Scenario, scenarios
 from runtime.estimator import TIME_CONSTANT
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
+from tuner.design.disturbance_goal import DISTURBANCE_NOTE, disturbance_term
 from tuner.design.families import Family, family
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import MARGINS_NOTE, margin_term, servo_laws
@@ -112,8 +113,10 @@ def design(
     # the 2-DOF's speed-first search also asks for a stable loop with the filter, within the command-noise floor
     # (its scale: a speed-first score above 1 meets every requirement; the other goals leave it to the claim)
     stability = TIME_CONSTANT if speed_first and aim.kind == "fast" else None
-    judge = Judge(fam, full, req, objective=score_fn, stability=stability, margins=margin_term(req, full, aim))
-    envelope_req = dataclasses.replace(req, settling_time=min(req.settling_time, aim.target))  # IPOPT's bands
+    aimed = req.capped()  # the search aims below the recommendation rule's caps where the axis states no limit
+    judge = Judge(fam, full, aimed, objective=score_fn, stability=stability, margins=margin_term(aimed, full, aim),
+                  disturbance=disturbance_term(aimed, searched, full, aim))  # fmt: skip
+    envelope_req = dataclasses.replace(aimed, settling_time=min(req.settling_time, aim.target))  # IPOPT's bands
     stages: list[dict[str, Any]] = []
     candidates, keep = max(64, round(SCREEN_CANDIDATES * effort)), max(8, round(SCREEN_KEEP * effort))
     evaluations = max(20, round(POLISH_EVALUATIONS * effort))
@@ -195,6 +198,7 @@ def design(
            "Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.design.envelope) and Nelder-Mead polish on the exact judge")
         + f"; objective: {objective}" + (MARGINS_NOTE if judge.margins is not None else "")
+        + (DISTURBANCE_NOTE if judge.disturbance is not None else "")
     )  # fmt: skip
     return Design(
         axis, controller, gains, params, servo, assessment, certificate, method, stages,

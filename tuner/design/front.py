@@ -33,9 +33,10 @@ import numpy as np
 from plant.rig import Rig
 from tuner.design.axis import Design, design
 from tuner.design.claim import claimed
-from tuner.design.goal import Goal
+from tuner.design.goal import Goal, goal_for
 from tuner.design.parallel import Submit, inline
 from tuner.design.recommend import disk_margin, settling
+from tuner.design.worst_case import tune_robustly
 from tuner.judge.spec import Spec
 
 __all__ = [
@@ -113,7 +114,13 @@ def trace_front(
     check_front_size(n)
     started = time.perf_counter()
     run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress)
-    ends = [submit(design, rig, spec, axis, controller, goal=Goal(g), effort=effort, **run) for g in ("robust", "fast")]
+    # the end the family's search aims for without a goal is the default run's own design (the same for the same seed),
+    # so that the front judges the design `tune design` writes without --front
+    default = goal_for(controller, None).kind
+    ends = [
+        submit(tune_robustly, rig, spec, axis, controller, effort=effort, **run) if g == default else
+        submit(design, rig, spec, axis, controller, goal=Goal(g), effort=effort, **run) for g in ("robust", "fast")
+    ]  # fmt: skip
     robust, fast = (f.result() for f in ends)
     searched = [fast, robust]
     if fast.assessment.passed and robust.assessment.passed and settling(fast) < settling(robust):

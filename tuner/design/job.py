@@ -15,15 +15,17 @@ from typing import Any
 from plant.rig import AXES, Rig
 from plant.uncertainty import judged_spreads, robustness_for
 from runtime.laws import CONTROLLERS
-from tuner.design.axis import Design
 from tuner.design.claim import claimed
 from tuner.design.front import Front, front_csv, front_file, trace_front
-from tuner.design.knob import design_to
+from tuner.design.knob import design_to, promised
 from tuner.design.parallel import Submit, pool, workers
 from tuner.design.plot import plot_axis
+from tuner.design.promise import kept
 from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
+from tuner.design.tuned import Design
 from tuner.design.worst_case import tune_robustly
 from tuner.gainfile import VERSION, GainFile, write_gain_file
+from tuner.gains_text import gains_text
 from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
 from tuner.judge.spec import Requirements, Spec
 from tuner.outputs import DirectoryOutput
@@ -148,7 +150,7 @@ def run_design_job(
     ``front`` the number of designs of each family's front (:mod:`tuner.design.front`), written under
     ``front/`` with ``front.csv`` and ``front-<axis>.png``; the family's gain file is then its front's
     recommended point. Each axis's recommendation follows :data:`tuner.design.recommend.RULE`. ``effort`` scales
-    the budget of the knob's and the front's searches (:func:`tuner.design.axis.design`; tests use less). ``jobs`` is
+    the budget of every search (:func:`tuner.design.axis.design`; tests use less). ``jobs`` is
     the number of processes the searches run on (None: one per CPU; :mod:`tuner.design.parallel`, which also says when
     it falls back to one); the results are the same on any number.
     """
@@ -200,7 +202,7 @@ def run_design_job(
     designs = [found[entry][0] for entry in plan]
     fronts = [f for entry in plan if (f := found[entry][1]) is not None]
     axes = list(dict.fromkeys(d.axis for d in designs))
-    recommendations = {a: _recommendation(a, designs, fronts) for a in axes}
+    recommendations = {a: _recommendation(a, designs, fronts, spec.requirements(a)) for a in axes}
     recommended = {a: r.chosen for a, r in recommendations.items()}
     with target.staged() as stage:
         for d in designs:
@@ -246,6 +248,22 @@ def _two_disk_margins(spec: Spec, axes: Sequence[str]) -> str:
     )
 
 
+def _caps_lines(spec: Spec, axes: Sequence[str]) -> list[str]:
+    """The rule's caps on the axes whose spec states no overshoot or peak |u| limit, as a paragraph (empty if none)."""
+    caps = []
+    for a in axes:
+        req = spec.requirements(a)
+        if math.isinf(req.overshoot):
+            caps.append(f"{a} overshoot <= {req.overshoot_cap:g} % (`overshoot_cap`)")
+        if math.isinf(req.u_max):
+            caps.append(f"{a} peak |u| <= {req.peak_u_cap:g} PWM (`peak_u_cap`)")
+    if not caps:
+        return []
+    return [f"The spec states no limit here, so the rule applies its caps (set them per axis in the spec file): "
+            f"{'; '.join(caps)}. A cap is not a requirement (a design above it still passes), but the searches aim "
+            "below it and the rule passes over a design above it while another is within.", ""]  # fmt: skip
+
+
 def _goal_lines(designs: Sequence[Design]) -> list[str]:
     """The ``--settling``/``--objective`` outcome of each design that was asked one, as a section (empty if none)."""
     asked = [d for d in designs if d.goal and "front_index" not in d.goal]
@@ -289,24 +307,31 @@ def _tuned(
     if knob["front"]:
         # the points are claimed in trace_front, before the front is filtered (interior plants, command noise)
         traced = trace_front(rig, spec, axis, controller, knob["front"], effort=knob["effort"], submit=submit, **run)
-        out: list[tuple[Design, Front | None]] = [(recommend(traced.points).chosen, traced)]
+        out: list[tuple[Design, Front | None]] = [(recommend(traced.points, spec.requirements(axis)).chosen, traced)]
         if mirrored:
             claims = [submit(_mirrored, p, rig, spec) for p in traced.points]
             points = [c.result() for c in claims]
-            out.append((recommend(points).chosen, dataclasses.replace(traced, axis="roll", points=points, wall_time=0.0)))
+            roll = recommend(points, spec.requirements("roll")).chosen
+            out.append((roll, dataclasses.replace(traced, axis="roll", points=points, wall_time=0.0)))
         return out
     d = submit(_searched, rig, spec, axis, controller, run, knob).result()
     return [(d, None), (submit(_mirrored, d, rig, spec).result(), None)] if mirrored else [(d, None)]
 
 
 def _searched(rig: Rig, spec: Spec, axis: str, controller: str, run: dict[str, Any], knob: dict[str, Any]) -> Design:
-    """One design of the plan (with ``--settling``/``--objective``: the knob's), claimed beyond its scenarios."""
-    if knob["settling_target"] is not None or knob["objective"] is not None:
-        d = design_to(rig, spec, axis, controller, settling_target=knob["settling_target"], objective=knob["objective"],
-                      effort=knob["effort"], **run)  # fmt: skip
-    else:
-        d = tune_robustly(rig, spec, axis, controller, **run)
-    return claimed(d, rig, spec)  # beyond the scenarios: interior plants and command noise
+    """One design of the plan, claimed beyond its scenarios (interior plants and command noise).
+
+    With ``--settling``/``--objective`` the knob's search runs beside the default one (the design `tune design` without
+    the option writes, the same for the same seed), and the design written is the one that keeps the knob's promise
+    over both (:func:`tuner.design.promise.kept`): ``fast`` is never slower than the default, and a failing design is
+    written only if neither passes.
+    """
+    default = claimed(tune_robustly(rig, spec, axis, controller, effort=knob["effort"], **run), rig, spec)
+    if knob["settling_target"] is None and knob["objective"] is None:
+        return default
+    asked = claimed(design_to(rig, spec, axis, controller, settling_target=knob["settling_target"],
+                              objective=knob["objective"], effort=knob["effort"], **run), rig, spec)  # fmt: skip
+    return kept(asked, [asked, default], promised(asked.goal or {}))
 
 
 def _mirrored(pitch: Design, rig: Rig, spec: Spec) -> Design:
@@ -314,10 +339,10 @@ def _mirrored(pitch: Design, rig: Rig, spec: Spec) -> Design:
     return claimed(_mirror(pitch, rig, spec), rig, spec)
 
 
-def _recommendation(axis: str, designs: Sequence[Design], fronts: Sequence[Front]) -> Recommendation:
+def _recommendation(axis: str, designs: Sequence[Design], fronts: Sequence[Front], req: Requirements) -> Recommendation:
     """The axis's recommendation among its fronts' points (with ``--front``), else among its designs."""
     points = [p for f in fronts if f.axis == axis for p in f.points]
-    return recommend(points if fronts else [d for d in designs if d.axis == axis])
+    return recommend(points if fronts else [d for d in designs if d.axis == axis], req)
 
 
 def _axis_pngs(axis: str, results: list[tuple[Design, Front | None]], req: Requirements, rig_name: str) -> dict[str, bytes]:
@@ -329,7 +354,7 @@ def _axis_pngs(axis: str, results: list[tuple[Design, Front | None]], req: Requi
         if fronts:
             from tuner.design.front_plot import plot_fronts
 
-            chosen = _recommendation(axis, designs, fronts).chosen
+            chosen = _recommendation(axis, designs, fronts, req).chosen
             paths.append(plot_fronts(fronts, chosen, req, Path(tmp) / f"front-{axis}.png", rig_name))
         return {p.name: p.read_bytes() for p in paths}
 
@@ -415,6 +440,22 @@ def uncertainty_note(rig: Rig, spec: Spec, axis: str) -> str:
             f"{data}: {', '.join(wider)} from the data)")  # fmt: skip
 
 
+def _gains_lines(designs: Sequence[Design], fronts: Sequence[Front]) -> list[str]:
+    """summary.md's section with the gains of every design written, front points included (:func:`gains_text`)."""
+    lines = ["## Gains", "", "What each gain file puts on the rig (its `gains` block; Q and R where the family uses them; "
+             "a sequence longer than a few numbers by its length and peak).", "", "| design | gains |", "|---|---|"]  # fmt: skip
+    for d in designs:
+        lines.append(f"| `{d.axis}-{d.controller}.json` | {_md(gains_text(d.gains, d.parameters))} |")
+    for f in fronts:
+        for p in f.points:
+            lines.append(f"| `{front_file(p)}` | {_md(gains_text(p.gains, p.parameters))} |")
+    return [*lines, ""]
+
+
+def _md(cell: str) -> str:
+    return cell.replace("|", "\\|")
+
+
 def _beyond_the_vertices(designs: Sequence[Design]) -> list[str]:
     """summary.md's lines on the claims beyond the scenario set: interior plants, the worst-case search, command noise."""
     lines = [
@@ -464,6 +505,7 @@ def _summary(
         "input (worst peak deviation, worst recovery into the band):",
         "",
         robustness_markdown(rows, {axis: spec.requirements(axis) for axis in {d.axis for d in designs}}),
+        *_gains_lines(designs, fronts),
         *_goal_lines(designs),
         *_front_lines(fronts),
         "## Recommended",
@@ -472,6 +514,7 @@ def _summary(
         "",
         _two_disk_margins(spec, [*recommendations]),
         "",
+        *_caps_lines(spec, [*recommendations]),
     ]
     for axis, r in recommendations.items():
         d = r.chosen

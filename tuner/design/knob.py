@@ -24,7 +24,7 @@ from tuner.design.goal import Goal, check_target, minimum_settling_time
 from tuner.design.recommend import settling
 from tuner.judge.spec import Spec
 
-__all__ = ["BALANCED", "design_to", "settling_bound"]
+__all__ = ["BALANCED", "design_to", "promised", "settling_bound"]
 
 BALANCED = 0.5
 """``--objective balanced``'s settling target: fast + 0.5 x (robust - fast) of the family's worst-case settling times."""
@@ -92,3 +92,11 @@ def _to_target(
 
 def _meets(d: Design, target: float) -> bool:
     return d.assessment.passed and settling(d) <= target
+
+
+def promised(goal: dict[str, Any]) -> Goal:
+    """The promise a knob's design makes (:mod:`tuner.design.promise`), from its ``goal`` block: a settling target
+    (``--settling T``, or the target ``balanced`` resolved to), else ``fast`` or ``robust``."""
+    if "settling_target" in goal:
+        return Goal("settling", float(goal["settling_target"]))
+    return Goal("fast") if goal.get("objective") == "fast" else Goal("robust")

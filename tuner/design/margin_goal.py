@@ -32,14 +32,16 @@ from tuner.design.goal import Goal
 from tuner.judge.evaluator import ScenarioBatch
 from tuner.judge.linear_law import LinearLaw
 from tuner.judge.margins import Plants, margins_of
+from tuner.judge.robust_verdict import NOMINAL_FLOORS
 from tuner.judge.spec import Requirements
 
-__all__ = ["FLOORS", "GUARD", "MARGINS_NOTE", "MarginTerm", "margin_term", "servo_laws", "stacked"]
+__all__ = ["FLOORS", "GUARD", "MARGINS_NOTE", "MarginTerm", "fold", "margin_term", "servo_laws", "stacked"]
 
 FloatArray = NDArray[np.float64]
 
-FLOORS = ("gain_margin_db", "phase_margin_deg", "delay_margin_ms", "disk_margin")
-"""The margin floors of a spec (:class:`tuner.judge.spec.Requirements`) the search sees; 0 is no floor."""
+FLOORS = ("gain_margin_db", "phase_margin_deg", "delay_margin_ms", "disk_margin", *NOMINAL_FLOORS)
+"""The margin floors of a spec (:class:`tuner.judge.spec.Requirements`) the search sees; 0 is no floor. The nominal
+ones (:data:`tuner.judge.robust_verdict.NOMINAL_FLOORS`) on the batch's first scenario only, the nominal one."""
 
 GUARD = 0.01
 """Relative margin the search keeps on every floor. It covered the interpolation error of the search's own grid
@@ -105,7 +107,12 @@ class MarginTerm:
         """Relative margins (C, S', F) of stacked laws on the scenarios ``idx``: ``(value - floor) / floor``; -1 unstable."""
         self.evaluations += law.a.shape[0] * idx.size
         m = margins_of(law, self._plants.take(idx))
-        cols = [np.where(m.stable, (m.value(n) - f) / f, -1.0) for n, f in self.floors().items()]
+        nominal = idx == 0
+        cols = [
+            np.where(nominal if n in NOMINAL_FLOORS else True, np.where(m.stable, (m.value(NOMINAL_FLOORS.get(n, n)) - f) / f,
+                                                                         -1.0), np.inf)
+            for n, f in self.floors().items()
+        ]  # fmt: skip
         return np.stack(cols, axis=-1)
 
     def select(self, law: LinearLaw, step_score: FloatArray) -> None:
@@ -151,18 +158,31 @@ class MarginTerm:
         fast settling): ``min(margin, term)`` less the nudge. A settling target met: the same; missed (scores below
         -1): lowered by a negative term. Fast: a design that misses the term scores below every feasible one, by it.
         """
-        settle = np.nan_to_num(metrics[..., 1], nan=1e6, posinf=1e6).max(axis=1)
-        nudge = 1e-3 * np.minimum(settle / self.req.settling_time, 10.0)
-        short = term < 0.0
-        if self.goal.kind == "fast" and self.mpc:  # feasible: -settle (> -10); else below -10 by the worst margin
-            return np.where(short, np.where(score > -10.0, -10.0 + term - 1e-3 * np.minimum(settle, 1e3), score + term), score)
-        if self.goal.kind == "fast":  # feasible: in (1, 2]; else at most 0 by the worst margin
-            return np.where(short, np.minimum(np.where(score > 1.0, 0.0, score), term), score)
-        robust = np.minimum(score, term - nudge)
-        if self.goal.kind == "settling":
-            met = settle <= self.goal.target
-            return np.asarray(np.where(met, robust, score + np.minimum(term, 0.0)), dtype=np.float64)
-        return np.asarray(robust, dtype=np.float64)
+        return fold(self.goal, self.req, score, term, metrics, mpc=self.mpc)
+
+
+def fold(
+    goal: Goal, req: Requirements, score: FloatArray, term: FloatArray, metrics: FloatArray, *, mpc: bool = False
+) -> FloatArray:
+    """A search's scores (C,) with a relative-margin ``term`` (C,) folded in as one more requirement, by ``goal``.
+
+    ``metrics`` (C, S, 5) are those the scores came from. Robust (max-min margin, then a 1e-3 nudge toward fast
+    settling): ``min(margin, term)`` less the nudge. A settling target met: the same; missed (scores below -1):
+    lowered by a negative term. Fast: a design that misses the term scores below every feasible one, by it
+    (``mpc``: on the MPC's fast scale, :func:`tuner.design.mpc_search.speed_score`).
+    """
+    settle = np.nan_to_num(metrics[..., 1], nan=1e6, posinf=1e6).max(axis=1)
+    nudge = 1e-3 * np.minimum(settle / req.settling_time, 10.0)
+    short = term < 0.0
+    if goal.kind == "fast" and mpc:  # feasible: -settle (> -10); else below -10 by the worst margin
+        return np.where(short, np.where(score > -10.0, -10.0 + term - 1e-3 * np.minimum(settle, 1e3), score + term), score)
+    if goal.kind == "fast":  # feasible: in (1, 2]; else at most 0 by the worst margin
+        return np.where(short, np.minimum(np.where(score > 1.0, 0.0, score), term), score)
+    robust = np.minimum(score, term - nudge)
+    if goal.kind == "settling":
+        met = settle <= goal.target
+        return np.asarray(np.where(met, robust, score + np.minimum(term, 0.0)), dtype=np.float64)
+    return np.asarray(robust, dtype=np.float64)
 
 
 def margin_term(req: Requirements, batch: ScenarioBatch, goal: Goal, *, mpc: bool = False) -> MarginTerm | None:

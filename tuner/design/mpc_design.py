@@ -116,7 +116,7 @@ def design_mpc(
     score_fn, objective = mpc_objective(aim)
     candidates, evaluations = max(16, round(CANDIDATES * effort)), max(12, round(POLISH_EVALUATIONS * effort))
     choice = search(
-        model, searched, req, rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
+        model, searched, req.capped(), rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
         objective=score_fn, warm=warm, goal=aim,
     )  # fmt: skip
     stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,

@@ -1,13 +1,19 @@
-"""The recommendation rule: per axis, the fastest passing design with margins above stated floors, else the most robust.
+"""The recommendation rule: per axis, the fastest passing design above stated floors; below them, said which floor failed.
 
-The rule, as ``summary.md`` states it:
+The rule, as ``summary.md`` states it (:data:`RULE`):
 
 1. a design is *eligible* if it meets every requirement on every scenario, its worst-case spec margin
-   (:attr:`tuner.judge.assess.Assessment.margin`) is at least :data:`SPEC_MARGIN_FLOOR` and its disk
-   margin at least :data:`DISK_MARGIN_FLOOR`;
+   (:attr:`tuner.judge.assess.Assessment.margin`) is at least :data:`SPEC_MARGIN_FLOOR`, its disk
+   margin at least :data:`DISK_MARGIN_FLOOR`, and, where the spec states no overshoot or effort limit for the axis
+   (the paper's yaw has no overshoot limit), its worst overshoot and peak |u| are within the rule's caps
+   (:attr:`tuner.judge.spec.Requirements.overshoot_cap`, default 20 %; ``peak_u_cap``, default 50 PWM; both
+   settable per axis in the spec file);
 2. the recommended design is the eligible one with the smallest worst-case settling time (ties: the
    larger spec margin);
-3. if none is eligible, the most robust: the largest spec margin, passing designs first.
+3. if none is eligible, the floors are given up one at a time in the order of :data:`FALLBACK` (the spec margin's
+   first, the disk margin's last: a loop's tolerance of gain and phase at once is the rule's safety floor), and the
+   fastest passing design above the floors left is recommended, saying which floor it misses; if no design passes,
+   the one with the largest spec margin.
 
 The runner-up is the design the rule would pick without the recommended one, and ``summary.md`` says why it
 lost (slower, below a floor, less robust, failing).
@@ -22,8 +28,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from tuner.design.tuned import Design
+from tuner.judge.spec import Requirements
 
-__all__ = ["DISK_MARGIN_FLOOR", "RULE", "SPEC_MARGIN_FLOOR", "Recommendation", "disk_margin", "name", "recommend", "settling"]
+__all__ = [
+    "DISK_MARGIN_FLOOR", "FALLBACK", "RULE", "SPEC_MARGIN_FLOOR", "Recommendation", "disk_margin", "name", "recommend",
+    "settling",
+]  # fmt: skip
 
 SPEC_MARGIN_FLOOR = 0.10
 """Smallest worst-case relative spec margin of an eligible design: 10 % on every requirement and scenario.
@@ -40,10 +50,15 @@ alpha = 0.5 tolerates, at once, a gain change in [0.6, 1.67] (-4.4/+4.4 dB) and 
 the actuator input: a little below the classical 6 dB / 30 deg pair taken one at a time, because a disk
 margin holds for both together."""
 
+FALLBACK = ("spec margin", "caps", "disk margin")
+"""The order in which the rule gives up its floors when no passing design is above all of them (module docstring)."""
+
 RULE = (
     f"the fastest (smallest worst-case settling time) design that passes every requirement on every scenario with a "
-    f"worst-case spec margin >= {SPEC_MARGIN_FLOOR:.0%} and a disk margin >= {DISK_MARGIN_FLOOR:g}; "
-    "if none does, the most robust (largest worst-case spec margin, passing designs first)"
+    f"worst-case spec margin >= {SPEC_MARGIN_FLOOR:.0%}, a disk margin >= {DISK_MARGIN_FLOOR:g} and, where the spec "
+    "states no overshoot or peak |u| limit for the axis, its worst overshoot and peak |u| within the rule's caps; if "
+    "none does, the floors are given up in this order until one does: the spec margin's, the caps, the disk margin's "
+    "(the recommendation then says which floor it misses); if no design passes, the largest spec margin"
 )
 
 
@@ -71,29 +86,52 @@ class Recommendation:
     why_runner_up_lost: str
 
 
-def _floors_missed(d: Design) -> list[str]:
+def _misses(d: Design, req: Requirements | None = None) -> dict[str, str]:
+    """The rule's floors ``d`` misses, by :data:`FALLBACK` name, in words ("" for none); a failing design misses all."""
     a = d.assessment
-    out = []
-    if not a.passed:
-        out.append(f"fails {a.binding} on {a.binding_scenario}")
+    out: dict[str, str] = {}
     if a.margin < SPEC_MARGIN_FLOOR:
-        out.append(f"spec margin {a.margin:+.1%} below the {SPEC_MARGIN_FLOOR:.0%} floor")
+        out["spec margin"] = f"spec margin {a.margin:+.1%} below the {SPEC_MARGIN_FLOOR:.0%} floor"
+    caps = []
+    if req is not None and math.isinf(req.overshoot) and a.worst["overshoot"] > req.overshoot_cap:
+        caps.append(f"worst overshoot {a.worst['overshoot']:.1f} % above the rule's {req.overshoot_cap:g} % cap (the spec "
+                    "sets no overshoot limit on this axis)")  # fmt: skip
+    if req is not None and math.isinf(req.u_max) and a.worst["peak_u"] > req.peak_u_cap:
+        caps.append(f"peak |u| {a.worst['peak_u']:.1f} PWM above the rule's {req.peak_u_cap:g} PWM cap")
+    if caps:
+        out["caps"] = "; ".join(caps)
     dm = disk_margin(d)
     if not math.isnan(dm) and dm < DISK_MARGIN_FLOOR:
-        out.append(f"disk margin {dm:.2f} below the {DISK_MARGIN_FLOOR:g} floor")
+        out["disk margin"] = f"disk margin {dm:.2f} below the {DISK_MARGIN_FLOOR:g} floor"
     return out
 
 
-def _order(designs: Sequence[Design]) -> list[Design]:
-    """The designs in the rule's order of preference: eligible by speed, then the rest by robustness."""
-    eligible = [d for d in designs if not _floors_missed(d)]
-    rest = [d for d in designs if _floors_missed(d)]
-    eligible.sort(key=lambda d: (settling(d), -d.assessment.margin))
-    if eligible:
-        rest.sort(key=lambda d: (not d.assessment.passed, settling(d), -d.assessment.margin))
-    else:
+def _floors_missed(d: Design, req: Requirements | None = None) -> list[str]:
+    a = d.assessment
+    fails = [] if a.passed else [f"fails {a.binding} on {a.binding_scenario}"]
+    return fails + list(_misses(d, req).values())
+
+
+def _given_up(designs: Sequence[Design], req: Requirements | None) -> tuple[str, ...]:
+    """The floors the rule gives up (:data:`FALLBACK`, in order) before some passing design meets the rest."""
+    passing = [d for d in designs if d.assessment.passed]
+    for k in range(len(FALLBACK) + 1):
+        dropped = FALLBACK[:k]
+        if any(set(_misses(d, req)) <= set(dropped) for d in passing):
+            return dropped
+    return FALLBACK
+
+
+def _order(designs: Sequence[Design], req: Requirements | None) -> tuple[list[Design], tuple[str, ...]]:
+    """The designs in the rule's order of preference, and the floors given up to rank the first."""
+    dropped = _given_up(designs, req)
+    ok = [d for d in designs if d.assessment.passed and set(_misses(d, req)) <= set(dropped)]
+    rest = [d for d in designs if d not in ok]
+    ok.sort(key=lambda d: (settling(d), -d.assessment.margin))
+    rest.sort(key=lambda d: (not d.assessment.passed, len(_floors_missed(d, req)), settling(d), -d.assessment.margin))
+    if not ok:
         rest.sort(key=lambda d: (not d.assessment.passed, -d.assessment.margin))
-    return eligible + rest
+    return ok + rest, dropped
 
 
 def name(d: Design) -> str:
@@ -102,31 +140,35 @@ def name(d: Design) -> str:
     return f"{d.axis}-{d.controller}" + (f" front point {index:02d}" if index is not None else "")
 
 
-def recommend(designs: Sequence[Design]) -> Recommendation:
-    """Apply :data:`RULE` to the designs of one axis."""
-    ordered = _order(designs)
+def recommend(designs: Sequence[Design], req: Requirements | None = None) -> Recommendation:
+    """Apply :data:`RULE` to the designs of one axis, whose requirements ``req`` give the rule's caps (None: no caps)."""
+    ordered, dropped = _order(designs, req)
     chosen = ordered[0]
     runner = ordered[1] if len(ordered) > 1 else None
-    eligible = not _floors_missed(chosen)
+    eligible = not _floors_missed(chosen, req)
     if eligible:
         why = (f"the fastest design above the floors: worst-case settling {settling(chosen):.3f} s, "
                f"spec margin {chosen.assessment.margin:+.1%}")  # fmt: skip
+    elif chosen.assessment.passed:
+        why = (f"no passing design is above every floor; with the {', '.join(dropped)} floor{'s' if len(dropped) > 1 else ''} "
+               f"given up (the rule's fallback order), the fastest: worst-case settling {settling(chosen):.3f} s, which "
+               f"misses {'; '.join(_misses(chosen, req).values())}")  # fmt: skip
     else:
-        why = f"no design is above every floor; the most robust: spec margin {chosen.assessment.margin:+.1%}"
+        why = f"no design passes; the most robust: spec margin {chosen.assessment.margin:+.1%}"
     if runner is None:
         lost = "no other design was tuned on this axis"
     else:
-        missed = _floors_missed(runner)
-        if eligible and not missed:
+        missed = _floors_missed(runner, req)
+        if not missed or (runner.assessment.passed and set(_misses(runner, req)) <= set(dropped)):
             lost = f"slower: worst-case settling {settling(runner):.3f} s against {settling(chosen):.3f} s"
-        elif eligible:
+        elif chosen.assessment.passed:
             lost = "; ".join(missed)
         else:
             lost = f"less robust: spec margin {runner.assessment.margin:+.1%} against {chosen.assessment.margin:+.1%}"
     faster = [d for d in designs if d is not chosen and d.assessment.passed and settling(d) < settling(chosen)]
-    if faster and eligible:
+    if faster and chosen.assessment.passed:
         quickest = min(faster, key=settling)
         if quickest is not runner:
             lost += (f"; the fastest passing design, {name(quickest)} ({settling(quickest):.3f} s), "
-                     f"{'; '.join(_floors_missed(quickest))}")  # fmt: skip
+                     f"{'; '.join(_floors_missed(quickest, req))}")  # fmt: skip
     return Recommendation(chosen, runner, eligible, why, lost)

@@ -16,6 +16,7 @@ import numpy as np
 import scipy.optimize
 from numpy.typing import NDArray
 
+from tuner.design.disturbance_goal import DisturbanceTerm
 from tuner.design.families import Family
 from tuner.design.margin_goal import MarginTerm, servo_laws
 from tuner.design.objective import OVERSHOOT_FLOOR, score
@@ -52,6 +53,7 @@ class Judge:
     objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] = score
     stability: float | None = None  #: speed-first only: the filter's t_c [s] for the stability and command-noise check
     margins: MarginTerm | None = None  #: the spec's margin floors, judged on the full batch only (tuner.design.margin_goal)
+    disturbance: DisturbanceTerm | None = None  #: the spec's torque step, on the full batch only (disturbance_goal)
 
     def __call__(self, theta: NDArray[np.float64], batch: ScenarioBatch | None = None) -> NDArray[np.float64]:
         b = batch or self.batch
@@ -67,6 +69,8 @@ class Judge:
             if self.margins is not None and b is self.batch:  # the candidates kept after screening, every polish step
                 laws = servo_laws(rows[ok], b.sample_time)
                 out[ok] = self.margins.combine(out[ok], self.margins(laws, out[ok]), ev.metrics)
+            if self.disturbance is not None and b is self.batch:
+                out[ok] = self.disturbance.combine(out[ok], self.disturbance(rows[ok]), ev.metrics)
         if self.stability is not None:
             # A speed-first score above 1 meets every requirement; it must also be a stable loop with the filter in it
             # (a finite horizon hides a slowly growing oscillation) whose command noise is within the floor of its

@@ -136,13 +136,14 @@ def worst_inside(law: Law, bx: Box, req: Requirements, sample_time: float) -> Wo
 
 def tune_robustly(
     rig: Rig, spec: Spec, axis: str, controller: str, *, seed: int = 0, nominal_only: bool = False,
-    progress: Callable[[str], None] | None = None, rounds: int = MAX_ROUNDS,
+    progress: Callable[[str], None] | None = None, rounds: int = MAX_ROUNDS, effort: float = 1.0,
 ) -> Design:  # fmt: skip
     """:func:`tuner.design.axis.design`, then the interior worst-case search and re-tunes (module docstring).
 
     The design's ``parameters["worst_case_search"]`` records the plants added, the worst margin found
     inside, and whether the cap bound. With ``nominal_only`` the search saw one plant, so nothing is
-    added (the interior is still checked, :func:`tuner.design.claim.claimed`).
+    added (the interior is still checked, :func:`tuner.design.claim.claimed`). ``effort`` scales each search's budget
+    (:func:`tuner.design.axis.design`).
     """
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
@@ -151,7 +152,8 @@ def tune_robustly(
     added: list[Scenario] = []
     history: list[dict[str, Any]] = []
     while True:
-        d = design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress, extra=added)
+        d = design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress, extra=added,
+                   effort=effort)  # fmt: skip
         if nominal_only or not d.assessment.passed:
             if nominal_only:
                 note = "not run: the search saw the nominal model only (--nominal)"

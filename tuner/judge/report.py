@@ -35,6 +35,7 @@ class Row:
     axis: str
     controller: str
     assessment: Assessment
+    gains: str = ""  #: the design's gains in one line (:func:`tuner.gains_text.gains_text`); shown under its note
 
 
 def _fmt(v: float, digits: int = 2) -> str:
@@ -164,6 +165,8 @@ def rich_table(rows: Sequence[Row], title: str) -> RenderableType:
         table.add_row(Text(row.label), *nominal)
         table.add_row("", *worst)
         notes.append(Text(f"{row.label} ({row.axis} {row.controller}): {binding_note(row.assessment)}"))
+        if row.gains:
+            notes.append(Text(f"  gains: {row.gains}"))
         if row.assessment.stability is not None:
             notes.append(Text(f"  {robustness_note(row.assessment, row.axis)}"))
     legend = Text("OS overshoot, sse steady-state error, |u| peak demand before the clamp.")

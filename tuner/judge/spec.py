@@ -22,6 +22,7 @@ __all__ = [
     "MAX_TORQUE",
     "MIN_ACTUATOR_TAU",
     "ROBUSTNESS_FIELDS",
+    "RULE_CAPS",
     "Requirements",
     "Spec",
     "load_spec",
@@ -69,10 +70,24 @@ class Requirements:
     phase_margin_deg: float = 0.0  #: deg, at least
     delay_margin_ms: float = 0.0  #: ms, at least
     disk_margin: float = 0.0  #: balanced disk margin alpha (skew 0), at least; below 2
+    nominal_gain_margin_db: float = 0.0  #: dB, smaller of the gain margins on the nominal scenario only, at least
+    nominal_phase_margin_deg: float = 0.0  #: deg, phase margin on the nominal scenario only, at least
     disturbance_torque: float = 0.0  #: N m, step torque at the plant input; 0 is no disturbance test
     disturbance_peak_deg: float = math.inf  #: deg (yaw: deg/s), peak |deviation| after the torque step, at most
     disturbance_recovery: float = math.inf  #: s, back into ±disturbance_band_deg for good, strictly less than
     disturbance_band_deg: float = 0.0  #: deg (yaw: deg/s); 0 is the step's own band, settling_band x step
+    # the recommendation rule's caps where the axis states no limit (issue 19); not requirements: a design above a cap
+    # still passes, but is not the rule's first choice, and the searches aim below it (tuner.design.recommend)
+    overshoot_cap: float = 20.0  #: %, the rule's overshoot cap where ``overshoot`` is inf
+    peak_u_cap: float = 50.0  #: PWM, the rule's peak |u| cap where ``u_max`` is inf
+
+    def capped(self) -> Requirements:
+        """These requirements with the rule's caps standing in for the limits the axis does not state: what a search
+        aims to meet (a design the rule would pass over is not a search's answer), never what a verdict judges."""
+        return dataclasses.replace(
+            self, overshoot=self.overshoot_cap if math.isinf(self.overshoot) else self.overshoot,
+            u_max=self.peak_u_cap if math.isinf(self.u_max) else self.u_max,
+        )  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -183,7 +198,7 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
     for key in table:
         if key not in every:
             raise InputError(source, f"{axis}.{key}", table[key], "one of " + ", ".join(every))
-    names = [n for n in every if n not in ROBUSTNESS_FIELDS]
+    names = [n for n in every if n not in ROBUSTNESS_FIELDS and n not in RULE_CAPS]
     limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max", "command_noise"}
     optional = {"command_noise"}  # a spec file (or an older gain file's spec) without it does not require it
     values: dict[str, float] = {
@@ -211,6 +226,9 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
             f"past the settling limit, and the steady-state error is judged over the horizon's last {FINAL_WINDOW:g} s",
         )  # fmt: skip
     values.update(_robustness_requirements(table, source, axis))
+    for key in RULE_CAPS:
+        if key in table:
+            values[key] = _positive(table, key, source, f"{axis}.{key}")
     return Requirements(**values)
 
 
@@ -219,6 +237,8 @@ ROBUSTNESS_FIELDS = {
     "phase_margin_deg": "a phase margin floor in [0, 180) deg (0: none; 30-45 deg is the textbook floor)",
     "delay_margin_ms": "a delay margin floor of at least 0 ms (0: none)",
     "disk_margin": "a disk margin floor in [0, 2) (0: none; alpha is at most 2 at skew 0, 0.3-0.5 is the usual floor)",
+    "nominal_gain_margin_db": "a gain margin floor on the nominal scenario of at least 0 dB (0: none; MIL-F-9490D: 6 dB)",
+    "nominal_phase_margin_deg": "a phase margin floor on the nominal scenario in [0, 180) deg (0: none; MIL-F-9490D: 45 deg)",
     "disturbance_torque": f"a step torque of at least 0 N m, at most {MAX_TORQUE:g} N m (0: no disturbance test)",
     "disturbance_peak_deg": "a positive peak deviation [deg] (inf: no limit)",
     "disturbance_recovery": "a positive recovery time [s] (inf: no limit; judged within the horizon)",
@@ -226,12 +246,16 @@ ROBUSTNESS_FIELDS = {
 }
 """The optional robustness requirements (issue 11) and, for a bad value, what was expected."""
 
+RULE_CAPS = ("overshoot_cap", "peak_u_cap")
+"""The recommendation rule's optional caps (issue 19; :attr:`Requirements.overshoot_cap`), positive numbers."""
+
 
 def _valid_robustness(key: str, value: float) -> bool:
     """Whether ``value`` is a valid ``key`` of :data:`ROBUSTNESS_FIELDS` (NaN is never valid)."""
     if key in ("disturbance_peak_deg", "disturbance_recovery"):
         return value > 0
-    upper = {"phase_margin_deg": 180.0, "disk_margin": 2.0, "disturbance_torque": MAX_TORQUE}.get(key, math.inf)
+    upper = {"phase_margin_deg": 180.0, "nominal_phase_margin_deg": 180.0, "disk_margin": 2.0,
+             "disturbance_torque": MAX_TORQUE}.get(key, math.inf)  # fmt: skip
     return 0 <= value < upper if upper != MAX_TORQUE else 0 <= value <= upper
 
 

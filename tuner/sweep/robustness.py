@@ -83,7 +83,7 @@ class RobustJudge:
         batch = scenario_batch(draws, space, self.sample_time)
         req = self.requirements
         margins = loop_margins(self.law, batch)
-        names, rel, _ = robust_margins(req, margins, None)
+        names, rel, _ = robust_margins(req, margins, None, nominal_first=False)  # random plants: no nominal one
         values = [margins.value(n) for n in names]
         cols = [rel[:, j] for j in range(rel.shape[1])]
         if self.noise_row is not None:
