@@ -122,8 +122,9 @@ def command(
     for f in job.fronts:
         console.print(f.note(), markup=False)
     missed = [d for d in job.designs if d.goal and d.goal.get("met") is False]
-    for d in missed:
-        console.print(f"{d.axis}-{d.controller}.json: {d.goal.get('note', 'goal not met')}", markup=False, soft_wrap=True)  # type: ignore[union-attr]
+    for d in job.designs:  # a goal missed, or met by another search's design than the asked one (the promise kept)
+        if d.goal and (d.goal.get("met") is False or "note" in d.goal):
+            console.print(f"{d.axis}-{d.controller}.json: {d.goal.get('note', 'goal not met')}", markup=False, soft_wrap=True)
     console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
     if not job.all_pass or missed:
         raise typer.Exit(1)

@@ -32,6 +32,7 @@ from tuner.design.families import Family, family
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import MARGINS_NOTE, margin_term, servo_laws
 from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, score, speed_score
+from tuner.design.problem import Problem
 from tuner.design.search import Judge, polish, screen
 from tuner.design.tuned import Design
 from tuner.judge.assess import assess_on
@@ -81,6 +82,7 @@ def design(
     effort: float = 1.0,
     warm: Sequence[NDArray[np.float64]] = (),
     extra: Sequence[Scenario] = (),
+    problem: Problem | None = None,
 ) -> Design:
     """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` over its uncertainty set.
 
@@ -90,20 +92,21 @@ def design(
     (:mod:`tuner.design.goal`; None: the family's default, as before issue 11). ``effort`` scales the
     search's budget (Sobol candidates, candidates kept, Nelder-Mead evaluations, IPOPT starts), e.g. 0.25 for
     a front's interior points. ``extra`` scenarios (interior plants the worst-case search found,
-    :mod:`tuner.design.worst_case`) join the set after its vertices.
+    :mod:`tuner.design.worst_case`) join the set after its vertices. ``problem`` is the job's scenario sets, built
+    once (:class:`tuner.design.problem.Problem`; None: built here from ``rig`` and ``spec``).
     """
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
 
         return design_mpc(
             rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort, warm=warm,
-            extra=extra,
+            extra=extra, problem=problem,
         )  # fmt: skip
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
     fam = family(controller, axis, rig)
-    cases = scenarios(rig, axis, spec.robustness) + list(extra)
+    cases = (problem.scenarios(axis) if problem is not None else scenarios(rig, axis, spec.robustness)) + list(extra)
     searched = cases[:1] if nominal_only else cases  # the nominal scenario is the first
     full = scenario_batch(searched, rig.sample_time)
     subset = scenario_batch(searched[::4], rig.sample_time)

@@ -22,6 +22,7 @@ import numpy as np
 
 from plant.rig import Rig
 from tuner.design.interior import interior_check
+from tuner.design.problem import Problem
 from tuner.design.tuned import Design
 from tuner.judge.command_noise import NOISE_NOTE, command_noise
 from tuner.judge.spec import Spec
@@ -30,11 +31,13 @@ from tuner.sweep.imu_noise import default_noise
 __all__ = ["claimed"]
 
 
-def claimed(d: Design, rig: Rig, spec: Spec) -> Design:
-    """``d`` with its assessment extended by the interior check and the command-noise requirement (module docstring)."""
+def claimed(d: Design, rig: Rig, spec: Spec, problem: Problem | None = None) -> Design:
+    """``d`` with its assessment extended by the interior check and the command-noise requirement (module docstring);
+    ``problem`` holds the job's boxes, built once (:class:`tuner.design.problem.Problem`)."""
     req = spec.requirements(d.axis)
     a = d.assessment
-    interior = interior_check(d.servo, rig, d.axis, spec.robustness, req)
+    bx = problem.box(d.axis) if problem is not None else None
+    interior = interior_check(d.servo, rig, d.axis, spec.robustness, req, bx=bx)
     noise = default_noise(rig.params.gravity)
     rms = command_noise(d.servo, [c.discrete(rig.sample_time) for c in d.cases], d.axis != "yaw", noise)
     worst = int(np.argmax(np.nan_to_num(rms, nan=math.inf)))

@@ -35,6 +35,7 @@ from tuner.design.axis import Design, design
 from tuner.design.claim import claimed
 from tuner.design.goal import Goal, goal_for
 from tuner.design.parallel import Submit, inline
+from tuner.design.problem import Problem
 from tuner.design.recommend import disk_margin, settling
 from tuner.design.worst_case import tune_robustly
 from tuner.judge.spec import Spec
@@ -104,6 +105,7 @@ def non_dominated(designs: list[Design]) -> list[Design]:
 def trace_front(
     rig: Rig, spec: Spec, axis: str, controller: str, n: int, *, seed: int = 0, nominal_only: bool = False,
     progress: Callable[[str], None] | None = None, effort: float = 1.0, submit: Submit = inline,
+    problem: Problem | None = None,
 ) -> Front:  # fmt: skip
     """Search ``n`` designs of ``controller`` on ``axis`` and keep the front (module docstring).
 
@@ -113,7 +115,7 @@ def trace_front(
     """
     check_front_size(n)
     started = time.perf_counter()
-    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress)
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress, problem=problem)
     # the end the family's search aims for without a goal is the default run's own design (the same for the same seed),
     # so that the front judges the design `tune design` writes without --front
     default = goal_for(controller, None).kind
@@ -134,7 +136,7 @@ def trace_front(
             pending = [submit(design, rig, spec, axis, controller, goal=goal, effort=budget, **run) for goal in interior]
             searched += [f.result() for f in pending]
     # beyond the scenarios: interior plants and command noise
-    searched = [f.result() for f in [submit(claimed, d, rig, spec) for d in searched]]
+    searched = [f.result() for f in [submit(claimed, d, rig, spec, problem) for d in searched]]
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
     if not points:  # the most robust failing design stands for the family: kept, so not counted as dropped

@@ -203,10 +203,11 @@ class InteriorCheck:
 
 def interior_check(
     law: Law, rig: Rig, axis: str, robustness: Robustness | None, req: Requirements,
-    *, plants: int = INTERIOR_PLANTS, seed: int = INTERIOR_SEED,
+    *, plants: int = INTERIOR_PLANTS, seed: int = INTERIOR_SEED, bx: Box | None = None,
 ) -> InteriorCheck:  # fmt: skip
-    """Judge ``law`` on ``plants`` random plants of ``axis``'s box (seeded), every requirement of ``req``."""
-    bx = box(rig, axis, robustness)
+    """Judge ``law`` on ``plants`` random plants of ``axis``'s box (seeded), every requirement of ``req``; ``bx`` the box
+    if already built (:class:`tuner.design.problem.Problem`)."""
+    bx = box(rig, axis, robustness) if bx is None else bx
     points = bx.sample(plants, seed)
     metrics = judge_points(law, bx, req, rig.sample_time)(points)
     mar = margins(metrics, req)

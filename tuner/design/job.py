@@ -20,6 +20,7 @@ from tuner.design.front import Front, front_csv, front_file, trace_front
 from tuner.design.knob import design_to, promised
 from tuner.design.parallel import Submit, pool, workers
 from tuner.design.plot import plot_axis
+from tuner.design.problem import Problem
 from tuner.design.promise import kept
 from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
 from tuner.design.tuned import Design
@@ -169,7 +170,9 @@ def run_design_job(
     jobs = workers(jobs, len(searches) * (2 if front else 1))  # a front's two ends are searched at once
     say = progress or (lambda _msg: None)
     # on workers, a search's own progress messages stay there; this process says which search finished
-    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress if jobs == 1 else None)
+    problem = Problem.build(rig, spec, [a for a, _ in plan])  # the scenario sets and boxes, built once for the job
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress if jobs == 1 else None,
+                               problem=problem)  # fmt: skip
     order = sorted(range(len(searches)), key=lambda i: -_COST.get(searches[i][1], 1.0))  # the longest first
     found: dict[tuple[str, str], tuple[Design, Front | None]] = {}
     pngs: dict[str, Future[dict[str, bytes]]] = {}
@@ -243,8 +246,8 @@ def _two_disk_margins(spec: Spec, axes: Sequence[str]) -> str:
         f"any scenario fails the spec, like a missed settling time. The rule's floor ({DISK_MARGIN_FLOOR:g}) is not "
         f"a requirement: it only decides which passing design is recommended, the fastest one that also keeps "
         f"{DISK_MARGIN_FLOOR:g}, the textbook nominal target (about ±4.4 dB and ±28 deg at once); a design between "
-        f"the two passes the spec but is not the rule's first choice; if no passing design keeps the floor, the rule "
-        f"falls back to the most robust one."
+        f"the two passes the spec but is not the rule's first choice; if no passing design keeps every floor, the rule "
+        f"gives them up in the order it states, the disk margin's last, and says which one its choice misses."
     )
 
 
@@ -275,7 +278,8 @@ def _goal_lines(designs: Sequence[Design]) -> list[str]:
         what = f"worst-case settling <= {g['settling_target']:.3g} s" if "settling_target" in g else ""
         if "objective" in g:
             what = f"--objective {g['objective']}" + (f" ({what})" if what else "")
-        text = "met" if g.get("met") else f"**not met**: {g.get('note', 'the design fails the spec')}"
+        text = (f"met ({g['note']})" if "note" in g else "met") if g.get("met") else (
+            f"**not met**: {g.get('note', 'the design fails the spec')}")  # fmt: skip
         out.append(f"- `{d.axis}-{d.controller}.json`, {what}: {text} (worst-case settling {settling(d):.3f} s).")
     return [*out, ""]
 
@@ -309,13 +313,13 @@ def _tuned(
         traced = trace_front(rig, spec, axis, controller, knob["front"], effort=knob["effort"], submit=submit, **run)
         out: list[tuple[Design, Front | None]] = [(recommend(traced.points, spec.requirements(axis)).chosen, traced)]
         if mirrored:
-            claims = [submit(_mirrored, p, rig, spec) for p in traced.points]
+            claims = [submit(_mirrored, p, rig, spec, run["problem"]) for p in traced.points]
             points = [c.result() for c in claims]
             roll = recommend(points, spec.requirements("roll")).chosen
             out.append((roll, dataclasses.replace(traced, axis="roll", points=points, wall_time=0.0)))
         return out
     d = submit(_searched, rig, spec, axis, controller, run, knob).result()
-    return [(d, None), (submit(_mirrored, d, rig, spec).result(), None)] if mirrored else [(d, None)]
+    return [(d, None), (submit(_mirrored, d, rig, spec, run["problem"]).result(), None)] if mirrored else [(d, None)]
 
 
 def _searched(rig: Rig, spec: Spec, axis: str, controller: str, run: dict[str, Any], knob: dict[str, Any]) -> Design:
@@ -326,17 +330,17 @@ def _searched(rig: Rig, spec: Spec, axis: str, controller: str, run: dict[str, A
     over both (:func:`tuner.design.promise.kept`): ``fast`` is never slower than the default, and a failing design is
     written only if neither passes.
     """
-    default = claimed(tune_robustly(rig, spec, axis, controller, effort=knob["effort"], **run), rig, spec)
+    default = claimed(tune_robustly(rig, spec, axis, controller, effort=knob["effort"], **run), rig, spec, run["problem"])
     if knob["settling_target"] is None and knob["objective"] is None:
         return default
     asked = claimed(design_to(rig, spec, axis, controller, settling_target=knob["settling_target"],
-                              objective=knob["objective"], effort=knob["effort"], **run), rig, spec)  # fmt: skip
+                              objective=knob["objective"], effort=knob["effort"], **run), rig, spec, run["problem"])  # fmt: skip
     return kept(asked, [asked, default], promised(asked.goal or {}))
 
 
-def _mirrored(pitch: Design, rig: Rig, spec: Spec) -> Design:
+def _mirrored(pitch: Design, rig: Rig, spec: Spec, problem: Problem) -> Design:
     """The pitch design reused on roll, judged on roll's scenarios and claimed there."""
-    return claimed(_mirror(pitch, rig, spec), rig, spec)
+    return claimed(_mirror(pitch, rig, spec, problem), rig, spec, problem)
 
 
 def _recommendation(axis: str, designs: Sequence[Design], fronts: Sequence[Front], req: Requirements) -> Recommendation:
@@ -363,11 +367,10 @@ def _symmetric(rig: Rig, spec: Spec) -> bool:
     return rig.models["roll"] == rig.models["pitch"] and spec.axes.get("roll") == spec.axes.get("pitch")
 
 
-def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
-    from plant.uncertainty import scenarios
+def _mirror(pitch: Design, rig: Rig, spec: Spec, problem: Problem) -> Design:
     from tuner.judge.assess import assess_on
 
-    cases = scenarios(rig, "roll", spec.robustness)[: len(pitch.cases)]
+    cases = problem.scenarios("roll")[: len(pitch.cases)]
     assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True, rig=rig)
     method = (
         f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"

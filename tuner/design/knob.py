@@ -21,6 +21,7 @@ from plant.rig import Rig
 from plant.uncertainty import scenarios
 from tuner.design.axis import Design, design
 from tuner.design.goal import Goal, check_target, minimum_settling_time
+from tuner.design.problem import Problem
 from tuner.design.recommend import settling
 from tuner.judge.spec import Spec
 
@@ -47,12 +48,13 @@ def check_settling(target: float, rig: Rig, spec: Spec, axes: tuple[str, ...]) -
 def design_to(
     rig: Rig, spec: Spec, axis: str, controller: str, *, settling_target: float | None = None, objective: str | None = None,
     seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None, effort: float = 1.0,
+    problem: Problem | None = None,
 ) -> Design:  # fmt: skip
     """The design of one family for a settling target [s] or an ``--objective`` preset; its ``goal`` says what was met.
 
     ``effort`` scales each search's budget (:func:`tuner.design.axis.design`).
     """
-    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress, effort=effort)
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress, effort=effort, problem=problem)
     if objective in ("robust", "fast"):
         d = design(rig, spec, axis, controller, goal=Goal("robust" if objective == "robust" else "fast"), **run)
         return dataclasses.replace(d, goal={"objective": objective, "met": d.assessment.passed})

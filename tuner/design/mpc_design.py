@@ -27,6 +27,7 @@ from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import FLOORS, MARGINS_NOTE
 from tuner.design.mpc_search import OVERSHOOT_FLOOR, osqp_check, search
 from tuner.design.objective import score
+from tuner.design.problem import Problem
 from tuner.design.tuned import Design
 from tuner.gainfile_mpc import mpc_record
 from tuner.judge.assess import assess_on
@@ -97,6 +98,7 @@ def check_axis(axis: str) -> None:
 def design_mpc(
     rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None,
     goal: Goal | None = None, effort: float = 1.0, warm: Sequence[np.ndarray] = (), extra: Sequence[Scenario] = (),
+    problem: Problem | None = None,
 ) -> Design:  # fmt: skip
     """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set (and ``extra``).
 
@@ -108,7 +110,7 @@ def design_mpc(
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
-    cases = scenarios(rig, axis, spec.robustness) + list(extra)
+    cases = (problem.scenarios(axis) if problem is not None else scenarios(rig, axis, spec.robustness)) + list(extra)
     searched = cases[:1] if nominal_only else cases
     model = prediction_model(rig, axis)
     say(f"{axis} mpc: Sobol screening and Nelder-Mead on the weights, horizon and observer noise")

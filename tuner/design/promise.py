@@ -10,8 +10,8 @@ every design the run judged, claimed (interior plants and command noise included
 - ``robust``: the passing design with the largest spec margin (ties: the faster), which nothing judged dominates;
 - ``settling T``: among the passing designs with worst-case settling <= T, the most robust; if none meets T,
   the fastest passing one, said so;
-- in every case, a failing design is written only if the run judged no passing one (then the one with the largest
-  spec margin).
+- in every case, a failing design is written only if the run judged no passing one (then, for ``fast``, the fastest;
+  otherwise the one with the largest spec margin).
 
 :func:`kept` returns the asked design when it keeps the promise, else the one that does, with ``goal["note"]``
 saying which search it came from and why.
@@ -50,7 +50,9 @@ def _robust_key(d: Design) -> tuple[bool, float, float]:
 def _pick(goal: Goal, judged: Sequence[Design]) -> tuple[Design, bool]:
     """The design the promise of ``goal`` names among ``judged``, and whether it meets the goal."""
     passing = [d for d in judged if d.assessment.passed]
-    if not passing:
+    if not passing:  # fast: still the fastest (never slower than the default); else the largest margin
+        if goal.kind == "fast":
+            return min(judged, key=lambda d: (settling(d), -d.assessment.margin)), False
         return max(judged, key=_robust_key), False
     if goal.kind == "fast":
         return min(passing, key=lambda d: (settling(d), -d.assessment.margin)), True

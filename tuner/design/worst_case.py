@@ -30,6 +30,7 @@ from plant.rig import Rig
 from plant.uncertainty import Scenario
 from tuner.design.axis import Design, design
 from tuner.design.interior import Box, Law, Points, box, judge_points
+from tuner.design.problem import Problem
 from tuner.judge.metrics import METRICS
 from tuner.judge.spec import Requirements, Spec
 from tuner.judge.verdict import margins, passes
@@ -137,6 +138,7 @@ def worst_inside(law: Law, bx: Box, req: Requirements, sample_time: float) -> Wo
 def tune_robustly(
     rig: Rig, spec: Spec, axis: str, controller: str, *, seed: int = 0, nominal_only: bool = False,
     progress: Callable[[str], None] | None = None, rounds: int = MAX_ROUNDS, effort: float = 1.0,
+    problem: Problem | None = None,
 ) -> Design:  # fmt: skip
     """:func:`tuner.design.axis.design`, then the interior worst-case search and re-tunes (module docstring).
 
@@ -148,12 +150,12 @@ def tune_robustly(
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
-    bx = box(rig, axis, spec.robustness)
+    bx = problem.box(axis) if problem is not None else box(rig, axis, spec.robustness)
     added: list[Scenario] = []
     history: list[dict[str, Any]] = []
     while True:
         d = design(rig, spec, axis, controller, seed=seed, nominal_only=nominal_only, progress=progress, extra=added,
-                   effort=effort)  # fmt: skip
+                   effort=effort, problem=problem)  # fmt: skip
         if nominal_only or not d.assessment.passed:
             if nominal_only:
                 note = "not run: the search saw the nominal model only (--nominal)"

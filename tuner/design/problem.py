@@ -1,0 +1,46 @@
+"""One design problem, built once per job: the rig, the spec, and each axis's scenario set and uncertainty box.
+
+Every room of a design job takes the scenarios and the box of an axis from here instead of rebuilding them from the
+raw rig and spec (do-mpc's ``model`` object, systune's ``genss``: the problem is one value passed down). Built in the
+job's process and pickled once to each worker with the searches that need it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from plant.rig import Rig
+from plant.uncertainty import Scenario, scenarios
+from tuner.design.interior import Box, box
+from tuner.judge.spec import Spec
+
+__all__ = ["Problem"]
+
+
+@dataclass(frozen=True)
+class Problem:
+    """The rig, the spec, and per axis the scenario set (:func:`plant.uncertainty.scenarios`) and box
+    (:func:`tuner.design.interior.box`) every design of the job is searched and judged on."""
+
+    rig: Rig
+    spec: Spec
+    cases: dict[str, tuple[Scenario, ...]]
+    boxes: dict[str, Box]
+
+    @classmethod
+    def build(cls, rig: Rig, spec: Spec, axes: Sequence[str]) -> Problem:
+        """The problem of ``axes`` (each built once)."""
+        axes = list(dict.fromkeys(axes))
+        return cls(
+            rig, spec, {a: tuple(scenarios(rig, a, spec.robustness)) for a in axes},
+            {a: box(rig, a, spec.robustness) for a in axes},
+        )  # fmt: skip
+
+    def scenarios(self, axis: str) -> list[Scenario]:
+        """The scenario set of ``axis``, the nominal first."""
+        return list(self.cases[axis]) if axis in self.cases else scenarios(self.rig, axis, self.spec.robustness)
+
+    def box(self, axis: str) -> Box:
+        """The uncertainty box of ``axis``."""
+        return self.boxes[axis] if axis in self.boxes else box(self.rig, axis, self.spec.robustness)
