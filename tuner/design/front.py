@@ -36,8 +36,8 @@ from tuner.design.claim import claimed
 from tuner.design.goal import Goal, goal_for
 from tuner.design.parallel import Submit, inline
 from tuner.design.problem import Problem
+from tuner.design.promise import default_design
 from tuner.design.recommend import disk_margin, settling
-from tuner.design.worst_case import tune_robustly
 from tuner.judge.spec import Spec
 
 __all__ = [
@@ -120,7 +120,7 @@ def trace_front(
     # so that the front judges the design `tune design` writes without --front
     default = goal_for(controller, None).kind
     ends = [
-        submit(tune_robustly, rig, spec, axis, controller, effort=effort, **run) if g == default else
+        submit(default_design, rig, spec, axis, controller, effort=effort, **run) if g == default else
         submit(design, rig, spec, axis, controller, goal=Goal(g), effort=effort, **run) for g in ("robust", "fast")
     ]  # fmt: skip
     robust, fast = (f.result() for f in ends)
@@ -136,7 +136,8 @@ def trace_front(
             pending = [submit(design, rig, spec, axis, controller, goal=goal, effort=budget, **run) for goal in interior]
             searched += [f.result() for f in pending]
     # beyond the scenarios: interior plants and command noise
-    searched = [f.result() for f in [submit(claimed, d, rig, spec, problem) for d in searched]]
+    claims = [None if d.assessment.claims else submit(claimed, d, rig, spec, problem) for d in searched]  # the default
+    searched = [d if c is None else c.result() for d, c in zip(searched, claims, strict=True)]  # end comes claimed
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
     if not points:  # the most robust failing design stands for the family: kept, so not counted as dropped

@@ -21,10 +21,9 @@ from tuner.design.knob import design_to, promised
 from tuner.design.parallel import Submit, pool, workers
 from tuner.design.plot import plot_axis
 from tuner.design.problem import Problem
-from tuner.design.promise import kept
+from tuner.design.promise import default_design, kept
 from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
 from tuner.design.tuned import Design
-from tuner.design.worst_case import tune_robustly
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.gains_text import gains_text
 from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
@@ -330,7 +329,7 @@ def _searched(rig: Rig, spec: Spec, axis: str, controller: str, run: dict[str, A
     over both (:func:`tuner.design.promise.kept`): ``fast`` is never slower than the default, and a failing design is
     written only if neither passes.
     """
-    default = claimed(tune_robustly(rig, spec, axis, controller, effort=knob["effort"], **run), rig, spec, run["problem"])
+    default = default_design(rig, spec, axis, controller, effort=knob["effort"], **run)
     if knob["settling_target"] is None and knob["objective"] is None:
         return default
     asked = claimed(design_to(rig, spec, axis, controller, settling_target=knob["settling_target"],

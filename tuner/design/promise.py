@@ -21,13 +21,20 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
-from tuner.design.goal import Goal
+from plant.rig import Rig
+from tuner.design.axis import design
+from tuner.design.claim import claimed
+from tuner.design.goal import Goal, goal_for
+from tuner.design.problem import Problem
 from tuner.design.recommend import settling
 from tuner.design.tuned import Design
+from tuner.design.worst_case import tune_robustly
+from tuner.judge.spec import Spec
 
-__all__ = ["dominates", "kept", "undominated"]
+__all__ = ["default_design", "dominates", "kept", "undominated"]
 
 
 def dominates(a: Design, b: Design) -> bool:
@@ -104,3 +111,29 @@ def _unmet(goal: Goal, d: Design) -> str:
         return (f"cannot meet worst-case settling <= {goal.target:.3g} s with every requirement on every scenario: the "
                 f"fastest passing design judged settles in {settling(d):.3f} s worst case")  # fmt: skip
     return "goal not met"
+
+
+def default_design(
+    rig: Rig, spec: Spec, axis: str, controller: str, *, seed: int = 0, nominal_only: bool = False,
+    progress: Callable[[str], None] | None = None, effort: float = 1.0, problem: Problem | None = None,
+) -> Design:  # fmt: skip
+    """The design `tune design` writes for a family without an option, claimed: its default search, kept as a promise.
+
+    The default search of a robust-first family (:data:`tuner.design.goal.DEFAULT_FAST` names the others) is the
+    robust one with the interior worst-case loop (:func:`tuner.design.worst_case.tune_robustly`); its fast search runs
+    beside it, and where that found a passing design with a larger spec margin (a local search can: the yaw PI's did),
+    that one is written (the robust promise over both, :func:`kept`), said in the design's ``parameters``. The same
+    value for the same seed in every run, so that a knob's or a front's comparison with "the default" is with it.
+    """
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress, problem=problem)
+    robust = claimed(tune_robustly(rig, spec, axis, controller, effort=effort, **run), rig, spec, problem)
+    if goal_for(controller, None).kind != "robust":
+        return robust
+    fast = claimed(design(rig, spec, axis, controller, goal=Goal("fast"), effort=effort, **run), rig, spec, problem)
+    chosen, _ = _pick(Goal("robust"), [robust, fast])
+    if chosen is robust:
+        return robust
+    why = (f"the fast search's design has the larger spec margin ({fast.assessment.margin:+.1%} against "
+           f"{robust.assessment.margin:+.1%}, worst-case settling {settling(fast):.3f} s against {settling(robust):.3f} s): "
+           "the robust promise over both searches writes it")  # fmt: skip
+    return dataclasses.replace(fast, parameters={**fast.parameters, "promise": why}, goal=None)

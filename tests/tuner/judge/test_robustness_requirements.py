@@ -221,3 +221,37 @@ def test_a_gain_file_written_before_the_robustness_requirements_still_loads_and_
     assert (req.disk_margin, req.disturbance_torque, req.disturbance_peak_deg) == (0.0, 0.0, math.inf)
     a = assess(gf.servo(), load_rig("paper"), "pitch", spec)
     assert a.passed and a.disturbance is None and "disturbance" not in a.predicted() and "margins" in a.predicted()
+
+
+def test_a_nominal_margin_floor_is_judged_on_the_nominal_scenario_alone() -> None:
+    # Issue 19: MIL-F-9490D states its 6 dB / 45 deg on the nominal model. The paper's LQR-FF has 30.6 deg there and
+    # 12.5 deg on its worst vertex: a 20 deg floor on every scenario fails it, the same floor on the nominal passes it,
+    # and a nominal floor above 30.6 deg fails it there, on the nominal scenario.
+    rig = load_rig("paper")
+    gains = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
+    nominal = scenarios(rig, "pitch")[0]
+    every = assess(gains, rig, "pitch", _spec(phase_margin_deg=20.0))
+    assert not every.passed and every.binding == "phase_margin_deg" and every.binding_scenario != nominal.label
+    on_nominal = assess(gains, rig, "pitch", _spec(nominal_phase_margin_deg=20.0, nominal_gain_margin_db=6.0))
+    assert on_nominal.passed
+    pm = on_nominal.margins_block()["nominal"]["phase_margin_deg"]
+    assert 20.0 < pm < 40.0
+    above = assess(gains, rig, "pitch", _spec(nominal_phase_margin_deg=40.0))
+    assert not above.passed and above.binding == "nominal_phase_margin_deg" and above.binding_scenario == nominal.label
+    assert above.margin == pytest.approx((pm - 40.0) / 40.0)
+    assert binding_note(above).startswith("nominal phase margin fails")
+    # bad input names the field, as every robustness requirement does
+    with pytest.raises(InputError) as err:
+        spec_from_text(PAPER_TEXT.replace("[pitch]", "[pitch]\nnominal_phase_margin_deg = 180.0", 1), "bad.toml")
+    assert err.value.field == "pitch.nominal_phase_margin_deg"
+
+
+def test_the_rules_caps_are_set_per_axis_in_the_spec_and_never_required() -> None:
+    yaw = load_spec().requirements("yaw")
+    assert math.isinf(yaw.overshoot) and yaw.overshoot_cap == 20.0 and yaw.peak_u_cap == 50.0
+    assert yaw.capped().overshoot == 20.0 and yaw.capped().u_max == yaw.u_max  # a limit the spec states stays
+    text = PAPER_TEXT.replace("overshoot_cap = 20.0", "overshoot_cap = 12.0", 1)
+    assert spec_from_text(text, "caps.toml").requirements("yaw").capped().overshoot == 12.0
+    with pytest.raises(InputError) as err:
+        spec_from_text(PAPER_TEXT.replace("overshoot_cap = 20.0", "overshoot_cap = -1.0", 1), "bad.toml")
+    assert err.value.field == "yaw.overshoot_cap"
