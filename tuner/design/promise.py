@@ -109,7 +109,8 @@ def _unmet(goal: Goal, d: Design) -> str:
         return "no design this run judged passes every requirement on every scenario: the most robust one is written"
     if goal.kind == "settling" and not math.isinf(goal.target):
         return (f"cannot meet worst-case settling <= {goal.target:.3g} s with every requirement on every scenario: the "
-                f"fastest passing design judged settles in {settling(d):.3f} s worst case")  # fmt: skip
+                f"fastest passing {d.controller} found settles in {settling(d):.3f} s worst case, and is the one "
+                "written")  # fmt: skip
     return "goal not met"
 
 

@@ -175,14 +175,13 @@ def test_the_recommended_point_is_on_the_front_and_follows_the_rule(narrow_front
     chosen = json.loads((narrow_front / name).read_text())
     on_front = [r for r in rows if json.loads((narrow_front / r["file"]).read_text())["gains"] == chosen["gains"]]
     assert len(on_front) == 1 and on_front[0]["family"] == chosen["controller"]
-    # the rule, from the csv: the fastest point whose spec margin is above the floor, else the most robust
-    eligible = [
-        r for r in rows if float(r["spec_margin"]) >= SPEC_MARGIN_FLOOR and float(r["disk_margin"]) >= DISK_MARGIN_FLOOR
-    ]
-    if eligible:
-        expect = min(eligible, key=lambda r: float(r["worst_settling_s"]))
-    else:
-        expect = max(rows, key=lambda r: float(r["spec_margin"]))
+    # the rule, from the csv: the fastest (passing) point above the floors; below them, the floors given up in the
+    # rule's order, the spec margin's first and the disk margin's last (pitch states its limits: no caps apply)
+    for spec_floor, disk_floor in ((SPEC_MARGIN_FLOOR, DISK_MARGIN_FLOOR), (-math.inf, DISK_MARGIN_FLOOR), (-math.inf, 0.0)):
+        eligible = [r for r in rows if float(r["spec_margin"]) >= spec_floor and float(r["disk_margin"]) >= disk_floor]
+        if eligible:
+            expect = min(eligible, key=lambda r: (float(r["worst_settling_s"]), -float(r["spec_margin"])))
+            break
     assert on_front[0]["file"] == expect["file"]
     summary = (narrow_front / "summary.md").read_text()
     assert "## Recommended" in summary and "Runner-up" in summary and "lost:" in summary
