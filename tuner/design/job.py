@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from plant.rig import AXES, Rig
-from plant.uncertainty import judged_spreads, robustness_for
+from plant.uncertainty import judged_spreads
 from runtime.laws import CONTROLLERS
 from tuner.design.claim import claimed
 from tuner.design.front import Front, front_csv, front_file, trace_front
@@ -208,10 +208,10 @@ def run_design_job(
     recommended = {a: r.chosen for a, r in recommendations.items()}
     with target.staged() as stage:
         for d in designs:
-            write_gain_file(stage / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only))
+            write_gain_file(stage / f"{d.axis}-{d.controller}.json", _gain_file(d, rig, spec, nominal_only, problem))
         for f in fronts:
             for d in f.points:
-                write_gain_file(stage / front_file(d), _gain_file(d, rig, spec, nominal_only))
+                write_gain_file(stage / front_file(d), _gain_file(d, rig, spec, nominal_only, problem))
         if fronts:
             (stage / "front.csv").write_text(front_csv(fronts))
         for png, data in images.items():
@@ -379,7 +379,7 @@ def _mirror(pitch: Design, rig: Rig, spec: Spec, problem: Problem) -> Design:
     )
 
 
-def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
+def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool, problem: Problem) -> GainFile:
     a = d.assessment
     design_block = {
         **d.parameters,
@@ -390,7 +390,7 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
         "wall_time": round(d.wall_time, 3),
         "stages": d.stages,
         "searched_on": "the nominal model only (--nominal)" if nominal_only else "the uncertainty set",
-        "uncertainty_set": _uncertainty_set(rig, spec, d.axis),  # what predicted and pass were judged on, always
+        "uncertainty_set": problem.uncertainty[d.axis],  # what predicted and pass were judged on, always
     }
     if d.goal:
         design_block["goal"] = d.goal  # the knob or front this design answers (tune design --settling/--objective/--front)
@@ -406,18 +406,6 @@ def _gain_file(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
     }
     # the digest binds the claim in `predicted` to the content it was judged on (gains, axis, loop, spec, rig)
     return GainFile(d.axis, d.controller, rig.sample_time, rig.u_max, d.gains, extra).with_digest()
-
-
-def _uncertainty_set(rig: Rig, spec: Spec, axis: str) -> dict[str, Any]:
-    """The robustness the scenarios were built from, with the spec's and the rig file's range of each coefficient."""
-    rob = robustness_for(rig, axis, spec.robustness)
-    out: dict[str, Any] = {f.name: getattr(rob, f.name) for f in dataclasses.fields(rob)}
-    spreads = judged_spreads(rig, axis, spec.robustness)
-    out["rule"] = "each coefficient's spread is the wider of the spec's and the rig file's identified one (their union)"
-    out["spreads_from"] = {s.name: s.source for s in spreads}
-    out["spec_spreads"] = {s.name: s.spec for s in spreads}
-    out["identified_spreads"] = {s.name: {"value": s.identified, "table": s.table} for s in spreads if s.identified is not None}
-    return out
 
 
 def uncertainty_note(rig: Rig, spec: Spec, axis: str) -> str:

@@ -7,15 +7,17 @@ job's process and pickled once to each worker with the searches that need it.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from plant.rig import Rig
-from plant.uncertainty import Scenario, scenarios
+from plant.uncertainty import Scenario, judged_spreads, robustness_for, scenarios
 from tuner.design.interior import Box, box
 from tuner.judge.spec import Spec
 
-__all__ = ["Problem"]
+__all__ = ["Problem", "uncertainty_set"]
 
 
 @dataclass(frozen=True)
@@ -27,6 +29,7 @@ class Problem:
     spec: Spec
     cases: dict[str, tuple[Scenario, ...]]
     boxes: dict[str, Box]
+    uncertainty: dict[str, dict[str, Any]]  #: per axis, the gain files' ``design.uncertainty_set`` (:func:`uncertainty_set`)
 
     @classmethod
     def build(cls, rig: Rig, spec: Spec, axes: Sequence[str]) -> Problem:
@@ -34,7 +37,7 @@ class Problem:
         axes = list(dict.fromkeys(axes))
         return cls(
             rig, spec, {a: tuple(scenarios(rig, a, spec.robustness)) for a in axes},
-            {a: box(rig, a, spec.robustness) for a in axes},
+            {a: box(rig, a, spec.robustness) for a in axes}, {a: uncertainty_set(rig, spec, a) for a in axes},
         )  # fmt: skip
 
     def scenarios(self, axis: str) -> list[Scenario]:
@@ -44,3 +47,15 @@ class Problem:
     def box(self, axis: str) -> Box:
         """The uncertainty box of ``axis``."""
         return self.boxes[axis] if axis in self.boxes else box(self.rig, axis, self.spec.robustness)
+
+
+def uncertainty_set(rig: Rig, spec: Spec, axis: str) -> dict[str, Any]:
+    """The robustness the scenarios were built from, with the spec's and the rig file's range of each coefficient."""
+    rob = robustness_for(rig, axis, spec.robustness)
+    out: dict[str, Any] = {f.name: getattr(rob, f.name) for f in dataclasses.fields(rob)}
+    spreads = judged_spreads(rig, axis, spec.robustness)
+    out["rule"] = "each coefficient's spread is the wider of the spec's and the rig file's identified one (their union)"
+    out["spreads_from"] = {s.name: s.source for s in spreads}
+    out["spec_spreads"] = {s.name: s.spec for s in spreads}
+    out["identified_spreads"] = {s.name: {"value": s.identified, "table": s.table} for s in spreads if s.identified is not None}
+    return out
