@@ -177,7 +177,7 @@ def recheck(path: Path) -> int:
     assert rig.sha256 == doc["rig"]["sha256"], f"{path.name}: rig changed since the design"
     req, robustness = _spec_of(doc)
     cases = scenarios(rig, doc["axis"], robustness)
-    added = int(doc["design"].get("worst_case_search", {}).get("plants_added", 0))  # interior plants its search added
+    added = int(doc.get("design", {}).get("worst_case_search", {}).get("plants_added", 0))  # interior plants its search added
     assert len(cases) + added == doc["predicted"]["scenarios"]
     gains = load_gain_file(path).servo()
     ts = doc["sample_time"]
