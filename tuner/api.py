@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from plant.errors import InputError
 from plant.rig import AXES, Rig
@@ -262,13 +262,12 @@ def design(
         command noise, pass) and a digest of what was judged.
     """
     from runtime.laws import CONTROLLERS
-    from tuner.design.claim import claimed
     from tuner.design.families import family
     from tuner.design.goal import OBJECTIVES
-    from tuner.design.job import gain_file_of
-    from tuner.design.knob import check_settling, design_to
+    from tuner.design.job import gain_file_of, searched
+    from tuner.design.knob import check_settling
     from tuner.design.mpc_design import check_axis
-    from tuner.design.worst_case import tune_robustly
+    from tuner.design.problem import Problem
     from tuner.judge.safe_steps import check_steps
 
     if axis not in AXES:
@@ -290,12 +289,11 @@ def design(
     if settling is not None:
         check_settling(settling, the_rig, the_spec, (axis,))
     check_steps(the_spec, the_rig, (axis,), force=force)
-    if settling is not None or objective is not None:
-        d = design_to(the_rig, the_spec, axis, controller, settling_target=settling, objective=objective, seed=seed,
-                      nominal_only=nominal_only)  # fmt: skip
-    else:
-        d = tune_robustly(the_rig, the_spec, axis, controller, seed=seed, nominal_only=nominal_only)
-    return gain_file_of(claimed(d, the_rig, the_spec), the_rig, the_spec, nominal_only)
+    problem = Problem.build(the_rig, the_spec, (axis,))
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=None, problem=problem)
+    knob: dict[str, Any] = dict(settling_target=settling, objective=objective, front=None, effort=1.0)
+    d = searched(the_rig, the_spec, axis, controller, run, knob)  # what `tune design` writes for it, the promise kept
+    return gain_file_of(d, the_rig, the_spec, nominal_only, problem)
 
 
 def evaluate(gain_file: GainFileLike, *, rig: RigLike = "paper", spec: SpecLike = None) -> Assessment:

@@ -86,6 +86,7 @@ def command(
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
     from tuner.design.knob import check_settling
     from tuner.design.mpc_design import check_axis
+    from tuner.gains_text import gains_text
     from tuner.judge.report import Row, rich_table
     from tuner.judge.safe_steps import check_steps
     from tuner.judge.spec import load_spec
@@ -118,7 +119,8 @@ def command(
             progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
             settling_target=settling, objective=objective, front=front, jobs=jobs,
         )  # fmt: skip
-    rows = [Row(p.name, d.axis, d.controller, d.assessment) for p, d in zip(job.gain_files, job.designs, strict=True)]
+    rows = [Row(p.name, d.axis, d.controller, d.assessment, gains_text(d.gains, d.parameters))
+            for p, d in zip(job.gain_files, job.designs, strict=True)]  # fmt: skip
     title = f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s"
     console.print(rich_table(rows, title, verbose=verbose))
     for a in job.recommended:  # the set, so an identified rig file's narrower range is seen not to replace the spec's
@@ -132,8 +134,9 @@ def command(
     for f in job.fronts:
         console.print(f.note(), markup=False)
     missed = [d for d in job.designs if d.goal and d.goal.get("met") is False]
-    for d in missed:
-        console.print(f"{d.axis}-{d.controller}.json: {d.goal.get('note', 'goal not met')}", markup=False, soft_wrap=True)  # type: ignore[union-attr]
+    for d in job.designs:  # a goal missed, or met by another search's design than the asked one (the promise kept)
+        if d.goal and (d.goal.get("met") is False or "note" in d.goal):
+            console.print(f"{d.axis}-{d.controller}.json: {d.goal.get('note', 'goal not met')}", markup=False, soft_wrap=True)
     console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
     if not verbose:
         console.print("(--verbose: what binds each design and where, its margins and push response, the uncertainty set)")

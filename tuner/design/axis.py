@@ -17,7 +17,6 @@ from __future__ import annotations
 import dataclasses
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -28,13 +27,15 @@ from plant.uncertainty import Scenario, scenarios
 from runtime.estimator import TIME_CONSTANT
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
-from runtime.mpc import MpcGains
+from tuner.design.disturbance_goal import DISTURBANCE_NOTE, disturbance_term
 from tuner.design.families import Family, family
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import MARGINS_NOTE, margin_term, servo_laws
 from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, score, speed_score
+from tuner.design.problem import Problem
 from tuner.design.search import Judge, polish, screen
-from tuner.judge.assess import Assessment, assess_on
+from tuner.design.tuned import Design
+from tuner.judge.assess import assess_on
 from tuner.judge.certificate import certify
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.spec import Spec
@@ -55,28 +56,6 @@ Off since issue 11 part 7: with the evaluator's single-call cost down to ~0.5 ms
 screened PID/PI candidates reaches a design at least as good as IPOPT's three starts did (pitch PID: spec
 margin 0.051 against 0.045, worst settling 1.899 s against 1.910 s; yaw PI and pitch LQR-FF the same design),
 in a fraction of the time (IPOPT was 12-17 s of a 16-20 s PID design under load): docs/benchmarks.md."""
-
-
-@dataclass(frozen=True)
-class Design:
-    """A tuned design and everything a gain file records about how it was found."""
-
-    axis: str
-    controller: str
-    gains: dict[str, Any]
-    parameters: dict[str, Any]  #: Q and R where the family uses them
-    servo: ServoGains | ModelFollowingGains | MpcGains  #: the law as it runs
-    assessment: Assessment
-    certificate: dict[str, Any]
-    method: str
-    stages: list[dict[str, Any]]  #: score after each stage
-    simulations: int  #: step responses simulated
-    wall_time: float  #: [s]
-    seed: int
-    cases: list[Scenario]
-    reused_from: str | None = None  #: the axis whose search produced these gains, if not this one
-    goal: dict[str, Any] | None = None  #: the asked goal and whether it was met (``tune design --settling/--objective``)
-    theta: NDArray[np.float64] | None = None  #: the searched parameters it came from (a warm start for a front's next point)
 
 
 def _free_parameters(fam: Family) -> tuple[list[tuple[int, ...]], list[int]] | None:
@@ -103,6 +82,7 @@ def design(
     effort: float = 1.0,
     warm: Sequence[NDArray[np.float64]] = (),
     extra: Sequence[Scenario] = (),
+    problem: Problem | None = None,
 ) -> Design:
     """Tune ``controller`` on ``axis`` of ``rig`` against ``spec`` over its uncertainty set.
 
@@ -112,20 +92,21 @@ def design(
     (:mod:`tuner.design.goal`; None: the family's default, as before issue 11). ``effort`` scales the
     search's budget (Sobol candidates, candidates kept, Nelder-Mead evaluations, IPOPT starts), e.g. 0.25 for
     a front's interior points. ``extra`` scenarios (interior plants the worst-case search found,
-    :mod:`tuner.design.worst_case`) join the set after its vertices.
+    :mod:`tuner.design.worst_case`) join the set after its vertices. ``problem`` is the job's scenario sets, built
+    once (:class:`tuner.design.problem.Problem`; None: built here from ``rig`` and ``spec``).
     """
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
 
         return design_mpc(
             rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort, warm=warm,
-            extra=extra,
+            extra=extra, problem=problem,
         )  # fmt: skip
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
     fam = family(controller, axis, rig)
-    cases = scenarios(rig, axis, spec.robustness) + list(extra)
+    cases = (problem.scenarios(axis) if problem is not None else scenarios(rig, axis, spec.robustness)) + list(extra)
     searched = cases[:1] if nominal_only else cases  # the nominal scenario is the first
     full = scenario_batch(searched, rig.sample_time)
     subset = scenario_batch(searched[::4], rig.sample_time)
@@ -135,8 +116,10 @@ def design(
     # the 2-DOF's speed-first search also asks for a stable loop with the filter, within the command-noise floor
     # (its scale: a speed-first score above 1 meets every requirement; the other goals leave it to the claim)
     stability = TIME_CONSTANT if speed_first and aim.kind == "fast" else None
-    judge = Judge(fam, full, req, objective=score_fn, stability=stability, margins=margin_term(req, full, aim))
-    envelope_req = dataclasses.replace(req, settling_time=min(req.settling_time, aim.target))  # IPOPT's bands
+    aimed = req.capped()  # the search aims below the recommendation rule's caps where the axis states no limit
+    judge = Judge(fam, full, aimed, objective=score_fn, stability=stability, margins=margin_term(aimed, full, aim),
+                  disturbance=disturbance_term(aimed, searched, full, aim))  # fmt: skip
+    envelope_req = dataclasses.replace(aimed, settling_time=min(req.settling_time, aim.target))  # IPOPT's bands
     stages: list[dict[str, Any]] = []
     candidates, keep = max(64, round(SCREEN_CANDIDATES * effort)), max(8, round(SCREEN_KEEP * effort))
     evaluations = max(20, round(POLISH_EVALUATIONS * effort))
@@ -218,6 +201,7 @@ def design(
            "Nelder-Mead through the continuous Riccati map" if free is None else
            "IPOPT step-response envelope refinement (tuner.design.envelope) and Nelder-Mead polish on the exact judge")
         + f"; objective: {objective}" + (MARGINS_NOTE if judge.margins is not None else "")
+        + (DISTURBANCE_NOTE if judge.disturbance is not None else "")
     )  # fmt: skip
     return Design(
         axis, controller, gains, params, servo, assessment, certificate, method, stages,

@@ -21,20 +21,23 @@ from typing import Any
 import numpy as np
 
 from plant.rig import Rig
-from tuner.design.axis import Design
 from tuner.design.interior import interior_check
+from tuner.design.problem import Problem
+from tuner.design.tuned import Design
 from tuner.judge.command_noise import NOISE_NOTE, command_noise
 from tuner.judge.spec import Spec
-from tuner.sweep.noise import noise_of
+from tuner.sweep.imu_noise import noise_of
 
 __all__ = ["claimed"]
 
 
-def claimed(d: Design, rig: Rig, spec: Spec) -> Design:
-    """``d`` with its assessment extended by the interior check and the command-noise requirement (module docstring)."""
+def claimed(d: Design, rig: Rig, spec: Spec, problem: Problem | None = None) -> Design:
+    """``d`` with its assessment extended by the interior check and the command-noise requirement (module docstring);
+    ``problem`` holds the job's boxes, built once (:class:`tuner.design.problem.Problem`)."""
     req = spec.requirements(d.axis)
     a = d.assessment
-    interior = interior_check(d.servo, rig, d.axis, spec.robustness, req)
+    bx = problem.box(d.axis) if problem is not None else None
+    interior = interior_check(d.servo, rig, d.axis, spec.robustness, req, bx=bx)
     noise = noise_of(rig)
     rms = command_noise(d.servo, [c.discrete(rig.sample_time) for c in d.cases], d.axis != "yaw", noise)
     worst = int(np.argmax(np.nan_to_num(rms, nan=math.inf)))

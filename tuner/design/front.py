@@ -33,8 +33,10 @@ import numpy as np
 from plant.rig import Rig
 from tuner.design.axis import Design, design
 from tuner.design.claim import claimed
-from tuner.design.goal import Goal
+from tuner.design.goal import Goal, goal_for
 from tuner.design.parallel import Submit, inline
+from tuner.design.problem import Problem
+from tuner.design.promise import default_design
 from tuner.design.recommend import disk_margin, settling
 from tuner.judge.spec import Spec
 
@@ -103,6 +105,7 @@ def non_dominated(designs: list[Design]) -> list[Design]:
 def trace_front(
     rig: Rig, spec: Spec, axis: str, controller: str, n: int, *, seed: int = 0, nominal_only: bool = False,
     progress: Callable[[str], None] | None = None, effort: float = 1.0, submit: Submit = inline,
+    problem: Problem | None = None,
 ) -> Front:  # fmt: skip
     """Search ``n`` designs of ``controller`` on ``axis`` and keep the front (module docstring).
 
@@ -112,8 +115,14 @@ def trace_front(
     """
     check_front_size(n)
     started = time.perf_counter()
-    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress)
-    ends = [submit(design, rig, spec, axis, controller, goal=Goal(g), effort=effort, **run) for g in ("robust", "fast")]
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress, problem=problem)
+    # the end the family's search aims for without a goal is the default run's own design (the same for the same seed),
+    # so that the front judges the design `tune design` writes without --front
+    default = goal_for(controller, None).kind
+    ends = [
+        submit(default_design, rig, spec, axis, controller, effort=effort, **run) if g == default else
+        submit(design, rig, spec, axis, controller, goal=Goal(g), effort=effort, **run) for g in ("robust", "fast")
+    ]  # fmt: skip
     robust, fast = (f.result() for f in ends)
     searched = [fast, robust]
     if fast.assessment.passed and robust.assessment.passed and settling(fast) < settling(robust):
@@ -127,7 +136,8 @@ def trace_front(
             pending = [submit(design, rig, spec, axis, controller, goal=goal, effort=budget, **run) for goal in interior]
             searched += [f.result() for f in pending]
     # beyond the scenarios: interior plants and command noise
-    searched = [f.result() for f in [submit(claimed, d, rig, spec) for d in searched]]
+    claims = [None if d.assessment.claims else submit(claimed, d, rig, spec, problem) for d in searched]  # the default
+    searched = [d if c is None else c.result() for d, c in zip(searched, claims, strict=True)]  # end comes claimed
     points = non_dominated(searched)
     failing = sum(not d.assessment.passed for d in searched)
     if not points:  # the most robust failing design stands for the family: kept, so not counted as dropped

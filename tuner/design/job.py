@@ -13,17 +13,19 @@ from pathlib import Path
 from typing import Any
 
 from plant.rig import AXES, Rig
-from plant.uncertainty import judged_spreads, robustness_for
+from plant.uncertainty import judged_spreads
 from runtime.laws import CONTROLLERS
-from tuner.design.axis import Design
 from tuner.design.claim import claimed
 from tuner.design.front import Front, front_csv, front_file, trace_front
-from tuner.design.knob import design_to
+from tuner.design.knob import design_to, promised
 from tuner.design.parallel import Submit, pool, workers
 from tuner.design.plot import plot_axis
+from tuner.design.problem import Problem
+from tuner.design.promise import default_design, kept
 from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
-from tuner.design.worst_case import tune_robustly
+from tuner.design.tuned import Design
 from tuner.gainfile import VERSION, GainFile, write_gain_file
+from tuner.gains_text import gains_text
 from tuner.judge.paper_table import table_3_markdown
 from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
 from tuner.judge.spec import Requirements, Spec
@@ -36,6 +38,7 @@ __all__ = [
     "DesignJob",
     "controllers_for",
     "gain_file_of",
+    "searched",
     "is_design_output",
     "run_design_job",
     "uncertainty_note",
@@ -142,7 +145,7 @@ def run_design_job(
     ``front`` the number of designs of each family's front (:mod:`tuner.design.front`), written under
     ``front/`` with ``front.csv`` and ``front-<axis>.png``; the family's gain file is then its front's
     recommended point. Each axis's recommendation follows :data:`tuner.design.recommend.RULE`. ``effort`` scales
-    the budget of the knob's and the front's searches (:func:`tuner.design.axis.design`; tests use less). ``jobs`` is
+    the budget of every search (:func:`tuner.design.axis.design`; tests use less). ``jobs`` is
     the number of processes the searches run on (None: one per CPU; :mod:`tuner.design.parallel`, which also says when
     it falls back to one); the results are the same on any number.
     """
@@ -161,7 +164,9 @@ def run_design_job(
     jobs = workers(jobs, len(searches) * (2 if front else 1))  # a front's two ends are searched at once
     say = progress or (lambda _msg: None)
     # on workers, a search's own progress messages stay there; this process says which search finished
-    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress if jobs == 1 else None)
+    problem = Problem.build(rig, spec, [a for a, _ in plan])  # the scenario sets and boxes, built once for the job
+    run: dict[str, Any] = dict(seed=seed, nominal_only=nominal_only, progress=progress if jobs == 1 else None,
+                               problem=problem)  # fmt: skip
     order = sorted(range(len(searches)), key=lambda i: -_COST.get(searches[i][1], 1.0))  # the longest first
     found: dict[tuple[str, str], tuple[Design, Front | None]] = {}
     pngs: dict[str, Future[dict[str, bytes]]] = {}
@@ -194,14 +199,14 @@ def run_design_job(
     designs = [found[entry][0] for entry in plan]
     fronts = [f for entry in plan if (f := found[entry][1]) is not None]
     axes = list(dict.fromkeys(d.axis for d in designs))
-    recommendations = {a: _recommendation(a, designs, fronts) for a in axes}
+    recommendations = {a: _recommendation(a, designs, fronts, spec.requirements(a)) for a in axes}
     recommended = {a: r.chosen for a, r in recommendations.items()}
     with target.staged() as stage:
         for d in designs:
-            write_gain_file(stage / f"{d.axis}-{d.controller}.json", gain_file_of(d, rig, spec, nominal_only))
+            write_gain_file(stage / f"{d.axis}-{d.controller}.json", gain_file_of(d, rig, spec, nominal_only, problem))
         for f in fronts:
             for d in f.points:
-                write_gain_file(stage / front_file(d), gain_file_of(d, rig, spec, nominal_only))
+                write_gain_file(stage / front_file(d), gain_file_of(d, rig, spec, nominal_only, problem))
         if fronts:
             (stage / "front.csv").write_text(front_csv(fronts))
         for png, data in images.items():
@@ -235,9 +240,25 @@ def _two_disk_margins(spec: Spec, axes: Sequence[str]) -> str:
         f"any scenario fails the spec, like a missed settling time. The rule's floor ({DISK_MARGIN_FLOOR:g}) is not "
         f"a requirement: it only decides which passing design is recommended, the fastest one that also keeps "
         f"{DISK_MARGIN_FLOOR:g}, the textbook nominal target (about ±4.4 dB and ±28 deg at once); a design between "
-        f"the two passes the spec but is not the rule's first choice; if no passing design keeps the floor, the rule "
-        f"falls back to the most robust one."
+        f"the two passes the spec but is not the rule's first choice; if no passing design keeps every floor, the rule "
+        f"gives them up in the order it states, the disk margin's last, and says which one its choice misses."
     )
+
+
+def _caps_lines(spec: Spec, axes: Sequence[str]) -> list[str]:
+    """The rule's caps on the axes whose spec states no overshoot or peak |u| limit, as a paragraph (empty if none)."""
+    caps = []
+    for a in axes:
+        req = spec.requirements(a)
+        if math.isinf(req.overshoot):
+            caps.append(f"{a} overshoot <= {req.overshoot_cap:g} % (`overshoot_cap`)")
+        if math.isinf(req.u_max):
+            caps.append(f"{a} peak |u| <= {req.peak_u_cap:g} PWM (`peak_u_cap`)")
+    if not caps:
+        return []
+    return [f"The spec states no limit here, so the rule applies its caps (set them per axis in the spec file): "
+            f"{'; '.join(caps)}. A cap is not a requirement (a design above it still passes), but the searches aim "
+            "below it and the rule passes over a design above it while another is within.", ""]  # fmt: skip
 
 
 def _goal_lines(designs: Sequence[Design]) -> list[str]:
@@ -251,7 +272,8 @@ def _goal_lines(designs: Sequence[Design]) -> list[str]:
         what = f"worst-case settling <= {g['settling_target']:.3g} s" if "settling_target" in g else ""
         if "objective" in g:
             what = f"--objective {g['objective']}" + (f" ({what})" if what else "")
-        text = "met" if g.get("met") else f"**not met**: {g.get('note', 'the design fails the spec')}"
+        text = (f"met ({g['note']})" if "note" in g else "met") if g.get("met") else (
+            f"**not met**: {g.get('note', 'the design fails the spec')}")  # fmt: skip
         out.append(f"- `{d.axis}-{d.controller}.json`, {what}: {text} (worst-case settling {settling(d):.3f} s).")
     return [*out, ""]
 
@@ -283,35 +305,42 @@ def _tuned(
     if knob["front"]:
         # the points are claimed in trace_front, before the front is filtered (interior plants, command noise)
         traced = trace_front(rig, spec, axis, controller, knob["front"], effort=knob["effort"], submit=submit, **run)
-        out: list[tuple[Design, Front | None]] = [(recommend(traced.points).chosen, traced)]
+        out: list[tuple[Design, Front | None]] = [(recommend(traced.points, spec.requirements(axis)).chosen, traced)]
         if mirrored:
-            claims = [submit(_mirrored, p, rig, spec) for p in traced.points]
+            claims = [submit(_mirrored, p, rig, spec, run["problem"]) for p in traced.points]
             points = [c.result() for c in claims]
-            out.append((recommend(points).chosen, dataclasses.replace(traced, axis="roll", points=points, wall_time=0.0)))
+            roll = recommend(points, spec.requirements("roll")).chosen
+            out.append((roll, dataclasses.replace(traced, axis="roll", points=points, wall_time=0.0)))
         return out
-    d = submit(_searched, rig, spec, axis, controller, run, knob).result()
-    return [(d, None), (submit(_mirrored, d, rig, spec).result(), None)] if mirrored else [(d, None)]
+    d = submit(searched, rig, spec, axis, controller, run, knob).result()
+    return [(d, None), (submit(_mirrored, d, rig, spec, run["problem"]).result(), None)] if mirrored else [(d, None)]
 
 
-def _searched(rig: Rig, spec: Spec, axis: str, controller: str, run: dict[str, Any], knob: dict[str, Any]) -> Design:
-    """One design of the plan (with ``--settling``/``--objective``: the knob's), claimed beyond its scenarios."""
-    if knob["settling_target"] is not None or knob["objective"] is not None:
-        d = design_to(rig, spec, axis, controller, settling_target=knob["settling_target"], objective=knob["objective"],
-                      effort=knob["effort"], **run)  # fmt: skip
-    else:
-        d = tune_robustly(rig, spec, axis, controller, **run)
-    return claimed(d, rig, spec)  # beyond the scenarios: interior plants and command noise
+def searched(rig: Rig, spec: Spec, axis: str, controller: str, run: dict[str, Any], knob: dict[str, Any]) -> Design:
+    """One design of the plan, claimed beyond its scenarios (interior plants and command noise).
+
+    With ``--settling``/``--objective`` the knob's search runs beside the default one (the design `tune design` without
+    the option writes, the same for the same seed), and the design written is the one that keeps the knob's promise
+    over both (:func:`tuner.design.promise.kept`): ``fast`` is never slower than the default, and a failing design is
+    written only if neither passes.
+    """
+    default = default_design(rig, spec, axis, controller, effort=knob["effort"], **run)
+    if knob["settling_target"] is None and knob["objective"] is None:
+        return default
+    asked = claimed(design_to(rig, spec, axis, controller, settling_target=knob["settling_target"],
+                              objective=knob["objective"], effort=knob["effort"], **run), rig, spec, run["problem"])  # fmt: skip
+    return kept(asked, [asked, default], promised(asked.goal or {}))
 
 
-def _mirrored(pitch: Design, rig: Rig, spec: Spec) -> Design:
+def _mirrored(pitch: Design, rig: Rig, spec: Spec, problem: Problem) -> Design:
     """The pitch design reused on roll, judged on roll's scenarios and claimed there."""
-    return claimed(_mirror(pitch, rig, spec), rig, spec)
+    return claimed(_mirror(pitch, rig, spec, problem), rig, spec, problem)
 
 
-def _recommendation(axis: str, designs: Sequence[Design], fronts: Sequence[Front]) -> Recommendation:
+def _recommendation(axis: str, designs: Sequence[Design], fronts: Sequence[Front], req: Requirements) -> Recommendation:
     """The axis's recommendation among its fronts' points (with ``--front``), else among its designs."""
     points = [p for f in fronts if f.axis == axis for p in f.points]
-    return recommend(points if fronts else [d for d in designs if d.axis == axis])
+    return recommend(points if fronts else [d for d in designs if d.axis == axis], req)
 
 
 def _axis_pngs(
@@ -325,7 +354,7 @@ def _axis_pngs(
 
     designs = [d for d, _ in results]
     fronts = [f for _, f in results if f is not None]
-    chosen = _recommendation(axis, designs, fronts).chosen
+    chosen = _recommendation(axis, designs, fronts, req).chosen
     mark = chosen.controller if any(d is chosen for d in designs) else None  # a front point of another family: none
     with tempfile.TemporaryDirectory() as tmp:
         paths = [
@@ -346,11 +375,10 @@ def _symmetric(rig: Rig, spec: Spec) -> bool:
     return rig.models["roll"] == rig.models["pitch"] and spec.axes.get("roll") == spec.axes.get("pitch")
 
 
-def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
-    from plant.uncertainty import scenarios
+def _mirror(pitch: Design, rig: Rig, spec: Spec, problem: Problem) -> Design:
     from tuner.judge.assess import assess_on
 
-    cases = scenarios(rig, "roll", spec.robustness)[: len(pitch.cases)]
+    cases = problem.scenarios("roll")[: len(pitch.cases)]
     assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True, rig=rig)
     method = (
         f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"
@@ -360,8 +388,9 @@ def _mirror(pitch: Design, rig: Rig, spec: Spec) -> Design:
     )
 
 
-def gain_file_of(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFile:
-    """The gain file of a claimed design (:func:`tuner.design.claim.claimed`), with its digest: what `tune design` writes."""
+def gain_file_of(d: Design, rig: Rig, spec: Spec, nominal_only: bool, problem: Problem) -> GainFile:
+    """The gain file of a claimed design (:func:`tuner.design.claim.claimed`), with its digest: what `tune design` writes;
+    ``problem``: the job's (:class:`tuner.design.problem.Problem`), whose uncertainty set the claim was judged on."""
     a = d.assessment
     design_block = {
         **d.parameters,
@@ -372,7 +401,7 @@ def gain_file_of(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFil
         "wall_time": round(d.wall_time, 3),
         "stages": d.stages,
         "searched_on": "the nominal model only (--nominal)" if nominal_only else "the uncertainty set",
-        "uncertainty_set": _uncertainty_set(rig, spec, d.axis),  # what predicted and pass were judged on, always
+        "uncertainty_set": problem.uncertainty[d.axis],  # what predicted and pass were judged on, always
     }
     if d.goal:
         design_block["goal"] = d.goal  # the knob or front this design answers (tune design --settling/--objective/--front)
@@ -388,18 +417,6 @@ def gain_file_of(d: Design, rig: Rig, spec: Spec, nominal_only: bool) -> GainFil
     }
     # the digest binds the claim in `predicted` to the content it was judged on (gains, axis, loop, spec, rig)
     return GainFile(d.axis, d.controller, rig.sample_time, rig.u_max, d.gains, extra).with_digest()
-
-
-def _uncertainty_set(rig: Rig, spec: Spec, axis: str) -> dict[str, Any]:
-    """The robustness the scenarios were built from, with the spec's and the rig file's range of each coefficient."""
-    rob = robustness_for(rig, axis, spec.robustness)
-    out: dict[str, Any] = {f.name: getattr(rob, f.name) for f in dataclasses.fields(rob)}
-    spreads = judged_spreads(rig, axis, spec.robustness)
-    out["rule"] = "each coefficient's spread is the wider of the spec's and the rig file's identified one (their union)"
-    out["spreads_from"] = {s.name: s.source for s in spreads}
-    out["spec_spreads"] = {s.name: s.spec for s in spreads}
-    out["identified_spreads"] = {s.name: {"value": s.identified, "table": s.table} for s in spreads if s.identified is not None}
-    return out
 
 
 def uncertainty_note(rig: Rig, spec: Spec, axis: str) -> str:
@@ -422,6 +439,22 @@ def uncertainty_note(rig: Rig, spec: Spec, axis: str) -> str:
                 "and does not replace it)")  # fmt: skip
     return (f"{axis} judged on {judged} (the wider of the spec's and the rig file's identified [{table}]{follows} "
             f"{data}: {', '.join(wider)} from the data)")  # fmt: skip
+
+
+def _gains_lines(designs: Sequence[Design], fronts: Sequence[Front]) -> list[str]:
+    """summary.md's section with the gains of every design written, front points included (:func:`gains_text`)."""
+    lines = ["## Gains", "", "What each gain file puts on the rig (its `gains` block; Q and R where the family uses them; "
+             "a sequence longer than a few numbers by its length and peak).", "", "| design | gains |", "|---|---|"]  # fmt: skip
+    for d in designs:
+        lines.append(f"| `{d.axis}-{d.controller}.json` | {_md(gains_text(d.gains, d.parameters))} |")
+    for f in fronts:
+        for p in f.points:
+            lines.append(f"| `{front_file(p)}` | {_md(gains_text(p.gains, p.parameters))} |")
+    return [*lines, ""]
+
+
+def _md(cell: str) -> str:
+    return cell.replace("|", "\\|")
 
 
 def _beyond_the_vertices(designs: Sequence[Design]) -> list[str]:
@@ -473,6 +506,7 @@ def _summary(
         "input (worst peak deviation, worst recovery into the band):",
         "",
         robustness_markdown(rows, {axis: spec.requirements(axis) for axis in {d.axis for d in designs}}),
+        *_gains_lines(designs, fronts),
         *_goal_lines(designs),
         *_front_lines(fronts),
         "## Recommended",
@@ -481,6 +515,7 @@ def _summary(
         "",
         _two_disk_margins(spec, [*recommendations]),
         "",
+        *_caps_lines(spec, [*recommendations]),
     ]
     for axis, r in recommendations.items():
         d = r.chosen

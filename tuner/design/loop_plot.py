@@ -18,7 +18,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure  # not pyplot: no global figures; .png saves through Agg
 
-from tuner.design.axis import Design
+from tuner.design.tuned import Design
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.linear_law import linear_law
 from tuner.judge.loop_frequency import loop_response

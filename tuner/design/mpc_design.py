@@ -23,11 +23,12 @@ from plant.errors import InputError
 from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
-from tuner.design.axis import Design
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import FLOORS, MARGINS_NOTE
 from tuner.design.mpc_search import OVERSHOOT_FLOOR, osqp_check, search
 from tuner.design.objective import score
+from tuner.design.problem import Problem
+from tuner.design.tuned import Design
 from tuner.gainfile_mpc import mpc_record
 from tuner.judge.assess import assess_on
 from tuner.judge.metrics import METRICS
@@ -97,6 +98,7 @@ def check_axis(axis: str) -> None:
 def design_mpc(
     rig: Rig, spec: Spec, axis: str, *, seed: int = 0, nominal_only: bool = False, progress: Callable[[str], None] | None = None,
     goal: Goal | None = None, effort: float = 1.0, warm: Sequence[np.ndarray] = (), extra: Sequence[Scenario] = (),
+    problem: Problem | None = None,
 ) -> Design:  # fmt: skip
     """Tune the MPC of ``axis`` (pitch or roll) of ``rig`` against ``spec`` over its uncertainty set (and ``extra``).
 
@@ -108,7 +110,7 @@ def design_mpc(
     say = progress or (lambda _msg: None)
     started = time.perf_counter()
     req = spec.requirements(axis)
-    cases = scenarios(rig, axis, spec.robustness) + list(extra)
+    cases = (problem.scenarios(axis) if problem is not None else scenarios(rig, axis, spec.robustness)) + list(extra)
     searched = cases[:1] if nominal_only else cases
     model = prediction_model(rig, axis)
     say(f"{axis} mpc: Sobol screening and Nelder-Mead on the weights, horizon and observer noise")
@@ -116,7 +118,7 @@ def design_mpc(
     score_fn, objective = mpc_objective(aim)
     candidates, evaluations = max(16, round(CANDIDATES * effort)), max(12, round(POLISH_EVALUATIONS * effort))
     choice = search(
-        model, searched, req, rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
+        model, searched, req.capped(), rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
         objective=score_fn, warm=warm, goal=aim,
     )  # fmt: skip
     stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure  # not pyplot: no global figures; .png saves through Agg
 
-from tuner.design.axis import Design
+from tuner.design.tuned import Design
 from tuner.judge.disturbance import trajectories
 from tuner.judge.spec import Requirements
 

@@ -34,7 +34,7 @@ from tuner.judge.loop_stability import command_noise_batch
 from tuner.judge.margins import loop_margins
 from tuner.judge.robust_verdict import robust_margins
 from tuner.judge.spec import Requirements
-from tuner.sweep.noise import default_noise
+from tuner.sweep.imu_noise import default_noise
 from tuner.sweep.plan import Design, Plan
 from tuner.sweep.sampling import Draws, Space
 from tuner.sweep.zoh import scenario_batch
@@ -83,7 +83,7 @@ class RobustJudge:
         batch = scenario_batch(draws, space, self.sample_time)
         req = self.requirements
         margins = loop_margins(self.law, batch)
-        names, rel, _ = robust_margins(req, margins, None)
+        names, rel, _ = robust_margins(req, margins, None, nominal_first=False)  # random plants: no nominal one
         values = [margins.value(n) for n in names]
         cols = [rel[:, j] for j in range(rel.shape[1])]
         if self.noise_row is not None:

@@ -202,7 +202,7 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
         designs = _with_partners(designs)
     noise = None
     if options.noise:
-        from tuner.sweep.noise import noise_of
+        from tuner.sweep.imu_noise import noise_of
 
         noise = noise_of(rig)
     nonlinear = None
