@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.quadtune-installed
 
-.PHONY: run test spec bench lint lock clean firmware firmware-test firmware-sketch
+.PHONY: run test spec bench lint lock clean firmware firmware-test firmware-sketch firmware-m3 firmware-due
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
@@ -25,7 +25,7 @@ run: $(STAMP)
 
 # The suite on every core (pytest-xdist), a test file per worker so that a module's fixtures are built once;
 # `.venv/bin/python -m pytest <file>` runs one file in this process.
-test: firmware-test $(STAMP)
+test: firmware-test firmware-m3 firmware-due $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # The rig firmware's portable core (firmware/core), built with the system cc: its unit tests read the
@@ -87,3 +87,31 @@ lock:
 
 clean:
 	rm -rf $(VENV) $(FW_BUILD)
+
+# The core's C tests on the Cortex-M3 instruction set (issue 21): built for the Due's CPU (-mcpu=cortex-m3, no FPU)
+# with full newlib and with newlib-nano, in 96 kB of RAM (the Due's), and run on QEMU's mps2-an385 with
+# semihosting (firmware/m3: the startup file, the linker script, the system calls). Without Debian's
+# gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm: one line and success (.ci/run installs them).
+M3_BUILD := $(FW_BUILD)/m3
+M3_FLAGS := -mcpu=cortex-m3 -mthumb -mfloat-abi=soft -std=c99 -O2 -Wall -Wextra -Wpedantic -Werror \
+	-ffunction-sections -fdata-sections
+M3_LINK := -nostartfiles -T firmware/m3/mps2_an385.ld -Wl,--gc-sections
+M3_RT := firmware/m3/startup.c firmware/m3/semihost.c
+M3_TOOLS := $(ARM_CC) qemu-system-arm
+M3_MISSING = $(shell for t in $(M3_TOOLS); do command -v $$t >/dev/null 2>&1 || printf '%s ' $$t; done; \
+	printf 'int main(void){return 0;}' | $(ARM_CC) -x c - -o /dev/null -specs=nosys.specs 2>/dev/null || printf 'newlib')
+QEMU_M3 := timeout 120 qemu-system-arm -M mps2-an385 -display none -monitor none -serial null -semihosting-config enable=on,target=native
+
+$(M3_BUILD)/test_core-%.elf: $(FW_CORE) firmware/tests/test_core.c firmware/tests/json_min.c $(FW_HEADERS) $(M3_RT) firmware/m3/semihost.h firmware/m3/mps2_an385.ld
+	@mkdir -p $(M3_BUILD)
+	$(ARM_CC) $(M3_FLAGS) $(if $(filter nano,$*),-specs=nano.specs) $(M3_LINK) -o $@ $(M3_RT) $(FW_CORE) \
+		firmware/tests/test_core.c firmware/tests/json_min.c -lm
+
+firmware-m3:
+ifeq ($(strip $(M3_MISSING)),)
+	@$(MAKE) --no-print-directory $(M3_BUILD)/test_core-newlib.elf $(M3_BUILD)/test_core-nano.elf
+	@for v in newlib nano; do printf 'cortex-m3 (%s): ' $$v; \
+		$(QEMU_M3),arg=test_core,arg=firmware/vectors.json -kernel $(M3_BUILD)/test_core-$$v.elf || exit 1; done
+else
+	@echo "make firmware-m3: $(strip $(M3_MISSING)) not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm): the Cortex-M3 tests skipped"
+endif
