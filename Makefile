@@ -115,3 +115,10 @@ ifeq ($(strip $(M3_MISSING)),)
 else
 	@echo "make firmware-m3: $(strip $(M3_MISSING)) not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm): the Cortex-M3 tests skipped"
 endif
+
+# One worst-case tick (firmware/tests/bench_tick.c) counted in instructions under QEMU -icount (bench_icount.c):
+# built -Os as the Arduino IDE builds the sketch; tests/firmware/test_m3.py holds it to its budget.
+$(M3_BUILD)/bench_tick.elf: $(FW_CORE) firmware/tests/bench_tick.c firmware/m3/bench_icount.c $(FW_HEADERS) $(M3_RT) firmware/m3/semihost.h firmware/m3/mps2_an385.ld
+	@mkdir -p $(M3_BUILD)
+	$(ARM_CC) $(filter-out -O2,$(M3_FLAGS)) -Os -DQT_BENCH_MARKS -specs=nano.specs $(M3_LINK) -o $@ $(M3_RT) $(FW_CORE) \
+		firmware/tests/bench_tick.c firmware/m3/bench_icount.c -lm

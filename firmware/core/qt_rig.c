@@ -81,7 +81,14 @@ static void trip(qt_rig_t *rig, uint8_t fault)
     send_status(rig);
 }
 
-static int is_finite(float v) { return v == v && v - v == 0.0f; } /* NaN != NaN; inf - inf is NaN */
+/* Neither NaN nor infinite: an exponent field below all ones (IEEE-754 binary32). A test of the bits, not float
+ * arithmetic: on the Due's Cortex-M3 (no FPU) a float compare or subtract is a library call of 20-60 instructions. */
+static int is_finite(float v)
+{
+    uint32_t bits;
+    memcpy(&bits, &v, sizeof bits);
+    return (bits & 0x7F800000u) != 0x7F800000u;
+}
 
 static float clamp_pwm(float v) { return v < 0.0f ? 0.0f : (v > QT_PWM_MAX ? QT_PWM_MAX : v); }
 

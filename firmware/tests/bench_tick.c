@@ -6,6 +6,16 @@
 
 #include "../core/qt_rig.h"
 
+/* Marks around each tick: no-ops on the host; the Cortex-M3 build (firmware/m3/bench_icount.c, QT_BENCH_MARKS)
+ * counts the instructions between them under QEMU -icount. */
+#ifdef QT_BENCH_MARKS
+void qt_bench_begin(void);
+void qt_bench_end(void);
+#else
+static void qt_bench_begin(void) {}
+static void qt_bench_end(void) {}
+#endif
+
 static void sink(void *ctx, const uint8_t *bytes, size_t n) { (void)ctx; (void)bytes; (void)n; }
 
 int main(int argc, char **argv)
@@ -22,9 +32,11 @@ int main(int argc, char **argv)
     for (int k = 1; k <= ticks; ++k) {
         uint32_t t = (uint32_t)k * 10000u;
         qt_sample_t s = {t, {0.1f, -0.2f, -9.8f}, {0.01f, -0.02f, 0.03f}};
+        qt_bench_begin();
         qt_rig_receive(&rig, motors, qt_encode(QT_MOTORS, (uint16_t)k, p, 16, motors), t - 5000u);
         qt_rig_receive(&rig, heartbeat, qt_encode(QT_HEARTBEAT, (uint16_t)k, p, 4, heartbeat), t - 4000u);
         qt_rig_tick(&rig, &s, t);
+        qt_bench_end();
     }
     printf("%d ticks, state %u\n", ticks, rig.state);
     return 0;
