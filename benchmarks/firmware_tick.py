@@ -152,10 +152,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ticks", type=int, default=3, help="ticks run; the last is counted")
     parser.add_argument("--top", type=int, default=8, help="functions listed by their share")
+    parser.add_argument("--elf", type=Path, help="an image built elsewhere (another revision's); default: make this one")
     args = parser.parse_args()
-    subprocess.run(["make", "-s", str(ELF.relative_to(ROOT))], cwd=ROOT, check=True)
-    insns = disassembly(ELF)
-    runs = trace(ELF, args.ticks)
+    elf = args.elf
+    if elf is None:
+        subprocess.run(["make", "-s", str(ELF.relative_to(ROOT))], cwd=ROOT, check=True)
+        elf = ELF
+    insns = disassembly(elf)
+    runs = trace(elf, args.ticks)
     pcs = runs[-1]
     shares = collections.Counter(insns[pc].function for pc in pcs)
     print(f"instructions per tick (ticks 2..{len(runs)}): {[len(r) for r in runs[1:]]}")
