@@ -122,3 +122,41 @@ $(M3_BUILD)/bench_tick.elf: $(FW_CORE) firmware/tests/bench_tick.c firmware/m3/b
 	@mkdir -p $(M3_BUILD)
 	$(ARM_CC) $(filter-out -O2,$(M3_FLAGS)) -Os -DQT_BENCH_MARKS -specs=nano.specs $(M3_LINK) -o $@ $(M3_RT) $(FW_CORE) \
 		firmware/tests/bench_tick.c firmware/m3/bench_icount.c -lm
+
+# The sketch gate (issue 21): the unchanged firmware/quadtune_due/quadtune_due.ino, compiled as the Arduino IDE
+# does (-Os, Arduino.h included first) against firmware/due, a thin SAM3X8E layer (UART, PWM, TWI1, WDT, PMC,
+# SysTick: registers in firmware/due/sam3x8e.h, checked against Atmel's SVD by tests/firmware/test_sam3x8e.py),
+# linked for the Due's memory map (flash 0x00080000, SRAM 0x20070000), and its flash and RAM held to budgets.
+# What it proves and what it does not: firmware/README.md, "The sketch gate".
+DUE_BUILD := $(FW_BUILD)/due
+DUE_FLAGS := -mcpu=cortex-m3 -mthumb -mfloat-abi=soft -Os -ffunction-sections -fdata-sections -Wall -Wextra -Werror
+DUE_CXX := -std=gnu++11 -fno-exceptions -fno-rtti -fno-threadsafe-statics -fno-use-cxa-atexit
+DUE_LAYER := $(wildcard firmware/due/*.cpp)
+DUE_FLASH_BUDGET := 32768
+DUE_RAM_BUDGET := 8192
+DUE_TOOLS := $(ARM_CC) arm-none-eabi-g++ arm-none-eabi-size
+DUE_MISSING = $(shell for t in $(DUE_TOOLS); do command -v $$t >/dev/null 2>&1 || printf '%s ' $$t; done; \
+	printf 'int main(void){return 0;}' | $(ARM_CC) -x c - -o /dev/null -specs=nosys.specs 2>/dev/null || printf 'newlib')
+
+$(DUE_BUILD)/quadtune_due.elf: firmware/quadtune_due/quadtune_due.ino firmware/quadtune_due/rig_config.h $(FW_CORE) \
+		$(wildcard firmware/core/*.h) $(DUE_LAYER) $(wildcard firmware/due/*.h) firmware/due/due.ld
+	@mkdir -p $(DUE_BUILD)
+	@for f in $(FW_CORE); do $(ARM_CC) $(DUE_FLAGS) -std=c99 -c $$f -o $(DUE_BUILD)/$$(basename $$f .c).o || exit 1; done
+	@for f in $(DUE_LAYER); do arm-none-eabi-g++ $(DUE_FLAGS) $(DUE_CXX) -c $$f -o $(DUE_BUILD)/$$(basename $$f .cpp).o || exit 1; done
+	@# the rig name is a NUL-padded field, not a C string: strncpy filling it to the last byte is meant
+	arm-none-eabi-g++ $(DUE_FLAGS) $(DUE_CXX) -Wno-stringop-truncation -x c++ -include Arduino.h -Ifirmware/due -Ifirmware/core \
+		-c firmware/quadtune_due/quadtune_due.ino -o $(DUE_BUILD)/quadtune_due.o
+	arm-none-eabi-g++ -mcpu=cortex-m3 -mthumb -mfloat-abi=soft -nostartfiles -T firmware/due/due.ld -Wl,--gc-sections \
+		-specs=nano.specs -specs=nosys.specs -o $@ $(DUE_BUILD)/*.o -lm
+
+firmware-due:
+ifeq ($(strip $(DUE_MISSING)),)
+	@$(MAKE) --no-print-directory -s $(DUE_BUILD)/quadtune_due.elf
+	@arm-none-eabi-size -A -d $(DUE_BUILD)/quadtune_due.elf | awk -v fb=$(DUE_FLASH_BUDGET) -v rb=$(DUE_RAM_BUDGET) ' \
+		$$1 ~ /^\.(text|ARM\.exidx|preinit_array|init_array|fini_array)$$/ { flash += $$2 } \
+		$$1 == ".data" { flash += $$2; ram += $$2 } $$1 == ".bss" || $$1 == ".stack" { ram += $$2 } \
+		END { printf "sketch gate (Due, SAM3X8E): flash %d B of budget %d (the Due has 524288), RAM %d B of budget %d (static + 4096 stack; the Due has 98304)\n", flash, fb, ram, rb; \
+		      if (flash > fb || ram > rb) { print "sketch gate: over budget"; exit 1 } }'
+else
+	@echo "make firmware-due: $(strip $(DUE_MISSING)) not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi): the sketch gate skipped"
+endif
