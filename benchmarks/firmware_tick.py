@@ -21,7 +21,6 @@ Run: ``python benchmarks/firmware_tick.py``. The last line is
 from __future__ import annotations
 
 import argparse
-import bisect
 import collections
 import re
 import subprocess
