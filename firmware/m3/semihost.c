@@ -51,7 +51,7 @@ static file_t *file_of(int fd)
 
 int semihost_args(char **argv, int max)
 {
-    static char line[256];
+    static char line[1024];
     uint32_t block[2] = {(uint32_t)(uintptr_t)line, sizeof line - 1u};
     int argc = 0;
     if (semihost(SH_GET_CMDLINE, block) != 0) block[1] = 0;

@@ -16,10 +16,10 @@ void qt_fault(void);
 void qt_ignore(void);
 void qt_reset(void)
 {
-    static char *argv[16];
+    static char *argv[48];
     for (uint32_t *src = __data_load, *dst = __data_start; dst < __data_end;) *dst++ = *src++;
     for (uint32_t *dst = __bss_start; dst < __bss_end;) *dst++ = 0;
-    int argc = semihost_args(argv, 16);
+    int argc = semihost_args(argv, 48);
     __libc_init_array(); /* constructors (C++ statics): none in C, but cheap */
     exit(main(argc, argv));
 }

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 import shutil
 import subprocess
 from pathlib import Path
@@ -9,6 +11,7 @@ from pathlib import Path
 import pytest
 from hil_support import BUILD, ROOT
 
+from runtime.realtime import PRIORITY
 from support import exclusive
 
 M3_BUILD = BUILD / "m3"
@@ -44,3 +47,14 @@ def run_m3(elf: Path, *args: str, icount: bool = False, timeout: float = 300) ->
     """Run a semihosted image to its exit (its status is the program's: SYS_EXIT_EXTENDED)."""
     return subprocess.run(qemu_command(elf, *args, icount=icount), capture_output=True, text=True, cwd=ROOT,
                           timeout=timeout)  # fmt: skip
+
+
+def rig_priority() -> None:
+    """``preexec_fn`` of QEMU running a rig image: ``SCHED_FIFO`` one below the PC's loop where permitted (as the
+    virtual rig takes, runtime/realtime.py), else ``nice -10``. The guest sleeps in WFI between interrupts, so
+    QEMU takes little of a core; under load at normal priority it is the one that waits (issue 21's study)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(PRIORITY - 1))
+    except OSError:
+        with contextlib.suppress(OSError):
+            os.nice(-10)
