@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.quadtune-installed
 
-.PHONY: run test spec bench lint lock clean firmware firmware-test firmware-sketch firmware-m3 firmware-due
+.PHONY: run test spec bench lint lock clean firmware firmware-test firmware-sketch firmware-m3 firmware-due firmware-arm
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
@@ -25,7 +25,7 @@ run: $(STAMP)
 
 # The suite on every core (pytest-xdist), a test file per worker so that a module's fixtures are built once;
 # `.venv/bin/python -m pytest <file>` runs one file in this process.
-test: firmware-test firmware-m3 firmware-due $(STAMP)
+test: firmware-test firmware-arm $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile
 
 # The rig firmware's portable core (firmware/core), built with the system cc: its unit tests read the
@@ -97,7 +97,7 @@ M3_FLAGS := -mcpu=cortex-m3 -mthumb -mfloat-abi=soft -std=c99 -O2 -Wall -Wextra 
 	-ffunction-sections -fdata-sections
 M3_LINK := -nostartfiles -T firmware/m3/mps2_an385.ld -Wl,--gc-sections
 M3_RT := firmware/m3/startup.c firmware/m3/semihost.c
-M3_TOOLS := $(ARM_CC) qemu-system-arm
+M3_TOOLS := $(ARM_CC) arm-none-eabi-g++ qemu-system-arm
 M3_MISSING = $(shell for t in $(M3_TOOLS); do command -v $$t >/dev/null 2>&1 || printf '%s ' $$t; done; \
 	printf 'int main(void){return 0;}' | $(ARM_CC) -x c - -o /dev/null -specs=nosys.specs 2>/dev/null || printf 'newlib')
 QEMU_M3 := timeout 120 qemu-system-arm -M mps2-an385 -display none -monitor none -serial null -semihosting-config enable=on,target=native
@@ -109,7 +109,7 @@ $(M3_BUILD)/test_core-%.elf: $(FW_CORE) firmware/tests/test_core.c firmware/test
 
 firmware-m3:
 ifeq ($(strip $(M3_MISSING)),)
-	@$(MAKE) --no-print-directory $(M3_BUILD)/test_core-newlib.elf $(M3_BUILD)/test_core-nano.elf
+	@$(MAKE) --no-print-directory -s $(M3_BUILD)/test_core-newlib.elf $(M3_BUILD)/test_core-nano.elf
 	@for v in newlib nano; do printf 'cortex-m3 (%s): ' $$v; \
 		$(QEMU_M3),arg=test_core,arg=firmware/vectors.json -kernel $(M3_BUILD)/test_core-$$v.elf || exit 1; done
 else
@@ -167,3 +167,11 @@ $(M3_BUILD)/hil_m3.elf: $(FW_CORE) firmware/host/plant.c firmware/m3/hil_m3.c $(
 	@mkdir -p $(M3_BUILD)
 	$(ARM_CC) $(M3_FLAGS) -D_DEFAULT_SOURCE -specs=nano.specs $(M3_LINK) -o $@ $(M3_RT) $(FW_CORE) firmware/host/plant.c \
 		firmware/m3/hil_m3.c -lm
+
+# What `make test` runs of the above: both, or one line saying what is missing and what is skipped.
+firmware-arm:
+ifeq ($(strip $(M3_MISSING)),)
+	@$(MAKE) --no-print-directory firmware-m3 firmware-due
+else
+	@echo "make test: $(strip $(M3_MISSING)) not found (apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm): the Cortex-M3 tests and the sketch gate skipped"
+endif
