@@ -10,6 +10,8 @@ from hil_support import ROOT
 from qemu_support import needs_m3
 from sam3x8e_svd import Peripheral, check, load_svd
 
+from support import exclusive
+
 HEADER = ROOT / "firmware" / "due" / "sam3x8e.h"
 
 
@@ -58,7 +60,8 @@ def test_the_layer_reaches_the_hardware_only_through_the_checked_header() -> Non
 
 @needs_m3
 def test_the_sketch_gate_builds_links_and_fits_its_budgets() -> None:
-    proc = subprocess.run(["make", "-s", "firmware-due"], cwd=ROOT, capture_output=True, text=True)
+    with exclusive(ROOT / "firmware" / ".build.lock"):  # pytest-xdist workers: one make at a time
+        proc = subprocess.run(["make", "-s", "firmware-due"], cwd=ROOT, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     m = re.search(r"flash (\d+) B of budget (\d+) .* RAM (\d+) B of budget (\d+)", proc.stdout)
     assert m, proc.stdout
