@@ -89,6 +89,9 @@ class Rig:
     uncertainty: dict[str, dict[str, float]] = field(default_factory=dict, hash=False)
     """Per axis, relative coefficient spreads identified from data (``[uncertainty.<axis>]``, written
     by ``tune identify``), exactly the tables the file has; see :func:`plant.uncertainty.robustness_for`."""
+    yaw_rate_ceiling: float | None = None
+    """Largest yaw rate the rig may turn at [rad/s] (``[safety] yaw_rate_ceiling``: its slip ring, its cables),
+    or None when the file states none: the PC's default then holds (:attr:`runtime.safety.SafetyLimits.yaw_rate_ceiling`)."""
 
     def actuator(self, axis: str) -> Actuator:
         """Thrust actuator for pitch and roll, torque actuator for yaw."""
@@ -203,6 +206,11 @@ def rig_from_text(text: str, source: str) -> Rig:
     models = _models(data, params, source)
     _check_sampled(models, thrust, torque, sample_time, source)
     uncertainty = _uncertainty(data, source)
+    ceiling = None
+    if "safety" in data:
+        safety = r.table("safety")
+        if "yaw_rate_ceiling" in safety:
+            ceiling = r.number(safety, "safety.yaw_rate_ceiling", positive=True)
     return Rig(
         name=name,
         sample_time=sample_time,
@@ -215,6 +223,7 @@ def rig_from_text(text: str, source: str) -> Rig:
         source=source,
         sha256=hashlib.sha256(text.encode()).hexdigest(),
         uncertainty=uncertainty,
+        yaw_rate_ceiling=ceiling,
     )
 
 

@@ -6,7 +6,10 @@ the mixer, safety), the loop owns the order, the timing and the phases of a run:
     preflight  sensor samples arrive, the filter settles; heartbeats keep the link alive
     arming     ARM sent; waiting for the rig's STATUS ARMED
     ramp       motors spun up from 0 to hover together (no torque: the thrust acts at the pivot)
-    run        the profile plays: every axis with a law tracks its reference
+    spin_check a doublet per axis at hover, no law running: each response must have the model's sign
+               (:mod:`runtime.spin_check`; only when the loop is given one)
+    run        the profile plays: every axis with a law tracks its reference; each measured response is
+               watched against its prediction and the yaw rate against the rig's ceiling (:mod:`runtime.runaway`)
     stopping   a fault or the end: every motor to min(command, idle)            (one tick)
     disarming  DISARM sent: motors off (the next tick); then waiting for the rig's STATUS DISARMED
     disarmed   the tick the rig's STATUS DISARMED arrived on: done
@@ -49,6 +52,7 @@ from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
 from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
 from runtime.profile import Profile
 from runtime.protocol import Arm, Disarm, Encoder, Heartbeat, Motors, RigState, Sensor, Status
+from runtime.runaway import RunawayWatch, over_ceiling
 from runtime.runlog import RunLog, TickRecord
 from runtime.safety import (
     Fault,
@@ -61,6 +65,7 @@ from runtime.safety import (
     silent,
     status_silent,
 )
+from runtime.spin_check import Refusal, SpinCheck, verdict
 
 __all__ = ["AXES", "LawSpec", "Loop", "LoopConfig", "Phase", "SolverUse", "Stats", "Summary"]
 
@@ -75,6 +80,7 @@ class Phase(Enum):
     PREFLIGHT = "preflight"
     ARMING = "arming"
     RAMP = "ramp"
+    SPIN_CHECK = "spin_check"
     RUN = "run"
     STOPPING = "stopping"
     DISARMING = "disarming"
@@ -84,7 +90,7 @@ class Phase(Enum):
     DONE = "done"
 
 
-_SPINNING = (Phase.RAMP, Phase.RUN)
+_SPINNING = (Phase.RAMP, Phase.SPIN_CHECK, Phase.RUN)
 
 
 @dataclass(frozen=True)
@@ -138,6 +144,7 @@ class Summary:
     dropped_frames: int
     log: str | None = None  #: path of the run log
     solver: dict[str, SolverUse] = dataclasses.field(default_factory=dict)  #: per axis with an MPC law
+    refusal: Refusal | None = None  #: the spin check's, if it refused the run (runtime.spin_check)
 
 
 @dataclass(frozen=True)
@@ -177,6 +184,9 @@ class Loop:
     profile : references and excitations to play
     log : the run log, written every tick
     config, limits : pacing and safety limits
+    watch : the predicted responses the run is watched against (:mod:`runtime.runaway`); None watches only the
+        yaw-rate ceiling of ``limits``
+    spin_check : the doublets played between the ramp and the run (:mod:`runtime.spin_check`); None flies none
     """
 
     def __init__(
@@ -189,8 +199,17 @@ class Loop:
         log: RunLog | None = None,
         config: LoopConfig | None = None,
         limits: SafetyLimits | None = None,
+        watch: RunawayWatch | None = None,
+        spin_check: SpinCheck | None = None,
     ) -> None:
         self._backend = backend
+        self._watch = watch
+        self._spin_check = spin_check
+        self._spin_start = math.nan  # when the spin check began [s, loop time]
+        self._spin_served: list[list[tuple[int, float]]] = [[] for _ in (spin_check.pulses if spin_check else ())]
+        self._spin_base: dict[int, float] = {}
+        self._spin_judged = 0
+        self._refusal: Refusal | None = None
         self._clock = clock
         self._config = config or LoopConfig()
         self._axes = {a: _runnable(g, self._config.sample_time) for a, g in laws.items()}
@@ -337,11 +356,29 @@ class Loop:
             complaint = outside_envelope(self._attitude, self._limits)
             if complaint:
                 self._fault("envelope", complaint)
+        self._check_runaway()
         link = self._link.update(now, reading.crc_errors, reading.dropped_frames)
         if link:
             self._fault(*link)
         if reading.status is not None:
             self._rig_status(reading.status)
+
+    def _check_runaway(self) -> None:
+        """The yaw-rate ceiling while the motors spin, and the divergence from the prediction while the profile plays."""
+        if self._phase not in _SPINNING:
+            return
+        for sample in self._reading.samples:
+            complaint = over_ceiling(sample.gyro[2], self._limits.yaw_rate_ceiling)
+            if complaint:
+                self._fault("runaway", complaint)
+                return
+        if self._phase is Phase.RUN and self._watch is not None and self._sample is not None:
+            at = self._start + self._tick * self._config.sample_time
+            n = round((at - self._run_start) / self._config.sample_time)
+            measured = {a: self._measurement(a)[0] for a in self._watch.tubes}
+            complaint = self._watch.check(at, n, measured)
+            if complaint:
+                self._fault("runaway", complaint)
 
     def _rig_status(self, status: Status) -> None:
         if status.state == RigState.FAILSAFE and self._phase is Phase.PREFLIGHT:
@@ -363,6 +400,8 @@ class Loop:
             self._arming(now)
         elif phase is Phase.RAMP:
             self._ramp(now)
+        elif phase is Phase.SPIN_CHECK:
+            self._spin(now)
         elif phase is Phase.RUN:
             self._control(now)
         elif phase is Phase.STOPPING:
@@ -404,11 +443,47 @@ class Loop:
         level = fraction * self._config.hover
         self._motors = (level, level, level, level)
         self._send(Motors(self._motors))
-        if fraction >= 1.0:
-            for law in (*self._axes.values(), *self._shadows.values()):
-                law.reset()
-            self._run_start = self._start + self._tick * self._config.sample_time
-            self._enter(Phase.RUN, now)
+        if fraction >= 1.0 and self._spin_check is not None and self._spin_check.pulses:
+            self._spin_start = self._start + self._tick * self._config.sample_time
+            self._enter(Phase.SPIN_CHECK, now)
+        elif fraction >= 1.0:
+            self._begin_run(now)
+
+    def _begin_run(self, now: float) -> None:
+        for law in (*self._axes.values(), *self._shadows.values()):
+            law.reset()
+        if self._watch is not None:
+            self._watch.reset()
+        self._run_start = self._start + self._tick * self._config.sample_time
+        self._enter(Phase.RUN, now)
+
+    def _spin(self, now: float) -> None:
+        """One tick of the spin check: record the response of the pulse under way, judge the ones that ended, command."""
+        check = self._spin_check
+        assert check is not None
+        k = round((self._start + self._tick * self._config.sample_time - self._spin_start) / self._config.sample_time)
+        i, j = check.at(k)
+        while self._spin_judged < min(i, len(check.pulses)):  # every pulse that has ended, judged once
+            n = self._spin_judged
+            self._spin_judged += 1
+            refusal = verdict(check.pulses[n], self._spin_served[n], check.rig)
+            if refusal:
+                self._refusal = refusal
+                self._fault("spin_check", refusal.line())
+                self._act(now)
+                return
+        if i >= len(check.pulses):
+            self._begin_run(now)
+            self._control(now)
+            return
+        pulse = check.pulses[i]
+        y = self._measurement(pulse.axis)[0]
+        base = self._spin_base.setdefault(i, y)
+        self._spin_served[i].append((j, y - base))
+        commands = [pulse.commands[j] if axis == pulse.axis else 0.0 for axis in AXES]
+        self._commands = (commands[0], commands[1], commands[2])
+        self._motors = clamp(mix(*self._commands, base=self._config.hover))
+        self._send(Motors(self._motors))
 
     def _control(self, now: float) -> None:
         elapsed = self._start + self._tick * self._config.sample_time - self._run_start
@@ -477,7 +552,8 @@ class Loop:
             self._fault(
                 "disarm_unconfirmed",
                 f"the rig did not confirm DISARM within {self._config.disarm_timeout:g} s: it may still be armed; "
-                "only its own watchdog stops its motors (check the rig before going near it)",
+                f"only its own watchdog ({self._limits.rig_watchdog * 1e3:.0f} ms) stops its motors "
+                "(check the rig before going near it)",
             )
             return
         self._heartbeat()
@@ -586,6 +662,7 @@ class Loop:
             crc_errors=self._reading.crc_errors,
             dropped_frames=self._reading.dropped_frames,
             log=str(self._log.path) if self._log is not None else None,
+            refusal=self._refusal,
             solver={
                 a: SolverUse(dict(law.counters), law.time_limits, Stats.of(self._solve_times[a]))
                 for a, law in self._solved.items()

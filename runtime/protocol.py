@@ -372,8 +372,10 @@ class Hello:
 
     Attributes
     ----------
-    version : int
-        The protocol version the rig speaks; 0 in the PC's request.
+    version : int or None
+        The protocol version the rig speaks; None in the PC's request (an empty payload). A rig's
+        answer is told from a request by its payload alone, so an answer saying version 0 is an
+        answer (which the PC refuses, docs/protocol.md §10), never mistaken for a request.
     state, fault : int
         The rig's :class:`RigState` and :class:`Fault` when it answered.
     attitude : bool
@@ -393,7 +395,7 @@ class Hello:
     TYPE: ClassVar[MessageType] = MessageType.HELLO
     _LAYOUT: ClassVar[struct.Struct] = struct.Struct("<BBBBHHHHf12s")
 
-    version: int = 0
+    version: int | None = None
     state: int = RigState.DISARMED
     fault: int = Fault.NONE
     attitude: bool = False
@@ -408,11 +410,11 @@ class Hello:
     @property
     def request(self) -> bool:
         """Whether this is the PC's request (empty payload) rather than a rig's answer."""
-        return self.version == 0
+        return self.version is None
 
     def payload(self) -> bytes:
         """Empty for a request, else the 28 payload bytes."""
-        if self.request:
+        if self.version is None:
             return b""
         name = self.name.encode("ascii", "replace")
         if len(name) > 12:

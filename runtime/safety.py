@@ -42,6 +42,8 @@ FAULTS = (
     "status_silence",  # no STATUS for longer than SafetyLimits.status_silence while SENSOR frames came
     "disarm_unconfirmed",  # ARM was sent, and no STATUS DISARMED came within LoopConfig.disarm_timeout of DISARM
     "arm_refused",  # the rig did not confirm ARM in time
+    "runaway",  # a response far outside its prediction, or the yaw rate beyond the rig's ceiling (runtime.runaway)
+    "spin_check",  # a pulse before the run turned the rig the wrong way, or hardly at all (runtime.spin_check)
     "bad_output",  # a law produced a non-finite command
     "interrupt",  # Ctrl-C
     "exception",  # anything else raised inside a tick
@@ -60,7 +62,9 @@ class SafetyLimits:
     max_accel: float = 16.0 * 9.81  #: accelerometer full scale [m/s^2]
     link_errors: int = 5  #: CRC failures, or dropped frames, tolerated within ``link_window``
     link_window: float = 1.0  #: [s]
-    idle: float = 10.0  #: lowest command at which the motors still turn [PWM]; an assumed rig constant
+    idle: float = 10.0  #: lowest command at which the motors still turn [PWM]; §7's, or the rig's own from HELLO
+    rig_watchdog: float = 0.050  #: the rig's own command timeout [s]: §7's, or the rig's from HELLO (runtime.rig_constants)
+    yaw_rate_ceiling: float = math.radians(120.0)  #: largest |yaw rate| while the motors spin [rad/s] (runtime.runaway)
 
 
 @dataclass(frozen=True)

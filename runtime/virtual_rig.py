@@ -7,14 +7,17 @@ the slave path as if it were the rig's USB port. Every sample period, in real ti
    it speaks version 2, or the ``version`` it is given: 1 ignores HELLO as a version-1 rig does);
 2. runs its watchdog: armed and no MOTORS or HEARTBEAT for more than 50 ms: FAILSAFE, every motor
    to min(command, idle) at once, off after 0.5 s;
-3. sends a SENSOR frame of the simulated IMU at this instant (and a STATUS every 10th period);
+3. sends a SENSOR frame of the simulated IMU at this instant (and a STATUS when 100 ms have passed by its
+   own clock since the last one, so a period it was not scheduled for does not skip one);
 4. steps the simulator one period with the motor commands latched now. A command computed from
    the sample of tick k arrives before tick k + 1 and acts from then on: one sample of delay, the
    paper rig's ``delay = 1``; a rig file with a longer delay adds the rest as a queue.
 
 Faults can be injected, each at a time after the rig was armed (:class:`Injection`): corrupted
 bytes, dropped frames, a stall, a disconnect, a NaN sample, a push that tips the rig, or the periodic
-STATUS stopped.
+STATUS stopped. And the rig can be built wrong (:data:`MISBUILT`): its motors spinning the other way
+(``spin_reversed``: raising the pair 1, 3 yaws it negative), which the PC's spin check (:mod:`runtime.spin_check`)
+must refuse and its runaway check (:mod:`runtime.runaway`) must stop.
 """
 
 from __future__ import annotations
@@ -49,7 +52,7 @@ from runtime.protocol import (
     Status,
 )
 
-__all__ = ["FAILSAFE_IDLE_TIME", "INJECTIONS", "NAME", "Injection", "VirtualRig", "parse_injection"]
+__all__ = ["FAILSAFE_IDLE_TIME", "INJECTIONS", "MISBUILT", "NAME", "STATUS_PERIOD", "Injection", "VirtualRig", "parse_injection"]
 
 NAME = "virtual-rig"
 """The identity the virtual rig states in HELLO."""
@@ -64,6 +67,14 @@ INJECTIONS = {
     "nostatus": "stop the periodic STATUS from then on (SENSOR frames go on; a change of state is still reported)",
 }
 """Fault kinds and what each does."""
+
+MISBUILT = {
+    "spin-reversed": "every motor spins the other way from docs/protocol.md §4: raising the pair 1, 3 yaws the rig negative",
+}
+"""Faults of the rig's build, there from boot (no time), and what each does."""
+
+STATUS_PERIOD = 0.1
+"""The longest interval between STATUS frames [s] (protocol §4.5), by the rig's own clock."""
 
 FAILSAFE_IDLE_TIME = 0.5
 """How long a tripped rig holds its motors at idle before switching them off [s] (protocol §7)."""
@@ -85,7 +96,7 @@ def parse_injection(text: str) -> Injection:
     """``"KIND@SECONDS"``, e.g. ``"nan@2.5"``; ValueError naming what is wrong."""
     kind, sep, at = text.partition("@")
     if kind not in INJECTIONS or not sep:
-        raise ValueError(f"{text!r}: expected KIND@SECONDS with KIND one of {', '.join(INJECTIONS)}")
+        raise ValueError(f"{text!r}: expected KIND@SECONDS with KIND one of {', '.join(INJECTIONS)}, or {', '.join(MISBUILT)}")
     try:
         seconds = float(at)
     except ValueError:
@@ -109,7 +120,8 @@ class VirtualRig:
     send_attitude : send the true attitude as the rig's own estimate
     params : simulator parameters (default :func:`plant.simulator.sim_params` of ``rig``)
     version : the protocol version it speaks: 2 answers HELLO; 1 ignores it (a version-1 rig); any other
-        answers HELLO with that number (a rig newer than the PC)
+        answers HELLO with that number (a rig newer than the PC, or a broken one: 0)
+    spin_reversed : every motor spins the other way (:data:`MISBUILT`): the yaw torque has the opposite sign
     """
 
     def __init__(
@@ -124,9 +136,12 @@ class VirtualRig:
         send_attitude: bool = False,
         params: SimParams | None = None,
         version: int = 2,
+        spin_reversed: bool = False,
     ) -> None:
         self.version = version
         self.params = params if params is not None else sim_params(rig, hover=HOVER_PWM)
+        if spin_reversed:  # each reaction torque the other way: the yaw torque per PWM of yaw command changes sign
+            self.params = replace(self.params, torque_gain=-self.params.torque_gain)
         self.sample_time = rig.sample_time
         self.watchdog = watchdog
         self.idle = idle
@@ -139,6 +154,11 @@ class VirtualRig:
         self._queue: deque[Motors4] = deque([_OFF] * max(0, rig.delay - 1))
         self._applied: Motors4 = _OFF
         self._served: int | None = None
+        self._status_at = -math.inf  # when the last STATUS was sent, by the rig's clock
+        self.longest_gap = 0.0
+        self.peak_yaw_rate = 0.0
+        """The largest |yaw rate| the simulated rig has turned at, at its sample instants [rad/s]."""
+        """The longest interval between two periods this rig was scheduled for [s] (a test judges only what ran)."""
         self._noise = noise
         self._rng = np.random.default_rng(seed)
         self._send_attitude = send_attitude
@@ -205,8 +225,10 @@ class VirtualRig:
         # the motors ran with the commands latched last time for every period since (more than one
         # if this process was held up: the physics keeps to real time)
         periods = tick - self._served if self._served is not None else 0
+        self.longest_gap = max(self.longest_gap, periods * self.sample_time)
         if periods:
             self.state = advance(self.state, np.asarray(self._applied), self.params, periods * self.sample_time)
+            self.peak_yaw_rate = max(self.peak_yaw_rate, abs(float(self.state[5])))
         self._served = tick
         self._since_arm = now - self._armed_at
         if self._active("disconnect"):
@@ -221,7 +243,7 @@ class VirtualRig:
             if tick == 0:
                 self._hello()  # one at boot
             self._send_sample(tick)
-            if tick % 10 == 0 and not self._active("nostatus"):
+            if now - self._status_at >= STATUS_PERIOD - 1e-3 and not self._active("nostatus"):
                 self._report()
         self._queue.append(self.outputs)
         self._applied = self._queue.popleft()
@@ -269,7 +291,7 @@ class VirtualRig:
     def _hello(self) -> None:
         if self.version == 1:
             return  # a reserved type to a version-1 rig: ignored
-        ms = round(self.watchdog * 1e3), round(FAILSAFE_IDLE_TIME * 1e3), 100
+        ms = round(self.watchdog * 1e3), round(FAILSAFE_IDLE_TIME * 1e3), round(STATUS_PERIOD * 1e3)
         self._send(Hello(self.version, self.rig_state, self.fault, self._send_attitude, round(self.sample_time * 1e6),
                          *ms, self.idle, NAME))  # fmt: skip
 
@@ -282,7 +304,8 @@ class VirtualRig:
     def _trip(self, fault: Fault, now: float) -> None:
         self._enter(RigState.FAILSAFE, fault)
         self._tripped_at = now
-        m1, m2, m3, m4 = (min(m, self.idle) for m in self._command)
+        # the command the motors are driven with now, not one stored and not yet applied (protocol §7)
+        m1, m2, m3, m4 = (min(m, self.idle) for m in self._applied)
         self.outputs = (m1, m2, m3, m4)
         self._report()
 
@@ -290,6 +313,7 @@ class VirtualRig:
         self.rig_state, self.fault = state, fault
 
     def _report(self) -> None:
+        self._status_at = self._clock.now()
         self._send(Status(self.rig_state, self.fault, self._decoder.crc_errors % (1 << 16)))
 
     # ------------------------------------------------------------------ injections and output

@@ -32,7 +32,9 @@ enum qt_type {
 #define QT_HEARTBEAT_LEN 4u
 #define QT_STATUS_LEN 4u
 #define QT_HELLO_LEN 28u
-#define QT_RIG_NAME_LEN 16u
+#define QT_RIG_NAME_LEN 12u /* HELLO offsets 16..27 (protocol §4.6) */
+/* the name is the last field of HELLO: a compile-time check that the two lengths agree */
+typedef char qt_hello_name_fits[(QT_HELLO_LEN == 16u + QT_RIG_NAME_LEN) ? 1 : -1];
 
 /* Rig states and fault codes (protocol §4.5, §7). */
 enum qt_state { QT_DISARMED = 0, QT_ARMED = 1, QT_FAILSAFE = 2 };

@@ -25,7 +25,7 @@ typedef struct {
     float time_constant;       /* 0.5: complementary filter t_c [s] (Eq. 2) */
     uint8_t imu_fail_limit;    /* 3: consecutive failed IMU reads that enter FAILSAFE IMU */
     uint8_t send_attitude;     /* 1: SENSOR frames carry the rig's attitude (40 bytes) */
-    char name[12];             /* rig identity in HELLO, NUL-padded */
+    char name[QT_RIG_NAME_LEN]; /* rig identity in HELLO, NUL-padded */
 } qt_config_t;
 
 /* The defaults above (the values docs/protocol.md v2 states). */

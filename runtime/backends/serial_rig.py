@@ -32,7 +32,7 @@ HELLO_RETRY = 0.1
 CONNECT_WAIT = 2.0
 """Longest wait for any frame after opening the port, the loop's connect timeout [s]."""
 SERVED_VERSIONS = range(1, PROTOCOL_VERSION + 1)
-"""The protocol versions the PC serves: 1 (no HELLO) and 2."""
+"""The protocol versions the PC serves: 1 (no HELLO) and 2; a HELLO answer with any other (0, or above 2) is refused."""
 
 
 class SerialRig:
@@ -55,7 +55,9 @@ class SerialRig:
         self._encoder = Encoder()
         self._pending = b""  # bytes received by align(), for the next read()
         self.hello: Hello | None = None
-        """The rig's HELLO answer, or None for a version-1 rig (set by :meth:`open`)."""
+        """The rig's HELLO answer, or None for a version-1 rig or a silent one (set by :meth:`open`)."""
+        self.heard = False
+        """Whether any valid frame arrived while :meth:`open` asked for HELLO: False is a silent rig, not a version-1 one."""
 
     def open(self) -> None:
         """Open the port exclusively and drop what it buffered; :class:`PortError` names the port and why it failed.
@@ -80,8 +82,8 @@ class SerialRig:
         if self.hello is not None and self.hello.version not in SERVED_VERSIONS:
             version = self.hello.version
             self.close()
-            raise RigRefused(self.port, f"the rig speaks protocol version {version}, this PC versions "
-                             f"{SERVED_VERSIONS[0]}-{SERVED_VERSIONS[-1]} (docs/protocol.md §10)")  # fmt: skip
+            raise RigRefused(self.port, f"the rig answers HELLO with protocol version {version}; this PC serves versions "
+                             f"{SERVED_VERSIONS[0]} (no HELLO) to {SERVED_VERSIONS[-1]} (docs/protocol.md §10)")  # fmt: skip
 
     def _handshake(self) -> Hello | None:
         """Ask for the rig's HELLO until it answers, or it has talked for HELLO_WAIT without one (version 1)."""
@@ -94,6 +96,7 @@ class SerialRig:
                 asked = now
             for message in self._decoder.feed(self._receive()):
                 heard = now if heard is None else heard
+                self.heard = True
                 if isinstance(message, Hello) and not message.request:
                     return message
             time.sleep(0.005)

@@ -115,7 +115,7 @@ messages: st.SearchStrategy[Message] = st.one_of(
     st.builds(Status, state=st.integers(0, 255), fault=st.integers(0, 255), rx_crc_errors=u16, seq=u16),
     st.builds(
         Hello,
-        version=st.integers(1, 255),
+        version=st.integers(0, 255),  # 0 included: an answer saying version 0 is still an answer
         state=st.integers(0, 255),
         fault=st.integers(0, 255),
         attitude=st.booleans(),

@@ -81,8 +81,10 @@ def test_a_rig_of_a_version_the_pc_does_not_serve_is_refused_with_one_line(rig: 
         serial.serial_for_url(vr.path, exclusive=True).close()
     finally:
         vr.stop()
-    assert str(caught.value) == (f"option: --port = {vr.path!r}: expected a rig this PC serves: the rig speaks protocol "
-                                 "version 3, this PC versions 1-2 (docs/protocol.md §10)")  # fmt: skip
+    assert str(caught.value) == (
+        f"option: --port = {vr.path!r}: expected a rig this PC serves: the rig answers HELLO with protocol version 3; "
+        "this PC serves versions 1 (no HELLO) to 2 (docs/protocol.md §10)"
+    )
     assert not (tmp_path / "run.csv").exists() and not (tmp_path / "run.csv.partial").exists()  # nothing was started
 
 

@@ -53,6 +53,11 @@ def command(
         bool,
         typer.Option("--realtime/--no-realtime", help="On --port: real-time scheduling where permitted; each tick warmed up."),
     ] = True,
+    skip_spin_check: Annotated[
+        bool,
+        typer.Option("--skip-spin-check", help="Fly no doublet per axis before the run to check the motors turn the rig "
+                     "the model's way (for a user who knows they do); the runaway check stays on."),
+    ] = False,
     silence: Annotated[
         float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s (0 < s <= 1).")
     ] = 0.05,
@@ -78,7 +83,8 @@ def command(
     # SIGTERM reaches the loop as a KeyboardInterrupt, as Ctrl-C does (tuner.cli.main), and stops the rig safely
     result = deploy(expand_gain_paths(gain_files or []), the_rig, port=port, profile=profile, duration=duration,
                     log=log, force=force, overwrite=overwrite, noise=noise, baudrate=baud,
-                    limits=SafetyLimits(silence=silence), notify=_notify, realtime=realtime)  # fmt: skip
+                    limits=SafetyLimits(silence=silence), notify=_notify, realtime=realtime,
+                    spin_check=not skip_spin_check)  # fmt: skip
     target = "simulator" if sim else port
     faulted = False
     for k, session in enumerate(result.sessions, start=1):

@@ -15,10 +15,15 @@ def command(
     duration: Annotated[float | None, typer.Option(help="Stop after this many seconds (default: run until Ctrl-C).")] = None,
     fault: Annotated[
         list[str] | None,
-        typer.Option(help="Inject KIND@SECONDS after arming: corrupt, drop, stall, disconnect, nan or push. Repeatable."),
+        typer.Option(help="Inject KIND@SECONDS after arming: corrupt, drop, stall, disconnect, nan, push or nostatus; "
+                     "or build the rig wrong: spin-reversed (every motor spins the other way). Repeatable."),
     ] = None,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise (an MPU-6050's).")] = False,
     watchdog: Annotated[float, typer.Option(help="The rig's command timeout in s (the protocol's 50 ms).")] = 0.05,
+    idle: Annotated[float, typer.Option(help="The rig's idle command in PWM, declared in HELLO (the protocol's 10).")] = 10.0,
+    protocol_version: Annotated[
+        int, typer.Option(help="The protocol version it speaks: 2; 1 ignores HELLO; another is declared in HELLO as it is.")
+    ] = 2,
     attitude: Annotated[bool, typer.Option("--attitude", help="Also send the true attitude as the rig's estimate.")] = False,
     realtime: Annotated[
         bool, typer.Option("--realtime/--no-realtime", help="Real-time scheduling where permitted (one below deploy's).")
@@ -35,10 +40,13 @@ def command(
     from plant.rig import load_rig
     from plant.simulator import MPU6050_NOISE
     from runtime.realtime import PRIORITY, raised_priority
-    from runtime.virtual_rig import VirtualRig, parse_injection
+    from runtime.virtual_rig import MISBUILT, VirtualRig, parse_injection
 
     injections = []
+    misbuilt = {text for text in fault or [] if text in MISBUILT}
     for text in fault or []:
+        if text in misbuilt:
+            continue
         try:
             injections.append(parse_injection(text))
         except ValueError as exc:
@@ -47,8 +55,13 @@ def command(
         raise InputError("option", "--duration", duration, "a positive number of seconds (or no --duration: until Ctrl-C)")
     if not (math.isfinite(watchdog) and watchdog > 0):
         raise InputError("option", "--watchdog", watchdog, "a positive number of seconds")
-    vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog,
-                    injections=tuple(injections), send_attitude=attitude)  # fmt: skip
+    if not (math.isfinite(idle) and 0.0 <= idle <= 180.0):
+        raise InputError("option", "--idle", idle, "an idle command in 0..180 PWM")
+    if not 0 <= protocol_version <= 255:
+        raise InputError("option", "--protocol-version", protocol_version, "a version number 0..255 (a HELLO byte)")
+    vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog, idle=idle,
+                    injections=tuple(injections), send_attitude=attitude, version=protocol_version,
+                    spin_reversed="spin-reversed" in misbuilt)  # fmt: skip
     try:  # from the moment the path is printed, Ctrl-C is the way to stop it
         print(vr.path, flush=True)
         with contextlib.ExitStack() as stack:

@@ -65,9 +65,12 @@ from runtime.clock import WARM_LEAD, Clock, LockstepClock, RealtimeClock
 from runtime.loop import Loop, LoopConfig, Summary
 from runtime.profile import Profile, ProfileError, Step, multistep, read_profile
 from runtime.realtime import frozen_heap, raised_priority
+from runtime.runaway import RunawayWatch
 from runtime.runlog import RunLog, partial_path, read_log
 from runtime.safety import SafetyLimits
 from tuner import outputs
+from tuner.deploy.prediction import spin_check as make_spin_check
+from tuner.deploy.prediction import tubes
 from tuner.deploy.validate import law_for, validate
 from tuner.gainfile import GainFile, load_gain_file
 from tuner.judge.metrics import METRICS, step_metrics
@@ -196,9 +199,10 @@ def _check_spec(gf: GainFile, limits: SafetyLimits, *, steps: bool) -> None:
         levels, envelope = math.degrees(abs(size)), math.degrees(limits.envelope)
         expected = f"a step (rad) whose multistep levels ±{levels:g} deg stay inside the ±{envelope:g} deg safety envelope"
         raise InputError(gf.source, f"{field}.step", size, expected)
-    if steps and gf.axis == "yaw" and abs(size) >= limits.max_rate:
-        levels, scale = math.degrees(abs(size)), math.degrees(limits.max_rate)
-        expected = f"a yaw-rate step (rad/s) whose levels ±{levels:g} deg/s stay inside the gyro's ±{scale:g} deg/s full scale"
+    if steps and gf.axis == "yaw" and abs(size) >= min(limits.max_rate, limits.yaw_rate_ceiling):
+        levels, scale = math.degrees(abs(size)), math.degrees(min(limits.max_rate, limits.yaw_rate_ceiling))
+        expected = (f"a yaw-rate step (rad/s) whose levels ±{levels:g} deg/s stay inside the rig's ±{scale:g} deg/s yaw-rate "
+                    "ceiling (rig file [safety] yaw_rate_ceiling) and the gyro's full scale")
         raise InputError(gf.source, f"{field}.step", size, expected)
     if not (math.isfinite(horizon) and horizon > 0):
         raise InputError(gf.source, f"{field}.horizon", horizon, "a positive, finite horizon in s")
@@ -228,9 +232,11 @@ def _profile(choice: str | Path, session: dict[str, GainFile], duration: float |
             if axis != "yaw" and abs(worst) >= limits.envelope:
                 raise InputError(str(choice), axis, f"{math.degrees(worst):g} deg",
                                  f"|{axis}| below the ±{math.degrees(limits.envelope):g} deg safety envelope")  # fmt: skip
-            if axis == "yaw" and abs(worst) >= limits.max_rate:
+            ceiling = min(limits.max_rate, limits.yaw_rate_ceiling)
+            if axis == "yaw" and abs(worst) >= ceiling:
                 raise InputError(str(choice), axis, f"{math.degrees(worst):g} deg/s",
-                                 f"|yaw| below the gyro's ±{math.degrees(limits.max_rate):g} deg/s full scale")  # fmt: skip
+                                 f"|yaw| below the rig's ±{math.degrees(ceiling):g} deg/s yaw-rate ceiling "
+                                 "(rig file [safety] yaw_rate_ceiling) and the gyro's full scale")  # fmt: skip
         for axis, values in profile.excitations.items():
             worst = _worst(values)
             if abs(worst) > rig.u_max:
@@ -333,21 +339,32 @@ def _backend(rig: Rig, port: str | None, clock: Clock, noise: bool, baudrate: in
     return SerialRig(port, baudrate)
 
 
-def _check_hello(backend: Backend, rig: Rig, port: str, notify: Callable[[str, str], None] | None) -> None:
-    """Say which rig answered (or that it is a version-1 rig), and refuse one that samples at another rate than the rig file."""
+def _check_hello(backend: Backend, rig: Rig, port: str, limits: SafetyLimits, hover: float,
+                 notify: Callable[[str, str], None] | None) -> SafetyLimits:
+    """Say which rig answered (a version-1 rig, or a silent one), and adopt the constants of its HELLO or refuse it.
+
+    The limits returned are those the run uses (:func:`runtime.rig_constants.adopt`).
+    """
+    from runtime.backends.serial_rig import CONNECT_WAIT
+    from runtime.rig_constants import Refused, adopt, described
+
     hello = getattr(backend, "hello", None)
-    if hello is None:
-        line = f"the rig on {port} did not answer HELLO: served as protocol version 1 (docs/protocol.md §10)"
+    if hello is None and not getattr(backend, "heard", True):
+        line = (f"the rig on {port} sent nothing within {CONNECT_WAIT:g} s of opening the port: it is silent "
+                "(is it powered, is this its port, its baud rate?)")  # fmt: skip
+    elif hello is None:
+        line = f"the rig on {port} did not answer HELLO: served as protocol version 1 with the constants of docs/protocol.md §7"
     else:
-        if abs(hello.sample_period_us - rig.sample_time * 1e6) > 0.5:
+        try:
+            limits = adopt(hello, limits, rig.sample_time, hover)
+        except Refused as exc:
             backend.close()
-            raise InputError("option", "--port", port, f"a rig sampling every {rig.sample_time * 1e6:.0f} us, as rig "
-                             f"{rig.name!r} says (sample_time); its HELLO says {hello.sample_period_us} us")  # fmt: skip
-        state, fault = (getattr(v, "name", v) for v in (hello.state, hello.fault))
-        line = (f"the rig on {port}: {hello.name!r}, protocol version {hello.version}, {state} (fault {fault}), "
-                f"watchdog {hello.watchdog_ms} ms, idle {hello.idle:g} PWM")  # fmt: skip
+            raise InputError("option", "--port", port, f"a rig whose HELLO this PC can work with: its {exc} "
+                             f"(rig {rig.name!r}; docs/protocol.md §7)") from None  # fmt: skip
+        line = f"the rig on {port}: {described(hello, limits)}"
     if notify is not None:
         notify("note", line)
+    return limits
 
 
 def deploy(
@@ -366,6 +383,7 @@ def deploy(
     config: LoopConfig | None = None,
     notify: Callable[[str, str], None] | None = None,
     realtime: bool = True,
+    spin_check: bool = True,
 ) -> DeployResult:
     """Validate, run and judge: the library function behind `tune deploy`.
 
@@ -389,10 +407,15 @@ def deploy(
     notify : called as ``notify(kind, line)`` with each digest note (``"note"``) and each warning that
         ``force`` overrode (``"warning"``) once every file is validated, before anything is opened,
         so that they are read before the rig arms
+    spin_check : fly the spin check's doublets between the ramp and the run (:mod:`runtime.spin_check`); a wrong
+        response refuses the run (an :class:`InputError` after the safe stop, the log written). False skips it
+        (`--skip-spin-check`); the run is watched for a runaway (:mod:`runtime.runaway`) either way
     """
     if baudrate <= 0:
         raise InputError("option", "--baud", baudrate, "a positive baud rate, e.g. 115200")
     limits = limits or SafetyLimits()
+    if rig.yaw_rate_ceiling is not None:  # the rig file states its own
+        limits = dataclasses.replace(limits, yaw_rate_ceiling=rig.yaw_rate_ceiling)
     if not (math.isfinite(limits.silence) and 0 < limits.silence <= MAX_SILENCE):
         raise InputError("option", "--silence", limits.silence, f"a sensor-silence timeout 0 < s <= {MAX_SILENCE:g} "
                          "(a rig left without a watchdog for longer is not safe)")  # fmt: skip
@@ -409,9 +432,11 @@ def deploy(
             notify("warning", line)
     # the fresh judgement's nominal metrics, not the file's: what this law does on this rig
     nominal = {id(j.file): j.assessment.nominal for j in validation.judged}
+    judged = {id(j.file): j for j in validation.judged}
     config = config or LoopConfig(sample_time=rig.sample_time)
     sessions = _sessions(files) if files else [{}]  # no gain file: one open-loop session of the profile's excitations
     plans = [(s, _profile(profile, s, duration, rig, limits)) for s in sessions]
+    base_limits = limits
     paths = _log_paths(log, len(sessions), overwrite)
     results = []
     interrupted = False
@@ -427,12 +452,14 @@ def deploy(
                 ) from None
             except RigRefused as exc:
                 raise InputError("option", "--port", exc.port, f"a rig this PC serves: {exc.reason}") from None
-            _check_hello(backend, rig, port, notify)
+            limits = _check_hello(backend, rig, port, base_limits, config.hover, notify)
         laws = {a: law_for(gf, rig) for a, gf in session.items()}
         try:
             entry = outputs.declare(path)  # what an interrupted deploy reports
             run_log = RunLog(path, overwrite=overwrite)  # the last thing before the run: nothing between them can fail
-            loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits)
+            watch = RunawayWatch(tubes({a: judged[id(gf)] for a, gf in session.items()}, prof, rig.sample_time))
+            check = make_spin_check(rig, list(session)) if spin_check and session else None
+            loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits, watch=watch, spin_check=check)
         except BaseException:
             backend.close()
             raise
@@ -450,6 +477,11 @@ def deploy(
         if not run_log.written:  # the run never started: the existing log was kept, this run's rows dropped
             summary = dataclasses.replace(summary, log=None)
         interrupted = any(f.kind == "interrupt" for f in summary.faults)
+        if summary.refusal is not None:
+            refusal = summary.refusal
+            kept = f" (log: {summary.log})" if summary.log else ""
+            raise InputError(port or "simulator", f"spin check {refusal.axis} (response / predicted)", round(refusal.gain, 2),
+                             refusal.expected + kept)  # fmt: skip
         bands = {a: _step_spec(gf)[2] for a, gf in session.items()}
         steps = []
         if summary.log is not None and not math.isnan(summary.run_start):

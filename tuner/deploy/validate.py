@@ -82,10 +82,14 @@ def recorded_spec(gf: GainFile) -> Spec:
 
 
 def judge(gf: GainFile, rig: Rig) -> Judged:
-    """Judge ``gf`` afresh on ``rig``'s uncertainty set against its recorded spec, with the law as it will run."""
+    """Judge ``gf`` afresh on ``rig``'s uncertainty set against its recorded spec, with the law as it will run.
+
+    Every scenario's step response is kept (``assessment.evaluation.y``): :mod:`tuner.deploy.prediction`
+    makes the run's runaway check of them.
+    """
     started = time.perf_counter()
     spec = recorded_spec(gf)
-    assessment = assess(law_for(gf, rig), rig, gf.axis, spec)
+    assessment = assess(law_for(gf, rig), rig, gf.axis, spec, trajectories=True)  # kept: the run is watched against them
     return Judged(gf, spec, assessment, time.perf_counter() - started)
 
 

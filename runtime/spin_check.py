@@ -1,0 +1,104 @@
+"""The spin and sign check before a run: a short doublet per axis whose response must have the model's sign.
+
+As ArduPilot's motor test and PX4's actuator test do before a first flight, the PC checks that the
+motors turn the rig the way the rig file's model says, before any loop is closed on them: with the
+motors at hover (after the ramp) and no law running, each axis with a law gets a doublet on its
+command, ``+amplitude`` for :data:`PULSE` then ``-amplitude`` for as long (so the rig ends near where
+it started), then :data:`QUIET` of nothing. The deploy (:mod:`tuner.deploy.prediction`) chooses the
+amplitude from the axis's nominal model (a few degrees, or deg/s, of response; at most a fifth of
+``u_max``) and predicts the response of the axis's output (the angle the law uses; the yaw rate).
+
+The verdict is the least-squares gain of the measured response on the predicted one, over the ticks
+the machine served: ``g = sum(y p) / sum(p^2)``, ``y`` and ``p`` taken from their values when the
+pulse began. ``g`` below :data:`MIN_GAIN` refuses the run: negative, the motors turn the rig the
+wrong way (a reversed spin, motors swapped or wired to the wrong ESC); near zero, they hardly turn it
+(not spinning, props off). The model's own error (the ±20 % of the uncertainty set) is far inside.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+__all__ = ["MIN_GAIN", "MOTORS", "PULSE", "QUIET", "Pulse", "Refusal", "SpinCheck", "verdict"]
+
+PULSE = 0.15
+"""Length of each half of the doublet [s]."""
+
+QUIET = 0.3
+"""Time after the doublet, still judged, before the next axis's [s]: the response is seen to its end."""
+
+MIN_GAIN = 0.3
+"""Smallest accepted ratio of the measured response to the predicted one (1 is the model exactly)."""
+
+MOTORS = {
+    "pitch": ("1, 2", "3, 4", "nose up"),
+    "roll": ("2, 3", "1, 4", "right side down"),
+    "yaw": ("1, 3", "2, 4", "nose right"),
+}
+"""Per axis, the motors a positive command raises and lowers, and the way the model says the rig then turns (DESIGN.md)."""
+
+
+@dataclass(frozen=True)
+class Pulse:
+    """One axis's doublet: its command and predicted response per tick from the pulse's start.
+
+    ``commands`` [PWM] is added to the axis's command around hover; ``predicted`` [rad, yaw rad/s] is the
+    change of the axis's output the nominal model predicts at each tick (0 at the first).
+    """
+
+    axis: str
+    amplitude: float  #: [PWM]
+    commands: tuple[float, ...]
+    predicted: tuple[float, ...]
+
+
+@dataclass(frozen=True)
+class SpinCheck:
+    """The doublets played one after another, with the rig's name for the refusal's words."""
+
+    pulses: tuple[Pulse, ...]
+    rig: str = ""
+
+    @property
+    def ticks(self) -> int:
+        """Ticks the whole check takes."""
+        return sum(len(p.commands) for p in self.pulses)
+
+    def at(self, k: int) -> tuple[int, int]:
+        """``(pulse, tick within it)`` of the check's tick ``k`` (``(len(pulses), 0)`` once it is over)."""
+        for i, p in enumerate(self.pulses):
+            if k < len(p.commands):
+                return i, k
+            k -= len(p.commands)
+        return len(self.pulses), 0
+
+
+class Refusal(NamedTuple):
+    """A failed pulse: its axis, the gain of its response on the predicted one, and what was expected in words."""
+
+    axis: str
+    gain: float
+    expected: str
+
+    def line(self) -> str:
+        """One line: ``<axis> response = <gain> x the predicted: expected ...``."""
+        return f"spin check {self.axis}: response {self.gain:+.2f} x the predicted: expected {self.expected}"
+
+
+def verdict(pulse: Pulse, served: Sequence[tuple[int, float]], rig: str = "") -> Refusal | None:
+    """The refusal if the response ``served`` (``(tick in the pulse, output change)`` pairs) is wrong, else None."""
+    num = sum(y * pulse.predicted[j] for j, y in served if j < len(pulse.predicted))
+    den = sum(pulse.predicted[j] ** 2 for j, _ in served if j < len(pulse.predicted))
+    gain = num / den if den > 0.0 else 0.0
+    if gain >= MIN_GAIN:
+        return None
+    raised, lowered, way = MOTORS[pulse.axis]
+    model = f"the model of rig {rig!r}" if rig else "the model"
+    cause = ("the rig turned the wrong way: motors spinning the other way from docs/protocol.md §4, swapped, or on the "
+             "wrong ESCs" if gain < 0.0 else "the rig hardly turned: motors not spinning, or propellers off")  # fmt: skip
+    expected = (f"raising motors {raised} and lowering {lowered} by {pulse.amplitude:.1f} PWM to turn the rig {way}, as "
+                f"{model} predicts (at least {MIN_GAIN:g} x); {cause}. Nothing was flown; --skip-spin-check runs without "
+                "this check")  # fmt: skip
+    return Refusal(pulse.axis, gain, expected)

@@ -1,0 +1,123 @@
+"""The runaway stop and the spin check (issue 20): the reversed-spin virtual rig over a real pty, and the tube of predictions.
+
+Real time against the virtual rig, with limits relaxed (1 s) where they are not what is tested; what is
+asserted is which fault ended the run, the rig's own yaw rate (the simulator's state, not the PC's log),
+and the safe stop, never a timing.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from plant.errors import InputError
+from plant.rig import Rig, load_rig
+from runtime.loop import LoopConfig
+from runtime.profile import Profile, multistep, write_profile
+from runtime.runaway import MARGIN, RunawayWatch, Tube
+from runtime.runlog import read_log
+from runtime.safety import SafetyLimits
+from runtime.virtual_rig import VirtualRig
+from support import write_paper_designs
+from tuner.deploy.prediction import tube
+from tuner.deploy.session import deploy
+from tuner.deploy.validate import judge
+from tuner.gainfile import load_gain_file
+
+CONFIG = LoopConfig(preflight=0.2, ramp=0.3)
+RELAXED = SafetyLimits(silence=1.0, status_silence=2.0)
+DEG = math.radians(1.0)
+
+
+@pytest.fixture(scope="module")
+def rig() -> Rig:
+    return load_rig("paper")
+
+
+@pytest.fixture(scope="module")
+def gains(rig: Rig, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_paper_designs(tmp_path_factory.mktemp("gains"), rig)
+
+
+def _yaw_steps(tmp_path: Path) -> Path:
+    """1 s at rest, then a 30 deg/s yaw-rate step held 4 s."""
+    return write_profile(tmp_path / "yaw.csv", Profile((0.0, 1.0), 5.0, references={"yaw": (0.0, 30 * DEG)}))
+
+
+def test_a_reversed_spin_is_refused_at_the_spin_check_before_any_step(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    vr = VirtualRig(rig, spin_reversed=True, watchdog=0.5).start()
+    try:
+        with pytest.raises(InputError) as caught:
+            deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=tmp_path / "run.csv",
+                   limits=RELAXED, config=CONFIG)  # fmt: skip
+    finally:
+        vr.stop()
+    line = str(caught.value)
+    assert "\n" not in line and line.startswith(f"{vr.path}: spin check yaw (response / predicted) = -")
+    assert "raising motors 1, 3 and lowering 2, 4" in line and "wrong way" in line and "--skip-spin-check" in line
+    log = read_log(tmp_path / "run.csv")  # written: the check's ticks and the safe stop
+    assert "run" not in set(log["phase"]) and "spin_check" in set(log["phase"])  # no step was flown
+    assert log["phase"][-1] == "disarmed" and list(log["fault"]).count("spin_check") == 1
+
+
+def test_with_the_check_skipped_a_reversed_spin_is_stopped_as_a_runaway_below_180_deg_s(
+    rig: Rig, gains: Path, tmp_path: Path, check_safe_stop: object
+) -> None:
+    vr = VirtualRig(rig, spin_reversed=True, watchdog=0.5).start()
+    try:
+        result = deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=tmp_path / "run.csv",
+                        limits=RELAXED, config=CONFIG, spin_check=False)  # fmt: skip
+        time.sleep(1.0)  # the rig coasts on after the stop: its peak rate is taken from its own state
+    finally:
+        vr.stop()
+    summary = result.sessions[0].summary
+    assert [f.kind for f in summary.faults] == ["runaway"], summary.faults
+    assert math.degrees(vr.peak_yaw_rate) < 180.0  # the issue's bound; unstopped it runs to some 440 deg/s
+    check_safe_stop(tmp_path / "run.csv", "runaway")  # type: ignore[operator]
+
+
+def test_a_healthy_run_with_imu_noise_raises_no_runaway(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    """The nonlinear simulator, lock-step, noise on, a step on every axis: nothing diverges from the tubes."""
+    files = [gains / f"{name}.json" for name in ("paper-lqr-ff-pitch", "paper-lqr-ff-roll", "paper-pi-yaw")]
+    profile = write_profile(tmp_path / "steps.csv", Profile((0.0, 1.0, 4.0, 7.0, 10.0), 14.0, references={
+        "pitch": (0.0, 10 * DEG, 0.0, 0.0, 0.0), "roll": (0.0, 0.0, -10 * DEG, 0.0, 0.0),
+        "yaw": (0.0, 0.0, 0.0, 30 * DEG, -30 * DEG)}))  # fmt: skip
+    result = deploy(files, rig, profile=profile, noise=True, log=tmp_path / "run.csv")
+    summary = result.sessions[0].summary
+    assert summary.completed and summary.faults == (), summary.faults
+    assert "spin_check" in set(read_log(tmp_path / "run.csv")["phase"])  # the check ran, and passed
+
+
+def test_the_nominal_closed_loop_lies_inside_the_tube(rig: Rig, gains: Path) -> None:
+    """python-control's closed loop of the yaw PI on the nominal Eq. 20 model, played over a multistep, inside the tube."""
+    gf = load_gain_file(gains / "paper-pi-yaw.json")
+    profile = multistep({"yaw": (30 * DEG, 15.0)})
+    t_run = tube(judge(gf, rig), profile, rig.sample_time)
+    ts, kp, ki = rig.sample_time, gf.gains["kp"], gf.gains["ki"]
+    plant = control.tf([306.0 * rig.torque.gain], [rig.torque.tau * 1.0, 1.0 + rig.torque.tau * 1.196, 1.196])
+    discrete = control.c2d(plant, ts, "zoh") * control.tf([1.0], [1.0, 0.0], ts)  # one sample of computational delay
+    law = control.tf([kp + ki * ts, -kp], [1.0, -1.0], ts)  # u = kp e + I, I += ki Ts e (integrate first)
+    loop = control.feedback(law * discrete, 1)
+    n = t_run.lower.size
+    t = np.arange(n) * ts
+    r = np.array([profile.reference("yaw", profile.index(x)) for x in t])
+    y = control.forced_response(loop, T=t, U=r).outputs
+    assert np.all(y >= t_run.lower - 1e-6) and np.all(y <= t_run.upper + 1e-6)
+    assert (t_run.upper - t_run.lower).max() > 1 * DEG  # the uncertainty set widens it: not a single line
+    assert t_run.margin == MARGIN["yaw"]
+
+
+def test_a_divergence_must_last_the_hold_time_to_be_a_runaway() -> None:
+    flat = Tube(np.zeros(10), np.zeros(10), margin=0.1)
+    watch = RunawayWatch({"yaw": flat}, hold=0.05)
+    assert watch.check(0.00, 0, {"yaw": 0.2}) is None  # outside, but only just begun
+    assert watch.check(0.03, 3, {"yaw": 0.05}) is None  # back inside: the count starts again
+    assert watch.check(0.04, 4, {"yaw": -0.2}) is None
+    assert watch.check(0.08, 8, {"yaw": -0.3}) is None  # 40 ms outside
+    complaint = watch.check(0.09, 9, {"yaw": -0.3})  # 50 ms
+    assert complaint is not None and complaint.startswith("yaw rate -17.2 deg/s for 50 ms outside")
