@@ -12,6 +12,7 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import serial
 
@@ -151,3 +152,79 @@ def test_a_stop_of_the_periodic_status_is_a_fault(rig: Rig, tmp_path: Path) -> N
     assert "no STATUS" in summary.faults[0].detail and "SENSOR frames arrive" in summary.faults[0].detail
     log = read_log(tmp_path / "log.csv")
     assert log["phase"][-1] == "disarmed"  # the rig still reports its change of state: the stop is confirmed
+
+
+# ---------------------------------------------------------------------- what a rig declares in HELLO (issue 20)
+
+
+def test_a_hello_saying_version_0_is_refused_with_exit_2_and_one_line(tmp_path: Path) -> None:
+    """A broken rig's answer, not a request the PC mistakes it for: before issue 20 it was served as version 1."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    env = {"PYTHONPATH": str(root)}
+    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--protocol-version", "0"]
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as proc:
+        try:
+            assert proc.stdout is not None
+            port = proc.stdout.readline().strip()
+            run = subprocess.run([sys.executable, "-m", "tuner", "deploy", "--port", port, "--profile", str(_open_loop(tmp_path)),
+                                  "--log", str(tmp_path / "run.csv")], capture_output=True, text=True, env=env, timeout=60)  # fmt: skip
+        finally:
+            proc.send_signal(2)
+            proc.wait(timeout=10)
+    assert run.returncode == 2, run.stdout + run.stderr
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: option: --port = {port!r}: expected a rig this PC serves: the rig answers HELLO with "
+                           "protocol version 0;")  # fmt: skip
+    assert not (tmp_path / "run.csv").exists() and not (tmp_path / "run.csv.partial").exists()
+
+
+@pytest.mark.parametrize("idle", [0.0, 20.0])
+def test_the_safe_stop_sends_the_idle_the_rig_declares(rig: Rig, tmp_path: Path, idle: float) -> None:
+    """The first tick of the stop is min(command, idle) with the rig's idle, not the PC's assumed 10 PWM."""
+    from tuner.deploy.session import deploy
+
+    notes: list[str] = []
+    vr = VirtualRig(rig, watchdog=0.5, idle=idle).start()
+    try:
+        result = deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
+                        limits=SafetyLimits(silence=1.0, status_silence=2.0), config=CONFIG,
+                        notify=lambda kind, line: notes.append(line))  # fmt: skip
+    finally:
+        vr.stop()
+    assert result.sessions[0].summary.completed, result.sessions[0].summary.faults
+    assert any(f"adopted: idle {idle:g} PWM" in n for n in notes), notes
+    log = read_log(tmp_path / "run.csv")
+    [stop] = np.nonzero(log["phase"] == "stopping")[0]
+    motors = [log[m][stop] for m in ("m1", "m2", "m3", "m4")]
+    before = [log[m][stop - 1] for m in ("m1", "m2", "m3", "m4")]  # hover, 90 PWM each
+    assert motors == [min(b, idle) for b in before]
+
+
+def test_a_rig_watchdog_beyond_a_second_is_refused_naming_it(rig: Rig, tmp_path: Path) -> None:
+    from tuner.deploy.session import deploy
+
+    vr = VirtualRig(rig, watchdog=2.0).start()
+    try:
+        with pytest.raises(InputError) as caught:
+            deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv")
+    finally:
+        vr.stop()
+    assert "its HELLO watchdog_ms = 2000: expected 20..1000 ms" in str(caught.value)
+    assert not (tmp_path / "run.csv").exists()
+
+
+def test_a_rig_that_sends_nothing_is_reported_as_silent_not_as_version_1(rig: Rig, tmp_path: Path) -> None:
+    from tuner.deploy.session import deploy
+
+    notes: list[str] = []
+    vr = VirtualRig(rig)  # a pty nobody serves
+    try:
+        result = deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
+                        config=LoopConfig(connect_timeout=0.3), notify=lambda kind, line: notes.append(line))  # fmt: skip
+    finally:
+        vr.close()
+    assert any("sent nothing" in n and "silent" in n for n in notes) and not any("version 1" in n for n in notes), notes
+    assert [f.kind for f in result.sessions[0].summary.faults] == ["sensor_silence"]
