@@ -58,7 +58,7 @@ NAME = "virtual-rig"
 """The identity the virtual rig states in HELLO."""
 
 INJECTIONS = {
-    "corrupt": "flip a byte in every other frame sent, for 0.5 s (CRC failures)",
+    "corrupt": "flip a byte in every other frame of the next 50 sent, some 0.5 s of them (CRC failures)",
     "drop": "send only every other SENSOR frame from then on (dropped frames)",
     "stall": "stop sending and acting on frames from then on (a hung rig)",
     "disconnect": "close the pseudo-terminal (the cable pulled); the rig runs on until its watchdog stops the motors",
@@ -80,7 +80,7 @@ FAILSAFE_IDLE_TIME = 0.5
 """How long a tripped rig holds its motors at idle before switching them off [s] (protocol §7)."""
 
 _OFF: Motors4 = (0.0, 0.0, 0.0, 0.0)
-_CORRUPT_FOR = 0.5  # s
+_CORRUPT_FRAMES = 50  # counted, not timed: a period the machine did not schedule corrupts nothing less
 _PUSH = (2.0, 0.5)  # N m, s
 
 
@@ -171,6 +171,7 @@ class VirtualRig:
         self._since_arm = math.nan
         self._fired: set[Injection] = set()
         self._written = 0
+        self._corrupt_left = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._master, self._slave = os.openpty()
@@ -239,6 +240,8 @@ class VirtualRig:
                 self._handle(message, now)
         self._run_watchdog(now)
         self._apply_push()
+        if self._once("corrupt"):
+            self._corrupt_left = _CORRUPT_FRAMES
         if not stalled and not self.closed:
             if tick == 0:
                 self._hello()  # one at boot
@@ -356,8 +359,12 @@ class VirtualRig:
         self._write(self._encoder.encode(message))
 
     def _write(self, frame: bytes) -> None:
+        if self._active("stall"):
+            return  # a hung rig sends nothing, not even the STATUS of its own watchdog's trip
         self._written += 1
-        if self._within("corrupt", _CORRUPT_FOR) and self._written % 2:
+        corrupt = self._corrupt_left > 0 and self._corrupt_left % 2 == 0
+        self._corrupt_left = max(0, self._corrupt_left - 1)
+        if corrupt:
             corrupted = bytearray(frame)
             corrupted[len(frame) // 2] ^= 0xFF
             frame = bytes(corrupted)

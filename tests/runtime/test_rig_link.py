@@ -2,8 +2,9 @@
 
 The weak spots of issue 12: a frozen rig must not be logged as one that acknowledged the safe stop;
 a rig left in FAILSAFE by an earlier run must be reported as such before anything is armed; a stop
-of the rig's periodic STATUS must be a fault. Real time on both sides: generous limits (0.5 s), and
-only states and faults are asserted, never timings.
+of the rig's periodic STATUS must be a fault. Real time on both sides: generous limits (a silence of 1 s,
+rig watchdogs of 0.5 s or more, except where they are tested), and only states and faults are asserted,
+never timings.
 """
 
 from __future__ import annotations
@@ -30,7 +31,7 @@ from runtime.virtual_rig import NAME, VirtualRig, parse_injection
 
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
-RELAXED = SafetyLimits(silence=0.5)
+RELAXED = SafetyLimits(silence=1.0)
 
 
 @pytest.fixture(scope="module")
@@ -128,6 +129,7 @@ def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothin
     vr = VirtualRig(rig, watchdog=0.2).start()
     try:
         _leave_in_failsafe(vr)
+        vr.watchdog = 1.0  # left in FAILSAFE: now a watchdog no scheduling hiccup of the runs that follow trips
         summary = _run(vr, tmp_path / "log.csv")
         cleared = vr.rig_state
         again = _run(vr, tmp_path / "again.csv")  # the DISARM of the refused run cleared it: the next run is served

@@ -1,8 +1,11 @@
 """The virtual rig over a real pseudo-terminal and pyserial: end to end, the rig's watchdog, and injected faults.
 
 Real time on both sides (a few seconds in all); nothing is asserted about timing. The fault runs
-relax the silence limit and the rig's watchdog to 0.5 s, except where they are what is tested, so
-that a busy machine's scheduling hiccup is not mistaken for the fault under test.
+relax the PC's silence limit and the rig's watchdog to 1 s and the STATUS timeout to 2 s, so that a
+busy machine's scheduling hiccup is not mistaken for the fault under test; and they judge only what
+the machine scheduled: a run in which the rig's thread or the loop was held up for longer than those
+limits (the rig's own record of its periods, the loop's longest period) says nothing of the fault and
+is skipped, never failed (issue 20: six busy processes on two cores held a rig up for 662 ms).
 """
 
 from __future__ import annotations
@@ -31,7 +34,7 @@ from runtime.virtual_rig import Injection, VirtualRig, parse_injection
 ROOT = Path(__file__).resolve().parents[2]
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
-RELAXED = SafetyLimits(silence=0.5)
+RELAXED = SafetyLimits(silence=1.0, status_silence=2.0)
 
 SafeStop = Callable[..., int]
 
@@ -131,13 +134,15 @@ def test_the_rig_arms_on_request_echoes_heartbeats_and_its_watchdog_stops_the_mo
 def test_an_injected_fault_stops_the_run_safely(
     rig: Rig, tmp_path: Path, check_safe_stop: SafeStop, kind: str, fault: str
 ) -> None:
-    summary, path, _ = _faulty_run(rig, tmp_path, kind)
+    summary, path, vr = _faulty_run(rig, tmp_path, kind)
+    _judge_only_what_was_scheduled(vr, summary)
     assert summary.faults and summary.faults[0].kind == fault, summary.faults
     check_safe_stop(path, fault, confirmed=kind != "stall")  # a hung rig confirms nothing
 
 
 def test_a_disconnect_is_reported_and_the_rigs_watchdog_stops_the_motors(rig: Rig, tmp_path: Path) -> None:
     summary, path, vr = _faulty_run(rig, tmp_path, "disconnect")
+    _judge_only_what_was_scheduled(vr, summary)
     assert [f.kind for f in summary.faults] == ["disconnect"]
     log = read_log(path)  # complete up to the tick that found the port gone
     assert list(log["fault"]).count("disconnect") == 1 and log["phase"][-1] == "lost"
@@ -146,8 +151,15 @@ def test_a_disconnect_is_reported_and_the_rigs_watchdog_stops_the_motors(rig: Ri
     assert vr.outputs == (0.0, 0.0, 0.0, 0.0)
 
 
+def _judge_only_what_was_scheduled(vr: VirtualRig, summary: Summary) -> None:
+    """Skip a run whose rig or loop the machine held up beyond the relaxed limits: it measured the machine."""
+    held = max(vr.longest_gap, summary.period.max)
+    if held >= min(RELAXED.silence, vr.watchdog):
+        pytest.skip(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms: the fault's verdict is not measurable")
+
+
 def _faulty_run(rig: Rig, tmp_path: Path, kind: str) -> tuple[Summary, Path, VirtualRig]:
-    limits = SafetyLimits() if kind == "stall" else RELAXED
+    limits = RELAXED
     vr = VirtualRig(rig, injections=(parse_injection(f"{kind}@0.4"),), watchdog=RELAXED.silence).start()
     path = tmp_path / "log.csv"
     profile = multistep({"pitch": (math.radians(5.0), 2.0)}, quiet=0.2)
