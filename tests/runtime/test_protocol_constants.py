@@ -12,7 +12,10 @@ from runtime.backends.serial_rig import SerialRig
 from runtime.loop import LoopConfig
 from runtime.mixer import HOVER_PWM
 from runtime.protocol import Decoder
+from runtime.rig_constants import MAX_RIG_WATCHDOG, MAX_STATUS_PERIOD, STATUS_PERIODS
+from runtime.runaway import HOLD, MARGIN
 from runtime.safety import SafetyLimits
+from runtime.spin_check import MIN_GAIN, PULSE, QUIET
 from tuner.deploy.session import MAX_SILENCE, deploy
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
@@ -46,6 +49,11 @@ def test_the_docs_table_of_the_pcs_constants_matches_the_code() -> None:
         "CRC failures": link,
         "dropped frames": link,
         "idle": f"{limits.idle:g} PWM",
+        "rig watchdog": f"{limits.rig_watchdog * 1e3:g} ms",
+        "yaw-rate ceiling": f"{math.degrees(limits.yaw_rate_ceiling):g} °/s",
+        "runaway margin": f"{math.degrees(MARGIN['pitch']):g}°, {math.degrees(MARGIN['yaw']):g} °/s",
+        "runaway hold": f"{HOLD:g} s",
+        "spin check": f"{PULSE:g} s, {PULSE:g} s, {QUIET:g} s",
         "envelope": f"±{math.degrees(limits.envelope):g}°",
         "full scale": f"{math.degrees(limits.max_rate):g} °/s, {limits.max_accel / 9.81:g} g",
         "unsent backlog": f"{_default(SerialRig, 'backlog') / 1024:g} KiB",
@@ -60,3 +68,8 @@ def test_the_docs_table_of_the_pcs_constants_matches_the_code() -> None:
     assert f"({HOVER_PWM:g} PWM)" in table["ramp"]
     assert re.search(rf"above {Decoder().max_gap}\b", table["dropped frames"])
     assert _default(SerialRig, "baudrate") == _default(deploy, "baudrate")
+    assert MARGIN["pitch"] == MARGIN["roll"]
+    assert f"{2e3 * config.sample_time:g}..{MAX_RIG_WATCHDOG * 1e3:g} ms" in table["rig watchdog"]
+    assert f"{STATUS_PERIODS} of the periods" in table["STATUS timeout"]
+    assert limits.status_silence == STATUS_PERIODS * 0.1 and MAX_STATUS_PERIOD * 1e3 == 200  # the prose: 1..200 ms
+    assert f"0..{HOVER_PWM:g} PWM" in table["idle"] and f"below {MIN_GAIN:g} times" in table["spin check"]
