@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.quadtune-installed
 
-.PHONY: run test spec bench lint lock clean firmware firmware-test firmware-sketch
+.PHONY: run test test-quick spec bench lint lock clean firmware firmware-test firmware-sketch
 
 $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
@@ -27,6 +27,14 @@ run: $(STAMP)
 # `.venv/bin/python -m pytest <file>` runs one file in this process.
 test: firmware-test $(STAMP)
 	$(BIN)/python -m pytest -n auto --dist loadfile
+
+# The pure tests: models, judge, laws, estimator, protocol, safety, the lock-step loop. No real time, no pty, no
+# subprocess, no design job: what a change to the maths or the wire format needs first (README: how long each takes).
+QUICK := tests/plant tests/tuner/judge tests/runtime/test_laws.py tests/runtime/test_estimator_euler.py \
+	tests/runtime/test_estimator_vectors.py tests/runtime/test_protocol.py tests/runtime/test_protocol_constants.py \
+	tests/runtime/test_safety.py tests/runtime/test_profile_input.py tests/runtime/test_loop.py tests/test_hypothesis_profile.py
+test-quick: $(STAMP)
+	$(BIN)/python -m pytest -x $(QUICK)
 
 # The rig firmware's portable core (firmware/core), built with the system cc: its unit tests read the
 # wire-format vectors the Python tests read (firmware/vectors.json); the host HIL program that
