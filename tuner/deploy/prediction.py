@@ -22,7 +22,7 @@ from runtime.runaway import MARGIN, Tube
 from runtime.spin_check import PULSE, QUIET, Pulse, SpinCheck
 from tuner.deploy.validate import Judged
 
-__all__ = ["PEAK", "pulse", "spin_check", "tube", "tubes"]
+__all__ = ["PEAK", "open_loop_stable", "pulse", "spin_check", "tube", "tubes"]
 
 PEAK = {"pitch": math.radians(3.0), "roll": math.radians(3.0), "yaw": math.radians(10.0)}
 """The spin check's predicted peak response per axis [rad, yaw rad/s]: well above IMU noise, far inside the envelope."""
@@ -50,9 +50,18 @@ def pulse(rig: Rig, axis: str) -> Pulse:
     return Pulse(axis, amplitude, tuple(float(v) for v in amplitude * shape), tuple(float(v) for v in amplitude * unit))
 
 
+def open_loop_stable(rig: Rig, axis: str) -> bool:
+    """Whether the nominal model of ``axis`` stays put without its law (every pole in the left half-plane)."""
+    return bool(np.all(np.real(rig.nominal_model(axis)[1].poles()) < 0.0))
+
+
 def spin_check(rig: Rig, axes: list[str]) -> SpinCheck:
-    """The spin check of ``axes`` (those with a law), in the rig's axis order."""
-    return SpinCheck(tuple(pulse(rig, a) for a in ("pitch", "roll", "yaw") if a in axes), rig.name)
+    """The spin check of ``axes`` (those with a law), in the rig's axis order.
+
+    An axis that is unstable without its law (an inverted rig's pitch and roll, ``cg_offset < 0``) is not pulsed:
+    left open loop for the check it would leave the envelope by itself; the runaway check watches its sign instead.
+    """
+    return SpinCheck(tuple(pulse(rig, a) for a in ("pitch", "roll", "yaw") if a in axes and open_loop_stable(rig, a)), rig.name)
 
 
 def tube(judged: Judged, profile: Profile, sample_time: float) -> Tube:
