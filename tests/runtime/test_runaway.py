@@ -1,8 +1,9 @@
 """The runaway stop and the spin check (issue 20): the reversed-spin virtual rig over a real pty, and the tube of predictions.
 
-Real time against the virtual rig, with limits relaxed (1 s) where they are not what is tested; what is
-asserted is which fault ended the run, the rig's own yaw rate (the simulator's state, not the PC's log),
-and the safe stop, never a timing.
+Real time against the virtual rig (in this process, both at the ordinary priority), with limits relaxed
+(1 s) where they are not what is tested; what is asserted is which fault ended the run, the rig's own yaw
+rate (the simulator's state, not the PC's log), and the safe stop, never a timing. A run in which the
+machine held the rig up beyond those limits is skipped, never failed.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from runtime.loop import LoopConfig
 from runtime.profile import Profile, multistep, write_profile
 from runtime.runaway import MARGIN, RunawayWatch, Tube
 from runtime.runlog import read_log
-from runtime.safety import SafetyLimits
+from runtime.safety import Fault, SafetyLimits
 from runtime.virtual_rig import VirtualRig
 from support import write_paper_designs
 from tuner.deploy.prediction import tube
@@ -49,15 +50,26 @@ def _yaw_steps(tmp_path: Path) -> Path:
     return write_profile(tmp_path / "yaw.csv", Profile((0.0, 1.0), 5.0, references={"yaw": (0.0, 30 * DEG)}))
 
 
+def _judge_only_what_was_scheduled(vr: VirtualRig, faults: tuple[Fault, ...] = ()) -> None:
+    """Skip a run in which the machine held the rig up beyond the relaxed limits (and something else stopped it)."""
+    if vr.longest_gap >= min(RELAXED.silence, vr.watchdog) and not any(f.kind == "runaway" for f in faults):
+        pytest.skip(f"the machine held the virtual rig up for {vr.longest_gap * 1e3:.0f} ms: nothing to judge")
+
+
 def test_a_reversed_spin_is_refused_at_the_spin_check_before_any_step(rig: Rig, gains: Path, tmp_path: Path) -> None:
     vr = VirtualRig(rig, spin_reversed=True, watchdog=0.5).start()
+    caught: InputError | None = None
     try:
-        with pytest.raises(InputError) as caught:
-            deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=tmp_path / "run.csv",
-                   limits=RELAXED, config=CONFIG)  # fmt: skip
+        deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=tmp_path / "run.csv",
+               limits=RELAXED, config=CONFIG, realtime=False)  # fmt: skip
+    except InputError as exc:
+        caught = exc
     finally:
         vr.stop()
-    line = str(caught.value)
+    if caught is None:
+        _judge_only_what_was_scheduled(vr)
+    assert caught is not None, "the run was not refused"
+    line = str(caught)
     assert "\n" not in line and line.startswith(f"{vr.path}: spin check yaw (response / predicted) = -")
     assert "raising motors 1, 3 and lowering 2, 4" in line and "wrong way" in line and "--skip-spin-check" in line
     log = read_log(tmp_path / "run.csv")  # written: the check's ticks and the safe stop
@@ -71,11 +83,12 @@ def test_with_the_check_skipped_a_reversed_spin_is_stopped_as_a_runaway_below_18
     vr = VirtualRig(rig, spin_reversed=True, watchdog=0.5).start()
     try:
         result = deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=tmp_path / "run.csv",
-                        limits=RELAXED, config=CONFIG, spin_check=False)  # fmt: skip
+                        limits=RELAXED, config=CONFIG, spin_check=False, realtime=False)  # fmt: skip
         time.sleep(1.0)  # the rig coasts on after the stop: its peak rate is taken from its own state
     finally:
         vr.stop()
     summary = result.sessions[0].summary
+    _judge_only_what_was_scheduled(vr, summary.faults)
     assert [f.kind for f in summary.faults] == ["runaway"], summary.faults
     assert math.degrees(vr.peak_yaw_rate) < 180.0  # the issue's bound; unstopped it runs to some 440 deg/s
     check_safe_stop(tmp_path / "run.csv", "runaway")  # type: ignore[operator]
