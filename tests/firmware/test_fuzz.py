@@ -61,7 +61,7 @@ def answers_hello(port: serial.Serial, tx: Encoder) -> Hello:
     decoder = Decoder()
     port.reset_input_buffer()
     port.write(tx.encode(Hello()))
-    give_up = time.monotonic() + 2.0
+    give_up = time.monotonic() + 10.0  # a deadline for the answer, not a timing: a loaded machine answers late
     while time.monotonic() < give_up:
         for m in decoder.feed(port.read(4096)):
             if isinstance(m, Hello) and not m.request:
