@@ -171,8 +171,9 @@ def test_a_hello_saying_version_0_is_refused_with_exit_2_and_one_line(tmp_path: 
         try:
             assert proc.stdout is not None
             port = proc.stdout.readline().strip()
-            run = subprocess.run([sys.executable, "-m", "tuner", "deploy", "--port", port, "--profile", str(_open_loop(tmp_path)),
-                                  "--log", str(tmp_path / "run.csv")], capture_output=True, text=True, env=env, timeout=60)  # fmt: skip
+            deploy = [sys.executable, "-m", "tuner", "deploy", "--port", port, "--profile", str(_open_loop(tmp_path)),
+                      "--log", str(tmp_path / "run.csv")]  # fmt: skip
+            run = subprocess.run(deploy, capture_output=True, text=True, env=env, timeout=60)
         finally:
             proc.send_signal(2)
             proc.wait(timeout=10)
