@@ -442,6 +442,10 @@ def deploy(
     interrupted = False
     for (session, prof), path in zip(plans, paths, strict=True):
         clock: Clock = LockstepClock() if port is None else RealtimeClock(lead=WARM_LEAD if realtime else 0.0)
+        # made before the port opens: once it is open the rig's frames pile up unread (a loaded machine: dropped frames)
+        watch = RunawayWatch(tubes({a: judged[id(gf)] for a, gf in session.items()}, prof, rig.sample_time))
+        check = make_spin_check(rig, list(session)) if spin_check and session else None
+        laws = {a: law_for(gf, rig) for a, gf in session.items()}
         backend = _backend(rig, port, clock, noise, baudrate)
         if port is not None:  # open the port (the loop's open is then a no-op) before touching the log
             try:
@@ -453,12 +457,9 @@ def deploy(
             except RigRefused as exc:
                 raise InputError("option", "--port", exc.port, f"a rig this PC serves: {exc.reason}") from None
             limits = _check_hello(backend, rig, port, base_limits, config.hover, notify)
-        laws = {a: law_for(gf, rig) for a, gf in session.items()}
         try:
             entry = outputs.declare(path)  # what an interrupted deploy reports
             run_log = RunLog(path, overwrite=overwrite)  # the last thing before the run: nothing between them can fail
-            watch = RunawayWatch(tubes({a: judged[id(gf)] for a, gf in session.items()}, prof, rig.sample_time))
-            check = make_spin_check(rig, list(session)) if spin_check and session else None
             loop = Loop(backend, clock, laws, prof, log=run_log, config=config, limits=limits, watch=watch, spin_check=check)
         except BaseException:
             backend.close()
