@@ -107,10 +107,15 @@ class SerialRig:
 
         The rig writes only at its sample instants (its SENSOR frame, and STATUS or answers with it), so
         the arrival of new bytes marks one: the loop times its ticks from it (:meth:`runtime.loop.Loop.run`).
-        Nothing is lost: the bytes are kept for the next :meth:`read`.
+        What had arrived before is dropped, with the sequence check (frames the port could not hold while nobody
+        read are not the link's loss); the new bytes are kept for the next :meth:`read`.
         """
         port = self._port()
-        self._pending += self._receive()
+        # what arrived between the handshake and the run is stale, and the frames the port could not hold meanwhile
+        # (a loaded machine: a second or more) are no loss of the link's: the run starts its sequence check afresh
+        self._receive()
+        self._decoder = Decoder()
+        self._pending = b""
         give_up = time.monotonic() + timeout
         fileno = getattr(port, "fileno", None)
         while time.monotonic() < give_up:
