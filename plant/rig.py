@@ -107,6 +107,9 @@ class Rig:
     """Per axis, relative coefficient spreads identified from data (``[uncertainty.<axis>]``, written
     by ``tune identify``), exactly the tables the file has; see :func:`plant.uncertainty.robustness_for`."""
     imu: Imu = field(default_factory=Imu)  #: ``[imu]``: noise figures and the filter constant (defaults if absent)
+    yaw_rate_ceiling: float | None = None
+    """Largest yaw rate the rig may turn at [rad/s] (``[safety] yaw_rate_ceiling``: its slip ring, its cables),
+    or None when the file states none: the PC's default then holds (:attr:`runtime.safety.SafetyLimits.yaw_rate_ceiling`)."""
 
     def actuator(self, axis: str) -> Actuator:
         """Thrust actuator for pitch and roll, torque actuator for yaw."""
@@ -223,6 +226,11 @@ def rig_from_text(text: str, source: str) -> Rig:
     _check_sampled(models, thrust, torque, sample_time, source)
     uncertainty = _uncertainty(data, source)
     imu = _imu(data, source)
+    ceiling = None
+    if "safety" in data:
+        safety = r.table("safety")
+        if "yaw_rate_ceiling" in safety:
+            ceiling = r.number(safety, "safety.yaw_rate_ceiling", positive=True)
     return Rig(
         name=name,
         sample_time=sample_time,
@@ -236,6 +244,7 @@ def rig_from_text(text: str, source: str) -> Rig:
         sha256=hashlib.sha256(text.encode()).hexdigest(),
         uncertainty=uncertainty,
         imu=imu,
+        yaw_rate_ceiling=ceiling,
     )
 
 

@@ -2,8 +2,9 @@
 
 The weak spots of issue 12: a frozen rig must not be logged as one that acknowledged the safe stop;
 a rig left in FAILSAFE by an earlier run must be reported as such before anything is armed; a stop
-of the rig's periodic STATUS must be a fault. Real time on both sides: generous limits (0.5 s), and
-only states and faults are asserted, never timings.
+of the rig's periodic STATUS must be a fault. Real time on both sides: generous limits (a silence of 1 s,
+rig watchdogs of 0.5 s or more, except where they are tested), and only states and faults are asserted,
+never timings.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import math
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import serial
 
@@ -29,7 +31,7 @@ from runtime.virtual_rig import NAME, VirtualRig, parse_injection
 
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
-RELAXED = SafetyLimits(silence=0.5)
+RELAXED = SafetyLimits(silence=1.0)
 
 
 @pytest.fixture(scope="module")
@@ -81,8 +83,10 @@ def test_a_rig_of_a_version_the_pc_does_not_serve_is_refused_with_one_line(rig: 
         serial.serial_for_url(vr.path, exclusive=True).close()
     finally:
         vr.stop()
-    assert str(caught.value) == (f"option: --port = {vr.path!r}: expected a rig this PC serves: the rig speaks protocol "
-                                 "version 3, this PC versions 1-2 (docs/protocol.md §10)")  # fmt: skip
+    assert str(caught.value) == (
+        f"option: --port = {vr.path!r}: expected a rig this PC serves: the rig answers HELLO with protocol version 3; "
+        "this PC serves versions 1 (no HELLO) to 2 (docs/protocol.md §10)"
+    )
     assert not (tmp_path / "run.csv").exists() and not (tmp_path / "run.csv.partial").exists()  # nothing was started
 
 
@@ -125,6 +129,7 @@ def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothin
     vr = VirtualRig(rig, watchdog=0.2).start()
     try:
         _leave_in_failsafe(vr)
+        vr.watchdog = 1.0  # left in FAILSAFE: now a watchdog no scheduling hiccup of the runs that follow trips
         summary = _run(vr, tmp_path / "log.csv")
         cleared = vr.rig_state
         again = _run(vr, tmp_path / "again.csv")  # the DISARM of the refused run cleared it: the next run is served
@@ -149,3 +154,80 @@ def test_a_stop_of_the_periodic_status_is_a_fault(rig: Rig, tmp_path: Path) -> N
     assert "no STATUS" in summary.faults[0].detail and "SENSOR frames arrive" in summary.faults[0].detail
     log = read_log(tmp_path / "log.csv")
     assert log["phase"][-1] == "disarmed"  # the rig still reports its change of state: the stop is confirmed
+
+
+# ---------------------------------------------------------------------- what a rig declares in HELLO (issue 20)
+
+
+def test_a_hello_saying_version_0_is_refused_with_exit_2_and_one_line(tmp_path: Path) -> None:
+    """A broken rig's answer, not a request the PC mistakes it for: before issue 20 it was served as version 1."""
+    import subprocess
+    import sys
+
+    root = Path(__file__).resolve().parents[2]
+    env = {"PYTHONPATH": str(root)}
+    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--protocol-version", "0"]
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as proc:
+        try:
+            assert proc.stdout is not None
+            port = proc.stdout.readline().strip()
+            deploy = [sys.executable, "-m", "tuner", "deploy", "--port", port, "--profile", str(_open_loop(tmp_path)),
+                      "--log", str(tmp_path / "run.csv")]  # fmt: skip
+            run = subprocess.run(deploy, capture_output=True, text=True, env=env, timeout=60)
+        finally:
+            proc.send_signal(2)
+            proc.wait(timeout=10)
+    assert run.returncode == 2, run.stdout + run.stderr
+    [line] = run.stderr.strip().splitlines()
+    assert line.startswith(f"tune: error: option: --port = {port!r}: expected a rig this PC serves: the rig answers HELLO with "
+                           "protocol version 0;")  # fmt: skip
+    assert not (tmp_path / "run.csv").exists() and not (tmp_path / "run.csv.partial").exists()
+
+
+@pytest.mark.parametrize("idle", [0.0, 20.0])
+def test_the_safe_stop_sends_the_idle_the_rig_declares(rig: Rig, tmp_path: Path, idle: float) -> None:
+    """The first tick of the stop is min(command, idle) with the rig's idle, not the PC's assumed 10 PWM."""
+    from tuner.deploy.session import deploy
+
+    notes: list[str] = []
+    vr = VirtualRig(rig, watchdog=0.5, idle=idle).start()
+    try:
+        result = deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
+                        limits=SafetyLimits(silence=1.0, status_silence=2.0), config=CONFIG,
+                        notify=lambda kind, line: notes.append(line))  # fmt: skip
+    finally:
+        vr.stop()
+    assert result.sessions[0].summary.completed, result.sessions[0].summary.faults
+    assert any(f"adopted: idle {idle:g} PWM" in n for n in notes), notes
+    log = read_log(tmp_path / "run.csv")
+    [stop] = np.nonzero(log["phase"] == "stopping")[0]
+    motors = [log[m][stop] for m in ("m1", "m2", "m3", "m4")]
+    before = [log[m][stop - 1] for m in ("m1", "m2", "m3", "m4")]  # hover, 90 PWM each
+    assert motors == [min(b, idle) for b in before]
+
+
+def test_a_rig_watchdog_beyond_a_second_is_refused_naming_it(rig: Rig, tmp_path: Path) -> None:
+    from tuner.deploy.session import deploy
+
+    vr = VirtualRig(rig, watchdog=2.0).start()
+    try:
+        with pytest.raises(InputError) as caught:
+            deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv")
+    finally:
+        vr.stop()
+    assert "its HELLO watchdog_ms = 2000: expected 20..1000 ms" in str(caught.value)
+    assert not (tmp_path / "run.csv").exists()
+
+
+def test_a_rig_that_sends_nothing_is_reported_as_silent_not_as_version_1(rig: Rig, tmp_path: Path) -> None:
+    from tuner.deploy.session import deploy
+
+    notes: list[str] = []
+    vr = VirtualRig(rig)  # a pty nobody serves
+    try:
+        result = deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
+                        config=LoopConfig(connect_timeout=0.3), notify=lambda kind, line: notes.append(line))  # fmt: skip
+    finally:
+        vr.close()
+    assert any("sent nothing" in n and "silent" in n for n in notes) and not any("version 1" in n for n in notes), notes
+    assert [f.kind for f in result.sessions[0].summary.faults] == ["sensor_silence"]
