@@ -51,7 +51,7 @@ def yields(plan: Plan, engine: Engine, on_chunk: Callable[[int], None] | None = 
     tallies = [Tally(d, robust_judge(d, plan)) for d in plan.designs]
     for chunk in engine.map(plan, plan.chunks()):
         for i, t in enumerate(tallies):
-            t.update(chunk.start, chunk.params[i], chunk.metrics[i])
+            t.update(chunk.start, chunk.params[i], chunk.metrics[i], None if chunk.robust is None else chunk.robust[i])
         if on_chunk is not None:
             on_chunk(chunk.stop - chunk.start)
     return np.array([t.passed for t in tallies], dtype=np.float64) / plan.samples

@@ -85,16 +85,26 @@ class Tally:
         """Fraction of the scenarios that meet every requirement."""
         return self.passed / self.samples if self.samples else math.nan
 
-    def update(self, start: int, params: NDArray[np.float64], metrics: NDArray[np.float64]) -> NDArray[np.bool_]:
+    def update(
+        self,
+        start: int,
+        params: NDArray[np.float64],
+        metrics: NDArray[np.float64],
+        robust: tuple[NDArray[np.float64], NDArray[np.float64]] | None = None,
+    ) -> NDArray[np.bool_]:
         """Count scenarios ``start ..`` (params (n, 7), metrics (n, 5)); returns the per-requirement flags (n, 5 + k),
-        the step's five then the robustness requirements' (:attr:`names`)."""
+        the step's five then the robustness requirements' (:attr:`names`). ``robust``: the robustness values and
+        relative margins (n, k) if the chunk judged them already (:class:`tuner.sweep.simulate.ChunkResult`)."""
         req = self.design.requirements
         # A nan metric (never reached 10 %) is as bad as never: margin -inf, value inf.
         mar = np.nan_to_num(margins(metrics, req), nan=-math.inf)
         ok = meets(metrics, req)
         values = np.zeros((metrics.shape[0], 0))
         if self.robust is not None:
-            values, rel, strict = self.robust.judge(draws_of(params, start), self.design.space)
+            if robust is None:
+                values, rel, strict = self.robust.judge(draws_of(params, start), self.design.space)
+            else:
+                (values, rel), strict = robust, np.zeros(len(self.robust.names), dtype=bool)
             rel = np.nan_to_num(rel, nan=-math.inf)
             mar = np.concatenate((mar, rel), axis=1)
             ok = np.concatenate((ok, np.where(strict, rel > 0, rel >= 0)), axis=1)

@@ -29,21 +29,24 @@ import numpy as np
 from numpy.typing import NDArray
 
 from runtime.laws import ServoGains
+from tuner.judge.evaluator import ScenarioBatch
 from tuner.judge.linear_law import LinearLaw, linear_law
 from tuner.judge.loop_stability import command_noise_batch
-from tuner.judge.margins import loop_margins
+from tuner.judge.margins import LoopMargins, loop_margins
 from tuner.judge.robust_verdict import robust_margins
 from tuner.judge.spec import Requirements
 from tuner.sweep.noise import default_noise
 from tuner.sweep.plan import Design, Plan
+from tuner.sweep.robust_kernel import LoopTables, judge_batch, loop_tables
 from tuner.sweep.sampling import Draws, Space
 from tuner.sweep.zoh import scenario_batch
 
 __all__ = ["PART", "RobustJudge", "draws_of", "robust_judge"]
 
 PART = 1024
-"""Scenarios judged per piece (the margins' kernel, :mod:`tuner.judge.loop_frequency`, works one scenario at a time;
-a piece bounds the closed loops' eigenvalue problem, 1,024 small matrices)."""
+"""Scenarios judged per piece on the MPC's path (the margins' kernel, :mod:`tuner.judge.loop_frequency`, works one
+scenario at a time; a piece bounds the closed loops' eigenvalue problem, 1,024 small matrices). The servo laws' path
+(:mod:`tuner.sweep.robust_kernel`) needs no pieces: it keeps nothing per scenario but its results."""
 
 
 @dataclass(frozen=True)
@@ -61,6 +64,8 @@ class RobustJudge:
     noise_row: NDArray[np.float64] | None
     sample_time: float
     angle: bool
+    tables: LoopTables | None = None
+    """The compiled judge's per-file tables (:mod:`tuner.sweep.robust_kernel`); None for an MPC law."""
 
     def judge(self, draws: Draws, space: Space) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_]]:
         """Values (n, k) in each requirement's unit, relative margins (n, k) and strictness (k,) on ``draws``.
@@ -68,6 +73,9 @@ class RobustJudge:
         A relative margin is ``(value - floor) / floor`` for a margin floor and ``(limit - rms) / limit`` for
         the command noise (``-inf`` where the loop with the filter is unstable), as the gain file's verdict.
         """
+        if self.tables is not None:
+            v, r = self.judge_batch(scenario_batch(draws, space, self.sample_time))
+            return v, r, np.zeros(len(self.names), dtype=bool)
         values, rel = [], []
         for lo in range(0, len(draws), PART):
             v, r = self._part(draws.rows(lo, lo + PART), space)
@@ -79,22 +87,37 @@ class RobustJudge:
             return np.zeros((0, k)), np.zeros((0, k)), strict
         return np.concatenate(values), np.concatenate(rel), strict
 
-    def _part(self, draws: Draws, space: Space) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-        batch = scenario_batch(draws, space, self.sample_time)
+    def judge_batch(self, batch: ScenarioBatch) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        """Values and relative margins (n, k) on scenarios already discretised (the simulation's own batch); the
+        compiled path (:attr:`tables` set)."""
+        assert self.tables is not None
+        out = judge_batch(self.tables, batch)
+        nan = np.full(len(batch), np.nan)
+        margins = LoopMargins(out[:, 0], out[:, 1], out[:, 2], out[:, 3], out[:, 4], out[:, 6] > 0.5, nan, nan, nan)
+        return self._columns(margins, out[:, 5] if self.noise_row is not None else None, len(batch))
+
+    def _columns(
+        self, margins: LoopMargins, rms: NDArray[np.float64] | None, n: int
+    ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
         req = self.requirements
-        margins = loop_margins(self.law, batch)
         names, rel, _ = robust_margins(req, margins, None)
         values = [margins.value(n) for n in names]
         cols = [rel[:, j] for j in range(rel.shape[1])]
+        if rms is not None:
+            values.append(rms)
+            with np.errstate(invalid="ignore"):
+                cols.append(np.where(np.isfinite(rms), (req.command_noise - rms) / req.command_noise, -math.inf))
+        return (np.stack(values, axis=1) if values else np.zeros((n, 0)), np.stack(cols, axis=1) if cols else np.zeros((n, 0)))
+
+    def _part(self, draws: Draws, space: Space) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+        batch = scenario_batch(draws, space, self.sample_time)
+        margins = loop_margins(self.law, batch)
+        rms = None
         if self.noise_row is not None:
             nz = default_noise()
             var = ((nz.imu.accel / nz.gravity) ** 2, nz.imu.gyro**2)
             rms = command_noise_batch(self.noise_row, batch, var, nz.time_constant, angle=self.angle)[0]
-            values.append(rms)
-            with np.errstate(invalid="ignore"):
-                cols.append(np.where(np.isfinite(rms), (req.command_noise - rms) / req.command_noise, -math.inf))
-        n = len(draws)
-        return (np.stack(values, axis=1) if values else np.zeros((n, 0)), np.stack(cols, axis=1) if cols else np.zeros((n, 0)))
+        return self._columns(margins, rms, len(draws))
 
 
 def draws_of(params: NDArray[np.float64], start: int) -> Draws:
@@ -122,4 +145,10 @@ def robust_judge(design: Design, plan: Plan) -> RobustJudge | None:
         law = linear_law(ServoGains(kr, ky, ki, kd, tf, u_max), plan.sample_time)
     names = floors + (("command_noise",) if noise else ())
     row = design.gains[None, :] if noise else None
-    return RobustJudge(names, req, law, row, plan.sample_time, design.axis != "yaw")
+    angle = design.axis != "yaw"
+    tables = None
+    if design.mpc is None:
+        nz = default_noise()
+        var = ((nz.imu.accel / nz.gravity) ** 2, nz.imu.gyro**2)
+        tables = loop_tables(law, None if row is None else row[0], plan.sample_time, var, nz.time_constant, angle, bool(floors))
+    return RobustJudge(names, req, law, row, plan.sample_time, angle, tables)

@@ -52,7 +52,7 @@ from tuner.sweep.robustness import robust_judge
 from tuner.sweep.samples import SamplesWriter, estimated_size
 from tuner.sweep.sampling import DISTRIBUTIONS, PARAMETERS, Distribution, Space
 from tuner.sweep.sensor_floor import window_mean_spread
-from tuner.sweep.simulate import responses
+from tuner.sweep.simulate import ChunkResult, responses
 
 __all__ = [
     "CURVE_SAMPLES",
@@ -243,12 +243,17 @@ def sweep(
     """Run every chunk of ``plan`` on ``engine`` in order, tallying each design and writing rows to ``writer``."""
     tallies = [Tally(d, robust_judge(d, plan)) for d in plan.designs]  # the step's requirements and the robustness ones
     for chunk in engine.map(plan, plan.chunks()):
-        flags = [t.update(chunk.start, chunk.params[i], chunk.metrics[i]) for i, t in enumerate(tallies)]
+        flags = [t.update(chunk.start, chunk.params[i], chunk.metrics[i], _robust(chunk, i)) for i, t in enumerate(tallies)]
         if writer is not None:
             writer.write(chunk.start, chunk.params, chunk.metrics, flags)
         if on_chunk is not None:
             on_chunk((chunk.stop - chunk.start) * len(plan.designs))
     return tallies
+
+
+def _robust(chunk: ChunkResult, i: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """Design ``i``'s robustness values and relative margins if the chunk judged them."""
+    return None if chunk.robust is None else chunk.robust[i]
 
 
 class _Rate(ProgressColumn):

@@ -22,12 +22,15 @@ __all__ = ["ChunkResult", "responses", "score", "simulate_chunk"]
 
 @dataclass(frozen=True)
 class ChunkResult:
-    """Scenarios ``start .. stop - 1``: per design, the drawn parameters (n, 7) and the metrics (n, 5)."""
+    """Scenarios ``start .. stop - 1``: per design, the drawn parameters (n, 7) and the metrics (n, 5), and where the
+    chunk judged them, its robustness requirements' values and relative margins (n, k) each
+    (:meth:`tuner.sweep.robustness.RobustJudge.judge_batch`; None: the tally judges them itself)."""
 
     start: int
     stop: int
     params: tuple[NDArray[np.float64], ...]
     metrics: tuple[NDArray[np.float64], ...]
+    robust: tuple[tuple[NDArray[np.float64], NDArray[np.float64]] | None, ...] | None = None
 
 
 def _groups(designs: tuple[Design, ...]) -> dict[Space, list[int]]:
@@ -38,10 +41,13 @@ def _groups(designs: tuple[Design, ...]) -> dict[Space, list[int]]:
     return groups
 
 
-def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool = False) -> Evaluation:
+def score(
+    plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool = False, batch: ScenarioBatch | None = None
+) -> Evaluation:
     """The designs (all of one axis) on the draws: metrics (C, n, 5), and y, u (C, n, N) when ``trajectories``.
 
-    The draws carry their spread already; the members' space gives the nominal model they scale.
+    The draws carry their spread already; the members' space gives the nominal model they scale. ``batch``: the
+    draws discretised already (the linear path's, :func:`tuner.sweep.zoh.scenario_batch`), if the caller has it.
     """
     space = members[0].space
     req = members[0].requirements
@@ -58,7 +64,7 @@ def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool
         return evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories, profiles=profiles_of(members))
     if any(d.mpc is not None for d in members):
         return _mixed(plan, members, draws, trajectories)
-    batch = scenario_batch(draws, space, plan.sample_time)
+    batch = batch if batch is not None else scenario_batch(draws, space, plan.sample_time)
     return evaluate(
         gains, batch, draws.step, req.horizon, req.settling_band, trajectories=trajectories, profiles=profiles_of(members)
     )
@@ -118,17 +124,32 @@ def profiles_of(members: list[Design]) -> NDArray[np.float64] | None:
 
 
 def simulate_chunk(plan: Plan, start: int, stop: int) -> ChunkResult:
-    """Draw scenarios ``start .. stop - 1`` and score every design of ``plan`` on them."""
-    params: list[NDArray[np.float64]] = [np.empty(0)] * len(plan.designs)
-    metrics: list[NDArray[np.float64]] = [np.empty(0)] * len(plan.designs)
+    """Draw scenarios ``start .. stop - 1`` and score every design of ``plan`` on them.
+
+    On the linear path the scenarios are discretised once for the step's simulation and for the robustness
+    requirements (:mod:`tuner.sweep.robustness`), which are judged here, in the worker, too.
+    """
+    from tuner.sweep.robustness import robust_judge
+
+    n = len(plan.designs)
+    params: list[NDArray[np.float64]] = [np.empty(0)] * n
+    metrics: list[NDArray[np.float64]] = [np.empty(0)] * n
+    robust: list[tuple[NDArray[np.float64], NDArray[np.float64]] | None] = [None] * n
     for space, idx in _groups(plan.designs).items():
         draws = draw(space, plan.seed, start, stop)
-        m = score(plan, [plan.designs[i] for i in idx], draws).metrics
+        members = [plan.designs[i] for i in idx]
+        batch = None
+        if plan.nonlinear is None and plan.noise is None and all(d.mpc is None for d in members):
+            batch = scenario_batch(draws, space, plan.sample_time)
+        m = score(plan, members, draws, batch=batch).metrics
         table = draws.table()
         for c, i in enumerate(idx):
             params[i] = table
             metrics[i] = m[c]
-    return ChunkResult(start, stop, tuple(params), tuple(metrics))
+            judge = robust_judge(plan.designs[i], plan) if batch is not None else None
+            if judge is not None and judge.tables is not None and batch is not None:
+                robust[i] = judge.judge_batch(batch)
+    return ChunkResult(start, stop, tuple(params), tuple(metrics), tuple(robust))
 
 
 def responses(
