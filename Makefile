@@ -11,6 +11,10 @@ $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
+	@echo "building the kernel cache (the default tune design and a small sweep, once; issue 25)"
+	-@$(BIN)/tune design --out $(VENV)/.warm-cache >/dev/null 2>&1; \
+	  $(BIN)/tune sweep $(VENV)/.warm-cache/*.json --samples 2000 --out $(VENV)/.warm-cache/sweep >/dev/null 2>&1; \
+	  rm -rf $(VENV)/.warm-cache
 	@touch $(STAMP)
 
 # The main job: tune the embedded paper rig, then sweep the recommended design of each axis

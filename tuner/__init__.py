@@ -27,6 +27,12 @@ _WHERE = {
 }
 
 _UNUSED_CACHE_S = 7 * 24 * 3600.0
+_COLD = False  # set when this process found quadtune's numba cache empty (its kernels compile on first use)
+
+
+def cold_cache() -> bool:
+    """Whether this process's kernels compile on first use (quadtune's numba cache was empty when it started)."""
+    return _COLD
 
 
 def _key_numba_cache_by_source() -> None:
@@ -51,7 +57,9 @@ def _key_numba_cache_by_source() -> None:
             with contextlib.suppress(OSError):
                 if old != cache and time.time() - old.stat().st_mtime > _UNUSED_CACHE_S:
                     shutil.rmtree(old, ignore_errors=True)
+    global _COLD
     with contextlib.suppress(OSError):  # numba itself reports a cache it cannot write
+        _COLD = not cache.is_dir() or not any(cache.iterdir())
         cache.mkdir(parents=True, exist_ok=True)
         os.utime(cache)  # marks it used
     os.environ["NUMBA_CACHE_DIR"] = str(cache)

@@ -49,6 +49,18 @@ app.command("sweep", cls=Command)(sweep.command)
 app.command("virtual-rig", cls=Command)(virtual_rig.command)
 
 
+def _compile_note(command: list[str]) -> None:
+    """One line on stderr when a command that runs the compiled kernels starts with an empty kernel cache."""
+    import tuner
+
+    if command and command[0] in ("design", "sweep", "evaluate", "identify", "serve") and tuner.cold_cache():
+        print(
+            "tune: compiling the numerical kernels for this machine (first run after an install or an update; "
+            "cached for the next runs; `make` builds the cache at install)",
+            file=sys.stderr,
+        )
+
+
 def main() -> None:
     """Entry point of the ``tune`` console script: every mistake is one line on stderr and exit code 2.
 
@@ -64,6 +76,7 @@ def main() -> None:
     """
     outputs.reset()
     signal.signal(signal.SIGTERM, _as_interrupt)
+    _compile_note(sys.argv[1:2])
     try:
         code = app(standalone_mode=False)
         if code == _INTERRUPTED:  # typer turns KeyboardInterrupt into this exit code
