@@ -31,6 +31,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks.isa import isa
 from plant.rig import load_rig
 from plant.uncertainty import scenarios
 from tuner.gainfile import load_gain_file
@@ -77,7 +78,10 @@ def main() -> None:
         print(f"{a}: {counts[a]:,} step responses simulated; python-control {per_response[a] * 1e3:.2f} ms per response")
     print(f"tune design runs: {', '.join(f'{t:.1f}' for t in times)} s (median {design_time:.1f} s);"
           f" baseline scaled from {args.pairs} pairs per axis")  # fmt: skip
-    print(f"design: {design_time:.1f} s, baseline: {baseline:.0f} s, ratio: {baseline / design_time:.0f}")
+    print(
+        f"design: {design_time:.1f} s, baseline: {baseline:.0f} s, ratio: {baseline / design_time:.0f}"
+        f" [{isa()}, load {os.getloadavg()[0]:.1f}]"
+    )
 
 
 if __name__ == "__main__":

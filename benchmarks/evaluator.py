@@ -37,6 +37,7 @@ import time
 import control
 import numpy as np
 
+from benchmarks.isa import isa
 from plant.rig import Actuator, load_rig
 from plant.uncertainty import Scenario
 from runtime.laws import LQRGains, ServoGains
@@ -135,7 +136,10 @@ def main() -> None:
     print(f"python-control: {len(pairs)} pairs in 3 batches, {', '.join(f'{r:,.0f}' for r in rates)} steps/s;"
           f" scaled to the same work: {steps / control_rate:,.0f} s; max |difference| {worst:.1e}")  # fmt: skip
     ratio = evaluator_rate / control_rate
-    print(f"evaluator: {evaluator_rate:.3g} steps/s, python-control: {control_rate:.3g} steps/s, ratio: {ratio:.0f}")
+    print(
+        f"evaluator: {evaluator_rate:.3g} steps/s, python-control: {control_rate:.3g} steps/s, ratio: {ratio:.0f}"
+        f" [{isa()}, load {os.getloadavg()[0]:.1f}]"
+    )
 
 
 if __name__ == "__main__":

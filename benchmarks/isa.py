@@ -22,5 +22,5 @@ def isa() -> str:
         import llvmlite.binding as llvm
 
         return f"{kind} ({llvm.get_host_cpu_name()})"
-    except Exception:  # noqa: BLE001 - the name is a courtesy
+    except Exception:
         return kind

@@ -21,6 +21,7 @@ from pathlib import Path
 # A script's own directory comes first on sys.path, and benchmarks/runtime.py would shadow the runtime package.
 sys.path.remove(os.path.dirname(os.path.abspath(__file__)))
 
+from benchmarks.isa import isa
 from plant.rig import load_rig
 from tuner.judge.spec import load_spec
 from tuner.sweep.engine import InProcess
@@ -63,7 +64,10 @@ def main() -> None:
     for mode, n, core, whole in rows:
         print(f"{mode:<10} {n:>9} {core:>8.2f} {n / core:>12,.0f} {whole:>12.2f}")
     (_, n_lin, t_lin, _), (_, n_non, t_non, _) = rows
-    print(f"sweep: {n_lin / t_lin:.0f} scenarios/s linear, {n_non / t_non:.0f} scenarios/s nonlinear")
+    print(
+        f"sweep: {n_lin / t_lin:.0f} scenarios/s linear (margins and command noise judged), {n_non / t_non:.0f} scenarios/s"
+        f" nonlinear [{isa()}, load {os.getloadavg()[0]:.1f}]"
+    )
 
 
 if __name__ == "__main__":
