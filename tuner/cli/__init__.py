@@ -50,10 +50,12 @@ app.command("virtual-rig", cls=Command)(virtual_rig.command)
 
 
 def _compile_note(command: list[str]) -> None:
-    """One line on stderr when a command that runs the compiled kernels starts with an empty kernel cache."""
+    """One line on stderr when a command that runs the compiled kernels starts with an empty kernel cache; on a terminal
+    only, as the progress bars (a piped or logged run's stderr holds its errors alone)."""
     import tuner
 
-    if command and command[0] in ("design", "sweep", "evaluate", "identify", "serve") and tuner.cold_cache():
+    asked = bool(command) and command[0] in ("design", "sweep", "evaluate", "identify", "serve") and "--help" not in sys.argv
+    if asked and sys.stderr.isatty() and tuner.cold_cache():
         print(
             "tune: compiling the numerical kernels for this machine (first run after an install or an update; "
             "cached for the next runs; `make` builds the cache at install)",
