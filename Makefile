@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml constraints.txt
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e '.[test]'
 	@echo "building the kernel cache (the default tune design and a small sweep, once; issue 25)"
 	-@$(BIN)/tune design --out $(VENV)/.warm-cache >/dev/null 2>&1; \
-	  $(BIN)/tune sweep $(VENV)/.warm-cache/*.json --samples 2000 --out $(VENV)/.warm-cache/sweep >/dev/null 2>&1; \
+	  $(BIN)/tune sweep $(VENV)/.warm-cache/pitch-*.json --samples 2000 --out $(VENV)/.warm-cache/sweep >/dev/null 2>&1; \
 	  rm -rf $(VENV)/.warm-cache
 	@touch $(STAMP)
 
