@@ -61,6 +61,20 @@ for _name, _module in _MODULES.items():
     app.command(_name, cls=Command, short_help=SUMMARIES[_name], context_settings=_extra)(_module.command)
 
 
+def _compile_note(command: list[str]) -> None:
+    """One line on stderr when a command that runs the compiled kernels starts with an empty kernel cache; on a terminal
+    only, as the progress bars (a piped or logged run's stderr holds its errors alone)."""
+    import tuner
+
+    asked = bool(command) and command[0] in ("design", "sweep", "evaluate", "identify", "serve") and "--help" not in sys.argv
+    if asked and sys.stderr.isatty() and tuner.cold_cache():
+        print(
+            "tune: compiling the numerical kernels for this machine (first run after an install or an update; "
+            "cached for the next runs; `make` builds the cache at install)",
+            file=sys.stderr,
+        )
+
+
 def main() -> None:
     """Entry point of the ``tune`` console script: every mistake is one line on stderr and exit code 2.
 
@@ -76,6 +90,7 @@ def main() -> None:
     """
     outputs.reset()
     signal.signal(signal.SIGTERM, _as_interrupt)
+    _compile_note(sys.argv[1:2])
     try:
         code = app(standalone_mode=False)
         if code == _INTERRUPTED:  # typer turns KeyboardInterrupt into this exit code
