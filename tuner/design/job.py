@@ -38,9 +38,9 @@ __all__ = [
     "DesignJob",
     "controllers_for",
     "gain_file_of",
-    "searched",
     "is_design_output",
     "run_design_job",
+    "searched",
     "uncertainty_note",
 ]
 
