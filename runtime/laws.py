@@ -13,7 +13,8 @@ PID: ``kr = ky = kp``. LQR: ``kr = 0, ky = K[0], kd = K[1], tf = 0``, ``I = kI*x
 These laws have a constant reference: ``rdot = 0`` and ``u_ff = 0``. The model-following 2-DOF law
 (:mod:`runtime.model_following`) runs the same arithmetic with ``r``, ``rdot`` and ``u_ff`` from its
 reference model, each tick. The constrained MPC (:mod:`runtime.mpc`, model, cost, constraints and
-observer in :mod:`runtime.mpc_model`) is a law of its own on OSQP, with a compiled twin proven equal.
+observer in :mod:`runtime.mpc_model`) is a law of its own on OSQP, with a compiled twin proven equal; the
+robust-feedforward law (:mod:`runtime.robust_ff`) runs the MPC's unconstrained law on a worst-case feedforward table.
 
 Every law the loop runs offers the small :class:`Law` interface (``reset``, ``step``);
 :class:`ServoLaw` is that interface over :func:`step`.
@@ -42,7 +43,7 @@ __all__ = [
     "step",
 ]
 
-CONTROLLERS = ("pid", "pi", "lqr", "lqr-ff", "2dof", "mpc")
+CONTROLLERS = ("pid", "pi", "lqr", "lqr-ff", "2dof", "mpc", "robust-ff")
 
 
 @dataclass(frozen=True)

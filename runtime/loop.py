@@ -38,6 +38,7 @@ from typing import TYPE_CHECKING, Any, TypeAlias
 
 if TYPE_CHECKING:
     from runtime.mpc import MpcGains
+    from runtime.robust_ff import RobustFfGains
 
 import numpy as np
 
@@ -149,7 +150,7 @@ class SolverUse:
     solve: Stats  #: OSQP's run time of the ticks that called it [s]
 
 
-LawSpec: TypeAlias = "ServoGains | ModelFollowingGains | MpcGains | Law"
+LawSpec: TypeAlias = "ServoGains | ModelFollowingGains | MpcGains | RobustFfGains | Law"
 """What the loop accepts per axis: a law, or gains it builds the law from once (:class:`Loop`)."""
 
 
@@ -158,7 +159,7 @@ def _runnable(law: LawSpec, sample_time: float) -> Law:
         return ServoLaw(law, sample_time)
     if isinstance(law, ModelFollowingGains):
         return ModelFollowingLaw(law, sample_time)
-    if not isinstance(law, Law):  # an MPC law's gains (runtime.mpc.MpcGains; not imported: it needs scipy and osqp)
+    if not isinstance(law, Law):  # an MPC or robust-ff law's gains (not imported here: they need scipy, and osqp)
         return law.law(sample_time)
     return law
 

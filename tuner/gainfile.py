@@ -23,8 +23,10 @@ from plant.rig import AXES
 from runtime.laws import CONTROLLERS, LQRGains, PIDGains, ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.gainfile_2dof import law_2dof, validated_2dof
 from tuner.gainfile_mpc import law_mpc, validated_mpc
+from tuner.gainfile_robust_ff import law_robust_ff, validated_robust_ff
 from tuner.outputs import FileOutput
 
 __all__ = [
@@ -86,9 +88,11 @@ class GainFile:
     extra: dict[str, Any] = field(default_factory=dict)
     source: str = ""
 
-    def law(self) -> PIDGains | LQRGains | ModelFollowingGains | MpcGains:
-        """The law's gains in the form the paper writes them (a 2-DOF or MPC law: as it runs)."""
+    def law(self) -> PIDGains | LQRGains | ModelFollowingGains | MpcGains | RobustFfGains:
+        """The law's gains in the form the paper writes them (a 2-DOF, MPC or robust-ff law: as it runs)."""
         g = self.gains
+        if self.controller == "robust-ff":
+            return law_robust_ff(g, self.u_max)
         if self.controller == "mpc":
             return law_mpc(g, self.u_max)
         if self.controller == "2dof":
@@ -97,10 +101,10 @@ class GainFile:
             return PIDGains(g["kp"], g["ki"], g["kd"], g["tf"])
         return LQRGains(tuple(g["K"]), g["ki"], g.get("kff", 0.0))
 
-    def servo(self) -> ServoGains | ModelFollowingGains | MpcGains:
-        """The law as it runs: canonical law parameters, or the 2-DOF or MPC law (converted once, at load)."""
+    def servo(self) -> ServoGains | ModelFollowingGains | MpcGains | RobustFfGains:
+        """The law as it runs: canonical law parameters, or the 2-DOF, MPC or robust-ff law (converted once, at load)."""
         law = self.law()
-        return law if isinstance(law, ModelFollowingGains | MpcGains) else law.servo(self.u_max)
+        return law if isinstance(law, ModelFollowingGains | MpcGains | RobustFfGains) else law.servo(self.u_max)
 
     @property
     def passed(self) -> bool | None:
@@ -210,6 +214,8 @@ def load_gain_file(path: str | Path) -> GainFile:
         raise InputError(source, "gains", raw, "an object of gains")
     if controller == "mpc":
         gains = validated_mpc(raw, axis, sample_time, u_max, source)
+    elif controller == "robust-ff":
+        gains = validated_robust_ff(raw, axis, sample_time, u_max, source)
     elif controller == "2dof":
         gains = validated_2dof(raw, axis, sample_time, source)
     else:

@@ -16,7 +16,11 @@ def command(
     spec: SpecOption = None,
     axis: Annotated[str, typer.Option(help="pitch, roll, yaw or all.")] = "all",
     controller: Annotated[
-        str, typer.Option(help="pid, pi, lqr, lqr-ff, 2dof, mpc or all (pitch/roll: pid, lqr, lqr-ff, 2dof, mpc; yaw: pi).")
+        str,
+        typer.Option(
+            help="pid, pi, lqr, lqr-ff, 2dof, mpc, robust-ff or all "
+            "(pitch/roll: pid, lqr, lqr-ff, 2dof, mpc, robust-ff; yaw: pi)."
+        ),
     ] = "all",
     out: Annotated[
         Path,
@@ -94,6 +98,10 @@ def command(
         the_spec.requirements(a)
         if c == "mpc":
             check_axis(a)
+        elif c == "robust-ff":
+            from tuner.design.robust_ff_design import check_axis as check_robust_ff_axis
+
+            check_robust_ff_axis(a)
         else:
             family(c, a, the_rig)
     for warning in check_steps(the_spec, the_rig, axes, force=force):  # a step in degrees, before minutes of work
@@ -140,7 +148,7 @@ def check_options(
     if axis not in (*AXES, "all"):
         raise InputError("option", "--axis", axis, "pitch, roll, yaw or all")
     if controller not in (*CONTROLLERS, "all"):
-        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof, mpc or all")
+        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof, mpc, robust-ff or all")
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
     if objective is not None and objective not in OBJECTIVES:

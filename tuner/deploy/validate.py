@@ -28,6 +28,7 @@ from plant.rig import Rig
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.gainfile import GainFile, digest_note
 from tuner.judge.assess import Assessment, assess
 from tuner.judge.report import REQUIREMENTS
@@ -57,10 +58,10 @@ class Validation:
     notes: list[str]
 
 
-def law_for(gf: GainFile, rig: Rig) -> ServoGains | ModelFollowingGains | MpcGains:
+def law_for(gf: GainFile, rig: Rig) -> ServoGains | ModelFollowingGains | MpcGains | RobustFfGains:
     """The law of ``gf`` with its clamp no wider than the rig's ``u_max``: ``--force`` overrides a check, not the rig's limit."""
     law = gf.servo()
-    if isinstance(law, MpcGains):  # the MPC's box is its clamp
+    if isinstance(law, MpcGains | RobustFfGains):  # the MPC's box is its clamp; the robust-ff law's clamp likewise
         inside = math.isfinite(law.u_max) and 0.0 < law.u_max <= rig.u_max
         return law if inside else dataclasses.replace(law, u_max=rig.u_max)
     servo = law.feedback if isinstance(law, ModelFollowingGains) else law

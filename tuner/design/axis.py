@@ -29,6 +29,7 @@ from runtime.estimator import TIME_CONSTANT
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.design.families import Family, family
 from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import MARGINS_NOTE, margin_term, servo_laws
@@ -65,7 +66,7 @@ class Design:
     controller: str
     gains: dict[str, Any]
     parameters: dict[str, Any]  #: Q and R where the family uses them
-    servo: ServoGains | ModelFollowingGains | MpcGains  #: the law as it runs
+    servo: ServoGains | ModelFollowingGains | MpcGains | RobustFfGains  #: the law as it runs
     assessment: Assessment
     certificate: dict[str, Any]
     method: str
@@ -114,6 +115,13 @@ def design(
     a front's interior points. ``extra`` scenarios (interior plants the worst-case search found,
     :mod:`tuner.design.worst_case`) join the set after its vertices.
     """
+    if controller == "robust-ff":
+        from tuner.design.robust_ff_design import design_robust_ff
+
+        return design_robust_ff(
+            rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort, warm=warm,
+            extra=extra,
+        )  # fmt: skip
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
 

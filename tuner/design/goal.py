@@ -40,7 +40,7 @@ Score = Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]]
 OBJECTIVES = ("robust", "balanced", "fast")
 """The presets of ``tune design --objective``; ``balanced`` is resolved per family (:data:`tuner.design.knob.BALANCED`)."""
 
-DEFAULT_FAST = frozenset({"2dof", "mpc"})
+DEFAULT_FAST = frozenset({"2dof", "mpc", "robust-ff"})
 """Families whose search without a goal is speed first (as before issue 11); the others' is ``robust``."""
 
 

@@ -29,6 +29,7 @@ from plant.uncertainty import Robustness, Scenario, coefficient_names, robustnes
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.judge.evaluator import ScenarioBatch, evaluate
 from tuner.judge.metrics import METRICS
 from tuner.judge.spec import Requirements
@@ -44,7 +45,7 @@ INTERIOR_PLANTS = 1000
 INTERIOR_SEED = 20261221
 """Seed of those plants: fixed, so that a gain file's interior check is the same on every machine and every run."""
 
-Law = ServoGains | ModelFollowingGains | MpcGains
+Law = ServoGains | ModelFollowingGains | MpcGains | RobustFfGains
 
 
 @dataclass(frozen=True)
@@ -171,6 +172,17 @@ def judge_points(law: Law, bx: Box, req: Requirements, sample_time: float) -> Ca
 
         return mpc
 
+    if isinstance(law, RobustFfGains):
+        from tuner.judge.robust_ff_twin import evaluate_robust_ff, packed
+
+        robust = packed([law], sample_time)
+
+        def robust_ff(points: Points) -> NDArray[np.float64]:
+            ev = evaluate_robust_ff(robust, bx.batch(points, sample_time), req.step, req.horizon, req.settling_band)
+            return np.asarray(ev.metrics[0], dtype=np.float64)
+
+        return robust_ff
+
     def servo(points: Points) -> NDArray[np.float64]:
         ev = evaluate([law], bx.batch(points, sample_time), req.step, req.horizon, req.settling_band)
         return np.asarray(ev.metrics[0], dtype=np.float64)
@@ -214,7 +226,9 @@ def interior_check(
     ok = passes(metrics, req)
     judged_by = (
         "the MPC's exact compiled twin (tuner.judge.mpc_twin; it agrees with OSQP to 1e-6), not OSQP"
-        if isinstance(law, MpcGains) else "the batched evaluator (tuner.judge.evaluator)"
+        if isinstance(law, MpcGains)
+        else "the robust-ff law's compiled twin (tuner.judge.robust_ff_twin; it agrees with the runtime law to 1e-9)"
+        if isinstance(law, RobustFfGains) else "the batched evaluator (tuner.judge.evaluator)"
     )  # fmt: skip
     return InteriorCheck(
         plants, seed, bool(ok.all()), int((~ok).sum()), float(mar[j, r]), METRICS[int(r)], bx.describe(points, int(j)),

@@ -47,10 +47,12 @@ so a copied or moved directory still works: ``tune sweep gains/recommended.txt``
 """
 
 DEFAULT_CONTROLLERS = {
-    "pitch": ("pid", "lqr", "lqr-ff", "2dof", "mpc"), "roll": ("pid", "lqr", "lqr-ff", "2dof", "mpc"), "yaw": ("pi",)
+    "pitch": ("pid", "lqr", "lqr-ff", "2dof", "mpc", "robust-ff"),
+    "roll": ("pid", "lqr", "lqr-ff", "2dof", "mpc", "robust-ff"),
+    "yaw": ("pi",),
 }  # fmt: skip
-"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4), the model-following 2-DOF
-and the constrained MPC (roll reuses pitch's search on a symmetric rig, so the MPC's search runs once)."""
+"""What ``--controller all`` tunes: the paper's three pitch/roll designs and its yaw PI (§4), the model-following 2-DOF,
+the constrained MPC and the robust feedforward (roll reuses pitch's search on a symmetric rig, so each search runs once)."""
 
 
 @dataclass(frozen=True)
@@ -274,7 +276,7 @@ def _front_lines(fronts: Sequence[Front]) -> list[str]:
     return [*out, ""]
 
 
-_COST = {"mpc": 4.0, "2dof": 1.5, "pid": 1.3, "lqr-ff": 1.1, "lqr": 1.0, "pi": 0.7}
+_COST = {"robust-ff": 5.0, "mpc": 4.0, "2dof": 1.5, "pid": 1.3, "lqr-ff": 1.1, "lqr": 1.0, "pi": 0.7}
 """Relative wall time of each family's search (docs/benchmarks.md), to hand the longest out first to the workers."""
 
 

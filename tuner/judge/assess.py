@@ -13,6 +13,7 @@ from plant.uncertainty import Scenario, scenarios
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.judge.disturbance import DisturbanceResponse, input_per_torque, reject
 from tuner.judge.evaluator import Evaluation, ScenarioBatch, evaluate, scenario_batch
 from tuner.judge.linear_law import linear_law
@@ -80,7 +81,7 @@ class Assessment:
 
 
 def judged_on(
-    gains: ServoGains | ModelFollowingGains | MpcGains,
+    gains: ServoGains | ModelFollowingGains | MpcGains | RobustFfGains,
     cases: list[Scenario],
     req: Requirements,
     sample_time: float,
@@ -89,18 +90,23 @@ def judged_on(
     batch: ScenarioBatch | None = None,
 ) -> Evaluation:
     """The evaluation of one law on ``cases``: the batched evaluator, or for an MPC law its exact twin
-    (:func:`tuner.judge.mpc_twin.evaluate_mpc`, whose metrics are the evaluator's); ``batch`` the cases packed."""
+    (:func:`tuner.judge.mpc_twin.evaluate_mpc`, whose metrics are the evaluator's; a robust-ff law its twin,
+    :func:`tuner.judge.robust_ff_twin.evaluate_robust_ff`); ``batch`` the cases packed."""
     batch = scenario_batch(cases, sample_time) if batch is None else batch
     if isinstance(gains, MpcGains):
         from tuner.judge.mpc_twin import evaluate_mpc
 
         m = gains.matrices(sample_time)
         return evaluate_mpc([m], batch, req.step, req.horizon, req.settling_band, trajectories=trajectories)
+    if isinstance(gains, RobustFfGains):
+        from tuner.judge.robust_ff_twin import evaluate_robust_ff
+
+        return evaluate_robust_ff([gains], batch, req.step, req.horizon, req.settling_band, trajectories=trajectories)
     return evaluate([gains], batch, req.step, req.horizon, req.settling_band, trajectories=trajectories)
 
 
 def assess_on(
-    gains: ServoGains | ModelFollowingGains | MpcGains,
+    gains: ServoGains | ModelFollowingGains | MpcGains | RobustFfGains,
     cases: list[Scenario],
     req: Requirements,
     sample_time: float,
@@ -150,7 +156,7 @@ def assess_on(
 
 
 def assess(
-    gains: ServoGains | ModelFollowingGains | MpcGains,
+    gains: ServoGains | ModelFollowingGains | MpcGains | RobustFfGains,
     rig: Rig,
     axis: str,
     spec: Spec,

@@ -33,6 +33,7 @@ from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from runtime.mpc_model import MpcMatrices
+from runtime.robust_ff import RobustFfGains
 from tuner.judge.lyapunov import lyapunov_sum
 from tuner.sweep.noise import Noise, default_noise
 
@@ -45,7 +46,7 @@ NOISE_NOTE = (
     "scenarios"
 )
 
-Law = ServoGains | ModelFollowingGains | MpcGains | MpcMatrices
+Law = ServoGains | ModelFollowingGains | MpcGains | MpcMatrices | RobustFfGains
 LawStep = Callable[
     [NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]], tuple[NDArray[np.float64], NDArray[np.float64]]
 ]
@@ -87,6 +88,8 @@ def _mpc_law(g: MpcGains | MpcMatrices, ts: float) -> tuple[int, LawStep]:
 
 def _law_step(law: Law, ts: float) -> tuple[int, LawStep]:
     """The law about rest as ``(state size, step)`` (:data:`LawStep`), built once."""
+    if isinstance(law, RobustFfGains):  # about rest (r = 0) it is the MPC's unconstrained law (runtime.robust_ff)
+        return _mpc_law(law.matrices(ts), ts)
     if isinstance(law, MpcGains | MpcMatrices):
         return _mpc_law(law, ts)
     return _servo_law(law.feedback if isinstance(law, ModelFollowingGains) else law, ts)

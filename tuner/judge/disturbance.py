@@ -16,8 +16,9 @@ time is; ``inf`` if it is outside at the horizon's end) and the peak demand ``ma
 The servo families (PID, PI, LQR, LQR-FF, and the 2-DOF law, whose reference model stays at rest)
 run in a compiled kernel built like :mod:`tuner.judge.evaluator`'s: :func:`runtime.laws.servo_step`
 with its clamp and anti-windup, the evaluator's delay line, the plant's ZOH step plus the
-disturbance's. The MPC runs as its unconstrained linear law (:mod:`tuner.judge.linear_law`): a
-push the rig's ±u_max box would clip makes its recovery ``inf`` (judged failing, never guessed).
+disturbance's. The MPC (and the robust-ff law, its reference path at rest) runs as its unconstrained
+linear law (:mod:`tuner.judge.linear_law`): a push the rig's ±u_max box would clip makes its recovery ``inf``
+(judged failing, never guessed).
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from plant.uncertainty import Scenario, torque_input
 from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.judge.evaluator import ScenarioBatch, gains_array, plant_step, scenario_batch
 from tuner.judge.linear_law import linear_law
 from tuner.judge.margins import closed_loop
@@ -166,7 +168,7 @@ class DisturbanceResponse:
 
 
 def reject(
-    gains: ServoGains | ModelFollowingGains | MpcGains,
+    gains: ServoGains | ModelFollowingGains | MpcGains | RobustFfGains,
     cases: Sequence[Scenario],
     sample_time: float,
     torque: float,
@@ -185,7 +187,7 @@ def reject(
     dist = np.full(len(cases), torque * per_torque)
     n = round(horizon / sample_time) + 1
     t = np.arange(n, dtype=np.float64) * sample_time
-    if isinstance(gains, MpcGains):
+    if isinstance(gains, MpcGains | RobustFfGains):  # robust-ff at r = 0: the MPC's unconstrained law (runtime.robust_ff)
         peak, rec, pu = _linear(gains, batch, gd, dist, t, band)
         rec = np.where(pu >= gains.u_max, math.inf, rec)  # the box would clip this push: not the linear law's response
     else:
@@ -211,7 +213,7 @@ def reject_batch(
 
 
 def _linear(
-    gains: MpcGains, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, t: FloatArray, band: float
+    gains: MpcGains | RobustFfGains, batch: ScenarioBatch, gd: FloatArray, dist: FloatArray, t: FloatArray, band: float
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """The MPC's unconstrained law on every scenario: ``(peak |y|, recovery time, peak |u|)``, each (S,)."""
     acl, urow = closed_loop(linear_law(gains, batch.sample_time), batch)

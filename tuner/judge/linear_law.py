@@ -29,6 +29,7 @@ from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from runtime.mpc_model import MpcMatrices
+from runtime.robust_ff import RobustFfGains
 
 __all__ = ["LinearLaw", "linear_law", "mpc_linear_law", "servo_linear_law"]
 
@@ -88,9 +89,12 @@ def mpc_linear_law(m: MpcMatrices) -> LinearLaw:
     return LinearLaw(a, b, c, d)
 
 
-def linear_law(gains: ServoGains | ModelFollowingGains | MpcGains, sample_time: float) -> LinearLaw:
-    """The linear law of any family (module docstring): a 2-DOF law's feedback, an MPC's unconstrained law."""
-    if isinstance(gains, MpcGains):
+def linear_law(gains: ServoGains | ModelFollowingGains | MpcGains | RobustFfGains, sample_time: float) -> LinearLaw:
+    """The linear law of any family (module docstring): a 2-DOF law's feedback, an MPC's unconstrained law.
+
+    A robust-ff law (:mod:`runtime.robust_ff`) at r = 0 is the MPC's unconstrained law of the same model and weights.
+    """
+    if isinstance(gains, MpcGains | RobustFfGains):
         return mpc_linear_law(gains.matrices(sample_time))
     if isinstance(gains, ModelFollowingGains):
         return servo_linear_law(gains.feedback, sample_time)

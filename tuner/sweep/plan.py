@@ -10,6 +10,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.judge.spec import Requirements
 from tuner.sweep.sampling import BLOCK, Space
 
@@ -47,6 +48,7 @@ class Design:
     partners: tuple[Design, ...] = ()
     profile: NDArray[np.float64] | None = None
     mpc: MpcGains | None = None
+    robust: RobustFfGains | None = None  #: a robust-ff law (gains row nan: judged by its twin, linear path only)
 
 
 @dataclass(frozen=True)

@@ -115,8 +115,9 @@ def robust_judge(design: Design, plan: Plan) -> RobustJudge | None:
     noise = math.isfinite(req.command_noise) and design.mpc is None
     if not floors and not noise:
         return None
-    if design.mpc is not None:
-        law = linear_law(design.mpc, plan.sample_time)
+    noise = noise and design.robust is None  # as the MPC's: its unconstrained law is the MPC's (runtime.robust_ff)
+    if design.mpc is not None or design.robust is not None:
+        law = linear_law(design.mpc if design.mpc is not None else design.robust, plan.sample_time)  # type: ignore[arg-type]
     else:
         kr, ky, ki, kd, tf, u_max = (float(v) for v in design.gains)
         law = linear_law(ServoGains(kr, ky, ki, kd, tf, u_max), plan.sample_time)

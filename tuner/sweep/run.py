@@ -38,6 +38,7 @@ from plant.errors import InputError
 from plant.rig import AXES, Rig, load_rig
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.gainfile import load_gain_file
 from tuner.judge.evaluator import gains_array
 from tuner.judge.feedforward import law_profiles
@@ -192,6 +193,12 @@ def plan_sweep(gain_files: Sequence[Path], rig: Rig, spec: Spec, options: SweepO
         )  # fmt: skip
         label = path.name if names.count(path.name) == 1 else str(path)
         law = gf.servo()
+        if isinstance(law, RobustFfGains):
+            if options.noise or options.nonlinear:
+                expected = "a law the linear noise-free sweep covers (robust-ff: without --noise and --nonlinear)"
+                raise InputError(str(path), "controller", gf.controller, expected)
+            designs.append(Design(label, str(path), gf.axis, gf.controller, np.full(6, np.nan), req, space, robust=law))
+            continue
         if isinstance(law, MpcGains):
             designs.append(Design(label, str(path), gf.axis, gf.controller, np.full(6, np.nan), req, space, mpc=law))
             continue

@@ -51,12 +51,12 @@ def score(plan: Plan, members: list[Design], draws: Draws, *, trajectories: bool
 
         return simulate_nonlinear(plan, members, draws, trajectories=trajectories)
     if plan.noise is not None:
-        if any(d.mpc is not None for d in members):
+        if any(d.mpc is not None or d.robust is not None for d in members):
             return _mixed(plan, members, draws, trajectories)
         from tuner.sweep.noise import evaluate_noisy
 
         return evaluate_noisy(gains, draws, space, plan, req, trajectories=trajectories, profiles=profiles_of(members))
-    if any(d.mpc is not None for d in members):
+    if any(d.mpc is not None or d.robust is not None for d in members):
         return _mixed(plan, members, draws, trajectories)
     batch = scenario_batch(draws, space, plan.sample_time)
     return evaluate(
@@ -76,8 +76,16 @@ def _mixed(plan: Plan, members: list[Design], draws: Draws, trajectories: bool) 
     space = members[0].space
     batch: ScenarioBatch | None = None if plan.noise is not None else scenario_batch(draws, space, plan.sample_time)
     parts: list[tuple[list[int], Evaluation]] = []
-    mpc = [i for i, d in enumerate(members) if d.mpc is not None]
-    for i in mpc:  # one at a time: candidates of one twin call share a prediction delay
+    mpc = [i for i, d in enumerate(members) if d.mpc is not None or d.robust is not None]
+    for i in mpc:
+        robust = members[i].robust
+        if robust is not None:  # the robust-ff law's twin (the run refuses it on the noisy path)
+            from tuner.judge.robust_ff_twin import evaluate_robust_ff, packed
+
+            assert batch is not None
+            parts.append(([i], evaluate_robust_ff(packed([robust], plan.sample_time), batch, draws.step, req.horizon,
+                                                  req.settling_band, trajectories=trajectories)))  # fmt: skip
+            continue  # one at a time: candidates of one twin call share a prediction delay
         law = members[i].mpc
         assert law is not None
         if batch is None:
