@@ -159,12 +159,12 @@ def robust_ff_step(
 
 def validated_table(feedforward: object, source: str, field: str = "feedforward") -> tuple[float, ...]:
     """The feedforward table as floats: 1 .. :data:`MAX_LENGTH` finite numbers, else an :class:`InputError` naming ``field``."""
-    ok = isinstance(feedforward, list | tuple) and 1 <= len(feedforward) <= MAX_LENGTH
-    values = list(feedforward) if ok else []  # type: ignore[arg-type]
-    if not ok or not all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values):
-        shown = f"{type(feedforward).__name__} of {len(feedforward)}" if isinstance(feedforward, list | tuple) else feedforward
+    values = list(feedforward) if isinstance(feedforward, list | tuple) else []
+    numbers = [float(v) for v in values if isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)]
+    if not isinstance(feedforward, list | tuple) or not 1 <= len(values) <= MAX_LENGTH or len(numbers) != len(values):
+        shown = f"{type(feedforward).__name__} of {len(values)}" if isinstance(feedforward, list | tuple) else feedforward
         raise InputError(source, field, shown, f"a list of 1..{MAX_LENGTH} finite numbers [PWM/rad per unit step]")
-    return tuple(float(v) for v in values)
+    return tuple(numbers)
 
 
 class RobustFfLaw:

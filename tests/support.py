@@ -18,7 +18,9 @@ import numpy as np
 
 from plant.rig import Rig, load_rig
 from plant.uncertainty import Robustness, Scenario, scenarios
+from runtime.laws import Law
 from runtime.mpc import JUDGE_SETTINGS, MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.gainfile import load_gain_file
 from tuner.judge.reference import step_response
 from tuner.judge.spec import Requirements, spec_from_text
@@ -139,12 +141,19 @@ def mpc_step_response(
     functions with ``control.c2d`` (ZOH) and stepped tick by tick; the law is the runtime's
     :class:`runtime.mpc.MpcLaw`, what runs on the rig, with the judge's settings (no wall-clock limit).
     """
+    return law_step_response(gains.law(sample_time, settings=dict(JUDGE_SETTINGS)), scenario, sample_time, reference, horizon)
+
+
+def law_step_response(
+    law: Law, scenario: Scenario, sample_time: float, reference: float, horizon: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(t, y, u)`` of a runtime law (stepped as the rig steps it) on the plant as python-control discretises it."""
     ts = sample_time
     act, plant = scenario.actuator, scenario.plant
     axis = ct.tf([act.gain], [act.tau, 1.0]) * ct.tf(list(plant.num), list(plant.den))
     y_of_u = ct.ss(ct.c2d(axis, ts, "zoh"))
     rate_of_u = ct.ss(ct.c2d(ct.tf([1.0, 0.0], [1.0]) * axis, ts, "zoh")) if plant.order == 2 else None
-    law = gains.law(ts, settings=dict(JUDGE_SETTINGS))
+    law.reset()
     n = round(horizon / ts) + 1
     xy, xr = np.zeros(y_of_u.nstates), np.zeros(rate_of_u.nstates if rate_of_u is not None else 0)
     ys, us = np.empty(n), np.empty(n)
@@ -183,6 +192,8 @@ def recheck(path: Path) -> int:
     for sc in cases:
         if isinstance(gains, MpcGains):  # a constrained law: the box binds, so no linear loop is exact for it
             t, y, u = mpc_step_response(gains, sc, ts, req.step, req.horizon)
+        elif isinstance(gains, RobustFfGains):  # an observer and a feedforward table: the runtime's own law, ticked
+            t, y, u = law_step_response(gains.law(ts), sc, ts, req.step, req.horizon)
         else:
             t, y, u = step_response(gains, sc, ts, req.step, req.horizon)
         info = ct.step_info(y, t, yfinal=req.step, SettlingTimeThreshold=req.settling_band, RiseTimeLimits=(0.1, 0.9))

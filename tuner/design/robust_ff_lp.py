@@ -18,7 +18,8 @@ The program, for a settling index ``k*`` (decision variables, objective, constra
     subject to, on every scenario s and sample k:
       band       |y_s[k] - r| <= (1 - tau) b r        for k >= k*     (b: the settling band)
       overshoot   y_s[k] - r  <= (1 - tau) o r                         (o: the overshoot limit)
-      effort     |u_s[k]|     <= (1 - tau) u_max                       (the ±u_max box, on the demand)
+      effort     |u_s[k]|     <= (1 - tau - c) u_max                   (the ±u_max box, on the demand; c the
+                                                                        reserve for the interior, EFFORT_RESERVE)
       offset     |mean of y_s over the last 0.5 s - r| <= (1 - tau) e r   (e: the steady-state-error limit)
       rest       the nominal reference model is at rest at r from sample N + D on:
                  sum_j Phi^{N-1-j} Gamma f_j = x_s (3 equalities)
@@ -74,6 +75,12 @@ VIOLATION = 1e-7
 LOWEST_INDEX = 12
 """The bisection's lowest settling index [samples]: 0.12 s, below the 0.155 s a bang-bang command takes to reach the
 band on the paper's slowest vertex (no law settles sooner; the bracket only saves programs)."""
+
+EFFORT_RESERVE = 0.08
+"""Share of the box kept beyond the margin on the effort rows: the vertices' peak command at most
+``(1 - tau - 0.08) u_max`` (40 PWM of 50 at tau = 0.12). The interior plants' peak command exceeded the vertices'
+by up to 11 % on the paper's pitch (47.4 against 42.8 PWM with no reserve), which left the design 5 % of spec
+margin inside the box, below the recommendation rule's 10 %."""
 
 FIRST_ROWS = 1.5
 """The first program's samples, as a multiple of the table's length (module docstring: rows generated lazily)."""
@@ -152,7 +159,7 @@ class _Program:
         s = 1.0 - tau
         over = e - s * req.overshoot / 100.0
         band = np.where(np.arange(e.shape[1]) >= k_star, np.abs(e) - s * req.settling_band, -np.inf)
-        effort = np.abs(u) / self.u_max - s
+        effort = np.abs(u) / self.u_max - (s - EFFORT_RESERVE)
         return np.asarray(np.maximum(np.maximum(over, band), effort), dtype=np.float64)
 
     def solve(self, k_star: int, need: float = 0.0) -> tuple[FloatArray, float] | None:
@@ -184,12 +191,13 @@ class _Program:
             early = ~late | (req.overshoot / 100.0 < req.settling_band)  # after k*, the band's upper row is the tighter
             cons = [
                 ya[early] @ g + y0[early] <= slack * req.overshoot / 100.0,
-                ua @ g + u0 <= slack,
-                -(ua @ g + u0) <= slack,
+                ua @ g + u0 <= slack - EFFORT_RESERVE,
+                -(ua @ g + u0) <= slack - EFFORT_RESERVE,
                 mean_y @ g + mean_0 <= slack * req.steady_state_error / 100.0,
                 -(mean_y @ g + mean_0) <= slack * req.steady_state_error / 100.0,
                 rest_a @ g == rest_b,
-                cp.abs(g) <= 1.0,  # the feedforward alone within the box: keeps the first, sparse programs tame
+                g <= 1.0,  # the feedforward alone within the box: keeps the first, sparse programs tame
+                g >= -1.0,
                 tau >= 0.0,
                 tau <= 1.0,
             ]
@@ -197,7 +205,7 @@ class _Program:
                 cons += [ya[late] @ g + y0[late] <= slack * req.settling_band,
                          -(ya[late] @ g + y0[late]) <= slack * req.settling_band]  # fmt: skip
             problem = cp.Problem(cp.Maximize(tau), cons)
-            problem.solve(**SOLVER)
+            problem.solve(**SOLVER)  # type: ignore[no-untyped-call]
             self.solves += 1
             self.rows = int(early.sum() + 2 * active.sum() + 2 * late.sum() + 2 * n_s + 3)
             if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or g.value is None or tau.value is None:
