@@ -76,10 +76,11 @@ LOWEST_INDEX = 12
 """The bisection's lowest settling index [samples]: 0.12 s, below the 0.155 s a bang-bang command takes to reach the
 band on the paper's slowest vertex (no law settles sooner; the bracket only saves programs)."""
 
-EFFORT_RESERVE = 0.08
+EFFORT_RESERVE = 0.12
 """Share of the box kept beyond the margin on the effort rows: the vertices' peak command at most
-``(1 - tau - 0.08) u_max`` (40 PWM of 50 at tau = 0.12). The interior plants' peak command exceeded the vertices'
-by up to 11 % on the paper's pitch (47.4 against 42.8 PWM with no reserve), which left the design 5 % of spec
+``(1 - tau - 0.12) u_max`` (38 PWM of 50 at tau = 0.12). The interior plants' peak command exceeds the vertices':
+on the paper's pitch by 11 % with no reserve (47.4 against 42.8 PWM) and by 14 % with a reserve of 0.08 (45.4 against
+39.9 PWM, at an actuator lag of 0.086 s inside the box's 0.05-0.15 s), which left the design 5 % and then 9.2 % of spec
 margin inside the box, below the recommendation rule's 10 %."""
 
 FIRST_ROWS = 1.5

@@ -32,7 +32,7 @@ def test_default_job_writes_passing_designs_for_every_axis(default_design: Job) 
     # with the spec's stability margins (issue 11), which the searches see (tuner.design.margin_goal), every family's
     # design passes them on every scenario, as it passes the step, the interior plants and the command noise
     for name in ("pitch-pid", "roll-pid", "yaw-pi", "pitch-lqr", "roll-lqr", "pitch-lqr-ff", "roll-lqr-ff",
-                 "pitch-2dof", "roll-2dof", "pitch-mpc", "roll-mpc"):  # fmt: skip
+                 "pitch-2dof", "roll-2dof", "pitch-mpc", "roll-mpc", "pitch-robust-ff", "roll-robust-ff"):  # fmt: skip
         p = _doc(out, f"{name}.json")["predicted"]
         assert p["pass"] is True and p["margin"] >= 0, (name, p["binding"], p["margin"])
         assert p["scenarios"] == (17 if name.startswith("yaw") else 66)
@@ -50,6 +50,19 @@ def test_default_job_writes_passing_designs_for_every_axis(default_design: Job) 
     recommended = [Path(p) for p in (out / "recommended.txt").read_text().split()]
     assert sorted(p.name.split("-")[0] for p in recommended) == ["pitch", "roll", "yaw"]
     assert all(_doc(out, p.name)["predicted"]["pass"] for p in recommended)
+
+
+def test_default_job_recommends_the_robust_feedforward_on_pitch_and_roll(default_design: Job) -> None:
+    # issue 19's acceptance: worst-case settling <= 0.40 s, passing every requirement on every scenario, the interior
+    # plants and the command noise, and eligible under the recommendation rule (spec margin >= 10 %, disk >= 0.5)
+    out, _ = default_design
+    recommended = [Path(p).name for p in (out / "recommended.txt").read_text().split()]
+    for axis in ("pitch", "roll"):
+        assert f"{axis}-robust-ff.json" in recommended, recommended
+        p = _doc(out, f"{axis}-robust-ff.json")["predicted"]
+        assert p["pass"] is True and p["interior"]["pass"] is True and p["command_noise"]["pass"] is True
+        assert p["worst"]["settling_time"] <= 0.40
+        assert p["margin"] >= 0.10 and p["margins"]["worst"]["disk_margin"]["value"] >= 0.5
 
 
 def test_recommended_txt_names_files_beside_it_and_works_in_a_copy_from_anywhere(default_design: Job, tmp_path: Path) -> None:
