@@ -17,7 +17,8 @@ The program, for a settling index ``k*`` (decision variables, objective, constra
     maximise   tau,   0 <= tau <= 1
     subject to, on every scenario s and sample k:
       band       |y_s[k] - r| <= (1 - tau) b r        for k >= k*     (b: the settling band)
-      overshoot   y_s[k] - r  <= (1 - tau) o r                         (o: the overshoot limit)
+      overshoot   y_s[k] - r  <= (1 - tau) o r                         (o: the overshoot limit; 0 on the nominal,
+                                                                        whose response is the reference itself)
       effort     |u_s[k]|     <= (1 - tau - c) u_max                   (the ±u_max box, on the demand; c the
                                                                         reserve for the interior, EFFORT_RESERVE)
       offset     |mean of y_s over the last 0.5 s - r| <= (1 - tau) e r   (e: the steady-state-error limit)
@@ -159,6 +160,7 @@ class _Program:
         u = (mp.u0 + mp.U @ f) * req.step
         s = 1.0 - tau
         over = e - s * req.overshoot / 100.0
+        over[0] = e[0]  # the nominal scenario, whose response is the reference: no overshoot at all
         band = np.where(np.arange(e.shape[1]) >= k_star, np.abs(e) - s * req.settling_band, -np.inf)
         effort = np.abs(u) / self.u_max - (s - EFFORT_RESERVE)
         return np.asarray(np.maximum(np.maximum(over, band), effort), dtype=np.float64)
@@ -190,8 +192,9 @@ class _Program:
             late = k_idx >= k_star
             slack = 1.0 - tau
             early = ~late | (req.overshoot / 100.0 < req.settling_band)  # after k*, the band's upper row is the tighter
+            ceiling = np.where(s_idx[early] == 0, 0.0, req.overshoot / 100.0)  # the nominal (the reference) never overshoots
             cons = [
-                ya[early] @ g + y0[early] <= slack * req.overshoot / 100.0,
+                ya[early] @ g + y0[early] <= slack * ceiling,
                 ua @ g + u0 <= slack - EFFORT_RESERVE,
                 -(ua @ g + u0) <= slack - EFFORT_RESERVE,
                 mean_y @ g + mean_0 <= slack * req.steady_state_error / 100.0,
