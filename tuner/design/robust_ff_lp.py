@@ -191,8 +191,7 @@ class _Program:
             ua, u0 = mp.U[s_idx, k_idx], mp.u0[s_idx, k_idx] * req.step / self.u_max
             late = k_idx >= k_star
             slack = 1.0 - tau
-            # after k*, the band's upper row is the tighter, but for the nominal, whose ceiling is r itself
-            early = ~late | (s_idx == 0) | (req.overshoot / 100.0 < req.settling_band)
+            early = ~late | (req.overshoot / 100.0 < req.settling_band)  # after k*, the band's upper row is the tighter
             ceiling = np.where(s_idx[early] == 0, 0.0, req.overshoot / 100.0)  # the nominal (the reference) never overshoots
             cons = [
                 ya[early] @ g + y0[early] <= slack * ceiling,
