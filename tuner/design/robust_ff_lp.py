@@ -17,7 +17,7 @@ The program, for a settling index ``k*`` (decision variables, objective, constra
     maximise   tau,   0 <= tau <= 1
     subject to, on every scenario s and sample k:
       band       |y_s[k] - r| <= (1 - tau) b r        for k >= k*     (b: the settling band)
-      overshoot   y_s[k] - r  <= (1 - tau) o r                         (o: the overshoot limit; 0 on the nominal,
+      overshoot   y_s[k] - r  <= (1 - tau) o r      for k < k*        (o: the overshoot limit; 0 on the nominal,
                                                                         whose response is the reference itself)
       effort     |u_s[k]|     <= (1 - tau - c) u_max                   (the ±u_max box, on the demand; c the
                                                                         reserve for the interior, EFFORT_RESERVE)
@@ -191,7 +191,9 @@ class _Program:
             ua, u0 = mp.U[s_idx, k_idx], mp.u0[s_idx, k_idx] * req.step / self.u_max
             late = k_idx >= k_star
             slack = 1.0 - tau
-            early = ~late | (req.overshoot / 100.0 < req.settling_band)  # after k*, the band's upper row is the tighter
+            # after k*, the band's upper row holds every scenario, the nominal too (a ceiling of r there as well cost
+            # 0.376 -> 0.414 s of worst-case settling on the paper's pitch: docs/decisions.md)
+            early = ~late | (req.overshoot / 100.0 < req.settling_band)
             ceiling = np.where(s_idx[early] == 0, 0.0, req.overshoot / 100.0)  # the nominal (the reference) never overshoots
             cons = [
                 ya[early] @ g + y0[early] <= slack * ceiling,
