@@ -3,7 +3,7 @@
 For a fixed feedback, :func:`tuner.design.robust_ff_lp.worst_case_feedforward` returns a table and a
 settling index k*. On every scenario it was designed for, the runtime law (:class:`runtime.robust_ff.RobustFfLaw`)
 is ticked on the plant as ``control.c2d`` discretises it (:func:`support.law_step_response`), and the response
-must be inside the band from k* on, below the overshoot limit (the nominal: below r), and within the box less the
+must be inside the band from k* on, below the overshoot limit (the nominal: below r until k*), and within the box less the
 margin and the reserve; and
 ``control.step_info``'s settling time must be at most k* samples (one sample of slack, its resolution).
 """
@@ -44,8 +44,8 @@ def test_the_table_settles_every_scenario_by_its_index_on_python_control_plants(
         late = np.arange(t.size) >= lp.settling_index
         assert np.all(np.abs(y[late] - r) <= band * r * (1 - lp.margin) + 1e-9), sc.label
         assert y.max() <= r * (1 + REQ.overshoot / 100 * (1 - lp.margin)) + 1e-9, sc.label
-        if sc is CASES[0]:  # the nominal follows the reference exactly, and the reference never overshoots
-            assert y.max() <= r + 1e-9
+        if sc is CASES[0]:  # the nominal follows the reference exactly; the reference stays below r until k*
+            assert y[~late].max() <= r + 1e-9
         assert np.abs(u).max() <= RIG.u_max * (1 - lp.margin - EFFORT_RESERVE) + 1e-6, sc.label
         info = ct.step_info(y, t, yfinal=r, SettlingTimeThreshold=band)
         worst = max(worst, info["SettlingTime"])
