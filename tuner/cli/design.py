@@ -18,9 +18,9 @@ def command(
     controller: Annotated[
         str,
         typer.Option(
-            help="pid, pi, lqr, lqr-ff, 2dof, mpc or all. Pitch and roll take pid, pi, lqr, lqr-ff, 2dof, mpc (all: pid, "
-            "lqr, lqr-ff, 2dof, mpc); yaw takes pi, lqr, lqr-ff, 2dof (all: pi; no pid, whose derivative a rate loop "
-            "does not measure, and no mpc yet)."
+            help="pid, pi, lqr, lqr-ff, 2dof, mpc, robust-ff or all. Pitch and roll take pid, pi, lqr, lqr-ff, 2dof, mpc, "
+            "robust-ff (all: pid, lqr, lqr-ff, 2dof, mpc, robust-ff); yaw takes pi, lqr, lqr-ff, 2dof (all: pi; no pid, "
+            "whose derivative a rate loop does not measure, and no mpc or robust-ff yet)."
         ),
     ] = "all",
     out: Annotated[
@@ -107,6 +107,10 @@ def command(
         the_spec.requirements(a)
         if c == "mpc":
             check_axis(a)
+        elif c == "robust-ff":
+            from tuner.design.robust_ff_design import check_axis as check_robust_ff_axis
+
+            check_robust_ff_axis(a)
         else:
             family(c, a, the_rig)
     for warning in check_steps(the_spec, the_rig, axes, force=force):  # a step in degrees, before minutes of work
@@ -157,7 +161,7 @@ def check_options(
     if axis not in (*AXES, "all"):
         raise InputError("option", "--axis", axis, "pitch, roll, yaw or all")
     if controller not in (*CONTROLLERS, "all"):
-        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof, mpc or all")
+        raise InputError("option", "--controller", controller, "pid, pi, lqr, lqr-ff, 2dof, mpc, robust-ff or all")
     if seed < 0:
         raise InputError("option", "--seed", seed, "an integer >= 0 (the seed of the search's scrambled Sobol points)")
     if objective is not None and objective not in OBJECTIVES:

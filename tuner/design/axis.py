@@ -95,6 +95,13 @@ def design(
     :mod:`tuner.design.worst_case`) join the set after its vertices. ``problem`` is the job's scenario sets, built
     once (:class:`tuner.design.problem.Problem`; None: built here from ``rig`` and ``spec``).
     """
+    if controller == "robust-ff":
+        from tuner.design.robust_ff_design import design_robust_ff
+
+        return design_robust_ff(
+            rig, spec, axis, seed=seed, nominal_only=nominal_only, progress=progress, goal=goal, effort=effort, warm=warm,
+            extra=extra, problem=problem,
+        )  # fmt: skip
     if controller == "mpc":
         from tuner.design.mpc_design import design_mpc
 

@@ -16,6 +16,7 @@ from plant.uncertainty import Scenario
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
+from runtime.robust_ff import RobustFfGains
 from tuner.judge.assess import Assessment
 
 __all__ = ["Design"]
@@ -29,7 +30,7 @@ class Design:
     controller: str
     gains: dict[str, Any]
     parameters: dict[str, Any]  #: Q and R where the family uses them
-    servo: ServoGains | ModelFollowingGains | MpcGains  #: the law as it runs
+    servo: ServoGains | ModelFollowingGains | MpcGains | RobustFfGains  #: the law as it runs
     assessment: Assessment
     certificate: dict[str, Any]
     method: str
