@@ -38,7 +38,6 @@ from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
 from runtime.mpc_model import MpcMatrices, MpcModel, MpcTuning, build
 from runtime.robust_ff import RobustFfGains
-from tuner.design.tuned import Design
 from tuner.design.goal import Goal, goal_for
 from tuner.design.margin_goal import FLOORS, stacked
 from tuner.design.mpc_search import BOUNDS, Q_Y, SIGMA_Y, SIGMA_YDOT
@@ -46,6 +45,7 @@ from tuner.design.problem import Problem
 from tuner.design.recommend import DISK_MARGIN_FLOOR
 from tuner.design.robust_ff_lp import LENGTH, FeedforwardLp, _Program, linear_maps, worst_case_feedforward
 from tuner.design.sobol import scrambled_sobol
+from tuner.design.tuned import Design
 from tuner.gainfile_robust_ff import robust_ff_record
 from tuner.judge.assess import assess_on
 from tuner.judge.command_noise import command_noise
