@@ -17,7 +17,7 @@ import secrets
 import shutil
 import threading
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +27,7 @@ from fastapi import Depends, FastAPI, HTTPException, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
+from python_multipart.multipart import parse_options_header
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
@@ -198,11 +199,17 @@ def create_app(settings: Settings) -> FastAPI:
         if kind != "multipart/form-data":
             raise HTTPException(415, f"a job is a multipart/form-data body (curl -F), not {kind or 'no content type'}")
         staging = settings.data / "jobs" / f".staging-{secrets.token_hex(8)}"
+        close = _CloseDelimiter(request.headers["content-type"])
         try:
-            async with request.form(max_files=64, max_fields=16) as form:
+            async with Request(request.scope, close.watch(request.receive)).form(max_files=64, max_fields=16) as form:
+                if not close.seen:  # python-multipart drops a part cut off before its boundary: the rest is another job
+                    raise InputError("request", "body", f"{close.received} bytes", "a multipart body ending with its "
+                                     "closing boundary (--BOUNDARY--): was the upload cut off?")  # fmt: skip
                 texts, sent = _fields(form)
                 uploads = await run_in_threadpool(_stream, sent, staging)
-            opts = _options(texts.get("options", "{}"))
+            if "options" not in texts:  # a form without it is not the default job: it is a form that lost its field
+                raise InputError("request", "options", None, "a JSON object of options (send {} for the defaults)")
+            opts = _options(texts["options"])
             fresh = _flag("fresh", texts.get("fresh", "false"))
             parent = texts.get("from_job")
             if parent is not None:
@@ -306,6 +313,32 @@ def create_app(settings: Settings) -> FastAPI:
 
     app.mount("/static", StaticFiles(directory=WEB), name="static")
     return app
+
+
+class _CloseDelimiter:
+    """Whether a multipart body's closing delimiter (``CRLF--boundary--``, RFC 2046 section 5.1.1) went by in its stream.
+
+    python-multipart stops at the end of the stream whatever state it is in, and Starlette keeps the parts it finished:
+    a body cut off in a part would be the form without that part.
+    """
+
+    def __init__(self, content_type: str) -> None:
+        _, params = parse_options_header(content_type)
+        self.mark = b"\r\n--" + params.get(b"boundary", b"") + b"--"
+        self.tail, self.seen, self.received = b"\r\n", False, 0  # the delimiter may open the body (an empty form)
+
+    def watch(self, receive: Callable[[], Awaitable[Any]]) -> Callable[[], Awaitable[Any]]:
+        async def watched() -> Any:
+            message = await receive()
+            chunk = message.get("body", b"")
+            self.received += len(chunk)
+            if not self.seen and chunk:
+                window = self.tail + chunk
+                self.seen = self.mark in window
+                self.tail = window[-(len(self.mark) - 1) :]
+            return message
+
+        return watched
 
 
 def _fields(form: Any) -> tuple[dict[str, str], list[tuple[str, UploadFile]]]:

@@ -92,7 +92,7 @@ def test_a_malformed_rig_file_is_422_with_the_readers_line(public: TestClient, t
     assert reply.json() == {"detail": cli_error("design", "--axis", "pitch", "--rig", "lab-rig.toml", cwd=tmp_path)}
     assert "lab-rig.toml" in reply.json()["detail"] and "Traceback" not in reply.text
     rig.write_bytes(b"\xff\xfe not utf-8")
-    reply = public.post("/api/jobs/design", files={"rig": (rig.name, rig.read_bytes())}, headers=AUTH)
+    reply = public.post("/api/jobs/design", files={"options": (None, "{}"), "rig": (rig.name, rig.read_bytes())}, headers=AUTH)
     assert reply.status_code == 422 and reply.json()["detail"] == cli_error("design", "--rig", "lab-rig.toml", cwd=tmp_path)
 
 

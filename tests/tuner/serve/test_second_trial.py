@@ -1,0 +1,90 @@
+"""The second hostile trial of issue 22, on a real `tune serve` over loopback HTTP (raw sockets where a client is cut off).
+
+Each case is one the trial found: a cut-off multipart body queued as another job, a slow body holding the
+upload slots, small forms counted as uploads, the cluster's address on the health page, a hidden rig file
+name, ``Sec-Fetch-Site: none`` let through, a cancel of a finished job, a JSON object with a key twice.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from serving import free_port, start_server
+
+BOUNDARY = "zzz"
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, int]]:
+    """`tune serve` on loopback with one worker: (its URL, its port)."""
+    where = tmp_path_factory.mktemp("serve")
+    port = free_port()
+    proc = start_server(where / "store", port, "--workers", "1", log=where / "serve.log")
+    try:
+        yield f"http://127.0.0.1:{port}", port
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+@pytest.fixture(scope="module")
+def http(served: tuple[str, int]) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=served[0], timeout=60.0) as c:
+        yield c
+
+
+def part(name: str, body: bytes, filename: str | None = None) -> bytes:
+    """One multipart part, opening delimiter included, as curl writes it (without the CRLF that ends its body)."""
+    disposition = f'form-data; name="{name}"' + (f'; filename="{filename}"' if filename else "")
+    return f"--{BOUNDARY}\r\nContent-Disposition: {disposition}\r\n\r\n".encode() + body
+
+
+def multipart(*parts: bytes, closed: bool = True) -> bytes:
+    return b"\r\n".join(parts) + (f"\r\n--{BOUNDARY}--\r\n".encode() if closed else b"")
+
+
+def post(http: httpx.Client, command: str, body: bytes, **headers: str) -> httpx.Response:
+    kind = {"Content-Type": f"multipart/form-data; boundary={BOUNDARY}"}
+    return http.post(f"/api/jobs/{command}", content=body, headers=kind | headers)
+
+
+def queued(http: httpx.Client) -> int:
+    return sum(http.get("/api/health").json()["jobs"].values())  # type: ignore[no-any-return]
+
+
+def test_a_cut_off_multipart_body_is_refused_not_queued_as_another_job(http: httpx.Client) -> None:
+    rig = (Path(__file__).parents[3] / "plant" / "rigs" / "paper.toml").read_bytes()
+    options = part("options", json.dumps({"axis": "pitch"}).encode())
+    before = queued(http)
+    cut = {
+        "the trial's repro (options part without its boundary)": part("options", b"{}"),
+        "a rig upload cut mid-file": multipart(options, closed=False) + b"\r\n" + part("rig", rig[: len(rig) // 2], "lab.toml"),
+        "an options part cut off": part("options", b'{"axis": "pit'),
+        "an empty body": b"",
+        "a closing delimiter with no CRLF before it, inside a file": multipart(options, closed=False) + b"\r\n"
+        + part("rig", b"x--" + BOUNDARY.encode() + b"--", "lab.toml"),
+    }  # fmt: skip
+    for what, body in cut.items():
+        reply = post(http, "design", body)
+        assert reply.status_code == 422, (what, reply.text)
+        assert reply.json()["detail"].startswith("request: body = ") and "closing boundary" in reply.json()["detail"], what
+    no_options = post(http, "design", multipart(part("rig", rig, "lab.toml")))
+    assert no_options.status_code == 422, no_options.text
+    assert no_options.json()["detail"].startswith("request: options = (missing): expected a JSON object")
+    closed_empty = post(http, "design", f"--{BOUNDARY}--\r\n".encode())  # a whole form with no fields: no options
+    assert closed_empty.status_code == 422 and "options = (missing)" in closed_empty.json()["detail"]
+    assert queued(http) == before
+    # the same form, whole, with an epilogue after the closing delimiter (RFC 2046 allows one) is a job
+    whole = post(http, "excite", multipart(part("options", json.dumps({"axis": "pitch", "duration": 1}).encode()))
+                 + b"an epilogue\r\n")  # fmt: skip
+    assert whole.status_code in (200, 201), whole.text
+    assert whole.json()["job"]["options"]["axis"] == "pitch"
