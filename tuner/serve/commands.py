@@ -221,6 +221,8 @@ def prepare(
             check_name("option", plain)
             if not plain.endswith(suffix) or plain == suffix:
                 raise InputError("option", f"--{name}", value, f"{what} ending in {suffix}")
+            if plain.startswith("."):  # a hidden file is never an artifact: the job would be done without it
+                raise InputError("option", f"--{name}", value, f"{what} not starting with '.' (a hidden file is not served)")
             option_args += [f"--{name}", f"{OUT}/{plain}"]
         else:
             option_args += [f"--{name}", str(value).lower() if isinstance(value, bool) else str(value)]

@@ -88,3 +88,12 @@ def test_a_cut_off_multipart_body_is_refused_not_queued_as_another_job(http: htt
                  + b"an epilogue\r\n")  # fmt: skip
     assert whole.status_code in (200, 201), whole.text
     assert whole.json()["job"]["options"]["axis"] == "pitch"
+
+
+def test_a_hidden_rig_file_name_to_write_is_422(http: httpx.Client) -> None:
+    log = part("log", b"t,u_pitch,pitch\n0.0,0.0,0.0\n", "run.csv")
+    for name in (".hidden.toml", "..x.toml", "._.toml"):  # identify would write it, the artifacts never show it
+        options = part("options", json.dumps({"axis": "pitch", "write": name}).encode())
+        reply = post(http, "identify", multipart(options, log))
+        assert reply.status_code == 422, (name, reply.text)
+        assert reply.json()["detail"].startswith("option: --write = ") and "not starting with '.'" in reply.json()["detail"]
