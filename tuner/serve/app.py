@@ -138,7 +138,7 @@ def create_app(settings: Settings) -> FastAPI:
 
     def write_access(request: Request) -> None:
         """A write comes from this service's page or a client that is no browser, and carries the token when needed."""
-        check_write_origin(request)
+        check_write_origin(request, settings.token)
         if writes_need_token:
             check_token(request, settings.token)
 

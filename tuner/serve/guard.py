@@ -5,7 +5,7 @@
   An IP literal cannot be rebound; a DNS name must be one the server was given (``--allow-host``),
   ``localhost``, or, on a wildcard bind, this machine's own host name.
 - **Writes** (submit, cancel, delete) from a browser must come from the service's own page: a
-  ``Sec-Fetch-Site`` other than ``same-origin``/``none``, or an ``Origin`` other than the one the
+  ``Sec-Fetch-Site`` other than ``same-origin`` (``none`` with the token), or an ``Origin`` other than the one the
   ``Host`` names, is a 403, even on loopback (a page on another origin can post a multipart form
   without any CORS preflight). Clients that are not browsers send neither header.
 - **The token**, when one is set, is needed by every route under ``/api`` and ``/metrics``, reads
@@ -87,11 +87,18 @@ def host_allowed(host_header: str, bound: str, names: frozenset[str] | None) -> 
     return names is not None and name in names
 
 
-def check_write_origin(request: Request) -> None:
-    """A write from a browser page on another origin is a 403 (Sec-Fetch-Site, else Origin against the Host)."""
+def check_write_origin(request: Request, token: str | None = None) -> None:
+    """A write from a browser page on another origin is a 403 (Sec-Fetch-Site, else Origin against the Host).
+
+    ``Sec-Fetch-Site: none`` (a request the user started, not a page: the service's page sends ``same-origin``)
+    passes only with the service's ``token``.
+    """
     site = request.headers.get("sec-fetch-site")
-    if site is not None and site not in ("same-origin", "none"):
-        raise HTTPException(403, f"a write from another site (Sec-Fetch-Site: {site}) is refused: use the service's own page")
+    if site == "none" and token is not None and _bearer_is(request, token):
+        pass
+    elif site is not None and site != "same-origin":
+        raise HTTPException(403, f"a write from another site (Sec-Fetch-Site: {site}) is refused: use the service's own page"
+                            + (" or send the token" if site == "none" else ""))  # fmt: skip
     origin = request.headers.get("origin")
     if origin is not None:
         own = f"{request.url.scheme}://{request.headers.get('host', '')}"
@@ -101,11 +108,15 @@ def check_write_origin(request: Request) -> None:
 
 def check_token(request: Request, token: str | None) -> None:
     """``Authorization: Bearer <token>`` (the scheme in any case, RFC 7235) or a 401."""
-    scheme, _, credentials = request.headers.get("authorization", "").strip().partition(" ")
-    given = credentials.strip() if scheme.lower() == "bearer" else ""
-    if token is None or not secrets.compare_digest(given.encode(), token.encode()):
+    if token is None or not _bearer_is(request, token):
         raise HTTPException(401, "this needs 'Authorization: Bearer <token>' (tune serve --token)",
                             headers={"WWW-Authenticate": "Bearer"})  # fmt: skip
+
+
+def _bearer_is(request: Request, token: str) -> bool:
+    scheme, _, credentials = request.headers.get("authorization", "").strip().partition(" ")
+    given = credentials.strip() if scheme.lower() == "bearer" else ""
+    return secrets.compare_digest(given.encode(), token.encode())
 
 
 class _TooLarge(BaseException):

@@ -97,3 +97,12 @@ def test_a_hidden_rig_file_name_to_write_is_422(http: httpx.Client) -> None:
         reply = post(http, "identify", multipart(options, log))
         assert reply.status_code == 422, (name, reply.text)
         assert reply.json()["detail"].startswith("option: --write = ") and "not starting with '.'" in reply.json()["detail"]
+
+
+def test_sec_fetch_site_none_is_no_write_without_the_token(http: httpx.Client) -> None:
+    before = queued(http)
+    options = part("options", json.dumps({"axis": "pitch", "duration": 1, "seed": 71}).encode())
+    reply = post(http, "excite", multipart(options), **{"Sec-Fetch-Site": "none"})  # a loopback server without --token
+    assert reply.status_code == 403 and "Sec-Fetch-Site: none" in reply.json()["detail"], reply.text
+    assert http.post("/api/jobs/20261221-000000-00000000/cancel", headers={"Sec-Fetch-Site": "none"}).status_code == 403
+    assert queued(http) == before

@@ -103,3 +103,12 @@ def test_an_upload_name_cannot_leave_the_jobs_directory(public: TestClient, tmp_
     assert not any(tmp_path.parents[2].glob("evil.toml"))
     named = public.post("/api/jobs/design", files={"options": (None, json.dumps({"rig": "../../etc/passwd"}))}, headers=AUTH)
     assert named.status_code == 422 and "embedded rig name" in named.json()["detail"]
+
+
+def test_sec_fetch_site_none_writes_only_with_the_token(public: TestClient) -> None:
+    excite = {"options": (None, json.dumps({"axis": "pitch", "duration": 1, "seed": 72}))}
+    none = {"Sec-Fetch-Site": "none"}
+    assert public.post("/api/jobs/excite", files=excite, headers=none).status_code == 403
+    assert public.post("/api/jobs/excite", files=excite, headers=none | {"Authorization": "Bearer wrong"}).status_code == 403
+    reply = public.post("/api/jobs/excite", files=excite, headers=none | AUTH)
+    assert reply.status_code in (200, 201), reply.text
