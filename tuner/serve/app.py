@@ -246,8 +246,9 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.post("/api/jobs/{job_id}/cancel", dependencies=[Depends(write_access)])
     def cancel(job_id: str) -> dict[str, Any]:
-        """Cancel a queued job, or stop a running one (its command gets SIGTERM); a finished job is left as it is."""
-        _job(store(), job_id)
+        """Cancel a queued job, or stop a running one (its command gets SIGTERM); a finished job is a 409."""
+        if (found := _job(store(), job_id)).state not in ACTIVE:
+            raise HTTPException(409, f"job {job_id} is {found.state}: only a queued or running job can be cancelled")
         job: Job = state["runner"].cancel(job_id)
         return job.public()
 

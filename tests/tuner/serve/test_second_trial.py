@@ -15,7 +15,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import free_port, start_server
+from serving import free_port, start_server, wait_for
 
 BOUNDARY = "zzz"
 
@@ -106,3 +106,13 @@ def test_sec_fetch_site_none_is_no_write_without_the_token(http: httpx.Client) -
     assert reply.status_code == 403 and "Sec-Fetch-Site: none" in reply.json()["detail"], reply.text
     assert http.post("/api/jobs/20261221-000000-00000000/cancel", headers={"Sec-Fetch-Site": "none"}).status_code == 403
     assert queued(http) == before
+
+
+def test_cancel_of_a_finished_job_is_409_and_leaves_it_done(http: httpx.Client) -> None:
+    options = part("options", json.dumps({"axis": "roll", "duration": 1, "seed": 73}).encode())
+    job_id = post(http, "excite", multipart(options)).json()["job"]["id"]
+    job = wait_for(http, job_id)
+    assert job["state"] == "done", job
+    reply = http.post(f"/api/jobs/{job_id}/cancel")
+    assert reply.status_code == 409 and "is done" in reply.json()["detail"], reply.text
+    assert http.get(f"/api/jobs/{job_id}").json()["state"] == "done"
