@@ -364,9 +364,25 @@ def _fields(form: Any) -> tuple[dict[str, str], list[tuple[str, UploadFile]]]:
     return texts, files
 
 
+class _Twice(ValueError):
+    """A JSON object with a key twice (RFC 8259 leaves which one counts to the parser: the job would not say)."""
+
+
+def _once(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    seen: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in seen:
+            raise _Twice(key)
+        seen[key] = value
+    return seen
+
+
 def _options(text: str) -> dict[str, Any]:
     try:
-        opts = json.loads(text)
+        opts = json.loads(text, object_pairs_hook=_once)
+    except _Twice as twice:
+        what = f"a JSON object of options, each once ({twice.args[0]!r} twice)"
+        raise InputError("request", "options", text[:80], what) from None
     except json.JSONDecodeError as exc:
         raise InputError("request", "options", text[:80], f"a JSON object of options ({exc.msg})") from None
     except RecursionError:  # [[[[... deeper than the parser goes

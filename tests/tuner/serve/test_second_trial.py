@@ -116,3 +116,12 @@ def test_cancel_of_a_finished_job_is_409_and_leaves_it_done(http: httpx.Client) 
     reply = http.post(f"/api/jobs/{job_id}/cancel")
     assert reply.status_code == 409 and "is done" in reply.json()["detail"], reply.text
     assert http.get(f"/api/jobs/{job_id}").json()["state"] == "done"
+
+
+def test_an_option_twice_in_the_json_is_422(http: httpx.Client) -> None:
+    before = queued(http)
+    for text in ('{"axis": "pitch", "axis": "roll"}', '{"axis": "pitch", "duration": 1, "duration": 2}'):
+        reply = post(http, "excite", multipart(part("options", text.encode())))
+        assert reply.status_code == 422 and "twice" in reply.json()["detail"], (text, reply.text)
+        assert reply.json()["detail"].startswith("request: options = ")
+    assert queued(http) == before
