@@ -15,6 +15,7 @@ import logging
 import os
 import secrets
 import shutil
+import sys
 import threading
 import time
 from collections.abc import AsyncIterator, Awaitable, Callable
@@ -101,6 +102,10 @@ def create_app(settings: Settings) -> FastAPI:
         lock = settings.lock or lock_data(settings.data)
         store = JobStore(settings.data / "jobs.sqlite")
         cluster, client = await run_in_threadpool(_connect, settings)
+        app.state.scheduler = client.scheduler.address  # for the operator (stderr), never in a response
+        if cluster is not None:
+            shown = f"tune serve: dask LocalCluster at {app.state.scheduler} (loopback, its HTTP pages off)"
+            print(shown, file=sys.stderr, flush=True)
         runner = Runner(store, settings.data, client, settings.limits)
         for job in store.recover():  # what was queued or running when the server stopped
             runner.submit(job, job.argv)
@@ -156,11 +161,12 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.get("/api/health", dependencies=reads)
     def health() -> dict[str, Any]:
-        """The service's version, its job counts by state and its dask workers."""
+        """The service's version, its job counts by state and its number of dask workers (not the scheduler's address:
+        the scheduler takes any client, so its address is the operator's, printed on stderr)."""
         client = state["client"]
         return {
             "version": VERSION, "jobs": store().counts(), "workers": len(client.scheduler_info()["workers"]),
-            "scheduler": client.scheduler.address, "token_required": writes_need_token,
+            "token_required": writes_need_token,
             "max_queue": settings.max_queue, "keep_days": settings.keep_days,
         }  # fmt: skip
 
@@ -477,10 +483,16 @@ def _connect(settings: Settings) -> tuple[Any, Any]:
     dd = dask_distributed()
     if settings.scheduler is not None:
         return None, dd.Client(settings.scheduler)
-    cluster = dd.LocalCluster(
-        n_workers=settings.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-        dashboard_address=None, silence_logs=logging.WARNING, host="127.0.0.1",
-    )  # fmt: skip
+    import dask
+
+    # dashboard_address=None leaves the bokeh dashboard out, but distributed starts an HTTP server on the scheduler
+    # (:8787) and on each worker all the same, whose routes (info pages, JSON, Prometheus) show any caller the jobs'
+    # tasks, logs and paths: no routes, so each answers only 404 (the nannies hand this config to their workers)
+    with dask.config.set({"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}):
+        cluster = dd.LocalCluster(
+            n_workers=settings.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+            dashboard_address=None, worker_dashboard_address=None, silence_logs=logging.WARNING, host="127.0.0.1",
+        )  # fmt: skip
     return cluster, dd.Client(cluster)
 
 

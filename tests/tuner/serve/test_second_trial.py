@@ -8,6 +8,7 @@ name, ``Sec-Fetch-Site: none`` let through, a cancel of a finished job, a JSON o
 from __future__ import annotations
 
 import json
+import re
 import signal
 import subprocess
 from collections.abc import Iterator
@@ -21,13 +22,13 @@ BOUNDARY = "zzz"
 
 
 @pytest.fixture(scope="module")
-def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, int]]:
-    """`tune serve` on loopback with one worker: (its URL, its port)."""
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
+    """`tune serve` on loopback with one worker: (its URL, its log: stdout and stderr)."""
     where = tmp_path_factory.mktemp("serve")
     port = free_port()
     proc = start_server(where / "store", port, "--workers", "1", log=where / "serve.log")
     try:
-        yield f"http://127.0.0.1:{port}", port
+        yield f"http://127.0.0.1:{port}", where / "serve.log"
     finally:
         proc.send_signal(signal.SIGTERM)
         try:
@@ -37,7 +38,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, int]
 
 
 @pytest.fixture(scope="module")
-def http(served: tuple[str, int]) -> Iterator[httpx.Client]:
+def http(served: tuple[str, Path]) -> Iterator[httpx.Client]:
     with httpx.Client(base_url=served[0], timeout=60.0) as c:
         yield c
 
@@ -125,3 +126,26 @@ def test_an_option_twice_in_the_json_is_422(http: httpx.Client) -> None:
         assert reply.status_code == 422 and "twice" in reply.json()["detail"], (text, reply.text)
         assert reply.json()["detail"].startswith("request: options = ")
     assert queued(http) == before
+
+
+def test_the_cluster_serves_no_page_is_on_loopback_and_its_address_is_not_served(
+    http: httpx.Client, served: tuple[str, Path]
+) -> None:
+    health = http.get("/api/health")
+    (address,) = re.findall(r"dask LocalCluster at (tcp://\S+)", served[1].read_text())  # the operator's, on stderr
+    assert "scheduler" not in health.json() and address not in health.text and address.split("//")[1] not in health.text
+    assert address.startswith("tcp://127.0.0.1:")
+    from distributed import Client
+
+    with Client(address, timeout=30) as dask:
+        info = dask.scheduler_info()
+    assert info["workers"], info
+    for worker in info["workers"]:
+        assert worker.startswith("tcp://127.0.0.1:"), worker
+    # distributed always runs an HTTP server (dask's :8787 and one per worker): none of its pages may answer
+    ports = [info["services"]["dashboard"], *(w["services"]["dashboard"] for w in info["workers"].values())]
+    for port in ports:
+        for page in ("/", "/status", "/info/main/workers.html", "/json/identity.json", "/metrics", "/health",
+                     "/info/logs/" + address.replace("/", "%2F")):  # fmt: skip
+            reply = httpx.get(f"http://127.0.0.1:{port}{page}", headers={"Host": "attacker.example"}, timeout=30)
+            assert reply.status_code == 404, (port, page, reply.status_code)

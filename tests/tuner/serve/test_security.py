@@ -37,7 +37,7 @@ def test_a_write_without_the_token_off_loopback_is_401(public: TestClient) -> No
 
 
 def test_no_token_given_off_loopback_means_no_writes(tmp_path: Path, public: TestClient) -> None:
-    scheduler = public.get("/api/health", headers=AUTH).json()["scheduler"]  # reuse the running cluster
+    scheduler = public.app.state.scheduler  # type: ignore[attr-defined]  # reuse the running cluster
     with TestClient(create_app(Settings(data=tmp_path, host="192.0.2.1", scheduler=scheduler)),
                     base_url="http://192.0.2.1:8765") as c:  # fmt: skip
         reply = c.post("/api/jobs/excite", files={"options": (None, "{}")}, headers={"Authorization": "Bearer "})
