@@ -30,7 +30,10 @@ def command(
         typer.Option(help="A DNS name clients reach the server by (repeatable); other Host headers get 400."),
     ] = None,
     max_queue: Annotated[int, typer.Option(help="Most jobs waiting at once; one more gets 429.")] = 100,
-    max_uploads: Annotated[int, typer.Option(help="Most uploads received at once; one more gets 429.")] = 8,
+    max_uploads: Annotated[int, typer.Option(help="Most uploads (bodies over 64 kB) received at once; one more gets 429.")] = 8,
+    body_timeout: Annotated[
+        float, typer.Option(help="Seconds a request body may take, plus 1 s per 64 kB received; past it 408.")
+    ] = 30.0,
     max_output: Annotated[int, typer.Option(help="Most bytes a job may write; past it the job is stopped and failed.")] = 2
     * 2**30,
     max_wall_time: Annotated[float, typer.Option(help="Longest a job may run [s]; past it it is stopped and failed.")] = 3600.0,
@@ -61,6 +64,8 @@ def command(
             raise InputError("option", name, value, f"at least {least}")
     if not (max_wall_time > 0 and max_wall_time < float("inf")):
         raise InputError("option", "--max-wall-time", max_wall_time, "a time in s, > 0")
+    if not (body_timeout > 0 and body_timeout < float("inf")):
+        raise InputError("option", "--body-timeout", body_timeout, "a time in s, > 0")
     if keep_days is not None and not (keep_days > 0 and keep_days < float("inf")):
         raise InputError("option", "--keep-days", keep_days, "a number of days, > 0")
     for name in allow_host or []:
@@ -76,7 +81,7 @@ def command(
     print(f"tune serve: http://{shown}:{port}/ (API /api, schema /openapi.json; jobs in {data}/)", file=sys.stderr, flush=True)
     settings = Settings(
         data=data, host=host, token=token, scheduler=scheduler, workers=workers, max_upload=max_upload,
-        allow_hosts=tuple(allow_host or ()), max_queue=max_queue, max_uploads=max_uploads,
+        allow_hosts=tuple(allow_host or ()), max_queue=max_queue, max_uploads=max_uploads, body_timeout=body_timeout,
         limits=Limits(wall_time=max_wall_time, output=max_output), keep_days=keep_days, lock=lock,
     )  # fmt: skip
     uvicorn.run(create_app(settings), host=host, port=port, log_level="warning")

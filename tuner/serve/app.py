@@ -84,7 +84,9 @@ class Settings:
     max_queue: int = 100
     """Most jobs waiting at once; one more is a 429."""
     max_uploads: int = 8
-    """Most requests with a body received at once; one more is a 429."""
+    """Most uploads (bodies over :data:`tuner.serve.guard.SMALL_BODY`) received at once; one more is a 429."""
+    body_timeout: float = 30.0
+    """[s] A request body must be in by then, plus 1 s per :data:`tuner.serve.guard.BODY_RATE` bytes received; else a 408."""
     limits: Limits = field(default_factory=Limits)
     keep_days: float | None = None
     """Finished jobs older than this are deleted (None: kept for ever)."""
@@ -130,7 +132,7 @@ def create_app(settings: Settings) -> FastAPI:
         description="Controller tuning as a service: the `tune` commands as jobs, their progress, results and files.",
     )  # fmt: skip
     app.add_middleware(Guard, bound=settings.host, names=allowed_hosts(settings.host, settings.allow_hosts),  # type: ignore[arg-type]
-                       limit=settings.max_upload, uploads=settings.max_uploads)  # fmt: skip
+                       limit=settings.max_upload, uploads=settings.max_uploads, body_timeout=settings.body_timeout)  # fmt: skip
     writes_need_token = settings.token is not None or not is_loopback(settings.host)
 
     def store() -> JobStore:

@@ -10,13 +10,15 @@
   without any CORS preflight). Clients that are not browsers send neither header.
 - **The token**, when one is set, is needed by every route under ``/api`` and ``/metrics``, reads
   included; off loopback it is needed, and without one no write is allowed.
-- **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429.
+- **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429 (a body of at most
+  :data:`SMALL_BODY` is no upload); a body slower than ``--body-timeout`` plus a second per :data:`BODY_RATE` is a 408.
 - **Headers** on every response: ``nosniff``, no framing, no referrer, and a CSP that lets the page
   run only its own script; an artifact carries its own (``sandbox``).
 """
 
 from __future__ import annotations
 
+import asyncio
 import ipaddress
 import json
 import secrets
@@ -26,7 +28,10 @@ from typing import Any
 
 from fastapi import HTTPException, Request
 
-__all__ = ["PAGE_CSP", "Guard", "allowed_hosts", "check_token", "check_write_origin", "host_name", "is_loopback"]
+__all__ = [
+    "BODY_RATE", "PAGE_CSP", "SMALL_BODY", "Guard", "allowed_hosts", "check_token", "check_write_origin", "host_name",
+    "is_loopback",
+]  # fmt: skip
 
 PAGE_CSP = (
     "default-src 'self'; script-src 'self'; style-src 'self'; img-src 'self' blob: data:; connect-src 'self'; "
@@ -36,6 +41,13 @@ PAGE_CSP = (
 _HEADERS = [(b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY"), (b"referrer-policy", b"no-referrer"),
             (b"cross-origin-resource-policy", b"same-origin")]  # fmt: skip
 _LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
+
+SMALL_BODY = 64 * 1024
+"""A request whose Content-Length is at most this [bytes] (a form of options, a rig or spec file) is no upload: not counted
+against ``--max-uploads``."""
+BODY_RATE = 64 * 1024
+"""[bytes/s] Each of these received gives a body one more second past ``--body-timeout``: a body sent slower than this
+(a client that sends a byte a second) is cut off with a 408, one at this rate or faster never is."""
 
 ASGIApp = Callable[[MutableMapping[str, Any], Callable[[], Awaitable[Any]], Callable[[Any], Awaitable[None]]], Awaitable[None]]
 
@@ -123,12 +135,17 @@ class _TooLarge(BaseException):
     """A body over the limit: a BaseException, which FastAPI's body parsing (any Exception: a 400) lets through."""
 
 
+class _TooSlow(BaseException):
+    """A body that has not arrived in its time (:data:`BODY_RATE`)."""
+
+
 class Guard:
     """ASGI middleware: the Host check, the security headers, the body limit and the cap on uploads at once."""
 
-    def __init__(self, app: ASGIApp, *, bound: str, names: frozenset[str] | None, limit: int, uploads: int) -> None:
+    def __init__(self, app: ASGIApp, *, bound: str, names: frozenset[str] | None, limit: int, uploads: int,
+                 body_timeout: float = 30.0) -> None:  # fmt: skip
         self.app, self.bound, self.names, self.limit = app, bound, names, limit
-        self.uploads, self.receiving = uploads, 0
+        self.uploads, self.receiving, self.body_timeout = uploads, 0, body_timeout
 
     async def __call__(self, scope: MutableMapping[str, Any], receive: Callable[[], Awaitable[Any]],
                        send: Callable[[Any], Awaitable[None]]) -> None:  # fmt: skip
@@ -145,16 +162,25 @@ class Guard:
             await _refuse(send, 413, f"request body over the service's limit of {self.limit} bytes")
             return
         body = scope["method"] in ("POST", "PUT", "PATCH") and (length is None or length != b"0")
-        if body and self.receiving >= self.uploads:
+        upload = body and (length is None or not length.isdigit() or int(length) > SMALL_BODY)  # a form of options is none
+        if upload and self.receiving >= self.uploads:
             await _refuse(send, 429, f"{self.uploads} uploads are being received already (tune serve --max-uploads): "
                           "try again when one has finished", retry=True)  # fmt: skip
             return
-        seen, started = 0, False
+        seen, started, received = 0, False, not body
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + self.body_timeout
 
         async def counted() -> Any:
-            nonlocal seen
-            message = await receive()
+            nonlocal seen, received
+            if received:  # the body is in (or there is none): a response may wait for the disconnect as long as it likes
+                return await receive()
+            try:
+                message = await asyncio.wait_for(receive(), timeout=max(deadline + seen / BODY_RATE - loop.time(), 0.0))
+            except TimeoutError:
+                raise _TooSlow from None
             seen += len(message.get("body", b""))
+            received = message["type"] != "http.request" or not message.get("more_body", False)
             if seen > self.limit:
                 raise _TooLarge
             return message
@@ -170,23 +196,30 @@ class Guard:
                 message = {**message, "headers": [*message.get("headers", []), *extra]}
             await send(message)
 
-        if body:
+        if upload:
             self.receiving += 1  # one event loop: no lock needed
         try:
             await self.app(scope, counted, with_headers)
         except _TooLarge:
             if not started:
                 await _refuse(send, 413, f"request body over the service's limit of {self.limit} bytes")
+        except _TooSlow:
+            if not started:
+                await _refuse(send, 408, f"request body not received in time: {seen} bytes in {self.body_timeout:g} s "
+                              f"plus 1 s per {BODY_RATE} bytes (tune serve --body-timeout)", close=True)  # fmt: skip
         finally:
-            if body:
+            if upload:
                 self.receiving -= 1
 
 
-async def _refuse(send: Callable[[Any], Awaitable[None]], status: int, detail: str, *, retry: bool = False) -> None:
+async def _refuse(send: Callable[[Any], Awaitable[None]], status: int, detail: str, *, retry: bool = False,
+                  close: bool = False) -> None:  # fmt: skip
     body = json.dumps({"detail": detail}).encode()
     headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()), *_HEADERS,
                (b"content-security-policy", PAGE_CSP.encode())]  # fmt: skip
     if retry:
         headers.append((b"retry-after", b"5"))
+    if close:  # the rest of the body is not read: the connection cannot carry another request
+        headers.append((b"connection", b"close"))
     await send({"type": "http.response.start", "status": status, "headers": headers})
     await send({"type": "http.response.body", "body": body})

@@ -10,8 +10,10 @@ from __future__ import annotations
 import json
 import re
 import signal
+import socket
 import subprocess
 from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
@@ -149,3 +151,55 @@ def test_the_cluster_serves_no_page_is_on_loopback_and_its_address_is_not_served
                      "/info/logs/" + address.replace("/", "%2F")):  # fmt: skip
             reply = httpx.get(f"http://127.0.0.1:{port}{page}", headers={"Host": "attacker.example"}, timeout=30)
             assert reply.status_code == 404, (port, page, reply.status_code)
+
+
+def held(port: int, length: int | None, first: bytes) -> socket.socket:
+    """A POST that sends its headers and ``first`` bytes of its body, then nothing (Content-Length ``length``, or chunked)."""
+    sized = f"Content-Length: {length}" if length is not None else "Transfer-Encoding: chunked"
+    head = (f"POST /api/jobs/excite HTTP/1.1\r\nHost: 127.0.0.1:{port}\r\n{sized}\r\n"
+            f"Content-Type: multipart/form-data; boundary={BOUNDARY}\r\n\r\n")  # fmt: skip
+    body = first if length is not None else f"{len(first):x}\r\n".encode() + first + b"\r\n"
+    sock = socket.create_connection(("127.0.0.1", port), timeout=300)
+    sock.sendall(head.encode() + body)
+    return sock
+
+
+def status_of(sock: socket.socket) -> int:
+    """The status of the response the server sends on ``sock`` (waiting for it), the socket closed after."""
+    with sock:
+        reply = b""
+        while b"\r\n" not in reply:
+            chunk = sock.recv(4096)
+            assert chunk, f"closed without a response: {reply!r}"
+            reply += chunk
+    return int(reply.split(b" ", 2)[1])
+
+
+def test_a_slow_body_is_cut_off_with_408_and_a_small_form_is_no_upload(tmp_path: Path) -> None:
+    port = free_port()
+    proc = start_server(tmp_path / "store", port, "--workers", "1", "--max-uploads", "1", "--body-timeout", "20",
+                        log=tmp_path / "serve.log")  # fmt: skip
+    try:
+        bad = multipart(part("options", json.dumps({"axis": "sideways"}).encode()))  # a 422 once read: nothing runs
+        small = [held(port, len(bad), bad[:10]) for _ in range(3)]  # the trial's 1 byte/s clients, small forms
+        upload = held(port, None, bad[:10])  # chunked, of no stated length: an upload, holding the one slot
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=120.0) as http:
+            assert http.get("/api/health").status_code == 200  # the server took all four connections and still answers
+
+            def chunked() -> Iterator[bytes]:
+                yield bad
+
+            assert post(http, "excite", chunked()).status_code == 429  # type: ignore[arg-type]  # the slot is held
+            with ThreadPoolExecutor(8) as pool:  # the trial's 20 small submits at once: none is an upload
+                replies = list(pool.map(lambda _: post(http, "excite", bad), range(20)))
+            assert [r.status_code for r in replies] == [422] * 20, [r.text for r in replies if r.status_code != 422]
+            # the held bodies never arrive: each is cut off (before the fix they held their slots for ever)
+            assert [status_of(s) for s in (*small, upload)] == [408] * 4
+            whole = post(http, "excite", chunked())  # type: ignore[arg-type]  # the slot is free again
+            assert whole.status_code == 422 and "--axis" in whole.json()["detail"], whole.text
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
