@@ -3,7 +3,7 @@
 - a design on the paper rig submitted through the page's form, followed to its end on the job page,
   which shows its results as a table, the step-response plot and the gain file's download link; the
   gain file is the one `tune design` writes with the same seed; its sweep links back to it;
-- two designs compared at 1280 px: metrics side by side, both step responses on one plot, nothing
+- two and four designs compared at 1280 px: metrics side by side, every step response on one plot, nothing
   off-screen;
 - the stored script of issue 22 (a rig named with a script, an identified rig file served back) does
   not run, on the job page or opened directly;
@@ -151,37 +151,55 @@ def test_a_design_submitted_on_the_page_shows_its_results_plot_and_gain_file(ser
     assert "--axis pitch" in row.text
 
 
-def test_two_designs_compared_fit_1280_px_with_one_overlaid_plot(server: str, browser: Any) -> None:
+def test_two_to_four_designs_compared_fit_1280_px_with_one_overlaid_plot(server: str, browser: Any) -> None:
     from selenium.webdriver.common.by import By
     from selenium.webdriver.support.ui import WebDriverWait
 
     http = httpx.Client(base_url=server, timeout=60.0)
+    controllers = ("lqr", "lqr-ff", "pid", "2dof")
     ids = [http.post("/api/jobs/design", files=_form({"axis": "pitch", "controller": c})).json()["job"]["id"]
-           for c in ("lqr", "lqr-ff")]  # fmt: skip
-    jobs = [wait_for(http, i, timeout=900) for i in ids]
-    assert [j["state"] for j in jobs] == ["done", "done"], jobs
+           for c in controllers]  # fmt: skip
+    jobs = [wait_for(http, i, timeout=1800) for i in ids]
+    assert [j["state"] for j in jobs] == ["done"] * 4, jobs
     driver = browser
     assert driver.execute_script("return window.innerWidth") <= 1280
-    driver.get(f"{server}/#/compare/{ids[0]}/{ids[1]}")
-    WebDriverWait(driver, 60).until(lambda d: len(d.find_elements(By.CSS_SELECTOR, "svg.overlay polyline.step")) == 2)
-    assert len(driver.find_elements(By.CSS_SELECTOR, "svg.overlay")) == 1  # one plot, both responses on it
-    assert driver.find_elements(By.CSS_SELECTOR, ".plots img") == []  # not two pages of PNGs
-    width = driver.execute_script("return document.documentElement.scrollWidth")
-    assert width <= driver.execute_script("return window.innerWidth"), width
-    for selector in ("svg.overlay", "table.compare"):
-        right = driver.execute_script(f"return document.querySelector('{selector}').getBoundingClientRect().right")
-        assert right <= 1280, (selector, right)
-    header = driver.find_elements(By.CSS_SELECTOR, "table.compare tr:first-child th")
-    assert [h.text.split(" (")[0] for h in header[1:]] == ["pitch-lqr.json", "pitch-lqr-ff.json"]
+    for n in (2, 4):
+        driver.get(f"{server}/#/compare/{'/'.join(ids[:n])}")
+        WebDriverWait(driver, 60).until(lambda d, n=n: len(d.find_elements(By.CSS_SELECTOR, "svg.overlay polyline.step")) == n)
+        assert len(driver.find_elements(By.CSS_SELECTOR, "svg.overlay")) == 1  # one plot, every response on it
+        assert driver.find_elements(By.CSS_SELECTOR, ".plots img") == []  # not pages of PNGs
+        fits(driver, "table.compare", "svg.overlay")
+        header = driver.find_elements(By.CSS_SELECTOR, "table.compare tr:first-child th")
+        assert [h.text.split(" (")[0] for h in header[1:]] == [f"pitch-{c}.json" for c in controllers[:n]]
+        verdicts = driver.find_elements(By.CSS_SELECTOR, "table.compare tr:nth-child(2) td")
+        assert [v.get_attribute("class") for v in verdicts] == [
+            "pass" if j["results"]["designs"][0]["pass"] else "fail" for j in jobs[:n]
+        ]
+        shot(driver, f"compare-{n}.png")
     # each overlaid line is the design's nominal step response: it ends at the reference (zero steady-state error)
     for j in jobs:
         step = j["results"]["designs"][0]["step"]
         assert abs(step["y"][-1] - step["reference"]) < 0.05 * step["reference"]
-    verdicts = driver.find_elements(By.CSS_SELECTOR, "table.compare tr:nth-child(2) td")
-    assert [v.get_attribute("class") for v in verdicts] == [
-        "pass" if j["results"]["designs"][0]["pass"] else "fail" for j in jobs
-    ]
-    shot(driver, "compare.png")
+    driver.get(f"{server}/#/job/{ids[3]}")  # the single design's page: its table whole, gains included
+    WebDriverWait(driver, 60).until(lambda d: d.find_elements(By.CSS_SELECTOR, "table.design tr[data-gains] td.gains"))
+    fits(driver, "table.design", "tr[data-gains] td.gains")
+    gains = driver.find_element(By.CSS_SELECTOR, "tr[data-gains] td.gains").text
+    assert gains.startswith("gains: ") and all(k in gains for k in jobs[3]["results"]["designs"][0]["gains"]), gains
+    assert "[object" not in gains, gains  # a 2dof's nested model is written out, not as JS's name for an object
+
+
+def fits(driver: Any, *selectors: str) -> None:
+    """Nothing on the page is wider than the window, and no element of ``selectors`` (nor any cell of a table) is cut off
+    by its scrolling box or the window's edge."""
+    width = driver.execute_script("return window.innerWidth")
+    assert driver.execute_script("return document.documentElement.scrollWidth") <= width
+    for selector in selectors:
+        right = driver.execute_script(f"return document.querySelector('{selector}').getBoundingClientRect().right")
+        assert right <= width, (selector, right)
+    clipped = driver.execute_script(
+        "return [...document.querySelectorAll('.scroll')].filter((b) => b.scrollWidth > b.clientWidth + 1).length"
+    )
+    assert clipped == 0, "a table wider than its box (its last columns scrolled out of sight)"
 
 
 def _run_log(path: Path) -> bytes:

@@ -147,17 +147,22 @@ const MARGINS = [["gain_margin_upper_db", "gain margin [dB]"], ["phase_margin_de
 
 const passCell = (pass) => el("td", { class: pass ? "pass" : "fail" }, pass ? "PASS" : "FAIL");
 const worstMargin = (d, key) => (d.margins && d.margins.worst && d.margins.worst[key] ? d.margins.worst[key].value : null);
-const gainsText = (g) => Object.entries(g || {}).map(([k, v]) => `${k} = ${Array.isArray(v) ? "[" + v.map((x) => num(x, 4)).join(", ") + "]" : num(v, 4)}`).join(", ");
+const gainValue = (v) => (Array.isArray(v) ? "[" + v.map(gainValue).join(", ") + "]"
+  : v !== null && typeof v === "object" ? "{" + gainsText(v) + "}" : num(v, 4));  // a 2dof's model is a table of its own
+const gainsText = (g) => Object.entries(g || {}).map(([k, v]) => `${k} = ${gainValue(v)}`).join(", ");
 
 function designTable(results) {
   const head = el("tr", {}, ...["file", "verdict", "recommended", "binds", "margin", ...METRICS.map((m) => "worst " + m[1]),
-    ...MARGINS.map((m) => m[1]), "gains"].map((h) => el("th", {}, h)));
-  const rows = results.designs.map((d) => el("tr", { "data-file": d.file },
+    ...MARGINS.map((m) => m[1])].map((h) => el("th", {}, h)));
+  const columns = 5 + METRICS.length + MARGINS.length;
+  // each design's gains on a row of their own under it, the table's whole width: a column of them did not fit 1280 px
+  const rows = results.designs.flatMap((d) => [el("tr", { "data-file": d.file },
     el("td", {}, d.file), passCell(d.pass), el("td", {}, d.recommended ? "recommended" : ""),
     el("td", { title: d.binding_scenario || "" }, d.binding || ""), el("td", {}, percent(d.margin)),
     ...METRICS.map(([k]) => el("td", {}, num(d.worst && d.worst[k]))),
-    ...MARGINS.map(([k]) => el("td", {}, num(worstMargin(d, k)))),
-    el("td", { class: "gains" }, gainsText(d.gains))));
+    ...MARGINS.map(([k]) => el("td", {}, num(worstMargin(d, k))))),
+    el("tr", { class: "gains-row", "data-gains": d.file }, el("td", { class: "gains", colspan: String(columns) },
+      "gains: " + gainsText(d.gains)))]);
   return el("div", { class: "scroll" }, el("h3", {}, "Designs (worst case over the uncertainty set)"),
     el("table", { class: "results design" }, head, ...rows));
 }
@@ -294,7 +299,7 @@ async function comparePage(ids) {
     ...rows.map(([label, cell]) => el("tr", {}, el("th", {}, label), ...shown.map(cell))));
   const note = designs.length > 4 ? el("p", { class: "hint" }, `${designs.length} designs picked: the first 4 are shown`) : null;
   view.replaceChildren(el("section", { class: "card compare-view" }, el("h2", {}, `${shown.length} designs compared`), note,
-    el("div", { class: "side" }, el("div", { class: "scroll" }, table), stepPlot(shown, name))));
+    el("div", { class: shown.length > 2 ? "side stacked" : "side" }, el("div", { class: "scroll" }, table), stepPlot(shown, name))));
 }
 
 // One SVG plot: the nominal step responses of every design, over one another, with the reference.
