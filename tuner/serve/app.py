@@ -15,9 +15,10 @@ import logging
 import os
 import secrets
 import shutil
+import sys
 import threading
 import time
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Awaitable, Callable
 from contextlib import asynccontextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -27,6 +28,7 @@ from fastapi import Depends, FastAPI, HTTPException, Request, Response
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 from fastapi.staticfiles import StaticFiles
+from python_multipart.multipart import parse_options_header
 from starlette.concurrency import run_in_threadpool
 from starlette.datastructures import UploadFile
 
@@ -82,7 +84,9 @@ class Settings:
     max_queue: int = 100
     """Most jobs waiting at once; one more is a 429."""
     max_uploads: int = 8
-    """Most requests with a body received at once; one more is a 429."""
+    """Most uploads (bodies over :data:`tuner.serve.guard.SMALL_BODY`) received at once; one more is a 429."""
+    body_timeout: float = 30.0
+    """[s] A request body must be in by then, plus 1 s per :data:`tuner.serve.guard.BODY_RATE` bytes received; else a 408."""
     limits: Limits = field(default_factory=Limits)
     keep_days: float | None = None
     """Finished jobs older than this are deleted (None: kept for ever)."""
@@ -100,6 +104,10 @@ def create_app(settings: Settings) -> FastAPI:
         lock = settings.lock or lock_data(settings.data)
         store = JobStore(settings.data / "jobs.sqlite")
         cluster, client = await run_in_threadpool(_connect, settings)
+        app.state.scheduler = client.scheduler.address  # for the operator (stderr), never in a response
+        if cluster is not None:
+            shown = f"tune serve: dask LocalCluster at {app.state.scheduler} (loopback, its HTTP pages off)"
+            print(shown, file=sys.stderr, flush=True)
         runner = Runner(store, settings.data, client, settings.limits)
         for job in store.recover():  # what was queued or running when the server stopped
             runner.submit(job, job.argv)
@@ -124,7 +132,7 @@ def create_app(settings: Settings) -> FastAPI:
         description="Controller tuning as a service: the `tune` commands as jobs, their progress, results and files.",
     )  # fmt: skip
     app.add_middleware(Guard, bound=settings.host, names=allowed_hosts(settings.host, settings.allow_hosts),  # type: ignore[arg-type]
-                       limit=settings.max_upload, uploads=settings.max_uploads)  # fmt: skip
+                       limit=settings.max_upload, uploads=settings.max_uploads, body_timeout=settings.body_timeout)  # fmt: skip
     writes_need_token = settings.token is not None or not is_loopback(settings.host)
 
     def store() -> JobStore:
@@ -137,7 +145,7 @@ def create_app(settings: Settings) -> FastAPI:
 
     def write_access(request: Request) -> None:
         """A write comes from this service's page or a client that is no browser, and carries the token when needed."""
-        check_write_origin(request)
+        check_write_origin(request, settings.token)
         if writes_need_token:
             check_token(request, settings.token)
 
@@ -155,11 +163,12 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.get("/api/health", dependencies=reads)
     def health() -> dict[str, Any]:
-        """The service's version, its job counts by state and its dask workers."""
+        """The service's version, its job counts by state and its number of dask workers (not the scheduler's address:
+        the scheduler takes any client, so its address is the operator's, printed on stderr)."""
         client = state["client"]
         return {
             "version": VERSION, "jobs": store().counts(), "workers": len(client.scheduler_info()["workers"]),
-            "scheduler": client.scheduler.address, "token_required": writes_need_token,
+            "token_required": writes_need_token,
             "max_queue": settings.max_queue, "keep_days": settings.keep_days,
         }  # fmt: skip
 
@@ -198,11 +207,17 @@ def create_app(settings: Settings) -> FastAPI:
         if kind != "multipart/form-data":
             raise HTTPException(415, f"a job is a multipart/form-data body (curl -F), not {kind or 'no content type'}")
         staging = settings.data / "jobs" / f".staging-{secrets.token_hex(8)}"
+        close = _CloseDelimiter(request.headers["content-type"])
         try:
-            async with request.form(max_files=64, max_fields=16) as form:
+            async with Request(request.scope, close.watch(request.receive)).form(max_files=64, max_fields=16) as form:
+                if not close.seen:  # python-multipart drops a part cut off before its boundary: the rest is another job
+                    raise InputError("request", "body", f"{close.received} bytes", "a multipart body ending with its "
+                                     "closing boundary (--BOUNDARY--): was the upload cut off?")  # fmt: skip
                 texts, sent = _fields(form)
                 uploads = await run_in_threadpool(_stream, sent, staging)
-            opts = _options(texts.get("options", "{}"))
+            if "options" not in texts:  # a form without it is not the default job: it is a form that lost its field
+                raise InputError("request", "options", None, "a JSON object of options (send {} for the defaults)")
+            opts = _options(texts["options"])
             fresh = _flag("fresh", texts.get("fresh", "false"))
             parent = texts.get("from_job")
             if parent is not None:
@@ -239,8 +254,9 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.post("/api/jobs/{job_id}/cancel", dependencies=[Depends(write_access)])
     def cancel(job_id: str) -> dict[str, Any]:
-        """Cancel a queued job, or stop a running one (its command gets SIGTERM); a finished job is left as it is."""
-        _job(store(), job_id)
+        """Cancel a queued job, or stop a running one (its command gets SIGTERM); a finished job is a 409."""
+        if (found := _job(store(), job_id)).state not in ACTIVE:
+            raise HTTPException(409, f"job {job_id} is {found.state}: only a queued or running job can be cancelled")
         job: Job = state["runner"].cancel(job_id)
         return job.public()
 
@@ -308,6 +324,32 @@ def create_app(settings: Settings) -> FastAPI:
     return app
 
 
+class _CloseDelimiter:
+    """Whether a multipart body's closing delimiter (``CRLF--boundary--``, RFC 2046 section 5.1.1) went by in its stream.
+
+    python-multipart stops at the end of the stream whatever state it is in, and Starlette keeps the parts it finished:
+    a body cut off in a part would be the form without that part.
+    """
+
+    def __init__(self, content_type: str) -> None:
+        _, params = parse_options_header(content_type)
+        self.mark = b"\r\n--" + params.get(b"boundary", b"") + b"--"
+        self.tail, self.seen, self.received = b"\r\n", False, 0  # the delimiter may open the body (an empty form)
+
+    def watch(self, receive: Callable[[], Awaitable[Any]]) -> Callable[[], Awaitable[Any]]:
+        async def watched() -> Any:
+            message = await receive()
+            chunk = message.get("body", b"")
+            self.received += len(chunk)
+            if not self.seen and chunk:
+                window = self.tail + chunk
+                self.seen = self.mark in window
+                self.tail = window[-(len(self.mark) - 1) :]
+            return message
+
+        return watched
+
+
 def _fields(form: Any) -> tuple[dict[str, str], list[tuple[str, UploadFile]]]:
     """The form's text fields and file uploads; any other field, a text as a file or a field twice is a 422."""
     texts: dict[str, str] = {}
@@ -330,9 +372,25 @@ def _fields(form: Any) -> tuple[dict[str, str], list[tuple[str, UploadFile]]]:
     return texts, files
 
 
+class _Twice(ValueError):
+    """A JSON object with a key twice (RFC 8259 leaves which one counts to the parser: the job would not say)."""
+
+
+def _once(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    seen: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in seen:
+            raise _Twice(key)
+        seen[key] = value
+    return seen
+
+
 def _options(text: str) -> dict[str, Any]:
     try:
-        opts = json.loads(text)
+        opts = json.loads(text, object_pairs_hook=_once)
+    except _Twice as twice:
+        what = f"a JSON object of options, each once ({twice.args[0]!r} twice)"
+        raise InputError("request", "options", text[:80], what) from None
     except json.JSONDecodeError as exc:
         raise InputError("request", "options", text[:80], f"a JSON object of options ({exc.msg})") from None
     except RecursionError:  # [[[[... deeper than the parser goes
@@ -427,10 +485,16 @@ def _connect(settings: Settings) -> tuple[Any, Any]:
     dd = dask_distributed()
     if settings.scheduler is not None:
         return None, dd.Client(settings.scheduler)
-    cluster = dd.LocalCluster(
-        n_workers=settings.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-        dashboard_address=None, silence_logs=logging.WARNING, host="127.0.0.1",
-    )  # fmt: skip
+    import dask
+
+    # dashboard_address=None leaves the bokeh dashboard out, but distributed starts an HTTP server on the scheduler
+    # (:8787) and on each worker all the same, whose routes (info pages, JSON, Prometheus) show any caller the jobs'
+    # tasks, logs and paths: no routes, so each answers only 404 (the nannies hand this config to their workers)
+    with dask.config.set({"distributed.scheduler.http.routes": [], "distributed.worker.http.routes": []}):
+        cluster = dd.LocalCluster(
+            n_workers=settings.workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
+            dashboard_address=None, worker_dashboard_address=None, silence_logs=logging.WARNING, host="127.0.0.1",
+        )  # fmt: skip
     return cluster, dd.Client(cluster)
 
 

@@ -37,7 +37,7 @@ def test_a_write_without_the_token_off_loopback_is_401(public: TestClient) -> No
 
 
 def test_no_token_given_off_loopback_means_no_writes(tmp_path: Path, public: TestClient) -> None:
-    scheduler = public.get("/api/health", headers=AUTH).json()["scheduler"]  # reuse the running cluster
+    scheduler = public.app.state.scheduler  # type: ignore[attr-defined]  # reuse the running cluster
     with TestClient(create_app(Settings(data=tmp_path, host="192.0.2.1", scheduler=scheduler)),
                     base_url="http://192.0.2.1:8765") as c:  # fmt: skip
         reply = c.post("/api/jobs/excite", files={"options": (None, "{}")}, headers={"Authorization": "Bearer "})
@@ -92,7 +92,7 @@ def test_a_malformed_rig_file_is_422_with_the_readers_line(public: TestClient, t
     assert reply.json() == {"detail": cli_error("design", "--axis", "pitch", "--rig", "lab-rig.toml", cwd=tmp_path)}
     assert "lab-rig.toml" in reply.json()["detail"] and "Traceback" not in reply.text
     rig.write_bytes(b"\xff\xfe not utf-8")
-    reply = public.post("/api/jobs/design", files={"rig": (rig.name, rig.read_bytes())}, headers=AUTH)
+    reply = public.post("/api/jobs/design", files={"options": (None, "{}"), "rig": (rig.name, rig.read_bytes())}, headers=AUTH)
     assert reply.status_code == 422 and reply.json()["detail"] == cli_error("design", "--rig", "lab-rig.toml", cwd=tmp_path)
 
 
@@ -103,3 +103,12 @@ def test_an_upload_name_cannot_leave_the_jobs_directory(public: TestClient, tmp_
     assert not any(tmp_path.parents[2].glob("evil.toml"))
     named = public.post("/api/jobs/design", files={"options": (None, json.dumps({"rig": "../../etc/passwd"}))}, headers=AUTH)
     assert named.status_code == 422 and "embedded rig name" in named.json()["detail"]
+
+
+def test_sec_fetch_site_none_writes_only_with_the_token(public: TestClient) -> None:
+    excite = {"options": (None, json.dumps({"axis": "pitch", "duration": 1, "seed": 72}))}
+    none = {"Sec-Fetch-Site": "none"}
+    assert public.post("/api/jobs/excite", files=excite, headers=none).status_code == 403
+    assert public.post("/api/jobs/excite", files=excite, headers=none | {"Authorization": "Bearer wrong"}).status_code == 403
+    reply = public.post("/api/jobs/excite", files=excite, headers=none | AUTH)
+    assert reply.status_code in (200, 201), reply.text
