@@ -231,8 +231,8 @@ def _mpc(g, u_max):
     rn = np.diag([g["sigma_y"] ** 2, g["sigma_ydot"] ** 2])
     pk = scipy.linalg.solve_discrete_are(az.T, cz.T, qn, rn)
     gain = pk @ cz.T @ np.linalg.inv(cz @ pk @ cz.T + rn)
-    return {"h2": h2, "f": f, "xs": steady / dc, "inv_gain": 1 / dc, "az": az, "bz": bz, "cz": cz, "L": gain, "d": d,
-            "mem": mem, "u_max": u_max}
+    return {"h2": h2, "f": f, "k": (b @ p @ a + s) / (r + b @ p @ b), "xs": steady / dc, "inv_gain": 1 / dc, "az": az,
+            "bz": bz, "cz": cz, "L": gain, "d": d, "mem": mem, "u_max": u_max}  # fmt: skip
 
 
 def _box_qp(h2, q, lo, hi):
@@ -263,6 +263,38 @@ def _simulate_mpc(g, u_max, plant, delay, r, n, ts):
         past = np.concatenate(([u], past[:-1]))
         sent.append(u)
         ys[k], us[k] = y, u
+        x = phi @ x + gamma * (sent[k - delay] if k >= delay else 0.0)
+    return ys, us
+
+
+def _simulate_robust_ff(g, u_max, plant, delay, r, n, ts):
+    """§4 with §18.3's tick: the FIR on the reference (§18.2), the observer, the LQR on the tracking error."""
+    m = _mpc({**g, "horizon": 1}, u_max)  # §18.2: §5.4's matrices with N = 1
+    kq = m["k"]  # §18.2: the LQR gain K = (B'PA + S') / (R + B'PB)
+    mod = g["model"]
+    rphi, rgamma = np.array(mod["phi"], dtype=float), np.array(mod["gamma"], dtype=float)
+    taps = np.diff(np.concatenate(([0.0], g["feedforward"], [m["inv_gain"]])))
+    d, mem = m["d"], m["mem"]
+    phi, gamma, cy, cd = plant
+    x = np.zeros(phi.shape[0])
+    z, xr, refs = np.zeros(4), np.zeros(3), np.zeros(len(taps))
+    past, past_ff, sent = np.zeros(mem), np.zeros(mem), []
+    ys, us = np.empty(n), np.empty(n)
+    for k in range(n):
+        y, ydot = cy @ x, cd @ x
+        refs = np.concatenate(([r], refs[:-1]))
+        u_ff = taps @ refs
+        zc = z + m["L"] @ (np.array([y, ydot]) - m["cz"] @ z)
+        d_hat = zc[3]
+        w = np.concatenate((zc[:3] - xr, past - past_ff + d_hat))
+        demand = u_ff - d_hat - kq @ w
+        u = min(max(demand, -u_max), u_max)
+        acting, acting_ff = (u, u_ff) if d == 0 else (past[d - 1], past_ff[d - 1])
+        xr = rphi @ xr + rgamma * acting_ff
+        z = m["az"] @ zc + m["bz"] * acting
+        past, past_ff = np.concatenate(([u], past[:-1])), np.concatenate(([u_ff], past_ff[:-1]))
+        sent.append(u)
+        ys[k], us[k] = y, demand
         x = phi @ x + gamma * (sent[k - delay] if k >= delay else 0.0)
     return ys, us
 
@@ -410,6 +442,8 @@ def judge(gain_file_path, rig_path, spec_path):
         plant = _zoh(num, den, k, tau, ts)
         if gf["controller"] == "mpc":
             y, u = _simulate_mpc(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
+        elif gf["controller"] == "robust-ff":
+            y, u = _simulate_robust_ff(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
         elif gf["controller"] == "2dof":
             y, u = _simulate_2dof(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
         else:
@@ -432,10 +466,10 @@ def test_a_judge_written_from_the_reference_agrees_with_quadtunes(name):
     np.testing.assert_allclose(mine[finite], theirs[finite], rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json"])
-def test_the_2dof_and_mpc_laws_written_from_the_reference_reproduce_a_gain_files_claim(name):
+@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json", "pitch-robust-ff.json"])
+def test_the_2dof_mpc_and_robust_ff_laws_written_from_the_reference_reproduce_a_gain_files_claim(name):
     """Gain files of `tune design` (tests/data/, the paper rig, seed 0): their claimed nominal and worst metrics, rebuilt
-    from §5.2 and §5.4."""
+    from §5.2, §5.4 and §18."""
     path = REPO / "tests" / "data" / name
     claim = json.loads(path.read_text())["predicted"]
     mine = judge(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
