@@ -2,8 +2,9 @@
 
 Everything between the two rulers below uses numpy, scipy and tomllib only, reads the rig and spec files
 as TOML and the gain files as JSON, and follows the reference's sections (§2 plant, §3 uncertainty set,
-§4 loop, §5.1 law, §7 metrics). It is checked against what quadtune's judge says of the paper's examples
-(``tuner.api.evaluate``): every metric of every scenario to 1e-6.
+§4 loop, §5 and §18 laws, §7 metrics, §10 disturbance, §11 command noise). It is checked against what quadtune's
+judge says of the paper's examples (``tuner.api.evaluate``): every metric of every scenario to 1e-6; and against
+the claims (``predicted``) of gain files `tune design` wrote (tests/data/): 2dof, mpc and robust-ff, to 1e-6.
 """
 
 from __future__ import annotations
@@ -428,6 +429,96 @@ def disturbance(gain_file_path, rig_path, spec_path):
     return np.array(out)
 
 
+def _robust_ff_linear(g, u_max):
+    """§18.4: the robust-ff law at r = 0 as (Ak, Bk, Ck, Dk) on xc = [z⁻ (4), past (m)], meas = [y, ydot]."""
+    m = _mpc({**g, "horizon": 1}, u_max)
+    k, d, mem = m["k"], m["d"], m["mem"]
+    gz = np.concatenate((-k[:3], [-(1.0 + k[3:].sum())]))
+    corr = np.eye(4) - m["L"] @ m["cz"]
+    ck, dk = np.concatenate((gz @ corr, -k[3:])), gz @ m["L"]
+    nc = 4 + mem
+    ak, bk = np.zeros((nc, nc)), np.zeros((nc, 2))
+    ak[:4, :4], bk[:4] = m["az"] @ corr, m["az"] @ m["L"]
+    if d == 0:
+        ak[:4] += np.outer(m["bz"], ck)
+        bk[:4] += np.outer(m["bz"], dk)
+    else:
+        ak[:4, 4 + d - 1] += m["bz"]
+    ak[4], bk[4] = ck, dk
+    for i in range(1, mem):
+        ak[4 + i, 4 + i - 1] = 1.0
+    return ak, bk, ck, dk
+
+
+def robust_ff_noise_and_push(gain_file_path, rig_path, spec_path):
+    """§11 and §10 of a robust-ff file through §18.4's linear form, every scenario: (RMS [PWM], peak [deg], recovery [s],
+    peak |u| [PWM]) rows."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    req, ts, u_max = spec[gf["axis"]], gf["sample_time"], gf["u_max"]
+    ak, bk, ck, dk = _robust_ff_linear(gf["gains"], u_max)
+    imu = {"accel_noise": 0.2, "gyro_noise": 0.005, "filter_time_constant": 0.5, **rig.get("imu", {})}
+    w = np.diag([(imu["accel_noise"] / rig["params"]["gravity"]) ** 2, imu["gyro_noise"] ** 2])
+    a_f = imu["filter_time_constant"] / (imu["filter_time_constant"] + ts)
+    p = rig["params"]
+    push = req["disturbance_torque"] / (4 * p["arm"] * math.cos(p["arm_angle"]))
+    band_deg = req.get("disturbance_band_deg", 0.0)
+    band = math.radians(band_deg) if band_deg > 0 else req["settling_band"] * req["step"]
+    n = round(req["horizon"] / ts) + 1
+    t = np.arange(n) * ts
+    nc = ak.shape[0]
+    out = []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        phi, gamma, cy, cd = _zoh(num, den, k, tau, ts)
+        nx = phi.shape[0]
+
+        def tick(xv, noise, nx=nx, phi=phi, gamma=gamma, cy=cy, cd=cd, delay=delay):
+            x, ring, est, xc = xv[:nx], xv[nx : nx + delay], xv[nx + delay], xv[nx + delay + 1 :]
+            rate = cd @ x + noise[1]
+            meas = a_f * (est + rate * ts) + (1 - a_f) * (cy @ x + noise[0])  # §6's filter (an angle axis)
+            u = ck @ xc + dk @ [meas, rate]
+            acting = u if delay == 0 else ring[delay - 1]
+            nxt = [phi @ x + gamma * acting, [u, *ring[: delay - 1]] if delay else [], [meas], ak @ xc + bk @ [meas, rate]]
+            return np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)) for v in nxt]), u
+
+        size = nx + delay + 1 + nc
+        a_cl = np.column_stack([tick(e, np.zeros(2))[0] for e in np.eye(size)])
+        c_cl = np.array([tick(e, np.zeros(2))[1] for e in np.eye(size)])
+        b_cl = np.column_stack([tick(np.zeros(size), e)[0] for e in np.eye(2)])
+        d_cl = np.array([tick(np.zeros(size), e)[1] for e in np.eye(2)])
+        pn, power = b_cl @ w @ b_cl.T, a_cl  # P = A P A' + B W B' by doubling: sum of A^j B W B' A'^j, j < 2^40
+        for _ in range(40):
+            pn, power = pn + power @ pn @ power.T, power @ power
+        rms = math.sqrt(c_cl @ pn @ c_cl + d_cl @ w @ d_cl)
+        # §10: the torque step on the linear law (no sensor model), gd = A^-1 (Phi - I) e1
+        order = len(den) - 1
+        a = np.zeros((order + 1, order + 1))
+        a[0, :order] = -np.array(den[1:])
+        a[1:order, : order - 1] = np.eye(order - 1)
+        a[0, order], a[order, order] = 1.0, -1.0 / tau
+        gd = np.linalg.solve(a, phi[:, 0] - np.eye(order + 1)[:, 0])
+        x, xc, sent, ys, peak_u = np.zeros(nx), np.zeros(nc), [], np.empty(n), 0.0
+        for j in range(n):
+            meas = np.array([cy @ x, cd @ x])
+            u = ck @ xc + dk @ meas
+            xc = ak @ xc + bk @ meas
+            sent.append(u)
+            ys[j], peak_u = meas[0], max(peak_u, abs(u))
+            x = phi @ x + gamma * (sent[j - delay] if j >= delay else 0.0) + gd * push
+        outside = [j for j in range(n) if abs(ys[j]) > band]
+        if peak_u >= u_max or (outside and outside[-1] == n - 1):
+            recovery = math.inf
+        elif not outside:
+            recovery = 0.0
+        else:
+            j = outside[-1]
+            level = band if ys[j] > 0 else -band
+            recovery = t[j] + (t[j + 1] - t[j]) * (ys[j] - level) / (ys[j] - ys[j + 1]) - t[0]
+        out.append((rms, math.degrees(np.abs(ys).max()), recovery, peak_u))
+    return np.array(out)
+
+
 def judge(gain_file_path, rig_path, spec_path):
     """Every scenario's five metrics of the gain file's step (§3, §4, §7): an (S, 5) array."""
     gf = json.loads(gain_file_path.read_text())
@@ -499,3 +590,19 @@ def test_the_disturbance_response_written_from_the_reference_reproduces_the_clai
     assert rows[:, 0].max() == pytest.approx(worst["peak_deg"]["value"], abs=1e-6)
     assert rows[:, 1].max() == pytest.approx(worst["recovery_time"]["value"], abs=1e-6)
     assert rows[:, 2].max() == pytest.approx(worst["peak_u"], abs=1e-6)
+
+
+def test_robust_ff_command_noise_and_push_from_the_reference_linear_form_reproduce_the_claims():
+    """§18.4's linear form (the MPC's unconstrained law, K of §18.2) in §11 and §10 on the robust-ff gain file."""
+    path = REPO / "tests" / "data" / "pitch-robust-ff.json"
+    claim = json.loads(path.read_text())["predicted"]
+    rows = robust_ff_noise_and_push(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    noise, push = claim["command_noise"], claim["disturbance"]
+    assert rows[0, 0] == pytest.approx(noise["nominal"], abs=1e-6)
+    assert rows[:, 0].max() == pytest.approx(noise["worst"], abs=1e-6)
+    nominal = push["nominal"]
+    np.testing.assert_allclose(rows[0, 1:], [nominal["peak_deg"], nominal["recovery_time"], nominal["peak_u"]], rtol=0, atol=1e-6)
+    worst = push["worst"]
+    assert rows[:, 1].max() == pytest.approx(worst["peak_deg"]["value"], abs=1e-6)
+    assert rows[:, 2].max() == pytest.approx(worst["recovery_time"]["value"], abs=1e-6)
+    assert rows[:, 3].max() == pytest.approx(worst["peak_u"], abs=1e-6)
