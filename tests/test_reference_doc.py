@@ -519,6 +519,81 @@ def robust_ff_noise_and_push(gain_file_path, rig_path, spec_path):
     return np.array(out)
 
 
+def _robust_ff_unit_maps(gf, rig, spec):
+    """§18.5's affine maps per unit step, the clamp off: y0, u0 (S, n) and Y, U (S, n, N), by §18.3's tick run on the
+    tables 0, e_0 .. e_{N-1} at once (one column each)."""
+    g, req, ts = gf["gains"], spec[gf["axis"]], gf["sample_time"]
+    big_n = len(g["feedforward"])
+    n = round(req["horizon"] / ts) + 1
+    m = _mpc({**g, "horizon": 1}, math.inf)
+    rphi, rgamma = np.array(g["model"]["phi"], dtype=float), np.array(g["model"]["gamma"], dtype=float)
+    d, mem, cols = m["d"], m["mem"], big_n + 1
+    tables = np.vstack([np.zeros(big_n), np.eye(big_n)])
+    taps = np.diff(np.hstack([np.zeros((cols, 1)), tables, np.full((cols, 1), m["inv_gain"])]), axis=1)
+    ys_all, us_all = [], []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        phi, gamma, cy, cd = _zoh(num, den, k, tau, ts)
+        x, z, xr = np.zeros((phi.shape[0], cols)), np.zeros((4, cols)), np.zeros((3, cols))
+        refs, past, past_ff, sent = np.zeros((big_n + 1, cols)), np.zeros((mem, cols)), np.zeros((mem, cols)), []
+        ys, us = np.empty((cols, n)), np.empty((cols, n))
+        for j in range(n):
+            y, ydot = cy @ x, cd @ x
+            refs = np.vstack([np.ones((1, cols)), refs[:-1]])
+            u_ff = np.einsum("ij,ji->i", taps, refs)
+            zc = z + m["L"] @ (np.vstack([y, ydot]) - m["cz"] @ z)
+            u = u_ff - zc[3] - m["k"] @ np.vstack([zc[:3] - xr, past - past_ff + zc[3]])
+            acting, acting_ff = (u, u_ff) if d == 0 else (past[d - 1], past_ff[d - 1])
+            xr, z = rphi @ xr + np.outer(rgamma, acting_ff), m["az"] @ zc + np.outer(m["bz"], acting)
+            past, past_ff = np.vstack([u, past[:-1]]), np.vstack([u_ff, past_ff[:-1]])
+            sent.append(u)
+            ys[:, j], us[:, j] = y, u
+            x = phi @ x + np.outer(gamma, sent[j - delay] if j >= delay else np.zeros(cols))
+        ys_all.append(ys)
+        us_all.append(us)
+    y, u = np.array(ys_all), np.array(us_all)
+    return y[:, 0], np.moveaxis(y[:, 1:] - y[:, :1], 1, 2), u[:, 0], np.moveaxis(u[:, 1:] - u[:, :1], 1, 2)
+
+
+def robust_ff_lp_margin(gf, rig, spec, maps, k_star):
+    """§18.5's program at settling index k*, every row at once: its largest tau (None if infeasible)."""
+    y0, ym, u0, um = maps
+    g, req, ts, u_max = gf["gains"], spec[gf["axis"]], gf["sample_time"], gf["u_max"]
+    r, b, o, e, c = req["step"], req["settling_band"], req["overshoot"] / 100, req["steady_state_error"] / 100, 0.12
+    big_n, (n_s, n) = len(g["feedforward"]), y0.shape
+    scale = u_max / r  # f = scale g
+    window = np.arange(n) * ts >= (n - 1) * ts - 0.5 - 1e-12  # §7's final window
+    k = np.arange(n)
+    rows, rhs = [], []
+
+    def add(coef_g, coef_tau, bound):  # coef_g g + coef_tau tau <= bound
+        rows.append(np.hstack([coef_g, np.broadcast_to(coef_tau, (coef_g.shape[0],))[:, None]]))
+        rhs.append(bound)
+
+    for s in range(n_s):
+        yg, err0, ug = ym[s] * scale, y0[s] - 1.0, um[s] * scale * r / u_max
+        o_s = 0.0 if s == 0 else o
+        early, late = (k < k_star) | (o < b), k >= k_star
+        add(yg[early], o_s, o_s - err0[early])
+        add(yg[late], b, b - err0[late])
+        add(-yg[late], b, b + err0[late])
+        add(ug, 1.0, 1.0 - c - u0[s] * r / u_max)
+        add(-ug, 1.0, 1.0 - c + u0[s] * r / u_max)
+        mean_g, mean_0 = yg[window].mean(axis=0)[None], np.array([err0[window].mean()])
+        add(mean_g, e, e - mean_0)
+        add(-mean_g, e, e + mean_0)
+    rphi, rgamma = np.array(g["model"]["phi"], dtype=float), np.array(g["model"]["gamma"], dtype=float)
+    rest, v = np.empty((3, big_n)), rgamma.copy()
+    for j in range(big_n - 1, -1, -1):
+        rest[:, j], v = v, rphi @ v
+    steady = np.linalg.solve(np.eye(3) - rphi, rgamma)
+    res = scipy.optimize.linprog(
+        np.r_[np.zeros(big_n), -1.0], A_ub=np.vstack(rows), b_ub=np.concatenate(rhs),
+        A_eq=np.hstack([rest * scale, np.zeros((3, 1))]), b_eq=steady / (np.array(g["model"]["cy"]) @ steady),
+        bounds=[(-1.0, 1.0)] * big_n + [(0.0, 1.0)], method="highs-ds",
+    )  # fmt: skip
+    return -res.fun if res.status == 0 else None
+
+
 def judge(gain_file_path, rig_path, spec_path):
     """Every scenario's five metrics of the gain file's step (§3, §4, §7): an (S, 5) array."""
     gf = json.loads(gain_file_path.read_text())
@@ -606,3 +681,20 @@ def test_robust_ff_command_noise_and_push_from_the_reference_linear_form_reprodu
     assert rows[:, 1].max() == pytest.approx(worst["peak_deg"]["value"], abs=1e-6)
     assert rows[:, 2].max() == pytest.approx(worst["recovery_time"]["value"], abs=1e-6)
     assert rows[:, 3].max() == pytest.approx(worst["peak_u"], abs=1e-6)
+
+
+@pytest.mark.slow
+def test_the_lp_written_from_the_reference_finds_the_robust_ff_files_settling_index_and_margin():
+    """§18.5's program, every row at once: at the recorded k* its tau is the recorded margin (and >= 0.12), one sample
+    sooner it is below 0.12, so the bisection stops at k*. (The table itself need not be unique: not asserted.)"""
+    path = REPO / "tests" / "data" / "pitch-robust-ff.json"
+    gf = json.loads(path.read_text())
+    rig = tomllib.loads((REPO / "plant" / "rigs" / "paper.toml").read_text())
+    spec = tomllib.loads((REPO / "tuner" / "specs" / "paper.toml").read_text())
+    lp = gf["design"]["feedforward_lp"]
+    maps = _robust_ff_unit_maps(gf, rig, spec)
+    at = robust_ff_lp_margin(gf, rig, spec, maps, lp["settling_index"])
+    sooner = robust_ff_lp_margin(gf, rig, spec, maps, lp["settling_index"] - 1)
+    assert at == pytest.approx(lp["margin"], abs=1e-6)
+    assert at >= 0.12
+    assert sooner is None or sooner < 0.12
