@@ -2,8 +2,9 @@
 
 Everything between the two rulers below uses numpy, scipy and tomllib only, reads the rig and spec files
 as TOML and the gain files as JSON, and follows the reference's sections (§2 plant, §3 uncertainty set,
-§4 loop, §5.1 law, §7 metrics). It is checked against what quadtune's judge says of the paper's examples
-(``tuner.api.evaluate``): every metric of every scenario to 1e-6.
+§4 loop, §5 and §18 laws, §7 metrics, §10 disturbance, §11 command noise). It is checked against what quadtune's
+judge says of the paper's examples (``tuner.api.evaluate``): every metric of every scenario to 1e-6; and against
+the claims (``predicted``) of gain files `tune design` wrote (tests/data/): 2dof, mpc and robust-ff, to 1e-6.
 """
 
 from __future__ import annotations
@@ -231,8 +232,8 @@ def _mpc(g, u_max):
     rn = np.diag([g["sigma_y"] ** 2, g["sigma_ydot"] ** 2])
     pk = scipy.linalg.solve_discrete_are(az.T, cz.T, qn, rn)
     gain = pk @ cz.T @ np.linalg.inv(cz @ pk @ cz.T + rn)
-    return {"h2": h2, "f": f, "xs": steady / dc, "inv_gain": 1 / dc, "az": az, "bz": bz, "cz": cz, "L": gain, "d": d,
-            "mem": mem, "u_max": u_max}
+    return {"h2": h2, "f": f, "k": (b @ p @ a + s) / (r + b @ p @ b), "xs": steady / dc, "inv_gain": 1 / dc, "az": az,
+            "bz": bz, "cz": cz, "L": gain, "d": d, "mem": mem, "u_max": u_max}  # fmt: skip
 
 
 def _box_qp(h2, q, lo, hi):
@@ -263,6 +264,38 @@ def _simulate_mpc(g, u_max, plant, delay, r, n, ts):
         past = np.concatenate(([u], past[:-1]))
         sent.append(u)
         ys[k], us[k] = y, u
+        x = phi @ x + gamma * (sent[k - delay] if k >= delay else 0.0)
+    return ys, us
+
+
+def _simulate_robust_ff(g, u_max, plant, delay, r, n, ts):
+    """§4 with §18.3's tick: the FIR on the reference (§18.2), the observer, the LQR on the tracking error."""
+    m = _mpc({**g, "horizon": 1}, u_max)  # §18.2: §5.4's matrices with N = 1
+    kq = m["k"]  # §18.2: the LQR gain K = (B'PA + S') / (R + B'PB)
+    mod = g["model"]
+    rphi, rgamma = np.array(mod["phi"], dtype=float), np.array(mod["gamma"], dtype=float)
+    taps = np.diff(np.concatenate(([0.0], g["feedforward"], [m["inv_gain"]])))
+    d, mem = m["d"], m["mem"]
+    phi, gamma, cy, cd = plant
+    x = np.zeros(phi.shape[0])
+    z, xr, refs = np.zeros(4), np.zeros(3), np.zeros(len(taps))
+    past, past_ff, sent = np.zeros(mem), np.zeros(mem), []
+    ys, us = np.empty(n), np.empty(n)
+    for k in range(n):
+        y, ydot = cy @ x, cd @ x
+        refs = np.concatenate(([r], refs[:-1]))
+        u_ff = taps @ refs
+        zc = z + m["L"] @ (np.array([y, ydot]) - m["cz"] @ z)
+        d_hat = zc[3]
+        w = np.concatenate((zc[:3] - xr, past - past_ff + d_hat))
+        demand = u_ff - d_hat - kq @ w
+        u = min(max(demand, -u_max), u_max)
+        acting, acting_ff = (u, u_ff) if d == 0 else (past[d - 1], past_ff[d - 1])
+        xr = rphi @ xr + rgamma * acting_ff
+        z = m["az"] @ zc + m["bz"] * acting
+        past, past_ff = np.concatenate(([u], past[:-1])), np.concatenate(([u_ff], past_ff[:-1]))
+        sent.append(u)
+        ys[k], us[k] = y, demand
         x = phi @ x + gamma * (sent[k - delay] if k >= delay else 0.0)
     return ys, us
 
@@ -396,6 +429,171 @@ def disturbance(gain_file_path, rig_path, spec_path):
     return np.array(out)
 
 
+def _robust_ff_linear(g, u_max):
+    """§18.4: the robust-ff law at r = 0 as (Ak, Bk, Ck, Dk) on xc = [z⁻ (4), past (m)], meas = [y, ydot]."""
+    m = _mpc({**g, "horizon": 1}, u_max)
+    k, d, mem = m["k"], m["d"], m["mem"]
+    gz = np.concatenate((-k[:3], [-(1.0 + k[3:].sum())]))
+    corr = np.eye(4) - m["L"] @ m["cz"]
+    ck, dk = np.concatenate((gz @ corr, -k[3:])), gz @ m["L"]
+    nc = 4 + mem
+    ak, bk = np.zeros((nc, nc)), np.zeros((nc, 2))
+    ak[:4, :4], bk[:4] = m["az"] @ corr, m["az"] @ m["L"]
+    if d == 0:
+        ak[:4] += np.outer(m["bz"], ck)
+        bk[:4] += np.outer(m["bz"], dk)
+    else:
+        ak[:4, 4 + d - 1] += m["bz"]
+    ak[4], bk[4] = ck, dk
+    for i in range(1, mem):
+        ak[4 + i, 4 + i - 1] = 1.0
+    return ak, bk, ck, dk
+
+
+def robust_ff_noise_and_push(gain_file_path, rig_path, spec_path):
+    """§11 and §10 of a robust-ff file through §18.4's linear form, every scenario: (RMS [PWM], peak [deg], recovery [s],
+    peak |u| [PWM]) rows."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    req, ts, u_max = spec[gf["axis"]], gf["sample_time"], gf["u_max"]
+    ak, bk, ck, dk = _robust_ff_linear(gf["gains"], u_max)
+    imu = {"accel_noise": 0.2, "gyro_noise": 0.005, "filter_time_constant": 0.5, **rig.get("imu", {})}
+    w = np.diag([(imu["accel_noise"] / rig["params"]["gravity"]) ** 2, imu["gyro_noise"] ** 2])
+    a_f = imu["filter_time_constant"] / (imu["filter_time_constant"] + ts)
+    p = rig["params"]
+    push = req["disturbance_torque"] / (4 * p["arm"] * math.cos(p["arm_angle"]))
+    band_deg = req.get("disturbance_band_deg", 0.0)
+    band = math.radians(band_deg) if band_deg > 0 else req["settling_band"] * req["step"]
+    n = round(req["horizon"] / ts) + 1
+    t = np.arange(n) * ts
+    nc = ak.shape[0]
+    out = []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        phi, gamma, cy, cd = _zoh(num, den, k, tau, ts)
+        nx = phi.shape[0]
+
+        def tick(xv, noise, nx=nx, phi=phi, gamma=gamma, cy=cy, cd=cd, delay=delay):
+            x, ring, est, xc = xv[:nx], xv[nx : nx + delay], xv[nx + delay], xv[nx + delay + 1 :]
+            rate = cd @ x + noise[1]
+            meas = a_f * (est + rate * ts) + (1 - a_f) * (cy @ x + noise[0])  # §6's filter (an angle axis)
+            u = ck @ xc + dk @ [meas, rate]
+            acting = u if delay == 0 else ring[delay - 1]
+            nxt = [phi @ x + gamma * acting, [u, *ring[: delay - 1]] if delay else [], [meas], ak @ xc + bk @ [meas, rate]]
+            return np.concatenate([np.atleast_1d(np.asarray(v, dtype=float)) for v in nxt]), u
+
+        size = nx + delay + 1 + nc
+        a_cl = np.column_stack([tick(e, np.zeros(2))[0] for e in np.eye(size)])
+        c_cl = np.array([tick(e, np.zeros(2))[1] for e in np.eye(size)])
+        b_cl = np.column_stack([tick(np.zeros(size), e)[0] for e in np.eye(2)])
+        d_cl = np.array([tick(np.zeros(size), e)[1] for e in np.eye(2)])
+        pn, power = b_cl @ w @ b_cl.T, a_cl  # P = A P A' + B W B' by doubling: sum of A^j B W B' A'^j, j < 2^40
+        for _ in range(40):
+            pn, power = pn + power @ pn @ power.T, power @ power
+        rms = math.sqrt(c_cl @ pn @ c_cl + d_cl @ w @ d_cl)
+        # §10: the torque step on the linear law (no sensor model), gd = A^-1 (Phi - I) e1
+        order = len(den) - 1
+        a = np.zeros((order + 1, order + 1))
+        a[0, :order] = -np.array(den[1:])
+        a[1:order, : order - 1] = np.eye(order - 1)
+        a[0, order], a[order, order] = 1.0, -1.0 / tau
+        gd = np.linalg.solve(a, phi[:, 0] - np.eye(order + 1)[:, 0])
+        x, xc, sent, ys, peak_u = np.zeros(nx), np.zeros(nc), [], np.empty(n), 0.0
+        for j in range(n):
+            meas = np.array([cy @ x, cd @ x])
+            u = ck @ xc + dk @ meas
+            xc = ak @ xc + bk @ meas
+            sent.append(u)
+            ys[j], peak_u = meas[0], max(peak_u, abs(u))
+            x = phi @ x + gamma * (sent[j - delay] if j >= delay else 0.0) + gd * push
+        outside = [j for j in range(n) if abs(ys[j]) > band]
+        if peak_u >= u_max or (outside and outside[-1] == n - 1):
+            recovery = math.inf
+        elif not outside:
+            recovery = 0.0
+        else:
+            j = outside[-1]
+            level = band if ys[j] > 0 else -band
+            recovery = t[j] + (t[j + 1] - t[j]) * (ys[j] - level) / (ys[j] - ys[j + 1]) - t[0]
+        out.append((rms, math.degrees(np.abs(ys).max()), recovery, peak_u))
+    return np.array(out)
+
+
+def _robust_ff_unit_maps(gf, rig, spec):
+    """§18.5's affine maps per unit step, the clamp off: y0, u0 (S, n) and Y, U (S, n, N), by §18.3's tick run on the
+    tables 0, e_0 .. e_{N-1} at once (one column each)."""
+    g, req, ts = gf["gains"], spec[gf["axis"]], gf["sample_time"]
+    big_n = len(g["feedforward"])
+    n = round(req["horizon"] / ts) + 1
+    m = _mpc({**g, "horizon": 1}, math.inf)
+    rphi, rgamma = np.array(g["model"]["phi"], dtype=float), np.array(g["model"]["gamma"], dtype=float)
+    d, mem, cols = m["d"], m["mem"], big_n + 1
+    tables = np.vstack([np.zeros(big_n), np.eye(big_n)])
+    taps = np.diff(np.hstack([np.zeros((cols, 1)), tables, np.full((cols, 1), m["inv_gain"])]), axis=1)
+    ys_all, us_all = [], []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        phi, gamma, cy, cd = _zoh(num, den, k, tau, ts)
+        x, z, xr = np.zeros((phi.shape[0], cols)), np.zeros((4, cols)), np.zeros((3, cols))
+        refs, past, past_ff, sent = np.zeros((big_n + 1, cols)), np.zeros((mem, cols)), np.zeros((mem, cols)), []
+        ys, us = np.empty((cols, n)), np.empty((cols, n))
+        for j in range(n):
+            y, ydot = cy @ x, cd @ x
+            refs = np.vstack([np.ones((1, cols)), refs[:-1]])
+            u_ff = np.einsum("ij,ji->i", taps, refs)
+            zc = z + m["L"] @ (np.vstack([y, ydot]) - m["cz"] @ z)
+            u = u_ff - zc[3] - m["k"] @ np.vstack([zc[:3] - xr, past - past_ff + zc[3]])
+            acting, acting_ff = (u, u_ff) if d == 0 else (past[d - 1], past_ff[d - 1])
+            xr, z = rphi @ xr + np.outer(rgamma, acting_ff), m["az"] @ zc + np.outer(m["bz"], acting)
+            past, past_ff = np.vstack([u, past[:-1]]), np.vstack([u_ff, past_ff[:-1]])
+            sent.append(u)
+            ys[:, j], us[:, j] = y, u
+            x = phi @ x + np.outer(gamma, sent[j - delay] if j >= delay else np.zeros(cols))
+        ys_all.append(ys)
+        us_all.append(us)
+    y, u = np.array(ys_all), np.array(us_all)
+    return y[:, 0], np.moveaxis(y[:, 1:] - y[:, :1], 1, 2), u[:, 0], np.moveaxis(u[:, 1:] - u[:, :1], 1, 2)
+
+
+def robust_ff_lp_margin(gf, rig, spec, maps, k_star):
+    """§18.5's program at settling index k*, every row at once: its largest tau (None if infeasible)."""
+    y0, ym, u0, um = maps
+    g, req, ts, u_max = gf["gains"], spec[gf["axis"]], gf["sample_time"], gf["u_max"]
+    r, b, o, e, c = req["step"], req["settling_band"], req["overshoot"] / 100, req["steady_state_error"] / 100, 0.12
+    big_n, (n_s, n) = len(g["feedforward"]), y0.shape
+    scale = u_max / r  # f = scale g
+    window = np.arange(n) * ts >= (n - 1) * ts - 0.5 - 1e-12  # §7's final window
+    k = np.arange(n)
+    rows, rhs = [], []
+
+    def add(coef_g, coef_tau, bound):  # coef_g g + coef_tau tau <= bound
+        rows.append(np.hstack([coef_g, np.broadcast_to(coef_tau, (coef_g.shape[0],))[:, None]]))
+        rhs.append(bound)
+
+    for s in range(n_s):
+        yg, err0, ug = ym[s] * scale, y0[s] - 1.0, um[s] * scale * r / u_max
+        o_s = 0.0 if s == 0 else o
+        early, late = (k < k_star) | (o < b), k >= k_star
+        add(yg[early], o_s, o_s - err0[early])
+        add(yg[late], b, b - err0[late])
+        add(-yg[late], b, b + err0[late])
+        add(ug, 1.0, 1.0 - c - u0[s] * r / u_max)
+        add(-ug, 1.0, 1.0 - c + u0[s] * r / u_max)
+        mean_g, mean_0 = yg[window].mean(axis=0)[None], np.array([err0[window].mean()])
+        add(mean_g, e, e - mean_0)
+        add(-mean_g, e, e + mean_0)
+    rphi, rgamma = np.array(g["model"]["phi"], dtype=float), np.array(g["model"]["gamma"], dtype=float)
+    rest, v = np.empty((3, big_n)), rgamma.copy()
+    for j in range(big_n - 1, -1, -1):
+        rest[:, j], v = v, rphi @ v
+    steady = np.linalg.solve(np.eye(3) - rphi, rgamma)
+    res = scipy.optimize.linprog(
+        np.r_[np.zeros(big_n), -1.0], A_ub=np.vstack(rows), b_ub=np.concatenate(rhs),
+        A_eq=np.hstack([rest * scale, np.zeros((3, 1))]), b_eq=steady / (np.array(g["model"]["cy"]) @ steady),
+        bounds=[(-1.0, 1.0)] * big_n + [(0.0, 1.0)], method="highs-ds",
+    )  # fmt: skip
+    return -res.fun if res.status == 0 else None
+
+
 def judge(gain_file_path, rig_path, spec_path):
     """Every scenario's five metrics of the gain file's step (§3, §4, §7): an (S, 5) array."""
     gf = json.loads(gain_file_path.read_text())
@@ -410,6 +608,8 @@ def judge(gain_file_path, rig_path, spec_path):
         plant = _zoh(num, den, k, tau, ts)
         if gf["controller"] == "mpc":
             y, u = _simulate_mpc(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
+        elif gf["controller"] == "robust-ff":
+            y, u = _simulate_robust_ff(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
         elif gf["controller"] == "2dof":
             y, u = _simulate_2dof(gf["gains"], gf["u_max"], plant, delay, req["step"], n, ts)
         else:
@@ -432,10 +632,10 @@ def test_a_judge_written_from_the_reference_agrees_with_quadtunes(name):
     np.testing.assert_allclose(mine[finite], theirs[finite], rtol=0, atol=1e-6)
 
 
-@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json"])
-def test_the_2dof_and_mpc_laws_written_from_the_reference_reproduce_a_gain_files_claim(name):
+@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json", "pitch-robust-ff.json"])
+def test_the_2dof_mpc_and_robust_ff_laws_written_from_the_reference_reproduce_a_gain_files_claim(name):
     """Gain files of `tune design` (tests/data/, the paper rig, seed 0): their claimed nominal and worst metrics, rebuilt
-    from §5.2 and §5.4."""
+    from §5.2, §5.4 and §18."""
     path = REPO / "tests" / "data" / name
     claim = json.loads(path.read_text())["predicted"]
     mine = judge(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
@@ -465,3 +665,36 @@ def test_the_disturbance_response_written_from_the_reference_reproduces_the_clai
     assert rows[:, 0].max() == pytest.approx(worst["peak_deg"]["value"], abs=1e-6)
     assert rows[:, 1].max() == pytest.approx(worst["recovery_time"]["value"], abs=1e-6)
     assert rows[:, 2].max() == pytest.approx(worst["peak_u"], abs=1e-6)
+
+
+def test_robust_ff_command_noise_and_push_from_the_reference_linear_form_reproduce_the_claims():
+    """§18.4's linear form (the MPC's unconstrained law, K of §18.2) in §11 and §10 on the robust-ff gain file."""
+    path = REPO / "tests" / "data" / "pitch-robust-ff.json"
+    claim = json.loads(path.read_text())["predicted"]
+    rows = robust_ff_noise_and_push(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    noise, push = claim["command_noise"], claim["disturbance"]
+    assert rows[0, 0] == pytest.approx(noise["nominal"], abs=1e-6)
+    assert rows[:, 0].max() == pytest.approx(noise["worst"], abs=1e-6)
+    nominal = push["nominal"]
+    np.testing.assert_allclose(rows[0, 1:], [nominal["peak_deg"], nominal["recovery_time"], nominal["peak_u"]], rtol=0, atol=1e-6)
+    worst = push["worst"]
+    assert rows[:, 1].max() == pytest.approx(worst["peak_deg"]["value"], abs=1e-6)
+    assert rows[:, 2].max() == pytest.approx(worst["recovery_time"]["value"], abs=1e-6)
+    assert rows[:, 3].max() == pytest.approx(worst["peak_u"], abs=1e-6)
+
+
+@pytest.mark.slow
+def test_the_lp_written_from_the_reference_finds_the_robust_ff_files_settling_index_and_margin():
+    """§18.5's program, every row at once: at the recorded k* its tau is the recorded margin (and >= 0.12), one sample
+    sooner it is below 0.12, so the bisection stops at k*. (The table itself need not be unique: not asserted.)"""
+    path = REPO / "tests" / "data" / "pitch-robust-ff.json"
+    gf = json.loads(path.read_text())
+    rig = tomllib.loads((REPO / "plant" / "rigs" / "paper.toml").read_text())
+    spec = tomllib.loads((REPO / "tuner" / "specs" / "paper.toml").read_text())
+    lp = gf["design"]["feedforward_lp"]
+    maps = _robust_ff_unit_maps(gf, rig, spec)
+    at = robust_ff_lp_margin(gf, rig, spec, maps, lp["settling_index"])
+    sooner = robust_ff_lp_margin(gf, rig, spec, maps, lp["settling_index"] - 1)
+    assert at == pytest.approx(lp["margin"], abs=1e-6)
+    assert at >= 0.12
+    assert sooner is None or sooner < 0.12
