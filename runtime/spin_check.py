@@ -26,8 +26,11 @@ __all__ = ["MIN_GAIN", "MOTORS", "PULSE", "QUIET", "Pulse", "Refusal", "SpinChec
 PULSE = 0.15
 """Length of each half of the doublet [s]."""
 
-QUIET = 0.3
-"""Time after the doublet, still judged, before the next axis's [s]: the response is seen to its end."""
+QUIET = 2.0
+"""Time after the doublet, still judged, before the next axis's (or the run) [s]: the response is seen to its end, and
+the axis is back at rest before the run starts (about three time constants of the paper rig's slowest open-loop pole,
+yaw's 1/1.196 s; 0.3 s left pitch moving into the run, and a 2-DOF design's first step overshot 1.7 % against 0 %
+predicted)."""
 
 MIN_GAIN = 0.3
 """Smallest accepted ratio of the measured response to the predicted one (1 is the model exactly)."""

@@ -26,8 +26,9 @@ def _help(*args: str, columns: int = 80) -> str:
 
 
 def _flat(text: str) -> str:
-    """The help with its line wrapping undone (a wrapped ``[rad, rad/s]`` is still on screen)."""
-    return " ".join(text.split())
+    """The help with its line wrapping undone (a wrapped ``[rad, rad/s]`` is still on screen; rich also breaks a line
+    after a word's hyphen, ``spin-`` / ``reversed``)."""
+    return re.sub(r"(\w)- (\w)", r"\1-\2", " ".join(text.split()))
 
 
 def _params(name: str) -> list[TyperOption | TyperArgument]:
@@ -121,12 +122,18 @@ def test_the_controller_help_says_truthfully_which_families_each_axis_takes() ->
     from tuner.design.families import family
     from tuner.design.job import DEFAULT_CONTROLLERS
     from tuner.design.mpc_design import check_axis
+    from tuner.design.robust_ff_design import check_axis as check_robust_ff_axis
 
     rig = load_rig("paper")
 
     def accepted(axis: str, controller: str) -> bool:
         try:
-            check_axis(axis) if controller == "mpc" else family(controller, axis, rig)
+            if controller == "mpc":
+                check_axis(axis)
+            elif controller == "robust-ff":
+                check_robust_ff_axis(axis)
+            else:
+                family(controller, axis, rig)
         except InputError:
             return False
         return True

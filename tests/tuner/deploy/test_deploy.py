@@ -347,7 +347,10 @@ def test_profile_excitations_beyond_the_rigs_u_max_are_refused(rig: Rig, gains: 
     refused = tune("deploy", "--sim", "--profile", "yaw.csv", cwd=tmp_path)
     assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and "u_yaw" in refused.stderr
     limit = write_profile(tmp_path / "limit.csv", Profile((0.0, 0.5), 1.0, excitations={"yaw": (0.0, rig.u_max)}))
-    result = deploy([], rig, profile=limit, log=tmp_path / "limit-run.csv")
+    # u_max on yaw for half a second turns the rig at about 200 deg/s, past the PC's default yaw-rate ceiling (the
+    # runaway check, issue 20): this rig's file states a ceiling above it, so the profile runs to its end
+    fast = dataclasses.replace(rig, yaw_rate_ceiling=math.radians(720.0))
+    result = deploy([], fast, profile=limit, log=tmp_path / "limit-run.csv")
     assert result.sessions[0].summary.completed and read_log(tmp_path / "limit-run.csv")["u_yaw"].max() == rig.u_max
 
 
