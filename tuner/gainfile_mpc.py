@@ -28,7 +28,7 @@ from plant.errors import InputError, finite, shown
 from runtime.mpc import MpcGains
 from runtime.mpc_model import MpcModel, MpcTuning, validated
 
-__all__ = ["KEYS", "MODEL_KEYS", "UNITS", "law_mpc", "mpc_record", "validated_mpc"]
+__all__ = ["KEYS", "MODEL_KEYS", "UNITS", "law_mpc", "model_of", "model_record", "mpc_record", "validated_mpc"]
 
 WEIGHTS = ("q_y", "q_v", "r_u", "r_du")
 NOISE = ("sigma_y", "sigma_ydot", "sigma_u", "sigma_d")
@@ -108,6 +108,23 @@ def validated_mpc(raw: dict[str, Any], axis: str, sample_time: float, u_max: flo
     return mpc_record(gains)
 
 
+def model_record(m: MpcModel) -> dict[str, Any]:
+    """The ``gains.model`` block of a prediction model (the MPC's and the robust-ff law's)."""
+    return {
+        "phi": [[float(v) for v in row] for row in m.phi], "gamma": [float(v) for v in m.gamma],
+        "cy": [float(v) for v in m.cy], "cd": [float(v) for v in m.cd], "delay": int(m.delay),
+        "sample_time": float(m.sample_time), "units": MODEL_UNITS,
+    }  # fmt: skip
+
+
+def model_of(m: dict[str, Any]) -> MpcModel:
+    """The prediction model of a validated ``gains.model`` block (:func:`model_record`'s inverse)."""
+    return MpcModel(
+        np.array(m["phi"], dtype=np.float64), np.array(m["gamma"], dtype=np.float64), np.array(m["cy"], dtype=np.float64),
+        np.array(m["cd"], dtype=np.float64), int(m["delay"]), float(m["sample_time"]),
+    )  # fmt: skip
+
+
 def mpc_record(gains: MpcGains) -> dict[str, Any]:
     """The gain file's ``gains`` block of an MPC law (:data:`KEYS`), with units."""
     m, t = gains.model, gains.tuning
@@ -115,20 +132,12 @@ def mpc_record(gains: MpcGains) -> dict[str, Any]:
         **{k: float(getattr(t, k)) for k in WEIGHTS},
         "horizon": int(t.horizon),
         **{k: float(getattr(t, k)) for k in NOISE},
-        "model": {
-            "phi": [[float(v) for v in row] for row in m.phi], "gamma": [float(v) for v in m.gamma],
-            "cy": [float(v) for v in m.cy], "cd": [float(v) for v in m.cd], "delay": int(m.delay),
-            "sample_time": float(m.sample_time), "units": MODEL_UNITS,
-        },
+        "model": model_record(m),
         "units": UNITS,
     }  # fmt: skip
 
 
 def law_mpc(gains: dict[str, Any], u_max: float) -> MpcGains:
     """The law of a validated block (its matrices are built once, by the loop or the judge, from these numbers)."""
-    m = gains["model"]
-    model = MpcModel(
-        np.array(m["phi"], dtype=np.float64), np.array(m["gamma"], dtype=np.float64), np.array(m["cy"], dtype=np.float64),
-        np.array(m["cd"], dtype=np.float64), int(m["delay"]), float(m["sample_time"]),
-    )  # fmt: skip
+    model = model_of(gains["model"])
     return MpcGains(model, _tuning(gains, int(gains["horizon"])), u_max)

@@ -18,12 +18,10 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
-
 from plant.errors import InputError, finite, shown
 from runtime.mpc_model import MpcModel, MpcTuning, validated
 from runtime.robust_ff import MAX_LENGTH, RobustFfGains, validated_table
-from tuner.gainfile_mpc import MODEL_KEYS, MODEL_UNITS, NOISE, WEIGHTS, _matrix, _vector
+from tuner.gainfile_mpc import MODEL_KEYS, NOISE, WEIGHTS, _matrix, _vector, model_of, model_record
 
 __all__ = ["KEYS", "UNITS", "law_robust_ff", "robust_ff_record", "validated_robust_ff"]
 
@@ -86,20 +84,12 @@ def robust_ff_record(gains: RobustFfGains) -> dict[str, Any]:
         "feedforward": [float(v) for v in gains.feedforward],
         **{k: float(getattr(t, k)) for k in WEIGHTS},
         **{k: float(getattr(t, k)) for k in NOISE},
-        "model": {
-            "phi": [[float(v) for v in row] for row in m.phi], "gamma": [float(v) for v in m.gamma],
-            "cy": [float(v) for v in m.cy], "cd": [float(v) for v in m.cd], "delay": int(m.delay),
-            "sample_time": float(m.sample_time), "units": MODEL_UNITS,
-        },
+        "model": model_record(m),
         "units": UNITS,
     }  # fmt: skip
 
 
 def law_robust_ff(gains: dict[str, Any], u_max: float) -> RobustFfGains:
     """The law of a validated block (its matrices are built once, by the loop or the judge, from these numbers)."""
-    m = gains["model"]
-    model = MpcModel(
-        np.array(m["phi"], dtype=np.float64), np.array(m["gamma"], dtype=np.float64), np.array(m["cy"], dtype=np.float64),
-        np.array(m["cd"], dtype=np.float64), int(m["delay"]), float(m["sample_time"]),
-    )  # fmt: skip
+    model = model_of(gains["model"])
     return RobustFfGains(model, _tuning(gains), u_max, tuple(float(v) for v in gains["feedforward"]))
