@@ -73,6 +73,25 @@ def _scenarios(rig, spec, axis):
     return out
 
 
+def _labels(rig, spec, axis):
+    """§3's labels, in the scenarios' order."""
+    models, rob = _models(rig, axis), spec["robustness"]
+    tau0, d0 = rig["actuator"]["torque" if axis == "yaw" else "thrust"]["tau"], rig.get("delay", 1)
+    nominal_name = next(iter(models))
+    out = [f"{nominal_name} nominal tau={tau0:g}s delay={d0}"]
+    for name in rob["models"]:
+        if name not in models:
+            continue
+        if rob["nominal"] and name != nominal_name:
+            out.append(f"{name} nominal tau={tau0:g}s delay={d0}")
+        names = ["gain", "damping", "stiffness"] if len(models[name][1]) == 3 else ["gain", "pole"]
+        spreads = [(k, rob[k]) for k in names if rob[k] > 0]
+        for signs in itertools.product((-1.0, 1.0), repeat=len(spreads)):
+            text = " ".join(f"{k}{((1 + sg * s) - 1) * 100:+.0f}%" for (k, s), sg in zip(spreads, signs, strict=True))
+            out += [f"{name} {text} tau={tau:g}s delay={delay}" for tau in rob["actuator_tau"] for delay in rob["delay"]]
+    return out
+
+
 def _zoh(num, den, k, tau, ts):
     """§2: the augmented continuous state space, then the zero-order hold."""
     n = len(den) - 1
@@ -432,7 +451,12 @@ def disturbance(gain_file_path, rig_path, spec_path):
 def _robust_ff_linear(g, u_max):
     """§18.4: the robust-ff law at r = 0 as (Ak, Bk, Ck, Dk) on xc = [z⁻ (4), past (m)], meas = [y, ydot]."""
     m = _mpc({**g, "horizon": 1}, u_max)
-    k, d, mem = m["k"], m["d"], m["mem"]
+    return _observer_form(m, m["k"])
+
+
+def _observer_form(m, k):
+    """§18.4's state space of the law of §5.4's matrices ``m`` whose command is u = -d̂ - k w at r = 0."""
+    d, mem = m["d"], m["mem"]
     gz = np.concatenate((-k[:3], [-(1.0 + k[3:].sum())]))
     corr = np.eye(4) - m["L"] @ m["cz"]
     ck, dk = np.concatenate((gz @ corr, -k[3:])), gz @ m["L"]
@@ -594,6 +618,112 @@ def robust_ff_lp_margin(gf, rig, spec, maps, k_star):
     return -res.fun if res.status == 0 else None
 
 
+def _law_linear_form(gf):
+    """§9's law: the linear form (Ak, Bk, Ck, Dk) at r = 0 of §5.3 (servo, the 2-DOF's PID) or §18.4 (the MPC with the
+    row (H2^-1 F)[0] of §5.4, robust-ff with §18.2's K)."""
+    g, ts = gf["gains"], gf["sample_time"]
+    if gf["controller"] in ("mpc", "robust-ff"):
+        m = _mpc(g if gf["controller"] == "mpc" else {**g, "horizon": 1}, gf["u_max"])
+        k = np.linalg.solve(m["h2"], m["f"])[0] if gf["controller"] == "mpc" else m["k"]
+        return _observer_form(m, k)
+    ky, ki, kd, tf = _feedback(gf)
+    a = tf / (tf + ts)
+    return (np.diag([1.0, a]), np.array([[-ki * ts, 0.0], [0.0, -(1 - a) * kd]]), np.array([1.0, a]),
+            np.array([-(ky + ki * ts), -(1 - a) * kd]))  # fmt: skip
+
+
+def _loop(plant, delay, law, ts, w):
+    """§9: L(w) = -z^-D K(z) P(z) at the frequencies w [rad/s] (an array)."""
+    phi, gamma, cy, cd = plant
+    ak, bk, ck, dk = law
+    z = np.exp(1j * np.atleast_1d(w) * ts)
+    n = len(gamma)
+    xp = np.linalg.solve(z[:, None, None] * np.eye(n) - phi, np.broadcast_to(gamma[:, None] + 0j, (z.size, n, 1)))[..., 0]
+    p = np.stack((xp @ cy, xp @ cd), axis=1)  # (W, 2): [Py, Pd]
+    kz = np.linalg.solve(z[:, None, None] * np.eye(len(ck)) - ak, np.broadcast_to(bk + 0j, (z.size, *bk.shape)))
+    k = np.einsum("i,wij->wj", ck, kz) + dk
+    return -(z ** (-delay)) * np.einsum("wj,wj->w", k, p)
+
+
+def _closed_loop_stable(plant, delay, law):
+    """§9: every eigenvalue of the unsaturated closed loop on X = [x; u[k-1] .. u[k-D]; xc] inside the unit circle."""
+    phi, gamma, cy, cd = plant
+    ak, bk, ck, dk = law
+    nx, nc = len(gamma), len(ck)
+    n = nx + delay + nc
+    cm = np.vstack((cy, cd))
+    urow = np.concatenate((dk @ cm, np.zeros(delay), ck))  # u_k = Ck xc + Dk [Cy; Cd] x
+    a = np.zeros((n, n))
+    a[:nx, :nx] = phi
+    if delay == 0:
+        a[:nx] += np.outer(gamma, urow)
+    else:
+        a[:nx, nx + delay - 1] = gamma
+        a[nx] = urow
+        for i in range(1, delay):
+            a[nx + i, nx + i - 1] = 1.0
+    a[nx + delay :, :nx] = bk @ cm
+    a[nx + delay :, nx + delay :] = ak
+    return np.abs(np.linalg.eigvals(a)).max() < 1.0
+
+
+def _crossings(fun, w):
+    """Every zero of fun (of w [rad/s], vectorised) between the grid points w: bracketed by a sign change, refined by Brent
+    in log w to 1e-14."""
+    v = fun(w)
+    out = []
+    for i in np.flatnonzero(v[:-1] * v[1:] < 0):
+        out.append(math.exp(scipy.optimize.brentq(lambda u: fun(math.exp(u)), math.log(w[i]), math.log(w[i + 1]), xtol=1e-14)))
+    return out
+
+
+def loop_margins(gain_file_path, rig_path, spec_path, points=20_000):
+    """§9 on every scenario: rows (upper [dB], lower [dB], phase [deg], delay [ms], disk [1]) and stable flags, from a dense
+    log grid of ``points`` frequencies over [1e-3, pi/Ts] and Brent's method (not the judge's grid)."""
+    gf = json.loads(gain_file_path.read_text())
+    rig = tomllib.loads(rig_path.read_text())
+    spec = tomllib.loads(spec_path.read_text())
+    ts = gf["sample_time"]
+    law = _law_linear_form(gf)
+    nyquist = math.pi / ts
+    w = np.geomspace(1e-3, nyquist, points)
+    rows, stable = [], []
+    for num, den, k, tau, delay in _scenarios(rig, spec, gf["axis"]):
+        plant = _zoh(num, den, k, tau, ts)
+        if not _closed_loop_stable(plant, delay, law):
+            rows.append([0.0] * 5)
+            stable.append(False)
+            continue
+        stable.append(True)
+
+        def at(x, plant=plant, delay=delay):
+            v = _loop(plant, delay, law, ts, x)
+            return v if np.ndim(x) else complex(v[0])
+
+        upper = lower = phase = dmargin = math.inf
+        # phase crossovers: Im L / sin(w Ts) = 0 below Nyquist with Re L < 0, and Nyquist itself if L(-1) < 0
+        real_axis = [at(x).real for x in _crossings(lambda x: at(x).imag / np.sin(x * ts), w[:-1])]
+        nyq = at(nyquist).real
+        for re in real_axis + ([nyq] if nyq < 0 else []):
+            if re < 0:
+                g = -20 * math.log10(-re)
+                if g > 0:
+                    upper = min(upper, g)
+                elif g < 0:
+                    lower = min(lower, -g)
+        for x in _crossings(lambda x: np.log(np.abs(at(x))), w):
+            pm = math.degrees(math.atan2(at(x).imag, at(x).real)) % 360 - 180
+            phase = min(phase, pm)
+            dmargin = min(dmargin, 1000 * math.radians(pm % 360) / x)
+        bal = np.abs(1 / (1 + at(w)) - 0.5)
+        i = int(np.argmax(bal))
+        lo, hi = math.log(w[max(i - 1, 0)]), math.log(w[min(i + 1, w.size - 1)])
+        peak = scipy.optimize.minimize_scalar(lambda u: -abs(1 / (1 + at(math.exp(u))) - 0.5), bounds=(lo, hi), method="bounded",
+                                              options={"xatol": 1e-13})  # fmt: skip
+        rows.append([upper, lower, phase, dmargin, 1 / max(bal[i], -peak.fun)])
+    return np.array(rows), np.array(stable)
+
+
 def judge(gain_file_path, rig_path, spec_path):
     """Every scenario's five metrics of the gain file's step (§3, §4, §7): an (S, 5) array."""
     gf = json.loads(gain_file_path.read_text())
@@ -698,3 +828,29 @@ def test_the_lp_written_from_the_reference_finds_the_robust_ff_files_settling_in
     assert at == pytest.approx(lp["margin"], abs=1e-6)
     assert at >= 0.12
     assert sooner is None or sooner < 0.12
+
+
+@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json", "pitch-robust-ff.json"])
+def test_the_margins_written_from_the_reference_reproduce_a_gain_files_claim(name):
+    """§9 on every scenario (the law's linear form of §5.3 / §18.4, a dense grid and Brent's method, not the judge's grid):
+    the claimed worst margin of each kind, the scenario that has it, the nominal values and the unstable count."""
+    path = REPO / "tests" / "data" / name
+    claim = json.loads(path.read_text())["predicted"]["margins"]
+    rows, stable = loop_margins(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
+    labels = _labels(tomllib.loads((REPO / "plant" / "rigs" / "paper.toml").read_text()),
+                     tomllib.loads((REPO / "tuner" / "specs" / "paper.toml").read_text()), "pitch")  # fmt: skip
+    assert len(rows) == len(labels)
+    assert claim["unstable_scenarios"] == int((~stable).sum())
+    fields = ("gain_margin_upper_db", "gain_margin_lower_db", "phase_margin_deg", "delay_margin_ms", "disk_margin")
+    for j, field in enumerate(fields):
+        nominal, worst = claim["nominal"][field], claim["worst"][field]
+        if nominal is None:
+            assert math.isinf(rows[0, j]), field
+        else:
+            assert rows[0, j] == pytest.approx(nominal, abs=1e-6), field
+        i = int(np.argmin(rows[:, j]))
+        if worst["value"] is None:
+            assert math.isinf(rows[i, j]) and worst["scenario"] is None, field
+        else:
+            assert rows[i, j] == pytest.approx(worst["value"], abs=1e-6), field
+            assert labels[i] == worst["scenario"], field
