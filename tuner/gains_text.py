@@ -3,7 +3,8 @@
 Written from a gain file's blocks, not from a family's code, so that every family, present or new, is shown the
 same way: its ``gains`` block in the file's order and names (PID ``kp, ki, kd, tf``; LQR ``K, ki`` and LQR-FF's
 ``kff``; the 2-DOF's ``T`` and feedback; the MPC's ``horizon`` and weights), its ``design`` block's ``Q`` and ``R``,
-and any sequence longer than :data:`SHORT` (a feedforward table) by its length and peak. The model blocks the laws
+and any sequence longer than :data:`SHORT` (a feedforward table) by its length and peak, with the unit the block's
+``units`` text gives it (``feedforward [PWM/rad] ...``: ``peak 40 PWM/rad``). The model blocks the laws
 carry (``model``) and the units texts are left out: they are the rig's, not gains.
 
 Example
@@ -14,6 +15,7 @@ Example
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -30,8 +32,14 @@ def _number(v: float) -> str:
     return f"{v:.4g}"
 
 
-def _value(name: str, v: Any) -> str | None:
-    """One entry as text, or None for what is not a gain (text, flags, the model)."""
+def _unit(name: str, units: str) -> str:
+    """`` <unit>`` of ``name`` in a block's ``units`` text (``name [unit]``), else ``''``."""
+    found = re.search(rf"(?<![\w.]){re.escape(name)} \[([^\]]+)\]", units)
+    return f" {found.group(1)}" if found else ""
+
+
+def _value(name: str, v: Any, units: str = "") -> str | None:
+    """One entry as text, or None for what is not a gain (text, flags, the model); ``units``: the block's units text."""
     if isinstance(v, bool | str) or name in _SKIPPED:
         return None
     if isinstance(v, int | float):
@@ -45,7 +53,7 @@ def _value(name: str, v: Any) -> str | None:
             return None
         if len(flat) <= SHORT and all(not isinstance(x, Sequence) for x in v):
             return f"{name} [{', '.join(_number(x) for x in flat)}]"
-        return f"{name} {len(v)} samples, peak {_number(max(abs(x) for x in flat))}" if flat else None
+        return f"{name} {len(v)} samples, peak {_number(max(abs(x) for x in flat))}{_unit(name, units)}" if flat else None
     return None
 
 
@@ -67,7 +75,9 @@ def _flat(v: Sequence[Any]) -> list[float] | None:
 
 
 def _entries(block: Mapping[str, Any]) -> str:
-    return ", ".join(t for k, v in block.items() if (t := _value(str(k), v)) is not None)
+    units = block.get("units")
+    text = units if isinstance(units, str) else ""
+    return ", ".join(t for k, v in block.items() if (t := _value(str(k), v, text)) is not None)
 
 
 def gains_text(gains: Mapping[str, Any], design: Mapping[str, Any] | None = None) -> str:

@@ -134,3 +134,12 @@ def test_gains_text_shows_a_long_sequence_by_its_length_and_peak_and_leaves_the_
     text = gains_text({"horizon": 20, "q_y": 1e4, "feedforward": ff, "model": {"phi": [[1.0]]}, "units": "PWM"})
     assert text == "horizon 20, q_y 1e+04, feedforward 62 samples, peak 40"
     assert gains_text({"kp": 18.0, "ki": 50.0, "kd": 7.9, "tf": 0.02}) == "kp 18, ki 50, kd 7.9, tf 0.02"
+
+
+def test_gains_text_gives_the_feedforward_tables_peak_its_unit_from_the_files_units_text() -> None:
+    """The robust-ff file of `tune design` (tests/data/): its table's peak in PWM/rad, as its gains.units states."""
+    gains = json.loads((REPO / "tests" / "data" / "pitch-robust-ff.json").read_text())["gains"]
+    peak = max(abs(v) for v in gains["feedforward"])
+    text = gains_text(gains)
+    assert f"feedforward {len(gains['feedforward'])} samples, peak {peak:.4g} PWM/rad," in text
+    assert "q_y 1e+04" in text and "PWM^2" not in text  # scalars as before, the units text itself left out
