@@ -24,7 +24,6 @@ from numpy.typing import NDArray
 
 from plant.rig import Rig
 from plant.uncertainty import Scenario, scenarios
-from runtime.estimator import TIME_CONSTANT
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
 from tuner.design.disturbance_goal import DISTURBANCE_NOTE, disturbance_term
@@ -39,6 +38,7 @@ from tuner.judge.assess import assess_on
 from tuner.judge.certificate import certify
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.spec import Spec
+from tuner.sweep.imu_noise import noise_of
 
 __all__ = ["Design", "design"]
 
@@ -122,10 +122,11 @@ def design(
     score_fn, objective = servo_objective(aim)
     # the 2-DOF's speed-first search also asks for a stable loop with the filter, within the command-noise floor
     # (its scale: a speed-first score above 1 meets every requirement; the other goals leave it to the claim)
-    stability = TIME_CONSTANT if speed_first and aim.kind == "fast" else None
+    noise = noise_of(rig)  # the rig's [imu] figures and filter constant, as the claim's command noise (tuner.design.claim)
+    stability = noise.time_constant if speed_first and aim.kind == "fast" else None
     aimed = req.capped()  # the search aims below the recommendation rule's caps where the axis states no limit
     judge = Judge(fam, full, aimed, objective=score_fn, stability=stability, margins=margin_term(aimed, full, aim),
-                  disturbance=disturbance_term(aimed, searched, full, aim))  # fmt: skip
+                  disturbance=disturbance_term(aimed, searched, full, aim), noise=noise)  # fmt: skip
     envelope_req = dataclasses.replace(aimed, settling_time=min(req.settling_time, aim.target))  # IPOPT's bands
     stages: list[dict[str, Any]] = []
     candidates, keep = max(64, round(SCREEN_CANDIDATES * effort)), max(8, round(SCREEN_KEEP * effort))

@@ -35,6 +35,7 @@ from tuner.judge.metrics import METRICS
 from tuner.judge.mpc_twin import prediction_model
 from tuner.judge.spec import Spec
 from tuner.judge.verdict import passes
+from tuner.sweep.imu_noise import noise_of
 
 __all__ = ["CANDIDATES", "POLISH_EVALUATIONS", "check_axis", "design_mpc"]
 
@@ -119,7 +120,7 @@ def design_mpc(
     candidates, evaluations = max(16, round(CANDIDATES * effort)), max(12, round(POLISH_EVALUATIONS * effort))
     choice = search(
         model, searched, req.capped(), rig.u_max, rig.sample_time, n=candidates, polish_evaluations=evaluations, seed=seed,
-        objective=score_fn, warm=warm, goal=aim,
+        objective=score_fn, warm=warm, goal=aim, noise=noise_of(rig),
     )  # fmt: skip
     stages: list[dict[str, Any]] = [{"stage": "sobol + nelder-mead (twin)", "passed": choice.passed,
                                      "seconds": time.perf_counter() - started}]  # fmt: skip

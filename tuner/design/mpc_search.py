@@ -46,6 +46,7 @@ from tuner.judge.metrics import step_metrics
 from tuner.judge.mpc_twin import evaluate_mpc
 from tuner.judge.spec import Requirements
 from tuner.judge.verdict import margins, passes
+from tuner.sweep.imu_noise import Noise
 
 __all__ = [
     "BOUNDS",
@@ -112,6 +113,7 @@ class MpcJudge:
     objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] | None = None  #: None: :func:`speed_score`
     noise_plants: Sequence[DiscretePlant] = ()  #: the batch's plants, for the command-noise requirement (a quarter on a subset)
     margins: MarginTerm | None = None  #: the spec's margin floors (tuner.design.margin_goal), judged on every call
+    noise: Noise | None = None  #: the rig's IMU for the command noise (tuner.sweep.imu_noise.noise_of); None: defaults
 
     def built(self, theta: NDArray[np.float64]) -> MpcMatrices | None:
         """The law of one row, or None if its weights have no Riccati or Kalman solution."""
@@ -135,7 +137,7 @@ class MpcJudge:
                 noise = None
                 if self.noise_plants and math.isfinite(self.req.command_noise):
                     plants = self.noise_plants if batch is None else self.noise_plants[::4]  # the screen's subset: a quarter
-                    noise = np.array([command_noise(m, plants, True).max() for m in built])
+                    noise = np.array([command_noise(m, plants, True, self.noise).max() for m in built])
                 out[ok] = speed_score(ev.metrics, self.req, noise)
             self.simulations += len(ok) * len(b)
             if self.margins is not None:  # every candidate: its twin simulation costs far more than its margins
@@ -183,18 +185,19 @@ def search(
     model: MpcModel, scenarios: Sequence[Scenario], req: Requirements, u_max: float, sample_time: float,
     *, n: int = 128, keep: int = 6, polish_evaluations: int = 80, seed: int = 0,
     objective: Callable[[NDArray[np.float64], Requirements], NDArray[np.float64]] | None = None,
-    warm: Sequence[NDArray[np.float64]] = (), goal: Goal | None = None,
+    warm: Sequence[NDArray[np.float64]] = (), goal: Goal | None = None, noise: Noise | None = None,
 ) -> MpcChoice:  # fmt: skip
     """Speed-first MPC design on ``scenarios`` (the nominal first); ``sample_time`` the loop's Ts [s].
 
     ``objective`` replaces the speed-first score (:mod:`tuner.design.goal`: robust, or a settling target);
     ``warm`` are parameter rows of earlier designs, ranked with the screened ones (a front's neighbours); ``goal``
-    the search's (None: speed first), for the spec's margin floors (:mod:`tuner.design.margin_goal`).
+    the search's (None: speed first), for the spec's margin floors (:mod:`tuner.design.margin_goal`); ``noise`` the rig's
+    IMU for the command-noise requirement (None: :func:`tuner.sweep.imu_noise.default_noise`).
     """
     batch = scenario_batch(scenarios, sample_time)
     subset = scenario_batch(list(scenarios)[::4], sample_time)
     judge = MpcJudge(model, batch, req, u_max, objective=objective, noise_plants=[s.discrete(sample_time) for s in scenarios],
-                     margins=margin_term(req, batch, goal or Goal("fast"), mpc=True))  # fmt: skip
+                     margins=margin_term(req, batch, goal or Goal("fast"), mpc=True), noise=noise)  # fmt: skip
     lo, hi = BOUNDS[:, 0], BOUNDS[:, 1]
     drawn = n * (MARGIN_POOL if judge.margins is not None else 1)
     theta = lo + (hi - lo) * scrambled_sobol(len(BOUNDS), drawn, seed)

@@ -55,6 +55,7 @@ from tuner.judge.linear_law import mpc_linear_law
 from tuner.judge.margins import Plants, closed_poles, margins_of
 from tuner.judge.mpc_twin import prediction_model
 from tuner.judge.spec import Requirements, Spec
+from tuner.sweep.imu_noise import Noise, noise_of
 
 __all__ = ["CANDIDATES", "FLOOR_MARGIN", "LP_CANDIDATES", "check_axis", "design_robust_ff", "feedback_of"]
 
@@ -143,7 +144,7 @@ def _feedback_score(
 
 def _screen(
     model: MpcModel, cases: Sequence[Scenario], req: Requirements, u_max: float, ts: float, n: int, seed: int,
-    per_torque: float, warm: Sequence[FloatArray] = (),
+    per_torque: float, warm: Sequence[FloatArray] = (), noise: Noise | None = None,
 ) -> list[tuple[FloatArray, MpcMatrices, float]]:  # fmt: skip
     """Stage 1: the feedbacks meeting every floor, as (theta, matrices, crossover [rad/s]), fastest first.
 
@@ -186,7 +187,7 @@ def _screen(
         if score < 0.0 or m is None:
             continue
         noise_limit = req.command_noise * (1.0 - FLOOR_MARGIN)
-        if math.isfinite(noise_limit) and command_noise(m, discrete, cases[0].axis != "yaw").max() > noise_limit:
+        if math.isfinite(noise_limit) and command_noise(m, discrete, cases[0].axis != "yaw", noise).max() > noise_limit:
             continue
         if req.disturbance_torque > 0 and not _rejects(m, cases, req, ts, per_torque):
             continue
@@ -245,7 +246,7 @@ def design_robust_ff(
     say(f"{axis} robust-ff: screening {n} feedbacks against the margin floors, command noise and the torque step")
     per_torque = input_per_torque(rig, axis)
     rows = [np.asarray(w, dtype=np.float64) for w in warm if len(w) == len(FEEDBACK_BOUNDS)]
-    pool = _screen(model, searched, req, rig.u_max, ts, n, seed, per_torque, rows)
+    pool = _screen(model, searched, req, rig.u_max, ts, n, seed, per_torque, rows, noise_of(rig))
     stages: list[dict[str, Any]] = [{"stage": "feedback screen (margins, noise, torque step)", "kept": len(pool),
                                      "seconds": round(time.perf_counter() - started, 3)}]  # fmt: skip
     if not pool:  # nothing meets the floors: the most robust of the box, judged and reported failing as it is

@@ -24,7 +24,7 @@ from tuner.design.sobol import scrambled_sobol
 from tuner.judge.evaluator import ScenarioBatch, evaluate
 from tuner.judge.loop_stability import command_noise_batch
 from tuner.judge.spec import Requirements
-from tuner.sweep.imu_noise import default_noise
+from tuner.sweep.imu_noise import Noise, default_noise
 
 __all__ = ["SEARCH_BAND", "Judge", "polish", "screen"]
 
@@ -54,6 +54,7 @@ class Judge:
     stability: float | None = None  #: speed-first only: the filter's t_c [s] for the stability and command-noise check
     margins: MarginTerm | None = None  #: the spec's margin floors, judged on the full batch only (tuner.design.margin_goal)
     disturbance: DisturbanceTerm | None = None  #: the spec's torque step, on the full batch only (disturbance_goal)
+    noise: Noise | None = None  #: the rig's IMU for the command-noise check (tuner.sweep.imu_noise.noise_of); None: defaults
 
     def __call__(self, theta: NDArray[np.float64], batch: ScenarioBatch | None = None) -> NDArray[np.float64]:
         b = batch or self.batch
@@ -77,7 +78,7 @@ class Judge:
             # limit (tuner.judge.command_noise), else it ranks below every feasible one by how far it misses.
             feasible = np.flatnonzero(out > 1.0)
             if feasible.size:
-                nz = default_noise()
+                nz = self.noise or default_noise()
                 var = ((nz.imu.accel / nz.gravity) ** 2, nz.imu.gyro**2)
                 rms = command_noise_batch(rows[feasible], b, var, self.stability, angle=self.family.axis != "yaw").max(axis=1)
                 limit = self.req.command_noise * (1.0 - OVERSHOOT_FLOOR)  # inf: stability alone
