@@ -854,3 +854,40 @@ def test_the_margins_written_from_the_reference_reproduce_a_gain_files_claim(nam
         else:
             assert rows[i, j] == pytest.approx(worst["value"], abs=1e-6), field
             assert labels[i] == worst["scenario"], field
+
+
+def test_the_verdict_written_from_the_reference_reproduces_the_2dof_files_margin_and_binding():
+    """§8 on §7's metrics, §9's margins, §10's push and §11's command noise, each rebuilt above from the doc: the claimed
+    `predicted.margin` (the smallest relative margin), its binding requirement and scenario, and `pass`. (The interior
+    check's margin, §12, is the third candidate of the fold; its claim of 0.52 is far above, so it cannot bind here.)"""
+    path = REPO / "tests" / "data" / "pitch-2dof.json"
+    rig_path, spec_path = REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml"
+    claim = json.loads(path.read_text())["predicted"]
+    spec = tomllib.loads(spec_path.read_text())
+    req = spec["pitch"]
+    labels = _labels(tomllib.loads(rig_path.read_text()), spec, "pitch")
+    metrics = judge(path, rig_path, spec_path)
+    rows, _ = loop_margins(path, rig_path, spec_path)
+    push = disturbance(path, rig_path, spec_path)
+    rms = command_noise(path, rig_path, spec_path)
+
+    def limit(value, lim):  # §8: (l - value) / l, 1 without a limit, -inf for an inf value
+        return np.where(np.isinf(value), -np.inf, (lim - value) / lim) if math.isfinite(lim) else np.ones_like(value)
+
+    candidates = {}  # requirement -> per-scenario relative margins
+    for j, key in enumerate(("rise_time", "settling_time", "overshoot", "steady_state_error", "u_max")):
+        candidates[key] = limit(metrics[:, j], req[key])
+    floors = {"gain_margin_db": np.minimum(rows[:, 0], rows[:, 1]), "phase_margin_deg": rows[:, 2],
+              "delay_margin_ms": rows[:, 3], "disk_margin": rows[:, 4]}  # fmt: skip
+    for key, value in floors.items():
+        if req[key] > 0:
+            candidates[key] = np.where(np.isinf(value), 1.0, (value - req[key]) / req[key])
+    candidates["disturbance_peak_deg"] = limit(push[:, 0], req["disturbance_peak_deg"])
+    candidates["disturbance_recovery"] = limit(push[:, 1], req["disturbance_recovery"])
+    key, i = min(((k, int(np.argmin(v))) for k, v in candidates.items()), key=lambda c: candidates[c[0]][c[1]])
+    step_margin = candidates[key][i]
+    noise_margin = (req["command_noise"] - rms.max()) / req["command_noise"]
+    assert step_margin < noise_margin and step_margin < claim["interior"]["margin"]
+    assert step_margin == pytest.approx(claim["margin"], abs=1e-6)
+    assert claim["binding"] == {"requirement": key, "scenario": labels[i]}
+    assert claim["pass"] is bool(step_margin >= 0 and rms.max() <= req["command_noise"] and claim["interior"]["pass"])
