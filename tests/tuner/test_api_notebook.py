@@ -15,8 +15,10 @@ Tolerances, and why:
   delay margin ``min PM_i / w_i`` with PM_i in [0, 360); python-control's own ``gm`` (the GM nearest 1) is the
   judge's ``min(upper, lower)``. Both locate the crossings to far better than 1e-6 (the judge by regula falsi
   to 1e-12 in log frequency; python-control by its frequency-response fallback's optimiser), so 1e-6 dB,
-  1e-6 deg, 1e-6 ms relative. The disk margin: ``control.disk_margins`` is a grid maximum, so on a dense grid
-  it is at least the judge's refined minimum and within 1e-4 of it.
+  1e-6 deg, 1e-6 ms relative. The disk margin: ``control.disk_margins`` is a minimum over the grid it is given,
+  so at least the judge's refined one; on a dense grid (20,001 points to Nyquist) and then a second one of 2,001
+  points between the neighbours of its smallest point (a smooth minimum, so the grid's error is second order in a
+  spacing of 6e-7 in relative frequency), within 1e-6 of it.
 """
 
 from __future__ import annotations
@@ -79,9 +81,12 @@ def test_a_notebook_designs_evaluates_and_exports_to_python_control(tmp_path):
     assert pm == pytest.approx(claimed["phase_margin_deg"], abs=1e-6)
     assert delay == pytest.approx(claimed["delay_margin_ms"], rel=1e-6)
     grid = np.geomspace(1e-3, math.pi / ts, 20_001)
-    disk, _, _ = control.disk_margins(loop, grid, skew=0.0)
-    assert claimed["disk_margin"] <= disk + 1e-9
-    assert disk == pytest.approx(claimed["disk_margin"], abs=1e-4)
+    coarse, _, _ = control.disk_margins(loop, grid, skew=0.0, returnall=True)
+    k = int(np.argmin(coarse))
+    fine = np.geomspace(grid[max(k - 1, 0)], grid[min(k + 1, grid.size - 1)], 2_001)
+    disk, _, _ = control.disk_margins(loop, fine, skew=0.0)
+    assert claimed["disk_margin"] <= min(disk, float(np.min(coarse))) + 1e-9
+    assert min(disk, float(np.min(coarse))) == pytest.approx(claimed["disk_margin"], abs=1e-6)
 
 
 def _inf(v: float | None) -> float:
