@@ -448,14 +448,9 @@ def disturbance(gain_file_path, rig_path, spec_path):
     return np.array(out)
 
 
-def _robust_ff_linear(g, u_max):
-    """§18.4: the robust-ff law at r = 0 as (Ak, Bk, Ck, Dk) on xc = [z⁻ (4), past (m)], meas = [y, ydot]."""
-    m = _mpc({**g, "horizon": 1}, u_max)
-    return _observer_form(m, m["k"])
-
-
 def _observer_form(m, k):
-    """§18.4's state space of the law of §5.4's matrices ``m`` whose command is u = -d̂ - k w at r = 0."""
+    """§18.4: the law of §5.4's matrices ``m`` whose command is u = -d̂ - k w, at r = 0, as (Ak, Bk, Ck, Dk) on
+    xc = [z⁻ (4), past (m)], meas = [y, ydot]."""
     d, mem = m["d"], m["mem"]
     gz = np.concatenate((-k[:3], [-(1.0 + k[3:].sum())]))
     corr = np.eye(4) - m["L"] @ m["cz"]
@@ -481,7 +476,7 @@ def robust_ff_noise_and_push(gain_file_path, rig_path, spec_path):
     rig = tomllib.loads(rig_path.read_text())
     spec = tomllib.loads(spec_path.read_text())
     req, ts, u_max = spec[gf["axis"]], gf["sample_time"], gf["u_max"]
-    ak, bk, ck, dk = _robust_ff_linear(gf["gains"], u_max)
+    ak, bk, ck, dk = _law_linear_form(gf)  # §18.4 (the MPC: with the row (H2^-1 F)[0] for K)
     imu = {"accel_noise": 0.2, "gyro_noise": 0.005, "filter_time_constant": 0.5, **rig.get("imu", {})}
     w = np.diag([(imu["accel_noise"] / rig["params"]["gravity"]) ** 2, imu["gyro_noise"] ** 2])
     a_f = imu["filter_time_constant"] / (imu["filter_time_constant"] + ts)
@@ -797,9 +792,10 @@ def test_the_disturbance_response_written_from_the_reference_reproduces_the_clai
     assert rows[:, 2].max() == pytest.approx(worst["peak_u"], abs=1e-6)
 
 
-def test_robust_ff_command_noise_and_push_from_the_reference_linear_form_reproduce_the_claims():
-    """§18.4's linear form (the MPC's unconstrained law, K of §18.2) in §11 and §10 on the robust-ff gain file."""
-    path = REPO / "tests" / "data" / "pitch-robust-ff.json"
+@pytest.mark.parametrize("name", ["pitch-mpc.json", "pitch-robust-ff.json"])
+def test_mpc_and_robust_ff_command_noise_and_push_from_the_reference_linear_form_reproduce_the_claims(name):
+    """§18.4's linear form (the MPC's unconstrained law: K of §18.2, or the MPC's row (H2^-1 F)[0]) in §11 and §10."""
+    path = REPO / "tests" / "data" / name
     claim = json.loads(path.read_text())["predicted"]
     rows = robust_ff_noise_and_push(path, REPO / "plant" / "rigs" / "paper.toml", REPO / "tuner" / "specs" / "paper.toml")
     noise, push = claim["command_noise"], claim["disturbance"]
