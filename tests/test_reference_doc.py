@@ -2,7 +2,7 @@
 
 Everything between the two rulers below uses numpy, scipy and tomllib only, reads the rig and spec files
 as TOML and the gain files as JSON, and follows the reference's sections (§2 plant, §3 uncertainty set,
-§4 loop, §5 and §18 laws, §7 metrics, §10 disturbance, §11 command noise). It is checked against what quadtune's
+§4 loop, §5 and §18 laws, §7 metrics, §8 verdict, §9 margins, §10 disturbance, §11 command noise). It is checked against what quadtune's
 judge says of the paper's examples (``tuner.api.evaluate``): every metric of every scenario to 1e-6; and against
 the claims (``predicted``) of gain files `tune design` wrote (tests/data/): 2dof, mpc and robust-ff, to 1e-6.
 """
