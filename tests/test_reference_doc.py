@@ -2,9 +2,11 @@
 
 Everything between the two rulers below uses numpy, scipy and tomllib only, reads the rig and spec files
 as TOML and the gain files as JSON, and follows the reference's sections (§2 plant, §3 uncertainty set,
-§4 loop, §5 and §18 laws, §7 metrics, §8 verdict, §9 margins, §10 disturbance, §11 command noise). It is checked against what quadtune's
-judge says of the paper's examples (``tuner.api.evaluate``): every metric of every scenario to 1e-6; and against
-the claims (``predicted``) of gain files `tune design` wrote (tests/data/): 2dof, mpc and robust-ff, to 1e-6.
+§4 loop, §5 and §18 laws, §7 metrics, §8 verdict, §9 margins, §10 disturbance, §11 command noise). It is checked
+against what quadtune's judge says of the paper's examples (``tuner.api.evaluate``): every metric of every scenario
+to 1e-6; and against the claims (``predicted``) of gain files `tune design` wrote (tests/data/): 2dof, mpc and robust-ff, to 1e-6.
+The last section checks the rules no shipped file exercises (several gain crossovers, an unstable loop, a push
+crossing zero, an active box, a spread of 0, the interior draws, the digest) on constructed or hand-derived cases.
 """
 
 from __future__ import annotations
@@ -704,7 +706,7 @@ def loop_margins(gain_file_path, rig_path, spec_path, points=20_000):
                 g = -20 * math.log10(-re)
                 if g > 0:
                     upper = min(upper, g)
-                elif g < 0:
+                else:  # |L| >= 1: the lower margin, 0 dB through -1 (§9)
                     lower = min(lower, -g)
         for x in _crossings(lambda x: np.log(np.abs(at(x))), w):
             pm = math.degrees(math.atan2(at(x).imag, at(x).real)) % 360 - 180
@@ -871,8 +873,10 @@ def test_the_verdict_written_from_the_reference_reproduces_the_2dof_files_margin
         return np.where(np.isinf(value), -np.inf, (lim - value) / lim) if math.isfinite(lim) else np.ones_like(value)
 
     candidates = {}  # requirement -> per-scenario relative margins
-    for j, key in enumerate(("rise_time", "settling_time", "overshoot", "steady_state_error", "u_max")):
-        candidates[key] = limit(metrics[:, j], req[key])
+    names = {"rise_time": "rise_time", "settling_time": "settling_time", "overshoot": "overshoot",
+             "steady_state_error": "steady_state_error", "peak_u": "u_max"}  # fmt: skip  # §8: the name binding uses, its limit
+    for j, (key, lim) in enumerate(names.items()):
+        candidates[key] = limit(metrics[:, j], req[lim])
     floors = {"gain_margin_db": np.minimum(rows[:, 0], rows[:, 1]), "phase_margin_deg": rows[:, 2],
               "delay_margin_ms": rows[:, 3], "disk_margin": rows[:, 4]}  # fmt: skip
     for key, value in floors.items():
@@ -887,3 +891,175 @@ def test_the_verdict_written_from_the_reference_reproduces_the_2dof_files_margin
     assert step_margin == pytest.approx(claim["margin"], abs=1e-6)
     assert claim["binding"] == {"requirement": key, "scenario": labels[i]}
     assert claim["pass"] is bool(step_margin >= 0 and rms.max() <= req["command_noise"] and claim["interior"]["pass"])
+
+
+# ---------------------------------------------------------------------------------------------------------------
+# The rules no shipped file exercises (the clean-room rebuild's list, issue 23): constructed or hand-derived cases
+
+
+def _resonant_loop(kp, kd, delay=0):
+    """A constructed loop: y = 0.5 w0^2 / (s^2 + 0.1 w0 s + w0^2) (w0 = 10 rad/s) behind a 1 / (0.05 s + 1) actuator at
+    100 Hz, the static law u = kp y + kd ydot (one idle law state, a pole at 0.5 the loop does not see)."""
+    plant = _zoh([50.0], [1.0, 1.0, 100.0], 1.0, 0.05, 0.01)
+    law = (np.array([[0.5]]), np.zeros((1, 2)), np.zeros(1), np.array([kp, kd]))
+    return plant, delay, law
+
+
+def _judges_margins(plant, delay, law):
+    from plant.models import DiscretePlant
+    from tuner.judge.linear_law import LinearLaw
+    from tuner.judge.margins import loop_margins as judged
+
+    return judged(LinearLaw(*law), [DiscretePlant(*plant, delay, 0.01)])
+
+
+def test_the_phase_margin_is_the_smallest_signed_one_over_several_gain_crossovers():
+    """§9: a stable loop with two gain crossovers of PM -170.6 deg and +27.2 deg (found on a dense grid by Brent from
+    the doc's L) reports -170.6, the signed minimum, not the one of least magnitude; the delay margin is its own
+    minimum of (PM mod 360) / w over both."""
+    plant, delay, law = _resonant_loop(-1.78, -0.24)
+    assert _closed_loop_stable(plant, delay, law)
+
+    def at(x):
+        v = _loop(plant, delay, law, 0.01, x)
+        return v if np.ndim(x) else complex(v[0])
+
+    crossings = _crossings(lambda x: np.log(np.abs(at(x))), np.geomspace(1e-3, math.pi / 0.01, 20_000))
+    assert len(crossings) == 2
+    pms = [math.degrees(math.atan2(at(x).imag, at(x).real)) % 360 - 180 for x in crossings]
+    assert min(pms) < -150 and 0 < max(pms) < 40  # the two readings differ: signed -170, least magnitude +27
+    delays = [1000 * math.radians(pm % 360) / x for pm, x in zip(pms, crossings, strict=True)]
+    m = _judges_margins(plant, delay, law)
+    assert bool(m.stable[0])
+    assert float(m.phase_margin_deg[0]) == pytest.approx(min(pms), abs=1e-8)
+    assert float(m.delay_margin_ms[0]) == pytest.approx(min(delays), abs=1e-6)
+
+
+def test_an_unstable_closed_loop_has_every_margin_zero():
+    """§9: the closed-loop matrix written out in the doc has an eigenvalue outside the unit circle for a large
+    proportional gain on the constructed loop; the judge then reports all five margins 0 (not inf) and unstable."""
+    plant, delay, law = _resonant_loop(-20.0, 0.0, delay=1)
+    assert not _closed_loop_stable(plant, delay, law)
+    m = _judges_margins(plant, delay, law)
+    assert not bool(m.stable[0])
+    for field in ("gain_margin_upper_db", "gain_margin_lower_db", "phase_margin_deg", "delay_margin_ms", "disk_margin"):
+        assert float(getattr(m, field)[0]) == 0.0, field
+
+
+def test_the_recovery_time_interpolates_to_the_signed_band_edge_across_a_sign_change():
+    """§10, hand-derived: y = 0, 0.3, -0.05, 0 (band 0.1, Ts 1 s). The last sample outside is k = 1 (0.3 > 0), so
+    the edge is +0.1 and the crossing is at 1 + (0.3 - 0.1) / (0.3 + 0.05) = 1.5714 s, not 1 + 0.2 / 0.25 = 1.8 s
+    (|y|). Then y = 0, -0.3, 0.3, 0: the last outside is k = 2, edge +0.1, 2 + 0.2 / 0.3 s."""
+    from tuner.judge.disturbance import recovery_time
+
+    t = np.arange(4.0)
+    assert recovery_time(t, np.array([0.0, 0.3, -0.05, 0.0]), 0.1) == pytest.approx(1 + 0.2 / 0.35, abs=1e-15)
+    assert recovery_time(t, np.array([0.0, -0.3, 0.3, 0.0]), 0.1) == pytest.approx(2 + 0.2 / 0.3, abs=1e-15)
+    assert recovery_time(t, np.array([0.0, 0.05, -0.05, 0.0]), 0.1) == 0.0
+    assert recovery_time(t, np.array([0.0, 0.0, 0.0, 0.2]), 0.1) == math.inf
+
+
+def test_the_judges_box_qp_is_the_exact_minimiser_on_an_active_box():
+    """§5.4: any exact box-QP solver reproduces the judge's. Bounded least squares (scipy's BVLS) on the Cholesky form
+    of random positive definite QPs whose unconstrained minimiser leaves the box agrees with ``box_qp`` to 1e-9."""
+    from tuner.judge.mpc_qp import box_qp
+
+    rng = np.random.default_rng(23)
+    active = 0
+    for _ in range(20):
+        n = int(rng.integers(2, 12))
+        a = rng.normal(size=(n, n))
+        h = a @ a.T + 0.1 * np.eye(n)
+        g = rng.normal(size=n) * 5
+        lo, hi = -1.0, 0.5
+        v = np.empty(n)
+        box_qp(h, np.linalg.inv(h), g, n, lo, hi, v)
+        lc = np.linalg.cholesky(h)  # H = Lc Lc': 1/2 V'HV + g'V = 1/2 |Lc' V + Lc^-1 g|^2 + const
+        ref = scipy.optimize.lsq_linear(lc.T, -np.linalg.solve(lc, g), bounds=(lo, hi), method="bvls", tol=1e-15)
+        unconstrained = -np.linalg.solve(h, g)
+        active += bool(np.any(unconstrained < lo) or np.any(unconstrained > hi))
+        np.testing.assert_allclose(v, ref.x, rtol=0, atol=1e-9)
+    assert active >= 15  # the box binds on most of them
+
+
+def test_a_coefficient_without_spread_is_left_out_of_the_vertices_and_their_labels():
+    """§3: with damping's spread 0 the product runs over (gain, stiffness) only, tau and delay nested inside, in the
+    spec's order (here unsorted: tau 0.15 before 0.05, delay 1 before 0), and the labels omit damping."""
+    from plant.rig import load_rig
+    from plant.uncertainty import Robustness, scenarios
+
+    rig_path = REPO / "plant" / "rigs" / "paper.toml"
+    rob = {"models": ["identified", "first-principles"], "gain": 0.1, "damping": 0.0, "stiffness": 0.3, "pole": 0.2,
+           "actuator_tau": [0.15, 0.05], "delay": [1, 0], "nominal": True}  # fmt: skip
+    mine = _labels(tomllib.loads(rig_path.read_text()), {"robustness": rob}, "pitch")
+    theirs = [c.label for c in scenarios(load_rig(rig_path), "pitch", Robustness(
+        tuple(rob["models"]), rob["gain"], rob["damping"], rob["stiffness"], rob["pole"], tuple(rob["actuator_tau"]),
+        tuple(rob["delay"]), rob["nominal"]))]  # fmt: skip
+    assert len(mine) == 1 + 1 + 2 * 4 * 2 * 2
+    assert mine[1] == "identified gain-10% stiffness-30% tau=0.15s delay=1"
+    assert mine == theirs
+
+
+def _interior_labels(rig, spec, axis):
+    """§12's 1000 plant labels, in draw order, from the doc's words."""
+    rob = spec["robustness"]
+    models = _models(rig, axis)
+    nominal = next(iter(models))
+    names = [m for m in [nominal] + [m for m in rob["models"] if m != nominal] if m in models]
+    coeffs = ["gain", "pole"] if axis == "yaw" else ["gain", "damping", "stiffness"]
+    taus, delays = rob["actuator_tau"], sorted(set(rob["delay"]))
+    rng = np.random.default_rng(np.random.SeedSequence(20261221))
+    model = rng.integers(0, len(names), 1000)
+    delay = np.asarray(delays)[rng.integers(0, len(delays), 1000)]
+    x = rng.random((1000, len(coeffs) + 1))
+    out = []
+    for i in range(1000):
+        f = [1 + rob[c] * (2 * x[i, j] - 1) for j, c in enumerate(coeffs)]
+        tau = min(taus) + x[i, -1] * (max(taus) - min(taus))
+        text = " ".join(f"{c} x{v:.3f}" for c, v in zip(coeffs, f, strict=True))
+        out.append(f"{names[model[i]]} {text} tau={tau:.4f}s delay={delay[i]}")
+    return out
+
+
+@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json", "pitch-robust-ff.json"])
+def test_the_interior_plants_drawn_from_the_reference_include_the_claimed_binding_plant(name):
+    """§12: the box, draw order, columns and label format written in the doc give the 1000 plants; the file's
+    `interior.binding.plant` is one of them (a wrong order of draws or columns gives other labels)."""
+    rig = tomllib.loads((REPO / "plant" / "rigs" / "paper.toml").read_text())
+    gf = json.loads((REPO / "tests" / "data" / name).read_text())
+    labels = _interior_labels(rig, {"robustness": gf["spec"]["robustness"]}, gf["axis"])
+    assert len(set(labels)) == 1000
+    assert gf["predicted"]["interior"]["binding"]["plant"] in labels
+
+
+@pytest.mark.parametrize("name", ["pitch-2dof.json", "pitch-mpc.json", "pitch-robust-ff.json"])
+def test_the_digest_written_out_in_the_reference_is_the_files(name):
+    """§15: the seven-key object with the literal key "rig.sha256", every number a float (inside lists too), sorted
+    keys, no spaces, UTF-8, sha256: the file's `digest.sha256`."""
+    import hashlib
+
+    gf = json.loads((REPO / "tests" / "data" / name).read_text())
+
+    def norm(v):
+        if isinstance(v, bool) or v is None or isinstance(v, str):
+            return v
+        if isinstance(v, int | float):
+            return float(v) if math.isfinite(v) else None
+        if isinstance(v, dict):
+            return {str(k): norm(x) for k, x in v.items()}
+        return [norm(x) for x in v]
+
+    obj = {k: gf[k] for k in ("axis", "controller", "sample_time", "u_max", "gains", "spec")}
+    obj["rig.sha256"] = gf["rig"]["sha256"]
+    text = json.dumps(norm(obj), sort_keys=True, separators=(",", ":"), ensure_ascii=False, allow_nan=False)
+    assert hashlib.sha256(text.encode("utf-8")).hexdigest() == gf["digest"]["sha256"]
+    assert gf["digest"]["covers"] == ["axis", "controller", "sample_time", "u_max", "gains", "spec", "rig.sha256"]
+
+
+def test_no_code_span_in_a_table_of_the_reference_holds_a_pipe():
+    """A `|` inside backticks in a Markdown table row splits the cell (GitHub renders it broken)."""
+    import re
+
+    for n, line in enumerate((REPO / "docs" / "reference.md").read_text().splitlines(), 1):
+        if line.startswith("|"):
+            assert not [c for c in re.findall(r"`[^`]*`", line) if "|" in c], f"docs/reference.md:{n}"
