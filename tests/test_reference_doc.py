@@ -935,6 +935,66 @@ def test_the_phase_margin_is_the_smallest_signed_one_over_several_gain_crossover
     assert float(m.delay_margin_ms[0]) == pytest.approx(min(delays), abs=1e-6)
 
 
+def _doc_margins(plant, delay, law, ts=0.01, points=20_000):
+    """§9's five margins of one stable loop from the doc's words (dense grid, Brent), with the real-axis crossings used:
+    ``(upper, lower, phase, delay, disk), [(w, L) of each phase crossover]``."""
+
+    def at(x):
+        v = _loop(plant, delay, law, ts, x)
+        return v if np.ndim(x) else complex(v[0])
+
+    nyquist = math.pi / ts
+    w = np.geomspace(1e-3, nyquist, points)
+    crossings = [(x, at(x).real) for x in _crossings(lambda x: at(x).imag / np.sin(x * ts), w[:-1])]
+    crossings = [(x, re) for x, re in [*crossings, (nyquist, at(nyquist).real)] if re < 0]
+    upper = min([-20 * math.log10(-re) for _, re in crossings if -re < 1], default=math.inf)
+    lower = min([20 * math.log10(-re) for _, re in crossings if -re >= 1], default=math.inf)
+    pms = [
+        (x, math.degrees(math.atan2(at(x).imag, at(x).real)) % 360 - 180) for x in _crossings(lambda x: np.log(np.abs(at(x))), w)
+    ]
+    phase = min([pm for _, pm in pms], default=math.inf)
+    dmargin = min([1000 * math.radians(pm % 360) / x for x, pm in pms], default=math.inf)
+    bal = np.abs(1 / (1 + at(w)) - 0.5)
+    peaks = [i for i in range(1, w.size - 1) if bal[i - 1] < bal[i] >= bal[i + 1]]  # every local maximum, refined
+    best = float(bal.max())
+    for i in peaks:
+        r = scipy.optimize.minimize_scalar(lambda u: -abs(1 / (1 + at(math.exp(u))) - 0.5),
+                                           bounds=(math.log(w[i - 1]), math.log(w[i + 1])), method="bounded",
+                                           options={"xatol": 1e-13})  # fmt: skip
+        best = max(best, -r.fun)
+    return (upper, lower, phase, dmargin, 1 / best), crossings
+
+
+def _margin_values(m):
+    fields = ("gain_margin_upper_db", "gain_margin_lower_db", "phase_margin_deg", "delay_margin_ms", "disk_margin")
+    return [float(getattr(m, f)[0]) for f in fields]
+
+
+def test_the_lower_gain_margin_is_a_phase_crossover_with_re_l_negative_and_l_above_one():
+    """§9 on a constructed conditionally stable loop (plant 50 / (s^2 + 0.5 s + 5), a lag in the law): it has phase
+    crossovers with |L| < 1 and with |L| > 1, both with Re L < 0, so both gain margins are finite (no shipped file has
+    a lower one); the judge's five margins are the doc's to 1e-6."""
+    plant = _zoh([50.0], [1.0, 0.5, 5.0], 1.0, 0.05, 0.01)
+    law = (np.array([[0.9]]), np.array([[0.12, 0.0]]), np.array([-3.1]), np.array([1.23, -0.33]))
+    assert _closed_loop_stable(plant, 0, law)
+    mine, crossings = _doc_margins(plant, 0, law)
+    assert any(-re > 1 for _, re in crossings) and any(-re < 1 for _, re in crossings)
+    assert math.isfinite(mine[1]) and mine[1] > 1
+    np.testing.assert_allclose(_margin_values(_judges_margins(plant, 0, law)), mine, rtol=0, atol=1e-6)
+
+
+def test_the_nyquist_frequency_is_a_phase_crossover_when_l_there_is_negative():
+    """§9: on the constructed resonant loop with u = y the only phase crossover is the Nyquist frequency (L(-1) real,
+    negative, |L| < 1): the upper gain margin is -20 log10 |L(-1)|, found at pi/Ts."""
+    plant, delay, law = _resonant_loop(1.0, 0.0)
+    assert _closed_loop_stable(plant, delay, law)
+    mine, crossings = _doc_margins(plant, delay, law)
+    assert [x for x, _ in crossings] == [math.pi / 0.01]
+    m = _judges_margins(plant, delay, law)
+    assert float(m.gain_freq[0]) == pytest.approx(math.pi / 0.01, rel=1e-12)
+    np.testing.assert_allclose(_margin_values(m), mine, rtol=0, atol=1e-6)
+
+
 def test_an_unstable_closed_loop_has_every_margin_zero():
     """§9: the closed-loop matrix written out in the doc has an eigenvalue outside the unit circle for a large
     proportional gain on the constructed loop; the judge then reports all five margins 0 (not inf) and unstable."""
