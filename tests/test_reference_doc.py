@@ -1123,3 +1123,22 @@ def test_no_code_span_in_a_table_of_the_reference_holds_a_pipe():
     for n, line in enumerate((REPO / "docs" / "reference.md").read_text().splitlines(), 1):
         if line.startswith("|"):
             assert not [c for c in re.findall(r"`[^`]*`", line) if "|" in c], f"docs/reference.md:{n}"
+
+
+def test_yaw_command_noise_written_from_the_reference_is_the_judges():
+    """§11 on yaw (no filter state, the law on (y + n_g, ydot): the accelerometer reaches nothing) for the paper's PI on
+    all 17 scenarios: the doc's loop, solved by scipy's Lyapunov solver, against the judge's (doubling) to 1e-9 PWM."""
+    from plant.rig import load_rig
+    from plant.uncertainty import scenarios
+    from tuner.gainfile import load_gain_file
+    from tuner.judge.command_noise import command_noise as judged
+    from tuner.judge.spec import load_spec
+
+    path, rig_path = REPO / "tuner" / "examples" / "paper-pi-yaw.json", REPO / "plant" / "rigs" / "paper.toml"
+    spec_path = REPO / "tuner" / "specs" / "paper.toml"
+    mine = command_noise(path, rig_path, spec_path)
+    rig = load_rig(rig_path)
+    cases = scenarios(rig, "yaw", load_spec(spec_path).robustness)
+    theirs = judged(load_gain_file(path).servo(), [c.discrete(rig.sample_time) for c in cases], False)
+    assert mine.shape == (17,) and np.all(np.isfinite(mine)) and np.all(mine > 0)
+    np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-9)
