@@ -1142,3 +1142,32 @@ def test_yaw_command_noise_written_from_the_reference_is_the_judges():
     theirs = judged(load_gain_file(path).servo(), [c.discrete(rig.sample_time) for c in cases], False)
     assert mine.shape == (17,) and np.all(np.isfinite(mine)) and np.all(mine > 0)
     np.testing.assert_allclose(mine, theirs, rtol=0, atol=1e-9)
+
+
+def test_a_nominal_floor_is_a_column_on_scenario_0_and_enters_nominal_pass():
+    """§8: `nominal_phase_margin_deg` is judged on scenario 0 only, as `(PM_0 - f) / f`, and `nominal_pass` includes
+    it. With a floor of 170 deg on the 2-DOF file (its nominal PM, rebuilt from §9 above, is far below), the margin is
+    that column's, the binding names it and scenario 0, and nominal_pass is false."""
+    import dataclasses
+
+    from plant.rig import load_rig
+    from plant.uncertainty import scenarios
+    from tuner.gainfile import load_gain_file
+    from tuner.judge.assess import assess_on
+    from tuner.judge.spec import load_spec
+
+    path, rig_path = REPO / "tests" / "data" / "pitch-2dof.json", REPO / "plant" / "rigs" / "paper.toml"
+    spec_path = REPO / "tuner" / "specs" / "paper.toml"
+    rows, _ = loop_margins(path, rig_path, spec_path, points=4000)
+    pm0 = rows[0, 2]
+    rig, spec = load_rig(rig_path), load_spec(spec_path)
+    cases = scenarios(rig, "pitch", spec.robustness)
+    req = spec.requirements("pitch")
+    servo = load_gain_file(path).servo()
+    plain = assess_on(servo, cases, req, rig.sample_time, rig=rig)
+    floored = assess_on(servo, cases, dataclasses.replace(req, nominal_phase_margin_deg=170.0), rig.sample_time, rig=rig)
+    assert (pm0 - 170.0) / 170.0 < plain.margin  # the floor's column is then the smallest
+    assert floored.margin == pytest.approx((pm0 - 170.0) / 170.0, abs=1e-6)
+    assert (floored.binding, floored.binding_scenario) == ("nominal_phase_margin_deg", cases[0].label)
+    assert floored.nominal_pass is False and floored.passed is False
+    assert plain.binding != "nominal_phase_margin_deg"
