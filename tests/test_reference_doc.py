@@ -1171,3 +1171,29 @@ def test_a_nominal_floor_is_a_column_on_scenario_0_and_enters_nominal_pass():
     assert (floored.binding, floored.binding_scenario) == ("nominal_phase_margin_deg", cases[0].label)
     assert floored.nominal_pass is False and floored.passed is False
     assert plain.binding != "nominal_phase_margin_deg"
+
+
+def test_binding_is_the_first_smallest_entry_scenario_major():
+    """§8's tie-break: two scenarios, the 2-DOF file's nominal and a made-up one with 6x its gain (which never settles),
+    and a recovery band of 1e-9 deg (no push recovers: recovery inf on both). Row 0's only -inf is column 13
+    (disturbance_recovery), row 1's first is column 2 (settling_time): scenario-major gives (disturbance_recovery,
+    scenario 0); a column-major scan would give (settling_time, scenario 1)."""
+    import dataclasses
+
+    from plant.rig import load_rig
+    from plant.uncertainty import scenarios
+    from tuner.gainfile import load_gain_file
+    from tuner.judge.assess import assess_on
+    from tuner.judge.spec import load_spec
+
+    rig, spec = load_rig(REPO / "plant" / "rigs" / "paper.toml"), load_spec(REPO / "tuner" / "specs" / "paper.toml")
+    nominal = scenarios(rig, "pitch", spec.robustness)[0]
+    bad = dataclasses.replace(nominal, plant=nominal.plant.scaled(gain=6.0), label="made-up gain x6")
+    req = dataclasses.replace(spec.requirements("pitch"), disturbance_band_deg=1e-9)
+    a = assess_on(load_gain_file(REPO / "tests" / "data" / "pitch-2dof.json").servo(), [nominal, bad], req, rig.sample_time,
+                  rig=rig)  # fmt: skip
+    metrics = a.evaluation.metrics[0]
+    assert math.isfinite(metrics[0, 1]) and math.isinf(metrics[1, 1])  # settles on row 0 only
+    assert a.disturbance is not None and np.all(np.isinf(a.disturbance.recovery))
+    assert a.margin == -math.inf
+    assert (a.binding, a.binding_scenario) == ("disturbance_recovery", nominal.label)
