@@ -32,7 +32,15 @@ from numpy.typing import ArrayLike, NDArray
 from plant.errors import InputError
 from plant.models import TransferFunction
 
-__all__ = ["Identified", "coloured_noise_std", "fit_percent", "identify", "relative_uncertainty", "simulate"]
+__all__ = [
+    "Identified",
+    "coloured_noise_std",
+    "fit_percent",
+    "identify",
+    "long_run_covariance",
+    "relative_uncertainty",
+    "simulate",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -267,6 +275,24 @@ def coloured_noise_std(model: Identified, t: ArrayLike, u: ArrayLike, y: ArrayLi
     ud = _delayed(uu, model.delay)
     jac = _sensitivities(x, ud, ts)
     r = yy - _output(x, ud, ts)
+    meat = long_run_covariance(jac, r)
+    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
+    excited = sv > sv[0] * 1e-12
+    bread = vt[excited].T / sv[excited] ** 2 @ vt[excited]  # (J^T J)^-1 on the excited subspace
+    variance = np.diag(bread @ meat @ bread).copy()
+    variance[np.sum(vt[~excited] ** 2, axis=0) > 1e-12] = math.inf
+    return tuple(float(s) for s in np.sqrt(np.maximum(variance, 0.0)))
+
+
+def long_run_covariance(regressors: ArrayLike, residual: ArrayLike) -> FloatArray:
+    """Newey-West long-run covariance ``S`` of the scores ``z_k r_k`` (rows of ``regressors`` times ``residual``).
+
+    ``S`` is the Bartlett-weighted sum of the lagged products of the score up to lag ``L``; ``L`` is three
+    times the first lag at which the residual's autocorrelation falls inside its whiteness band
+    ``±2/sqrt(N)`` (at most ``N/4``). On white noise ``L = 3``.
+    """
+    jac = np.asarray(regressors, dtype=float)
+    r = np.asarray(residual, dtype=float)
     n = r.size
     size = 2 * n  # zero padding: the FFT products are the linear (not circular) correlations
     autocorr = np.fft.irfft(np.abs(np.fft.rfft(r, size)) ** 2, size)[: n // 4 + 1]
@@ -277,12 +303,7 @@ def coloured_noise_std(model: Identified, t: ArrayLike, u: ArrayLike, y: ArrayLi
     products = np.fft.irfft(np.conj(spectrum)[:, :, None] * spectrum[:, None, :], size, axis=0)[: lags + 1]
     weights = 1.0 - np.arange(1, lags + 1) / (lags + 1.0)
     meat = products[0] + np.einsum("l,lij->ij", weights, products[1:] + np.transpose(products[1:], (0, 2, 1)))
-    _, sv, vt = np.linalg.svd(jac, full_matrices=False)
-    excited = sv > sv[0] * 1e-12
-    bread = vt[excited].T / sv[excited] ** 2 @ vt[excited]  # (J^T J)^-1 on the excited subspace
-    variance = np.diag(bread @ meat @ bread).copy()
-    variance[np.sum(vt[~excited] ** 2, axis=0) > 1e-12] = math.inf
-    return tuple(float(s) for s in np.sqrt(np.maximum(variance, 0.0)))
+    return np.asarray(meat, dtype=np.float64)
 
 
 def _whole(value: object) -> bool:

@@ -18,6 +18,15 @@ def command(
     input_column: Annotated[str | None, typer.Option("--input", help="Command column [PWM]; default u_<axis>.")] = None,
     output_column: Annotated[str | None, typer.Option("--output", help="Output column [rad, rad/s]; default the axis's.")] = None,
     validate: Annotated[Path | None, typer.Option(help="A second run log to cross-validate on.")] = None,
+    closed_loop: Annotated[
+        Path | None,
+        typer.Option(
+            "--closed-loop",
+            metavar="GAIN_FILE",
+            help="The log ran under this gain file's law (tune deploy GAIN_FILE --profile ...): identify in closed loop "
+            "(instrumental variables from the reference and excitation; an open-loop-unstable axis too).",
+        ),
+    ] = None,
     rig: RigOption = "paper",
     write: Annotated[Path | None, typer.Option(help="Write a rig file (TOML) with the model and its uncertainty.")] = None,
     plot: Annotated[
@@ -72,7 +81,8 @@ def command(
         raise InputError("option", "--plot", str(plot), "a .png file name (the fit is written as PNG)")
     # the arguments and the logs first: an existing output is only worth reporting once they are right
     ident = identify_logs(log, axis, the_rig, order=order, input_column=input_column, output_column=output_column,
-                          validate=validate, delay=delay, k_sigma=k_sigma, min_spread=min_spread)  # fmt: skip
+                          validate=validate, delay=delay, k_sigma=k_sigma, min_spread=min_spread,
+                          closed_loop=closed_loop)  # fmt: skip
     if write is not None:
         identified_rig_text(ident, str(write))  # the log's sample time and the written rig file checked before any output
     for problem in doubts(ident):  # a unit slip (a log in degrees) or another rig: refused before any output
@@ -92,6 +102,9 @@ def command(
         f"the actuator {act.gain:g}/({act.tau:g} s + 1) of rig {the_rig.name!r} into {drive}; output {est.record.output_column}; "
         f"delay {m.delay} sample(s)"
     )
+    if closed_loop is not None:
+        say(f"closed loop under {closed_loop}: instrumental variables from its reference and excitation; "
+            "fits are of the noise-free closed loop")  # fmt: skip
     say(f"model: {model_text(axis, m)}")
     poles = ", ".join(f"{p.real:.4g}{p.imag:+.4g}i" if p.imag else f"{p.real:.4g}" for p in m.poles)
     if m.order == 2 and m.den[2] > 0.0:

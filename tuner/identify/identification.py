@@ -213,6 +213,7 @@ class Identification:
     validation: Comparison | None
     k_sigma: float
     min_spread: float = DEFAULT_MIN_SPREAD  #: floor of every relative half-range, see :data:`DEFAULT_MIN_SPREAD`
+    closed_loop: str | None = None  #: the gain file of the law the log ran under (closed-loop IV), None: open loop
 
     @property
     def spreads(self) -> dict[str, float]:
@@ -232,6 +233,7 @@ def identify_logs(
     delay: int | None = None,
     k_sigma: float = DEFAULT_K_SIGMA,
     min_spread: float = DEFAULT_MIN_SPREAD,
+    closed_loop: str | Path | None = None,
 ) -> Identification:
     """Identify ``axis`` from the run log ``log`` and, if given, cross-validate on the log ``validate``.
 
@@ -246,10 +248,15 @@ def identify_logs(
         command logged on a tick drives the motors ``delay`` ticks later)
     k_sigma : standard deviations each side of the estimate in :attr:`Identification.spreads`
     min_spread : smallest relative half-range in :attr:`Identification.spreads` (0.05 is ±5 %)
+    closed_loop : the gain file of the law ``log`` (and ``validate``) ran under: identified by closed-loop
+        instrumental variables (:mod:`tuner.identify.closed_loop`), predictions are the noise-free closed loop's
     """
     check_spread_options(k_sigma, min_spread)
     record = read_record(log, axis, input_column=input_column, output_column=output_column)
     lag = rig.delay if delay is None else delay
+    if closed_loop is not None:
+        return _identify_closed_loop(record, closed_loop, axis, rig, order, lag, validate, input_column, output_column,
+                                     k_sigma, min_spread)  # fmt: skip
     with _about(record):
         if np.ptp(record.command) == 0.0:
             raise InputError(record.source, "u", f"constant {record.command[0]:g}", "a varying excitation (tune excite)")
@@ -270,6 +277,51 @@ def identify_logs(
             predicted = simulate(model, other.t, f_other, source=other.source)
             validation = Comparison(other, f_other, predicted, fit_percent(other.output, predicted))
     return Identification(axis, rig, model, estimation, validation, k_sigma, min_spread)
+
+
+def _identify_closed_loop(
+    record: Record,
+    gain_file: str | Path,
+    axis: str,
+    rig: Rig,
+    order: int | None,
+    lag: int,
+    validate: str | Path | None,
+    input_column: str | None,
+    output_column: str | None,
+    k_sigma: float,
+    min_spread: float,
+) -> Identification:
+    """:func:`identify_logs` of a log taken under the law of ``gain_file`` (:mod:`tuner.identify.closed_loop`)."""
+    from tuner.identify.closed_loop import (
+        centred_attitude,
+        closed_loop_fit,
+        closed_loop_gain_file,
+        identify_closed_loop_record,
+        loop_record,
+        noise_free_loop,
+    )
+
+    gf = closed_loop_gain_file(gain_file, axis, rig)
+    comparisons = []
+    model: Identified | None = None
+    for path, rec in ((record.source, record), (validate, None)):
+        if path is None:
+            continue
+        rec = rec or read_record(path, axis, input_column=input_column, output_column=output_column)
+        with _about(rec):
+            loop = noise_free_loop(gf, rig, axis, loop_record(rec.source, axis, gf, rig))
+            force = actuator_output(rec.command, rig.actuator(axis), _sample_time(rec))
+            if axis != "yaw" and output_column is None:  # the filter's angle without its half-sample lead
+                rec = replace(rec, output=centred_attitude(rec.source, axis, rig, rec.output))
+            if model is None:
+                n = (1 if axis == "yaw" else 2) if order is None else order
+                model = identify_closed_loop_record(rec.t, force, rec.output, n, loop, rig, axis, delay=lag, source=rec.source)
+        predicted, fit = closed_loop_fit(model, loop, rec.output)
+        comparisons.append(Comparison(rec, force, predicted, fit))
+    assert model is not None
+    validation = comparisons[1] if len(comparisons) > 1 else None
+    return Identification(axis, rig, model, comparisons[0], validation, k_sigma, min_spread, str(gain_file))
 
 
 def model_text(axis: str, model: Identified) -> str:

@@ -89,6 +89,9 @@ def _provenance(ident: Identification) -> dict[str, Any]:
         "min_spread": ident.min_spread,
         "created": datetime.now(UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
     }
+    if ident.closed_loop is not None:
+        out |= {"method": "closed-loop instrumental variables", "controller": ident.closed_loop,
+                "controller_sha256": _sha256(ident.closed_loop)}  # fmt: skip
     if val is not None:
         source = val.record.source
         out |= {"validation": source, "validation_sha256": _sha256(source), "fit_validation": round(val.fit, 3)}
