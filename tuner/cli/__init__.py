@@ -18,7 +18,7 @@ from typer._click.exceptions import BadParameter, ClickException, MissingParamet
 
 from plant.errors import InputError
 from tuner import outputs
-from tuner.cli import deploy, design, evaluate, excite, export, identify, serve, submit, sweep, virtual_rig
+from tuner.cli import autotune, deploy, design, evaluate, excite, export, identify, serve, submit, sweep, virtual_rig
 from tuner.cli.help import Command, metavar
 
 __all__ = ["SUMMARIES", "app", "main", "usage_error"]
@@ -41,6 +41,7 @@ def _root() -> None:
 
 
 SUMMARIES = {
+    "autotune": "One axis from the rig file's model to verified gains in closed loop: hold, excite, identify, design, verify.",
     "deploy": "Run gain files at 100 Hz on the simulator or on the rig over serial, each judged afresh before it is armed.",
     "design": "Tune controllers for each axis robustly; write gain files, summary.md, plots and the recommendation.",
     "evaluate": "Score gain files on the rig's model and uncertainty set, beside the paper's measured Table 3.",
@@ -54,8 +55,8 @@ SUMMARIES = {
 }
 """Each command's one-line summary in `tune --help`: what the command is (its docstring says what it does)."""
 
-_MODULES = {"deploy": deploy, "design": design, "evaluate": evaluate, "excite": excite, "export": export, "identify": identify,
-            "serve": serve, "submit": submit, "sweep": sweep, "virtual-rig": virtual_rig}  # fmt: skip
+_MODULES = {"autotune": autotune, "deploy": deploy, "design": design, "evaluate": evaluate, "excite": excite, "export": export,
+            "identify": identify, "serve": serve, "submit": submit, "sweep": sweep, "virtual-rig": virtual_rig}  # fmt: skip
 for _name, _module in _MODULES.items():
     _extra = {"allow_extra_args": True, "ignore_unknown_options": True} if _name == "submit" else None
     app.command(_name, cls=Command, short_help=SUMMARIES[_name], context_settings=_extra)(_module.command)

@@ -384,6 +384,7 @@ def deploy(
     notify: Callable[[str, str], None] | None = None,
     realtime: bool = True,
     spin_check: bool = True,
+    simulated: Rig | None = None,
 ) -> DeployResult:
     """Validate, run and judge: the library function behind `tune deploy`.
 
@@ -410,6 +411,8 @@ def deploy(
     spin_check : fly the spin check's doublets between the ramp and the run (:mod:`runtime.spin_check`); a wrong
         response refuses the run (an :class:`InputError` after the safe stop, the log written). False skips it
         (`--skip-spin-check`); the run is watched for a runaway (:mod:`runtime.runaway`) either way
+    simulated : without ``port``, the rig the simulator plays (default ``rig``): `tune autotune --sim` verifies a design
+        made for the identified rig file on the rig it was identified from
     """
     if baudrate <= 0:
         raise InputError("option", "--baud", baudrate, "a positive baud rate, e.g. 115200")
@@ -446,7 +449,7 @@ def deploy(
         watch = RunawayWatch(tubes({a: judged[id(gf)] for a, gf in session.items()}, prof, rig.sample_time))
         check = make_spin_check(rig, list(session)) if spin_check and session else None
         laws = {a: law_for(gf, rig) for a, gf in session.items()}
-        backend = _backend(rig, port, clock, noise, baudrate)
+        backend = _backend(simulated or rig, port, clock, noise, baudrate)
         if port is not None:  # open the port (the loop's open is then a no-op) before touching the log
             try:
                 backend.open()

@@ -38,7 +38,9 @@ from numpy.typing import NDArray
 
 from plant.errors import InputError
 from plant.identify import Identified, coloured_noise_std, fit_percent, identify, relative_uncertainty, simulate
+from plant.identify_closed_loop import NoiseFree
 from plant.rig import AXES, Actuator, Rig
+from tuner.gainfile import GainFile
 
 __all__ = [
     "DEFAULT_K_SIGMA",
@@ -49,6 +51,7 @@ __all__ = [
     "Record",
     "actuator_output",
     "check_spread_options",
+    "closed_loop_comparison",
     "identify_logs",
     "model_text",
     "read_record",
@@ -293,35 +296,48 @@ def _identify_closed_loop(
     min_spread: float,
 ) -> Identification:
     """:func:`identify_logs` of a log taken under the law of ``gain_file`` (:mod:`tuner.identify.closed_loop`)."""
-    from tuner.identify.closed_loop import (
-        centred_attitude,
-        closed_loop_fit,
-        closed_loop_gain_file,
-        identify_closed_loop_record,
-        loop_record,
-        noise_free_loop,
-    )
+    from tuner.identify.closed_loop import closed_loop_gain_file, identify_closed_loop_record
 
     gf = closed_loop_gain_file(gain_file, axis, rig)
-    comparisons = []
-    model: Identified | None = None
-    for path, rec in ((record.source, record), (validate, None)):
-        if path is None:
-            continue
-        rec = rec or read_record(path, axis, input_column=input_column, output_column=output_column)
-        with _about(rec):
-            loop = noise_free_loop(gf, rig, axis, loop_record(rec.source, axis, gf, rig))
-            force = actuator_output(rec.command, rig.actuator(axis), _sample_time(rec))
-            if axis != "yaw" and output_column is None:  # the filter's angle without its half-sample lead
-                rec = replace(rec, output=centred_attitude(rec.source, axis, rig, rec.output))
-            if model is None:
-                n = (1 if axis == "yaw" else 2) if order is None else order
-                model = identify_closed_loop_record(rec.t, force, rec.output, n, loop, rig, axis, delay=lag, source=rec.source)
-        predicted, fit = closed_loop_fit(model, loop, rec.output)
-        comparisons.append(Comparison(rec, force, predicted, fit))
-    assert model is not None
-    validation = comparisons[1] if len(comparisons) > 1 else None
-    return Identification(axis, rig, model, comparisons[0], validation, k_sigma, min_spread, str(gain_file))
+    rec, force, loop = _closed_loop_record(record, gf, axis, rig, output_column)
+    with _about(rec):
+        n = (1 if axis == "yaw" else 2) if order is None else order
+        model = identify_closed_loop_record(rec.t, force, rec.output, n, loop, rig, axis, delay=lag, source=rec.source)
+    estimation = closed_loop_comparison(model, record, gf, rig, output_column=output_column)
+    validation = None
+    if validate is not None:
+        other = read_record(validate, axis, input_column=input_column, output_column=output_column)
+        validation = closed_loop_comparison(model, other, gf, rig, output_column=output_column)
+    return Identification(axis, rig, model, estimation, validation, k_sigma, min_spread, str(gain_file))
+
+
+def _closed_loop_record(
+    record: Record, gf: GainFile, axis: str, rig: Rig, output_column: str | None
+) -> tuple[Record, FloatArray, NoiseFree]:
+    """The record with the filter's half-sample lead removed from its angle, the actuator's output, the noise-free loop."""
+    from tuner.identify.closed_loop import centred_attitude, loop_record, noise_free_loop
+
+    with _about(record):
+        loop = noise_free_loop(gf, rig, axis, loop_record(record.source, axis, gf, rig))
+        force = actuator_output(record.command, rig.actuator(axis), _sample_time(record))
+        if axis != "yaw" and output_column is None:
+            record = replace(record, output=centred_attitude(record.source, axis, rig, record.output))
+    return record, force, loop
+
+
+def closed_loop_comparison(
+    model: Identified, record: Record, gf: GainFile, rig: Rig, *, output_column: str | None = None
+) -> Comparison:
+    """``model`` closed in ``gf``'s law and driven by ``record``'s reference and excitation, beside the record.
+
+    The record must come from a run of that law (its log's ``ref_<axis>`` and ``demand_<axis>`` columns);
+    `tune autotune` sets the new design's verification flight beside the identified model's prediction so.
+    """
+    from tuner.identify.closed_loop import closed_loop_fit
+
+    rec, force, loop = _closed_loop_record(record, gf, gf.axis, rig, output_column)
+    predicted, fit = closed_loop_fit(model, loop, rec.output)
+    return Comparison(rec, force, predicted, fit)
 
 
 def model_text(axis: str, model: Identified) -> str:

@@ -77,6 +77,10 @@ def _excite_out(params: dict[str, Any]) -> list[str]:
     return ["--out", f"{OUT}/excite-{params['axis']}-{params['signal']}.csv"]
 
 
+def _autotune_out(params: dict[str, Any]) -> list[str]:
+    return ["--sim", "--out", OUT]  # a job's rig is the simulator: --port (a real rig) is never a job's
+
+
 def _identify_out(params: dict[str, Any]) -> list[str]:
     log = Path(str(params["log"]))
     return ["--plot", f"{OUT}/{log.stem}-{params['axis']}-fit.png"]
@@ -109,6 +113,12 @@ COMMANDS: dict[str, CommandSpec] = {
         (Slot("log", None, required=True, reader="log"), Slot("validate", "--validate", reader="log"), _RIG),
         _identify_out,
         {"write": (".toml", "a rig file name (the identified rig, TOML)")},
+    ),
+    "autotune": CommandSpec(
+        "autotune",
+        {"rig": VALUE, "axis": VALUE, "controller": VALUE, "seed": VALUE, "effort": VALUE, "noise": TOGGLE, "force": FLAG},
+        (_RIG, _SPEC),
+        _autotune_out,
     ),
     "excite": CommandSpec(
         "excite",
@@ -298,6 +308,10 @@ def _check_ranges(command: str, p: dict[str, Any]) -> None:
         from tuner.cli.excite import check_options as check_excite
 
         check_excite(p["seed"], p["duration"], axis=p["axis"], signal=p["signal"], amplitude=p["amplitude"])
+    elif command == "autotune":
+        from tuner.cli.autotune import check_options as check_autotune
+
+        check_autotune(p["axis"], p["effort"], p["seed"], p["controller"])
     elif command == "identify":
         from plant.rig import AXES
         from tuner.identify.identification import check_spread_options
