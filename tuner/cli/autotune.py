@@ -12,7 +12,10 @@ from tuner.cli.common import RigOption, console
 
 def command(
     axis: Annotated[str, typer.Option(help="pitch, roll or yaw.")],
-    out: Annotated[Path, typer.Option(help="Output directory: rig.toml, hold/, gains/, the two run logs, report.md.")],
+    out: Annotated[
+        Path | None,
+        typer.Option(help="Output directory: rig.toml, hold/, gains/, the two run logs, report.md; default autotune-<axis>."),
+    ] = None,
     sim: Annotated[bool, typer.Option("--sim", help="Run on the nonlinear simulator of the rig file (lock-step).")] = False,
     port: Annotated[str | None, typer.Option(help="Serial port or pyserial URL of the rig (or of `tune virtual-rig`).")] = None,
     i_am_at_the_rig: Annotated[
@@ -58,20 +61,21 @@ def command(
     if port is not None and not i_am_at_the_rig:
         raise InputError("option", "--port", port, "--i-am-at-the-rig with it: autotune flies a real rig through five "
                          "stages on its own; someone must be at the rig to stop it")  # fmt: skip
+    target = out or Path(f"autotune-{axis}")
     the_rig, the_spec = load_rig(rig), load_spec(spec)
 
     def say(line: str) -> None:
         console.print(line, markup=False, soft_wrap=True)
 
     try:
-        result = run_autotune(axis, the_rig, out, port=port, spec=the_spec, controller=controller, force=force, noise=noise,
+        result = run_autotune(axis, the_rig, target, port=port, spec=the_spec, controller=controller, force=force, noise=noise,
                               seed=seed, effort=effort, baudrate=baud, limits=SafetyLimits(silence=silence),
                               realtime=realtime, progress=say, notify=_notify)  # fmt: skip
     except StageFailed as exc:
-        console.print(f"FAILED at stage {exc.stage}: {exc.reason}; nothing was written to {out}", style="bold red",
+        console.print(f"FAILED at stage {exc.stage}: {exc.reason}; nothing was written to {target}", style="bold red",
                       markup=False, soft_wrap=True)  # fmt: skip
         raise typer.Exit(1) from None
-    say(f"wrote {out}: rig.toml, hold/, gains/ ({result.design.name}), excite.csv, verify.csv, identify.png, report.md")
+    say(f"wrote {target}: rig.toml, hold/, gains/ ({result.design.name}), excite.csv, verify.csv, identify.png, report.md")
 
 
 def check_options(axis: str, effort: float, seed: int, controller: str | None) -> None:

@@ -35,7 +35,7 @@ def command(
     from plant.errors import InputError
     from plant.rig import load_rig
     from runtime.profile import write_profile
-    from tuner.identify.excitation_profile import rig_excitation
+    from tuner.identify.excitation_profile import refuse_unstable, rig_excitation
     from tuner.outputs import FileOutput
 
     check_options(seed, duration, axis=axis, signal=signal, amplitude=amplitude)
@@ -43,6 +43,7 @@ def command(
     if path.is_dir():
         raise InputError(str(path), "(file)", str(path), "a profile file to write, not a directory")
     the_rig = load_rig(rig)
+    refuse_unstable(the_rig, axis)
     output = FileOutput(path, force=force)
     profile, peak = rig_excitation(the_rig, axis, signal, amplitude=amplitude, duration=duration, hold=hold, seed=seed)
     level = max(abs(v) for v in profile.excitations[axis])
@@ -50,11 +51,9 @@ def command(
         write_profile(partial, profile)
     say = functools.partial(console.print, markup=False)
     say(f"wrote {path}: {signal} on {axis}, up to {level:g} PWM, {duration:g} s after 1 s at rest ({len(profile.times)} rows)")
-    if peak is None:
-        say(f"the nominal {axis} model is open-loop unstable: play it under a stabilising design (tune deploy GAIN_FILE)")
-    else:
-        unit = "deg/s" if axis == "yaw" else "deg"
-        say(f"the nominal model predicts a peak |{axis}| of {math.degrees(peak):.1f} {unit}; play it with tune deploy --profile")
+    assert peak is not None  # an open-loop unstable axis was refused above
+    unit = "deg/s" if axis == "yaw" else "deg"
+    say(f"the nominal model predicts a peak |{axis}| of {math.degrees(peak):.1f} {unit}; play it with tune deploy --profile")
 
 
 def check_options(

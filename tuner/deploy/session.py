@@ -238,6 +238,10 @@ def _profile(choice: str | Path, session: dict[str, GainFile], duration: float |
                                  f"|yaw| below the rig's ±{math.degrees(ceiling):g} deg/s yaw-rate ceiling "
                                  "(rig file [safety] yaw_rate_ceiling) and the gyro's full scale")  # fmt: skip
         for axis, values in profile.excitations.items():
+            if axis not in session and any(v != 0.0 for v in values):
+                from tuner.identify.excitation_profile import refuse_unstable
+
+                refuse_unstable(rig, axis)  # open loop, an unstable axis leaves the envelope by itself
             worst = _worst(values)
             if abs(worst) > rig.u_max:
                 raise InputError(

@@ -19,7 +19,7 @@ from plant.rig import AXES, Rig
 from runtime.profile import Profile
 from runtime.safety import SafetyLimits
 
-__all__ = ["DEFAULT_PEAK", "QUIET", "SIGNALS", "excitation_profile", "predicted_peak", "rig_excitation"]
+__all__ = ["DEFAULT_PEAK", "QUIET", "SIGNALS", "excitation_profile", "predicted_peak", "refuse_unstable", "rig_excitation"]
 
 FloatArray = NDArray[np.float64]
 
@@ -149,3 +149,21 @@ def rig_excitation(
     scaled = _AMPLITUDE[axis] * DEFAULT_PEAK * envelope / peak
     profile = excitation_profile(axis, signal, rig.sample_time, amplitude=scaled, duration=duration, hold=hold, seed=seed)
     return profile, predicted_peak(rig, axis, profile)
+
+
+def refuse_unstable(rig: Rig, axis: str) -> None:
+    """Refuse an open-loop excitation of an axis whose nominal model is open-loop unstable (the inverted rig, Eq. 13).
+
+    Without a law such an axis leaves the envelope by itself, from any start, whatever the excitation; it is
+    identified in closed loop (`tune autotune`, or `tune identify --closed-loop GAIN_FILE`).
+    """
+    name, model = rig.nominal_model(axis)
+    unstable = [p for p in model.poles() if p.real >= 0.0]
+    if unstable:
+        pole = max(unstable, key=lambda p: p.real)
+        raise InputError(
+            rig.source, f"models.{axis}", f"{name} model with a pole at {pole.real:+.3g} 1/s",
+            f"an axis that is open-loop stable for an open-loop excitation: {axis} of rig {rig.name!r} leaves the envelope "
+            f"by itself without a law; identify it in closed loop: tune autotune --axis {axis} (or tune deploy GAIN_FILE "
+            "--profile ..., then tune identify --closed-loop GAIN_FILE)",
+        )  # fmt: skip
