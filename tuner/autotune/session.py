@@ -34,8 +34,9 @@ from plant import excitation
 from plant.errors import InputError
 from plant.rig import Rig, load_rig
 from runtime.loop import LoopConfig
-from runtime.profile import Profile, write_profile
+from runtime.profile import Profile, multistep, write_profile
 from runtime.safety import SafetyLimits
+from tuner.deploy.prediction import open_loop_stable
 from tuner.deploy.session import SessionResult, StepResult, deploy
 from tuner.design.job import run_design_job
 from tuner.gainfile import load_gain_file
@@ -80,7 +81,8 @@ HOLD = 2.0
 FAMILY = {"pitch": "lqr-ff", "roll": "lqr-ff", "yaw": "pi"}
 """The family designed by default, for the hold and the final design: the paper's (Fig. 17, §4)."""
 
-_OURS = {"rig.toml", "report.md", "excite.csv", "excite-profile.csv", "verify.csv", "identify.png", "hold", "gains"}
+_OURS = {"rig.toml", "report.md", "excite.csv", "excite-profile.csv", "verify.csv", "verify-profile.csv", "identify.png", "hold",
+         "gains"}  # fmt: skip
 
 
 def is_autotune_output(name: str) -> bool:
@@ -168,28 +170,35 @@ def run_autotune(
     family = controller or FAMILY[axis]
     target = DirectoryOutput(out, force=force, ours=is_autotune_output, command="tune autotune")
     fly = _Flight(port, noise, baudrate, limits, config, realtime, notify)
+    # an inverted rig's other tilt axis is unstable too: it is held by a design of its own in every flight
+    held = [a for a in ("pitch", "roll") if a != axis and not open_loop_stable(rig, a)]
+    plan = [(axis, family), *((a, FAMILY[a]) for a in held)]
     with target.staged() as stage:
-        say(f"hold: designing {axis} {family} on the {rig.nominal_model(axis)[0]} model of rig {rig.name!r}")
-        hold = _design("hold", rig, the_spec, axis, family, stage / "hold", seed, effort)
-        say(f"hold: {hold.name} passes the spec on rig {rig.name!r}'s uncertainty set")
+        also = f" (and {', '.join(held)}: open-loop unstable, held in every flight)" if held else ""
+        say(f"hold: designing {axis} {family} on the {rig.nominal_model(axis)[0]} model of rig {rig.name!r}{also}")
+        holds = _design("hold", rig, the_spec, plan, stage / "hold", seed, effort)
+        hold = holds[0]
+        say(f"hold: {', '.join(h.name for h in holds)} pass the spec on rig {rig.name!r}'s uncertainty set")
 
         profile = write_profile(stage / "excite-profile.csv", excitation_reference(axis, rig.sample_time, seed=seed))
         level, _, duration = EXCITATION[axis]
         unit, scale = ("deg/s", math.degrees(level)) if axis == "yaw" else ("deg", math.degrees(level))
         say(f"excite: {hold.name} holds the rig {HOLD:g} s, then a reference PRBS of ±{scale:g} {unit} for {duration:g} s")
-        fly("excite", [hold], rig, profile, stage / "excite.csv", say)
+        fly("excite", holds, rig, profile, stage / "excite.csv", say)
 
         say(f"identify: closed-loop instrumental variables on excite.csv under {hold.name}")
         ident, identified = _identify(axis, rig, stage, out, hold)
         say(f"identify: {_model_line(ident)}; closed-loop fit {ident.estimation.fit:.1f} %")
 
         say(f"design: {axis} {family} on the identified model and its range")
-        design = _design("design", identified, the_spec, axis, family, stage / "gains", seed, effort)
-        say(f"design: {design.name} passes the spec on the identified rig's uncertainty set")
+        designs = _design("design", identified, the_spec, plan, stage / "gains", seed, effort)
+        design = designs[0]
+        say(f"design: {', '.join(d.name for d in designs)} pass the spec on the identified rig's uncertainty set")
 
-        say(f"verify: {design.name} flies the spec's step profile")
-        session = fly("verify", [design], identified, "steps", stage / "verify.csv", say, simulated=rig)
         req = the_spec.requirements(axis)
+        step_profile = write_profile(stage / "verify-profile.csv", multistep({axis: (req.step, req.horizon)}))
+        say(f"verify: {design.name} flies the spec's step profile on {axis}")
+        session = fly("verify", designs, identified, step_profile, stage / "verify.csv", say, simulated=rig)
         verdicts = [bool(passes(np.array([s.measured[m] for m in METRICS]), req)) for s in session.steps]
         flown = read_record(stage / "verify.csv", axis)
         validation = closed_loop_comparison(ident.model, flown, load_gain_file(design), identified)
@@ -214,13 +223,16 @@ def run_autotune(
 # ---------------------------------------------------------------------- stages
 
 
-def _design(stage: str, rig: Rig, spec: Spec, axis: str, family: str, where: Path, seed: int, effort: float) -> Path:
-    """The design job of one axis and family into ``where``: its gain file, which must pass."""
-    job = run_design_job(rig, spec, [(axis, family)], where, seed=seed, effort=effort, jobs=1)
-    if not job.all_pass:
-        binding = job.recommended[axis].assessment.binding
-        raise StageFailed(stage, f"no {family} design passes the spec on rig {rig.name!r}'s uncertainty set (binding: {binding})")
-    return job.gain_files[0]
+def _design(stage: str, rig: Rig, spec: Spec, plan: list[tuple[str, str]], where: Path, seed: int, effort: float) -> list[Path]:
+    """The design job of ``plan`` (axis, family) into ``where``: its gain files in plan order, which must all pass."""
+    job = run_design_job(rig, spec, plan, where, seed=seed, effort=effort, jobs=1)
+    for axis, family in plan:
+        chosen = job.recommended[axis]
+        if not chosen.assessment.passed:
+            binding = chosen.assessment.binding
+            raise StageFailed(stage, f"no {axis} {family} design passes the spec on rig {rig.name!r}'s uncertainty set "
+                              f"(binding: {binding})")  # fmt: skip
+    return job.gain_files
 
 
 def _identify(axis: str, rig: Rig, stage: Path, out: Path, hold: Path) -> tuple[Identification, Rig]:
