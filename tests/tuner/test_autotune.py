@@ -28,6 +28,7 @@ import pytest
 from plant.rig import load_rig
 from plant.simulator import MPU6050_NOISE
 from runtime.protocol import RigState
+from runtime.realtime import PRIORITY, raised_priority
 from runtime.runlog import read_log
 from runtime.virtual_rig import VirtualRig, parse_injection
 from tuner.judge.spec import load_spec
@@ -44,6 +45,17 @@ INVERTED_SPEC = ROOT / "examples" / "specs" / "inverted.toml"
 def autotune(*args: str, cwd: Path) -> subprocess.CompletedProcess[str]:
     cmd = [sys.executable, "-m", "tuner", "autotune", "--effort", "0.05", *args]
     return subprocess.run(cmd, capture_output=True, text=True, env=ENV, cwd=cwd, timeout=1800, check=False)
+
+
+def started_rig(rig_file: Path | str, *injections: str) -> VirtualRig:
+    """The virtual rig in a thread of this process, at the priority `tune virtual-rig` takes (one below the loop's).
+
+    Only the rig's thread keeps it: the test's own thread is back to normal before autotune (and its design
+    searches) is started, so nothing but the rig and the loop runs real-time.
+    """
+    rig, faults = load_rig(rig_file), tuple(parse_injection(i) for i in injections)
+    with raised_priority(PRIORITY - 1):  # a thread inherits its creator's policy
+        return VirtualRig(rig, noise=MPU6050_NOISE, watchdog=SLACK, injections=faults).start()
 
 
 def held_up(stdout: str) -> float:
@@ -86,7 +98,7 @@ def test_on_the_virtual_rig_autotune_recovers_a_plant_30_percent_off_within_5_pe
 ) -> None:
     true = tmp_path / "true.toml"
     true.write_text((ROOT / "plant" / "rigs" / "paper.toml").read_text().replace(PAPER_PITCH, OFF))
-    vr = VirtualRig(load_rig(true), noise=MPU6050_NOISE, watchdog=SLACK).start()
+    vr = started_rig(true)
     try:  # autotune is given the paper's rig file: Eq. 15, 30 % off the plant the virtual rig plays
         run = autotune("--axis", "pitch", "--port", vr.path, "--i-am-at-the-rig", "--silence", str(SLACK), "--out", "out",
                        cwd=tmp_path)  # fmt: skip
@@ -125,9 +137,7 @@ def test_an_open_loop_excitation_of_the_inverted_rig_is_refused_with_its_reason(
 def test_a_fault_during_identification_stops_the_rig_safely_and_leaves_nothing_written(
     tmp_path: Path, kind: str, fault: str
 ) -> None:
-    rig = load_rig("paper")
-    # 8 s after ARM: past the ramp and the spin check, a few seconds into the excitation's PRBS
-    vr = VirtualRig(rig, noise=MPU6050_NOISE, watchdog=SLACK, injections=(parse_injection(f"{kind}@8"),)).start()
+    vr = started_rig("paper", f"{kind}@8")  # 8 s after ARM: past the ramp and the spin check, into the excitation
     try:
         run = autotune("--axis", "pitch", "--port", vr.path, "--i-am-at-the-rig", "--silence", str(SLACK), "--out", "out",
                        cwd=tmp_path)  # fmt: skip

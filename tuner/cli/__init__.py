@@ -49,7 +49,7 @@ SUMMARIES = {
     "export": "Export a gain file as python-control objects, a MATLAB .mat, JSON matrices or a C header.",
     "identify": "Identify transfer-function models and their uncertainty from run logs; write them into a rig file.",
     "serve": "Serve the commands as jobs over HTTP, with a job store, live progress and a web page.",
-    "submit": "Run a command (design, evaluate, sweep, excite, identify) as a job of a tune serve service.",
+    "submit": "Run a command (design, evaluate, sweep, excite, identify, autotune) as a job of a tune serve service.",
     "sweep": "Monte Carlo robustness sweep of gain files: yield, per-requirement yield, worst cases, plots.",
     "virtual-rig": "Simulate the rig on a pseudo-terminal, speaking the wire protocol, for tune deploy --port.",
 }
