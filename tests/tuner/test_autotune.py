@@ -93,6 +93,7 @@ def steps_pass(log_path: Path) -> list[bool]:
     return verdicts
 
 
+@pytest.mark.slow
 def test_on_the_virtual_rig_autotune_recovers_a_plant_30_percent_off_within_5_percent_and_passes_every_step(
     tmp_path: Path,
 ) -> None:
@@ -113,6 +114,7 @@ def test_on_the_virtual_rig_autotune_recovers_a_plant_30_percent_off_within_5_pe
     assert len(verdicts) == 4 and all(verdicts), verdicts
 
 
+@pytest.mark.slow
 def test_on_the_simulated_inverted_rig_autotune_identifies_the_unstable_plant_and_its_design_passes(tmp_path: Path) -> None:
     rig = load_rig(INVERTED)
     _, plant = rig.nominal_model("pitch")
@@ -133,14 +135,26 @@ def test_an_open_loop_excitation_of_the_inverted_rig_is_refused_with_its_reason(
     assert not (tmp_path / "p.csv").exists()
 
 
+@pytest.fixture(scope="module")
+def holding(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A holding design of the paper rig's pitch as autotune's hold stage makes it (the design job, --effort 0.05)."""
+    from tuner.design.job import run_design_job
+
+    out = tmp_path_factory.mktemp("hold") / "hold"
+    job = run_design_job(load_rig("paper"), load_spec(None), [("pitch", "lqr-ff")], out, effort=0.05, jobs=1)
+    assert job.all_pass
+    return job.gain_files[0]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize(("kind", "fault"), [("nan", "bad_sample"), ("stall", "sensor_silence")])
 def test_a_fault_during_identification_stops_the_rig_safely_and_leaves_nothing_written(
-    tmp_path: Path, kind: str, fault: str
+    tmp_path: Path, holding: Path, kind: str, fault: str
 ) -> None:
     vr = started_rig("paper", f"{kind}@8")  # 8 s after ARM: past the ramp and the spin check, into the excitation
-    try:
-        run = autotune("--axis", "pitch", "--port", vr.path, "--i-am-at-the-rig", "--silence", str(SLACK), "--out", "out",
-                       cwd=tmp_path)  # fmt: skip
+    try:  # the holding design given (--hold): designed once for both faults
+        run = autotune("--axis", "pitch", "--port", vr.path, "--i-am-at-the-rig", "--silence", str(SLACK), "--hold",
+                       str(holding), "--out", "out", cwd=tmp_path)  # fmt: skip
     finally:
         vr.stop()
     judge_only_what_was_scheduled(vr, run.stdout)
@@ -150,6 +164,12 @@ def test_a_fault_during_identification_stops_the_rig_safely_and_leaves_nothing_w
     assert sorted(p.name for p in tmp_path.iterdir()) == []  # no output set, no staging directory, no partial log
     if kind == "nan":  # the rig itself confirmed the disarm: motors off
         assert vr.rig_state == RigState.DISARMED and vr.outputs == (0.0, 0.0, 0.0, 0.0)
+
+
+def test_a_holding_design_for_another_axis_is_refused_before_anything_flies(tmp_path: Path, holding: Path) -> None:
+    run = autotune("--axis", "roll", "--sim", "--hold", str(holding), "--out", "out", cwd=tmp_path)
+    assert run.returncode == 2 and run.stderr.count("\n") == 1 and "--hold" in run.stderr and "roll" in run.stderr
+    assert not (tmp_path / "out").exists() and "excite:" not in run.stdout
 
 
 def test_over_a_port_autotune_refuses_without_i_am_at_the_rig(tmp_path: Path) -> None:

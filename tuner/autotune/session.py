@@ -24,7 +24,8 @@ a failed or interrupted autotune leaves ``out`` as it was.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import shutil
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -141,6 +142,7 @@ def run_autotune(
     realtime: bool = True,
     progress: Callable[[str], None] | None = None,
     notify: Callable[[str, str], None] | None = None,
+    hold_files: Sequence[Path] = (),
 ) -> AutotuneResult:
     """Run every stage on ``rig`` (the simulator of it, or the rig on ``port``) and write the set into ``out``.
 
@@ -157,6 +159,8 @@ def run_autotune(
     effort : the design searches' budget (:func:`tuner.design.job.run_design_job`)
     limits, config, baudrate, realtime, notify : as :func:`tuner.deploy.session.deploy` takes them
     progress : called with one line per stage as it starts and ends
+    hold_files : holding designs to fly instead of designing them (`--hold`), one per axis held; each is judged
+        afresh on ``rig`` before it flies, as `tune deploy` judges a gain file
 
     Raises
     ------
@@ -173,10 +177,16 @@ def run_autotune(
     # an inverted rig's other tilt axis is unstable too: it is held by a design of its own in every flight
     held = [a for a in ("pitch", "roll") if a != axis and not open_loop_stable(rig, a)]
     plan = [(axis, family), *((a, FAMILY[a]) for a in held)]
+    given = _given_holds(hold_files, [a for a, _ in plan])
     with target.staged() as stage:
         also = f" (and {', '.join(held)}: open-loop unstable, held in every flight)" if held else ""
-        say(f"hold: designing {axis} {family} on the {rig.nominal_model(axis)[0]} model of rig {rig.name!r}{also}")
-        holds = _design("hold", rig, the_spec, plan, stage / "hold", seed, effort)
+        if given:
+            (stage / "hold").mkdir()
+            holds = [Path(shutil.copy2(given[a], stage / "hold" / given[a].name)) for a, _ in plan]
+            say(f"hold: {', '.join(str(given[a]) for a, _ in plan)} (--hold){also}")
+        else:
+            say(f"hold: designing {axis} {family} on the {rig.nominal_model(axis)[0]} model of rig {rig.name!r}{also}")
+            holds = _design("hold", rig, the_spec, plan, stage / "hold", seed, effort)
         hold = holds[0]
         say(f"hold: {', '.join(h.name for h in holds)} pass the spec on rig {rig.name!r}'s uncertainty set")
 
@@ -221,6 +231,17 @@ def run_autotune(
 
 
 # ---------------------------------------------------------------------- stages
+
+
+def _given_holds(paths: Sequence[Path], axes: list[str]) -> dict[str, Path]:
+    """``--hold`` gain files by axis: none, or exactly one for each axis autotune holds (judged later, by deploy)."""
+    if not paths:
+        return {}
+    files = {load_gain_file(p).axis: Path(p) for p in paths}
+    if len(files) != len(paths) or set(files) != set(axes):
+        given = ", ".join(f"{p} ({load_gain_file(p).axis})" for p in paths)
+        raise InputError("option", "--hold", given, f"one gain file for each axis held: {', '.join(axes)}")
+    return files
 
 
 def _design(stage: str, rig: Rig, spec: Spec, plan: list[tuple[str, str]], where: Path, seed: int, effort: float) -> list[Path]:

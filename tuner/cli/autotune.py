@@ -38,6 +38,14 @@ def command(
         float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s (0 < s <= 1).")
     ] = 0.05,
     force: Annotated[bool, typer.Option("--force", help="Replace an earlier tune autotune set in --out.")] = False,
+    hold: Annotated[
+        list[Path] | None,
+        typer.Option(
+            metavar="GAIN_FILE",
+            help="Fly this holding design instead of designing one (one per axis held; "
+            "judged afresh on the rig before it flies). Repeatable.",
+        ),
+    ] = None,
 ) -> None:
     """Tune one axis from the rig file's model to verified gains, in closed loop; exit 1 if a stage fails.
 
@@ -70,7 +78,7 @@ def command(
     try:
         result = run_autotune(axis, the_rig, target, port=port, spec=the_spec, controller=controller, force=force, noise=noise,
                               seed=seed, effort=effort, baudrate=baud, limits=SafetyLimits(silence=silence),
-                              realtime=realtime, progress=say, notify=_notify)  # fmt: skip
+                              realtime=realtime, progress=say, notify=_notify, hold_files=hold or [])  # fmt: skip
     except StageFailed as exc:
         console.print(f"FAILED at stage {exc.stage}: {exc.reason}; nothing was written to {target}", style="bold red",
                       markup=False, soft_wrap=True)  # fmt: skip

@@ -13,8 +13,9 @@ signals alone: the instruments of :func:`plant.identify_closed_loop.identify_clo
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -37,7 +38,11 @@ __all__ = [
     "identify_closed_loop_record",
     "loop_record",
     "noise_free_loop",
+    "on_ticks",
 ]
+
+if TYPE_CHECKING:
+    from tuner.identify.identification import Record
 
 FloatArray = NDArray[np.float64]
 
@@ -57,8 +62,8 @@ def loop_record(path: str | Path, axis: str, gf: GainFile, rig: Rig) -> LoopReco
     """The reference and the excitation added after the law, on the run rows of the log (those identification reads)."""
     from tuner.identify.identification import read_record
 
-    refs = read_record(path, axis, input_column=f"ref_{axis}", output_column=f"demand_{axis}")
-    commands = read_record(path, axis)
+    refs = on_ticks(read_record(path, axis, input_column=f"ref_{axis}", output_column=f"demand_{axis}"), rig, hold=True)
+    commands = on_ticks(read_record(path, axis), rig)
     u_max = min(gf.u_max, rig.u_max)
     law_output = np.clip(refs.output, -u_max, u_max)
     return LoopRecord(refs.command, commands.command - law_output)
@@ -79,8 +84,13 @@ def centred_attitude(path: str | Path, axis: str, rig: Rig, logged: FloatArray) 
 
     log = read_log(path)
     run = log["phase"] == "run"
-    rate = np.asarray(log[f"{axis}_rate"], dtype=float)[run]
-    accel = np.column_stack([np.asarray(log[f"accel_{c}"], dtype=float)[run] for c in "xyz"])
+    t = np.asarray(log["t"], dtype=float)[run]
+    if t.size < 2:
+        return logged
+    k = np.round((t - t[0]) / rig.sample_time)
+    grid = np.arange(k[-1] + 1)  # the ticks on_ticks fills: a missed one's rate and accelerometer interpolated
+    rate = np.interp(grid, k, np.asarray(log[f"{axis}_rate"], dtype=float)[run])
+    accel = np.column_stack([np.interp(grid, k, np.asarray(log[f"accel_{c}"], dtype=float)[run]) for c in "xyz"])
     if rate.size != logged.size or not (np.all(np.isfinite(rate)) and np.all(np.isfinite(accel))):
         return logged
     measured = np.array([getattr(accel_attitude((float(a[0]), float(a[1]), float(a[2]))), axis) for a in accel])
@@ -91,6 +101,42 @@ def centred_attitude(path: str | Path, axis: str, rig: Rig, logged: FloatArray) 
     for k in range(1, out.size):
         out[k] = a * (out[k - 1] + 0.5 * (rate[k - 1] + rate[k]) * dt) + (1.0 - a) * measured[k]
     return out
+
+
+MISSED = 0.01
+"""Largest share of a run's ticks the loop may have missed (overruns) for the run to be identified."""
+
+LONGEST_GAP = 5
+"""Most consecutive ticks a run may have missed for it to be identified."""
+
+
+def on_ticks(record: Record, rig: Rig, *, hold: bool = False) -> Record:
+    """``record`` on every tick from its first to its last: a tick the loop missed (an overrun) filled in.
+
+    A real-time loop held up past a deadline skips that tick: no row is logged, no command is sent, and the rig
+    holds its last one. So the command of a missed tick is the previous tick's (zero-order hold, what the
+    rig did); the output is interpolated between its neighbours (``hold``: held too, for a reference or a
+    demand). A run with more than :data:`MISSED` of its ticks missed, or :data:`LONGEST_GAP` in a row, is
+    refused: it measured the machine more than the rig.
+    """
+    ts = rig.sample_time
+    k = np.round((record.t - record.t[0]) / ts).astype(int)
+    ticks = int(k[-1]) + 1
+    if ticks == k.size:
+        return record
+    gaps = np.diff(k)
+    missed = ticks - k.size
+    if missed > MISSED * ticks or np.any(gaps > LONGEST_GAP + 1) or np.any(gaps < 1):
+        raise InputError(
+            record.source, "t", f"{missed} of {ticks} ticks missed (the longest gap {int(gaps.max()) - 1})",
+            f"a run whose loop kept its deadlines: at most {100 * MISSED:g} % of the ticks missed, {LONGEST_GAP} in a row "
+            "(a machine busy enough to miss more holds up the rig's loop too: fly it again on a quieter one)",
+        )  # fmt: skip
+    grid = np.arange(ticks)
+    before = np.searchsorted(k, grid, side="right") - 1
+    output = record.output[before] if hold else np.interp(grid, k, record.output)
+    lines = tuple(record.lines[i] for i in before) if record.lines else ()
+    return replace(record, t=record.t[0] + grid * ts, command=record.command[before], output=output, lines=lines)
 
 
 def closed_loop_gain_file(path: str | Path, axis: str, rig: Rig) -> GainFile:

@@ -315,8 +315,9 @@ def _closed_loop_record(
     record: Record, gf: GainFile, axis: str, rig: Rig, output_column: str | None
 ) -> tuple[Record, FloatArray, NoiseFree]:
     """The record with the filter's half-sample lead removed from its angle, the actuator's output, the noise-free loop."""
-    from tuner.identify.closed_loop import centred_attitude, loop_record, noise_free_loop
+    from tuner.identify.closed_loop import centred_attitude, loop_record, noise_free_loop, on_ticks
 
+    record = on_ticks(record, rig)
     with _about(record):
         loop = noise_free_loop(gf, rig, axis, loop_record(record.source, axis, gf, rig))
         force = actuator_output(record.command, rig.actuator(axis), _sample_time(record))

@@ -107,3 +107,21 @@ def test_a_log_without_the_loops_columns_is_one_line(tmp_path: Path, column: str
     with pytest.raises(InputError) as err:
         identify_logs(log, "pitch", load_rig("paper"), closed_loop=gain_file)
     assert err.value.field == column
+
+
+def test_ticks_the_loop_missed_are_filled_and_too_many_refused(tmp_path: Path) -> None:
+    """A real-time loop held up past a deadline skips a tick (no row): a few are filled in, a long gap is refused."""
+    gain_file, log = fly(off_rig(), {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, tmp_path)
+    lines = log.read_text().splitlines()
+    run = [i for i, line in enumerate(lines) if ",run," in line]
+    skipped = {run[300], run[700], run[701], run[1100]}  # overruns: one tick, two in a row, one
+    log.write_text("\n".join(line for i, line in enumerate(lines) if i not in skipped) + "\n")
+    m = identify_logs(log, "pitch", load_rig("paper"), closed_loop=gain_file).model
+    assert max(errors((*m.num, *m.den[1:]), (78.0, 3.3, 17.68))) < 0.05, (m.num, m.den)
+    gap = set(run[500:510])
+    log.write_text("\n".join(line for i, line in enumerate(lines) if i not in gap) + "\n")
+    from plant.errors import InputError
+
+    with pytest.raises(InputError) as err:
+        identify_logs(log, "pitch", load_rig("paper"), closed_loop=gain_file)
+    assert err.value.field == "t" and "10 of" in str(err.value.value)
