@@ -62,7 +62,14 @@ def loop_record(path: str | Path, axis: str, gf: GainFile, rig: Rig) -> LoopReco
     """The reference and the excitation added after the law, on the run rows of the log (those identification reads)."""
     from tuner.identify.identification import read_record
 
-    refs = on_ticks(read_record(path, axis, input_column=f"ref_{axis}", output_column=f"demand_{axis}"), rig, hold=True)
+    try:
+        logged = read_record(path, axis, input_column=f"ref_{axis}", output_column=f"demand_{axis}")
+    except InputError as exc:
+        if exc.field != f"demand_{axis}" or exc.value != "nan":
+            raise
+        expected = f"the law's demand on every run row: a log of a run under {gf.source} (this one ran {axis} without a law)"
+        raise InputError(exc.source, exc.field, exc.value, expected) from None
+    refs = on_ticks(logged, rig, hold=True)
     commands = on_ticks(read_record(path, axis), rig)
     u_max = min(gf.u_max, rig.u_max)
     law_output = np.clip(refs.output, -u_max, u_max)

@@ -89,10 +89,12 @@ def test_tune_identify_closed_loop_writes_the_rig_file_and_refuses_another_axis_
     model = data["models"]["pitch"]["identified"]
     assert max(errors((*model["num"], *model["den"][1:]), (78.0, 3.3, 17.68))) < 0.05
     assert data["identification"]["pitch"]["method"] == "closed-loop instrumental variables"
-    roll = write_gain_file(tmp_path / "roll.json", GainFile("roll", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0}, {}))
+    roll_law = GainFile("roll", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, {})
+    roll = write_gain_file(tmp_path / "roll.json", roll_law)
     refused = subprocess.run([sys.executable, "-m", "tuner", "identify", str(log), "--axis", "pitch", "--closed-loop",
                               str(roll)], capture_output=True, text=True, env=env, cwd=tmp_path, check=False)  # fmt: skip
-    assert refused.returncode == 2 and refused.stderr.count("\n") == 1 and "roll.json" in refused.stderr
+    assert refused.returncode == 2 and refused.stderr.count("\n") == 1
+    assert "roll.json: axis = 'roll'" in refused.stderr
 
 
 @pytest.mark.parametrize("column", ["ref_pitch", "demand_pitch"])
@@ -125,3 +127,17 @@ def test_ticks_the_loop_missed_are_filled_and_too_many_refused(tmp_path: Path) -
     with pytest.raises(InputError) as err:
         identify_logs(log, "pitch", load_rig("paper"), closed_loop=gain_file)
     assert err.value.field == "t" and "10 of" in str(err.value.value)
+
+
+def test_an_open_loop_log_given_a_law_says_it_ran_without_one(tmp_path: Path) -> None:
+    law = GainFile("pitch", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, {})
+    gain_file = write_gain_file(tmp_path / "law.json", law)
+    clock = LockstepClock()
+    profile = Profile((0.0, 1.0, 2.0), 3.0, excitations={"pitch": (0.0, 1.0, -1.0)})
+    log = tmp_path / "open.csv"
+    Loop(SimRig(load_rig("paper"), clock), clock, {}, profile, log=RunLog(log), config=LoopConfig(sample_time=0.01)).run()
+    from plant.errors import InputError
+
+    with pytest.raises(InputError) as err:
+        identify_logs(log, "pitch", load_rig("paper"), closed_loop=gain_file)
+    assert err.value.field == "demand_pitch" and "without a law" in err.value.expected
