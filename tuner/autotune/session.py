@@ -188,7 +188,7 @@ def run_autotune(
             say(f"hold: designing {axis} {family} on the {rig.nominal_model(axis)[0]} model of rig {rig.name!r}{also}")
             holds = _design("hold", rig, the_spec, plan, stage / "hold", seed, effort)
         hold = holds[0]
-        say(f"hold: {', '.join(h.name for h in holds)} pass the spec on rig {rig.name!r}'s uncertainty set")
+        say(f"hold: {', '.join(h.name for h in holds)} {_passes(holds)} the spec on rig {rig.name!r}'s uncertainty set")
 
         profile = write_profile(stage / "excite-profile.csv", excitation_reference(axis, rig.sample_time, seed=seed))
         level, _, duration = EXCITATION[axis]
@@ -203,7 +203,7 @@ def run_autotune(
         say(f"design: {axis} {family} on the identified model and its range")
         designs = _design("design", identified, the_spec, plan, stage / "gains", seed, effort)
         design = designs[0]
-        say(f"design: {', '.join(d.name for d in designs)} pass the spec on the identified rig's uncertainty set")
+        say(f"design: {', '.join(d.name for d in designs)} {_passes(designs)} the spec on the identified rig's uncertainty set")
 
         req = the_spec.requirements(axis)
         step_profile = write_profile(stage / "verify-profile.csv", multistep({axis: (req.step, req.horizon)}))
@@ -231,6 +231,10 @@ def run_autotune(
 
 
 # ---------------------------------------------------------------------- stages
+
+
+def _passes(files: Sequence[Path]) -> str:
+    return "passes" if len(files) == 1 else "pass"
 
 
 def _given_holds(paths: Sequence[Path], axes: list[str]) -> dict[str, Path]:
