@@ -189,3 +189,32 @@ def test_a_serve_job_of_autotune_runs_on_the_simulator_and_takes_no_port(tmp_pat
     with pytest.raises(InputError, match="--effort"):
         prepare("autotune", {"axis": "pitch", "effort": 2.0}, [], tmp_path, "0")
     assert math.isfinite(job.options["seed"])
+
+
+@pytest.mark.slow
+def test_an_autotune_job_of_tune_serve_runs_on_the_simulator_and_serves_the_set(tmp_path: Path) -> None:
+    """The real app on a real dask LocalCluster (one worker) and the real `tune autotune` in its task."""
+    import json
+    import time
+
+    from fastapi.testclient import TestClient
+
+    from tuner.serve.app import Settings, create_app
+
+    app = create_app(Settings(data=tmp_path / "serve", workers=1))
+    with TestClient(app, base_url="http://127.0.0.1:8765") as client:
+        options = {"axis": "pitch", "effort": 0.05}
+        reply = client.post("/api/jobs/autotune", files=[("options", (None, json.dumps(options)))])
+        assert reply.status_code == 201, reply.text
+        job_id = reply.json()["job"]["id"]
+        deadline = time.monotonic() + 1800.0
+        while (job := client.get(f"/api/jobs/{job_id}").json())["state"] not in ("done", "failed", "cancelled"):
+            assert time.monotonic() < deadline, job
+            time.sleep(1.0)
+        assert job["state"] == "done" and job["exit_code"] == 0, client.get(f"/api/jobs/{job_id}/log/stdout").text
+        served = {a["path"]: a["url"] for a in client.get(f"/api/jobs/{job_id}/artifacts").json()}
+        assert {"rig.toml", "report.md", "gains/pitch-lqr-ff.json", "hold/pitch-lqr-ff.json", "verify.csv"} <= set(served)
+        (tmp_path / "rig.toml").write_text(client.get(served["rig.toml"]).text)
+        assert max(coefficient_errors(tmp_path / "rig.toml", (60.0, 3.3, 13.6))) < 0.05  # the paper rig's Eq. 15
+        stdout = client.get(f"/api/jobs/{job_id}/log/stdout").text
+        assert "verify: 4 of 4 steps pass the spec" in stdout and "--sim" in job["argv"] and "--port" not in job["argv"]
