@@ -38,7 +38,9 @@ from numpy.typing import NDArray
 
 from plant.errors import InputError
 from plant.identify import Identified, coloured_noise_std, fit_percent, identify, relative_uncertainty, simulate
+from plant.identify_closed_loop import NoiseFree
 from plant.rig import AXES, Actuator, Rig
+from tuner.gainfile import GainFile
 
 __all__ = [
     "DEFAULT_K_SIGMA",
@@ -49,6 +51,7 @@ __all__ = [
     "Record",
     "actuator_output",
     "check_spread_options",
+    "closed_loop_comparison",
     "identify_logs",
     "model_text",
     "read_record",
@@ -213,6 +216,7 @@ class Identification:
     validation: Comparison | None
     k_sigma: float
     min_spread: float = DEFAULT_MIN_SPREAD  #: floor of every relative half-range, see :data:`DEFAULT_MIN_SPREAD`
+    closed_loop: str | None = None  #: the gain file of the law the log ran under (closed-loop IV), None: open loop
 
     @property
     def spreads(self) -> dict[str, float]:
@@ -232,6 +236,7 @@ def identify_logs(
     delay: int | None = None,
     k_sigma: float = DEFAULT_K_SIGMA,
     min_spread: float = DEFAULT_MIN_SPREAD,
+    closed_loop: str | Path | None = None,
 ) -> Identification:
     """Identify ``axis`` from the run log ``log`` and, if given, cross-validate on the log ``validate``.
 
@@ -246,10 +251,15 @@ def identify_logs(
         command logged on a tick drives the motors ``delay`` ticks later)
     k_sigma : standard deviations each side of the estimate in :attr:`Identification.spreads`
     min_spread : smallest relative half-range in :attr:`Identification.spreads` (0.05 is ±5 %)
+    closed_loop : the gain file of the law ``log`` (and ``validate``) ran under: identified by closed-loop
+        instrumental variables (:mod:`tuner.identify.closed_loop`), predictions are the noise-free closed loop's
     """
     check_spread_options(k_sigma, min_spread)
     record = read_record(log, axis, input_column=input_column, output_column=output_column)
     lag = rig.delay if delay is None else delay
+    if closed_loop is not None:
+        return _identify_closed_loop(record, closed_loop, axis, rig, order, lag, validate, input_column, output_column,
+                                     k_sigma, min_spread)  # fmt: skip
     with _about(record):
         if np.ptp(record.command) == 0.0:
             raise InputError(record.source, "u", f"constant {record.command[0]:g}", "a varying excitation (tune excite)")
@@ -270,6 +280,65 @@ def identify_logs(
             predicted = simulate(model, other.t, f_other, source=other.source)
             validation = Comparison(other, f_other, predicted, fit_percent(other.output, predicted))
     return Identification(axis, rig, model, estimation, validation, k_sigma, min_spread)
+
+
+def _identify_closed_loop(
+    record: Record,
+    gain_file: str | Path,
+    axis: str,
+    rig: Rig,
+    order: int | None,
+    lag: int,
+    validate: str | Path | None,
+    input_column: str | None,
+    output_column: str | None,
+    k_sigma: float,
+    min_spread: float,
+) -> Identification:
+    """:func:`identify_logs` of a log taken under the law of ``gain_file`` (:mod:`tuner.identify.closed_loop`)."""
+    from tuner.identify.closed_loop import closed_loop_gain_file, identify_closed_loop_record
+
+    gf = closed_loop_gain_file(gain_file, axis, rig)
+    rec, force, loop = _closed_loop_record(record, gf, axis, rig, output_column)
+    with _about(rec):
+        n = (1 if axis == "yaw" else 2) if order is None else order
+        model = identify_closed_loop_record(rec.t, force, rec.output, n, loop, rig, axis, delay=lag, source=rec.source)
+    estimation = closed_loop_comparison(model, record, gf, rig, output_column=output_column)
+    validation = None
+    if validate is not None:
+        other = read_record(validate, axis, input_column=input_column, output_column=output_column)
+        validation = closed_loop_comparison(model, other, gf, rig, output_column=output_column)
+    return Identification(axis, rig, model, estimation, validation, k_sigma, min_spread, str(gain_file))
+
+
+def _closed_loop_record(
+    record: Record, gf: GainFile, axis: str, rig: Rig, output_column: str | None
+) -> tuple[Record, FloatArray, NoiseFree]:
+    """The record with the filter's half-sample lead removed from its angle, the actuator's output, the noise-free loop."""
+    from tuner.identify.closed_loop import centred_attitude, loop_record, noise_free_loop, on_ticks
+
+    record = on_ticks(record, rig)
+    with _about(record):
+        loop = noise_free_loop(gf, rig, axis, loop_record(record.source, axis, gf, rig))
+        force = actuator_output(record.command, rig.actuator(axis), _sample_time(record))
+        if axis != "yaw" and output_column is None:
+            record = replace(record, output=centred_attitude(record.source, axis, rig, record.output))
+    return record, force, loop
+
+
+def closed_loop_comparison(
+    model: Identified, record: Record, gf: GainFile, rig: Rig, *, output_column: str | None = None
+) -> Comparison:
+    """``model`` closed in ``gf``'s law and driven by ``record``'s reference and excitation, beside the record.
+
+    The record must come from a run of that law (its log's ``ref_<axis>`` and ``demand_<axis>`` columns);
+    `tune autotune` sets the new design's verification flight beside the identified model's prediction so.
+    """
+    from tuner.identify.closed_loop import closed_loop_fit
+
+    rec, force, loop = _closed_loop_record(record, gf, gf.axis, rig, output_column)
+    predicted, fit = closed_loop_fit(model, loop, rec.output)
+    return Comparison(rec, force, predicted, fit)
 
 
 def model_text(axis: str, model: Identified) -> str:
