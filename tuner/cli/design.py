@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, progress_console
+
+if TYPE_CHECKING:
+    from tuner.design.tuned import Design
+    from tuner.judge.spec import Spec
 
 
 def command(
@@ -79,6 +85,7 @@ def command(
     """Tune every asked axis and controller; exit 0 only if every axis has a passing design (and every --settling or
     --objective goal is met), 1 otherwise."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.text import Text
 
     from plant.rig import AXES, load_rig
     from plant.uncertainty import judged_spreads
@@ -86,6 +93,7 @@ def command(
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
     from tuner.design.knob import check_settling
     from tuner.design.mpc_design import check_axis
+    from tuner.design.recommend_text import headline, verdict
     from tuner.gains_text import gains_text
     from tuner.judge.report import Row, rich_table
     from tuner.judge.safe_steps import check_steps
@@ -115,26 +123,33 @@ def command(
             family(c, a, the_rig)
     for warning in check_steps(the_spec, the_rig, axes, force=force):  # a step in degrees, before minutes of work
         print(f"tune: warning (--force): {warning}", file=sys.stderr)
+    heartbeat = None if console.is_terminal else _heartbeat(len(plan), the_spec)  # `tune design > log`: a line a design
+    if heartbeat is not None:
+        console.print(f"tune design: {len(plan)} design{'s' if len(plan) > 1 else ''} to tune; a line as each is done")
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
                   console=progress_console, transient=True, disable=not progress_console.is_terminal) as bar:  # fmt: skip
         task = bar.add_task("tuning", total=len(plan))
         job = run_design_job(
             the_rig, the_spec, plan, out, seed=seed, nominal_only=nominal, force=force,
             progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
-            settling_target=settling, objective=objective, front=front, jobs=jobs,
+            settling_target=settling, objective=objective, front=front, jobs=jobs, done=heartbeat,
         )  # fmt: skip
-    rows = [Row(p.name, d.axis, d.controller, d.assessment, gains_text(d.gains, d.parameters))
+    rows = [Row(p.name, d.axis, d.controller, d.assessment, gains_text(d.gains, d.parameters), the_spec.requirements(d.axis))
             for p, d in zip(job.gain_files, job.designs, strict=True)]  # fmt: skip
     title = f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s"
     console.print(rich_table(rows, title, verbose=verbose))
     for a in job.recommended:  # the set, so an identified rig file's narrower range is seen not to replace the spec's
         if verbose or any(s.identified is not None for s in judged_spreads(the_rig, a, the_spec.robustness)):
             console.print(uncertainty_note(the_rig, the_spec, a), markup=False)
-    for a, d in job.recommended.items():
-        status = "[green]passes[/green]" if d.assessment.passed else "[red]NO DESIGN PASSES[/red]; best"
+    for a, r in job.recommendations.items():
+        d = r.chosen
+        status = headline(r)
         if nominal and not d.assessment.passed and d.assessment.nominal_pass:
             status += " (it passes the nominal model it was tuned on, not the uncertainty set)"
-        console.print(f"{a}: recommended {d.axis}-{d.controller}.json {status}")
+        console.print(Text(f"{a}: ").append(status, style="green" if d.assessment.passed else "bold red"))
+        judged = [p for f in job.fronts if f.axis == a for p in f.points] or [x for x in job.designs if x.axis == a]
+        for line in verdict(r, judged, the_spec.requirements(a)):
+            console.print(f"  {line}", markup=False, highlight=False)
     for f in job.fronts:
         console.print(f.note(), markup=False)
     missed = [d for d in job.designs if d.goal and d.goal.get("met") is False]
@@ -146,6 +161,28 @@ def command(
         console.print("(--verbose: what binds each design and where, its margins and push response, the uncertainty set)")
     if not job.all_pass or missed:
         raise typer.Exit(1)
+
+
+def _heartbeat(total: int, spec: Spec) -> Callable[[Design], None]:
+    """The line `tune design` prints as each design is done when stdout is not a terminal (no progress bar there):
+    ``done 3/13 (95 s): pitch lqr-ff passes (searched in 28.1 s)``."""
+    from tuner.judge.failing import failures, requirement_name
+
+    started, count = time.perf_counter(), [0]
+
+    def say(d: Design) -> None:
+        count[0] += 1
+        if d.assessment.passed:
+            verdict = "passes"
+        else:
+            found = failures(d.assessment, spec.requirements(d.axis))
+            names = ", ".join(dict.fromkeys(requirement_name(f.requirement) for f in found))
+            verdict = f"FAILS ({names})"
+        took = f"reuses {d.reused_from}'s search" if d.reused_from else f"searched in {d.wall_time:.1f} s"
+        console.print(f"done {count[0]}/{total} ({time.perf_counter() - started:.0f} s): {d.axis} {d.controller} {verdict} "
+                      f"({took})", markup=False, highlight=False)  # fmt: skip
+
+    return say
 
 
 def check_options(

@@ -2,7 +2,8 @@
 
 Three panels share the settling axis: the spec margin (with the rule's floor), the disk margin (with the rule's
 floor and the spec's) and the command noise (with the spec's limit); each point is numbered as its gain file
-(``front/<axis>-<family>/NN.json``), and the recommended point is starred on each.
+(``front/<axis>-<family>/NN.json``), and the recommended point is starred on each (when no point passes, the
+least-failing one written is marked with a red cross instead: it is not a recommendation).
 """
 
 from __future__ import annotations
@@ -43,8 +44,11 @@ def plot_fronts(fronts: Sequence[Front], recommended: Design, req: Requirements,
                     ax.annotate(f"{index:02d}", (x, y), xytext=(3, 3), textcoords="offset points", fontsize=6.5,
                                 color=line.get_color())  # fmt: skip
         x, y = settling(recommended), value(recommended)
-        if math.isfinite(x) and math.isfinite(y):
+        if math.isfinite(x) and math.isfinite(y) and recommended.assessment.passed:
             ax.plot([x], [y], "*", ms=16, mfc="gold", mec="k", zorder=5, label=f"recommended: {recommended.controller}")
+        elif math.isfinite(x) and math.isfinite(y):  # no design passes: the one written is not a recommendation
+            ax.plot([x], [y], "X", ms=12, mfc="none", mec="tab:red", mew=2, zorder=5,
+                    label=f"no design passes; least failing: {recommended.controller}")  # fmt: skip
         ax.axvline(req.settling_time, color="k", ls=":", lw=1, label=f"spec settling < {req.settling_time:g} s")
         ax.set_ylabel(ylabel)
         ax.set_xlabel("worst-case settling time over the set [s]  (faster: left)")

@@ -15,6 +15,7 @@ from typing import Any
 from plant.rig import AXES, Rig
 from plant.uncertainty import judged_spreads
 from runtime.laws import CONTROLLERS
+from tuner.design.certificate_text import certificate_lines
 from tuner.design.claim import claimed
 from tuner.design.front import Front, front_csv, front_file, trace_front
 from tuner.design.knob import design_to, promised
@@ -22,10 +23,12 @@ from tuner.design.parallel import Submit, pool, workers
 from tuner.design.plot import plot_axis
 from tuner.design.problem import Problem
 from tuner.design.promise import default_design, kept
-from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, name, recommend, settling
+from tuner.design.recommend import DISK_MARGIN_FLOOR, RULE, Recommendation, disk_margin, recommend, settling
+from tuner.design.recommend_text import summary_lines
 from tuner.design.tuned import Design
 from tuner.gainfile import VERSION, GainFile, write_gain_file
 from tuner.gains_text import gains_text
+from tuner.judge.failing import failures
 from tuner.judge.paper_table import table_3_markdown
 from tuner.judge.report import Row, binding_note, markdown_table, robustness_markdown
 from tuner.judge.spec import Requirements, Spec
@@ -133,6 +136,7 @@ def run_design_job(
     front: int | None = None,
     effort: float = 1.0,
     jobs: int | None = None,
+    done: Callable[[Design], None] | None = None,
 ) -> DesignJob:
     """Tune each (axis, controller) of ``plan`` and write the results into ``out``, replacing it whole.
 
@@ -149,7 +153,8 @@ def run_design_job(
     recommended point. Each axis's recommendation follows :data:`tuner.design.recommend.RULE`. ``effort`` scales
     the budget of every search (:func:`tuner.design.axis.design`; tests use less). ``jobs`` is
     the number of processes the searches run on (None: one per CPU; :mod:`tuner.design.parallel`, which also says when
-    it falls back to one); the results are the same on any number.
+    it falls back to one); the results are the same on any number. ``done`` is called with each design as it is
+    finished (claimed), in the order they finish (`tune design`'s line per design when stdout is not a terminal).
     """
     started = time.perf_counter()
     target = DirectoryOutput(out, force=force, ours=is_design_output, command="tune design")
@@ -181,6 +186,8 @@ def run_design_job(
                     say(f"{d.axis} {d.controller}: done")
                 if advance:
                     advance()
+                if done:
+                    done(d)
             for a in dict.fromkeys(a for a, _ in plan):  # an axis complete: its PNGs, while the other axes search
                 if a not in pngs and all(e in found for e in plan if e[0] == a):
                     mine = [found[e] for e in plan if e[0] == a]
@@ -413,7 +420,8 @@ def gain_file_of(d: Design, rig: Rig, spec: Spec, nominal_only: bool, problem: P
         "design": design_block,
         "rig": {"name": rig.name, "sha256": rig.sha256, "source": rig.source},
         "spec": spec.as_dict(),
-        "predicted": a.predicted(),
+        # every requirement it fails, not only the binding one (issue 23; [] for a passing design)
+        "predicted": {**a.predicted(), "failing": [f.as_dict() for f in failures(a, spec.requirements(d.axis))]},
         "certificate": d.certificate,
         "version": VERSION,
     }
@@ -468,7 +476,13 @@ def _beyond_the_vertices(designs: Sequence[Design]) -> list[str]:
         "inside the box (a failing one joins the scenario set and the design is re-tuned), and judged on the RMS command "
         "its IMU noise causes through the complementary filter (Eq. 1-2).",
         "",
-        "| design | interior plants | fail | worst margin inside | plants added by the search | command noise PWM RMS (limit) |",
+        "The interior columns judge the step's five requirements only (rise, settling, overshoot, steady-state error, "
+        "peak |u|): the worst margin inside is the smallest relative margin of those over the random plants and the "
+        "worst plant the search found, while the spec margin of the tables above (on the vertices) also counts the "
+        "stability margins and the push, so it can be far smaller.",
+        "",
+        "| design | interior plants | fail | worst step-response margin inside (5 step requirements) | plants added by the "
+        "search | command noise PWM RMS (limit) |",
         "|---|---|---|---|---|---|",
     ]
     for d in designs:
@@ -488,7 +502,8 @@ def _summary(
     designs: Sequence[Design], recommendations: dict[str, Recommendation], rig: Rig, spec: Spec, nominal_only: bool,
     wall: float, fronts: Sequence[Front] = (),
 ) -> str:  # fmt: skip
-    rows = [Row(f"{d.axis}-{d.controller}.json", d.axis, d.controller, d.assessment) for d in designs]
+    rows = [Row(f"{d.axis}-{d.controller}.json", d.axis, d.controller, d.assessment, requirements=spec.requirements(d.axis))
+            for d in designs]  # fmt: skip
     where = "every scenario of the uncertainty set"
     if nominal_only:
         where += " (the search saw the nominal model only: --nominal, as the paper tuned)"
@@ -520,11 +535,8 @@ def _summary(
         *_caps_lines(spec, [*recommendations]),
     ]
     for axis, r in recommendations.items():
-        d = r.chosen
-        verdict = "passes on every scenario" if d.assessment.passed else "**no design meets the spec**; the best one"
-        lines.append(f"- **{axis}**: `{d.axis}-{d.controller}.json` {verdict}: {binding_note(d.assessment)}; {r.why_chosen}.")
-        if r.runner_up is not None:
-            lines.append(f"  Runner-up `{name(r.runner_up)}`, lost: {r.why_runner_up_lost}.")
+        judged = [p for f in fronts if f.axis == axis for p in f.points] or [d for d in designs if d.axis == axis]
+        lines += summary_lines(axis, r, judged, spec.requirements(axis), binding_note(r.chosen.assessment))
     lines += ["", *_beyond_the_vertices(designs)]
     lines += [
         "",
@@ -535,13 +547,7 @@ def _summary(
         "runs. A design can pass every scenario without one.",
         "",
     ]
-    for d in designs:
-        c = d.certificate
-        if c.get("holds"):
-            text = f"stability proven over the hull, rho = {c['rho']:.5f} per sample, decay {c['decay_rate']:.3g} 1/s"
-        else:
-            text = "no certificate"
-        lines.append(f"- `{d.axis}-{d.controller}`: {text}. {c.get('covers', '')}")
+    lines += certificate_lines(designs)
     if rig.name == "paper":
         lines += ["", PAPER_TABLE_3]
     simulated = sum(d.simulations for d in designs if d.reused_from is None)

@@ -22,7 +22,7 @@ from tuner.design.tuned import Design
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.linear_law import linear_law
 from tuner.judge.loop_frequency import loop_response
-from tuner.judge.margins import Plants
+from tuner.judge.margins import LoopMargins, Plants
 from tuner.judge.spec import Requirements
 
 __all__ = ["disk_circle", "plot_loops"]
@@ -41,6 +41,12 @@ def _response(d: Design, scenario: int, sample_time: float, w: np.ndarray) -> np
     return loop_response(linear_law(d.servo, sample_time), p.phi[0], p.gamma[0], p.cm[0], int(p.delay[0]), sample_time, w)
 
 
+def _of_set(m: LoopMargins, name: str, here: float, unit: str) -> str:
+    """`` (worst of the set 10.0 dB)`` when the set's worst of margin ``name`` (the table's) is not this scenario's."""
+    worst = float(np.min(m.value(name)))
+    return "" if not math.isfinite(worst) or round(worst, 1) == round(here, 1) else f" (worst of the set {worst:.1f} {unit})"
+
+
 def _circle(ax: Axes, alpha: float, **kw: object) -> None:
     if not 0 < alpha < 2:
         return
@@ -53,7 +59,10 @@ def plot_loops(designs: Sequence[Design], req: Requirements, path: Path, rig_nam
                recommended: str | None = None) -> Path:  # fmt: skip
     """One PNG per axis: a column per design, |L| [dB] and arg L [deg] against frequency, then the Nyquist plane.
 
-    ``recommended`` names the recommended design's controller (its column's title says so).
+    ``recommended`` names the recommended design's controller (its column's title says so; a failing one is titled
+    the least failing). Every mark is the worst-disk scenario's, and says so; where the set's worst of that margin (the
+    summary's table) is on another scenario, its label gives that worst too, so the plot never seems to contradict
+    the table (issue 23).
     """
     axis = designs[0].axis
     fig = Figure(figsize=(max(4.6 * len(designs), 8.0), 10.5))
@@ -79,12 +88,15 @@ def plot_loops(designs: Sequence[Design], req: Requirements, path: Path, rig_nam
             nyq.plot(lw.real, lw.imag, **style)  # type: ignore[arg-type]
         gm, pm = float(m.gain_margin_upper_db[worst]), float(m.phase_margin_deg[worst])
         wg, wp = float(m.gain_freq[worst]), float(m.phase_freq[worst])
+        # the marks are this scenario's; the table's are each margin's worst over the set, perhaps on another scenario
         mag.axhline(0, color="k", lw=0.7)
         if math.isfinite(wg) and math.isfinite(gm):
-            mag.plot([wg, wg], [-gm, 0], color="tab:red", lw=2, label=f"gain margin {gm:.1f} dB at {wg:.3g} rad/s")
+            said = f"gain margin {gm:.1f} dB at {wg:.3g} rad/s here{_of_set(m, 'gain_margin_upper_db', gm, 'dB')}"
+            mag.plot([wg, wg], [-gm, 0], color="tab:red", lw=2, label=said)
         if math.isfinite(wp):
             mag.axvline(wp, color="tab:green", ls=":", lw=1)
-            ph.plot([wp, wp], [-180, -180 + pm], color="tab:green", lw=2, label=f"phase margin {pm:.1f} deg at {wp:.3g} rad/s")
+            said = f"phase margin {pm:.1f} deg at {wp:.3g} rad/s here{_of_set(m, 'phase_margin_deg', pm, 'deg')}"
+            ph.plot([wp, wp], [-180, -180 + pm], color="tab:green", lw=2, label=said)
         ph.axhline(-180, color="k", lw=0.7)
         if req.gain_margin_db > 0:
             floor = f"spec: gain margin ≥ {req.gain_margin_db:g} dB"
@@ -99,7 +111,7 @@ def plot_loops(designs: Sequence[Design], req: Requirements, path: Path, rig_nam
         nyq.plot([-1], [0], "r+", ms=12, mew=2)
         th = np.linspace(0, 2 * math.pi, 200)
         nyq.plot(np.cos(th), np.sin(th), color="0.8", lw=0.8)
-        _circle(nyq, disk, color="tab:red", lw=1.5, label=f"disk margin {disk:.3f}: L stays outside")
+        _circle(nyq, disk, color="tab:red", lw=1.5, label=f"disk margin {disk:.3f} (the set's worst): L stays outside")
         if req.disk_margin > 0:
             _circle(nyq, req.disk_margin, color="tab:red", ls="--", lw=1, label=f"spec floor {req.disk_margin:g}")
         nyq.set_xlim(-3, 1.5)
@@ -107,10 +119,11 @@ def plot_loops(designs: Sequence[Design], req: Requirements, path: Path, rig_nam
         nyq.set_aspect("equal")
         nyq.set_xlabel("Re L")
         nyq.set_ylabel("Im L")
-        tag = " (recommended)" if d.controller == recommended else ""
+        chosen = d.controller == recommended
+        tag = (" (recommended)" if d.assessment.passed else " (least failing; no design passes)") if chosen else ""
         delay = float(m.delay_margin_ms[worst])
-        mag.set_title(f"{d.controller}{tag}: worst disk margin on\n{label}", fontsize=8)
-        nyq.set_title(f"Nyquist; delay margin {delay:.1f} ms", fontsize=9)
+        mag.set_title(f"{d.controller}{tag}: every mark on the scenario of the worst disk margin,\n{label}", fontsize=8)
+        nyq.set_title(f"Nyquist; delay margin {delay:.1f} ms here{_of_set(m, 'delay_margin_ms', delay, 'ms')}", fontsize=9)
         for ax in (mag, ph, nyq):
             ax.grid(alpha=0.3)
             ax.legend(fontsize=6.5, loc="lower left")

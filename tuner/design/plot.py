@@ -10,6 +10,7 @@ import numpy as np
 from matplotlib.figure import Figure  # not pyplot: 0.2 s less to import, no global figures; .png saves through Agg
 
 from tuner.design.tuned import Design
+from tuner.judge.failing import failures, requirement_name
 from tuner.judge.report import REQUIREMENTS
 from tuner.judge.spec import Requirements
 
@@ -30,9 +31,10 @@ def _crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
 def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name: str, recommended: str | None = None) -> Path:
     """One PNG per axis: a column per design, output (deg or deg/s) above, demand u [PWM] below.
 
-    ``recommended`` names the recommended design's controller: its column is titled and framed so. A design asked a
-    ``--settling`` goal has it drawn (a vertical line at the target). The u panel is scaled to what the design uses
-    (the ±u_max limit drawn when it is within reach), so a demand of a few PWM is not a flat line on a ±50 scale.
+    ``recommended`` names the recommended design's controller: its column is titled and framed so (gold) if it
+    passes; if it fails (no design passes), it is titled the least failing, framed dashed red, its failures named.
+    A design asked a ``--settling`` goal has it drawn (a vertical line at the target). The u panel is scaled to what
+    the design uses (the ±u_max limit drawn when it is within reach), so a demand of a few PWM is not a flat line on a ±50 scale.
     """
     axis = designs[0].axis
     unit = "deg/s" if axis == "yaw" else "deg"
@@ -69,16 +71,19 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
                      marker="|", label=f"rise 10-90 %: {t90 - t10:.2f} s nominal (spec < {req.rise_time:g} s)")  # fmt: skip
         a = d.assessment
         verdict = "PASS" if a.passed else "FAIL"
-        binds = REQUIREMENTS.get(a.binding, a.binding)
+        binds = f"binds: {REQUIREMENTS.get(a.binding, a.binding)}" if a.passed else "fails: " + ", ".join(
+            dict.fromkeys(requirement_name(f.requirement) for f in failures(a, req)))  # fmt: skip
         chosen = d.controller == recommended
-        tag = "★ RECOMMENDED " if chosen else ""
-        top.set_title(f"{tag}{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\nbinds: {binds}",
+        # a failing design is never framed as recommended: when none passes, the one written is the least failing
+        tag = ("★ RECOMMENDED " if a.passed else "NO DESIGN PASSES; least failing: ") if chosen else ""
+        top.set_title(f"{tag}{d.controller}: {verdict} on {a.scenarios} (margin {a.margin * 100:+.0f} %)\n{binds}",
                       fontsize=9, fontweight="bold" if chosen else "normal")  # fmt: skip
         if chosen:
             for ax in (top, bottom):
                 for spine in ax.spines.values():
-                    spine.set_edgecolor("goldenrod")
+                    spine.set_edgecolor("goldenrod" if a.passed else "tab:red")
                     spine.set_linewidth(2.5)
+                    spine.set_linestyle("-" if a.passed else "--")
         top.set_ylabel(f"{axis} [{unit}]")
         top.set_ylim(min(-0.05 * r, float(np.nanmin(y))), max(1.3 * r, min(float(np.nanmax(y)), 3 * r)))
         top.legend(fontsize=7, loc="lower right")

@@ -53,7 +53,8 @@ def plot_pushes(designs: Sequence[Design], req: Requirements, path: Path, rig_na
         limit = req.disturbance_peak_deg if req.disturbance_peak_deg < 4 * peak else 0.0  # drawn when it is near
         high, low = max(float(y.max()), band, limit), min(float(y.min()), -band)
         top.set_ylim(low - 0.15 * (high - low), high + 0.15 * (high - low))
-        tag = " (recommended)" if d.controller == recommended else ""
+        chosen = d.controller == recommended
+        tag = (" (recommended)" if d.assessment.passed else " (least failing; no design passes)") if chosen else ""
         a = d.assessment.disturbance
         rec = "" if a is None else f", worst recovery {float(a.recovery.max()):.2f} s"
         top.set_title(f"{d.controller}{tag}: {req.disturbance_torque:g} N m step{rec}", fontsize=9)

@@ -13,10 +13,10 @@ The rule, as ``summary.md`` states it (:data:`RULE`):
 3. if none is eligible, the floors are given up one at a time in the order of :data:`FALLBACK` (the spec margin's
    first, the disk margin's last: a loop's tolerance of gain and phase at once is the rule's safety floor), and the
    fastest passing design above the floors left is recommended, saying which floor it misses; if no design passes,
-   the one with the largest spec margin.
+   none is recommended: the one with the largest spec margin (the least-failing) is written, named as failing.
 
 The runner-up is the design the rule would pick without the recommended one, and ``summary.md`` says why it
-lost (slower, below a floor, less robust, failing).
+lost (slower, below a floor, failing, failing further).
 """
 
 from __future__ import annotations
@@ -31,8 +31,8 @@ from tuner.design.tuned import Design
 from tuner.judge.spec import Requirements
 
 __all__ = [
-    "DISK_MARGIN_FLOOR", "FALLBACK", "RULE", "SPEC_MARGIN_FLOOR", "Recommendation", "disk_margin", "name", "recommend",
-    "settling",
+    "DISK_MARGIN_FLOOR", "FALLBACK", "RULE", "SPEC_MARGIN_FLOOR", "Recommendation", "disk_margin", "misses", "name",
+    "recommend", "settling",
 ]  # fmt: skip
 
 SPEC_MARGIN_FLOOR = 0.10
@@ -58,7 +58,8 @@ RULE = (
     f"worst-case spec margin >= {SPEC_MARGIN_FLOOR:.0%}, a disk margin >= {DISK_MARGIN_FLOOR:g} and, where the spec "
     "states no overshoot or peak |u| limit for the axis, its worst overshoot and peak |u| within the rule's caps; if "
     "none does, the floors are given up in this order until one does: the spec margin's, the caps, the disk margin's "
-    "(the recommendation then says which floor it misses); if no design passes, the largest spec margin"
+    "(the recommendation then says which floor it misses); if no design passes, none is recommended: the least-failing "
+    "design (the largest worst-case spec margin) is written and named as failing, with every requirement it fails"
 )
 
 
@@ -81,17 +82,18 @@ class Recommendation:
 
     chosen: Design
     runner_up: Design | None
-    eligible: bool  #: the chosen design is above every floor (else it is the most robust fallback)
+    eligible: bool  #: the chosen design is above every floor (else a fallback: below a floor, or failing)
     why_chosen: str
     why_runner_up_lost: str
 
 
-def _misses(d: Design, req: Requirements | None = None) -> dict[str, str]:
-    """The rule's floors ``d`` misses, by :data:`FALLBACK` name, in words ("" for none); a failing design misses all."""
+def misses(d: Design, req: Requirements | None = None) -> dict[str, str]:
+    """The rule's floors ``d`` misses, by :data:`FALLBACK` name, in words with how far short ({} for none)."""
     a = d.assessment
     out: dict[str, str] = {}
     if a.margin < SPEC_MARGIN_FLOOR:
-        out["spec margin"] = f"spec margin {a.margin:+.1%} below the {SPEC_MARGIN_FLOOR:.0%} floor"
+        out["spec margin"] = (f"spec margin {a.margin:+.1%} below the {SPEC_MARGIN_FLOOR:.0%} floor "
+                              f"({100 * (SPEC_MARGIN_FLOOR - a.margin):.1f} points short)")  # fmt: skip
     caps = []
     if req is not None and math.isinf(req.overshoot) and a.worst["overshoot"] > req.overshoot_cap:
         caps.append(f"worst overshoot {a.worst['overshoot']:.1f} % above the rule's {req.overshoot_cap:g} % cap (the spec "
@@ -102,14 +104,14 @@ def _misses(d: Design, req: Requirements | None = None) -> dict[str, str]:
         out["caps"] = "; ".join(caps)
     dm = disk_margin(d)
     if not math.isnan(dm) and dm < DISK_MARGIN_FLOOR:
-        out["disk margin"] = f"disk margin {dm:.2f} below the {DISK_MARGIN_FLOOR:g} floor"
+        out["disk margin"] = f"disk margin {dm:.3f} below the {DISK_MARGIN_FLOOR:g} floor ({DISK_MARGIN_FLOOR - dm:.3f} short)"
     return out
 
 
 def _floors_missed(d: Design, req: Requirements | None = None) -> list[str]:
     a = d.assessment
     fails = [] if a.passed else [f"fails {a.binding} on {a.binding_scenario}"]
-    return fails + list(_misses(d, req).values())
+    return fails + list(misses(d, req).values())
 
 
 def _given_up(designs: Sequence[Design], req: Requirements | None) -> tuple[str, ...]:
@@ -117,7 +119,7 @@ def _given_up(designs: Sequence[Design], req: Requirements | None) -> tuple[str,
     passing = [d for d in designs if d.assessment.passed]
     for k in range(len(FALLBACK) + 1):
         dropped = FALLBACK[:k]
-        if any(set(_misses(d, req)) <= set(dropped) for d in passing):
+        if any(set(misses(d, req)) <= set(dropped) for d in passing):
             return dropped
     return FALLBACK
 
@@ -125,7 +127,7 @@ def _given_up(designs: Sequence[Design], req: Requirements | None) -> tuple[str,
 def _order(designs: Sequence[Design], req: Requirements | None) -> tuple[list[Design], tuple[str, ...]]:
     """The designs in the rule's order of preference, and the floors given up to rank the first."""
     dropped = _given_up(designs, req)
-    ok = [d for d in designs if d.assessment.passed and set(_misses(d, req)) <= set(dropped)]
+    ok = [d for d in designs if d.assessment.passed and set(misses(d, req)) <= set(dropped)]
     rest = [d for d in designs if d not in ok]
     ok.sort(key=lambda d: (settling(d), -d.assessment.margin))
     rest.sort(key=lambda d: (not d.assessment.passed, len(_floors_missed(d, req)), settling(d), -d.assessment.margin))
@@ -152,19 +154,20 @@ def recommend(designs: Sequence[Design], req: Requirements | None = None) -> Rec
     elif chosen.assessment.passed:
         why = (f"no passing design is above every floor; with the {', '.join(dropped)} floor{'s' if len(dropped) > 1 else ''} "
                f"given up (the rule's fallback order), the fastest: worst-case settling {settling(chosen):.3f} s, which "
-               f"misses {'; '.join(_misses(chosen, req).values())}")  # fmt: skip
+               f"misses {'; '.join(misses(chosen, req).values())}")  # fmt: skip
     else:
-        why = f"no design passes; the most robust: spec margin {chosen.assessment.margin:+.1%}"
+        why = (f"no design passes, so none is recommended; this is the least-failing one by worst-case spec margin "
+               f"({chosen.assessment.margin:+.1%}, its smallest relative margin over every requirement and scenario)")
     if runner is None:
         lost = "no other design was tuned on this axis"
     else:
         missed = _floors_missed(runner, req)
-        if not missed or (runner.assessment.passed and set(_misses(runner, req)) <= set(dropped)):
+        if not missed or (runner.assessment.passed and set(misses(runner, req)) <= set(dropped)):
             lost = f"slower: worst-case settling {settling(runner):.3f} s against {settling(chosen):.3f} s"
         elif chosen.assessment.passed:
             lost = "; ".join(missed)
         else:
-            lost = f"less robust: spec margin {runner.assessment.margin:+.1%} against {chosen.assessment.margin:+.1%}"
+            lost = f"fails further: spec margin {runner.assessment.margin:+.1%} against {chosen.assessment.margin:+.1%}"
     faster = [d for d in designs if d is not chosen and d.assessment.passed and settling(d) < settling(chosen)]
     if faster and chosen.assessment.passed:
         quickest = min(faster, key=settling)

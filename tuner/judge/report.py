@@ -20,7 +20,10 @@ from tuner.judge.assess import Assessment
 from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS
 from tuner.judge.spec import Requirements
 
-__all__ = ["REQUIREMENTS", "Row", "binding_note", "markdown_table", "rich_table", "robustness_markdown", "robustness_note"]
+__all__ = [
+    "REQUIREMENTS", "Row", "binding_note", "markdown_table", "rich_table", "robustness_markdown", "robustness_note",
+    "verdict_note",
+]  # fmt: skip
 
 _HEAD = ("axis", "controller", "case", "rise s", "settling s", "overshoot %", "ss error %", "peak |u| PWM", "pass")
 _SHORT = ("case", "rise s", "settle s", "OS %", "sse %", "|u| PWM", "pass")
@@ -36,6 +39,18 @@ class Row:
     controller: str
     assessment: Assessment
     gains: str = ""  #: the design's gains in one line (:func:`tuner.gains_text.gains_text`); shown under its note
+    requirements: Requirements | None = None  #: what it was judged against: a failing design's note then names every failure
+
+
+def verdict_note(row: Row) -> str:
+    """What binds and where (:func:`binding_note`); for a failing design judged against known requirements, every
+    requirement it fails (:func:`tuner.judge.failing.failures`), not only the one that binds."""
+    a = row.assessment
+    if a.passed or row.requirements is None:
+        return binding_note(a)
+    from tuner.judge.failing import failures, failures_text
+
+    return failures_text(failures(a, row.requirements))
 
 
 def _fmt(v: float, digits: int = 2) -> str:
@@ -172,15 +187,26 @@ def rich_table(rows: Sequence[Row], title: str, *, verbose: bool = True) -> Rend
             table.add_row("", *worst)
         else:
             table.add_row(Text(row.label), *worst)
-        notes.append(Text(f"{row.label} ({row.axis} {row.controller}): {binding_note(row.assessment)}"))
+        notes.append(Text(f"{row.label} ({row.axis} {row.controller}): {verdict_note(row)}"))
         if row.gains:
             notes.append(Text(f"  gains: {row.gains}"))
         if row.assessment.stability is not None:
             notes.append(Text(f"  {robustness_note(row.assessment, row.axis)}"))
     legend = Text("OS overshoot, sse steady-state error, |u| peak demand before the clamp.")
     if not verbose:
-        return Group(Text(title), table, legend)
-    return Group(Text(title), table, legend, Text("What binds (the smallest margin), and where:"), *notes)
+        return Group(Text(title), table, legend, *(Text(line) for row in rows if (line := _fails_line(row))))
+    head = "What binds (the smallest margin), and where; for a failing design, every requirement it fails:"
+    return Group(Text(title), table, legend, Text(head), *notes)
+
+
+def _fails_line(row: Row) -> str:
+    """``pitch-pid.json fails: settling time, gain margin`` for a failing design judged against known requirements."""
+    if row.assessment.passed or row.requirements is None:
+        return ""
+    from tuner.judge.failing import failures, requirement_name
+
+    names = dict.fromkeys(requirement_name(f.requirement) for f in failures(row.assessment, row.requirements))
+    return f"{row.label} fails: {', '.join(names)} (--verbose: the values and where)"
 
 
 def _md(cell: str) -> str:
@@ -195,5 +221,5 @@ def markdown_table(rows: Sequence[Row]) -> str:
     for row in rows:
         nominal, worst = _cells(row)
         lines.append("| " + " | ".join(_md(c) for c in [row.label, *nominal, ""]) + " |")
-        lines.append("| " + " | ".join(_md(c) for c in ["", *worst, binding_note(row.assessment)]) + " |")
+        lines.append("| " + " | ".join(_md(c) for c in ["", *worst, verdict_note(row)]) + " |")
     return "\n".join(lines) + "\n"

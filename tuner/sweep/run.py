@@ -288,7 +288,17 @@ def _progress(enabled: bool) -> Iterator[Progress]:
 def _curve_spreads(plan: Plan, margins: Sequence[Margin | None]) -> np.ndarray:
     found = [m.spread for m in margins if m is not None]
     reach = 1.5 * max(found) if found else 2.0 * max(d.space.spread for d in plan.designs)
-    return np.linspace(0.0, min(MAX_SPREAD, max(0.1, reach)), _CURVE_POINTS)
+    return _decimal(np.linspace(0.0, min(MAX_SPREAD, max(0.1, reach)), _CURVE_POINTS))
+
+
+def _decimal(spreads: np.ndarray) -> np.ndarray:
+    """The curve's spreads rounded to :data:`_SPREAD_DECIMALS` decimals before they are simulated, so that the spread
+    judged is the one summary.json writes: 0.15, not linspace's 0.15000000000000002 (issue 23)."""
+    return np.round(spreads, _SPREAD_DECIMALS)
+
+
+_SPREAD_DECIMALS = 10
+"""Decimals of a yield curve's spreads (fractions): far finer than any spread a rig's data can tell apart."""
 
 
 def _extended_curve(
@@ -299,7 +309,7 @@ def _extended_curve(
     yields = curve(plan, spreads, samples)
     while yields[-1].min() >= threshold and spreads[-1] < MAX_SPREAD:
         step = spreads[1] - spreads[0]
-        more = np.arange(spreads[-1] + step, min(MAX_SPREAD, 2.0 * spreads[-1]) + 1e-12, step)
+        more = _decimal(np.arange(spreads[-1] + step, min(MAX_SPREAD, 2.0 * spreads[-1]) + 1e-12, step))
         if more.size == 0 or more[-1] < min(MAX_SPREAD, 2.0 * spreads[-1]) - 1e-12:
             more = np.append(more, min(MAX_SPREAD, 2.0 * spreads[-1]))
         spreads, yields = np.concatenate((spreads, more)), np.concatenate((yields, curve(plan, more, samples)))
