@@ -23,10 +23,9 @@ def _split(covers: str) -> tuple[str, str]:
 
 
 def certificate_lines(designs: Sequence[Design]) -> list[str]:
-    """The section's list: ``- `pitch-pid`, `roll-pid`: no certificate; <first sentence>.``, then each shared remainder
-    once (``Of `pitch-pid`, `pitch-lqr`: <rest>``)."""
-    heads: dict[str, list[str]] = {}
-    tails: dict[str, list[str]] = {}
+    """The section's list: ``- `pitch-pid`, `roll-pid`: no certificate: <first sentence>.``, then each remainder shared
+    by several designs once (``Of `pitch-pid`, `pitch-lqr`: <rest>``); a remainder said of one design stays on its line."""
+    said: list[tuple[str, str, str]] = []  # (design, first sentence, rest)
     for d in designs:
         c = d.certificate
         head, tail = _split(str(c.get("covers", "")))
@@ -34,13 +33,19 @@ def certificate_lines(designs: Sequence[Design]) -> list[str]:
             head = f"stability proven over the hull, rho = {c['rho']:.5f} per sample, decay {c['decay_rate']:.3g} 1/s: {head}"
         else:
             head = f"no certificate: {head}"
-        who = f"`{d.axis}-{d.controller}`"
-        heads.setdefault(head, []).append(who)
+        said.append((f"`{d.axis}-{d.controller}`", head, tail))
+    shared: dict[str, list[str]] = {}
+    for who, _, tail in said:
         if tail:
-            tails.setdefault(tail, []).append(who)
+            shared.setdefault(tail, []).append(who)
+    shared = {tail: names for tail, names in shared.items() if len(names) > 1}
+    heads: dict[str, list[str]] = {}
+    for who, head, tail in said:
+        text = head.rstrip(".") + (f". {tail}" if tail and tail not in shared else "")
+        heads.setdefault(text, []).append(who)
     lines = [f"- {', '.join(names)}: {text.rstrip('.')}." for text, names in heads.items()]
-    if tails:
+    if shared:
         lines.append("")
-    for text, names in tails.items():
+    for text, names in shared.items():
         lines += [f"Of {', '.join(names)}: {text.rstrip('.')}.", ""]
     return lines

@@ -115,7 +115,9 @@ def summary_lines(axis: str, r: Recommendation, designs: Sequence[Design], req: 
         lines = [f"- **{axis}**: {file} passes on every scenario: {binding}; {r.why_chosen}."]
     else:
         lines = [f"- **{axis}**: **no design meets the spec; none is recommended.** The best failing design, {file}, is "
-                 f"written (recommended.txt lists it; `tune deploy` refuses it without --force): {r.why_chosen}."]
+                 f"written (recommended.txt lists it; `tune deploy` refuses it without --force): the least-failing by "
+                 f"worst-case spec margin ({d.assessment.margin:+.1%}, its smallest relative margin over every requirement "
+                 "and scenario)."]  # fmt: skip
     lines += [f"  {line[0].upper()}{line[1:]}." for line in verdict(r, designs, req)]
     if r.runner_up is not None:
         lines.append(f"  Runner-up `{name(r.runner_up)}`, lost: {r.why_runner_up_lost}.")

@@ -60,7 +60,12 @@ def test_design_piped_is_compact_whole_and_without_trailing_spaces(tmp_path: Pat
     rows = [ln for ln in lines if ln.startswith("yaw-pi.json ")]
     assert len(rows) == 1 and "worst of 17" in rows[0] and rows[0].endswith("yes")  # one line for the design
     assert "yaw: recommended yaw-pi.json passes" in lines
-    assert len(lines) <= 8, lines  # title, head, the design, legend, recommendation, summary, the --verbose hint
+    assert lines[0] == "tune design: 1 design to tune; a line as each is done"  # no bar when piped: a line per design
+    assert sum(ln.startswith("done 1/1 (") and " yaw pi passes " in ln for ln in lines) == 1
+    cost = lines[lines.index("yaw: recommended yaw-pi.json passes") + 1:]
+    assert any(ln.startswith("  costs: peak |u| ") and "command noise" in ln for ln in cost)  # what it costs
+    # the two progress lines, title, head, the design, legend, recommendation, its floors and cost, summary, the hint
+    assert len(lines) <= 12, lines
     assert not any("binds (margin" in ln for ln in lines)  # the binding and margins block is --verbose's
 
     code, lines = piped(tmp_path / "verbose.txt", "design", "--axis", "yaw", "--controller", "pi", "--out", out, "--force",

@@ -29,3 +29,7 @@ def test_the_curve_runs_until_the_yield_falls_or_the_largest_spread(tmp_path: Pa
     before_end = [y for s, y in zip(spreads, yields, strict=True) if s <= spreads[-1] / 2]
     assert min(before_end) >= threshold  # extended only while the yield held at the previous end
     assert (out / "yield-vs-spread.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # the spreads written as a grid is: 0.15, not linspace's 0.15000000000000002 (issue 23)
+    text = (out / "summary.json").read_text()
+    written = text.split('"spreads": [', 1)[1].split("]", 1)[0].split(",")
+    assert all(len(w.strip().partition(".")[2]) <= 10 for w in written), written
