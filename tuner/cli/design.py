@@ -93,7 +93,7 @@ def command(
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
     from tuner.design.knob import check_settling
     from tuner.design.mpc_design import check_axis
-    from tuner.design.recommend_text import headline, verdict
+    from tuner.design.recommend_text import headline, met_by, verdict
     from tuner.gains_text import gains_text
     from tuner.judge.report import Row, rich_table
     from tuner.judge.safe_steps import check_steps
@@ -156,6 +156,8 @@ def command(
     for d in job.designs:  # a goal missed, or met by another search's design than the asked one (the promise kept)
         if d.goal and (d.goal.get("met") is False or "note" in d.goal):
             console.print(f"{d.axis}-{d.controller}.json: {d.goal.get('note', 'goal not met')}", markup=False, soft_wrap=True)
+            if d.goal.get("met") is False and "settling_target" in d.goal:
+                console.print(f"  {met_by(d, job.designs, float(d.goal['settling_target']))}", markup=False, soft_wrap=True)
     console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
     if not verbose:
         console.print("(--verbose: what binds each design and where, its margins and push response, the uncertainty set)")

@@ -90,8 +90,11 @@ def _to_target(
     if _meets(fast, target):
         return dataclasses.replace(fast, goal={"settling_target": target, "met": True})
     if fast.assessment.passed:
+        a = fast.assessment
         note = (f"cannot meet worst-case settling <= {target:.3g} s with every requirement on every scenario: the fastest "
-                f"passing {controller} found settles in {settling(fast):.3f} s worst case, and is the one written")  # fmt: skip
+                f"passing {controller} found settles in {settling(fast):.3f} s worst case, and is the one written; its "
+                f"tightest requirement, which a faster design breaks first: {a.binding.replace('_', ' ')} (margin "
+                f"{100 * a.margin:+.1f} %) on {a.binding_scenario}")  # fmt: skip
         return dataclasses.replace(fast, goal={"settling_target": target, "met": False, "note": note})
     best = max((d, fast), key=lambda x: (x.assessment.passed, x.assessment.margin))
     note = (f"cannot meet worst-case settling <= {target:.3g} s: no {controller} design found passes every requirement "

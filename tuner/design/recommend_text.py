@@ -23,7 +23,7 @@ from tuner.design.tuned import Design
 from tuner.judge.failing import failures, failures_text
 from tuner.judge.spec import Requirements
 
-__all__ = ["cost", "floors_note", "headline", "summary_lines", "verdict"]
+__all__ = ["cost", "floors_note", "headline", "met_by", "summary_lines", "verdict"]
 
 
 def _noise(d: Design) -> float:
@@ -77,6 +77,18 @@ def floors_note(r: Recommendation, designs: Sequence[Design], req: Requirements)
                if meet else "no design judged here meets it")  # fmt: skip
         parts.append(f"misses the rule's {'caps' if floor == 'caps' else floor + ' floor'}: {missed[floor]}; {who}")
     return "; ".join(parts)
+
+
+def met_by(missed: Design, designs: Sequence[Design], target: float) -> str:
+    """For a design that missed ``--settling target`` [s]: which other designs of its axis judged in the run meet it
+    (passing, worst-case settling <= target), or that none does and whether other families were tuned."""
+    others = [d for d in designs if d.axis == missed.axis and d is not missed]
+    meet = sorted((d for d in others if d.assessment.passed and settling(d) <= target), key=settling)
+    if meet:
+        return "met in this run by " + ", ".join(f"{name(d)} ({settling(d):.3f} s worst case)" for d in meet)
+    if not others:
+        return f"no other family was tuned on {missed.axis} in this run (--controller all tunes every family)"
+    return f"no design tuned on {missed.axis} in this run meets it"
 
 
 def headline(r: Recommendation) -> str:

@@ -229,3 +229,19 @@ def test_the_certificate_explanation_is_said_once(paper_designs) -> None:  # typ
         if rest:
             assert text.count(rest.rstrip(".")) == 1  # the shared remainder once, however many designs share it
         assert covers.partition(". ")[0] in text  # each design's own first sentence (its numbers) kept
+
+
+def test_a_missed_settling_goal_says_which_judged_designs_meet_it(paper_designs) -> None:  # type: ignore[no-untyped-def]
+    from tuner.design.recommend import settling
+    from tuner.design.recommend_text import met_by
+
+    (lqr_ff, lqr), _ = paper_designs
+    worst = settling(lqr_ff)
+    # python-control's settling time of the paper LQR-FF on its nominal loop is below the worst case over the set
+    cl = closed_loop(LQR_FF)
+    info = control.step_info(cl[0, 0], T=np.arange(501) * 0.01, SettlingTimeThreshold=0.05)
+    assert info["SettlingTime"] <= worst + 0.01
+    assert met_by(lqr, [lqr_ff, lqr], worst + 0.05) == f"met in this run by pitch-lqr-ff ({worst:.3f} s worst case)"
+    assert met_by(lqr, [lqr_ff, lqr], worst - 0.05) == "no design tuned on pitch in this run meets it"
+    assert met_by(lqr_ff, [lqr_ff], 0.5).startswith("no other family was tuned on pitch in this run")
+    assert met_by(lqr_ff, [lqr_ff, lqr], 5.0) == "no design tuned on pitch in this run meets it"  # the LQR fails the spec
