@@ -323,11 +323,19 @@ def test_summary_is_markdown_and_says_what_a_missing_certificate_means(default_d
             rows[-1] += 1
     assert rows and len(set(rows[: 1 + 2 * len(list(out.glob("*.json")))])) == 1  # main table: rows as wide as the head
     assert "nothing is certified" not in summary
+    section = summary.split("## Certificates", 1)[1].split("\n## ", 1)[0]
     for path in sorted(out.glob("*.json")):
         cert = _doc(out, path.name)["certificate"]
-        line = next(x for x in summary.splitlines() if x.startswith(f"- `{path.stem}`"))
+        # a line per design (designs with the same words share one); a remainder several share is said once (issue 23)
+        line = next(x for x in section.splitlines() if x.startswith("- ") and f"`{path.stem}`" in x.split(": ", 1)[0])
+        said = [x for x in section.splitlines() if x.startswith("Of ") and f"`{path.stem}`" in x.split(": ", 1)[0]]
         if cert["max_vertex_radius"] is None:  # the MPC: a piecewise-affine law with an observer, not certified
-            assert line.startswith(f"- `{path.stem}`: no certificate. no quadratic-stability certificate"), line
+            assert "no certificate: no quadratic-stability certificate" in line, line
         elif not cert["holds"] and cert["max_vertex_radius"] < 1.0:  # every vertex loop stable: said, with what is not shown
-            assert line.startswith(f"- `{path.stem}`: no certificate. no stability proof beyond the vertices"), line
-            assert f"Each of the {cert['vertices']} vertex closed loops is stable" in line
+            assert "no certificate: no stability proof beyond the vertices" in line, line
+            assert f"{cert['max_vertex_radius']:.6g}" in line  # its own number on its own line
+            stable = f"Each of the {cert['vertices']} vertex closed loops is stable"
+            assert stable in line or any(stable in x for x in said), line
+    for x in section.splitlines():
+        if x.startswith("Of "):
+            assert section.count(x.split(": ", 1)[1]) == 1  # each shared explanation once

@@ -41,6 +41,7 @@ from tuner.design.claim import claimed
 from tuner.design.loop_plot import plot_loops
 from tuner.design.plot import plot_axis
 from tuner.design.problem import Problem
+from tuner.design.push_plot import plot_pushes
 from tuner.design.recommend import recommend
 from tuner.design.recommend_text import cost, headline, summary_lines, verdict
 from tuner.design.tuned import Design
@@ -156,6 +157,8 @@ def test_the_plots_never_frame_a_failing_design_as_recommended(impossible, tmp_p
     with matplotlib.rc_context({"svg.fonttype": "none"}):
         steps = _svg_text(plot_axis([d], req, tmp_path / "pitch.svg", "paper", recommended="lqr-ff"))
         loops = _svg_text(plot_loops([d], req, tmp_path / "pitch-loop.svg", "paper", 0.01, recommended="lqr-ff"))
+        pushed = plot_pushes([d], req, tmp_path / "pitch-disturbance.svg", "paper", 0.01, recommended="lqr-ff")
+    assert pushed is not None and "(recommended)" not in _svg_text(pushed) and "least failing" in _svg_text(pushed)
     assert "RECOMMENDED" not in steps and "NO DESIGN PASSES; least failing" in steps
     assert "settling time" in steps and "gain margin" in steps and "disk margin" in steps  # every failure in the title
     assert "(recommended)" not in loops and "least failing" in loops
