@@ -67,4 +67,9 @@ def test_a_job_where_nothing_passes_says_so_whole_names_every_failure_and_shows_
     recommended = summary.split("## Recommended", 1)[1].split("\n## ", 1)[0]
     assert "none is recommended" in recommended and "most robust" not in recommended
     assert "settling time" in recommended and ("peak |u|" in recommended or "steady-state error" in recommended)
+    # item 16: the interior column says what it measures, beside the vertex margin that counts more requirements
+    assert "| worst step-response margin inside (5 step requirements) |" in summary
+    # item 17: the certificate explanation once
+    certificates = summary.split("## Certificates", 1)[1].split("\n## ", 1)[0]
+    assert certificates.count("This is not a sign of instability") <= 1
     assert not [ln for ln in lines if ln != ln.rstrip()]
