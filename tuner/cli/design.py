@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import threading
 import time
-from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -123,16 +124,17 @@ def command(
             family(c, a, the_rig)
     for warning in check_steps(the_spec, the_rig, axes, force=force):  # a step in degrees, before minutes of work
         print(f"tune: warning (--force): {warning}", file=sys.stderr)
-    heartbeat = None if console.is_terminal else _heartbeat(len(plan), the_spec)  # `tune design > log`: a line a design
-    if heartbeat is not None:
-        console.print(f"tune design: {len(plan)} design{'s' if len(plan) > 1 else ''} to tune; a line as each is done")
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
-                  console=progress_console, transient=True, disable=not progress_console.is_terminal) as bar:  # fmt: skip
+    heartbeat = None if console.is_terminal else _Heartbeat(len(plan), the_spec)  # `tune design > log`: a line a design
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                        TimeElapsedColumn(), console=progress_console, transient=True,
+                        disable=not progress_console.is_terminal)  # fmt: skip
+    with heartbeat or contextlib.nullcontext(), progress as bar:
         task = bar.add_task("tuning", total=len(plan))
         job = run_design_job(
             the_rig, the_spec, plan, out, seed=seed, nominal_only=nominal, force=force,
             progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
-            settling_target=settling, objective=objective, front=front, jobs=jobs, done=heartbeat,
+            settling_target=settling, objective=objective, front=front, jobs=jobs,
+            done=None if heartbeat is None else heartbeat.done,
         )  # fmt: skip
     rows = [Row(p.name, d.axis, d.controller, d.assessment, gains_text(d.gains, d.parameters), the_spec.requirements(d.axis))
             for p, d in zip(job.gain_files, job.designs, strict=True)]  # fmt: skip
@@ -165,26 +167,52 @@ def command(
         raise typer.Exit(1)
 
 
-def _heartbeat(total: int, spec: Spec) -> Callable[[Design], None]:
-    """The line `tune design` prints as each design is done when stdout is not a terminal (no progress bar there):
-    ``done 3/13 (95 s): pitch lqr-ff passes (searched in 28.1 s)``."""
-    from tuner.judge.failing import failures, requirement_name
+HEARTBEAT = 60.0
+"""Seconds between the "still tuning" lines of a piped `tune design` while no design is done (a roll design reused from
+pitch is done with it, so on a loaded machine the first lines can come minutes apart)."""
 
-    started, count = time.perf_counter(), [0]
 
-    def say(d: Design) -> None:
-        count[0] += 1
+class _Heartbeat:
+    """What `tune design` prints when stdout is not a terminal (no progress bar there): a line at the start, a line as
+    each design is done (``done 3/13 (95 s): pitch lqr-ff passes (searched in 28.1 s)``), and every
+    :data:`HEARTBEAT` s without one, ``still tuning after 120 s: 2 of 13 done``, so a slow run is told from a hung one."""
+
+    def __init__(self, total: int, spec: Spec) -> None:
+        self.total, self.spec, self.count = total, spec, 0
+        self.started, self.last = time.perf_counter(), time.perf_counter()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._tick, daemon=True)
+
+    def __enter__(self) -> _Heartbeat:
+        console.print(f"tune design: {self.total} design{'s' if self.total > 1 else ''} to tune; a line as each is done")
+        self.thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop.set()
+        self.thread.join()
+
+    def _tick(self) -> None:
+        while not self.stop.wait(1.0):
+            if time.perf_counter() - self.last >= HEARTBEAT:
+                self.last = time.perf_counter()
+                console.print(f"still tuning after {self.last - self.started:.0f} s: {self.count} of {self.total} done",
+                              markup=False, highlight=False)  # fmt: skip
+
+    def done(self, d: Design) -> None:
+        """Say that ``d`` is done (called by the design job as each design is claimed)."""
+        from tuner.judge.failing import failures, requirement_name
+
+        self.count += 1
+        self.last = time.perf_counter()
         if d.assessment.passed:
             verdict = "passes"
         else:
-            found = failures(d.assessment, spec.requirements(d.axis))
-            names = ", ".join(dict.fromkeys(requirement_name(f.requirement) for f in found))
-            verdict = f"FAILS ({names})"
+            found = failures(d.assessment, self.spec.requirements(d.axis))
+            verdict = f"FAILS ({', '.join(dict.fromkeys(requirement_name(f.requirement) for f in found))})"
         took = f"reuses {d.reused_from}'s search" if d.reused_from else f"searched in {d.wall_time:.1f} s"
-        console.print(f"done {count[0]}/{total} ({time.perf_counter() - started:.0f} s): {d.axis} {d.controller} {verdict} "
-                      f"({took})", markup=False, highlight=False)  # fmt: skip
-
-    return say
+        console.print(f"done {self.count}/{self.total} ({self.last - self.started:.0f} s): {d.axis} {d.controller} "
+                      f"{verdict} ({took})", markup=False, highlight=False)  # fmt: skip
 
 
 def check_options(

@@ -64,8 +64,10 @@ def test_design_piped_is_compact_whole_and_without_trailing_spaces(tmp_path: Pat
     assert sum(ln.startswith("done 1/1 (") and " yaw pi passes " in ln for ln in lines) == 1
     cost = lines[lines.index("yaw: recommended yaw-pi.json passes") + 1:]
     assert any(ln.startswith("  costs: peak |u| ") and "command noise" in ln for ln in cost)  # what it costs
-    # the two progress lines, title, head, the design, legend, recommendation, its floors and cost, summary, the hint
-    assert len(lines) <= 12, lines
+    # the two progress lines, title, head, the design, legend, recommendation, its floors and cost, summary, the hint;
+    # and a "still tuning" line a minute while nothing is done (on a loaded machine)
+    assert all(ln.startswith("still tuning after ") for ln in lines if "still tuning" in ln)
+    assert len([ln for ln in lines if not ln.startswith("still tuning after ")]) <= 12, lines
     assert not any("binds (margin" in ln for ln in lines)  # the binding and margins block is --verbose's
 
     code, lines = piped(tmp_path / "verbose.txt", "design", "--axis", "yaw", "--controller", "pi", "--out", out, "--force",
