@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -71,8 +72,8 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
                      marker="|", label=f"rise 10-90 %: {t90 - t10:.2f} s nominal (spec < {req.rise_time:g} s)")  # fmt: skip
         a = d.assessment
         verdict = "PASS" if a.passed else "FAIL"
-        binds = f"binds: {REQUIREMENTS.get(a.binding, a.binding)}" if a.passed else "fails: " + ", ".join(
-            dict.fromkeys(requirement_name(f.requirement) for f in failures(a, req)))  # fmt: skip
+        binds = f"binds: {REQUIREMENTS.get(a.binding, a.binding)}" if a.passed else textwrap.fill("fails: " + ", ".join(
+            dict.fromkeys(requirement_name(f.requirement) for f in failures(a, req))), 56)  # fmt: skip
         chosen = d.controller == recommended
         # a failing design is never framed as recommended: when none passes, the one written is the least failing
         tag = ("★ RECOMMENDED " if a.passed else "NO DESIGN PASSES; least failing: ") if chosen else ""

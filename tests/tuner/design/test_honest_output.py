@@ -147,8 +147,8 @@ def test_the_gain_file_lists_every_failure(impossible) -> None:  # type: ignore[
 
 
 def _svg_text(path: Path) -> str:
-    """The text drawn in an SVG written with its text kept as text."""
-    return re.sub(r"<[^>]+>", " ", path.read_text())
+    """The text drawn in an SVG written with its text kept as text, its white space (a wrapped title's lines) as one."""
+    return " ".join(re.sub(r"<[^>]+>", " ", path.read_text()).split())
 
 
 def test_the_plots_never_frame_a_failing_design_as_recommended(impossible, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
