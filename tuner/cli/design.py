@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import contextlib
 import sys
+import threading
+import time
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, progress_console
+
+if TYPE_CHECKING:
+    from tuner.design.tuned import Design
+    from tuner.judge.spec import Spec
 
 
 def command(
@@ -79,6 +86,7 @@ def command(
     """Tune every asked axis and controller; exit 0 only if every axis has a passing design (and every --settling or
     --objective goal is met), 1 otherwise."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.text import Text
 
     from plant.rig import AXES, load_rig
     from plant.uncertainty import judged_spreads
@@ -86,6 +94,7 @@ def command(
     from tuner.design.job import controllers_for, run_design_job, uncertainty_note
     from tuner.design.knob import check_settling
     from tuner.design.mpc_design import check_axis
+    from tuner.design.recommend_text import headline, met_by, verdict
     from tuner.gains_text import gains_text
     from tuner.judge.report import Row, rich_table
     from tuner.judge.safe_steps import check_steps
@@ -115,37 +124,95 @@ def command(
             family(c, a, the_rig)
     for warning in check_steps(the_spec, the_rig, axes, force=force):  # a step in degrees, before minutes of work
         print(f"tune: warning (--force): {warning}", file=sys.stderr)
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"), TimeElapsedColumn(),
-                  console=progress_console, transient=True, disable=not progress_console.is_terminal) as bar:  # fmt: skip
+    heartbeat = None if console.is_terminal else _Heartbeat(len(plan), the_spec)  # `tune design > log`: a line a design
+    progress = Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
+                        TimeElapsedColumn(), console=progress_console, transient=True,
+                        disable=not progress_console.is_terminal)  # fmt: skip
+    with heartbeat or contextlib.nullcontext(), progress as bar:
         task = bar.add_task("tuning", total=len(plan))
         job = run_design_job(
             the_rig, the_spec, plan, out, seed=seed, nominal_only=nominal, force=force,
             progress=lambda msg: bar.update(task, description=msg), advance=lambda: bar.advance(task),
             settling_target=settling, objective=objective, front=front, jobs=jobs,
+            done=None if heartbeat is None else heartbeat.done,
         )  # fmt: skip
-    rows = [Row(p.name, d.axis, d.controller, d.assessment, gains_text(d.gains, d.parameters))
+    rows = [Row(p.name, d.axis, d.controller, d.assessment, gains_text(d.gains, d.parameters), the_spec.requirements(d.axis))
             for p, d in zip(job.gain_files, job.designs, strict=True)]  # fmt: skip
     title = f"rig {the_rig.name}, spec {the_spec.source}: designs written to {out}/ in {job.wall_time:.1f} s"
     console.print(rich_table(rows, title, verbose=verbose))
     for a in job.recommended:  # the set, so an identified rig file's narrower range is seen not to replace the spec's
         if verbose or any(s.identified is not None for s in judged_spreads(the_rig, a, the_spec.robustness)):
             console.print(uncertainty_note(the_rig, the_spec, a), markup=False)
-    for a, d in job.recommended.items():
-        status = "[green]passes[/green]" if d.assessment.passed else "[red]NO DESIGN PASSES[/red]; best"
+    for a, r in job.recommendations.items():
+        d = r.chosen
+        status = headline(r)
         if nominal and not d.assessment.passed and d.assessment.nominal_pass:
             status += " (it passes the nominal model it was tuned on, not the uncertainty set)"
-        console.print(f"{a}: recommended {d.axis}-{d.controller}.json {status}")
+        console.print(Text(f"{a}: ").append(status, style="green" if d.assessment.passed else "bold red"))
+        judged = [p for f in job.fronts if f.axis == a for p in f.points] or [x for x in job.designs if x.axis == a]
+        for line in verdict(r, judged, the_spec.requirements(a)):
+            console.print(f"  {line}", markup=False, highlight=False)
     for f in job.fronts:
         console.print(f.note(), markup=False)
     missed = [d for d in job.designs if d.goal and d.goal.get("met") is False]
     for d in job.designs:  # a goal missed, or met by another search's design than the asked one (the promise kept)
         if d.goal and (d.goal.get("met") is False or "note" in d.goal):
             console.print(f"{d.axis}-{d.controller}.json: {d.goal.get('note', 'goal not met')}", markup=False, soft_wrap=True)
+            if d.goal.get("met") is False and "settling_target" in d.goal:
+                console.print(f"  {met_by(d, job.designs, float(d.goal['settling_target']))}", markup=False, soft_wrap=True)
     console.print(f"summary: {job.summary}; plots: {', '.join(str(p) for p in job.plots)}")
     if not verbose:
         console.print("(--verbose: what binds each design and where, its margins and push response, the uncertainty set)")
     if not job.all_pass or missed:
         raise typer.Exit(1)
+
+
+HEARTBEAT = 60.0
+"""Seconds between the "still tuning" lines of a piped `tune design` while no design is done (a roll design reused from
+pitch is done with it, so on a loaded machine the first lines can come minutes apart)."""
+
+
+class _Heartbeat:
+    """What `tune design` prints when stdout is not a terminal (no progress bar there): a line at the start, a line as
+    each design is done (``done 3/13 (95 s): pitch lqr-ff passes (searched in 28.1 s)``), and every
+    :data:`HEARTBEAT` s without one, ``still tuning after 120 s: 2 of 13 done``, so a slow run is told from a hung one."""
+
+    def __init__(self, total: int, spec: Spec) -> None:
+        self.total, self.spec, self.count = total, spec, 0
+        self.started, self.last = time.perf_counter(), time.perf_counter()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._tick, daemon=True)
+
+    def __enter__(self) -> _Heartbeat:
+        console.print(f"tune design: {self.total} design{'s' if self.total > 1 else ''} to tune; a line as each is done")
+        self.thread.start()
+        return self
+
+    def __exit__(self, *_exc: object) -> None:
+        self.stop.set()
+        self.thread.join()
+
+    def _tick(self) -> None:
+        while not self.stop.wait(1.0):
+            if time.perf_counter() - self.last >= HEARTBEAT:
+                self.last = time.perf_counter()
+                console.print(f"still tuning after {self.last - self.started:.0f} s: {self.count} of {self.total} done",
+                              markup=False, highlight=False)  # fmt: skip
+
+    def done(self, d: Design) -> None:
+        """Say that ``d`` is done (called by the design job as each design is claimed)."""
+        from tuner.judge.failing import failures, requirement_name
+
+        self.count += 1
+        self.last = time.perf_counter()
+        if d.assessment.passed:
+            verdict = "passes"
+        else:
+            found = failures(d.assessment, self.spec.requirements(d.axis))
+            verdict = f"FAILS ({', '.join(dict.fromkeys(requirement_name(f.requirement) for f in found))})"
+        took = f"reuses {d.reused_from}'s search" if d.reused_from else f"searched in {d.wall_time:.1f} s"
+        console.print(f"done {self.count}/{self.total} ({self.last - self.started:.0f} s): {d.axis} {d.controller} "
+                      f"{verdict} ({took})", markup=False, highlight=False)  # fmt: skip
 
 
 def check_options(
