@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -40,6 +40,16 @@ def command(
     keep_days: Annotated[
         float | None, typer.Option(help="Delete finished jobs (and their files) this many days after they ended.")
     ] = None,
+    head_timeout: Annotated[
+        float, typer.Option(help="Seconds a request head may take; past it 408 and the connection is closed.")
+    ] = 10.0,
+    max_connections: Annotated[
+        int | None,
+        typer.Option(help="Most connections held at once; default 1000 (fewer if the descriptor limit is low)."),
+    ] = None,
+    max_connections_per_client: Annotated[
+        int, typer.Option(help="Most connections held at once from one client address.")
+    ] = 64,
 ) -> None:
     """Serve the API (/api, schema at /openapi.json) and the web page (/) until Ctrl-C; jobs persist in --data."""
     import uvicorn
@@ -47,6 +57,8 @@ def command(
     from plant.errors import InputError
     from tuner.cli.common import check_output_directory
     from tuner.serve.app import Settings, create_app, is_loopback
+    from tuner.serve.connections import protocol
+    from tuner.serve.guard import SECURITY_HEADERS
     from tuner.serve.lock import lock_data
     from tuner.serve.worker import Limits
 
@@ -68,6 +80,9 @@ def command(
         raise InputError("option", "--body-timeout", body_timeout, "a time in s, > 0")
     if keep_days is not None and not (keep_days > 0 and keep_days < float("inf")):
         raise InputError("option", "--keep-days", keep_days, "a number of days, > 0")
+    if not (head_timeout > 0 and head_timeout < float("inf")):
+        raise InputError("option", "--head-timeout", head_timeout, "a time in s, > 0")
+    limits = connection_limits(head_timeout, max_connections, max_connections_per_client)
     for name in allow_host or []:
         if not name or any(c in name for c in "/ :@"):
             raise InputError("option", "--allow-host", name, "a host name (no scheme, port or path)")
@@ -78,13 +93,54 @@ def command(
         print(f"tune: warning: bound to {host} without --token: every write (submit, cancel, delete) is refused with 401",
               file=sys.stderr)  # fmt: skip
     shown = f"[{host}]" if ":" in host else host
-    print(f"tune serve: http://{shown}:{port}/ (API /api, schema /openapi.json; jobs in {data}/)", file=sys.stderr, flush=True)
+    banner = f"tune serve: http://{shown}:{port}/ (API /api, schema /openapi.json; jobs in {data}/)"
     settings = Settings(
         data=data, host=host, token=token, scheduler=scheduler, workers=workers, max_upload=max_upload,
         allow_hosts=tuple(allow_host or ()), max_queue=max_queue, max_uploads=max_uploads, body_timeout=body_timeout,
         limits=Limits(wall_time=max_wall_time, output=max_output), keep_days=keep_days, lock=lock,
     )  # fmt: skip
-    uvicorn.run(create_app(settings), host=host, port=port, log_level="warning")
+    config = uvicorn.Config(create_app(settings), host=host, port=port, log_level="warning",
+                            http=protocol(limits, SECURITY_HEADERS))  # fmt: skip
+    _serve(config, banner)
+
+
+def _serve(config: Any, banner: str) -> None:
+    """uvicorn's server, printing the banner once its port accepts connections (after the cluster has started)."""
+    import uvicorn
+
+    class Server(uvicorn.Server):
+        async def startup(self, sockets: list[Any] | None = None) -> None:
+            await super().startup(sockets)
+            if self.started:
+                print(banner, file=sys.stderr, flush=True)
+
+    server = Server(config)
+    server.run()
+    if not server.started:  # as uvicorn.run: the app's start-up failed (its error is on stderr)
+        raise SystemExit(3)
+
+
+def connection_limits(head_timeout: float, total: int | None, per_client: int) -> Any:
+    """The connection limits of ``tune serve`` (a :class:`tuner.serve.connections.ConnectionLimits`), the process's
+    descriptor limit raised to its hard limit if need be; a total the limit cannot hold is an InputError."""
+    import resource
+
+    from plant.errors import InputError
+    from tuner.serve.connections import MAX_CONNECTIONS, ConnectionLimits
+
+    reserve = 256  # the store, the uploads, the dask cluster's sockets and pipes
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)
+    wanted = (total or MAX_CONNECTIONS) + reserve
+    if soft != resource.RLIM_INFINITY and soft < wanted:
+        soft = wanted if hard == resource.RLIM_INFINITY else min(wanted, hard)
+        resource.setrlimit(resource.RLIMIT_NOFILE, (soft, hard))
+    room = max(soft - reserve, 1) if soft != resource.RLIM_INFINITY else MAX_CONNECTIONS
+    if total is not None and not 1 <= total <= room:
+        raise InputError("option", "--max-connections", total,
+                         f"from 1 to {room} (the process may open {soft} files, {reserve} kept for the service)")  # fmt: skip
+    if per_client < 1:
+        raise InputError("option", "--max-connections-per-client", per_client, "at least 1")
+    return ConnectionLimits(head_timeout, total or min(MAX_CONNECTIONS, room), per_client)
 
 
 def _check_port_free(host: str, port: int) -> None:

@@ -29,7 +29,8 @@ from typing import Any
 from fastapi import HTTPException, Request
 
 __all__ = [
-    "BODY_RATE", "PAGE_CSP", "SMALL_BODY", "Guard", "allowed_hosts", "check_token", "check_write_origin", "host_name",
+    "BODY_RATE", "PAGE_CSP", "SECURITY_HEADERS", "SMALL_BODY", "Guard", "allowed_hosts", "check_token",
+    "check_write_origin", "host_name",
     "is_loopback",
 ]  # fmt: skip
 
@@ -40,6 +41,8 @@ PAGE_CSP = (
 """The page's Content-Security-Policy: its own script and style only, images from the API (as blobs)."""
 _HEADERS = [(b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY"), (b"referrer-policy", b"no-referrer"),
             (b"cross-origin-resource-policy", b"same-origin")]  # fmt: skip
+SECURITY_HEADERS = [*_HEADERS, (b"content-security-policy", PAGE_CSP.encode())]
+"""What every response carries unless it sets its own (an artifact's CSP)."""
 _LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 
 SMALL_BODY = 64 * 1024

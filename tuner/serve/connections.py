@@ -1,0 +1,172 @@
+"""The connections `tune serve` holds: a deadline for each request head, and caps on connections in total and per client.
+
+uvicorn (h11) has no timeout for a request head: a client that sends half a head and nothing more holds its
+connection, and its file descriptor, for ever; ``timeout_keep_alive`` is unset by any byte received, and
+``limit_concurrency`` answers 503 only once a head is complete. Some 20,000 such connections exhaust the process's
+descriptors (``accept()`` fails with EMFILE, the dask nanny cannot read /proc, /api/health does not answer).
+
+:func:`protocol` makes uvicorn's :class:`~uvicorn.protocols.http.h11_impl.H11Protocol` hold its connections to this:
+
+- **Head deadline**: a connection waiting for a request head (a new one, or a kept-alive one after its response) must
+  complete the head within ``head_timeout`` [s], else it gets a 408 (a silent close if it sent nothing) and is
+  closed: one event-loop timer per connection, no thread. A body's pace is :class:`tuner.serve.guard.Guard`'s.
+- **Caps**: at most ``total`` connections at once, and at most ``per_client`` from one client address. A connection
+  over a cap makes room by closing the oldest connection that is *waiting for a head* (of that address, or of any,
+  for the total) with a 503: a real client sends its head at once, so what waits is almost always an attacker's
+  (or an idle kept-alive connection, which a client re-opens). Only when every connection is busy with a request is
+  the new one refused, with a 503. Either way a cap costs a descriptor for the time of one write, and /api/health
+  keeps answering, even from the attacker's own address.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+__all__ = ["HEAD_TIMEOUT", "MAX_CONNECTIONS", "MAX_PER_CLIENT", "ConnectionLimits", "protocol"]
+
+HEAD_TIMEOUT = 10.0
+"""[s] Default time a request head (request line and headers) may take from when the connection waits for one."""
+MAX_CONNECTIONS = 1000
+"""Default most connections held at once (each is a file descriptor)."""
+MAX_PER_CLIENT = 64
+"""Default most connections held at once from one client address (a browser opens 6 per origin)."""
+
+
+@dataclass(frozen=True)
+class ConnectionLimits:
+    """How long a head may take [s] and how many connections are held, in total and from one address."""
+
+    head_timeout: float = HEAD_TIMEOUT
+    total: int = MAX_CONNECTIONS
+    per_client: int = MAX_PER_CLIENT
+
+
+def _response(status: int, reason: str, detail: str, security: list[tuple[bytes, bytes]]) -> bytes:
+    body = json.dumps({"detail": detail}).encode()
+    head = [f"HTTP/1.1 {status} {reason}".encode(), b"content-type: application/json", b"connection: close",
+            f"content-length: {len(body)}".encode(), *(k + b": " + v for k, v in security)]  # fmt: skip
+    return b"\r\n".join(head) + b"\r\n\r\n" + body
+
+
+class _Table:
+    """The connections one server holds: all of them by client address, and those waiting for a head (oldest first)."""
+
+    def __init__(self, limits: ConnectionLimits) -> None:
+        self.limits = limits
+        self.by_client: dict[str, dict[HeadDeadline, None]] = {}
+        self.waiting: dict[HeadDeadline, None] = {}
+        self.held = 0
+
+    def oldest_waiting(self, client: str | None = None) -> HeadDeadline | None:
+        pool = self.waiting if client is None else (c for c in self.by_client.get(client, {}) if c in self.waiting)
+        return next(iter(pool), None)
+
+
+class HeadDeadline(H11Protocol):
+    """uvicorn's h11 protocol with a deadline for each request head and the caps of a :class:`_Table`."""
+
+    table: ClassVar[_Table]
+    security: ClassVar[list[tuple[bytes, bytes]]] = []
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._timer: asyncio.TimerHandle | None = None
+        self._address = ""
+        self._partial = False
+        self._counted = False
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        table, limits = self.table, self.table.limits
+        self._address = self.client[0] if self.client else ""
+        mine = table.by_client.get(self._address, {})
+        if len(mine) >= limits.per_client:
+            victim = table.oldest_waiting(self._address)
+            detail = (f"{limits.per_client} connections from {self._address} at once, the service's limit "
+                      "(tune serve --max-connections-per-client)")  # fmt: skip
+            if victim is None:
+                self._shed(503, "Service Unavailable", detail)
+                return
+            victim._shed(503, "Service Unavailable", detail + ": this one was waiting for its request head")
+        if table.held >= limits.total:
+            victim = table.oldest_waiting()
+            detail = f"{limits.total} connections at once, the service's limit (tune serve --max-connections)"
+            if victim is None:
+                self._shed(503, "Service Unavailable", detail)
+                return
+            victim._shed(503, "Service Unavailable", detail + ": this one was waiting for its request head")
+        table.by_client.setdefault(self._address, {})[self] = None
+        table.held += 1
+        self._counted = True
+        self._wait_for_head()
+
+    def data_received(self, data: bytes) -> None:
+        if self in self.table.waiting:
+            self._partial = True
+        super().data_received(data)
+        if self.cycle is not None and not self.cycle.response_complete:  # the head is in: a request runs
+            self._stop_waiting()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        if not self.transport.is_closing() and (self.cycle is None or self.cycle.response_complete):
+            self._wait_for_head()  # kept alive: the next head has its own deadline
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._forget()
+        super().connection_lost(exc)
+
+    def send_400_response(self, msg: str) -> None:
+        """uvicorn's 400 for a request h11 cannot parse, with the service's security headers."""
+        self.transport.write(_response(400, "Bad Request", msg, self.security))
+        self.transport.close()
+
+    def _wait_for_head(self) -> None:
+        self._stop_waiting()
+        self._partial = False
+        self.table.waiting[self] = None
+        self._timer = self.loop.call_later(self.table.limits.head_timeout, self._late)
+
+    def _stop_waiting(self) -> None:
+        self.table.waiting.pop(self, None)
+        if self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+
+    def _late(self) -> None:
+        self._timer = None
+        if self._partial:
+            self._shed(408, "Request Timeout", f"request head not received in {self.table.limits.head_timeout:g} s "
+                       "(tune serve --head-timeout)")  # fmt: skip
+        else:
+            self._forget()
+            self.transport.close()
+
+    def _forget(self) -> None:
+        self._stop_waiting()
+        if self._counted:
+            self._counted = False
+            self.table.held -= 1
+            mine = self.table.by_client.get(self._address, {})
+            mine.pop(self, None)
+            if not mine:
+                self.table.by_client.pop(self._address, None)
+
+    def _shed(self, status: int, reason: str, detail: str) -> None:
+        """Answer ``status`` and close: the connection is no longer counted from here on (its descriptor is closed as
+        soon as the answer is written)."""
+        self._forget()
+        if not self.transport.is_closing():
+            self.transport.write(_response(status, reason, detail, self.security))
+            self.transport.close()
+
+
+def protocol(limits: ConnectionLimits, security: list[tuple[bytes, bytes]]) -> type[HeadDeadline]:
+    """The protocol class to give uvicorn (``http=``): one table of connections per server; ``security``: the headers
+    every response carries (:mod:`tuner.serve.guard`)."""
+    return type("GuardedH11Protocol", (HeadDeadline,), {"table": _Table(limits), "security": list(security)})
