@@ -35,7 +35,7 @@ from starlette.datastructures import UploadFile
 from plant.errors import InputError
 from tuner.gainfile import VERSION
 from tuner.serve.commands import COMMANDS, FIELDS, MAX_NAME, Upload, check_name, prepare, safe_name
-from tuner.serve.guard import Guard, allowed_hosts, check_token, check_write_origin, is_loopback
+from tuner.serve.guard import SECURITY_HEADERS, Guard, allowed_hosts, check_token, check_write_origin, is_loopback
 from tuner.serve.lock import DataLock, lock_data
 from tuner.serve.metrics import metrics_text
 from tuner.serve.results import RESULTS
@@ -151,13 +151,21 @@ def create_app(settings: Settings) -> FastAPI:
 
     @app.exception_handler(InputError)
     async def _bad_input(request: Request, exc: InputError) -> JSONResponse:
-        return JSONResponse({"detail": str(exc)}, status_code=422)
+        return JSONResponse({"detail": _encodable(str(exc))}, status_code=422)
 
     @app.exception_handler(RequestValidationError)
     async def _bad_request(request: Request, exc: RequestValidationError) -> JSONResponse:
         first = exc.errors()[0] if exc.errors() else {}
         where = ".".join(str(p) for p in first.get("loc", ()))
-        return JSONResponse({"detail": f"request: {where}: {first.get('msg', 'invalid')}"}, status_code=422)
+        return JSONResponse({"detail": _encodable(f"request: {where}: {first.get('msg', 'invalid')}")}, status_code=422)
+
+    @app.exception_handler(Exception)
+    async def _internal(request: Request, exc: Exception) -> JSONResponse:
+        """A bug's 500: one line, the traceback on the server's stderr, and the headers of every response (Starlette
+        sends it from outside the Guard); uvicorn closes the connection after it, which ``Connection: close`` says."""
+        headers = {k.decode(): v.decode() for k, v in SECURITY_HEADERS} | {"Connection": "close"}
+        return JSONResponse({"detail": "internal error of the service (its traceback is on the server's stderr)"},
+                            status_code=500, headers=headers)  # fmt: skip
 
     reads = [Depends(read_access)]
 
@@ -385,9 +393,27 @@ def _once(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return seen
 
 
+def _encodable(text: str) -> str:
+    """``text`` with any lone surrogate (``"\\ud800"`` in a JSON key) escaped: a response body is UTF-8."""
+    return text.encode("utf-8", "backslashreplace").decode("utf-8")
+
+
+class _Huge(str):
+    """An integer of the options longer than Python converts (``sys.get_int_max_str_digits``): kept as its digits."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return f"{self[:6]}...{self[-4:]} ({len(self.lstrip('-'))} digits)"
+
+
+def _integer(digits: str) -> int | _Huge:
+    return _Huge(digits) if len(digits.lstrip("-")) > sys.get_int_max_str_digits() > 0 else int(digits)
+
+
 def _options(text: str) -> dict[str, Any]:
     try:
-        opts = json.loads(text, object_pairs_hook=_once)
+        opts = json.loads(text, object_pairs_hook=_once, parse_int=_integer)
     except _Twice as twice:
         what = f"a JSON object of options, each once ({twice.args[0]!r} twice)"
         raise InputError("request", "options", text[:80], what) from None
@@ -397,6 +423,10 @@ def _options(text: str) -> dict[str, Any]:
         raise InputError("request", "options", text[:80], "a JSON object of options (flat: name -> value)") from None
     if not isinstance(opts, dict):
         raise InputError("request", "options", text[:80], "a JSON object of options")
+    for name, value in opts.items():
+        if isinstance(value, _Huge):
+            raise InputError("option", f"--{name}", value, f"an integer of at most {sys.get_int_max_str_digits()} digits "
+                             "(the option's own range is far smaller)")  # fmt: skip
     return opts
 
 

@@ -1,0 +1,100 @@
+"""The third hostile trial of issue 22 (findings 2 to 13), each against a real `tune serve` over loopback HTTP.
+
+Finding 1 (half request heads) is tests/tuner/serve/test_connections.py.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+from serving import free_port, start_server, wait_for
+
+REPO = Path(__file__).parents[3]
+SECURITY = ("x-content-type-options", "x-frame-options", "content-security-policy", "referrer-policy")
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
+    """`tune serve` on loopback with one worker: (its URL, its store)."""
+    where = tmp_path_factory.mktemp("serve")
+    port = free_port()
+    proc = start_server(where / "store", port, "--workers", "1", log=where / "serve.log")
+    try:
+        yield f"http://127.0.0.1:{port}", where / "store"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=60)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+@pytest.fixture(scope="module")
+def http(served: tuple[str, Path]) -> Iterator[httpx.Client]:
+    with httpx.Client(base_url=served[0], timeout=60.0) as c:
+        yield c
+
+
+def submit(http: httpx.Client, command: str, options: str, **files: Path) -> httpx.Response:
+    """A job's form as curl sends it (multipart): ``options`` as its text (sent as written), each file by its path."""
+    parts = [b'--zzz\r\nContent-Disposition: form-data; name="options"\r\n\r\n' + options.encode("utf-8", "surrogatepass")]
+    for name, path in files.items():
+        parts.append(f'--zzz\r\nContent-Disposition: form-data; name="{name}"; filename="{path.name}"\r\n\r\n'.encode()
+                     + path.read_bytes())  # fmt: skip
+    body = b"\r\n".join(parts) + b"\r\n--zzz--\r\n"
+    return http.post(f"/api/jobs/{command}", content=body, headers={"Content-Type": "multipart/form-data; boundary=zzz"})
+
+
+def jobs(http: httpx.Client) -> int:
+    return sum(http.get("/api/health").json()["jobs"].values())  # type: ignore[no-any-return]
+
+
+@pytest.mark.parametrize(
+    ("command", "options", "name"),
+    [
+        ("excite", '{"axis":"yaw","seed":' + "9" * 5000 + "}", "--seed"),
+        ("design", '{"axis":"pitch","controller":"pid","settling":' + "1" * 4301 + "}", "--settling"),
+    ],
+)
+def test_an_integer_longer_than_python_converts_is_a_422_naming_the_option(
+    http: httpx.Client, command: str, options: str, name: str
+) -> None:
+    before = jobs(http)
+    reply = submit(http, command, options)
+    assert reply.status_code == 422, reply.text
+    value = options.rsplit(":", 1)[1].rstrip("}")
+    expected = "expected an integer of at most 4300 digits (the option's own range is far smaller)"
+    assert reply.json()["detail"] == f"option: {name} = {value[:6]}...{value[-4:]} ({len(value)} digits): {expected}"
+    assert jobs(http) == before
+
+
+def test_a_lone_surrogate_in_an_option_name_is_a_422(http: httpx.Client) -> None:
+    reply = submit(http, "excite", '{"\\ud800":"x"}')
+    assert reply.status_code == 422, reply.text
+    line = reply.json()["detail"]
+    assert line.startswith("option: --\\ud800 = 'x': expected one of the options a tune excite job takes: --rig, "), line
+
+
+def test_a_500_carries_the_security_headers_of_every_response(http: httpx.Client, served: tuple[str, Path]) -> None:
+    reply = submit(http, "excite", '{"axis":"yaw","duration":1}')
+    assert reply.status_code in (200, 201), reply.text
+    job = wait_for(http, reply.json()["job"]["id"])
+    assert job["state"] == "done", job
+    results = served[1] / "jobs" / job["id"] / "results.json"
+    kept = results.read_bytes()
+    results.write_text("{not json")  # a store the disk corrupted: a fault of the service, not of the request
+    try:
+        broken = http.get(f"/api/jobs/{job['id']}")
+    finally:
+        results.write_bytes(kept)
+    assert broken.status_code == 500
+    assert broken.json() == {"detail": "internal error of the service (its traceback is on the server's stderr)"}
+    for header in SECURITY:
+        assert header in broken.headers, (header, broken.headers)
+    assert json.loads(http.get(f"/api/jobs/{job['id']}").text)["state"] == "done"
