@@ -11,7 +11,9 @@
 - **The token**, when one is set, is needed by every route under ``/api`` and ``/metrics``, reads
   included; off loopback it is needed, and without one no write is allowed.
 - **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429 (a body of at most
-  :data:`SMALL_BODY` is no upload); a body slower than ``--body-timeout`` plus a second per :data:`BODY_RATE` is a 408.
+  :data:`SMALL_BODY` is no upload), unless one of them is behind :data:`BODY_RATE` (a body that does not come): that
+  one is stopped with a 408 and its slot goes to the new upload; a body slower than ``--body-timeout`` plus a second
+  per :data:`BODY_RATE` is a 408.
 - **Headers** on every response: ``nosniff``, no framing, no referrer, and a CSP that lets the page
   run only its own script; an artifact carries its own (``sandbox``).
 """
@@ -142,6 +144,18 @@ class _TooSlow(BaseException):
     """A body that has not arrived in its time (:data:`BODY_RATE`)."""
 
 
+ROOM_AFTER = 1.0
+"""[s] An upload younger than this is never stopped to make room (its first bytes may still be on their way)."""
+
+
+class _Receiving:
+    """An upload being received: when it started (event-loop time [s]), the bytes in so far, whether it was stopped."""
+
+    def __init__(self, start: float) -> None:
+        self.start, self.seen, self.counted = start, 0, True
+        self.evicted = asyncio.Event()
+
+
 class Guard:
     """ASGI middleware: the Host check, the security headers, the body limit and the cap on uploads at once."""
 
@@ -149,6 +163,7 @@ class Guard:
                  body_timeout: float = 30.0) -> None:  # fmt: skip
         self.app, self.bound, self.names, self.limit = app, bound, names, limit
         self.uploads, self.receiving, self.body_timeout = uploads, 0, body_timeout
+        self.active: set[_Receiving] = set()
 
     async def __call__(self, scope: MutableMapping[str, Any], receive: Callable[[], Awaitable[Any]],
                        send: Callable[[Any], Awaitable[None]]) -> None:  # fmt: skip
@@ -166,23 +181,30 @@ class Guard:
             return
         body = scope["method"] in ("POST", "PUT", "PATCH") and (length is None or length != b"0")
         upload = body and (length is None or not length.isdigit() or int(length) > SMALL_BODY)  # a form of options is none
-        if upload and self.receiving >= self.uploads:
+        loop = asyncio.get_running_loop()
+        if upload and self.receiving >= self.uploads and not self._make_room(loop.time()):
             await _refuse(send, 429, f"{self.uploads} uploads are being received already (tune serve --max-uploads): "
                           "try again when one has finished", retry=True)  # fmt: skip
             return
         seen, started, received = 0, False, not body
-        loop = asyncio.get_running_loop()
         deadline = loop.time() + self.body_timeout
+        me = _Receiving(loop.time())
 
         async def counted() -> Any:
             nonlocal seen, received
             if received:  # the body is in (or there is none): a response may wait for the disconnect as long as it likes
                 return await receive()
-            try:
-                message = await asyncio.wait_for(receive(), timeout=max(deadline + seen / BODY_RATE - loop.time(), 0.0))
-            except TimeoutError:
-                raise _TooSlow from None
+            message_task = asyncio.ensure_future(receive())
+            room_task = asyncio.ensure_future(me.evicted.wait())
+            done, _ = await asyncio.wait({message_task, room_task}, return_when=asyncio.FIRST_COMPLETED,
+                                         timeout=max(deadline + seen / BODY_RATE - loop.time(), 0.0))  # fmt: skip
+            room_task.cancel()
+            if message_task not in done:
+                message_task.cancel()
+                raise _TooSlow
+            message = message_task.result()
             seen += len(message.get("body", b""))
+            me.seen = seen
             received = message["type"] != "http.request" or not message.get("more_body", False)
             if seen > self.limit:
                 raise _TooLarge
@@ -201,18 +223,38 @@ class Guard:
 
         if upload:
             self.receiving += 1  # one event loop: no lock needed
+            self.active.add(me)
         try:
             await self.app(scope, counted, with_headers)
         except _TooLarge:
             if not started:
                 await _refuse(send, 413, f"request body over the service's limit of {self.limit} bytes")
         except _TooSlow:
-            if not started:
+            if not started and me.evicted.is_set():
+                await _refuse(send, 408, f"request body not received in time: {seen} bytes in {loop.time() - me.start:.0f} s, "
+                              f"slower than {BODY_RATE} bytes/s while every upload slot was taken (tune serve --max-uploads)",
+                              close=True)  # fmt: skip
+            elif not started:
                 await _refuse(send, 408, f"request body not received in time: {seen} bytes in {self.body_timeout:g} s "
                               f"plus 1 s per {BODY_RATE} bytes (tune serve --body-timeout)", close=True)  # fmt: skip
         finally:
-            if upload:
+            if upload and me.counted:
                 self.receiving -= 1
+                self.active.discard(me)
+
+    def _make_room(self, now: float) -> bool:
+        """With every upload slot taken, stop the upload furthest behind :data:`BODY_RATE` (a body that does not come)
+        and give its slot to the new one; False if none is behind (every slot is in real use)."""
+        behind = [u for u in self.active if not u.evicted.is_set() and now - u.start >= ROOM_AFTER
+                  and u.seen < (now - u.start) * BODY_RATE]  # fmt: skip
+        if not behind:
+            return False
+        slowest = min(behind, key=lambda u: u.seen / (now - u.start))
+        slowest.evicted.set()
+        self.receiving -= 1  # its slot is the new upload's from now on (it gives it back as a plain request)
+        self.active.discard(slowest)
+        slowest.counted = False
+        return True
 
 
 async def _refuse(send: Callable[[Any], Awaitable[None]], status: int, detail: str, *, retry: bool = False,

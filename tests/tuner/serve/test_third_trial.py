@@ -6,8 +6,11 @@ Finding 1 (half request heads) is tests/tuner/serve/test_connections.py.
 from __future__ import annotations
 
 import json
+import select
 import signal
+import socket
 import subprocess
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -98,3 +101,28 @@ def test_a_500_carries_the_security_headers_of_every_response(http: httpx.Client
     for header in SECURITY:
         assert header in broken.headers, (header, broken.headers)
     assert json.loads(http.get(f"/api/jobs/{job['id']}").text)["state"] == "done"
+
+
+def test_uploads_whose_bodies_never_come_give_their_slot_to_a_real_one(http: httpx.Client, served: tuple[str, Path]) -> None:
+    port = int(served[0].rsplit(":", 1)[1])
+    head = (b"POST /api/jobs/identify HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: multipart/form-data; boundary=XX\r\n"
+            b"Content-Length: 1000000\r\n\r\n")  # fmt: skip
+    held = []
+    for _ in range(8):  # the default --max-uploads: every slot taken by a body that never comes
+        s = socket.create_connection(("127.0.0.1", port))
+        s.sendall(head)
+        held.append(s)
+    try:
+        time.sleep(3.0)  # older than ROOM_AFTER, and every one of them inside the service
+        spec = (b"# not a spec\n" * 8000)[:100_000]  # over 64 kB: an upload; refused by the spec reader once it is in
+        reply = http.post("/api/jobs/design", files={"spec": ("lab.toml", spec)}, data={"options": "{}"})
+        assert reply.status_code == 422, reply.text  # not the trial's 429 "8 uploads are being received already"
+        assert reply.json()["detail"].startswith("lab.toml"), reply.text
+        readable, _, _ = select.select(held, [], [], 25.0)  # less than --body-timeout: only one made room
+        assert len(readable) == 1
+        answer = readable[0].recv(65536)
+        assert answer.startswith(b"HTTP/1.1 408 "), answer
+        assert b"slower than 65536 bytes/s while every upload slot was taken" in answer
+    finally:
+        for s in held:
+            s.close()
