@@ -58,6 +58,10 @@ MAX_ACTUATOR_TAU = 10.0
 """Longest actuator time constant [s] in the robustness set: 100 x the paper's 0.1 s (Eq. 22-23); slower is no
 propeller, and no attitude loop could be tuned around it."""
 
+MAX_LIST = 16
+"""Most entries of a robustness list (``actuator_tau``, ``delay``): every entry multiplies the scenarios a design is
+judged on (5000 lags made 160,002 scenarios and hours of a worker); the paper's set has two of each."""
+
 
 UNITS = (
     "SI (s, rad, rad/s, N m) or a fraction unless the name ends in its unit (_deg, _db, _ms); overshoot and "
@@ -325,6 +329,9 @@ def _robustness(table: object, source: str) -> Robustness:
             if not isinstance(value, bool):
                 raise InputError(source, field, value, "true or false")
             out[key] = value
+        elif key in ("actuator_tau", "delay") and isinstance(value, list) and len(value) > MAX_LIST:
+            raise InputError(source, field, f"a list of {len(value)} values", f"a list of at most {MAX_LIST} values "
+                             "(each one multiplies the scenarios a design is judged on)")  # fmt: skip
         elif key == "actuator_tau":
             taus = [_number(v) for v in value] if isinstance(value, list) else []
             if not taus or any(t is None or not MIN_ACTUATOR_TAU <= t <= MAX_ACTUATOR_TAU for t in taus):

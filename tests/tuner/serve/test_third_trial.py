@@ -126,3 +126,19 @@ def test_uploads_whose_bodies_never_come_give_their_slot_to_a_real_one(http: htt
     finally:
         for s in held:
             s.close()
+
+
+def test_a_robustness_list_longer_than_the_cap_is_a_422_at_submit(http: httpx.Client, tmp_path: Path) -> None:
+    from tuner.judge.spec import MAX_LIST
+
+    paper = (REPO / "tuner/specs/paper.toml").read_text()
+    assert "actuator_tau = [0.05, 0.15]" in paper
+    taus = ", ".join(f"{0.05 + i * 1e-6:.6f}" for i in range(5000))  # the trial's: 160,002 scenarios, 130 s of a worker
+    spec = tmp_path / "spec-tau.toml"
+    spec.write_text(paper.replace("actuator_tau = [0.05, 0.15]", f"actuator_tau = [{taus}]"))
+    before = jobs(http)
+    reply = submit(http, "evaluate", "{}", gains=REPO / "tuner/examples/paper-pid-pitch.json", spec=spec)
+    assert reply.status_code == 422, reply.text
+    expected = f"a list of at most {MAX_LIST} values (each one multiplies the scenarios a design is judged on)"
+    assert reply.json()["detail"] == f"spec-tau.toml: robustness.actuator_tau = 'a list of 5000 values': expected {expected}"
+    assert jobs(http) == before
