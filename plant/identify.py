@@ -91,6 +91,12 @@ class Identified:
         return TransferFunction(self.num, self.den)
 
 
+def check_order(order: object) -> None:
+    """The model order: 1 (a rate axis, Eq. 20) or 2 (an angle axis, Eq. 15); else InputError."""
+    if not _whole(order) or order not in (1, 2):
+        raise InputError("option", "order", order, "1 (rate axis, Eq. 20) or 2 (angle axis, Eq. 15)")
+
+
 def identify(t: ArrayLike, u: ArrayLike, y: ArrayLike, order: int, *, delay: int = 0, source: str = "data") -> Identified:
     """Estimate ``b0 / (s^2 + a1 s + a0)`` (order 2, Eq. 15) or ``b0 / (s + a0)`` (order 1, Eq. 20).
 
@@ -124,8 +130,7 @@ def identify(t: ArrayLike, u: ArrayLike, y: ArrayLike, order: int, *, delay: int
     >>> [round(c, 6) for c in (*m.num, *m.den)]
     [2.0, 1.0, 1.0]
     """
-    if not _whole(order) or order not in (1, 2):
-        raise InputError("option", "order", order, "1 (rate axis, Eq. 20) or 2 (angle axis, Eq. 15)")
+    check_order(order)
     n_params = order + 2
     tt, uu, yy, ts = _record(t, u, y, source)
     n = tt.size

@@ -42,6 +42,18 @@ _MULTISTEP_HOLD = {"pitch": 1.0, "roll": 1.0, "yaw": 2.0}  # s, shortest; the lo
 _CHIRP_BAND = {"pitch": (0.05, 2.0), "roll": (0.05, 2.0), "yaw": (0.02, 1.0)}  # Hz
 
 
+def check_hold(hold: float | None, signal: str, duration: float, sample_time: float) -> None:
+    """``--hold`` [s]: between one sample (``sample_time`` [s], the rig's) and a quarter of ``duration`` [s]; none for a
+    chirp. ``tune serve`` runs it before it queues a job."""
+    if hold is not None and signal == "chirp":
+        raise InputError("option", "--hold", hold, "no hold for a chirp (it sweeps its band continuously)")
+    if hold is not None and not (math.isfinite(hold) and sample_time <= hold <= duration / 4):
+        raise InputError(
+            "option", "--hold", hold, f"a hold time between one sample ({sample_time:g} s) and a quarter of the duration "
+            f"({duration / 4:g} s; a multistep holds up to 4 times it)",
+        )  # fmt: skip
+
+
 def excitation_profile(
     axis: str,
     signal: str,
@@ -73,11 +85,7 @@ def excitation_profile(
     if axis not in AXES:
         raise InputError("option", "--axis", axis, "one of " + ", ".join(AXES))
     amp = _AMPLITUDE[axis] if amplitude is None else amplitude
-    if hold is not None and signal != "chirp" and not (math.isfinite(hold) and sample_time <= hold <= duration / 4):
-        raise InputError(
-            "option", "--hold", hold, f"a hold time between one sample ({sample_time:g} s) and a quarter of the duration "
-            f"({duration / 4:g} s; a multistep holds up to 4 times it)",
-        )  # fmt: skip
+    check_hold(hold, signal, duration, sample_time)
     if signal == "prbs":
         t, u = excitation.prbs(duration, sample_time, amp, seed=seed, min_hold=_PRBS_HOLD[axis] if hold is None else hold)
     elif signal == "multistep":

@@ -299,11 +299,14 @@ def _check_ranges(command: str, p: dict[str, Any]) -> None:
 
         check_excite(p["seed"], p["duration"], axis=p["axis"], signal=p["signal"], amplitude=p["amplitude"])
     elif command == "identify":
+        from plant.identify import check_order
         from plant.rig import AXES
         from tuner.identify.identification import check_spread_options
 
         if p["axis"] not in AXES:  # before the fit plot's name is built from it
             raise InputError("option", "--axis", p["axis"], "one of " + ", ".join(AXES))
+        if p["order"] is not None:
+            check_order(p["order"])
         check_spread_options(p["k_sigma"], p["min_spread"])
 
 
@@ -323,17 +326,23 @@ def _check_samples_csv(samples: int, designs: int, max_output: int) -> None:
 def _read(spec: CommandSpec, by_field: dict[str, list[Upload]], params: dict[str, Any], inputs_dir: Path) -> None:
     """Read the rig, spec and gain files with the readers the CLI uses (a run log is the command's to read, in the
     worker); the message names the file as the job will (its base name)."""
-    from plant.rig import load_rig
+    from plant.rig import Rig, load_rig
     from tuner.gainfile import load_gain_file
     from tuner.judge.spec import load_spec
 
     readers: dict[str, Callable[[Path], object]] = {"rig": load_rig, "spec": load_spec, "gains": load_gain_file}
     try:
+        rig: Rig | None = None
         if "rig" in params and not by_field.get("rig"):
-            load_rig(str(params["rig"]))  # an embedded name: a wrong one is the CLI's message
+            rig = load_rig(str(params["rig"]))  # an embedded name: a wrong one is the CLI's message
         for slot in spec.slots:
             for upload in by_field.get(slot.field, []):
                 if slot.reader in readers:
-                    readers[slot.reader](upload.path)
+                    read = readers[slot.reader](upload.path)
+                    rig = read if isinstance(read, Rig) else rig
+        if spec.name == "excite" and rig is not None:  # the checks of the rig's own numbers: its sample time
+            from tuner.identify.excitation_profile import check_hold
+
+            check_hold(params["hold"], params["signal"], params["duration"], rig.sample_time)
     except InputError as exc:
         raise _UsageError(str(exc).replace(f"{inputs_dir}/", "")) from None

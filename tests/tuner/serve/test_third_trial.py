@@ -142,3 +142,24 @@ def test_a_robustness_list_longer_than_the_cap_is_a_422_at_submit(http: httpx.Cl
     expected = f"a list of at most {MAX_LIST} values (each one multiplies the scenarios a design is judged on)"
     assert reply.json()["detail"] == f"spec-tau.toml: robustness.actuator_tau = 'a list of 5000 values': expected {expected}"
     assert jobs(http) == before
+
+
+@pytest.mark.parametrize("hold", ["0", "1e-9", "1000"])
+def test_an_excite_hold_out_of_range_is_a_422_with_the_clis_line(http: httpx.Client, tmp_path: Path, hold: str) -> None:
+    from serving import cli_error
+
+    before = jobs(http)
+    reply = submit(http, "excite", '{"axis":"pitch","hold":' + hold + "}")
+    assert reply.status_code == 422, reply.text
+    assert reply.json()["detail"] == cli_error("excite", "--axis", "pitch", "--hold", hold, cwd=tmp_path)
+    assert jobs(http) == before
+
+
+def test_an_identify_order_other_than_1_or_2_is_a_422(http: httpx.Client, tmp_path: Path) -> None:
+    log = tmp_path / "run.csv"
+    log.write_text("t,u_pitch,pitch\n" + "".join(f"{k / 100:.2f},0,0\n" for k in range(500)))
+    before = jobs(http)
+    reply = submit(http, "identify", '{"axis":"pitch","order":1000000}', log=log)
+    assert reply.status_code == 422, reply.text
+    assert reply.json()["detail"] == "option: order = 1000000: expected 1 (rate axis, Eq. 20) or 2 (angle axis, Eq. 15)"
+    assert jobs(http) == before
