@@ -15,7 +15,9 @@
   one is stopped with a 408 and its slot goes to the new upload; a body slower than ``--body-timeout`` plus a second
   per :data:`BODY_RATE` is a 408.
 - **Headers** on every response: ``nosniff``, no framing, no referrer, and a CSP that lets the page
-  run only its own script; an artifact carries its own (``sandbox``).
+  run only its own script; an artifact carries its own (``sandbox``). The jobs' data (``/api``, ``/metrics``) is
+  ``Cache-Control: no-store``, ``Vary: Authorization``. A request that repeats a header of :data:`ONCE` is a 400; a
+  ``HEAD`` is answered as its ``GET`` without the body.
 """
 
 from __future__ import annotations
@@ -144,6 +146,10 @@ class _TooSlow(BaseException):
     """A body that has not arrived in its time (:data:`BODY_RATE`)."""
 
 
+ONCE = (b"host", b"origin", b"sec-fetch-site", b"authorization", b"content-length", b"content-type")
+"""Headers a request may carry once: with two, the checks here would judge the first and another reader the second."""
+_PRIVATE = [(b"cache-control", b"no-store"), (b"vary", b"Authorization")]
+
 ROOM_AFTER = 1.0
 """[s] An upload younger than this is never stopped to make room (its first bytes may still be on their way)."""
 
@@ -170,7 +176,15 @@ class Guard:
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        names = [k.lower() for k, _ in scope["headers"]]
+        twice = next((n for n in ONCE if names.count(n) > 1), None)
+        if twice is not None:  # which one counts would be this parser's choice, not necessarily a proxy's or a browser's
+            await _refuse(send, 400, f"the header {twice.decode()} more than once: send it once")
+            return
         headers = dict(scope["headers"])
+        if scope["method"] == "HEAD":  # a GET whose body uvicorn leaves out (RFC 9110 section 9.3.2)
+            scope = {**scope, "method": "GET"}
+        private = scope["path"].startswith("/api/") or scope["path"] == "/metrics"
         host = headers.get(b"host", b"").decode("latin-1")
         if not host_allowed(host, self.bound, self.names):
             await _refuse(send, 400, f"Host {host[:80]!r} is not a name this service is bound to (tune serve --allow-host)")
@@ -216,6 +230,8 @@ class Guard:
                 started = True
                 have = {k.lower() for k, _ in message.get("headers", [])}
                 extra = [(k, v) for k, v in _HEADERS if k not in have]
+                if private:  # the jobs' data, token-gated when a token is set: no cache keeps it past the session
+                    extra += [(k, v) for k, v in _PRIVATE if k not in have]
                 if b"content-security-policy" not in have:
                     extra.append((b"content-security-policy", PAGE_CSP.encode()))
                 message = {**message, "headers": [*message.get("headers", []), *extra]}

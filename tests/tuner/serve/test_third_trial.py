@@ -163,3 +163,38 @@ def test_an_identify_order_other_than_1_or_2_is_a_422(http: httpx.Client, tmp_pa
     assert reply.status_code == 422, reply.text
     assert reply.json()["detail"] == "option: order = 1000000: expected 1 (rate axis, Eq. 20) or 2 (angle axis, Eq. 15)"
     assert jobs(http) == before
+
+
+@pytest.mark.parametrize("name", ["Origin", "Sec-Fetch-Site", "Host", "Authorization"])
+def test_a_security_header_sent_twice_is_refused(http: httpx.Client, served: tuple[str, Path], name: str) -> None:
+    port = served[0].rsplit(":", 1)[1]
+    good = {"Origin": served[0], "Sec-Fetch-Site": "same-origin", "Host": f"127.0.0.1:{port}", "Authorization": "Bearer x"}
+    bad = {"Origin": "http://evil.com", "Sec-Fetch-Site": "cross-site", "Host": "evil.com", "Authorization": "Bearer y"}
+    with socket.create_connection(("127.0.0.1", int(port))) as s:  # raw: a client library merges or refuses the pair
+        head = f"POST /api/jobs/excite HTTP/1.1\r\n{name}: {good[name]}\r\n{name}: {bad[name]}\r\n"
+        head += "" if name == "Host" else f"Host: 127.0.0.1:{port}\r\n"
+        s.sendall(head.encode() + b"Content-Type: multipart/form-data; boundary=zzz\r\nContent-Length: 0\r\n\r\n")
+        s.shutdown(socket.SHUT_WR)
+        reply = b""
+        while chunk := s.recv(65536):
+            reply += chunk
+    assert reply.startswith(b"HTTP/1.1 400 "), reply
+    assert b"x-content-type-options: nosniff" in reply
+    if name != "Host":  # two Hosts: h11 refuses the request itself (RFC 9112 section 3.2), as "Invalid HTTP request"
+        assert f"the header {name.lower()} more than once".encode() in reply
+
+
+def test_head_answers_wherever_get_does_with_no_body(http: httpx.Client) -> None:
+    for path in ("/", "/api/health", "/api/jobs", "/static/app.js"):
+        got, head = http.get(path), http.head(path)
+        assert got.status_code == 200 and head.status_code == 200, (path, head.status_code)
+        assert head.content == b"" and head.headers["content-type"] == got.headers["content-type"]
+
+
+def test_the_jobs_data_is_never_cached(http: httpx.Client) -> None:
+    reply = submit(http, "excite", '{"axis":"yaw","duration":1}')
+    job = wait_for(http, reply.json()["job"]["id"])
+    (artifact,) = http.get(f"/api/jobs/{job['id']}/artifacts").json()
+    for path in ("/api/jobs", f"/api/jobs/{job['id']}", "/metrics", artifact["url"], f"/api/jobs/{job['id']}/log/stdout"):
+        headers = http.get(path).headers
+        assert headers["cache-control"] == "no-store" and headers["vary"] == "Authorization", (path, headers)
