@@ -22,7 +22,10 @@ def command(
     ] = None,
     token: Annotated[
         str | None,
-        typer.Option(envvar="QUADTUNE_TOKEN", help="Bearer token each write (submit, cancel) must carry; required off loopback."),
+        typer.Option(
+            envvar="QUADTUNE_TOKEN",
+            help="Bearer token every request under /api and /metrics must carry, reads too; writes off loopback need one.",
+        ),
     ] = None,
     max_upload: Annotated[int, typer.Option(help="Largest request body [bytes]; a larger upload gets 413.")] = 32 * 2**20,
     allow_host: Annotated[

@@ -334,7 +334,11 @@ def _read(spec: CommandSpec, by_field: dict[str, list[Upload]], params: dict[str
     try:
         rig: Rig | None = None
         if "rig" in params and not by_field.get("rig"):
-            rig = load_rig(str(params["rig"]))  # an embedded name: a wrong one is the CLI's message
+            try:
+                rig = load_rig(str(params["rig"]))
+            except InputError:  # the CLI's line offers a path, which a job never takes
+                raise InputError("option", "--rig", params["rig"], "an embedded rig name (paper); upload a rig file as "
+                                 "the field rig") from None  # fmt: skip
         for slot in spec.slots:
             for upload in by_field.get(slot.field, []):
                 if slot.reader in readers:

@@ -36,9 +36,10 @@ class DataLock:
 
 def lock_data(data: Path) -> DataLock:
     """Take the data directory ``data`` for this process; :class:`InputError` (one line) if another server holds it."""
-    data.mkdir(parents=True, exist_ok=True)
+    if not data.exists():  # the jobs' inputs and outputs are the service user's: no other local user reads them
+        data.mkdir(parents=True, mode=0o700)
     path = data / LOCK
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o600)
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:

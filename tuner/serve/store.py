@@ -279,7 +279,8 @@ class JobStore:
             )  # fmt: skip
             db.execute(
                 "UPDATE jobs SET state = 'queued', started = NULL, fraction = NULL, progress = '', "
-                "note = 're-queued: the server stopped while it ran (attempt ' || attempts || ')' WHERE state = 'running'"
+                "note = 're-queued: the server stopped during run ' || attempts || ' of it (attempts counts the runs started)' "
+                "WHERE state = 'running'"
             )
             rows = db.execute("SELECT * FROM jobs WHERE state = 'queued' ORDER BY created").fetchall()
         return [_job(r) for r in rows]

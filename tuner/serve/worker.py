@@ -123,7 +123,8 @@ def _write_json(path: Path, value: dict[str, Any]) -> None:
 def _run(job_id: str, argv: list[str], root: Path, events: Any, cancel: Any, limits: Limits) -> tuple[int, bool, str]:
     master, slave = os.openpty()
     fcntl.ioctl(slave, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 120, 0, 0))  # 120 columns for the bar
-    env = os.environ | {"COLUMNS": "120", "TERM": "xterm", "NO_COLOR": "1"}
+    env = {k: v for k, v in os.environ.items() if k != "QUADTUNE_TOKEN"}  # the service's secret, not the job's
+    env |= {"COLUMNS": "120", "TERM": "xterm", "NO_COLOR": "1"}
     with open(os.devnull, "rb") as stdin, open(root / STDOUT, "wb") as stdout:
         proc = subprocess.Popen(
             [sys.executable, "-m", "tuner", *argv], cwd=root / "inputs", stdin=stdin, stdout=stdout, stderr=slave,

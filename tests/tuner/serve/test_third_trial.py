@@ -198,3 +198,15 @@ def test_the_jobs_data_is_never_cached(http: httpx.Client) -> None:
     for path in ("/api/jobs", f"/api/jobs/{job['id']}", "/metrics", artifact["url"], f"/api/jobs/{job['id']}/log/stdout"):
         headers = http.get(path).headers
         assert headers["cache-control"] == "no-store" and headers["vary"] == "Authorization", (path, headers)
+
+
+def test_a_new_data_directory_is_the_service_users_alone(served: tuple[str, Path]) -> None:
+    assert served[1].stat().st_mode & 0o777 == 0o700  # start_server's --data did not exist: tune serve made it
+    assert (served[1] / "serve.lock").stat().st_mode & 0o077 == 0
+
+
+def test_an_unknown_embedded_rig_name_offers_no_path(http: httpx.Client) -> None:
+    reply = submit(http, "design", '{"rig":"heavy"}')
+    assert reply.status_code == 422
+    assert reply.json()["detail"] == ("option: --rig = 'heavy': expected an embedded rig name (paper); upload a rig file "
+                                      "as the field rig")  # fmt: skip
