@@ -78,8 +78,8 @@ def _excite_out(params: dict[str, Any]) -> list[str]:
 
 
 def _identify_out(params: dict[str, Any]) -> list[str]:
-    log = Path(str(params["log"]))
-    return ["--plot", f"{OUT}/{log.stem}-{params['axis']}-fit.png"]
+    stem = Path(str(params["log"])).stem.lstrip(".") or "log"  # a hidden plot would never be served
+    return ["--plot", f"{OUT}/{stem}-{params['axis']}-fit.png"]
 
 
 _RIG = Slot("rig", "--rig", reader="rig")

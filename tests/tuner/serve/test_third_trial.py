@@ -210,3 +210,17 @@ def test_an_unknown_embedded_rig_name_offers_no_path(http: httpx.Client) -> None
     assert reply.status_code == 422
     assert reply.json()["detail"] == ("option: --rig = 'heavy': expected an embedded rig name (paper); upload a rig file "
                                       "as the field rig")  # fmt: skip
+
+
+@pytest.mark.parametrize(("name", "plot"), [(".x.csv", "x-pitch-fit.png"), ("..csv", "log-pitch-fit.png")])
+def test_the_fit_plot_of_a_log_named_with_a_leading_dot_is_no_hidden_file(
+    http: httpx.Client, tmp_path: Path, name: str, plot: str
+) -> None:
+    log = tmp_path / name
+    log.write_text("t,u_pitch,pitch\n" + "".join(f"{k / 100:.2f},{k % 7},0\n" for k in range(400)))
+    reply = submit(http, "identify", '{"axis":"pitch"}', log=log)
+    assert reply.status_code == 201, reply.text
+    job = reply.json()["job"]
+    argv = job["argv"]
+    assert argv[argv.index("--plot") + 1] == f"../out/{plot}"  # a name /artifacts lists, not a hidden one
+    http.post(f"/api/jobs/{job['id']}/cancel")  # its fit is not what this is about: free the worker
