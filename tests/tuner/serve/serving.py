@@ -37,7 +37,7 @@ def free_port() -> int:
 
 
 def start_server(data: Path, port: int, *extra: str, log: Path) -> subprocess.Popen[bytes]:
-    """`tune serve` in a subprocess, returned once /api/health answers."""
+    """`tune serve` in a subprocess, returned once /api/health answers (a 401 with --token)."""
     with open(log, "ab") as sink:
         proc = subprocess.Popen([sys.executable, "-m", "tuner", "serve", "--data", str(data), "--port", str(port), *extra],
                                 stdout=sink, stderr=sink, env=os.environ | {"PYTHONUNBUFFERED": "1"})  # fmt: skip
@@ -45,7 +45,7 @@ def start_server(data: Path, port: int, *extra: str, log: Path) -> subprocess.Po
     while time.monotonic() < deadline:
         assert proc.poll() is None, f"tune serve exited with {proc.returncode}: {log.read_text()}"
         try:
-            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=2.0).status_code == 200:
+            if httpx.get(f"http://127.0.0.1:{port}/api/health", timeout=2.0).status_code in (200, 401):  # 401: a --token
                 return proc
         except httpx.HTTPError:
             pass

@@ -304,3 +304,47 @@ def test_a_failed_job_shows_its_stderr(server: str, browser: Any) -> None:
     ended(browser)
     stderr = WebDriverWait(browser, 30).until(lambda d: d.find_element(By.ID, "stderr"))
     assert job["error"] in stderr.text and browser.find_element(By.ID, "state").get_attribute("class") == "state-failed"
+
+
+def _refused(driver: Any) -> str:
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    return str(WebDriverWait(driver, 60).until(lambda d: d.find_element(By.ID, "refused")).text)
+
+
+def test_an_unknown_job_id_says_so(server: str, browser: Any) -> None:
+    browser.get(f"{server}/#/job/20261224-000000-deadbeef")
+    assert _refused(browser) == "no job '20261224-000000-deadbeef'"
+
+
+def test_designs_whose_steps_are_in_different_units_are_not_plotted_on_one_axis(server: str, browser: Any) -> None:
+    http = httpx.Client(base_url=server, timeout=60.0)
+    ids = [http.post("/api/jobs/design", files=_form(o)).json()["job"]["id"]
+           for o in ({"axis": "pitch", "controller": "lqr"}, {"axis": "yaw", "controller": "pi"})]  # fmt: skip
+    jobs = [wait_for(http, i, timeout=1800) for i in ids]
+    assert [j["state"] for j in jobs] == ["done"] * 2, jobs
+    units = [j["results"]["designs"][0]["step"]["unit"] for j in jobs]
+    assert units[0] != units[1], units  # an angle and a rate
+    browser.get(f"{server}/#/compare/{'/'.join(ids)}")
+    assert _refused(browser) == (f"these designs' step responses are in {units[0]} and {units[1]}: compare designs whose "
+                                 "responses share a unit")  # fmt: skip
+    assert browser.find_elements("css selector", "svg.overlay") == []
+
+
+def test_a_wrong_token_shows_the_services_message(tmp_path: Path, browser: Any) -> None:
+    import signal
+
+    from selenium.webdriver.common.by import By
+    from selenium.webdriver.common.keys import Keys
+    from serving import start_server
+
+    port = free_port()
+    proc = start_server(tmp_path / "store", port, "--workers", "1", "--token", "a-token-of-16-chars", log=tmp_path / "log")
+    try:
+        browser.get(f"http://127.0.0.1:{port}/")
+        browser.find_element(By.ID, "token").send_keys("not-the-token-at-all", Keys.TAB)
+        assert _refused(browser) == "this needs 'Authorization: Bearer <token>' (tune serve --token)"
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=60)

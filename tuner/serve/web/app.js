@@ -14,7 +14,11 @@ function poll(fn, ms) {
   const tick = async () => {
     if (mine !== generation) return;
     let again = false;
-    try { again = await fn(); } catch (e) { again = true; }
+    try { again = await fn(); } catch (e) {
+      // a 4xx (no such job, a wrong or missing token) will not mend by itself: say so and stop; anything else is retried
+      if (e.status >= 400 && e.status < 500) { view.replaceChildren(el("p", { class: "error", id: "refused" }, e.message)); return; }
+      again = true;
+    }
     if (again && mine === generation) setTimeout(tick, ms);
   };
   return tick();
@@ -44,7 +48,11 @@ async function api(path, options = {}) {
   const reply = await fetch(path, { ...options, headers: headers() });
   const type = reply.headers.get("content-type") || "";
   const body = type.includes("json") ? await reply.json() : await reply.text();
-  if (!reply.ok) throw new Error((body && body.detail) || body || reply.statusText);
+  if (!reply.ok) {
+    const error = new Error((body && body.detail) || body || reply.statusText);
+    error.status = reply.status;
+    throw error;
+  }
   return body;
 }
 
@@ -285,6 +293,12 @@ async function comparePage(ids) {
   }
   const shown = designs.slice(0, 4);
   const name = (d) => `${d.file} (${d.job.slice(-8)})`;
+  const units = [...new Set(shown.filter((d) => d.step).map((d) => d.step.unit))];
+  if (units.length > 1) {  // an angle in deg and a rate in deg/s on one axis would read as one quantity
+    view.replaceChildren(el("p", { class: "error", id: "refused" },
+      `these designs' step responses are in ${units.join(" and ")}: compare designs whose responses share a unit`));
+    return;
+  }
   const rows = [
     ["verdict", (d) => passCell(d.pass)], ["binds", (d) => el("td", {}, d.binding || "")],
     ["margin", (d) => el("td", {}, percent(d.margin))],
