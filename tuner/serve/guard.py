@@ -11,9 +11,13 @@
 - **The token**, when one is set, is needed by every route under ``/api`` and ``/metrics``, reads
   included; off loopback it is needed, and without one no write is allowed.
 - **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429 (a body of at most
-  :data:`SMALL_BODY` is no upload); a body slower than ``--body-timeout`` plus a second per :data:`BODY_RATE` is a 408.
+  :data:`SMALL_BODY` is no upload), unless one of them is behind :data:`BODY_RATE` (a body that does not come): that
+  one is stopped with a 408 and its slot goes to the new upload; a body slower than ``--body-timeout`` plus a second
+  per :data:`BODY_RATE` is a 408.
 - **Headers** on every response: ``nosniff``, no framing, no referrer, and a CSP that lets the page
-  run only its own script; an artifact carries its own (``sandbox``).
+  run only its own script; an artifact carries its own (``sandbox``). The jobs' data (``/api``, ``/metrics``) is
+  ``Cache-Control: no-store``, ``Vary: Authorization``. A request that repeats a header of :data:`ONCE` is a 400; a
+  ``HEAD`` is answered as its ``GET`` without the body.
 """
 
 from __future__ import annotations
@@ -29,7 +33,8 @@ from typing import Any
 from fastapi import HTTPException, Request
 
 __all__ = [
-    "BODY_RATE", "PAGE_CSP", "SMALL_BODY", "Guard", "allowed_hosts", "check_token", "check_write_origin", "host_name",
+    "BODY_RATE", "PAGE_CSP", "SECURITY_HEADERS", "SMALL_BODY", "Guard", "allowed_hosts", "check_token",
+    "check_write_origin", "host_name",
     "is_loopback",
 ]  # fmt: skip
 
@@ -40,6 +45,8 @@ PAGE_CSP = (
 """The page's Content-Security-Policy: its own script and style only, images from the API (as blobs)."""
 _HEADERS = [(b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY"), (b"referrer-policy", b"no-referrer"),
             (b"cross-origin-resource-policy", b"same-origin")]  # fmt: skip
+SECURITY_HEADERS = [*_HEADERS, (b"content-security-policy", PAGE_CSP.encode())]
+"""What every response carries unless it sets its own (an artifact's CSP)."""
 _LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 
 SMALL_BODY = 64 * 1024
@@ -139,6 +146,22 @@ class _TooSlow(BaseException):
     """A body that has not arrived in its time (:data:`BODY_RATE`)."""
 
 
+ONCE = (b"host", b"origin", b"sec-fetch-site", b"authorization", b"content-length", b"content-type")
+"""Headers a request may carry once: with two, the checks here would judge the first and another reader the second."""
+_PRIVATE = [(b"cache-control", b"no-store"), (b"vary", b"Authorization")]
+
+ROOM_AFTER = 1.0
+"""[s] An upload younger than this is never stopped to make room (its first bytes may still be on their way)."""
+
+
+class _Receiving:
+    """An upload being received: when it started (event-loop time [s]), the bytes in so far, whether it was stopped."""
+
+    def __init__(self, start: float) -> None:
+        self.start, self.seen, self.counted = start, 0, True
+        self.evicted = asyncio.Event()
+
+
 class Guard:
     """ASGI middleware: the Host check, the security headers, the body limit and the cap on uploads at once."""
 
@@ -146,13 +169,22 @@ class Guard:
                  body_timeout: float = 30.0) -> None:  # fmt: skip
         self.app, self.bound, self.names, self.limit = app, bound, names, limit
         self.uploads, self.receiving, self.body_timeout = uploads, 0, body_timeout
+        self.active: set[_Receiving] = set()
 
     async def __call__(self, scope: MutableMapping[str, Any], receive: Callable[[], Awaitable[Any]],
                        send: Callable[[Any], Awaitable[None]]) -> None:  # fmt: skip
         if scope["type"] != "http":
             await self.app(scope, receive, send)
             return
+        names = [k.lower() for k, _ in scope["headers"]]
+        twice = next((n for n in ONCE if names.count(n) > 1), None)
+        if twice is not None:  # which one counts would be this parser's choice, not necessarily a proxy's or a browser's
+            await _refuse(send, 400, f"the header {twice.decode()} more than once: send it once")
+            return
         headers = dict(scope["headers"])
+        if scope["method"] == "HEAD":  # a GET whose body uvicorn leaves out (RFC 9110 section 9.3.2)
+            scope = {**scope, "method": "GET"}
+        private = scope["path"].startswith("/api/") or scope["path"] == "/metrics"
         host = headers.get(b"host", b"").decode("latin-1")
         if not host_allowed(host, self.bound, self.names):
             await _refuse(send, 400, f"Host {host[:80]!r} is not a name this service is bound to (tune serve --allow-host)")
@@ -163,23 +195,30 @@ class Guard:
             return
         body = scope["method"] in ("POST", "PUT", "PATCH") and (length is None or length != b"0")
         upload = body and (length is None or not length.isdigit() or int(length) > SMALL_BODY)  # a form of options is none
-        if upload and self.receiving >= self.uploads:
+        loop = asyncio.get_running_loop()
+        if upload and self.receiving >= self.uploads and not self._make_room(loop.time()):
             await _refuse(send, 429, f"{self.uploads} uploads are being received already (tune serve --max-uploads): "
                           "try again when one has finished", retry=True)  # fmt: skip
             return
         seen, started, received = 0, False, not body
-        loop = asyncio.get_running_loop()
         deadline = loop.time() + self.body_timeout
+        me = _Receiving(loop.time())
 
         async def counted() -> Any:
             nonlocal seen, received
             if received:  # the body is in (or there is none): a response may wait for the disconnect as long as it likes
                 return await receive()
-            try:
-                message = await asyncio.wait_for(receive(), timeout=max(deadline + seen / BODY_RATE - loop.time(), 0.0))
-            except TimeoutError:
-                raise _TooSlow from None
+            message_task = asyncio.ensure_future(receive())
+            room_task = asyncio.ensure_future(me.evicted.wait())
+            done, _ = await asyncio.wait({message_task, room_task}, return_when=asyncio.FIRST_COMPLETED,
+                                         timeout=max(deadline + seen / BODY_RATE - loop.time(), 0.0))  # fmt: skip
+            room_task.cancel()
+            if message_task not in done:
+                message_task.cancel()
+                raise _TooSlow
+            message = message_task.result()
             seen += len(message.get("body", b""))
+            me.seen = seen
             received = message["type"] != "http.request" or not message.get("more_body", False)
             if seen > self.limit:
                 raise _TooLarge
@@ -191,6 +230,8 @@ class Guard:
                 started = True
                 have = {k.lower() for k, _ in message.get("headers", [])}
                 extra = [(k, v) for k, v in _HEADERS if k not in have]
+                if private:  # the jobs' data, token-gated when a token is set: no cache keeps it past the session
+                    extra += [(k, v) for k, v in _PRIVATE if k not in have]
                 if b"content-security-policy" not in have:
                     extra.append((b"content-security-policy", PAGE_CSP.encode()))
                 message = {**message, "headers": [*message.get("headers", []), *extra]}
@@ -198,18 +239,38 @@ class Guard:
 
         if upload:
             self.receiving += 1  # one event loop: no lock needed
+            self.active.add(me)
         try:
             await self.app(scope, counted, with_headers)
         except _TooLarge:
             if not started:
                 await _refuse(send, 413, f"request body over the service's limit of {self.limit} bytes")
         except _TooSlow:
-            if not started:
+            if not started and me.evicted.is_set():
+                await _refuse(send, 408, f"request body not received in time: {seen} bytes in {loop.time() - me.start:.0f} s, "
+                              f"slower than {BODY_RATE} bytes/s while every upload slot was taken (tune serve --max-uploads)",
+                              close=True)  # fmt: skip
+            elif not started:
                 await _refuse(send, 408, f"request body not received in time: {seen} bytes in {self.body_timeout:g} s "
                               f"plus 1 s per {BODY_RATE} bytes (tune serve --body-timeout)", close=True)  # fmt: skip
         finally:
-            if upload:
+            if upload and me.counted:
                 self.receiving -= 1
+                self.active.discard(me)
+
+    def _make_room(self, now: float) -> bool:
+        """With every upload slot taken, stop the upload furthest behind :data:`BODY_RATE` (a body that does not come)
+        and give its slot to the new one; False if none is behind (every slot is in real use)."""
+        behind = [u for u in self.active if not u.evicted.is_set() and now - u.start >= ROOM_AFTER
+                  and u.seen < (now - u.start) * BODY_RATE]  # fmt: skip
+        if not behind:
+            return False
+        slowest = min(behind, key=lambda u: u.seen / (now - u.start))
+        slowest.evicted.set()
+        self.receiving -= 1  # its slot is the new upload's from now on (it gives it back as a plain request)
+        self.active.discard(slowest)
+        slowest.counted = False
+        return True
 
 
 async def _refuse(send: Callable[[Any], Awaitable[None]], status: int, detail: str, *, retry: bool = False,
