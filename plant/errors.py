@@ -18,6 +18,10 @@ class InputError(Exception):
 
     Values are shown as a user writes them in a TOML or JSON file or on the command line, not as
     Python spells them: ``(missing)`` for None, ``true`` and ``false`` for booleans.
+
+    A problem with the file itself (field ``(file)``) reads as ``mine.toml: no such file or directory: expected
+    a readable rig file (TOML)``: the file, what is wrong with it (left out when it is only the file's name again)
+    and what was expected.
     """
 
     def __init__(self, source: str, field: str, value: object, expected: str) -> None:
@@ -25,7 +29,11 @@ class InputError(Exception):
         self.field = field
         self.value = value
         self.expected = expected
-        super().__init__(f"{source}: {field} = {_spelled(value)}: expected {expected}")
+        if field == "(file)":
+            what = "" if value is None or str(value) == source else f"{value}: "
+            super().__init__(f"{source}: {what}expected {expected}")
+        else:
+            super().__init__(f"{source}: {field} = {_spelled(value)}: expected {expected}")
 
 
 def _spelled(value: object) -> str:

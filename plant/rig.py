@@ -151,7 +151,7 @@ def _read_text(path: Path, source: str) -> str:
     try:
         return path.read_text(encoding="utf-8")
     except OSError as exc:
-        raise InputError(source, "(file)", source, f"a readable rig file ({exc.strerror})") from None
+        raise InputError(source, "(file)", (exc.strerror or "unreadable").lower(), "a readable rig file (TOML)") from None
     except UnicodeDecodeError as exc:
         raise InputError(
             source, "(file)", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}", "UTF-8 text (a rig file is TOML)"

@@ -185,7 +185,7 @@ def load_gain_file(path: str | Path) -> GainFile:
     try:
         data = json.loads(Path(path).read_text(encoding="utf-8"))
     except OSError as exc:
-        raise InputError(source, "(file)", source, f"a readable gain file ({exc.strerror})") from None
+        raise InputError(source, "(file)", (exc.strerror or "unreadable").lower(), "a readable gain file (JSON)") from None
     except UnicodeDecodeError as exc:
         raise InputError(
             source, "(file)", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}", "UTF-8 text (a gain file is JSON)"

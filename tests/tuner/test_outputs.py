@@ -97,9 +97,9 @@ def test_a_symbolic_link_to_the_directory_is_kept_and_its_target_replaced(tmp_pa
     [
         (
             "notes.md",
-            "notes.md: (file) = '{p}': expected only files test writes in its output directory, which it replaces whole",
+            "notes.md: expected only files test writes in its output directory, which it replaces whole",
         ),
-        ("sub/", "sub: (file) = '{p}': expected only files test writes"),
+        ("sub/", "sub: expected only files test writes"),
     ],
 )
 def test_a_directory_holding_anything_else_is_refused_even_with_force(tmp_path: Path, extra: str, says: str) -> None:

@@ -18,6 +18,7 @@ from plant.errors import InputError
 if TYPE_CHECKING:
     from plant.rig import Rig
     from tuner.gainfile import GainFile
+    from tuner.judge.spec import Spec
 
 __all__ = [
     "GAIN_FILES_HELP",
@@ -26,6 +27,7 @@ __all__ = [
     "check_output_directory",
     "console",
     "expand_gain_paths",
+    "note_inherited",
     "progress_console",
     "warn_edited",
     "warn_other_rig",
@@ -67,6 +69,15 @@ progress_console = Console(stderr=True)
 
 RigOption = Annotated[str, typer.Option("--rig", help="Embedded rig name (paper) or path to a rig file (TOML).")]
 SpecOption = Annotated[Path | None, typer.Option("--spec", help="Spec file (TOML); default: the paper's requirements.")]
+
+
+def note_inherited(spec: Spec) -> None:
+    """Say on standard error, in one line, which fields a partial spec file took from the paper spec (issue 23)."""
+    from tuner.judge.spec import inherited_note
+
+    note = inherited_note(spec)
+    if note is not None:
+        print(f"tune: note: {note}", file=sys.stderr)
 
 
 GAIN_FILES_HELP = (

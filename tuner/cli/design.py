@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, progress_console
+from tuner.cli.common import RigOption, SpecOption, check_output_directory, console, note_inherited, progress_console
 
 
 def command(
@@ -99,6 +99,7 @@ def command(
     check_output_directory(out)
     the_rig = load_rig(rig)
     the_spec = load_spec(spec)
+    note_inherited(the_spec)
     axes = AXES if axis == "all" else (axis,)
     if settling is not None:
         check_settling(settling, the_rig, the_spec, axes, force=force)

@@ -8,7 +8,16 @@ from typing import Annotated
 
 import typer
 
-from tuner.cli.common import GAIN_FILES_HELP, RigOption, SpecOption, console, expand_gain_paths, warn_edited, warn_other_rig
+from tuner.cli.common import (
+    GAIN_FILES_HELP,
+    RigOption,
+    SpecOption,
+    console,
+    expand_gain_paths,
+    note_inherited,
+    warn_edited,
+    warn_other_rig,
+)
 
 
 def command(
@@ -38,6 +47,7 @@ def command(
 
     the_rig = load_rig(rig)
     the_spec = load_spec(spec)
+    note_inherited(the_spec)
     rows, gains = [], []
     for path in expand_gain_paths(gain_files):
         gf = load_gain_file(path)

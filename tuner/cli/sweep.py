@@ -15,6 +15,7 @@ from tuner.cli.common import (
     check_output_directory,
     console,
     expand_gain_paths,
+    note_inherited,
     warn_edited,
     warn_other_rig,
 )
@@ -114,7 +115,9 @@ def command(
     for path, gain_file in zip(paths, loaded, strict=True):
         warn_other_rig(path, gain_file, the_rig)
         warn_edited(path, gain_file)
-    for warning in check_steps(load_spec(spec), the_rig, (gf.axis for gf in loaded), force=force):  # a step in degrees
+    the_spec = load_spec(spec)
+    note_inherited(the_spec)
+    for warning in check_steps(the_spec, the_rig, (gf.axis for gf in loaded), force=force):  # a step in degrees
         print(f"tune: warning (--force): {warning}", file=sys.stderr)
     result = run_sweep(paths, out, rig, spec, options)
     console.print(summary_table(result.summary))

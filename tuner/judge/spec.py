@@ -9,6 +9,7 @@ may be given either way: ``step`` [rad] (yaw: [rad/s]) or ``step_deg`` [deg] (ya
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import math
 import tomllib
 from dataclasses import dataclass, fields
@@ -20,11 +21,13 @@ from plant.errors import InputError, shown
 from plant.rig import AXES, MAX_DELAY
 from plant.uncertainty import Robustness
 from tuner.judge.metrics import FINAL_WINDOW
+from tuner.unit_slip import slip_reading
 
 __all__ = [
     "MAX_ACTUATOR_TAU",
     "MAX_HORIZON",
     "MAX_STEP",
+    "MAX_TIME",
     "MAX_TORQUE",
     "MIN_ACTUATOR_TAU",
     "ROBUSTNESS_FIELDS",
@@ -32,6 +35,7 @@ __all__ = [
     "UNITS",
     "Requirements",
     "Spec",
+    "inherited_note",
     "load_spec",
     "spec_from_record",
     "spec_from_text",
@@ -49,6 +53,14 @@ rad/s; a larger step is a mistake (a step in degrees), and a huge one overflows 
 MAX_TORQUE = 10.0
 """Largest disturbance torque [N m]: ten times what the paper's rig makes at full differential thrust (4 R cos(alpha)
 x 0.03 N/PWM x 50 PWM = 0.95 N m); a larger one is a unit mistake."""
+
+MAX_TIME = 60.0
+"""Longest plausible rise time, settling time or disturbance recovery a spec file may ask [s]: the paper asks 1.5-8 s of
+an attitude rig; a larger number is most likely milliseconds (``settling_time = 800`` meant as 0.8 s), refused as a
+unit slip before any check that derives from it (``inf``, no requirement, stays allowed)."""
+
+TIME_FIELDS = ("rise_time", "settling_time", "disturbance_recovery")
+"""The spec fields in seconds that :data:`MAX_TIME` bounds (the horizon is bounded by :data:`MAX_HORIZON`)."""
 
 MIN_ACTUATOR_TAU = 1e-3
 """Shortest actuator time constant [s] in the robustness set: a 1 ms motor is already far faster than any loop
@@ -114,6 +126,7 @@ class Spec:
     axes: dict[str, Requirements]
     robustness: Robustness
     source: str = "paper"
+    inherited: tuple[str, ...] = ()  #: what the file left out and the paper spec gave (``[roll]``, ``pitch.horizon``)
 
     def requirements(self, axis: str) -> Requirements:
         """Requirements of one axis, or an InputError naming the missing table."""
@@ -127,17 +140,30 @@ class Spec:
             "source": self.source,
             "axes": {a: vars(r).copy() for a, r in self.axes.items()},
             "robustness": {f.name: getattr(self.robustness, f.name) for f in fields(Robustness)},
+            "inherited": list(self.inherited),
         }
 
 
+PAPER_SPEC = "tuner/specs/paper.toml"
+"""Where the paper's spec lives in the source tree (named in the inherited-fields note)."""
+
+
+def _paper_text() -> str:
+    return (resources.files("tuner") / "specs" / "paper.toml").read_text(encoding="utf-8")
+
+
 def load_spec(path: str | Path | None = None) -> Spec:
-    """Load a spec file, or the embedded paper spec when ``path`` is None."""
+    """Load a spec file, or the embedded paper spec when ``path`` is None.
+
+    A spec file states what it changes: every field and table it leaves out is the paper spec's
+    (:data:`PAPER_SPEC`), and :attr:`Spec.inherited` names them (:func:`inherited_note` says so in one line).
+    """
     if path is None:
-        return spec_from_text((resources.files("tuner") / "specs" / "paper.toml").read_text(encoding="utf-8"), "paper")
+        return spec_from_text(_paper_text(), "paper")
     try:
         text = Path(path).read_text(encoding="utf-8")
     except OSError as exc:
-        raise InputError(str(path), "(file)", str(path), f"a readable spec file ({exc.strerror})") from None
+        raise InputError(str(path), "(file)", (exc.strerror or "unreadable").lower(), "a readable spec file (TOML)") from None
     except UnicodeDecodeError as exc:
         raise InputError(
             str(path), "(file)", f"byte 0x{exc.object[exc.start]:02x} at offset {exc.start}", "UTF-8 text (a spec file is TOML)"
@@ -145,17 +171,69 @@ def load_spec(path: str | Path | None = None) -> Spec:
     return spec_from_text(text, str(path))
 
 
-def spec_from_text(text: str, source: str) -> Spec:
-    """Parse and validate spec text; ``source`` names it in error messages."""
+def spec_from_text(text: str, source: str, *, inherit: bool = True) -> Spec:
+    """Parse and validate spec text; ``source`` names it in error messages.
+
+    With ``inherit`` (a spec file), each field or table the text leaves out is the paper spec's (:func:`load_spec`).
+    """
+    data = _toml(text, source)
+    if not inherit or source == "paper":
+        return _spec(data, source)
+    if not data:
+        raise InputError(source, "(tables)", None, "at least one of [pitch], [roll], [yaw], [robustness] (an empty spec file)")
+    merged, inherited = _inherit(data, tomllib.loads(_paper_text()))
+    return _spec(merged, source, inherited)
+
+
+def _toml(text: str, source: str) -> dict[str, Any]:
     try:
-        data = tomllib.loads(text)
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(source, "(syntax)", str(exc), "valid TOML") from None
     except ValueError as exc:  # an integer of more than sys.get_int_max_str_digits() digits
         raise InputError(source, "(syntax)", str(exc).split(":")[0], "valid TOML with numbers of a sensible size") from None
     except RecursionError:
         raise InputError(source, "(syntax)", "arrays or tables nested too deeply", "valid TOML of a sensible depth") from None
-    return _spec(data, source)
+
+
+def _inherit(data: dict[str, Any], paper: dict[str, Any]) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """``data`` with what it leaves out taken from ``paper``, and the names of what was taken (``[roll]``, ``pitch.horizon``).
+
+    A table that is not a table, or a key that is no field, is left for :func:`_spec` to refuse; a step given as
+    ``step_deg`` or ``step_rad`` is the step (the paper's ``step`` is not added beside it).
+    """
+    merged: dict[str, Any] = dict(data)
+    inherited: list[str] = []
+    for table in (*AXES, "robustness"):
+        given = data.get(table)
+        if given is None:
+            merged[table] = paper[table]
+            inherited.append(f"[{table}]")
+            continue
+        if not isinstance(given, dict):
+            continue
+        out = dict(given)
+        for key, value in paper[table].items():
+            if key in given or (key == "step" and any(a in given for a in _ALIASES)):
+                continue
+            out[key] = value
+            inherited.append(f"{table}.{key}")
+        merged[table] = out
+    return merged, tuple(inherited)
+
+
+def inherited_note(spec: Spec) -> str | None:
+    """One line saying what ``spec``'s file left out and took from the paper spec, or None when it states everything."""
+    if not spec.inherited:
+        return None
+    whole = [name for name in spec.inherited if name.startswith("[")]
+    parts = [", ".join(whole) + " whole"] if whole else []
+    for table in (*AXES, "robustness"):
+        keys = [n.split(".", 1)[1] for n in spec.inherited if n.startswith(f"{table}.")]
+        if keys:
+            parts.append(f"{table}.{{{', '.join(keys)}}}")
+    return (f"{spec.source}: the fields it does not set are the paper spec's ({PAPER_SPEC}): " + "; ".join(parts)
+            + " (the gain files record the full spec)")  # fmt: skip
 
 
 def spec_from_record(record: object, source: str) -> Spec:
@@ -173,21 +251,31 @@ def spec_from_record(record: object, source: str) -> Spec:
     if "robustness" in record:
         data["robustness"] = record["robustness"]
     try:
-        spec = _spec(data, source)
+        spec = _spec(data, source)  # a gain file's spec is whole (Spec.as_dict): nothing is inherited, never re-read
     except InputError as exc:
         where = exc.field if exc.field.startswith("robustness") else f"axes.{exc.field}"
         raise InputError(source, f"spec.{where}", exc.value, exc.expected) from None
-    return dataclasses.replace(spec, source=str(record.get("source", source)))
+    inherited = record.get("inherited", [])
+    inherited = tuple(str(n) for n in inherited) if isinstance(inherited, list) else ()
+    return dataclasses.replace(spec, source=str(record.get("source", source)), inherited=inherited)
 
 
-def _spec(data: dict[str, Any], source: str) -> Spec:
+def _did_you_mean(key: str, known: list[str]) -> str:
+    """``did you mean X?`` for the known name nearest ``key`` (difflib), else the list of every known name."""
+    near = difflib.get_close_matches(key, known, n=1, cutoff=0.6)
+    return f"a known field (did you mean {near[0]}?)" if near else "one of " + ", ".join(known)
+
+
+def _spec(data: dict[str, Any], source: str, inherited: tuple[str, ...] = ()) -> Spec:
     for key in data:
         if key not in (*AXES, "robustness"):
-            raise InputError(source, key, key, "an axis table (" + ", ".join(AXES) + ") or [robustness]")
-    axes = {axis: _requirements(data[axis], source, axis) for axis in AXES if axis in data}
+            near = difflib.get_close_matches(key, [*AXES, "robustness"], n=1, cutoff=0.6)
+            hint = f" (did you mean [{near[0]}]?)" if near else ""
+            raise InputError(source, key, key, "an axis table (" + ", ".join(AXES) + ") or [robustness]" + hint)
+    axes = {axis: _requirements(data[axis], source, axis, inherited) for axis in AXES if axis in data}
     if not axes:
         raise InputError(source, "(tables)", None, "at least one of [pitch], [roll], [yaw]")
-    return Spec(axes, _robustness(data.get("robustness", {}), source), source)
+    return Spec(axes, _robustness(data.get("robustness", {}), source), source, inherited)
 
 
 def _number(value: object) -> float | None:
@@ -208,13 +296,26 @@ def _positive(table: dict[str, Any], key: str, source: str, field: str, *, allow
     return number
 
 
-def _requirements(table: object, source: str, axis: str) -> Requirements:
+def _check_unit_slip(table: dict[str, Any], source: str, axis: str) -> None:
+    """Refuse a time field in ms (``settling_time = 800``): before any check derived from it (the horizon's)."""
+    bounds = {**dict.fromkeys(TIME_FIELDS, MAX_TIME), "horizon": MAX_HORIZON}
+    for key, high in bounds.items():
+        value = _number(table.get(key))
+        if value is None or not math.isfinite(value) or value <= high:
+            continue
+        reading = slip_reading(value, 0.0, high)
+        if reading:  # a value read in ms falls inside the range; else the field's own check refuses it
+            raise InputError(source, f"{axis}.{key}", value, f"a time in seconds, at most {high:g} s (a unit slip? {reading})")
+
+
+def _requirements(table: object, source: str, axis: str, inherited: tuple[str, ...] = ()) -> Requirements:
     if not isinstance(table, dict):
         raise InputError(source, axis, table, "a table of requirements")
     every = [f.name for f in fields(Requirements)]
     for key in table:
         if key not in every and key not in _ALIASES:
-            raise InputError(source, f"{axis}.{key}", table[key], "one of " + ", ".join([*every, *_ALIASES]))
+            raise InputError(source, f"{axis}.{key}", table[key], _did_you_mean(key, [*every, *_ALIASES]))
+    _check_unit_slip(table, source, axis)
     table = _in_si(table, source, axis)
     names = [n for n in every if n not in ROBUSTNESS_FIELDS and n not in RULE_CAPS]
     limits = {"rise_time", "settling_time", "overshoot", "steady_state_error", "u_max", "command_noise"}
@@ -238,10 +339,12 @@ def _requirements(table: object, source: str, axis: str) -> Requirements:
         )  # fmt: skip
     settling = values["settling_time"]
     if math.isfinite(settling) and values["horizon"] < settling + FINAL_WINDOW:
+        paper = f" (the paper spec's: set {axis}.horizon in the file)" if f"{axis}.horizon" in inherited else ""
         raise InputError(
             source, f"{axis}.horizon", values["horizon"],
-            f"at least settling_time + {FINAL_WINDOW:g} = {settling + FINAL_WINDOW:g} s: a response must be simulated "
-            f"past the settling limit, and the steady-state error is judged over the horizon's last {FINAL_WINDOW:g} s",
+            f"at least settling_time + {FINAL_WINDOW:g} = {settling + FINAL_WINDOW:g} s{paper}: a response must be "
+            f"simulated past the settling limit, and the steady-state error is judged over the horizon's last "
+            f"{FINAL_WINDOW:g} s",
         )  # fmt: skip
     values.update(_robustness_requirements(table, source, axis))
     for key in RULE_CAPS:
@@ -316,7 +419,7 @@ def _robustness(table: object, source: str) -> Robustness:
     for key, value in table.items():
         field = f"robustness.{key}"
         if key not in names:
-            raise InputError(source, field, value, "one of " + ", ".join(names))
+            raise InputError(source, field, value, _did_you_mean(key, names))
         if key == "models":
             if not isinstance(value, list) or not value or any(v not in ("identified", "first-principles") for v in value):
                 raise InputError(source, field, value, 'a list of "identified" and/or "first-principles"')

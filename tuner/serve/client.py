@@ -204,7 +204,7 @@ def _read(path: Path) -> bytes:
     try:
         return path.read_bytes()
     except OSError as exc:
-        raise InputError(str(path), "(file)", str(path), f"a readable file ({exc.strerror})") from None
+        raise InputError(str(path), "(file)", (exc.strerror or "unreadable").lower(), "a readable file") from None
 
 
 def _check(reply: Any) -> Any:

@@ -170,7 +170,7 @@ def test_a_list_of_gain_files_is_read_relative_to_its_own_directory(tmp_path: Pa
     ("text", "says"),
     [
         ("paper-pi-yaw.json\nnope.json\n", "list.txt: line 2 = 'nope.json': expected a gain file in or relative to the list's"),
-        ("# nothing\n\n", "list.txt: (file) = 'no gain file named': expected a list naming at least one gain file"),
+        ("# nothing\n\n", "list.txt: no gain file named: expected a list naming at least one gain file"),
     ],
     ids=["missing-file", "empty-list"],
 )

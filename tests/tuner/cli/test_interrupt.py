@@ -239,7 +239,7 @@ def test_a_killed_deploy_leaves_its_partial_log_which_no_later_run_replaces(yaw_
     again = _start("deploy", yaw_gains, "--sim", "--duration", "1", "--log", "run.csv", "--overwrite", cwd=tmp_path)
     _, err = again.communicate(timeout=120)
     assert again.returncode == 2
-    assert _one_line(err).startswith("tune: error: run.csv.partial: (file) = 'run.csv.partial': expected no partial log")
+    assert _one_line(err).startswith("tune: error: run.csv.partial: expected no partial log")
     assert partial.read_bytes() == kept and not (tmp_path / "run.csv").exists()
 
 

@@ -190,7 +190,7 @@ def test_an_open_loop_excitation_plays_without_gain_files(tmp_path: Path) -> Non
 @pytest.mark.parametrize(
     ("args", "says"),
     [
-        (["--sim", "--log", "logs", "--overwrite"], "logs: (file) = 'logs': expected a log file path, not a directory"),
+        (["--sim", "--log", "logs", "--overwrite"], "logs: expected a log file path, not a directory"),
         (["--port", "loop://", "--baud", "0"], "option: --baud = 0: expected a positive baud rate"),
         (["--sim", "--duration", "abc"], "option: --duration = 'abc': expected a valid number"),
     ],

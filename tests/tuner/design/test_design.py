@@ -303,7 +303,7 @@ def test_an_out_holding_anything_design_does_not_write_is_refused_even_with_forc
     assert proc.returncode == 2
     [line] = proc.stderr.strip().splitlines()
     assert line.startswith(
-        f"tune: error: {where}: (file) = '{where}': expected only files tune design writes in its output directory"
+        f"tune: error: {where}: expected only files tune design writes in its output directory"
     ), line
     assert where.exists() and sorted(p.name for p in tmp_path.iterdir()) == ["g"]
     assert "Traceback" not in proc.stderr

@@ -402,7 +402,7 @@ def test_written_rig_file_is_checked_before_it_is_written(pitch_logs: tuple[Path
     [
         (["--seed", "-3"], "option: --seed = -3: expected an integer >= 0"),
         (["--duration", "1e9"], "option: --duration = 1000000000.0: expected a length in (0, 3600] s"),
-        (["--out", "{dir}", "--force"], "{dir}: (file) = '{dir}': expected a profile file to write, not a directory"),
+        (["--out", "{dir}", "--force"], "{dir}: expected a profile file to write, not a directory"),
         (["--amplitude", "1,2"], "option: --amplitude = '1,2': expected a valid number"),
         (["--hold", "-1"], "option: --hold = -1.0: expected a hold time between one sample (0.01 s)"),
     ],
@@ -429,7 +429,7 @@ def test_excite_without_an_axis_is_one_line_naming_it(tmp_path: Path) -> None:
         (["--order", "3"], "option: order = 3"),
         (["--input", "u_foo"], "u_foo = (missing)"),
         (["--output", "foo"], "foo = (missing)"),
-        (["--validate", "{dir}/nope.csv"], "{dir}/nope.csv: (file)"),
+        (["--validate", "{dir}/nope.csv"], "{dir}/nope.csv: expected a readable run log"),
     ],
     ids=["order", "input", "output", "validate"],
 )

@@ -39,12 +39,11 @@ def test_a_spec_file_by_path(tmp_path: Path) -> None:
                     "steady_state_error = 1.0\nu_max = 40.0\nstep = 0.3\nhorizon = 10.0\n"
                     "[robustness]\ngain = 0.1\ndelay = [1]\n")  # fmt: skip
     spec = load_spec(path)
-    assert spec.source == str(path) and set(spec.axes) == {"yaw"}
+    assert spec.source == str(path)
     assert spec.requirements("yaw").settling_band == 0.02
     assert (spec.robustness.gain, spec.robustness.delay, spec.robustness.pole) == (0.1, (1,), 0.2)
-    with pytest.raises(InputError) as info:
-        spec.requirements("pitch")
-    assert (info.value.source, info.value.field) == (str(path), "pitch")
+    # issue 23: the tables it leaves out are the paper spec's (the paper's pitch rise time, requirement 1)
+    assert spec.requirements("pitch").rise_time == 1.5 and "[pitch]" in spec.inherited
 
 
 def _replace(old: str, new: str) -> str:
@@ -54,7 +53,6 @@ def _replace(old: str, new: str) -> str:
 
 BAD_SPECS = [
     ("malformed TOML", _replace("[pitch]", "[pitch"), "(syntax)"),
-    ("missing field", _replace("rise_time = 1.5             #", "#"), "pitch.rise_time"),
     ("negative limit", _replace("settling_time = 2.0 ", "settling_time = -2.0 "), "pitch.settling_time"),
     ("text for a number", _replace("overshoot = 10.0 ", 'overshoot = "ten" '), "pitch.overshoot"),
     ("infinite step", _replace("step = 0.17453292519943295  #", "step = inf  #"), "pitch.step"),
