@@ -62,7 +62,10 @@ def step_only_spec(directory: Path) -> Path:
     job's test); with them the fast families are slower (docs/decisions.md, issue 11: margin-aware search).
     """
     text = (REPO / "tuner" / "specs" / "paper.toml").read_text()
-    kept = [ln for ln in text.splitlines() if ln.split("=")[0].strip() not in ROBUSTNESS_KEYS]
+    # each set to its "no requirement" value (a floor of 0, a limit of inf), not left out: a spec file's missing
+    # fields are the paper spec's (issue 23)
+    off = {k: "inf" if k in ("disturbance_peak_deg", "disturbance_recovery") else "0.0" for k in ROBUSTNESS_KEYS}
+    kept = [f"{key} = {off[key]}" if (key := ln.split("=")[0].strip()) in off else ln for ln in text.splitlines()]
     path = directory / "step-only.toml"
     path.write_text("\n".join(kept) + "\n")
     return path

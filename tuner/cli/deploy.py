@@ -62,7 +62,7 @@ def command(
         float, typer.Option(help="Safe stop when no sensor sample arrives for this long, in s (0 < s <= 1).")
     ] = 0.05,
 ) -> None:
-    """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault.
+    """Deploy gain files and print each step's measured metrics beside the prediction; exit 1 on a fault or disagreement.
 
     Before anything is armed, every gain file is judged afresh on the rig's
     uncertainty set against the spec it records, by tune design's judge.
@@ -70,7 +70,12 @@ def command(
     claims nothing, such as the paper's examples, stands on it alone) or
     says "pass": false is refused: exit 2, naming the requirement. A file
     edited since it was judged (its digest differs) or without a digest
-    is said so, and judged afresh all the same. Bad input: exit 2.
+    is said so, and judged afresh all the same. Before the motors spin it
+    says how long the run takes and whether the spin check is flown, and
+    after it the check's outcome. A step whose demand reached the clamp is
+    marked SATURATED. Exit 0: the profile ran and every compared step
+    agrees with the prediction; 1: a fault, or a step that disagrees (the
+    summary counts them); 2: bad input or a refused file.
     """
     from plant.errors import InputError
     from plant.rig import load_rig
@@ -92,7 +97,7 @@ def command(
         console.print(session_table(session, f"run {k} on {target} ({files}): measured (predicted nominal)"))
         for line in summary_lines(session.summary, real_time=not sim):
             console.print(line, style="bold red" if line.startswith("FAULT") else None)
-        faulted = faulted or bool(session.summary.faults)
+        faulted = faulted or bool(session.summary.faults) or bool(session.disagreeing)
     if result.interrupted:
         raise KeyboardInterrupt  # tuner.cli.main says what was kept and exits 130 (143 for SIGTERM)
     if faulted:

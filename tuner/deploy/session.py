@@ -89,6 +89,7 @@ __all__ = [
     "session_table",
     "summary_lines",
     "validate",
+    "verdict_lines",
 ]
 
 AGREEMENT = 0.10
@@ -116,6 +117,13 @@ class StepResult:
     predicted: dict[str, float] | None  #: the gain file's nominal prediction scaled to this step, if it has one
     agree: dict[str, bool] | None
     note: str = ""  #: why there is no comparison, if there is none
+    saturated: bool = False  #: the law's demand reached its clamp (u_max) during the step: the linear prediction is void
+    u_limit: float = math.inf  #: the clamp [PWM] the demand was judged against
+
+    @property
+    def disagrees(self) -> bool:
+        """Whether a measured metric disagrees with its prediction (False when there is none to compare)."""
+        return self.agree is not None and not all(self.agree.values())
 
 
 @dataclass(frozen=True)
@@ -125,6 +133,12 @@ class SessionResult:
     files: dict[str, str]
     summary: Summary
     steps: list[StepResult]
+    spin_check: str = ""  #: the spin check's outcome in words (empty: the run never reached it)
+
+    @property
+    def disagreeing(self) -> list[StepResult]:
+        """The steps whose measurement disagrees with the prediction (:func:`agrees`): exit 1 from `tune deploy`."""
+        return [st for st in self.steps if st.disagrees]
 
 
 @dataclass(frozen=True)
@@ -284,7 +298,8 @@ def measure_steps(
     """Metrics of every step the run completed, from its log.
 
     Each step is judged from its instant to the next change of any input (the profile's window),
-    on the estimated angle (pitch, roll) or the gyro rate (yaw) that the laws used.
+    on the estimated angle (pitch, roll) or the gyro rate (yaw) that the laws used. Beside the metrics,
+    ``peak_demand`` is the largest |demand| [PWM] of the law in the window (trim included): at the clamp, saturated.
     """
     log = read_log(log_path)
     phase = log["phase"]
@@ -300,7 +315,8 @@ def measure_steps(
         before = demand[window[0] - 1]
         u = demand[window[:-1]] - (before if math.isfinite(before) else 0.0)
         m = step_metrics(t[window] - step.start, y, u, step.after - step.before, bands[step.axis])
-        out.append((step, m.as_dict()))
+        peak = demand[window[:-1]]
+        out.append((step, {**m.as_dict(), "peak_demand": float(np.max(np.abs(peak))) if peak.size else math.nan}))
     return out
 
 
@@ -438,13 +454,15 @@ def deploy(
     plans = [(s, _profile(profile, s, duration, rig, limits)) for s in sessions]
     base_limits = limits
     paths = _log_paths(log, len(sessions), overwrite)
-    results = []
+    results: list[SessionResult] = []
     interrupted = False
     for (session, prof), path in zip(plans, paths, strict=True):
         clock: Clock = LockstepClock() if port is None else RealtimeClock(lead=WARM_LEAD if realtime else 0.0)
         # made before the port opens: once it is open the rig's frames pile up unread (a loaded machine: dropped frames)
         watch = RunawayWatch(tubes({a: judged[id(gf)] for a, gf in session.items()}, prof, rig.sample_time))
         check = make_spin_check(rig, list(session)) if spin_check and session else None
+        if notify is not None:
+            notify("note", _plan_line(len(results) + 1, prof, check, config, port is None, spin_check and bool(session)))
         laws = {a: law_for(gf, rig) for a, gf in session.items()}
         backend = _backend(rig, port, clock, noise, baudrate)
         if port is not None:  # open the port (the loop's open is then a no-op) before touching the log
@@ -495,14 +513,58 @@ def deploy(
                     if predicted
                     else None
                 )
-                steps.append(StepResult(step.axis, step.start, step.before, step.after, measured, predicted, agree, note))
-        results.append(SessionResult({a: gf.source for a, gf in session.items()}, summary, steps))
+                clamp = _clamp(laws[step.axis])
+                saturated = measured.pop("peak_demand") >= clamp * (1 - 1e-9)
+                steps.append(StepResult(step.axis, step.start, step.before, step.after, measured, predicted, agree, note,
+                                        saturated, clamp))  # fmt: skip
+        spun = check is not None and summary.refusal is None and not math.isnan(summary.run_start)
+        outcome = _spin_outcome(check, spin_check and bool(session), spun)
+        results.append(SessionResult({a: gf.source for a, gf in session.items()}, summary, steps, outcome))
         if interrupted:
             outputs.note(f"run {len(results)} was stopped safely (motors to idle, then off)")
             if len(results) < len(plans):
                 outputs.note(f"runs {len(results) + 1}-{len(plans)} not started")
             break
     return DeployResult(results, validation.warnings, validation.notes, interrupted)
+
+
+def _clamp(law: object) -> float:
+    """The clamp [PWM] a law's demand is limited to (a model-following law's is its feedback's)."""
+    inner = getattr(law, "feedback", law)
+    return float(getattr(inner, "u_max", math.inf))
+
+
+def _plan_line(k: int, profile: Profile, check: object, config: LoopConfig, sim: bool, asked: bool) -> str:
+    """What run ``k`` will fly and for how long, said before the motors spin (issue 23)."""
+    from runtime.spin_check import SpinCheck
+
+    ramp = config.ramp
+    if isinstance(check, SpinCheck) and check.pulses:
+        spin = check.ticks * config.sample_time
+        axes = ", ".join(p.axis for p in check.pulses)
+        first = (f"the spin check ({axes}: a doublet each, {spin:.1f} s; the run is refused if a motor turns the rig "
+                 "the wrong way)")  # fmt: skip
+    else:
+        spin = 0.0
+        first = "no spin check (--skip-spin-check)" if not asked else "no spin check (no axis that is stable open loop)"
+    total = config.preflight + ramp + spin + profile.end
+    clock = "simulated time, lock-step" if sim else "real time"
+    return (f"run {k}: {ramp:g} s spin-up, then {first}, then the profile: {profile.end:.1f} s; "
+            f"{total:.1f} s in all ({clock})")  # fmt: skip
+
+
+def _spin_outcome(check: object, asked: bool, passed: bool) -> str:
+    """The spin check's outcome in one line (a refusal is an error instead: :func:`deploy`)."""
+    from runtime.spin_check import SpinCheck
+
+    if not asked:
+        return "spin check: skipped (--skip-spin-check); the runaway check watched the run"
+    if not isinstance(check, SpinCheck) or not check.pulses:
+        return "spin check: none flown (no axis is stable open loop); the runaway check watched the run"
+    axes = ", ".join(p.axis for p in check.pulses)
+    if passed:
+        return f"spin check: {axes} OK (each turned the rig the model's way)"
+    return f"spin check: {axes} not finished (the run stopped before it ended)"
 
 
 # ---------------------------------------------------------------------- reporting
@@ -537,11 +599,34 @@ def session_table(session: SessionResult, title: str) -> RenderableType:
             if off:
                 differ = f"measured and predicted differ by more than 10 % in {', '.join(off).replace('_', ' ')}"
                 notes.setdefault(differ, []).append(where)
+        if st.saturated:
+            verdict += " [red]SATURATED[/red]"
+            said = (f"the law's demand reached its ±{st.u_limit:g} PWM clamp (saturated): the command was limited, so "
+                    "the response no longer scales with the step size")  # fmt: skip
+            notes.setdefault(said, []).append(where)
         table.add_row(st.axis, f"{st.start:.1f}", step, "measured", *measured, verdict)
         if st.predicted is not None:
             table.add_row("", "", "", "predicted", *(_fmt(st.predicted[m], digits.get(m, 2)) for m in METRICS), "")
     legend = Text("OS overshoot, sse steady-state error, |Δu| peak change of the demand from its value just before the step.")
-    return Group(table, legend, *(Text(f"{'; '.join(steps)}: {note}") for note, steps in notes.items()))
+    return Group(table, legend, *(Text(f"{'; '.join(steps)}: {note}") for note, steps in notes.items()),
+                 *(Text(line) for line in verdict_lines(session)))  # fmt: skip
+
+
+def verdict_lines(session: SessionResult) -> list[str]:
+    """The run's verdict on its steps: the spin check, how many disagree or saturated, and what it makes the exit code."""
+    lines = [session.spin_check] if session.spin_check else []
+    compared = [st for st in session.steps if st.agree is not None]
+    saturated = [st for st in session.steps if st.saturated]
+    if saturated:
+        where = ", ".join(f"{st.axis} at {st.start:.1f} s" for st in saturated)
+        lines.append(f"SATURATED: {len(saturated)} of {len(session.steps)} steps drove the demand to the clamp ({where})")
+    bad = session.disagreeing
+    if bad:
+        lines.append(f"DISAGREES: {len(bad)} of {len(compared)} compared steps differ from the prediction by more than "
+                     "10 %: the rig is not the loop the gain file's claims describe there (exit 1)")  # fmt: skip
+    elif compared:
+        lines.append(f"all {len(compared)} compared steps agree with the prediction")
+    return lines
 
 
 def summary_lines(summary: Summary, *, real_time: bool = True) -> list[str]:

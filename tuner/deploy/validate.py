@@ -23,6 +23,8 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
+import numpy as np
+
 from plant.errors import InputError
 from plant.rig import Rig
 from runtime.laws import ServoGains
@@ -31,12 +33,13 @@ from runtime.mpc import MpcGains
 from runtime.robust_ff import RobustFfGains
 from tuner.gainfile import GainFile, digest_note
 from tuner.judge.assess import Assessment, assess
+from tuner.judge.metrics import METRICS
 from tuner.judge.report import REQUIREMENTS
-from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS, ROBUST_UNITS, robust_bound
+from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS, ROBUST_UNITS, robust_bound, robust_margins
 from tuner.judge.spec import Spec, load_spec, spec_from_record
-from tuner.judge.verdict import STRICT, limits, metric_index
+from tuner.judge.verdict import STRICT, limits, margins, metric_index
 
-__all__ = ["Judged", "Validation", "judge", "law_for", "recorded_spec", "validate"]
+__all__ = ["Judged", "Validation", "failing", "judge", "law_for", "recorded_spec", "validate"]
 
 
 @dataclass(frozen=True)
@@ -117,15 +120,49 @@ def _binding(j: Judged) -> tuple[str, str]:
     return _shown(a.worst[a.binding], unit), f"{'below' if STRICT[k] else 'at most'} {limit:g} {unit}"
 
 
+def failing(j: Judged) -> list[str]:
+    """Every requirement the fresh judgement fails, worst first, each as ``settling time on <scenario>: 1.118 s, required
+    below 0.3 s``: its worst scenario's value and the bound (issue 23: the binding one alone hid a 2.5 dB gain margin)."""
+    a, gf = j.assessment, j.file
+    req = j.spec.requirements(gf.axis)
+    metrics = a.evaluation.metrics[0]  # (S, 5)
+    step = margins(metrics, req)
+    found: list[tuple[float, str]] = []
+    for k, name in enumerate(METRICS):
+        col = step[:, k]
+        bad = col <= 0 if STRICT[k] else col < 0
+        if np.any(bad):
+            s = int(np.argmin(col))
+            bound = f"{'below' if STRICT[k] else 'at most'} {float(limits(req)[k]):g} {_UNITS[name]}"
+            found.append((float(col[s]), f"{REQUIREMENTS.get(name, name)} on {a.labels[s] if a.labels else s}: "
+                                         f"{_shown(float(metrics[s, k]), _UNITS[name])}, required {bound}"))  # fmt: skip
+    if a.stability is not None:
+        names, extra, strict = robust_margins(req, a.stability, a.disturbance)
+        for i, name in enumerate(names):
+            col = extra[:, i]
+            bad = col <= 0 if strict[i] else col < 0
+            if np.any(bad):
+                s = int(np.argmin(col))
+                value, bound = robust_bound(name, req, a.stability, a.disturbance, s)
+                found.append((float(col[s]), f"{ROBUST_REQUIREMENTS[name]} on {a.labels[s] if a.labels else s}: "
+                                             f"{_shown(value, ROBUST_UNITS[name]).strip()}, required {bound}"))  # fmt: skip
+    return [text for _, text in sorted(found, key=lambda f: f[0])]
+
+
 def _claims_failing(j: Judged, rig: Rig) -> InputError:
     """The one line refusing a file whose designer judged it failing: what binds, where, its value and its limit."""
     a, gf = j.assessment, j.file
     if not a.passed:
-        shown, bound = _binding(j)
-        why = (
-            f"; it fails {REQUIREMENTS.get(a.binding, a.binding)} on {a.binding_scenario}: {shown}, required {bound} "
-            f"(judged afresh on the {a.scenarios} scenarios of rig {rig.name!r}, spec {j.spec.source!r})"
-        )
+        every = failing(j)
+        if every:
+            why = (f"; it fails {'; '.join(every)} (judged afresh on the {a.scenarios} scenarios of rig "
+                   f"{rig.name!r}, spec {j.spec.source!r})")  # fmt: skip
+        else:
+            shown, bound = _binding(j)
+            why = (
+                f"; it fails {REQUIREMENTS.get(a.binding, a.binding)} on {a.binding_scenario}: {shown}, required {bound} "
+                f"(judged afresh on the {a.scenarios} scenarios of rig {rig.name!r}, spec {j.spec.source!r})"
+            )
     else:  # passes here (another rig or spec than its designer's): what the file itself records as binding
         block = gf.extra.get("predicted", {}).get("binding") if isinstance(gf.extra.get("predicted"), dict) else None
         said = block if isinstance(block, dict) else {}
@@ -145,12 +182,15 @@ def _failure(j: Judged, rig: Rig) -> InputError:
     claim = 'for the file\'s "pass": true to hold' if gf.passed else "for a file that claims nothing to be deployed"
     edited = {"differs": "; its content differs from its digest: edited since it was judged",
               "absent": "; it has no digest: unverified"}.get(gf.digest_status, "")  # fmt: skip
+    named = REQUIREMENTS.get(a.binding, ROBUST_REQUIREMENTS.get(a.binding, a.binding))
+    others = [f for f in failing(j) if not f.startswith(f"{named} ")]
+    also = f"; it also fails {'; '.join(others)}" if others else ""
     return InputError(
         gf.source,
         f"{a.binding} on {a.binding_scenario}",
         shown,
         f"{bound} (spec {j.spec.source!r}, {gf.axis}) {claim}: judged afresh on the "
-        f"{a.scenarios} scenarios of rig {rig.name!r} it fails{edited}",
+        f"{a.scenarios} scenarios of rig {rig.name!r} it fails{also}{edited}",
     )
 
 

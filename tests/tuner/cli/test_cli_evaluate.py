@@ -85,7 +85,7 @@ BAD = [
     ("unknown axis", lambda p: _gains(p, _with(axis="heave")), "bad.json", "axis"),
     ("unknown controller", lambda p: _gains(p, _with(controller="h-infinity")), "bad.json", "controller"),
     ("gain file for another rate", lambda p: _gains(p, _with(sample_time=0.02)), "bad.json", "sample_time"),
-    ("missing gain file", lambda p: ["evaluate", p / "absent.json"], "absent.json", "(file)"),
+    ("missing gain file", lambda p: ["evaluate", p / "absent.json"], "absent.json", "expected an existing gain file"),
     ("negative inertia", lambda p: _rig(p, "inertia = 0.01", "inertia = -0.01"), "bad.toml", "params.inertia"),
     ("negative actuator tau", lambda p: _rig(p, "tau = 0.1 }    #", "tau = -0.1 }    #"), "bad.toml", "actuator.thrust.tau"),
     (

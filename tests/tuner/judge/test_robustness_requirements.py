@@ -130,13 +130,23 @@ def test_the_default_spec_states_the_robustness_requirements() -> None:
     assert (pitch.gain_margin_db, pitch.phase_margin_deg, pitch.delay_margin_ms, pitch.disk_margin) == (6.0, 10.0, 10.0, 0.2)
     assert (pitch.disturbance_torque, pitch.disturbance_peak_deg, pitch.disturbance_recovery) == (0.05, 10.0, 4.0)
     assert yaw.disturbance_torque == 0.003 and yaw.disturbance_recovery == 8.0
-    # a spec without them (an older file) has none
+    # a spec without them (an older file) takes the paper spec's (issue 23: what a file leaves out is inherited) ...
     old = "\n".join(
         line
         for line in PAPER_TEXT.splitlines()
         if not line.split("=")[0].strip().startswith(("gain_m", "phase_m", "delay_m", "disk", "disturbance"))
     )
-    req = spec_from_text(old, "old.toml").requirements("pitch")
+    inherited = spec_from_text(old, "old.toml")
+    req = inherited.requirements("pitch")
+    assert (req.gain_margin_db, req.disk_margin, req.disturbance_torque, req.disturbance_recovery) == (6.0, 0.2, 0.05, 4.0)
+    assert "pitch.gain_margin_db" in inherited.inherited
+    # ... and asks for none with a floor of 0 and a limit of inf
+    off = PAPER_TEXT
+    for line in PAPER_TEXT.splitlines():
+        key = line.split("=")[0].strip()
+        if key.startswith(("gain_m", "phase_m", "delay_m", "disk", "disturbance")):
+            off = off.replace(line, f"{key} = {'inf' if key in ('disturbance_peak_deg', 'disturbance_recovery') else 0}", 1)
+    req = spec_from_text(off, "off.toml").requirements("pitch")
     assert (req.gain_margin_db, req.disk_margin, req.disturbance_torque, req.disturbance_recovery) == (0.0, 0.0, 0.0, math.inf)
 
 
