@@ -83,3 +83,35 @@ def test_a_demand_at_the_clamp_is_marked_saturated_and_a_disagreement_is_exit_1(
     disagree = sum(" NO" in line for line in step_lines)
     assert disagree > 0  # the lock-step simulator is deterministic: the clamped loop's steps back to 0 differ
     assert f"DISAGREES: {disagree} of 4 compared steps" in run.stdout and run.returncode == 1
+
+
+@pytest.mark.filterwarnings("ignore:Badly conditioned")
+def test_a_refusal_names_every_failing_requirement_not_only_the_binding_one(
+    gains: Path, rig: Rig, tmp_path: Path
+) -> None:
+    """The paper's LQR-FF against a spec asking a 0.3 s settling time and a 20 dB gain margin: it fails both."""
+    import control as ct
+    import numpy as np
+
+    from plant.uncertainty import scenarios
+    from reference_loop import attitude_loop
+    from tuner.judge.spec import load_spec
+
+    data = json.loads((gains / "paper-lqr-ff-pitch.json").read_text())
+    spec = load_spec().as_dict()
+    spec["axes"]["pitch"].update(settling_time=0.3, gain_margin_db=20.0)
+    data["spec"] = json.loads(json.dumps(spec, default=list).replace("Infinity", "null"))
+    path = tmp_path / "tight.json"
+    path.write_text(json.dumps(data))
+    # outside the code: the nominal loop's gain margin (python-control) is below 20 dB, the settling above 0.3 s
+    nominal = scenarios(rig, "pitch")[0]
+    (k0, k1), ki = data["gains"]["K"], data["gains"]["ki"]
+    loop = attitude_loop(nominal.plant.num, nominal.plant.den, nominal.actuator.gain, nominal.actuator.tau, nominal.delay,
+                         k0, ki, k1, rig.sample_time)  # fmt: skip
+    gm, *_ = ct.stability_margins(loop)
+    assert 20 * np.log10(gm) < 20.0
+    run = tune("deploy", str(path), "--sim", "--log", "run.csv", cwd=tmp_path)
+    assert run.returncode == 2, run.stderr
+    [line] = [ln for ln in run.stderr.strip().splitlines() if ln.startswith("tune: error:")]
+    assert "settling time" in line and "gain margin on" in line and "required at least 20 dB" in line
+    assert not (tmp_path / "run.csv").exists()
