@@ -386,7 +386,7 @@ def controller(gain_file: GainFileLike) -> control.StateSpace:
 def closed_loop(
     gain_file: GainFileLike, *, rig: RigLike = "paper", spec: SpecLike = None, scenario: int | str | Scenario = 0
 ) -> control.StateSpace:
-    """The sampled closed loop of a PID, PI, LQR or LQR-FF gain file on one scenario: input r, outputs ``[y, u]``.
+    """The sampled closed loop of a PID, PI, LQR, LQR-FF or robust-ff gain file on one scenario: input r, outputs ``[y, u]``.
 
     The loop the judge simulates (ZOH plant with its actuator lag and computational delay, the law), as a
     python-control ``StateSpace`` with ``dt = Ts``: its step response is the judged one while ``|u| <= u_max``.

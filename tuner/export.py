@@ -27,6 +27,7 @@ from plant.errors import InputError
 from plant.models import DiscretePlant
 from runtime.laws import ServoGains
 from runtime.model_following import ModelFollowingGains
+from runtime.robust_ff import RobustFfGains
 from tuner.gainfile import VERSION, GainFile
 from tuner.loops import Matrices, closed_loop_of, controller_of, loop_at_input_of
 from tuner.outputs import FileOutput
@@ -47,7 +48,7 @@ def default_path(gain_file: Path, fmt: str) -> Path:
 def systems(gain_file: GainFile, plant: DiscretePlant) -> dict[str, Matrices]:
     """``controller``, ``loop`` and, for a constant-reference law, ``closed_loop`` of ``gain_file`` on ``plant``."""
     out = {"controller": controller_of(gain_file), "loop": loop_at_input_of(gain_file, plant)}
-    if isinstance(gain_file.servo(), ServoGains):
+    if isinstance(gain_file.servo(), ServoGains | RobustFfGains):  # robust-ff: FIR + reference model + observer
         out["closed_loop"] = closed_loop_of(gain_file, plant)
     return out
 
@@ -94,7 +95,7 @@ def _python(gain_file: GainFile, found: dict[str, Matrices], scenario: str) -> s
     ]
     for name in ("controller", "closed_loop", "loop"):
         if name not in found:
-            lines += ["", f"{name} = None  # a {gain_file.controller} law's closed loop from r is not linear (docs/api.md)"]
+            lines += ["", f"{name} = None  # a {gain_file.controller} law's reference is not a linear filter of r (docs/api.md)"]
             continue
         m = found[name]
         lines += [

@@ -104,6 +104,13 @@ def controller_of(gain_file: GainFile) -> Matrices:
 def closed_loop_of(gain_file: GainFile, plant: DiscretePlant) -> Matrices:
     """The unsaturated sampled closed loop of a constant-reference law on ``plant``: input r, outputs ``[y, u]``."""
     law = gain_file.servo()
+    from runtime.robust_ff import RobustFfGains
+
+    if isinstance(law, RobustFfGains):  # linear in r without its clamp: FIR, reference model, observer (issue 23)
+        from tuner.robust_ff_loop import robust_ff_closed_loop
+
+        a, b, c, d, states = robust_ff_closed_loop(law, plant)
+        return Matrices(a, b, c, d, plant.sample_time, ("r",), ("y", "u"), states)
     if not isinstance(law, ServoGains):
         raise InputError(
             gain_file.source or "gain file", "controller", gain_file.controller,
