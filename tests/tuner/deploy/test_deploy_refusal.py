@@ -38,7 +38,8 @@ def test_a_pass_false_file_is_refused_naming_requirement_scenario_value_and_limi
     assert run.returncode == 2, run.stderr
     line = run.stderr.strip().splitlines()[-1]
     assert "Traceback" not in run.stderr and line.startswith("tune: error: ")
-    found = re.search(r"it fails disk margin on (.+?): ([0-9.]+), required at least 0\.2 \(judged afresh", line)
+    # issue 23: every failing requirement is named, worst first; the disk margin is the binding one
+    found = re.search(r"it fails disk margin on (.+?): ([0-9.]+), required at least 0\.2[;(]", line)
     assert found, line
     assert f"{load_spec().requirements('pitch').disk_margin:g}" == "0.2"
     label, value = found.group(1), float(found.group(2))
