@@ -73,9 +73,10 @@ def test_tune_deploy_against_the_firmware_measures_what_the_gain_files_predicted
     proc = tune("deploy", *files, "--port", hil.path, "--profile", "steps.csv", "--silence", "0.5", "--log", "run.csv",
                 cwd=tmp_path)  # fmt: skip
     out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 0, err
+    assert proc.returncode in (0, 1), err  # 1: a step disagrees (issue 23), which the machine may have caused
     if reason := overloaded(out) or missed_in_disagreeing_steps(out, tmp_path / "run.csv"):
         pytest.skip(reason)
+    assert proc.returncode == 0, out + err
     assert out.count("yes") == 4 and "NO" not in out, out  # every step within 10 % (or the floors) of its prediction
     log = read_log(tmp_path / "run.csv")
     run = log["phase"] == "run"
