@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -76,7 +77,7 @@ def test_a_demand_at_the_clamp_is_marked_saturated_and_a_disagreement_is_exit_1(
         window = [abs(float(r["demand_pitch"])) for r in rows if start - 1e-9 <= float(r["t"]) - t0 < stop - 1e-9]
         clamped.append(max(window) >= 3.0 - 1e-9)
     assert any(clamped), "the fixture is meant to reach the clamp"
-    step_lines = [line for line in run.stdout.splitlines() if line.startswith("pitch ") and " measured " in line]
+    step_lines = [line for line in run.stdout.splitlines() if re.match(r"pitch +[0-9.]+ .* measured ", line)]
     assert len(step_lines) == 4
     assert ["SATURATED" in line for line in step_lines] == clamped
     assert f"SATURATED: {sum(clamped)} of 4 steps drove the demand to the clamp" in run.stdout
