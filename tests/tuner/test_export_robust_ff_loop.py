@@ -42,3 +42,26 @@ def test_the_exported_robust_ff_closed_loop_has_the_files_step_response(tmp_path
     # linear in the step size: twice the step, twice the command
     u2 = control.forced_response(loop, T=t, U=np.full(t.shape, 2 * spec["step"])).outputs[1]
     assert np.allclose(u2, 2 * u, atol=1e-9)
+
+
+def test_python_controls_margin_crossing_that_matches_is_the_real_negative_one(tmp_path: Path) -> None:
+    """docs/api.md's caveat: stability_margins' default gm is a crossing where L is not real; returnall's real,
+    negative crossing is the file's nominal upper gain margin."""
+    import warnings
+
+    run = subprocess.run([sys.executable, "-m", "tuner", "export", str(GAIN_FILE), "--format", "control"], cwd=tmp_path,
+                         capture_output=True, text=True, env={"PYTHONPATH": str(ROOT)}, timeout=600, check=False)  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    loop = runpy.run_path(str(tmp_path / "pitch-robust-ff-control.py"))["loop"]
+    claim = json.loads(GAIN_FILE.read_text())["predicted"]["margins"]["nominal"]["gain_margin_upper_db"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        default = control.stability_margins(loop)[0]
+        gm, _, _, wpc, _, _ = control.stability_margins(loop, returnall=True)
+    assert abs(20 * np.log10(default) - claim) > 1.0  # the default answer is not the file's
+    crossings = []
+    for g, w in zip(np.atleast_1d(gm), np.atleast_1d(wpc), strict=True):
+        value = complex(loop(np.exp(1j * w * loop.dt)))
+        if abs(value.imag) < 1e-3 * abs(value) and value.real < 0:
+            crossings.append(20 * np.log10(g))
+    assert len(crossings) == 1 and crossings[0] == pytest.approx(claim, abs=1e-2)  # unrefined: docs/api.md refines it
