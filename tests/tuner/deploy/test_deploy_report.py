@@ -69,13 +69,16 @@ def test_a_demand_at_the_clamp_is_marked_saturated_and_a_disagreement_is_exit_1(
     assert run.returncode in (0, 1), run.stderr
     with (tmp_path / "run.csv").open() as f:
         rows = [r for r in csv.DictReader(f) if r["phase"] == "run"]
-    t0 = float(rows[0]["t"])
-    starts = [1.0, 6.0, 11.0, 16.0]  # the multistep's instants, 1 s + k x 5 s
-    clamped = []
-    for k, start in enumerate(starts):
-        stop = starts[k + 1] if k + 1 < len(starts) else 21.0
-        window = [abs(float(r["demand_pitch"])) for r in rows if start - 1e-9 <= float(r["t"]) - t0 < stop - 1e-9]
-        clamped.append(max(window) >= 3.0 - 1e-9)
+    # each step's window: the rows from the reference's change to the next one (the log's own ref_pitch column)
+    groups: list[list[float]] = []
+    level = None
+    for r in rows:
+        if r["ref_pitch"] != level:
+            level = r["ref_pitch"]
+            groups.append([])
+        groups[-1].append(abs(float(r["demand_pitch"])))
+    assert len(groups) == 5  # the quiet second, then +10, 0, -10, 0 deg
+    clamped = [max(g) >= 3.0 - 1e-9 for g in groups[1:]]
     assert any(clamped), "the fixture is meant to reach the clamp"
     step_lines = [line for line in run.stdout.splitlines() if re.match(r"pitch +[0-9.]+ .* measured ", line)]
     assert len(step_lines) == 4
