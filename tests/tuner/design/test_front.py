@@ -27,9 +27,10 @@ from tuner.outputs import DirectoryOutput
 
 NARROW = (
     "\n".join(
-        ln
+        # each robustness requirement off (a floor of 0, a limit of inf), not left out: that inherits it (issue 23)
+        (f"{k} = {'inf' if k in ('disturbance_peak_deg', 'disturbance_recovery') else 0.0}" if k in ROBUSTNESS_KEYS else ln)
         for ln in (REPO / "tuner" / "specs" / "paper.toml").read_text().split("[robustness]")[0].splitlines()
-        if ln.split("=")[0].strip() not in ROBUSTNESS_KEYS
+        for k in (ln.split("=")[0].strip(),)
     )
     + """
 [robustness]
