@@ -117,5 +117,5 @@ def test_a_refusal_names_every_failing_requirement_not_only_the_binding_one(
     run = tune("deploy", str(path), "--sim", "--log", "run.csv", cwd=tmp_path)
     assert run.returncode == 2, run.stderr
     [line] = [ln for ln in run.stderr.strip().splitlines() if ln.startswith("tune: error:")]
-    assert "settling time" in line and "gain margin on" in line and "required at least 20 dB" in line
+    assert "settling_time on " in line and "it also fails gain margin on " in line and "required at least 20 dB" in line
     assert not (tmp_path / "run.csv").exists()
