@@ -90,6 +90,7 @@ def test_a_demand_at_the_clamp_is_marked_saturated_and_a_disagreement_is_exit_1(
 
 
 @pytest.mark.filterwarnings("ignore:Badly conditioned")
+@pytest.mark.filterwarnings("ignore:stability_margins")
 def test_a_refusal_names_every_failing_requirement_not_only_the_binding_one(
     gains: Path, rig: Rig, tmp_path: Path
 ) -> None:
