@@ -85,7 +85,7 @@ BAD = [
     ("unknown axis", lambda p: _gains(p, _with(axis="heave")), "bad.json", "axis"),
     ("unknown controller", lambda p: _gains(p, _with(controller="h-infinity")), "bad.json", "controller"),
     ("gain file for another rate", lambda p: _gains(p, _with(sample_time=0.02)), "bad.json", "sample_time"),
-    ("missing gain file", lambda p: ["evaluate", p / "absent.json"], "absent.json", "(file)"),
+    ("missing gain file", lambda p: ["evaluate", p / "absent.json"], "absent.json", "expected an existing gain file"),
     ("negative inertia", lambda p: _rig(p, "inertia = 0.01", "inertia = -0.01"), "bad.toml", "params.inertia"),
     ("negative actuator tau", lambda p: _rig(p, "tau = 0.1 }    #", "tau = -0.1 }    #"), "bad.toml", "actuator.thrust.tau"),
     (
@@ -170,7 +170,7 @@ def test_a_list_of_gain_files_is_read_relative_to_its_own_directory(tmp_path: Pa
     ("text", "says"),
     [
         ("paper-pi-yaw.json\nnope.json\n", "list.txt: line 2 = 'nope.json': expected a gain file in or relative to the list's"),
-        ("# nothing\n\n", "list.txt: (file) = 'no gain file named': expected a list naming at least one gain file"),
+        ("# nothing\n\n", "list.txt: no gain file named: expected a list naming at least one gain file"),
     ],
     ids=["missing-file", "empty-list"],
 )
