@@ -23,8 +23,6 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-import numpy as np
-
 from plant.errors import InputError
 from plant.rig import Rig
 from runtime.laws import ServoGains
@@ -33,11 +31,11 @@ from runtime.mpc import MpcGains
 from runtime.robust_ff import RobustFfGains
 from tuner.gainfile import GainFile, digest_note
 from tuner.judge.assess import Assessment, assess
-from tuner.judge.metrics import METRICS
+from tuner.judge.failing import METRIC_UNITS, failures, requirement_name
 from tuner.judge.report import REQUIREMENTS
-from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS, ROBUST_UNITS, robust_bound, robust_margins
+from tuner.judge.robust_verdict import ROBUST_REQUIREMENTS, ROBUST_UNITS, robust_bound
 from tuner.judge.spec import Spec, load_spec, spec_from_record
-from tuner.judge.verdict import STRICT, limits, margins, metric_index
+from tuner.judge.verdict import STRICT, limits, metric_index
 
 __all__ = ["Judged", "Validation", "failing", "judge", "law_for", "recorded_spec", "validate"]
 
@@ -97,7 +95,7 @@ def judge(gf: GainFile, rig: Rig) -> Judged:
     return Judged(gf, spec, assessment, time.perf_counter() - started)
 
 
-_UNITS = {"rise_time": "s", "settling_time": "s", "overshoot": "%", "steady_state_error": "%", "peak_u": "PWM"}
+_UNITS = METRIC_UNITS
 
 
 def _shown(value: float, unit: str) -> str:
@@ -122,31 +120,11 @@ def _binding(j: Judged) -> tuple[str, str]:
 
 def failing(j: Judged) -> list[str]:
     """Every requirement the fresh judgement fails, worst first, each as ``settling time on <scenario>: 1.118 s, required
-    below 0.3 s``: its worst scenario's value and the bound (issue 23: the binding one alone hid a 2.5 dB gain margin)."""
-    a, gf = j.assessment, j.file
-    req = j.spec.requirements(gf.axis)
-    metrics = a.evaluation.metrics[0]  # (S, 5)
-    step = margins(metrics, req)
-    found: list[tuple[float, str]] = []
-    for k, name in enumerate(METRICS):
-        col = step[:, k]
-        bad = col <= 0 if STRICT[k] else col < 0
-        if np.any(bad):
-            s = int(np.argmin(col))
-            bound = f"{'below' if STRICT[k] else 'at most'} {float(limits(req)[k]):g} {_UNITS[name]}"
-            found.append((float(col[s]), f"{REQUIREMENTS.get(name, name)} on {a.labels[s] if a.labels else s}: "
-                                         f"{_shown(float(metrics[s, k]), _UNITS[name])}, required {bound}"))  # fmt: skip
-    if a.stability is not None:
-        names, extra, strict = robust_margins(req, a.stability, a.disturbance)
-        for i, name in enumerate(names):
-            col = extra[:, i]
-            bad = col <= 0 if strict[i] else col < 0
-            if np.any(bad):
-                s = int(np.argmin(col))
-                value, bound = robust_bound(name, req, a.stability, a.disturbance, s)
-                found.append((float(col[s]), f"{ROBUST_REQUIREMENTS[name]} on {a.labels[s] if a.labels else s}: "
-                                             f"{_shown(value, ROBUST_UNITS[name]).strip()}, required {bound}"))  # fmt: skip
-    return [text for _, text in sorted(found, key=lambda f: f[0])]
+    below 0.3 s``: its worst scenario's value and the bound (issue 23: the binding one alone hid a 2.5 dB gain margin).
+    The list is :func:`tuner.judge.failing.failures`', the one ``tune design`` names."""
+    found = failures(j.assessment, j.spec.requirements(j.file.axis))
+    return [f"{requirement_name(f.requirement)} on {f.scenario}: {f.value}" + (f", required {f.bound}" if f.bound else "")
+            for f in found]  # fmt: skip
 
 
 def _claims_failing(j: Judged, rig: Rig) -> InputError:
