@@ -7,7 +7,8 @@ the mixer, safety), the loop owns the order, the timing and the phases of a run:
     arming     ARM sent; waiting for the rig's STATUS ARMED
     ramp       motors spun up from 0 to hover together (no torque: the thrust acts at the pivot)
     spin_check a doublet per axis at hover, no law running: each response must have the model's sign
-               (:mod:`runtime.spin_check`; only when the loop is given one)
+               (:mod:`runtime.spin_check`; only when the loop is given one); an axis unstable without its
+               law is pulsed first, in a short window, then held at 0 by its law
     run        the profile plays: every axis with a law tracks its reference; each measured response is
                watched against its prediction and the yaw rate against the rig's ceiling (:mod:`runtime.runaway`)
     stopping   a fault or the end: every motor to min(command, idle)            (one tick)
@@ -66,7 +67,7 @@ from runtime.safety import (
     silent,
     status_silent,
 )
-from runtime.spin_check import Refusal, SpinCheck, verdict
+from runtime.spin_check import UNSTABLE_BOUND, Refusal, SpinCheck, verdict
 
 __all__ = ["AXES", "LawSpec", "Loop", "LoopConfig", "Phase", "SolverUse", "Stats", "Summary"]
 
@@ -210,6 +211,7 @@ class Loop:
         self._spin_served: list[list[tuple[int, float]]] = [[] for _ in (spin_check.pulses if spin_check else ())]
         self._spin_base: dict[int, float] = {}
         self._spin_judged = 0
+        self._held: list[str] = []  # unstable axes whose pulse passed: held at 0 by their law for the rest of the check
         self._refusal: Refusal | None = None
         self._clock = clock
         self._config = config or LoopConfig()
@@ -459,13 +461,27 @@ class Loop:
         self._enter(Phase.RUN, now)
 
     def _spin(self, now: float) -> None:
-        """One tick of the spin check: record the response of the pulse under way, judge the ones that ended, command."""
+        """One tick of the spin check: record the response of the pulse under way, judge the ones that ended, command.
+
+        A pulse is judged once its judged ticks (its ``predicted``) are over: a stable axis's at its end, an unstable
+        axis's at the end of its open-loop window, or sooner if it has moved :data:`UNSTABLE_BOUND` from where the
+        window began; from then on its own law holds it at 0 (:mod:`runtime.spin_check`).
+        """
         check = self._spin_check
         assert check is not None
         k = round((self._start + self._tick * self._config.sample_time - self._spin_start) / self._config.sample_time)
         i, j = check.at(k)
-        while self._spin_judged < min(i, len(check.pulses)):  # every pulse that has ended, judged once
+        escaped = False
+        if i < len(check.pulses) and i >= self._spin_judged and j < len(check.pulses[i].predicted):
+            pulse = check.pulses[i]
+            y = self._measurement(pulse.axis)[0]
+            base = self._spin_base.setdefault(i, y)
+            self._spin_served[i].append((j, y - base))
+            escaped = pulse.unstable and abs(y - base) > math.radians(UNSTABLE_BOUND)
+        while self._spin_judged < len(check.pulses):  # every pulse whose window is over, judged once
             n = self._spin_judged
+            if n > i or (n == i and j < len(check.pulses[n].predicted) and not escaped):
+                break
             self._spin_judged += 1
             refusal = verdict(check.pulses[n], self._spin_served[n], check.rig)
             if refusal:
@@ -473,18 +489,24 @@ class Loop:
                 self._fault("spin_check", refusal.line())
                 self._act(now)
                 return
+            if check.pulses[n].unstable:
+                self._held.append(check.pulses[n].axis)
         if i >= len(check.pulses):
             self._begin_run(now)
             self._control(now)
             return
         pulse = check.pulses[i]
-        y = self._measurement(pulse.axis)[0]
-        base = self._spin_base.setdefault(i, y)
-        self._spin_served[i].append((j, y - base))
-        commands = [pulse.commands[j] if axis == pulse.axis else 0.0 for axis in AXES]
+        commands = [
+            self._step_law(axis, 0.0) if axis in self._held else pulse.commands[j] if axis == pulse.axis else 0.0 for axis in AXES
+        ]
         self._commands = (commands[0], commands[1], commands[2])
-        self._motors = clamp(mix(*self._commands, base=self._config.hover))
-        self._send(Motors(self._motors))
+        motors = clamp(mix(*self._commands, base=self._config.hover))
+        if not all(math.isfinite(m) for m in motors):  # a holding law's output
+            self._fault("bad_output", f"non-finite motor command {motors}")
+            self._act(now)
+            return
+        self._motors = motors
+        self._send(Motors(motors))
 
     def _control(self, now: float) -> None:
         elapsed = self._start + self._tick * self._config.sample_time - self._run_start

@@ -13,6 +13,15 @@ the machine served: ``g = sum(y p) / sum(p^2)``, ``y`` and ``p`` taken from thei
 pulse began. ``g`` below :data:`MIN_GAIN` refuses the run: negative, the motors turn the rig the
 wrong way (a reversed spin, motors swapped or wired to the wrong ESC); near zero, they hardly turn it
 (not spinning, props off). The model's own error (the ±20 % of the uncertainty set) is far inside.
+
+An axis that is unstable without its law (an inverted rig's pitch and roll: gravity's pole in the right
+half-plane) cannot be left to rest open loop, and its law cannot be closed before its sign is known (a
+reversed sign makes the law itself the destabiliser, at a rate set by its gains). Its pulse is
+``unstable``: pulsed first, right after the ramp, a doublet of :data:`UNSTABLE_PULSE` each half and no
+rest, judged as soon as those ticks are served, and from then on held at 0 by its own law (for
+:data:`UNSTABLE_HOLD`, then through the other axes' pulses into the run). Open loop the divergence is
+gravity's, whatever the motors' sign (a reversed sign only flips the response), so the short window
+bounds the excursion either way: :data:`UNSTABLE_BOUND` (docs/decisions.md, issue 20 (load)).
 """
 
 from __future__ import annotations
@@ -21,7 +30,19 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
 
-__all__ = ["MIN_GAIN", "MOTORS", "PULSE", "QUIET", "Pulse", "Refusal", "SpinCheck", "verdict"]
+__all__ = [
+    "MIN_GAIN",
+    "MOTORS",
+    "PULSE",
+    "QUIET",
+    "UNSTABLE_BOUND",
+    "UNSTABLE_HOLD",
+    "UNSTABLE_PULSE",
+    "Pulse",
+    "Refusal",
+    "SpinCheck",
+    "verdict",
+]
 
 PULSE = 0.15
 """Length of each half of the doublet [s]."""
@@ -31,6 +52,18 @@ QUIET = 2.0
 the axis is back at rest before the run starts (about three time constants of the paper rig's slowest open-loop pole,
 yaw's 1/1.196 s; 0.3 s left pitch moving into the run, and a 2-DOF design's first step overshot 1.7 % against 0 %
 predicted)."""
+
+UNSTABLE_PULSE = 0.1
+"""Length of each half of an unstable axis's doublet [s], the whole of its open-loop window (no rest): with the
+inverted example rig's pole at +2.8 /s, whatever tilt the axis had at the window's start grows 1.75 times over it."""
+
+UNSTABLE_HOLD = 1.0
+"""Time an unstable axis is held at 0 by its own law after its window, before the next pulse (or the run) [s]."""
+
+UNSTABLE_BOUND = 6.0
+"""The stated bound on an unstable axis's excursion in its open-loop window, from rest [deg]: 3 deg predicted on the
+nominal model, at most 5.8 on the rig's 33 scenarios (their faster actuators, stiffer gravity pole); a reversed sign the same
+with the other sign."""
 
 MIN_GAIN = 0.3
 """Smallest accepted ratio of the measured response to the predicted one (1 is the model exactly)."""
@@ -48,13 +81,17 @@ class Pulse:
     """One axis's doublet: its command and predicted response per tick from the pulse's start.
 
     ``commands`` [PWM] is added to the axis's command around hover; ``predicted`` [rad, yaw rad/s] is the
-    change of the axis's output the nominal model predicts at each tick (0 at the first).
+    change of the axis's output the nominal model predicts at each tick (0 at the first), over the ticks judged.
+    A stable axis's pulse is judged over all of its ticks. An ``unstable`` one is judged over its open-loop window
+    (``predicted``'s length) as soon as that is served; for its other ticks its law holds it at 0 (``commands``
+    there are zero and unused).
     """
 
     axis: str
     amplitude: float  #: [PWM]
     commands: tuple[float, ...]
     predicted: tuple[float, ...]
+    unstable: bool = False
 
 
 @dataclass(frozen=True)

@@ -17,7 +17,8 @@ Faults can be injected, each at a time after the rig was armed (:class:`Injectio
 bytes, dropped frames, a stall, a disconnect, a NaN sample, a push that tips the rig, or the periodic
 STATUS stopped. And the rig can be built wrong (:data:`MISBUILT`): its motors spinning the other way
 (``spin_reversed``: raising the pair 1, 3 yaws it negative), which the PC's spin check (:mod:`runtime.spin_check`)
-must refuse and its runaway check (:mod:`runtime.runaway`) must stop.
+must refuse and its runaway check (:mod:`runtime.runaway`) must stop; or its IMU board turned 180° about z
+(``imu_rotated``: pitch and roll read with the wrong sign), which the spin check must refuse on those axes.
 """
 
 from __future__ import annotations
@@ -70,6 +71,8 @@ INJECTIONS = {
 
 MISBUILT = {
     "spin-reversed": "every motor spins the other way from docs/protocol.md §4: raising the pair 1, 3 yaws the rig negative",
+    "imu-rotated": "the IMU board mounted turned 180 deg about its z axis: its x and y read the other way, so pitch and "
+    "roll are measured with the wrong sign",
 }
 """Faults of the rig's build, there from boot (no time), and what each does."""
 
@@ -122,6 +125,7 @@ class VirtualRig:
     version : the protocol version it speaks: 2 answers HELLO; 1 ignores it (a version-1 rig); any other
         answers HELLO with that number (a rig newer than the PC, or a broken one: 0)
     spin_reversed : every motor spins the other way (:data:`MISBUILT`): the yaw torque has the opposite sign
+    imu_rotated : the IMU turned 180 deg about z (:data:`MISBUILT`): accelerometer and gyro x and y negated
     """
 
     def __init__(
@@ -137,6 +141,7 @@ class VirtualRig:
         params: SimParams | None = None,
         version: int = 2,
         spin_reversed: bool = False,
+        imu_rotated: bool = False,
     ) -> None:
         self.version = version
         self.params = params if params is not None else sim_params(rig, hover=HOVER_PWM)
@@ -155,10 +160,16 @@ class VirtualRig:
         self._applied: Motors4 = _OFF
         self._served: int | None = None
         self._status_at = -math.inf  # when the last STATUS was sent, by the rig's clock
+        self.imu_rotated = imu_rotated
         self.longest_gap = 0.0
+        """The longest interval between two periods this rig was scheduled for [s] (a test judges only what ran)."""
+        self.longest_contact_gap = 0.0
+        """The same, from the first frame the PC sent on: what a run could have seen (not the hold-ups before it) [s]."""
+        self._contact = False
         self.peak_yaw_rate = 0.0
         """The largest |yaw rate| the simulated rig has turned at, at its sample instants [rad/s]."""
-        """The longest interval between two periods this rig was scheduled for [s] (a test judges only what ran)."""
+        self.peak_tilt_armed = 0.0
+        """The largest |pitch| or |roll| the simulated rig reached while armed, at its sample instants [rad]."""
         self._noise = noise
         self._rng = np.random.default_rng(seed)
         self._send_attitude = send_attitude
@@ -227,9 +238,14 @@ class VirtualRig:
         # if this process was held up: the physics keeps to real time)
         periods = tick - self._served if self._served is not None else 0
         self.longest_gap = max(self.longest_gap, periods * self.sample_time)
+        if self._contact:
+            self.longest_contact_gap = max(self.longest_contact_gap, periods * self.sample_time)
+        armed = self.rig_state == RigState.ARMED
         if periods:
             self.state = advance(self.state, np.asarray(self._applied), self.params, periods * self.sample_time)
             self.peak_yaw_rate = max(self.peak_yaw_rate, abs(float(self.state[5])))
+            if armed:
+                self.peak_tilt_armed = max(self.peak_tilt_armed, abs(float(self.state[0])), abs(float(self.state[1])))
         self._served = tick
         self._since_arm = now - self._armed_at
         if self._active("disconnect"):
@@ -266,6 +282,7 @@ class VirtualRig:
         return self._decoder.feed(bytes(data))
 
     def _handle(self, message: Message, now: float) -> None:
+        self._contact = True
         if isinstance(message, Arm):
             if self.rig_state == RigState.DISARMED:
                 self._enter(RigState.ARMED, Fault.NONE)
@@ -343,12 +360,14 @@ class VirtualRig:
         accel, gyro = imu(self.state, self.params, self._noise, self._rng)
         ax, ay, az = (float(v) for v in accel)
         gx, gy, gz = (float(v) for v in gyro)
+        if self.imu_rotated:  # the board turned about z: its x and y axes point the other way
+            ax, ay, gx, gy = -ax, -ay, -gx, -gy
         if self._once("nan"):
             gy = math.nan
         truth = None
         if self._send_attitude:
             roll, pitch, yaw = (float(v) for v in attitude(self.state))
-            truth = (roll, pitch, yaw)
+            truth = (-roll, -pitch, yaw) if self.imu_rotated else (roll, pitch, yaw)  # its estimate, from its board
         stamp = round(tick * self.sample_time * 1e6) % (1 << 32)
         frame = self._encoder.encode(Sensor(stamp, (ax, ay, az), (gx, gy, gz), truth))
         if self._active("drop") and tick % 2:

@@ -16,7 +16,8 @@ def command(
     fault: Annotated[
         list[str] | None,
         typer.Option(help="Inject KIND@SECONDS after arming: corrupt, drop, stall, disconnect, nan, push or nostatus; "
-                     "or build the rig wrong: spin-reversed (every motor spins the other way). Repeatable."),
+                     "or build the rig wrong: spin-reversed (every motor spins the other way), imu-rotated (the IMU turned 180° "
+                     "about z: pitch and roll read reversed). Repeatable."),
     ] = None,
     noise: Annotated[bool, typer.Option("--noise", help="IMU noise (an MPU-6050's).")] = False,
     watchdog: Annotated[
@@ -68,7 +69,7 @@ def command(
         raise InputError("option", "--protocol-version", protocol_version, "a version number 0..255 (a HELLO byte)")
     vr = VirtualRig(load_rig(rig), noise=MPU6050_NOISE if noise else None, watchdog=watchdog, idle=idle,
                     injections=tuple(injections), send_attitude=attitude, version=protocol_version,
-                    spin_reversed="spin-reversed" in misbuilt)  # fmt: skip
+                    spin_reversed="spin-reversed" in misbuilt, imu_rotated="imu-rotated" in misbuilt)  # fmt: skip
     try:  # from the moment the path is printed, Ctrl-C is the way to stop it
         print(vr.path, flush=True)
         with contextlib.ExitStack() as stack:

@@ -19,7 +19,7 @@ from plant.rig import Rig
 from plant.uncertainty import nominal_scenario
 from runtime.profile import Profile
 from runtime.runaway import MARGIN, Tube
-from runtime.spin_check import PULSE, QUIET, Pulse, SpinCheck
+from runtime.spin_check import PULSE, QUIET, UNSTABLE_HOLD, UNSTABLE_PULSE, Pulse, SpinCheck
 from tuner.deploy.validate import Judged
 
 __all__ = ["PEAK", "open_loop_stable", "pulse", "spin_check", "tube", "tubes"]
@@ -41,13 +41,21 @@ def _response(rig: Rig, axis: str, commands: NDArray[np.float64]) -> NDArray[np.
 
 
 def pulse(rig: Rig, axis: str) -> Pulse:
-    """The doublet of ``axis``: its amplitude makes the predicted peak :data:`PEAK`, at most a fifth of ``u_max``."""
+    """The doublet of ``axis``: its amplitude makes the predicted peak :data:`PEAK`, at most a fifth of ``u_max``.
+
+    On an axis unstable without its law (:func:`open_loop_stable`) the doublet is :data:`UNSTABLE_PULSE` each half
+    and its window ends with it (no rest: the response peaks at the window's end); :data:`UNSTABLE_HOLD` of the law
+    holding the axis follow (:class:`runtime.spin_check.Pulse`).
+    """
     ts = rig.sample_time
-    half, quiet = round(PULSE / ts), round(QUIET / ts)
-    shape = np.concatenate((np.ones(half), -np.ones(half), np.zeros(quiet)))
+    unstable = not open_loop_stable(rig, axis)
+    half = round((UNSTABLE_PULSE if unstable else PULSE) / ts)
+    rest = 0 if unstable else round(QUIET / ts)
+    shape = np.concatenate((np.ones(half), -np.ones(half), np.zeros(rest)))
     unit = _response(rig, axis, shape)
     amplitude = min(PEAK[axis] / float(np.max(np.abs(unit))), 0.2 * rig.u_max)
-    return Pulse(axis, amplitude, tuple(float(v) for v in amplitude * shape), tuple(float(v) for v in amplitude * unit))
+    commands = amplitude * np.concatenate((shape, np.zeros(round(UNSTABLE_HOLD / ts) if unstable else 0)))
+    return Pulse(axis, amplitude, tuple(float(v) for v in commands), tuple(float(v) for v in amplitude * unit), unstable)
 
 
 def open_loop_stable(rig: Rig, axis: str) -> bool:
@@ -56,12 +64,14 @@ def open_loop_stable(rig: Rig, axis: str) -> bool:
 
 
 def spin_check(rig: Rig, axes: list[str]) -> SpinCheck:
-    """The spin check of ``axes`` (those with a law), in the rig's axis order.
+    """The spin check of ``axes`` (those with a law): the axes unstable without their law first, then the rig's order.
 
-    An axis that is unstable without its law (an inverted rig's pitch and roll, ``cg_offset < 0``) is not pulsed:
-    left open loop for the check it would leave the envelope by itself; the runaway check watches its sign instead.
+    An unstable axis (an inverted rig's pitch and roll, ``cg_offset < 0``) is pulsed before any stable one, so that
+    it is left open loop no longer than the ramp and its own window; after its window its law holds it
+    (:mod:`runtime.spin_check`).
     """
-    return SpinCheck(tuple(pulse(rig, a) for a in ("pitch", "roll", "yaw") if a in axes and open_loop_stable(rig, a)), rig.name)
+    order = sorted((a for a in ("pitch", "roll", "yaw") if a in axes), key=lambda a: open_loop_stable(rig, a))
+    return SpinCheck(tuple(pulse(rig, a) for a in order), rig.name)
 
 
 def tube(judged: Judged, profile: Profile, sample_time: float) -> Tube:

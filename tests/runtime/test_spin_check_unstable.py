@@ -1,0 +1,182 @@
+"""The spin check on an axis unstable without its law (issue 20): the inverted example rig's pitch and roll.
+
+Such an axis is pulsed first, open loop for a short window only (:data:`runtime.spin_check.UNSTABLE_PULSE`
+each half, no rest), judged at once, then held at 0 by its own law. The bound its excursion keeps,
+:data:`runtime.spin_check.UNSTABLE_BOUND`, is checked here against python-control's responses of the
+rig's uncertainty set, and against the simulated rig's own attitude (its state, not the PC's estimate):
+lock-step on the nonlinear simulator, healthy and with the pitch and roll torques reversed; in real time
+against the virtual rig over a real pty with its IMU turned round (`--fault imu-rotated`) and with its
+motors spinning the other way (`--fault spin-reversed`). A real-time run asserts the verdict always, and
+the bound only where the machine scheduled the rig and the loop at every period of the check: a period the
+PC missed leaves the rig on the pulse's last command, which is the machine's doing, not the check's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import control
+import numpy as np
+import pytest
+
+from plant.errors import InputError
+from plant.rig import Rig, load_rig
+from plant.simulator import sim_params
+from plant.uncertainty import scenarios
+from runtime.backends.sim_rig import SimRig
+from runtime.clock import LockstepClock
+from runtime.loop import Loop, LoopConfig
+from runtime.mixer import HOVER_PWM
+from runtime.profile import Profile, write_profile
+from runtime.runlog import RunLog, read_log
+from runtime.safety import SafetyLimits
+from runtime.spin_check import UNSTABLE_BOUND, UNSTABLE_HOLD, UNSTABLE_PULSE
+from runtime.virtual_rig import VirtualRig
+from support import EXAMPLE_RIGS, write_paper_designs
+from tuner.deploy.prediction import spin_check
+from tuner.deploy.session import deploy
+from tuner.deploy.validate import law_for
+from tuner.gainfile import load_gain_file
+
+DEG = math.radians(1.0)
+BOUND = UNSTABLE_BOUND * DEG
+RELAXED = SafetyLimits(silence=1.0, status_silence=2.0)
+CONFIG = LoopConfig(preflight=0.2, ramp=0.3)
+
+
+@pytest.fixture(scope="module")
+def rig() -> Rig:
+    rig = load_rig(EXAMPLE_RIGS / "inverted.toml")
+    assert max(np.roots(rig.nominal_model("pitch")[1].den).real) > 0  # open-loop unstable
+    return rig
+
+
+@pytest.fixture(scope="module")
+def gains(rig: Rig, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The paper's designs judged on the inverted rig: they hold it, but miss the spec on its worst scenarios (overshoot),
+    so every deploy here is forced (``force=True``, `--force`): what is tested is the check, not the design."""
+    return write_paper_designs(tmp_path_factory.mktemp("gains"), rig)
+
+
+def _files(gains: Path, *axes: str) -> list[Path]:
+    names = {"pitch": "paper-lqr-ff-pitch", "roll": "paper-lqr-ff-roll", "yaw": "paper-pi-yaw"}
+    return [gains / f"{names[a]}.json" for a in axes]
+
+
+def _pitch_step(tmp_path: Path) -> Path:
+    """0.5 s at rest, a 10 deg pitch step held 3 s, back to 0 for 3 s."""
+    return write_profile(tmp_path / "pitch.csv", Profile((0.0, 0.5, 3.5), 6.5, references={"pitch": (0.0, 10 * DEG, 0.0)}))
+
+
+def test_an_unstable_axis_is_pulsed_first_in_a_window_whose_excursion_is_bounded_on_every_scenario(rig: Rig) -> None:
+    check = spin_check(rig, ["yaw", "roll", "pitch"])
+    assert [(p.axis, p.unstable) for p in check.pulses] == [("pitch", True), ("roll", True), ("yaw", False)]
+    ts = rig.sample_time
+    for p in check.pulses[:2]:
+        window = len(p.predicted)
+        assert window == round(2 * UNSTABLE_PULSE / ts) and len(p.commands) == window + round(UNSTABLE_HOLD / ts)
+        u = np.array(p.commands[:window])
+        assert np.all(np.abs(u) == p.amplitude) and p.amplitude <= 0.2 * rig.u_max and np.all(np.array(p.commands[window:]) == 0)
+        t = np.arange(window + 1) * ts
+        worst = 0.0
+        for sc in scenarios(rig, p.axis):  # python-control's ZOH of each scenario, the delay as samples of z^-1
+            axis = control.tf([sc.actuator.gain], [sc.actuator.tau, 1.0]) * control.tf(list(sc.plant.num), list(sc.plant.den))
+            delayed = control.c2d(axis, ts, "zoh") * control.tf([1.0], [1.0] + [0.0] * sc.delay, ts)
+            y = control.forced_response(delayed, T=t, U=np.append(u, 0.0)).outputs
+            worst = max(worst, float(np.max(np.abs(y))))
+        assert 2.5 * DEG < worst <= BOUND  # the stated bound holds on every scenario, and is not loose by far
+        # the nominal prediction the verdict fits to: python-control's response of the nominal model
+        nominal = rig.nominal_model(p.axis)[1]
+        plant = control.tf([rig.thrust.gain], [rig.thrust.tau, 1.0]) * control.tf(list(nominal.num), list(nominal.den))
+        y0 = control.forced_response(control.c2d(plant, ts, "zoh") * control.tf([1.0], [1.0] + [0.0] * rig.delay, ts),
+                                     T=t[:-1], U=u).outputs  # fmt: skip
+        assert np.allclose(y0, p.predicted, atol=1e-4 * DEG) and abs(max(map(abs, p.predicted)) - 3 * DEG) < 1e-9
+
+
+def test_on_the_simulator_the_inverted_rig_passes_the_check_and_flies_every_step_without_a_runaway(
+    rig: Rig, gains: Path, tmp_path: Path
+) -> None:
+    result = deploy(_files(gains, "pitch", "roll", "yaw"), rig, log=tmp_path / "run.csv", noise=True, force=True)
+    summary = result.sessions[0].summary
+    assert summary.completed and summary.faults == (), summary.faults
+    log = read_log(tmp_path / "run.csv")
+    check = log["phase"] == "spin_check"
+    assert check.any() and (log["phase"] == "run").any()
+    for axis in ("pitch", "roll"):  # the simulator's own attitude: held within the bound through the whole check
+        assert np.max(np.abs(log[f"rig_{axis}"][check])) <= BOUND, axis
+    assert {s.axis for s in result.sessions[0].steps} == {"pitch", "roll", "yaw"}
+
+
+def test_on_the_simulator_a_reversed_pitch_is_refused_at_its_pulse_inside_the_bound(
+    rig: Rig, gains: Path, tmp_path: Path, check_safe_stop: object
+) -> None:
+    """The simulator's pitch and roll torques reversed (thrust per PWM negated about hover), lock-step: refused on pitch."""
+    clock = LockstepClock()
+    params = sim_params(rig, hover=HOVER_PWM)
+    backend = SimRig(rig, clock, params=dataclasses.replace(params, thrust_gain=-params.thrust_gain), send_attitude=True)
+    laws = {a: law_for(load_gain_file(f), rig) for a, f in zip(("pitch", "roll"), _files(gains, "pitch", "roll"), strict=True)}
+    profile = Profile((0.0, 1.0), 4.0, references={"pitch": (0.0, 10 * DEG)})
+    config = LoopConfig(sample_time=rig.sample_time)
+    loop = Loop(backend, clock, laws, profile, log=RunLog(tmp_path / "run.csv"), config=config,
+                spin_check=spin_check(rig, ["pitch", "roll"]))  # fmt: skip
+    summary = loop.run()
+    assert [f.kind for f in summary.faults] == ["spin_check"], summary.faults
+    assert summary.refusal is not None and summary.refusal.axis == "pitch" and summary.refusal.gain < 0
+    assert "raising motors 1, 2 and lowering 3, 4" in summary.refusal.line()
+    log = read_log(tmp_path / "run.csv")
+    assert "run" not in set(log["phase"])
+    i = check_safe_stop(tmp_path / "run.csv", "spin_check", lockstep=True)  # type: ignore[operator]
+    assert np.max(np.abs(log["rig_pitch"][: i + 1])) <= BOUND  # up to the refusal: the open-loop window only
+    assert np.max(np.abs(log["rig_pitch"][: i + 1])) > 1 * DEG  # and it did move
+
+
+def _scheduled(vr: VirtualRig, summary_period_max: float) -> bool:
+    """Whether the machine served the rig and the loop at every period once the PC spoke (a 1.5-period slack)."""
+    return max(vr.longest_contact_gap, summary_period_max) <= 1.5 * vr.sample_time
+
+
+def test_on_the_virtual_rig_an_imu_turned_round_is_refused_at_the_pitch_pulse(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    vr = VirtualRig(rig, imu_rotated=True, watchdog=0.5).start()
+    caught: InputError | None = None
+    try:
+        deploy(_files(gains, "pitch", "roll"), rig, port=vr.path, profile=_pitch_step(tmp_path), log=tmp_path / "run.csv",
+               limits=RELAXED, config=CONFIG, realtime=False, force=True)  # fmt: skip
+    except InputError as exc:
+        caught = exc
+    finally:
+        vr.stop()
+    log = read_log(tmp_path / "run.csv")
+    if caught is None and vr.longest_contact_gap >= min(RELAXED.silence, vr.watchdog):
+        pytest.skip(f"the machine held the virtual rig up for {vr.longest_contact_gap * 1e3:.0f} ms: nothing to judge")
+    assert caught is not None, f"the run was not refused: faults {set(log['fault'].tolist())}"
+    assert str(caught).startswith(f"{vr.path}: spin check pitch (response / predicted) = -")
+    assert "raising motors 1, 2 and lowering 3, 4" in str(caught) and "wrong way" in str(caught)
+    assert "run" not in set(log["phase"]) and log["phase"][-1] == "disarmed"
+    period = float(np.max(np.diff(log["t"]))) if log["t"].size > 1 else 0.0
+    if _scheduled(vr, period):
+        assert vr.peak_tilt_armed <= BOUND  # the rig's own tilt while armed: the window, the refusal, the stop
+
+
+def test_on_the_virtual_rig_a_reversed_spin_holds_pitch_and_roll_and_is_refused_at_yaw(
+    rig: Rig, gains: Path, tmp_path: Path
+) -> None:
+    vr = VirtualRig(rig, spin_reversed=True, watchdog=0.5).start()
+    caught: InputError | None = None
+    try:
+        deploy(_files(gains, "pitch", "roll", "yaw"), rig, port=vr.path, profile=_pitch_step(tmp_path),
+               log=tmp_path / "run.csv", limits=RELAXED, config=CONFIG, realtime=False, force=True)  # fmt: skip
+    except InputError as exc:
+        caught = exc
+    finally:
+        vr.stop()
+    log = read_log(tmp_path / "run.csv")
+    if caught is None and vr.longest_contact_gap >= min(RELAXED.silence, vr.watchdog):
+        pytest.skip(f"the machine held the virtual rig up for {vr.longest_contact_gap * 1e3:.0f} ms: nothing to judge")
+    assert caught is not None, f"the run was not refused: faults {set(log['fault'].tolist())}"
+    assert str(caught).startswith(f"{vr.path}: spin check yaw (response / predicted) = -")
+    assert "run" not in set(log["phase"])
+    period = float(np.max(np.diff(log["t"]))) if log["t"].size > 1 else 0.0
+    if _scheduled(vr, period):  # pitch and roll passed their windows and their laws held them through yaw's doublet
+        assert vr.peak_tilt_armed <= BOUND
