@@ -15,7 +15,7 @@ from runtime.protocol import Decoder
 from runtime.rig_constants import MAX_RIG_WATCHDOG, MAX_STATUS_PERIOD, STATUS_PERIODS
 from runtime.runaway import HOLD, MARGIN
 from runtime.safety import SafetyLimits
-from runtime.spin_check import MIN_GAIN, PULSE, QUIET
+from runtime.spin_check import MIN_GAIN, PULSE, QUIET, UNSTABLE_BOUND, UNSTABLE_HOLD, UNSTABLE_PULSE
 from tuner.deploy.session import MAX_SILENCE, deploy
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
@@ -54,6 +54,7 @@ def test_the_docs_table_of_the_pcs_constants_matches_the_code() -> None:
         "runaway margin": f"{math.degrees(MARGIN['pitch']):g}°, {math.degrees(MARGIN['yaw']):g} °/s",
         "runaway hold": f"{HOLD:g} s",
         "spin check": f"{PULSE:g} s, {PULSE:g} s, {QUIET:g} s",
+        "unstable spin check": f"{UNSTABLE_PULSE:g} s, {UNSTABLE_PULSE:g} s, {UNSTABLE_BOUND:g}°",
         "envelope": f"±{math.degrees(limits.envelope):g}°",
         "full scale": f"{math.degrees(limits.max_rate):g} °/s, {limits.max_accel / 9.81:g} g",
         "unsent backlog": f"{_default(SerialRig, 'backlog') / 1024:g} KiB",
@@ -72,4 +73,5 @@ def test_the_docs_table_of_the_pcs_constants_matches_the_code() -> None:
     assert f"{2e3 * config.sample_time:g}..{MAX_RIG_WATCHDOG * 1e3:g} ms" in table["rig watchdog"]
     assert f"{STATUS_PERIODS} of the periods" in table["STATUS timeout"]
     assert limits.status_silence == STATUS_PERIODS * 0.1 and MAX_STATUS_PERIOD * 1e3 == 200  # the prose: 1..200 ms
+    assert f"holds it {UNSTABLE_HOLD:g} s" in table["unstable spin check"]
     assert f"0..{HOVER_PWM:g} PWM" in table["idle"] and f"below {MIN_GAIN:g} times" in table["spin check"]
