@@ -96,6 +96,32 @@ def test_tune_deploy_against_the_firmware_measures_what_the_gain_files_predicted
     assert rows["rx_crc_errors"].max() == 0
 
 
+def test_the_default_steps_with_imu_noise_against_the_firmware_raise_no_runaway(
+    start_hil: StartHil, gains: Path, tmp_path: Path
+) -> None:
+    """`tune deploy --port` with its default, the full steps profile (4 steps per axis, about 105 s), the HIL's seeded
+    MPU-6050 noise on: every measured response stays inside its predicted tube, and the run ends as completed.
+
+    A runaway stop that came after deadlines the loop missed in the half second before it (the rig held the last
+    command meanwhile) measured the machine, and is skipped.
+    """
+    hil = start_hil("--watchdog-ms", "500")
+    files = [str(gains / f"{name}.json") for name in DESIGNS.values()]
+    proc = tune("deploy", *files, "--port", hil.path, "--silence", "0.5", "--log", "run.csv", cwd=tmp_path)
+    out, err = proc.communicate(timeout=400)
+    log = read_log(tmp_path / "run.csv")
+    runaway = np.nonzero(log["fault"] == "runaway")[0]
+    if runaway.size:
+        t = log["t"][: int(runaway[0]) + 1]
+        gaps = np.diff(t[t > t[-1] - 0.5 - 1e-9])
+        if (missed := int(np.sum(np.maximum(np.round(gaps / 0.01) - 1, 0)))) > 0:
+            pytest.skip(f"the loop missed {missed} deadlines in the 0.5 s before the runaway stop: the machine's doing")
+    assert runaway.size == 0, out
+    assert proc.returncode == 0, out + err
+    assert out.count("yes") + out.count("NO") == 12  # all twelve steps flown (agreement with noise is not judged here)
+    assert set(log["fault"]) == {""} and log["phase"][-1] == "disarmed"
+
+
 # ---------------------------------------------------------------------- the fault matrix
 
 

@@ -51,9 +51,14 @@ def _yaw_steps(tmp_path: Path) -> Path:
 
 
 def _judge_only_what_was_scheduled(vr: VirtualRig, faults: tuple[Fault, ...] = ()) -> None:
-    """Skip a run in which the machine held the rig up beyond the relaxed limits (and something else stopped it)."""
-    if vr.longest_gap >= min(RELAXED.silence, vr.watchdog) and not any(f.kind == "runaway" for f in faults):
-        pytest.skip(f"the machine held the virtual rig up for {vr.longest_gap * 1e3:.0f} ms: nothing to judge")
+    """Skip a run in which the machine held the rig up beyond the relaxed limits (and something else stopped it).
+
+    Only the hold-ups from the PC's first frame on count: before it (this process judging the gain files, the rig
+    disarmed and nobody listening) nothing of the run could be affected.
+    """
+    held = vr.longest_contact_gap
+    if held >= min(RELAXED.silence, vr.watchdog) and not any(f.kind == "runaway" for f in faults):
+        pytest.skip(f"the machine held the virtual rig up for {held * 1e3:.0f} ms: nothing to judge")
 
 
 def test_a_reversed_spin_is_refused_at_the_spin_check_before_any_step(rig: Rig, gains: Path, tmp_path: Path) -> None:
@@ -104,6 +109,51 @@ def test_a_healthy_run_with_imu_noise_raises_no_runaway(rig: Rig, gains: Path, t
     summary = result.sessions[0].summary
     assert summary.completed and summary.faults == (), summary.faults
     assert "spin_check" in set(read_log(tmp_path / "run.csv")["phase"])  # the check ran, and passed
+
+
+def _missed_before(log: dict[str, np.ndarray], row: int, window: float, sample_time: float) -> int:
+    """Deadlines the loop missed in the ``window`` [s] before ``row`` of its log (gaps between the ticks it served)."""
+    t = log["t"]
+    inside = (t > t[row] - window - 1e-9) & (np.arange(t.size) <= row)
+    gaps = np.diff(t[inside])
+    return int(np.sum(np.maximum(np.round(gaps / sample_time) - 1, 0)))
+
+
+def test_the_default_steps_on_the_simulator_with_imu_noise_raise_no_runaway(rig: Rig, gains: Path, tmp_path: Path) -> None:
+    """`tune deploy --sim --noise`'s default: the full steps profile (4 steps per axis at the spec's size), lock-step."""
+    files = [gains / f"{name}.json" for name in ("paper-lqr-ff-pitch", "paper-lqr-ff-roll", "paper-pi-yaw")]
+    result = deploy(files, rig, noise=True, log=tmp_path / "run.csv")
+    summary = result.sessions[0].summary
+    assert summary.completed and summary.faults == (), summary.faults
+    assert len(result.sessions[0].steps) == 12  # every step of the profile was flown, and watched against its tube
+
+
+def test_the_default_steps_over_the_pty_against_the_noisy_virtual_rig_raise_no_runaway(
+    rig: Rig, gains: Path, tmp_path: Path
+) -> None:
+    """`tune deploy --port` against `tune virtual-rig --noise`, the full steps profile in real time (about 105 s).
+
+    A runaway is judged only where the machine served the loop: a stop that came after deadlines the loop missed in
+    the half second before it (the rig held the last command meanwhile) measured the machine and is skipped; any other
+    fault that ended the run is the machine's hold-up only if the rig or the loop was held beyond the relaxed limits.
+    """
+    from plant.simulator import MPU6050_NOISE
+
+    files = [gains / f"{name}.json" for name in ("paper-lqr-ff-pitch", "paper-lqr-ff-roll", "paper-pi-yaw")]
+    vr = VirtualRig(rig, noise=MPU6050_NOISE, seed=3, watchdog=0.5).start()
+    try:
+        result = deploy(files, rig, port=vr.path, log=tmp_path / "run.csv", limits=RELAXED, config=CONFIG, realtime=False)
+    finally:
+        vr.stop()
+    summary = result.sessions[0].summary
+    log = read_log(tmp_path / "run.csv")
+    runaway = np.nonzero(log["fault"] == "runaway")[0]
+    if runaway.size and (missed := _missed_before(log, int(runaway[0]), 0.5, rig.sample_time)):
+        pytest.skip(f"the loop missed {missed} deadlines in the 0.5 s before the runaway stop: the machine's doing")
+    assert "runaway" not in {f.kind for f in summary.faults}, summary.faults
+    _judge_only_what_was_scheduled(vr, summary.faults)
+    assert summary.completed and summary.faults == (), summary.faults
+    assert len(result.sessions[0].steps) == 12
 
 
 def test_the_nominal_closed_loop_lies_inside_the_tube(rig: Rig, gains: Path) -> None:
