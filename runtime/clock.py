@@ -55,8 +55,11 @@ class RealtimeClock:
             early = deadline - self.lead - self.now()
             if early > 0.0:  # a deadline already close (or passed) is not rehearsed for
                 time.sleep(early)
-                for warm in self._warmers:
-                    warm()
+                # nor one that passed while this process slept (held up by a busy machine): the rehearsal would
+                # only delay the late tick further
+                if self.now() < deadline:
+                    for warm in self._warmers:
+                        warm()
             while self.now() < deadline:  # spin the rest: a sleep would wake some 0.1 ms late, cold again
                 pass
             return

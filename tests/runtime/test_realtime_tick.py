@@ -63,14 +63,30 @@ class WarmingLockstep(LockstepClock):
 
 
 def test_the_realtime_clock_warms_once_before_a_deadline_ahead_and_never_for_one_passed() -> None:
-    calls: list[float] = []
-    clock = RealtimeClock(lead=0.02)
-    clock.on_warm(lambda: calls.append(clock.now()))
-    deadline = clock.now() + 0.05
-    clock.sleep_until(deadline)
-    assert len(calls) == 1 and calls[0] < deadline <= clock.now()  # rehearsed before the deadline, returned at or after it
-    clock.sleep_until(clock.now() - 0.01)  # already passed: at once, no rehearsal
-    assert len(calls) == 1
+    """At the loop's own real-time priority (as `tune deploy --port` runs it), judged only on what was scheduled.
+
+    A deadline 0.2 s ahead with a 0.1 s lead is rehearsed for once, before it, unless the machine held this process
+    past the deadline meanwhile (six busy processes on two cores, no real-time priority granted): such an attempt
+    must then not be rehearsed for at all, and the next is tried (up to five). A deadline already passed, or a clock
+    without a lead, is never rehearsed for: no scheduling enters those.
+    """
+    with raised_priority():
+        rehearsed = 0
+        for _ in range(5):
+            calls: list[float] = []
+            clock = RealtimeClock(lead=0.1)
+            clock.on_warm(lambda clock=clock, calls=calls: calls.append(clock.now()))
+            deadline = clock.now() + 0.2
+            clock.sleep_until(deadline)
+            returned = clock.now()
+            assert deadline <= returned and len(calls) <= 1  # never early, never twice
+            if calls:
+                assert calls[0] < deadline  # rehearsed before the deadline, not after it
+                rehearsed += 1
+                break
+        assert rehearsed == 1, "five deadlines 0.2 s ahead, and the machine held this process past every one"
+        clock.sleep_until(clock.now() - 0.01)  # already passed: at once, no rehearsal
+        assert len(calls) == 1
     plain = RealtimeClock()
     plain.on_warm(lambda: calls.append(-1.0))
     plain.sleep_until(plain.now() + 0.01)
