@@ -7,7 +7,7 @@ same port is refused rather than sharing the rig's commands.
 On opening the port it asks the rig for its HELLO (docs/protocol.md §4.6), re-asking every
 :data:`HELLO_RETRY`: a rig that answers states its protocol version and identity (:attr:`SerialRig.hello`),
 and one whose version the PC does not serve is refused (:class:`RigRefused`); a rig that sends frames for
-:data:`HELLO_WAIT` without answering is a version-1 rig, still served (``hello`` None, §10). A rig that
+:data:`HELLO_WAIT` of its own clock without answering is a version-1 rig, still served (``hello`` None, §10). A rig that
 sends nothing at all is waited for up to :data:`CONNECT_WAIT` (a board that resets on open boots
 meanwhile, and sends a HELLO at boot), then left to the loop's own connect timeout.
 """
@@ -23,10 +23,12 @@ import serial
 from runtime.backends import Command, LinkError, PortError, Reading, RigRefused
 from runtime.protocol import PROTOCOL_VERSION, Decoder, Encoder, Hello, Sensor, Status
 
-__all__ = ["CONNECT_WAIT", "HELLO_RETRY", "HELLO_WAIT", "SERVED_VERSIONS", "SerialRig"]
+__all__ = ["CONNECT_WAIT", "HELLO_BACKSTOP", "HELLO_RETRY", "HELLO_WAIT", "SERVED_VERSIONS", "SerialRig"]
 
 HELLO_WAIT = 0.5
-"""How long a rig may send frames without answering HELLO before it counts as version 1 [s]."""
+"""How long a rig may send frames without answering HELLO before it counts as version 1 [s], by its own SENSOR stamps."""
+HELLO_BACKSTOP = 5.0
+"""Longest wait for a HELLO answer once frames arrive, by this PC's clock [s]: a rig whose stamps do not advance."""
 HELLO_RETRY = 0.1
 """Interval between HELLO requests while waiting for the answer [s]."""
 CONNECT_WAIT = 2.0
@@ -86,11 +88,21 @@ class SerialRig:
                              f"{SERVED_VERSIONS[0]} (no HELLO) to {SERVED_VERSIONS[-1]} (docs/protocol.md §10)")  # fmt: skip
 
     def _handshake(self) -> Hello | None:
-        """Ask for the rig's HELLO until it answers, or it has talked for HELLO_WAIT without one (version 1)."""
+        """Ask for the rig's HELLO until it answers, or it has talked for HELLO_WAIT without one (version 1).
+
+        The wait is judged on the rig's own clock, the time stamps of the SENSOR frames heard since the first: a
+        rig answers a request in the period it reads it, before the frames it sends after, so 0.5 s of its stamps
+        without an answer means it did not answer, however long this process itself was held up between reads (a
+        loaded machine: the answer is then in what has arrived, read before anything is judged). A rig whose stamps
+        do not advance is given up on after :data:`HELLO_BACKSTOP` of this PC's time.
+        """
         opened = time.monotonic()
         heard: float | None = None  # when the first frame arrived
+        first_stamp: int | None = None  # the rig's clock at the first SENSOR frame heard [us]
+        waited = 0.0  # the rig's time since then [s]
         asked: float | None = None
-        while (now := time.monotonic()) - opened < CONNECT_WAIT and (heard is None or now - heard < HELLO_WAIT):
+        while True:
+            now = time.monotonic()  # everything that arrived by now is read before the wait is judged
             if asked is None or now - asked >= HELLO_RETRY:
                 self.send(Hello())
                 asked = now
@@ -99,8 +111,14 @@ class SerialRig:
                 self.heard = True
                 if isinstance(message, Hello) and not message.request:
                     return message
+                if isinstance(message, Sensor):
+                    first_stamp = message.timestamp_us if first_stamp is None else first_stamp
+                    waited = ((message.timestamp_us - first_stamp) % (1 << 32)) * 1e-6
+            if heard is None and now - opened >= CONNECT_WAIT:
+                return None
+            if heard is not None and (waited >= HELLO_WAIT or now - heard >= HELLO_BACKSTOP):
+                return None
             time.sleep(0.005)
-        return None
 
     def align(self, timeout: float) -> bool:
         """Return as soon as the rig sends anything after what has arrived so far (False: nothing within ``timeout`` [s]).

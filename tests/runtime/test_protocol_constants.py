@@ -66,6 +66,7 @@ def test_the_docs_table_of_the_pcs_constants_matches_the_code() -> None:
         assert table[name].startswith(value + " |"), (name, table[name], value)
     # the numbers the meanings quote
     assert f"at most {MAX_SILENCE:g} s" in table["sensor silence"]
+    assert f"{serial_rig.HELLO_BACKSTOP:g} s of the PC's" in table["HELLO wait"]
     assert f"({HOVER_PWM:g} PWM)" in table["ramp"]
     assert re.search(rf"above {Decoder().max_gap}\b", table["dropped frames"])
     assert _default(SerialRig, "baudrate") == _default(deploy, "baudrate")
