@@ -33,6 +33,8 @@ HELLO_RETRY = 0.1
 """Interval between HELLO requests while waiting for the answer [s]."""
 CONNECT_WAIT = 2.0
 """Longest wait for any frame after opening the port, the loop's connect timeout [s]."""
+DRAIN_QUIET = 2e-3
+"""How long the port must stay empty for the stale bytes before a run to count as drained [s]: a fifth of a period."""
 SERVED_VERSIONS = range(1, PROTOCOL_VERSION + 1)
 """The protocol versions the PC serves: 1 (no HELLO) and 2; a HELLO answer with any other (0, or above 2) is refused."""
 
@@ -130,8 +132,11 @@ class SerialRig:
         """
         port = self._port()
         # what arrived between the handshake and the run is stale, and the frames the port could not hold meanwhile
-        # (a loaded machine: a second or more) are no loss of the link's: the run starts its sequence check afresh
-        self._receive()
+        # (a loaded machine: a second or more) are no loss of the link's: the run starts its sequence check afresh.
+        # A pty holds more than one read returns (the kernel refills its line buffer from the queue behind it after
+        # each read), so it is read until it stays empty for DRAIN_QUIET: one read left stale frames and their gap
+        # behind (73 frames "dropped" at tick 2 at load 30)
+        self._drain()
         self._decoder = Decoder()
         self._pending = b""
         give_up = time.monotonic() + timeout
@@ -147,6 +152,17 @@ class SerialRig:
                 self._pending += data
                 return True
         return False
+
+    def _drain(self, longest: float = 0.5) -> None:
+        """Read and drop until nothing arrives for :data:`DRAIN_QUIET` (at most ``longest`` [s]: a rig that never pauses)."""
+        give_up = time.monotonic() + longest
+        quiet_since = time.monotonic()
+        while time.monotonic() < give_up:
+            if self._receive():
+                quiet_since = time.monotonic()
+            elif time.monotonic() - quiet_since >= DRAIN_QUIET:
+                return
+            time.sleep(5e-4)
 
     def read(self) -> Reading:
         """Decode every byte received since the last call; :class:`LinkError` if the port failed."""

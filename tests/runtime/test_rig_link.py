@@ -31,7 +31,8 @@ from runtime.virtual_rig import NAME, VirtualRig, parse_injection
 
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
-RELAXED = SafetyLimits(silence=1.0)
+RELAXED = SafetyLimits(silence=1.0, status_silence=2.0)
+"""Limits where they are not what is tested: at load 30 the in-process rig went 0.5-0.6 s without a STATUS the PC read."""
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +100,13 @@ def _open_loop(tmp_path: Path) -> Path:
 # ---------------------------------------------------------------------- the three weak spots
 
 
+def _judge_only_what_was_scheduled(vr: VirtualRig, *summaries: Summary) -> None:
+    """Skip a run whose rig or loop the machine held up beyond the relaxed limits: it measured the machine."""
+    held = max(vr.longest_contact_gap, *(s.period.max for s in summaries))
+    if held >= RELAXED.silence:
+        pytest.skip(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms: the verdict is not measurable")
+
+
 def test_a_frozen_rig_is_not_logged_as_one_that_acknowledged_the_safe_stop(rig: Rig, tmp_path: Path) -> None:
     # its watchdog well beyond the PC's silence limit and DISARM wait: the trip's STATUS must not come in time
     vr = VirtualRig(rig, watchdog=3.0, injections=(parse_injection("stall@0.4"),)).start()
@@ -106,6 +114,7 @@ def test_a_frozen_rig_is_not_logged_as_one_that_acknowledged_the_safe_stop(rig: 
         summary = _run(vr, tmp_path / "log.csv")
     finally:
         vr.stop()
+    _judge_only_what_was_scheduled(vr, summary)
     assert [f.kind for f in summary.faults] == ["sensor_silence", "disarm_unconfirmed"], summary.faults
     assert "may still be armed" in summary.faults[1].detail
     log = read_log(tmp_path / "log.csv")
@@ -135,6 +144,7 @@ def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothin
         again = _run(vr, tmp_path / "again.csv")  # the DISARM of the refused run cleared it: the next run is served
     finally:
         vr.stop()
+    _judge_only_what_was_scheduled(vr, summary, again)
     assert [f.kind for f in summary.faults] == ["rig_failsafe_at_start"], summary.faults
     detail = summary.faults[0].detail
     assert "already in FAILSAFE (fault WATCHDOG)" in detail and "earlier run" in detail and "run again" in detail
@@ -146,8 +156,8 @@ def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothin
 
 def test_a_stop_of_the_periodic_status_is_a_fault(rig: Rig, tmp_path: Path) -> None:
     vr = VirtualRig(rig, watchdog=0.5, injections=(parse_injection("nostatus@0.3"),)).start()
-    try:
-        summary = _run(vr, tmp_path / "log.csv", seconds=3.0)
+    try:  # the STATUS timeout is what is tested: the protocol's 0.5 s
+        summary = _run(vr, tmp_path / "log.csv", limits=SafetyLimits(silence=1.0), seconds=3.0)
     finally:
         vr.stop()
     assert summary.faults and summary.faults[0].kind == "status_silence", summary.faults
@@ -173,7 +183,8 @@ def test_a_hello_saying_version_0_is_refused_with_exit_2_and_one_line(tmp_path: 
             port = proc.stdout.readline().strip()
             deploy = [sys.executable, "-m", "tuner", "deploy", "--port", port, "--profile", str(_open_loop(tmp_path)),
                       "--log", str(tmp_path / "run.csv")]  # fmt: skip
-            run = subprocess.run(deploy, capture_output=True, text=True, env=env, timeout=60)
+            # a deadline, not a timing: at load 30 the deploy's start alone took over a minute
+            run = subprocess.run(deploy, capture_output=True, text=True, env=env, timeout=300)
         finally:
             proc.send_signal(2)
             proc.wait(timeout=10)
@@ -192,8 +203,10 @@ def test_the_safe_stop_sends_the_idle_the_rig_declares(rig: Rig, tmp_path: Path,
     notes: list[str] = []
     vr = VirtualRig(rig, watchdog=0.5, idle=idle).start()
     try:
+        # realtime=False: the rig is a thread of this process; a SCHED_FIFO loop spinning on its deadlines starved it
+        # (no sample within 2 s at load 30), which a rig on its own board never is
         result = deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
-                        limits=SafetyLimits(silence=1.0, status_silence=2.0), config=CONFIG,
+                        limits=SafetyLimits(silence=1.0, status_silence=2.0), config=CONFIG, realtime=False,
                         notify=lambda kind, line: notes.append(line))  # fmt: skip
     finally:
         vr.stop()

@@ -210,10 +210,12 @@ def test_sigterm_stops_tune_deploy_safely_as_ctrl_c_does(rig: Rig, tmp_path: Pat
             deploy_cmd = [sys.executable, "-m", "tuner", "deploy", str(gains), "--port", port, "--duration", "60",
                           "--log", str(log), "--silence", "0.5"]  # fmt: skip
             with subprocess.Popen(deploy_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as run:
-                give_up = time.monotonic() + 60
+                # a deadline, not a timing: at load 30 the deploy's start (imports, the fresh judgement) took over a minute
+                give_up = time.monotonic() + 300
                 partial = log.with_name(log.name + ".partial")  # the log's name while the run goes on
                 while time.monotonic() < give_up and not (partial.exists() and ",run," in partial.read_text()):
                     time.sleep(0.1)
+                assert partial.exists() and ",run," in partial.read_text(), "the deploy never reached its run"
                 run.terminate()  # SIGTERM
                 out, err = run.communicate(timeout=30)
         finally:
