@@ -75,6 +75,10 @@ def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such(start_hil:
             break
     port.close()
     rows = hil.rows()
+    give_up = time.monotonic() + 10.0  # its log row of the trip may come after the STATUS on the wire (a loaded machine)
+    while rows["state"][-1] != RigState.FAILSAFE and time.monotonic() < give_up:
+        time.sleep(0.05)
+        rows = hil.rows()
     assert rows["state"][-1] == RigState.FAILSAFE and rows["fault"][-1] == Fault.WATCHDOG
     result = _deploy(gains, rig, hil, tmp_path / "run.csv")
     summary = result.sessions[0].summary

@@ -30,7 +30,8 @@ from runtime.safety import SafetyLimits
 from runtime.virtual_rig import NAME, VirtualRig, parse_injection
 
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
-CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
+CONFIG = LoopConfig(preflight=0.2, ramp=0.2, disarm_timeout=2.0)
+"""The DISARM wait relaxed too (not what is tested; a frozen rig never confirms): at load 25 the rig thread answered late."""
 RELAXED = SafetyLimits(silence=1.0, status_silence=2.0)
 """Limits where they are not what is tested: at load 30 the in-process rig went 0.5-0.6 s without a STATUS the PC read."""
 
@@ -198,18 +199,26 @@ def test_a_hello_saying_version_0_is_refused_with_exit_2_and_one_line(tmp_path: 
 @pytest.mark.parametrize("idle", [0.0, 20.0])
 def test_the_safe_stop_sends_the_idle_the_rig_declares(rig: Rig, tmp_path: Path, idle: float) -> None:
     """The first tick of the stop is min(command, idle) with the rig's idle, not the PC's assumed 10 PWM."""
+    import subprocess
+    import sys
+
     from tuner.deploy.session import deploy
 
     notes: list[str] = []
-    vr = VirtualRig(rig, watchdog=0.5, idle=idle).start()
-    try:
-        # realtime=False: the rig is a thread of this process; a SCHED_FIFO loop spinning on its deadlines starved it
-        # (no sample within 2 s at load 30), which a rig on its own board never is
-        result = deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
-                        limits=SafetyLimits(silence=1.0, status_silence=2.0), config=CONFIG, realtime=False,
-                        notify=lambda kind, line: notes.append(line))  # fmt: skip
-    finally:
-        vr.stop()
+    # the rig in a process of its own, as `tune virtual-rig` runs: a rig thread of this process was starved by the
+    # deploy's own work (no sample within 2 s of the loop's start at load 25), which a rig on its own board never is
+    env = {"PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.5", "--idle", repr(idle)]
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as proc:
+        try:
+            assert proc.stdout is not None
+            port = proc.stdout.readline().strip()
+            result = deploy([], rig, port=port, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
+                            limits=SafetyLimits(silence=1.0, status_silence=2.0), config=CONFIG, realtime=False,
+                            notify=lambda kind, line: notes.append(line))  # fmt: skip
+        finally:
+            proc.send_signal(2)
+            proc.wait(timeout=30)
     assert result.sessions[0].summary.completed, result.sessions[0].summary.faults
     assert any(f"adopted: idle {idle:g} PWM" in n for n in notes), notes
     log = read_log(tmp_path / "run.csv")
