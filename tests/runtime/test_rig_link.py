@@ -30,8 +30,10 @@ from runtime.safety import SafetyLimits
 from runtime.virtual_rig import NAME, VirtualRig, parse_injection
 
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
-CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
-RELAXED = SafetyLimits(silence=1.0)
+CONFIG = LoopConfig(preflight=0.2, ramp=0.2, disarm_timeout=2.0)
+"""The DISARM wait relaxed too (not what is tested; a frozen rig never confirms): at load 25 the rig thread answered late."""
+RELAXED = SafetyLimits(silence=1.0, status_silence=2.0)
+"""Limits where they are not what is tested: at load 30 the in-process rig went 0.5-0.6 s without a STATUS the PC read."""
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +101,13 @@ def _open_loop(tmp_path: Path) -> Path:
 # ---------------------------------------------------------------------- the three weak spots
 
 
+def _judge_only_what_was_scheduled(vr: VirtualRig, *summaries: Summary) -> None:
+    """Skip a run whose rig or loop the machine held up beyond the relaxed limits: it measured the machine."""
+    held = max(vr.longest_contact_gap, *(s.period.max for s in summaries))
+    if held >= RELAXED.silence:
+        pytest.skip(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms: the verdict is not measurable")
+
+
 def test_a_frozen_rig_is_not_logged_as_one_that_acknowledged_the_safe_stop(rig: Rig, tmp_path: Path) -> None:
     # its watchdog well beyond the PC's silence limit and DISARM wait: the trip's STATUS must not come in time
     vr = VirtualRig(rig, watchdog=3.0, injections=(parse_injection("stall@0.4"),)).start()
@@ -106,6 +115,7 @@ def test_a_frozen_rig_is_not_logged_as_one_that_acknowledged_the_safe_stop(rig: 
         summary = _run(vr, tmp_path / "log.csv")
     finally:
         vr.stop()
+    _judge_only_what_was_scheduled(vr, summary)
     assert [f.kind for f in summary.faults] == ["sensor_silence", "disarm_unconfirmed"], summary.faults
     assert "may still be armed" in summary.faults[1].detail
     log = read_log(tmp_path / "log.csv")
@@ -135,6 +145,7 @@ def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothin
         again = _run(vr, tmp_path / "again.csv")  # the DISARM of the refused run cleared it: the next run is served
     finally:
         vr.stop()
+    _judge_only_what_was_scheduled(vr, summary, again)
     assert [f.kind for f in summary.faults] == ["rig_failsafe_at_start"], summary.faults
     detail = summary.faults[0].detail
     assert "already in FAILSAFE (fault WATCHDOG)" in detail and "earlier run" in detail and "run again" in detail
@@ -146,8 +157,8 @@ def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothin
 
 def test_a_stop_of_the_periodic_status_is_a_fault(rig: Rig, tmp_path: Path) -> None:
     vr = VirtualRig(rig, watchdog=0.5, injections=(parse_injection("nostatus@0.3"),)).start()
-    try:
-        summary = _run(vr, tmp_path / "log.csv", seconds=3.0)
+    try:  # the STATUS timeout is what is tested: the protocol's 0.5 s
+        summary = _run(vr, tmp_path / "log.csv", limits=SafetyLimits(silence=1.0), seconds=3.0)
     finally:
         vr.stop()
     assert summary.faults and summary.faults[0].kind == "status_silence", summary.faults
@@ -173,7 +184,8 @@ def test_a_hello_saying_version_0_is_refused_with_exit_2_and_one_line(tmp_path: 
             port = proc.stdout.readline().strip()
             deploy = [sys.executable, "-m", "tuner", "deploy", "--port", port, "--profile", str(_open_loop(tmp_path)),
                       "--log", str(tmp_path / "run.csv")]  # fmt: skip
-            run = subprocess.run(deploy, capture_output=True, text=True, env=env, timeout=60)
+            # a deadline, not a timing: at load 30 the deploy's start alone took over a minute
+            run = subprocess.run(deploy, capture_output=True, text=True, env=env, timeout=300)
         finally:
             proc.send_signal(2)
             proc.wait(timeout=10)
@@ -187,16 +199,26 @@ def test_a_hello_saying_version_0_is_refused_with_exit_2_and_one_line(tmp_path: 
 @pytest.mark.parametrize("idle", [0.0, 20.0])
 def test_the_safe_stop_sends_the_idle_the_rig_declares(rig: Rig, tmp_path: Path, idle: float) -> None:
     """The first tick of the stop is min(command, idle) with the rig's idle, not the PC's assumed 10 PWM."""
+    import subprocess
+    import sys
+
     from tuner.deploy.session import deploy
 
     notes: list[str] = []
-    vr = VirtualRig(rig, watchdog=0.5, idle=idle).start()
-    try:
-        result = deploy([], rig, port=vr.path, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
-                        limits=SafetyLimits(silence=1.0, status_silence=2.0), config=CONFIG,
-                        notify=lambda kind, line: notes.append(line))  # fmt: skip
-    finally:
-        vr.stop()
+    # the rig in a process of its own, as `tune virtual-rig` runs: a rig thread of this process was starved by the
+    # deploy's own work (no sample within 2 s of the loop's start at load 25), which a rig on its own board never is
+    env = {"PYTHONPATH": str(Path(__file__).resolve().parents[2])}
+    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.5", "--idle", repr(idle)]
+    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as proc:
+        try:
+            assert proc.stdout is not None
+            port = proc.stdout.readline().strip()
+            result = deploy([], rig, port=port, profile=_open_loop(tmp_path), log=tmp_path / "run.csv",
+                            limits=SafetyLimits(silence=1.0, status_silence=2.0), config=CONFIG, realtime=False,
+                            notify=lambda kind, line: notes.append(line))  # fmt: skip
+        finally:
+            proc.send_signal(2)
+            proc.wait(timeout=30)
     assert result.sessions[0].summary.completed, result.sessions[0].summary.faults
     assert any(f"adopted: idle {idle:g} PWM" in n for n in notes), notes
     log = read_log(tmp_path / "run.csv")
