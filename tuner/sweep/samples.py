@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tuner.judge.metrics import METRICS
+from tuner.sweep.csv_rows import EMPTY, FLOAT, INT, format_rows
 from tuner.sweep.plan import Design
 
 __all__ = ["HEADER", "NUMBER_BYTES", "SamplesWriter", "estimated_size"]
@@ -29,9 +30,6 @@ HEADER = (
     "file", "axis", "scenario", "gain", "damping", "stiffness", "pole", "actuator_gain", "actuator_tau", "delay", "step",
     *METRICS, *(f"pass_{m}" for m in METRICS), "pass_robustness", "pass",
 )  # fmt: skip
-
-_G = "%.10g"
-
 
 NUMBER_BYTES = 13
 """Bytes a row spends on each of its twelve ``%.10g`` numbers, with its comma: an estimate from real sweeps
@@ -56,17 +54,7 @@ class SamplesWriter:
 
     def __init__(self, path: Path, designs: Sequence[Design]) -> None:
         self.path = path
-        self._formats = []
-        for d in designs:
-            model = f"{_G},{_G},{_G},," if d.space.plant.order == 2 else f"{_G},,,{_G},"  # yaw: the pole in its own column
-            self._formats.append(
-                f"{_quoted(d.label)},{d.axis},%d,"
-                + model
-                + f"{_G},{_G},%d,{_G},"
-                + ",".join([_G] * len(METRICS))
-                + ","
-                + ",".join(["%d"] * len(METRICS))
-            )
+        self._labels = [f"{_quoted(d.label)},{d.axis},".encode() for d in designs]
         self._orders = [2 if d.space.plant.order == 2 else 1 for d in designs]
         self._file: TextIO | None = None
 
@@ -89,17 +77,22 @@ class SamplesWriter:
         """Rows of scenarios ``start ..`` for every design: params (n, 7), metrics (n, 5), flags (n, 5 + k) each
         (the step's five, then any robustness requirement's: they count in ``pass``)."""
         assert self._file is not None, "use SamplesWriter as a context manager"
-        per_design = []
-        for fmt, order, p, m, ok in zip(self._formats, self._orders, params, metrics, flags, strict=True):
+        prefixes, tables, kinds = [], [], []
+        for label, order, p, m, ok in zip(self._labels, self._orders, params, metrics, flags, strict=True):
             n = m.shape[0]
             index = np.arange(start, start + n, dtype=np.float64)[:, None]
-            model = p[:, 0:3] if order == 2 else p[:, [0, 2]]
+            blank = np.zeros((n, 1))
+            model = np.hstack([p[:, 0:3], blank]) if order == 2 else np.hstack([p[:, 0:1], blank, blank, p[:, 2:3]])
             judged = ok.shape[1] > len(METRICS)
-            robust = [ok[:, len(METRICS) :].all(axis=1, keepdims=True).astype(np.float64)] if judged else []
-            table = np.hstack(
-                [index, model, p[:, 3:7], m, ok[:, : len(METRICS)].astype(np.float64), *robust,
+            robust = ok[:, len(METRICS) :].all(axis=1, keepdims=True).astype(np.float64) if judged else blank
+            tables.append(np.hstack(
+                [index, model, p[:, 3:7], m, ok[:, : len(METRICS)].astype(np.float64), robust,
                  ok.all(axis=1, keepdims=True).astype(np.float64)]
-            )  # fmt: skip
-            row_fmt = fmt + (",%d,%d" if judged else ",,%d")
-            per_design.append([row_fmt % tuple(row) for row in table.tolist()])
-        self._file.write("".join(line + "\n" for rows in zip(*per_design, strict=True) for line in rows))
+            ))  # fmt: skip
+            model_kinds = [FLOAT, FLOAT, FLOAT, EMPTY] if order == 2 else [FLOAT, EMPTY, EMPTY, FLOAT]
+            kinds.append(np.array(
+                [INT, *model_kinds, FLOAT, FLOAT, INT, FLOAT, *[FLOAT] * len(METRICS), *[INT] * len(METRICS),
+                 INT if judged else EMPTY, INT]
+            ))  # fmt: skip
+            prefixes.append(label)
+        self._file.write(format_rows(prefixes, tables, kinds).decode())
