@@ -31,8 +31,13 @@ FloatArray = NDArray[np.float64]
 def plant_polynomials(
     phi: FloatArray, gamma: FloatArray, cy: FloatArray, cd: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``(den (4,), ny (3,), nd (3,))``, ascending: ``Py = ny / den``, ``Pd = nd / den`` of a 3-state plant, den monic."""
-    p2 = phi @ phi
+    """``(den (4,), ny (3,), nd (3,))``, ascending: ``Py = ny / den``, ``Pd = nd / den`` of a 3-state plant, den monic.
+
+    Written out in scalars (a 3x3 product through BLAS costs more than the whole recursion)."""
+    p2 = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            p2[i, j] = phi[i, 0] * phi[0, j] + phi[i, 1] * phi[1, j] + phi[i, 2] * phi[2, j]
     tr = phi[0, 0] + phi[1, 1] + phi[2, 2]
     tr2 = p2[0, 0] + p2[1, 1] + p2[2, 2]
     c1 = -tr
@@ -43,10 +48,19 @@ def plant_polynomials(
         + phi[0, 2] * (phi[1, 0] * phi[2, 1] - phi[1, 1] * phi[2, 0])
     )
     den = np.array([-det, c2, c1, 1.0])
-    g1 = phi @ gamma + c1 * gamma  # (Phi + c1 I) Gamma
-    g0 = p2 @ gamma + c1 * (phi @ gamma) + c2 * gamma  # (Phi^2 + c1 Phi + c2 I) Gamma
-    ny = np.array([cy @ g0, cy @ g1, cy @ gamma])
-    nd = np.array([cd @ g0, cd @ g1, cd @ gamma])
+    ny = np.zeros(3)
+    nd = np.zeros(3)
+    for i in range(3):
+        pg = phi[i, 0] * gamma[0] + phi[i, 1] * gamma[1] + phi[i, 2] * gamma[2]  # (Phi Gamma)_i
+        p2g = p2[i, 0] * gamma[0] + p2[i, 1] * gamma[1] + p2[i, 2] * gamma[2]
+        g1 = pg + c1 * gamma[i]  # (Phi + c1 I) Gamma
+        g0 = p2g + c1 * pg + c2 * gamma[i]  # (Phi^2 + c1 Phi + c2 I) Gamma
+        ny[0] += cy[i] * g0
+        ny[1] += cy[i] * g1
+        ny[2] += cy[i] * gamma[i]
+        nd[0] += cd[i] * g0
+        nd[1] += cd[i] * g1
+        nd[2] += cd[i] * gamma[i]
     return den, ny, nd
 
 
