@@ -20,7 +20,8 @@ from collections import deque
 import numpy as np
 
 from plant.rig import Rig
-from plant.simulator import ImuNoise, SimParams, advance, attitude, imu, rest_state, sim_params
+from plant.sim_kernel import advance
+from plant.simulator import ImuNoise, SimParams, attitude, imu, rest_state, sim_params
 from runtime.backends import Command, Reading
 from runtime.clock import LockstepClock
 from runtime.mixer import HOVER_PWM, Motors4
@@ -102,6 +103,7 @@ class SimRig:
         while self._time + 0.5 * self.sample_time <= t:
             self._queue.append(self._latest)
             applied = self._queue.popleft()
+            # the simulator's step compiled (plant.sim_kernel: plant.simulator.advance's result, to 1e-9)
             self.state = advance(self.state, np.asarray(applied), self.params, self.sample_time)
             self._ticks += 1
             self._time = self._start + self._ticks * self.sample_time

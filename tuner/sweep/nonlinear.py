@@ -19,7 +19,8 @@ attitude by :func:`runtime.estimator.euler_rates`, as the runtime loop does; yaw
 r), step the law (the one
 :func:`runtime.laws.servo_step`, compiled; an MPC gain file's law through :mod:`tuner.sweep.mpc_law`,
 the runtime's tick with its QP solved exactly), delay by the drawn number of samples, mix to the four
-motors (:func:`runtime.mixer.mix`), and advance the simulator one sample period with the commands held.
+motors (:func:`runtime.mixer.mix`), and advance the simulator one sample period with the commands held (its
+step compiled, :mod:`plant.sim_kernel`, one scenario per thread).
 
 Single-axis (``--nonlinear``): only the stepped axis's law runs; the other axes get no command.
 Coupled (``--nonlinear --coupled``): every axis with a partner design (:attr:`Design.partners`) is
@@ -35,7 +36,9 @@ accelerometer feeds both angle filters.
 from __future__ import annotations
 
 import dataclasses
+import math
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numba
@@ -43,7 +46,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from plant.rig import MAX_DELAY
-from plant.simulator import NX, SimParams, advance, imu
+from plant.sim_kernel import advance_packed
+from plant.sim_kernel import packed as packed_params
+from plant.simulator import NX, SimParams, imu
 from runtime.estimator import blend, euler_rates
 from runtime.laws import servo_step
 from runtime.mixer import mix
@@ -53,7 +58,7 @@ from tuner.judge.mpc_twin import MpcBatch
 from tuner.sweep.mpc_law import MpcState, packed
 from tuner.sweep.noise import AXIS_CODE, noise_for
 from tuner.sweep.plan import Design, Plan
-from tuner.sweep.sampling import Draws, Space, by_block, noise_block
+from tuner.sweep.sampling import BLOCK, Draws, Space, by_block, noise_block
 
 __all__ = [
     "COUPLED_CHANNELS",
@@ -255,6 +260,7 @@ def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_mot
     y_out = {loop.axis: np.empty((s, n)) for loop in loops}
     u_out = {loop.axis: np.empty((s, n)) for loop in loops}
     motors_out = np.empty((s, n, 4)) if log_motors else None
+    table = packed_params(params, s)  # the simulator's parameters for its compiled step (plant.sim_kernel)
     for k in range(n):
         if noise is None:
             angles, gyro = {"roll": x[:, 0], "pitch": x[:, 1]}, x[:, 3:6]
@@ -295,7 +301,7 @@ def fly(loops: Sequence[Loop], params: SimParams, n: int, plan: Plan, *, log_mot
         if motors_out is not None:
             motors_out[:, k] = motors
         if k < n - 1:
-            x = advance(x, motors, params, ts)
+            x = advance_packed(x, motors, table, ts)
     return Flight(y_out, u_out, motors_out)
 
 
@@ -314,15 +320,29 @@ def simulate_nonlinear(plan: Plan, members: list[Design], draws: Draws, *, traje
     metrics = np.empty((len(members), s, 5))
     ys = np.empty((len(members), s, n)) if trajectories else None
     us = np.empty((len(members), s, n)) if trajectories else None
-    lo = 0
-    # Several random blocks per batch amortise numpy's per-call cost; one block with noise bounds its memory.
-    for part in draws.parts(1 if plan.noise is not None else _BLOCKS):
-        sl = slice(lo, lo + len(part))
-        for c, d in enumerate(members):
+    # Several random blocks per piece amortise numpy's per-call cost; one block with noise bounds its memory. The pieces
+    # fly on threads (the simulator's compiled step releases the GIL, plant.sim_kernel), one per core numba may use.
+    threads = max(1, numba.get_num_threads())
+    blocks = 1 if plan.noise is not None else max(1, min(_BLOCKS, math.ceil(s / BLOCK / threads)))
+    parts = list(draws.parts(blocks))
+
+    def flown(part: Draws) -> list[tuple[NDArray[np.float64], NDArray[np.float64]]]:
+        out = []
+        for d in members:
             loops = loops_of(d, part, plan.coupled)
-            params = perturbed_all(plan.nonlinear, loops)
-            flight = fly(loops, params, n, plan)
-            y, u = flight.y[axis], flight.u[axis]
+            flight = fly(loops, perturbed_all(plan.nonlinear, loops), n, plan)  # type: ignore[arg-type]
+            out.append((flight.y[axis], flight.u[axis]))
+        return out
+
+    if len(parts) > 1 and threads > 1:
+        with ThreadPoolExecutor(min(threads, len(parts))) as pool:
+            flights = list(pool.map(flown, parts))
+    else:
+        flights = [flown(part) for part in parts]
+    lo = 0
+    for part, flight in zip(parts, flights, strict=True):
+        sl = slice(lo, lo + len(part))
+        for c, (y, u) in enumerate(flight):
             metrics[c, sl] = step_metrics_batch(t, y, u, part.step, req.settling_band)
             if ys is not None and us is not None:
                 ys[c, sl], us[c, sl] = y, u
