@@ -79,10 +79,16 @@ def _dynamics(x: FloatArray, dev: FloatArray, p: FloatArray, dx: FloatArray) -> 
 @numba.njit(cache=True)
 def _advance_one(x: FloatArray, u: FloatArray, p: FloatArray, steps: int, h: float, out: FloatArray) -> None:
     """``steps`` RK4 steps of ``h`` [s] of one rig from ``x`` with the commands ``u`` held, into ``out``."""
-    dev = np.empty(4)
+    _advance_in(x, u, p, steps, h, out, np.empty((6, NX)))
+
+
+@numba.njit(cache=True)
+def _advance_in(x: FloatArray, u: FloatArray, p: FloatArray, steps: int, h: float, out: FloatArray, work: FloatArray) -> None:
+    """:func:`_advance_one` with its scratch ``work`` (6, NX) given (a flight reuses it from sample to sample)."""
+    dev = work[5]
     for i in range(4):
         dev[i] = min(max(u[i], 0.0), PWM_MAX) - p[_HOVER]
-    k1, k2, k3, k4, xt = np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX), np.empty(NX)
+    k1, k2, k3, k4, xt = work[0], work[1], work[2], work[3], work[4]
     for i in range(NX):
         out[i] = x[i]
     half = h / 2
@@ -104,8 +110,9 @@ def _advance_one(x: FloatArray, u: FloatArray, p: FloatArray, steps: int, h: flo
 
 @numba.njit(cache=True, nogil=True)
 def _advance_serial(x: FloatArray, u: FloatArray, p: FloatArray, steps: int, h: float, out: FloatArray) -> None:
+    work = np.empty((6, NX))
     for s in range(x.shape[0]):
-        _advance_one(x[s], u[s], p[s], steps, h, out[s])
+        _advance_in(x[s], u[s], p[s], steps, h, out[s], work)
 
 
 def _substeps(dt: float, substep: float) -> tuple[int, float]:

@@ -55,6 +55,7 @@ from runtime.mixer import mix
 from tuner.judge.evaluator import Evaluation
 from tuner.judge.metrics import step_metrics_batch
 from tuner.judge.mpc_twin import MpcBatch
+from tuner.sweep.flight_kernel import fly_servo
 from tuner.sweep.mpc_law import MpcState, packed
 from tuner.sweep.noise import AXIS_CODE, noise_for
 from tuner.sweep.plan import Design, Plan
@@ -320,6 +321,8 @@ def simulate_nonlinear(plan: Plan, members: list[Design], draws: Draws, *, traje
     metrics = np.empty((len(members), s, 5))
     ys = np.empty((len(members), s, n)) if trajectories else None
     us = np.empty((len(members), s, n)) if trajectories else None
+    if plan.noise is None and all(d.mpc is None and all(p.mpc is None for p in d.partners) for d in members):
+        return _compiled(plan, members, draws, t, trajectories)
     # Several random blocks per piece amortise numpy's per-call cost; one block with noise bounds its memory. The pieces
     # fly on threads (the simulator's compiled step releases the GIL, plant.sim_kernel), one per core numba may use.
     threads = max(1, numba.get_num_threads())
@@ -348,3 +351,30 @@ def simulate_nonlinear(plan: Plan, members: list[Design], draws: Draws, *, traje
                 ys[c, sl], us[c, sl] = y, u
         lo += len(part)
     return Evaluation(metrics, t, ys, us)
+
+
+def _compiled(
+    plan: Plan, members: list[Design], draws: Draws, t: NDArray[np.float64], trajectories: bool
+) -> Evaluation:  # fmt: skip
+    """:func:`simulate_nonlinear` of noise-free servo laws: each scenario flown whole by the compiled kernel
+    (:mod:`tuner.sweep.flight_kernel`), the same flight as :func:`fly`."""
+    assert plan.nonlinear is not None
+    req = members[0].requirements
+    n = t.size
+    metrics = np.empty((len(members), len(draws), 5))
+    ys, us = [], []
+    for c, d in enumerate(members):
+        loops = loops_of(d, draws, plan.coupled)
+        table = packed_params(perturbed_all(plan.nonlinear, loops), len(draws))
+        profiles = [np.tile(_CONSTANT, (n, 1)) if lp.profile is None else lp.profile for lp in loops]
+        width = max(p.shape[0] for p in profiles)
+        prof = np.stack([np.vstack([p, np.repeat(p[-1:], width - p.shape[0], axis=0)]) for p in profiles])
+        y, u = fly_servo(
+            [lp.axis for lp in loops], np.stack([lp.gains for lp in loops]), prof,
+            np.stack([lp.draws.step for lp in loops]), np.stack([lp.draws.delay for lp in loops]), table, n,
+            plan.sample_time,
+        )  # fmt: skip
+        metrics[c] = step_metrics_batch(t, y, u, draws.step, req.settling_band)
+        ys.append(y)
+        us.append(u)
+    return Evaluation(metrics, t, np.stack(ys) if trajectories else None, np.stack(us) if trajectories else None)
