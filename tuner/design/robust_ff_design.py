@@ -268,7 +268,7 @@ def design_robust_ff(
         row, m, _ = pool[0]
         lp = None
         table = np.full(LENGTH, m.inv_gain)
-    stages.append({"stage": "worst-case feedforward LP (cvxpy, HiGHS)", "passed": lp is not None,
+    stages.append({"stage": "worst-case feedforward LP (HiGHS)", "passed": lp is not None,
                    "linear_programs": lps, "seconds": round(time.perf_counter() - started, 3)})  # fmt: skip
     law = RobustFfGains(model, feedback_of(row), rig.u_max, tuple(float(v) for v in table))
     assessment = assess_on(law, cases, req, ts, trajectories=True, rig=rig)

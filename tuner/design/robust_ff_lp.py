@@ -30,7 +30,7 @@ smallest with ``tau >= tau_min`` (:data:`MARGIN`), found by bisection; the table
 solution. The rows are generated lazily: the program starts with the samples up to
 :data:`FIRST_ROWS` and adds every (scenario, sample) that the full response violates, until none
 does (the tail of a settled response rarely binds), so the table meets every row of all
-``n`` samples. It is solved by cvxpy with HiGHS (through SciPy), a dual simplex suited to its few
+``n`` samples. It is solved by HiGHS's dual simplex through SciPy (:data:`METHOD`), suited to its few
 columns and many rows.
 """
 
@@ -38,10 +38,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
 
-import cvxpy as cp
 import numpy as np
+import scipy.optimize
 from numpy.typing import NDArray
 
 from runtime.mpc_model import MpcMatrices
@@ -66,9 +65,11 @@ MARGIN = 0.12
 10 % (tuner.design.recommend.SPEC_MARGIN_FLOOR) plus 2 % for the interior plants, which lie between the vertices
 but whose responses are not convex combinations of theirs."""
 
-SOLVER: dict[str, Any] = {"solver": cp.SCIPY, "scipy_options": {"method": "highs-ds"}}
-"""How cvxpy solves the program: HiGHS's dual simplex, through SciPy (61 columns, thousands of rows: faster here than
-its interior-point method and than Clarabel, measured on the paper's pitch)."""
+METHOD = "highs-ds"
+"""How the program is solved: HiGHS's dual simplex, through :func:`scipy.optimize.linprog` (61 columns, thousands of
+rows: faster here than its interior-point method and than Clarabel, measured on the paper's pitch). The rows are built
+as matrices here, not through cvxpy, whose canonicalisation of a program of this size took longer than the solve
+(issue 25); a test solves the same program with cvxpy and finds the same margin and table."""
 
 VIOLATION = 1e-7
 """A row is violated when its bound is exceeded by more than this (relative to the bound's scale: band, box)."""
@@ -185,38 +186,38 @@ class _Program:
         mean_0 = mp.y0[:, self.final].mean(axis=1) - 1.0
         rest_a, rest_b = self.rest[0] * scale, self.rest[1]
         while True:
-            g, tau = cp.Variable(length), cp.Variable()
             s_idx, k_idx = np.nonzero(active)
             ya, y0 = mp.Y[s_idx, k_idx] * scale, mp.y0[s_idx, k_idx] - 1.0
             ua, u0 = mp.U[s_idx, k_idx], mp.u0[s_idx, k_idx] * req.step / self.u_max
             late = k_idx >= k_star
-            slack = 1.0 - tau
             # after k*, the band's upper row holds every scenario, the nominal too (a ceiling of r there as well cost
             # 0.376 -> 0.414 s of worst-case settling on the paper's pitch: docs/decisions.md)
             early = ~late | (req.overshoot / 100.0 < req.settling_band)
             ceiling = np.where(s_idx[early] == 0, 0.0, req.overshoot / 100.0)  # the nominal (the reference) never overshoots
-            cons = [
-                ya[early] @ g + y0[early] <= slack * ceiling,
-                ua @ g + u0 <= slack - EFFORT_RESERVE,
-                -(ua @ g + u0) <= slack - EFFORT_RESERVE,
-                mean_y @ g + mean_0 <= slack * req.steady_state_error / 100.0,
-                -(mean_y @ g + mean_0) <= slack * req.steady_state_error / 100.0,
-                rest_a @ g == rest_b,
-                g <= 1.0,  # the feedforward alone within the box: keeps the first, sparse programs tame
-                g >= -1.0,
-                tau >= 0.0,
-                tau <= 1.0,
+            sse, band, room = req.steady_state_error / 100.0, req.settling_band, 1.0 - EFFORT_RESERVE
+            # each row  a @ g + c tau <= b  (slack = 1 - tau moved to the left), in the order of the docstring
+            blocks = [
+                (ya[early], ceiling, ceiling - y0[early]),
+                (ua, np.ones(ua.shape[0]), room - u0),
+                (-ua, np.ones(ua.shape[0]), room + u0),
+                (mean_y, np.full(n_s, sse), sse - mean_0),
+                (-mean_y, np.full(n_s, sse), sse + mean_0),
+                (ya[late], np.full(int(late.sum()), band), band - y0[late]),
+                (-ya[late], np.full(int(late.sum()), band), band + y0[late]),
             ]
-            if late.any():
-                cons += [ya[late] @ g + y0[late] <= slack * req.settling_band,
-                         -(ya[late] @ g + y0[late]) <= slack * req.settling_band]  # fmt: skip
-            problem = cp.Problem(cp.Maximize(tau), cons)
-            problem.solve(**SOLVER)  # type: ignore[no-untyped-call]
+            a_ub = np.vstack([np.column_stack((a, c)) for a, c, _ in blocks])
+            b_ub = np.concatenate([b for _, _, b in blocks])
+            a_eq = np.column_stack((rest_a, np.zeros(rest_a.shape[0])))
+            cost = np.zeros(length + 1)
+            cost[-1] = -1.0  # maximise tau
+            # the feedforward alone within the box (keeps the first, sparse programs tame); 0 <= tau <= 1
+            bounds = [(-1.0, 1.0)] * length + [(0.0, 1.0)]
+            result = scipy.optimize.linprog(cost, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=rest_b, bounds=bounds, method=METHOD)
             self.solves += 1
-            self.rows = int(early.sum() + 2 * active.sum() + 2 * late.sum() + 2 * n_s + 3)
-            if problem.status not in (cp.OPTIMAL, cp.OPTIMAL_INACCURATE) or g.value is None or tau.value is None:
+            self.rows = int(a_ub.shape[0] + a_eq.shape[0])
+            if result.status != 0 or result.x is None:
                 return None
-            table, margin = np.asarray(g.value, dtype=np.float64) * scale, float(tau.value)
+            table, margin = np.asarray(result.x[:length], dtype=np.float64) * scale, float(result.x[length])
             if margin < need:
                 return None
             residual = np.where(active, -np.inf, self._residuals(table, k_star, margin))
