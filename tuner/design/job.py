@@ -335,7 +335,14 @@ def searched(rig: Rig, spec: Spec, axis: str, controller: str, run: dict[str, An
 
 
 def _mirrored(pitch: Design, rig: Rig, spec: Spec, problem: Problem) -> Design:
-    """The pitch design reused on roll, judged on roll's scenarios and claimed there."""
+    """The pitch design (claimed) reused on roll, judged on roll's scenarios and claimed there.
+
+    Where roll's scenarios, box and uncertainty set are pitch's plant for plant (:meth:`Problem.same_plants`: the paper
+    rig, whose roll model is pitch's), judging the law again on them would repeat pitch's judgement number for number,
+    so pitch's claimed verdict is roll's, said in the design's method; otherwise it is judged and claimed afresh.
+    """
+    if problem.same_plants("roll", "pitch") and spec.requirements("roll") == spec.requirements("pitch"):
+        return _mirror(pitch, rig, spec, problem, judged=False)
     return claimed(_mirror(pitch, rig, spec, problem), rig, spec, problem)
 
 
@@ -377,14 +384,24 @@ def _symmetric(rig: Rig, spec: Spec) -> bool:
     return rig.models["roll"] == rig.models["pitch"] and spec.axes.get("roll") == spec.axes.get("pitch")
 
 
-def _mirror(pitch: Design, rig: Rig, spec: Spec, problem: Problem) -> Design:
+def _mirror(pitch: Design, rig: Rig, spec: Spec, problem: Problem, *, judged: bool = True) -> Design:
+    """The pitch design as roll's, judged on roll's scenarios (``judged``), or keeping pitch's verdict (``judged=False``:
+    only where roll's plants are pitch's, :func:`_mirrored`)."""
     from tuner.judge.assess import assess_on
 
     cases = problem.scenarios("roll")[: len(pitch.cases)]
-    assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True, rig=rig)
     method = (
         f"the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1). {pitch.method}"
     )
+    if judged:
+        assessment = assess_on(pitch.servo, cases, spec.requirements("roll"), rig.sample_time, trajectories=True, rig=rig)
+    else:  # pitch's cases as roll's: its vertices are roll's, and any interior plant its search added lies in roll's box
+        cases = [dataclasses.replace(c, axis="roll") for c in pitch.cases]
+        assessment = pitch.assessment
+        method = ("the pitch design, reused: the rig's roll models and the roll requirements equal pitch's (paper §3.1), "
+                  "and roll's scenarios, box and uncertainty set are pitch's plant for plant, so its verdict (every "
+                  "scenario, the interior plants, the command noise) is pitch's, judged on those plants. "
+                  + pitch.method)  # fmt: skip
     return dataclasses.replace(
         pitch, axis="roll", assessment=assessment, cases=cases, method=method, wall_time=0.0, reused_from="pitch"
     )

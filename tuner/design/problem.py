@@ -44,6 +44,17 @@ class Problem:
         """The scenario set of ``axis``, the nominal first."""
         return list(self.cases[axis]) if axis in self.cases else scenarios(self.rig, axis, self.spec.robustness)
 
+    def same_plants(self, axis: str, other: str) -> bool:
+        """Whether ``axis`` poses ``other``'s problem plant for plant: the same scenarios (but for their axis), the same
+        box and the same uncertainty set (the paper rig's roll and pitch, §3.1), so that a law judged on one is judged
+        on the other (both axes built in this problem)."""
+        mine, theirs = self.cases.get(axis), self.cases.get(other)
+        if mine is None or theirs is None or len(mine) != len(theirs):
+            return False
+        same_cases = all(dataclasses.replace(b, axis=axis) == a for a, b in zip(mine, theirs, strict=True))
+        return (same_cases and dataclasses.replace(self.boxes[other], axis=axis) == self.boxes[axis]
+                and self.uncertainty[axis] == self.uncertainty[other])  # fmt: skip
+
     def box(self, axis: str) -> Box:
         """The uncertainty box of ``axis``."""
         return self.boxes[axis] if axis in self.boxes else box(self.rig, axis, self.spec.robustness)
