@@ -40,7 +40,7 @@ from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from runtime.mpc import MpcGains
 from runtime.robust_ff import RobustFfGains
-from tuner.judge.evaluator import ScenarioBatch, gains_array, plant_step, scenario_batch
+from tuner.judge.evaluator import SERIAL_STEPS, ScenarioBatch, gains_array, plant_step, scenario_batch
 from tuner.judge.linear_law import linear_law
 from tuner.judge.margins import closed_loop
 
@@ -127,23 +127,37 @@ def _respond(
         x0, x1, x2 = x0 + w[0], x1 + w[1], x2 + w[2]
 
 
+@numba.njit(cache=True)
+def _pairs(
+    lo: int, hi: int, gains: FloatArray, phi: FloatArray, gamma: FloatArray, gd: FloatArray, cy: FloatArray, cd: FloatArray,
+    delay: NDArray[np.int64], dist: FloatArray, ts: float, t: FloatArray, band: float, out: FloatArray,
+) -> None:  # fmt: skip
+    """The (candidate, scenario) pairs ``lo .. hi - 1`` (pair p: candidate p // S, scenario p % S) into ``out``."""
+    n_s = phi.shape[0]
+    n = t.shape[0]
+    ys = np.empty(n)
+    us = np.empty(n)
+    for p in range(lo, hi):
+        c = p // n_s
+        s = p % n_s
+        _respond(gains[c], phi[s], gamma[s], gd[s] * dist[s], cy[s], cd[s], delay[s], ts, ys, us)
+        out[c, s, 0] = np.abs(ys).max()
+        out[c, s, 1] = recovery_time(t, ys, band)
+        out[c, s, 2] = np.abs(us).max()
+
+
 @numba.njit(cache=True, parallel=True)
 def _kernel(
     gains: FloatArray, phi: FloatArray, gamma: FloatArray, gd: FloatArray, cy: FloatArray, cd: FloatArray,
     delay: NDArray[np.int64], dist: FloatArray, ts: float, t: FloatArray, band: float, out: FloatArray,
 ) -> None:  # fmt: skip
-    n_c = gains.shape[0]
-    n_s = phi.shape[0]
-    n = t.shape[0]
-    for p in numba.prange(n_c * n_s):
-        c = p // n_s
-        s = p % n_s
-        ys = np.empty(n)
-        us = np.empty(n)
-        _respond(gains[c], phi[s], gamma[s], gd[s] * dist[s], cy[s], cd[s], delay[s], ts, ys, us)
-        out[c, s, 0] = np.abs(ys).max()
-        out[c, s, 1] = recovery_time(t, ys, band)
-        out[c, s, 2] = np.abs(us).max()
+    pairs = gains.shape[0] * phi.shape[0]
+    chunks = min(pairs, _CHUNKS)
+    for j in numba.prange(chunks):
+        _pairs(j * pairs // chunks, (j + 1) * pairs // chunks, gains, phi, gamma, gd, cy, cd, delay, dist, ts, t, band, out)
+
+
+_CHUNKS = 64  # chunks of pairs the threads share out
 
 
 @dataclass(frozen=True)
@@ -244,7 +258,11 @@ def reject_batch(
     t = np.arange(n, dtype=np.float64) * ts
     out = np.empty((gains.shape[0], len(batch), 3))
     g = np.ascontiguousarray(gains, dtype=np.float64)
-    _kernel(g, batch.phi, batch.gamma, np.ascontiguousarray(gd), batch.cy, batch.cd, batch.delay, dist, ts, t, band, out)
+    args = (g, batch.phi, batch.gamma, np.ascontiguousarray(gd), batch.cy, batch.cd, batch.delay, dist, ts, t, band, out)
+    if g.shape[0] * len(batch) * n < SERIAL_STEPS:  # one candidate of a polish: waking numba's threads costs more
+        _pairs(0, g.shape[0] * len(batch), *args)
+    else:
+        _kernel(*args)
     return out
 
 

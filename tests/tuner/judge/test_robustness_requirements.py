@@ -255,3 +255,22 @@ def test_the_rules_caps_are_set_per_axis_in_the_spec_and_never_required() -> Non
     with pytest.raises(InputError) as err:
         spec_from_text(PAPER_TEXT.replace("overshoot_cap = 20.0", "overshoot_cap = -1.0", 1), "bad.toml")
     assert err.value.field == "yaw.overshoot_cap"
+
+
+def test_the_push_kernel_gives_the_same_responses_on_one_thread_and_on_many() -> None:
+    """A batch large enough for the threaded kernel (64 candidates × 66 scenarios) equals the candidates pushed one by
+    one, which run on one thread (below SERIAL_STEPS): every pair computed once, in its place."""
+    from tuner.judge.evaluator import SERIAL_STEPS, scenario_batch
+
+    rig = load_rig("paper")
+    cases = scenarios(rig, "pitch")
+    batch = scenario_batch(cases, TS)
+    gd = np.array([disturbance_gamma(c, TS, batch.phi[i]) for i, c in enumerate(cases)])
+    dist = np.full(len(cases), 0.05 * input_per_torque(rig, "pitch"))
+    kp = np.geomspace(5.0, 60.0, 64)
+    rows = gains_array([PIDGains(k, 2.0 * k, 0.3 * k, 0.02).servo(50.0) for k in kp])
+    assert rows.shape[0] * len(cases) * 501 >= SERIAL_STEPS > len(cases) * 501
+    together = reject_batch(rows, batch, gd, dist, 5.0, math.radians(0.5))
+    alone = np.concatenate([reject_batch(rows[i : i + 1], batch, gd, dist, 5.0, math.radians(0.5)) for i in range(64)])
+    assert np.array_equal(together, alone)
+    assert np.all(np.isfinite(together[..., 0])) and len(np.unique(together[:, 0, 0])) == 64
