@@ -31,6 +31,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks.isa import isa
+
 NEW = Path(__file__).resolve().parent.parent
 DESIGNS = [("pitch", "pid"), ("pitch", "lqr"), ("pitch", "lqr-ff"), ("pitch", "2dof"), ("pitch", "mpc"), ("yaw", "pi")]
 
@@ -47,9 +49,14 @@ run_design_job(load_rig("paper"), load_spec(None), plan, Path(sys.argv[1]), forc
 """The paper's 7 designs as one job (the CLI's --controller takes one family or all), run as `tune design` runs it."""
 
 
+CACHES: dict[Path, Path] = {}
+"""Each tree's numba cache directory (``--old-cache``/``--new-cache``; default ``<tree>/.numba-cache``)."""
+
+
 def tune(tree: Path, args: list[str], out: Path) -> float:
     """Seconds of `tune design ARGS --out OUT --force` run from ``tree`` (``args`` = ["paper"]: :data:`PAPER_JOB`)."""
-    env = {**os.environ, "PYTHONPATH": str(tree), "NUMBA_CACHE_DIR": str(tree / ".numba-cache"), "OPENBLAS_NUM_THREADS": "1"}
+    cache = CACHES.get(tree, tree / ".numba-cache")
+    env = {**os.environ, "PYTHONPATH": str(tree), "NUMBA_CACHE_DIR": str(cache), "OPENBLAS_NUM_THREADS": "1"}
     command = ["-c", PAPER_JOB, str(out)] if args == ["paper"] else ["-m", "tuner", "design", *args, "--out", str(out), "--force"]
     start = time.perf_counter()
     subprocess.run([sys.executable, *command], env=env, cwd=tree, check=False, capture_output=True)
@@ -74,9 +81,13 @@ def load() -> str:
 def compare(name: str, trees: dict[str, Path], args: list[str], runs: int, files: list[str], tmp: Path) -> None:
     times: dict[str, list[float]] = {k: [] for k in trees}
     said = load()
-    for k, tree in trees.items():  # compile each tree's numba cache, untimed (once)
+    for k, tree in trees.items():  # compile each tree's numba cache (once): its first run, said as the cold figure
         if tree not in _WARM:
-            tune(tree, args, tmp / f"{k}-warm")
+            cache = CACHES.get(tree, tree / ".numba-cache")
+            cold = not cache.is_dir() or not any(cache.rglob("*.nbi"))
+            first = tune(tree, args, tmp / f"{k}-warm")
+            print(f"{name}: {k} first run {first:.1f} s ({'cold: an empty numba cache' if cold else 'cache already warm'})",
+                  flush=True)  # fmt: skip
             _WARM.add(tree)
     for i in range(runs):
         for k, tree in trees.items():
@@ -85,7 +96,7 @@ def compare(name: str, trees: dict[str, Path], args: list[str], runs: int, files
     med = {k: statistics.median(v) for k, v in times.items()}
     parts = [f"{k} {med[k]:.1f} s ({', '.join(f'{t:.1f}' for t in v)})" for k, v in times.items()]
     ratio = f"; new/old {med['new'] / med['old']:.2f}" if "old" in med else ""
-    print(f"{name}: {'; '.join(parts)}{ratio}; {said}", flush=True)
+    print(f"{name}: {'; '.join(parts)}{ratio}; {said}; {isa()}, {os.cpu_count()} CPUs", flush=True)
     for f in files:
         print("    " + "; ".join(f"{k} {f}: {quality(tmp / f'{k}-0' / f)}" for k in trees), flush=True)
 
@@ -98,9 +109,14 @@ def main() -> None:
     parser.add_argument("--what", default="design,job,front")
     parser.add_argument("--front", type=int, default=10, help="points per front")
     parser.add_argument("--front-old", action="store_true", help="also time the old tree's front (slow)")
+    parser.add_argument("--old-cache", type=Path, help="the old tree's numba cache directory (default: <old>/.numba-cache)")
+    parser.add_argument("--new-cache", type=Path, help="the new tree's numba cache directory (default: <new>/.numba-cache)")
     args = parser.parse_args()
     new = args.new.resolve()
     trees = {"old": args.old.resolve(), "new": new} if args.old else {"new": new}
+    for key, cache in (("old", args.old_cache), ("new", args.new_cache)):
+        if cache is not None and key in trees:
+            CACHES[trees[key]] = cache.resolve()
     what = args.what.split(",")
     with tempfile.TemporaryDirectory() as tmp_dir:
         tmp = Path(tmp_dir)
