@@ -13,7 +13,8 @@ first so that its numba cache is compiled.
   was before the 2DOF and MPC joined it; :data:`PAPER_JOB`) and the default job (`tune design`, every family);
 - ``front``: ``tune design --front N`` (every axis and family), the new tree only unless ``--front-old``.
 
-Run: ``python benchmarks/design_speed.py --old /tmp/old`` (``--what design,job,front``). One line per figure.
+Run: ``python benchmarks/design_speed.py --old /tmp/old`` (``--what design,job,front``; ``default``: the default job
+alone). One line per figure.
 """
 
 from __future__ import annotations
@@ -36,6 +37,10 @@ from benchmarks.isa import isa
 
 NEW = Path(__file__).resolve().parent.parent
 DESIGNS = [("pitch", "pid"), ("pitch", "lqr"), ("pitch", "lqr-ff"), ("pitch", "2dof"), ("pitch", "mpc"), ("yaw", "pi")]
+
+
+DEFAULT_FILES = ["pitch-robust-ff.json", "roll-robust-ff.json", "yaw-pi.json"]
+"""The default job's recommended files on the paper rig, whose quality each run's line is followed by."""
 
 
 PAPER_JOB = """
@@ -127,7 +132,8 @@ def main() -> None:
                         tmp / f"{axis}-{c}")  # fmt: skip
         if "job" in what:
             compare("7-design job (pid, lqr, lqr-ff, pi)", trees, ["paper"], args.runs, [], tmp / "job7")
-            compare("default job (every family)", trees, [], args.runs, [], tmp / "job")
+        if "job" in what or "default" in what:  # `tune design --out DIR`, what `make run` runs
+            compare("default job (every family)", trees, [], args.runs, DEFAULT_FILES, tmp / "job")
         if "front" in what:
             chosen = trees if args.front_old else {"new": new}
             compare(f"front of {args.front} (every axis and family)", chosen, ["--front", str(args.front)], 1, [], tmp / "front")
