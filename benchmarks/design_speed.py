@@ -74,7 +74,10 @@ def quality(path: Path) -> str:
     if not path.exists():
         return "no file"
     p = json.loads(path.read_text())["predicted"]
-    return f"margin {p['margin']:.4f}, worst settling {p['worst']['settling_time']:.3f} s, {'pass' if p['pass'] else 'FAIL'}"
+    disk = (p.get("margins") or {}).get("worst", {}).get("disk_margin", {}).get("value")
+    extra = f", disk {disk:.3f}" if disk is not None else ""
+    return (f"margin {p['margin']:.4f}, worst settling {p['worst']['settling_time']:.3f} s, peak u {p['worst']['peak_u']:.1f}"
+            f"{extra}, {'pass' if p['pass'] else 'FAIL'}")  # fmt: skip
 
 
 _WARM: set[Path] = set()
