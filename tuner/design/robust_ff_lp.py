@@ -30,8 +30,8 @@ smallest with ``tau >= tau_min`` (:data:`MARGIN`), found by bisection; the table
 solution. The rows are generated lazily: the program starts with the samples up to
 :data:`FIRST_ROWS` and adds every (scenario, sample) that the full response violates, until none
 does (the tail of a settled response rarely binds), so the table meets every row of all
-``n`` samples. It is solved by HiGHS's dual simplex through SciPy (:data:`METHOD`), suited to its few
-columns and many rows.
+``n`` samples. It is solved, as its dual (:func:`_maximise_tau`), by HiGHS's dual simplex through
+SciPy (:data:`METHOD`), suited to its few columns and many rows.
 """
 
 from __future__ import annotations
@@ -68,8 +68,8 @@ but whose responses are not convex combinations of theirs."""
 METHOD = "highs-ds"
 """How the program is solved: HiGHS's dual simplex, through :func:`scipy.optimize.linprog` (61 columns, thousands of
 rows: faster here than its interior-point method and than Clarabel, measured on the paper's pitch). The rows are built
-as matrices here, not through cvxpy, whose canonicalisation of a program of this size took longer than the solve
-(issue 25); a test solves the same program with cvxpy and finds the same margin and table."""
+as matrices here, not through cvxpy, whose canonicalisation added about a fifth to each solve (issue 25); a test
+solves the same program with cvxpy and finds the same margin and table."""
 
 VIOLATION = 1e-7
 """A row is violated when its bound is exceeded by more than this (relative to the bound's scale: band, box)."""
