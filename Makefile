@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml constraints.txt
 	@$(PYTHON) -c 'import sys; sys.exit(0 if sys.version_info >= (3, 11) else "quadtune needs Python 3.11+, found " + sys.version.split()[0])'
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet -c constraints.txt -e .
-	$(BIN)/python -m tuner.warm_cache  # the numba kernels compiled once, here, so that the first command is warm
+	-$(BIN)/python -m tuner.warm_cache  # the numba kernels compiled once, here, so that the first command is warm (a failure only leaves it cold)
 	@touch $(STAMP)
 
 $(TEST_STAMP): $(STAMP)
