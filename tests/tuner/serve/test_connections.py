@@ -9,16 +9,14 @@ Times are judged only from below (no timer fires early); from above a generous b
 from __future__ import annotations
 
 import select
-import signal
 import socket
-import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-from serving import free_port, start_server
+from serving import free_port, start_server, stop_server
 
 HEAD_TIMEOUT = 20.0
 TOTAL = 300
@@ -37,11 +35,7 @@ def port(tmp_path_factory: pytest.TempPathFactory) -> Iterator[int]:
     try:
         yield port
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_server(proc)
 
 
 def half_head(port: int, source: str) -> tuple[socket.socket, float]:

@@ -11,7 +11,6 @@
 from __future__ import annotations
 
 import json
-import signal
 import subprocess
 import sys
 import threading
@@ -21,7 +20,7 @@ from typing import Any
 
 import httpx
 import pytest
-from serving import free_port, start_server, wait_for
+from serving import free_port, start_server, stop_server, wait_for
 
 UPLOADS = 8
 LOG_BYTES = 26 * 10**6
@@ -35,11 +34,7 @@ def server(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[bytes], str, Path]
     try:
         yield proc, f"http://127.0.0.1:{port}", data
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_server(proc)
 
 
 def _form(options: dict[str, Any], *files: tuple[str, str, bytes]) -> list[tuple[str, Any]]:

@@ -9,16 +9,14 @@ from __future__ import annotations
 
 import json
 import re
-import signal
 import socket
-import subprocess
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
 import pytest
-from serving import free_port, start_server, wait_for
+from serving import free_port, start_server, stop_server, wait_for
 
 BOUNDARY = "zzz"
 
@@ -32,11 +30,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path
     try:
         yield f"http://127.0.0.1:{port}", where / "serve.log"
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_server(proc)
 
 
 @pytest.fixture(scope="module")
@@ -198,8 +192,4 @@ def test_a_slow_body_is_cut_off_with_408_and_a_small_form_is_no_upload(tmp_path:
             whole = post(http, "excite", chunked())  # type: ignore[arg-type]  # the slot is free again
             assert whole.status_code == 422 and "--axis" in whole.json()["detail"], whole.text
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_server(proc)

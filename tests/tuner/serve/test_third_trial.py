@@ -7,16 +7,14 @@ from __future__ import annotations
 
 import json
 import select
-import signal
 import socket
-import subprocess
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-from serving import free_port, start_server, wait_for
+from serving import free_port, start_server, stop_server, wait_for
 
 REPO = Path(__file__).parents[3]
 SECURITY = ("x-content-type-options", "x-frame-options", "content-security-policy", "referrer-policy")
@@ -31,11 +29,7 @@ def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path
     try:
         yield f"http://127.0.0.1:{port}", where / "store"
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=60)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_server(proc)
 
 
 @pytest.fixture(scope="module")
