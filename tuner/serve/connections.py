@@ -25,7 +25,10 @@ import json
 from dataclasses import dataclass
 from typing import Any, ClassVar
 
+import h11
 from uvicorn.protocols.http.h11_impl import H11Protocol
+
+from tuner.serve.guard import BODY_RATE
 
 __all__ = ["HEAD_TIMEOUT", "MAX_CONNECTIONS", "MAX_PER_CLIENT", "ConnectionLimits", "protocol"]
 
@@ -63,8 +66,9 @@ class _Table:
         self.held = 0
 
     def oldest_waiting(self, client: str | None = None) -> HeadDeadline | None:
+        """The oldest connection waiting for its head, or for a body that comes slower than :data:`BODY_RATE`."""
         pool = self.waiting if client is None else (c for c in self.by_client.get(client, {}) if c in self.waiting)
-        return next(iter(pool), None)
+        return next((c for c in pool if not c.body_on_pace()), None)
 
 
 class HeadDeadline(H11Protocol):
@@ -79,6 +83,9 @@ class HeadDeadline(H11Protocol):
         self._address = ""
         self._partial = False
         self._counted = False
+        self._body_since: float | None = None  # [s] event-loop time the head of a request with a body came in
+        self._body_seen = 0  # [bytes] received since then
+        self._stuck: asyncio.TimerHandle | None = None
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
@@ -92,14 +99,14 @@ class HeadDeadline(H11Protocol):
             if victim is None:
                 self._shed(503, "Service Unavailable", detail)
                 return
-            victim._shed(503, "Service Unavailable", detail + ": this one was waiting for its request head")
+            victim._shed(503, "Service Unavailable", detail + victim.waiting_for())
         if table.held >= limits.total:
             victim = table.oldest_waiting()
             detail = f"{limits.total} connections at once, the service's limit (tune serve --max-connections)"
             if victim is None:
                 self._shed(503, "Service Unavailable", detail)
                 return
-            victim._shed(503, "Service Unavailable", detail + ": this one was waiting for its request head")
+            victim._shed(503, "Service Unavailable", detail + victim.waiting_for())
         table.by_client.setdefault(self._address, {})[self] = None
         table.held += 1
         self._counted = True
@@ -108,9 +115,46 @@ class HeadDeadline(H11Protocol):
     def data_received(self, data: bytes) -> None:
         if self in self.table.waiting:
             self._partial = True
+        if self._body_since is not None:
+            self._body_seen += len(data)
         super().data_received(data)
-        if self.cycle is not None and not self.cycle.response_complete:  # the head is in: a request runs
+        if self.cycle is None or self.cycle.response_complete or self.transport.is_closing():
+            return
+        if self.conn.their_state is not h11.SEND_BODY:  # the head (and body) is in: a request runs
             self._stop_waiting()
+        elif self._body_since is None:  # the head is in, its body is not: waiting still, now for the body
+            self._cancel_timer()
+            self._body_since, self._body_seen = self.loop.time(), 0
+
+    def body_on_pace(self) -> bool:
+        """Whether this connection is receiving a request body at :data:`BODY_RATE` or faster (False while it waits
+        for a head: a head is sent at once)."""
+        if self._body_since is None:
+            return False
+        return self._body_seen >= (self.loop.time() - self._body_since) * BODY_RATE
+
+    def pause_writing(self) -> None:
+        """The client reads no more of a response: if it has read nothing in ``head_timeout``, the connection is
+        closed (a client that pipelines requests and reads no answers would hold its slot for ever)."""
+        super().pause_writing()
+        if self._stuck is None:
+            self._stuck = self.loop.call_later(self.table.limits.head_timeout, self._unread)
+
+    def resume_writing(self) -> None:
+        super().resume_writing()
+        if self._stuck is not None:
+            self._stuck.cancel()
+            self._stuck = None
+
+    def _unread(self) -> None:
+        self._stuck = None
+        self._forget()
+        self.transport.abort()  # what is buffered will not be read: no answer can be written either
+
+    def waiting_for(self) -> str:
+        if self._body_since is None:
+            return ": this one was waiting for its request head"
+        return f": this one was waiting for its request body (slower than {BODY_RATE} bytes/s)"
 
     def on_response_complete(self) -> None:
         super().on_response_complete()
@@ -134,6 +178,10 @@ class HeadDeadline(H11Protocol):
 
     def _stop_waiting(self) -> None:
         self.table.waiting.pop(self, None)
+        self._body_since = None
+        self._cancel_timer()
+
+    def _cancel_timer(self) -> None:
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
@@ -149,6 +197,9 @@ class HeadDeadline(H11Protocol):
 
     def _forget(self) -> None:
         self._stop_waiting()
+        if self._stuck is not None:
+            self._stuck.cancel()
+            self._stuck = None
         if self._counted:
             self._counted = False
             self.table.held -= 1

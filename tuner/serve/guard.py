@@ -25,12 +25,14 @@ from __future__ import annotations
 import asyncio
 import ipaddress
 import json
+import logging
 import secrets
 import socket
 from collections.abc import Awaitable, Callable, MutableMapping
 from typing import Any
 
 from fastapi import HTTPException, Request
+from starlette.requests import ClientDisconnect
 
 __all__ = [
     "BODY_RATE", "PAGE_CSP", "SECURITY_HEADERS", "SMALL_BODY", "Guard", "allowed_hosts", "check_token",
@@ -146,6 +148,8 @@ class _TooSlow(BaseException):
     """A body that has not arrived in its time (:data:`BODY_RATE`)."""
 
 
+_log = logging.getLogger("quadtune.serve")
+
 ONCE = (b"host", b"origin", b"sec-fetch-site", b"authorization", b"content-length", b"content-type")
 """Headers a request may carry once: with two, the checks here would judge the first and another reader the second."""
 _PRIVATE = [(b"cache-control", b"no-store"), (b"vary", b"Authorization")]
@@ -242,6 +246,10 @@ class Guard:
             self.active.add(me)
         try:
             await self.app(scope, counted, with_headers)
+        except ClientDisconnect:  # the client went away (or was closed to make room) while its body was read: no bug
+            client = scope.get("client") or ("?", 0)
+            _log.info("%s %s: the client %s disconnected before its request body was in", scope["method"],
+                      scope["path"], client[0])  # fmt: skip
         except _TooLarge:
             if not started:
                 await _refuse(send, 413, f"request body over the service's limit of {self.limit} bytes")

@@ -25,6 +25,9 @@ TOTAL = 300
 PER_CLIENT = 100
 RESET = b"(reset)"
 HALF_HEAD = b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\n"  # no blank line: the head never ends
+NO_BODY = (b"POST /api/jobs/design HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: multipart/form-data; boundary=XX\r\n"
+           b"Content-Length: 1000\r\n\r\n")  # a whole head, a small body declared and never sent (the second trial)
+NO_CHUNKS = NO_BODY.replace(b"Content-Length: 1000", b"Transfer-Encoding: chunked")
 
 
 @pytest.fixture(scope="module")
@@ -104,6 +107,28 @@ def test_a_client_over_its_cap_loses_its_oldest_waiting_connections_and_its_real
             assert b"x-content-type-options: nosniff" in reply
         assert health(port, "127.0.0.5") == 200  # the attacker's own address, at its cap: a real request still answers
         assert health(port) == 200
+    finally:
+        for s in held:
+            s.close()
+
+
+def test_connections_withholding_their_body_make_room_for_a_real_request_from_the_same_address(port: int) -> None:
+    held = []
+    for i in range(PER_CLIENT):
+        s = socket.socket()
+        s.bind(("127.0.0.6", 0))
+        s.connect(("127.0.0.1", port))
+        s.sendall(NO_CHUNKS if i % 4 == 0 else NO_BODY)
+        held.append(s)
+    try:
+        assert health(port) == 200  # another address: the server has read the heads before (one event loop, in order)
+        time.sleep(0.5)
+        assert health(port, "127.0.0.6") == 200  # the address at its cap, every connection past its head
+        first = answers(held[:1], within=60.0)
+        assert held[0] in first
+        reply = first[held[0]][0]
+        assert reply == RESET or (reply.startswith(b"HTTP/1.1 503 ") and b"waiting for its request body" in reply), reply
+        assert health(port, "127.0.0.6") == 200
     finally:
         for s in held:
             s.close()
