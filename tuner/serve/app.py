@@ -424,10 +424,30 @@ def _options(text: str) -> dict[str, Any]:
     if not isinstance(opts, dict):
         raise InputError("request", "options", text[:80], "a JSON object of options")
     for name, value in opts.items():
+        _check_utf8(name, value)
         if isinstance(value, _Huge):
             raise InputError("option", f"--{name}", value, f"an integer of at most {sys.get_int_max_str_digits()} digits "
                              "(the option's own range is far smaller)")  # fmt: skip
     return opts
+
+
+def _check_utf8(name: str, value: Any) -> None:
+    """A 422 naming option ``name`` if any text in ``value`` (or a key or text anywhere inside it) is no UTF-8 (a lone
+    surrogate, ``"\\ud800"`` in JSON): the job would be stored and then break every listing of the jobs. (A name that is
+    no UTF-8 is no option's: the commands' check of the names refuses it.)"""
+    todo = [value]
+    while todo:
+        item = todo.pop()
+        if isinstance(item, dict):
+            todo += [*item.keys(), *item.values()]
+        elif isinstance(item, list):
+            todo += item
+        elif isinstance(item, str):
+            try:
+                item.encode("utf-8")
+            except UnicodeEncodeError:
+                expected = "text of valid UTF-8 (no lone surrogate such as \\ud800)"
+                raise InputError("option", f"--{name}", value, expected) from None
 
 
 def _flag(name: str, text: str) -> bool:

@@ -84,6 +84,29 @@ def test_a_lone_surrogate_in_an_option_name_is_a_422(http: httpx.Client) -> None
     assert line.startswith("option: --\\ud800 = 'x': expected one of the options a tune excite job takes: --rig, "), line
 
 
+@pytest.mark.parametrize(
+    ("options", "shown"),
+    [
+        ('{"axis":"pitch","write":"\\ud800.toml"}', "--write = '\\ud800.toml'"),
+        ('{"axis":"pitch","input":"\\ud800"}', "--input = '\\ud800'"),
+        ('{"axis":"pitch","output":"x\\udfff"}', "--output = 'x\\udfff'"),
+        ('{"axis":"pitch","write":["a", {"\\udc00": 1}]}', "--write = ['a', {'\\udc00': 1}]"),
+    ],
+)
+def test_a_lone_surrogate_in_an_option_value_is_a_422_and_the_job_list_still_answers(
+    http: httpx.Client, tmp_path: Path, options: str, shown: str
+) -> None:
+    log = tmp_path / "run.csv"
+    log.write_text("t,u_pitch,pitch\n" + "".join(f"{k / 100:.2f},0,0\n" for k in range(500)))
+    before = jobs(http)
+    reply = submit(http, "identify", options, log=log)
+    assert reply.status_code == 422, reply.text
+    assert reply.json()["detail"].startswith(f"option: {shown}: expected text of valid UTF-8"), reply.json()
+    assert jobs(http) == before
+    assert http.get("/api/jobs").status_code == 200
+    assert http.get("/api/jobs", params={"state": "queued"}).status_code == 200
+
+
 def test_a_500_carries_the_security_headers_of_every_response(http: httpx.Client, served: tuple[str, Path]) -> None:
     reply = submit(http, "excite", '{"axis":"yaw","duration":1}')
     assert reply.status_code in (200, 201), reply.text
