@@ -164,6 +164,8 @@ def create_app(settings: Settings) -> FastAPI:
         """A bug's 500: one line, the traceback on the server's stderr, and the headers of every response (Starlette
         sends it from outside the Guard); uvicorn closes the connection after it, which ``Connection: close`` says."""
         headers = {k.decode(): v.decode() for k, v in SECURITY_HEADERS} | {"Connection": "close"}
+        if request.url.path.startswith("/api/") or request.url.path == "/metrics":  # as the Guard marks a 200 there
+            headers |= {"Cache-Control": "no-store", "Vary": "Authorization"}
         return JSONResponse({"detail": "internal error of the service (its traceback is on the server's stderr)"},
                             status_code=500, headers=headers)  # fmt: skip
 

@@ -123,6 +123,7 @@ def test_a_500_carries_the_security_headers_of_every_response(http: httpx.Client
     assert broken.json() == {"detail": "internal error of the service (its traceback is on the server's stderr)"}
     for header in SECURITY:
         assert header in broken.headers, (header, broken.headers)
+    assert broken.headers["cache-control"] == "no-store" and broken.headers["vary"] == "Authorization"  # the second trial's 3
     assert json.loads(http.get(f"/api/jobs/{job['id']}").text)["state"] == "done"
 
 
