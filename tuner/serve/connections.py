@@ -16,6 +16,10 @@ descriptors (``accept()`` fails with EMFILE, the dask nanny cannot read /proc, /
   (or an idle kept-alive connection, which a client re-opens). Only when every connection is busy with a request is
   the new one refused, with a 503. Either way a cap costs a descriptor for the time of one write, and /api/health
   keeps answering, even from the attacker's own address.
+- **Bodies and answers**: a connection past its head whose body has come slower than
+  :data:`~tuner.serve.guard.BODY_RATE` since the head counts as waiting too (in its place in the order), so bodies
+  declared and never sent cannot hold a cap; a connection whose client has read none of a response for
+  ``head_timeout`` (uvicorn's transport paused writing, and has not resumed) is aborted.
 """
 
 from __future__ import annotations

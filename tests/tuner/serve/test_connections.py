@@ -134,6 +134,28 @@ def test_connections_withholding_their_body_make_room_for_a_real_request_from_th
             s.close()
 
 
+def test_connections_that_pipeline_requests_and_read_no_answers_are_closed(port: int) -> None:
+    held = []
+    for _ in range(PER_CLIENT):
+        s = socket.socket()
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
+        s.bind(("127.0.0.7", 0))
+        s.connect(("127.0.0.1", port))
+        s.sendall(b"GET /openapi.json HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n" * 300)  # some MB of answers, never read
+        held.append(s)
+    try:
+        assert health(port, "127.0.0.7") == 503  # the cap held: every connection busy writing (the second trial)
+        deadline = time.monotonic() + HEAD_TIMEOUT * 4
+        while health(port, "127.0.0.7") != 200:  # 503 while the address's cap is held by connections busy writing
+            assert time.monotonic() < deadline, "the unread connections still hold the address's cap"
+            time.sleep(1.0)
+        stuck = [s for s in held if select.select([s], [], [], 0)[0] == []]  # the server closes: each becomes readable
+        assert len(stuck) < PER_CLIENT
+    finally:
+        for s in held:
+            s.close()
+
+
 def test_half_heads_are_closed_by_the_head_deadline_and_health_answers_meanwhile(port: int) -> None:
     sources = ("127.0.0.2", "127.0.0.3", "127.0.0.4")
     opened = dict(half_head(port, source) for source in sources for _ in range(PER_CLIENT))  # the total cap reached
