@@ -95,7 +95,7 @@ BAD = [
         "models.yaw.identified.num",
     ),
     ("malformed spec", lambda p: _spec(p, "[yaw]", "[yaw"), "bad.toml", "(syntax)"),
-    ("missing spec field", lambda p: _spec(p, "horizon = 5.0               #", "#"), "bad.toml", "pitch.horizon"),
+    ("spec time in ms", lambda p: _spec(p, "settling_time = 2.0 ", "settling_time = 800 "), "bad.toml", "pitch.settling_time"),
     ("unknown rig name", lambda p: ["evaluate", GOOD_GAINS, "--rig", "nonesuch"], "option", "rig"),
 ]
 

@@ -33,6 +33,12 @@ steady_state_error = 0.5
 u_max = 50.0
 step = 0.17453292519943295
 horizon = 5.0
+command_noise = inf
+gain_margin_db = 0.0
+phase_margin_deg = 0.0
+delay_margin_ms = 0.0
+disk_margin = 0.0
+disturbance_torque = 0.0
 
 [robustness]
 models = ["identified"]

@@ -118,8 +118,11 @@ def test_a_spec_sets_command_noise_or_leaves_it_unrequired() -> None:
 
     assert load_spec().requirements("pitch").command_noise == 2.5
     text = (REPO / "tuner" / "specs" / "paper.toml").read_text()
+    # a spec that leaves it out takes the paper spec's (issue 23: a spec file states what it changes); inf is none
     without = "\n".join(line for line in text.splitlines() if not line.startswith("command_noise"))
-    assert math.isinf(spec_from_text(without, "old").requirements("pitch").command_noise)
+    assert spec_from_text(without, "old").requirements("pitch").command_noise == 2.5
+    unrequired = text.replace("command_noise = 2.5 ", "command_noise = inf ", 1)
+    assert math.isinf(spec_from_text(unrequired, "off").requirements("pitch").command_noise)
     with pytest.raises(InputError) as err:
         spec_from_text(text.replace("command_noise = 2.5\n", "command_noise = -1.0\n", 1), "bad.toml")
     assert "command_noise" in str(err.value) and "positive" in str(err.value)

@@ -177,7 +177,7 @@ def tune(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.parametrize(
     ("args", "says"),
     [
-        (["missing.json"], "missing.json: no such file or directory: expected a readable gain file (JSON)"),
+        (["missing.json"], "missing.json: expected an existing gain file, directory or list of gain files (*.txt)"),
         (["{other}"], "sample_time = 0.02: expected the rig's sample time 0.01 s"),
         (["{good}", "--spread", "-0.1"], "option: --spread = -0.1"),
         (["{good}", "--spread", "wide"], "option: --spread = 'wide'"),
