@@ -27,8 +27,12 @@ import numpy as np
 from plant.errors import InputError, finite, shown
 from runtime.mpc import MpcGains
 from runtime.mpc_model import MpcModel, MpcTuning, validated
+from runtime.robust_ff import RobustFfGains
 
-__all__ = ["KEYS", "MODEL_KEYS", "UNITS", "law_mpc", "model_of", "model_record", "mpc_record", "validated_mpc"]
+__all__ = [
+    "KEYS", "MODEL_KEYS", "UNITS", "checked_law", "law_mpc", "model_of", "model_record", "mpc_record", "validated_model",
+    "validated_mpc", "validated_numbers",
+]  # fmt: skip
 
 WEIGHTS = ("q_y", "q_v", "r_u", "r_du")
 NOISE = ("sigma_y", "sigma_ydot", "sigma_u", "sigma_d")
@@ -72,18 +76,36 @@ def validated_mpc(raw: dict[str, Any], axis: str, sample_time: float, u_max: flo
     """Validate an ``mpc`` gains block (every number a float, the horizon an int). Raises :class:`InputError`."""
     if axis == "yaw":
         raise InputError(source, "axis", axis, "pitch or roll for an mpc gain file (MPC on the yaw rate is not supported yet)")
+    validated_numbers(raw, KEYS, (*WEIGHTS, "horizon", *NOISE), "mpc", source)
+    model = validated_model(raw.get("model"), "prediction", source)
+    horizon = raw["horizon"]
+    if isinstance(horizon, float) and horizon.is_integer():
+        horizon = int(horizon)
+    gains = MpcGains(model, _tuning(raw, horizon), u_max)
+    checked_law(gains, sample_time, source)
+    return mpc_record(gains)
+
+
+def validated_numbers(raw: dict[str, Any], keys: tuple[str, ...], numbers: tuple[str, ...], family: str, source: str) -> None:
+    """No key of ``raw`` outside ``keys``, and each of ``numbers`` present and finite, else an InputError naming it."""
     for key in raw:
-        if key not in KEYS:
-            raise InputError(source, f"gains.{key}", raw[key], f"only {', '.join(KEYS)} for mpc")
-    for key in (*WEIGHTS, "horizon", *NOISE):
+        if key not in keys:
+            raise InputError(source, f"gains.{key}", raw[key], f"only {', '.join(keys)} for {family}")
+    for key in numbers:
         if key not in raw:
-            raise InputError(source, f"gains.{key}", None, f"a value for {key} (mpc needs {', '.join(KEYS[:-1])})")
+            raise InputError(source, f"gains.{key}", None, f"a value for {key} ({family} needs {', '.join(keys[:-1])})")
         if not finite(raw[key]):
             raise InputError(source, f"gains.{key}", shown(raw[key]), "a finite number")
-    model = raw.get("model")
+
+
+def validated_model(model: Any, role: str, source: str) -> MpcModel:
+    """The ``gains.model`` block as a :class:`MpcModel` (its delay is checked by the law), else an InputError naming the field.
+
+    ``role`` says what the model is for in the message ("prediction", "nominal").
+    """
     if not isinstance(model, dict):
         raise InputError(
-            source, "gains.model", shown(model), "an object with the prediction model (phi, gamma, cy, cd, delay, sample_time)"
+            source, "gains.model", shown(model), f"an object with the {role} model (phi, gamma, cy, cd, delay, sample_time)"
         )
     for key in model:
         if key not in MODEL_KEYS:
@@ -92,20 +114,20 @@ def validated_mpc(raw: dict[str, Any], axis: str, sample_time: float, u_max: flo
     gamma, cy, cd = (_vector(model.get(k), source, f"gains.model.{k}") for k in ("gamma", "cy", "cd"))
     if not finite(model.get("sample_time")):
         raise InputError(source, "gains.model.sample_time", shown(model.get("sample_time")), "a finite sample time [s]")
-    horizon = raw["horizon"]
-    if isinstance(horizon, float) and horizon.is_integer():
-        horizon = int(horizon)
     delay: Any = model.get("delay")  # checked by the law's own validation
-    gains = MpcGains(MpcModel(phi, gamma, cy, cd, delay, float(model["sample_time"])), _tuning(raw, horizon), u_max)
+    return MpcModel(phi, gamma, cy, cd, delay, float(model["sample_time"]))
+
+
+def checked_law(gains: MpcGains | RobustFfGains, sample_time: float, source: str) -> None:
+    """The law constructor's own checks on ``gains`` (and that its Riccati and Kalman solutions exist), as ``gains.`` fields."""
     try:
-        validated(gains.model, gains.tuning, u_max, sample_time, source)
-        gains.matrices(sample_time, source)  # the Riccati and Kalman solutions exist
+        validated(gains.model, gains.tuning, gains.u_max, sample_time, source)
+        gains.matrices(sample_time, source)
     except InputError as exc:
         if exc.field == "u_max":
             raise
         field = "gains" if exc.field == "tuning" else "gains." + exc.field.removeprefix("tuning.")
         raise InputError(source, field, exc.value, exc.expected) from None
-    return mpc_record(gains)
 
 
 def model_record(m: MpcModel) -> dict[str, Any]:

@@ -18,10 +18,10 @@ from __future__ import annotations
 
 from typing import Any
 
-from plant.errors import InputError, finite, shown
-from runtime.mpc_model import MpcModel, MpcTuning, validated
+from plant.errors import InputError
+from runtime.mpc_model import MpcTuning
 from runtime.robust_ff import MAX_LENGTH, RobustFfGains, validated_table
-from tuner.gainfile_mpc import MODEL_KEYS, NOISE, WEIGHTS, _matrix, _vector, model_of, model_record
+from tuner.gainfile_mpc import NOISE, WEIGHTS, checked_law, model_of, model_record, validated_model, validated_numbers
 
 __all__ = ["KEYS", "UNITS", "law_robust_ff", "robust_ff_record", "validated_robust_ff"]
 
@@ -43,37 +43,11 @@ def validated_robust_ff(raw: dict[str, Any], axis: str, sample_time: float, u_ma
     """Validate a ``robust-ff`` gains block. Raises :class:`InputError` naming the field."""
     if axis == "yaw":
         raise InputError(source, "axis", axis, "pitch or roll for a robust-ff gain file (its feedback is not supported on yaw)")
-    for key in raw:
-        if key not in KEYS:
-            raise InputError(source, f"gains.{key}", raw[key], f"only {', '.join(KEYS)} for robust-ff")
-    for key in (*WEIGHTS, *NOISE):
-        if key not in raw:
-            raise InputError(source, f"gains.{key}", None, f"a value for {key} (robust-ff needs {', '.join(KEYS[:-1])})")
-        if not finite(raw[key]):
-            raise InputError(source, f"gains.{key}", shown(raw[key]), "a finite number")
+    validated_numbers(raw, KEYS, (*WEIGHTS, *NOISE), "robust-ff", source)
     table = validated_table(raw.get("feedforward"), source, "gains.feedforward")
-    model = raw.get("model")
-    if not isinstance(model, dict):
-        raise InputError(
-            source, "gains.model", shown(model), "an object with the nominal model (phi, gamma, cy, cd, delay, sample_time)"
-        )
-    for key in model:
-        if key not in MODEL_KEYS:
-            raise InputError(source, f"gains.model.{key}", model[key], f"only {', '.join(MODEL_KEYS)}")
-    phi = _matrix(model.get("phi"), source, "gains.model.phi")
-    gamma, cy, cd = (_vector(model.get(k), source, f"gains.model.{k}") for k in ("gamma", "cy", "cd"))
-    if not finite(model.get("sample_time")):
-        raise InputError(source, "gains.model.sample_time", shown(model.get("sample_time")), "a finite sample time [s]")
-    delay: Any = model.get("delay")  # checked by the law's own validation
-    gains = RobustFfGains(MpcModel(phi, gamma, cy, cd, delay, float(model["sample_time"])), _tuning(raw), u_max, table)
-    try:
-        validated(gains.model, gains.tuning, u_max, sample_time, source)
-        gains.matrices(sample_time, source)  # the Riccati and Kalman solutions exist
-    except InputError as exc:
-        if exc.field == "u_max":
-            raise
-        field = "gains" if exc.field == "tuning" else "gains." + exc.field.removeprefix("tuning.")
-        raise InputError(source, field, exc.value, exc.expected) from None
+    model = validated_model(raw.get("model"), "nominal", source)
+    gains = RobustFfGains(model, _tuning(raw), u_max, table)
+    checked_law(gains, sample_time, source)
     return robust_ff_record(gains)
 
 
