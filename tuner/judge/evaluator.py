@@ -34,7 +34,7 @@ from plant.uncertainty import Scenario
 from runtime.laws import ServoGains, servo_step
 from runtime.model_following import ModelFollowingGains
 from tuner.judge.feedforward import constant_profile, law_profiles
-from tuner.judge.lanes import blocks, lane_blocks
+from tuner.judge.lanes import Pairs, blocks, lane_blocks
 from tuner.judge.metrics import crossing_at, final_window_start, settling_after
 
 __all__ = ["SERIAL_STEPS", "Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
@@ -122,26 +122,7 @@ def gains_array(gains: Sequence[ServoGains | ModelFollowingGains]) -> NDArray[np
 
 
 @numba.njit(cache=True)
-def _pairs(
-    lo: int,
-    hi: int,
-    gains: NDArray[np.float64],
-    profiles: NDArray[np.float64],
-    phi: NDArray[np.float64],
-    gamma: NDArray[np.float64],
-    cy: NDArray[np.float64],
-    cd: NDArray[np.float64],
-    delay: NDArray[np.int64],
-    r: NDArray[np.float64],
-    ts: float,
-    t: NDArray[np.float64],
-    band: float,
-    guard: float,
-    metrics: NDArray[np.float64],
-    y_out: NDArray[np.float64],
-    u_out: NDArray[np.float64],
-    store: bool,
-) -> None:
+def _pairs(lo: int, hi: int, pairs: Pairs) -> None:
     """Simulate and score the pairs ``lo..hi-1`` (pair p = candidate p // S, scenario p % S), metrics fused into the loop.
 
     The scalar reference of :func:`tuner.judge.lanes.lane_blocks`, which :func:`evaluate` runs (tests/tuner/judge/test_lanes.py).
@@ -152,6 +133,7 @@ def _pairs(
     and after it, the last turning point beyond the guard band, and the final window (summed
     backwards at the end, in the reference's order). The delay line is a shift register.
     """
+    gains, profiles, phi, gamma, cy, cd, delay, r, ts, t, band, guard, metrics, y_out, u_out, store = pairs
     n_s = phi.shape[0]
     n = t.shape[0]
     k0 = final_window_start(t)
@@ -250,31 +232,11 @@ def _pairs(
 
 
 @numba.njit(cache=True, parallel=True)
-def _kernel_parallel(
-    gains: NDArray[np.float64],
-    profiles: NDArray[np.float64],
-    phi: NDArray[np.float64],
-    gamma: NDArray[np.float64],
-    cy: NDArray[np.float64],
-    cd: NDArray[np.float64],
-    delay: NDArray[np.int64],
-    r: NDArray[np.float64],
-    ts: float,
-    t: NDArray[np.float64],
-    band: float,
-    guard: float,
-    metrics: NDArray[np.float64],
-    y_out: NDArray[np.float64],
-    u_out: NDArray[np.float64],
-    store: bool,
-) -> None:
-    n_blocks = gains.shape[0] * blocks(phi.shape[0])
+def _kernel_parallel(pairs: Pairs) -> None:
+    n_blocks = pairs.gains.shape[0] * blocks(pairs.phi.shape[0])
     chunks = min(n_blocks, _CHUNKS)
     for j in numba.prange(chunks):
-        lane_blocks(
-            j * n_blocks // chunks, (j + 1) * n_blocks // chunks, gains, profiles, phi, gamma, cy, cd, delay, r, ts, t,
-            band, guard, metrics, y_out, u_out, store,
-        )  # fmt: skip
+        lane_blocks(j * n_blocks // chunks, (j + 1) * n_blocks // chunks, pairs)
 
 
 _CHUNKS = 64  # chunks of lane blocks the threads share out
@@ -339,26 +301,12 @@ def evaluate(
     shape = (g.shape[0], s, n) if trajectories else (1, 1, 1)
     y = np.empty(shape)
     u = np.empty(shape)
-    args = (
-        g,
-        prof,
-        scenarios.phi,
-        scenarios.gamma,
-        scenarios.cy,
-        scenarios.cd,
-        scenarios.delay,
-        r,
-        ts,
-        t,
-        band,
-        guard,
-        metrics,
-        y,
-        u,
-        trajectories,
-    )
+    pairs = Pairs(
+        g, prof, scenarios.phi, scenarios.gamma, scenarios.cy, scenarios.cd, scenarios.delay, r, ts, t, band, guard,
+        metrics, y, u, trajectories,
+    )  # fmt: skip
     if g.shape[0] * s * n < SERIAL_STEPS:
-        lane_blocks(0, g.shape[0] * blocks(s), *args)
+        lane_blocks(0, g.shape[0] * blocks(s), pairs)
     else:
-        _kernel_parallel(*args)
+        _kernel_parallel(pairs)
     return Evaluation(metrics, t, y if trajectories else None, u if trajectories else None)

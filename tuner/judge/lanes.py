@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from typing import cast
+from typing import NamedTuple, cast
 
 import numba
 import numpy as np
@@ -38,7 +38,7 @@ from numpy.typing import NDArray
 
 from tuner.judge.metrics import crossing_at, final_window_start, settling_after
 
-__all__ = ["LANES", "blocks", "lane_blocks", "servo_lane"]
+__all__ = ["LANES", "Pairs", "blocks", "lane_blocks", "servo_lane"]
 
 LANES = 16
 """Scenarios run in lock step: two AVX-512 vectors of eight doubles (8 and 32 were slower here)."""
@@ -104,31 +104,42 @@ def servo_lane(
     return u, demand, integral, derivative
 
 
+class Pairs(NamedTuple):
+    """The (candidate, scenario) pairs of one evaluator call, as every kernel takes them, and where their results go.
+
+    Pair (c, s) is candidate c of ``gains`` (C, 6) ``[kr, ky, ki, kd, tf, u_max]`` with its unit-step reference
+    profile ``profiles[c]`` (or ``profiles[0]`` for all: (C or 1, N', 3), :mod:`tuner.judge.feedforward`) on
+    scenario s of the packed batch (``phi`` (S, 3, 3), ``gamma``, ``cy``, ``cd`` (S, 3), ``delay`` (S,) [samples])
+    with a step of ``r[s]`` [rad] (yaw [rad/s]); ``ts`` the sample time [s], ``t`` (N,) the sample times [s],
+    ``band`` the settling band and ``guard`` its guard (1: none), fractions of r. Results: ``metrics`` (C, S, 5),
+    and if ``store`` the output ``y_out`` and demand ``u_out`` (C, S, N).
+    """
+
+    gains: NDArray[np.float64]
+    profiles: NDArray[np.float64]
+    phi: NDArray[np.float64]
+    gamma: NDArray[np.float64]
+    cy: NDArray[np.float64]
+    cd: NDArray[np.float64]
+    delay: NDArray[np.int64]
+    r: NDArray[np.float64]
+    ts: float
+    t: NDArray[np.float64]
+    band: float
+    guard: float
+    metrics: NDArray[np.float64]
+    y_out: NDArray[np.float64]
+    u_out: NDArray[np.float64]
+    store: bool
+
+
 @numba.njit(cache=True, error_model="numpy")
-def lane_blocks(
-    lo: int,
-    hi: int,
-    gains: NDArray[np.float64],
-    profiles: NDArray[np.float64],
-    phi: NDArray[np.float64],
-    gamma: NDArray[np.float64],
-    cy: NDArray[np.float64],
-    cd: NDArray[np.float64],
-    delay: NDArray[np.int64],
-    r: NDArray[np.float64],
-    ts: float,
-    t: NDArray[np.float64],
-    band: float,
-    guard: float,
-    metrics: NDArray[np.float64],
-    y_out: NDArray[np.float64],
-    u_out: NDArray[np.float64],
-    store: bool,
-) -> None:
+def lane_blocks(lo: int, hi: int, pairs: Pairs) -> None:
     """Simulate and score the blocks ``lo..hi-1``: block b is candidate b // B, scenarios LANES (b % B) on (B: :func:`blocks`).
 
-    The arguments are those of :func:`tuner.judge.evaluator._pairs`; the results are bit for bit its.
+    The pairs are those of :func:`tuner.judge.evaluator._pairs`; the results are bit for bit its.
     """
+    gains, profiles, phi, gamma, cy, cd, delay, r, ts, t, band, guard, metrics, y_out, u_out, store = pairs
     n_s = phi.shape[0]
     per_candidate = blocks(n_s)
     n = t.shape[0]

@@ -112,8 +112,9 @@ def test_lane_kernel_equals_the_scalar_kernel(guard: float, shared_profile: bool
         y = np.full((gains.shape[0], len(cases), n), -7.0)
         u = np.full((gains.shape[0], len(cases), n), -7.0)
         kernel(
-            0, count, gains, prof, batch.phi, batch.gamma, batch.cy, batch.cd, batch.delay, r, ts, t,
-            req.settling_band, guard, metrics, y, u, True,
+            0, count,
+            lanes.Pairs(gains, prof, batch.phi, batch.gamma, batch.cy, batch.cd, batch.delay, r, ts, t,
+                        req.settling_band, guard, metrics, y, u, True),
         )  # fmt: skip
         results.append((metrics, y, u))
     (m0, y0, u0), (m1, y1, u1) = results
