@@ -37,7 +37,9 @@ from tuner.judge.feedforward import constant_profile, law_profiles
 from tuner.judge.lanes import Pairs, blocks, lane_blocks
 from tuner.judge.metrics import crossing_at, final_window_start, settling_after
 
-__all__ = ["SERIAL_STEPS", "Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch"]
+__all__ = [
+    "SERIAL_STEPS", "Evaluation", "ScenarioBatch", "evaluate", "gains_array", "plant_step", "scenario_batch", "step_arrays",
+]  # fmt: skip
 
 _servo = numba.njit(inline="always")(servo_step)
 _NX = 3  # states: up to a second-order plant plus the actuator
@@ -248,6 +250,24 @@ scenarios under load, against 0.5 ms on one thread: docs/benchmarks.md); a desig
 hundreds of times with one candidate."""
 
 
+def step_arrays(
+    candidates: int, scenarios: ScenarioBatch, reference: ArrayLike, horizon: float, trajectories: bool
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """What a kernel of a step from rest reads and fills: ``(t, r, metrics, y, u)``.
+
+    ``t`` (N,) the sample times [s], ``round(horizon / Ts) + 1`` of them from 0; ``r`` (S,) the step of each
+    scenario (``reference`` broadcast); ``metrics`` (C, S, 5) and the trajectories ``y``, ``u`` (C, S, N),
+    (1, 1, 1) placeholders unless ``trajectories``, all uninitialised.
+    """
+    ts = scenarios.sample_time
+    n = round(horizon / ts) + 1
+    t = np.arange(n, dtype=np.float64) * ts
+    s = len(scenarios)
+    r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
+    shape = (candidates, s, n) if trajectories else (1, 1, 1)
+    return t, r, np.empty((candidates, s, 5)), np.empty(shape), np.empty(shape)
+
+
 def evaluate(
     gains: NDArray[np.float64] | Sequence[ServoGains | ModelFollowingGains],
     scenarios: ScenarioBatch | Sequence[Scenario],
@@ -292,15 +312,10 @@ def evaluate(
     if prof.shape[0] not in (1, g.shape[0]) or prof.shape[1] < n or prof.shape[2] != 3:
         raise ValueError(f"profiles of shape {prof.shape} for {g.shape[0]} candidates and {n} samples")
     prof = np.ascontiguousarray(prof, dtype=np.float64)
-    t = np.arange(n, dtype=np.float64) * ts
     s = len(scenarios)
-    r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
+    t, r, metrics, y, u = step_arrays(g.shape[0], scenarios, reference, horizon, trajectories)
     if np.any(r == 0.0):
         raise ValueError("reference must be non-zero")  # the lanes divide without a check (numba's numpy error model)
-    metrics = np.empty((g.shape[0], s, 5))
-    shape = (g.shape[0], s, n) if trajectories else (1, 1, 1)
-    y = np.empty(shape)
-    u = np.empty(shape)
     pairs = Pairs(
         g, prof, scenarios.phi, scenarios.gamma, scenarios.cy, scenarios.cd, scenarios.delay, r, ts, t, band, guard,
         metrics, y, u, trajectories,

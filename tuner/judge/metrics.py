@@ -25,6 +25,7 @@ __all__ = [
     "final_window_start",
     "guarded_settling",
     "metrics_into",
+    "scored_into",
     "settling_after",
     "step_metrics",
     "step_metrics_batch",
@@ -156,6 +157,17 @@ def metrics_into(
     for k in range(u.shape[0]):
         peak_u = max(peak_u, abs(u[k]))
     out[4] = peak_u
+
+
+@numba.njit(cache=True)
+def scored_into(
+    t: NDArray[np.float64], y: NDArray[np.float64], u: NDArray[np.float64], r: float, band: float, guard: float,
+    out: NDArray[np.float64],
+) -> None:  # fmt: skip
+    """:func:`metrics_into`, the settling time judged by :func:`guarded_settling` when ``guard < 1`` (the search's)."""
+    metrics_into(t, y, u, r, band, out)
+    if guard < 1.0:
+        out[1] = guarded_settling(t, y, r, band, guard)
 
 
 @numba.njit(cache=True, parallel=True)

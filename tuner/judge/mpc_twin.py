@@ -21,8 +21,8 @@ from numpy.typing import ArrayLike, NDArray
 from plant.rig import MAX_DELAY, Rig
 from plant.uncertainty import nominal_scenario
 from runtime.mpc_model import MpcMatrices, MpcModel
-from tuner.judge.evaluator import Evaluation, ScenarioBatch, plant_step
-from tuner.judge.metrics import guarded_settling, metrics_into
+from tuner.judge.evaluator import Evaluation, ScenarioBatch, plant_step, step_arrays
+from tuner.judge.metrics import scored_into
 from tuner.judge.mpc_qp import box_qp
 
 __all__ = ["MpcBatch", "MpcEvaluation", "evaluate_mpc", "pack", "prediction_model"]
@@ -183,9 +183,7 @@ def _kernel(
                 past[i] = past[i - 1]
             past[0] = u
             x0, x1, x2 = plant_step(fp, gp, ring, k, dl, u, x0, x1, x2)
-        metrics_into(t, ys, us, ref, band, metrics[c, s])
-        if guard < 1.0:
-            metrics[c, s, 1] = guarded_settling(t, ys, ref, band, guard)
+        scored_into(t, ys, us, ref, band, guard, metrics[c, s])
         constrained[c, s] = n_con
         iterations[c, s] = n_it
         failures[c, s] = n_fail
@@ -210,16 +208,8 @@ def evaluate_mpc(
     simulated time [s], not the MPC's.
     """
     b = designs if isinstance(designs, MpcBatch) else pack(designs)
-    ts = scenarios.sample_time
-    n = round(horizon / ts) + 1
-    t = np.arange(n, dtype=np.float64) * ts
-    s = len(scenarios)
-    c = len(b)
-    r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
-    metrics = np.empty((c, s, 5))
-    shape = (c, s, n) if trajectories else (1, 1, 1)
-    y = np.empty(shape)
-    u = np.empty(shape)
+    c, s = len(b), len(scenarios)
+    t, r, metrics, y, u = step_arrays(c, scenarios, reference, horizon, trajectories)
     constrained = np.zeros((c, s), dtype=np.int64)
     iterations = np.zeros((c, s), dtype=np.int64)
     failures = np.zeros((c, s), dtype=np.int64)

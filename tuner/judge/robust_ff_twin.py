@@ -20,8 +20,8 @@ from numpy.typing import ArrayLike, NDArray
 from plant.rig import MAX_DELAY
 from runtime.mpc_model import MpcMatrices
 from runtime.robust_ff import RobustFfGains, fir_taps, robust_ff_step
-from tuner.judge.evaluator import Evaluation, ScenarioBatch, plant_step
-from tuner.judge.metrics import guarded_settling, metrics_into
+from tuner.judge.evaluator import Evaluation, ScenarioBatch, plant_step, step_arrays
+from tuner.judge.metrics import scored_into
 
 __all__ = ["RobustFfBatch", "evaluate_robust_ff", "pack"]
 
@@ -117,9 +117,7 @@ def _kernel(
             us[i] = demand
             cs[i] = u
             x0, x1, x2 = plant_step(phi[s], gamma[s], ring, i, delay[s], u, x0, x1, x2)
-        metrics_into(t, ys, us, r[s], band, metrics[c, s])
-        if guard < 1.0:
-            metrics[c, s, 1] = guarded_settling(t, ys, r[s], band, guard)
+        scored_into(t, ys, us, r[s], band, guard, metrics[c, s])
         if store:
             y_out[c, s, :] = ys
             u_out[c, s, :] = us
@@ -148,17 +146,8 @@ def evaluate_robust_ff(
     As :func:`tuner.judge.evaluator.evaluate` (same arguments, same metrics).
     """
     b = laws if isinstance(laws, RobustFfBatch) else packed(laws, scenarios.sample_time)
-    ts = scenarios.sample_time
-    n = round(horizon / ts) + 1
-    t = np.arange(n, dtype=np.float64) * ts
-    s = len(scenarios)
-    c = len(b)
-    r = np.broadcast_to(np.asarray(reference, dtype=np.float64), (s,)).copy()
-    metrics = np.empty((c, s, 5))
-    shape = (c, s, n) if trajectories else (1, 1, 1)
-    y = np.empty(shape)
-    u = np.empty(shape)
-    cmd = np.empty(shape)
+    t, r, metrics, y, u = step_arrays(len(b), scenarios, reference, horizon, trajectories)
+    cmd = np.empty(y.shape)
     _kernel(
         b.k, b.gain, b.az, b.bz, b.cz, b.phi, b.gamma, b.taps, b.u_max, b.delay,
         scenarios.phi, scenarios.gamma, scenarios.cy, scenarios.cd, scenarios.delay, r, t, band, guard,
