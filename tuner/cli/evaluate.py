@@ -33,8 +33,9 @@ def command(
 
     Every file is judged afresh, whatever its "predicted" block says; one
     edited since tune design judged it (its digest differs) is said so on
-    stderr. Exit 0 when every file meets the spec on every scenario of the
-    set, 1 when one does not (as tune design), 2 on bad input.
+    stderr. A failing file's note names every requirement it fails, not
+    only the one that binds. Exit 0 when every file meets the spec on every
+    scenario of the set, 1 when one does not (as tune design), 2 on bad input.
     """
     from plant.errors import InputError
     from plant.rig import load_rig
@@ -55,7 +56,8 @@ def command(
             raise InputError(str(path), "sample_time", gf.sample_time, f"the rig's sample time {the_rig.sample_time} s")
         warn_other_rig(path, gf, the_rig)
         warn_edited(path, gf)
-        rows.append(Row(path.name, gf.axis, gf.controller, assess(gf.servo(), the_rig, gf.axis, the_spec)))
+        a = assess(gf.servo(), the_rig, gf.axis, the_spec)
+        rows.append(Row(path.name, gf.axis, gf.controller, a, requirements=the_spec.requirements(gf.axis)))
         gains.append(gf.gains)
     # a step beyond the rig's reach (degrees in a radian field) is said, not refused: evaluate neither writes nor moves
     for warning in check_steps(the_spec, the_rig, sorted({row.axis for row in rows}), force=True):

@@ -237,3 +237,30 @@ def test_a_file_whose_gains_are_not_the_papers_gets_no_measured_values(tmp_path:
     path.write_text(json.dumps(doc))
     run = tune("evaluate", path)
     assert "my-yaw.json" in run.stdout and "Table 3" not in run.stdout
+
+
+# ---------------------------------------------------------------------- issue 23: every failing requirement named
+
+
+def test_evaluate_names_every_requirement_a_file_fails_not_only_the_binding_one(tmp_path: Path) -> None:
+    """Two requirements no sampled loop of this file can meet, each by a hand argument from the file's own gains.
+
+    Settling within 0.005 s: y = 0 at t = 0 and at t = Ts (the one-sample compute delay), outside any band, so the
+    settling time is at least Ts = 0.01 s. Peak |u| at most 1 PWM: the first demand of an LQR-FF law from rest is
+    kff r + kI Ts r (Fig. 17, y = 0, the integrator advanced once), above 1 PWM for the paper's 10 deg step.
+    """
+    gains = json.loads((EXAMPLES / "paper-lqr-ff-pitch.json").read_text())["gains"]
+    step = 10 * 3.141592653589793 / 180
+    assert (gains["kff"] + gains["ki"] * 0.01) * step > 1.0
+    spec = tmp_path / "two.toml"
+    spec.write_text("[pitch]\nsettling_time = 0.005\nu_max = 1.0\n")
+    run = tune("evaluate", EXAMPLES / "paper-lqr-ff-pitch.json", "--spec", spec)
+    assert run.returncode == 1, run.stderr  # a file that fails the spec: exit 1, as --help documents
+    note = " ".join(line for line in " ".join(run.stdout.split()).split("paper-lqr-ff-pitch.json (pitch lqr-ff): ")[1:])
+    found = re.search(r"fails (\d+) requirements: (.*)", note)
+    assert found is not None, run.stdout
+    assert int(found.group(1)) >= 2
+    assert "settling time" in found.group(2) and "required below 0.005 s" in found.group(2)
+    assert "peak |u|" in found.group(2) and "required at most 1 PWM" in found.group(2)
+    helped = tune("evaluate", "--help")
+    assert "names every requirement it fails" in " ".join(helped.stdout.split()), helped.stdout
