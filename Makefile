@@ -179,10 +179,10 @@ endif
 
 # The QEMU HIL image: the core and the simulated rig (firmware/host/plant.c) on the emulated Cortex-M3, the link on
 # UART0 (tests/firmware/test_hil_m3.py runs it behind -serial pty).
-$(M3_BUILD)/hil_m3.elf: $(FW_CORE) firmware/host/plant.c firmware/m3/hil_m3.c $(FW_HEADERS) $(M3_RT) firmware/m3/semihost.h firmware/m3/mps2_an385.ld
+$(M3_BUILD)/hil_m3.elf: $(FW_CORE) firmware/host/plant.c firmware/host/hil_rig.c firmware/m3/hil_m3.c $(FW_HEADERS) $(M3_RT) firmware/m3/semihost.h firmware/m3/mps2_an385.ld
 	@mkdir -p $(M3_BUILD)
 	$(ARM_CC) $(M3_FLAGS) -D_DEFAULT_SOURCE -specs=nano.specs $(M3_LINK) -o $@ $(M3_RT) $(FW_CORE) firmware/host/plant.c \
-		firmware/m3/hil_m3.c -lm
+		firmware/host/hil_rig.c firmware/m3/hil_m3.c -lm
 
 # What `make test` runs of the above: both, or one line saying what is missing and what is skipped.
 firmware-arm:

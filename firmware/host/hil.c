@@ -31,6 +31,7 @@
 #include <unistd.h>
 
 #include "../core/qt_rig.h"
+#include "hil_rig.h"
 #include "plant.h"
 
 #define MAX_INJECT 8
@@ -69,17 +70,6 @@ static double now_s(void)
     return (double)ts.tv_sec + (double)ts.tv_nsec * 1e-9;
 }
 
-static int parse_list(const char *text, double *out, int n)
-{
-    char *end;
-    for (int i = 0; i < n; ++i) {
-        out[i] = strtod(text, &end);
-        if (end == text || (i < n - 1 && *end != ',') || (i == n - 1 && *end != '\0')) return 0;
-        text = end + 1;
-    }
-    return 1;
-}
-
 static void usage(const char *what)
 {
     fprintf(stderr, "hil: %s (see the comment at the top of firmware/host/hil.c)\n", what);
@@ -109,7 +99,6 @@ int main(int argc, char **argv)
     memcpy(cfg.name, "quadtune-hil", 12);
     for (int i = 1; i < argc; ++i) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : NULL;
-        double pair[3];
         if (!strcmp(a, "--no-noise")) { noise = 0; continue; }
         if (!v) usage("an option without its value");
         ++i;
@@ -118,14 +107,7 @@ int main(int argc, char **argv)
         else if (!strcmp(a, "--log")) log_path = v;
         else if (!strcmp(a, "--watchdog-ms")) cfg.watchdog_us = (uint32_t)(atof(v) * 1000.0);
         else if (!strcmp(a, "--hw-watchdog-ms")) hw_watchdog = atof(v) / 1000.0;
-        else if (!strcmp(a, "--pitch") && parse_list(v, models.pitch, 3)) {}
-        else if (!strcmp(a, "--roll") && parse_list(v, models.roll, 3)) {}
-        else if (!strcmp(a, "--yaw") && parse_list(v, models.yaw, 2)) {}
-        else if (!strcmp(a, "--arm")) models.arm = atof(v);
-        else if (!strcmp(a, "--arm-angle")) models.alpha = atof(v);
-        else if (!strcmp(a, "--hover")) models.hover = atof(v);
-        else if (!strcmp(a, "--thrust") && parse_list(v, pair, 2)) { models.kf = pair[0]; models.tauf = pair[1]; }
-        else if (!strcmp(a, "--torque") && parse_list(v, pair, 2)) { models.kq = pair[0]; models.tauq = pair[1]; }
+        else if (hil_model_option(&models, a, v)) {}
         else if (!strcmp(a, "--inject") && injections < MAX_INJECT) {
             const char *at = strchr(v, '@');
             if (!at || at - v >= 16) usage("--inject expects KIND@SECONDS");
@@ -154,7 +136,8 @@ int main(int argc, char **argv)
     if (log_path && !log) { perror(log_path); return 1; }
     if (log) fprintf(log, "t,state,fault,m1,m2,m3,m4,roll,pitch,yaw_rate,rx_crc_errors,event\n");
 
-    qt_imu_cal_t cal = {{0, 1, 2}, {1, -1, -1}, 8192.0f, 16.4f, {0, 0, 0}, (float)params.g}; /* as rig_config.h */
+    qt_imu_cal_t cal;
+    hil_imu_cal(&params, &cal);
     link_t link = {master, 0, 0, 0};
     qt_rig_t rig;
     plant_rng_t rng;
@@ -220,17 +203,8 @@ int main(int argc, char **argv)
             event = "hardware-watchdog-reset";
         }
         if (frozen_until < 0.0) {
-            double accel[3], gyro[3];
-            qt_sample_t truth, sample;
-            uint8_t raw[14];
-            plant_imu(x, &params, accel, gyro);
-            truth.t_us = now_us;
-            for (int i = 0; i < 3; ++i) {
-                truth.accel[i] = (float)(accel[i] + (noise ? 0.026 * plant_normal(&rng) : 0.0));
-                truth.gyro[i] = (float)(gyro[i] + (noise ? 0.0006 * plant_normal(&rng) : 0.0));
-            }
-            qt_mpu6050_unscale(&truth, &cal, raw); /* the bytes the MPU-6050 would send */
-            qt_mpu6050_scale(raw, &cal, now_us, &sample);
+            qt_sample_t sample;
+            hil_imu_sample(x, &params, &rng, noise, &cal, now_us, &sample);
             if (no_status) rig.last_status_us = now_us; /* never due: only state changes are reported */
             qt_rig_tick(&rig, imu_dead ? NULL : &sample, now_us);
         }

@@ -16,6 +16,7 @@
 #include <string.h>
 
 #include "../core/qt_rig.h"
+#include "../host/hil_rig.h"
 #include "../host/plant.h"
 
 /* ARM CMSDK APB UART (Cortex-M System Design Kit TRM, 4.2), UART0 of mps2-an385 at 0x40004000, its receive
@@ -83,17 +84,6 @@ static void uart_write(void *ctx, const uint8_t *bytes, size_t n)
     }
 }
 
-static int parse_list(const char *text, double *out, int n)
-{
-    char *end;
-    for (int i = 0; i < n; ++i) {
-        out[i] = strtod(text, &end);
-        if (end == text || (i < n - 1 && *end != ',') || (i == n - 1 && *end != '\0')) return 0;
-        text = end + 1;
-    }
-    return 1;
-}
-
 int main(int argc, char **argv)
 {
     plant_models_t models;
@@ -107,19 +97,11 @@ int main(int argc, char **argv)
     memcpy(cfg.name, "quadtune-m3", 11);
     for (int i = 1; i < argc; ++i) {
         const char *a = argv[i], *v = i + 1 < argc ? argv[i + 1] : "";
-        double pair[2];
         if (!strcmp(a, "--no-noise")) { noise = 0; continue; }
         ++i;
         if (!strcmp(a, "--seed")) seed = strtoul(v, NULL, 10);
         else if (!strcmp(a, "--watchdog-ms")) cfg.watchdog_us = (uint32_t)(atof(v) * 1000.0);
-        else if (!strcmp(a, "--pitch") && parse_list(v, models.pitch, 3)) {}
-        else if (!strcmp(a, "--roll") && parse_list(v, models.roll, 3)) {}
-        else if (!strcmp(a, "--yaw") && parse_list(v, models.yaw, 2)) {}
-        else if (!strcmp(a, "--arm")) models.arm = atof(v);
-        else if (!strcmp(a, "--arm-angle")) models.alpha = atof(v);
-        else if (!strcmp(a, "--hover")) models.hover = atof(v);
-        else if (!strcmp(a, "--thrust") && parse_list(v, pair, 2)) { models.kf = pair[0]; models.tauf = pair[1]; }
-        else if (!strcmp(a, "--torque") && parse_list(v, pair, 2)) { models.kq = pair[0]; models.tauq = pair[1]; }
+        else if (hil_model_option(&models, a, v)) {}
         else return 2; /* an option it does not know: the run ends at once, visibly */
     }
     plant_params(&models, &params);
@@ -131,7 +113,8 @@ int main(int argc, char **argv)
     SYST_CVR = 0u;
     SYST_CSR = 0x7u; /* ENABLE, TICKINT, CLKSOURCE: the processor clock */
 
-    qt_imu_cal_t cal = {{0, 1, 2}, {1, -1, -1}, 8192.0f, 16.4f, {0, 0, 0}, (float)params.g}; /* as rig_config.h */
+    qt_imu_cal_t cal;
+    hil_imu_cal(&params, &cal);
     static qt_rig_t rig;
     plant_rng_t rng;
     double x[PLANT_NX];
@@ -157,17 +140,8 @@ int main(int argc, char **argv)
             /* the motors ran with the outputs held since the last tick */
             plant_advance(x, applied, &params, (double)(now - last_tick) * 1e-6);
             last_tick = now;
-            double accel[3], gyro[3];
-            qt_sample_t truth, sample;
-            uint8_t raw[14];
-            plant_imu(x, &params, accel, gyro);
-            truth.t_us = now;
-            for (int i = 0; i < 3; ++i) {
-                truth.accel[i] = (float)(accel[i] + (noise ? 0.026 * plant_normal(&rng) : 0.0));
-                truth.gyro[i] = (float)(gyro[i] + (noise ? 0.0006 * plant_normal(&rng) : 0.0));
-            }
-            qt_mpu6050_unscale(&truth, &cal, raw); /* the bytes the MPU-6050 would send */
-            qt_mpu6050_scale(raw, &cal, now, &sample);
+            qt_sample_t sample;
+            hil_imu_sample(x, &params, &rng, noise, &cal, now, &sample);
             qt_rig_tick(&rig, &sample, now);
             memcpy(applied, rig.output, sizeof applied);
         }
