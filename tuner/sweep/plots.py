@@ -24,6 +24,10 @@ __all__ = ["plot_histograms", "plot_worst", "plot_yield_curve"]
 
 _UNITS = {"rise_time": "s", "settling_time": "s", "overshoot": "%", "steady_state_error": "%", "peak_u": "PWM"}
 _DPI = 110
+_TRACES = ("tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+"""Colours of the worst-case traces after the first: none is the limits' red."""
+_STYLES = (("-", "o"), ("--", "s"), (":", "^"), ("-.", "D"))
+"""Line and marker per design on the yield plot, so that two identical curves (pitch and roll) both show."""
 
 
 def plot_histograms(tally: Tally, path: Path) -> Path:
@@ -81,9 +85,11 @@ def plot_worst(
     req = tally.design.requirements
     fig = Figure(figsize=(10, 7), layout="constrained")
     top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(2, 1))
+    # the spec's envelope is red, as every limit is: no trace is; the worst case (the first) is black, drawn on top
     for k, label in enumerate(labels):
-        top.plot(t, y[k] / steps[k], linewidth=1.2, label=label)
-        bottom.plot(t, u[k], linewidth=1.0)
+        colour, width, z = ("black", 2.0, 4) if k == 0 else (_TRACES[(k - 1) % len(_TRACES)], 1.1, 2)
+        top.plot(t, y[k] / steps[k], color=colour, linewidth=width, zorder=z, label=label)
+        bottom.plot(t, u[k], color=colour, linewidth=0.8 * width, zorder=z)
     _envelope(top, req, float(t[-1]))
     top.set_ylabel("y / r")
     top.legend(fontsize=7, loc="lower right")
@@ -113,14 +119,18 @@ def plot_yield_curve(
     fig = Figure(figsize=(8, 5), layout="constrained")
     ax = fig.subplots()
     for j, label in enumerate(labels):
-        (line,) = ax.plot(spreads * 100, yields[:, j] * 100, marker="o", markersize=3, label=label)
+        style, marker = _STYLES[j % len(_STYLES)]
+        (line,) = ax.plot(spreads * 100, yields[:, j] * 100, linestyle=style, marker=marker, markersize=4,
+                          markerfacecolor="none", linewidth=1.2, label=label)  # fmt: skip
         margin = margins[j]
         if margin is not None:
             ax.axvline(margin * 100, color=line.get_color(), linestyle=":", linewidth=1.0)
     ax.axhline(threshold * 100, color="tab:red", linestyle="--", linewidth=1.0, label=f"threshold {threshold:.1%}")
     ax.set_xlabel("spread ± [%]")
     ax.set_ylabel("yield [%]")
-    ax.set_ylim(-2, 102)
+    # the range the yields and the threshold span, not 0-100 %: yields of 94-100 % are what there is to read
+    low = min(float(np.nanmin(yields)) if np.isfinite(yields).any() else 0.0, threshold) * 100
+    ax.set_ylim(low - max(0.1 * (100 - low), 0.5), 100 + max(0.05 * (100 - low), 0.25))
     held = [label for j, label in enumerate(labels) if yields[-1, j] >= threshold]
     if held:  # the curve reached the largest spread searched without falling below the threshold: say so
         ax.text(0.02, 0.04, f"at ±{spreads[-1] * 100:.0f} % (the largest spread searched) still above the threshold: "
