@@ -42,7 +42,7 @@ def test_evaluate_piped_has_whole_lines_and_no_trailing_spaces(tmp_path: Path) -
     code, lines = piped(tmp_path / "log.txt", "evaluate", EXAMPLES)
     assert code == 1  # the paper's PID and LQR fail the spec (its Table 3)
     assert not [ln for ln in lines if ln != ln.rstrip()]
-    binds = [ln for ln in lines if " binds (margin " in ln or " fails (margin " in ln]
+    binds = [ln for ln in lines if " binds (margin " in ln or "): fails " in ln]  # a failing file: every failure named
     assert len(binds) == len(list(EXAMPLES.glob("*.json")))
     for ln in binds:  # each ends with its whole scenario label: "... on identified gain+20% ... delay=1"
         assert ln.rstrip().split(" on ", 1)[1].endswith(("delay=0", "delay=1")), ln
