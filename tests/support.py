@@ -71,6 +71,30 @@ def step_only_spec(directory: Path) -> Path:
     return path
 
 
+def designed_step_only(directory: Path, axis: str, controller: str) -> Path:
+    """`tune design --axis AXIS --controller C` on the step's spec (:func:`step_only_spec`) into ``directory``/gains.
+
+    Returns the gains folder; the design must exit 0 (its output is the assertion's message otherwise).
+    """
+    out = directory / "gains"
+    spec = step_only_spec(directory)
+    proc = run_tune("design", "--axis", axis, "--controller", controller, "--out", str(out), "--spec", str(spec))
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out
+
+
+def assert_refused(doc: dict[str, Any], edit: Any, says: str, directory: Path) -> None:
+    """A gain file ``doc`` whose ``gains`` block ``edit`` spoils: `tune evaluate` says so in one line naming the file
+    and ``says``, exit 2."""
+    edit(doc["gains"])
+    bad = directory / "bad.json"
+    bad.write_text(json.dumps(doc))
+    proc = run_tune("evaluate", str(bad))
+    assert proc.returncode == 2
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and "bad.json" in lines[0] and says in lines[0], proc.stderr
+
+
 DIGEST_FIELDS = ("axis", "controller", "sample_time", "u_max", "gains", "spec")
 """The top-level fields a gain file's digest covers, besides ``rig.sha256`` (issue 9)."""
 

@@ -19,7 +19,7 @@ import pytest
 
 from plant.rig import load_rig
 from plant.uncertainty import scenarios
-from support import run_tune, step_only_spec
+from support import assert_refused, designed_step_only, run_tune, step_only_spec
 from tuner.gainfile import load_gain_file
 from tuner.judge.evaluator import evaluate
 from tuner.judge.reference import step_response
@@ -30,13 +30,9 @@ STEP = np.deg2rad(10.0)
 
 @pytest.fixture(scope="module")
 def gains(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("2dof") / "gains"
     # the step's spec: the speed target below is issue 10's, on the step's requirements; held to the margin floors too
     # (issue 11: margin-aware search) the 2-DOF settles in 1.06 s worst case, tested in tests/tuner/design/test_design.py
-    spec = step_only_spec(out.parent)
-    proc = run_tune("design", "--axis", "pitch", "--controller", "2dof", "--out", str(out), "--spec", str(spec))
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return out
+    return designed_step_only(tmp_path_factory.mktemp("2dof"), "pitch", "2dof")
 
 
 def doc(gains: Path) -> dict[str, Any]:
@@ -103,14 +99,7 @@ def _yield(summary: dict[str, Any]) -> float:
     ],
 )
 def test_a_bad_2dof_gain_file_is_one_line_and_exit_2(gains: Path, tmp_path: Path, edit: Any, says: str) -> None:
-    d = doc(gains)
-    edit(d["gains"])
-    bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps(d))
-    proc = run_tune("evaluate", str(bad))
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "bad.json" in lines[0] and says in lines[0], proc.stderr
+    assert_refused(doc(gains), edit, says, tmp_path)
 
 
 def test_old_gain_files_still_load(tmp_path: Path) -> None:

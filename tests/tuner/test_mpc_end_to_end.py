@@ -23,7 +23,7 @@ from plant.rig import load_rig
 from plant.uncertainty import scenarios
 from runtime.mpc import MpcGains
 from runtime.runlog import read_log
-from support import run_tune, step_only_spec
+from support import assert_refused, designed_step_only, run_tune, step_only_spec
 from tuner.gainfile import load_gain_file
 
 STEP = np.deg2rad(10.0)
@@ -33,13 +33,9 @@ TS = RIG.sample_time
 
 @pytest.fixture(scope="module")
 def gains(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    out = tmp_path_factory.mktemp("mpc") / "gains"
     # the step's spec: the speed target below is issue 10's, on the step's requirements; held to the margin floors too
     # (issue 11: margin-aware search) the MPC settles in 0.80 s worst case, tested in tests/tuner/design/test_design.py
-    spec = step_only_spec(out.parent)
-    proc = run_tune("design", "--axis", "pitch", "--controller", "mpc", "--out", str(out), "--spec", str(spec))
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    return out
+    return designed_step_only(tmp_path_factory.mktemp("mpc"), "pitch", "mpc")
 
 
 def doc(gains: Path) -> dict[str, Any]:
@@ -131,11 +127,4 @@ def test_sweep_yields_at_least_99_percent_linear_and_nonlinear(gains: Path, tmp_
     ],
 )
 def test_a_bad_mpc_gain_file_is_one_line_and_exit_2(gains: Path, tmp_path: Path, edit: Any, says: str) -> None:
-    d = doc(gains)
-    edit(d["gains"])
-    bad = tmp_path / "bad.json"
-    bad.write_text(json.dumps(d))
-    proc = run_tune("evaluate", str(bad))
-    assert proc.returncode == 2
-    lines = proc.stderr.strip().splitlines()
-    assert len(lines) == 1 and "bad.json" in lines[0] and says in lines[0], proc.stderr
+    assert_refused(doc(gains), edit, says, tmp_path)
