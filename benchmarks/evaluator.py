@@ -42,6 +42,7 @@ from plant.rig import Actuator, load_rig
 from plant.uncertainty import Scenario
 from runtime.laws import LQRGains, ServoGains
 from tuner.judge.evaluator import evaluate, scenario_batch
+from tuner.judge.reference import control_loop
 from tuner.judge.spec import load_spec
 
 TS = 0.01  # s
@@ -67,31 +68,10 @@ def random_scenarios(n: int, seed: int) -> list[Scenario]:
     return out
 
 
-def control_loop(gains: ServoGains, scenario: Scenario) -> control.InputOutputSystem:
-    """The sampled closed loop r -> (y, u) assembled with python-control (the law unsaturated)."""
-    act, plant = scenario.actuator, scenario.plant
-    axis = control.tf([act.gain], [act.tau, 1.0]) * control.tf(list(plant.num), list(plant.den))
-    y_of_u = control.c2d(axis, TS, "zoh")
-    rate_of_u = control.c2d(control.tf([1.0, 0.0], [1.0]) * axis, TS, "zoh")
-    y_of_u.set_inputs("ua"), y_of_u.set_outputs("y")
-    rate_of_u.set_inputs("ua"), rate_of_u.set_outputs("ydot")
-    delay = control.tf([1.0], [1.0] + [0.0] * scenario.delay, TS, inputs="u", outputs="ua")
-    a = gains.tf / (gains.tf + TS)
-    integral = control.tf([gains.ki * TS, 0.0], [1.0, -1.0], TS, inputs="e", outputs="I")
-    derivative = control.tf([-(1.0 - a) * gains.kd, 0.0], [1.0, -a], TS, inputs="ydot", outputs="D")
-    error = control.summing_junction(inputs=["r", "-y"], output="e", dt=TS)
-    law = control.ss(
-        np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((1, 0)), [[gains.kr, -gains.ky, 1.0, 1.0]], TS,
-        inputs=["r", "y", "I", "D"], outputs="u",
-    )  # fmt: skip
-    parts = [y_of_u, rate_of_u, delay, integral, derivative, error, law]
-    return control.interconnect(parts, inputs="r", outputs=["y", "u"], dt=TS)
-
-
 def python_control_pair(gains: ServoGains, scenario: Scenario, r: float, band: float) -> tuple[np.ndarray, np.ndarray]:
     """One pair with python-control: build, simulate, score. Returns (y, u)."""
     t = np.arange(STEPS) * TS
-    out = np.asarray(control.forced_response(control_loop(gains, scenario), t, np.full(STEPS, r)).outputs)
+    out = np.asarray(control.forced_response(control_loop(gains, scenario, TS), t, np.full(STEPS, r)).outputs)
     control.step_info(out[0], t, yfinal=r, SettlingTimeThreshold=band, RiseTimeLimits=(0.1, 0.9))
     return out[0], out[1]
 

@@ -1,9 +1,9 @@
 """The batched evaluator against python-control: the sampled closed loop built with ``control``, run by ``forced_response``.
 
-The reference loop is assembled independently of :mod:`plant.models` and :mod:`runtime.laws`: ZOH
-plant by ``control.c2d`` of actuator × plant, the law as discrete transfer functions in z (integral
-``ki Ts z/(z - 1)``, filtered derivative ``-(1 - a) kd z/(z - a)`` on the measured rate with
-``a = tf/(tf + Ts)``), the computational delay as ``z^-d``.
+The reference loop (:func:`tuner.judge.reference.control_loop`, python-control alone) is assembled independently
+of :mod:`plant.models` and :mod:`runtime.laws`: ZOH plant by ``control.c2d`` of actuator × plant, the law as
+discrete transfer functions in z (integral ``ki Ts z/(z - 1)``, filtered derivative ``-(1 - a) kd z/(z - a)`` on
+the measured rate with ``a = tf/(tf + Ts)``), the computational delay as ``z^-d``.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from plant.uncertainty import Scenario, scenarios
 from runtime.laws import LQRGains, PIDGains, ServoGains
 from tuner.judge.evaluator import evaluate, gains_array, scenario_batch
 from tuner.judge.metrics import METRICS, step_metrics
+from tuner.judge.reference import control_loop
 from tuner.judge.spec import load_spec
 
 FloatArray = NDArray[np.float64]
@@ -33,32 +34,10 @@ PITCH = scenarios(RIG, "pitch")
 YAW = scenarios(RIG, "yaw")
 
 
-def control_loop(gains: ServoGains, scenario: Scenario) -> control.InputOutputSystem:
-    """The sampled closed loop r -> (y, u) assembled with python-control."""
-    act, plant = scenario.actuator, scenario.plant
-    axis = control.tf([act.gain], [act.tau, 1.0]) * control.tf(list(plant.num), list(plant.den))
-    y_of_u = control.c2d(axis, TS, "zoh")
-    rate_of_u = control.c2d(control.tf([1.0, 0.0], [1.0]) * axis, TS, "zoh")
-    y_of_u.set_inputs("ua"), y_of_u.set_outputs("y")
-    rate_of_u.set_inputs("ua"), rate_of_u.set_outputs("ydot")
-    delay = control.tf([1.0], [1.0] + [0.0] * scenario.delay, TS, inputs="u", outputs="ua")
-    a = gains.tf / (gains.tf + TS)
-    integral = control.tf([gains.ki * TS, 0.0], [1.0, -1.0], TS, inputs="e", outputs="I")
-    derivative = control.tf([-(1.0 - a) * gains.kd, 0.0], [1.0, -a], TS, inputs="ydot", outputs="D")
-    error = control.summing_junction(inputs=["r", "-y"], output="e", dt=TS)
-    law = control.ss(
-        np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((1, 0)), [[gains.kr, -gains.ky, 1.0, 1.0]], TS,
-        inputs=["r", "y", "I", "D"], outputs="u",
-    )  # fmt: skip
-    return control.interconnect(
-        [y_of_u, rate_of_u, delay, integral, derivative, error, law], inputs="r", outputs=["y", "u"], dt=TS
-    )
-
-
 def forced(gains: ServoGains, scenario: Scenario, r: float) -> tuple[FloatArray, FloatArray]:
     n = round(HORIZON / TS) + 1
     t = np.arange(n) * TS
-    out = np.asarray(control.forced_response(control_loop(gains, scenario), t, np.full(n, r)).outputs)
+    out = np.asarray(control.forced_response(control_loop(gains, scenario, TS), t, np.full(n, r)).outputs)
     return out[0], out[1]
 
 
