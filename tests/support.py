@@ -95,6 +95,35 @@ def assert_refused(doc: dict[str, Any], edit: Any, says: str, directory: Path) -
     assert len(lines) == 1 and "bad.json" in lines[0] and says in lines[0], proc.stderr
 
 
+SMALL_SET = """
+[robustness]
+models = ["identified"]
+gain = 0.2
+damping = 0.2
+stiffness = 0.2
+pole = 0.2
+actuator_tau = [0.1]
+delay = [1]
+nominal = true
+"""
+"""A spec's ``[robustness]`` table of a small set (the identified model's vertices, one tau, one delay): quick fronts."""
+
+
+def assert_names_file_and_field(load: Any, path: Path, text: str, field: str) -> None:
+    """``load(path)`` of a file holding ``text`` is an InputError naming ``path`` and ``field``, in one line."""
+    from plant.errors import InputError
+
+    path.write_text(text)
+    try:
+        load(path)
+    except InputError as error:
+        assert (error.source, error.field) == (str(path), field)
+        message = str(error)
+        assert str(path) in message and field in message and "expected" in message and "\n" not in message
+    else:
+        raise AssertionError(f"{path.name} loaded; expected an InputError naming {field}")
+
+
 DIGEST_FIELDS = ("axis", "controller", "sample_time", "u_max", "gains", "spec")
 """The top-level fields a gain file's digest covers, besides ``rig.sha256`` (issue 9)."""
 

@@ -11,6 +11,7 @@ import pytest
 
 from plant.errors import InputError
 from runtime.laws import LQRGains, PIDGains, ServoGains
+from support import assert_names_file_and_field
 from tuner.gainfile import SCHEMA, GainFile, load_gain_file, write_gain_file
 
 EXAMPLES = Path(str(resources.files("tuner") / "examples"))
@@ -117,13 +118,7 @@ BAD_GAIN_FILES = [
 
 @pytest.mark.parametrize(("text", "field"), [(t, f) for _, t, f in BAD_GAIN_FILES], ids=[n for n, _, _ in BAD_GAIN_FILES])
 def test_bad_gain_file_names_file_and_field(tmp_path: Path, text: str, field: str) -> None:
-    path = tmp_path / "bad-gains.json"
-    path.write_text(text)
-    with pytest.raises(InputError) as info:
-        load_gain_file(path)
-    assert (info.value.source, info.value.field) == (str(path), field)
-    message = str(info.value)
-    assert str(path) in message and field in message and "expected" in message and "\n" not in message
+    assert_names_file_and_field(load_gain_file, tmp_path / "bad-gains.json", text, field)
 
 
 def test_a_pid_gain_too_large_for_a_float_is_named(tmp_path: Path) -> None:

@@ -16,7 +16,7 @@ from plant.errors import InputError
 from plant.rig import load_rig
 from plant.uncertainty import scenarios
 from runtime.mpc import MpcGains
-from support import REPO, ROBUSTNESS_KEYS, mpc_step_response, run_tune, step_only_spec
+from support import REPO, ROBUSTNESS_KEYS, SMALL_SET, mpc_step_response, run_tune, step_only_spec
 from tuner.design.job import is_design_output, run_design_job
 from tuner.design.knob import design_to, settling_bound
 from tuner.design.recommend import DISK_MARGIN_FLOOR, SPEC_MARGIN_FLOOR
@@ -32,17 +32,7 @@ NARROW = (
         for ln in (REPO / "tuner" / "specs" / "paper.toml").read_text().split("[robustness]")[0].splitlines()
         for k in (ln.split("=")[0].strip(),)
     )
-    + """
-[robustness]
-models = ["identified"]
-gain = 0.2
-damping = 0.2
-stiffness = 0.2
-pole = 0.2
-actuator_tau = [0.1]
-delay = [1]
-nominal = true
-"""
+    + SMALL_SET
 )
 """The paper's step requirements on a small set (the identified model's 8 vertices and nominal): a front in seconds.
 

@@ -11,24 +11,14 @@ import re
 import numpy as np
 
 from plant.rig import load_rig
-from support import REPO
+from support import REPO, SMALL_SET
 from tuner.design.front import trace_front
 from tuner.judge.spec import spec_from_text
 
 STEP_AND_FLOORS = (REPO / "tuner" / "specs" / "paper.toml").read_text().split("[robustness]")[0]
 UNREACHABLE = (
     STEP_AND_FLOORS.replace("gain_margin_db = 6.0", "gain_margin_db = 60.0")
-    + """
-[robustness]
-models = ["identified"]
-gain = 0.2
-damping = 0.2
-stiffness = 0.2
-pole = 0.2
-actuator_tau = [0.1]
-delay = [1]
-nominal = true
-"""
+    + SMALL_SET
 )
 """The paper's requirements with a 60 dB gain-margin floor (a loop gain of 1/1000 of itself), on the identified
 model's 8 vertices and nominal: no attitude design meets it, so every design a front searches fails."""

@@ -10,6 +10,7 @@ import pytest
 
 from plant.errors import InputError
 from plant.uncertainty import Robustness
+from support import assert_names_file_and_field
 from tuner.judge.spec import load_spec, spec_from_record, spec_from_text
 
 PAPER_TEXT = (resources.files("tuner") / "specs" / "paper.toml").read_text()
@@ -94,13 +95,7 @@ BAD_SPECS = [
 
 @pytest.mark.parametrize(("text", "field"), [(t, f) for _, t, f in BAD_SPECS], ids=[n for n, _, _ in BAD_SPECS])
 def test_bad_spec_names_file_and_field(tmp_path: Path, text: str, field: str) -> None:
-    path = tmp_path / "bad-spec.toml"
-    path.write_text(text)
-    with pytest.raises(InputError) as info:
-        load_spec(path)
-    assert (info.value.source, info.value.field) == (str(path), field)
-    message = str(info.value)
-    assert str(path) in message and field in message and "expected" in message and "\n" not in message
+    assert_names_file_and_field(load_spec, tmp_path / "bad-spec.toml", text, field)
 
 
 def test_a_spec_file_that_is_not_utf8_is_an_input_error(tmp_path: Path) -> None:
