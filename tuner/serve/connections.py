@@ -18,8 +18,17 @@ descriptors (``accept()`` fails with EMFILE, the dask nanny cannot read /proc, /
   keeps answering, even from the attacker's own address.
 - **Bodies and answers**: a connection past its head whose body has come slower than
   :data:`~tuner.serve.guard.BODY_RATE` since the head counts as waiting too (in its place in the order), so bodies
-  declared and never sent cannot hold a cap; a connection whose client has read none of a response for
-  ``head_timeout`` (uvicorn's transport paused writing, and has not resumed) is aborted.
+  declared and never sent cannot hold a cap. A connection that is not reading its answers counts as *unread*: its
+  transport is paused for writing (what was written is not being read), it is closing with answers still unwritten,
+  or it has sent a request more than it has been answered (pipelined). When a cap needs room and no connection is
+  waiting, the oldest unread one is aborted at once (no answer can reach a client that reads none). One whose client
+  has read none of a response for ``head_timeout`` is aborted anyway.
+- **Pipelining**: a request that arrives before the answer to the one before it is complete (pipelined: browsers,
+  curl, httpx and `tune submit` never do) is not answered: the answer in progress carries ``Connection: close`` (if
+  its head is not sent yet) and the connection ends with it (RFC 9112 section 9.3.2: a pipelining client sends again
+  what a closed connection left unanswered). So a connection makes the server write one answer before its client
+  reads anything: 1000 connections each pipelining 300 requests and reading none cost the event loop 1000 answers,
+  as many as 1000 plain requests, not 300,000.
 """
 
 from __future__ import annotations
@@ -67,12 +76,17 @@ class _Table:
         self.limits = limits
         self.by_client: dict[str, dict[HeadDeadline, None]] = {}
         self.waiting: dict[HeadDeadline, None] = {}
-        self.held = 0
+        self.held: dict[HeadDeadline, None] = {}  # oldest first
 
     def oldest_waiting(self, client: str | None = None) -> HeadDeadline | None:
-        """The oldest connection waiting for its head, or for a body that comes slower than :data:`BODY_RATE`."""
+        """The oldest connection waiting for its head, or for a body that comes slower than :data:`BODY_RATE`; else
+        the oldest whose client is not reading its answers (:meth:`HeadDeadline.unread`)."""
         pool = self.waiting if client is None else (c for c in self.by_client.get(client, {}) if c in self.waiting)
-        return next((c for c in pool if not c.body_on_pace()), None)
+        victim = next((c for c in pool if not c.body_on_pace()), None)
+        if victim is None:
+            victim = next((c for c in (self.held if client is None else self.by_client.get(client, {})) if c.unread()),
+                          None)  # fmt: skip
+        return victim
 
 
 class HeadDeadline(H11Protocol):
@@ -103,16 +117,16 @@ class HeadDeadline(H11Protocol):
             if victim is None:
                 self._shed(503, "Service Unavailable", detail)
                 return
-            victim._shed(503, "Service Unavailable", detail + victim.waiting_for())
-        if table.held >= limits.total:
+            victim._evict(503, "Service Unavailable", detail)
+        if len(table.held) >= limits.total:
             victim = table.oldest_waiting()
             detail = f"{limits.total} connections at once, the service's limit (tune serve --max-connections)"
             if victim is None:
                 self._shed(503, "Service Unavailable", detail)
                 return
-            victim._shed(503, "Service Unavailable", detail + victim.waiting_for())
+            victim._evict(503, "Service Unavailable", detail)
         table.by_client.setdefault(self._address, {})[self] = None
-        table.held += 1
+        table.held[self] = None
         self._counted = True
         self._wait_for_head()
 
@@ -122,6 +136,8 @@ class HeadDeadline(H11Protocol):
         if self._body_since is not None:
             self._body_seen += len(data)
         super().data_received(data)
+        if self._pipelined() and not self.cycle.response_started:
+            self.cycle.keep_alive = False  # its answer is the connection's last: the requests behind it are not answered
         if self.cycle is None or self.cycle.response_complete or self.transport.is_closing():
             return
         if self.conn.their_state is not h11.SEND_BODY:  # the head (and body) is in: a request runs
@@ -136,6 +152,20 @@ class HeadDeadline(H11Protocol):
         if self._body_since is None:
             return False
         return self._body_seen >= (self.loop.time() - self._body_since) * BODY_RATE
+
+    def unread(self) -> bool:
+        """Whether this connection's client is not reading its answers: the transport is paused for writing, or closing
+        with answers unwritten, or a request is buffered behind the one being answered (pipelined)."""
+        if self.flow is None or self.transport is None:
+            return False
+        if self.flow.write_paused or (self.transport.is_closing() and self.transport.get_write_buffer_size() > 0):
+            return True
+        return self._pipelined()
+
+    def _pipelined(self) -> bool:
+        """Whether a request is being answered and bytes of another are in already (sent before its answer was read)."""
+        return (self.cycle is not None and not self.cycle.response_complete and self.conn.their_state is h11.DONE
+                and bool(self.conn.trailing_data[0]))  # fmt: skip
 
     def pause_writing(self) -> None:
         """The client reads no more of a response: if it has read nothing in ``head_timeout``, the connection is
@@ -155,14 +185,28 @@ class HeadDeadline(H11Protocol):
         self._forget()
         self.transport.abort()  # what is buffered will not be read: no answer can be written either
 
+    def _evict(self, status: int, reason: str, detail: str) -> None:
+        """Make room: a connection waiting gets ``status`` and is closed; one whose client reads no answers is aborted
+        (an answer would stay in its buffer, and the descriptor with it)."""
+        if self.unread():
+            self._forget()
+            self.transport.abort()
+        else:
+            self._shed(status, reason, detail + self.waiting_for())
+
     def waiting_for(self) -> str:
         if self._body_since is None:
             return ": this one was waiting for its request head"
         return f": this one was waiting for its request body (slower than {BODY_RATE} bytes/s)"
 
     def on_response_complete(self) -> None:
+        if not self.transport.is_closing() and self.conn.trailing_data[0]:  # pipelined behind an answer already begun
+            self.transport.close()
         super().on_response_complete()
-        if not self.transport.is_closing() and (self.cycle is None or self.cycle.response_complete):
+        if self.transport.is_closing():
+            if self.transport.get_write_buffer_size() > 0 and self._stuck is None:  # an answer still to be read
+                self._stuck = self.loop.call_later(self.table.limits.head_timeout, self._unread)
+        elif self.cycle is None or self.cycle.response_complete:
             self._wait_for_head()  # kept alive: the next head has its own deadline
 
     def connection_lost(self, exc: Exception | None) -> None:
@@ -197,6 +241,13 @@ class HeadDeadline(H11Protocol):
                        "(tune serve --head-timeout)")  # fmt: skip
         else:
             self._forget()
+            self._close()
+
+    def _close(self) -> None:
+        """Close, or abort if an answer is still unwritten (its client is not reading: the close would wait for it)."""
+        if self.transport.get_write_buffer_size() > 0:
+            self.transport.abort()
+        else:
             self.transport.close()
 
     def _forget(self) -> None:
@@ -206,7 +257,7 @@ class HeadDeadline(H11Protocol):
             self._stuck = None
         if self._counted:
             self._counted = False
-            self.table.held -= 1
+            self.table.held.pop(self, None)
             mine = self.table.by_client.get(self._address, {})
             mine.pop(self, None)
             if not mine:
@@ -216,7 +267,9 @@ class HeadDeadline(H11Protocol):
         """Answer ``status`` and close: the connection is no longer counted from here on (its descriptor is closed as
         soon as the answer is written)."""
         self._forget()
-        if not self.transport.is_closing():
+        if self.transport.get_write_buffer_size() > 0:  # an answer unread before this one: this one would wait too
+            self.transport.abort()
+        elif not self.transport.is_closing():
             self.transport.write(_response(status, reason, detail, self.security))
             self.transport.close()
 

@@ -8,6 +8,7 @@ Times are judged only from below (no timer fires early); from above a generous b
 
 from __future__ import annotations
 
+import contextlib
 import select
 import socket
 import time
@@ -128,26 +129,54 @@ def test_connections_withholding_their_body_make_room_for_a_real_request_from_th
             s.close()
 
 
-def test_connections_that_pipeline_requests_and_read_no_answers_are_closed(port: int) -> None:
+PIPELINED = b"GET /openapi.json HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n" * 300  # some MB of answers if all were answered
+
+
+def pipelining(port: int, source: str, n: int) -> list[socket.socket]:
+    """``n`` connections from ``source`` that each pipeline 300 requests and read nothing (a tiny receive buffer)."""
     held = []
-    for _ in range(PER_CLIENT):
+    for _ in range(n):
         s = socket.socket()
         s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
-        s.bind(("127.0.0.7", 0))
+        s.bind((source, 0))
         s.connect(("127.0.0.1", port))
-        s.sendall(b"GET /openapi.json HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n" * 300)  # some MB of answers, never read
+        s.setblocking(False)
+        with contextlib.suppress(BlockingIOError):  # what the kernel takes at once: the rest is never sent
+            s.send(PIPELINED)
         held.append(s)
+    return held
+
+
+def test_connections_that_pipeline_requests_and_read_no_answers_leave_health_to_their_address(port: int) -> None:
+    held = pipelining(port, "127.0.0.7", PER_CLIENT)  # the address's cap, every connection busy with unread answers
     try:
-        assert health(port, "127.0.0.7") == 503  # the cap held: every connection busy writing (the second trial)
-        deadline = time.monotonic() + HEAD_TIMEOUT * 4
-        while health(port, "127.0.0.7") != 200:  # 503 while the address's cap is held by connections busy writing
-            assert time.monotonic() < deadline, "the unread connections still hold the address's cap"
-            time.sleep(1.0)
-        stuck = [s for s in held if select.select([s], [], [], 0)[0] == []]  # the server closes: each becomes readable
-        assert len(stuck) < PER_CLIENT
+        for _ in range(5):  # the third trial: a 503 (the cap held by connections counted busy) until the write deadline
+            assert health(port, "127.0.0.7") == 200
+            assert health(port) == 200
     finally:
         for s in held:
             s.close()
+
+
+def test_connections_that_pipeline_requests_from_many_addresses_leave_health_to_everyone(port: int) -> None:
+    sources = ("127.0.0.8", "127.0.0.9", "127.0.0.10")
+    held = [s for source in sources for s in pipelining(port, source, PER_CLIENT)]  # the total cap, all unread
+    try:
+        for _ in range(5):  # the third trial: no answer at all (the event loop writing 300 answers per connection)
+            assert health(port) == 200
+            assert health(port, "127.0.0.8") == 200
+    finally:
+        for s in held:
+            s.close()
+
+
+def test_a_pipelining_client_gets_one_answer_and_the_connection_closes(port: int) -> None:
+    with socket.create_connection(("127.0.0.1", port)) as s:
+        s.sendall(PIPELINED)
+        ((reply, _),) = answers([s], within=HEAD_TIMEOUT * 3).values()
+    assert reply.count(b"HTTP/1.1 ") == 1, reply.count(b"HTTP/1.1 ")  # not 300: the requests behind it are not served
+    head = reply.partition(b"\r\n\r\n")[0].lower()
+    assert head.startswith(b"http/1.1 200 ") and b"\r\nconnection: close" in head, head
 
 
 def test_half_heads_are_closed_by_the_head_deadline_and_health_answers_meanwhile(port: int) -> None:
