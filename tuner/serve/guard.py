@@ -11,9 +11,10 @@
 - **The token**, when one is set, is needed by every route under ``/api`` and ``/metrics``, reads
   included; off loopback it is needed, and without one no write is allowed.
 - **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429 (a body of at most
-  :data:`SMALL_BODY` is no upload), unless one of them is behind :data:`BODY_RATE` (a body that does not come): that
-  one is stopped with a 408 and its slot goes to the new upload; a body slower than ``--body-timeout`` plus a second
-  per :data:`BODY_RATE` is a 408.
+  :data:`SMALL_BODY` is no upload), unless one of them has come slower than :data:`ROOM_RATE` on average since it
+  began: the slowest such is stopped with a 408 and its slot goes to the new upload (so holding every slot costs an
+  attacker :data:`ROOM_RATE` per slot, and a slot held that fast is free again within a minute at the 32 MiB limit);
+  a body slower than ``--body-timeout`` plus a second per :data:`BODY_RATE` is a 408.
 - **Headers** on every response: ``nosniff``, no framing, no referrer, and a CSP that lets the page
   run only its own script; an artifact carries its own (``sandbox``). The jobs' data (``/api``, ``/metrics``) is
   ``Cache-Control: no-store``, ``Vary: Authorization``. A request that repeats a header of :data:`ONCE` is a 400; a
@@ -35,7 +36,7 @@ from fastapi import HTTPException, Request
 from starlette.requests import ClientDisconnect
 
 __all__ = [
-    "BODY_RATE", "PAGE_CSP", "SECURITY_HEADERS", "SMALL_BODY", "Guard", "allowed_hosts", "check_token",
+    "BODY_RATE", "PAGE_CSP", "ROOM_RATE", "SECURITY_HEADERS", "SMALL_BODY", "Guard", "allowed_hosts", "check_token",
     "check_write_origin", "host_name",
     "is_loopback",
 ]  # fmt: skip
@@ -57,6 +58,11 @@ against ``--max-uploads``."""
 BODY_RATE = 64 * 1024
 """[bytes/s] Each of these received gives a body one more second past ``--body-timeout``: a body sent slower than this
 (a client that sends a byte a second) is cut off with a 408, one at this rate or faster never is."""
+
+ROOM_RATE = 1024 * 1024
+"""[bytes/s] With every ``--max-uploads`` slot taken, a new upload stops the slowest upload whose average rate since it
+began is below this (a 26 MB run log over a 2 MB/s Wi-Fi link is never stopped; one over a slower link only when
+every slot is taken and another upload comes)."""
 
 ASGIApp = Callable[[MutableMapping[str, Any], Callable[[], Awaitable[Any]], Callable[[Any], Awaitable[None]]], Awaitable[None]]
 
@@ -256,7 +262,7 @@ class Guard:
         except _TooSlow:
             if not started and me.evicted.is_set():
                 await _refuse(send, 408, f"request body not received in time: {seen} bytes in {loop.time() - me.start:.0f} s, "
-                              f"slower than {BODY_RATE} bytes/s while every upload slot was taken (tune serve --max-uploads)",
+                              f"slower than {ROOM_RATE} bytes/s while every upload slot was taken (tune serve --max-uploads)",
                               close=True)  # fmt: skip
             elif not started:
                 await _refuse(send, 408, f"request body not received in time: {seen} bytes in {self.body_timeout:g} s "
@@ -267,10 +273,10 @@ class Guard:
                 self.active.discard(me)
 
     def _make_room(self, now: float) -> bool:
-        """With every upload slot taken, stop the upload furthest behind :data:`BODY_RATE` (a body that does not come)
-        and give its slot to the new one; False if none is behind (every slot is in real use)."""
+        """With every upload slot taken, stop the slowest upload of those behind :data:`ROOM_RATE` on average and give
+        its slot to the new one; False if none is behind (every slot is in use at that rate or faster)."""
         behind = [u for u in self.active if not u.evicted.is_set() and now - u.start >= ROOM_AFTER
-                  and u.seen < (now - u.start) * BODY_RATE]  # fmt: skip
+                  and u.seen < (now - u.start) * ROOM_RATE]  # fmt: skip
         if not behind:
             return False
         slowest = min(behind, key=lambda u: u.seen / (now - u.start))

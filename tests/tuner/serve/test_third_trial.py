@@ -5,9 +5,11 @@ Finding 1 (half request heads) is tests/tuner/serve/test_connections.py.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import select
 import socket
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -140,10 +142,47 @@ def test_uploads_whose_bodies_never_come_give_their_slot_to_a_real_one(http: htt
         assert len(readable) == 1
         answer = readable[0].recv(65536)
         assert answer.startswith(b"HTTP/1.1 408 "), answer
-        assert b"slower than 65536 bytes/s while every upload slot was taken" in answer
+        assert b"slower than 1048576 bytes/s while every upload slot was taken" in answer
     finally:
         for s in held:
             s.close()
+
+
+def test_uploads_slower_than_the_room_rate_give_their_slot_to_a_real_one(http: httpx.Client, served: tuple[str, Path]) -> None:
+    """The fourth trial's finding 2: 8 uploads at 70 kB/s (over BODY_RATE, so never timed out) held every slot for 9 min."""
+    port = int(served[0].rsplit(":", 1)[1])
+    head = (b"POST /api/jobs/identify HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: multipart/form-data; boundary=XX\r\n"
+            b"Content-Length: 33554000\r\n\r\n"
+            b'--XX\r\nContent-Disposition: form-data; name="log"; filename="a.csv"\r\n\r\n')  # fmt: skip
+    stop = threading.Event()
+
+    def trickle(s: socket.socket) -> None:  # 150 kB/s: above 64 kB/s, far below 1 MB/s
+        with contextlib.suppress(OSError):
+            while not stop.wait(0.1):
+                s.sendall(b"1" * 15_000)
+
+    held = [socket.create_connection(("127.0.0.1", port)) for _ in range(8)]  # the default --max-uploads
+    for s in held:
+        s.sendall(head)
+    senders = [threading.Thread(target=trickle, args=(s,), daemon=True) for s in held]
+    for t in senders:
+        t.start()
+    try:
+        time.sleep(3.0)  # older than ROOM_AFTER, and every one of them inside the service
+        spec = (b"# not a spec\n" * 8000)[:100_000]  # over 64 kB: an upload; refused by the spec reader once it is in
+        reply = http.post("/api/jobs/design", files={"spec": ("lab.toml", spec)}, data={"options": "{}"})
+        assert reply.status_code == 422, reply.text  # not the trial's 429 "8 uploads are being received already"
+        readable, _, _ = select.select(held, [], [], 25.0)
+        assert len(readable) == 1  # one new upload: one slot made
+        answer = readable[0].recv(65536)
+        assert answer.startswith(b"HTTP/1.1 408 "), answer
+        assert b"slower than 1048576 bytes/s while every upload slot was taken" in answer
+    finally:
+        stop.set()
+        for s in held:
+            s.close()
+        for t in senders:
+            t.join(timeout=10)
 
 
 def test_a_robustness_list_longer_than_the_cap_is_a_422_at_submit(http: httpx.Client, tmp_path: Path) -> None:
