@@ -2,8 +2,9 @@
 
 - **Host**: a request whose ``Host`` is not a name the server is bound to is refused (400) before any
   route runs, so a page on ``attacker.example`` that DNS-rebinds its name to 127.0.0.1 reads nothing.
-  An IP literal cannot be rebound; a DNS name must be one the server was given (``--allow-host``),
-  ``localhost``, or, on a wildcard bind, this machine's own host name.
+  An IP literal cannot be rebound, but must be the bind's own (any on a wildcard bind), spelt as a browser spells it;
+  a DNS name must be one the server was given (``--allow-host``), ``localhost`` on a loopback or wildcard bind, or, on
+  a wildcard bind, this machine's own host name: exactly, without a trailing dot, with at most a numeric port.
 - **Writes** (submit, cancel, delete) from a browser must come from the service's own page: a
   ``Sec-Fetch-Site`` other than ``same-origin`` (``none`` with the token), or an ``Origin`` other than the one the
   ``Host`` names, is a 403, even on loopback (a page on another origin can post a multipart form
@@ -27,6 +28,7 @@ import asyncio
 import ipaddress
 import json
 import logging
+import re
 import secrets
 import socket
 from collections.abc import Awaitable, Callable, MutableMapping
@@ -50,7 +52,6 @@ _HEADERS = [(b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY
             (b"cross-origin-resource-policy", b"same-origin")]  # fmt: skip
 SECURITY_HEADERS = [*_HEADERS, (b"content-security-policy", PAGE_CSP.encode())]
 """What every response carries unless it sets its own (an artifact's CSP)."""
-_LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 
 SMALL_BODY = 64 * 1024
 """A request whose Content-Length is at most this [bytes] (a form of options, a rig or spec file) is no upload: not counted
@@ -86,31 +87,52 @@ def _is_ip(name: str) -> bool:
 
 
 def allowed_hosts(bound: str, extra: tuple[str, ...] = ()) -> frozenset[str] | None:
-    """The DNS names a server bound to ``bound`` answers to (lower case), besides IP literals; None: any IP literal."""
+    """The DNS names a server bound to ``bound`` answers to (lower case), besides the IP literals of
+    :func:`host_allowed`: the ``--allow-host`` names, ``localhost`` on a loopback or wildcard bind, the machine's own
+    names on a wildcard bind."""
     names = {n.lower().rstrip(".") for n in extra}
-    if is_loopback(bound):
-        return frozenset(names | set(_LOOPBACK_NAMES) | {bound})
-    names |= set(_LOOPBACK_NAMES) | {bound.lower()}
-    if bound in ("0.0.0.0", "::", ""):
+    if is_loopback(bound) or bound in _WILDCARD:
+        names.add("localhost")
+    if not _is_ip(bound) and bound:
+        names.add(bound.lower())
+    if bound in _WILDCARD:
         names |= {socket.gethostname().lower(), socket.getfqdn().lower()}
     return frozenset(names)
 
 
-def host_name(host_header: str) -> str:
-    """The name of a ``Host`` header without its port (``[::1]:8765`` -> ``::1``), lower case."""
-    h = host_header.strip().lower()
+_WILDCARD = ("0.0.0.0", "::", "")
+_PORT = re.compile(r"(:[0-9]{1,5})?")
+
+
+def host_name(host_header: str) -> str | None:
+    """The name of a ``Host`` header without its port (``[::1]:8765`` -> ``::1``), lower case; None unless it is a
+    name or IP literal (an IPv6 one in brackets) with at most a numeric port (RFC 9110 section 7.2)."""
+    h = host_header.lower()
     if h.startswith("["):
-        return h[1:].split("]", 1)[0]
-    return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
+        name, bracket, port = h[1:].partition("]")
+        if not bracket or ":" not in name or not _is_ip(name):
+            return None
+    else:
+        name, colon, port = h.partition(":")
+        port = colon + port
+    return name if name and _PORT.fullmatch(port) else None
 
 
 def host_allowed(host_header: str, bound: str, names: frozenset[str] | None) -> bool:
-    """Whether a request with ``Host: host_header`` is addressed to this server."""
-    name = host_name(host_header).rstrip(".")
-    if not name:
+    """Whether a request with ``Host: host_header`` is addressed to this server: an IP literal must be the bind's own
+    (in its canonical spelling; any on a wildcard bind, ``127.0.0.1`` or ``::1`` on a ``localhost`` bind), a DNS name
+    one of ``names`` exactly (no trailing dot). IP literals cannot be rebound; a DNS name is the operator's."""
+    name = host_name(host_header)
+    if name is None:
         return False
-    if _is_ip(name):  # not rebindable: on a loopback bind only loopback, on a wildcard bind any of the machine's
-        return is_loopback(name) if is_loopback(bound) else (bound in ("0.0.0.0", "::") or name == bound or is_loopback(name))
+    if _is_ip(name):
+        if str(ipaddress.ip_address(name)) != name:  # 127.000.0.1, ::0:1: not the spelling a browser sends
+            return False
+        if bound in _WILDCARD:
+            return True
+        if bound == "localhost":
+            return name in ("127.0.0.1", "::1")
+        return _is_ip(bound) and name == str(ipaddress.ip_address(bound))
     return names is not None and name in names
 
 

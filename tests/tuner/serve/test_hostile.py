@@ -91,11 +91,12 @@ def test_a_cross_origin_write_is_refused_even_on_loopback(client: TestClient) ->
 
 
 def test_a_host_the_server_is_not_bound_to_is_refused(client: TestClient) -> None:
-    for host in ("attacker.example", "attacker.example:8765", "127.0.0.1.attacker.example", "192.0.2.7:8765", ""):
+    for host in ("attacker.example", "attacker.example:8765", "127.0.0.1.attacker.example", "192.0.2.7:8765", "",
+                 "[::1]:8765"):  # fmt: skip
         reply = client.get("/api/jobs", headers={"Host": host})
         assert reply.status_code == 400 and "Host" in reply.json()["detail"], host
         assert client.post("/api/jobs/excite", files=form({"axis": "pitch"}), headers={"Host": host}).status_code == 400
-    for host in ("127.0.0.1:8765", "localhost:8765", "[::1]:8765", "LOCALHOST"):
+    for host in ("127.0.0.1:8765", "localhost:8765", "127.0.0.1", "LOCALHOST"):
         assert client.get("/api/jobs?limit=1", headers={"Host": host}).status_code == 200, host
 
 

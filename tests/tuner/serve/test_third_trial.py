@@ -185,6 +185,21 @@ def test_uploads_slower_than_the_room_rate_give_their_slot_to_a_real_one(http: h
             t.join(timeout=10)
 
 
+def test_a_host_other_than_the_binds_own_names_spelt_exactly_is_a_400(http: httpx.Client, served: tuple[str, Path]) -> None:
+    """The fourth trial's finding 3: any 127.x literal and odd spellings of the bind's names were accepted."""
+    port = served[0].rsplit(":", 1)[1]
+    for host in (f"127.0.0.2:{port}", f"127.0.0.1.:{port}", f"localhost.:{port}", f"127.0.0.1:{port}@evil.com",
+                 f"[::1]:{port}", f"127.000.0.1:{port}", f"127.0.0.1:x{port}", f"[127.0.0.1]:{port}",
+                 f"localhost:{port}:1"):  # fmt: skip
+        assert http.get("/api/jobs", headers={"Host": host}).status_code == 400, host
+        write = http.post("/api/jobs/nosuch/cancel", headers={"Host": host, "Origin": f"http://{host}"})
+        assert write.status_code == 400, (host, write.text)  # the trial's: a 404, the write let through
+        assert write.json()["detail"].startswith("Host "), write.text
+    for host in (f"127.0.0.1:{port}", f"localhost:{port}", "127.0.0.1", f"LocalHost:{port}"):
+        assert http.get("/api/jobs", headers={"Host": host}).status_code == 200, host
+        assert http.post("/api/jobs/nosuch/cancel", headers={"Host": host, "Origin": f"http://{host}"}).status_code == 404
+
+
 def test_a_robustness_list_longer_than_the_cap_is_a_422_at_submit(http: httpx.Client, tmp_path: Path) -> None:
     from tuner.judge.spec import MAX_LIST
 
