@@ -2,8 +2,9 @@
 
 - **Host**: a request whose ``Host`` is not a name the server is bound to is refused (400) before any
   route runs, so a page on ``attacker.example`` that DNS-rebinds its name to 127.0.0.1 reads nothing.
-  An IP literal cannot be rebound; a DNS name must be one the server was given (``--allow-host``),
-  ``localhost``, or, on a wildcard bind, this machine's own host name.
+  An IP literal cannot be rebound, but must be the bind's own (any on a wildcard bind), spelt as a browser spells it;
+  a DNS name must be one the server was given (``--allow-host``), ``localhost`` on a loopback or wildcard bind, or, on
+  a wildcard bind, this machine's own host name: exactly, without a trailing dot, with at most a numeric port.
 - **Writes** (submit, cancel, delete) from a browser must come from the service's own page: a
   ``Sec-Fetch-Site`` other than ``same-origin`` (``none`` with the token), or an ``Origin`` other than the one the
   ``Host`` names, is a 403, even on loopback (a page on another origin can post a multipart form
@@ -11,9 +12,10 @@
 - **The token**, when one is set, is needed by every route under ``/api`` and ``/metrics``, reads
   included; off loopback it is needed, and without one no write is allowed.
 - **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429 (a body of at most
-  :data:`SMALL_BODY` is no upload), unless one of them is behind :data:`BODY_RATE` (a body that does not come): that
-  one is stopped with a 408 and its slot goes to the new upload; a body slower than ``--body-timeout`` plus a second
-  per :data:`BODY_RATE` is a 408.
+  :data:`SMALL_BODY` is no upload), unless one of them has come slower than :data:`ROOM_RATE` on average since it
+  began: the slowest such is stopped with a 408 and its slot goes to the new upload (so holding every slot costs an
+  attacker :data:`ROOM_RATE` per slot, and a slot held that fast is free again within a minute at the 32 MiB limit);
+  a body slower than ``--body-timeout`` plus a second per :data:`BODY_RATE` is a 408.
 - **Headers** on every response: ``nosniff``, no framing, no referrer, and a CSP that lets the page
   run only its own script; an artifact carries its own (``sandbox``). The jobs' data (``/api``, ``/metrics``) is
   ``Cache-Control: no-store``, ``Vary: Authorization``. A request that repeats a header of :data:`ONCE` is a 400; a
@@ -26,6 +28,7 @@ import asyncio
 import ipaddress
 import json
 import logging
+import re
 import secrets
 import socket
 from collections.abc import Awaitable, Callable, MutableMapping
@@ -35,7 +38,7 @@ from fastapi import HTTPException, Request
 from starlette.requests import ClientDisconnect
 
 __all__ = [
-    "BODY_RATE", "PAGE_CSP", "SECURITY_HEADERS", "SMALL_BODY", "Guard", "allowed_hosts", "check_token",
+    "BODY_RATE", "PAGE_CSP", "ROOM_RATE", "SECURITY_HEADERS", "SMALL_BODY", "Guard", "allowed_hosts", "check_token",
     "check_write_origin", "host_name",
     "is_loopback",
 ]  # fmt: skip
@@ -49,7 +52,6 @@ _HEADERS = [(b"x-content-type-options", b"nosniff"), (b"x-frame-options", b"DENY
             (b"cross-origin-resource-policy", b"same-origin")]  # fmt: skip
 SECURITY_HEADERS = [*_HEADERS, (b"content-security-policy", PAGE_CSP.encode())]
 """What every response carries unless it sets its own (an artifact's CSP)."""
-_LOOPBACK_NAMES = ("localhost", "127.0.0.1", "::1")
 
 SMALL_BODY = 64 * 1024
 """A request whose Content-Length is at most this [bytes] (a form of options, a rig or spec file) is no upload: not counted
@@ -57,6 +59,11 @@ against ``--max-uploads``."""
 BODY_RATE = 64 * 1024
 """[bytes/s] Each of these received gives a body one more second past ``--body-timeout``: a body sent slower than this
 (a client that sends a byte a second) is cut off with a 408, one at this rate or faster never is."""
+
+ROOM_RATE = 1024 * 1024
+"""[bytes/s] With every ``--max-uploads`` slot taken, a new upload stops the slowest upload whose average rate since it
+began is below this (a 26 MB run log over a 2 MB/s Wi-Fi link is never stopped; one over a slower link only when
+every slot is taken and another upload comes)."""
 
 ASGIApp = Callable[[MutableMapping[str, Any], Callable[[], Awaitable[Any]], Callable[[Any], Awaitable[None]]], Awaitable[None]]
 
@@ -80,31 +87,52 @@ def _is_ip(name: str) -> bool:
 
 
 def allowed_hosts(bound: str, extra: tuple[str, ...] = ()) -> frozenset[str] | None:
-    """The DNS names a server bound to ``bound`` answers to (lower case), besides IP literals; None: any IP literal."""
+    """The DNS names a server bound to ``bound`` answers to (lower case), besides the IP literals of
+    :func:`host_allowed`: the ``--allow-host`` names, ``localhost`` on a loopback or wildcard bind, the machine's own
+    names on a wildcard bind."""
     names = {n.lower().rstrip(".") for n in extra}
-    if is_loopback(bound):
-        return frozenset(names | set(_LOOPBACK_NAMES) | {bound})
-    names |= set(_LOOPBACK_NAMES) | {bound.lower()}
-    if bound in ("0.0.0.0", "::", ""):
+    if is_loopback(bound) or bound in _WILDCARD:
+        names.add("localhost")
+    if not _is_ip(bound) and bound:
+        names.add(bound.lower())
+    if bound in _WILDCARD:
         names |= {socket.gethostname().lower(), socket.getfqdn().lower()}
     return frozenset(names)
 
 
-def host_name(host_header: str) -> str:
-    """The name of a ``Host`` header without its port (``[::1]:8765`` -> ``::1``), lower case."""
-    h = host_header.strip().lower()
+_WILDCARD = ("0.0.0.0", "::", "")
+_PORT = re.compile(r"(:[0-9]{1,5})?")
+
+
+def host_name(host_header: str) -> str | None:
+    """The name of a ``Host`` header without its port (``[::1]:8765`` -> ``::1``), lower case; None unless it is a
+    name or IP literal (an IPv6 one in brackets) with at most a numeric port (RFC 9110 section 7.2)."""
+    h = host_header.lower()
     if h.startswith("["):
-        return h[1:].split("]", 1)[0]
-    return h.rsplit(":", 1)[0] if h.count(":") == 1 else h
+        name, bracket, port = h[1:].partition("]")
+        if not bracket or ":" not in name or not _is_ip(name):
+            return None
+    else:
+        name, colon, port = h.partition(":")
+        port = colon + port
+    return name if name and _PORT.fullmatch(port) else None
 
 
 def host_allowed(host_header: str, bound: str, names: frozenset[str] | None) -> bool:
-    """Whether a request with ``Host: host_header`` is addressed to this server."""
-    name = host_name(host_header).rstrip(".")
-    if not name:
+    """Whether a request with ``Host: host_header`` is addressed to this server: an IP literal must be the bind's own
+    (in its canonical spelling; any on a wildcard bind, ``127.0.0.1`` or ``::1`` on a ``localhost`` bind), a DNS name
+    one of ``names`` exactly (no trailing dot). IP literals cannot be rebound; a DNS name is the operator's."""
+    name = host_name(host_header)
+    if name is None:
         return False
-    if _is_ip(name):  # not rebindable: on a loopback bind only loopback, on a wildcard bind any of the machine's
-        return is_loopback(name) if is_loopback(bound) else (bound in ("0.0.0.0", "::") or name == bound or is_loopback(name))
+    if _is_ip(name):
+        if str(ipaddress.ip_address(name)) != name:  # 127.000.0.1, ::0:1: not the spelling a browser sends
+            return False
+        if bound in _WILDCARD:
+            return True
+        if bound == "localhost":
+            return name in ("127.0.0.1", "::1")
+        return _is_ip(bound) and name == str(ipaddress.ip_address(bound))
     return names is not None and name in names
 
 
@@ -256,7 +284,7 @@ class Guard:
         except _TooSlow:
             if not started and me.evicted.is_set():
                 await _refuse(send, 408, f"request body not received in time: {seen} bytes in {loop.time() - me.start:.0f} s, "
-                              f"slower than {BODY_RATE} bytes/s while every upload slot was taken (tune serve --max-uploads)",
+                              f"slower than {ROOM_RATE} bytes/s while every upload slot was taken (tune serve --max-uploads)",
                               close=True)  # fmt: skip
             elif not started:
                 await _refuse(send, 408, f"request body not received in time: {seen} bytes in {self.body_timeout:g} s "
@@ -267,10 +295,10 @@ class Guard:
                 self.active.discard(me)
 
     def _make_room(self, now: float) -> bool:
-        """With every upload slot taken, stop the upload furthest behind :data:`BODY_RATE` (a body that does not come)
-        and give its slot to the new one; False if none is behind (every slot is in real use)."""
+        """With every upload slot taken, stop the slowest upload of those behind :data:`ROOM_RATE` on average and give
+        its slot to the new one; False if none is behind (every slot is in use at that rate or faster)."""
         behind = [u for u in self.active if not u.evicted.is_set() and now - u.start >= ROOM_AFTER
-                  and u.seen < (now - u.start) * BODY_RATE]  # fmt: skip
+                  and u.seen < (now - u.start) * ROOM_RATE]  # fmt: skip
         if not behind:
             return False
         slowest = min(behind, key=lambda u: u.seen / (now - u.start))
