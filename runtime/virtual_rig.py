@@ -191,6 +191,12 @@ class VirtualRig:
         self.path = os.ttyname(self._slave)
         self.closed = False
 
+    def record(self) -> dict[str, object]:
+        """What the rig did, for a report (`tune virtual-rig --report`): hold-ups [s], peaks [rad/s, rad], its state now."""
+        return {"longest_gap": self.longest_gap, "longest_contact_gap": self.longest_contact_gap,
+                "peak_yaw_rate": self.peak_yaw_rate, "peak_tilt_armed": self.peak_tilt_armed,
+                "state": self.rig_state.name, "fault": self.fault.name, "outputs": list(self.outputs)}  # fmt: skip
+
     # ------------------------------------------------------------------ running
 
     def run(self, duration: float | None = None) -> None:

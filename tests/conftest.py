@@ -56,3 +56,14 @@ def default_design(tmp_path_factory: pytest.TempPathFactory, worker_id: str) -> 
                                         "stderr": proc.stderr}))  # fmt: skip
     record = json.loads(done.read_text())
     return out, subprocess.CompletedProcess(record["args"], record["returncode"], record["stdout"], record["stderr"])
+
+
+def pytest_terminal_summary(terminalreporter: pytest.TerminalReporter) -> None:
+    """Name every real-time test that needed more than one attempt, and why (tests/realtime_runs.py, issue 20)."""
+    from realtime_runs import summary_lines
+
+    lines = summary_lines()
+    if lines:
+        terminalreporter.section("real-time runs retried (the machine held an attempt up)")
+        for line in lines:
+            terminalreporter.write_line(line)

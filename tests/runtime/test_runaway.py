@@ -1,9 +1,10 @@
 """The runaway stop and the spin check (issue 20): the reversed-spin virtual rig over a real pty, and the tube of predictions.
 
-Real time against the virtual rig (in this process, both at the ordinary priority), with limits relaxed
-(1 s) where they are not what is tested; what is asserted is which fault ended the run, the rig's own yaw
-rate (the simulator's state, not the PC's log), and the safe stop, never a timing. A run in which the
-machine held the rig up beyond those limits is skipped, never failed.
+Real time against `tune virtual-rig` in a process of its own (both at the ordinary priority), with limits
+relaxed (1 s) where they are not what is tested; what is asserted is which fault ended the run, the rig's own
+yaw rate (the simulator's state, from its ``--report``, not the PC's log), and the safe stop, never a timing.
+An attempt in which the machine held the rig or the loop up beyond those limits is run again (at most three in
+all, tests/realtime_runs.py); the verdict is the first scheduled attempt's.
 """
 
 from __future__ import annotations
@@ -18,12 +19,12 @@ import pytest
 
 from plant.errors import InputError
 from plant.rig import Rig, load_rig
+from realtime_runs import HeldUp, RigProcess, until_scheduled, virtual_rig
 from runtime.loop import LoopConfig
 from runtime.profile import Profile, multistep, write_profile
 from runtime.runaway import MARGIN, RunawayWatch, Tube
 from runtime.runlog import read_log
 from runtime.safety import Fault, SafetyLimits
-from runtime.virtual_rig import VirtualRig
 from support import write_paper_designs
 from tuner.deploy.prediction import tube
 from tuner.deploy.session import deploy
@@ -50,53 +51,77 @@ def _yaw_steps(tmp_path: Path) -> Path:
     return write_profile(tmp_path / "yaw.csv", Profile((0.0, 1.0), 5.0, references={"yaw": (0.0, 30 * DEG)}))
 
 
-def _judge_only_what_was_scheduled(vr: VirtualRig, faults: tuple[Fault, ...] = ()) -> None:
-    """Skip a run in which the machine held the rig up beyond the relaxed limits (and something else stopped it).
+WATCHDOG = "0.5"  # the rig's, relaxed as the PC's silence is: s
+
+
+def _held(vr: RigProcess, log: Path) -> float:
+    """The longest the machine held the rig (from the PC's first frame on) or the loop (between two ticks) up [s].
 
     Only the hold-ups from the PC's first frame on count: before it (this process judging the gain files, the rig
     disarmed and nobody listening) nothing of the run could be affected.
     """
-    held = vr.longest_contact_gap
-    if held >= min(RELAXED.silence, vr.watchdog) and not any(f.kind == "runaway" for f in faults):
-        pytest.skip(f"the machine held the virtual rig up for {held * 1e3:.0f} ms: nothing to judge")
+    t = read_log(log)["t"] if log.exists() else np.zeros(1)
+    return max(float(vr.report["longest_contact_gap"]), float(np.max(np.diff(t), initial=0.0)))
 
 
-def test_a_reversed_spin_is_refused_at_the_spin_check_before_any_step(rig: Rig, gains: Path, tmp_path: Path) -> None:
-    vr = VirtualRig(rig, spin_reversed=True, watchdog=0.5).start()
-    caught: InputError | None = None
-    try:
-        deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=tmp_path / "run.csv",
-               limits=RELAXED, config=CONFIG, realtime=False)  # fmt: skip
-    except InputError as exc:
-        caught = exc
-    finally:
-        vr.stop()
-    if caught is None:
-        _judge_only_what_was_scheduled(vr)
-    assert caught is not None, "the run was not refused"
+def _judge_only_what_was_scheduled(vr: RigProcess, log: Path, faults: tuple[Fault, ...] = ()) -> None:
+    """Raise :class:`HeldUp` for a run the machine held up beyond the relaxed limits (and something else stopped)."""
+    held = _held(vr, log)
+    if held >= min(RELAXED.silence, float(WATCHDOG)) and not any(f.kind == "runaway" for f in faults):
+        raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
+
+
+def test_a_reversed_spin_is_refused_at_the_spin_check_before_any_step(
+    rig: Rig, gains: Path, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
+    def attempt(n: int) -> tuple[InputError, str, Path]:
+        log = tmp_path / f"run-{n}.csv"
+        caught: InputError | None = None
+        with virtual_rig(tmp_path, "--fault", "spin-reversed", "--watchdog", WATCHDOG) as vr:
+            try:
+                deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=log,
+                       limits=RELAXED, config=CONFIG, realtime=False)  # fmt: skip
+            except InputError as exc:
+                caught = exc
+        if caught is None:
+            _judge_only_what_was_scheduled(vr, log)
+        assert caught is not None, "the run was not refused"
+        return caught, vr.path, log
+
+    caught, port, log_path = until_scheduled(request, attempt)
     line = str(caught)
-    assert "\n" not in line and line.startswith(f"{vr.path}: spin check yaw (response / predicted) = -")
+    assert "\n" not in line and line.startswith(f"{port}: spin check yaw (response / predicted) = -")
     assert "raising motors 1, 3 and lowering 2, 4" in line and "wrong way" in line and "--skip-spin-check" in line
-    log = read_log(tmp_path / "run.csv")  # written: the check's ticks and the safe stop
+    log = read_log(log_path)  # written: the check's ticks and the safe stop
     assert "run" not in set(log["phase"]) and "spin_check" in set(log["phase"])  # no step was flown
     assert log["phase"][-1] == "disarmed" and list(log["fault"]).count("spin_check") == 1
 
 
 def test_with_the_check_skipped_a_reversed_spin_is_stopped_as_a_runaway_below_180_deg_s(
-    rig: Rig, gains: Path, tmp_path: Path, check_safe_stop: object
+    rig: Rig, gains: Path, tmp_path: Path, check_safe_stop: object, request: pytest.FixtureRequest
 ) -> None:
-    vr = VirtualRig(rig, spin_reversed=True, watchdog=0.5).start()
-    try:
-        result = deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=tmp_path / "run.csv",
-                        limits=RELAXED, config=CONFIG, spin_check=False, realtime=False)  # fmt: skip
-        time.sleep(1.0)  # the rig coasts on after the stop: its peak rate is taken from its own state
-    finally:
-        vr.stop()
-    summary = result.sessions[0].summary
-    _judge_only_what_was_scheduled(vr, summary.faults)
-    assert [f.kind for f in summary.faults] == ["runaway"], summary.faults
-    assert math.degrees(vr.peak_yaw_rate) < 180.0  # the issue's bound; unstopped it runs to some 440 deg/s
-    check_safe_stop(tmp_path / "run.csv", "runaway")  # type: ignore[operator]
+    """A stop the loop could not make in time (deadlines it missed in the half second before it, the rig holding the
+    last command meanwhile) is the machine's, and that attempt is run again; any other peak at 180 deg/s fails."""
+
+    def attempt(n: int) -> tuple[tuple[Fault, ...], float, Path]:
+        log = tmp_path / f"run-{n}.csv"
+        with virtual_rig(tmp_path, "--fault", "spin-reversed", "--watchdog", WATCHDOG) as vr:
+            result = deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=log,
+                            limits=RELAXED, config=CONFIG, spin_check=False, realtime=False)  # fmt: skip
+            time.sleep(1.0)  # the rig coasts on after the stop: its peak rate is taken from its own state
+        faults = result.sessions[0].summary.faults
+        _judge_only_what_was_scheduled(vr, log, faults)
+        peak = math.degrees(float(vr.report["peak_yaw_rate"]))
+        rows = read_log(log)
+        stop = np.nonzero(rows["fault"] == "runaway")[0]
+        if peak >= 180.0 and stop.size and (missed := _missed_before(rows, int(stop[0]), 0.5, rig.sample_time)):
+            raise HeldUp(f"the loop missed {missed} deadlines in the 0.5 s before the runaway stop (peak {peak:.0f} deg/s)")
+        return faults, peak, log
+
+    faults, peak, log = until_scheduled(request, attempt)
+    assert [f.kind for f in faults] == ["runaway"], faults
+    assert peak < 180.0  # the issue's bound; unstopped it runs to some 440 deg/s
+    check_safe_stop(log, "runaway")  # type: ignore[operator]
 
 
 def test_a_healthy_run_with_imu_noise_raises_no_runaway(rig: Rig, gains: Path, tmp_path: Path) -> None:
@@ -129,31 +154,32 @@ def test_the_default_steps_on_the_simulator_with_imu_noise_raise_no_runaway(rig:
 
 
 def test_the_default_steps_over_the_pty_against_the_noisy_virtual_rig_raise_no_runaway(
-    rig: Rig, gains: Path, tmp_path: Path
+    rig: Rig, gains: Path, tmp_path: Path, request: pytest.FixtureRequest
 ) -> None:
     """`tune deploy --port` against `tune virtual-rig --noise`, the full steps profile in real time (about 105 s).
 
     A runaway is judged only where the machine served the loop: a stop that came after deadlines the loop missed in
-    the half second before it (the rig held the last command meanwhile) measured the machine and is skipped; any other
-    fault that ended the run is the machine's hold-up only if the rig or the loop was held beyond the relaxed limits.
+    the half second before it (the rig held the last command meanwhile) measured the machine, and so does any other
+    fault that ended the run with the rig or the loop held beyond the relaxed limits: such an attempt is run again.
     """
-    from plant.simulator import MPU6050_NOISE
-
     files = [gains / f"{name}.json" for name in ("paper-lqr-ff-pitch", "paper-lqr-ff-roll", "paper-pi-yaw")]
-    vr = VirtualRig(rig, noise=MPU6050_NOISE, seed=3, watchdog=0.5).start()
-    try:
-        result = deploy(files, rig, port=vr.path, log=tmp_path / "run.csv", limits=RELAXED, config=CONFIG, realtime=False)
-    finally:
-        vr.stop()
-    summary = result.sessions[0].summary
-    log = read_log(tmp_path / "run.csv")
-    runaway = np.nonzero(log["fault"] == "runaway")[0]
-    if runaway.size and (missed := _missed_before(log, int(runaway[0]), 0.5, rig.sample_time)):
-        pytest.skip(f"the loop missed {missed} deadlines in the 0.5 s before the runaway stop: the machine's doing")
-    assert "runaway" not in {f.kind for f in summary.faults}, summary.faults
-    _judge_only_what_was_scheduled(vr, summary.faults)
-    assert summary.completed and summary.faults == (), summary.faults
-    assert len(result.sessions[0].steps) == 12
+
+    def attempt(n: int) -> tuple[object, int]:
+        log = tmp_path / f"run-{n}.csv"
+        with virtual_rig(tmp_path, "--noise", "--watchdog", WATCHDOG) as vr:
+            result = deploy(files, rig, port=vr.path, log=log, limits=RELAXED, config=CONFIG, realtime=False)
+        summary = result.sessions[0].summary
+        rows = read_log(log)
+        runaway = np.nonzero(rows["fault"] == "runaway")[0]
+        if runaway.size and (missed := _missed_before(rows, int(runaway[0]), 0.5, rig.sample_time)):
+            raise HeldUp(f"the loop missed {missed} deadlines in the 0.5 s before the runaway stop")
+        assert "runaway" not in {f.kind for f in summary.faults}, summary.faults
+        _judge_only_what_was_scheduled(vr, log, summary.faults)
+        return summary, len(result.sessions[0].steps)
+
+    summary, steps = until_scheduled(request, attempt)
+    assert summary.completed and summary.faults == (), summary.faults  # type: ignore[attr-defined]
+    assert steps == 12
 
 
 def test_the_nominal_closed_loop_lies_inside_the_tube(rig: Rig, gains: Path) -> None:

@@ -5,10 +5,11 @@ each half, no rest), judged at once, then held at 0 by its own law. The bound it
 :data:`runtime.spin_check.UNSTABLE_BOUND`, is checked here against python-control's responses of the
 rig's uncertainty set, and against the simulated rig's own attitude (its state, not the PC's estimate):
 lock-step on the nonlinear simulator, healthy and with the pitch and roll torques reversed; in real time
-against the virtual rig over a real pty with its IMU turned round (`--fault imu-rotated`) and with its
-motors spinning the other way (`--fault spin-reversed`). A real-time run asserts the verdict always, and
-the bound only where the machine scheduled the rig and the loop at every period of the check: a period the
-PC missed leaves the rig on the pulse's last command, which is the machine's doing, not the check's.
+against `tune virtual-rig` (a process of its own) over a real pty with its IMU turned round (`--fault imu-rotated`)
+and with its motors spinning the other way (`--fault spin-reversed`). A real-time run asserts the verdict always
+(an attempt the machine held beyond the relaxed limits is run again), and the bound only where the machine
+scheduled the rig and the loop at every period of the check: a period the PC missed leaves the rig on the
+pulse's last command, which is the machine's doing, not the check's.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from plant.errors import InputError
 from plant.rig import Rig, load_rig
 from plant.simulator import sim_params
 from plant.uncertainty import scenarios
+from realtime_runs import HeldUp, until_scheduled, virtual_rig
 from runtime.backends.sim_rig import SimRig
 from runtime.clock import LockstepClock
 from runtime.loop import Loop, LoopConfig
@@ -33,7 +35,6 @@ from runtime.profile import Profile, write_profile
 from runtime.runlog import RunLog, read_log
 from runtime.safety import SafetyLimits
 from runtime.spin_check import UNSTABLE_BOUND, UNSTABLE_HOLD, UNSTABLE_PULSE
-from runtime.virtual_rig import VirtualRig
 from support import EXAMPLE_RIGS, write_paper_designs
 from tuner.deploy.prediction import spin_check
 from tuner.deploy.session import deploy
@@ -132,51 +133,49 @@ def test_on_the_simulator_a_reversed_pitch_is_refused_at_its_pulse_inside_the_bo
     assert np.max(np.abs(log["rig_pitch"][: i + 1])) > 1 * DEG  # and it did move
 
 
-def _scheduled(vr: VirtualRig, summary_period_max: float) -> bool:
+def _scheduled(report: dict[str, float], summary_period_max: float, sample_time: float) -> bool:
     """Whether the machine served the rig and the loop at every period once the PC spoke (a 1.5-period slack)."""
-    return max(vr.longest_contact_gap, summary_period_max) <= 1.5 * vr.sample_time
+    return max(report["longest_contact_gap"], summary_period_max) <= 1.5 * sample_time
 
 
-def test_on_the_virtual_rig_an_imu_turned_round_is_refused_at_the_pitch_pulse(rig: Rig, gains: Path, tmp_path: Path) -> None:
-    vr = VirtualRig(rig, imu_rotated=True, watchdog=0.5).start()
-    caught: InputError | None = None
-    try:
-        deploy(_files(gains, "pitch", "roll"), rig, port=vr.path, profile=_pitch_step(tmp_path), log=tmp_path / "run.csv",
-               limits=RELAXED, config=CONFIG, realtime=False, force=True)  # fmt: skip
-    except InputError as exc:
-        caught = exc
-    finally:
-        vr.stop()
-    log = read_log(tmp_path / "run.csv")
-    if caught is None and vr.longest_contact_gap >= min(RELAXED.silence, vr.watchdog):
-        pytest.skip(f"the machine held the virtual rig up for {vr.longest_contact_gap * 1e3:.0f} ms: nothing to judge")
-    assert caught is not None, f"the run was not refused: faults {set(log['fault'].tolist())}"
-    assert str(caught).startswith(f"{vr.path}: spin check pitch (response / predicted) = -")
-    assert "raising motors 1, 2 and lowering 3, 4" in str(caught) and "wrong way" in str(caught)
+@pytest.mark.parametrize(
+    ("fault", "axes", "refused", "motors"),
+    [
+        ("imu-rotated", ("pitch", "roll"), "pitch", "raising motors 1, 2 and lowering 3, 4"),  # refused at the pitch pulse
+        # pitch and roll pass their windows and their laws hold them through yaw's doublet; refused at yaw
+        ("spin-reversed", ("pitch", "roll", "yaw"), "yaw", "raising motors 1, 3 and lowering 2, 4"),
+    ],
+)
+def test_on_the_virtual_rig_a_misbuilt_rig_is_refused_at_its_axis_inside_the_bound(
+    rig: Rig, gains: Path, tmp_path: Path, request: pytest.FixtureRequest, fault: str, axes: tuple[str, ...], refused: str,
+    motors: str,
+) -> None:  # fmt: skip
+    """`tune virtual-rig --fault imu-rotated` (the IMU turned round) and `--fault spin-reversed`, in a process of its own.
+
+    An attempt not refused with the rig or the loop held beyond the relaxed limits is run again (tests/realtime_runs.py).
+    """
+
+    def attempt(n: int) -> tuple[InputError, str, Path, dict[str, float]]:
+        log = tmp_path / f"run-{n}.csv"
+        caught: InputError | None = None
+        with virtual_rig(tmp_path, "--fault", fault, "--watchdog", "0.5", rig=EXAMPLE_RIGS / "inverted.toml") as vr:
+            try:
+                deploy(_files(gains, *axes), rig, port=vr.path, profile=_pitch_step(tmp_path), log=log, limits=RELAXED,
+                       config=CONFIG, realtime=False, force=True)  # fmt: skip
+            except InputError as exc:
+                caught = exc
+        t = read_log(log)["t"]
+        held = max(vr.report["longest_contact_gap"], float(np.max(np.diff(t), initial=0.0)))
+        if caught is None and held >= min(RELAXED.silence, 0.5):
+            raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
+        assert caught is not None, f"the run was not refused: faults {set(read_log(log)['fault'].tolist())}"
+        return caught, vr.path, log, vr.report
+
+    caught, port, path, report = until_scheduled(request, attempt)
+    log = read_log(path)
+    assert str(caught).startswith(f"{port}: spin check {refused} (response / predicted) = -")
+    assert motors in str(caught) and "wrong way" in str(caught)
     assert "run" not in set(log["phase"]) and log["phase"][-1] == "disarmed"
     period = float(np.max(np.diff(log["t"]))) if log["t"].size > 1 else 0.0
-    if _scheduled(vr, period):
-        assert vr.peak_tilt_armed <= BOUND  # the rig's own tilt while armed: the window, the refusal, the stop
-
-
-def test_on_the_virtual_rig_a_reversed_spin_holds_pitch_and_roll_and_is_refused_at_yaw(
-    rig: Rig, gains: Path, tmp_path: Path
-) -> None:
-    vr = VirtualRig(rig, spin_reversed=True, watchdog=0.5).start()
-    caught: InputError | None = None
-    try:
-        deploy(_files(gains, "pitch", "roll", "yaw"), rig, port=vr.path, profile=_pitch_step(tmp_path),
-               log=tmp_path / "run.csv", limits=RELAXED, config=CONFIG, realtime=False, force=True)  # fmt: skip
-    except InputError as exc:
-        caught = exc
-    finally:
-        vr.stop()
-    log = read_log(tmp_path / "run.csv")
-    if caught is None and vr.longest_contact_gap >= min(RELAXED.silence, vr.watchdog):
-        pytest.skip(f"the machine held the virtual rig up for {vr.longest_contact_gap * 1e3:.0f} ms: nothing to judge")
-    assert caught is not None, f"the run was not refused: faults {set(log['fault'].tolist())}"
-    assert str(caught).startswith(f"{vr.path}: spin check yaw (response / predicted) = -")
-    assert "run" not in set(log["phase"])
-    period = float(np.max(np.diff(log["t"]))) if log["t"].size > 1 else 0.0
-    if _scheduled(vr, period):  # pitch and roll passed their windows and their laws held them through yaw's doublet
-        assert vr.peak_tilt_armed <= BOUND
+    if _scheduled(report, period, rig.sample_time):  # the bound only where every period of the check was served
+        assert report["peak_tilt_armed"] <= BOUND  # the rig's own tilt while armed: the window, the refusal, the stop

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -31,15 +32,22 @@ def command(
     realtime: Annotated[
         bool, typer.Option("--realtime/--no-realtime", help="Real-time scheduling where permitted (one below deploy's).")
     ] = True,
+    report: Annotated[
+        Path | None,
+        typer.Option(help="On exit, write what the rig did as JSON: its longest hold-ups (s), peak yaw rate (rad/s) and tilt "
+                     "while armed (rad), its state, fault and motor outputs (for scripts and tests judging a run)."),
+    ] = None,
     force: Annotated[
         bool, typer.Option("--force", help="Take a --watchdog above 1 s (refused as a unit slip) as given.")
     ] = False,
 ) -> None:
-    """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped; writes no file.
+    """Print the pseudo-terminal's path on the first line of stdout, then play the rig until stopped; writes no file
+    but the ``--report`` asked for.
 
     Ctrl-C (or SIGTERM) stops it with one line on stderr and exit code 130 (143), as every command.
     """
     import contextlib
+    import json
     import math
 
     from plant.errors import InputError
@@ -81,3 +89,6 @@ def command(
         vr.close()
         note(f"the virtual rig on {vr.path} stopped")
         raise  # tuner.cli.main prints the line and exits 130, as every command does on Ctrl-C
+    finally:
+        if report is not None:
+            report.write_text(json.dumps(vr.record()) + "\n")
