@@ -17,12 +17,6 @@ from support import PAPER_DESIGNS
 ROOT = Path(__file__).resolve().parents[2]
 BUILD = ROOT / "firmware" / "build"
 DESIGNS = PAPER_DESIGNS
-MAX_OVERRUN_SHARE = 0.01
-"""Share of ticks that may overrun before a real-time run is taken to say nothing about the law: a run whose
-100 Hz schedule the machine could not hold (a shared 2-core VM under load: hundreds of overruns, ticks of 60 ms)
-measures the machine, not the controller."""
-
-
 def real_time_priority() -> None:
     """``preexec_fn`` of the real-time processes (the HIL program, `tune deploy`): a raised scheduling priority where
     permitted (root, as in CI), as a rig's PC would run its loop, so that other work on a shared machine yields to them."""
@@ -30,24 +24,14 @@ def real_time_priority() -> None:
         os.nice(-10)
 
 
-def overloaded(summary: str) -> str | None:
-    """Why a `tune deploy` run over the pty cannot be judged for agreement (its summary's overrun count), or None."""
-    match = re.search(r"(\d+) ticks in .*?(\d+) overruns", summary, re.S)
-    if match is None:
-        return None
-    ticks, overruns = int(match.group(1)), int(match.group(2))
-    if overruns <= MAX_OVERRUN_SHARE * ticks:
-        return None
-    return f"the machine did not hold the 100 Hz schedule ({overruns} overruns in {ticks} ticks): agreement not measurable"
-
-
 def missed_in_disagreeing_steps(summary: str, log: Path, horizon: float = 5.0, sample_time: float = 0.01) -> str | None:
     """Why the steps a `tune deploy` summary says disagree cannot be judged (deadlines missed inside them), or None.
 
     A tick skipped during a step's rise holds the command one sample too long, which is the machine's doing, not the
-    law's: a run whose few overruns are under :data:`MAX_OVERRUN_SHARE` can still land them all in one step's rise
-    (a fresh-clone run: 3 missed ticks in the pitch step's first 0.25 s, rise 0.68 s against 0.60 s). A step that
-    disagrees with no deadline missed in its first ``horizon`` seconds is the law's, and this returns None for it.
+    law's: a run with only a few overruns can still land them all in one step's rise (a fresh-clone run: 3 missed
+    ticks in the pitch step's first 0.25 s, rise 0.68 s against 0.60 s). A step that disagrees with no deadline
+    missed in its first ``horizon`` seconds is the law's, and this returns None for it. Steps that agree are judged
+    whatever the machine did elsewhere in the run (issue 20: a run is no longer discarded for its overrun count).
     """
     lines = [ln for ln in summary.splitlines() if "measured and predicted differ" in ln]  # "pitch at 1.0 s; roll at ...: ..."
     steps = [float(t) for ln in lines for t in re.findall(r"\b[a-z]+ at ([\d.]+) s\b", ln.split(":")[0])]

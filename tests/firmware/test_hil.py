@@ -23,9 +23,10 @@ from pathlib import Path
 import control
 import numpy as np
 import pytest
-from hil_support import DESIGNS, ROOT, Hil, missed_in_disagreeing_steps, overloaded, real_time_priority
+from hil_support import DESIGNS, ROOT, Hil, missed_in_disagreeing_steps, real_time_priority
 
 from plant.rig import Rig
+from realtime_runs import HeldUp, until_scheduled
 from runtime.loop import LoopConfig
 from runtime.profile import Profile, write_profile
 from runtime.protocol import Fault, RigState
@@ -58,27 +59,35 @@ def test_the_c_unit_tests_pass_on_the_shared_vectors(firmware_build: Path) -> No
 
 
 def test_tune_deploy_against_the_firmware_measures_what_the_gain_files_predicted(
-    start_hil: StartHil, gains: Path, tmp_path: Path
+    start_hil: StartHil, gains: Path, tmp_path: Path, request: pytest.FixtureRequest
 ) -> None:
+    """Judged where the machine held the schedule: an attempt in which every step that disagrees had deadlines missed
+    inside it cannot be judged for agreement and is run again, at most three in all (tests/realtime_runs.py)."""
     deg = math.radians(1.0)
     times = (0.0, 1.0, 6.0, 11.0, 16.0)  # pitch up, pitch down, roll up, yaw up: one horizon each (5, 5, 5, 15 s)
     profile = Profile(times, 31.0, references={
         "pitch": (0.0, 10 * deg, 0.0, 0.0, 0.0), "roll": (0.0, 0.0, 0.0, 10 * deg, 10 * deg),
         "yaw": (0.0, 0.0, 0.0, 0.0, 30 * deg)})  # fmt: skip
     write_profile(tmp_path / "steps.csv", profile)
-    # noise-free, as the prediction is: with the MPU-6050's noise, a yaw PI ringing at 39 % overshoot settles
-    # when its noisy rate last leaves the band (2.4-3.0 s between runs), and the comparison would be a draw
-    hil = start_hil("--watchdog-ms", "500", "--no-noise")
     files = [str(gains / f"{name}.json") for name in DESIGNS.values()]
-    proc = tune("deploy", *files, "--port", hil.path, "--profile", "steps.csv", "--silence", "0.5", "--log", "run.csv",
-                cwd=tmp_path)  # fmt: skip
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode in (0, 1), err  # 1: a step disagrees (issue 23), which the machine may have caused
-    if reason := overloaded(out) or missed_in_disagreeing_steps(out, tmp_path / "run.csv"):
-        pytest.skip(reason)
+
+    def attempt(n: int) -> tuple[subprocess.Popen[str], str, str, Path, Hil]:
+        # noise-free, as the prediction is: with the MPU-6050's noise, a yaw PI ringing at 39 % overshoot settles
+        # when its noisy rate last leaves the band (2.4-3.0 s between runs), and the comparison would be a draw
+        hil = start_hil("--watchdog-ms", "500", "--no-noise")
+        log = tmp_path / f"run-{n}.csv"
+        proc = tune("deploy", *files, "--port", hil.path, "--profile", "steps.csv", "--silence", "0.5", "--log", log.name,
+                    cwd=tmp_path)  # fmt: skip
+        out, err = proc.communicate(timeout=300)
+        assert proc.returncode in (0, 1), err  # 1: a step disagrees (issue 23), which the machine may have caused
+        if reason := missed_in_disagreeing_steps(out, log):
+            raise HeldUp(reason)
+        return proc, out, err, log, hil
+
+    proc, out, err, log_path, hil = until_scheduled(request, attempt)
     assert proc.returncode == 0, out + err
     assert out.count("yes") == 4 and "NO" not in out, out  # every step within 10 % (or the floors) of its prediction
-    log = read_log(tmp_path / "run.csv")
+    log = read_log(log_path)
     run = log["phase"] == "run"
     t = log["t"] - log["t"][np.argmax(run)]
     spec = load_spec(None)
@@ -98,26 +107,32 @@ def test_tune_deploy_against_the_firmware_measures_what_the_gain_files_predicted
 
 
 def test_the_default_steps_with_imu_noise_against_the_firmware_raise_no_runaway(
-    start_hil: StartHil, gains: Path, tmp_path: Path
+    start_hil: StartHil, gains: Path, tmp_path: Path, request: pytest.FixtureRequest
 ) -> None:
     """`tune deploy --port` with its default, the full steps profile (4 steps per axis, about 105 s), the HIL's seeded
     MPU-6050 noise on: every measured response stays inside its predicted tube, and the run ends as completed.
 
     A runaway stop that came after deadlines the loop missed in the half second before it (the rig held the last
-    command meanwhile) measured the machine, and is skipped.
+    command meanwhile) measured the machine: that attempt is run again, at most three in all.
     """
-    hil = start_hil("--watchdog-ms", "500")
     files = [str(gains / f"{name}.json") for name in DESIGNS.values()]
-    proc = tune("deploy", *files, "--port", hil.path, "--silence", "0.5", "--log", "run.csv", cwd=tmp_path)
-    out, err = proc.communicate(timeout=400)
-    log = read_log(tmp_path / "run.csv")
-    runaway = np.nonzero(log["fault"] == "runaway")[0]
-    if runaway.size:
-        t = log["t"][: int(runaway[0]) + 1]
-        gaps = np.diff(t[t > t[-1] - 0.5 - 1e-9])
-        if (missed := int(np.sum(np.maximum(np.round(gaps / 0.01) - 1, 0)))) > 0:
-            pytest.skip(f"the loop missed {missed} deadlines in the 0.5 s before the runaway stop: the machine's doing")
-    assert runaway.size == 0, out
+
+    def attempt(n: int) -> tuple[subprocess.Popen[str], str, str, dict[str, np.ndarray]]:
+        hil = start_hil("--watchdog-ms", "500")
+        name = f"run-{n}.csv"
+        proc = tune("deploy", *files, "--port", hil.path, "--silence", "0.5", "--log", name, cwd=tmp_path)
+        out, err = proc.communicate(timeout=600)
+        log = read_log(tmp_path / name)
+        runaway = np.nonzero(log["fault"] == "runaway")[0]
+        if runaway.size:
+            t = log["t"][: int(runaway[0]) + 1]
+            gaps = np.diff(t[t > t[-1] - 0.5 - 1e-9])
+            if (missed := int(np.sum(np.maximum(np.round(gaps / 0.01) - 1, 0)))) > 0:
+                raise HeldUp(f"the loop missed {missed} deadlines in the 0.5 s before the runaway stop")
+        return proc, out, err, log
+
+    proc, out, err, log = until_scheduled(request, attempt)
+    assert not (log["fault"] == "runaway").any(), out
     assert proc.returncode == 0, out + err
     assert out.count("yes") + out.count("NO") == 12  # all twelve steps flown (agreement with noise is not judged here)
     assert set(log["fault"]) == {""} and log["phase"][-1] == "disarmed"

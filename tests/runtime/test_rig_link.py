@@ -19,6 +19,7 @@ import serial
 
 from plant.errors import InputError
 from plant.rig import Rig, load_rig
+from realtime_runs import HeldUp, RigProcess, until_scheduled, virtual_rig
 from runtime.backends.serial_rig import SerialRig
 from runtime.clock import RealtimeClock
 from runtime.laws import LQRGains
@@ -27,7 +28,7 @@ from runtime.profile import multistep
 from runtime.protocol import Arm, Decoder, Encoder, Fault, RigState, Status
 from runtime.runlog import RunLog, read_log
 from runtime.safety import SafetyLimits
-from runtime.virtual_rig import NAME, VirtualRig, parse_injection
+from runtime.virtual_rig import NAME, VirtualRig
 
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.2, ramp=0.2, disarm_timeout=2.0)
@@ -41,9 +42,9 @@ def rig() -> Rig:
     return load_rig("paper")
 
 
-def _run(vr: VirtualRig, path: Path, limits: SafetyLimits = RELAXED, seconds: float = 1.5) -> Summary:
+def _run(port: str, path: Path, limits: SafetyLimits = RELAXED, seconds: float = 1.5) -> Summary:
     profile = multistep({"pitch": (math.radians(5.0), seconds)}, quiet=0.2).until(seconds)
-    return Loop(SerialRig(vr.path), RealtimeClock(), {"pitch": LQR_FF}, profile, log=RunLog(path), config=CONFIG,
+    return Loop(SerialRig(port), RealtimeClock(), {"pitch": LQR_FF}, profile, log=RunLog(path), config=CONFIG,
                 limits=limits).run()  # fmt: skip
 
 
@@ -61,16 +62,19 @@ def test_the_pc_reads_the_virtual_rigs_hello_on_opening_the_port(rig: Rig) -> No
     assert (hello.watchdog_ms, hello.idle_hold_ms, hello.status_period_ms, hello.idle) == (500, 500, 100, 10.0)
 
 
-def test_a_version_1_rig_is_still_served(rig: Rig, tmp_path: Path) -> None:
-    vr = VirtualRig(rig, watchdog=0.5, version=1).start()  # ignores HELLO, as a reserved type
-    try:
-        link = SerialRig(vr.path)
-        link.open()
-        assert link.hello is None
-        link.close()
-        summary = _run(vr, tmp_path / "log.csv")
-    finally:
-        vr.stop()
+def test_a_version_1_rig_is_still_served(rig: Rig, tmp_path: Path, request: pytest.FixtureRequest) -> None:
+    def attempt(n: int) -> tuple[object, Summary]:
+        with virtual_rig(tmp_path, "--watchdog", "0.5", "--protocol-version", "1") as vr:  # ignores HELLO, as a reserved type
+            link = SerialRig(vr.path)
+            link.open()
+            hello = link.hello
+            link.close()
+            summary = _run(vr.path, tmp_path / f"log-{n}.csv")
+        _judge_only_what_was_scheduled(vr, summary)
+        return hello, summary
+
+    hello, summary = until_scheduled(request, attempt)
+    assert hello is None
     assert summary.completed and summary.faults == (), summary.faults
 
 
@@ -101,69 +105,81 @@ def _open_loop(tmp_path: Path) -> Path:
 # ---------------------------------------------------------------------- the three weak spots
 
 
-def _judge_only_what_was_scheduled(vr: VirtualRig, *summaries: Summary) -> None:
-    """Skip a run whose rig or loop the machine held up beyond the relaxed limits: it measured the machine."""
-    held = max(vr.longest_contact_gap, *(s.period.max for s in summaries))
+def _judge_only_what_was_scheduled(vr: RigProcess, *summaries: Summary) -> None:
+    """:class:`HeldUp` for a run whose rig or loop the machine held up beyond the relaxed limits: it measured the machine."""
+    held = max(float(vr.report["longest_contact_gap"]), *(s.period.max for s in summaries))
     if held >= RELAXED.silence:
-        pytest.skip(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms: the verdict is not measurable")
+        raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
 
 
-def test_a_frozen_rig_is_not_logged_as_one_that_acknowledged_the_safe_stop(rig: Rig, tmp_path: Path) -> None:
+def test_a_frozen_rig_is_not_logged_as_one_that_acknowledged_the_safe_stop(
+    rig: Rig, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
     # its watchdog well beyond the PC's silence limit and DISARM wait: the trip's STATUS must not come in time
-    vr = VirtualRig(rig, watchdog=3.0, injections=(parse_injection("stall@0.4"),)).start()
-    try:
-        summary = _run(vr, tmp_path / "log.csv")
-    finally:
-        vr.stop()
-    _judge_only_what_was_scheduled(vr, summary)
+    def attempt(n: int) -> tuple[Summary, Path]:
+        path = tmp_path / f"log-{n}.csv"
+        with virtual_rig(tmp_path, "--watchdog", "3.0", "--force", "--fault", "stall@0.4") as vr:
+            summary = _run(vr.path, path)
+        _judge_only_what_was_scheduled(vr, summary)
+        return summary, path
+
+    summary, path = until_scheduled(request, attempt)
     assert [f.kind for f in summary.faults] == ["sensor_silence", "disarm_unconfirmed"], summary.faults
     assert "may still be armed" in summary.faults[1].detail
-    log = read_log(tmp_path / "log.csv")
+    log = read_log(path)
     assert "disarmed" not in set(log["phase"]) and log["phase"][-1] == "unconfirmed"
 
 
-def _leave_in_failsafe(vr: VirtualRig) -> None:
-    """What a run killed while armed leaves: ARM, then nothing; the rig's watchdog trips."""
-    port = serial.serial_for_url(vr.path, timeout=0.05)
+def _leave_in_failsafe(path: str) -> None:
+    """What a run killed while armed leaves: ARM, then nothing; the rig's watchdog trips (its STATUS says so)."""
+    port = serial.serial_for_url(path, timeout=0.05)
     rx, tx = Decoder(), Encoder()
     port.write(tx.encode(Arm()))
-    give_up = time.monotonic() + 10.0
-    while time.monotonic() < give_up:
-        if any(isinstance(m, Status) and m.state == RigState.FAILSAFE for m in rx.feed(port.read(256))):
-            break
+    give_up = time.monotonic() + 20.0
+    tripped: list[Status] = []
+    while time.monotonic() < give_up and not tripped:
+        tripped = [m for m in rx.feed(port.read(256)) if isinstance(m, Status) and m.state == RigState.FAILSAFE]
     port.close()
-    assert vr.rig_state == RigState.FAILSAFE and vr.fault == Fault.WATCHDOG
+    assert tripped and tripped[0].fault == Fault.WATCHDOG, "the rig never tripped"
 
 
-def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothing_is_armed(rig: Rig, tmp_path: Path) -> None:
-    vr = VirtualRig(rig, watchdog=0.2).start()
-    try:
-        _leave_in_failsafe(vr)
-        vr.watchdog = 1.0  # left in FAILSAFE: now a watchdog no scheduling hiccup of the runs that follow trips
-        summary = _run(vr, tmp_path / "log.csv")
-        cleared = vr.rig_state
-        again = _run(vr, tmp_path / "again.csv")  # the DISARM of the refused run cleared it: the next run is served
-    finally:
-        vr.stop()
-    _judge_only_what_was_scheduled(vr, summary, again)
+def test_a_rig_left_in_failsafe_by_an_earlier_run_is_reported_as_such_and_nothing_is_armed(
+    rig: Rig, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
+    def attempt(n: int) -> tuple[Summary, Summary, Path]:
+        path = tmp_path / f"log-{n}.csv"
+        # a watchdog of 1 s: it trips after the ARM alone, and no scheduling hiccup of the runs that follow trips it
+        with virtual_rig(tmp_path, "--watchdog", "1.0") as vr:
+            _leave_in_failsafe(vr.path)
+            summary = _run(vr.path, path)
+            again = _run(vr.path, tmp_path / f"again-{n}.csv")  # the DISARM of the refused run cleared it: served
+        _judge_only_what_was_scheduled(vr, summary, again)
+        return summary, again, path
+
+    summary, again, path = until_scheduled(request, attempt)
     assert [f.kind for f in summary.faults] == ["rig_failsafe_at_start"], summary.faults
     detail = summary.faults[0].detail
     assert "already in FAILSAFE (fault WATCHDOG)" in detail and "earlier run" in detail and "run again" in detail
-    log = read_log(tmp_path / "log.csv")
+    log = read_log(path)
     assert set(log["phase"]) <= {"preflight", "disarming", "disarmed"}  # never armed
-    assert cleared == RigState.DISARMED
-    assert again.completed and again.faults == (), again.faults
+    assert log["phase"][-1] == "disarmed"  # the rig confirmed the DISARM that cleared it
+    assert again.completed and again.faults == (), again.faults  # armed again: a rig arms only from DISARMED
 
 
-def test_a_stop_of_the_periodic_status_is_a_fault(rig: Rig, tmp_path: Path) -> None:
-    vr = VirtualRig(rig, watchdog=0.5, injections=(parse_injection("nostatus@0.3"),)).start()
-    try:  # the STATUS timeout is what is tested: the protocol's 0.5 s
-        summary = _run(vr, tmp_path / "log.csv", limits=SafetyLimits(silence=1.0), seconds=3.0)
-    finally:
-        vr.stop()
+def test_a_stop_of_the_periodic_status_is_a_fault(rig: Rig, tmp_path: Path, request: pytest.FixtureRequest) -> None:
+    def attempt(n: int) -> tuple[Summary, Path]:
+        path = tmp_path / f"log-{n}.csv"
+        with virtual_rig(tmp_path, "--watchdog", "0.5", "--fault", "nostatus@0.3") as vr:
+            # the STATUS timeout is what is tested: the protocol's 0.5 s
+            summary = _run(vr.path, path, limits=SafetyLimits(silence=1.0), seconds=3.0)
+        if not (summary.faults and summary.faults[0].kind == "status_silence"):
+            _judge_only_what_was_scheduled(vr, summary)
+        return summary, path
+
+    summary, path = until_scheduled(request, attempt)
     assert summary.faults and summary.faults[0].kind == "status_silence", summary.faults
     assert "no STATUS" in summary.faults[0].detail and "SENSOR frames arrive" in summary.faults[0].detail
-    log = read_log(tmp_path / "log.csv")
+    log = read_log(path)
     assert log["phase"][-1] == "disarmed"  # the rig still reports its change of state: the stop is confirmed
 
 

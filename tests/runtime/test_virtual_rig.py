@@ -2,10 +2,12 @@
 
 Real time on both sides (a few seconds in all); nothing is asserted about timing. The fault runs
 relax the PC's silence limit and the rig's watchdog to 1 s and the STATUS timeout to 2 s, so that a
-busy machine's scheduling hiccup is not mistaken for the fault under test; and they judge only what
-the machine scheduled: a run in which the rig's thread or the loop was held up for longer than those
-limits (the rig's own record of its periods, the loop's longest period) says nothing of the fault and
-is skipped, never failed (issue 20: six busy processes on two cores held a rig up for 662 ms).
+busy machine's scheduling hiccup is not mistaken for the fault under test; they run `tune virtual-rig`
+as a process of its own (a thread of this process shared its GIL with the loop), and judge only what
+the machine scheduled: an attempt in which the rig or the loop was held up for longer than those limits
+(the rig's own record of its periods, the loop's longest period) says nothing of the fault and is run
+again, at most three in all (tests/realtime_runs.py; issue 20: six busy processes on two cores held a
+rig up for 662 ms).
 """
 
 from __future__ import annotations
@@ -16,11 +18,13 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 import serial
 
 from plant.rig import Rig, load_rig
+from realtime_runs import HeldUp, until_scheduled, virtual_rig
 from runtime.backends.serial_rig import SerialRig
 from runtime.clock import RealtimeClock
 from runtime.laws import LQRGains
@@ -132,46 +136,40 @@ def test_the_rig_arms_on_request_echoes_heartbeats_and_its_watchdog_stops_the_mo
     ],
 )
 def test_an_injected_fault_stops_the_run_safely(
-    rig: Rig, tmp_path: Path, check_safe_stop: SafeStop, kind: str, fault: str
+    rig: Rig, tmp_path: Path, check_safe_stop: SafeStop, request: pytest.FixtureRequest, kind: str, fault: str
 ) -> None:
-    summary, path, vr = _faulty_run(rig, tmp_path, kind)
-    _judge_only_what_was_scheduled(vr, summary)
+    summary, path, _ = until_scheduled(request, lambda n: _faulty_run(rig, tmp_path, kind, n))
     assert summary.faults and summary.faults[0].kind == fault, summary.faults
     check_safe_stop(path, fault, confirmed=kind != "stall")  # a hung rig confirms nothing
 
 
-def test_a_disconnect_is_reported_and_the_rigs_watchdog_stops_the_motors(rig: Rig, tmp_path: Path) -> None:
-    summary, path, vr = _faulty_run(rig, tmp_path, "disconnect")
-    _judge_only_what_was_scheduled(vr, summary)
+def test_a_disconnect_is_reported_and_the_rigs_watchdog_stops_the_motors(
+    rig: Rig, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
+    summary, path, report = until_scheduled(request, lambda n: _faulty_run(rig, tmp_path, "disconnect", n))
     assert [f.kind for f in summary.faults] == ["disconnect"]
     log = read_log(path)  # complete up to the tick that found the port gone
     assert list(log["fault"]).count("disconnect") == 1 and log["phase"][-1] == "lost"
     assert log["fault"][-1] == "disconnect"
-    assert vr.rig_state == RigState.FAILSAFE and vr.fault == Fault.WATCHDOG
-    assert vr.outputs == (0.0, 0.0, 0.0, 0.0)
+    assert (report["state"], report["fault"]) == ("FAILSAFE", "WATCHDOG")  # the rig's own record, from its --report
+    assert report["outputs"] == [0.0, 0.0, 0.0, 0.0]
 
 
-def _judge_only_what_was_scheduled(vr: VirtualRig, summary: Summary) -> None:
-    """Skip a run whose rig or loop the machine held up beyond the relaxed limits: it measured the machine."""
-    held = max(vr.longest_gap, summary.period.max)
-    if held >= min(RELAXED.silence, vr.watchdog):
-        pytest.skip(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms: the fault's verdict is not measurable")
-
-
-def _faulty_run(rig: Rig, tmp_path: Path, kind: str) -> tuple[Summary, Path, VirtualRig]:
-    limits = RELAXED
-    vr = VirtualRig(rig, injections=(parse_injection(f"{kind}@0.4"),), watchdog=RELAXED.silence).start()
-    path = tmp_path / "log.csv"
+def _faulty_run(rig: Rig, tmp_path: Path, kind: str, n: int) -> tuple[Summary, Path, dict[str, Any]]:
+    """One attempt against `tune virtual-rig --fault KIND@0.4` in a process of its own; :class:`HeldUp` if the machine
+    held the rig or the loop up beyond the relaxed limits (it measured the machine, not the fault)."""
+    path = tmp_path / f"log-{n}.csv"
     profile = multistep({"pitch": (math.radians(5.0), 2.0)}, quiet=0.2)
-    try:
+    with virtual_rig(tmp_path, "--fault", f"{kind}@0.4", "--watchdog", repr(RELAXED.silence)) as vr:
         summary = Loop(
-            SerialRig(vr.path), RealtimeClock(), {"pitch": LQR_FF}, profile, log=RunLog(path), config=CONFIG, limits=limits
+            SerialRig(vr.path), RealtimeClock(), {"pitch": LQR_FF}, profile, log=RunLog(path), config=CONFIG, limits=RELAXED
         ).run()
         if kind == "disconnect":
-            vr.wait(timeout=5.0)  # cable pulled: the rig runs on until its watchdog has switched the motors off
-    finally:
-        vr.stop()
-    return summary, path, vr
+            vr.wait(timeout=10.0)  # cable pulled: the rig runs on until its watchdog has switched the motors off, then ends
+    held = max(float(vr.report["longest_contact_gap"]), summary.period.max)
+    if held >= RELAXED.silence:
+        raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
+    return summary, path, vr.report
 
 
 def test_injections_parse_from_kind_at_seconds() -> None:
