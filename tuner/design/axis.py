@@ -32,7 +32,7 @@ from tuner.design.goal import Goal, Score, goal_for, settling_objective
 from tuner.design.margin_goal import MARGINS_NOTE, margin_term, servo_laws
 from tuner.design.objective import OBJECTIVE, SPEED_OBJECTIVE, score, speed_score
 from tuner.design.problem import Problem
-from tuner.design.search import Judge, polish, screen
+from tuner.design.search import Judge, polish, polish_all, screen
 from tuner.design.tuned import Design
 from tuner.judge.assess import assess_on
 from tuner.judge.certificate import certify
@@ -144,8 +144,7 @@ def design(
         riccati = "on the gains" if controller in POLISH_STARTS else "through the Riccati map"
         where = "on T and the feedback gains" if speed_first else riccati
         say(f"{axis} {controller}: Nelder-Mead {where}")
-        for start in top[: POLISH_STARTS.get(controller, 2)]:
-            cand, sc = polish(judge, start, evaluations)
+        for cand, sc in polish_all(judge, top[: POLISH_STARTS.get(controller, 2)], evaluations):  # the starts in lockstep
             if sc > best_score:
                 best, best_score = cand, sc
         stages.append({"stage": f"nelder-mead ({where})", "score": best_score, "seconds": time.perf_counter() - started})

@@ -2,7 +2,8 @@
 
 Screening draws ``n`` scrambled-Sobol points (seeded) in the family's unit cube, evaluates them all
 on a subset of the scenarios (every fourth, the nominal first), and re-evaluates the best ``keep``
-on the full uncertainty set. The polish is Nelder-Mead in the unit cube on the exact judge
+on the full uncertainty set. The polish is Nelder-Mead in the unit cube on the exact judge, from several starts in
+lockstep (:mod:`tuner.design.nelder_mead`: each step of every start in one batched call)
 (:func:`tuner.design.objective.score` of the sampled-loop simulation of every scenario); for the LQR
 families this is the refinement through the Riccati map.
 """
@@ -13,9 +14,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.optimize
 from numpy.typing import NDArray
 
+from tuner.design import nelder_mead
 from tuner.design.disturbance_goal import DisturbanceTerm
 from tuner.design.families import Family
 from tuner.design.margin_goal import MarginTerm, servo_laws
@@ -26,7 +27,7 @@ from tuner.judge.loop_stability import command_noise_batch
 from tuner.judge.spec import Requirements
 from tuner.sweep.imu_noise import Noise, default_noise
 
-__all__ = ["SEARCH_BAND", "Judge", "polish", "screen"]
+__all__ = ["SEARCH_BAND", "Judge", "polish", "polish_all", "screen"]
 
 SEARCH_BAND = 0.9
 """The guard of the search's settling time: turning points after settling must stay within this fraction of the band.
@@ -99,18 +100,20 @@ def screen(judge: Judge, subset: ScenarioBatch, n: int, keep: int, seed: int) ->
 
 def polish(judge: Judge, theta0: NDArray[np.float64], max_evaluations: int) -> tuple[NDArray[np.float64], float]:
     """Local stage: Nelder-Mead on the exact judge from ``theta0``, inside the family's bounds."""
+    return polish_all(judge, theta0[None, :], max_evaluations)[0]
+
+
+def polish_all(judge: Judge, starts: NDArray[np.float64], max_evaluations: int) -> list[tuple[NDArray[np.float64], float]]:
+    """:func:`polish` from each row of ``starts``, the starts in lockstep (:func:`tuner.design.nelder_mead.minimize`):
+    each step's points of every start judged in one call of the judge, the same result as one start after the other."""
     fam = judge.family
 
-    def cost(x: NDArray[np.float64]) -> float:
-        return -float(judge(fam.from_unit(np.clip(x, 0.0, 1.0))[None, :])[0])
+    def cost(x: NDArray[np.float64]) -> NDArray[np.float64]:
+        return -judge(fam.from_unit(np.clip(x, 0.0, 1.0)))
 
-    x0 = np.clip(fam.to_unit(theta0), 0.0, 1.0)
-    res = scipy.optimize.minimize(
-        cost, x0, method="Nelder-Mead",
-        options={"maxfev": max_evaluations, "xatol": 1e-4, "fatol": 1e-5, "initial_simplex": _simplex(x0, 0.05)},
-    )  # fmt: skip
-    best = fam.from_unit(np.clip(res.x, 0.0, 1.0))
-    return best, -float(res.fun)
+    simplices = [_simplex(np.clip(fam.to_unit(t), 0.0, 1.0), 0.05) for t in np.atleast_2d(starts)]
+    runs = nelder_mead.minimize(cost, simplices, max_evaluations, xatol=1e-4, fatol=1e-5)
+    return [(fam.from_unit(np.clip(x, 0.0, 1.0)), -fun) for x, fun in runs]
 
 
 def _simplex(x0: NDArray[np.float64], step: float) -> NDArray[np.float64]:
