@@ -18,6 +18,7 @@ import numpy as np
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure  # not pyplot: no global figures; .png saves through Agg
 
+from tuner.design.plot import fixed_margins
 from tuner.design.tuned import Design
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.linear_law import linear_law
@@ -128,7 +129,7 @@ def plot_loops(designs: Sequence[Design], req: Requirements, path: Path, rig_nam
             ax.grid(alpha=0.3)
             ax.legend(fontsize=6.5, loc="lower left")
     fig.suptitle(f"{axis}: the sampled loop broken at the actuator input, rig {rig_name} (margins: the judge's)", fontsize=11)
-    fig.tight_layout()
+    fixed_margins(fig, top=1.0, hspace=0.8)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     return path

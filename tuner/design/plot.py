@@ -15,7 +15,7 @@ from tuner.judge.failing import failures, requirement_name
 from tuner.judge.report import REQUIREMENTS
 from tuner.judge.spec import Requirements
 
-__all__ = ["plot_axis"]
+__all__ = ["fixed_margins", "plot_axis"]
 
 
 def _crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
@@ -27,6 +27,23 @@ def _crossing(t: np.ndarray, y: np.ndarray, level: float) -> float:
     if k == 0:
         return float(t[0])
     return float(t[k - 1] + (t[k] - t[k - 1]) * (1.0 - z[k - 1]) / (z[k] - z[k - 1]))
+
+
+def fixed_margins(fig: Figure, top: float = 0.95, bottom: float = 0.55, left: float = 0.75, right: float = 0.2,
+                  wspace: float = 0.85, hspace: float = 0.75) -> None:  # fmt: skip
+    """Lay out ``fig``'s grid of axes with fixed margins and gaps [inch], in place of ``tight_layout``.
+
+    ``tight_layout`` measures every tick label and title by drawing them, which cost more than the drawing itself: about
+    half of the 110 s of CPU the default job's nine PNGs took on a loaded 2-core machine (docs/benchmarks.md, issue
+    25). The margins here fit the design PNGs' labels (two-line titles, a suptitle, one y label per panel).
+    """
+    w, h = fig.get_size_inches()
+    spec = fig.axes[0].get_subplotspec() if fig.axes else None
+    rows, cols = spec.get_gridspec().get_geometry() if spec is not None else (1, 1)
+    aw = (w - left - right - wspace * (cols - 1)) / cols
+    ah = (h - top - bottom - hspace * (rows - 1)) / rows
+    fig.subplots_adjust(left=left / w, right=1 - right / w, bottom=bottom / h, top=1 - top / h, wspace=wspace / aw,
+                        hspace=hspace / ah)  # fmt: skip
 
 
 def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name: str, recommended: str | None = None) -> Path:
@@ -103,7 +120,7 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
     fig.suptitle(f"{axis} step of {math.degrees(req.step):g} {unit}, rig {rig_name}, sampled loop", fontsize=11)
-    fig.tight_layout()
+    fixed_margins(fig, top=1.05, hspace=0.7)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     return path

@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.figure import Figure  # not pyplot: no global figures; .png saves through Agg
 
+from tuner.design.plot import fixed_margins
 from tuner.design.tuned import Design
 from tuner.judge.disturbance import trajectories
 from tuner.judge.spec import Requirements
@@ -77,7 +78,7 @@ def plot_pushes(designs: Sequence[Design], req: Requirements, path: Path, rig_na
             ax.grid(alpha=0.3)
     fig.suptitle(f"{axis}: a {req.disturbance_torque:g} N m torque step at the plant input, rig {rig_name}, sampled loop",
                  fontsize=11)  # fmt: skip
-    fig.tight_layout()
+    fixed_margins(fig)
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=100)
     return path
