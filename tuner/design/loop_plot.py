@@ -11,13 +11,14 @@ margin alpha (``|S - 1/2| = 1/alpha``, a circle about -1: ``|L - 1| = (2/alpha) 
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.figure import Figure  # not pyplot: no global figures; .png saves through Agg
 
+from tuner.design.plot_grid import design_grid
 from tuner.design.tuned import Design
 from tuner.judge.evaluator import scenario_batch
 from tuner.judge.linear_law import linear_law
@@ -65,11 +66,9 @@ def plot_loops(designs: Sequence[Design], req: Requirements, path: Path, rig_nam
     the table (issue 23).
     """
     axis = designs[0].axis
-    fig = Figure(figsize=(max(4.6 * len(designs), 8.0), 10.5))
-    axes = fig.subplots(3, len(designs), squeeze=False, height_ratios=(1, 1, 1.5))
+    fig, panels = design_grid(len(designs), (3.0, 3.0, 4.5))
     w = np.geomspace(0.05, math.pi / sample_time, _POINTS)
-    for col, d in enumerate(designs):
-        mag, ph, nyq = axes[0, col], axes[1, col], axes[2, col]
+    for (mag, ph, nyq), d in zip(panels, designs, strict=True):
         m = d.assessment.stability
         if m is None:
             mag.set_title(f"{d.controller}: no loop margins judged", fontsize=9)
@@ -122,7 +121,8 @@ def plot_loops(designs: Sequence[Design], req: Requirements, path: Path, rig_nam
         chosen = d.controller == recommended
         tag = (" (recommended)" if d.assessment.passed else " (least failing; no design passes)") if chosen else ""
         delay = float(m.delay_margin_ms[worst])
-        mag.set_title(f"{d.controller}{tag}: every mark on the scenario of the worst disk margin,\n{label}", fontsize=8)
+        where = textwrap.fill(label, 60)  # a long scenario label wraps: never cut at the picture's edge
+        mag.set_title(f"{d.controller}{tag}: every mark on the scenario of the worst disk margin,\n{where}", fontsize=8)
         nyq.set_title(f"Nyquist; delay margin {delay:.1f} ms here{_of_set(m, 'delay_margin_ms', delay, 'ms')}", fontsize=9)
         for ax in (mag, ph, nyq):
             ax.grid(alpha=0.3)

@@ -8,8 +8,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure  # not pyplot: 0.2 s less to import, no global figures; .png saves through Agg
 
+from tuner.design.plot_grid import design_grid, share_y
 from tuner.design.tuned import Design
 from tuner.judge.failing import failures, requirement_name
 from tuner.judge.report import REQUIREMENTS
@@ -39,16 +39,14 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
     """
     axis = designs[0].axis
     unit = "deg/s" if axis == "yaw" else "deg"
-    fig = Figure(figsize=(max(4.6 * len(designs), 8.0), 6.4))
-    axes = fig.subplots(2, len(designs), squeeze=False, sharex=True)
-    for col, d in enumerate(designs):
+    fig, panels = design_grid(len(designs), (3.2, 3.2), sharex=True)
+    for (top, bottom), d in zip(panels, designs, strict=True):
         ev = d.assessment.evaluation
         assert ev.y is not None and ev.u is not None
         t = ev.t
         y = np.degrees(ev.y[0])
         u = ev.u[0]
         r = math.degrees(req.step)
-        top, bottom = axes[0, col], axes[1, col]
         top.fill_between(t, np.nanmin(y, axis=0), np.nanmax(y, axis=0), color="tab:blue", alpha=0.25, lw=0,
                          label=f"{len(d.cases)} scenarios")  # fmt: skip
         top.plot(t, y[0], color="tab:blue", lw=1.6, label="nominal")
@@ -87,13 +85,10 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
                     spine.set_linestyle("-" if a.passed else "--")
         top.set_ylabel(f"{axis} [{unit}]")
         top.set_ylim(min(-0.05 * r, float(np.nanmin(y))), max(1.3 * r, min(float(np.nanmax(y)), 3 * r)))
-        top.legend(fontsize=7, loc="lower right")
         bottom.fill_between(t, np.nanmin(u, axis=0), np.nanmax(u, axis=0), color="tab:purple", alpha=0.25, lw=0)
         bottom.plot(t, u[0], color="tab:purple", lw=1.4)
         used = max(float(np.nanmax(np.abs(u))), 1e-3)
         if used > 0.6 * req.u_max:  # near the limit: show it
-            for lim in (req.u_max, -req.u_max):
-                bottom.axhline(lim, color="tab:red", ls="--", lw=1)
             bottom.set_ylim(-1.1 * max(req.u_max, used), 1.1 * max(req.u_max, used))
         else:
             low = min(float(np.nanmin(u)), 0.0)
@@ -102,6 +97,14 @@ def plot_axis(designs: Sequence[Design], req: Requirements, path: Path, rig_name
         bottom.set_xlabel("t [s]")
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
+    # one y-scale per quantity across the designs, so that their responses and demands compare at a glance
+    share_y([p[0] for p in panels])
+    low, high = share_y([p[1] for p in panels])
+    for top, bottom in panels:
+        if high > 0.6 * req.u_max or -low > 0.6 * req.u_max:  # the limit within reach of some design: drawn on all
+            for lim in (req.u_max, -req.u_max):
+                bottom.axhline(lim, color="tab:red", ls="--", lw=1)
+        top.legend(fontsize=6.5, loc="lower right", framealpha=0.7)
     fig.suptitle(f"{axis} step of {math.degrees(req.step):g} {unit}, rig {rig_name}, sampled loop", fontsize=11)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)

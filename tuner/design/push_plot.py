@@ -14,8 +14,8 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
-from matplotlib.figure import Figure  # not pyplot: no global figures; .png saves through Agg
 
+from tuner.design.plot_grid import design_grid, share_y
 from tuner.design.tuned import Design
 from tuner.judge.disturbance import trajectories
 from tuner.judge.spec import Requirements
@@ -33,25 +33,21 @@ def plot_pushes(designs: Sequence[Design], req: Requirements, path: Path, rig_na
     axis = designs[0].axis
     unit = "deg/s" if axis == "yaw" else "deg"
     band = req.disturbance_band_deg if req.disturbance_band_deg > 0 else math.degrees(req.settling_band * req.step)
-    fig = Figure(figsize=(max(4.6 * len(designs), 8.0), 6.4))
-    axes = fig.subplots(2, len(designs), squeeze=False, sharex=True)
-    for col, d in enumerate(designs):
+    fig, panels = design_grid(len(designs), (3.2, 3.2), sharex=True)
+    peaks = []
+    for (top, bottom), d in zip(panels, designs, strict=True):
         t, y, u = trajectories(d.servo, d.cases, sample_time, req.disturbance_torque, per_torque, req.horizon)
         y = np.degrees(y)
-        top, bottom = axes[0, col], axes[1, col]
         worst = int(np.argmax(np.abs(y).max(axis=1)))
         top.fill_between(t, y.min(axis=0), y.max(axis=0), color="tab:blue", alpha=0.25, lw=0, label=f"{len(d.cases)} scenarios")
         top.plot(t, y[0], color="tab:blue", lw=1.5, label="nominal")
         peak = float(np.abs(y[worst]).max())
         top.plot(t, y[worst], color="tab:orange", lw=1.0, label=f"worst peak {peak:.2f} {unit}")
-        if math.isfinite(req.disturbance_peak_deg):
-            limit_label = f"spec: peak ≤ {req.disturbance_peak_deg:g} {unit}"
-            top.axhline(req.disturbance_peak_deg, color="tab:red", ls="--", lw=1, label=limit_label)
         recovery = req.disturbance_recovery if math.isfinite(req.disturbance_recovery) else 0.0
         top.fill_between([recovery, t[-1]], -band, band, color="tab:green", alpha=0.2, lw=0,
                          label=f"±{band:.2g} {unit} after {recovery:g} s (recovery)")  # fmt: skip
-        limit = req.disturbance_peak_deg if req.disturbance_peak_deg < 4 * peak else 0.0  # drawn when it is near
-        high, low = max(float(y.max()), band, limit), min(float(y.min()), -band)
+        peaks.append(peak)
+        high, low = max(float(y.max()), band), min(float(y.min()), -band)
         top.set_ylim(low - 0.15 * (high - low), high + 0.15 * (high - low))
         chosen = d.controller == recommended
         tag = (" (recommended)" if d.assessment.passed else " (least failing; no design passes)") if chosen else ""
@@ -59,7 +55,6 @@ def plot_pushes(designs: Sequence[Design], req: Requirements, path: Path, rig_na
         rec = "" if a is None else f", worst recovery {float(a.recovery.max()):.2f} s"
         top.set_title(f"{d.controller}{tag}: {req.disturbance_torque:g} N m step{rec}", fontsize=9)
         top.set_ylabel(f"{axis} deviation [{unit}]")
-        top.legend(fontsize=7, loc="upper right")
         bottom.fill_between(t, u.min(axis=0), u.max(axis=0), color="tab:purple", alpha=0.25, lw=0)
         bottom.plot(t, u[0], color="tab:purple", lw=1.3, label="nominal demand")
         cancel = d.assessment.disturbance_pwm
@@ -72,9 +67,21 @@ def plot_pushes(designs: Sequence[Design], req: Requirements, path: Path, rig_na
                 bottom.axhline(lim, color="tab:red", ls="--", lw=1)
         bottom.set_ylabel(f"u demand [PWM] (limit ±{req.u_max:g})")
         bottom.set_xlabel("t [s]")
-        bottom.legend(fontsize=7, loc="lower right")
+        bottom.legend(fontsize=6.5, loc="lower right", framealpha=0.7)
         for ax in (top, bottom):
             ax.grid(alpha=0.3)
+    # one y-scale per quantity across the designs; the spec's peak limit on it when some design comes near it
+    limit = req.disturbance_peak_deg
+    low, high = share_y([p[0] for p in panels])
+    if math.isfinite(limit) and high < limit < 4 * max(peaks):  # near the largest peak: the scale reaches it
+        high = 1.1 * limit
+        for top, _ in panels:
+            top.set_ylim(low, high)
+    share_y([p[1] for p in panels])
+    for top, _ in panels:
+        if math.isfinite(limit) and limit <= high:  # drawn, and in the legend, only where it is on the plot
+            top.axhline(limit, color="tab:red", ls="--", lw=1, label=f"spec: peak ≤ {limit:g} {unit}")
+        top.legend(fontsize=6.5, loc="upper right", framealpha=0.7)
     fig.suptitle(f"{axis}: a {req.disturbance_torque:g} N m torque step at the plant input, rig {rig_name}, sampled loop",
                  fontsize=11)  # fmt: skip
     fig.tight_layout()

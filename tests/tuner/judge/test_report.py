@@ -24,6 +24,7 @@ from plant.uncertainty import scenarios
 from support import REPO
 from tuner.deploy.session import SessionResult, StepResult, session_table
 from tuner.design import plot as design_plot
+from tuner.design import plot_grid
 from tuner.gainfile import load_gain_file
 from tuner.judge.assess import assess_on
 from tuner.judge.metrics import METRICS
@@ -87,7 +88,8 @@ def test_piped_evaluate_honours_columns_in_plain_text() -> None:
     narrow, wide = _tune("evaluate", *files, columns=80), _tune("evaluate", *files, columns=200)
     # the paper's PID overshoots the spec on pitch (Table 3), so evaluate exits 1 however wide the table
     assert narrow.returncode == wide.returncode == 1, narrow.stderr
-    assert "paper-pid-pitch.json" in narrow.stdout and "overshoot fails" in " ".join(narrow.stdout.split())
+    assert "paper-pid-pitch.json" in narrow.stdout
+    assert re.search(r"pid\): fails (\d+ requirements: )?overshoot", " ".join(narrow.stdout.split())), narrow.stdout
     assert max(len(line.rstrip()) for line in narrow.stdout.splitlines()) <= 80
     assert max(len(line.rstrip()) for line in wide.stdout.splitlines()) > 80  # a binding note on one line: COLUMNS is read
     assert not BOX.search(narrow.stdout + wide.stdout)
@@ -126,7 +128,7 @@ def test_the_design_plot_marks_the_10_to_90_percent_rise_it_judges(monkeypatch: 
             super().__init__(*args, **kwargs)
             figures.append(self)
 
-    monkeypatch.setattr(design_plot, "Figure", Recorded)
+    monkeypatch.setattr(plot_grid, "Figure", Recorded)
     design = SimpleNamespace(axis="pitch", controller="lqr-ff", assessment=a, cases=cases, goal=None)
     design_plot.plot_axis([design], req, tmp_path / "p.png", "paper")  # type: ignore[list-item]
     labels = [t.get_text() for ax in figures[0].axes if ax.get_legend() for t in ax.get_legend().get_texts()]
@@ -160,7 +162,7 @@ def test_the_design_plot_marks_the_recommended_design_the_goal_and_scales_u_to_i
             super().__init__(*args, **kwargs)
             figures.append(self)
 
-    monkeypatch.setattr(design_plot, "Figure", Recorded)
+    monkeypatch.setattr(plot_grid, "Figure", Recorded)
     design_plot.plot_axis(designs, req, tmp_path / "p.png", "paper", recommended="lqr-ff")  # type: ignore[arg-type]
     (fig,) = figures
     top_ff, top_pid, u_ff, _u_pid = fig.axes
@@ -168,6 +170,53 @@ def test_the_design_plot_marks_the_recommended_design_the_goal_and_scales_u_to_i
     goal = [ln for ln in top_ff.get_lines() if ln.get_label().startswith("goal: worst settling ≤ 1.2 s")]
     assert goal and set(goal[0].get_xdata()) == {1.2}
     assert not any(str(ln.get_label()).startswith("goal") for ln in top_pid.get_lines())
-    used = float(np.abs(designs[0].assessment.evaluation.u[0]).max())
+    used = max(float(np.abs(d.assessment.evaluation.u[0]).max()) for d in designs)
     low, high = u_ff.get_ylim()
     assert used < 0.6 * req.u_max and low <= -0.0 and high >= used and high - low < 2 * used  # spans the use, not ±50
+    # one y-scale per quantity across the designs (issue 23's new-user report, item 12)
+    assert u_ff.get_ylim() == _u_pid.get_ylim() and top_ff.get_ylim() == top_pid.get_ylim()
+
+
+def test_the_design_plots_wrap_at_three_designs_a_row_and_share_their_y_scales(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+) -> None:
+    """Issue 23's new-user report, items 11 and 12: six designs in one row made a 3036 px wide picture; panels of one
+    quantity on their own scales made a 2 PWM bump look like a 50 PWM one, and the disturbance limit was in the legend
+    of panels it was off."""
+    from tuner.design.push_plot import plot_pushes
+
+    rig, spec = load_rig("paper"), load_spec()
+    req = spec.requirements("pitch")
+    cases = scenarios(rig, "pitch", spec.robustness)[:4]
+    designs = []
+    for name in ("paper-lqr-ff-pitch.json", "paper-pid-pitch.json", "paper-lqr-pitch.json") * 2:
+        gf = load_gain_file(EXAMPLES / name)
+        a = assess_on(gf.servo(), cases, req, rig.sample_time, trajectories=True, rig=rig)
+        designs.append(SimpleNamespace(axis="pitch", controller=gf.controller, assessment=a, cases=cases, goal=None,
+                                       servo=gf.servo()))  # fmt: skip
+    figures: list[Any] = []
+
+    class Recorded(Figure):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            figures.append(self)
+
+    monkeypatch.setattr(plot_grid, "Figure", Recorded)
+    design_plot.plot_axis(designs, req, tmp_path / "p.png", "paper")  # type: ignore[arg-type]
+    plot_pushes(designs, req, tmp_path / "d.png", "paper", rig.sample_time)  # type: ignore[arg-type]
+    for fig in figures:
+        width, _ = fig.get_size_inches()
+        assert width <= plot_grid.COLUMNS * 4.6 + 1e-9  # three designs a row, not six
+        shown = [ax for ax in fig.axes if ax.get_visible()]
+        assert len(shown) == 2 * len(designs)
+        rows = sorted({round(ax.get_position().y0, 3) for ax in shown})
+        assert len(rows) == 4  # two rows of designs, each an output panel above a demand panel
+        tops = [ax for ax in shown if round(ax.get_position().y0, 3) in (rows[3], rows[1])]
+        bottoms = [ax for ax in shown if ax not in tops]
+        assert len({ax.get_ylim() for ax in tops}) == 1 and len({ax.get_ylim() for ax in bottoms}) == 1
+    pushed = figures[1]
+    for ax in pushed.axes:
+        low, high = ax.get_ylim()
+        for line in ax.get_lines():
+            if str(line.get_label()).startswith("spec: peak"):  # a limit in the legend is a limit on the plot
+                assert low <= float(line.get_ydata()[0]) <= high
