@@ -69,26 +69,24 @@ _select = cast(Callable[[bool, float, float], float], _select_intrinsic)
 
 @numba.njit(cache=True, inline="always")
 def servo_lane(
-    kr: float,
-    ky: float,
-    ki: float,
-    kd: float,
-    tf: float,
-    u_max: float,
-    sample_time: float,
-    integral: float,
-    derivative: float,
+    law: tuple[float, float, float, float, float, float],
+    state: tuple[float, float],
     y: float,
     ydot: float,
     r: float,
     rdot: float,
     u_ff: float,
+    sample_time: float,
 ) -> tuple[float, float, float, float]:
     """:func:`runtime.laws.servo_step` without branches: ``(u, demand, integral, derivative)``, bit for bit.
 
-    Both demands (integral advanced and held) are computed and the anti-windup condition selects one;
-    the clamp is a select too. Every value is computed by the same operations in the same order.
+    ``law`` is the canonical gains ``(kr, ky, ki, kd, tf, u_max)`` and ``state`` the law's ``(integral, derivative)``
+    (:func:`runtime.laws.step`'s gains and state); the other arguments are servo_step's. Both demands (integral
+    advanced and held) are computed and the anti-windup condition selects one; the clamp is a select too. Every value
+    is computed by the same operations in the same order.
     """
+    kr, ky, ki, kd, tf, u_max = law
+    integral, derivative = state
     e = r - y
     a = tf / (tf + sample_time)
     derivative = a * derivative - (1.0 - a) * kd * (ydot - rdot)
@@ -166,7 +164,7 @@ def lane_blocks(lo: int, hi: int, pairs: Pairs) -> None:
         v[_X0:] = 0.0
         for row in (_K10, _K90, _OUT, _G_OUT, _TURN):
             v[row : row + LANES] = -1.0
-        kr, ky, ki, kd, tf, u_max = gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5]
+        law = (gains[c, 0], gains[c, 1], gains[c, 2], gains[c, 3], gains[c, 4], gains[c, 5])
         prof = profiles[c if profiles.shape[0] > 1 else 0]
         for k in range(n):
             kf = float(k)
@@ -180,9 +178,8 @@ def lane_blocks(lo: int, hi: int, pairs: Pairs) -> None:
                 y = v[_C0 + lane] * x0 + v[_C1 + lane] * x1 + v[_C2 + lane] * x2
                 ydot = v[_D0 + lane] * x0 + v[_D1 + lane] * x1 + v[_D2 + lane] * x2
                 ref = v[_REF + lane]
-                u, demand, integ, deriv = servo_lane(
-                    kr, ky, ki, kd, tf, u_max, ts, v[_INTEG + lane], v[_DERIV + lane], y, ydot, ref * r0, ref * r1, ref * r2
-                )
+                state = (v[_INTEG + lane], v[_DERIV + lane])
+                u, demand, integ, deriv = servo_lane(law, state, y, ydot, ref * r0, ref * r1, ref * r2, ts)
                 v[_INTEG + lane] = integ
                 v[_DERIV + lane] = deriv
                 dl = v[_DL + lane]

@@ -64,12 +64,18 @@ def test_servo_lane_equals_servo_step_bit_for_bit() -> None:
     special[7, 5] = -1.0  # a negative limit: both clamps apply, the upper one wins
     rows = np.vstack([rows, special])
     compiled = evaluator._servo  # the law as the evaluator compiled it before the lanes
+
+    def lane(args: tuple[float, ...]) -> tuple[float, float, float, float]:
+        """servo_lane on servo_step's arguments: the gains and the state grouped, Ts last."""
+        return lanes.servo_lane(args[:6], args[7:9], *args[9:], args[6])  # type: ignore[arg-type]
+
     for row in rows:
         args = tuple(float(v) for v in row)
         want = servo_step(*args)
-        got = lanes.servo_lane(*args)
+        got = lane(args)
         assert _same_bits(np.array(got), np.array(want)), (args, got, want)
-    assert _same_bits(np.array(lanes.servo_lane(*map(float, rows[0]))), np.array(compiled(*map(float, rows[0]))))
+    first = tuple(map(float, rows[0]))
+    assert _same_bits(np.array(lane(first)), np.array(compiled(*first)))
     # the set is not trivial: saturated and unsaturated, integrator held and advanced
     u_max = rows[:n, 5]
     demand = np.array([servo_step(*map(float, r))[1] for r in rows[:200]])
