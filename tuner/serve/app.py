@@ -132,7 +132,8 @@ def create_app(settings: Settings) -> FastAPI:
         description="Controller tuning as a service: the `tune` commands as jobs, their progress, results and files.",
     )  # fmt: skip
     app.add_middleware(Guard, bound=settings.host, names=allowed_hosts(settings.host, settings.allow_hosts),  # type: ignore[arg-type]
-                       limit=settings.max_upload, uploads=settings.max_uploads, body_timeout=settings.body_timeout)  # fmt: skip
+                       limit=settings.max_upload, uploads=settings.max_uploads, body_timeout=settings.body_timeout,
+                       token=settings.token)  # fmt: skip
     writes_need_token = settings.token is not None or not is_loopback(settings.host)
 
     def store() -> JobStore:

@@ -9,8 +9,9 @@
   ``Sec-Fetch-Site`` other than ``same-origin`` (``none`` with the token), or an ``Origin`` other than the one the
   ``Host`` names, is a 403, even on loopback (a page on another origin can post a multipart form
   without any CORS preflight). Clients that are not browsers send neither header.
-- **The token**, when one is set, is needed by every route under ``/api`` and ``/metrics``, reads
-  included; off loopback it is needed, and without one no write is allowed.
+- **The token**, when one is set, is needed by every request but the page (``/``, ``/static/``) and the schema
+  (``/openapi.json``), reads included, checked here before any route is looked up (so a redirect, a 404 or a 405
+  tells nothing of the routes); off loopback it is needed, and without one no write is allowed.
 - **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429 (a body of at most
   :data:`SMALL_BODY` is no upload), unless one of them has come slower than :data:`ROOM_RATE` on average since it
   began: the slowest such is stopped with a 408 and its slot goes to the new upload (so holding every slot costs an
@@ -198,8 +199,8 @@ class Guard:
     """ASGI middleware: the Host check, the security headers, the body limit and the cap on uploads at once."""
 
     def __init__(self, app: ASGIApp, *, bound: str, names: frozenset[str] | None, limit: int, uploads: int,
-                 body_timeout: float = 30.0) -> None:  # fmt: skip
-        self.app, self.bound, self.names, self.limit = app, bound, names, limit
+                 body_timeout: float = 30.0, token: str | None = None) -> None:  # fmt: skip
+        self.app, self.bound, self.names, self.limit, self.token = app, bound, names, limit, token
         self.uploads, self.receiving, self.body_timeout = uploads, 0, body_timeout
         self.active: set[_Receiving] = set()
 
@@ -220,6 +221,10 @@ class Guard:
         host = headers.get(b"host", b"").decode("latin-1")
         if not host_allowed(host, self.bound, self.names):
             await _refuse(send, 400, f"Host {host[:80]!r} is not a name this service is bound to (tune serve --allow-host)")
+            return
+        if self.token is not None and not _is_open(scope["path"]) and not _bearer_is(Request(scope), self.token):
+            await _refuse(send, 401, "this needs 'Authorization: Bearer <token>' (tune serve --token)",
+                          extra=[(b"www-authenticate", b"Bearer"), *_PRIVATE])  # fmt: skip
             return
         length = headers.get(b"content-length")
         if length is not None and length.isdigit() and int(length) > self.limit:
@@ -309,11 +314,17 @@ class Guard:
         return True
 
 
+def _is_open(path: str) -> bool:
+    """Whether ``path`` is one a token server answers without the token: the page, its files and the schema."""
+    return path in ("/", "/openapi.json") or path.startswith("/static/")
+
+
 async def _refuse(send: Callable[[Any], Awaitable[None]], status: int, detail: str, *, retry: bool = False,
-                  close: bool = False) -> None:  # fmt: skip
+                  close: bool = False, extra: list[tuple[bytes, bytes]] | None = None) -> None:  # fmt: skip
     body = json.dumps({"detail": detail}).encode()
     headers = [(b"content-type", b"application/json"), (b"content-length", str(len(body)).encode()), *_HEADERS,
                (b"content-security-policy", PAGE_CSP.encode())]  # fmt: skip
+    headers += extra or []
     if retry:
         headers.append((b"retry-after", b"5"))
     if close:  # the rest of the body is not read: the connection cannot carry another request

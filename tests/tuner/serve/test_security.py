@@ -108,7 +108,7 @@ def test_an_upload_name_cannot_leave_the_jobs_directory(public: TestClient, tmp_
 def test_sec_fetch_site_none_writes_only_with_the_token(public: TestClient) -> None:
     excite = {"options": (None, json.dumps({"axis": "pitch", "duration": 1, "seed": 72}))}
     none = {"Sec-Fetch-Site": "none"}
-    assert public.post("/api/jobs/excite", files=excite, headers=none).status_code == 403
-    assert public.post("/api/jobs/excite", files=excite, headers=none | {"Authorization": "Bearer wrong"}).status_code == 403
+    assert public.post("/api/jobs/excite", files=excite, headers=none).status_code == 401  # the token is checked first
+    assert public.post("/api/jobs/excite", files=excite, headers=none | {"Authorization": "Bearer wrong"}).status_code == 401
     reply = public.post("/api/jobs/excite", files=excite, headers=none | AUTH)
     assert reply.status_code in (200, 201), reply.text

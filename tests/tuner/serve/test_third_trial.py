@@ -296,3 +296,24 @@ def test_the_fit_plot_of_a_log_named_with_a_leading_dot_is_no_hidden_file(
     argv = job["argv"]
     assert argv[argv.index("--plot") + 1] == f"../out/{plot}"  # a name /artifacts lists, not a hidden one
     http.post(f"/api/jobs/{job['id']}/cancel")  # its fit is not what this is about: free the worker
+
+
+def test_a_token_server_checks_the_token_before_redirects_405s_and_404s(tmp_path: Path) -> None:
+    """The fourth trial's finding 4: /api/health/ (307) and OPTIONS (405) were answered before the token check."""
+    token = "a-token-of-16-chars"
+    port = free_port()
+    proc = start_server(tmp_path / "store", port, "--workers", "1", "--token", token, log=tmp_path / "serve.log")
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=60.0) as c:
+            for method, path in (("GET", "/api/health/"), ("GET", "/metrics%2f"), ("OPTIONS", "/api/jobs"),
+                                 ("TRACE", "/api/health"), ("GET", "/api/nosuch"), ("GET", "/metrics")):  # fmt: skip
+                reply = c.request(method, path)
+                assert reply.status_code == 401, (method, path, reply.status_code)
+                assert reply.headers["www-authenticate"] == "Bearer" and reply.headers["cache-control"] == "no-store"
+            bearer = {"Authorization": f"Bearer {token}"}
+            assert c.get("/api/health/", headers=bearer).status_code == 307  # with it, as any server answers
+            assert c.get("/api/health", headers=bearer).status_code == 200
+            for path in ("/", "/openapi.json", "/static/app.js"):  # open, as docs/serve.md says
+                assert c.get(path).status_code == 200, path
+    finally:
+        stop_server(proc)
