@@ -56,8 +56,25 @@ class Scenario:
     torque_input: float | None = None  #: plant input per N m of torque on the body (:func:`torque_input`)
 
     def discrete(self, sample_time: float) -> DiscretePlant:
-        """ZOH form at ``sample_time`` [s]."""
-        return discretise(self.plant, self.actuator.gain, self.actuator.tau, sample_time, self.delay)
+        """ZOH form at ``sample_time`` [s] (computed once per plant and sample time; each call gets its own arrays).
+
+        A design job asks for the same scenarios' ZOH forms thousands of times (every batch its searches pack, every
+        claim and certificate), each a matrix exponential: 22 s of the default job's CPU before they were kept.
+        """
+        key = (self.plant, self.actuator.gain, self.actuator.tau, sample_time, self.delay)
+        try:
+            d = _DISCRETE.get(key)
+        except TypeError:  # an unhashable plant (coefficients in a list): not kept
+            return discretise(self.plant, self.actuator.gain, self.actuator.tau, sample_time, self.delay)
+        if d is None:
+            d = _DISCRETE[key] = discretise(self.plant, self.actuator.gain, self.actuator.tau, sample_time, self.delay)
+            if len(_DISCRETE) > 4096:
+                _DISCRETE.pop(next(iter(_DISCRETE)))
+        return dataclasses.replace(d, phi=d.phi.copy(), gamma=d.gamma.copy(), cy=d.cy.copy(), cd=d.cd.copy())
+
+
+_DISCRETE: dict[tuple[object, ...], DiscretePlant] = {}
+"""ZOH forms by (plant, actuator gain, time constant, sample time, delay): :meth:`Scenario.discrete`'s."""
 
 
 def torque_input(rig: Rig, axis: str) -> float:

@@ -129,3 +129,13 @@ def test_spreads_identified_in_the_rig_file_never_narrow_the_specs(tmp_path: Pat
     assert {round(c.plant.num[0] / ident.num[0], 12) for c in roll} == {0.95, 1.05}  # roll's model is pitch's
     yaw = scenarios(rig, "yaw")[1:]
     assert {round(c.plant.num[0] / rig.models["yaw"]["identified"].num[0], 12) for c in yaw} == {0.8, 1.2}
+
+
+def test_a_kept_zoh_form_is_the_discretisation_and_each_caller_owns_its_arrays() -> None:
+    rig = load_rig("paper")
+    s = scenarios(rig, "pitch")[3]
+    first = s.discrete(rig.sample_time)
+    fresh = discretise(s.plant, s.actuator.gain, s.actuator.tau, rig.sample_time, s.delay)
+    assert np.array_equal(first.phi, fresh.phi) and np.array_equal(first.gamma, fresh.gamma)
+    first.phi[:] = 0.0  # a caller that writes into its copy leaves the kept form as it was
+    assert np.array_equal(s.discrete(rig.sample_time).phi, fresh.phi)
