@@ -107,7 +107,7 @@ def _open_loop(tmp_path: Path) -> Path:
 
 def _judge_only_what_was_scheduled(vr: RigProcess, *summaries: Summary) -> None:
     """:class:`HeldUp` for a run whose rig or loop the machine held up beyond the relaxed limits: it measured the machine."""
-    held = max(float(vr.report["longest_contact_gap"]), *(s.period.max for s in summaries))
+    held = float(vr.report["longest_contact_gap"]) + max(s.period.max for s in summaries)  # back to back, at worst
     if held >= RELAXED.silence:
         raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
 

@@ -55,13 +55,14 @@ WATCHDOG = "0.5"  # the rig's, relaxed as the PC's silence is: s
 
 
 def _held(vr: RigProcess, log: Path) -> float:
-    """The longest the machine held the rig (from the PC's first frame on) or the loop (between two ticks) up [s].
+    """The longest the machine held the rig (from the PC's first frame on) plus the longest it held the loop (between two
+    ticks) [s]: the two can fall back to back, and a silence the PC sees is then their sum.
 
     Only the hold-ups from the PC's first frame on count: before it (this process judging the gain files, the rig
     disarmed and nobody listening) nothing of the run could be affected.
     """
     t = read_log(log)["t"] if log.exists() else np.zeros(1)
-    return max(float(vr.report["longest_contact_gap"]), float(np.max(np.diff(t), initial=0.0)))
+    return float(vr.report["longest_contact_gap"]) + float(np.max(np.diff(t), initial=0.0))
 
 
 def _judge_only_what_was_scheduled(vr: RigProcess, log: Path, faults: tuple[Fault, ...] = ()) -> None:
@@ -74,12 +75,14 @@ def _judge_only_what_was_scheduled(vr: RigProcess, log: Path, faults: tuple[Faul
 def test_a_reversed_spin_is_refused_at_the_spin_check_before_any_step(
     rig: Rig, gains: Path, tmp_path: Path, request: pytest.FixtureRequest
 ) -> None:
+    profile = _yaw_steps(tmp_path)
+
     def attempt(n: int) -> tuple[InputError, str, Path]:
         log = tmp_path / f"run-{n}.csv"
         caught: InputError | None = None
         with virtual_rig(tmp_path, "--fault", "spin-reversed", "--watchdog", WATCHDOG) as vr:
             try:
-                deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=log,
+                deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=profile, log=log,
                        limits=RELAXED, config=CONFIG, realtime=False)  # fmt: skip
             except InputError as exc:
                 caught = exc
@@ -103,10 +106,12 @@ def test_with_the_check_skipped_a_reversed_spin_is_stopped_as_a_runaway_below_18
     """A stop the loop could not make in time (deadlines it missed in the half second before it, the rig holding the
     last command meanwhile) is the machine's, and that attempt is run again; any other peak at 180 deg/s fails."""
 
+    profile = _yaw_steps(tmp_path)
+
     def attempt(n: int) -> tuple[tuple[Fault, ...], float, Path]:
         log = tmp_path / f"run-{n}.csv"
         with virtual_rig(tmp_path, "--fault", "spin-reversed", "--watchdog", WATCHDOG) as vr:
-            result = deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=_yaw_steps(tmp_path), log=log,
+            result = deploy([gains / "paper-pi-yaw.json"], rig, port=vr.path, profile=profile, log=log,
                             limits=RELAXED, config=CONFIG, spin_check=False, realtime=False)  # fmt: skip
             time.sleep(1.0)  # the rig coasts on after the stop: its peak rate is taken from its own state
         faults = result.sessions[0].summary.faults

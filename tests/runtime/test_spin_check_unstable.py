@@ -155,17 +155,19 @@ def test_on_the_virtual_rig_a_misbuilt_rig_is_refused_at_its_axis_inside_the_bou
     An attempt not refused with the rig or the loop held beyond the relaxed limits is run again (tests/realtime_runs.py).
     """
 
+    profile = _pitch_step(tmp_path)
+
     def attempt(n: int) -> tuple[InputError, str, Path, dict[str, float]]:
         log = tmp_path / f"run-{n}.csv"
         caught: InputError | None = None
         with virtual_rig(tmp_path, "--fault", fault, "--watchdog", "0.5", rig=EXAMPLE_RIGS / "inverted.toml") as vr:
             try:
-                deploy(_files(gains, *axes), rig, port=vr.path, profile=_pitch_step(tmp_path), log=log, limits=RELAXED,
+                deploy(_files(gains, *axes), rig, port=vr.path, profile=profile, log=log, limits=RELAXED,
                        config=CONFIG, realtime=False, force=True)  # fmt: skip
             except InputError as exc:
                 caught = exc
         t = read_log(log)["t"]
-        held = max(vr.report["longest_contact_gap"], float(np.max(np.diff(t), initial=0.0)))
+        held = vr.report["longest_contact_gap"] + float(np.max(np.diff(t), initial=0.0))  # back to back, at worst
         if caught is None and held >= min(RELAXED.silence, 0.5):
             raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
         assert caught is not None, f"the run was not refused: faults {set(read_log(log)['fault'].tolist())}"

@@ -38,6 +38,8 @@ from runtime.virtual_rig import Injection, VirtualRig, parse_injection
 ROOT = Path(__file__).resolve().parents[2]
 LQR_FF = LQRGains((33.1, 7.9), 50.0, 20.0).servo(50.0)
 CONFIG = LoopConfig(preflight=0.2, ramp=0.2)
+FAULT_CONFIG = LoopConfig(preflight=0.2, ramp=0.2, disarm_timeout=2.0)
+"""The fault runs' DISARM wait relaxed too (not what they test): at load 26-29 a rig process confirmed after 0.5 s."""
 RELAXED = SafetyLimits(silence=1.0, status_silence=2.0)
 
 SafeStop = Callable[..., int]
@@ -162,12 +164,19 @@ def _faulty_run(rig: Rig, tmp_path: Path, kind: str, n: int) -> tuple[Summary, P
     profile = multistep({"pitch": (math.radians(5.0), 2.0)}, quiet=0.2)
     with virtual_rig(tmp_path, "--fault", f"{kind}@0.4", "--watchdog", repr(RELAXED.silence)) as vr:
         summary = Loop(
-            SerialRig(vr.path), RealtimeClock(), {"pitch": LQR_FF}, profile, log=RunLog(path), config=CONFIG, limits=RELAXED
+            SerialRig(vr.path),
+            RealtimeClock(),
+            {"pitch": LQR_FF},
+            profile,
+            log=RunLog(path),
+            config=FAULT_CONFIG,
+            limits=RELAXED,
         ).run()
         if kind == "disconnect":
             vr.wait(timeout=10.0)  # cable pulled: the rig runs on until its watchdog has switched the motors off, then ends
-    held = max(float(vr.report["longest_contact_gap"]), summary.period.max)
-    if held >= RELAXED.silence:
+    held = float(vr.report["longest_contact_gap"]) + summary.period.max  # the two back to back, at worst
+    unconfirmed = kind != "stall" and "disarm_unconfirmed" in {f.kind for f in summary.faults}
+    if held >= RELAXED.silence or (unconfirmed and held >= FAULT_CONFIG.disarm_timeout):
         raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
     return summary, path, vr.report
 
