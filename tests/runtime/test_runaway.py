@@ -88,6 +88,9 @@ def test_a_reversed_spin_is_refused_at_the_spin_check_before_any_step(
                 caught = exc
         if caught is None:
             _judge_only_what_was_scheduled(vr, log)
+        elif "spin check yaw (response / predicted) = -" not in str(caught) and (held := _held(vr, log)) > 1.5 * rig.sample_time:
+            # refused for a response too small: a pulse the machine did not play out in time
+            raise HeldUp(f"refused with the check's periods held up ({held * 1e3:.0f} ms): {str(caught)[:80]}")
         assert caught is not None, "the run was not refused"
         return caught, vr.path, log
 

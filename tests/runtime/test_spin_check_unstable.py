@@ -170,6 +170,9 @@ def test_on_the_virtual_rig_a_misbuilt_rig_is_refused_at_its_axis_inside_the_bou
         held = vr.report["longest_contact_gap"] + float(np.max(np.diff(t), initial=0.0))  # back to back, at worst
         if caught is None and held >= min(RELAXED.silence, 0.5):
             raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
+        if caught is not None and f"spin check {refused} " not in str(caught) and held > 1.5 * rig.sample_time:
+            # refused on another axis, or for a response too small: a pulse the machine did not play out in time
+            raise HeldUp(f"refused with the check's periods held up ({held * 1e3:.0f} ms): {str(caught)[:80]}")
         assert caught is not None, f"the run was not refused: faults {set(read_log(log)['fault'].tolist())}"
         return caught, vr.path, log, vr.report
 

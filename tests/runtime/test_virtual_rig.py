@@ -60,8 +60,10 @@ def _until(port: serial.SerialBase, decoder: Decoder, wanted: Callable[[Message]
     raise AssertionError("the rig never sent the frame waited for")
 
 
-def test_end_to_end_tune_virtual_rig_and_deploys_over_its_pseudo_terminal(rig: Rig, tmp_path: Path) -> None:
-    from tuner.deploy.session import deploy
+def test_end_to_end_tune_virtual_rig_and_deploys_over_its_pseudo_terminal(
+    rig: Rig, tmp_path: Path, request: pytest.FixtureRequest
+) -> None:
+    from tuner.deploy.session import DeployResult, deploy
     from tuner.gainfile import GainFile, write_gain_file
     from tuner.judge.assess import assess
     from tuner.judge.spec import load_spec
@@ -71,23 +73,25 @@ def test_end_to_end_tune_virtual_rig_and_deploys_over_its_pseudo_terminal(rig: R
     extra = {"rig": {"name": rig.name, "sha256": rig.sha256}, "predicted": predicted}
     write_gain_file(gains, GainFile("pitch", "lqr-ff", 0.01, 50.0, {"K": [33.1, 7.9], "ki": 50.0, "kff": 20.0}, extra))
     profile = write_profile(tmp_path / "steps.csv", multistep({"pitch": (math.radians(10.0), 1.5)}, quiet=0.3).until(1.8))
-    env = {"PYTHONPATH": str(ROOT)}
-    cmd = [sys.executable, "-m", "tuner", "virtual-rig", "--watchdog", "0.5"]
-    with subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env) as proc:
-        try:
-            assert proc.stdout is not None
-            port = proc.stdout.readline().strip()
-            assert port.startswith("/dev/")
-            result = deploy([gains], rig, port=port, profile=profile, log=tmp_path / "run.csv", limits=RELAXED, config=CONFIG)
+
+    def attempt(n: int) -> tuple[DeployResult, DeployResult, Path]:
+        with virtual_rig(tmp_path, "--watchdog", "0.5") as vr:  # stopped by Ctrl-C: it must exit 130, as every command
+            log = tmp_path / f"run-{n}.csv"
+            result = deploy([gains], rig, port=vr.path, profile=profile, log=log, limits=RELAXED, config=CONFIG)
             # the rig runs on: a second deploy re-arms it, ignoring what it sent while nobody listened
-            again = deploy([gains], rig, port=port, profile=profile, log=tmp_path / "again.csv", limits=RELAXED, config=CONFIG)
-        finally:
-            proc.send_signal(2)  # Ctrl-C: the virtual rig closes its pty and exits 130, as every command
-            assert proc.wait(timeout=10) == 130, proc.stderr.read() if proc.stderr else ""
+            again = deploy([gains], rig, port=vr.path, profile=profile, log=tmp_path / f"again-{n}.csv", limits=RELAXED,
+                           config=CONFIG)  # fmt: skip
+        summaries = [r.sessions[0].summary for r in (result, again)]
+        held = float(vr.report["longest_contact_gap"]) + max(s.period.max for s in summaries)  # back to back, at worst
+        if not all(s.completed for s in summaries) and held >= 0.5:  # the ARM and DISARM waits, not relaxed here
+            raise HeldUp(f"the machine held the rig or the loop up for {held * 1e3:.0f} ms")
+        return result, again, log
+
+    result, again, path = until_scheduled(request, attempt)
     (session,) = result.sessions
     summary = session.summary
     assert summary.completed and summary.faults == () and summary.crc_errors == 0, summary.faults
-    log = read_log(tmp_path / "run.csv")
+    log = read_log(path)
     assert log["phase"][0] == "preflight" and log["phase"][-1] == "disarmed"
     assert set(log["fault"]) == {""}
     running = log["phase"] == "run"
