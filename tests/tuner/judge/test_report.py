@@ -115,20 +115,26 @@ def test_the_deploy_table_fits_80_columns() -> None:
     assert "-30 → 0 deg/s" in text and "settling time" in " ".join(text.split())  # what disagrees is said whole
 
 
-def test_the_design_plot_marks_the_10_to_90_percent_rise_it_judges(monkeypatch: pytest.MonkeyPatch, tmp_path: Path) -> None:
+@pytest.fixture
+def figures(monkeypatch: pytest.MonkeyPatch) -> list[Figure]:
+    """Every figure the design plots draw in the test, kept for it to read."""
+    drawn: list[Figure] = []
+
+    class Recorded(Figure):
+        def __init__(self, *args: Any, **kwargs: Any) -> None:
+            super().__init__(*args, **kwargs)
+            drawn.append(self)
+
+    monkeypatch.setattr(plot_grid, "Figure", Recorded)
+    return drawn
+
+
+def test_the_design_plot_marks_the_10_to_90_percent_rise_it_judges(figures: list[Figure], tmp_path: Path) -> None:
     rig, spec = load_rig("paper"), load_spec()
     req = spec.requirements("pitch")
     cases = scenarios(rig, "pitch", spec.robustness)[:4]
     gf = load_gain_file(EXAMPLES / "paper-lqr-ff-pitch.json")
     a = assess_on(gf.servo(), cases, req, rig.sample_time, trajectories=True)
-    figures: list[Any] = []
-
-    class Recorded(Figure):  # the figure plot_axis draws, kept for the test to read
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            figures.append(self)
-
-    monkeypatch.setattr(plot_grid, "Figure", Recorded)
     design = SimpleNamespace(axis="pitch", controller="lqr-ff", assessment=a, cases=cases, goal=None)
     design_plot.plot_axis([design], req, tmp_path / "p.png", "paper")  # type: ignore[list-item]
     labels = [t.get_text() for ax in figures[0].axes if ax.get_legend() for t in ax.get_legend().get_texts()]
@@ -143,7 +149,7 @@ def test_the_design_plot_marks_the_10_to_90_percent_rise_it_judges(monkeypatch: 
 
 
 def test_the_design_plot_marks_the_recommended_design_the_goal_and_scales_u_to_its_use(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+    figures: list[Figure], tmp_path: Path
 ) -> None:
     """Issue 23: the recommended column is said so, a --settling goal is drawn where it is, and the u panel spans what
     the design demands (the paper's LQR-FF peaks near 5 PWM: a ±50 scale showed a flat line)."""
@@ -155,14 +161,6 @@ def test_the_design_plot_marks_the_recommended_design_the_goal_and_scales_u_to_i
         gf = load_gain_file(EXAMPLES / name)
         a = assess_on(gf.servo(), cases, req, rig.sample_time, trajectories=True)
         designs.append(SimpleNamespace(axis="pitch", controller=gf.controller, assessment=a, cases=cases, goal=goal))
-    figures: list[Any] = []
-
-    class Recorded(Figure):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            figures.append(self)
-
-    monkeypatch.setattr(plot_grid, "Figure", Recorded)
     design_plot.plot_axis(designs, req, tmp_path / "p.png", "paper", recommended="lqr-ff")  # type: ignore[arg-type]
     (fig,) = figures
     top_ff, top_pid, u_ff, _u_pid = fig.axes
@@ -178,7 +176,7 @@ def test_the_design_plot_marks_the_recommended_design_the_goal_and_scales_u_to_i
 
 
 def test_the_design_plots_wrap_at_three_designs_a_row_and_share_their_y_scales(
-    monkeypatch: pytest.MonkeyPatch, tmp_path: Path
+    figures: list[Figure], tmp_path: Path
 ) -> None:
     """Issue 23's new-user report, items 11 and 12: six designs in one row made a 3036 px wide picture; panels of one
     quantity on their own scales made a 2 PWM bump look like a 50 PWM one, and the disturbance limit was in the legend
@@ -194,14 +192,6 @@ def test_the_design_plots_wrap_at_three_designs_a_row_and_share_their_y_scales(
         a = assess_on(gf.servo(), cases, req, rig.sample_time, trajectories=True, rig=rig)
         designs.append(SimpleNamespace(axis="pitch", controller=gf.controller, assessment=a, cases=cases, goal=None,
                                        servo=gf.servo()))  # fmt: skip
-    figures: list[Any] = []
-
-    class Recorded(Figure):
-        def __init__(self, *args: Any, **kwargs: Any) -> None:
-            super().__init__(*args, **kwargs)
-            figures.append(self)
-
-    monkeypatch.setattr(plot_grid, "Figure", Recorded)
     design_plot.plot_axis(designs, req, tmp_path / "p.png", "paper")  # type: ignore[arg-type]
     plot_pushes(designs, req, tmp_path / "d.png", "paper", rig.sample_time)  # type: ignore[arg-type]
     for fig in figures:
