@@ -23,12 +23,13 @@ descriptors (``accept()`` fails with EMFILE, the dask nanny cannot read /proc, /
   or it has sent a request more than it has been answered (pipelined). When a cap needs room and no connection is
   waiting, the oldest unread one is aborted at once (no answer can reach a client that reads none). One whose client
   has read none of a response for ``head_timeout`` is aborted anyway.
-- **Pipelining**: a request that arrives before the answer to the one before it is complete (pipelined: browsers,
-  curl, httpx and `tune submit` never do) is not answered: the answer in progress carries ``Connection: close`` (if
-  its head is not sent yet) and the connection ends with it (RFC 9112 section 9.3.2: a pipelining client sends again
-  what a closed connection left unanswered). So a connection makes the server write one answer before its client
-  reads anything: 1000 connections each pipelining 300 requests and reading none cost the event loop 1000 answers,
-  as many as 1000 plain requests, not 300,000.
+- **Pipelining**: a request that arrives before the answer to the one before it has begun (pipelined: browsers,
+  curl, httpx and `tune submit` never do) is not answered: that answer carries ``Connection: close`` and the
+  connection ends with it (RFC 9112 section 9.3.2: a pipelining client sends again what a closed connection left
+  unanswered). One that arrives once the answer has begun is served (a HEAD's answer is whole with its head, and its
+  client's next request may come before the server has finished with it). So a connection that sends its requests
+  at once makes the server write one answer: 1000 connections each pipelining 300 requests and reading none cost
+  the event loop 1000 answers, as many as 1000 plain requests, not 300,000.
 """
 
 from __future__ import annotations
@@ -200,8 +201,6 @@ class HeadDeadline(H11Protocol):
         return f": this one was waiting for its request body (slower than {BODY_RATE} bytes/s)"
 
     def on_response_complete(self) -> None:
-        if not self.transport.is_closing() and self.conn.trailing_data[0]:  # pipelined behind an answer already begun
-            self.transport.close()
         super().on_response_complete()
         if self.transport.is_closing():
             if self.transport.get_write_buffer_size() > 0 and self._stuck is None:  # an answer still to be read
