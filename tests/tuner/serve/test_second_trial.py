@@ -10,33 +10,17 @@ from __future__ import annotations
 import json
 import re
 import socket
+import time
 from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import httpx
-import pytest
-from serving import free_port, start_server, stop_server, wait_for
+from serving import Served, free_port, start_server, stop_server, wait_for
+
+from tuner.serve.guard import ROOM_AFTER
 
 BOUNDARY = "zzz"
-
-
-@pytest.fixture(scope="module")
-def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
-    """`tune serve` on loopback with one worker: (its URL, its log: stdout and stderr)."""
-    where = tmp_path_factory.mktemp("serve")
-    port = free_port()
-    proc = start_server(where / "store", port, "--workers", "1", log=where / "serve.log")
-    try:
-        yield f"http://127.0.0.1:{port}", where / "serve.log"
-    finally:
-        stop_server(proc)
-
-
-@pytest.fixture(scope="module")
-def http(served: tuple[str, Path]) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=served[0], timeout=60.0) as c:
-        yield c
 
 
 def part(name: str, body: bytes, filename: str | None = None) -> bytes:
@@ -124,11 +108,9 @@ def test_an_option_twice_in_the_json_is_422(http: httpx.Client) -> None:
     assert queued(http) == before
 
 
-def test_the_cluster_serves_no_page_is_on_loopback_and_its_address_is_not_served(
-    http: httpx.Client, served: tuple[str, Path]
-) -> None:
+def test_the_cluster_serves_no_page_is_on_loopback_and_its_address_is_not_served(http: httpx.Client, served: Served) -> None:
     health = http.get("/api/health")
-    (address,) = re.findall(r"dask LocalCluster at (tcp://\S+)", served[1].read_text())  # the operator's, on stderr
+    (address,) = re.findall(r"dask LocalCluster at (tcp://\S+)", served.log.read_text())  # the operator's, on stderr
     assert "scheduler" not in health.json() and address not in health.text and address.split("//")[1] not in health.text
     assert address.startswith("tcp://127.0.0.1:")
     from distributed import Client
@@ -183,7 +165,9 @@ def test_a_slow_body_is_cut_off_with_408_and_a_small_form_is_no_upload(tmp_path:
             def chunked() -> Iterator[bytes]:
                 yield bad
 
-            assert post(http, "excite", chunked()).status_code == 429  # type: ignore[arg-type]  # the slot is held
+            time.sleep(ROOM_AFTER + 1.0)  # the held upload is behind ROOM_RATE and old enough to be stopped for another
+            taken = post(http, "excite", chunked())  # type: ignore[arg-type]  # its slot: not the 429 of a slot in use
+            assert taken.status_code == 422 and "--axis" in taken.json()["detail"], taken.text
             with ThreadPoolExecutor(8) as pool:  # the trial's 20 small submits at once: none is an upload
                 replies = list(pool.map(lambda _: post(http, "excite", bad), range(20)))
             assert [r.status_code for r in replies] == [422] * 20, [r.text for r in replies if r.status_code != 422]
