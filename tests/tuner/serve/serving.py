@@ -11,11 +11,19 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import httpx
 
 FINAL = ("done", "failed", "cancelled")
+
+
+class Served(NamedTuple):
+    """A `tune serve` of the module: its URL, its store (``--data``) and its log (stdout and stderr)."""
+
+    url: str
+    store: Path
+    log: Path
 
 
 def wait_for(client: Any, job_id: str, states: tuple[str, ...] = FINAL, timeout: float = 400.0,

@@ -11,33 +11,14 @@ import select
 import socket
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
 import pytest
-from serving import free_port, start_server, stop_server, wait_for
+from serving import Served, free_port, start_server, stop_server, wait_for
 
 REPO = Path(__file__).parents[3]
 SECURITY = ("x-content-type-options", "x-frame-options", "content-security-policy", "referrer-policy")
-
-
-@pytest.fixture(scope="module")
-def served(tmp_path_factory: pytest.TempPathFactory) -> Iterator[tuple[str, Path]]:
-    """`tune serve` on loopback with one worker: (its URL, its store)."""
-    where = tmp_path_factory.mktemp("serve")
-    port = free_port()
-    proc = start_server(where / "store", port, "--workers", "1", log=where / "serve.log")
-    try:
-        yield f"http://127.0.0.1:{port}", where / "store"
-    finally:
-        stop_server(proc)
-
-
-@pytest.fixture(scope="module")
-def http(served: tuple[str, Path]) -> Iterator[httpx.Client]:
-    with httpx.Client(base_url=served[0], timeout=60.0) as c:
-        yield c
 
 
 def submit(http: httpx.Client, command: str, options: str, **files: Path) -> httpx.Response:
@@ -103,12 +84,12 @@ def test_a_lone_surrogate_in_an_option_value_is_a_422_and_the_job_list_still_ans
     assert http.get("/api/jobs", params={"state": "queued"}).status_code == 200
 
 
-def test_a_500_carries_the_security_headers_of_every_response(http: httpx.Client, served: tuple[str, Path]) -> None:
+def test_a_500_carries_the_security_headers_of_every_response(http: httpx.Client, served: Served) -> None:
     reply = submit(http, "excite", '{"axis":"yaw","duration":1}')
     assert reply.status_code in (200, 201), reply.text
     job = wait_for(http, reply.json()["job"]["id"])
     assert job["state"] == "done", job
-    results = served[1] / "jobs" / job["id"] / "results.json"
+    results = served.store / "jobs" / job["id"] / "results.json"
     kept = results.read_bytes()
     results.write_text("{not json")  # a store the disk corrupted: a fault of the service, not of the request
     try:
@@ -123,8 +104,8 @@ def test_a_500_carries_the_security_headers_of_every_response(http: httpx.Client
     assert json.loads(http.get(f"/api/jobs/{job['id']}").text)["state"] == "done"
 
 
-def test_uploads_whose_bodies_never_come_give_their_slot_to_a_real_one(http: httpx.Client, served: tuple[str, Path]) -> None:
-    port = int(served[0].rsplit(":", 1)[1])
+def test_uploads_whose_bodies_never_come_give_their_slot_to_a_real_one(http: httpx.Client, served: Served) -> None:
+    port = int(served.url.rsplit(":", 1)[1])
     head = (b"POST /api/jobs/identify HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: multipart/form-data; boundary=XX\r\n"
             b"Content-Length: 1000000\r\n\r\n")  # fmt: skip
     held = []
@@ -148,9 +129,9 @@ def test_uploads_whose_bodies_never_come_give_their_slot_to_a_real_one(http: htt
             s.close()
 
 
-def test_uploads_slower_than_the_room_rate_give_their_slot_to_a_real_one(http: httpx.Client, served: tuple[str, Path]) -> None:
+def test_uploads_slower_than_the_room_rate_give_their_slot_to_a_real_one(http: httpx.Client, served: Served) -> None:
     """The fourth trial's finding 2: 8 uploads at 70 kB/s (over BODY_RATE, so never timed out) held every slot for 9 min."""
-    port = int(served[0].rsplit(":", 1)[1])
+    port = int(served.url.rsplit(":", 1)[1])
     head = (b"POST /api/jobs/identify HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: multipart/form-data; boundary=XX\r\n"
             b"Content-Length: 33554000\r\n\r\n"
             b'--XX\r\nContent-Disposition: form-data; name="log"; filename="a.csv"\r\n\r\n')  # fmt: skip
@@ -185,9 +166,9 @@ def test_uploads_slower_than_the_room_rate_give_their_slot_to_a_real_one(http: h
             t.join(timeout=10)
 
 
-def test_a_host_other_than_the_binds_own_names_spelt_exactly_is_a_400(http: httpx.Client, served: tuple[str, Path]) -> None:
+def test_a_host_other_than_the_binds_own_names_spelt_exactly_is_a_400(http: httpx.Client, served: Served) -> None:
     """The fourth trial's finding 3: any 127.x literal and odd spellings of the bind's names were accepted."""
-    port = served[0].rsplit(":", 1)[1]
+    port = served.url.rsplit(":", 1)[1]
     for host in (f"127.0.0.2:{port}", f"127.0.0.1.:{port}", f"localhost.:{port}", f"127.0.0.1:{port}@evil.com",
                  f"[::1]:{port}", f"127.000.0.1:{port}", f"127.0.0.1:x{port}", f"[127.0.0.1]:{port}",
                  f"localhost:{port}:1"):  # fmt: skip
@@ -238,9 +219,9 @@ def test_an_identify_order_other_than_1_or_2_is_a_422(http: httpx.Client, tmp_pa
 
 
 @pytest.mark.parametrize("name", ["Origin", "Sec-Fetch-Site", "Host", "Authorization"])
-def test_a_security_header_sent_twice_is_refused(http: httpx.Client, served: tuple[str, Path], name: str) -> None:
-    port = served[0].rsplit(":", 1)[1]
-    good = {"Origin": served[0], "Sec-Fetch-Site": "same-origin", "Host": f"127.0.0.1:{port}", "Authorization": "Bearer x"}
+def test_a_security_header_sent_twice_is_refused(http: httpx.Client, served: Served, name: str) -> None:
+    port = served.url.rsplit(":", 1)[1]
+    good = {"Origin": served.url, "Sec-Fetch-Site": "same-origin", "Host": f"127.0.0.1:{port}", "Authorization": "Bearer x"}
     bad = {"Origin": "http://evil.com", "Sec-Fetch-Site": "cross-site", "Host": "evil.com", "Authorization": "Bearer y"}
     with socket.create_connection(("127.0.0.1", int(port))) as s:  # raw: a client library merges or refuses the pair
         head = f"POST /api/jobs/excite HTTP/1.1\r\n{name}: {good[name]}\r\n{name}: {bad[name]}\r\n"
@@ -272,9 +253,9 @@ def test_the_jobs_data_is_never_cached(http: httpx.Client) -> None:
         assert headers["cache-control"] == "no-store" and headers["vary"] == "Authorization", (path, headers)
 
 
-def test_a_new_data_directory_is_the_service_users_alone(served: tuple[str, Path]) -> None:
-    assert served[1].stat().st_mode & 0o777 == 0o700  # start_server's --data did not exist: tune serve made it
-    assert (served[1] / "serve.lock").stat().st_mode & 0o077 == 0
+def test_a_new_data_directory_is_the_service_users_alone(served: Served) -> None:
+    assert served.store.stat().st_mode & 0o777 == 0o700  # start_server's --data did not exist: tune serve made it
+    assert (served.store / "serve.lock").stat().st_mode & 0o077 == 0
 
 
 def test_an_unknown_embedded_rig_name_offers_no_path(http: httpx.Client) -> None:
