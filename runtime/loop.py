@@ -3,7 +3,8 @@
 It reads like PX4's ``Run()``: the arithmetic lives in the modules it calls (the estimator, the laws,
 the mixer, safety), the loop owns the order, the timing and the phases of a run::
 
-    preflight  sensor samples arrive, the filter settles; heartbeats keep the link alive
+    preflight  sensor samples arrive, the filter settles; heartbeats keep the link alive, once a STATUS has said
+               DISARMED (a rig found ARMED is fed nothing: ``rig_armed_at_start``, DISARM, refused)
     arming     ARM sent; waiting for the rig's STATUS ARMED
     ramp       motors spun up from 0 to hover together (no torque: the thrust acts at the pivot)
     spin_check a doublet per axis at hover, no law running: each response must have the model's sign
@@ -12,10 +13,12 @@ the mixer, safety), the loop owns the order, the timing and the phases of a run:
     run        the profile plays: every axis with a law tracks its reference; each measured response is
                watched against its prediction and the yaw rate against the rig's ceiling (:mod:`runtime.runaway`)
     stopping   a fault or the end: every motor to min(command, idle)            (one tick)
-    disarming  DISARM sent: motors off (the next tick); then waiting for the rig's STATUS DISARMED
+    disarming  DISARM sent: motors off (the next tick); then waiting for the rig's STATUS DISARMED, DISARM sent
+               again every tick meanwhile and nothing that feeds the rig's watchdog (no HEARTBEAT, no MOTORS)
     disarmed   the tick the rig's STATUS DISARMED arrived on: done
     unconfirmed  no STATUS DISARMED within ``disarm_timeout`` (a frozen rig, a dead link): done, with a fault
-    lost       the link failed: nothing can be sent; the rig's own watchdog stops the motors
+    lost       the link failed: nothing can be sent; a rig this run armed may still be armed, and only its own
+               watchdog stops the motors (the fault says so)
 
 The log says "disarmed" only on the tick the rig itself reported DISARMED. ARM waits for a first
 STATUS (a rig left in FAILSAFE by an earlier run is reported as such, before anything is armed), and
@@ -54,20 +57,24 @@ from runtime.mixer import HOVER_PWM, Motors4, clamp, mix
 from runtime.model_following import ModelFollowingGains, ModelFollowingLaw
 from runtime.profile import Profile
 from runtime.protocol import Arm, Disarm, Encoder, Heartbeat, Motors, RigState, Sensor, Status
+from runtime.protocol import Fault as ProtocolFault
 from runtime.runaway import RunawayWatch, over_ceiling
 from runtime.runlog import RunLog, TickRecord
 from runtime.safety import (
     Fault,
     LinkMonitor,
     SafetyLimits,
+    armed_at_start,
     bad_sample,
     failsafe_at_start,
     idle_commands,
+    may_still_be_armed,
     outside_envelope,
     silent,
     status_silent,
 )
 from runtime.spin_check import UNSTABLE_BOUND, Refusal, SpinCheck, verdict
+from runtime.stamps import StampWatch
 
 __all__ = ["AXES", "LawSpec", "Loop", "LoopConfig", "Phase", "SolverUse", "Stats", "Summary"]
 
@@ -225,12 +232,15 @@ class Loop:
         self._log = log
         self._limits = limits or SafetyLimits()
         self._link = LinkMonitor(self._limits)
+        self._stamps = StampWatch(self._config.sample_time)
         self._phase = Phase.PREFLIGHT
         self._tick = 0
         self._start = 0.0
         self._phase_start = 0.0
         self._run_start = math.nan
         self._heartbeats = 0
+        self._disarms = 0  # DISARM frames sent in this run's stop
+        self._rig_state: int | None = None  # the state of the newest STATUS, None before the first
         self._sample: Sensor | None = None
         self._sample_at = 0.0
         self._first_sample_at = math.nan
@@ -298,7 +308,9 @@ class Loop:
             self._fault("interrupt", "Ctrl-C or SIGTERM")
             self._act_safely(wake)
         except LinkError as exc:
-            self._fault("disconnect", str(exc))
+            confirmed = self._acted is Phase.DISARMED or self._phase is Phase.DONE
+            armed = not math.isnan(self._arm_sent) and not confirmed
+            self._fault("disconnect", f"{exc}{may_still_be_armed(self._limits) if armed else ''}")
             self._phase = self._acted = Phase.LOST
             self._motors = (math.nan, math.nan, math.nan, math.nan)
         except Exception as exc:  # any fault of our own must still end in a safe stop
@@ -317,6 +329,10 @@ class Loop:
             problem = bad_sample(sample, self._limits)
             if problem:
                 self._fault("bad_sample", problem)
+                return
+            problem = self._stamps.update(sample.timestamp_us)
+            if problem and self._stop_tick is None:
+                self._fault("bad_stamps", problem)
                 return
         newest = self._reading.sample
         if newest is not None:
@@ -360,7 +376,7 @@ class Loop:
             if complaint:
                 self._fault("envelope", complaint)
         self._check_runaway()
-        link = self._link.update(now, reading.crc_errors, reading.dropped_frames)
+        link = self._link.update(now, reading.crc_errors, reading.dropped_frames, reading.sequence_resets)
         if link:
             self._fault(*link)
         if reading.status is not None:
@@ -384,14 +400,19 @@ class Loop:
                 self._fault("runaway", complaint)
 
     def _rig_status(self, status: Status) -> None:
+        self._rig_state = status.state
         if status.state == RigState.FAILSAFE and self._phase is Phase.PREFLIGHT:
             self._fault("rig_failsafe_at_start", failsafe_at_start(status))
             return
-        failed = status.state == RigState.FAILSAFE
-        dropped_out = status.state == RigState.DISARMED and self._phase in _SPINNING
-        if (failed or dropped_out) and self._phase in (Phase.ARMING, *_SPINNING):
-            state, fault = (getattr(v, "name", v) for v in (status.state, status.fault))  # a bare int if unknown
+        if status.state == RigState.ARMED and self._phase is Phase.PREFLIGHT:
+            self._fault("rig_armed_at_start", armed_at_start(status))  # not armed by this run: someone else drives it
+            return
+        state, fault = (getattr(v, "name", v) for v in (status.state, status.fault))  # a bare int if unknown
+        if status.state == RigState.FAILSAFE and self._phase in (Phase.ARMING, *_SPINNING):
             self._fault("rig_failsafe", f"rig reports state {state}, fault {fault}")
+        elif status.state == RigState.DISARMED and self._phase in _SPINNING:
+            why = " (it restarted)" if status.fault == ProtocolFault.BOOT else ""
+            self._fault("rig_disarmed", f"rig reports state {state}, fault {fault}{why}: it disarmed itself mid-run")
 
     # ------------------------------------------------------------------ act
 
@@ -424,7 +445,8 @@ class Loop:
             self._phase = self._acted = Phase.LOST
 
     def _preflight(self, now: float) -> None:
-        self._heartbeat()
+        if self._rig_state == RigState.DISARMED:  # never to a rig not yet heard, which may be armed (fed by it)
+            self._heartbeat()
         # False while there is no sample (nan); and the rig's state must be known: a STATUS first
         if now - self._first_sample_at >= self._config.preflight and not math.isnan(self._status_at):
             self._send(Arm())
@@ -555,6 +577,7 @@ class Loop:
         for law in (*self._axes.values(), *self._shadows.values()):
             law.reset()  # integrators (and any reference model) reset on disarm
         self._phase_start = now
+        self._disarms = 1
         self._send(Disarm())
 
     def _confirm(self, now: float) -> None:
@@ -574,12 +597,15 @@ class Loop:
                 return  # never armed by this run: nothing to confirm but the log's word
             self._fault(
                 "disarm_unconfirmed",
-                f"the rig did not confirm DISARM within {self._config.disarm_timeout:g} s: it may still be armed; "
-                f"only its own watchdog ({self._limits.rig_watchdog * 1e3:.0f} ms) stops its motors "
-                "(check the rig before going near it)",
+                f"the rig did not confirm DISARM within {self._config.disarm_timeout:g} s ({self._disarms} DISARM frames "
+                f"sent, nothing else): it may still be armed; only its own watchdog "
+                f"({self._limits.rig_watchdog * 1e3:.0f} ms) stops its motors (check the rig before going near it)",
             )
             return
-        self._heartbeat()
+        # DISARM again, every tick, and nothing that feeds the rig's watchdog (a HEARTBEAT would): a lost DISARM,
+        # or a lost idle MOTORS frame before it, costs one tick, and a rig that never hears one trips its watchdog
+        self._disarms += 1
+        self._send(Disarm())
 
     def _rehearse(self) -> None:
         """Warm the caches just before a run tick (:class:`runtime.clock.RealtimeClock` with a lead).
@@ -655,6 +681,7 @@ class Loop:
                 demand_yaw=demand.get("yaw", math.nan),
                 m1=m[0], m2=m[1], m3=m[2], m4=m[3],
                 sample_age=wake - self._sample_at, compute_us=compute * 1e6, fault=self._tick_fault,
+                rig_stamp=float(s.timestamp_us) if s is not None else math.nan,
                 **self._solver_columns(),
             )
         )  # fmt: skip

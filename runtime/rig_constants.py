@@ -11,7 +11,8 @@ What the PC does with each (docs/protocol.md §7, "What the PC does with the HEL
   least two sample periods (the PC feeds it once a period) and at most :data:`MAX_RIG_WATCHDOG`.
 - ``status_period_ms`` sets the PC's STATUS timeout to :data:`STATUS_PERIODS` periods
   (:attr:`runtime.safety.SafetyLimits.status_silence`; 0.5 s for the protocol's 100 ms); it must be
-  positive and at most :data:`MAX_STATUS_PERIOD`.
+  at least one sample period (a rig sends STATUS with a SENSOR frame, the PC reads once a tick: a
+  shorter one is a rig that cannot keep it, and a timeout shorter than a tick) and at most :data:`MAX_STATUS_PERIOD`.
 - ``idle_hold_ms`` is shown, not used: the PC disarms the rig itself.
 
 A version-1 rig (no HELLO) is served with the constants of §7, the defaults of
@@ -67,10 +68,12 @@ def adopt(hello: Hello, limits: SafetyLimits, sample_time: float, hover: float) 
                       "(at least two sample periods, the PC feeding it once a period; at most "
                       f"{MAX_RIG_WATCHDOG:g} s of motors left on their last command)")  # fmt: skip
     period = hello.status_period_ms * 1e-3
-    if not 0.0 < period <= MAX_STATUS_PERIOD:
-        raise Refused("status_period_ms", hello.status_period_ms, f"1..{MAX_STATUS_PERIOD * 1e3:.0f} ms "
-                      f"(the PC's STATUS timeout is {STATUS_PERIODS} periods, at most 1 s)")  # fmt: skip
-    return dataclasses.replace(limits, idle=float(hello.idle), rig_watchdog=watchdog, status_silence=STATUS_PERIODS * period)
+    if not sample_time - 1e-9 <= period <= MAX_STATUS_PERIOD:
+        raise Refused("status_period_ms", hello.status_period_ms, f"{sample_time * 1e3:.0f}..{MAX_STATUS_PERIOD * 1e3:.0f} ms "
+                      "(at least one sample period: the rig sends STATUS with its SENSOR frames, and the PC reads "
+                      f"once a tick; the PC's STATUS timeout is {STATUS_PERIODS} periods, at most 1 s)")  # fmt: skip
+    return dataclasses.replace(limits, idle=float(hello.idle), rig_watchdog=watchdog, status_period=period,
+                               status_silence=STATUS_PERIODS * period)  # fmt: skip
 
 
 def described(hello: Hello, limits: SafetyLimits) -> str:

@@ -23,6 +23,8 @@ Columns (SI; :data:`COLUMNS` is the order)::
     qp_us_pitch, qp_us_roll [us]                    OSQP's own run time of the solve
     fallback_pitch, fallback_roll                   where the command came from (runtime.mpc.FALLBACKS); all four
                                                     empty or nan on an axis without an MPC law
+    rig_stamp [us]                                  the rig's time stamp of the sample used (docs/protocol.md §4.1;
+                                                    a repeated or backward one is the fault bad_stamps)
 
 :func:`read_log` parses a log back into arrays, dropping a last row cut short by a crash.
 
@@ -102,6 +104,7 @@ class TickRecord:
     qp_us_roll: float = math.nan
     fallback_pitch: str = ""
     fallback_roll: str = ""
+    rig_stamp: float = math.nan
 
 
 COLUMNS = tuple(f.name for f in fields(TickRecord))

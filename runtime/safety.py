@@ -19,12 +19,15 @@ from runtime.protocol import Sensor, Status
 
 __all__ = [
     "FAULTS",
+    "SEQUENCE_RESETS",
     "Fault",
     "LinkMonitor",
     "SafetyLimits",
+    "armed_at_start",
     "bad_sample",
     "failsafe_at_start",
     "idle_commands",
+    "may_still_be_armed",
     "outside_envelope",
     "silent",
     "status_silent",
@@ -36,9 +39,13 @@ FAULTS = (
     "envelope",  # estimated pitch or roll outside SafetyLimits.envelope
     "crc_errors",  # more than SafetyLimits.link_errors CRC failures within link_window
     "dropped_frames",  # more than SafetyLimits.link_errors frames missing within link_window
+    "sequence_resets",  # the rig's sequence numbers reset more than SEQUENCE_RESETS times in the run
+    "bad_stamps",  # a SENSOR time stamp that did not advance, or a rate far from the declared one (runtime.stamps)
     "disconnect",  # the link failed (port closed, device gone, write refused)
-    "rig_failsafe",  # the rig reported FAILSAFE (its watchdog or its own fault) or disarmed by itself
+    "rig_failsafe",  # the rig reported FAILSAFE (its watchdog or its own fault)
+    "rig_disarmed",  # the rig reported DISARMED by itself while the motors spun (it restarted, or disarmed itself)
     "rig_failsafe_at_start",  # the rig was in FAILSAFE before this run armed it (an earlier run's, or its own)
+    "rig_armed_at_start",  # the rig was ARMED before this run armed it (another program drives it, or its watchdog is broken)
     "status_silence",  # no STATUS for longer than SafetyLimits.status_silence while SENSOR frames came
     "disarm_unconfirmed",  # ARM was sent, and no STATUS DISARMED came within LoopConfig.disarm_timeout of DISARM
     "arm_refused",  # the rig did not confirm ARM in time
@@ -50,13 +57,17 @@ FAULTS = (
 )
 """Fault kinds a run can end with."""
 
+SEQUENCE_RESETS = 1
+"""Sequence resets tolerated in one run (docs/protocol.md §5): one restart of the rig."""
+
 
 @dataclass(frozen=True)
 class SafetyLimits:
     """Where a safe stop trips; the defaults are the issue's (50 ms, ±35°) and an MPU-6050's full scale."""
 
     silence: float = 0.050  #: longest tolerated gap between SENSOR frames [s]
-    status_silence: float = 0.5  #: longest tolerated gap between STATUS frames [s] (the rig sends one every 100 ms)
+    status_silence: float = 0.5  #: longest tolerated gap between STATUS frames [s] (five of ``status_period``)
+    status_period: float = 0.1  #: the rig's STATUS period [s]: §4.5's, or the rig's from HELLO (runtime.rig_constants)
     envelope: float = math.radians(35.0)  #: largest |pitch| and |roll| [rad]
     max_rate: float = math.radians(2000.0)  #: gyro full scale [rad/s]
     max_accel: float = 16.0 * 9.81  #: accelerometer full scale [m/s^2]
@@ -115,7 +126,8 @@ def status_silent(last_sample: float, last_status: float, limits: SafetyLimits) 
     gap = last_sample - last_status
     if gap > limits.status_silence + 1e-9:
         return (f"no STATUS from the rig for {gap * 1e3:.0f} ms while its SENSOR frames arrive "
-                f"(limit {limits.status_silence * 1e3:.0f} ms; it must send one every 100 ms): its state is unknown")  # fmt: skip
+                f"(limit {limits.status_silence * 1e3:.0f} ms; it must send one every {limits.status_period * 1e3:.0f} ms): "
+                "its state is unknown")  # fmt: skip
     return None
 
 
@@ -131,6 +143,22 @@ def failsafe_at_start(status: Status) -> str:
             "nothing was armed, and DISARM was sent, which clears it: check the rig, then run again")  # fmt: skip
 
 
+def armed_at_start(status: Status) -> str:
+    """What a rig found ARMED before this run armed it means, and what was done (DISARM sent, nothing armed)."""
+    fault = getattr(status.fault, "name", status.fault)
+    return (f"the rig was already ARMED (fault {fault}) before this run armed it: another program drives it, or it "
+            "kept an earlier run's ARM (its watchdog did not trip); nothing was fed or armed, and DISARM was sent: "
+            "check the rig, then run again")  # fmt: skip
+
+
+def may_still_be_armed(limits: SafetyLimits) -> str:
+    """What a run that armed the rig and lost the link says of the rig (docs/protocol.md §7)."""
+    return (
+        f"; the rig may still be armed: no DISARM could be sent, and only its own watchdog "
+        f"({limits.rig_watchdog * 1e3:.0f} ms) stops its motors (check the rig before going near it)"
+    )
+
+
 class LinkMonitor:
     """Counts CRC failures and dropped frames over a sliding window (the decoder's totals go in)."""
 
@@ -138,12 +166,17 @@ class LinkMonitor:
         self._limits = limits
         self._history: deque[tuple[float, int, int]] = deque()
 
-    def update(self, now: float, crc_errors: int, dropped_frames: int) -> tuple[str, str] | None:
-        """``(kind, detail)`` if either count grew by more than ``link_errors`` within the window."""
+    def update(self, now: float, crc_errors: int, dropped_frames: int, resets: int = 0) -> tuple[str, str] | None:
+        """``(kind, detail)`` if either count grew by more than ``link_errors`` within the window, or the rig's
+        sequence numbers were reset more than :data:`SEQUENCE_RESETS` times in the run (a rig restarts once, and says
+        so with STATUS BOOT: a rig that "restarts" again and again is replaying or forging frames)."""
         history = self._history
         history.append((now, crc_errors, dropped_frames))
         while history[0][0] < now - self._limits.link_window:
             history.popleft()
+        if resets > SEQUENCE_RESETS:
+            return "sequence_resets", (f"the rig's sequence numbers jumped back or far ahead {resets} times "
+                                       f"(limit {SEQUENCE_RESETS})")  # fmt: skip
         _, crc0, dropped0 = history[0]
         window = f"within {self._limits.link_window:g} s (limit {self._limits.link_errors})"
         if crc_errors - crc0 > self._limits.link_errors:

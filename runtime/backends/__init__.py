@@ -50,6 +50,7 @@ class Reading:
     status: Status | None  #: the newest STATUS, or None
     crc_errors: int = 0  #: frames rejected for a bad CRC since the link opened
     dropped_frames: int = 0  #: frames missing from the rig's sequence numbers since the link opened
+    sequence_resets: int = 0  #: backward or too-large jumps of the rig's sequence numbers since the link opened
     statuses: tuple[Status, ...] = ()  #: every STATUS, oldest first, where the backend keeps them all (``status`` is the newest)
 
     @property

@@ -171,7 +171,8 @@ class SerialRig:
         samples = tuple(m for m in messages if isinstance(m, Sensor))
         statuses = tuple(m for m in messages if isinstance(m, Status))
         newest = statuses[-1] if statuses else None
-        return Reading(samples, newest, self._decoder.crc_errors, self._decoder.dropped_frames, statuses)
+        decoder = self._decoder
+        return Reading(samples, newest, decoder.crc_errors, decoder.dropped_frames, decoder.sequence_resets, statuses)
 
     def _receive(self) -> bytes:
         port = self._port()

@@ -14,8 +14,9 @@ from runtime.mixer import HOVER_PWM
 from runtime.protocol import Decoder
 from runtime.rig_constants import MAX_RIG_WATCHDOG, MAX_STATUS_PERIOD, STATUS_PERIODS
 from runtime.runaway import HOLD, MARGIN
-from runtime.safety import SafetyLimits
+from runtime.safety import SEQUENCE_RESETS, SafetyLimits
 from runtime.spin_check import MIN_GAIN, PULSE, QUIET, UNSTABLE_BOUND, UNSTABLE_HOLD, UNSTABLE_PULSE
+from runtime.stamps import RATE_BOUNDS, WINDOW
 from tuner.deploy.session import MAX_SILENCE, deploy
 
 DOC = Path(__file__).resolve().parents[2] / "docs" / "protocol.md"
@@ -48,6 +49,7 @@ def test_the_docs_table_of_the_pcs_constants_matches_the_code() -> None:
         "DISARM acknowledgement": f"{config.disarm_timeout:g} s",
         "CRC failures": link,
         "dropped frames": link,
+        "time stamps": f"{RATE_BOUNDS[0]:g}..{RATE_BOUNDS[1]:g} periods",
         "idle": f"{limits.idle:g} PWM",
         "rig watchdog": f"{limits.rig_watchdog * 1e3:g} ms",
         "yaw-rate ceiling": f"{math.degrees(limits.yaw_rate_ceiling):g} °/s",
@@ -69,10 +71,11 @@ def test_the_docs_table_of_the_pcs_constants_matches_the_code() -> None:
     assert f"{serial_rig.HELLO_BACKSTOP:g} s of the PC's" in table["HELLO wait"]
     assert f"({HOVER_PWM:g} PWM)" in table["ramp"]
     assert re.search(rf"above {Decoder().max_gap}\b", table["dropped frames"])
+    assert f"more than {SEQUENCE_RESETS} in a run" in table["dropped frames"] and f"last {WINDOW} samples" in table["time stamps"]
     assert _default(SerialRig, "baudrate") == _default(deploy, "baudrate")
     assert MARGIN["pitch"] == MARGIN["roll"]
     assert f"{2e3 * config.sample_time:g}..{MAX_RIG_WATCHDOG * 1e3:g} ms" in table["rig watchdog"]
     assert f"{STATUS_PERIODS} of the periods" in table["STATUS timeout"]
-    assert limits.status_silence == STATUS_PERIODS * 0.1 and MAX_STATUS_PERIOD * 1e3 == 200  # the prose: 1..200 ms
+    assert limits.status_silence == STATUS_PERIODS * 0.1 and MAX_STATUS_PERIOD * 1e3 == 200  # the prose: 10..200 ms
     assert f"holds it {UNSTABLE_HOLD:g} s" in table["unstable spin check"]
     assert f"0..{HOVER_PWM:g} PWM" in table["idle"] and f"below {MIN_GAIN:g} times" in table["spin check"]
