@@ -161,7 +161,8 @@ def test_a_fault_during_identification_stops_the_rig_safely_and_leaves_nothing_w
     assert run.returncode == 1, run.stdout + run.stderr
     assert f"FAILED at stage excite: fault {fault}" in run.stdout and "stopped safely" in run.stdout
     assert "identify: " not in run.stdout  # nothing was identified from a faulted run
-    assert sorted(p.name for p in tmp_path.iterdir()) == []  # no output set, no staging directory, no partial log
+    # no output set, no staging directory, no partial log: only the faulted flight's log, kept beside "out" (issue 20)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.excite-failed.csv"]
     if kind == "nan":  # the rig itself confirmed the disarm: motors off
         assert vr.rig_state == RigState.DISARMED and vr.outputs == (0.0, 0.0, 0.0, 0.0)
 

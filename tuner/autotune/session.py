@@ -23,6 +23,7 @@ a failed or interrupted autotune leaves ``out`` as it was.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import shutil
 from collections.abc import Callable, Sequence
@@ -173,7 +174,7 @@ def run_autotune(
     the_spec = spec or load_spec(None)
     family = controller or FAMILY[axis]
     target = DirectoryOutput(out, force=force, ours=is_autotune_output, command="tune autotune")
-    fly = _Flight(port, noise, baudrate, limits, config, realtime, notify)
+    fly = _Flight(port, noise, baudrate, limits, config, realtime, notify, out)
     # an inverted rig's other tilt axis is unstable too: it is held by a design of its own in every flight
     held = [a for a in ("pitch", "roll") if a != axis and not open_loop_stable(rig, a)]
     plan = [(axis, family), *((a, FAMILY[a]) for a in held)]
@@ -285,13 +286,33 @@ def _model_line(ident: Identification) -> str:
     return f"{model_text(ident.axis, m)} ({spread})"
 
 
+def _log_kept(session: SessionResult) -> str:
+    return f"; its log: {session.summary.log}" if session.summary.log else ""
+
+
 class _Flight:
     """One flight of `tune deploy`'s session (validation, spin check, runaway watch, safe stop), as a stage."""
 
     def __init__(self, port: str | None, noise: bool, baudrate: int, limits: SafetyLimits | None, config: LoopConfig | None,
-                 realtime: bool, notify: Callable[[str, str], None] | None) -> None:  # fmt: skip
+                 realtime: bool, notify: Callable[[str, str], None] | None, out: Path) -> None:  # fmt: skip
         self.port, self.noise, self.baudrate, self.limits = port, noise, baudrate, limits
-        self.config, self.realtime, self.notify = config, realtime, notify
+        self.config, self.realtime, self.notify, self.out = config, realtime, notify, out
+
+    def _keep(self, stage: str, log: Path) -> Path | None:
+        """Move a failed flight's log out of the staging directory (which goes): ``<out>.<stage>-failed.csv`` beside
+        ``out``, or ``-<k>`` after it where that exists (nothing is overwritten); None if there is no log."""
+        if not log.exists():
+            return None
+        for k in range(1000):
+            kept = self.out.parent / f"{self.out.name}.{stage}-failed{'' if k == 0 else f'-{k}'}.csv"
+            try:
+                with open(kept, "xb") as f, open(log, "rb") as src:  # exclusive: never another file of that name
+                    shutil.copyfileobj(src, f)
+            except FileExistsError:
+                continue
+            log.unlink()
+            return kept
+        return None
 
     def __call__(self, stage: str, files: list[Path], rig: Rig, profile: str | Path, log: Path, say: Callable[[str], None],
                  *, simulated: Rig | None = None) -> SessionResult:  # fmt: skip
@@ -304,8 +325,12 @@ class _Flight:
         except InputError as exc:
             if exc.field in ("--port", "--baud", "--silence"):
                 raise  # the user's input, not the stage's verdict
-            raise StageFailed(stage, str(exc)) from None
+            kept = self._keep(stage, log)  # a spin check's refusal flew a ramp and a doublet: its log is kept
+            raise StageFailed(stage, str(exc).replace(str(log), str(kept)) if kept else str(exc)) from None
         (session,) = result.sessions
+        if session.summary.faults or not session.summary.completed:  # the staging directory goes: its log is kept
+            kept = self._keep(stage, log)
+            session = dataclasses.replace(session, summary=dataclasses.replace(session.summary, log=str(kept) if kept else None))
         for line in summary_lines(session.summary, real_time=self.port is not None):
             say(f"{stage}: {line}")
         if result.interrupted:
@@ -313,7 +338,8 @@ class _Flight:
         if session.summary.faults:
             f = session.summary.faults[0]
             raise StageFailed(stage, f"fault {f.kind} at {f.time:.2f} s ({f.detail}); the rig was stopped safely "
-                              "(motors to idle, then off)")  # fmt: skip
+                              f"(motors to idle, then off){_log_kept(session)}")  # fmt: skip
         if not session.summary.completed:
-            raise StageFailed(stage, "the run stopped before the end of its profile; the rig was stopped safely")
+            raise StageFailed(stage, "the run stopped before the end of its profile; the rig was stopped safely"
+                              f"{_log_kept(session)}")  # fmt: skip
         return session
