@@ -508,6 +508,8 @@ class Loop:
             refusal = verdict(check.pulses[n], self._spin_served[n], check.rig)
             if refusal:
                 self._refusal = refusal
+                if self._log is not None:
+                    self._log.refused()  # an existing log (--overwrite) is kept: the profile never played
                 self._fault("spin_check", refusal.line())
                 self._act(now)
                 return

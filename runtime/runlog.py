@@ -37,8 +37,9 @@ short), which no later run overwrites (it is opened exclusively).
 
 Replacing an existing log (``overwrite``) leaves it as it was until the new run ends. A run that
 never started (no row whose motors were commanded to turn or whose phase is ramp or run: no
-sample from the rig, ARM refused, the link lost in preflight) does not replace it: the old log is
-kept and the partial file deleted (:attr:`RunLog.written` says which happened).
+sample from the rig, ARM refused, the link lost in preflight), nor one the spin check refused before
+its profile (:meth:`RunLog.refused`), does not replace it: the old log is kept and the partial file
+deleted (:attr:`RunLog.written` says which happened).
 """
 
 from __future__ import annotations
@@ -140,6 +141,7 @@ class RunLog:
             raise FileExistsError(errno.EEXIST, os.strerror(errno.EEXIST), str(self.path))
         self._replacing = self.path.exists()
         self._started = False
+        self._refused = False
         self._written = False
         # "x": the partial log of a run that was killed is never overwritten
         self._file: IO[str] = self.partial.open("x", buffering=1, newline="")
@@ -157,6 +159,10 @@ class RunLog:
         """Whether an existing log was replaced by this run's (the run started and ended)."""
         return self._written and self._replacing
 
+    def refused(self) -> None:
+        """The run was refused before its profile (the spin check): it does not replace an existing log, whatever it spun."""
+        self._refused = True
+
     def write(self, record: TickRecord) -> None:
         """Append one row (flushed with its newline)."""
         self._started = self._started or _started(record)
@@ -167,7 +173,7 @@ class RunLog:
         if self._file.closed:
             return
         self._file.close()
-        if self._replacing and not self._started:
+        if self._replacing and (not self._started or self._refused):
             self.partial.unlink(missing_ok=True)
             return
         os.replace(self.partial, self.path)

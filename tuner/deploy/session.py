@@ -505,7 +505,7 @@ def deploy(
         interrupted = any(f.kind == "interrupt" for f in summary.faults)
         if summary.refusal is not None:
             refusal = summary.refusal
-            kept = f" (log: {summary.log})" if summary.log else ""
+            kept = f" (log: {summary.log})" if summary.log else " (the existing log was kept: a refused run replaces none)"
             raise InputError(port or "simulator", f"spin check {refusal.axis} (response / predicted)", round(refusal.gain, 2),
                              refusal.expected + kept)  # fmt: skip
         bands = {a: _step_spec(gf)[2] for a, gf in session.items()}
