@@ -154,8 +154,8 @@ def pc_stopped(summary_kinds: list[str], log_path: Path, first: str, *, confirme
         ("silence", "sensor_silence", RigState.FAILSAFE, Fault.WATCHDOG),  # the link dies: the rig stops itself
         ("corrupt", "crc_errors", RigState.DISARMED, Fault.NONE),  # the PC stops the run and the rig acknowledges
         ("imu", "rig_failsafe", RigState.FAILSAFE, Fault.IMU),  # the rig reports its IMU; it stays tripped
-        ("reboot", "rig_failsafe", RigState.DISARMED, None),  # the rig restarted: DISARMED, motors off at once
-        ("freeze", "rig_failsafe", RigState.DISARMED, None),  # the core hangs: the hardware watchdog resets it (0.25 s)
+        ("reboot", "rig_disarmed", RigState.DISARMED, None),  # the rig restarted: DISARMED, motors off at once
+        ("freeze", "rig_disarmed", RigState.DISARMED, None),  # the core hangs: the hardware watchdog resets it (0.25 s)
     ],
 )
 def test_a_fault_on_the_rig_side_ends_in_the_documented_safe_state(
