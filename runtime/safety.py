@@ -112,7 +112,7 @@ def silent(now: float, last_sample: float, limits: SafetyLimits) -> str | None:
     """A complaint if no sample arrived for more than ``limits.silence``; times in s."""
     gap = now - last_sample
     if gap > limits.silence + 1e-9:
-        return f"no sensor sample for {gap * 1e3:.0f} ms (limit {limits.silence * 1e3:.0f} ms)"
+        return f"no sensor sample for {gap * 1e3:.1f} ms (limit {limits.silence * 1e3:.0f} ms)"  # 50.4, not "50 (limit 50)"
     return None
 
 

@@ -48,7 +48,7 @@ import contextlib
 import dataclasses
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -469,7 +469,7 @@ def deploy(
         watch = RunawayWatch(tubes({a: judged[id(gf)] for a, gf in session.items()}, prof, rig.sample_time))
         check = make_spin_check(rig, list(session)) if spin_check and session else None
         if notify is not None:
-            notify("note", _plan_line(len(results) + 1, prof, check, config, port is None, spin_check and bool(session)))
+            notify("note", _plan_line(len(results) + 1, prof, check, config, port is None, _no_check(spin_check, session)))
         laws = {a: law_for(gf, rig) for a, gf in session.items()}
         backend = _backend(simulated or rig, port, clock, noise, baudrate)
         if port is not None:  # open the port (the loop's open is then a no-op) before touching the log
@@ -525,7 +525,7 @@ def deploy(
                 steps.append(StepResult(step.axis, step.start, step.before, step.after, measured, predicted, agree, note,
                                         saturated, clamp))  # fmt: skip
         spun = check is not None and summary.refusal is None and not math.isnan(summary.run_start)
-        outcome = _spin_outcome(check, spin_check and bool(session), spun)
+        outcome = _spin_outcome(check, _no_check(spin_check, session), spun)
         results.append(SessionResult({a: gf.source for a, gf in session.items()}, summary, steps, outcome))
         if interrupted:
             outputs.note(f"run {len(results)} was stopped safely (motors to idle, then off)")
@@ -541,7 +541,14 @@ def _clamp(law: object) -> float:
     return float(getattr(inner, "u_max", math.inf))
 
 
-def _plan_line(k: int, profile: Profile, check: object, config: LoopConfig, sim: bool, asked: bool) -> str:
+def _no_check(asked: bool, session: Mapping[str, object]) -> str:
+    """Why no spin check is flown before anything is known of the pulses, or "" (L1 of issue 20's hostile trial)."""
+    if not asked:
+        return "--skip-spin-check"
+    return "" if session else "no gain file: an open-loop profile has no law whose sign could be checked"
+
+
+def _plan_line(k: int, profile: Profile, check: object, config: LoopConfig, sim: bool, skipped: str) -> str:
     """What run ``k`` will fly and for how long, said before the motors spin (issue 23)."""
     from runtime.spin_check import SpinCheck
 
@@ -553,19 +560,19 @@ def _plan_line(k: int, profile: Profile, check: object, config: LoopConfig, sim:
                  "the wrong way)")  # fmt: skip
     else:
         spin = 0.0
-        first = "no spin check (--skip-spin-check)" if not asked else "no spin check (no axis that is stable open loop)"
+        first = f"no spin check ({skipped or 'no axis that is stable open loop'})"
     total = config.preflight + ramp + spin + profile.end
     clock = "simulated time, lock-step" if sim else "real time"
     return (f"run {k}: {ramp:g} s spin-up, then {first}, then the profile: {profile.end:.1f} s; "
             f"{total:.1f} s in all ({clock})")  # fmt: skip
 
 
-def _spin_outcome(check: object, asked: bool, passed: bool) -> str:
-    """The spin check's outcome in one line (a refusal is an error instead: :func:`deploy`)."""
+def _spin_outcome(check: object, skipped: str, passed: bool) -> str:
+    """The spin check's outcome in one line (a refusal is an error instead: :func:`deploy`); ``skipped``: :func:`_no_check`."""
     from runtime.spin_check import SpinCheck
 
-    if not asked:
-        return "spin check: skipped (--skip-spin-check); the runaway check watched the run"
+    if skipped:
+        return f"spin check: skipped ({skipped}); the runaway check watched the run"
     if not isinstance(check, SpinCheck) or not check.pulses:
         return "spin check: none flown (no axis is stable open loop); the runaway check watched the run"
     axes = ", ".join(p.axis for p in check.pulses)
