@@ -54,7 +54,7 @@ def test_envelope_is_35_degrees_in_pitch_and_roll() -> None:
 
 def test_silence_is_more_than_50_ms() -> None:
     assert silent(1.05, 1.0, LIMITS) is None
-    assert "60 ms" in (silent(1.06, 1.0, LIMITS) or "")
+    assert "60.0 ms" in (silent(1.06, 1.0, LIMITS) or "")
 
 
 def test_link_errors_trip_only_when_repeated_within_the_window() -> None:
