@@ -8,10 +8,12 @@ Each SENSOR frame carries the rig's clock at its sample instant (ยง4.1, uint32 ย
   instant every period, and a rig that does not is not one whose samples can be trusted.
 - **At the declared rate.** Over the last :data:`WINDOW` samples received, the median advance per
   sample must be within :data:`RATE_BOUNDS` times the sample period (the rig file's, which a HELLO
-  must declare): a rig at 50 Hz declaring 100 Hz advances 2 periods a sample, one at 200 Hz half of
-  one. A healthy rig that misses periods (its process not scheduled, frames lost on the wire) sends
-  fewer frames, each advanced by the periods missed: the median stays one period until more than
-  half the window's frames are missing, which the sensor-silence and dropped-frame checks see first.
+  must declare). Below, a rig sampling faster than it declares (200 Hz declaring 100 Hz: 0.5), which
+  no load can cause: a rig held up only ever advances more per frame. Above, the bound is wide: a
+  healthy rig that misses periods (its process not scheduled) sends fewer frames, each advanced by
+  the periods missed, and the virtual rig at load 29 on 2 cores showed a median of 1.5 over 50
+  samples, so a rig at half its declared rate (2.0) cannot be told from a starved one by its stamps;
+  one at a third or less (25 Hz declaring 100 Hz: 4.0) can.
 """
 
 from __future__ import annotations
@@ -21,9 +23,9 @@ from statistics import median
 
 __all__ = ["RATE_BOUNDS", "WINDOW", "StampWatch"]
 
-WINDOW = 50
-"""Samples the rate is judged over (0.5 s at 100 Hz); judged once that many advances have arrived."""
-RATE_BOUNDS = (0.7, 1.4)
+WINDOW = 100
+"""Samples the rate is judged over (1 s at 100 Hz); judged once that many advances have arrived."""
+RATE_BOUNDS = (0.7, 3.0)
 """Accepted median advance per sample, in sample periods."""
 
 _WRAP = 1 << 32

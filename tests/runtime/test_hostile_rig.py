@@ -123,7 +123,7 @@ def test_a_status_period_shorter_than_a_sample_is_refused_at_hello_quoting_it(ri
         ("frozen", lambda k, since_arm: 1000, "did not advance"),  # every sample the same stamp
         ("replayed", lambda k, since_arm: (k // 2) * 10_000, "did not advance"),  # every sample sent twice
         ("backwards", lambda k, since_arm: k * 10_000 - (1_000_000 if since_arm > 0.3 else 0), "went back"),
-        ("half_rate", lambda k, since_arm: k * 20_000, "advance 2.00 sample periods"),  # a 50 Hz rig declaring 100 Hz
+        ("quarter_rate", lambda k, since_arm: k * 40_000, "advance 4.00 sample periods"),  # 25 Hz declaring 100 Hz
         ("double_rate", lambda k, since_arm: k * 5_000, "advance 0.50 sample periods"),
     ],
 )
