@@ -11,8 +11,8 @@ Each SENSOR frame carries the rig's clock at its sample instant (ยง4.1, uint32 ย
   must declare). Below, a rig sampling faster than it declares (200 Hz declaring 100 Hz: 0.5), which
   no load can cause: a rig held up only ever advances more per frame. Above, the bound is wide: a
   healthy rig that misses periods (its process not scheduled) sends fewer frames, each advanced by
-  the periods missed, and the virtual rig at load 29 on 2 cores showed a median of 1.5 over 50
-  samples, so a rig at half its declared rate (2.0) cannot be told from a starved one by its stamps;
+  the periods missed, and the virtual rig behind a proxy on a busy 2-core machine showed a median of 1.5
+  over 50 samples, so a rig at half its declared rate (2.0) cannot be told from a starved one by its stamps;
   one at a third or less (25 Hz declaring 100 Hz: 4.0) can.
 """
 
