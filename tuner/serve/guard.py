@@ -13,10 +13,11 @@
   (``/openapi.json``), reads included, checked here before any route is looked up (so a redirect, a 404 or a 405
   tells nothing of the routes); off loopback it is needed, and without one no write is allowed.
 - **Bodies**: larger than the limit is a 413; more uploads at once than the limit is a 429 (a body of at most
-  :data:`SMALL_BODY` is no upload), unless one of them has come slower than :data:`ROOM_RATE` on average since it
-  began: the slowest such is stopped with a 408 and its slot goes to the new upload (so holding every slot costs an
-  attacker :data:`ROOM_RATE` per slot, and a slot held that fast is free again within a minute at the 32 MiB limit);
-  a body slower than ``--body-timeout`` plus a second per :data:`BODY_RATE` is a 408.
+  :data:`SMALL_BODY` is no upload), unless one of them has come slower than :data:`ROOM_RATE` on average since
+  :data:`ROOM_AFTER` after it began, young or old: the slowest such is stopped with a 408 and its slot goes to the
+  new upload (so holding every slot costs an attacker :data:`ROOM_RATE` per slot, and a slot held that fast is free
+  again within a minute at the 32 MiB limit); a body slower than ``--body-timeout`` plus a second per
+  :data:`BODY_RATE` is a 408.
 - **Headers** on every response: ``nosniff``, no framing, no referrer, and a CSP that lets the page
   run only its own script; an artifact carries its own (``sandbox``). The jobs' data (``/api``, ``/metrics``) is
   ``Cache-Control: no-store``, ``Vary: Authorization``. A request that repeats a header of :data:`ONCE` is a 400; a
@@ -183,15 +184,18 @@ ONCE = (b"host", b"origin", b"sec-fetch-site", b"authorization", b"content-lengt
 """Headers a request may carry once: with two, the checks here would judge the first and another reader the second."""
 _PRIVATE = [(b"cache-control", b"no-store"), (b"vary", b"Authorization")]
 
-ROOM_AFTER = 1.0
-"""[s] An upload younger than this is never stopped to make room (its first bytes may still be on their way)."""
+ROOM_AFTER = 0.25
+"""[s] The head grace of an upload: with every slot taken, an upload is stopped to make room if fewer than
+:data:`ROOM_RATE` bytes per second since ``ROOM_AFTER`` after it began have come (so none younger than this is, its
+first bytes may still be on their way; an upload reopened every 0.9 s was never stopped at 1 s)."""
 
 
 class _Receiving:
-    """An upload being received: when it started (event-loop time [s]), the bytes in so far, whether it was stopped."""
+    """An upload being received: when it started (event-loop time [s]), the bytes in so far, whether it was stopped,
+    whether its body is all in (then it is never stopped: what is left is the service's work)."""
 
     def __init__(self, start: float) -> None:
-        self.start, self.seen, self.counted = start, 0, True
+        self.start, self.seen, self.counted, self.whole = start, 0, True, False
         self.evicted = asyncio.Event()
 
 
@@ -257,6 +261,7 @@ class Guard:
             seen += len(message.get("body", b""))
             me.seen = seen
             received = message["type"] != "http.request" or not message.get("more_body", False)
+            me.whole = received
             if seen > self.limit:
                 raise _TooLarge
             return message
@@ -300,10 +305,11 @@ class Guard:
                 self.active.discard(me)
 
     def _make_room(self, now: float) -> bool:
-        """With every upload slot taken, stop the slowest upload of those behind :data:`ROOM_RATE` on average and give
-        its slot to the new one; False if none is behind (every slot is in use at that rate or faster)."""
-        behind = [u for u in self.active if not u.evicted.is_set() and now - u.start >= ROOM_AFTER
-                  and u.seen < (now - u.start) * ROOM_RATE]  # fmt: skip
+        """With every upload slot taken, stop the slowest upload of those behind :data:`ROOM_RATE` since
+        :data:`ROOM_AFTER` after they began, young ones included, and give its slot to the new one; False if none is
+        behind (every slot is in use at that rate or faster, or younger than :data:`ROOM_AFTER`)."""
+        behind = [u for u in self.active if not u.evicted.is_set() and not u.whole and now - u.start > ROOM_AFTER
+                  and u.seen < (now - u.start - ROOM_AFTER) * ROOM_RATE]  # fmt: skip
         if not behind:
             return False
         slowest = min(behind, key=lambda u: u.seen / (now - u.start))
