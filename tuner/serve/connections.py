@@ -10,12 +10,17 @@ descriptors (``accept()`` fails with EMFILE, the dask nanny cannot read /proc, /
 - **Head deadline**: a connection waiting for a request head (a new one, or a kept-alive one after its response) must
   complete the head within ``head_timeout`` [s], else it gets a 408 (a silent close if it sent nothing) and is
   closed: one event-loop timer per connection, no thread. A body's pace is :class:`tuner.serve.guard.Guard`'s.
-- **Caps**: at most ``total`` connections at once, and at most ``per_client`` from one client address. A connection
-  over a cap makes room by closing the oldest connection that is *waiting for a head* (of that address, or of any,
-  for the total) with a 503: a real client sends its head at once, so what waits is almost always an attacker's
-  (or an idle kept-alive connection, which a client re-opens). Only when every connection is busy with a request is
-  the new one refused, with a 503. Either way a cap costs a descriptor for the time of one write, and /api/health
-  keeps answering, even from the attacker's own address.
+- **Caps**: at most ``total`` connections at once, and at most ``per_client`` from one client address. A connection over
+  a cap makes room by closing another (of that address, or of any, for the total), chosen by
+  :meth:`_Table.oldest_waiting`: first one whose client reads no answers (below), then one that has waited for a head
+  for :data:`HEAD_GRACE` or longer (an attacker's, or an idle kept-alive one, which a client re-opens; it gets a 503),
+  then one whose answer is not all taken by the kernel yet (a slow reader), and only when none of these is left one that
+  has waited for less than :data:`HEAD_GRACE`, oldest first in each. A connection just accepted has its head in the
+  kernel's buffer, not yet read by a busy event loop: at the cap, with every connection busy with answers nobody reads,
+  the fourth trial saw each new connection close the one accepted just before it (the real client's), so /api/health was
+  a 503 from everywhere. Only when every connection is busy with a request being answered is the new one refused, with a
+  503. Either way a cap costs a descriptor for the time of one write, and /api/health keeps answering, even from the
+  attacker's own address.
 - **Bodies and answers**: a connection past its head whose body has come slower than
   :data:`~tuner.serve.guard.BODY_RATE` since the head counts as waiting too (in its place in the order), so bodies
   declared and never sent cannot hold a cap. A connection that is not reading its answers counts as *unread*: its
@@ -43,7 +48,7 @@ from uvicorn.protocols.http.h11_impl import H11Protocol
 
 from tuner.serve.guard import BODY_RATE
 
-__all__ = ["HEAD_TIMEOUT", "MAX_CONNECTIONS", "MAX_PER_CLIENT", "ConnectionLimits", "protocol"]
+__all__ = ["HEAD_GRACE", "HEAD_TIMEOUT", "MAX_CONNECTIONS", "MAX_PER_CLIENT", "ConnectionLimits", "protocol"]
 
 HEAD_TIMEOUT = 10.0
 """[s] Default time a request head (request line and headers) may take from when the connection waits for one."""
@@ -51,6 +56,9 @@ MAX_CONNECTIONS = 1000
 """Default most connections held at once (each is a file descriptor)."""
 MAX_PER_CLIENT = 64
 """Default most connections held at once from one client address (a browser opens 6 per origin)."""
+HEAD_GRACE = 1.0
+"""[s] A connection waiting for a head for less than this is closed to make room only when no other can be: a connection
+just accepted has its head in the kernel's buffer, not yet read by a busy event loop."""
 
 
 @dataclass(frozen=True)
@@ -79,14 +87,27 @@ class _Table:
         self.held: dict[HeadDeadline, None] = {}  # oldest first
 
     def oldest_waiting(self, client: str | None = None) -> HeadDeadline | None:
-        """The oldest connection waiting for its head, or for a body that comes slower than :data:`BODY_RATE`; else
-        the oldest whose client is not reading its answers (:meth:`HeadDeadline.unread`)."""
-        pool = self.waiting if client is None else (c for c in self.by_client.get(client, {}) if c in self.waiting)
-        victim = next((c for c in pool if not c.body_on_pace()), None)
-        if victim is None:
-            victim = next((c for c in (self.held if client is None else self.by_client.get(client, {})) if c.unread()),
-                          None)  # fmt: skip
-        return victim
+        """The connection to close to make room (of ``client``, or of any), in this order, oldest first in each: one
+        whose client is not reading its answers (:meth:`HeadDeadline.unread`); one waiting for a head (or for a body
+        slower than :data:`BODY_RATE`) for :data:`HEAD_GRACE` or longer; one with an answer not yet taken by the kernel
+        (its client reads slowly); only then one that has waited for less than :data:`HEAD_GRACE`. None if every
+        connection is busy with a request being answered."""
+        pool = self.held if client is None else self.by_client.get(client, {})
+        now = asyncio.get_running_loop().time()
+        stale = unwritten = young = None
+        for c in pool:  # oldest first
+            if c.unread():
+                return c
+            if c in self.waiting:
+                if c.body_on_pace():
+                    continue
+                if now - c.waiting_since >= HEAD_GRACE:
+                    stale = stale or c
+                else:
+                    young = young or c
+            elif unwritten is None and c.transport is not None and c.transport.get_write_buffer_size() > 0:
+                unwritten = c
+        return stale or unwritten or young
 
 
 class HeadDeadline(H11Protocol):
@@ -104,6 +125,7 @@ class HeadDeadline(H11Protocol):
         self._body_since: float | None = None  # [s] event-loop time the head of a request with a body came in
         self._body_seen = 0  # [bytes] received since then
         self._stuck: asyncio.TimerHandle | None = None
+        self.waiting_since = 0.0  # [s] event-loop time it began to wait for its head
 
     def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         super().connection_made(transport)
@@ -222,6 +244,7 @@ class HeadDeadline(H11Protocol):
         self._stop_waiting()
         self._partial = False
         self.table.waiting[self] = None
+        self.waiting_since = self.loop.time()
         self._timer = self.loop.call_later(self.table.limits.head_timeout, self._late)
 
     def _stop_waiting(self) -> None:
