@@ -98,16 +98,25 @@ class _Table:
         for c in pool:  # oldest first
             if c.unread():
                 return c
-            if c in self.waiting:
+            if unwritten is None and c.transport is not None and c.transport.get_write_buffer_size() > 0:
+                unwritten = c
+            elif c in self.waiting:
                 if c.body_on_pace():
                     continue
                 if now - c.waiting_since >= HEAD_GRACE:
                     stale = stale or c
                 else:
                     young = young or c
-            elif unwritten is None and c.transport is not None and c.transport.get_write_buffer_size() > 0:
-                unwritten = c
         return stale or unwritten or young
+
+    def greediest(self, client: str) -> HeadDeadline | None:
+        """With every connection busy, the youngest connection of the address holding the most, if that is more than
+        ``client`` holds plus one: its request is aborted (an address with 63 requests in flight gives up one of them
+        before a client with none is refused)."""
+        most = max(self.by_client.values(), key=len, default={})
+        if len(most) <= len(self.by_client.get(client, {})) + 1:
+            return None
+        return next(reversed(most))
 
 
 class HeadDeadline(H11Protocol):
@@ -143,10 +152,14 @@ class HeadDeadline(H11Protocol):
         if len(table.held) >= limits.total:
             victim = table.oldest_waiting()
             detail = f"{limits.total} connections at once, the service's limit (tune serve --max-connections)"
-            if victim is None:
+            if victim is None and (victim := table.greediest(self._address)) is not None:
+                victim._forget()  # busy with a request: no answer of ours may go before (or into) its own
+                victim.transport.abort()
+            elif victim is None:
                 self._shed(503, "Service Unavailable", detail)
                 return
-            victim._evict(503, "Service Unavailable", detail)
+            else:
+                victim._evict(503, "Service Unavailable", detail)
         table.by_client.setdefault(self._address, {})[self] = None
         table.held[self] = None
         self._counted = True
