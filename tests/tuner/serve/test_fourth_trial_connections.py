@@ -100,9 +100,10 @@ def test_at_the_total_cap_a_connection_not_yet_read_outlives_the_connections_tha
             s.close()
 
 
-@pytest.mark.parametrize("request_", [PIPELINED, PIPELINED[: len(PIPELINED) // 300]], ids=["pipelined", "one-get"])
-def test_health_answers_while_unread_connections_over_the_total_cap_are_reopened(port: int, request_: bytes) -> None:
+@pytest.mark.parametrize("kind", ["pipelined", "one-get", "one-big-get"])
+def test_health_answers_while_unread_connections_over_the_total_cap_are_reopened(port: int, big: bytes, kind: str) -> None:
     """The trial's pipe4.py scaled to this server: 8 connections over the cap from 4 addresses, reopened 3 times."""
+    request_ = {"pipelined": PIPELINED, "one-get": PIPELINED[: len(PIPELINED) // 300], "one-big-get": big}[kind]
     sources = ("127.0.0.6", "127.0.0.7", "127.0.0.8", "127.0.0.9")
     per = (TOTAL + 8) // len(sources)
     held: list[socket.socket] = []
