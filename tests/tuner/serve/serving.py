@@ -85,6 +85,25 @@ def stop_server(proc: subprocess.Popen[bytes]) -> None:
         proc.kill()
 
 
+
+PIPELINED = b"GET /openapi.json HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n" * 300  # some MB of answers if all were answered
+
+
+def unread(port: int, source: str, n: int, request: bytes = PIPELINED, rcvbuf: int = 256) -> list[socket.socket]:
+    """``n`` connections from ``source`` that each send ``request`` and read nothing (a ``rcvbuf``-byte receive buffer)."""
+    held = []
+    for _ in range(n):
+        s = socket.socket()
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        s.bind((source, 0))
+        s.connect(("127.0.0.1", port))
+        s.setblocking(False)
+        with contextlib.suppress(BlockingIOError):  # what the kernel takes at once: the rest is never sent
+            s.send(request)
+        held.append(s)
+    return held
+
+
 def run_main(*args: str, cwd: Path | None = None) -> tuple[int, str, str]:
     """`tune` run in this process by its own entry point (``tuner.cli.main``): exit code, stdout, stderr.
 

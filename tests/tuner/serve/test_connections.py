@@ -8,7 +8,6 @@ Times are judged only from below (no timer fires early); from above a generous b
 
 from __future__ import annotations
 
-import contextlib
 import select
 import socket
 import time
@@ -17,7 +16,7 @@ from pathlib import Path
 
 import httpx
 import pytest
-from serving import free_port, start_server, stop_server
+from serving import PIPELINED, free_port, start_server, stop_server, unread
 
 HEAD_TIMEOUT = 20.0
 TOTAL = 300
@@ -129,22 +128,9 @@ def test_connections_withholding_their_body_make_room_for_a_real_request_from_th
             s.close()
 
 
-PIPELINED = b"GET /openapi.json HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n" * 300  # some MB of answers if all were answered
-
-
 def pipelining(port: int, source: str, n: int) -> list[socket.socket]:
     """``n`` connections from ``source`` that each pipeline 300 requests and read nothing (a tiny receive buffer)."""
-    held = []
-    for _ in range(n):
-        s = socket.socket()
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1024)
-        s.bind((source, 0))
-        s.connect(("127.0.0.1", port))
-        s.setblocking(False)
-        with contextlib.suppress(BlockingIOError):  # what the kernel takes at once: the rest is never sent
-            s.send(PIPELINED)
-        held.append(s)
-    return held
+    return unread(port, source, n, PIPELINED, rcvbuf=1024)
 
 
 def test_connections_that_pipeline_requests_and_read_no_answers_leave_health_to_their_address(port: int) -> None:

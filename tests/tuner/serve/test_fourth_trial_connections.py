@@ -15,11 +15,10 @@ from collections.abc import Iterator
 
 import httpx
 import pytest
-from serving import free_port, start_server, stop_server, wait_for
+from serving import PIPELINED, free_port, start_server, stop_server, unread, wait_for
 
 TOTAL = 300
 PER_CLIENT = 100
-PIPELINED = b"GET /openapi.json HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n" * 300  # some MB of answers if all were answered
 HEALTH = b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nConnection: close\r\n\r\n"
 
 
@@ -45,21 +44,6 @@ def big(port: int) -> bytes:
         path = f"/api/jobs/{done['id']}/artifacts/excite-pitch-chirp.csv"
         assert len(http.get(path).content) > 300_000, len(http.get(path).content)
     return f"GET {path} HTTP/1.1\r\nHost: 127.0.0.1\r\n\r\n".encode()
-
-
-def unread(port: int, source: str, n: int, request: bytes = PIPELINED) -> list[socket.socket]:
-    """``n`` connections from ``source`` that each send ``request`` and read nothing (a tiny receive buffer)."""
-    held = []
-    for _ in range(n):
-        s = socket.socket()
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 256)
-        s.bind((source, 0))
-        s.connect(("127.0.0.1", port))
-        s.setblocking(False)
-        with contextlib.suppress(BlockingIOError):  # what the kernel takes at once: the rest is never sent
-            s.send(request)
-        held.append(s)
-    return held
 
 
 def answer(s: socket.socket) -> bytes:
